@@ -1,0 +1,218 @@
+"""The self-sensing chain: actuator voltage and current -> stack displacement (thesis 4.3, eq. 4.11).
+
+Per sample, for one actuator::
+
+    q      = trapezoid integral of the current i             (C)
+    q_f    = band-pass(q)                                    (C)
+    u_f    = band-pass(u),  u_q = quadrature band-pass(u)    (V)
+    q_elec = C'(A) (u_f + tan(delta(A)) u_q),  A = |u_f + j u_q|
+    x      = gain_m_per_c * (q_f - q_elec)                   (m)
+
+Integrate, then filter. Both are linear, so the order does not change the
+steady response, but it changes what start-up and drift leave behind. The
+band-pass taps sum exactly to zero and are symmetric (a double zero at DC),
+so a current offset (a ramp in q) is removed exactly once the delay line is
+full, and the unknown integration constant disappears with it. Filtering
+first and integrating afterwards would keep the start-up transient of the
+filter as a permanent charge offset.
+
+The trapezoid rule is exact in phase but reads (wT/2)/tan(wT/2) low in
+amplitude (0.3 % at 300 Hz, 10 kHz), while the electrical charge computed
+from the voltage has no such error, so the difference would leak electrical
+charge into the displacement. The charge path therefore carries the 3-tap
+correction [-1/12, 7/6, -1/12] (residual < 2e-5 up to 300 Hz) folded into
+its taps. It delays by one sample, so the voltage taps are padded by one zero
+at each end: all three FIRs have order + 3 taps and the delay order/2 + 1
+samples. The whole chain then passes the true displacement through the
+response :func:`chain_response` (the band-pass and that delay), which the
+diagnosis compensates.
+
+Quadrature: the loss term needs the voltage 90 deg behind. A Hilbert FIR
+with the band-pass's own length and delay (``dsp.fir.quadrature_taps``)
+gives it for any waveform in the band with no extra delay and no knowledge of
+the frequency. The alternative, the derivative scaled by the rotation
+frequency, is exact for a pure 1X tone but wrong by the ratio f / f_rot for
+every other component (PPF action, excitation chirps, 2X). The price is the
+quadrature's gain error against the band-pass (within 1.5 % over 100-300 Hz,
+2.4 % down to 50 Hz), which enters only the small loss term: for tan(delta)
+= 0.04 it is below 1e-3 of the electrical charge.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from dsp import fir
+from dsp._checks import finite_number, positive_number, real_array, require
+from dsp._numerics import dot_window, flush
+from dsp.hysteresis import HysteresisTable, electrical_charge
+
+TRAPEZOID_CORRECTION = np.array([-1.0 / 12.0, 7.0 / 6.0, -1.0 / 12.0])
+OUT_DISPLACEMENT_M = 0
+OUT_MECHANICAL_CHARGE_C = 1
+OUT_FILTERED_VOLTAGE_V = 2
+OUT_VOLTAGE_AMPLITUDE_V = 3
+OUT_SIZE = 4
+
+
+@dataclass(frozen=True)
+class SelfSensingParams:
+    """Parameters of one actuator's reconstruction.
+
+    ``bandpass_taps``: symmetric, odd-length FIR (``dsp.fir.design_bandpass``);
+    ``hysteresis``: the electrical model; ``gain_m_per_c``: the scalar f1^-1
+    from mechanical charge to displacement (m/C, non-zero); ``rate_hz``: the
+    sample rate. Derived kernel taps are computed once, here.
+    """
+
+    bandpass_taps: np.ndarray
+    hysteresis: HysteresisTable
+    gain_m_per_c: float
+    rate_hz: float = 10_000.0
+    charge_taps: np.ndarray = field(init=False, repr=False)
+    voltage_taps: np.ndarray = field(init=False, repr=False)
+    quadrature_taps: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        taps = real_array(self.bandpass_taps, "bandpass_taps", ndim=1, min_length=5)
+        require(isinstance(self.hysteresis, HysteresisTable), "hysteresis must be a HysteresisTable")
+        gain = finite_number(self.gain_m_per_c, "gain_m_per_c")
+        require(gain != 0.0, "gain_m_per_c must be non-zero")
+        positive_number(self.rate_hz, "rate_hz")
+        quadrature = fir.quadrature_taps(taps)  # also checks odd length and symmetry
+        derived = {
+            "bandpass_taps": taps,
+            "charge_taps": np.convolve(taps, TRAPEZOID_CORRECTION),
+            "voltage_taps": np.pad(taps, 1),
+            "quadrature_taps": np.pad(quadrature, 1),
+        }
+        for name, value in derived.items():
+            value = np.ascontiguousarray(value)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def design(cls, hysteresis, gain_m_per_c, rate_hz=10_000, order=200, pass_lo_hz=40.0,
+               pass_hi_hz=1000.0, method="equiripple"):
+        """Parameters with a band-pass designed by :func:`dsp.fir.design_bandpass`."""
+        taps = fir.design_bandpass(rate_hz, order, pass_lo_hz, pass_hi_hz, method)
+        return cls(taps, hysteresis, gain_m_per_c, rate_hz)
+
+    @property
+    def delay_samples(self):
+        """Whole-sample delay of the chain, order/2 + 1."""
+        return (self.charge_taps.shape[0] - 1) // 2
+
+    def kernel_args(self):
+        """The arrays the compiled step takes, in its argument order."""
+        return (
+            self.charge_taps,
+            self.voltage_taps,
+            self.quadrature_taps,
+            self.hysteresis.kernel_table(),
+            np.array([float(self.gain_m_per_c), 1.0 / float(self.rate_hz)]),
+        )
+
+
+def chain_response(params, freq_hz):
+    """Complex response from true displacement to reconstructed displacement at ``freq_hz``.
+
+    The padded band-pass, i.e. its amplitude and a delay of ``delay_samples``;
+    the trapezoid rule and its correction are folded in to within 2e-5.
+    """
+    return fir.response(params.voltage_taps, freq_hz, params.rate_hz)
+
+
+@dataclass(frozen=True)
+class SelfSensingState:
+    """history (2, 2L): delay lines of charge (row 0) and voltage (row 1);
+    cursor (1,) int64; integrator (2,): [charge_c, previous current_a]."""
+
+    history: np.ndarray
+    cursor: np.ndarray
+    integrator: np.ndarray
+
+
+def make_state(params):
+    length = params.charge_taps.shape[0]
+    return SelfSensingState(np.zeros((2, 2 * length)), np.zeros(1, dtype=np.int64), np.zeros(2))
+
+
+def reset(state):
+    state.history[:] = 0.0
+    state.cursor[0] = 0
+    state.integrator[:] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
+                   history, cursor, integrator, voltage_v, current_a, out):
+    """One sample of the chain for one actuator.
+
+    scalars: (2,) [gain_m_per_c, sample period s]. Writes ``out`` (4,):
+    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v]
+    (indices ``OUT_*``); the filtered voltage shares the displacement's delay,
+    so voltage and displacement phasors have one time reference.
+    """
+    charge = integrator[0] + 0.5 * scalars[1] * (current_a + integrator[1])
+    integrator[0] = charge
+    integrator[1] = current_a
+    length = charge_taps.shape[0]
+    position = cursor[0] - 1
+    if position < 0:
+        position += length
+    cursor[0] = position
+    charge = flush(charge)
+    voltage = flush(voltage_v)
+    history[0, position] = charge
+    history[0, position + length] = charge
+    history[1, position] = voltage
+    history[1, position + length] = voltage
+    charge_f = dot_window(charge_taps, history, 0, position)
+    voltage_f = dot_window(voltage_taps, history, 1, position)
+    voltage_q = dot_window(quadrature_taps, history, 1, position)
+    mechanical = charge_f - electrical_charge(table, voltage_f, voltage_q)
+    out[0] = scalars[0] * mechanical
+    out[1] = mechanical
+    out[2] = voltage_f
+    out[3] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+
+
+@njit(cache=True, nogil=True)
+def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
+                  history, cursor, integrator, voltage_v, current_a, out):
+    """``selfsense_step`` over arrays voltage_v (n,), current_a (n,) into out (n, 4)."""
+    for n in range(voltage_v.shape[0]):
+        selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
+                       history, cursor, integrator, voltage_v[n], current_a[n], out[n])
+
+
+def reconstruct_all(voltage_v, current_a, params, state=None):
+    """The chain over arrays (n,); returns (n, 4) rows as in :func:`selfsense_step`."""
+    voltage = real_array(voltage_v, "voltage_v", ndim=1, finite=False)
+    current = real_array(current_a, "current_a", ndim=1, finite=False)
+    require(
+        voltage.shape == current.shape,
+        f"voltage_v and current_a must have the same shape, got {voltage.shape} and {current.shape}",
+    )
+    require(isinstance(params, SelfSensingParams), "params must be a SelfSensingParams")
+    if state is None:
+        state = make_state(params)
+    require(
+        state.history.shape == (2, 2 * params.charge_taps.shape[0]),
+        "state was made for other params (delay-line length differs)",
+    )
+    out = np.empty((voltage.shape[0], OUT_SIZE))
+    selfsense_run(*params.kernel_args(), state.history, state.cursor, state.integrator,
+                  voltage, current, out)
+    return out
+
+
+def reconstruct(voltage_v, current_a, params, state=None):
+    """Displacement (m), shape (n,), from actuator voltage (V) and current (A), shapes (n,).
+
+    The first ``len(params.charge_taps)`` samples are the filters' start-up.
+    Pass a state from :func:`make_state` to process a stream in chunks.
+    """
+    return reconstruct_all(voltage_v, current_a, params, state)[:, OUT_DISPLACEMENT_M]

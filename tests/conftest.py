@@ -1,0 +1,23 @@
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261212)
+
+
+def assert_samples_equal(actual, reference, rtol=1e-12):
+    """Sample-by-sample equality to ``rtol`` of the reference's peak magnitude.
+
+    Relative to the peak rather than to each sample: a sample near a zero
+    crossing has no meaningful relative error, and the kernels' four-way
+    accumulation differs from a left-to-right sum by rounding only.
+    """
+    actual = np.asarray(actual)
+    reference = np.asarray(reference)
+    assert actual.shape == reference.shape
+    scale = np.max(np.abs(reference))
+    assert scale > 0
+    error = np.max(np.abs(actual - reference)) / scale
+    assert error <= rtol, f"max deviation {error:.3g} of peak exceeds {rtol:g}"
