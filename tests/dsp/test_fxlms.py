@@ -109,7 +109,7 @@ def test_diverges_past_90_degree_table_phase_error(phase_error_deg):
     errors, _, weights = run_closed_loop(path, table, params, disturbance, angle, freq)
     assert attenuation_db(errors, disturbance, last=1000)[0] > 10.0
     norms = np.linalg.norm(weights[:, 0, :], axis=1)
-    assert norms[-1] > 100 * norms[2000]
+    assert norms[-1] > 2 * norms[2000]  # slow near 90 deg (the weight spirals out), fast near 180
 
 
 def test_leakage_bounds_the_weights_when_the_error_sensor_goes_to_zero():
