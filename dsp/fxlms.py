@@ -163,6 +163,52 @@ def reset(weights):
 
 
 @njit(cache=True, nogil=True)
+def _all_finite(angle_rad, shaft_freq_hz, error):
+    finite = np.isfinite(angle_rad) and np.isfinite(shaft_freq_hz)
+    for n in range(error.shape[0]):
+        if not np.isfinite(error[n]):
+            finite = False
+    return finite
+
+
+@njit(cache=True, nogil=True)
+def _grid_position(freq_grid, frequency):
+    """(inside, lower, upper, weight) of ``frequency`` on the grid, for linear interpolation."""
+    last = freq_grid.shape[0] - 1
+    if frequency < freq_grid[0] or frequency > freq_grid[last]:
+        return False, 0, 0, 0.0
+    if last == 0:
+        return True, 0, 0, 0.0
+    upper = min(max(np.searchsorted(freq_grid, frequency), 1), last)
+    weight = (frequency - freq_grid[upper - 1]) / (freq_grid[upper] - freq_grid[upper - 1])
+    return True, upper - 1, upper, weight
+
+
+@njit(cache=True, nogil=True)
+def _adapt(path_re, path_im, lower, upper, weight, scalars, weights, x0, x1, error):
+    """Eqs B.5/B.6 for every actuator, with the table interpolated at (lower, upper, weight)."""
+    mu = scalars[0]
+    keep = 1.0 - scalars[1]
+    for m in range(weights.shape[0]):
+        gradient0 = 0.0
+        gradient1 = 0.0
+        power = 0.0
+        for n in range(error.shape[0]):
+            sr = path_re[lower, m, n] + weight * (path_re[upper, m, n] - path_re[lower, m, n])
+            si = path_im[lower, m, n] + weight * (path_im[upper, m, n] - path_im[lower, m, n])
+            # A tiny error would make subnormal intermediate products; it carries no information.
+            e = flush(error[n])
+            gradient0 += (sr * x0 + si * x1) * e
+            gradient1 += (sr * x1 - si * x0) * e
+            power += sr * sr + si * si
+        step = mu
+        if scalars[2] != 0.0:
+            step = mu / (scalars[3] + power)
+        weights[m, 0] = flush(keep * weights[m, 0] - step * gradient0)
+        weights[m, 1] = flush(keep * weights[m, 1] - step * gradient1)
+
+
+@njit(cache=True, nogil=True)
 def fxlms_step(freq_grid, path_re, path_im, scalars, harmonic, weights,
                angle_rad, shaft_freq_hz, error, out):
     """One tick: output from the present weights, then the weight update from ``error``.
@@ -173,62 +219,47 @@ def fxlms_step(freq_grid, path_re, path_im, scalars, harmonic, weights,
     error (n,) the error sensors this tick, out (m,) the actuator outputs.
     Returns a ``STATUS_*`` code.
     """
-    actuators = weights.shape[0]
-    sensors = error.shape[0]
-    finite = np.isfinite(angle_rad) and np.isfinite(shaft_freq_hz)
-    for n in range(sensors):
-        if not np.isfinite(error[n]):
-            finite = False
-    if not finite:
-        for m in range(actuators):
-            out[m] = 0.0
+    if not _all_finite(angle_rad, shaft_freq_hz, error):
+        out[:] = 0.0
         return STATUS_BAD_INPUT
-
-    phase = harmonic * angle_rad
-    x0 = np.sin(phase)
-    x1 = np.cos(phase)
-    for m in range(actuators):
+    x0 = np.sin(harmonic * angle_rad)
+    x1 = np.cos(harmonic * angle_rad)
+    for m in range(weights.shape[0]):
         out[m] = weights[m, 0] * x0 + weights[m, 1] * x1
-
-    frequency = harmonic * abs(shaft_freq_hz)
-    last = freq_grid.shape[0] - 1
-    if frequency < freq_grid[0] or frequency > freq_grid[last]:
+    inside, lower, upper, weight = _grid_position(freq_grid, harmonic * abs(shaft_freq_hz))
+    if not inside:
         return STATUS_OUT_OF_TABLE
-    if last == 0:
-        upper = 0
-        weight = 0.0
-    else:
-        upper = min(max(np.searchsorted(freq_grid, frequency), 1), last)
-        weight = (frequency - freq_grid[upper - 1]) / (freq_grid[upper] - freq_grid[upper - 1])
-    lower = upper - 1 if last > 0 else 0
-
-    mu = scalars[0]
-    keep = 1.0 - scalars[1]
-    for m in range(actuators):
-        gradient0 = 0.0
-        gradient1 = 0.0
-        power = 0.0
-        for n in range(sensors):
-            sr = path_re[lower, m, n] + weight * (path_re[upper, m, n] - path_re[lower, m, n])
-            si = path_im[lower, m, n] + weight * (path_im[upper, m, n] - path_im[lower, m, n])
-            gradient0 += (sr * x0 + si * x1) * error[n]
-            gradient1 += (sr * x1 - si * x0) * error[n]
-            power += sr * sr + si * si
-        step = mu
-        if scalars[2] != 0.0:
-            step = mu / (scalars[3] + power)
-        weights[m, 0] = flush(keep * weights[m, 0] - step * gradient0)
-        weights[m, 1] = flush(keep * weights[m, 1] - step * gradient1)
+    _adapt(path_re, path_im, lower, upper, weight, scalars, weights, x0, x1, error)
     return STATUS_OK
 
 
 @njit(cache=True, nogil=True)
 def fxlms_run(freq_grid, path_re, path_im, scalars, harmonic, weights,
               angle_rad, shaft_freq_hz, error, out, status):
-    """``fxlms_step`` over arrays: angle_rad (N,), shaft_freq_hz (N,), error (N, n) -> out (N, m), status (N,)."""
+    """``fxlms_step`` over arrays: angle_rad (N,), shaft_freq_hz (N,), error (N, n) -> out (N, m), status (N,).
+
+    The step's few lines are composed here again rather than calling
+    ``fxlms_step`` per tick: that call is not inlined and measured 110 ns
+    against 40 ns. ``tests/dsp/test_fxlms.py`` asserts both are identical.
+    """
+    error_row = np.empty(error.shape[1])
     for k in range(angle_rad.shape[0]):
-        status[k] = fxlms_step(freq_grid, path_re, path_im, scalars, harmonic, weights,
-                               angle_rad[k], shaft_freq_hz[k], error[k], out[k])
+        for n in range(error.shape[1]):
+            error_row[n] = error[k, n]
+        if not _all_finite(angle_rad[k], shaft_freq_hz[k], error_row):
+            out[k, :] = 0.0
+            status[k] = STATUS_BAD_INPUT
+            continue
+        x0 = np.sin(harmonic * angle_rad[k])
+        x1 = np.cos(harmonic * angle_rad[k])
+        for m in range(weights.shape[0]):
+            out[k, m] = weights[m, 0] * x0 + weights[m, 1] * x1
+        inside, lower, upper, weight = _grid_position(freq_grid, harmonic * abs(shaft_freq_hz[k]))
+        if not inside:
+            status[k] = STATUS_OUT_OF_TABLE
+            continue
+        _adapt(path_re, path_im, lower, upper, weight, scalars, weights, x0, x1, error_row)
+        status[k] = STATUS_OK
 
 
 def run_open_loop(params, table, angle_rad, shaft_freq_hz, error, weights=None):

@@ -146,19 +146,11 @@ def reset(state):
 
 
 @njit(cache=True, nogil=True)
-def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
-                   history, cursor, integrator, voltage_v, current_a, out):
-    """One sample of the chain for one actuator.
-
-    scalars: (2,) [gain_m_per_c, sample period s]. Writes ``out`` (4,):
-    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v]
-    (indices ``OUT_*``); the filtered voltage shares the displacement's delay,
-    so voltage and displacement phasors have one time reference.
-    """
-    charge = integrator[0] + 0.5 * scalars[1] * (current_a + integrator[1])
+def _push(history, cursor, length, integrator, period_s, voltage_v, current_a):
+    """Integrate the current (trapezoid), store charge and voltage; returns the newest index."""
+    charge = integrator[0] + 0.5 * period_s * (current_a + integrator[1])
     integrator[0] = charge
     integrator[1] = current_a
-    length = charge_taps.shape[0]
     position = cursor[0] - 1
     if position < 0:
         position += length
@@ -169,10 +161,32 @@ def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
     history[0, position + length] = charge
     history[1, position] = voltage
     history[1, position + length] = voltage
+    return position
+
+
+@njit(cache=True, nogil=True)
+def _reconstruct(charge_taps, voltage_taps, quadrature_taps, table, history, position):
+    """(mechanical charge_c, filtered voltage_v, quadrature voltage_v) at the newest sample."""
     charge_f = dot_window(charge_taps, history, 0, position)
     voltage_f = dot_window(voltage_taps, history, 1, position)
     voltage_q = dot_window(quadrature_taps, history, 1, position)
-    mechanical = charge_f - electrical_charge(table, voltage_f, voltage_q)
+    return charge_f - electrical_charge(table, voltage_f, voltage_q), voltage_f, voltage_q
+
+
+@njit(cache=True, nogil=True)
+def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
+                   history, cursor, integrator, voltage_v, current_a, out):
+    """One sample of the chain for one actuator.
+
+    scalars: (2,) [gain_m_per_c, sample period s]. Writes ``out`` (4,):
+    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v]
+    (indices ``OUT_*``); the filtered voltage shares the displacement's delay,
+    so voltage and displacement phasors have one time reference.
+    """
+    position = _push(history, cursor, charge_taps.shape[0], integrator, scalars[1], voltage_v, current_a)
+    mechanical, voltage_f, voltage_q = _reconstruct(
+        charge_taps, voltage_taps, quadrature_taps, table, history, position
+    )
     out[0] = scalars[0] * mechanical
     out[1] = mechanical
     out[2] = voltage_f
@@ -182,10 +196,36 @@ def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
 @njit(cache=True, nogil=True)
 def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
                   history, cursor, integrator, voltage_v, current_a, out):
-    """``selfsense_step`` over arrays voltage_v (n,), current_a (n,) into out (n, 4)."""
+    """The chain over arrays voltage_v (n,), current_a (n,) into out (n, 4).
+
+    The body is :func:`selfsense_step` written out flat, on purpose: calling
+    the step (or its two helpers, which return tuples) per sample is not
+    inlined by numba and measured 84-100 ns against 29 ns flat.
+    ``tests/dsp/test_selfsense.py`` asserts that step and run agree exactly.
+    """
+    length = charge_taps.shape[0]
     for n in range(voltage_v.shape[0]):
-        selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
-                       history, cursor, integrator, voltage_v[n], current_a[n], out[n])
+        charge = integrator[0] + 0.5 * scalars[1] * (current_a[n] + integrator[1])
+        integrator[0] = charge
+        integrator[1] = current_a[n]
+        position = cursor[0] - 1
+        if position < 0:
+            position += length
+        cursor[0] = position
+        charge = flush(charge)
+        voltage = flush(voltage_v[n])
+        history[0, position] = charge
+        history[0, position + length] = charge
+        history[1, position] = voltage
+        history[1, position + length] = voltage
+        charge_f = dot_window(charge_taps, history, 0, position)
+        voltage_f = dot_window(voltage_taps, history, 1, position)
+        voltage_q = dot_window(quadrature_taps, history, 1, position)
+        mechanical = charge_f - electrical_charge(table, voltage_f, voltage_q)
+        out[n, 0] = scalars[0] * mechanical
+        out[n, 1] = mechanical
+        out[n, 2] = voltage_f
+        out[n, 3] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
 
 
 def reconstruct_all(voltage_v, current_a, params, state=None):

@@ -211,3 +211,23 @@ def test_mismatched_shapes_are_refused():
         fxlms.run_open_loop(params, table, np.zeros(4), np.zeros(4), np.zeros((4, 2)))
     with pytest.raises(ValueError, match=r"weights must be float64 of shape \(2, 2\)"):
         fxlms.run_open_loop(params, table, np.zeros(4), np.zeros(4), np.zeros((4, 3)), np.zeros((3, 2)))
+
+
+def test_per_tick_step_equals_the_array_run(rng):
+    path = two_by_two_path()
+    table = path.table(GRID_HZ)
+    params = fxlms.FxlmsParams(mu=0.01, gamma=1e-4, normalized=True)
+    ticks = 2000
+    freq = np.linspace(40.0, 320.0, ticks)
+    angle = np.cumsum(2 * np.pi * freq / RATE_HZ)
+    error = 1e-6 * rng.standard_normal((ticks, 2))
+    error[100, 1] = np.nan
+    out, status, weights = fxlms.run_open_loop(params, table, angle, freq, error)
+    stepped_weights = fxlms.make_state(table)
+    row = np.zeros(2)
+    args = fxlms.kernel_table(table)
+    for k in range(ticks):
+        code = fxlms.fxlms_step(*args, params.kernel_scalars(), 1, stepped_weights, angle[k], freq[k], error[k], row)
+        assert code == status[k]
+        np.testing.assert_array_equal(row, out[k])
+    np.testing.assert_array_equal(stepped_weights, weights)

@@ -114,3 +114,16 @@ def test_bad_inputs_are_refused():
     with pytest.raises(ValueError, match="state was made for other params"):
         other = ellipse_params(order=100)
         selfsense.reconstruct(np.zeros(5), np.zeros(5), params, selfsense.make_state(other))
+
+
+def test_per_sample_step_equals_the_array_run():
+    voltage, current, _, _ = synthetic_actuator(5, seconds=0.1)
+    params = ellipse_params()
+    state = selfsense.make_state(params)
+    row = np.empty(selfsense.OUT_SIZE)
+    stepped = np.empty((voltage.size, selfsense.OUT_SIZE))
+    args = params.kernel_args()
+    for n in range(voltage.size):
+        selfsense.selfsense_step(*args, state.history, state.cursor, state.integrator, voltage[n], current[n], row)
+        stepped[n] = row
+    np.testing.assert_array_equal(stepped, selfsense.reconstruct_all(voltage, current, params))
