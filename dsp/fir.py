@@ -155,7 +155,7 @@ def quadrature_taps(taps):
 
     A same-length antisymmetric filter cannot follow the steep lower
     transition exactly: for the default band-pass the quadrature's gain is
-    within 1.5 % of the band-pass over 100-300 Hz and 2.4 % over 50-300 Hz
+    within 1.3 % of the band-pass over 100-300 Hz and 3.9 % over 50-300 Hz
     (docs/filters.md). Shape (n,) -> (n,).
     """
     taps = real_array(taps, "taps", ndim=1, min_length=3)

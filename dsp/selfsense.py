@@ -33,9 +33,9 @@ gives it for any waveform in the band with no extra delay and no knowledge of
 the frequency. The alternative, the derivative scaled by the rotation
 frequency, is exact for a pure 1X tone but wrong by the ratio f / f_rot for
 every other component (PPF action, excitation chirps, 2X). The price is the
-quadrature's gain error against the band-pass (within 1.5 % over 100-300 Hz,
-2.4 % down to 50 Hz), which enters only the small loss term: for tan(delta)
-= 0.04 it is below 1e-3 of the electrical charge.
+quadrature's gain error against the band-pass (within 1.3 % over 100-300 Hz,
+3.9 % down to 50 Hz), which enters only the small loss term: for tan(delta)
+= 0.04 it is at most 1.6e-3 of the electrical charge.
 """
 
 from dataclasses import dataclass, field

@@ -25,6 +25,7 @@ LABELS = {
     "fxlms2x2": "FxLMS 2x2, LUT 51 points",
     "selfsense": "self-sensing chain, full (3 x 203-tap FIR)",
     "selfsense_no_fir": "self-sensing chain excluding its FIR (5-tap filter)",
+    "scipy_sosfilt8_control": "control: scipy.signal.sosfilt, 8 sections, no flushing, 1e-310 inputs",
 }
 BEGIN, END = "<!-- dsp-benchmarks:begin -->", "<!-- dsp-benchmarks:end -->"
 

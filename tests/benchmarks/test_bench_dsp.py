@@ -192,3 +192,15 @@ def test_selfsense_chain_naive(benchmark):
 
     record(benchmark, "selfsense", "naive", NAIVE_SAMPLES)
     benchmark(naive)
+
+
+# --- control: what subnormals cost without flushing ---------------------------
+
+
+@pytest.mark.parametrize("kind", ["compiled", "tiny"])
+def test_scipy_sosfilt_without_flushing(benchmark, signal, kind):
+    """scipy's own sosfilt, which does not flush, on 1e-310 (subnormal) inputs: the penalty on this CPU."""
+    bank = np.repeat(HIGHPASS, 8, axis=0)
+    x = np.ascontiguousarray(signal[:, 0] * (1e-310 if kind == "tiny" else 1.0))
+    record(benchmark, "scipy_sosfilt8_control", kind, COMPILED_SAMPLES)
+    benchmark(scipy.signal.sosfilt, bank, x)
