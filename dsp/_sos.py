@@ -8,7 +8,7 @@ direct form II state that ``scipy.signal.sosfilt`` uses.
 
 import numpy as np
 
-from dsp._checks import real_array, require
+from dsp._checks import real_array, require, signal_2d
 
 
 def checked_sos(sos, name="sos"):
@@ -41,3 +41,18 @@ def check_state(state, sos, channels):
         f"got {getattr(state, 'shape', None)}",
     )
     require(state.dtype == np.float64 and state.flags.c_contiguous, "state must be C-contiguous float64")
+
+
+def run_over(run_kernel, sos, x, state, name="sos"):
+    """Validate, make or check the state, and run ``run_kernel(sos, state, x2d, y2d)``.
+
+    ``x`` (n,) or (n, channels); returns y of the same shape.
+    """
+    sos = checked_sos(sos, name)
+    samples, was_1d = signal_2d(x)
+    if state is None:
+        state = make_state(sos, samples.shape[1])
+    check_state(state, sos, samples.shape[1])
+    out = np.empty_like(samples)
+    run_kernel(sos, state, samples, out)
+    return out[:, 0] if was_1d else out

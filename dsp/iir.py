@@ -17,7 +17,7 @@ import scipy.signal
 from numba import njit
 
 from dsp import _sos
-from dsp._checks import frequency_below_nyquist, positive_number, require, signal_2d
+from dsp._checks import frequency_below_nyquist, positive_number, require
 from dsp._numerics import biquad_df2t, flush
 
 make_state = _sos.make_state
@@ -90,11 +90,4 @@ def filter_samples(sos, x, state=None):
     Without ``state`` the filter starts from rest (``scipy.signal.sosfilt``);
     pass one from :func:`make_state` to carry it across chunks.
     """
-    sos = _sos.checked_sos(sos)
-    samples, was_1d = signal_2d(x)
-    if state is None:
-        state = make_state(sos, samples.shape[1])
-    _sos.check_state(state, sos, samples.shape[1])
-    out = np.empty_like(samples)
-    sos_run(sos, state, samples, out)
-    return out[:, 0] if was_1d else out
+    return _sos.run_over(sos_run, sos, x, state)

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from dsp import _sos
-from dsp._checks import finite_number, frequency_below_nyquist, positive_number, require, signal_2d
+from dsp._checks import finite_number, frequency_below_nyquist, positive_number, require
 from dsp._numerics import biquad_df2t, flush
 
 make_state = _sos.make_state
@@ -125,11 +125,4 @@ def bank_run(bank, state, x, y):
 
 def filter_samples(bank, x, state=None):
     """Run the parallel PPF bank over ``x`` (n,) or (n, channels); same shape out."""
-    bank = _sos.checked_sos(bank, "bank")
-    samples, was_1d = signal_2d(x)
-    if state is None:
-        state = make_state(bank, samples.shape[1])
-    _sos.check_state(state, bank, samples.shape[1])
-    out = np.empty_like(samples)
-    bank_run(bank, state, samples, out)
-    return out[:, 0] if was_1d else out
+    return _sos.run_over(bank_run, bank, x, state, name="bank")

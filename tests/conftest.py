@@ -21,3 +21,12 @@ def assert_samples_equal(actual, reference, rtol=1e-12):
     assert scale > 0
     error = np.max(np.abs(actual - reference)) / scale
     assert error <= rtol, f"max deviation {error:.3g} of peak exceeds {rtol:g}"
+
+
+def assert_chunked_equals_whole(filter_samples, make_state, x, cuts):
+    """Filtering ``x`` in pieces split at ``cuts`` with one carried state equals one pass."""
+    whole = filter_samples(x, None)
+    state = make_state()
+    bounds = [0, *sorted(cuts), x.shape[0]]
+    pieces = [filter_samples(x[a:b], state) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    np.testing.assert_array_equal(np.concatenate(pieces), whole)

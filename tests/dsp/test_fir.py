@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dsp import fir
-from tests.conftest import assert_samples_equal
+from tests.conftest import assert_chunked_equals_whole, assert_samples_equal
 
 RATE_HZ = 10_000.0
 TAPS = fir.design_bandpass()
@@ -62,11 +62,9 @@ def test_multichannel_equals_lfilter_per_channel(rng):
 @given(cuts=st.lists(st.integers(min_value=0, max_value=3000), max_size=8))
 def test_chunked_filtering_equals_one_pass(cuts):
     x = np.random.default_rng(7).standard_normal((3000, 2))
-    whole = fir.filter_samples(TAPS, x)
-    state = fir.make_state(TAPS, channels=2)
-    bounds = [0, *sorted(cuts), 3000]
-    pieces = [fir.filter_samples(TAPS, x[a:b], state) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    np.testing.assert_array_equal(np.vstack(pieces), whole)
+    assert_chunked_equals_whole(
+        lambda chunk, state: fir.filter_samples(TAPS, chunk, state), lambda: fir.make_state(TAPS, 2), x, cuts
+    )
 
 
 def test_nan_leaves_the_fir_after_its_length_and_reset_cleans_at_once(rng):

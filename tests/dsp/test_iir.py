@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dsp import fir, iir
-from tests.conftest import assert_samples_equal
+from tests.conftest import assert_chunked_equals_whole, assert_samples_equal
 
 RATE_HZ = 10_000.0
 
@@ -36,11 +36,9 @@ def test_highpass_costs_far_less_phase_than_the_fir_in_the_control_band():
 def test_chunked_filtering_equals_one_pass(cuts):
     sos = iir.design_highpass(order=4)
     x = np.random.default_rng(3).standard_normal((2000, 2))
-    whole = iir.filter_samples(sos, x)
-    state = iir.make_state(sos, channels=2)
-    bounds = [0, *sorted(cuts), 2000]
-    pieces = [iir.filter_samples(sos, x[a:b], state) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    np.testing.assert_array_equal(np.vstack(pieces), whole)
+    assert_chunked_equals_whole(
+        lambda chunk, state: iir.filter_samples(sos, chunk, state), lambda: iir.make_state(sos, 2), x, cuts
+    )
 
 
 def test_nan_is_cleared_by_reset(rng):

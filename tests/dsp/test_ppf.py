@@ -3,7 +3,7 @@ import pytest
 import scipy.signal
 
 from dsp import ppf
-from tests.conftest import assert_samples_equal
+from tests.conftest import assert_chunked_equals_whole, assert_samples_equal
 
 
 @pytest.mark.parametrize(
@@ -47,10 +47,16 @@ def test_bank_response_is_the_sum_of_its_filters():
 
 def test_chunked_bank_equals_one_pass(rng):
     bank = ppf.design_ppf_bank([(120.0, 0.1, 2e5), (260.0, 0.05, 5e5)])
-    x = rng.standard_normal(5000)
-    state = ppf.make_state(bank)
-    pieces = [ppf.filter_samples(bank, x[a:b], state) for a, b in [(0, 1), (1, 777), (777, 5000)]]
-    np.testing.assert_array_equal(np.concatenate(pieces), ppf.filter_samples(bank, x))
+    assert_chunked_equals_whole(
+        lambda chunk, state: ppf.filter_samples(bank, chunk, state), lambda: ppf.make_state(bank),
+        rng.standard_normal(5000), [1, 777],
+    )
+
+
+def test_single_channel_bank_equals_sosfilt(rng):
+    bank = ppf.design_ppf_bank([(120.0, 0.1, 2e5)])
+    x = rng.standard_normal(100_000)
+    assert_samples_equal(ppf.filter_samples(bank, x), scipy.signal.sosfilt(bank, x))
 
 
 def test_nan_is_cleared_by_reset(rng):
