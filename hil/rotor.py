@@ -1,0 +1,341 @@
+"""The assembled FE rotor model: M, D, G0, K, modes, Campbell diagram, unbalance response, FRFs.
+
+Equation of motion (thesis eqs 3.10/3.11)::
+
+    M q'' + (D + Omega G0) q' + K q = F(t) + B_U U(t)
+
+with D = alpha M + beta K + bearing damping (eq. 3.8), Omega the spin speed in
+rad/s. DOF order: see :mod:`hil`. After the 4 DOF of each shaft node come the
+active bearing's 8: cage (y, slope_y, z, slope_z) and the stack masses of 2H,
+2V, 3H, 3V. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
+angle phi from +y in the direction of rotation acts as F_y = U Omega^2 e^{i phi},
+F_z = -i U Omega^2 e^{i phi} (thesis eq. 5.25).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from hil import elements
+from hil.spec import ACTUATORS, RotorSpec, SpecError, read_spec
+
+GRAVITY_M_S2 = 9.80665
+RPM_TO_RAD_S = 2.0 * np.pi / 60.0
+GMM_TO_KGM = 1e-6
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One eigenmode at a speed: damped natural frequency (Hz), damping ratio, whirl, shape (complex)."""
+
+    frequency_hz: float
+    damping_ratio: float
+    whirl: str
+    shape: np.ndarray
+
+
+class RotorModel:
+    """Matrices and frequency-domain analyses of one rotor spec."""
+
+    def __init__(self, spec):
+        if not isinstance(spec, RotorSpec):
+            raise TypeError("RotorModel needs a RotorSpec (use load_spec for a file)")
+        self.spec = spec
+        self.shaft_nodes = spec.node_count
+        self.shaft_dofs = 4 * self.shaft_nodes
+        self.n_dof = self.shaft_dofs + (8 if spec.active_bearing else 0)
+        self._assemble()
+
+    # -- DOF bookkeeping -----------------------------------------------------
+
+    def dof(self, node, direction):
+        """Index of the lateral displacement of shaft ``node`` in ``direction`` ('y' or 'z')."""
+        if not 0 <= node < self.shaft_nodes:
+            raise ValueError(f"node {node} is out of range 0..{self.shaft_nodes - 1}")
+        return 4 * node + {"y": 0, "z": 2}[direction]
+
+    def stack_dof(self, actuator):
+        """Index of the stack-mass displacement (= stack elongation) of actuator '2H', '2V', '3H' or '3V'."""
+        self._need_active_bearing()
+        return self.shaft_dofs + 4 + ACTUATORS.index(actuator)
+
+    def cage_point(self, actuator):
+        """Vector c with c @ q = cage displacement at the actuator's plane and direction."""
+        self._need_active_bearing()
+        plane = 0 if actuator[0] == "2" else 1
+        vertical = actuator[1] == "V"
+        offset = self._cage_offsets_m[plane]
+        vector = np.zeros(self.n_dof)
+        base = self.shaft_dofs + (2 if vertical else 0)
+        vector[base] = 1.0
+        vector[base + 1] = offset
+        return vector
+
+    def _need_active_bearing(self):
+        if self.spec.active_bearing is None:
+            raise ValueError(f"spec {self.spec.name!r} has no [active_bearing]")
+
+    # -- assembly --------------------------------------------------------------
+
+    def _assemble(self):
+        n = self.n_dof
+        mass = np.zeros((n, n))
+        stiffness = np.zeros((n, n))
+        gyroscopic = np.zeros((n, n))
+        bearing_damping = np.zeros((n, n))
+        for index, element in enumerate(self.spec.elements):
+            m, k, g = elements.shaft_element(
+                element.length_m, element.outer_diameter_m, element.inner_diameter_m,
+                element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
+            )
+            block = slice(4 * index, 4 * index + 8)
+            mass[block, block] += m
+            stiffness[block, block] += k
+            gyroscopic[block, block] += g
+        for disk in self.spec.disks:
+            m, g = elements.disk(disk.mass_kg, disk.polar_inertia_kgm2, disk.transverse_inertia_kgm2)
+            block = slice(4 * disk.node, 4 * disk.node + 4)
+            mass[block, block] += m
+            gyroscopic[block, block] += g
+        for bearing in self.spec.bearings:
+            k, c = elements.bearing(bearing.kyy, bearing.kzz, bearing.kyz, bearing.kzy,
+                                    bearing.cyy, bearing.czz, bearing.cyz, bearing.czy)
+            block = slice(4 * bearing.node, 4 * bearing.node + 4)
+            stiffness[block, block] += k
+            bearing_damping[block, block] += c
+        self._actuation = np.zeros((n, len(ACTUATORS)))
+        if self.spec.active_bearing is not None:
+            self._assemble_active_bearing(mass, stiffness)
+        self.M = mass
+        self.K = stiffness
+        self.G0 = gyroscopic
+        self.D = self.spec.alpha_per_s * mass + self.spec.beta_s * stiffness + bearing_damping
+
+    def _assemble_active_bearing(self, mass, stiffness):
+        ab = self.spec.active_bearing
+        positions = self.spec.node_positions_m
+        centre = 0.5 * (positions[ab.nodes[0]] + positions[ab.nodes[1]])
+        self._cage_offsets_m = tuple(positions[node] - centre for node in ab.nodes)
+        cage = self.shaft_dofs
+        mass[cage, cage] += ab.cage_mass_kg
+        mass[cage + 2, cage + 2] += ab.cage_mass_kg
+        mass[cage + 1, cage + 1] += ab.cage_inertia_kgm2
+        mass[cage + 3, cage + 3] += ab.cage_inertia_kgm2
+
+        def spring(k, a, b=None):
+            v = a.copy() if b is None else a - b
+            stiffness[:, :] += k * np.outer(v, v)
+
+        for column, actuator in enumerate(ACTUATORS):
+            plane = 0 if actuator[0] == "2" else 1
+            direction = "z" if actuator[1] == "V" else "y"
+            rotor = np.zeros(self.n_dof)
+            rotor[self.dof(ab.nodes[plane], direction)] = 1.0
+            cage_point = self.cage_point(actuator)
+            stack = np.zeros(self.n_dof)
+            stack[self.stack_dof(actuator)] = 1.0
+            spring(ab.ball_bearing_stiffness_n_per_m, rotor, cage_point)
+            spring(ab.disc_spring_stiffness_n_per_m, cage_point)
+            spring(ab.contact_stiffness_n_per_m, stack, cage_point)
+            spring(ab.stack_stiffness_n_per_m, stack)
+            mass[self.stack_dof(actuator), self.stack_dof(actuator)] += ab.stack_mass_kg
+            # Free elongation n d33 U pushes the stack mass with k_act n d33 U (eq. 3.9).
+            self._actuation[self.stack_dof(actuator), column] = ab.stack_stiffness_n_per_m * ab.n_d33_m_per_v
+
+    # -- inputs and outputs ----------------------------------------------------
+
+    def actuator_input(self, actuator):
+        """Force vector (N per V) of one actuator's voltage."""
+        self._need_active_bearing()
+        return self._actuation[:, ACTUATORS.index(actuator)].copy()
+
+    def unbalance_force(self, plane, unbalance_gmm=1.0, phase_deg=0.0, speed_rpm=None, omega_rad_s=None):
+        """Complex force vector (N) of an unbalance on a named plane (or node int) at a speed."""
+        node = self._plane_node(plane)
+        omega = omega_rad_s if omega_rad_s is not None else speed_rpm * RPM_TO_RAD_S
+        amplitude = unbalance_gmm * GMM_TO_KGM * omega**2 * np.exp(1j * np.radians(phase_deg))
+        force = np.zeros(self.n_dof, dtype=complex)
+        force[self.dof(node, "y")] = amplitude
+        force[self.dof(node, "z")] = -1j * amplitude
+        return force
+
+    def _plane_node(self, plane):
+        if isinstance(plane, (int, np.integer)):
+            self.dof(int(plane), "y")
+            return int(plane)
+        for candidate in self.spec.unbalance_planes:
+            if candidate.name == plane:
+                return candidate.node
+        names = ", ".join(p.name for p in self.spec.unbalance_planes) or "none defined"
+        raise ValueError(f"unknown unbalance plane {plane!r} (planes: {names})")
+
+    def output_row(self, name):
+        """Row vector r with r @ q = the named sensor's reading (m, or N for force sensors).
+
+        ``name``: a sensor of the spec, or 'node:N:y' / 'node:N:z' / 'stack:2H'.
+        """
+        if name.startswith("node:"):
+            try:
+                _, node, direction = name.split(":")
+                index = self.dof(int(node), direction)
+            except (ValueError, KeyError):
+                raise ValueError(f"output {name!r} must look like node:N:y or node:N:z") from None
+            row = np.zeros(self.n_dof)
+            row[index] = 1.0
+            return row
+        if name.startswith("stack:"):
+            row = np.zeros(self.n_dof)
+            row[self.stack_dof(name.split(":", 1)[1])] = 1.0
+            return row
+        for sensor in self.spec.sensors:
+            if sensor.name == name:
+                return self._sensor_row(sensor)
+        names = ", ".join(s.name for s in self.spec.sensors) or "none defined"
+        raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, stack:2H)")
+
+    def _sensor_row(self, sensor):
+        row = np.zeros(self.n_dof)
+        if sensor.kind in ("displacement", "eddy_current"):
+            row[self.dof(sensor.node, sensor.direction)] = 1.0
+        elif sensor.kind == "strain":
+            row[self.stack_dof(sensor.actuator)] = 1.0
+        else:  # force transmitted through the contact from stack to cage, N
+            k = self.spec.active_bearing.contact_stiffness_n_per_m
+            row[self.stack_dof(sensor.actuator)] = k
+            row -= k * self.cage_point(sensor.actuator)
+        return row
+
+    def sensor_names(self):
+        return [sensor.name for sensor in self.spec.sensors]
+
+    # -- analyses --------------------------------------------------------------
+
+    def dynamic_stiffness(self, speed_rpm, freq_hz=None):
+        """K_dyn = -M w^2 + i w (D + Omega G0) + K (eq. 5.22); w = Omega unless ``freq_hz`` is given."""
+        omega = speed_rpm * RPM_TO_RAD_S
+        w = omega if freq_hz is None else 2.0 * np.pi * freq_hz
+        return -self.M * w * w + 1j * w * (self.D + omega * self.G0) + self.K
+
+    def unbalance_response(self, plane, unbalance_gmm, phase_deg, speed_rpm):
+        """Steady synchronous response to one unbalance: dict sensor name -> complex amplitude (0-peak).
+
+        Displacement, eddy-current and strain sensors in m, force sensors in N.
+        """
+        if speed_rpm == 0:
+            return {name: 0j for name in self.sensor_names()}
+        response = np.linalg.solve(
+            self.dynamic_stiffness(speed_rpm), self.unbalance_force(plane, unbalance_gmm, phase_deg, speed_rpm)
+        )
+        return {sensor.name: complex(self._sensor_row(sensor) @ response) for sensor in self.spec.sensors}
+
+    def input_vector(self, name):
+        """Force pattern (N per input unit) of 'voltage:2H', 'force:N:y' or 'force:N:z'."""
+        kind, _, rest = name.partition(":")
+        if kind == "voltage":
+            if rest not in ACTUATORS:
+                raise ValueError(f"input {name!r}: actuator must be one of {', '.join(ACTUATORS)}")
+            return self.actuator_input(rest).astype(complex)
+        if kind == "force":
+            try:
+                node, direction = rest.split(":")
+                index = self.dof(int(node), direction)
+            except (ValueError, KeyError):
+                raise ValueError(f"input {name!r} must look like force:N:y or force:N:z") from None
+            vector = np.zeros(self.n_dof, dtype=complex)
+            vector[index] = 1.0
+            return vector
+        raise ValueError(f"input {name!r} must be voltage:ACTUATOR, force:N:y|z or unbalance:PLANE")
+
+    def frf(self, input_name, output_name, freq_hz, speed_rpm=0.0):
+        """Complex FRF from an input to an output at ``freq_hz`` (array).
+
+        'unbalance:PLANE' is the synchronous run-up response per g mm: the
+        speed follows the frequency (``speed_rpm`` is ignored).
+        """
+        freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+        row = self.output_row(output_name)
+        out = np.empty(freq_hz.shape, dtype=complex)
+        if input_name.startswith("unbalance:"):
+            plane = input_name.split(":", 1)[1]
+            for index, f in enumerate(freq_hz):
+                speed = 60.0 * f
+                force = self.unbalance_force(plane, 1.0, 0.0, speed)
+                out[index] = row @ np.linalg.solve(self.dynamic_stiffness(speed), force)
+            return out
+        vector = self.input_vector(input_name)
+        for index, f in enumerate(freq_hz):
+            out[index] = row @ np.linalg.solve(self.dynamic_stiffness(speed_rpm, f), vector)
+        return out
+
+    def modes(self, speed_rpm):
+        """Damped eigenmodes at a speed, sorted by frequency (only oscillating modes, f > 0)."""
+        omega = speed_rpm * RPM_TO_RAD_S
+        n = self.n_dof
+        a = np.block([[np.zeros((n, n)), np.eye(n)], [-self.K, -(self.D + omega * self.G0)]])
+        b = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), self.M]])
+        values, vectors = scipy.linalg.eig(a, b)
+        keep = np.isfinite(values) & (values.imag > 1e-6)
+        values, vectors = values[keep], vectors[:n, keep]
+        order = np.argsort(values.imag)
+        modes = []
+        y = np.arange(self.shaft_nodes) * 4
+        for index in order:
+            value, shape = values[index], vectors[:, index]
+            spin = np.sum(np.imag(np.conj(shape[y]) * shape[y + 2]))
+            whirl = "forward" if spin < 0 else "backward"
+            modes.append(Mode(float(value.imag / (2 * np.pi)), float(-value.real / abs(value)), whirl, shape))
+        return modes
+
+    def natural_frequencies_hz(self, speed_rpm):
+        """Sorted damped natural frequencies (Hz) at a speed."""
+        return np.array([mode.frequency_hz for mode in self.modes(speed_rpm)])
+
+    def campbell(self, speeds_rpm, count=6):
+        """(speeds, frequencies (S, count) Hz, whirl labels (S, count)) for the lowest ``count`` modes."""
+        speeds = np.asarray(speeds_rpm, dtype=float)
+        freqs = np.full((speeds.size, count), np.nan)
+        whirls = np.full((speeds.size, count), "", dtype=object)
+        for i, speed in enumerate(speeds):
+            for j, mode in enumerate(self.modes(speed)[:count]):
+                freqs[i, j] = mode.frequency_hz
+                whirls[i, j] = mode.whirl
+        return speeds, freqs, whirls
+
+    def gravity_load(self, direction="z", acceleration_m_s2=GRAVITY_M_S2):
+        """Consistent nodal load vector of gravity acting along -direction, N."""
+        load = np.zeros(self.n_dof)
+        offset = {"y": 0, "z": 2}[direction]
+        for index, element in enumerate(self.spec.elements):
+            area, _ = elements.section(element.outer_diameter_m, element.inner_diameter_m)
+            q = element.material.density_kg_m3 * area * acceleration_m_s2
+            L = element.length_m
+            base = 4 * index + offset
+            load[[base, base + 1, base + 4, base + 5]] -= q * np.array([L / 2, L * L / 12, L / 2, -L * L / 12])
+        for disk in self.spec.disks:
+            load[4 * disk.node + offset] -= disk.mass_kg * acceleration_m_s2
+        return load
+
+    def static_deflection(self, direction="z"):
+        """Static deflection q (m, rad) under gravity along -direction."""
+        return np.linalg.solve(self.K, self.gravity_load(direction))
+
+    def total_mass_kg(self, rotating_only=True):
+        """Mass of the rotor (shaft + disks), or of the whole model, kg."""
+        shaft = sum(
+            e.material.density_kg_m3 * elements.section(e.outer_diameter_m, e.inner_diameter_m)[0] * e.length_m
+            for e in self.spec.elements
+        )
+        total = shaft + sum(d.mass_kg for d in self.spec.disks)
+        if not rotating_only and self.spec.active_bearing is not None:
+            ab = self.spec.active_bearing
+            total += ab.cage_mass_kg + 4 * ab.stack_mass_kg
+        return total
+
+
+def load_spec(path):
+    """Read a TOML rotor spec and build its :class:`RotorModel` (SpecError on a bad spec)."""
+    return RotorModel(read_spec(path))
+
+
+__all__ = ["Mode", "RotorModel", "SpecError", "load_spec"]

@@ -1,0 +1,414 @@
+"""Rotor spec files (TOML): schema, loading and validation.
+
+A spec describes the rotor as an engineer would: materials, shaft sections in
+order along the axis, disks, bearings, the active bearing, named sensors and
+named unbalance planes. ``load_spec`` returns a validated :class:`RotorSpec`;
+every problem is a :class:`SpecError` with one line naming the field and the
+rule (``shaft[3].length_m must be > 0, got -0.1``). The schema is documented
+in docs/rotor-spec.md.
+
+Positions: a disk, bearing or unbalance plane sits on a shaft node given by
+``node`` (0-based, after subdivision) or by ``position_m`` (axial position,
+which must coincide with a node to within 1 um).
+"""
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SENSOR_KINDS_AT_NODE = ("displacement", "eddy_current")
+SENSOR_KINDS_AT_ACTUATOR = ("strain", "force")
+ACTUATORS = ("2H", "2V", "3H", "3V")
+
+
+class SpecError(ValueError):
+    """A rotor spec that breaks a rule; the message names the field and the rule."""
+
+
+@dataclass(frozen=True)
+class Material:
+    name: str
+    youngs_modulus_pa: float
+    density_kg_m3: float
+    poisson: float
+
+
+@dataclass(frozen=True)
+class ShaftElement:
+    length_m: float
+    outer_diameter_m: float
+    inner_diameter_m: float
+    material: Material
+
+
+@dataclass(frozen=True)
+class Disk:
+    name: str
+    node: int
+    mass_kg: float
+    polar_inertia_kgm2: float
+    transverse_inertia_kgm2: float
+
+
+@dataclass(frozen=True)
+class Bearing:
+    name: str
+    node: int
+    kyy: float
+    kzz: float
+    kyz: float = 0.0
+    kzy: float = 0.0
+    cyy: float = 0.0
+    czz: float = 0.0
+    cyz: float = 0.0
+    czy: float = 0.0
+
+
+@dataclass(frozen=True)
+class ActiveBearing:
+    """The double bearing of thesis Fig 3.10: planes 2 and 3 on one rigid cage.
+
+    Per plane and direction: ball bearing (rotor node - cage), disc spring
+    (cage - ground), contact (cage - stack mass), stack (stack mass - ground,
+    with the free elongation n d33 U as its actuation).
+    """
+
+    nodes: tuple
+    cage_mass_kg: float
+    cage_inertia_kgm2: float
+    ball_bearing_stiffness_n_per_m: float
+    disc_spring_stiffness_n_per_m: float
+    stack_stiffness_n_per_m: float
+    stack_mass_kg: float
+    contact_stiffness_n_per_m: float
+    n_d33_m_per_v: float
+    offset_v: float
+
+
+@dataclass(frozen=True)
+class Sensor:
+    name: str
+    kind: str
+    node: int = -1
+    direction: str = ""
+    actuator: str = ""
+
+
+@dataclass(frozen=True)
+class UnbalancePlane:
+    name: str
+    node: int
+
+
+@dataclass(frozen=True)
+class RotorSpec:
+    name: str
+    elements: tuple
+    node_positions_m: tuple
+    disks: tuple = ()
+    bearings: tuple = ()
+    active_bearing: ActiveBearing = None
+    sensors: tuple = ()
+    unbalance_planes: tuple = ()
+    alpha_per_s: float = 0.0
+    beta_s: float = 0.0
+    source: str = field(default="", compare=False)
+
+    @property
+    def node_count(self):
+        return len(self.node_positions_m)
+
+
+class _Table:
+    """A TOML table with its path, so every error can name the field."""
+
+    def __init__(self, data, path):
+        if not isinstance(data, dict):
+            raise SpecError(f"{path} must be a table, got {type(data).__name__}")
+        self.data = data
+        self.path = path
+        self.used = set()
+
+    def _get(self, key, required):
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                raise SpecError(f"{self.path}.{key} is missing")
+            return None
+        return self.data[key]
+
+    def number(self, key, rule="finite", default=None):
+        value = self._get(key, default is None)
+        if value is None:
+            return float(default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SpecError(f"{self.path}.{key} must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise SpecError(f"{self.path}.{key} must be finite, got {value!r}")
+        if rule == "positive" and not value > 0:
+            raise SpecError(f"{self.path}.{key} must be > 0, got {value:g}")
+        if rule == "non-negative" and not value >= 0:
+            raise SpecError(f"{self.path}.{key} must be >= 0, got {value:g}")
+        return value
+
+    def integer(self, key, default=None):
+        value = self._get(key, default is None)
+        if value is None:
+            return default
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SpecError(f"{self.path}.{key} must be an integer, got {value!r}")
+        return value
+
+    def text(self, key, default=None, choices=None):
+        value = self._get(key, default is None)
+        if value is None:
+            return default
+        if not isinstance(value, str) or not value:
+            raise SpecError(f"{self.path}.{key} must be a non-empty string, got {value!r}")
+        if choices is not None and value not in choices:
+            raise SpecError(f"{self.path}.{key} must be one of {', '.join(choices)}, got {value!r}")
+        return value
+
+    def has(self, key):
+        return key in self.data
+
+    def finish(self):
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise SpecError(f"{self.path}: unknown field {unknown[0]!r}")
+
+
+def _tables(data, key):
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        raise SpecError(f"{key} must be an array of tables ([[{key}]])")
+    return [_Table(item, f"{key}[{index}]") for index, item in enumerate(value)]
+
+
+def _unique(items, section):
+    seen = set()
+    for item in items:
+        if item.name in seen:
+            raise SpecError(f"{section}: duplicate name {item.name!r}")
+        seen.add(item.name)
+
+
+def _materials(data):
+    raw = data.get("materials")
+    if not isinstance(raw, dict) or not raw:
+        raise SpecError("materials is missing: define at least one [materials.NAME] table")
+    materials = {}
+    for name, body in raw.items():
+        table = _Table(body, f"materials.{name}")
+        poisson = table.number("poisson", default=0.3)
+        if not 0.0 <= poisson < 0.5:
+            raise SpecError(f"materials.{name}.poisson must lie in [0, 0.5), got {poisson:g}")
+        materials[name] = Material(
+            name, table.number("youngs_modulus_pa", "positive"), table.number("density_kg_m3", "positive"), poisson
+        )
+        table.finish()
+    return materials
+
+
+def _shaft(data, materials):
+    tables = _tables(data, "shaft")
+    if not tables:
+        raise SpecError("shaft is missing: define the shaft as [[shaft]] sections in axial order")
+    default_material = next(iter(materials)) if len(materials) == 1 else None
+    elements = []
+    for table in tables:
+        length = table.number("length_m", "positive")
+        outer = table.number("outer_diameter_m", "positive")
+        inner = table.number("inner_diameter_m", "non-negative", default=0.0)
+        if inner >= outer:
+            raise SpecError(f"{table.path}.inner_diameter_m must be < outer_diameter_m, got {inner:g} >= {outer:g}")
+        name = table.text("material", default=default_material or "")
+        if not name:
+            raise SpecError(f"{table.path}.material is missing (more than one material is defined)")
+        if name not in materials:
+            raise SpecError(f"{table.path}.material {name!r} is not defined in [materials]")
+        count = table.integer("elements", default=1)
+        if count < 1:
+            raise SpecError(f"{table.path}.elements must be >= 1, got {count}")
+        table.finish()
+        elements.extend([ShaftElement(length / count, outer, inner, materials[name])] * count)
+    positions = [0.0]
+    for element in elements:
+        positions.append(positions[-1] + element.length_m)
+    return tuple(elements), tuple(positions)
+
+
+def _node(table, positions):
+    """The node of a located item, from ``node`` or ``position_m``."""
+    if table.has("node") and table.has("position_m"):
+        raise SpecError(f"{table.path}: give node or position_m, not both")
+    last = len(positions) - 1
+    if table.has("node"):
+        node = table.integer("node")
+        if not 0 <= node <= last:
+            raise SpecError(f"{table.path}.node {node} is out of range 0..{last}")
+        return node
+    if not table.has("position_m"):
+        raise SpecError(f"{table.path}.node is missing (or give position_m)")
+    position = table.number("position_m")
+    node = min(range(len(positions)), key=lambda n: abs(positions[n] - position))
+    if abs(positions[node] - position) > 1e-6:
+        raise SpecError(
+            f"{table.path}.position_m {position:g} is not on a shaft node "
+            f"(nearest node {node} at {positions[node]:g} m)"
+        )
+    return node
+
+
+def _disks(data, positions, materials):
+    disks = []
+    for table in _tables(data, "disks"):
+        name = table.text("name", default=table.path)
+        node = _node(table, positions)
+        if table.has("mass_kg"):
+            mass = table.number("mass_kg", "positive")
+            polar = table.number("polar_inertia_kgm2", "non-negative")
+            transverse = table.number("transverse_inertia_kgm2", "non-negative")
+        else:
+            from hil.elements import disk_from_geometry
+
+            outer = table.number("outer_diameter_m", "positive")
+            inner = table.number("inner_diameter_m", "non-negative", default=0.0)
+            width = table.number("width_m", "positive")
+            material = table.text("material", default=next(iter(materials)) if len(materials) == 1 else "")
+            if material not in materials:
+                raise SpecError(f"{table.path}.material {material!r} is not defined in [materials]")
+            if inner >= outer:
+                raise SpecError(f"{table.path}.inner_diameter_m must be < outer_diameter_m")
+            mass, polar, transverse = disk_from_geometry(outer, inner, width, materials[material].density_kg_m3)
+        table.finish()
+        disks.append(Disk(name, node, mass, polar, transverse))
+    _unique(disks, "disks")
+    return tuple(disks)
+
+
+def _bearings(data, positions):
+    bearings = []
+    for table in _tables(data, "bearings"):
+        name = table.text("name", default=table.path)
+        node = _node(table, positions)
+        values = {key: table.number(key, "non-negative") for key in ("kyy", "kzz")}
+        for key in ("kyz", "kzy", "cyz", "czy"):
+            values[key] = table.number(key, default=0.0)
+        for key in ("cyy", "czz"):
+            values[key] = table.number(key, "non-negative", default=0.0)
+        table.finish()
+        bearings.append(Bearing(name, node, **values))
+    _unique(bearings, "bearings")
+    return tuple(bearings)
+
+
+def _active_bearing(data, positions):
+    if "active_bearing" not in data:
+        return None
+    table = _Table(data["active_bearing"], "active_bearing")
+    nodes = table._get("nodes", True)
+    if not (isinstance(nodes, list) and len(nodes) == 2 and all(isinstance(n, int) and not isinstance(n, bool) for n in nodes)):
+        raise SpecError(f"active_bearing.nodes must be two integer shaft nodes [plane 2, plane 3], got {nodes!r}")
+    last = len(positions) - 1
+    for node in nodes:
+        if not 0 <= node <= last:
+            raise SpecError(f"active_bearing.nodes: node {node} is out of range 0..{last}")
+    if nodes[0] == nodes[1]:
+        raise SpecError("active_bearing.nodes must be two different nodes")
+    bearing = ActiveBearing(
+        nodes=tuple(nodes),
+        cage_mass_kg=table.number("cage_mass_kg", "positive"),
+        cage_inertia_kgm2=table.number("cage_inertia_kgm2", "positive"),
+        ball_bearing_stiffness_n_per_m=table.number("ball_bearing_stiffness_n_per_m", "positive"),
+        disc_spring_stiffness_n_per_m=table.number("disc_spring_stiffness_n_per_m", "non-negative"),
+        stack_stiffness_n_per_m=table.number("stack_stiffness_n_per_m", "positive"),
+        stack_mass_kg=table.number("stack_mass_kg", "positive"),
+        contact_stiffness_n_per_m=table.number("contact_stiffness_n_per_m", "positive"),
+        n_d33_m_per_v=table.number("n_d33_m_per_v", "positive"),
+        offset_v=table.number("offset_v", "non-negative", default=500.0),
+    )
+    table.finish()
+    return bearing
+
+
+def _sensors(data, positions, active_bearing):
+    sensors = []
+    for table in _tables(data, "sensors"):
+        name = table.text("name")
+        kind = table.text("kind", choices=SENSOR_KINDS_AT_NODE + SENSOR_KINDS_AT_ACTUATOR)
+        if kind in SENSOR_KINDS_AT_NODE:
+            node = _node(table, positions)
+            direction = table.text("direction", choices=("y", "z"))
+            sensor = Sensor(name, kind, node=node, direction=direction)
+        else:
+            if active_bearing is None:
+                raise SpecError(f"{table.path}: a {kind} sensor needs an [active_bearing]")
+            actuator = table.text("actuator", choices=ACTUATORS)
+            sensor = Sensor(name, kind, actuator=actuator)
+        table.finish()
+        sensors.append(sensor)
+    _unique(sensors, "sensors")
+    return tuple(sensors)
+
+
+def _planes(data, positions):
+    planes = []
+    for table in _tables(data, "unbalance_planes"):
+        planes.append(UnbalancePlane(table.text("name"), _node(table, positions)))
+        table.finish()
+    _unique(planes, "unbalance_planes")
+    return tuple(planes)
+
+
+KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearing", "sensors",
+                  "unbalance_planes", "damping"}
+
+
+def parse_spec(data, source="<spec>"):
+    """Validate a spec already parsed from TOML (a dict); returns a :class:`RotorSpec`."""
+    unknown = sorted(set(data) - KNOWN_SECTIONS)
+    if unknown:
+        raise SpecError(f"unknown section {unknown[0]!r} (known: {', '.join(sorted(KNOWN_SECTIONS))})")
+    rotor = _Table(data.get("rotor", {}), "rotor")
+    name = rotor.text("name", default=Path(source).stem)
+    rotor.finish()
+    materials = _materials(data)
+    elements, positions = _shaft(data, materials)
+    active_bearing = _active_bearing(data, positions)
+    damping = _Table(data.get("damping", {}), "damping")
+    alpha = damping.number("alpha_per_s", "non-negative", default=0.0)
+    beta = damping.number("beta_s", "non-negative", default=0.0)
+    damping.finish()
+    return RotorSpec(
+        name=name,
+        elements=elements,
+        node_positions_m=positions,
+        disks=_disks(data, positions, materials),
+        bearings=_bearings(data, positions),
+        active_bearing=active_bearing,
+        sensors=_sensors(data, positions, active_bearing),
+        unbalance_planes=_planes(data, positions),
+        alpha_per_s=alpha,
+        beta_s=beta,
+        source=str(source),
+    )
+
+
+def read_spec(path):
+    """Read and validate a TOML spec file; SpecError names the file on any problem."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise SpecError(f"{path}: cannot read: {error.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SpecError(f"{path}: not valid TOML: {error}") from None
+    try:
+        return parse_spec(data, source=path)
+    except SpecError as error:
+        raise SpecError(f"{path}: {error}") from None
