@@ -269,13 +269,15 @@ class RotorModel:
         return out
 
     def modes(self, speed_rpm):
-        """Damped eigenmodes at a speed, sorted by frequency (only oscillating modes, f > 0)."""
+        """Damped eigenmodes at a speed, sorted by frequency (oscillating modes only: f > 0, damping ratio < 0.99)."""
         omega = speed_rpm * RPM_TO_RAD_S
         n = self.n_dof
         a = np.block([[np.zeros((n, n)), np.eye(n)], [-self.K, -(self.D + omega * self.G0)]])
         b = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), self.M]])
         values, vectors = scipy.linalg.eig(a, b)
-        keep = np.isfinite(values) & (values.imag > 1e-6)
+        # Oscillating modes only: stiffness-proportional damping overdamps the highest modes,
+        # whose nearly real eigenvalue pairs the gyroscopic coupling tilts slightly off the axis.
+        keep = np.isfinite(values) & (values.imag > 1e-6) & (np.abs(values.real) < 0.99 * np.abs(values))
         values, vectors = values[keep], vectors[:n, keep]
         order = np.argsort(values.imag)
         modes = []
