@@ -1,0 +1,182 @@
+"""``rt-model``: natural frequencies, Campbell diagram and FRFs of a rotor spec.
+
+Examples::
+
+    rt-model ims_testbench                         # shipped preset, 0/5000/10000 rpm
+    rt-model my_rotor.toml --speeds-rpm 0,3000,6000 --json
+    rt-model ims_testbench --campbell campbell.png --max-rpm 17700
+    rt-model ims_testbench --frf voltage:2H strain_2H --png frf.png --speed-rpm 0
+
+Exits 0 on success, 2 with a one-line reason on bad input.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from hil.presets import preset_path
+from hil.rotor import RotorModel
+from hil.spec import SpecError, read_spec
+
+
+def _speeds(text):
+    try:
+        speeds = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speeds-rpm must be comma-separated numbers, got {text!r}") from None
+    if not speeds or any(not np.isfinite(s) or s < 0 for s in speeds):
+        raise argparse.ArgumentTypeError(f"--speeds-rpm must be finite speeds >= 0, got {text!r}")
+    return speeds
+
+
+def parser():
+    p = argparse.ArgumentParser(
+        prog="rt-model",
+        description="Natural frequencies, Campbell diagram and FRFs of a rotor spec (TOML file or shipped preset name).",
+        epilog="Inputs for --frf: voltage:2H|2V|3H|3V, force:NODE:y|z, unbalance:PLANE (run-up response per g mm). "
+        "Outputs: a sensor name of the spec, node:NODE:y|z, stack:2H.",
+    )
+    p.add_argument("spec", help="rotor spec file (.toml) or preset name, e.g. ims_testbench")
+    p.add_argument("--speeds-rpm", type=_speeds, default=[0.0, 5000.0, 10000.0],
+                   help="comma-separated speeds for the natural frequencies (default 0,5000,10000)")
+    p.add_argument("--modes", type=int, default=8, help="how many modes to list per speed (default 8)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--campbell", type=Path, metavar="PNG", help="draw the Campbell diagram with the run-up line")
+    p.add_argument("--max-rpm", type=float, default=17700.0, help="top speed of the Campbell diagram (default 17700)")
+    p.add_argument("--frf", nargs=2, metavar=("IN", "OUT"), help="compute the FRF from IN to OUT")
+    p.add_argument("--freq-hz", default="5:400:0.5", help="FRF grid START:STOP:STEP in Hz (default 5:400:0.5)")
+    p.add_argument("--speed-rpm", type=float, default=0.0, help="rotor speed for the FRF (default 0)")
+    p.add_argument("--png", type=Path, help="with --frf: draw magnitude and phase to this PNG")
+    return p
+
+
+def _load(name):
+    path = Path(name)
+    if not path.suffix and not path.exists():
+        try:
+            path = preset_path(name)
+        except FileNotFoundError as error:
+            raise SpecError(str(error).strip('"')) from None
+    return RotorModel(read_spec(path))
+
+
+def _grid(text):
+    try:
+        start, stop, step = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise SpecError(f"--freq-hz must be START:STOP:STEP, got {text!r}") from None
+    if not (0 <= start < stop and step > 0 and (stop - start) / step <= 200_000):
+        raise SpecError(f"--freq-hz {text!r}: need 0 <= START < STOP, STEP > 0, at most 200000 points")
+    return np.arange(start, stop + step / 2, step)
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise SpecError("plots need matplotlib: pip install 'rotorsense[plot]'") from None
+    return plt
+
+
+def campbell_png(rotor, path, max_rpm, count=6):
+    plt = _pyplot()
+    speeds, freqs, whirls = rotor.campbell(np.linspace(0.0, max_rpm, 36), count)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    labelled = set()
+    for j in range(freqs.shape[1]):
+        for whirl, style in (("forward", "-"), ("backward", "--")):
+            mask = whirls[:, j] == whirl
+            label = f"mode pair {j // 2 + 1}, {whirl} whirl"
+            ax.plot(speeds, np.where(mask, freqs[:, j], np.nan), style, color=f"C{j // 2}",
+                    label=label if mask.any() and label not in labelled else None)
+            if mask.any():
+                labelled.add(label)
+    ax.plot(speeds, speeds / 60.0, "k:", label="run-up (1X)")
+    ax.set_xlabel("rotational speed (rpm)")
+    ax.set_ylabel("natural frequency (Hz)")
+    ax.set_title(f"Campbell diagram: {rotor.spec.name}")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def frf_png(freq, response, title, path):
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+    top.semilogy(freq, np.abs(response))
+    top.set_ylabel("magnitude")
+    top.set_title(title)
+    bottom.plot(freq, np.degrees(np.unwrap(np.angle(response))))
+    bottom.set_ylabel("phase (deg)")
+    bottom.set_xlabel("frequency (Hz)")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(args, out):
+    rotor = _load(args.spec)
+    if args.modes < 1:
+        raise SpecError(f"--modes must be >= 1, got {args.modes}")
+    table = [rotor.natural_frequencies_hz(speed)[: args.modes] for speed in args.speeds_rpm]
+    result = {"spec": rotor.spec.name, "speeds_rpm": args.speeds_rpm,
+              "natural_frequencies_hz": [[round(float(f), 4) for f in row] for row in table]}
+    if args.campbell:
+        print(f"drawing Campbell diagram up to {args.max_rpm:g} rpm ...", file=sys.stderr, flush=True)
+        campbell_png(rotor, args.campbell, args.max_rpm)
+        result["campbell_png"] = str(args.campbell)
+    if args.frf:
+        freq = _grid(args.freq_hz)
+        try:
+            response = rotor.frf(args.frf[0], args.frf[1], freq, args.speed_rpm)
+        except ValueError as error:
+            raise SpecError(str(error)) from None
+        result["frf"] = {"input": args.frf[0], "output": args.frf[1], "speed_rpm": args.speed_rpm,
+                         "freq_hz": freq.tolist(), "real": response.real.tolist(), "imag": response.imag.tolist()}
+        if args.png:
+            frf_png(freq, response, f"{args.frf[0]} -> {args.frf[1]} at {args.speed_rpm:g} rpm", args.png)
+            result["frf"]["png"] = str(args.png)
+    elif args.png:
+        raise SpecError("--png needs --frf IN OUT")
+    if args.json:
+        json.dump(result, out)
+        out.write("\n")
+        return
+    out.write(f"{rotor.spec.name}: {rotor.shaft_nodes} nodes, {rotor.n_dof} DOF, "
+              f"rotor mass {rotor.total_mass_kg():.2f} kg\n")
+    out.write("damped natural frequencies (Hz)\n")
+    for speed, row in zip(args.speeds_rpm, table):
+        out.write(f"{speed:8.0f} rpm: " + "  ".join(f"{f:8.2f}" for f in row) + "\n")
+    for key in ("campbell_png",):
+        if key in result:
+            out.write(f"wrote {result[key]}\n")
+    if args.frf:
+        magnitude = np.abs(response)
+        out.write(f"FRF {args.frf[0]} -> {args.frf[1]}: peak {magnitude.max():.4g} at {freq[magnitude.argmax()]:g} Hz, "
+                  f"minimum {magnitude.min():.4g} at {freq[magnitude.argmin()]:g} Hz\n")
+        if args.png:
+            out.write(f"wrote {args.png}\n")
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    try:
+        run(args, sys.stdout)
+    except SpecError as error:
+        print(f"rt-model: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
