@@ -5,7 +5,7 @@ order along the axis, disks, bearings, the active bearing, named sensors and
 named unbalance planes. ``load_spec`` returns a validated :class:`RotorSpec`;
 every problem is a :class:`SpecError` with one line naming the field and the
 rule (``shaft[3].length_m must be > 0, got -0.1``). The schema is documented
-in docs/rotor-spec.md.
+in docs/rotor-model.md.
 
 Positions: a disk, bearing or unbalance plane sits on a shaft node given by
 ``node`` (0-based, after subdivision) or by ``position_m`` (axial position,
