@@ -16,16 +16,25 @@ full, and the unknown integration constant disappears with it. Filtering
 first and integrating afterwards would keep the start-up transient of the
 filter as a permanent charge offset.
 
-The trapezoid rule is exact in phase but reads (wT/2)/tan(wT/2) low in
-amplitude (0.3 % at 300 Hz, 10 kHz), while the electrical charge computed
-from the voltage has no such error, so the difference would leak electrical
-charge into the displacement. The charge path therefore carries the 3-tap
-correction [-1/12, 7/6, -1/12] (residual < 2e-5 up to 300 Hz) folded into
-its taps. It delays by one sample, so the voltage taps are padded by one zero
-at each end: all three FIRs have order + 3 taps and the delay order/2 + 1
-samples. The whole chain then passes the true displacement through the
-response :func:`chain_response` (the band-pass and that delay), which the
-diagnosis compensates.
+How the current is integrated depends on what the DAQ's current sample
+means (``current_sampling``):
+
+- ``"average"`` (default): the sample is the mean current over the last
+  sample period, as an integrating or sigma-delta converter delivers it and
+  as the HIL plant models it. Then ``q[k] = q[k-1] + T i[k]`` is exact.
+- ``"instantaneous"``: the sample is the current at the sampling instant.
+  The trapezoid rule is then exact in phase but reads (wT/2)/tan(wT/2) low in
+  amplitude (0.3 % at 300 Hz, 10 kHz), while the electrical charge computed
+  from the voltage has no such error, so the difference would leak
+  electrical charge into the displacement. The charge path therefore carries
+  the 3-tap correction [-1/12, 7/6, -1/12] (residual < 2e-5 up to 300 Hz)
+  folded into its taps.
+
+Either way all three FIRs have order + 3 taps and the delay order/2 + 1
+samples (the voltage taps, and the charge taps without correction, are
+padded by one zero at each end). The whole chain then passes the true
+displacement through the response :func:`chain_response` (the band-pass and
+that delay), which the diagnosis compensates.
 
 Quadrature: the loss term needs the voltage 90 deg behind. A Hilbert FIR
 with the band-pass's own length and delay (``dsp.fir.quadrature_taps``)
@@ -49,6 +58,7 @@ from dsp._numerics import dot_window, flush
 from dsp.hysteresis import HysteresisTable, electrical_charge
 
 TRAPEZOID_CORRECTION = np.array([-1.0 / 12.0, 7.0 / 6.0, -1.0 / 12.0])
+CURRENT_SAMPLING = ("average", "instantaneous")
 OUT_DISPLACEMENT_M = 0
 OUT_MECHANICAL_CHARGE_C = 1
 OUT_FILTERED_VOLTAGE_V = 2
@@ -63,13 +73,15 @@ class SelfSensingParams:
     ``bandpass_taps``: symmetric, odd-length FIR (``dsp.fir.design_bandpass``);
     ``hysteresis``: the electrical model; ``gain_m_per_c``: the scalar f1^-1
     from mechanical charge to displacement (m/C, non-zero); ``rate_hz``: the
-    sample rate. Derived kernel taps are computed once, here.
+    sample rate; ``current_sampling``: "average" or "instantaneous" (module
+    docstring). Derived kernel taps are computed once, here.
     """
 
     bandpass_taps: np.ndarray
     hysteresis: HysteresisTable
     gain_m_per_c: float
     rate_hz: float = 10_000.0
+    current_sampling: str = "average"
     charge_taps: np.ndarray = field(init=False, repr=False)
     voltage_taps: np.ndarray = field(init=False, repr=False)
     quadrature_taps: np.ndarray = field(init=False, repr=False)
@@ -80,10 +92,15 @@ class SelfSensingParams:
         gain = finite_number(self.gain_m_per_c, "gain_m_per_c")
         require(gain != 0.0, "gain_m_per_c must be non-zero")
         positive_number(self.rate_hz, "rate_hz")
+        require(
+            self.current_sampling in CURRENT_SAMPLING,
+            f"current_sampling must be one of {CURRENT_SAMPLING}, got {self.current_sampling!r}",
+        )
         quadrature = fir.quadrature_taps(taps)  # also checks odd length and symmetry
+        instantaneous = self.current_sampling == "instantaneous"
         derived = {
             "bandpass_taps": taps,
-            "charge_taps": np.convolve(taps, TRAPEZOID_CORRECTION),
+            "charge_taps": np.convolve(taps, TRAPEZOID_CORRECTION) if instantaneous else np.pad(taps, 1),
             "voltage_taps": np.pad(taps, 1),
             "quadrature_taps": np.pad(quadrature, 1),
         }
@@ -94,10 +111,17 @@ class SelfSensingParams:
 
     @classmethod
     def design(cls, hysteresis, gain_m_per_c, rate_hz=10_000, order=200, pass_lo_hz=40.0,
-               pass_hi_hz=1000.0, method="equiripple"):
+               pass_hi_hz=1000.0, method="equiripple", current_sampling="average"):
         """Parameters with a band-pass designed by :func:`dsp.fir.design_bandpass`."""
         taps = fir.design_bandpass(rate_hz, order, pass_lo_hz, pass_hi_hz, method)
-        return cls(taps, hysteresis, gain_m_per_c, rate_hz)
+        return cls(taps, hysteresis, gain_m_per_c, rate_hz, current_sampling)
+
+    def _scalars(self):
+        """[gain_m_per_c, period_s, weight of this current sample, weight of the previous one]."""
+        period = 1.0 / float(self.rate_hz)
+        if self.current_sampling == "instantaneous":
+            return np.array([float(self.gain_m_per_c), period, 0.5, 0.5])  # trapezoid
+        return np.array([float(self.gain_m_per_c), period, 1.0, 0.0])  # mean current: exact sum
 
     @property
     def delay_samples(self):
@@ -111,7 +135,7 @@ class SelfSensingParams:
             self.voltage_taps,
             self.quadrature_taps,
             self.hysteresis.kernel_table(),
-            np.array([float(self.gain_m_per_c), 1.0 / float(self.rate_hz)]),
+            self._scalars(),
         )
 
 
@@ -146,9 +170,9 @@ def reset(state):
 
 
 @njit(cache=True, nogil=True)
-def _push(history, cursor, length, integrator, period_s, voltage_v, current_a):
-    """Integrate the current (trapezoid), store charge and voltage; returns the newest index."""
-    charge = integrator[0] + 0.5 * period_s * (current_a + integrator[1])
+def _push(history, cursor, length, integrator, scalars, voltage_v, current_a):
+    """Integrate the current (weights in scalars[2:4]), store charge and voltage; returns the newest index."""
+    charge = integrator[0] + scalars[1] * (scalars[2] * current_a + scalars[3] * integrator[1])
     integrator[0] = charge
     integrator[1] = current_a
     position = cursor[0] - 1
@@ -178,12 +202,13 @@ def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
                    history, cursor, integrator, voltage_v, current_a, out):
     """One sample of the chain for one actuator.
 
-    scalars: (2,) [gain_m_per_c, sample period s]. Writes ``out`` (4,):
+    scalars: (4,) [gain_m_per_c, sample period s, integration weights of this and
+    the previous current sample]. Writes ``out`` (4,):
     [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v]
     (indices ``OUT_*``); the filtered voltage shares the displacement's delay,
     so voltage and displacement phasors have one time reference.
     """
-    position = _push(history, cursor, charge_taps.shape[0], integrator, scalars[1], voltage_v, current_a)
+    position = _push(history, cursor, charge_taps.shape[0], integrator, scalars, voltage_v, current_a)
     mechanical, voltage_f, voltage_q = _reconstruct(
         charge_taps, voltage_taps, quadrature_taps, table, history, position
     )
@@ -205,7 +230,7 @@ def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
     """
     length = charge_taps.shape[0]
     for n in range(voltage_v.shape[0]):
-        charge = integrator[0] + 0.5 * scalars[1] * (current_a[n] + integrator[1])
+        charge = integrator[0] + scalars[1] * (scalars[2] * current_a[n] + scalars[3] * integrator[1])
         integrator[0] = charge
         integrator[1] = current_a[n]
         position = cursor[0] - 1

@@ -179,11 +179,10 @@ def test_selfsense_chain_naive(benchmark):
         zq = np.zeros(taps_q.size - 1)
         zu = np.zeros(taps_u.size - 1)
         zh = np.zeros(taps_h.size - 1)
-        charge, previous = 0.0, 0.0
+        charge = 0.0
         out = np.empty(voltage.size)
         for n in range(voltage.size):
-            charge += 0.5e-4 * (current[n] + previous)
-            previous = current[n]
+            charge += 1e-4 * current[n]  # mean current per period, as CHAIN's default "average" sampling
             qf, zq = scipy.signal.lfilter(taps_q, 1.0, [charge], zi=zq)
             uf, zu = scipy.signal.lfilter(taps_u, 1.0, [voltage[n]], zi=zu)
             uh, zh = scipy.signal.lfilter(taps_h, 1.0, [voltage[n]], zi=zh)

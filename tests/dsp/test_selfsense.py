@@ -39,7 +39,9 @@ def tone_phasors(signal, t, skip):
 
 
 def ellipse_params(**kwargs):
+    """The synthetic actuator's currents are instantaneous derivatives, so that is the default here."""
     table = hy.HysteresisTable(np.array([10.0, 100.0]), np.full(2, CAPACITANCE_F), np.full(2, LOSS_RAD))
+    kwargs.setdefault("current_sampling", "instantaneous")
     return selfsense.SelfSensingParams.design(table, GAIN_M_PER_C, **kwargs)
 
 
@@ -54,6 +56,25 @@ def test_reconstruction_within_2_percent_and_2_degrees_over_50_to_300_hz(seed):
     assert np.max(np.abs(np.angle(ratio, deg=True))) <= 2.0
 
 
+def test_mean_currents_from_an_integrating_converter_reconstruct_as_well():
+    voltage, _, displacement, t = synthetic_actuator(6)
+    omega = 2 * np.pi * TONES_HZ
+    basis = np.exp(1j * np.outer(t, omega))
+    rng = np.random.default_rng(6)
+    rng.random(TONES_HZ.size), rng.random(TONES_HZ.size)
+    voltage_ac = 40.0 * (0.5 + rng.random(TONES_HZ.size)) * np.exp(2j * np.pi * rng.random(TONES_HZ.size))
+    charge = np.real(basis @ (CAPACITANCE_F * (1 - 1j * np.tan(LOSS_RAD)) * voltage_ac + displacement / GAIN_M_PER_C))
+    voltage = 500.0 + np.real(basis @ voltage_ac)
+    mean_current = np.diff(charge, prepend=charge[0]) * RATE_HZ + 2e-3  # charge per period, plus an offset
+    params = ellipse_params(current_sampling="average")
+    estimate = tone_phasors(selfsense.reconstruct(voltage, mean_current, params), t, skip=5000)
+    ratio = estimate / (displacement * selfsense.chain_response(params, TONES_HZ))
+    assert np.max(np.abs(np.abs(ratio) - 1.0)) <= 0.02
+    assert np.max(np.abs(np.angle(ratio, deg=True))) <= 2.0
+    with pytest.raises(ValueError, match="current_sampling must be one of"):
+        ellipse_params(current_sampling="peak")
+
+
 def test_chain_response_is_the_bandpass_delayed_by_order_over_2_plus_1():
     params = ellipse_params()
     assert params.delay_samples == 101
@@ -64,7 +85,8 @@ def test_chain_response_is_the_bandpass_delayed_by_order_over_2_plus_1():
 
 def test_ignoring_the_loss_costs_accuracy_which_the_ellipse_model_recovers():
     voltage, current, displacement, t = synthetic_actuator(0)
-    linear = selfsense.SelfSensingParams.design(hy.HysteresisTable.linear(CAPACITANCE_F), GAIN_M_PER_C)
+    linear = selfsense.SelfSensingParams.design(hy.HysteresisTable.linear(CAPACITANCE_F), GAIN_M_PER_C,
+                                                current_sampling="instantaneous")
     estimate = tone_phasors(selfsense.reconstruct(voltage, current, linear), t, skip=5000)
     ratio = estimate / (displacement * selfsense.chain_response(linear, TONES_HZ))
     assert np.max(np.abs(ratio - 1.0)) > 0.05
