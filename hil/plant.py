@@ -1,0 +1,556 @@
+"""The real-time HIL plant: the FE rotor reduced to its modes, the piezo stacks, the sensors, stepped at 10 kHz.
+
+Mechanics. The FE model (optionally perturbed, for model-mismatch studies)
+is reduced to its undamped modes up to ``max_mode_hz`` (mass-normalised
+shapes Phi), with a static correction for the truncated ones::
+
+    eta'' + (Phi' D Phi + Omega(t) Phi' G0 Phi) eta' + Lambda eta = Phi' B u(t)
+    y = C Phi eta + C R0 B u(t) - C R1 B u'(t)
+
+with R0 = K^-1 - Phi Lambda^-1 Phi' the static flexibility of the truncated
+modes and R1 = K^-1 D K^-1 - (the same from the kept modes) its first-order
+damping term: without R1 the collocated stack readings, which are mostly
+quasi-static stack compliance, come out 4-13 % off near 350 Hz (the
+stiffness-proportional damping of the stiff truncated modes is i w beta).
+
+The gyroscopic term follows the speed, so a run-up is a linear
+parameter-varying system. Inputs ``u``: the four stack voltages about their
+offset, and per unbalance plane the rotating force of its total unbalance
+U (kg m) at angle psi = theta + phi for a varying speed::
+
+    F_y = U (Omega^2 cos psi + Omega' sin psi),  F_z = U (Omega^2 sin psi - Omega' cos psi)
+
+with the shaft angle theta integrated from the speed profile. One tick is
+one classical Runge-Kutta step over the sample period, the command held and
+passed through the amplifier's first-order lag (solved exactly within the
+step). RK4 is stable for every kept mode (w T <= 1.6 at 2.5 kHz, limit 2.8).
+
+Electrics (per stack). The charge is a *true* hysteresis richer than the
+ellipse the reconstruction assumes: a rate-independent Prandtl-Ishlinskii
+operator (a linear capacitance plus weighted play operators) plus dielectric
+loss as a leakage conductance, plus the mechanical charge
+``n d33 k_act x`` of the stack elongation x. The current sample is the mean
+current over the last period (charge increment / T, an integrating
+converter), plus white noise, an offset and a slow drift. Voltage, strain,
+force and eddy-current readings carry white noise; the encoder gives the
+wrapped shaft angle and a zero mark once per revolution.
+
+Frames (one float64 row per tick), channel names in :attr:`Plant.channels`:
+time_s, speed_rpm, angle_rad, zero_mark, voltage_v x4, current_a x4 (2H,
+2V, 3H, 3V), every spec sensor (noisy), then the noise-free stack
+elongations ``true_stack_*_m`` x4.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+
+from dsp._checks import finite_number, positive_number, real_array, require
+from hil.noise import gaussian_pair, seed_state
+from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
+from hil.spec import ACTUATORS
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    """Piecewise-linear speed: ``times_s`` (non-decreasing, from 0) and ``speeds_rpm``; held after the end.
+
+    Equal consecutive times make a step.
+    """
+
+    times_s: tuple
+    speeds_rpm: tuple
+
+    def __post_init__(self):
+        times = real_array(self.times_s, "times_s", ndim=1)
+        speeds = real_array(self.speeds_rpm, "speeds_rpm", ndim=1)
+        require(times.shape == speeds.shape, "times_s and speeds_rpm must have the same length")
+        require(times[0] == 0.0, f"times_s must start at 0, got {times[0]:g}")
+        require(bool(np.all(np.diff(times) >= 0.0)), "times_s must be non-decreasing")
+        require(bool(np.all(speeds >= 0.0)), "speeds_rpm must be >= 0")
+        object.__setattr__(self, "times_s", tuple(times))
+        object.__setattr__(self, "speeds_rpm", tuple(speeds))
+
+    @classmethod
+    def constant(cls, speed_rpm):
+        return cls((0.0,), (float(speed_rpm),))
+
+    @classmethod
+    def ramp(cls, start_rpm, end_rpm, duration_s, hold_s=0.0):
+        """Hold ``start_rpm`` for ``hold_s``, then ramp linearly to ``end_rpm`` in ``duration_s``."""
+        positive_number(duration_s, "duration_s")
+        times = (0.0, float(hold_s), float(hold_s) + float(duration_s)) if hold_s > 0 else (0.0, float(duration_s))
+        speeds = (start_rpm, start_rpm, end_rpm) if hold_s > 0 else (start_rpm, end_rpm)
+        return cls(times, tuple(float(s) for s in speeds))
+
+    @classmethod
+    def steps(cls, steps):
+        """``[(time_s, speed_rpm), ...]`` with the first at time 0: jumps to each speed at its time."""
+        steps = list(steps)
+        require(len(steps) >= 1 and steps[0][0] == 0.0, "steps must start with (0.0, speed_rpm)")
+        times, speeds = [], []
+        for index, (time_s, speed) in enumerate(steps):
+            if index:
+                times.append(float(time_s))
+                speeds.append(speeds[-1])
+            times.append(float(time_s))
+            speeds.append(float(speed))
+        return cls(tuple(times), tuple(speeds))
+
+    def kernel_table(self):
+        """(2, k) [times_s, speeds rad/s]."""
+        return np.ascontiguousarray(np.vstack([self.times_s, np.asarray(self.speeds_rpm) * RPM_TO_RAD_S]))
+
+
+@dataclass(frozen=True)
+class Unbalance:
+    """An unbalance on a named plane: magnitude in g mm, phase in deg from +y in the direction of rotation."""
+
+    plane: str
+    unbalance_gmm: float
+    phase_deg: float = 0.0
+
+    def __post_init__(self):
+        require(finite_number(self.unbalance_gmm, "unbalance_gmm") >= 0.0, "unbalance_gmm must be >= 0")
+        finite_number(self.phase_deg, "phase_deg")
+
+
+@dataclass(frozen=True)
+class StackElectrics:
+    """True electrical behaviour of each stack (plant side).
+
+    ``capacitance_f``: linear part; ``play_radii_v``/``play_weights_f``: the
+    Prandtl-Ishlinskii play operators (V, F) that make the loop hysteretic
+    and its slope grow with amplitude; ``leak_conductance_s``: dielectric
+    loss; ``amplifier_bandwidth_hz``: first-order lag of the voltage
+    amplifier. The defaults give about 2 uF over a 350-650 V loop (DESIGN.md).
+    """
+
+    capacitance_f: float = 1.62e-6
+    play_radii_v: tuple = (5.0, 15.0, 35.0, 70.0, 120.0)
+    play_weights_f: tuple = (1.2e-7, 1.0e-7, 8.0e-8, 6.0e-8, 4.0e-8)
+    leak_conductance_s: float = 2.0e-5
+    amplifier_bandwidth_hz: float = 5000.0
+
+    def __post_init__(self):
+        positive_number(self.capacitance_f, "capacitance_f")
+        radii = real_array(self.play_radii_v, "play_radii_v", ndim=1, min_length=0)
+        weights = real_array(self.play_weights_f, "play_weights_f", ndim=1, min_length=0)
+        require(radii.shape == weights.shape, "play_radii_v and play_weights_f must have the same length")
+        require(bool(np.all(radii > 0)), "play_radii_v must be > 0")
+        require(bool(np.all(weights >= 0)), "play_weights_f must be >= 0")
+        require(finite_number(self.leak_conductance_s, "leak_conductance_s") >= 0, "leak_conductance_s must be >= 0")
+        positive_number(self.amplifier_bandwidth_hz, "amplifier_bandwidth_hz")
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """White-noise standard deviations and the current's offset and drift."""
+
+    voltage_v: float = 0.05
+    current_a: float = 2.0e-5
+    current_offset_a: float = 2.0e-3
+    current_drift_a: float = 1.0e-3
+    current_drift_hz: float = 0.2
+    strain_m: float = 2.0e-9
+    force_n: float = 0.2
+    displacement_m: float = 1.0e-7
+
+    def __post_init__(self):
+        for name in ("voltage_v", "current_a", "current_drift_a", "strain_m", "force_n", "displacement_m"):
+            require(finite_number(getattr(self, name), name) >= 0.0, f"{name} must be >= 0")
+        finite_number(self.current_offset_a, "current_offset_a")
+        require(finite_number(self.current_drift_hz, "current_drift_hz") >= 0.0, "current_drift_hz must be >= 0")
+
+    @classmethod
+    def none(cls):
+        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Relative differences of the plant from the reference model: +0.05 = 5 % more."""
+
+    stiffness: float = 0.0
+    damping: float = 0.0
+    mass: float = 0.0
+
+    def __post_init__(self):
+        for name in ("stiffness", "damping", "mass"):
+            require(finite_number(getattr(self, name), name) > -1.0, f"perturb {name} must be > -1 (a fraction)")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    rotor: RotorModel
+    speed: SpeedProfile = field(default_factory=lambda: SpeedProfile.constant(0.0))
+    unbalances: tuple = ()
+    electrics: StackElectrics = field(default_factory=StackElectrics)
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    perturb: Perturbation = field(default_factory=Perturbation)
+    seed: int = 0
+    rate_hz: float = 10_000.0
+    max_mode_hz: float = 2500.0
+
+    def __post_init__(self):
+        require(isinstance(self.rotor, RotorModel), "rotor must be a RotorModel")
+        require(self.rotor.spec.active_bearing is not None, "the plant needs a rotor with an [active_bearing]")
+        positive_number(self.rate_hz, "rate_hz")
+        positive_number(self.max_mode_hz, "max_mode_hz")
+        planes = {p.name for p in self.rotor.spec.unbalance_planes}
+        for item in self.unbalances:
+            require(isinstance(item, Unbalance), "unbalances must be Unbalance items")
+            require(item.plane in planes, f"unbalance plane {item.plane!r} is not in the spec (planes: {', '.join(sorted(planes))})")
+
+
+# Indices into the (8 + k) scalar vector of the kernel
+_S_PERIOD, _S_TAU, _S_OFFSET, _S_C0, _S_LEAK, _S_QGAIN, _S_OFFSET_I, _S_DRIFT_I, _S_DRIFT_W = range(9)
+
+
+class Plant:
+    """A built plant: kernel arrays, channel names, state; :meth:`run` steps it over commands."""
+
+    def __init__(self, config):
+        self.config = config
+        rotor = config.rotor
+        p = config.perturb
+        mass = rotor.M * (1 + p.mass)
+        stiffness = rotor.K * (1 + p.stiffness)
+        damping = rotor.D * (1 + p.damping)
+        gyroscopic = rotor.G0 * (1 + p.mass)
+        values, shapes = scipy.linalg.eigh(stiffness, mass)
+        keep = np.sqrt(np.abs(values)) / (2 * np.pi) <= config.max_mode_hz
+        require(bool(keep.any()), f"no mode lies below max_mode_hz = {config.max_mode_hz:g} Hz")
+        values, shapes = values[keep], shapes[:, keep]
+        self.mode_frequencies_hz = np.sqrt(values) / (2 * np.pi)
+
+        planes = rotor.spec.unbalance_planes
+        inputs = np.zeros((rotor.n_dof, 4 + 2 * len(planes)))
+        for column, actuator in enumerate(ACTUATORS):
+            inputs[:, column] = rotor.actuator_input(actuator)
+        for index, plane in enumerate(planes):
+            inputs[rotor.dof(plane.node, "y"), 4 + 2 * index] = 1.0
+            inputs[rotor.dof(plane.node, "z"), 5 + 2 * index] = 1.0
+        sensor_rows = [rotor.output_row(s.name) for s in rotor.spec.sensors]
+        truth_rows = [rotor.output_row(f"stack:{a}") for a in ACTUATORS]
+        outputs = np.vstack(sensor_rows + truth_rows)
+        # Static correction of the truncated modes, to first order in frequency:
+        # (K + i w D)^-1 ~ K^-1 - i w K^-1 D K^-1, minus what the kept modes already give.
+        flexible = np.linalg.solve(stiffness, inputs)
+        kept = shapes @ ((shapes.T @ inputs) / values[:, None])
+        residual = outputs @ (flexible - kept)
+        modal_damping = shapes.T @ damping @ shapes
+        kept_rate = shapes @ ((modal_damping @ ((shapes.T @ inputs) / values[:, None])) / values[:, None])
+        residual_rate = outputs @ (np.linalg.solve(stiffness, damping @ flexible) - kept_rate)
+
+        self.modal_stiffness = np.ascontiguousarray(values)
+        self.modal_damping = np.ascontiguousarray(modal_damping)
+        self.modal_gyroscopic = np.ascontiguousarray(shapes.T @ gyroscopic @ shapes)
+        self.modal_input = np.ascontiguousarray(shapes.T @ inputs)
+        self.modal_output = np.ascontiguousarray(outputs @ shapes)
+        self.residual = np.ascontiguousarray(residual)
+        self.residual_rate = np.ascontiguousarray(residual_rate)
+
+        totals = np.zeros(len(planes), dtype=complex)
+        for item in config.unbalances:
+            index = [p.name for p in planes].index(item.plane)
+            totals[index] += item.unbalance_gmm * GMM_TO_KGM * np.exp(1j * np.radians(item.phase_deg))
+        self.unbalance = np.ascontiguousarray(np.column_stack([totals.real, totals.imag]))  # U cos phi, U sin phi
+        self.profile = config.speed.kernel_table()
+
+        electrics, ab = config.electrics, rotor.spec.active_bearing
+        noise = config.noise
+        self.scalars = np.array([
+            1.0 / config.rate_hz,
+            1.0 / (2 * np.pi * electrics.amplifier_bandwidth_hz),
+            ab.offset_v,
+            electrics.capacitance_f,
+            electrics.leak_conductance_s,
+            ab.n_d33_m_per_v * ab.stack_stiffness_n_per_m,
+            noise.current_offset_a,
+            noise.current_drift_a,
+            2 * np.pi * noise.current_drift_hz,
+        ])
+        self.play = np.ascontiguousarray(np.vstack([electrics.play_radii_v, electrics.play_weights_f]).reshape(2, -1))
+
+        names = [s.name for s in rotor.spec.sensors]
+        self.channels = (["time_s", "speed_rpm", "angle_rad", "zero_mark"]
+                         + [f"voltage_{a}_v" for a in ACTUATORS] + [f"current_{a}_a" for a in ACTUATORS]
+                         + names + [f"true_stack_{a}_m" for a in ACTUATORS])
+        sigma = {"displacement": noise.displacement_m, "eddy_current": noise.displacement_m,
+                 "strain": noise.strain_m, "force": noise.force_n}
+        self.noise_std = np.array([0.0] * 4 + [noise.voltage_v] * 4 + [noise.current_a] * 4
+                                  + [sigma[s.kind] for s in rotor.spec.sensors] + [0.0] * 4)
+        self.state = self.make_state()
+
+    @property
+    def modes_kept(self):
+        return self.modal_stiffness.shape[0]
+
+    def channel(self, name):
+        """Column index of a channel name."""
+        try:
+            return self.channels.index(name)
+        except ValueError:
+            raise ValueError(f"unknown channel {name!r} (channels: {', '.join(self.channels)})") from None
+
+    def make_state(self):
+        """Fresh state at rest, t = 0, stacks at their offset voltage, noise seeded from config.seed."""
+        modes = self.modal_stiffness.shape[0]
+        phase = 2 * np.pi * ((self.config.seed * 0.6180339887498949) % 1.0)  # drift phase, from the seed
+        return PlantState(
+            modal=np.zeros((2, modes)),
+            electric=np.concatenate([np.full((4, 1), self.scalars[_S_OFFSET]), np.zeros((4, 2 + self.play.shape[1]))], axis=1),
+            clock=np.array([0.0, 0.0, phase]),
+            rng=seed_state(self.config.seed),
+        )
+
+    def kernel_args(self):
+        return (self.modal_stiffness, self.modal_damping, self.modal_gyroscopic, self.modal_input,
+                self.modal_output, self.residual, self.residual_rate, self.unbalance, self.profile, self.scalars, self.play,
+                self.noise_std)
+
+    def input_index(self, name):
+        """Column of the plant input 'voltage:2H' or 'unbalance:PLANE:y|z'."""
+        kind, _, rest = name.partition(":")
+        if kind == "voltage" and rest in ACTUATORS:
+            return ACTUATORS.index(rest)
+        planes = [p.name for p in self.config.rotor.spec.unbalance_planes]
+        plane, _, direction = rest.partition(":")
+        if kind == "unbalance" and plane in planes and direction in ("y", "z"):
+            return 4 + 2 * planes.index(plane) + (direction == "z")
+        raise ValueError(f"unknown plant input {name!r} (voltage:2H..3V or unbalance:PLANE:y|z)")
+
+    def reduced_frf(self, input_name, channel, freq_hz, speed_rpm=0.0):
+        """FRF of the reduced model (modes + static correction) from an input to a sensor channel.
+
+        Compare with :meth:`hil.rotor.RotorModel.frf` to see what the modal truncation costs.
+        Input units: V, or N for a unit force of 'unbalance:PLANE:y|z'.
+        """
+        column = self.input_index(input_name)
+        row = self.channel(channel) - 12
+        require(0 <= row < self.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
+        omega = speed_rpm * RPM_TO_RAD_S
+        out = []
+        for f in np.atleast_1d(freq_hz):
+            w = 2 * np.pi * f
+            dynamic = np.diag(self.modal_stiffness - w * w) + 1j * w * (self.modal_damping + omega * self.modal_gyroscopic)
+            modal = np.linalg.solve(dynamic, self.modal_input[:, column])
+            out.append(self.modal_output[row] @ modal + self.residual[row, column]
+                       - 1j * w * self.residual_rate[row, column])
+        return np.array(out)
+
+    def run(self, commands_v, state=None):
+        """Step once per row of ``commands_v`` (n, 4) absolute stack voltages; returns frames (n, channels)."""
+        commands = real_array(commands_v, "commands_v", ndim=2, finite=False)
+        require(commands.shape[1] == 4, f"commands_v must have shape (n, 4), got {commands.shape}")
+        state = self.state if state is None else state
+        frames = np.empty((commands.shape[0], len(self.channels)))
+        plant_run(*self.kernel_args(), state.modal, state.electric, state.clock, state.rng, commands, frames)
+        return frames
+
+    def run_constant(self, ticks, voltage_v=None):
+        """``ticks`` steps with every stack at ``voltage_v`` (default: the offset)."""
+        level = self.scalars[_S_OFFSET] if voltage_v is None else voltage_v
+        return self.run(np.full((int(ticks), 4), float(level)))
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """modal (2, modes) [eta, eta']; electric (4, 3 + plays) per stack [U, q_leak, q_prev, plays...];
+    clock (3,) [t_s, angle_rad (unwrapped within a turn), drift phase]; rng (2,) uint64."""
+
+    modal: np.ndarray
+    electric: np.ndarray
+    clock: np.ndarray
+    rng: np.ndarray
+
+
+def build_plant(config):
+    return Plant(config)
+
+
+@njit(cache=True, nogil=True)
+def _speed(profile, time_s):
+    """(Omega rad/s, dOmega/dt) of the piecewise-linear profile at ``time_s``."""
+    last = profile.shape[1] - 1
+    if time_s >= profile[0, last]:
+        return profile[1, last], 0.0
+    upper = 1
+    while profile[0, upper] <= time_s:
+        upper += 1
+    span = profile[0, upper] - profile[0, upper - 1]
+    slope = (profile[1, upper] - profile[1, upper - 1]) / span
+    return profile[1, upper - 1] + slope * (time_s - profile[0, upper - 1]), slope
+
+
+@njit(cache=True, nogil=True)
+def _inputs(unbalance, offset_v, command, voltage0, lag, omega, alpha, cos_t, sin_t, u):
+    """Input vector u at one instant: stack voltages about the offset, then F_y, F_z per plane.
+
+    unbalance (planes, 2): [U cos phi, U sin phi] in kg m.
+    """
+    for a in range(4):
+        u[a] = command[a] + (voltage0[a] - command[a]) * lag - offset_v
+    w2 = omega * omega
+    for p in range(unbalance.shape[0]):
+        # U cos(theta + phi) and U sin(theta + phi) from U cos phi, U sin phi
+        along = unbalance[p, 0] * cos_t - unbalance[p, 1] * sin_t
+        across = unbalance[p, 0] * sin_t + unbalance[p, 1] * cos_t
+        u[4 + 2 * p] = w2 * along + alpha * across
+        u[5 + 2 * p] = w2 * across - alpha * along
+
+
+@njit(cache=True, nogil=True)
+def _acceleration(lam, damp, gyro, b, omega, eta, eta_dot, u, out):
+    n = lam.shape[0]
+    for i in range(n):
+        total = -lam[i] * eta[i]
+        for j in range(n):
+            total -= (damp[i, j] + omega * gyro[i, j]) * eta_dot[j]
+        for k in range(u.shape[0]):
+            total += b[i, k] * u[k]
+        out[i] = total
+
+
+@njit(cache=True, nogil=True)
+def plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profile, scalars, play, noise_std,
+               modal, electric, clock, rng, command, frame):
+    """Advance the plant one sample period with ``command`` (4,) V held, then write the frame at the new time.
+
+    Arrays as built by :class:`Plant` (see its ``kernel_args`` and ``PlantState``).
+    A non-finite command is treated as the offset voltage (the amplifier
+    cannot output NaN); the loop's safety layer is what reports it.
+    """
+    n = lam.shape[0]
+    n_in = b.shape[1]
+    h = scalars[0]
+    offset = scalars[2]
+    t0 = clock[0]
+    theta0 = clock[1]
+    held = np.empty(4)
+    voltage0 = np.empty(4)
+    for a in range(4):
+        held[a] = command[a] if np.isfinite(command[a]) else offset
+        voltage0[a] = electric[a, 0]
+    omega0, alpha = _speed(profile, t0)
+
+    u = np.empty(n_in)
+    eta = modal[0]
+    eta_dot = modal[1]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    e_tmp = np.empty(n)
+    v_tmp = np.empty(n)
+    lag_half = np.exp(-0.5 * h / scalars[1])
+    lag_full = np.exp(-h / scalars[1])
+
+    # stage 1 (s = 0)
+    _inputs(unbalance, offset, held, voltage0, 1.0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
+    _acceleration(lam, damp, gyro, b, omega0, eta, eta_dot, u, k1)
+    # stages 2 and 3 (s = h/2)
+    omega_m = omega0 + 0.5 * h * alpha
+    theta_m = theta0 + 0.5 * h * omega0 + 0.125 * h * h * alpha
+    _inputs(unbalance, offset, held, voltage0, lag_half, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
+    for i in range(n):
+        e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i]
+        v_tmp[i] = eta_dot[i] + 0.5 * h * k1[i]
+    _acceleration(lam, damp, gyro, b, omega_m, e_tmp, v_tmp, u, k2)
+    for i in range(n):
+        e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i] + 0.25 * h * h * k1[i]
+        v_tmp[i] = eta_dot[i] + 0.5 * h * k2[i]
+    _acceleration(lam, damp, gyro, b, omega_m, e_tmp, v_tmp, u, k3)
+    # stage 4 (s = h)
+    omega1 = omega0 + h * alpha
+    theta1 = theta0 + h * omega0 + 0.5 * h * h * alpha
+    cos1 = np.cos(theta1)
+    sin1 = np.sin(theta1)
+    _inputs(unbalance, offset, held, voltage0, lag_full, omega1, alpha, cos1, sin1, u)
+    for i in range(n):
+        e_tmp[i] = eta[i] + h * eta_dot[i] + 0.5 * h * h * k2[i]
+        v_tmp[i] = eta_dot[i] + h * k3[i]
+    _acceleration(lam, damp, gyro, b, omega1, e_tmp, v_tmp, u, k4)
+    # RK4 for the second-order system (Runge-Kutta-Nystrom form of the classical scheme)
+    for i in range(n):
+        eta[i] = eta[i] + h * eta_dot[i] + h * h / 6.0 * (k1[i] + k2[i] + k3[i])
+        eta_dot[i] = eta_dot[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+    # clock and encoder
+    t1 = t0 + h
+    clock[0] = t1
+    zero_mark = 0.0
+    two_pi = 2.0 * np.pi
+    if theta1 >= two_pi:
+        theta1 -= two_pi * np.floor(theta1 / two_pi)
+        zero_mark = 1.0
+    clock[1] = theta1
+
+    # input rates at t1, for the damped static correction
+    u_dot = np.empty(n_in)
+    for a in range(4):
+        u_dot[a] = (held[a] - voltage0[a]) * lag_full / scalars[1]
+    for p in range(unbalance.shape[0]):
+        along = unbalance[p, 0] * cos1 - unbalance[p, 1] * sin1
+        across = unbalance[p, 0] * sin1 + unbalance[p, 1] * cos1
+        u_dot[4 + 2 * p] = 3.0 * omega1 * alpha * along - omega1**3 * across
+        u_dot[5 + 2 * p] = 3.0 * omega1 * alpha * across + omega1**3 * along
+
+    # mechanical outputs at t1 (u holds the inputs at s = h)
+    outputs = c.shape[0]
+    sensors = outputs - 4
+    base = 12
+    for r in range(outputs):
+        total = 0.0
+        for i in range(n):
+            total += c[r, i] * eta[i]
+        for k in range(n_in):
+            total += residual[r, k] * u[k] - residual_rate[r, k] * u_dot[k]
+        frame[base + r] = total
+
+    # electrics at t1
+    period = h
+    qgain = scalars[5]
+    drift = scalars[7] * np.sin(scalars[8] * t1 + clock[2])
+    for a in range(4):
+        voltage = u[a] + offset
+        previous = electric[a, 0]
+        electric[a, 0] = voltage
+        electric[a, 1] += period * scalars[4] * (0.5 * (voltage + previous) - offset)
+        x = voltage - offset
+        charge = scalars[3] * x + electric[a, 1]
+        for j in range(play.shape[1]):
+            state = electric[a, 3 + j]
+            state = max(x - play[0, j], min(x + play[0, j], state))
+            electric[a, 3 + j] = state
+            charge += play[1, j] * state
+        charge += qgain * frame[base + sensors + a]
+        frame[8 + a] = (charge - electric[a, 2]) / period + scalars[6] + drift
+        electric[a, 2] = charge
+        frame[4 + a] = voltage
+
+    frame[0] = t1
+    frame[1] = omega1 / RPM_TO_RAD_S
+    frame[2] = theta1
+    frame[3] = zero_mark
+    for ch in range(0, frame.shape[0] - 1, 2):
+        if noise_std[ch] != 0.0 or noise_std[ch + 1] != 0.0:
+            g0, g1 = gaussian_pair(rng)
+            frame[ch] += noise_std[ch] * g0
+            frame[ch + 1] += noise_std[ch + 1] * g1
+    last = frame.shape[0] - 1
+    if frame.shape[0] % 2 == 1 and noise_std[last] != 0.0:
+        g0, _ = gaussian_pair(rng)
+        frame[last] += noise_std[last] * g0
+
+
+@njit(cache=True, nogil=True)
+def plant_run(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profile, scalars, play, noise_std,
+              modal, electric, clock, rng, commands, frames):
+    """``plant_step`` for every row of commands (n, 4) into frames (n, channels)."""
+    for k in range(commands.shape[0]):
+        plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profile, scalars, play, noise_std,
+                   modal, electric, clock, rng, commands[k], frames[k])

@@ -1,0 +1,171 @@
+"""The discrete HIL plant against the frequency-domain FE model, and its sensors, noise and speed."""
+
+import numpy as np
+import pytest
+
+from dsp import hysteresis
+from hil.plant import (Perturbation, Plant, PlantConfig, SensorNoise, SpeedProfile, StackElectrics,
+                       Unbalance)
+from hil.presets import preset_path
+from hil.rotor import load_spec
+
+RATE_HZ = 10_000.0
+
+
+@pytest.fixture(scope="module")
+def rotor():
+    return load_spec(preset_path())
+
+
+def quiet_plant(rotor, **kwargs):
+    kwargs.setdefault("noise", SensorNoise.none())
+    return Plant(PlantConfig(rotor, **kwargs))
+
+
+def phasor(signal, time_s, freq_hz):
+    omega = 2 * np.pi * freq_hz
+    basis = np.column_stack([np.cos(omega * time_s), np.sin(omega * time_s), np.ones_like(time_s)])
+    coeffs, *_ = np.linalg.lstsq(basis, signal, rcond=None)
+    return coeffs[0] - 1j * coeffs[1]
+
+
+@pytest.mark.parametrize("speed_rpm", [8000.0, 10000.0])
+def test_settles_to_the_dynamic_stiffness_response_at_every_sensor(rotor, speed_rpm):
+    unbalances = (Unbalance("ring2", 100.0, 30.0), Unbalance("ring4", 40.0, -120.0))
+    plant = quiet_plant(rotor, speed=SpeedProfile.constant(speed_rpm), unbalances=unbalances)
+    frames = plant.run_constant(int(2.0 * RATE_HZ))[-5000:]
+    expected = {name: 0j for name in rotor.sensor_names()}
+    for item in unbalances:
+        for name, value in rotor.unbalance_response(item.plane, item.unbalance_gmm, item.phase_deg, speed_rpm).items():
+            expected[name] += value
+    for name, value in expected.items():
+        measured = phasor(frames[:, plant.channel(name)], frames[:, 0], speed_rpm / 60.0)
+        assert abs(measured) == pytest.approx(abs(value), rel=0.01), name
+        assert abs(np.degrees(np.angle(measured / value))) <= 1.0, name
+
+
+def test_reduced_model_frfs_within_1_percent_up_to_400_hz(rotor):
+    plant = quiet_plant(rotor)
+    freq = np.arange(5.0, 401.0, 1.0)
+    pairs = [("voltage:2H", "strain_2H", "voltage:2H"), ("voltage:2H", "eddy_a_y", "voltage:2H"),
+             ("voltage:3V", "force_3V", "voltage:3V"), ("voltage:2V", "strain_3V", "voltage:2V"),
+             ("unbalance:ring4:y", "force_2H", "force:46:y"), ("unbalance:ring1:z", "eddy_b_z", "force:12:z")]
+    for plant_input, output, model_input in pairs:
+        reduced = plant.reduced_frf(plant_input, output, freq)
+        full = rotor.frf(model_input, output, freq)
+        assert np.max(np.abs(reduced - full) / np.abs(full)) <= 0.01, (plant_input, output)
+    assert plant.modes_kept == 18
+
+
+def test_chirp_from_2h_to_its_strain_gauge_gives_the_model_frf(rotor):
+    plant = quiet_plant(rotor)
+    period = int(RATE_HZ)  # a 1 s periodic chirp: its FFT is exact on the 1 Hz grid
+    t = np.arange(period) / RATE_HZ
+    chirp = 50.0 * np.sin(2 * np.pi * (40.0 * t + 140.0 * t * t))  # 40 -> 320 Hz
+    commands = np.full((3 * period, 4), 500.0)
+    commands[:, 0] += np.tile(chirp, 3)
+    last = plant.run(commands)[-period:]
+    freq = np.fft.rfftfreq(period, 1 / RATE_HZ)
+    band = (freq >= 50) & (freq <= 300)
+    voltage = np.fft.rfft(last[:, plant.channel("voltage_2H_v")] - 500.0)[band]
+    strain = np.fft.rfft(last[:, plant.channel("strain_2H")])[band]
+    model = rotor.frf("voltage:2H", "strain_2H", freq[band])
+    ratio = strain / voltage / model
+    assert np.max(np.abs(np.abs(ratio) - 1)) <= 0.02
+    # the sampled voltage leads the force it produced by the amplifier lag within the sample period
+    assert np.max(np.abs(np.angle(ratio, deg=True))) <= 3.0
+
+
+def test_ten_seconds_at_top_speed_stay_bounded(rotor):
+    plant = quiet_plant(rotor, speed=SpeedProfile.constant(17700.0), unbalances=(Unbalance("ring3", 100.0),))
+    frames = plant.run_constant(int(10 * RATE_HZ))
+    eddy = frames[:, plant.channel("eddy_a_y")]
+    steady = abs(rotor.unbalance_response("ring3", 100.0, 0.0, 17700.0)["eddy_a_y"])
+    assert np.all(np.isfinite(frames))
+    # the start from rest at full speed rings down; after that the orbit is the steady one, not growing
+    assert np.max(np.abs(eddy[-10000:])) == pytest.approx(steady, rel=0.02)
+    assert np.max(np.abs(eddy[50000:60000])) == pytest.approx(steady, rel=0.02)
+
+
+def test_run_up_integrates_the_angle_and_marks_every_revolution(rotor):
+    plant = quiet_plant(rotor, speed=SpeedProfile.ramp(4000.0, 8000.0, 18.0))
+    frames = plant.run_constant(int(18 * RATE_HZ))
+    revolutions = (4000.0 + 8000.0) / 2 / 60 * 18
+    assert frames[:, plant.channel("zero_mark")].sum() == pytest.approx(revolutions, abs=1)
+    assert frames[-1, plant.channel("speed_rpm")] == pytest.approx(8000.0, abs=0.1)
+    assert np.all((frames[:, 2] >= 0) & (frames[:, 2] < 2 * np.pi))
+
+
+def test_speed_steps_jump(rotor):
+    profile = SpeedProfile.steps([(0.0, 1000.0), (0.05, 3000.0)])
+    frames = quiet_plant(rotor, speed=profile).run_constant(1000)
+    assert frames[300, 1] == pytest.approx(1000.0) and frames[700, 1] == pytest.approx(3000.0)
+
+
+def test_seed_makes_runs_identical_and_another_seed_changes_every_noise_source(rotor):
+    config = dict(speed=SpeedProfile.constant(8000.0), unbalances=(Unbalance("ring1", 50.0),))
+    a = Plant(PlantConfig(rotor, seed=1, **config)).run_constant(2000)
+    b = Plant(PlantConfig(rotor, seed=1, **config)).run_constant(2000)
+    c = Plant(PlantConfig(rotor, seed=2, **config)).run_constant(2000)
+    np.testing.assert_array_equal(a, b)
+    plant = Plant(PlantConfig(rotor, seed=1, **config))
+    noisy = [i for i, s in enumerate(plant.noise_std) if s > 0]
+    assert len(noisy) == 4 + 4 + len(rotor.sensor_names())
+    for column in noisy:
+        # white noise differs fully (the currents' drift phase differs too, so they differ more)
+        difference = np.std(a[:, column] - c[:, column])
+        assert difference >= 0.9 * np.sqrt(2) * plant.noise_std[column], plant.channels[column]
+
+
+def test_current_carries_its_offset_and_slow_drift(rotor):
+    noise = SensorNoise(0.0, 0.0, current_offset_a=2e-3, current_drift_a=1e-3, current_drift_hz=0.5,
+                        strain_m=0.0, force_n=0.0, displacement_m=0.0)
+    frames = quiet_plant(rotor, noise=noise).run_constant(int(2 * RATE_HZ))  # one drift period
+    current = frames[:, 8]
+    assert current.mean() == pytest.approx(2e-3, abs=1e-5)
+    assert np.ptp(current) == pytest.approx(2e-3, rel=0.05)  # 0.5 Hz drift of +-1 mA over a full period
+
+
+def test_stack_hysteresis_is_an_about_2_uf_loop_richer_than_an_ellipse(rotor):
+    plant = quiet_plant(rotor)
+    t = np.arange(int(0.5 * RATE_HZ)) / RATE_HZ
+    commands = np.full((t.size, 4), 500.0)
+    commands[:, 0] += 150.0 * np.sin(2 * np.pi * 110.0 * t)
+    frames = plant.run(commands)
+    voltage = frames[1000:, plant.channel("voltage_2H_v")]
+    charge = np.cumsum(frames[:, plant.channel("current_2H_a")])[1000:] / RATE_HZ
+    fit = hysteresis.fit_ellipse(voltage, charge)
+    assert 1.6e-6 < fit.capacitance_f < 2.4e-6
+    assert fit.loss_angle_rad > 0.005
+    assert fit.residual_rms_c > 1e-3 * fit.amplitude_charge_c
+
+
+def test_perturbation_shifts_the_plant_away_from_the_reference(rotor):
+    stiff = quiet_plant(rotor, perturb=Perturbation(stiffness=0.10))
+    nominal = quiet_plant(rotor)
+    ratio = stiff.mode_frequencies_hz[0] / nominal.mode_frequencies_hz[0]
+    assert ratio == pytest.approx(np.sqrt(1.10), rel=1e-6)
+
+
+def test_nan_command_holds_the_offset(rotor):
+    plant = quiet_plant(rotor)
+    frames = plant.run(np.full((50, 4), np.nan))
+    np.testing.assert_allclose(frames[:, 4:8], 500.0)
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda r: PlantConfig(r, unbalances=(Unbalance("ring9", 1.0),)), "plane 'ring9' is not in the spec"),
+        (lambda r: Unbalance("ring1", -1.0), "unbalance_gmm must be >= 0"),
+        (lambda r: SpeedProfile((0.0, 2.0, 1.0), (0.0, 1.0, 2.0)), "non-decreasing"),
+        (lambda r: SpeedProfile((1.0,), (0.0,)), "must start at 0"),
+        (lambda r: SpeedProfile.constant(-5.0), "speeds_rpm must be >= 0"),
+        (lambda r: Perturbation(stiffness=-1.5), "perturb stiffness must be > -1"),
+        (lambda r: StackElectrics(capacitance_f=-1e-6), "capacitance_f must be > 0"),
+        (lambda r: PlantConfig(r, max_mode_hz=1.0).rotor and Plant(PlantConfig(r, max_mode_hz=1.0)), "no mode lies below"),
+    ],
+)
+def test_bad_configuration_is_refused(rotor, make, message):
+    with pytest.raises(ValueError, match=message):
+        make(rotor)
