@@ -15,12 +15,15 @@ stiffness-proportional damping of the stiff truncated modes is i w beta).
 
 The gyroscopic term follows the speed, so a run-up is a linear
 parameter-varying system. Inputs ``u``: the four stack voltages about their
-offset, and per unbalance plane the rotating force of its total unbalance
-U (kg m) at angle psi = theta + phi for a varying speed::
+offset, and the rotating force of every unbalance U_i (kg m) at angle
+psi_i = theta + phi_i for a varying speed::
 
     F_y = U (Omega^2 cos psi + Omega' sin psi),  F_z = U (Omega^2 sin psi - Omega' cos psi)
 
-with the shaft angle theta integrated from the speed profile. One tick is
+with the shaft angle theta integrated from the speed profile. All unbalances
+turn together, so their sum is two fixed force patterns A and B weighted by
+g_A = Omega^2 cos theta + Omega' sin theta and g_B = Omega^2 sin theta -
+Omega' cos theta: six inputs in all, however many unbalances there are. One tick is
 one classical Runge-Kutta step over the sample period, the command held and
 passed through the amplifier's first-order lag (solved exactly within the
 step). RK4 is stable for every kept mode (w T <= 1.6 at 2.5 kHz, limit 2.8).
@@ -106,7 +109,11 @@ class SpeedProfile:
 
 @dataclass(frozen=True)
 class Unbalance:
-    """An unbalance on a named plane: magnitude in g mm, phase in deg from +y in the direction of rotation."""
+    """An unbalance on a named plane of the spec, or on any shaft node as ``"node:N"``.
+
+    Magnitude in g mm, phase in deg from +y in the direction of rotation
+    (relative to the encoder zero mark).
+    """
 
     plane: str
     unbalance_gmm: float
@@ -193,16 +200,43 @@ class PlantConfig:
     seed: int = 0
     rate_hz: float = 10_000.0
     max_mode_hz: float = 2500.0
+    residual_unbalances: tuple = ()
 
     def __post_init__(self):
         require(isinstance(self.rotor, RotorModel), "rotor must be a RotorModel")
         require(self.rotor.spec.active_bearing is not None, "the plant needs a rotor with an [active_bearing]")
         positive_number(self.rate_hz, "rate_hz")
         positive_number(self.max_mode_hz, "max_mode_hz")
-        planes = {p.name for p in self.rotor.spec.unbalance_planes}
-        for item in self.unbalances:
+        for item in tuple(self.unbalances) + tuple(self.residual_unbalances):
             require(isinstance(item, Unbalance), "unbalances must be Unbalance items")
-            require(item.plane in planes, f"unbalance plane {item.plane!r} is not in the spec (planes: {', '.join(sorted(planes))})")
+            self.node_of(item.plane)
+
+    def node_of(self, plane):
+        """Shaft node of a plane name or 'node:N' (ValueError naming the planes otherwise)."""
+        if plane.startswith("node:"):
+            try:
+                node = int(plane[5:])
+                self.rotor.dof(node, "y")
+            except ValueError:
+                raise ValueError(f"unbalance {plane!r}: node must be an integer in 0..{self.rotor.shaft_nodes - 1}") from None
+            return node
+        planes = {p.name: p.node for p in self.rotor.spec.unbalance_planes}
+        require(plane in planes, f"unbalance plane {plane!r} is not in the spec (planes: {', '.join(sorted(planes))}; "
+                                 "or node:N)")
+        return planes[plane]
+
+
+def residual_unbalance(rotor, total_gmm, seed=0, nodes=None):
+    """A random residual unbalance distributed over shaft nodes (default: all), summing to ~``total_gmm``.
+
+    Each node gets an equal share of the magnitude budget at a random phase,
+    as manufacturing leaves it; returns a tuple of :class:`Unbalance`.
+    """
+    require(finite_number(total_gmm, "total_gmm") >= 0.0, "total_gmm must be >= 0")
+    nodes = list(range(rotor.shaft_nodes)) if nodes is None else list(nodes)
+    rng = np.random.default_rng(seed)
+    share = total_gmm / max(len(nodes), 1)
+    return tuple(Unbalance(f"node:{n}", share * rng.uniform(0.5, 1.5), rng.uniform(-180.0, 180.0)) for n in nodes)
 
 
 # Indices into the (8 + k) scalar vector of the kernel
@@ -226,38 +260,30 @@ class Plant:
         values, shapes = values[keep], shapes[:, keep]
         self.mode_frequencies_hz = np.sqrt(values) / (2 * np.pi)
 
-        planes = rotor.spec.unbalance_planes
-        inputs = np.zeros((rotor.n_dof, 4 + 2 * len(planes)))
-        for column, actuator in enumerate(ACTUATORS):
-            inputs[:, column] = rotor.actuator_input(actuator)
-        for index, plane in enumerate(planes):
-            inputs[rotor.dof(plane.node, "y"), 4 + 2 * index] = 1.0
-            inputs[rotor.dof(plane.node, "z"), 5 + 2 * index] = 1.0
+        # Inputs: the four stack voltages, then two rotating force patterns A and B
+        # (N per kg m of the configured unbalances): F(t) = g_A(t) A + g_B(t) B with
+        # g_A = Omega^2 cos theta + Omega' sin theta, g_B = Omega^2 sin theta - Omega' cos theta.
+        pattern_a = np.zeros(rotor.n_dof)
+        pattern_b = np.zeros(rotor.n_dof)
+        for item in tuple(config.unbalances) + tuple(config.residual_unbalances):
+            node = config.node_of(item.plane)
+            phasor = item.unbalance_gmm * GMM_TO_KGM * np.exp(1j * np.radians(item.phase_deg))
+            y, z = rotor.dof(node, "y"), rotor.dof(node, "z")
+            pattern_a[y] += phasor.real
+            pattern_a[z] += phasor.imag
+            pattern_b[y] -= phasor.imag
+            pattern_b[z] += phasor.real
+        inputs = np.column_stack([rotor.actuator_input(a) for a in ACTUATORS] + [pattern_a, pattern_b])
+        self._rotor, self._shapes, self._values = rotor, shapes, values
+        self._stiffness, self._damping = stiffness, damping
         sensor_rows = [rotor.output_row(s.name) for s in rotor.spec.sensors]
         truth_rows = [rotor.output_row(f"stack:{a}") for a in ACTUATORS]
-        outputs = np.vstack(sensor_rows + truth_rows)
-        # Static correction of the truncated modes, to first order in frequency:
-        # (K + i w D)^-1 ~ K^-1 - i w K^-1 D K^-1, minus what the kept modes already give.
-        flexible = np.linalg.solve(stiffness, inputs)
-        kept = shapes @ ((shapes.T @ inputs) / values[:, None])
-        residual = outputs @ (flexible - kept)
-        modal_damping = shapes.T @ damping @ shapes
-        kept_rate = shapes @ ((modal_damping @ ((shapes.T @ inputs) / values[:, None])) / values[:, None])
-        residual_rate = outputs @ (np.linalg.solve(stiffness, damping @ flexible) - kept_rate)
-
+        self._outputs = np.vstack(sensor_rows + truth_rows)
         self.modal_stiffness = np.ascontiguousarray(values)
-        self.modal_damping = np.ascontiguousarray(modal_damping)
+        self.modal_damping = np.ascontiguousarray(shapes.T @ damping @ shapes)
         self.modal_gyroscopic = np.ascontiguousarray(shapes.T @ gyroscopic @ shapes)
-        self.modal_input = np.ascontiguousarray(shapes.T @ inputs)
-        self.modal_output = np.ascontiguousarray(outputs @ shapes)
-        self.residual = np.ascontiguousarray(residual)
-        self.residual_rate = np.ascontiguousarray(residual_rate)
-
-        totals = np.zeros(len(planes), dtype=complex)
-        for item in config.unbalances:
-            index = [p.name for p in planes].index(item.plane)
-            totals[index] += item.unbalance_gmm * GMM_TO_KGM * np.exp(1j * np.radians(item.phase_deg))
-        self.unbalance = np.ascontiguousarray(np.column_stack([totals.real, totals.imag]))  # U cos phi, U sin phi
+        self.modal_output = np.ascontiguousarray(self._outputs @ shapes)
+        self.modal_input, self.residual, self.residual_rate = self._reduce(inputs)
         self.profile = config.speed.kernel_table()
 
         electrics, ab = config.electrics, rotor.spec.active_bearing
@@ -285,6 +311,20 @@ class Plant:
                                   + [sigma[s.kind] for s in rotor.spec.sensors] + [0.0] * 4)
         self.state = self.make_state()
 
+    def _reduce(self, inputs):
+        """(modal input, static correction R0, its damping term R1) of input columns (n_dof, k).
+
+        Static correction of the truncated modes, to first order in frequency:
+        (K + i w D)^-1 ~ K^-1 - i w K^-1 D K^-1, minus what the kept modes already give.
+        """
+        shapes, values = self._shapes, self._values
+        modal = shapes.T @ inputs
+        flexible = np.linalg.solve(self._stiffness, inputs)
+        residual = self._outputs @ (flexible - shapes @ (modal / values[:, None]))
+        kept_rate = shapes @ ((self.modal_damping @ (modal / values[:, None])) / values[:, None])
+        residual_rate = self._outputs @ (np.linalg.solve(self._stiffness, self._damping @ flexible) - kept_rate)
+        return np.ascontiguousarray(modal), np.ascontiguousarray(residual), np.ascontiguousarray(residual_rate)
+
     @property
     def modes_kept(self):
         return self.modal_stiffness.shape[0]
@@ -309,27 +349,28 @@ class Plant:
 
     def kernel_args(self):
         return (self.modal_stiffness, self.modal_damping, self.modal_gyroscopic, self.modal_input,
-                self.modal_output, self.residual, self.residual_rate, self.unbalance, self.profile, self.scalars, self.play,
+                self.modal_output, self.residual, self.residual_rate, self.profile, self.scalars, self.play,
                 self.noise_std)
 
-    def input_index(self, name):
-        """Column of the plant input 'voltage:2H' or 'unbalance:PLANE:y|z'."""
+    def input_vector(self, name):
+        """Force pattern (n_dof,) of 'voltage:2H' (N per V) or 'force:N:y|z' / 'unbalance:PLANE:y|z' (unit force)."""
         kind, _, rest = name.partition(":")
         if kind == "voltage" and rest in ACTUATORS:
-            return ACTUATORS.index(rest)
-        planes = [p.name for p in self.config.rotor.spec.unbalance_planes]
-        plane, _, direction = rest.partition(":")
-        if kind == "unbalance" and plane in planes and direction in ("y", "z"):
-            return 4 + 2 * planes.index(plane) + (direction == "z")
-        raise ValueError(f"unknown plant input {name!r} (voltage:2H..3V or unbalance:PLANE:y|z)")
+            return self._rotor.actuator_input(rest)
+        place, _, direction = rest.rpartition(":")
+        if kind in ("unbalance", "force") and direction in ("y", "z"):
+            node = self.config.node_of(place) if kind == "unbalance" else int(place)
+            vector = np.zeros(self._rotor.n_dof)
+            vector[self._rotor.dof(node, direction)] = 1.0
+            return vector
+        raise ValueError(f"unknown plant input {name!r} (voltage:2H..3V, force:N:y|z or unbalance:PLANE:y|z)")
 
     def reduced_frf(self, input_name, channel, freq_hz, speed_rpm=0.0):
-        """FRF of the reduced model (modes + static correction) from an input to a sensor channel.
+        """FRF of the reduced model (modes + damped static correction) from an input to a sensor channel.
 
         Compare with :meth:`hil.rotor.RotorModel.frf` to see what the modal truncation costs.
-        Input units: V, or N for a unit force of 'unbalance:PLANE:y|z'.
         """
-        column = self.input_index(input_name)
+        modal, residual, residual_rate = self._reduce(self.input_vector(input_name)[:, None])
         row = self.channel(channel) - 12
         require(0 <= row < self.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
         omega = speed_rpm * RPM_TO_RAD_S
@@ -337,9 +378,8 @@ class Plant:
         for f in np.atleast_1d(freq_hz):
             w = 2 * np.pi * f
             dynamic = np.diag(self.modal_stiffness - w * w) + 1j * w * (self.modal_damping + omega * self.modal_gyroscopic)
-            modal = np.linalg.solve(dynamic, self.modal_input[:, column])
-            out.append(self.modal_output[row] @ modal + self.residual[row, column]
-                       - 1j * w * self.residual_rate[row, column])
+            response = np.linalg.solve(dynamic, modal[:, 0])
+            out.append(self.modal_output[row] @ response + residual[row, 0] - 1j * w * residual_rate[row, 0])
         return np.array(out)
 
     def run(self, commands_v, state=None):
@@ -387,20 +427,12 @@ def _speed(profile, time_s):
 
 
 @njit(cache=True, nogil=True)
-def _inputs(unbalance, offset_v, command, voltage0, lag, omega, alpha, cos_t, sin_t, u):
-    """Input vector u at one instant: stack voltages about the offset, then F_y, F_z per plane.
-
-    unbalance (planes, 2): [U cos phi, U sin phi] in kg m.
-    """
+def _inputs(offset_v, command, voltage0, lag, omega, alpha, cos_t, sin_t, u):
+    """Input vector u (6,) at one instant: stack voltages about the offset, then g_A, g_B."""
     for a in range(4):
         u[a] = command[a] + (voltage0[a] - command[a]) * lag - offset_v
-    w2 = omega * omega
-    for p in range(unbalance.shape[0]):
-        # U cos(theta + phi) and U sin(theta + phi) from U cos phi, U sin phi
-        along = unbalance[p, 0] * cos_t - unbalance[p, 1] * sin_t
-        across = unbalance[p, 0] * sin_t + unbalance[p, 1] * cos_t
-        u[4 + 2 * p] = w2 * along + alpha * across
-        u[5 + 2 * p] = w2 * across - alpha * along
+    u[4] = omega * omega * cos_t + alpha * sin_t
+    u[5] = omega * omega * sin_t - alpha * cos_t
 
 
 @njit(cache=True, nogil=True)
@@ -416,7 +448,7 @@ def _acceleration(lam, damp, gyro, b, omega, eta, eta_dot, u, out):
 
 
 @njit(cache=True, nogil=True)
-def plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profile, scalars, play, noise_std,
+def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
                modal, electric, clock, rng, command, frame):
     """Advance the plant one sample period with ``command`` (4,) V held, then write the frame at the new time.
 
@@ -450,12 +482,12 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profil
     lag_full = np.exp(-h / scalars[1])
 
     # stage 1 (s = 0)
-    _inputs(unbalance, offset, held, voltage0, 1.0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
+    _inputs(offset, held, voltage0, 1.0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
     _acceleration(lam, damp, gyro, b, omega0, eta, eta_dot, u, k1)
     # stages 2 and 3 (s = h/2)
     omega_m = omega0 + 0.5 * h * alpha
     theta_m = theta0 + 0.5 * h * omega0 + 0.125 * h * h * alpha
-    _inputs(unbalance, offset, held, voltage0, lag_half, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
+    _inputs(offset, held, voltage0, lag_half, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
     for i in range(n):
         e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i]
         v_tmp[i] = eta_dot[i] + 0.5 * h * k1[i]
@@ -469,7 +501,7 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profil
     theta1 = theta0 + h * omega0 + 0.5 * h * h * alpha
     cos1 = np.cos(theta1)
     sin1 = np.sin(theta1)
-    _inputs(unbalance, offset, held, voltage0, lag_full, omega1, alpha, cos1, sin1, u)
+    _inputs(offset, held, voltage0, lag_full, omega1, alpha, cos1, sin1, u)
     for i in range(n):
         e_tmp[i] = eta[i] + h * eta_dot[i] + 0.5 * h * h * k2[i]
         v_tmp[i] = eta_dot[i] + h * k3[i]
@@ -493,11 +525,8 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profil
     u_dot = np.empty(n_in)
     for a in range(4):
         u_dot[a] = (held[a] - voltage0[a]) * lag_full / scalars[1]
-    for p in range(unbalance.shape[0]):
-        along = unbalance[p, 0] * cos1 - unbalance[p, 1] * sin1
-        across = unbalance[p, 0] * sin1 + unbalance[p, 1] * cos1
-        u_dot[4 + 2 * p] = 3.0 * omega1 * alpha * along - omega1**3 * across
-        u_dot[5 + 2 * p] = 3.0 * omega1 * alpha * across + omega1**3 * along
+    u_dot[4] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
+    u_dot[5] = 3.0 * omega1 * alpha * sin1 + omega1**3 * cos1
 
     # mechanical outputs at t1 (u holds the inputs at s = h)
     outputs = c.shape[0]
@@ -548,9 +577,9 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profil
 
 
 @njit(cache=True, nogil=True)
-def plant_run(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profile, scalars, play, noise_std,
+def plant_run(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
               modal, electric, clock, rng, commands, frames):
     """``plant_step`` for every row of commands (n, 4) into frames (n, channels)."""
     for k in range(commands.shape[0]):
-        plant_step(lam, damp, gyro, b, c, residual, residual_rate, unbalance, profile, scalars, play, noise_std,
+        plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
                    modal, electric, clock, rng, commands[k], frames[k])

@@ -1,4 +1,4 @@
-"""Turn a pytest-benchmark JSON of tests/benchmarks into the dsp table of BENCHMARKS.md.
+"""Turn a pytest-benchmark JSON of tests/benchmarks into the kernel table of BENCHMARKS.md.
 
 Usage::
 
@@ -17,7 +17,8 @@ import re
 import sys
 from pathlib import Path
 
-TARGETS_NS = {"fir201": 150.0, "biquad": 10.0, "ppf1": 10.0, "fxlms2x2": 100.0, "selfsense_no_fir": 30.0}
+TARGETS_NS = {"fir201": 150.0, "biquad": 10.0, "ppf1": 10.0, "fxlms2x2": 100.0, "selfsense_no_fir": 30.0,
+              "plant_ims_18modes": 3000.0}
 LABELS = {
     "fir201": "FIR band-pass, 201 taps",
     "biquad": "biquad (IIR high-pass, 1 section)",
@@ -26,6 +27,7 @@ LABELS = {
     "selfsense": "self-sensing chain, full (3 x 203-tap FIR)",
     "selfsense_no_fir": "self-sensing chain excluding its FIR (5-tap filter)",
     "scipy_sosfilt8_control": "control: scipy.signal.sosfilt, 8 sections, no flushing, 1e-310 inputs",
+    "plant_ims_18modes": "HIL plant step, IMS preset, 18 modes, 20 channels, noise on",
 }
 BEGIN, END = "<!-- dsp-benchmarks:begin -->", "<!-- dsp-benchmarks:end -->"
 

@@ -169,3 +169,19 @@ def test_nan_command_holds_the_offset(rotor):
 def test_bad_configuration_is_refused(rotor, make, message):
     with pytest.raises(ValueError, match=message):
         make(rotor)
+
+
+def test_residual_unbalance_adds_to_the_test_unbalance_linearly(rotor):
+    from hil.plant import residual_unbalance
+
+    residual = residual_unbalance(rotor, 20.0, seed=3)
+    assert len(residual) == rotor.shaft_nodes
+    speed = SpeedProfile.constant(9000.0)
+    test = (Unbalance("ring1", 100.0, 45.0),)
+    both = quiet_plant(rotor, speed=speed, unbalances=test, residual_unbalances=residual).run_constant(20000)
+    alone = quiet_plant(rotor, speed=speed, unbalances=test).run_constant(20000)
+    only = quiet_plant(rotor, speed=speed, residual_unbalances=residual).run_constant(20000)
+    column = 12  # first spec sensor
+    np.testing.assert_allclose(both[:, column], alone[:, column] + only[:, column], atol=1e-12)
+    with pytest.raises(ValueError, match="node must be an integer"):
+        PlantConfig(rotor, unbalances=(Unbalance("node:99", 1.0),))
