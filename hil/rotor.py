@@ -268,6 +268,23 @@ class RotorModel:
             out[index] = row @ np.linalg.solve(self.dynamic_stiffness(speed_rpm, f), vector)
         return out
 
+    def state_space(self, speed_rpm, inputs=(), outputs=()):
+        """(A, B, C) of eq. 3.12 at a speed: x = [q, q'], x' = A x + B u, y = C x.
+
+        ``inputs``: names as for :meth:`input_vector` (columns of B, force per
+        unit input); ``outputs``: names as for :meth:`output_row`.
+        """
+        omega = speed_rpm * RPM_TO_RAD_S
+        n = self.n_dof
+        mass_inverse_k = np.linalg.solve(self.M, self.K)
+        mass_inverse_d = np.linalg.solve(self.M, self.D + omega * self.G0)
+        a = np.block([[np.zeros((n, n)), np.eye(n)], [-mass_inverse_k, -mass_inverse_d]])
+        forces = np.column_stack([self.input_vector(name).real for name in inputs]) if inputs else np.zeros((n, 0))
+        b = np.vstack([np.zeros((n, forces.shape[1])), np.linalg.solve(self.M, forces)])
+        rows = [self.output_row(name) for name in outputs]
+        c = np.hstack([np.vstack(rows), np.zeros((len(rows), n))]) if rows else np.zeros((0, 2 * n))
+        return a, b, c
+
     def modes(self, speed_rpm):
         """Damped eigenmodes at a speed, sorted by frequency (oscillating modes only: f > 0, damping ratio < 0.99)."""
         omega = speed_rpm * RPM_TO_RAD_S

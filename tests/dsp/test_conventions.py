@@ -1,4 +1,4 @@
-"""The kernel convention of DESIGN.md section 3, checked on every compiled function in dsp/."""
+"""The kernel convention of DESIGN.md section 3, checked on every compiled function in dsp/ and hil/."""
 
 import dataclasses
 import importlib
@@ -8,8 +8,14 @@ import pytest
 from numba.core.registry import CPUDispatcher
 
 import dsp
+import hil
 
-MODULES = [importlib.import_module(f"dsp.{info.name}") for info in pkgutil.iter_modules(dsp.__path__)]
+MODULES = [
+    importlib.import_module(f"{package.__name__}.{info.name}")
+    for package in (dsp, hil)
+    for info in pkgutil.iter_modules(package.__path__)
+    if info.name not in ("cli",)
+]
 KERNELS = sorted(
     {
         (module.__name__, name): obj
@@ -23,11 +29,12 @@ KERNELS = sorted(
 def test_every_dsp_module_was_found():
     names = {module.__name__ for module in MODULES}
     assert {"dsp.fir", "dsp.iir", "dsp.ppf", "dsp.hysteresis", "dsp.selfsense", "dsp.fxlms"} <= names
-    assert len(KERNELS) >= 12
+    assert {"hil.plant", "hil.noise"} <= names
+    assert len(KERNELS) >= 18
 
 
 @pytest.mark.parametrize("key, kernel", KERNELS, ids=[f"{m}.{n}" for (m, n), _ in KERNELS])
-def test_kernel_is_nogil_cached_and_never_fastmath(key, kernel):
+def test_kernel_is_nogil_cached_and_never_fastmath(key, kernel):  # noqa: D103
     options = kernel.targetoptions
     assert not options.get("fastmath"), f"{key} is compiled with fastmath: it deletes NaN checks"
     assert options.get("nogil") is True, f"{key} must release the GIL"

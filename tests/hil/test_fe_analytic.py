@@ -131,3 +131,15 @@ def test_forward_whirl_label_follows_the_direction_of_rotation():
     modes = rotor.modes(10000.0)[:2]
     assert {m.whirl for m in modes} == {"forward", "backward"}
     assert max(modes, key=lambda m: m.frequency_hz).whirl == "forward"
+
+
+def test_state_space_eigenvalues_are_the_modes():
+    rotor = model(uniform_shaft(1.0, 0.03, disks=[{"node": 15, "mass_kg": 5.0, "polar_inertia_kgm2": 0.05,
+                                                  "transverse_inertia_kgm2": 0.025}]))
+    a, b, c = rotor.state_space(6000.0, inputs=["force:15:y"], outputs=["node:15:y"])
+    eig = np.linalg.eigvals(a)
+    oscillating = np.sort(eig.imag[eig.imag > 1e-6]) / (2 * np.pi)
+    np.testing.assert_allclose(oscillating[:6], rotor.natural_frequencies_hz(6000.0)[:6], rtol=1e-5)  # 1e13 N/m supports
+    w = 2 * np.pi * 80.0
+    transfer = c @ np.linalg.solve(1j * w * np.eye(a.shape[0]) - a, b)
+    assert transfer[0, 0] == pytest.approx(rotor.frf("force:15:y", "node:15:y", [80.0], 6000.0)[0], rel=1e-5)
