@@ -1,0 +1,166 @@
+"""The safety layer between the controllers and the 1000 V stacks.
+
+Per tick and actuator the command passes, in this order:
+
+1. **Fault check**: a non-finite input (any channel the tick used) or a
+   non-finite controller output latches a fault, with its tick index and
+   reason; from that same tick the target is the offset voltage. Only an
+   explicit reset clears the latch.
+2. **Watchdog**: no fresh input frame for ``watchdog_ticks`` ticks latches a
+   stale-input fault (target: the offset).
+3. **Stop**: a stop request ramps every stack to the offset, then to 0 V.
+4. **Window**: the controller's deviation from the offset is limited to
+   +-``window_v``, then the command is clamped to [``min_v``, ``max_v``]
+   (stacks must never see tension: default 0..1000 V).
+5. **Slew**: the output moves at most ``slew_v_per_s`` / rate per tick
+   toward the target, on every path, fault and stop included (a step of
+   hundreds of volts is itself a hazard for the stack).
+
+Reasons are the ``FAULT_*`` codes; ``FAULT_NAMES`` spells them for people.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from dsp._checks import finite_number, positive_number, require
+
+FAULT_NONE = 0
+FAULT_NON_FINITE_INPUT = 1
+FAULT_NON_FINITE_COMMAND = 2
+FAULT_STALE_INPUT = 3
+FAULT_OVERRUNS = 4
+FAULT_NAMES = {
+    FAULT_NONE: "none",
+    FAULT_NON_FINITE_INPUT: "non-finite input sample",
+    FAULT_NON_FINITE_COMMAND: "non-finite controller output",
+    FAULT_STALE_INPUT: "stale input (watchdog)",
+    FAULT_OVERRUNS: "consecutive overruns",
+}
+
+MODE_RUN = 0
+MODE_FAULT = 1
+MODE_STOPPING = 2
+MODE_STOPPED = 3
+
+# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase] + outputs (4,)
+_LATCHED, _TICK, _REASON, _STALE, _STOP = range(5)
+STATE_SIZE = 5 + 4
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Limits in V and V/s; ``watchdog_ticks`` >= 1; ``max_consecutive_overruns`` >= 1."""
+
+    min_v: float = 0.0
+    max_v: float = 1000.0
+    offset_v: float = 500.0
+    window_v: float = 400.0
+    slew_v_per_s: float = 2.0e5
+    watchdog_ticks: int = 10
+    max_consecutive_overruns: int = 5
+    rate_hz: float = 10_000.0
+
+    def __post_init__(self):
+        low = finite_number(self.min_v, "min_v")
+        high = finite_number(self.max_v, "max_v")
+        offset = finite_number(self.offset_v, "offset_v")
+        require(low >= 0.0, f"min_v must be >= 0 (stacks must never see tension), got {low:g}")
+        require(low < high, f"min_v must be < max_v, got {low:g} >= {high:g}")
+        require(low <= offset <= high, f"offset_v must lie in [min_v, max_v] = [{low:g}, {high:g}], got {offset:g}")
+        positive_number(self.window_v, "window_v")
+        positive_number(self.slew_v_per_s, "slew_v_per_s")
+        positive_number(self.rate_hz, "rate_hz")
+        for name in ("watchdog_ticks", "max_consecutive_overruns"):
+            value = getattr(self, name)
+            require(isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1,
+                    f"{name} must be an integer >= 1, got {value!r}")
+
+    def kernel_params(self):
+        """(7,) [min_v, max_v, offset_v, window_v, max step per tick V, watchdog ticks, max overruns]."""
+        return np.array([self.min_v, self.max_v, self.offset_v, self.window_v, self.slew_v_per_s / self.rate_hz,
+                         float(self.watchdog_ticks), float(self.max_consecutive_overruns)])
+
+
+def make_state(params):
+    """Fresh safety state: no fault, outputs at 0 V (the stacks start unpowered)."""
+    return np.zeros(STATE_SIZE)
+
+
+def reset_fault(state):
+    """Clear a latched fault (the explicit reset); the outputs keep their present value."""
+    state[_LATCHED] = 0.0
+    state[_TICK] = 0.0
+    state[_REASON] = 0.0
+    state[_STALE] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _latch(state, tick, reason):
+    if state[_LATCHED] == 0.0:
+        state[_LATCHED] = 1.0
+        state[_TICK] = tick
+        state[_REASON] = reason
+
+
+@njit(cache=True, nogil=True)
+def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fault, tick, out):
+    """One tick of the safety layer for four actuators; returns a ``MODE_*`` code.
+
+    params (7,) from :meth:`SafetyParams.kernel_params`; state (9,) from
+    :func:`make_state`; command_v (4,) controller output in V (absolute);
+    inputs_finite, fresh, stop, overrun_fault: booleans of this tick; out (4,) V.
+    """
+    low = params[0]
+    high = params[1]
+    offset = params[2]
+    window = params[3]
+    step = params[4]
+    if fresh:
+        state[_STALE] = 0.0
+    else:
+        state[_STALE] += 1.0
+        if state[_STALE] >= params[5]:
+            _latch(state, tick, FAULT_STALE_INPUT)
+    if not inputs_finite:
+        _latch(state, tick, FAULT_NON_FINITE_INPUT)
+    if overrun_fault:
+        _latch(state, tick, FAULT_OVERRUNS)
+    for a in range(4):
+        if not np.isfinite(command_v[a]):
+            _latch(state, tick, FAULT_NON_FINITE_COMMAND)
+
+    mode = MODE_RUN
+    if stop:
+        mode = MODE_STOPPING
+    elif state[_LATCHED] != 0.0:
+        mode = MODE_FAULT
+
+    settled = True
+    for a in range(4):
+        if mode == MODE_RUN:
+            deviation = min(max(command_v[a] - offset, -window), window)
+            target = min(max(offset + deviation, low), high)
+        elif mode == MODE_FAULT:
+            target = offset
+        else:
+            # stop: to the offset first, then down to 0 V (or min_v) once all are there
+            target = offset if state[_STOP] == 0.0 else max(low, 0.0)
+        previous = state[5 + a]
+        value = min(max(target, previous - step), previous + step)
+        state[5 + a] = value
+        out[a] = value
+        if value != target:
+            settled = False
+    if mode == MODE_STOPPING and settled:
+        if state[_STOP] == 0.0:
+            state[_STOP] = 1.0
+        else:
+            mode = MODE_STOPPED
+    return mode
+
+
+def fault_info(state):
+    """(latched, tick, reason name) of a safety state."""
+    return bool(state[_LATCHED]), int(state[_TICK]), FAULT_NAMES[int(state[_REASON])]
