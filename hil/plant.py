@@ -583,3 +583,23 @@ def plant_run(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, 
     for k in range(commands.shape[0]):
         plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
                    modal, electric, clock, rng, commands[k], frames[k])
+
+
+def stack_charge_c(electrics, voltage_deviation_v, rate_hz=10_000.0):
+    """Electrical charge (C) of one stack for a voltage deviation from its offset (V), sample by sample.
+
+    The plant's own model (linear + play operators + leakage) in numpy, for
+    tests and for stating self-sensing parameters; (n,) -> (n,).
+    """
+    x = np.asarray(voltage_deviation_v, dtype=float)
+    plays = np.zeros(len(electrics.play_radii_v))
+    leak = 0.0
+    previous = x[0] if x.size else 0.0
+    out = np.empty_like(x)
+    for k, value in enumerate(x):
+        leak += electrics.leak_conductance_s * 0.5 * (value + previous) / rate_hz
+        previous = value
+        for j, radius in enumerate(electrics.play_radii_v):
+            plays[j] = max(value - radius, min(value + radius, plays[j]))
+        out[k] = electrics.capacitance_f * value + float(np.dot(electrics.play_weights_f, plays)) + leak
+    return out

@@ -88,6 +88,7 @@ def make_state(params):
     return np.zeros(STATE_SIZE)
 
 
+@njit(cache=True, nogil=True)
 def reset_fault(state):
     """Clear a latched fault (the explicit reset); the outputs keep their present value."""
     state[_LATCHED] = 0.0

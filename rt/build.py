@@ -1,0 +1,211 @@
+"""Assemble everything the compiled loop needs from a :class:`rt.config.RigConfig`.
+
+Self-sensing and FxLMS here use *stated* parameters derived from the model
+(the stacks' nominal electrical model fitted by ellipses, the FE model's
+secondary path), not the plant's perturbed truth; identifying them from
+excitation runs is the identification workflow's job.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drivers import driver_class
+from dsp import fxlms, hysteresis, ppf, selfsense
+from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, StackElectrics, Unbalance,
+                       residual_unbalance, stack_charge_c)
+from hil.presets import preset_path
+from hil.rotor import RotorModel
+from hil.spec import read_spec
+from rt import loop, safety
+from rt.config import ACTUATORS, ConfigError
+from rt.rings import Ring
+
+RING_SECONDS = 4.0
+FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
+FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
+
+
+def load_rotor(name):
+    path = Path(name)
+    if not path.suffix and not path.exists():
+        try:
+            path = preset_path(name)
+        except FileNotFoundError as error:
+            raise ConfigError(f"[sim].spec: {error}") from None
+    return RotorModel(read_spec(path))
+
+
+def speed_profile(sim):
+    if sim.ramp_rpm:
+        start, end, seconds = sim.ramp_rpm
+        return SpeedProfile.ramp(start, end, seconds)
+    return SpeedProfile.constant(sim.speed_rpm)
+
+
+def plant_config(config, rotor):
+    sim = config.sim
+    try:
+        unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
+        residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.seed + 1000) if sim.residual_gmm else ()
+        return PlantConfig(
+            rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
+            noise=SensorNoise() if sim.noise else SensorNoise.none(),
+            perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
+            seed=sim.seed, rate_hz=config.loop.rate_hz,
+        )
+    except ValueError as error:
+        raise ConfigError(f"[sim]: {error}") from None
+
+
+def stated_hysteresis(electrics, model, rate_hz):
+    """Ellipse table (or linear capacitance) of the stacks' *nominal* electrical model."""
+    t = np.arange(int(rate_hz * 0.1)) / rate_hz
+    runs = []
+    for amplitude in FIT_AMPLITUDES_V:
+        deviation = amplitude * np.sin(2 * np.pi * FIT_FREQ_HZ * t)
+        charge = stack_charge_c(electrics, deviation, rate_hz)
+        half = t.size // 2  # skip the first half: the play operators' initial loading
+        runs.append((deviation[half:], charge[half:]))
+    table, _ = hysteresis.fit_table(runs)
+    if model == "linear":
+        return hysteresis.HysteresisTable.linear(float(np.median(table.capacitance_f)))
+    return table
+
+
+def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, amplifier_hz):
+    """S[m, n](f): voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
+
+    The FE model's FRF to the stack elongation, through the self-sensing
+    chain's filter, one tick of transport (command -> plant step -> next
+    frame) and the amplifier's first-order lag.
+    """
+    response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
+    delay = np.exp(-2j * np.pi * grid_hz / rate_hz)
+    lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
+    filt = selfsense.chain_response(chain, grid_hz)
+    for m, actuator in enumerate(actuators):
+        for n, sensor in enumerate(sensors):
+            frf = rotor.frf(f"voltage:{actuator}", f"stack:{sensor}", grid_hz, speed_rpm)
+            response[:, m, n] = frf * filt * delay * lag
+    return fxlms.SecondaryPathTable(grid_hz, response)
+
+
+@dataclass
+class LoopSetup:
+    """All arrays of one run, and what is needed to read them back."""
+
+    config: object
+    driver: object
+    plant_args: tuple
+    plant_state: tuple
+    frame: np.ndarray
+    ss_args: tuple
+    ss_state: tuple
+    ppf_args: tuple
+    fx_args: tuple
+    safety_args: tuple
+    timing: np.ndarray
+    counters: np.ndarray
+    histograms: np.ndarray
+    sums: np.ndarray
+    control: np.ndarray
+    slots: np.ndarray
+    ring: Ring
+    chain: object
+
+    def kernel_args(self):
+        return (self.plant_args, self.plant_state, self.frame, self.ss_args, self.ss_state, self.ppf_args,
+                self.fx_args, self.safety_args, self.timing, self.counters, self.histograms, self.sums,
+                self.control, self.slots, self.ring.data, self.ring.counter)
+
+    def set_slots(self, **values):
+        """Sequence-locked update of parameter slots: ppf_on=(..4), fxlms_on, mu, gamma, ppf_scale."""
+        names = {"fxlms_on": loop.S_FXLMS, "mu": loop.S_MU, "gamma": loop.S_GAMMA, "ppf_scale": loop.S_PPF_SCALE}
+        self.slots[loop.S_SEQ] += 1
+        for key, value in values.items():
+            if key == "ppf_on":
+                self.slots[loop.S_PPF:loop.S_PPF + 4] = [float(bool(v)) for v in value]
+            else:
+                self.slots[names[key]] = float(value)
+        self.slots[loop.S_SEQ] += 1
+
+
+def build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None):
+    """A :class:`LoopSetup` ready to run. ``pace``: 'fast', 'realtime' or 'virtual' (tests).
+
+    ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick (fault tests).
+    """
+    if config.driver.name != "sim":
+        raise ConfigError(f"[driver].name {config.driver.name!r}: only the sim driver runs in this version")
+    rate = config.loop.rate_hz
+    rotor = load_rotor(config.sim.spec)
+    driver = driver_class("sim")(plant_config(config, rotor)).open()
+    plant_args, plant_state, frame = driver.kernel()
+
+    ab = rotor.spec.active_bearing
+    hyst = stated_hysteresis(StackElectrics(), config.selfsense.model, rate)
+    chain = selfsense.SelfSensingParams.design(
+        hyst, 1.0 / (ab.n_d33_m_per_v * ab.stack_stiffness_n_per_m), rate, config.selfsense.order,
+        config.selfsense.pass_lo_hz, config.selfsense.pass_hi_hz)
+    args = chain.kernel_args()
+    ss_args = tuple(np.ascontiguousarray(np.repeat(a[None], 4, axis=0)) for a in args)
+    state = selfsense.make_state(chain)
+    ss_state = (np.repeat(state.history[None], 4, axis=0), np.zeros((4, 1), dtype=np.int64),
+                np.zeros((4, 2)))
+
+    ctl = config.controller
+    bank = ppf.design_ppf(ctl.ppf_freq_hz, ctl.ppf_damping, ctl.ppf_gain, rate)
+    ppf_args = (bank, ppf.make_state(bank, 4))
+
+    start, stop, step = ctl.fxlms_grid_hz
+    grid = np.arange(start, stop + step / 2, step)
+    speed = config.sim.ramp_rpm[1] if config.sim.ramp_rpm else config.sim.speed_rpm
+    table = secondary_path(rotor, chain, ctl.fxlms_actuators, ctl.fxlms_sensors, grid, speed, rate,
+                           StackElectrics().amplifier_bandwidth_hz)
+    params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
+    fx_args = (*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
+               np.array([ACTUATORS.index(a) for a in ctl.fxlms_actuators], dtype=np.int64),
+               np.array([ACTUATORS.index(a) for a in ctl.fxlms_sensors], dtype=np.int64))
+
+    s = config.safety
+    try:
+        safety_params = safety.SafetyParams(s.min_v, s.max_v, s.offset_v, s.window_v, s.slew_v_per_s,
+                                            s.watchdog_ticks, s.max_consecutive_overruns, rate)
+    except ValueError as error:
+        raise ConfigError(f"[safety]: {error}") from None
+    safety_state = safety.make_state(safety_params)
+    safety_state[5:9] = s.offset_v  # the sim starts at the operating point, stacks preloaded at the offset
+
+    pace = pace or config.loop.pace
+    modes = {"fast": loop.PACE_FAST, "realtime": loop.PACE_REALTIME, "virtual": loop.PACE_VIRTUAL}
+    timing = np.zeros(loop.TIMING_SIZE, dtype=np.int64)
+    timing[loop.T_MODE] = modes[pace]
+    timing[loop.T_PERIOD] = int(round(1e9 / rate))
+    timing[loop.T_SPIN] = int(config.loop.spin_us * 1e3)
+    timing[loop.T_TICKS] = int(round(config.loop.duration_s * rate))
+    timing[loop.T_STALL_TICK] = stall_tick
+    timing[loop.T_STALL_NS] = stall_ns
+    timing[loop.T_VIRTUAL_NS] = virtual_compute_ns
+    timing[loop.T_SETTLE] = 4 * chain.charge_taps.shape[0]
+    timing[loop.T_FXLMS_TICK] = int(round(ctl.fxlms_on_s * rate))
+    timing[loop.T_INJECT_TICK] = -1
+
+    if inject_nan is not None:
+        timing[loop.T_INJECT_TICK] = int(inject_nan[0])
+        timing[loop.T_INJECT_CHANNEL] = driver.plant.channel(inject_nan[1])
+    slots = np.zeros(loop.SLOTS_SIZE)
+    setup = LoopSetup(
+        config=config, driver=driver, plant_args=plant_args, plant_state=plant_state, frame=frame,
+        ss_args=ss_args, ss_state=ss_state, ppf_args=ppf_args, fx_args=fx_args,
+        safety_args=(safety_params.kernel_params(), safety_state), timing=timing,
+        counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
+        histograms=np.zeros((2, loop.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.SUMS_SIZE),
+        control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
+        ring=Ring(int(RING_SECONDS * rate), len(loop.RING_COLUMNS), loop.RING_COLUMNS), chain=chain,
+    )
+    ppf_on = [a in ctl.ppf_actuators for a in ACTUATORS] if "ppf" in ctl.mode else [False] * 4
+    setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,
+                    ppf_scale=1.0)
+    return setup

@@ -1,0 +1,160 @@
+"""``rt-loop``: run the 10 kHz loop against a driver (this version: the simulated rig).
+
+    rt-loop --driver sim                                   # IMS preset, 8000 rpm, 10 s, real time
+    rt-loop --driver sim --pace fast --duration 30 --controller fxlms
+    rt-loop --driver sim --ramp-rpm 4000:8000:18 --controller ppf --summary-json run.json
+    rt-loop --driver sim --unbalance ring=4,gmm=100,deg=90 --seed 3
+
+Exit status: 0 when the run ended normally, 1 when it ended with a latched
+safety fault (the reason is printed), 2 on bad input (one line, nothing run).
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import numba
+
+from rt import loop
+from rt.build import build
+from rt.config import CONTROLLERS, ConfigError, RigConfig, load_config
+from rt.runner import LoopRun
+
+
+def _ramp(text):
+    try:
+        start, end, seconds = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--ramp-rpm must be START:END:SECONDS, got {text!r}") from None
+    return (start, end, seconds)
+
+
+def _unbalance(text):
+    fields = {}
+    for part in text.split(","):
+        key, _, value = part.partition("=")
+        fields[key.strip()] = value.strip()
+    if set(fields) - {"ring", "gmm", "deg"} or "ring" not in fields or "gmm" not in fields:
+        raise argparse.ArgumentTypeError(f"--unbalance must be ring=N,gmm=M[,deg=P], got {text!r}")
+    ring = fields["ring"] if fields["ring"].startswith("ring") else f"ring{fields['ring']}"
+    try:
+        return {"ring": ring, "gmm": float(fields["gmm"]), "deg": float(fields.get("deg", 0.0))}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--unbalance gmm and deg must be numbers, got {text!r}") from None
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="rt-loop", description="Run the deterministic 10 kHz self-sensing / control loop.",
+                                epilog="Defaults are the IMS test-bench preset with the sim driver; a --config "
+                                       "file sets everything, the flags below override it.")
+    p.add_argument("--driver", default=None, help="driver name (this version: sim)")
+    p.add_argument("--config", help="rig configuration TOML (docs/loop.md)")
+    p.add_argument("--duration", type=float, help="run time in seconds of loop time (default 10)")
+    p.add_argument("--pace", choices=("realtime", "fast"), help="realtime: 10 kHz wall clock; fast: as fast as possible")
+    speed = p.add_mutually_exclusive_group()
+    speed.add_argument("--speed-rpm", type=float, help="constant rotor speed (default 8000)")
+    speed.add_argument("--ramp-rpm", type=_ramp, metavar="A:B:SECONDS", help="linear run-up from A to B rpm")
+    p.add_argument("--controller", choices=CONTROLLERS, help="which controllers act (default off)")
+    p.add_argument("--fxlms-on", type=float, metavar="S", help="switch the FxLMS on at this loop time (s)")
+    p.add_argument("--unbalance", type=_unbalance, action="append", metavar="ring=N,gmm=M,deg=P",
+                   help="test unbalance (repeatable); replaces the config's")
+    p.add_argument("--seed", type=int, help="seed of every noise source of the sim")
+    p.add_argument("--no-noise", action="store_true", help="sim without sensor noise and drift")
+    p.add_argument("--summary-json", help="write the summary to this file")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    return p
+
+
+def configure(args):
+    config = load_config(args.config) if args.config else RigConfig()
+    if args.driver:
+        config = config.replace("driver", name=args.driver)
+    loop_changes = {k: v for k, v in (("duration_s", args.duration), ("pace", args.pace)) if v is not None}
+    if loop_changes:
+        config = config.replace("loop", **loop_changes)
+    sim = {}
+    if args.speed_rpm is not None:
+        sim.update(speed_rpm=args.speed_rpm, ramp_rpm=())
+    if args.ramp_rpm is not None:
+        sim["ramp_rpm"] = args.ramp_rpm
+    if args.unbalance:
+        sim["unbalances"] = tuple(args.unbalance)
+    if args.seed is not None:
+        sim["seed"] = args.seed
+    if args.no_noise:
+        sim["noise"] = False
+    if sim:
+        config = config.replace("sim", **sim)
+    controller = {}
+    if args.controller:
+        controller["mode"] = args.controller
+    if args.fxlms_on is not None:
+        controller["fxlms_on_s"] = args.fxlms_on
+    if controller:
+        config = config.replace("controller", **controller)
+    return config
+
+
+def status_line(status):
+    fault = status["fault"]
+    return (f"t={status['time_s']:7.2f} s  {status['speed_rpm']:7.0f} rpm  "
+            f"2H virt/true {status['virtual_um'][0]:+6.2f}/{status['true_um'][0]:+6.2f} um  "
+            f"U2H {status['command_v'][0]:6.1f} V  "
+            f"tick p50/p99/max {status['compute_p50_us'] or 0:4.1f}/{status['compute_p99_us'] or 0:5.1f}/"
+            f"{status['compute_max_us']:6.1f} us  overruns {status['overruns']}"
+            + (f"  FAULT@{fault[1]}: {fault[2]}" if fault[0] else ""))
+
+
+def print_summary(summary, out):
+    c, l = summary["compute_time_us"], summary["lateness_us"]
+    out.write(f"ran {summary['ticks']} ticks = {summary['sim_time_s']:.2f} s loop time in {summary['wall_time_s']:.2f} s "
+              f"({summary['realtime_factor']:.1f}x real time, pace {summary['pace']})\n")
+    out.write(f"tick compute p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, p99.9 {c['p99_9']:.1f} us, max {c['max']:.1f} us; "
+              f"overruns {summary['overruns']}\n")
+    if summary["pace"] == "realtime":
+        out.write(f"wake lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, max {l['max']:.1f} us\n")
+    out.write("real-time setup: " + ", ".join(f"{k} {v}" for k, v in summary["rt_privileges"].items()) + "\n")
+    for name, values in summary["actuators"].items():
+        d = values["displacement_rms_um"]
+        out.write(f"  {name}: displacement rms virtual {d['virtual']:.3f} um, true {d['true']:.3f} um, "
+                  f"command rms {values['command_rms_v']:.2f} V\n")
+    for fault in summary["faults"]:
+        out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}\n")
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    try:
+        config = configure(args)
+        print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
+        setup = build(config)
+        loop.run_loop.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
+    except (ConfigError, ValueError) as error:
+        print(f"rt-loop: {error}", file=sys.stderr)
+        return 2
+    run = LoopRun(setup, realtime=config.loop.pace == "realtime").start()
+    interactive = sys.stderr.isatty() and not args.quiet
+    period = 1.0 / config.loop.status_hz
+    try:
+        while run.running:
+            time.sleep(period)
+            if not args.quiet:
+                line = status_line(run.status())
+                print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=sys.stderr,
+                      flush=True)
+    except KeyboardInterrupt:
+        run.request_stop()  # ramps the stacks down at the slew limit
+    run.wait()
+    if interactive:
+        print(file=sys.stderr)
+    summary = run.summary()
+    print_summary(summary, sys.stdout)
+    if args.summary_json:
+        with open(args.summary_json, "w") as handle:
+            json.dump(summary, handle, indent=2)
+    return 1 if summary["faults"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

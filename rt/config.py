@@ -1,0 +1,195 @@
+"""The rig configuration (TOML): validated up front, one line naming the field and the rule on error.
+
+Every section and field has a default, so ``rt-loop --driver sim`` needs no
+file: the IMS test-bench preset with the simulated plant. See docs/loop.md for
+the schema; :func:`load_config` reads a file, :func:`parse_config` a dict.
+"""
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ACTUATORS = ("2H", "2V", "3H", "3V")
+CONTROLLERS = ("off", "ppf", "fxlms", "ppf+fxlms")
+
+
+class ConfigError(ValueError):
+    """A rig configuration that breaks a rule; the message names the field."""
+
+
+def _rule(condition, message):
+    if not condition:
+        raise ConfigError(message)
+
+
+@dataclass(frozen=True)
+class LoopSection:
+    rate_hz: float = 10_000.0
+    pace: str = "realtime"  # realtime | fast
+    duration_s: float = 10.0
+    spin_us: float = 60.0
+    status_hz: float = 4.0
+
+    def check(self, where):
+        _rule(self.rate_hz > 0, f"{where}.rate_hz must be > 0, got {self.rate_hz:g}")
+        _rule(self.pace in ("realtime", "fast"), f"{where}.pace must be realtime or fast, got {self.pace!r}")
+        _rule(self.duration_s > 0, f"{where}.duration_s must be > 0, got {self.duration_s:g}")
+        _rule(0 <= self.spin_us < 1e6 / self.rate_hz, f"{where}.spin_us must lie in [0, period), got {self.spin_us:g}")
+        _rule(2 <= self.status_hz <= 5, f"{where}.status_hz must lie in [2, 5], got {self.status_hz:g}")
+
+
+@dataclass(frozen=True)
+class SimSection:
+    spec: str = "ims_testbench"  # preset name or TOML path
+    seed: int = 0
+    speed_rpm: float = 8000.0
+    ramp_rpm: tuple = ()  # (start, end, seconds) overrides speed_rpm
+    unbalances: tuple = ({"ring": "ring2", "gmm": 100.0, "deg": 0.0},)
+    residual_gmm: float = 10.0
+    noise: bool = True
+    perturb_stiffness: float = 0.0
+    perturb_damping: float = 0.0
+    perturb_mass: float = 0.0
+
+    def check(self, where):
+        _rule(self.speed_rpm >= 0, f"{where}.speed_rpm must be >= 0, got {self.speed_rpm:g}")
+        if self.ramp_rpm:
+            _rule(len(self.ramp_rpm) == 3 and self.ramp_rpm[2] > 0 and min(self.ramp_rpm[:2]) >= 0,
+                  f"{where}.ramp_rpm must be [start_rpm, end_rpm, seconds > 0], got {list(self.ramp_rpm)!r}")
+        for index, item in enumerate(self.unbalances):
+            _rule(isinstance(item, dict) and set(item) <= {"ring", "gmm", "deg"} and "ring" in item and "gmm" in item,
+                  f"{where}.unbalances[{index}] must be {{ring = NAME, gmm = G, deg = P}}, got {item!r}")
+            _rule(item["gmm"] >= 0, f"{where}.unbalances[{index}].gmm must be >= 0")
+        _rule(self.residual_gmm >= 0, f"{where}.residual_gmm must be >= 0")
+
+
+@dataclass(frozen=True)
+class SelfSenseSection:
+    order: int = 200
+    pass_lo_hz: float = 40.0
+    pass_hi_hz: float = 1000.0
+    model: str = "ellipse"  # ellipse | linear
+
+    def check(self, where):
+        _rule(self.model in ("ellipse", "linear"), f"{where}.model must be ellipse or linear, got {self.model!r}")
+
+
+@dataclass(frozen=True)
+class ControllerSection:
+    mode: str = "off"
+    ppf_actuators: tuple = ACTUATORS
+    ppf_freq_hz: float = 130.0
+    ppf_damping: float = 0.3
+    ppf_gain: float = -4.0e7
+    fxlms_actuators: tuple = ("2H", "2V")
+    fxlms_sensors: tuple = ("2H", "2V")
+    fxlms_mu: float = 0.03
+    fxlms_gamma: float = 1e-6
+    fxlms_on_s: float = 0.0
+    fxlms_grid_hz: tuple = (40.0, 320.0, 2.0)
+
+    def check(self, where):
+        _rule(self.mode in CONTROLLERS, f"{where}.mode must be one of {', '.join(CONTROLLERS)}, got {self.mode!r}")
+        for name in ("ppf_actuators", "fxlms_actuators", "fxlms_sensors"):
+            values = getattr(self, name)
+            _rule(len(values) >= 1 and all(v in ACTUATORS for v in values) and len(set(values)) == len(values),
+                  f"{where}.{name} must be distinct actuators of {', '.join(ACTUATORS)}, got {list(values)!r}")
+        _rule(self.fxlms_on_s >= 0, f"{where}.fxlms_on_s must be >= 0")
+        _rule(len(self.fxlms_grid_hz) == 3 and 0 < self.fxlms_grid_hz[0] < self.fxlms_grid_hz[1]
+              and self.fxlms_grid_hz[2] > 0,
+              f"{where}.fxlms_grid_hz must be [start_hz, stop_hz, step_hz], got {list(self.fxlms_grid_hz)!r}")
+
+
+@dataclass(frozen=True)
+class SafetySection:
+    min_v: float = 0.0
+    max_v: float = 1000.0
+    offset_v: float = 500.0
+    window_v: float = 400.0
+    slew_v_per_s: float = 2.0e5
+    watchdog_ticks: int = 10
+    max_consecutive_overruns: int = 5
+
+    def check(self, where):
+        pass  # SafetyParams validates these when the loop is built
+
+
+@dataclass(frozen=True)
+class DriverSection:
+    name: str = "sim"
+
+    def check(self, where):
+        _rule(bool(self.name), f"{where}.name must be a driver name")
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    loop: LoopSection = field(default_factory=LoopSection)
+    driver: DriverSection = field(default_factory=DriverSection)
+    sim: SimSection = field(default_factory=SimSection)
+    selfsense: SelfSenseSection = field(default_factory=SelfSenseSection)
+    controller: ControllerSection = field(default_factory=ControllerSection)
+    safety: SafetySection = field(default_factory=SafetySection)
+
+    def replace(self, section, **changes):
+        """A copy with fields of one section changed (validated)."""
+        updated = dataclasses.replace(getattr(self, section), **changes)
+        updated.check(f"[{section}]")
+        return dataclasses.replace(self, **{section: updated})
+
+
+def _coerce(value, default, where):
+    """Check one TOML value against the type of its default."""
+    if isinstance(default, bool):
+        _rule(isinstance(value, bool), f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        _rule(isinstance(value, int) and not isinstance(value, bool), f"{where} must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        _rule(isinstance(value, (int, float)) and not isinstance(value, bool), f"{where} must be a number, got {value!r}")
+        _rule(math.isfinite(value), f"{where} must be finite, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        _rule(isinstance(value, str), f"{where} must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        _rule(isinstance(value, list), f"{where} must be an array, got {value!r}")
+        return tuple(value)
+    return value
+
+
+def parse_config(data):
+    """A validated :class:`RigConfig` from a TOML-shaped dict."""
+    sections = {f.name: f for f in dataclasses.fields(RigConfig)}
+    unknown = sorted(set(data) - set(sections))
+    _rule(not unknown, f"unknown section [{unknown[0]}]" if unknown else "")
+    built = {}
+    for name, spec in sections.items():
+        default = spec.default_factory()
+        raw = data.get(name, {})
+        _rule(isinstance(raw, dict), f"[{name}] must be a table")
+        fields = {f.name: f for f in dataclasses.fields(default)}
+        extra = sorted(set(raw) - set(fields))
+        _rule(not extra, f"[{name}]: unknown field {extra[0]!r}" if extra else "")
+        values = {key: _coerce(value, getattr(default, key), f"[{name}].{key}") for key, value in raw.items()}
+        section = dataclasses.replace(default, **values)
+        section.check(f"[{name}]")
+        built[name] = section
+    return RigConfig(**built)
+
+
+def load_config(path):
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read: {error.strerror}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"{path}: not valid TOML: {error}") from None
+    try:
+        return parse_config(data)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None

@@ -1,0 +1,131 @@
+"""Run a built loop on its own thread, with whatever real-time privileges the machine grants.
+
+The compiled loop releases the GIL for the whole run; this module only
+starts it, watches the shared arrays for the status line, and turns the
+counters into the summary.
+"""
+
+import ctypes
+import ctypes.util
+import os
+import threading
+import time
+
+import numpy as np
+
+from rt import loop, safety
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+PR_SET_TIMERSLACK = 29
+ACTUATORS = ("2H", "2V", "3H", "3V")
+
+
+def acquire_realtime(cpu=None, priority=80):
+    """Pin the calling thread, ask for SCHED_FIFO, lock memory, shrink the timer slack; report each."""
+    got = {}
+    cores = sorted(os.sched_getaffinity(0))
+    cpu = cores[-1] if cpu is None else cpu
+    try:
+        os.sched_setaffinity(0, {cpu})
+        got["cpu_pinned"] = cpu
+    except OSError as error:
+        got["cpu_pinned"] = f"no ({error.strerror})"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        got["sched_fifo"] = priority
+    except (OSError, AttributeError) as error:
+        got["sched_fifo"] = f"no ({getattr(error, 'strerror', error)})"
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    got["mlockall"] = "yes" if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0 else f"no ({os.strerror(ctypes.get_errno())})"
+    got["timer_slack_ns"] = 1 if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0 else "default"
+    return got
+
+
+class LoopRun:
+    """One run of a :class:`rt.build.LoopSetup` on a background thread."""
+
+    def __init__(self, setup, realtime=True):
+        self.setup = setup
+        self.realtime = realtime
+        self.privileges = {}
+        self.wall_time_s = None
+        self.error = None
+        self._thread = threading.Thread(target=self._run, name="rt-loop", daemon=True)
+
+    def _run(self):
+        try:
+            if self.realtime:
+                self.privileges = acquire_realtime()
+            began = time.perf_counter()
+            loop.run_loop(*self.setup.kernel_args())
+            self.wall_time_s = time.perf_counter() - began
+        except Exception as error:  # noqa: BLE001 - reported to the caller, not lost on the thread
+            self.error = error
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    @property
+    def running(self):
+        return self._thread.is_alive()
+
+    def wait(self, timeout=None):
+        self._thread.join(timeout)
+        if self.error is not None:
+            raise self.error
+        return not self._thread.is_alive()
+
+    def request_stop(self):
+        self.setup.control[loop.K_STOP] = 1
+
+    def status(self):
+        """A dict for the status line: time, speed, virtual/true displacement, command, stats."""
+        s = self.setup
+        produced = s.ring.produced
+        row = s.ring.data[(produced - 1) % s.ring.capacity] if produced else np.zeros(s.ring.data.shape[1])
+        p50, p99 = loop.percentiles_us(s.histograms[0], (0.5, 0.99))
+        return {
+            "time_s": row[0], "speed_rpm": row[1],
+            "virtual_um": row[4:8] * 1e6, "true_um": row[8:12] * 1e6, "command_v": row[12:16],
+            "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": s.counters[loop.C_MAX_COMPUTE] / 1e3,
+            "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.safety_args[1]),
+        }
+
+    def summary(self):
+        s = self.setup
+        rate = s.config.loop.rate_hz
+        ticks = int(s.counters[loop.C_TICKS])
+        keys = ("p50", "p99", "p99_9", "p99_99")
+
+        def stats(index, maximum):
+            values = dict(zip(keys, loop.percentiles_us(s.histograms[index])))
+            values["max"] = maximum / 1e3
+            return values
+
+        latched, tick, reason = safety.fault_info(s.safety_args[1])
+        count = max(s.sums[loop.SUM_COUNT], 1.0)
+        actuators = {}
+        for a, name in enumerate(ACTUATORS):
+            actuators[name] = {
+                "displacement_rms_um": {"virtual": float(np.sqrt(s.sums[a] / count) * 1e6),
+                                        "true": float(np.sqrt(s.sums[4 + a] / count) * 1e6)},
+                "command_rms_v": float(np.sqrt(s.sums[8 + a] / count)),
+            }
+        wall = self.wall_time_s or float("nan")
+        return {
+            "ticks": ticks,
+            "sim_time_s": ticks / rate,
+            "wall_time_s": wall,
+            "realtime_factor": (ticks / rate) / wall if wall and wall > 0 else None,
+            "pace": {loop.PACE_FAST: "fast", loop.PACE_REALTIME: "realtime",
+                     loop.PACE_VIRTUAL: "virtual"}[int(s.timing[loop.T_MODE])],
+            "overruns": int(s.counters[loop.C_OVERRUNS]),
+            "max_consecutive_overruns": int(s.counters[loop.C_MAX_CONSECUTIVE]),
+            "compute_time_us": stats(0, s.counters[loop.C_MAX_COMPUTE]),
+            "lateness_us": stats(1, s.counters[loop.C_MAX_LATE]),
+            "faults": [{"tick": tick, "time_s": tick / rate, "reason": reason}] if latched else [],
+            "rt_privileges": self.privileges,
+            "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
+            "actuators": actuators,
+        }

@@ -1,0 +1,38 @@
+"""rt-loop as users run it."""
+
+import json
+
+import pytest
+
+from rt.cli import main
+
+
+def test_fast_run_writes_a_summary(tmp_path, capsys):
+    path = tmp_path / "summary.json"
+    code = main(["--driver", "sim", "--pace", "fast", "--duration", "0.3", "--quiet", "--seed", "2",
+                 "--unbalance", "ring=4,gmm=50,deg=90", "--summary-json", str(path)])
+    assert code == 0
+    summary = json.loads(path.read_text())
+    assert summary["ticks"] >= 3000 and summary["faults"] == []
+    assert "ran" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--driver", "can"], "only the sim driver runs"),
+        (["--duration", "-1"], "duration_s must be > 0"),
+        (["--unbalance", "ring=9,gmm=1"], "unbalance plane 'ring9' is not in the spec"),
+        (["--config", "/nonexistent.toml"], "cannot read"),
+    ],
+)
+def test_bad_input_exits_2_with_a_reason(argv, message, capsys):
+    assert main(argv + ["--quiet"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_bad_config_file_names_the_field(tmp_path, capsys):
+    path = tmp_path / "rig.toml"
+    path.write_text("[controller]\nmode = 'magic'\n")
+    assert main(["--config", str(path), "--quiet"]) == 2
+    assert "[controller].mode must be one of" in capsys.readouterr().err

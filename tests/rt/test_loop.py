@@ -1,0 +1,106 @@
+"""The compiled loop with the sim driver: determinism, faults, overrun policy, closed-loop FxLMS."""
+
+import numpy as np
+import pytest
+
+from rt import loop, safety
+from rt.build import build
+from rt.config import RigConfig
+from rt.runner import LoopRun
+
+RATE_HZ = 10_000.0
+
+
+def config(**sections):
+    cfg = RigConfig().replace("loop", duration_s=0.5, pace="fast")
+    for section, changes in sections.items():
+        cfg = cfg.replace(section, **changes)
+    return cfg
+
+
+def run(cfg, **build_kwargs):
+    setup = build(cfg, **build_kwargs)
+    loop.run_loop(*setup.kernel_args())
+    rows, _ = setup.ring.reader().read()  # the ring keeps the last 4 s
+    return setup, rows
+
+
+def one_x(rows, column, speed_rpm):
+    t = rows[:, 0]
+    omega = 2 * np.pi * speed_rpm / 60
+    basis = np.column_stack([np.cos(omega * t), np.sin(omega * t), np.ones_like(t)])
+    coeffs, *_ = np.linalg.lstsq(basis, rows[:, column], rcond=None)
+    return abs(coeffs[0] - 1j * coeffs[1])
+
+
+def test_same_seed_gives_bit_identical_runs_and_another_seed_does_not():
+    _, first = run(config(sim={"seed": 5}))
+    _, second = run(config(sim={"seed": 5}))
+    _, other = run(config(sim={"seed": 6}))
+    np.testing.assert_array_equal(first, second)
+    virtual = slice(4, 8)
+    assert not np.array_equal(first[:, virtual], other[:, virtual])
+
+
+def test_nan_in_a_current_channel_latches_at_that_tick_and_heads_to_offset():
+    setup, rows = run(config(controller={"mode": "fxlms"}), inject_nan=(1500, "current_2V_a"))
+    latched, tick, reason = safety.fault_info(setup.safety_args[1])
+    assert (latched, tick, reason) == (True, 1500, "non-finite input sample")
+    command = rows[:, 12:16]
+    before, after = command[1499], command[1500]
+    step = setup.safety_args[0][4]
+    for a in range(4):  # from the faulting tick on, every command moves toward the offset (or sits on it)
+        assert abs(after[a] - 500.0) <= max(abs(before[a] - 500.0) - step, 0.0) + 1e-9
+    assert np.all(np.abs(command[1600:5000] - 500.0) < 1e-9)  # until the stop ramp at the end (tick 5000)
+
+
+def test_a_350_us_stall_counts_exactly_three_overruns_and_rephases_without_a_burst():
+    cfg = config(loop={"duration_s": 0.2})
+    setup, rows = run(cfg, pace="virtual", stall_tick=1000, stall_ns=350_000, virtual_compute_ns=5_000)
+    assert setup.counters[loop.C_OVERRUNS] == 3
+    assert setup.counters[loop.C_MAX_CONSECUTIVE] == 1
+    assert safety.fault_info(setup.safety_args[1])[0] is False
+    # lateness histogram: every on-time tick woke exactly at its deadline on the virtual clock
+    assert setup.histograms[1].sum() == setup.counters[loop.C_TICKS] - 1 - 1
+
+
+def test_consecutive_overruns_latch_a_fault():
+    cfg = config(loop={"duration_s": 0.05})
+    setup, _ = run(cfg, pace="virtual", virtual_compute_ns=150_000)  # every tick takes 1.5 periods
+    assert safety.fault_info(setup.safety_args[1])[2] == "consecutive overruns"
+
+
+def test_fxlms_switched_on_reduces_the_1x_bearing_displacement_by_90_percent_within_8_s():
+    """Thesis Fig 4.13 situation: FxLMS on 2H/2V with the virtual (self-sensed) displacement as its only sensor."""
+    speed = 8000.0
+    cfg = dict(loop={"duration_s": 9.0}, sim={"speed_rpm": speed})
+    _, active = run(config(controller={"mode": "fxlms", "fxlms_on_s": 1.0}, **cfg))
+    _, passive = run(config(**cfg))
+    window = slice(-10200, -200)  # 8.0 s .. 9.0 s: up to 8 s after switch-on, before the stop ramp
+    for column in (8, 9):  # true displacement at 2H and 2V
+        reduction = 1 - one_x(active[window], column, speed) / one_x(passive[window], column, speed)
+        assert reduction >= 0.9, (column, reduction)
+    assert np.max(np.abs(active[window, 12:14] - 500.0)) <= 400.0
+
+
+def test_runner_summary_has_the_documented_keys():
+    setup = build(config())
+    run_ = LoopRun(setup, realtime=False).start()
+    run_.wait(60)
+    summary = run_.summary()
+    for key in ("ticks", "sim_time_s", "wall_time_s", "realtime_factor", "overruns", "compute_time_us",
+                "lateness_us", "faults", "rt_privileges", "actuators"):
+        assert key in summary
+    assert set(summary["compute_time_us"]) >= {"p50", "p99", "p99_9", "max"}
+    assert summary["actuators"]["2H"]["displacement_rms_um"]["virtual"] > 0
+    assert summary["ticks"] >= 5000
+
+
+def test_slots_are_not_read_while_a_write_is_in_progress():
+    slots = np.zeros(loop.SLOTS_SIZE)
+    snapshot = slots.copy()
+    slots[loop.S_SEQ] = 3  # odd: a writer is mid-update
+    slots[loop.S_MU] = 9.0
+    assert loop._read_slots(slots, snapshot) is False or snapshot[loop.S_MU] == 0.0
+    slots[loop.S_SEQ] = 4
+    assert loop._read_slots(slots, snapshot) and snapshot[loop.S_MU] == 9.0
