@@ -114,7 +114,8 @@ def print_summary(summary, out):
               f"overruns {summary['overruns']}\n")
     if summary["pace"] == "realtime":
         out.write(f"wake lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, max {l['max']:.1f} us\n")
-    out.write("real-time setup: " + ", ".join(f"{k} {v}" for k, v in summary["rt_privileges"].items()) + "\n")
+    privileges = ", ".join(f"{k} {v}" for k, v in summary["rt_privileges"].items())
+    out.write(f"real-time setup: {privileges or 'none requested (pace fast)'}\n")
     for name, values in summary["actuators"].items():
         d = values["displacement_rms_um"]
         out.write(f"  {name}: displacement rms virtual {d['virtual']:.3f} um, true {d['true']:.3f} um, "

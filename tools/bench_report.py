@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 TARGETS_NS = {"fir201": 150.0, "biquad": 10.0, "ppf1": 10.0, "fxlms2x2": 100.0, "selfsense_no_fir": 30.0,
-              "plant_ims_18modes": 3000.0}
+              "plant_ims_18modes": 3000.0, "full_tick_sim": 5000.0}
 LABELS = {
     "fir201": "FIR band-pass, 201 taps",
     "biquad": "biquad (IIR high-pass, 1 section)",
@@ -28,6 +28,7 @@ LABELS = {
     "selfsense_no_fir": "self-sensing chain excluding its FIR (5-tap filter)",
     "scipy_sosfilt8_control": "control: scipy.signal.sosfilt, 8 sections, no flushing, 1e-310 inputs",
     "plant_ims_18modes": "HIL plant step, IMS preset, 18 modes, 20 channels, noise on",
+    "full_tick_sim": "full loop tick: 4x self-sensing + PPF + FxLMS 2x2 + safety + plant (mean)",
 }
 BEGIN, END = "<!-- dsp-benchmarks:begin -->", "<!-- dsp-benchmarks:end -->"
 
