@@ -22,7 +22,6 @@ from rt import loop, safety
 from rt.config import ACTUATORS, ConfigError
 from rt.rings import Ring
 
-RING_SECONDS = 4.0
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
 
@@ -203,7 +202,7 @@ def build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000
         counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
         histograms=np.zeros((2, loop.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.SUMS_SIZE),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
-        ring=Ring(int(RING_SECONDS * rate), len(loop.RING_COLUMNS), loop.RING_COLUMNS), chain=chain,
+        ring=Ring(int(config.loop.ring_seconds * rate), len(loop.RING_COLUMNS), loop.RING_COLUMNS), chain=chain,
     )
     ppf_on = [a in ctl.ppf_actuators for a in ACTUATORS] if "ppf" in ctl.mode else [False] * 4
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,

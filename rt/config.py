@@ -31,6 +31,7 @@ class LoopSection:
     duration_s: float = 10.0
     spin_us: float = 60.0
     status_hz: float = 4.0
+    ring_seconds: float = 4.0
 
     def check(self, where):
         _rule(self.rate_hz > 0, f"{where}.rate_hz must be > 0, got {self.rate_hz:g}")
@@ -38,6 +39,7 @@ class LoopSection:
         _rule(self.duration_s > 0, f"{where}.duration_s must be > 0, got {self.duration_s:g}")
         _rule(0 <= self.spin_us < 1e6 / self.rate_hz, f"{where}.spin_us must lie in [0, period), got {self.spin_us:g}")
         _rule(2 <= self.status_hz <= 5, f"{where}.status_hz must lie in [2, 5], got {self.status_hz:g}")
+        _rule(0.01 <= self.ring_seconds <= 600, f"{where}.ring_seconds must lie in [0.01, 600], got {self.ring_seconds:g}")
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ class ControllerSection:
     ppf_actuators: tuple = ACTUATORS
     ppf_freq_hz: float = 130.0
     ppf_damping: float = 0.3
-    ppf_gain: float = -4.0e7
+    ppf_gain: float = -2.0e12  # eq. A.1 g in V rad^2/s^2 per m: -49 % at the first resonance with ~60 V
     fxlms_actuators: tuple = ("2H", "2V")
     fxlms_sensors: tuple = ("2H", "2V")
     fxlms_mu: float = 0.03

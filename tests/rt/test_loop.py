@@ -104,3 +104,18 @@ def test_slots_are_not_read_while_a_write_is_in_progress():
     assert loop._read_slots(slots, snapshot) is False or snapshot[loop.S_MU] == 0.0
     slots[loop.S_SEQ] = 4
     assert loop._read_slots(slots, snapshot) and snapshot[loop.S_MU] == 9.0
+
+
+def test_ppf_on_the_run_up_cuts_the_first_resonance_peak_by_a_third():
+    """Thesis Fig 4.12 situation: 4000 -> 8000 rpm in 18 s, PPF on all four virtual displacements."""
+    cfg = dict(loop={"duration_s": 18.0, "ring_seconds": 18.5}, sim={"ramp_rpm": (4000.0, 8000.0, 18.0)})
+    _, passive = run(config(**cfg))
+    _, active = run(config(controller={"mode": "ppf"}, **cfg))
+
+    def peak(rows, column):
+        blocks = rows[:180000, column].reshape(-1, 1000)  # 0.1 s envelope blocks
+        return np.sqrt(2) * blocks.std(axis=1)[5:].max()  # after the filters' start-up
+
+    for column in (8, 9):
+        assert 1 - peak(active, column) / peak(passive, column) >= 0.33
+    assert peak(active, 12) <= 100.0  # volts at 2H
