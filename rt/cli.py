@@ -19,7 +19,8 @@ import numba
 from rt import loop
 from rt.build import build
 from rt.config import CONTROLLERS, ConfigError, RigConfig, load_config
-from rt.runner import LoopRun
+from rt.diagnosis_worker import DiagnosisWorker
+from rt.runner import LoopRun, loop_cpu
 
 
 def _ramp(text):
@@ -103,6 +104,7 @@ def status_line(status):
             f"U2H {status['command_v'][0]:6.1f} V  "
             f"tick p50/p99/max {status['compute_p50_us'] or 0:4.1f}/{status['compute_p99_us'] or 0:5.1f}/"
             f"{status['compute_max_us']:6.1f} us  overruns {status['overruns']}"
+            + (f"  1X 2H {abs(status['one_x']['virtual'][0]) * 1e6:5.2f} um" if status["one_x"] else "")
             + (f"  FAULT@{fault[1]}: {fault[2]}" if fault[0] else ""))
 
 
@@ -120,6 +122,11 @@ def print_summary(summary, out):
         d = values["displacement_rms_um"]
         out.write(f"  {name}: displacement rms virtual {d['virtual']:.3f} um, true {d['true']:.3f} um, "
                   f"command rms {values['command_rms_v']:.2f} V\n")
+    one_x = summary.get("one_x")
+    if one_x:
+        out.write(f"1X over the last {one_x['revolutions']} revolutions at {one_x['speed_rpm']:.0f} rpm (virtual / true): "
+                  + ", ".join(f"{n} {one_x['virtual'][n]['amplitude_um']:.3f}/{one_x['true'][n]['amplitude_um']:.3f} um"
+                              for n in one_x["virtual"]) + "\n")
     for fault in summary["faults"]:
         out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}\n")
 
@@ -134,7 +141,8 @@ def main(argv=None):
     except (ConfigError, ValueError) as error:
         print(f"rt-loop: {error}", file=sys.stderr)
         return 2
-    run = LoopRun(setup, realtime=config.loop.pace == "realtime").start()
+    worker = DiagnosisWorker(setup.ring, loop_cpu()).start()
+    run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
     period = 1.0 / config.loop.status_hz
     try:
@@ -147,6 +155,7 @@ def main(argv=None):
     except KeyboardInterrupt:
         run.request_stop()  # ramps the stacks down at the slew limit
     run.wait()
+    worker.stop()
     if interactive:
         print(file=sys.stderr)
     summary = run.summary()

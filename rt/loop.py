@@ -59,12 +59,14 @@ SLOTS_SIZE = 9
 HIST_BINS = 256
 HIST_PER_OCTAVE = 8
 
-# ring row: time, speed_rpm, angle, zero_mark, virtual x4 (m), true x4 (m), command x4 (V), filtered voltage x4 (V)
+# ring row: time, speed_rpm, angle, zero_mark, virtual x4 (m), true x4 (m), command x4 (V), filtered voltage x4 (V),
+# safety mode (rt.safety.MODE_*)
 RING_COLUMNS = (["time_s", "speed_rpm", "angle_rad", "zero_mark"]
                 + [f"virtual_{a}_m" for a in ("2H", "2V", "3H", "3V")]
                 + [f"true_{a}_m" for a in ("2H", "2V", "3H", "3V")]
                 + [f"command_{a}_v" for a in ("2H", "2V", "3H", "3V")]
-                + [f"filtered_voltage_{a}_v" for a in ("2H", "2V", "3H", "3V")])
+                + [f"filtered_voltage_{a}_v" for a in ("2H", "2V", "3H", "3V")]
+                + ["safety_mode"])
 
 # sums (float64): sums of squares of virtual x4, true x4 displacement, command deviation x4, then the count
 SUMS_SIZE = 13
@@ -182,6 +184,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             row[8 + a] = frame[true_base + a]
             row[12 + a] = out[a]
             row[16 + a] = filtered[a]
+        row[20] = state_mode
         push_row(ring_data, ring_counter, row)
         if tick >= timing[T_SETTLE] and not stopping:
             for a in range(4):

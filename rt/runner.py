@@ -20,11 +20,15 @@ PR_SET_TIMERSLACK = 29
 ACTUATORS = ("2H", "2V", "3H", "3V")
 
 
+def loop_cpu():
+    """The core the loop pins itself to: the last one this process may use."""
+    return sorted(os.sched_getaffinity(0))[-1]
+
+
 def acquire_realtime(cpu=None, priority=80):
     """Pin the calling thread, ask for SCHED_FIFO, lock memory, shrink the timer slack; report each."""
     got = {}
-    cores = sorted(os.sched_getaffinity(0))
-    cpu = cores[-1] if cpu is None else cpu
+    cpu = loop_cpu() if cpu is None else cpu
     try:
         os.sched_setaffinity(0, {cpu})
         got["cpu_pinned"] = cpu
@@ -44,9 +48,10 @@ def acquire_realtime(cpu=None, priority=80):
 class LoopRun:
     """One run of a :class:`rt.build.LoopSetup` on a background thread."""
 
-    def __init__(self, setup, realtime=True):
+    def __init__(self, setup, realtime=True, diagnosis=None):
         self.setup = setup
         self.realtime = realtime
+        self.diagnosis = diagnosis
         self.privileges = {}
         self.wall_time_s = None
         self.error = None
@@ -90,6 +95,7 @@ class LoopRun:
             "virtual_um": row[4:8] * 1e6, "true_um": row[8:12] * 1e6, "command_v": row[12:16],
             "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": s.counters[loop.C_MAX_COMPUTE] / 1e3,
             "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.safety_args[1]),
+            "one_x": self.diagnosis.latest if self.diagnosis is not None else None,
         }
 
     def summary(self):
@@ -128,4 +134,17 @@ class LoopRun:
             "rt_privileges": self.privileges,
             "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
             "actuators": actuators,
+            "one_x": _one_x_summary(self.diagnosis.latest) if self.diagnosis is not None else None,
+            "diagnosis_thread": self.diagnosis.confinement if self.diagnosis is not None else None,
         }
+
+
+def _one_x_summary(latest):
+    """Phasors as amplitude (um, 0-peak) and phase (deg, from the encoder zero mark) per actuator."""
+    if latest is None:
+        return None
+    out = {"speed_rpm": latest["speed_rpm"], "revolutions": latest["revolutions"]}
+    for kind in ("virtual", "true"):
+        out[kind] = {name: {"amplitude_um": abs(z) * 1e6, "phase_deg": float(np.degrees(np.angle(z)))}
+                     for name, z in zip(ACTUATORS, latest[kind])}
+    return out
