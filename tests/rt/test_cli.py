@@ -36,3 +36,17 @@ def test_bad_config_file_names_the_field(tmp_path, capsys):
     path.write_text("[controller]\nmode = 'magic'\n")
     assert main(["--config", str(path), "--quiet"]) == 2
     assert "[controller].mode must be one of" in capsys.readouterr().err
+
+
+def test_rt_bench_reports_floor_loop_and_naive(tmp_path, capsys):
+    from rt.bench import main as bench_main
+
+    out = tmp_path / "bench.json"
+    md = tmp_path / "BENCH.md"
+    md.write_text("# Benchmarks\n")
+    assert bench_main(["--duration", "0.2", "--json", str(out), "--write", str(md)]) == 0
+    result = json.loads(out.read_text())
+    assert {"stall_floor", "loop", "naive", "ratio"} <= set(result)
+    assert result["loop"]["ticks"] >= 2000
+    assert "rt-bench:begin" in md.read_text()
+    assert bench_main(["--duration", "0"]) == 2

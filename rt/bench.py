@@ -1,0 +1,214 @@
+"""``rt-bench``: loop latency on this machine, against its own stall floor and the naive Python way.
+
+In one run, on the loop's core and with the same real-time privileges:
+
+1. **stall floor**: a compiled spin loop that does nothing but read the
+   clock, recording every gap between two reads (log-binned). Gaps longer
+   than the tick period are stalls the machine imposes (SMIs, the hypervisor,
+   other work) that no loop can avoid;
+2. **the loop**: the full sim pipeline (4 actuators self-sensing, PPF, FxLMS
+   2x2, safety, plant) at 10 kHz real time, with the diagnosis thread busy on
+   the other core (live phasors plus a numpy matmul every period, BLAS capped
+   at one thread);
+3. **the naive pipeline**: the same tick written the way a Python user
+   would, per sample with ``scipy.signal.lfilter``/``sosfilt`` and ``zi``,
+   timed per tick.
+
+Prints both histograms' percentiles and the ratio of the medians; ``--json``
+writes the numbers, ``--write BENCHMARKS.md`` replaces its rt-bench section.
+"""
+
+import argparse
+import json
+import platform
+import re
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.signal
+from numba import njit
+
+from dsp import fxlms
+from rt import loop
+from rt.build import build
+from rt.clock import monotonic_ns
+from rt.config import RigConfig
+from rt.diagnosis_worker import DiagnosisWorker
+from rt.runner import LoopRun, acquire_realtime, loop_cpu
+
+BEGIN, END = "<!-- rt-bench:begin -->", "<!-- rt-bench:end -->"
+
+
+@njit(cache=True, nogil=True)
+def stall_floor(duration_ns, period_ns, histogram):
+    """Spin on the clock for ``duration_ns``; histogram of gaps; returns (gaps > period, longest gap)."""
+    start = monotonic_ns()
+    last = start
+    over = 0
+    longest = 0
+    while last - start < duration_ns:
+        now = monotonic_ns()
+        gap = now - last
+        histogram[loop.histogram_bin(gap)] += 1
+        if gap > period_ns:
+            over += 1
+        if gap > longest:
+            longest = gap
+        last = now
+    return over, longest
+
+
+def measure_stall_floor(seconds, period_ns):
+    histogram = np.zeros(loop.HIST_BINS, dtype=np.int64)
+    stall_floor(1_000_000, period_ns, histogram)  # compile outside the measurement
+    histogram[:] = 0
+    result = {}
+
+    def target():
+        result["privileges"] = acquire_realtime()
+        result["over"], result["longest"] = stall_floor(int(seconds * 1e9), period_ns, histogram)
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    thread.join()
+    keys = ("p50", "p99", "p99_9", "p99_99")
+    return {"gaps_us": dict(zip(keys, loop.percentiles_us(histogram))), "longest_gap_us": result["longest"] / 1e3,
+            "gaps_over_period": int(result["over"]), "gaps_over_period_per_s": result["over"] / seconds,
+            "privileges": result["privileges"]}
+
+
+def busy_matmul():
+    a = np.random.default_rng(0).standard_normal((200, 200))
+    return lambda: a @ a
+
+
+def measure_loop(seconds):
+    config = (RigConfig().replace("loop", duration_s=seconds, pace="realtime")
+              .replace("controller", mode="ppf+fxlms"))
+    setup = build(config)
+    warm = build(config.replace("loop", duration_s=0.01, pace="fast"))
+    loop.run_loop(*warm.kernel_args())
+    worker = DiagnosisWorker(setup.ring, loop_cpu(), period_s=1e-3, extra_work=busy_matmul()).start()
+    run = LoopRun(setup, realtime=True, diagnosis=worker).start()
+    run.wait()
+    worker.stop()
+    summary = run.summary()
+    summary["diagnosis_updates"] = worker.updates
+    return summary
+
+
+def naive_pipeline(ticks=2000):
+    """Per-tick seconds of the pipeline written with per-sample scipy calls."""
+    config = RigConfig().replace("controller", mode="ppf+fxlms")
+    setup = build(config.replace("loop", duration_s=0.01, pace="fast"))
+    chain = setup.chain
+    plant = setup.driver.plant
+    bank = setup.ppf_args[0]
+    grid, re_, im_, scalars, harmonic, weights, _, _ = setup.fx_args
+    table = fxlms.SecondaryPathTable(grid, re_ + 1j * im_)
+    taps = (chain.charge_taps, chain.voltage_taps, chain.quadrature_taps)
+    zi = [[np.zeros(t.size - 1) for t in taps] for _ in range(4)]
+    ppf_zi = [np.zeros((1, 2)) for _ in range(4)]
+    charge = np.zeros(4)
+    w = np.zeros((2, 2))
+    frame = plant.run(np.full((1, 4), 500.0))[0]
+    command = np.full(4, 500.0)
+    times = np.empty(ticks)
+    step = 20.0
+    for k in range(ticks):
+        began = time.perf_counter()
+        virtual = np.empty(4)
+        for a in range(4):
+            charge[a] += frame[8 + a] / 10_000.0
+            qf, zi[a][0] = scipy.signal.lfilter(taps[0], 1.0, [charge[a]], zi=zi[a][0])
+            uf, zi[a][1] = scipy.signal.lfilter(taps[1], 1.0, [frame[4 + a]], zi=zi[a][1])
+            uq, zi[a][2] = scipy.signal.lfilter(taps[2], 1.0, [frame[4 + a]], zi=zi[a][2])
+            virtual[a] = chain.gain_m_per_c * (qf[0] - chain.hysteresis.electrical_charge_c(uf[0], uq[0]))
+        target = np.full(4, 500.0)
+        for a in range(4):
+            y, ppf_zi[a] = scipy.signal.sosfilt(bank, [virtual[a]], zi=ppf_zi[a])
+            target[a] += y[0]
+        phi = frame[2]
+        x = np.array([np.sin(phi), np.cos(phi)])
+        target[:2] += w @ x
+        s = table.at(min(max(frame[1] / 60.0, grid[0]), grid[-1]))
+        rotated = s * np.exp(1j * phi)
+        gradient = np.einsum("mnk,n->mk", np.stack([rotated.imag, rotated.real], -1), virtual[:2])
+        w = (1 - scalars[1]) * w - (scalars[0] / (scalars[3] + np.sum(np.abs(s) ** 2, axis=1)))[:, None] * gradient
+        if not np.all(np.isfinite(target)):
+            target[:] = 500.0
+        command = np.clip(np.clip(target, 100.0, 900.0), command - step, command + step)
+        frame = plant.run(command[None, :])[0]
+        times[k] = time.perf_counter() - began
+    return times
+
+
+def markdown(result, command):
+    floor, run, naive = result["stall_floor"], result["loop"], result["naive"]
+    c, l, g = run["compute_time_us"], run["lateness_us"], floor["gaps_us"]
+    return "\n".join([
+        BEGIN,
+        f"Measured {result['date']} on {result['machine']}, command `{command}`.",
+        "",
+        "| measurement | p50 | p99 | p99.9 | max | events |",
+        "| --- | --- | --- | --- | --- | --- |",
+        f"| stall floor: gap between clock reads, spin loop on the loop's core (us) | {g['p50']:.2f} | {g['p99']:.2f} | "
+        f"{g['p99_9']:.2f} | {floor['longest_gap_us']:.0f} | {floor['gaps_over_period']} gaps > 100 us "
+        f"({floor['gaps_over_period_per_s']:.1f}/s) |",
+        f"| loop tick compute, full sim pipeline, 10 kHz real time, diagnosis busy (us) | {c['p50']:.1f} | {c['p99']:.1f} | "
+        f"{c['p99_9']:.1f} | {c['max']:.0f} | {run['overruns']} overruns ({run['overruns'] / run['sim_time_s']:.1f}/s) |",
+        f"| loop wake lateness (us) | {l['p50']:.1f} | {l['p99']:.1f} | {l['p99_9']:.1f} | {l['max']:.0f} | |",
+        f"| naive per-sample scipy pipeline, per tick (us) | {1e6 * np.median(naive):.0f} | "
+        f"{1e6 * np.percentile(naive, 99):.0f} | {1e6 * np.percentile(naive, 99.9):.0f} | {1e6 * naive.max():.0f} | |",
+        "",
+        f"Median tick: naive / compiled = {result['ratio']:.0f}x. Overruns above the stall floor: "
+        f"{run['overruns'] / run['sim_time_s'] - floor['gaps_over_period_per_s']:+.1f}/s "
+        f"(loop overruns per second minus floor gaps longer than a period per second). "
+        f"Privileges: {', '.join(f'{k} {v}' for k, v in run['rt_privileges'].items())}; diagnosis thread: "
+        f"{', '.join(f'{k} {v}' for k, v in (run['diagnosis_thread'] or {}).items())}.",
+        END,
+    ])
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="rt-bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=10.0, help="seconds for the floor and for the loop (default 10)")
+    parser.add_argument("--json", type=Path, help="write the numbers as JSON")
+    parser.add_argument("--write", type=Path, metavar="MARKDOWN", help="replace the rt-bench section of this file")
+    args = parser.parse_args(argv)
+    if not 0.1 <= args.duration <= 600:
+        print(f"rt-bench: --duration must lie in [0.1, 600] s, got {args.duration:g}", file=sys.stderr)
+        return 2
+    print(f"1/3 stall floor: spinning on the clock for {args.duration:g} s ...", file=sys.stderr, flush=True)
+    floor = measure_stall_floor(args.duration, 100_000)
+    print(f"2/3 the loop at 10 kHz for {args.duration:g} s, diagnosis thread busy ...", file=sys.stderr, flush=True)
+    run = measure_loop(args.duration)
+    print("3/3 the naive per-sample pipeline, 2000 ticks ...", file=sys.stderr, flush=True)
+    naive = naive_pipeline()
+    ratio = 1e6 * np.median(naive) / run["compute_time_us"]["p50"]
+    result = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+              "machine": f"{platform.processor() or platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores, "
+                         f"Linux {platform.release()}, Python {platform.python_version()}",
+              "stall_floor": floor, "loop": run, "naive": naive, "ratio": ratio}
+    command = " ".join(["rt-bench"] + (argv if argv is not None else sys.argv[1:]))
+    text = markdown(result, command)
+    print(text)
+    if args.json:
+        serialisable = dict(result, naive={"median_us": 1e6 * float(np.median(naive)),
+                                           "p99_us": 1e6 * float(np.percentile(naive, 99))})
+        args.json.write_text(json.dumps(serialisable, indent=2, default=float))
+    if args.write:
+        old = args.write.read_text() if args.write.exists() else "# Benchmarks\n"
+        if BEGIN in old:
+            new = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: text, old, flags=re.S)
+        else:
+            new = old.rstrip("\n") + "\n\n## rt-bench: loop latency against the stall floor\n\n" + text + "\n"
+        args.write.write_text(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
