@@ -2,10 +2,11 @@
 
 In one run, on the loop's core and with the same real-time privileges:
 
-1. **stall floor**: a compiled spin loop that does nothing but read the
-   clock, recording every gap between two reads (log-binned). Gaps longer
-   than the tick period are stalls the machine imposes (SMIs, the hypervisor,
-   other work) that no loop can avoid;
+1. **stall floor**: the loop's own pacing (sleep, then spin to each
+   deadline) with no work, recording every gap between two clock reads while
+   spinning and the lateness of every wake. Periods it loses are stalls the
+   machine imposes (the hypervisor, interrupts, other work) that no loop can
+   avoid;
 2. **the loop**: the full sim pipeline (4 actuators self-sensing, PPF, FxLMS
    2x2, safety, plant) at 10 kHz real time, with the diagnosis thread busy on
    the other core (live phasors plus a numpy matmul every period, BLAS capped
@@ -34,7 +35,7 @@ from numba import njit
 from dsp import fxlms
 from rt import loop
 from rt.build import build
-from rt.clock import monotonic_ns
+from rt.clock import monotonic_ns, sleep_until_ns
 from rt.config import RigConfig
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.runner import LoopRun, acquire_realtime, loop_cpu
@@ -43,40 +44,60 @@ BEGIN, END = "<!-- rt-bench:begin -->", "<!-- rt-bench:end -->"
 
 
 @njit(cache=True, nogil=True)
-def stall_floor(duration_ns, period_ns, histogram):
-    """Spin on the clock for ``duration_ns``; histogram of gaps; returns (gaps > period, longest gap)."""
+def stall_floor(duration_ns, period_ns, spin_ns, gaps, lateness):
+    """The loop's pacing with no work: sleep, then spin to each deadline, recording clock gaps while spinning.
+
+    A pure spin under SCHED_FIFO would measure the kernel's RT throttling
+    (50 ms every second), which the loop's hybrid wait never triggers; this
+    floor paces exactly like the loop. Histograms: ``gaps`` between clock
+    reads while spinning, ``lateness`` of each wake. Returns (periods lost:
+    what the loop would count as overruns with zero work, longest gap ns).
+    """
     start = monotonic_ns()
-    last = start
-    over = 0
+    deadline = start
+    lost = 0
     longest = 0
-    while last - start < duration_ns:
+    while deadline - start < duration_ns:
+        deadline += period_ns
         now = monotonic_ns()
-        gap = now - last
-        histogram[loop.histogram_bin(gap)] += 1
-        if gap > period_ns:
-            over += 1
-        if gap > longest:
-            longest = gap
-        last = now
-    return over, longest
+        if now > deadline:
+            missed = (now - deadline) // period_ns + 1
+            lost += missed
+            deadline += missed * period_ns
+            continue
+        if deadline - now > spin_ns:
+            sleep_until_ns(deadline - spin_ns)
+        last = monotonic_ns()
+        while last < deadline:
+            now = monotonic_ns()
+            gap = now - last
+            gaps[loop.histogram_bin(gap)] += 1
+            if gap > longest:
+                longest = gap
+            last = now
+        lateness[loop.histogram_bin(last - deadline)] += 1
+    return lost, longest
 
 
-def measure_stall_floor(seconds, period_ns):
-    histogram = np.zeros(loop.HIST_BINS, dtype=np.int64)
-    stall_floor(1_000_000, period_ns, histogram)  # compile outside the measurement
-    histogram[:] = 0
+def measure_stall_floor(seconds, period_ns, spin_ns):
+    gaps = np.zeros(loop.HIST_BINS, dtype=np.int64)
+    lateness = np.zeros(loop.HIST_BINS, dtype=np.int64)
+    stall_floor(1_000_000, period_ns, spin_ns, gaps, lateness)  # compile outside the measurement
+    gaps[:] = 0
+    lateness[:] = 0
     result = {}
 
     def target():
         result["privileges"] = acquire_realtime()
-        result["over"], result["longest"] = stall_floor(int(seconds * 1e9), period_ns, histogram)
+        result["lost"], result["longest"] = stall_floor(int(seconds * 1e9), period_ns, spin_ns, gaps, lateness)
 
     thread = threading.Thread(target=target)
     thread.start()
     thread.join()
     keys = ("p50", "p99", "p99_9", "p99_99")
-    return {"gaps_us": dict(zip(keys, loop.percentiles_us(histogram))), "longest_gap_us": result["longest"] / 1e3,
-            "gaps_over_period": int(result["over"]), "gaps_over_period_per_s": result["over"] / seconds,
+    return {"gaps_us": dict(zip(keys, loop.percentiles_us(gaps))), "longest_gap_us": result["longest"] / 1e3,
+            "lateness_us": dict(zip(keys, loop.percentiles_us(lateness))),
+            "periods_lost": int(result["lost"]), "periods_lost_per_s": result["lost"] / seconds,
             "privileges": result["privileges"]}
 
 
@@ -148,25 +169,28 @@ def naive_pipeline(ticks=2000):
 
 def markdown(result, command):
     floor, run, naive = result["stall_floor"], result["loop"], result["naive"]
-    c, l, g = run["compute_time_us"], run["lateness_us"], floor["gaps_us"]
+    c, l, g, fl = run["compute_time_us"], run["lateness_us"], floor["gaps_us"], floor["lateness_us"]
     return "\n".join([
         BEGIN,
         f"Measured {result['date']} on {result['machine']}, command `{command}`.",
         "",
         "| measurement | p50 | p99 | p99.9 | max | events |",
         "| --- | --- | --- | --- | --- | --- |",
-        f"| stall floor: gap between clock reads, spin loop on the loop's core (us) | {g['p50']:.2f} | {g['p99']:.2f} | "
-        f"{g['p99_9']:.2f} | {floor['longest_gap_us']:.0f} | {floor['gaps_over_period']} gaps > 100 us "
-        f"({floor['gaps_over_period_per_s']:.1f}/s) |",
+        f"| stall floor: gap between clock reads while spinning, no work (us) | {g['p50']:.2f} | {g['p99']:.2f} | "
+        f"{g['p99_9']:.2f} | {floor['longest_gap_us']:.0f} | {floor['periods_lost']} periods lost "
+        f"({floor['periods_lost_per_s']:.1f}/s) |",
+        f"| stall floor: wake lateness, no work (us) | {fl['p50']:.1f} | {fl['p99']:.1f} | {fl['p99_9']:.1f} | | |",
         f"| loop tick compute, full sim pipeline, 10 kHz real time, diagnosis busy (us) | {c['p50']:.1f} | {c['p99']:.1f} | "
-        f"{c['p99_9']:.1f} | {c['max']:.0f} | {run['overruns']} overruns ({run['overruns'] / run['sim_time_s']:.1f}/s) |",
+        f"{c['p99_9']:.1f} | {c['max']:.0f} | {run['overruns']} periods lost to overruns "
+        f"({run['overruns'] / run['sim_time_s']:.1f}/s) |",
         f"| loop wake lateness (us) | {l['p50']:.1f} | {l['p99']:.1f} | {l['p99_9']:.1f} | {l['max']:.0f} | |",
         f"| naive per-sample scipy pipeline, per tick (us) | {1e6 * np.median(naive):.0f} | "
         f"{1e6 * np.percentile(naive, 99):.0f} | {1e6 * np.percentile(naive, 99.9):.0f} | {1e6 * naive.max():.0f} | |",
         "",
         f"Median tick: naive / compiled = {result['ratio']:.0f}x. Overruns above the stall floor: "
-        f"{run['overruns'] / run['sim_time_s'] - floor['gaps_over_period_per_s']:+.1f}/s "
-        f"(loop overruns per second minus floor gaps longer than a period per second). "
+        f"{run['overruns'] / run['sim_time_s'] - floor['periods_lost_per_s']:+.1f} periods/s "
+        f"(the loop's lost periods per second minus the floor's; the two runs are consecutive, "
+        f"so a stall burst in either moves this). "
         f"Privileges: {', '.join(f'{k} {v}' for k, v in run['rt_privileges'].items())}; diagnosis thread: "
         f"{', '.join(f'{k} {v}' for k, v in (run['diagnosis_thread'] or {}).items())}.",
         END,
@@ -183,7 +207,7 @@ def main(argv=None):
         print(f"rt-bench: --duration must lie in [0.1, 600] s, got {args.duration:g}", file=sys.stderr)
         return 2
     print(f"1/3 stall floor: spinning on the clock for {args.duration:g} s ...", file=sys.stderr, flush=True)
-    floor = measure_stall_floor(args.duration, 100_000)
+    floor = measure_stall_floor(args.duration, 100_000, int(RigConfig().loop.spin_us * 1e3))
     print(f"2/3 the loop at 10 kHz for {args.duration:g} s, diagnosis thread busy ...", file=sys.stderr, flush=True)
     run = measure_loop(args.duration)
     print("3/3 the naive per-sample pipeline, 2000 ticks ...", file=sys.stderr, flush=True)
