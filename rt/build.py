@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from drivers import driver_class
 from dsp import fxlms, hysteresis, ppf, selfsense
@@ -117,7 +118,7 @@ class LoopSetup:
     def kernel_args(self):
         return (self.plant_args, self.plant_state, self.frame, self.ss_args, self.ss_state, self.ppf_args,
                 self.fx_args, self.safety_args, self.timing, self.counters, self.histograms, self.sums,
-                self.control, self.slots, self.ring.data, self.ring.counter)
+                self.control, self.slots, self.ring.data, self.ring.counter, self.ring.consumed)
 
     def set_slots(self, **values):
         """Sequence-locked update of parameter slots: ppf_on=(..4), fxlms_on, mu, gamma, ppf_scale."""
@@ -131,7 +132,18 @@ class LoopSetup:
         self.slots[loop.S_SEQ] += 1
 
 
-def build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None):
+def build(config, **kwargs):
+    """A :class:`LoopSetup` ready to run; see :func:`_build` for the keyword arguments.
+
+    All linear algebra of the build runs on one BLAS thread: with more, the
+    degenerate (y, z) mode pairs come out rotated differently from run to run
+    and the sim would no longer be bit-identical for one seed.
+    """
+    with threadpool_limits(limits=1):
+        return _build(config, **kwargs)
+
+
+def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None):
     """A :class:`LoopSetup` ready to run. ``pace``: 'fast', 'realtime' or 'virtual' (tests).
 
     ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick (fault tests).

@@ -3,7 +3,7 @@
     rt-loop --driver sim                                   # IMS preset, 8000 rpm, 10 s, real time
     rt-loop --driver sim --pace fast --duration 30 --controller fxlms
     rt-loop --driver sim --ramp-rpm 4000:8000:18 --controller ppf --summary-json run.json
-    rt-loop --driver sim --unbalance ring=4,gmm=100,deg=90 --seed 3
+    rt-loop --driver sim --unbalance ring=4,gmm=100,deg=90 --seed 3 --record run.h5
 
 Exit status: 0 when the run ended normally, 1 when it ended with a latched
 safety fault (the reason is printed), 2 on bad input (one line, nothing run).
@@ -20,6 +20,7 @@ from rt import loop
 from rt.build import build
 from rt.config import CONTROLLERS, ConfigError, RigConfig, load_config
 from rt.diagnosis_worker import DiagnosisWorker
+from rt.recorder import Recorder
 from rt.runner import LoopRun, loop_cpu
 
 
@@ -62,6 +63,7 @@ def parser():
                    help="test unbalance (repeatable); replaces the config's")
     p.add_argument("--seed", type=int, help="seed of every noise source of the sim")
     p.add_argument("--no-noise", action="store_true", help="sim without sensor noise and drift")
+    p.add_argument("--record", metavar="FILE.h5", help="record every tick to HDF5 (flushed every second)")
     p.add_argument("--summary-json", help="write the summary to this file")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     return p
@@ -138,9 +140,18 @@ def main(argv=None):
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
         setup = build(config)
         loop.run_loop.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
+        recorder = None
+        if args.record:
+            recorder = Recorder(args.record, setup.ring, config, config.loop.rate_hz)
+            setup.timing[loop.T_BACKPRESSURE] = 1
     except (ConfigError, ValueError) as error:
         print(f"rt-loop: {error}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"rt-loop: cannot record to {args.record}: {error}", file=sys.stderr)
+        return 2
+    if recorder is not None:
+        recorder.start()
     worker = DiagnosisWorker(setup.ring, loop_cpu()).start()
     run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
@@ -159,7 +170,12 @@ def main(argv=None):
     if interactive:
         print(file=sys.stderr)
     summary = run.summary()
+    if recorder is not None:
+        written, lost = recorder.stop(summary)
+        summary["recording"] = {"file": args.record, "rows": written, "rows_lost": lost}
     print_summary(summary, sys.stdout)
+    if recorder is not None:
+        print(f"recorded {written} ticks to {args.record}" + (f", {lost} lost (see /gaps)" if lost else ""))
     if args.summary_json:
         with open(args.summary_json, "w") as handle:
             json.dump(summary, handle, indent=2)

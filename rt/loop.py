@@ -28,7 +28,7 @@ from numba import njit
 from dsp import fxlms, ppf, selfsense
 from hil.plant import plant_step
 from rt import safety
-from rt.clock import monotonic_ns, wait_until_ns
+from rt.clock import monotonic_ns, sleep_until_ns, wait_until_ns
 from rt.rings import push_row
 
 PACE_FAST = 0
@@ -37,10 +37,11 @@ PACE_VIRTUAL = 2
 
 # timing (int64): mode, period_ns, spin_ns, ticks, stall_tick, stall_ns, virtual_compute_ns, settle_ticks,
 # fxlms_on_tick (FxLMS adapts from this tick on, when its slot is on: a switch-on that is part of the run),
-# inject_tick and inject_channel (test hook: that frame channel reads NaN at that tick; -1 = never)
+# inject_tick and inject_channel (test hook: that frame channel reads NaN at that tick; -1 = never),
+# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it)
 T_MODE, T_PERIOD, T_SPIN, T_TICKS, T_STALL_TICK, T_STALL_NS, T_VIRTUAL_NS, T_SETTLE, T_FXLMS_TICK, \
-    T_INJECT_TICK, T_INJECT_CHANNEL = range(11)
-TIMING_SIZE = 11
+    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE = range(12)
+TIMING_SIZE = 12
 
 # counters (int64)
 C_TICKS, C_OVERRUNS, C_CONSECUTIVE, C_MAX_CONSECUTIVE, C_MODE, C_FXLMS_STATUS, C_SETTLED, C_MAX_COMPUTE, \
@@ -95,7 +96,7 @@ def _read_slots(slots, snapshot):
 
 @njit(cache=True, nogil=True)
 def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_args, safety_args,
-             timing, counters, histograms, sums, control, slots, ring_data, ring_counter):
+             timing, counters, histograms, sums, control, slots, ring_data, ring_counter, ring_consumed):
     """Run until ``timing[T_TICKS]`` ticks (then the stop ramp) or a stop request; see the module docstring."""
     lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std = plant_args
     modal, electric, clock, rng = plant_state
@@ -185,6 +186,9 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             row[12 + a] = out[a]
             row[16 + a] = filtered[a]
         row[20] = state_mode
+        if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
+            while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] and control[K_STOP] == 0:
+                sleep_until_ns(monotonic_ns() + 200_000)  # the recorder is behind: let it catch up
         push_row(ring_data, ring_counter, row)
         if tick >= timing[T_SETTLE] and not stopping:
             for a in range(4):

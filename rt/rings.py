@@ -61,6 +61,9 @@ class Ring:
             require(len(columns) == int(width), f"columns must name all {width} columns, got {len(columns)}")
         self.data = np.zeros((int(capacity), int(width)))
         self.counter = np.zeros(1, dtype=np.int64)
+        # How far the tracking reader (the recorder) has consumed: lets a producer that may
+        # wait (the sim at --pace fast) apply backpressure instead of lapping it.
+        self.consumed = np.zeros(1, dtype=np.int64)
         self.columns = list(columns) if columns is not None else None
 
     @property
@@ -71,15 +74,16 @@ class Ring:
     def produced(self):
         return int(self.counter[0])
 
-    def reader(self):
-        return RingReader(self)
+    def reader(self, tracks_consumption=False):
+        return RingReader(self, tracks_consumption=tracks_consumption)
 
 
 class RingReader:
     """The consumer side; keeps its own position, counts what it lost."""
 
-    def __init__(self, ring, start_at_now=False):
+    def __init__(self, ring, start_at_now=False, tracks_consumption=False):
         self.ring = ring
+        self.tracks_consumption = tracks_consumption
         self.position = ring.produced if start_at_now else 0
         self.lost = 0
         self.delivered = 0
@@ -102,6 +106,8 @@ class RingReader:
             lost += overwritten
             start += overwritten
         self.position = start + rows.shape[0]
+        if self.tracks_consumption:
+            self.ring.consumed[0] = self.position
         self.lost += lost
         self.delivered += rows.shape[0]
         return rows, lost
