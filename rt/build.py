@@ -143,10 +143,12 @@ def build(config, **kwargs):
         return _build(config, **kwargs)
 
 
-def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None):
+def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None,
+           inject_inf=None):
     """A :class:`LoopSetup` ready to run. ``pace``: 'fast', 'realtime' or 'virtual' (tests).
 
-    ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick (fault tests).
+    ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick,
+    ``inject_inf`` the same with +Inf (fault tests).
     """
     if config.driver.name != "sim":
         raise ConfigError(f"[driver].name {config.driver.name!r}: only the sim driver runs in this version")
@@ -203,9 +205,11 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     timing[loop.T_FXLMS_TICK] = int(round(ctl.fxlms_on_s * rate))
     timing[loop.T_INJECT_TICK] = -1
 
-    if inject_nan is not None:
-        timing[loop.T_INJECT_TICK] = int(inject_nan[0])
-        timing[loop.T_INJECT_CHANNEL] = driver.plant.channel(inject_nan[1])
+    injection = inject_nan if inject_nan is not None else inject_inf
+    if injection is not None:
+        timing[loop.T_INJECT_TICK] = int(injection[0])
+        timing[loop.T_INJECT_CHANNEL] = driver.plant.channel(injection[1])
+        timing[loop.T_INJECT_INF] = int(inject_inf is not None)
     slots = np.zeros(loop.SLOTS_SIZE)
     setup = LoopSetup(
         config=config, driver=driver, plant_args=plant_args, plant_state=plant_state, frame=frame,

@@ -142,7 +142,7 @@ def main(argv=None):
         loop.run_loop.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
         recorder = None
         if args.record:
-            recorder = Recorder(args.record, setup.ring, config, config.loop.rate_hz)
+            recorder = Recorder(args.record, setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
             setup.timing[loop.T_BACKPRESSURE] = 1
     except (ConfigError, ValueError) as error:
         print(f"rt-loop: {error}", file=sys.stderr)
@@ -156,9 +156,13 @@ def main(argv=None):
     run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
     period = 1.0 / config.loop.status_hz
+    announced = False
     try:
         while run.running:
             time.sleep(period)
+            if not announced and run.privileges and not args.quiet:
+                print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in run.privileges.items()), file=sys.stderr)
+                announced = True
             if not args.quiet:
                 line = status_line(run.status())
                 print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=sys.stderr,

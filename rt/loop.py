@@ -38,10 +38,10 @@ PACE_VIRTUAL = 2
 # timing (int64): mode, period_ns, spin_ns, ticks, stall_tick, stall_ns, virtual_compute_ns, settle_ticks,
 # fxlms_on_tick (FxLMS adapts from this tick on, when its slot is on: a switch-on that is part of the run),
 # inject_tick and inject_channel (test hook: that frame channel reads NaN at that tick; -1 = never),
-# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it)
+# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_inf (1: inject +Inf)
 T_MODE, T_PERIOD, T_SPIN, T_TICKS, T_STALL_TICK, T_STALL_NS, T_VIRTUAL_NS, T_SETTLE, T_FXLMS_TICK, \
-    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE = range(12)
-TIMING_SIZE = 12
+    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF = range(13)
+TIMING_SIZE = 13
 
 # counters (int64)
 C_TICKS, C_OVERRUNS, C_CONSECUTIVE, C_MAX_CONSECUTIVE, C_MODE, C_FXLMS_STATUS, C_SETTLED, C_MAX_COMPUTE, \
@@ -136,7 +136,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
 
         # read: the frame measured after the previous plant step
         if tick == timing[T_INJECT_TICK]:
-            frame[timing[T_INJECT_CHANNEL]] = np.nan
+            frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
         finite = True
         for ch in range(12):
             if not np.isfinite(frame[ch]):

@@ -49,7 +49,7 @@ def versions():
 class Recorder:
     """Appends every ring row to an HDF5 file until :meth:`stop`."""
 
-    def __init__(self, path, ring, config, rate_hz, poll_s=0.02, flush_s=1.0):
+    def __init__(self, path, ring, config, rate_hz, poll_s=0.02, flush_s=1.0, loop_cpu=None):
         import h5py
 
         self.path = path
@@ -59,6 +59,8 @@ class Recorder:
         self.flush_s = flush_s
         self.rows_written = 0
         self.error = None
+        self.loop_cpu = loop_cpu
+        self.confinement = {}
         # SWMR (single writer, multiple readers) keeps the file consistent at every flush:
         # a run killed between flushes leaves a readable file with all flushed ticks.
         self.file = h5py.File(path, "w", libver="latest")
@@ -96,6 +98,10 @@ class Recorder:
             self.rows_written += rows.shape[0]
 
     def _run(self):
+        if self.loop_cpu is not None:
+            from rt.diagnosis_worker import confine_to_other_cores
+
+            self.confinement = confine_to_other_cores(self.loop_cpu)
         last_flush = time.monotonic()
         try:
             while not self._stop.wait(self.poll_s):

@@ -119,3 +119,24 @@ def test_ppf_on_the_run_up_cuts_the_first_resonance_peak_by_a_third():
     for column in (8, 9):
         assert 1 - peak(active, column) / peak(passive, column) >= 0.33
     assert peak(active, 12) <= 100.0  # volts at 2H
+
+
+def test_inf_in_the_encoder_angle_latches_a_fault():
+    setup, _ = run(config(controller={"mode": "fxlms"}), inject_inf=(777, "angle_rad"))
+    assert safety.fault_info(setup.safety_args[1]) == (True, 777, "non-finite input sample")
+
+
+def test_ppf_switched_on_through_the_slots_while_the_loop_runs():
+    import time
+
+    setup = build(config(loop={"duration_s": 3.0, "ring_seconds": 3.1}))
+    running = LoopRun(setup, realtime=False).start()
+    while setup.counters[loop.C_TICKS] < 10_000:
+        time.sleep(0.001)
+    setup.set_slots(ppf_on=[True] * 4)
+    switched_at = int(setup.counters[loop.C_TICKS])
+    running.wait(60)
+    rows, _ = setup.ring.reader().read()
+    command = rows[:, 12] - 500.0
+    assert np.all(command[:10_000] == 0.0)
+    assert np.std(command[switched_at + 1000:29_000]) > 1.0
