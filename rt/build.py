@@ -158,10 +158,17 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     plant_args, plant_state, frame = driver.kernel()
 
     ab = rotor.spec.active_bearing
-    hyst = stated_hysteresis(StackElectrics(), config.selfsense.model, rate)
-    chain = selfsense.SelfSensingParams.design(
-        hyst, 1.0 / (ab.n_d33_m_per_v * ab.stack_stiffness_n_per_m), rate, config.selfsense.order,
-        config.selfsense.pass_lo_hz, config.selfsense.pass_hi_hz)
+    ss = config.selfsense
+    try:
+        if ss.capacitance_f:
+            hyst = hysteresis.HysteresisTable(np.array(ss.amplitude_v), np.array(ss.capacitance_f),
+                                              np.array(ss.loss_angle_rad))
+        else:
+            hyst = stated_hysteresis(StackElectrics(), ss.model, rate)
+        gain = ss.gain_m_per_c or 1.0 / (ab.n_d33_m_per_v * ab.stack_stiffness_n_per_m)
+        chain = selfsense.SelfSensingParams.design(hyst, gain, rate, ss.order, ss.pass_lo_hz, ss.pass_hi_hz)
+    except ValueError as error:
+        raise ConfigError(f"[selfsense]: {error}") from None
     args = chain.kernel_args()
     ss_args = tuple(np.ascontiguousarray(np.repeat(a[None], 4, axis=0)) for a in args)
     state = selfsense.make_state(chain)

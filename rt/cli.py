@@ -152,7 +152,8 @@ def main(argv=None):
         return 2
     if recorder is not None:
         recorder.start()
-    worker = DiagnosisWorker(setup.ring, loop_cpu()).start()
+    worker = DiagnosisWorker(setup.ring, loop_cpu(), period_s=config.diagnosis.period_s,
+                             revolutions=config.diagnosis.revolutions).start()
     run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
     period = 1.0 / config.loop.status_hz

@@ -69,13 +69,38 @@ class SimSection:
 
 @dataclass(frozen=True)
 class SelfSenseSection:
+    """Filter of the chain, and its parameters: stated from the model unless given here.
+
+    ``amplitude_v``/``capacitance_f``/``loss_angle_rad``: an identified ellipse
+    table (one row per amplitude), used for all four actuators; empty = the
+    stacks' nominal model fitted at 110 Hz. ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act).
+    """
+
     order: int = 200
     pass_lo_hz: float = 40.0
     pass_hi_hz: float = 1000.0
     model: str = "ellipse"  # ellipse | linear
+    amplitude_v: tuple = ()
+    capacitance_f: tuple = ()
+    loss_angle_rad: tuple = ()
+    gain_m_per_c: float = 0.0
 
     def check(self, where):
         _rule(self.model in ("ellipse", "linear"), f"{where}.model must be ellipse or linear, got {self.model!r}")
+        _rule(len(self.amplitude_v) == len(self.capacitance_f) == len(self.loss_angle_rad),
+              f"{where}: amplitude_v, capacitance_f and loss_angle_rad must have the same length")
+        _rule(math.isfinite(self.gain_m_per_c) and self.gain_m_per_c >= 0,
+              f"{where}.gain_m_per_c must be >= 0 (0: from the model), got {self.gain_m_per_c!r}")
+
+
+@dataclass(frozen=True)
+class DiagnosisSection:
+    revolutions: int = 8
+    period_s: float = 0.25
+
+    def check(self, where):
+        _rule(self.revolutions >= 1, f"{where}.revolutions must be >= 1, got {self.revolutions}")
+        _rule(0.01 <= self.period_s <= 10, f"{where}.period_s must lie in [0.01, 10], got {self.period_s:g}")
 
 
 @dataclass(frozen=True)
@@ -134,6 +159,7 @@ class RigConfig:
     selfsense: SelfSenseSection = field(default_factory=SelfSenseSection)
     controller: ControllerSection = field(default_factory=ControllerSection)
     safety: SafetySection = field(default_factory=SafetySection)
+    diagnosis: DiagnosisSection = field(default_factory=DiagnosisSection)
 
     def replace(self, section, **changes):
         """A copy with fields of one section changed (validated)."""

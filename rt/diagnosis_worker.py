@@ -52,7 +52,7 @@ def confine_to_other_cores(loop_cpu):
     return got
 
 
-def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12)):
+def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12), revolutions=REVOLUTIONS):
     """1X phasors over the whole revolutions in ``rows`` (ring rows), or None if fewer than two marks.
 
     Only rows the loop ran normally (safety mode RUN) count: a fault or the
@@ -67,7 +67,7 @@ def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12)):
     marks = np.flatnonzero(rows[:, 3] > 0.5)
     if marks.size < 2:
         return None
-    start, stop = marks[max(0, marks.size - 1 - REVOLUTIONS)], marks[-1]
+    start, stop = marks[max(0, marks.size - 1 - revolutions)], marks[-1]
     window = rows[start:stop]
     angle = np.unwrap(window[:, 2])
     basis = np.exp(-1j * angle)
@@ -75,17 +75,18 @@ def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12)):
     for kind, columns in (("virtual", virtual_columns), ("true", true_columns)):
         phasors[kind] = [complex(2.0 * np.mean(window[:, c] * basis)) for c in columns]
     return {"speed_rpm": float(window[:, 1].mean()), "speed_spread_rpm": float(np.ptp(window[:, 1])),
-            "revolutions": int(min(REVOLUTIONS, marks.size - 1)), **phasors}
+            "revolutions": int(min(revolutions, marks.size - 1)), **phasors}
 
 
 class DiagnosisWorker:
     """Reads the ring every ``period_s`` and keeps the latest phasors in :attr:`latest`."""
 
-    def __init__(self, ring, loop_cpu, period_s=0.25, extra_work=None):
+    def __init__(self, ring, loop_cpu, period_s=0.25, extra_work=None, revolutions=REVOLUTIONS):
         self.reader = RingReader(ring)
         self.loop_cpu = loop_cpu
         self.period_s = period_s
         self.extra_work = extra_work
+        self.revolutions = revolutions
         self.latest = None
         self.confinement = {}
         self.updates = 0
@@ -108,7 +109,7 @@ class DiagnosisWorker:
             rows, _ = self.reader.read()
             if rows.size:
                 self._buffer = np.vstack([self._buffer, rows])[-self._keep:]
-                result = one_x_phasors(self._buffer)
+                result = one_x_phasors(self._buffer, revolutions=self.revolutions)
                 if result is not None:
                     self.latest = result
                     self.updates += 1

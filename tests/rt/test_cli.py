@@ -50,3 +50,13 @@ def test_rt_bench_reports_floor_loop_and_naive(tmp_path, capsys):
     assert result["loop"]["ticks"] >= 2000
     assert "rt-bench:begin" in md.read_text()
     assert bench_main(["--duration", "0"]) == 2
+
+
+def test_identified_selfsense_table_from_the_config_file_is_used(tmp_path, capsys):
+    path = tmp_path / "rig.toml"
+    path.write_text("[loop]\npace = 'fast'\nduration_s = 0.3\n[selfsense]\namplitude_v = [10.0, 100.0]\n"
+                    "capacitance_f = [2.0e-6, 2.1e-6]\nloss_angle_rad = [0.01, 0.02]\n[diagnosis]\nrevolutions = 4\n")
+    assert main(["--config", str(path), "--quiet"]) == 0
+    path.write_text("[selfsense]\namplitude_v = [10.0]\ncapacitance_f = [-2.0e-6]\nloss_angle_rad = [0.0]\n")
+    assert main(["--config", str(path), "--quiet"]) == 2
+    assert "negative capacitance" in capsys.readouterr().err
