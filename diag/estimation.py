@@ -1,0 +1,167 @@
+"""Unbalance estimation at one candidate node: least squares and Huber-weighted least squares (IRLS).
+
+Observation model (thesis eqs 5.24-5.30): at speed Omega_k the phasor of
+sensor s responds to an unbalance u (complex, kg m, angle from the encoder
+zero mark in the direction of rotation) at node p as
+
+    y[k, s] = a_p[k, s] u,   a_p = rows of K_dyn(Omega_k)^-1 at the sensors
+                                   times the unbalance force pattern (eq. 5.25)
+
+stacked over speeds and sensors into y (m,) and a (m,). Least squares gives
+u = a^H y / a^H a (eq. 5.30); the relative residual |y - a u| / |y| (eq. 5.31)
+says how well node p explains the data. Huber IRLS (eqs 5.41-5.49) reweights
+the observations with Huber weights, scale sigma = median |e - T(e)| (T the
+Tukey halfspace median of the complex residuals), until the relative change
+of u falls below ``tolerance`` (eq. 5.49) or ``max_iterations`` is reached.
+
+Closed loop (eq. 5.36): with the controller running, the measured phasors
+contain the response to the actuator forces; subtracting
+H_act(Omega) U_act (the model's response to the measured voltage phasors)
+leaves the response to the unbalance alone.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from diag.robust import HUBER_TUNING, huber_weights, residual_scale, tukey_median
+from dsp._checks import require
+from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """An unbalance estimate at one node: magnitude g mm, phase deg, relative residual, method, iterations."""
+
+    node: int
+    unbalance: complex  # kg m
+    relative_residual: float
+    method: str
+    iterations: int
+    converged: bool
+    weights: np.ndarray
+
+    @property
+    def magnitude_gmm(self):
+        return abs(self.unbalance) / GMM_TO_KGM
+
+    @property
+    def phase_deg(self):
+        return float(np.degrees(np.angle(self.unbalance)))
+
+
+def influence(rotor, node, speeds_rpm, sensors):
+    """a (speeds x sensors,): sensor phasors per 1 kg m of unbalance at phase 0 on ``node``, stacked by speed."""
+    rows = np.array([rotor.output_row(name) for name in sensors])
+    out = []
+    for speed in speeds_rpm:
+        force = rotor.unbalance_force(int(node), 1.0 / GMM_TO_KGM, 0.0, speed)  # 1 kg m
+        out.append(rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), force))
+    return np.concatenate(out)
+
+
+def actuator_influence(rotor, speeds_rpm, sensors, actuators=("2H", "2V", "3H", "3V")):
+    """H (speeds x sensors, actuators): sensor phasors per volt of each actuator at the 1X frequency."""
+    rows = np.array([rotor.output_row(name) for name in sensors])
+    blocks = []
+    for speed in speeds_rpm:
+        inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
+        blocks.append(rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), inputs))
+    return np.vstack(blocks)
+
+
+def least_squares(a, y):
+    """(u, relative residual) of the one-unknown complex least squares y ~ a u."""
+    a, y = _checked(a, y)
+    u = complex(np.vdot(a, y) / np.vdot(a, a).real)
+    return u, float(np.linalg.norm(y - a * u) / np.linalg.norm(y))
+
+
+def huber_irls(a, y, tolerance=1e-6, max_iterations=50, tuning=HUBER_TUNING):
+    """(u, weighted relative residual, weights, iterations, converged) of Huber-weighted IRLS for y ~ a u.
+
+    Two choices beyond the thesis, both for operating points whose response
+    differs by orders of magnitude across speed: the residuals are weighed
+    relative to their model row (e_i / |a_i|, in units of unbalance), so an
+    operating point near resonance does not dominate the scale; and the
+    iteration starts from the Tukey median of the single-observation
+    estimates y_i / a_i, a start that up to half of the observations cannot
+    move, rather than from least squares, which two corrupted operating
+    points out of five already drag into the wrong basin.
+    """
+    a, y = _checked(a, y)
+    usable = np.abs(a) > 1e-12 * np.abs(a).max()
+    ratios = y[usable] / a[usable]
+    u = tukey_median(ratios) if ratios.size >= 3 else least_squares(a, y)[0]
+    u, weights, iterations, converged = irls(a, y, u, None, tolerance, max_iterations, tuning)
+    # The weighted relative residual: what the observations the estimator trusts leave unexplained.
+    relative = float(np.sqrt(np.sum(weights * np.abs(y - a * u) ** 2) / np.sum(weights * np.abs(y) ** 2)))
+    return u, relative, weights, iterations, converged
+
+
+def irls(a, y, start, scale=None, tolerance=1e-6, max_iterations=50, tuning=HUBER_TUNING):
+    """The IRLS loop: Huber weights on e_i / |a_i|, weighted LS update, until the relative change < tolerance.
+
+    ``scale=None`` re-estimates sigma = median |e - T(e)| every iteration (eq. 5.44);
+    a number holds it fixed. Returns (u, weights, iterations, converged).
+    """
+    usable = np.abs(a) > 1e-12 * np.abs(a).max()
+    power = np.abs(a) ** 2
+    u = complex(start)
+    weights = np.ones(y.size)
+    converged = False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        normalised = np.where(usable, (y - a * u) / np.where(usable, np.abs(a), 1.0), 0.0)
+        sigma = residual_scale(normalised[usable]) if scale is None else scale
+        if sigma == 0.0:  # more than half of the data fit exactly: those are the inliers
+            weights = (np.abs(normalised) <= 1e-9 * max(abs(u), 1e-300)).astype(float)
+        else:
+            weights = huber_weights(normalised, sigma, tuning)
+        new = complex(np.sum(weights * np.conj(a) * y) / np.sum(weights * power))
+        change = abs(new - u) / max(abs(new), 1e-300)
+        u = new
+        if change < tolerance:
+            converged = True
+            break
+    return u, weights, iterations, converged
+
+
+def estimate(a, y, node, method="ls", **kwargs):
+    """An :class:`Estimate` by ``method`` 'ls' or 'wls' (Huber IRLS)."""
+    require(method in ("ls", "wls"), f"method must be ls or wls, got {method!r}")
+    if method == "ls":
+        u, relative = least_squares(a, y)
+        return Estimate(int(node), u, relative, "ls", 1, True, np.ones(np.size(y)))
+    u, relative, weights, iterations, converged = huber_irls(a, y, **kwargs)
+    return Estimate(int(node), u, relative, "wls", iterations, converged, weights)
+
+
+def closed_loop_correction(y, voltage_phasors, actuator_matrix):
+    """Eq. 5.36: the measured phasors minus the model's response to the measured actuator voltages.
+
+    y (m,), voltage_phasors (speeds, actuators) in V, actuator_matrix (m, actuators)
+    from :func:`actuator_influence`; the sensors vary fastest within a speed block.
+    """
+    voltages = np.asarray(voltage_phasors, dtype=complex)
+    per_speed = actuator_matrix.shape[0] // voltages.shape[0]
+    require(per_speed * voltages.shape[0] == actuator_matrix.shape[0],
+            "voltage_phasors must have one row per speed of the actuator matrix")
+    response = np.concatenate([actuator_matrix[k * per_speed:(k + 1) * per_speed] @ voltages[k]
+                               for k in range(voltages.shape[0])])
+    return np.asarray(y, dtype=complex) - response
+
+
+def _checked(a, y):
+    a = np.asarray(a, dtype=complex).ravel()
+    y = np.asarray(y, dtype=complex).ravel()
+    require(a.shape == y.shape, f"a and y must have the same length, got {a.size} and {y.size}")
+    require(a.size >= 1, "estimation needs at least one observation")
+    require(bool(np.all(np.isfinite(a)) and np.all(np.isfinite(y))), "observations must be finite (drop NaN phasors first)")
+    require(np.linalg.norm(a) > 0, "the model rows are all zero: this node does not reach the sensors (standstill?)")
+    require(np.linalg.norm(y) > 0, "the observations are all zero: no unbalance response to estimate from")
+    return a, y
+
+
+def speeds_rad_s(speeds_rpm):
+    return np.asarray(speeds_rpm, dtype=float) * RPM_TO_RAD_S

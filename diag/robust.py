@@ -1,0 +1,97 @@
+"""Robust statistics of complex residuals: the Tukey halfspace median of 2-D points and Huber weights.
+
+The thesis (eqs 5.41-5.49) scales its Huber M-estimator with
+sigma = median |e - T(e)|, T the complex median of the residuals. For
+complex (2-D) residuals the componentwise median is not rotation invariant;
+the Tukey halfspace median is: the point of greatest halfspace depth, i.e.
+the point every closed half-plane containing it must contain most data of.
+The residual count in diagnosis is small (sensors x speeds, tens), so an
+exact O(n^4 log n) search over the candidate points is cheap.
+"""
+
+import numpy as np
+
+from dsp._checks import require
+
+HUBER_TUNING = 1.345  # 95 % efficiency at the normal distribution
+
+
+def halfspace_depths(candidates, points, tolerance=1e-9):
+    """Tukey depth of every candidate (complex (c,)) among ``points`` (complex (n,)).
+
+    The depth of p is the smallest number of points in a closed half-plane
+    whose boundary passes through p. The count changes only when the boundary
+    line sweeps over a point, so it suffices to try lines just before and just
+    after each point's direction from p. Points collinear with p and a data
+    point (the candidates are such intersections) are handled explicitly with
+    an angular ``tolerance``; points coinciding with p count on every side.
+    O(c n^2) comparisons, vectorised.
+    """
+    candidates = np.atleast_1d(np.asarray(candidates, dtype=complex))
+    points = np.asarray(points, dtype=complex).ravel()
+    offsets = points[None, :] - candidates[:, None]
+    scale = max(1.0, float(np.max(np.abs(points))))
+    coincident = np.abs(offsets) <= 1e-12 * scale
+    angles = np.angle(offsets)
+    valid = ~coincident
+    m = valid.sum(axis=1)
+    # relative[c, s, t]: angle of t seen from the line through s, in [0, 2 pi)
+    relative = np.mod(angles[:, None, :] - angles[:, :, None], 2 * np.pi)
+    pair = valid[:, None, :] & valid[:, :, None]
+    same = (relative < tolerance) | (relative > 2 * np.pi - tolerance)
+    after = ((relative >= tolerance) & (relative <= np.pi + tolerance) & pair).sum(axis=2)   # line just past s
+    before = (((relative < np.pi - tolerance) | same) & pair).sum(axis=2)                     # line just before s
+    sides = np.minimum(np.minimum(after, m[:, None] - after), np.minimum(before, m[:, None] - before))
+    sides = np.where(valid, sides, np.iinfo(np.int64).max)
+    depth = np.where(m > 0, sides.min(axis=1), 0)
+    return depth + coincident.sum(axis=1)
+
+
+def halfspace_depth(point, points):
+    """Tukey depth of one point (see :func:`halfspace_depths`)."""
+    return int(halfspace_depths(np.array([point]), points)[0])
+
+
+def tukey_median(points):
+    """Tukey halfspace median of complex points (n,): centroid of the candidates of maximal depth.
+
+    Candidates: the points themselves and the intersections of all lines
+    through pairs of points (the deepest region is a polygon with vertices
+    among these).
+    """
+    points = np.asarray(points, dtype=complex).ravel()
+    require(points.size >= 1, "tukey_median needs at least one point")
+    require(bool(np.all(np.isfinite(points))), "tukey_median needs finite points")
+    if points.size <= 2:
+        return complex(points.mean())
+    n = points.size
+    i, j = np.triu_indices(n, 1)
+    p, d = points[i], points[j] - points[i]
+    a, b = np.triu_indices(len(i), 1)
+    cross = d[a].real * d[b].imag - d[a].imag * d[b].real
+    ok = np.abs(cross) > 1e-12 * np.abs(d[a]) * np.abs(d[b])
+    diff = p[b[ok]] - p[a[ok]]
+    t = (diff.real * d[b[ok]].imag - diff.imag * d[b[ok]].real) / cross[ok]
+    candidates = np.concatenate([points, p[a[ok]] + t * d[a[ok]]])
+    inside = (candidates.real >= points.real.min()) & (candidates.real <= points.real.max()) & \
+             (candidates.imag >= points.imag.min()) & (candidates.imag <= points.imag.max())
+    candidates = candidates[inside]
+    depths = np.concatenate([halfspace_depths(chunk, points)
+                             for chunk in np.array_split(candidates, max(1, candidates.size // 500))])
+    deepest = candidates[depths == depths.max()]
+    return complex(deepest.mean())
+
+
+def huber_weights(residuals, scale, tuning=HUBER_TUNING):
+    """Huber weights: 1 inside c = tuning * scale, c / |e| outside (eq. 5.45)."""
+    magnitude = np.abs(residuals)
+    threshold = tuning * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weights = np.where(magnitude <= threshold, 1.0, threshold / magnitude)
+    return weights
+
+
+def residual_scale(residuals):
+    """sigma = median |e - T(e)| with T the Tukey halfspace median (thesis eq. 5.44, 2-D form)."""
+    centre = tukey_median(residuals)
+    return float(np.median(np.abs(np.asarray(residuals) - centre)))

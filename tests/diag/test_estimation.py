@@ -1,0 +1,108 @@
+"""Estimators against closed forms and an independent optimiser; the thesis's Table 6.2 case in the model."""
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from diag.estimation import (actuator_influence, closed_loop_correction, estimate, huber_irls, influence, irls,
+                             least_squares)
+from diag.localize import localise
+from hil.presets import preset_path
+from hil.rotor import load_spec
+
+SPEEDS = [8000.0, 9000.0, 10000.0, 11000.0, 12000.0]
+STACKS = ["strain_2H", "strain_2V", "strain_3H", "strain_3V"]
+
+
+@pytest.fixture(scope="module")
+def rotor():
+    return load_spec(preset_path())
+
+
+def test_one_unknown_complex_least_squares_closed_form():
+    a = np.array([1.0 + 1j, 2.0, -1j])
+    u_true = 0.3 - 0.7j
+    noise = np.array([0.01, -0.02j, 0.005])
+    y = a * u_true + noise
+    u, relative = least_squares(a, y)
+    assert u == pytest.approx(np.sum(np.conj(a) * y) / np.sum(np.abs(a) ** 2))
+    assert relative == pytest.approx(np.linalg.norm(y - a * u) / np.linalg.norm(y))
+    u_exact, relative_exact = least_squares(a, a * u_true)
+    assert u_exact == pytest.approx(u_true) and relative_exact < 1e-15
+
+
+def test_fixed_scale_irls_matches_an_independent_huber_minimisation_on_real_data():
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0.5, 2.0, 40)
+    y = 1.7 * a + rng.normal(0, 0.1, 40)
+    y[:6] += rng.uniform(3, 6, 6)  # outliers
+    scale = 0.1
+
+    def huber_loss(u):
+        r = (y - a * u[0]) / a / scale
+        return np.sum(np.where(np.abs(r) <= 1.345, 0.5 * r * r, 1.345 * np.abs(r) - 0.5 * 1.345**2) * a * a)
+
+    reference = scipy.optimize.minimize(huber_loss, [1.0], method="Nelder-Mead", options={"xatol": 1e-10}).x[0]
+    u, _, _, converged = irls(a.astype(complex), y.astype(complex), 1.0, scale=scale, tolerance=1e-12,
+                              max_iterations=500)
+    assert converged and u.real == pytest.approx(reference, abs=1e-6) and abs(u.imag) < 1e-12
+    assert abs(least_squares(a, y)[0] - 1.7) > 5 * abs(u.real - 1.7)  # the outliers pull plain LS away
+
+
+def table_6_2_observations(rotor, ring, outliers=False):
+    y = np.array([[rotor.unbalance_response(ring, 100.0, 0.0, s)[n] for n in STACKS] for s in SPEEDS])
+    if outliers:  # two of five operating points corrupted, as in the thesis
+        y[1] *= 0.5 * np.exp(1j * np.radians(45.0))
+        y[3] *= 2.0 * np.exp(1j * np.radians(135.0))
+    return y.ravel()
+
+
+@pytest.mark.parametrize("ring", ["ring1", "ring2", "ring3", "ring4"])
+def test_table_6_2_in_the_model_ls_exact_and_wls_robust_to_outliers(rotor, ring):
+    node = next(p.node for p in rotor.spec.unbalance_planes if p.name == ring)
+    a = influence(rotor, node, SPEEDS, STACKS)
+    clean = estimate(a, table_6_2_observations(rotor, ring), node, "ls")
+    assert clean.magnitude_gmm == pytest.approx(100.0, rel=0.01) and abs(clean.phase_deg) <= 0.5
+    dirty = table_6_2_observations(rotor, ring, outliers=True)
+    plain = estimate(a, dirty, node, "ls")
+    robust = estimate(a, dirty, node, "wls")
+    assert abs(plain.magnitude_gmm - 100.0) > 10.0 or abs(plain.phase_deg) > 5.0  # large errors, as in the thesis
+    assert robust.magnitude_gmm == pytest.approx(100.0, rel=0.02) and abs(robust.phase_deg) <= 1.0
+    assert robust.converged
+
+
+@pytest.mark.parametrize("ring", ["ring1", "ring4"])
+def test_relative_residual_locates_the_ring_with_and_without_outliers(rotor, ring):
+    cache = {}
+    located = localise(rotor, table_6_2_observations(rotor, ring), SPEEDS, STACKS, influence_cache=cache)
+    assert located.location == ring and located.margin > 10
+    robust = localise(rotor, table_6_2_observations(rotor, ring, outliers=True), SPEEDS, STACKS, method="wls",
+                      influence_cache=cache)
+    assert robust.location == ring
+
+
+def test_closed_loop_correction_recovers_the_unbalance_under_control(rotor):
+    node = next(p.node for p in rotor.spec.unbalance_planes if p.name == "ring2")
+    a = influence(rotor, node, SPEEDS, STACKS)
+    h = actuator_influence(rotor, SPEEDS, STACKS)
+    u_true = 100e-6 * np.exp(0.4j)
+    voltages = np.random.default_rng(0).normal(0, 20, (len(SPEEDS), 4)) * np.exp(2j * np.pi * np.random.default_rng(1).random((len(SPEEDS), 4)))
+    measured = a * u_true + np.concatenate([h[k * 4:(k + 1) * 4] @ voltages[k] for k in range(len(SPEEDS))])
+    naive, _ = least_squares(a, measured)
+    corrected, _ = least_squares(a, closed_loop_correction(measured, voltages, h))
+    assert corrected == pytest.approx(u_true, rel=1e-9)
+    assert abs(naive - u_true) > 0.05 * abs(u_true)
+
+
+def test_bad_input_is_refused_with_the_reason(rotor):
+    y = table_6_2_observations(rotor, "ring1")
+    with pytest.raises(ValueError, match="at least two operating points"):
+        localise(rotor, y[:4], SPEEDS[:1], STACKS)
+    with pytest.raises(ValueError, match="standstill"):
+        localise(rotor, y[:8], [0.0, 8000.0], STACKS)
+    bad = y.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="drop NaN phasors first"):
+        huber_irls(np.ones(bad.size), bad)
+    with pytest.raises(ValueError, match="method must be ls or wls"):
+        estimate(np.ones(3), np.ones(3), 0, "median")
