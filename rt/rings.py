@@ -7,7 +7,8 @@ at ``counter % capacity`` and then publishes it by incrementing the counter.
 The consumer remembers how far it has read; if the producer has lapped it,
 the consumer knows exactly how many rows it lost, and it re-checks the
 counter after copying, so rows overwritten *while* it copied are counted as
-lost too, never delivered torn.
+lost too, never delivered torn. A lapped reader also gives up the oldest
+surviving row: the producer may be writing into its slot at that moment.
 
 Memory ordering: the data store must become visible before the counter
 store. x86-64 keeps stores in order (TSO), and :func:`publish` also emits an
@@ -97,9 +98,11 @@ class RingReader:
         if max_rows is not None:
             end = min(end, start + int(max_rows))
         rows = np.take(data, np.arange(start, end) % capacity, axis=0)
-        # Rows the producer overwrote while we copied are not trusted.
+        # Rows the producer overwrote while we copied are not trusted. The producer writes
+        # row `after` (into the slot of row `after - capacity`) before publishing it, so that
+        # row may be half-overwritten too: hence the + 1.
         after = int(self.ring.counter[0])
-        overwritten = max(0, after - capacity - start)
+        overwritten = max(0, after + 1 - capacity - start)
         if overwritten:
             overwritten = min(overwritten, rows.shape[0])
             rows = rows[overwritten:]

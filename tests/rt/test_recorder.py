@@ -42,11 +42,12 @@ def test_a_lapped_recorder_marks_the_gap_and_keeps_the_time_axis(tmp_path):
         push_row(ring.data, ring.counter, row)
     recorder._append()
     written, lost = recorder.stop()
-    assert (written, lost) == (100, 250)
+    # a lapped reader also gives up the oldest surviving row (its slot may be mid-overwrite)
+    assert (written, lost) == (99, 251)
     with h5py.File(tmp_path / "gap.h5", "r") as f:
-        assert f["gaps"][:].tolist() == [[0, 250]]
-        np.testing.assert_allclose(f["ticks"][:, 0], np.arange(250, 350) * 1e-4)
-        assert f.attrs["rows_lost"] == 250
+        assert f["gaps"][:].tolist() == [[0, 251]]
+        np.testing.assert_allclose(f["ticks"][:, 0], np.arange(251, 350) * 1e-4)
+        assert f.attrs["rows_lost"] == 251
 
 
 def test_a_killed_run_keeps_all_but_the_last_second(tmp_path):
