@@ -2,7 +2,6 @@
 
 from dataclasses import dataclass
 
-import numpy as np
 
 from diag.estimation import estimate, influence
 from dsp._checks import require

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.presets import preset_path
+from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.spec import SpecError, read_spec
 
@@ -54,12 +54,10 @@ def parser():
 
 
 def _load(name):
-    path = Path(name)
-    if not path.suffix and not path.exists():
-        try:
-            path = preset_path(name)
-        except FileNotFoundError as error:
-            raise SpecError(str(error).strip('"')) from None
+    try:
+        path = resolve_spec(name)
+    except FileNotFoundError as error:
+        raise SpecError(str(error).strip('"')) from None
     return RotorModel(read_spec(path))
 
 

@@ -22,7 +22,6 @@ writes the numbers, ``--write BENCHMARKS.md`` replaces its rt-bench section.
 import argparse
 import json
 import platform
-import re
 import sys
 import threading
 import time
@@ -38,6 +37,7 @@ from rt.build import build
 from rt.clock import monotonic_ns, sleep_until_ns
 from rt.config import RigConfig
 from rt.diagnosis_worker import DiagnosisWorker
+from rt.markdown import write_section
 from rt.runner import LoopRun, acquire_realtime, loop_cpu
 
 BEGIN, END = "<!-- rt-bench:begin -->", "<!-- rt-bench:end -->"
@@ -225,12 +225,7 @@ def main(argv=None):
                                            "p99_us": 1e6 * float(np.percentile(naive, 99))})
         args.json.write_text(json.dumps(serialisable, indent=2, default=float))
     if args.write:
-        old = args.write.read_text() if args.write.exists() else "# Benchmarks\n"
-        if BEGIN in old:
-            new = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: text, old, flags=re.S)
-        else:
-            new = old.rstrip("\n") + "\n\n## rt-bench: loop latency against the stall floor\n\n" + text + "\n"
-        args.write.write_text(new)
+        write_section(args.write, BEGIN, END, text, "rt-bench: loop latency against the stall floor")
     return 0
 
 

@@ -7,8 +7,6 @@ excitation runs is the identification workflow's job.
 """
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -16,7 +14,7 @@ from drivers import driver_class
 from dsp import fxlms, hysteresis, ppf, selfsense
 from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, StackElectrics, Unbalance,
                        residual_unbalance, stack_charge_c)
-from hil.presets import preset_path
+from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.spec import read_spec
 from rt import loop, safety
@@ -28,13 +26,14 @@ FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the
 
 
 def load_rotor(name):
-    path = Path(name)
-    if not path.suffix and not path.exists():
-        try:
-            path = preset_path(name)
-        except FileNotFoundError as error:
-            raise ConfigError(f"[sim].spec: {error}") from None
-    return RotorModel(read_spec(path))
+    try:
+        path = resolve_spec(name)
+    except FileNotFoundError as error:
+        raise ConfigError(f"[sim].spec: {error}") from None
+    try:
+        return RotorModel(read_spec(path))
+    except ValueError as error:
+        raise ConfigError(f"[sim].spec: {error}") from None
 
 
 def speed_profile(sim):

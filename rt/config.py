@@ -140,7 +140,13 @@ class SafetySection:
     max_consecutive_overruns: int = 5
 
     def check(self, where):
-        pass  # SafetyParams validates these when the loop is built
+        from rt.safety import SafetyParams
+
+        try:
+            SafetyParams(self.min_v, self.max_v, self.offset_v, self.window_v, self.slew_v_per_s,
+                         self.watchdog_ticks, self.max_consecutive_overruns)
+        except ValueError as error:
+            raise ConfigError(f"{where}.{error}") from None
 
 
 @dataclass(frozen=True)

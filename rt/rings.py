@@ -20,7 +20,6 @@ targets x86-64 rig PCs; on ARM treat the last row of each read as suspect
 """
 
 import numpy as np
-from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 

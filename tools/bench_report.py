@@ -13,9 +13,10 @@ run, and the ratio of 1e-300-scale inputs to normal ones.
 import argparse
 import json
 import platform
-import re
 import sys
 from pathlib import Path
+
+from rt.markdown import write_section
 
 TARGETS_NS = {"fir201": 150.0, "biquad": 10.0, "ppf1": 10.0, "fxlms2x2": 100.0, "selfsense_no_fir": 30.0,
               "plant_ims_18modes": 3000.0, "full_tick_sim": 5000.0}
@@ -101,12 +102,7 @@ def main(argv=None):
     if args.write is None:
         print(text)
         return
-    old = args.write.read_text() if args.write.exists() else "# Benchmarks\n"
-    if BEGIN in old:
-        new = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: text, old, flags=re.S)
-    else:
-        new = old.rstrip("\n") + "\n\n## dsp kernels\n\n" + text + "\n"
-    args.write.write_text(new)
+    write_section(args.write, BEGIN, END, text, "Compiled kernels (dsp/ and the HIL plant)")
     print(f"wrote {args.write}")
 
 

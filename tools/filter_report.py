@@ -41,7 +41,6 @@ def magnitude_rows():
 
 def phase_rows():
     freqs = [50.0, 100.0, 133.3, 200.0, 300.0]
-    taps = fir.design_bandpass()
     lines = [
         "| path | " + " | ".join(f"{f:g} Hz" for f in freqs) + " |",
         "| --- |" + " --- |" * len(freqs),

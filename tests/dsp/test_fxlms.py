@@ -14,7 +14,7 @@ def reference_fxlms(params, table, angle, freq, error):
     A reference sin(phi) seen through S = |S| e^{j arg S} reads Im(S e^{j phi}), cos(phi) reads
     Re(S e^{j phi}); the gradient is sum over sensors of filtered reference times error.
     """
-    m_count, n_count = table.actuators, table.sensors
+    m_count = table.actuators
     w = np.zeros((m_count, 2))
     outputs = np.zeros((angle.size, m_count))
     for k in range(angle.size):

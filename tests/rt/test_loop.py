@@ -1,7 +1,6 @@
 """The compiled loop with the sim driver: determinism, faults, overrun policy, closed-loop FxLMS."""
 
 import numpy as np
-import pytest
 
 from rt import loop, safety
 from rt.build import build
