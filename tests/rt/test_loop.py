@@ -126,16 +126,18 @@ def test_inf_in_the_encoder_angle_latches_a_fault():
 
 
 def test_ppf_switched_on_through_the_slots_while_the_loop_runs():
+    """Real-time pacing gives the Python side most of a second to flip the slot (no speed is asserted)."""
     import time
 
-    setup = build(config(loop={"duration_s": 3.0, "ring_seconds": 3.1}))
+    setup = build(config(loop={"duration_s": 1.5, "pace": "realtime"}))
     running = LoopRun(setup, realtime=False).start()
-    while setup.counters[loop.C_TICKS] < 10_000:
+    while setup.counters[loop.C_TICKS] < 2000:
         time.sleep(0.001)
     setup.set_slots(ppf_on=[True] * 4)
     switched_at = int(setup.counters[loop.C_TICKS])
     running.wait(60)
+    assert switched_at < 12_000, "the test thread was held off for over a second"
     rows, _ = setup.ring.reader().read()
     command = rows[:, 12] - 500.0
-    assert np.all(command[:10_000] == 0.0)
-    assert np.std(command[switched_at + 1000:29_000]) > 1.0
+    assert np.all(command[:2000] == 0.0)
+    assert np.std(command[switched_at + 500:14_900]) > 1.0
