@@ -10,6 +10,7 @@ exact O(n^4 log n) search over the candidate points is cheap.
 """
 
 import numpy as np
+from numba import njit
 
 from dsp._checks import require
 
@@ -27,24 +28,51 @@ def halfspace_depths(candidates, points, tolerance=1e-9):
     an angular ``tolerance``; points coinciding with p count on every side.
     O(c n^2) comparisons, vectorised.
     """
-    candidates = np.atleast_1d(np.asarray(candidates, dtype=complex))
-    points = np.asarray(points, dtype=complex).ravel()
-    offsets = points[None, :] - candidates[:, None]
+    candidates = np.ascontiguousarray(np.atleast_1d(np.asarray(candidates, dtype=complex)))
+    points = np.ascontiguousarray(np.asarray(points, dtype=complex).ravel())
     scale = max(1.0, float(np.max(np.abs(points))))
-    coincident = np.abs(offsets) <= 1e-12 * scale
-    angles = np.angle(offsets)
-    valid = ~coincident
-    m = valid.sum(axis=1)
-    # relative[c, s, t]: angle of t seen from the line through s, in [0, 2 pi)
-    relative = np.mod(angles[:, None, :] - angles[:, :, None], 2 * np.pi)
-    pair = valid[:, None, :] & valid[:, :, None]
-    same = (relative < tolerance) | (relative > 2 * np.pi - tolerance)
-    after = ((relative >= tolerance) & (relative <= np.pi + tolerance) & pair).sum(axis=2)   # line just past s
-    before = (((relative < np.pi - tolerance) | same) & pair).sum(axis=2)                     # line just before s
-    sides = np.minimum(np.minimum(after, m[:, None] - after), np.minimum(before, m[:, None] - before))
-    sides = np.where(valid, sides, np.iinfo(np.int64).max)
-    depth = np.where(m > 0, sides.min(axis=1), 0)
-    return depth + coincident.sum(axis=1)
+    out = np.empty(candidates.size, dtype=np.int64)
+    _depths(candidates, points, 1e-12 * scale, tolerance, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _depths(candidates, points, coincide, tolerance, out):
+    """Compiled body of :func:`halfspace_depths`: per candidate, sort the directions once, then count
+    each boundary's sides by binary search on the doubled sorted angles. O(c n log n)."""
+    n = points.shape[0]
+    angles = np.empty(n)
+    doubled = np.empty(2 * n)
+    two_pi = 2.0 * np.pi
+    for c in range(candidates.shape[0]):
+        m = 0
+        same_place = 0
+        for t in range(n):
+            offset = points[t] - candidates[c]
+            if abs(offset) <= coincide:
+                same_place += 1
+            else:
+                angles[m] = np.arctan2(offset.imag, offset.real)
+                m += 1
+        if m == 0:
+            out[c] = same_place
+            continue
+        ordered = np.sort(angles[:m])
+        for k in range(m):
+            doubled[k] = ordered[k]
+            doubled[m + k] = ordered[k] + two_pi
+        window = doubled[:2 * m]
+        best = m
+        for s in range(m):
+            base = ordered[s]
+            below_tol = min(max(np.searchsorted(window, base + tolerance) - s, 0), m)           # rel < tol
+            upto_half = min(max(np.searchsorted(window, base + np.pi + tolerance, side="right") - s, 0), m)
+            below_half = min(max(np.searchsorted(window, base + np.pi - tolerance) - s, 0), m)  # rel < pi - tol
+            upto_full = min(max(np.searchsorted(window, base + two_pi - tolerance, side="right") - s, 0), m)
+            after = upto_half - below_tol
+            before = below_half + (m - upto_full)
+            best = min(best, after, m - after, before, m - before)
+        out[c] = best + same_place
 
 
 def halfspace_depth(point, points):
@@ -76,8 +104,7 @@ def tukey_median(points):
     inside = (candidates.real >= points.real.min()) & (candidates.real <= points.real.max()) & \
              (candidates.imag >= points.imag.min()) & (candidates.imag <= points.imag.max())
     candidates = candidates[inside]
-    depths = np.concatenate([halfspace_depths(chunk, points)
-                             for chunk in np.array_split(candidates, max(1, candidates.size // 500))])
+    depths = halfspace_depths(candidates, points)
     deepest = candidates[depths == depths.max()]
     return complex(deepest.mean())
 

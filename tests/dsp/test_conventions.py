@@ -1,4 +1,4 @@
-"""The kernel convention of DESIGN.md section 3, checked on every compiled function in dsp/ and hil/."""
+"""The kernel convention of DESIGN.md section 3, checked on every compiled function in dsp/, hil/ and diag/."""
 
 import dataclasses
 import importlib
@@ -7,12 +7,13 @@ import pkgutil
 import pytest
 from numba.core.registry import CPUDispatcher
 
+import diag
 import dsp
 import hil
 
 MODULES = [
     importlib.import_module(f"{package.__name__}.{info.name}")
-    for package in (dsp, hil)
+    for package in (dsp, hil, diag)
     for info in pkgutil.iter_modules(package.__path__)
     if info.name not in ("cli",)
 ]
