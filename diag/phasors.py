@@ -1,0 +1,124 @@
+"""Rotation-synchronous (1X) phasors from recorded ticks, over whole revolutions, and detection (eq. 6.1).
+
+A window spans a whole number of revolutions between two encoder zero
+marks. The 1X phasor of a channel x over the window is the least-squares fit
+
+    x[k] ~ c + Re(X exp(i theta[k]))
+
+with theta the *measured* shaft angle, unwrapped: the reference follows the
+encoder, so a changing speed (a run-up) is tracked in the angle domain,
+order tracking without resampling. Fitting the offset c alongside keeps an
+offset from leaking even though the window's ends fall up to one sample
+after the zero marks (a plain average of x exp(-i theta) leaked 0.5 % of a
+2.5x larger offset). Channels seen through a
+filter (the self-sensing chain) are divided by that filter's response at
+the window's mean 1X frequency, so displacement and voltage phasors share
+one time reference (phase relative to the encoder zero mark, in the
+direction of rotation; x(t) = Re(X e^{i theta(t)})).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dsp._checks import require
+
+
+@dataclass(frozen=True)
+class PhasorWindow:
+    """One window: mean speed (rpm), its spread (max - min, rpm), revolutions, phasors (channels,), quality (0..1)."""
+
+    speed_rpm: float
+    speed_spread_rpm: float
+    revolutions: int
+    phasors: np.ndarray
+    quality: np.ndarray
+
+
+def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, compensation=None):
+    """Split a recording into windows of ``revolutions`` whole revolutions and take each 1X phasor.
+
+    signals (n, channels); compensation: callable freq_hz -> complex (channels,)
+    response to divide by (None: no filter). ``quality`` per channel: the part
+    of the window's variance the 1X component explains (1 = a pure tone).
+    Returns a list of :class:`PhasorWindow`.
+    """
+    signals = np.asarray(signals, dtype=float)
+    require(signals.ndim == 2 and signals.shape[0] == len(time_s), "signals must have shape (ticks, channels)")
+    require(int(revolutions) >= 1, f"revolutions must be >= 1, got {revolutions}")
+    marks = np.flatnonzero(np.asarray(zero_mark) > 0.5)
+    theta = np.unwrap(np.asarray(angle_rad, dtype=float))
+    out = []
+    for first in range(0, marks.size - revolutions, revolutions):
+        start, stop = marks[first], marks[first + revolutions]
+        x = signals[start:stop]
+        angle = theta[start:stop]
+        basis = np.column_stack([np.ones(angle.size), np.cos(angle), np.sin(angle)])
+        finite = np.all(np.isfinite(x), axis=0)
+        coeffs = np.full((3, x.shape[1]), np.nan)
+        if finite.any():
+            coeffs[:, finite], *_ = np.linalg.lstsq(basis, x[:, finite], rcond=None)
+        phasors = coeffs[1] - 1j * coeffs[2]
+        speed = np.asarray(speed_rpm[start:stop], dtype=float)
+        if compensation is not None:
+            phasors = phasors / np.asarray(compensation(speed.mean() / 60.0))
+        variance = x.var(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            quality = np.where(variance > 0, 0.5 * (coeffs[1] ** 2 + coeffs[2] ** 2) / variance, 0.0)
+        quality = np.where(finite, quality, 0.0)
+        out.append(PhasorWindow(float(speed.mean()), float(np.ptp(speed)), int(revolutions), phasors,
+                                np.clip(quality, 0.0, 1.0)))
+    return out
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Mean phasors (channels,) of the windows in one speed bin, and how many windows were averaged."""
+
+    speed_rpm: float
+    phasors: np.ndarray
+    windows: int
+    dropped: int = 0
+
+
+def operating_points(phasor_windows, bin_rpm=100.0, max_spread_rpm=None):
+    """Bin windows by speed (bins of ``bin_rpm`` centred on multiples of it) and average their phasors.
+
+    Windows with a NaN phasor are dropped and counted, never averaged in;
+    with ``max_spread_rpm`` windows whose speed varied more (a speed step
+    inside the window) are dropped too. Returns (points, windows dropped).
+    """
+    require(bin_rpm > 0, f"bin_rpm must be > 0, got {bin_rpm}")
+    usable, dropped = [], 0
+    for window in phasor_windows:
+        if not np.all(np.isfinite(window.phasors)) or (
+                max_spread_rpm is not None and window.speed_spread_rpm > max_spread_rpm):
+            dropped += 1
+        else:
+            usable.append(window)
+    bins = {}
+    for window in usable:
+        bins.setdefault(round(window.speed_rpm / bin_rpm) * bin_rpm, []).append(window)
+    points = [OperatingPoint(float(np.mean([w.speed_rpm for w in group])), np.mean([w.phasors for w in group], axis=0),
+                             len(group), 0)
+              for _, group in sorted(bins.items())]
+    return points, dropped
+
+
+def relative_deviation(case, reference):
+    """dz = |z - z0| / |z0| per operating point and channel (eq. 6.1), for points present in both."""
+    ref = {round(p.speed_rpm): p for p in reference}
+    out = {}
+    for point in case:
+        match = ref.get(round(point.speed_rpm))
+        if match is not None:
+            out[round(point.speed_rpm)] = np.abs(point.phasors - match.phasors) / np.abs(match.phasors)
+    return out
+
+
+def detect(case, reference, threshold=1.0):
+    """(event, bins that crossed, dz per bin): an event when any channel's dz exceeds ``threshold``."""
+    deviation = relative_deviation(case, reference)
+    require(len(deviation) >= 1, "no operating point of the case matches a reference speed")
+    crossed = sorted(speed for speed, dz in deviation.items() if np.nanmax(dz) > threshold)
+    return bool(crossed), crossed, deviation
