@@ -6,6 +6,7 @@ secondary path), not the plant's perturbed truth; identifying them from
 excitation runs is the identification workflow's job.
 """
 
+import dataclasses
 from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -188,14 +189,12 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
                np.array([ACTUATORS.index(a) for a in ctl.fxlms_actuators], dtype=np.int64),
                np.array([ACTUATORS.index(a) for a in ctl.fxlms_sensors], dtype=np.int64))
 
-    s = config.safety
     try:
-        safety_params = safety.SafetyParams(s.min_v, s.max_v, s.offset_v, s.window_v, s.slew_v_per_s,
-                                            s.watchdog_ticks, s.max_consecutive_overruns, rate)
+        safety_params = safety.SafetyParams(**dataclasses.asdict(config.safety), rate_hz=rate)
     except ValueError as error:
         raise ConfigError(f"[safety]: {error}") from None
     safety_state = safety.make_state(safety_params)
-    safety_state[5:9] = s.offset_v  # the sim starts at the operating point, stacks preloaded at the offset
+    safety_state[5:9] = safety_params.offset_v  # the sim starts at the operating point, stacks preloaded at the offset
 
     pace = pace or config.loop.pace
     modes = {"fast": loop.PACE_FAST, "realtime": loop.PACE_REALTIME, "virtual": loop.PACE_VIRTUAL}

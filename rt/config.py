@@ -129,24 +129,26 @@ class ControllerSection:
               f"{where}.fxlms_grid_hz must be [start_hz, stop_hz, step_hz], got {list(self.fxlms_grid_hz)!r}")
 
 
-@dataclass(frozen=True)
-class SafetySection:
-    min_v: float = 0.0
-    max_v: float = 1000.0
-    offset_v: float = 500.0
-    window_v: float = 400.0
-    slew_v_per_s: float = 2.0e5
-    watchdog_ticks: int = 10
-    max_consecutive_overruns: int = 5
+def _check_safety(self, where):
+    from rt.safety import SafetyParams
 
-    def check(self, where):
-        from rt.safety import SafetyParams
+    try:
+        SafetyParams(**dataclasses.asdict(self))
+    except ValueError as error:
+        raise ConfigError(f"{where}.{error}") from None
 
-        try:
-            SafetyParams(self.min_v, self.max_v, self.offset_v, self.window_v, self.slew_v_per_s,
-                         self.watchdog_ticks, self.max_consecutive_overruns)
-        except ValueError as error:
-            raise ConfigError(f"{where}.{error}") from None
+
+def _safety_section():
+    """[safety] has the fields and defaults of rt.safety.SafetyParams (one source of truth), minus the
+    rate, which is the loop's."""
+    from rt.safety import SafetyParams
+
+    fields = [(f.name, f.type, field(default=f.default)) for f in dataclasses.fields(SafetyParams)
+              if f.name != "rate_hz"]
+    return dataclasses.make_dataclass("SafetySection", fields, namespace={"check": _check_safety}, frozen=True)
+
+
+SafetySection = _safety_section()
 
 
 @dataclass(frozen=True)
