@@ -12,7 +12,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from drivers import driver_class
-from dsp import fxlms, hysteresis, ppf, selfsense
+from dsp import fir, fxlms, hysteresis, ppf, selfsense
 from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, StackElectrics, Unbalance,
                        residual_unbalance, stack_charge_c)
 from hil.presets import resolve_spec
@@ -38,6 +38,12 @@ def load_rotor(name):
 
 
 def speed_profile(sim):
+    if sim.steps_rpm:
+        times, speeds = [0.0], [float(sim.steps_rpm[0])]
+        for speed in sim.steps_rpm[1:]:
+            times += [times[-1] + sim.dwell_s, times[-1] + sim.dwell_s + sim.transition_s]
+            speeds += [speeds[-1], float(speed)]
+        return SpeedProfile(tuple(times), tuple(speeds))
     if sim.ramp_rpm:
         start, end, seconds = sim.ramp_rpm
         return SpeedProfile.ramp(start, end, seconds)
@@ -48,7 +54,7 @@ def plant_config(config, rotor):
     sim = config.sim
     try:
         unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
-        residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.seed + 1000) if sim.residual_gmm else ()
+        residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()
         return PlantConfig(
             rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
             noise=SensorNoise() if sim.noise else SensorNoise.none(),
@@ -181,7 +187,10 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
 
     start, stop, step = ctl.fxlms_grid_hz
     grid = np.arange(start, stop + step / 2, step)
-    speed = config.sim.ramp_rpm[1] if config.sim.ramp_rpm else config.sim.speed_rpm
+    if config.sim.steps_rpm:
+        speed = float(np.median(config.sim.steps_rpm))
+    else:
+        speed = config.sim.ramp_rpm[1] if config.sim.ramp_rpm else config.sim.speed_rpm
     table = secondary_path(rotor, chain, ctl.fxlms_actuators, ctl.fxlms_sensors, grid, speed, rate,
                            StackElectrics().amplifier_bandwidth_hz)
     params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
@@ -229,3 +238,15 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
     return setup
+
+
+def chain_response(config, freq_hz):
+    """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config."""
+    ss = config.selfsense
+    taps = np.pad(fir.design_bandpass(config.loop.rate_hz, ss.order, ss.pass_lo_hz, ss.pass_hi_hz), 1)
+    return fir.response(taps, freq_hz, config.loop.rate_hz)
+
+
+def steps_duration_s(sim):
+    """Loop time that visits every speed of ``sim.steps_rpm`` for its dwell."""
+    return len(sim.steps_rpm) * sim.dwell_s + (len(sim.steps_rpm) - 1) * sim.transition_s

@@ -17,7 +17,7 @@ import time
 import numba
 
 from rt import loop
-from rt.build import build
+from rt.build import build, steps_duration_s
 from rt.config import CONTROLLERS, ConfigError, RigConfig, load_config
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.recorder import Recorder
@@ -30,6 +30,16 @@ def _ramp(text):
     except ValueError:
         raise argparse.ArgumentTypeError(f"--ramp-rpm must be START:END:SECONDS, got {text!r}") from None
     return (start, end, seconds)
+
+
+def _speeds(text):
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--steps-rpm must be comma-separated speeds, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("--steps-rpm needs at least one speed")
+    return values
 
 
 def _unbalance(text):
@@ -57,6 +67,9 @@ def parser():
     speed = p.add_mutually_exclusive_group()
     speed.add_argument("--speed-rpm", type=float, help="constant rotor speed (default 8000)")
     speed.add_argument("--ramp-rpm", type=_ramp, metavar="A:B:SECONDS", help="linear run-up from A to B rpm")
+    speed.add_argument("--steps-rpm", type=_speeds, metavar="N1,N2,...",
+                       help="stationary speeds in turn, --dwell seconds each (the duration follows unless given)")
+    p.add_argument("--dwell", type=float, help="seconds at each of --steps-rpm (default 3)")
     p.add_argument("--controller", choices=CONTROLLERS, help="which controllers act (default off)")
     p.add_argument("--fxlms-on", type=float, metavar="S", help="switch the FxLMS on at this loop time (s)")
     p.add_argument("--unbalance", type=_unbalance, action="append", metavar="ring=N,gmm=M,deg=P",
@@ -81,6 +94,10 @@ def configure(args):
         sim.update(speed_rpm=args.speed_rpm, ramp_rpm=())
     if args.ramp_rpm is not None:
         sim["ramp_rpm"] = args.ramp_rpm
+    if args.steps_rpm is not None:
+        sim["steps_rpm"] = args.steps_rpm
+    if args.dwell is not None:
+        sim["dwell_s"] = args.dwell
     if args.unbalance:
         sim["unbalances"] = tuple(args.unbalance)
     if args.seed is not None:
@@ -89,6 +106,8 @@ def configure(args):
         sim["noise"] = False
     if sim:
         config = config.replace("sim", **sim)
+    if config.sim.steps_rpm and args.duration is None:
+        config = config.replace("loop", duration_s=steps_duration_s(config.sim))
     controller = {}
     if args.controller:
         controller["mode"] = args.controller

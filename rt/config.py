@@ -48,8 +48,12 @@ class SimSection:
     seed: int = 0
     speed_rpm: float = 8000.0
     ramp_rpm: tuple = ()  # (start, end, seconds) overrides speed_rpm
+    steps_rpm: tuple = ()  # stationary speeds visited in turn (overrides speed_rpm and ramp_rpm)
+    dwell_s: float = 3.0  # time at each of steps_rpm
+    transition_s: float = 1.0  # linear change between two steps
     unbalances: tuple = ({"ring": "ring2", "gmm": 100.0, "deg": 0.0},)
     residual_gmm: float = 10.0
+    residual_seed: int = 0  # the rotor's own residual unbalance: the same rotor whatever the noise seed
     noise: bool = True
     perturb_stiffness: float = 0.0
     perturb_damping: float = 0.0
@@ -60,6 +64,9 @@ class SimSection:
         if self.ramp_rpm:
             _rule(len(self.ramp_rpm) == 3 and self.ramp_rpm[2] > 0 and min(self.ramp_rpm[:2]) >= 0,
                   f"{where}.ramp_rpm must be [start_rpm, end_rpm, seconds > 0], got {list(self.ramp_rpm)!r}")
+        _rule(all(isinstance(v, (int, float)) and v >= 0 for v in self.steps_rpm),
+              f"{where}.steps_rpm must be speeds >= 0, got {list(self.steps_rpm)!r}")
+        _rule(self.dwell_s > 0 and self.transition_s > 0, f"{where}.dwell_s and transition_s must be > 0")
         for index, item in enumerate(self.unbalances):
             _rule(isinstance(item, dict) and set(item) <= {"ring", "gmm", "deg"} and "ring" in item and "gmm" in item,
                   f"{where}.unbalances[{index}] must be {{ring = NAME, gmm = G, deg = P}}, got {item!r}")

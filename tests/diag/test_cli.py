@@ -1,0 +1,50 @@
+"""rt-diag through the whole HIL chain: rt-loop recordings (virtual sensors, noise, the plant's own hysteresis,
+reference and case with different seeds) -> phasors -> LS / WLS -> location (thesis Table 6.2 (b) situation)."""
+
+import json
+
+import pytest
+
+from diag.cli import main as diag_main
+from rt.cli import main as loop_main
+
+SPEEDS = "8000,10000,12000"
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("diag")
+    paths = {}
+    for name, unbalance, seed in (("case", "ring=2,gmm=100,deg=0", 11), ("reference", "ring=2,gmm=0", 12)):
+        paths[name] = folder / f"{name}.h5"
+        assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
+                          "--unbalance", unbalance, "--seed", str(seed), "--record", str(paths[name])]) == 0
+    paths["one_speed"] = folder / "one.h5"
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--speed-rpm", "9000", "--duration", "1.0", "--quiet",
+                      "--seed", "13", "--record", str(paths["one_speed"])]) == 0
+    return paths
+
+
+@pytest.mark.parametrize("method", ["ls", "wls"])
+def test_finds_ring_2_magnitude_and_phase_from_virtual_sensors(recordings, method, capsys, tmp_path):
+    plot = tmp_path / "residual.png"
+    assert diag_main([str(recordings["case"]), "--reference", str(recordings["reference"]), "--method", method,
+                      "--json", "--plot", str(plot)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["detected"] and result["location"] == "ring2" and result["margin"] > 5
+    assert result["magnitude_gmm"] == pytest.approx(100.0, rel=0.05)
+    assert abs(result["phase_deg"]) <= 3.0
+    assert len(result["operating_points"]) == 3
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_one_common_speed_is_not_enough(recordings, capsys):
+    assert diag_main([str(recordings["one_speed"]), "--reference", str(recordings["reference"])]) == 2
+    assert "at least two operating points" in capsys.readouterr().err
+
+
+def test_a_file_that_is_no_recording_is_refused(tmp_path, capsys):
+    bogus = tmp_path / "x.h5"
+    bogus.write_bytes(b"not hdf5")
+    assert diag_main([str(bogus), "--reference", str(bogus)]) == 2
+    assert "not an rt-loop recording" in capsys.readouterr().err
