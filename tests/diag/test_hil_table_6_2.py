@@ -1,0 +1,42 @@
+"""Thesis Table 6.2 (b): the whole HIL chain, each ring in turn, clean and with the thesis's outliers."""
+
+import numpy as np
+import pytest
+
+from diag.cli import phasor_points
+from diag.localize import localise
+from rt.build import load_rotor
+from rt.cli import main as loop_main
+from rt.config import ACTUATORS
+
+SPEEDS = "8000,9000,10000,11000,12000"
+SENSORS = [f"stack:{a}" for a in ACTUATORS]
+
+
+def record(path, unbalance, seed):
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
+                      "--unbalance", unbalance, "--seed", str(seed), "--record", str(path)]) == 0
+    return phasor_points(path, "virtual", 16, 10.0)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    points, _, config = record(tmp_path_factory.mktemp("t62") / "reference.h5", "ring=1,gmm=0", 150)
+    return points, load_rotor(config.sim.spec)
+
+
+@pytest.mark.parametrize("ring", [1, 2, 3, 4])
+def test_each_ring_is_found_with_magnitude_and_phase(reference, ring, tmp_path):
+    ref_points, rotor = reference
+    case, _, _ = record(tmp_path / "case.h5", f"ring={ring},gmm=100,deg=0", 160 + ring)
+    speeds = [p.speed_rpm for p in case]
+    assert len(speeds) == 5
+    y = np.array([p.phasors - r.phasors for p, r in zip(case, ref_points)])
+    clean = localise(rotor, y.ravel(), speeds, SENSORS, method="ls")
+    assert clean.location == f"ring{ring}"
+    assert clean.best.magnitude_gmm == pytest.approx(100.0, rel=0.05) and abs(clean.best.phase_deg) <= 3.0
+    y[1] *= 0.5 * np.exp(1j * np.radians(45.0))
+    y[3] *= 2.0 * np.exp(1j * np.radians(135.0))
+    robust = localise(rotor, y.ravel(), speeds, SENSORS, method="wls")
+    assert robust.location == f"ring{ring}"
+    assert robust.best.magnitude_gmm == pytest.approx(100.0, rel=0.06) and abs(robust.best.phase_deg) <= 4.0

@@ -1,0 +1,74 @@
+"""Thesis Table 6.2 through the whole HIL chain: 100 g mm at 0 deg on each ring, five stationary speeds.
+
+Usage: ``python tools/diag_table_6_2.py [--out folder]``. Records a reference and one case per ring with
+``rt-loop --pace fast --steps-rpm 8000,...,12000`` (each with its own noise seed), takes 1X phasors of the
+virtual (self-sensed) displacement, and estimates with LS and WLS, clean and with the thesis's outliers
+(operating point 2 x0.5 at +45 deg, operating point 4 x2 at +135 deg). Prints the markdown table of
+docs/diagnosis.md.
+"""
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from diag.cli import phasor_points
+from diag.localize import localise
+from rt.build import load_rotor
+from rt.cli import main as loop_main
+from rt.config import ACTUATORS
+
+SPEEDS = "8000,9000,10000,11000,12000"
+
+
+def record(path, unbalance, seed):
+    code = loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
+                      "--unbalance", unbalance, "--seed", str(seed), "--record", str(path)])
+    assert code == 0
+
+
+def with_outliers(y):
+    y = y.copy()
+    y[1] *= 0.5 * np.exp(1j * np.radians(45.0))
+    y[3] *= 2.0 * np.exp(1j * np.radians(135.0))
+    return y
+
+
+def table(folder):
+    record(folder / "reference.h5", "ring=1,gmm=0", 50)
+    reference, _, config = phasor_points(folder / "reference.h5", "virtual", 16, 10.0)
+    rotor = load_rotor(config.sim.spec)
+    sensors = [f"stack:{a}" for a in ACTUATORS]
+    rows = []
+    for ring in (1, 2, 3, 4):
+        record(folder / f"ring{ring}.h5", f"ring={ring},gmm=100,deg=0", 60 + ring)
+        case, _, _ = phasor_points(folder / f"ring{ring}.h5", "virtual", 16, 10.0)
+        speeds = [p.speed_rpm for p in case]
+        y = np.array([p.phasors - r.phasors for p, r in zip(case, reference)])
+        for label, data in (("no", y), ("2 of 5", with_outliers(y))):
+            for method in ("ls", "wls"):
+                result = localise(rotor, data.ravel(), speeds, sensors, method=method)
+                at_ring = dict(zip(result.names, result.estimates))[f"ring{ring}"]
+                rows.append((ring, label, method, result.location, at_ring.magnitude_gmm, at_ring.phase_deg,
+                             result.margin, [e.relative_residual for e in result.estimates]))
+    return rows
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, help="keep the recordings in this folder")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as scratch:
+        folder = args.out or Path(scratch)
+        folder.mkdir(parents=True, exist_ok=True)
+        rows = table(folder)
+    print("| ring | outliers | method | located | magnitude error | phase error | margin | relative residual ring 1 / 2 / 3 / 4 |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for ring, label, method, located, magnitude, phase, margin, residuals in rows:
+        print(f"| {ring} | {label} | {method} | {located} | {magnitude - 100.0:+.2f} % | {phase:+.2f} deg | "
+              f"{margin:.1f} | {' / '.join(f'{r:.3f}' for r in residuals)} |")
+
+
+if __name__ == "__main__":
+    main()
