@@ -18,11 +18,15 @@ import sys
 
 import numpy as np
 
+from diag.estimation import actuator_influence, closed_loop_correction
 from diag.localize import localise
-from diag.phasors import detect, operating_points, windows
+from diag.phasors import OperatingPoint, detect, operating_points, windows
 from rt.build import chain_response, load_rotor
 from rt.config import ACTUATORS, ConfigError, parse_config
+from hil.plant import StackElectrics
 from rt.safety import MODE_RUN
+
+AMPLIFIER_HZ = StackElectrics().amplifier_bandwidth_hz
 
 
 class DiagnosisInputError(ValueError):
@@ -45,22 +49,34 @@ def load_recording(path):
 
 
 def phasor_points(path, sensors, revolutions, max_spread_rpm):
+    """Operating points of a recording: phasors of the 4 displacement channels, then the 4 commanded voltages.
+
+    The displacement is the virtual one compensated for the self-sensing filter, or the true one; the
+    command is held over each sample period (zero-order hold, half a sample of delay) and passes the
+    amplifier's lag, which the voltage phasors are compensated for, so both share the encoder's time
+    reference. Returns (points, windows dropped, config).
+    """
     ticks, columns, config = load_recording(path)
     running = ticks[:, columns.index("safety_mode")] == MODE_RUN
     ticks = ticks[running]
     if ticks.shape[0] == 0:
         raise DiagnosisInputError(f"{path}: no tick ran normally (faulted from the start?)")
-    channels = [columns.index(f"{sensors}_{a}_m") for a in ACTUATORS]
-    compensation = None
-    if sensors == "virtual":
-        compensation = lambda f: np.full(4, chain_response(config, [f])[0])  # noqa: E731
+    channels = [columns.index(f"{sensors}_{a}_m") for a in ACTUATORS] + \
+               [columns.index(f"command_{a}_v") for a in ACTUATORS]
+    rate = config.loop.rate_hz
+
+    def compensation(freq_hz):
+        displacement = chain_response(config, [freq_hz])[0] if sensors == "virtual" else 1.0
+        held = np.exp(-1j * np.pi * freq_hz / rate) / (1.0 + 1j * freq_hz / AMPLIFIER_HZ)
+        return np.array([displacement] * 4 + [held] * 4)
+
     found = windows(ticks[:, 0], ticks[:, 1], ticks[:, 2], ticks[:, 3], ticks[:, channels], revolutions, compensation)
     points, dropped = operating_points(found, bin_rpm=100.0, max_spread_rpm=max_spread_rpm)
     return points, dropped, config
 
 
 def diagnose(case_path, reference_path, method="wls", candidates="rings", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0):
+             max_spread_rpm=10.0, closed_loop=False):
     case, dropped_case, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
     reference, dropped_ref, _ = phasor_points(reference_path, sensors, revolutions, max_spread_rpm)
     by_speed = {round(p.speed_rpm, -2): p for p in reference}
@@ -72,10 +88,14 @@ def diagnose(case_path, reference_path, method="wls", candidates="rings", sensor
             f"need at least two operating points at speeds common to case and reference, found {len(pairs)} "
             f"(case: {[round(p.speed_rpm) for p in case]} rpm, reference: {[round(p.speed_rpm) for p in reference]} rpm)")
     speeds = [p.speed_rpm for p, _ in pairs]
-    y = np.concatenate([p.phasors - r.phasors for p, r in pairs])
+    y = np.concatenate([p.phasors[:4] - r.phasors[:4] for p, r in pairs])
     rotor = load_rotor(config.sim.spec)
-    result = localise(rotor, y, speeds, [f"stack:{a}" for a in ACTUATORS], kind=candidates, method=method)
-    event, crossed, _ = detect([p for p, _ in pairs], [r for _, r in pairs])
+    sensor_names = [f"stack:{a}" for a in ACTUATORS]
+    if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
+        voltages = np.array([p.phasors[4:] - r.phasors[4:] for p, r in pairs])
+        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, sensor_names))
+    result = localise(rotor, y, speeds, sensor_names, kind=candidates, method=method)
+    event, crossed, _ = detect([_displacement(p) for p, _ in pairs], [_displacement(r) for _, r in pairs])
     best = result.best
     positions = rotor.spec.node_positions_m
     return {
@@ -91,11 +111,16 @@ def diagnose(case_path, reference_path, method="wls", candidates="rings", sensor
         "operating_points": [{"speed_rpm": s, "windows": p.windows} for s, (p, _) in zip(speeds, pairs)],
         "windows_dropped": dropped_case + dropped_ref,
         "sensors": sensors,
+        "closed_loop": closed_loop,
         "relative_residual": {name: e.relative_residual for name, e in zip(result.names, result.estimates)},
         "candidates": [{"name": name, "node": e.node, "position_m": positions[e.node],
                         "magnitude_gmm": e.magnitude_gmm, "phase_deg": e.phase_deg,
                         "relative_residual": e.relative_residual} for name, e in zip(result.names, result.estimates)],
     }
+
+
+def _displacement(point):
+    return OperatingPoint(point.speed_rpm, point.phasors[:4], point.windows)
 
 
 def plot(result, path):
@@ -131,11 +156,14 @@ def main(argv=None):
     p.add_argument("--sensors", choices=("virtual", "true"), default="virtual",
                    help="self-sensed displacement (default) or the true stack elongation")
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="the controller ran: subtract the response to the recorded actuator voltages (eq. 5.36)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", help="draw the relative residual along the shaft to this PNG")
     args = p.parse_args(argv)
     try:
-        result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions)
+        result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,
+                          closed_loop=args.closed_loop)
     except (DiagnosisInputError, ValueError) as error:
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2

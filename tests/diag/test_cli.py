@@ -48,3 +48,24 @@ def test_a_file_that_is_no_recording_is_refused(tmp_path, capsys):
     bogus.write_bytes(b"not hdf5")
     assert diag_main([str(bogus), "--reference", str(bogus)]) == 2
     assert "not an rt-loop recording" in capsys.readouterr().err
+
+
+def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_path, capsys):
+    """Thesis Table 6.8 situation: FxLMS on 2H/2V at 8000 and 10000 rpm, 74 g mm at ring 3."""
+    paths = {}
+    for name, unbalance, seed in (("case", "ring=3,gmm=74,deg=120", 31), ("reference", "ring=3,gmm=0", 32)):
+        paths[name] = tmp_path / f"{name}.h5"
+        assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", "8000,10000", "--dwell", "6",
+                          "--controller", "fxlms", "--quiet", "--unbalance", unbalance, "--seed", str(seed),
+                          "--record", str(paths[name])]) == 0
+    capsys.readouterr()
+    results = {}
+    for flag in ([], ["--closed-loop"]):
+        assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json"]
+                         + flag) == 0
+        results[bool(flag)] = json.loads(capsys.readouterr().out)
+    corrected = results[True]
+    assert corrected["location"] == "ring3" and corrected["closed_loop"]
+    assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)
+    assert abs(corrected["phase_deg"] - 120.0) <= 10.0
+    assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it
