@@ -45,7 +45,7 @@ def table(folder):
         record(folder / f"ring{ring}.h5", f"ring={ring},gmm=100,deg=0", 60 + ring)
         case, _, _ = phasor_points(folder / f"ring{ring}.h5", "virtual", 16, 10.0)
         speeds = [p.speed_rpm for p in case]
-        y = np.array([p.phasors - r.phasors for p, r in zip(case, reference)])
+        y = np.array([p.phasors[:4] - r.phasors[:4] for p, r in zip(case, reference)])  # displacements only
         for label, data in (("no", y), ("2 of 5", with_outliers(y))):
             for method in ("ls", "wls"):
                 result = localise(rotor, data.ravel(), speeds, sensors, method=method)

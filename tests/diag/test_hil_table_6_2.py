@@ -31,7 +31,7 @@ def test_each_ring_is_found_with_magnitude_and_phase(reference, ring, tmp_path):
     case, _, _ = record(tmp_path / "case.h5", f"ring={ring},gmm=100,deg=0", 160 + ring)
     speeds = [p.speed_rpm for p in case]
     assert len(speeds) == 5
-    y = np.array([p.phasors - r.phasors for p, r in zip(case, ref_points)])
+    y = np.array([p.phasors[:4] - r.phasors[:4] for p, r in zip(case, ref_points)])  # displacements; 4: are volts
     clean = localise(rotor, y.ravel(), speeds, SENSORS, method="ls")
     assert clean.location == f"ring{ring}"
     assert clean.best.magnitude_gmm == pytest.approx(100.0, rel=0.05) and abs(clean.best.phase_deg) <= 3.0
