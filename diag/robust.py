@@ -15,6 +15,7 @@ from numba import njit
 from dsp._checks import require
 
 HUBER_TUNING = 1.345  # 95 % efficiency at the normal distribution
+EXACT_LIMIT = 30  # points up to which the Tukey median is exact (see tukey_median)
 
 
 def halfspace_depths(candidates, points, tolerance=1e-9):
@@ -85,16 +86,23 @@ def tukey_median(points):
 
     Candidates: the points themselves and the intersections of all lines
     through pairs of points (the deepest region is a polygon with vertices
-    among these).
+    among these). Exact for up to ``EXACT_LIMIT`` points; above, an
+    approximation (see the comment in the body).
     """
     points = np.asarray(points, dtype=complex).ravel()
     require(points.size >= 1, "tukey_median needs at least one point")
     require(bool(np.all(np.isfinite(points))), "tukey_median needs finite points")
     if points.size <= 2:
         return complex(points.mean())
-    n = points.size
+    # Exact up to EXACT_LIMIT points (~1e5 candidates at 30). Beyond that the lines
+    # are drawn only through the EXACT_LIMIT deepest data points: the deepest region lies among them
+    # in practice, and the depth of every candidate is still counted against all points.
+    anchors = points
+    if points.size > EXACT_LIMIT:
+        anchors = points[np.argsort(-halfspace_depths(points, points), kind="stable")[:EXACT_LIMIT]]
+    n = anchors.size
     i, j = np.triu_indices(n, 1)
-    p, d = points[i], points[j] - points[i]
+    p, d = anchors[i], anchors[j] - anchors[i]
     a, b = np.triu_indices(len(i), 1)
     cross = d[a].real * d[b].imag - d[a].imag * d[b].real
     ok = np.abs(cross) > 1e-12 * np.abs(d[a]) * np.abs(d[b])

@@ -55,3 +55,13 @@ def test_huber_weights_and_scale():
     assert residual_scale(np.array([1.0, -1.0, 1j, -1j, 0.0])) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="finite"):
         tukey_median(np.array([1.0, np.nan]))
+
+
+def test_beyond_the_exact_limit_the_median_is_still_among_the_deepest_points():
+    rng = np.random.default_rng(42)
+    points = np.concatenate([rng.standard_normal(70) + 1j * rng.standard_normal(70), [40 + 40j] * 10])
+    median = tukey_median(points)
+    grid = np.linspace(-1.5, 1.5, 61)
+    deepest_on_grid = halfspace_depths((grid[:, None] + 1j * grid[None, :]).ravel(), points).max()
+    assert brute_depth(median, points) >= 0.95 * deepest_on_grid
+    assert abs(median) < 0.5  # the ten far points do not pull it out of the cloud
