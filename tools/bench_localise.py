@@ -1,0 +1,43 @@
+"""Localisation cost: all 57 nodes x 5 speeds x 4 stack sensors, model rows cached, LS and WLS (IRLS).
+
+Usage: ``python tools/bench_localise.py`` prints the BENCHMARKS.md rows (medians of repeated runs).
+"""
+
+import time
+
+import numpy as np
+
+from diag.localize import localise
+from hil.presets import preset_path
+from hil.rotor import load_spec
+
+SPEEDS = [8000.0, 9000.0, 10000.0, 11000.0, 12000.0]
+SENSORS = ["strain_2H", "strain_2V", "strain_3H", "strain_3V"]
+
+
+def timed(function, repeats):
+    times = []
+    for _ in range(repeats):
+        began = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - began)
+    return float(np.median(times)), result
+
+
+def main():
+    rotor = load_spec(preset_path())
+    y = np.concatenate([[rotor.unbalance_response("ring2", 100.0, 0.0, s)[n] for n in SENSORS] for s in SPEEDS])
+    cache = {}
+    first, _ = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", influence_cache=cache), 1)
+    ls, located = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", influence_cache=cache), 20)
+    wls, robust = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", method="wls",
+                                         influence_cache=cache), 3)
+    print("| step | median | target |")
+    print("| --- | --- | --- |")
+    print(f"| model rows for 57 nodes x 5 speeds (once, then cached) | {first * 1e3:.0f} ms | - |")
+    print(f"| LS at all 57 nodes (located {located.location}) | {ls * 1e3:.2f} ms | - |")
+    print(f"| WLS (Huber IRLS, Tukey-median scale) at all 57 nodes (located {robust.location}) | {wls * 1e3:.0f} ms | <= 10 ms |")
+
+
+if __name__ == "__main__":
+    main()
