@@ -26,7 +26,7 @@ import numpy as np
 
 from diag.robust import HUBER_TUNING, huber_weights, residual_scale, tukey_median
 from dsp._checks import require
-from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S
+from hil.rotor import GMM_TO_KGM
 
 
 @dataclass(frozen=True)
@@ -162,6 +162,3 @@ def _checked(a, y):
     require(np.linalg.norm(y) > 0, "the observations are all zero: no unbalance response to estimate from")
     return a, y
 
-
-def speeds_rad_s(speeds_rpm):
-    return np.asarray(speeds_rpm, dtype=float) * RPM_TO_RAD_S

@@ -76,11 +76,6 @@ def _depths(candidates, points, coincide, tolerance, out):
         out[c] = best + same_place
 
 
-def halfspace_depth(point, points):
-    """Tukey depth of one point (see :func:`halfspace_depths`)."""
-    return int(halfspace_depths(np.array([point]), points)[0])
-
-
 def tukey_median(points):
     """Tukey halfspace median of complex points (n,): centroid of the candidates of maximal depth.
 

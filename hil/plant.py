@@ -408,10 +408,6 @@ class PlantState:
     rng: np.ndarray
 
 
-def build_plant(config):
-    return Plant(config)
-
-
 @njit(cache=True, nogil=True)
 def _speed(profile, time_s):
     """(Omega rad/s, dOmega/dt) of the piecewise-linear profile at ``time_s``."""

@@ -154,6 +154,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
         # controllers
         for a in range(4):
             command[a] = offset
+        # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm).
         ppf.bank_step(bank, bank_state, virtual, ppf_out)
         for a in range(4):
             if snapshot[S_PPF + a] != 0.0:

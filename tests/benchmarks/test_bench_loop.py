@@ -18,12 +18,11 @@ def test_full_tick(benchmark):
     warm = build(config)
     loop.run_loop(*warm.kernel_args())
 
-    def one_run():
-        setup = build(config)
-        return setup
+    def fresh_setup():  # a run consumes its state, so each round gets a new one, built outside the timing
+        return (build(config),), {}
 
-    def measured(setup):
+    def run(setup):
         loop.run_loop(*setup.kernel_args())
 
     benchmark.extra_info.update(kernel="full_tick_sim", kind="compiled", samples=TICKS, channels=1)
-    benchmark.pedantic(measured, setup=lambda: ((one_run(),), {}), rounds=5, iterations=1)
+    benchmark.pedantic(run, setup=fresh_setup, rounds=5, iterations=1)

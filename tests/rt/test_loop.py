@@ -100,7 +100,8 @@ def test_slots_are_not_read_while_a_write_is_in_progress():
     snapshot = slots.copy()
     slots[loop.S_SEQ] = 3  # odd: a writer is mid-update
     slots[loop.S_MU] = 9.0
-    assert loop._read_slots(slots, snapshot) is False or snapshot[loop.S_MU] == 0.0
+    assert loop._read_slots(slots, snapshot) is False
+    assert snapshot[loop.S_MU] == 0.0  # nothing copied from a half-written set
     slots[loop.S_SEQ] = 4
     assert loop._read_slots(slots, snapshot) and snapshot[loop.S_MU] == 9.0
 
