@@ -8,8 +8,9 @@ RMS. The unbalance estimators of the diagnosis issue plug into the same
 thread.
 
 It must not steal the loop's core: it pins itself to the other one(s) and
-caps BLAS and numba threads at one (a numpy matmul thread with two BLAS
-threads made the compiled loop miss 1.8 % of deadlines on this machine).
+caps BLAS and numba threads at one (the loop issue measured a numpy matmul
+thread with two BLAS threads making a compiled loop miss 1.8 % of deadlines
+on this machine; `rt-bench` runs its busy diagnosis thread this way).
 """
 
 import os

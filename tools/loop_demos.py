@@ -50,12 +50,13 @@ def one_x_track(rows, column, speed_rpm, last_tick):
     return np.array(times), np.array(out)
 
 
-def ppf_runup():
+def ppf_runup(gain=None):
     base = (RigConfig().replace("loop", duration_s=18.0, pace="fast", ring_seconds=18.5)
             .replace("sim", ramp_rpm=(4000.0, 8000.0, 18.0)))
     ticks = int(18.0 * 10_000)
     _, passive = run(base)
-    _, active = run(base.replace("controller", mode="ppf"))
+    controller = {"mode": "ppf"} if gain is None else {"mode": "ppf", "ppf_gain": gain}
+    _, active = run(base.replace("controller", **controller))
     env_passive, speed = envelope(passive, 8, ticks)
     env_active, _ = envelope(active, 8, ticks)
     volts, _ = envelope(active, 12, ticks)
@@ -86,6 +87,9 @@ def main():
     print(f"PPF run-up: first-resonance peak of true 2H displacement {passive.max() * 1e6:.2f} um passive "
           f"at {speed[passive.argmax()]:.0f} rpm, {active.max() * 1e6:.2f} um with PPF "
           f"(-{100 * reduction:.0f} %); 2H voltage amplitude at most {volts.max():.1f} V")
+    _, half_passive, half_active, half_volts = ppf_runup(gain=-1.0e12)
+    print(f"PPF run-up with half the gain (g = -1e12): -{100 * (1 - half_active.max() / half_passive.max()):.0f} % "
+          f"with at most {half_volts.max():.1f} V")
     fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
     top.plot(speed, passive * 1e6, label="passive")
     top.plot(speed, active * 1e6, label="PPF on virtual displacement")

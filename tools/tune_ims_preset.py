@@ -2,12 +2,14 @@
 
 Usage: ``python tools/tune_ims_preset.py`` prints the fitted values and the
 targets they reach; copy them into the preset by hand (with their comments).
+``python tools/tune_ims_preset.py --report`` prints what the shipped preset reaches.
 
 Targets (DESIGN.md section 5): natural frequencies at standstill 109 and
 220 Hz, first forward critical at 6500 rpm, anti-resonance of 2H near 110 Hz.
 """
 
 import copy
+import sys
 import tomllib
 
 import numpy as np
@@ -62,7 +64,21 @@ def residuals(values, base):
             first_forward_hz(rotor, 6500.0) / (6500.0 / 60.0) - 1]
 
 
+def report():
+    """The targets as the shipped preset reaches them (the numbers quoted in docs/rotor-model.md)."""
+    rotor = RotorModel(parse_spec(tomllib.loads(preset_path().read_text())))
+    distinct = rotor.natural_frequencies_hz(0.0)[::2]
+    critical = scipy.optimize.brentq(lambda s: first_forward_hz(rotor, s) - s / 60.0, 4000.0, 9000.0, xtol=1.0)
+    freq = np.linspace(80.0, 140.0, 1201)
+    anti = freq[np.argmin(np.abs(rotor.frf("voltage:2H", "strain_2H", freq)))]
+    print(f"rotor mass {rotor.total_mass_kg():.2f} kg; standstill {distinct[0]:.1f} Hz and {distinct[1]:.1f} Hz; "
+          f"first forward critical {critical:.0f} rpm; 2H anti-resonance {anti:.1f} Hz")
+
+
 def main():
+    if "--report" in sys.argv[1:]:
+        report()
+        return
     base = tomllib.loads(preset_path().read_text())
     start = []
     for section, index, field, logarithmic, _, _ in PARAMETERS:

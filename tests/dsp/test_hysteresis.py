@@ -123,3 +123,14 @@ def test_fit_refuses_opposite_sign_convention_and_too_short_records():
         hy.fit_ellipse(voltage[:100], charge[:100])
     with pytest.raises(ValueError, match="method must be one of"):
         hy.fit_ellipse(voltage, charge, method="spline")
+
+
+def test_conic_fit_reads_the_loss_angle_high_under_noise_where_the_harmonic_fit_does_not():
+    """The reason "harmonic" is the default (dsp/hysteresis.py): 0.2 V noise on a 150 V loop (0.13 %)."""
+    conic, harmonic = [], []
+    for seed in range(8):
+        voltage, charge = lossy_capacitor(150.0, noise=0.2 / 150.0, seed=seed, samples=10000)
+        conic.append(hy.fit_ellipse(voltage, charge, method="conic").loss_angle_rad / LOSS_RAD - 1)
+        harmonic.append(hy.fit_ellipse(voltage, charge).loss_angle_rad / LOSS_RAD - 1)
+    assert np.mean(conic) > 0.005  # biased high by ~0.8 %
+    assert abs(np.mean(harmonic)) < 0.002
