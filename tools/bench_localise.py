@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from diag.localize import localise
+from diag.robust import tukey_median
 from hil.presets import preset_path
 from hil.rotor import load_spec
 
@@ -32,10 +33,17 @@ def main():
     ls, located = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", influence_cache=cache), 20)
     wls, robust = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", method="wls",
                                          influence_cache=cache), 3)
+    rng = np.random.default_rng(0)
+    twenty, run_up = (rng.standard_normal(n) + 1j * rng.standard_normal(n) for n in (20, 164))
+    tukey_median(twenty)
+    median20, _ = timed(lambda: tukey_median(twenty), 200)
+    median164, _ = timed(lambda: tukey_median(run_up), 5)
     print("| step | median | target |")
     print("| --- | --- | --- |")
     print(f"| model rows for 57 nodes x 5 speeds (once, then cached) | {first * 1e3:.0f} ms | - |")
     print(f"| LS at all 57 nodes (located {located.location}) | {ls * 1e3:.2f} ms | - |")
+    print(f"| exact Tukey median of 20 points (one IRLS scale) | {median20 * 1e6:.0f} us | - |")
+    print(f"| exact Tukey median of 164 points (the run-up's residual count) | {median164 * 1e3:.1f} ms | - |")
     print(f"| WLS (Huber IRLS, Tukey-median scale) at all 57 nodes (located {robust.location}) | {wls * 1e3:.0f} ms | <= 10 ms |")
 
 

@@ -57,11 +57,44 @@ def test_huber_weights_and_scale():
         tukey_median(np.array([1.0, np.nan]))
 
 
-def test_beyond_the_exact_limit_the_median_is_still_among_the_deepest_points():
+def deepest_candidate_depth(points):
+    """The maximal Tukey depth, independently: the deepest region's vertices lie on lines through two
+    points, so the depth maximum is attained at a point or a pairwise line intersection."""
+    n = points.size
+    i, j = np.triu_indices(n, 1)
+    p, d = points[i], points[j] - points[i]
+    a, b = np.triu_indices(len(i), 1)
+    cross = d[a].real * d[b].imag - d[a].imag * d[b].real
+    ok = np.abs(cross) > 1e-12
+    diff = p[b[ok]] - p[a[ok]]
+    t = (diff.real * d[b[ok]].imag - diff.imag * d[b[ok]].real) / cross[ok]
+    return halfspace_depths(np.concatenate([points, p[a[ok]] + t * d[a[ok]]]), points).max()
+
+
+@pytest.mark.parametrize("n", [3, 4, 7, 12, 20])
+@pytest.mark.parametrize("seed", range(4))
+def test_tukey_median_attains_the_maximal_depth(n, seed):
+    rng = np.random.default_rng(100 * n + seed)
+    points = rng.standard_normal(n) + 1j * rng.standard_normal(n)
+    assert halfspace_depths(tukey_median(points), points)[0] == deepest_candidate_depth(points)
+
+
+def test_tukey_median_of_degenerate_sets():
+    exact_fit = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 2j, 5 + 5j])  # more than half coincide: that point
+    assert abs(tukey_median(exact_fit)) < 1e-9
+    on_a_line = (1 + 2j) + (3 - 1j) * np.array([0.0, 1.0, 2.0, 3.0, 10.0])
+    assert tukey_median(on_a_line) == pytest.approx((1 + 2j) + (3 - 1j) * 2.0)
+    assert tukey_median(np.array([2 - 1j])) == 2 - 1j
+    assert tukey_median(np.array([1.0, 3.0])) == 2.0
+    square = np.array([1 + 1j, -1 + 1j, -1 - 1j, 1 - 1j])  # the deepest region is the centre alone
+    assert abs(tukey_median(square)) < 1e-9
+
+
+def test_many_points_are_exact_too():
     rng = np.random.default_rng(42)
     points = np.concatenate([rng.standard_normal(70) + 1j * rng.standard_normal(70), [40 + 40j] * 10])
     median = tukey_median(points)
     grid = np.linspace(-1.5, 1.5, 61)
     deepest_on_grid = halfspace_depths((grid[:, None] + 1j * grid[None, :]).ravel(), points).max()
-    assert brute_depth(median, points) >= 0.95 * deepest_on_grid
+    assert brute_depth(median, points) >= deepest_on_grid
     assert abs(median) < 0.5  # the ten far points do not pull it out of the cloud
