@@ -178,6 +178,52 @@ def _irls(a, y, start, scale, tolerance, max_iterations, tuning, weights):
     return u, iterations, converged
 
 
+@njit(cache=True, nogil=True)
+def _huber_irls_multi(a, y, start, tolerance, max_iterations, tuning, weights):
+    """Huber IRLS for several unknowns, y (m,) ~ a (m, k) @ u (k,), from ``start``.
+
+    Residuals are weighed relative to their row's norm (the one-unknown rule), the scale is
+    median |e - T(e)| each iteration; the update solves a^H W a u = a^H W y. Returns (u, iterations, converged).
+    """
+    m, k = a.shape
+    row_norm = np.sqrt(np.sum(np.abs(a) ** 2, axis=1))
+    peak = row_norm.max()
+    normalised = np.zeros(m, dtype=np.complex128)
+    usable = np.empty(m, dtype=np.complex128)
+    u = start.copy()
+    converged = False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        fitted = a @ u
+        count = 0
+        for i in range(m):
+            if row_norm[i] > 1e-12 * peak:
+                normalised[i] = (y[i] - fitted[i]) / row_norm[i]
+                usable[count] = normalised[i]
+                count += 1
+            else:
+                normalised[i] = 0.0
+        sigma = np.median(np.abs(usable[:count] - _tukey_median(usable[:count])))
+        threshold = tuning * sigma
+        size = 0.0
+        for j in range(k):
+            size += abs(u[j]) ** 2
+        for i in range(m):
+            magnitude = abs(normalised[i])
+            if sigma == 0.0:
+                weights[i] = 1.0 if magnitude <= 1e-9 * max(np.sqrt(size), 1e-300) else 0.0
+            else:
+                weights[i] = 1.0 if magnitude <= threshold else threshold / magnitude
+        weighted = np.conj(a.T) * weights
+        new = np.linalg.solve(weighted @ a, weighted @ y)
+        change = np.sqrt(np.sum(np.abs(new - u) ** 2) / max(np.sum(np.abs(new) ** 2), 1e-300))
+        u = new
+        if change < tolerance:
+            converged = True
+            break
+    return u, iterations, converged
+
+
 def estimate(a, y, node, method="ls", **kwargs):
     """An :class:`Estimate` by ``method`` 'ls' or 'wls' (Huber IRLS)."""
     require(method in ("ls", "wls"), f"method must be ls or wls, got {method!r}")

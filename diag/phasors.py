@@ -81,6 +81,41 @@ class OperatingPoint:
     dropped: int = 0
 
 
+class SpeedBins:
+    """Running averages of phasor windows per speed bin; the live form of :func:`operating_points`.
+
+    ``add`` keeps a window, or drops and counts it when a phasor is NaN (never
+    averaged in) or, with ``max_spread_rpm``, when its speed varied more (a
+    speed step inside the window). Memory stays one sum per bin however long
+    the run.
+    """
+
+    def __init__(self, bin_rpm=100.0, max_spread_rpm=None):
+        require(bin_rpm > 0, f"bin_rpm must be > 0, got {bin_rpm}")
+        require(max_spread_rpm is None or max_spread_rpm > 0, f"max_spread_rpm must be > 0, got {max_spread_rpm}")
+        self.bin_rpm = float(bin_rpm)
+        self.max_spread_rpm = max_spread_rpm
+        self.dropped = 0
+        self._sums = {}  # bin -> [speed sum, phasor sum, count]
+
+    def add(self, window):
+        """Returns True when the window was kept."""
+        if not np.all(np.isfinite(window.phasors)) or (
+                self.max_spread_rpm is not None and window.speed_spread_rpm > self.max_spread_rpm):
+            self.dropped += 1
+            return False
+        entry = self._sums.setdefault(round(window.speed_rpm / self.bin_rpm), [0.0, 0.0, 0])
+        entry[0] += window.speed_rpm
+        entry[1] = entry[1] + np.asarray(window.phasors)
+        entry[2] += 1
+        return True
+
+    def points(self, min_windows=1):
+        """Operating points of the bins holding at least ``min_windows`` windows, by speed."""
+        return [OperatingPoint(speed / count, phasors / count, count, 0)
+                for _, (speed, phasors, count) in sorted(self._sums.items()) if count >= min_windows]
+
+
 def operating_points(phasor_windows, bin_rpm=100.0, max_spread_rpm=None):
     """Bin windows by speed (bins of ``bin_rpm`` centred on multiples of it) and average their phasors.
 
@@ -88,21 +123,10 @@ def operating_points(phasor_windows, bin_rpm=100.0, max_spread_rpm=None):
     with ``max_spread_rpm`` windows whose speed varied more (a speed step
     inside the window) are dropped too. Returns (points, windows dropped).
     """
-    require(bin_rpm > 0, f"bin_rpm must be > 0, got {bin_rpm}")
-    usable, dropped = [], 0
+    bins = SpeedBins(bin_rpm, max_spread_rpm)
     for window in phasor_windows:
-        if not np.all(np.isfinite(window.phasors)) or (
-                max_spread_rpm is not None and window.speed_spread_rpm > max_spread_rpm):
-            dropped += 1
-        else:
-            usable.append(window)
-    bins = {}
-    for window in usable:
-        bins.setdefault(round(window.speed_rpm / bin_rpm) * bin_rpm, []).append(window)
-    points = [OperatingPoint(float(np.mean([w.speed_rpm for w in group])), np.mean([w.phasors for w in group], axis=0),
-                             len(group), 0)
-              for _, group in sorted(bins.items())]
-    return points, dropped
+        bins.add(window)
+    return bins.points(), bins.dropped
 
 
 def relative_deviation(case, reference):

@@ -17,7 +17,8 @@ import time
 import numba
 
 from rt import loop
-from rt.build import build, steps_duration_s
+from diag.live import LiveDiagnosis
+from rt.build import build, load_rotor, steps_duration_s
 from rt.config import CONTROLLERS, ConfigError, RigConfig, load_config
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.recorder import Recorder
@@ -77,6 +78,10 @@ def parser():
     p.add_argument("--seed", type=int, help="seed of every noise source of the sim")
     p.add_argument("--no-noise", action="store_true", help="sim without sensor noise and drift")
     p.add_argument("--record", metavar="FILE.h5", help="record every tick to HDF5 (flushed every second)")
+    p.add_argument("--reference", metavar="REF.h5",
+                   help="diagnose the unbalance live against this recording of the same speeds without it "
+                        "([diagnosis] in the config sets method, candidates, ...)")
+    p.add_argument("--two-unbalances", action="store_true", help="the live diagnosis also estimates two at once")
     p.add_argument("--summary-json", help="write the summary to this file")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     return p
@@ -115,7 +120,22 @@ def configure(args):
         controller["fxlms_on_s"] = args.fxlms_on
     if controller:
         config = config.replace("controller", **controller)
+    diagnosis = {}
+    if args.reference:
+        diagnosis["reference"] = args.reference
+    if args.two_unbalances:
+        diagnosis["two_unbalances"] = True
+    if diagnosis:
+        config = config.replace("diagnosis", **diagnosis)
     return config
+
+
+def live_diagnosis(config, ring):
+    """The diagnosis the worker runs: against the reference recording when one is configured."""
+    rotor = load_rotor(config.sim.spec)
+    if config.diagnosis.reference:
+        return LiveDiagnosis.from_reference_file(config, rotor, ring.columns, config.diagnosis.reference)
+    return LiveDiagnosis(config, rotor, ring.columns)
 
 
 def status_line(status):
@@ -126,7 +146,19 @@ def status_line(status):
             f"tick p50/p99/max {status['compute_p50_us'] or 0:4.1f}/{status['compute_p99_us'] or 0:5.1f}/"
             f"{status['compute_max_us']:6.1f} us  overruns {status['overruns']}"
             + (f"  1X 2H {abs(status['one_x']['virtual'][0]) * 1e6:5.2f} um" if status["one_x"] else "")
+            + diagnosis_brief(status.get("diagnosis"))
             + (f"  FAULT@{fault[1]}: {fault[2]}" if fault[0] else ""))
+
+
+def diagnosis_brief(diagnosis):
+    """A few words for the status line: the current location, magnitude and phase, or what it waits for."""
+    if not diagnosis or not diagnosis.get("reference"):
+        return ""
+    if diagnosis["status"] != "estimated":
+        return f"  diag: {len(diagnosis['operating_points_seen'])} points, waiting"
+    return (f"  diag {'EVENT ' if diagnosis['detected'] else ''}{diagnosis['location']} "
+            f"{diagnosis['magnitude_gmm']:.1f} g mm @ {diagnosis['phase_deg']:.1f} deg "
+            f"({len(diagnosis['operating_points'])} pts)")
 
 
 def print_summary(summary, out):
@@ -148,6 +180,16 @@ def print_summary(summary, out):
         out.write(f"1X over the last {one_x['revolutions']} revolutions at {one_x['speed_rpm']:.0f} rpm (virtual / true): "
                   + ", ".join(f"{n} {one_x['virtual'][n]['amplitude_um']:.3f}/{one_x['true'][n]['amplitude_um']:.3f} um"
                               for n in one_x["virtual"]) + "\n")
+    diagnosis = summary.get("diagnosis")
+    if diagnosis and diagnosis.get("status") == "estimated":
+        out.write(f"diagnosis ({diagnosis['method']}{', closed loop' if diagnosis['closed_loop'] else ''}, "
+                  f"{len(diagnosis['operating_points'])} operating points against {diagnosis['reference']}): "
+                  f"{'event' if diagnosis['detected'] else 'no deviation above threshold'}; "
+                  f"location {diagnosis['location']} (margin {diagnosis['margin']:.2f}), "
+                  f"{diagnosis['magnitude_gmm']:.2f} g mm at {diagnosis['phase_deg']:.2f} deg\n")
+    elif diagnosis:
+        out.write(f"diagnosis: {diagnosis['status']}; {len(diagnosis['operating_points_seen'])} operating points "
+                  f"seen, {diagnosis['windows_dropped']} windows dropped\n")
     for fault in summary["faults"]:
         out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}\n")
 
@@ -159,11 +201,12 @@ def main(argv=None):
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
         setup = build(config)
         loop.run_loop.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
+        live = live_diagnosis(config, setup.ring)
         recorder = None
         if args.record:
             recorder = Recorder(args.record, setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
             setup.timing[loop.T_BACKPRESSURE] = 1
-    except (ConfigError, ValueError) as error:
+    except (ConfigError, ValueError) as error:  # DiagnosisInputError (a bad reference) is a ValueError
         print(f"rt-loop: {error}", file=sys.stderr)
         return 2
     except OSError as error:
@@ -172,7 +215,7 @@ def main(argv=None):
     if recorder is not None:
         recorder.start()
     worker = DiagnosisWorker(setup.ring, loop_cpu(), period_s=config.diagnosis.period_s,
-                             revolutions=config.diagnosis.revolutions).start()
+                             revolutions=config.diagnosis.revolutions, live=live).start()
     run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
     period = 1.0 / config.loop.status_hz

@@ -102,12 +102,44 @@ class SelfSenseSection:
 
 @dataclass(frozen=True)
 class DiagnosisSection:
-    revolutions: int = 8
+    """The diagnosis thread: live 1X display, and unbalance diagnosis against a reference recording.
+
+    ``reference``: an rt-loop recording of the same speeds without the test
+    unbalance ("" = no estimation, operating points only). ``closed_loop``:
+    auto = eq. 5.36 whenever a controller acts.
+    """
+
+    revolutions: int = 8  # the live 1X display
     period_s: float = 0.25
+    reference: str = ""
+    method: str = "wls"  # ls | wls
+    candidates: str = "rings"  # rings | nodes
+    sensors: str = "virtual"  # virtual | true
+    closed_loop: str = "auto"  # auto | on | off
+    two_unbalances: bool = False
+    window_revolutions: int = 16
+    max_spread_rpm: float = 10.0
+    bin_rpm: float = 100.0
+    min_windows: int = 3
+    threshold: float = 1.0  # eq. 6.1 relative deviation that makes an event
 
     def check(self, where):
         _rule(self.revolutions >= 1, f"{where}.revolutions must be >= 1, got {self.revolutions}")
         _rule(0.01 <= self.period_s <= 10, f"{where}.period_s must lie in [0.01, 10], got {self.period_s:g}")
+        _rule(self.method in ("ls", "wls"), f"{where}.method must be ls or wls, got {self.method!r}")
+        _rule(self.candidates in ("rings", "nodes"), f"{where}.candidates must be rings or nodes, got {self.candidates!r}")
+        _rule(self.sensors in ("virtual", "true"), f"{where}.sensors must be virtual or true, got {self.sensors!r}")
+        _rule(self.closed_loop in ("auto", "on", "off"),
+              f"{where}.closed_loop must be auto, on or off, got {self.closed_loop!r}")
+        _rule(self.window_revolutions >= 1, f"{where}.window_revolutions must be >= 1, got {self.window_revolutions}")
+        _rule(self.max_spread_rpm > 0, f"{where}.max_spread_rpm must be > 0, got {self.max_spread_rpm:g}")
+        _rule(self.bin_rpm > 0, f"{where}.bin_rpm must be > 0, got {self.bin_rpm:g}")
+        _rule(self.min_windows >= 1, f"{where}.min_windows must be >= 1, got {self.min_windows}")
+        _rule(self.threshold > 0, f"{where}.threshold must be > 0, got {self.threshold:g}")
+
+    def closed_loop_with(self, controller_mode):
+        """Whether eq. 5.36 applies for this controller mode."""
+        return self.closed_loop == "on" or (self.closed_loop == "auto" and controller_mode != "off")
 
 
 @dataclass(frozen=True)

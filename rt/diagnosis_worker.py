@@ -1,11 +1,12 @@
 """The lower-rate diagnosis thread: consumes the loop's ring on the other core.
 
-This version computes what the status display and the summary need: the 1X
-phasors (complex 0-peak amplitude, x(t) = Re(X e^{i theta(t)}) with theta the
-shaft angle from the encoder zero mark) of the virtual and true displacement
-of every actuator over the latest whole revolutions, the mean speed, and the
-RMS. The unbalance estimators of the diagnosis issue plug into the same
-thread.
+It computes what the status display and the summary need: the 1X phasors
+(complex 0-peak amplitude, x(t) = Re(X e^{i theta(t)}) with theta the shaft
+angle from the encoder zero mark) of the virtual and true displacement of
+every actuator over the latest whole revolutions and the mean speed; and,
+given a :class:`diag.live.LiveDiagnosis`, the unbalance diagnosis (phasor
+windows, speed bins, detection, location, magnitude and phase against a
+reference) as operating points arrive.
 
 It must not steal the loop's core: it pins itself to the other one(s) and
 caps BLAS and numba threads at one (the loop issue measured a numpy matmul
@@ -15,6 +16,7 @@ on this machine; `rt-bench` runs its busy diagnosis thread this way).
 
 import os
 import threading
+import time
 
 import numpy as np
 
@@ -80,39 +82,79 @@ def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12), 
 
 
 class DiagnosisWorker:
-    """Reads the ring every ``period_s`` and keeps the latest phasors in :attr:`latest`."""
+    """Reads the ring every ``poll_s``; every ``period_s`` refreshes :attr:`latest` (the live 1X phasors)
+    and, with a :class:`diag.live.LiveDiagnosis`, :attr:`diagnosis` (the unbalance diagnosis).
 
-    def __init__(self, ring, loop_cpu, period_s=0.25, extra_work=None, revolutions=REVOLUTIONS):
+    Polling faster than the display keeps a reader at ``--pace fast`` (20x real time fills a 4 s ring
+    in 0.2 s) from being lapped; rows it still loses are counted in :attr:`rows_lost`.
+    """
+
+    def __init__(self, ring, loop_cpu, period_s=0.25, extra_work=None, revolutions=REVOLUTIONS, live=None,
+                 poll_s=0.02):
         self.reader = RingReader(ring)
         self.loop_cpu = loop_cpu
         self.period_s = period_s
+        self.poll_s = min(poll_s, period_s)
         self.extra_work = extra_work
         self.revolutions = revolutions
+        self.live = live
         self.latest = None
+        self.diagnosis = None
+        self.error = None
         self.confinement = {}
         self.updates = 0
         self._stop = threading.Event()
-        self._buffer = np.zeros((0, ring.data.shape[1]))
+        self._recent = []  # chunks of the latest rows, at most the ring's capacity in all
+        self._recent_rows = 0
         self._keep = int(ring.capacity)
         self._thread = threading.Thread(target=self._run, name="rt-diagnosis", daemon=True)
+
+    @property
+    def rows_lost(self):
+        return self.reader.lost
 
     def start(self):
         self._thread.start()
         return self
 
     def stop(self):
+        """Stop after taking in every row the loop published (call once the loop has ended)."""
         self._stop.set()
         self._thread.join()
 
     def _run(self):
         self.confinement = confine_to_other_cores(self.loop_cpu)
-        while not self._stop.wait(self.period_s):
-            rows, _ = self.reader.read()
-            if rows.size:
-                self._buffer = np.vstack([self._buffer, rows])[-self._keep:]
-                result = one_x_phasors(self._buffer, revolutions=self.revolutions)
-                if result is not None:
-                    self.latest = result
-                    self.updates += 1
-            if self.extra_work is not None:
-                self.extra_work()
+        due = time.monotonic()
+        try:
+            while True:
+                stopping = self._stop.wait(self.poll_s)
+                self._take(*self.reader.read())
+                if stopping or time.monotonic() >= due:
+                    due = time.monotonic() + self.period_s
+                    self._refresh()
+                    if self.extra_work is not None:
+                        self.extra_work()
+                if stopping:
+                    break
+        except Exception as error:  # noqa: BLE001 - shown in the summary; the loop runs on regardless
+            self.error = f"{type(error).__name__}: {error}"
+
+    def _take(self, rows, lost):
+        if self.live is not None and (rows.size or lost):
+            self.live.feed(rows, lost)
+        if rows.size:
+            self._recent.append(rows)
+            self._recent_rows += rows.shape[0]
+            while self._recent_rows - self._recent[0].shape[0] >= self._keep:
+                self._recent_rows -= self._recent.pop(0).shape[0]
+
+    def _refresh(self):
+        if self._recent:
+            buffer = np.concatenate(self._recent)[-self._keep:]
+            self._recent, self._recent_rows = [buffer], buffer.shape[0]
+            result = one_x_phasors(buffer, revolutions=self.revolutions)
+            if result is not None:
+                self.latest = result
+                self.updates += 1
+        if self.live is not None:
+            self.diagnosis = self.live.update()

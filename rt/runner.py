@@ -96,6 +96,7 @@ class LoopRun:
             "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": s.counters[loop.C_MAX_COMPUTE] / 1e3,
             "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.safety_args[1]),
             "one_x": self.diagnosis.latest if self.diagnosis is not None else None,
+            "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
         }
 
     def summary(self):
@@ -135,7 +136,9 @@ class LoopRun:
             "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
             "actuators": actuators,
             "one_x": _one_x_summary(self.diagnosis.latest) if self.diagnosis is not None else None,
-            "diagnosis_thread": self.diagnosis.confinement if self.diagnosis is not None else None,
+            "diagnosis_thread": (dict(self.diagnosis.confinement, rows_lost=self.diagnosis.rows_lost,
+                                      error=self.diagnosis.error) if self.diagnosis is not None else None),
+            "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
         }
 
 

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from diag.localize import localise
+from diag.localize import InfluenceCache, localise, localise_pairs
 from diag.robust import tukey_median
 from hil.presets import preset_path
 from hil.rotor import load_spec
@@ -28,7 +28,7 @@ def timed(function, repeats):
 def main():
     rotor = load_spec(preset_path())
     y = np.concatenate([[rotor.unbalance_response("ring2", 100.0, 0.0, s)[n] for n in SENSORS] for s in SPEEDS])
-    cache = {}
+    cache = InfluenceCache(rotor)
     first, _ = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", influence_cache=cache), 1)
     ls, located = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", influence_cache=cache), 20)
     wls, robust = timed(lambda: localise(rotor, y, SPEEDS, SENSORS, kind="nodes", method="wls",
@@ -38,10 +38,13 @@ def main():
     tukey_median(twenty)
     median20, _ = timed(lambda: tukey_median(twenty), 200)
     median164, _ = timed(lambda: tukey_median(run_up), 5)
+    pairs, paired = timed(lambda: localise_pairs(rotor, y, SPEEDS, SENSORS, kind="nodes", influence_cache=cache), 5)
     print("| step | median | target |")
     print("| --- | --- | --- |")
     print(f"| model rows for 57 nodes x 5 speeds (once, then cached) | {first * 1e3:.0f} ms | - |")
     print(f"| LS at all 57 nodes (located {located.location}) | {ls * 1e3:.2f} ms | - |")
+    print(f"| LS for two unbalances at all {len(paired.estimates)} separable node pairs ({paired.skipped} skipped) "
+          f"| {pairs * 1e3:.0f} ms | - |")
     print(f"| exact Tukey median of 20 points (one IRLS scale) | {median20 * 1e6:.0f} us | - |")
     print(f"| exact Tukey median of 164 points (the run-up's residual count) | {median164 * 1e3:.1f} ms | - |")
     print(f"| WLS (Huber IRLS, Tukey-median scale) at all 57 nodes (located {robust.location}) | {wls * 1e3:.0f} ms | <= 10 ms |")

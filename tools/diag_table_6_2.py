@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from diag.cli import phasor_points
+from diag.recording import phasor_points
 from diag.localize import localise
 from rt.build import load_rotor
 from rt.cli import main as loop_main

@@ -19,6 +19,10 @@ def recordings(tmp_path_factory):
         paths[name] = folder / f"{name}.h5"
         assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
                           "--unbalance", unbalance, "--seed", str(seed), "--record", str(paths[name])]) == 0
+    paths["two"] = folder / "two.h5"
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
+                      "--unbalance", "ring=2,gmm=100,deg=0", "--unbalance", "ring=4,gmm=60,deg=90", "--seed", "14",
+                      "--record", str(paths["two"])]) == 0
     paths["one_speed"] = folder / "one.h5"
     assert loop_main(["--driver", "sim", "--pace", "fast", "--speed-rpm", "9000", "--duration", "1.0", "--quiet",
                       "--seed", "13", "--record", str(paths["one_speed"])]) == 0
@@ -38,6 +42,18 @@ def test_finds_ring_2_magnitude_and_phase_from_virtual_sensors(recordings, metho
     assert plot.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_two_simultaneous_unbalances_through_the_hil_chain(recordings, capsys):
+    assert diag_main([str(recordings["two"]), "--reference", str(recordings["reference"]), "--method", "ls",
+                      "--two-unbalances", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    pair = result["two_unbalances"]
+    assert pair["location"] == ["ring2", "ring4"]
+    assert pair["magnitude_gmm"] == pytest.approx([100.0, 60.0], rel=0.05)
+    assert abs(pair["phase_deg"][0]) <= 3.0 and abs(pair["phase_deg"][1] - 90.0) <= 3.0
+    assert pair["relative_residual"] < 0.2 * pair["single_relative_residual"]  # one unbalance cannot explain it
+    assert pair["pairs_skipped_inseparable"] == 1
+
+
 def test_one_common_speed_is_not_enough(recordings, capsys):
     assert diag_main([str(recordings["one_speed"]), "--reference", str(recordings["reference"])]) == 2
     assert "at least two operating points" in capsys.readouterr().err
@@ -50,22 +66,47 @@ def test_a_file_that_is_no_recording_is_refused(tmp_path, capsys):
     assert "not an rt-loop recording" in capsys.readouterr().err
 
 
+def test_rt_loop_diagnoses_live_against_a_reference(recordings, tmp_path, capsys):
+    summary = tmp_path / "summary.json"
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
+                      "--unbalance", "ring=4,gmm=80,deg=60", "--seed", "15", "--reference", str(recordings["reference"]),
+                      "--summary-json", str(summary)]) == 0
+    diagnosis = json.loads(summary.read_text())["diagnosis"]
+    assert diagnosis["status"] == "estimated" and diagnosis["detected"] and diagnosis["location"] == "ring4"
+    assert diagnosis["magnitude_gmm"] == pytest.approx(80.0, rel=0.05) and abs(diagnosis["phase_deg"] - 60.0) <= 3.0
+    assert set(diagnosis["relative_residual"]) == {"ring1", "ring2", "ring3", "ring4"}
+    assert diagnosis["method"] == "wls" and len(diagnosis["operating_points"]) == 3 and diagnosis["margin"] > 5
+    assert "location ring4" in capsys.readouterr().out
+
+
+def test_rt_loop_refuses_a_reference_it_cannot_use(recordings, tmp_path, capsys):
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--duration", "0.1", "--quiet",
+                      "--reference", str(recordings["one_speed"])]) == 2
+    assert "at least two stationary speeds" in capsys.readouterr().err
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--duration", "0.1", "--quiet",
+                      "--reference", str(tmp_path / "none.h5")]) == 2
+    assert "not an rt-loop recording" in capsys.readouterr().err
+
+
 def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_path, capsys):
-    """Thesis Table 6.8 situation: FxLMS on 2H/2V at 8000 and 10000 rpm, 74 g mm at ring 3."""
-    paths = {}
-    for name, unbalance, seed in (("case", "ring=3,gmm=74,deg=120", 31), ("reference", "ring=3,gmm=0", 32)):
-        paths[name] = tmp_path / f"{name}.h5"
+    """Thesis Table 6.8 situation: FxLMS on 2H/2V at 8000 and 10000 rpm, 74 g mm at ring 3; off-line and live."""
+    paths = {name: tmp_path / f"{name}.h5" for name in ("case", "reference")}
+    summary = tmp_path / "summary.json"
+    for name, unbalance, seed, extra in (("reference", "ring=3,gmm=0", 32, []),
+                                         ("case", "ring=3,gmm=74,deg=120", 31,
+                                          ["--reference", str(paths["reference"]), "--summary-json", str(summary)])):
         assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", "8000,10000", "--dwell", "6",
                           "--controller", "fxlms", "--quiet", "--unbalance", unbalance, "--seed", str(seed),
-                          "--record", str(paths[name])]) == 0
+                          "--record", str(paths[name])] + extra) == 0
     capsys.readouterr()
     results = {}
     for flag in ([], ["--closed-loop"]):
         assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json"]
                          + flag) == 0
         results[bool(flag)] = json.loads(capsys.readouterr().out)
-    corrected = results[True]
-    assert corrected["location"] == "ring3" and corrected["closed_loop"]
-    assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)
-    assert abs(corrected["phase_deg"] - 120.0) <= 10.0
+    live = json.loads(summary.read_text())["diagnosis"]
+    for corrected in (results[True], live):
+        assert corrected["location"] == "ring3" and corrected["closed_loop"]
+        assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)
+        assert abs(corrected["phase_deg"] - 120.0) <= 10.0
     assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it

@@ -6,7 +6,7 @@ import scipy.optimize
 
 from diag.estimation import (actuator_influence, closed_loop_correction, estimate, huber_irls, influence, irls,
                              least_squares)
-from diag.localize import localise
+from diag.localize import InfluenceCache, localise, localise_pairs
 from hil.presets import preset_path
 from hil.rotor import load_spec
 
@@ -73,7 +73,7 @@ def test_table_6_2_in_the_model_ls_exact_and_wls_robust_to_outliers(rotor, ring)
 
 @pytest.mark.parametrize("ring", ["ring1", "ring4"])
 def test_relative_residual_locates_the_ring_with_and_without_outliers(rotor, ring):
-    cache = {}
+    cache = InfluenceCache(rotor)
     located = localise(rotor, table_6_2_observations(rotor, ring), SPEEDS, STACKS, influence_cache=cache)
     assert located.location == ring and located.margin > 10
     robust = localise(rotor, table_6_2_observations(rotor, ring, outliers=True), SPEEDS, STACKS, method="wls",
@@ -106,3 +106,60 @@ def test_bad_input_is_refused_with_the_reason(rotor):
         huber_irls(np.ones(bad.size), bad)
     with pytest.raises(ValueError, match="method must be ls or wls"):
         estimate(np.ones(3), np.ones(3), 0, "median")
+
+
+def test_cached_rows_of_all_nodes_equal_the_per_node_influence(rotor):
+    cache = InfluenceCache(rotor, size=3)
+    for node in (0, 24, rotor.shaft_nodes - 1):
+        np.testing.assert_allclose(cache.rows([node], SPEEDS, STACKS)[0], influence(rotor, node, SPEEDS, STACKS),
+                                   rtol=1e-10)
+    assert len(cache._blocks) == 3  # least recently used speeds dropped
+
+
+@pytest.mark.parametrize("method", ["ls", "wls"])
+def test_batched_localisation_equals_the_estimate_at_each_node(rotor, method):
+    y = table_6_2_observations(rotor, "ring3", outliers=True)
+    located = localise(rotor, y, SPEEDS, STACKS, kind="nodes", method=method)
+    for node in (3, 30, 47):
+        single = estimate(influence(rotor, node, SPEEDS, STACKS), y, node, method)
+        batched = located.estimates[node]
+        assert batched.unbalance == pytest.approx(single.unbalance, rel=1e-9)
+        assert batched.relative_residual == pytest.approx(single.relative_residual, rel=1e-9)
+        assert batched.iterations == single.iterations
+
+
+def two_unbalances(rotor, outliers=False):
+    y = np.array([[rotor.unbalance_response("ring2", 100.0, 0.0, s)[n] + rotor.unbalance_response("ring4", 50.0, 90.0, s)[n]
+                   for n in STACKS] for s in SPEEDS])
+    if outliers:
+        y[1] *= 1.3 * np.exp(1j * np.radians(20.0))
+    return y.ravel()
+
+
+def test_two_simultaneous_unbalances_are_found_as_a_pair(rotor):
+    single = localise(rotor, two_unbalances(rotor), SPEEDS, STACKS)
+    pairs = localise_pairs(rotor, two_unbalances(rotor), SPEEDS, STACKS)
+    best = pairs.best
+    assert best.names == ("ring2", "ring4") and best.relative_residual < 1e-9
+    assert best.magnitudes_gmm == pytest.approx((100.0, 50.0), rel=1e-9)
+    assert best.phases_deg == pytest.approx((0.0, 90.0), abs=1e-6)
+    assert single.best.relative_residual > 0.05  # no single ring explains it
+    assert pairs.skipped == 1  # rings 1 and 2 move the stacks too alike to be told apart as a pair
+
+
+def test_robust_pair_estimate_resists_one_corrupted_operating_point(rotor):
+    dirty = two_unbalances(rotor, outliers=True)
+    plain = localise_pairs(rotor, dirty, SPEEDS, STACKS).best
+    robust = localise_pairs(rotor, dirty, SPEEDS, STACKS, method="wls").best
+    assert robust.names == ("ring2", "ring4") and robust.converged
+    assert robust.magnitudes_gmm == pytest.approx((100.0, 50.0), rel=0.02)
+    errors = [abs(m - t) / t for m, t in zip(plain.magnitudes_gmm, (100.0, 50.0))]
+    assert max(errors) > 0.05
+
+
+def test_pairs_refuse_what_they_cannot_estimate(rotor):
+    y = two_unbalances(rotor)
+    with pytest.raises(ValueError, match="separability"):
+        localise_pairs(rotor, y, SPEEDS, STACKS, separability=1.5)
+    with pytest.raises(ValueError, match="inseparable"):
+        localise_pairs(rotor, y, SPEEDS, STACKS, separability=1e-6)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from diag.cli import phasor_points
+from diag.recording import phasor_points
 from diag.localize import localise
 from rt.build import load_rotor
 from rt.cli import main as loop_main

@@ -1,0 +1,93 @@
+"""From operating points of a case and a reference to detection, location, magnitude and phase.
+
+The one function both ``rt-diag`` (recordings) and the loop's diagnosis
+thread (live ring rows) call: pair the case's operating points with the
+reference's by speed bin, take the differences z - z0 of the displacement
+phasors (and of the voltage phasors for the closed-loop correction, eq.
+5.36), detect (eq. 6.1), localise over the candidates (LS or Huber WLS), and
+optionally estimate two simultaneous unbalances.
+"""
+
+import numpy as np
+
+from diag.estimation import actuator_influence, closed_loop_correction
+from diag.localize import InfluenceCache, localise, localise_pairs
+from diag.phasors import OperatingPoint, detect
+from diag.recording import DiagnosisInputError
+from rt.config import ACTUATORS
+
+STACK_SENSORS = tuple(f"stack:{a}" for a in ACTUATORS)
+MIN_SPEED_RPM = 60.0
+
+
+def pair_points(case, reference, bin_rpm=100.0):
+    """[(case point, reference point)] at the speed bins both visited, in case order."""
+    by_bin = {round(p.speed_rpm / bin_rpm): p for p in reference}
+    return [(p, by_bin[round(p.speed_rpm / bin_rpm)]) for p in case if round(p.speed_rpm / bin_rpm) in by_bin]
+
+
+def diagnose_points(rotor, case, reference, method="wls", candidates="rings", closed_loop=False,
+                    two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None):
+    """The diagnosis result (a JSON-ready dict) of case against reference operating points.
+
+    Points hold 8 phasors: 4 displacements (m) then 4 voltages (V), see
+    :mod:`diag.recording`. Raises :class:`DiagnosisInputError` with what is
+    missing: fewer than two common speeds, a standstill point.
+    """
+    pairs = pair_points(case, reference, bin_rpm)
+    if any(p.speed_rpm < MIN_SPEED_RPM for p, _ in pairs):
+        raise DiagnosisInputError("a standstill operating point excites no unbalance response; record at speed")
+    if len(pairs) < 2:
+        raise DiagnosisInputError(
+            f"need at least two operating points at speeds common to case and reference, found {len(pairs)} "
+            f"(case: {[round(p.speed_rpm) for p in case]} rpm, reference: {[round(p.speed_rpm) for p in reference]} rpm)")
+    speeds = [p.speed_rpm for p, _ in pairs]
+    y = np.concatenate([p.phasors[:4] - r.phasors[:4] for p, r in pairs])
+    cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
+    if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
+        voltages = np.array([p.phasors[4:] - r.phasors[4:] for p, r in pairs])
+        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, STACK_SENSORS))
+    event, crossed, _ = detect([_displacement(p, r.speed_rpm) for p, r in pairs],
+                               [_displacement(r, r.speed_rpm) for _, r in pairs], threshold)
+    result = localise(rotor, y, speeds, STACK_SENSORS, kind=candidates, method=method, influence_cache=cache)
+    best = result.best
+    positions = rotor.spec.node_positions_m
+    out = {
+        "detected": event,
+        "threshold": threshold,
+        "bins_crossed_rpm": crossed,
+        "location": result.location,
+        "magnitude_gmm": best.magnitude_gmm,
+        "phase_deg": best.phase_deg,
+        "margin": result.margin,
+        "method": method,
+        "iterations": best.iterations,
+        "converged": best.converged,
+        "closed_loop": bool(closed_loop),
+        "operating_points": [{"speed_rpm": p.speed_rpm, "windows": p.windows, "reference_windows": r.windows}
+                             for p, r in pairs],
+        "relative_residual": {name: e.relative_residual for name, e in zip(result.names, result.estimates)},
+        "candidates": [{"name": name, "node": e.node, "position_m": positions[e.node],
+                        "magnitude_gmm": e.magnitude_gmm, "phase_deg": e.phase_deg,
+                        "relative_residual": e.relative_residual} for name, e in zip(result.names, result.estimates)],
+    }
+    if two_unbalances:
+        paired = localise_pairs(rotor, y, speeds, STACK_SENSORS, kind=candidates, method=method, influence_cache=cache)
+        top = paired.best
+        out["two_unbalances"] = {
+            "location": list(top.names),
+            "magnitude_gmm": list(top.magnitudes_gmm),
+            "phase_deg": list(top.phases_deg),
+            "relative_residual": top.relative_residual,
+            "single_relative_residual": best.relative_residual,
+            "margin": paired.margin,
+            "pairs_skipped_inseparable": paired.skipped,
+            "iterations": top.iterations,
+            "converged": top.converged,
+        }
+    return out
+
+
+def _displacement(point, speed_rpm):
+    """The displacement phasors alone, at the pair's common speed (eq. 6.1 compares matched bins)."""
+    return OperatingPoint(speed_rpm, point.phasors[:4], point.windows)
