@@ -18,18 +18,20 @@ import sys
 
 
 from diag.pipeline import diagnose_points
-from diag.recording import DiagnosisInputError, phasor_points
+from diag.recording import DiagnosisInputError, load_reference, phasor_points
 from rt.build import load_rotor
 
 
 def diagnose(case_path, reference_path, method="wls", candidates="rings", sensors="virtual", revolutions=16,
              max_spread_rpm=10.0, closed_loop=False, two_unbalances=False):
     """The diagnosis result dict of two recordings (see :func:`diag.pipeline.diagnose_points`)."""
-    case, dropped_case, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
-    reference, dropped_ref, _ = phasor_points(reference_path, sensors, revolutions, max_spread_rpm)
+    case, dropped, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
+    settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
+                              max_spread_rpm=max_spread_rpm)
+    reference, _ = load_reference(reference_path, settings)
     result = diagnose_points(load_rotor(config.sim.spec), case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances)
-    result.update(windows_dropped=dropped_case + dropped_ref, sensors=sensors)
+    result.update(windows_dropped=dropped, sensors=sensors)
     return result
 
 
@@ -60,7 +62,8 @@ def plot(result, path):
 def main(argv=None):
     p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0])
     p.add_argument("case", help="recording with the unbalance to find (rt-loop --record)")
-    p.add_argument("--reference", required=True, help="recording of the same speeds without it")
+    p.add_argument("--reference", required=True,
+                   help="recording of the same speeds without it, or a reference saved by rt-loop --save-reference")
     p.add_argument("--method", choices=("ls", "wls"), default="wls")
     p.add_argument("--candidates", choices=("rings", "nodes"), default="rings")
     p.add_argument("--sensors", choices=("virtual", "true"), default="virtual",

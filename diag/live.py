@@ -14,7 +14,7 @@ import numpy as np
 from diag.localize import InfluenceCache
 from diag.phasors import SpeedBins
 from diag.pipeline import diagnose_points
-from diag.recording import DiagnosisInputError, phasor_points, phasor_windows
+from diag.recording import DiagnosisInputError, load_reference, phasor_windows, reference_document
 
 
 class LiveDiagnosis:
@@ -45,16 +45,13 @@ class LiveDiagnosis:
 
     @classmethod
     def from_reference_file(cls, config, rotor, columns, path):
-        """With the operating points of the recording at ``path``; a bad reference raises DiagnosisInputError."""
-        s = config.diagnosis
-        points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm)
-        if reference_config.sim.spec != config.sim.spec:
-            raise DiagnosisInputError(f"{path}: recorded with rotor spec {reference_config.sim.spec!r}, "
-                                      f"this run uses {config.sim.spec!r}")
-        if len(points) < 2:
-            raise DiagnosisInputError(f"{path}: the reference holds {len(points)} operating point(s); "
-                                      "it needs at least two stationary speeds")
+        """With the operating points of a recording or saved reference (:func:`diag.recording.load_reference`)."""
+        points, _ = load_reference(path, config)
         return cls(config, rotor, columns, points, str(path))
+
+    def reference_document(self):
+        """This run's operating points as a reference file's content (``rt-loop --save-reference``)."""
+        return reference_document(self.bins.points(self.settings.min_windows), self.config, self.bins.dropped)
 
     def feed(self, rows, lost=0):
         """Take newly read ring rows (k, columns); ``lost`` rows went missing just before them."""

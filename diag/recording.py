@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-from diag.phasors import operating_points, windows
+from diag.phasors import OperatingPoint, operating_points, windows
 from hil.plant import StackElectrics
 from rt.build import chain_response
 from rt.config import ACTUATORS, ConfigError, parse_config
@@ -84,3 +84,69 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     found = phasor_windows(ticks, columns, config, sensors, revolutions)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
     return points, dropped, config
+
+
+REFERENCE_FORMAT = "rotorsense-reference-1"
+
+
+def reference_document(points, config, windows_dropped=0):
+    """A JSON-ready reference: the operating points (speed, windows, 8 phasors as [re, im]) and how they were taken."""
+    s = config.diagnosis
+    return {
+        "format": REFERENCE_FORMAT,
+        "spec": config.sim.spec,
+        "sensors": s.sensors,
+        "window_revolutions": s.window_revolutions,
+        "bin_rpm": s.bin_rpm,
+        "max_spread_rpm": s.max_spread_rpm,
+        "rate_hz": config.loop.rate_hz,
+        "channels": channel_names(s.sensors),
+        "windows_dropped": int(windows_dropped),
+        "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
+                    "phasors": [[float(z.real), float(z.imag)] for z in p.phasors]} for p in points],
+    }
+
+
+def load_reference(path, config):
+    """Operating points of a reference: an rt-loop recording (.h5) or a saved reference (JSON).
+
+    Taken with the settings of ``config``'s [diagnosis] section; a JSON
+    reference taken with other settings, a reference of another rotor spec,
+    or one with fewer than two speeds raises :class:`DiagnosisInputError`.
+    Returns (points, source spec).
+    """
+    s = config.diagnosis
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(8)
+    except OSError as error:
+        raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference ({error.strerror})") from None
+    if head.startswith(b"\x89HDF"):
+        points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm)
+        spec = reference_config.sim.spec
+    else:
+        try:
+            with open(path) as handle:
+                document = json.load(handle)
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference (neither HDF5 nor JSON)") from None
+        if not isinstance(document, dict) or document.get("format") != REFERENCE_FORMAT:
+            raise DiagnosisInputError(f"{path}: not a rotorsense reference (format {REFERENCE_FORMAT!r} expected)")
+        for key, mine in (("sensors", s.sensors), ("window_revolutions", s.window_revolutions),
+                          ("bin_rpm", s.bin_rpm)):
+            if document.get(key) != mine:
+                raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")
+        try:
+            points = [OperatingPoint(float(p["speed_rpm"]), np.array([complex(re, im) for re, im in p["phasors"]]),
+                                     int(p["windows"])) for p in document["points"]]
+        except (KeyError, TypeError, ValueError):
+            raise DiagnosisInputError(f"{path}: malformed reference points") from None
+        if any(p.phasors.shape != (8,) or not np.all(np.isfinite(p.phasors)) for p in points):
+            raise DiagnosisInputError(f"{path}: every reference point needs 8 finite phasors")
+        spec = document.get("spec")
+    if spec != config.sim.spec:
+        raise DiagnosisInputError(f"{path}: recorded with rotor spec {spec!r}, this run uses {config.sim.spec!r}")
+    if len(points) < 2:
+        raise DiagnosisInputError(f"{path}: the reference holds {len(points)} operating point(s); "
+                                  "it needs at least two stationary speeds")
+    return points, spec

@@ -82,6 +82,8 @@ def parser():
                    help="diagnose the unbalance live against this recording of the same speeds without it "
                         "([diagnosis] in the config sets method, candidates, ...)")
     p.add_argument("--two-unbalances", action="store_true", help="the live diagnosis also estimates two at once")
+    p.add_argument("--save-reference", metavar="REF.json",
+                   help="write this run's operating points (1X phasors per speed bin) as a reference for later runs")
     p.add_argument("--summary-json", help="write the summary to this file")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     return p
@@ -214,8 +216,13 @@ def main(argv=None):
         return 2
     if recorder is not None:
         recorder.start()
+    # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
+    waits_for_diagnosis = recorder is None and config.loop.pace == "fast"
+    if waits_for_diagnosis:
+        setup.timing[loop.T_BACKPRESSURE] = 1
     worker = DiagnosisWorker(setup.ring, loop_cpu(), period_s=config.diagnosis.period_s,
-                             revolutions=config.diagnosis.revolutions, live=live).start()
+                             revolutions=config.diagnosis.revolutions, live=live,
+                             tracks_consumption=waits_for_diagnosis).start()
     run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
     period = 1.0 / config.loop.status_hz
@@ -243,6 +250,11 @@ def main(argv=None):
     print_summary(summary, sys.stdout)
     if recorder is not None:
         print(f"recorded {written} ticks to {args.record}" + (f", {lost} lost (see /gaps)" if lost else ""))
+    if args.save_reference:
+        document = live.reference_document()
+        with open(args.save_reference, "w") as handle:
+            json.dump(document, handle, indent=1)
+        print(f"saved {len(document['points'])} operating points as a reference to {args.save_reference}")
     if args.summary_json:
         with open(args.summary_json, "w") as handle:
             json.dump(summary, handle, indent=2)

@@ -86,12 +86,13 @@ class DiagnosisWorker:
     and, with a :class:`diag.live.LiveDiagnosis`, :attr:`diagnosis` (the unbalance diagnosis).
 
     Polling faster than the display keeps a reader at ``--pace fast`` (20x real time fills a 4 s ring
-    in 0.2 s) from being lapped; rows it still loses are counted in :attr:`rows_lost`.
+    in 0.2 s) from being lapped; rows it still loses are counted in :attr:`rows_lost`. With
+    ``tracks_consumption`` (a fast run that nobody records) the loop waits for it instead: nothing lost.
     """
 
     def __init__(self, ring, loop_cpu, period_s=0.25, extra_work=None, revolutions=REVOLUTIONS, live=None,
-                 poll_s=0.02):
-        self.reader = RingReader(ring)
+                 poll_s=0.02, tracks_consumption=False):
+        self.reader = RingReader(ring, tracks_consumption=tracks_consumption)
         self.loop_cpu = loop_cpu
         self.period_s = period_s
         self.poll_s = min(poll_s, period_s)
@@ -138,6 +139,9 @@ class DiagnosisWorker:
                     break
         except Exception as error:  # noqa: BLE001 - shown in the summary; the loop runs on regardless
             self.error = f"{type(error).__name__}: {error}"
+            if self.reader.tracks_consumption:  # never hold a waiting loop back from a dead thread
+                self.reader.tracks_consumption = False
+                self.reader.ring.consumed[0] = np.iinfo(np.int64).max // 2
 
     def _take(self, rows, lost):
         if self.live is not None and (rows.size or lost):

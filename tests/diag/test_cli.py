@@ -54,6 +54,35 @@ def test_two_simultaneous_unbalances_through_the_hil_chain(recordings, capsys):
     assert pair["pairs_skipped_inseparable"] == 1
 
 
+def test_a_saved_reference_serves_as_the_recording_does(recordings, tmp_path, capsys):
+    saved = tmp_path / "ref.json"
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
+                      "--unbalance", "ring=2,gmm=0", "--seed", "12", "--save-reference", str(saved)]) == 0
+    capsys.readouterr()
+    results = []
+    for reference in (recordings["reference"], saved):  # the same run (seed 12), recorded and saved
+        assert diag_main([str(recordings["case"]), "--reference", str(reference), "--json"]) == 0
+        results.append(json.loads(capsys.readouterr().out))
+    assert results[1]["magnitude_gmm"] == pytest.approx(results[0]["magnitude_gmm"], rel=1e-9)
+    assert results[1]["phase_deg"] == pytest.approx(results[0]["phase_deg"], abs=1e-7)
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"{}", "not a rotorsense reference"),
+    (b"\x00\x01binary", "neither HDF5 nor JSON"),
+    (b'{"format": "rotorsense-reference-1", "sensors": "true", "window_revolutions": 16, "bin_rpm": 100.0}',
+     "taken with sensors = 'true'"),
+    (b'{"format": "rotorsense-reference-1", "sensors": "virtual", "window_revolutions": 16, "bin_rpm": 100.0, '
+     b'"spec": "ims_testbench", "points": [{"speed_rpm": 8000, "windows": 3, "phasors": [[1, 0]]}]}',
+     "8 finite phasors"),
+])
+def test_a_bad_reference_file_is_refused_with_the_reason(recordings, tmp_path, capsys, content, message):
+    bad = tmp_path / "bad.json"
+    bad.write_bytes(content)
+    assert diag_main([str(recordings["case"]), "--reference", str(bad)]) == 2
+    assert message in capsys.readouterr().err
+
+
 def test_one_common_speed_is_not_enough(recordings, capsys):
     assert diag_main([str(recordings["one_speed"]), "--reference", str(recordings["reference"])]) == 2
     assert "at least two operating points" in capsys.readouterr().err

@@ -1,0 +1,61 @@
+"""diagnose_points on operating points made from the model: exact answers, detection, and what it refuses."""
+
+import numpy as np
+import pytest
+
+from diag.phasors import OperatingPoint
+from diag.pipeline import STACK_SENSORS, diagnose_points, pair_points
+from diag.recording import DiagnosisInputError
+from hil.presets import preset_path
+from hil.rotor import load_spec
+
+SPEEDS = [8000.0, 9000.0, 10000.0, 11000.0, 12000.0]
+
+
+@pytest.fixture(scope="module")
+def rotor():
+    return load_spec(preset_path())
+
+
+def points(rotor, gmm, deg, speeds=SPEEDS, offset=0.0, reported_rpm=0.0):
+    """Operating points whose displacement phasors are the model's response (+ a common baseline)."""
+    out = []
+    rows = np.array([rotor.output_row(n) for n in STACK_SENSORS])
+    for s in speeds:
+        response = np.zeros(4, dtype=complex)
+        if gmm and s > 0:
+            response = rows @ np.linalg.solve(rotor.dynamic_stiffness(s), rotor.unbalance_force("ring3", gmm, deg, s))
+        z = np.concatenate([response, np.zeros(4)]) + offset
+        out.append(OperatingPoint(s + reported_rpm, z, 5))
+    return out
+
+
+def test_the_model_case_is_found_exactly_and_detected(rotor):
+    baseline = 1e-8 * (1 + 1j)  # a residual unbalance far smaller than the test one
+    reference = points(rotor, 0, 0, offset=baseline, reported_rpm=0.3)  # its bins' mean speeds differ a little
+    result = diagnose_points(rotor, points(rotor, 74.0, -45.0, offset=baseline), reference, method="wls",
+                             two_unbalances=True)
+    assert result["location"] == "ring3" and result["detected"] and result["converged"]
+    assert result["magnitude_gmm"] == pytest.approx(74.0, rel=1e-6) and result["phase_deg"] == pytest.approx(-45.0)
+    assert result["bins_crossed_rpm"] and result["two_unbalances"]["relative_residual"] < 1e-6
+
+
+def test_no_change_is_no_event(rotor):
+    reference = points(rotor, 100.0, 10.0)
+    case = [OperatingPoint(p.speed_rpm, p.phasors * 1.01, p.windows) for p in reference]
+    result = diagnose_points(rotor, case, reference, method="ls")
+    assert not result["detected"] and result["bins_crossed_rpm"] == []
+
+
+def test_refuses_a_standstill_point_and_speeds_the_reference_did_not_visit(rotor):
+    with pytest.raises(DiagnosisInputError, match="standstill"):
+        diagnose_points(rotor, points(rotor, 50.0, 0.0, speeds=[0.0, 8000.0]), points(rotor, 0, 0, speeds=[0.0, 8000.0]))
+    with pytest.raises(DiagnosisInputError, match=r"found 1 .*reference: \[8000, 12000\]"):
+        diagnose_points(rotor, points(rotor, 50.0, 0.0, speeds=[8000.0, 9000.0]),
+                        points(rotor, 0, 0, speeds=[8000.0, 12000.0]))
+
+
+def test_pairing_by_speed_bin():
+    a = [OperatingPoint(s, np.zeros(8), 1) for s in (7990.0, 9040.0, 10000.0)]
+    b = [OperatingPoint(s, np.zeros(8), 1) for s in (8020.0, 10049.0, 11000.0)]
+    assert [(p.speed_rpm, r.speed_rpm) for p, r in pair_points(a, b)] == [(7990.0, 8020.0), (10000.0, 10049.0)]
