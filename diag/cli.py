@@ -64,8 +64,10 @@ def main(argv=None):
     p.add_argument("case", help="recording with the unbalance to find (rt-loop --record)")
     p.add_argument("--reference", required=True,
                    help="recording of the same speeds without it, or a reference saved by rt-loop --save-reference")
-    p.add_argument("--method", choices=("ls", "wls"), default="wls")
-    p.add_argument("--candidates", choices=("rings", "nodes"), default="rings")
+    p.add_argument("--method", choices=("ls", "wls"), default="wls",
+                   help="least squares, or Huber-weighted least squares by IRLS (default)")
+    p.add_argument("--candidates", choices=("rings", "nodes"), default="rings",
+                   help="the spec's unbalance planes (default) or every shaft node")
     p.add_argument("--sensors", choices=("virtual", "true"), default="virtual",
                    help="self-sensed displacement (default) or the true stack elongation")
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")

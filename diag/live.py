@@ -91,7 +91,7 @@ class LiveDiagnosis:
                "windows_broken_by_ring_loss": self.windows_broken,
                "operating_points_seen": [{"speed_rpm": p.speed_rpm, "windows": p.windows} for p in case]}
         if self.reference is None:
-            out["status"] = "no reference (rt-loop --reference REF.h5): operating points only"
+            out["status"] = "no reference (rt-loop --reference REF.h5|REF.json): operating points only"
         else:
             try:
                 out.update(diagnose_points(self.rotor, case, self.reference, method=s.method,

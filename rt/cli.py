@@ -78,9 +78,9 @@ def parser():
     p.add_argument("--seed", type=int, help="seed of every noise source of the sim")
     p.add_argument("--no-noise", action="store_true", help="sim without sensor noise and drift")
     p.add_argument("--record", metavar="FILE.h5", help="record every tick to HDF5 (flushed every second)")
-    p.add_argument("--reference", metavar="REF.h5",
-                   help="diagnose the unbalance live against this recording of the same speeds without it "
-                        "([diagnosis] in the config sets method, candidates, ...)")
+    p.add_argument("--reference", metavar="REF",
+                   help="diagnose the unbalance live against a run of the same speeds without it: its recording "
+                        "(.h5) or its saved reference (.json); [diagnosis] in the config sets method, candidates, ...")
     p.add_argument("--two-unbalances", action="store_true", help="the live diagnosis also estimates two at once")
     p.add_argument("--save-reference", metavar="REF.json",
                    help="write this run's operating points (1X phasors per speed bin) as a reference for later runs")
