@@ -20,6 +20,7 @@ H_act(Omega) U_act (the model's response to the measured voltage phasors)
 leaves the response to the unbalance alone.
 """
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,14 +52,41 @@ class Estimate:
         return float(np.degrees(np.angle(self.unbalance)))
 
 
+class InfluenceCache:
+    """Model rows per (speed, sensors) for every shaft node, least recently used dropped beyond ``size``.
+
+    One factorisation of K_dyn per speed serves all nodes: rows[node, sensor] = sensor phasor per
+    1 kg m of unbalance at phase 0 on that node.
+    """
+
+    def __init__(self, rotor, size=256):
+        self.rotor = rotor
+        self.size = int(size)
+        self._blocks = OrderedDict()
+
+    def block(self, speed_rpm, sensors):
+        key = (float(speed_rpm), tuple(sensors))
+        if key in self._blocks:
+            self._blocks.move_to_end(key)
+            return self._blocks[key]
+        rotor = self.rotor
+        rows = np.array([rotor.output_row(name) for name in sensors])
+        forces = np.column_stack([rotor.unbalance_force(n, 1.0 / GMM_TO_KGM, 0.0, speed_rpm)
+                                  for n in range(rotor.shaft_nodes)])
+        block = (rows @ np.linalg.solve(rotor.dynamic_stiffness(speed_rpm), forces)).T  # (nodes, sensors)
+        self._blocks[key] = block
+        if len(self._blocks) > self.size:
+            self._blocks.popitem(last=False)
+        return block
+
+    def rows(self, nodes, speeds_rpm, sensors):
+        """(candidates, speeds x sensors): each candidate's model rows stacked by speed (sensors fastest)."""
+        return np.hstack([self.block(s, sensors)[list(nodes)] for s in speeds_rpm])
+
+
 def influence(rotor, node, speeds_rpm, sensors):
     """a (speeds x sensors,): sensor phasors per 1 kg m of unbalance at phase 0 on ``node``, stacked by speed."""
-    rows = np.array([rotor.output_row(name) for name in sensors])
-    out = []
-    for speed in speeds_rpm:
-        force = rotor.unbalance_force(int(node), 1.0 / GMM_TO_KGM, 0.0, speed)  # 1 kg m
-        out.append(rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), force))
-    return np.concatenate(out)
+    return InfluenceCache(rotor).rows([int(node)], speeds_rpm, sensors)[0]
 
 
 def actuator_influence(rotor, speeds_rpm, sensors, actuators=("2H", "2V", "3H", "3V")):

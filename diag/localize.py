@@ -9,49 +9,16 @@ whose model rows are nearly parallel (|a_p^H a_q| / |a_p| |a_q| above
 ``separability``) are not told apart by the data and are skipped, counted.
 """
 
-from collections import OrderedDict
 from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
 
-from diag.estimation import Estimate, _checked, _huber_irls, _huber_irls_multi
+from diag.estimation import Estimate, InfluenceCache, _checked, _huber_irls, _huber_irls_multi
 from dsp._checks import require
 from hil.rotor import GMM_TO_KGM
 
 SEPARABILITY = 0.99
-
-
-class InfluenceCache:
-    """Model rows per (speed, sensors) for every shaft node, least recently used dropped beyond ``size``.
-
-    One factorisation of K_dyn per speed serves all nodes: rows[node, sensor] = sensor phasor per
-    1 kg m of unbalance at phase 0 on that node.
-    """
-
-    def __init__(self, rotor, size=256):
-        self.rotor = rotor
-        self.size = int(size)
-        self._blocks = OrderedDict()
-
-    def block(self, speed_rpm, sensors):
-        key = (float(speed_rpm), tuple(sensors))
-        if key in self._blocks:
-            self._blocks.move_to_end(key)
-            return self._blocks[key]
-        rotor = self.rotor
-        rows = np.array([rotor.output_row(name) for name in sensors])
-        forces = np.column_stack([rotor.unbalance_force(n, 1.0 / GMM_TO_KGM, 0.0, speed_rpm)
-                                  for n in range(rotor.shaft_nodes)])
-        block = (rows @ np.linalg.solve(rotor.dynamic_stiffness(speed_rpm), forces)).T  # (nodes, sensors)
-        self._blocks[key] = block
-        if len(self._blocks) > self.size:
-            self._blocks.popitem(last=False)
-        return block
-
-    def rows(self, nodes, speeds_rpm, sensors):
-        """(candidates, speeds x sensors): each candidate's model rows stacked by speed (sensors fastest)."""
-        return np.hstack([self.block(s, sensors)[list(nodes)] for s in speeds_rpm])
 
 
 @dataclass(frozen=True)

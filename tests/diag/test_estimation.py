@@ -8,7 +8,7 @@ from diag.estimation import (actuator_influence, closed_loop_correction, estimat
                              least_squares)
 from diag.localize import InfluenceCache, localise, localise_pairs
 from hil.presets import preset_path
-from hil.rotor import load_spec
+from hil.rotor import GMM_TO_KGM, load_spec
 
 SPEEDS = [8000.0, 9000.0, 10000.0, 11000.0, 12000.0]
 STACKS = ["strain_2H", "strain_2V", "strain_3H", "strain_3V"]
@@ -108,11 +108,12 @@ def test_bad_input_is_refused_with_the_reason(rotor):
         estimate(np.ones(3), np.ones(3), 0, "median")
 
 
-def test_cached_rows_of_all_nodes_equal_the_per_node_influence(rotor):
+def test_cached_rows_of_all_nodes_equal_the_model_response_node_by_node(rotor):
     cache = InfluenceCache(rotor, size=3)
     for node in (0, 24, rotor.shaft_nodes - 1):
-        np.testing.assert_allclose(cache.rows([node], SPEEDS, STACKS)[0], influence(rotor, node, SPEEDS, STACKS),
-                                   rtol=1e-10)
+        one_kg_m = 1.0 / GMM_TO_KGM
+        expected = [rotor.unbalance_response(node, one_kg_m, 0.0, s)[n] for s in SPEEDS for n in STACKS]
+        np.testing.assert_allclose(cache.rows([node], SPEEDS, STACKS)[0], expected, rtol=1e-10)
     assert len(cache._blocks) == 3  # least recently used speeds dropped
 
 
