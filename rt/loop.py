@@ -188,8 +188,10 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             row[16 + a] = filtered[a]
         row[20] = state_mode
         if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
-            while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] and control[K_STOP] == 0:
-                sleep_until_ns(monotonic_ns() + 200_000)  # the recorder is behind: let it catch up
+            # The tracked reader is behind: let it catch up. One slot stays free, because a reader gives up
+            # the row after the newest as possibly half-written (rt.rings) and a full ring would cost it a row.
+            while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] - 1 and control[K_STOP] == 0:
+                sleep_until_ns(monotonic_ns() + 200_000)
         push_row(ring_data, ring_counter, row)
         if tick >= timing[T_SETTLE] and not stopping:
             for a in range(4):

@@ -60,3 +60,14 @@ def test_identified_selfsense_table_from_the_config_file_is_used(tmp_path, capsy
     path.write_text("[selfsense]\namplitude_v = [10.0]\ncapacitance_f = [-2.0e-6]\nloss_angle_rad = [0.0]\n")
     assert main(["--config", str(path), "--quiet"]) == 2
     assert "negative capacitance" in capsys.readouterr().err
+
+
+def test_an_unrecorded_fast_run_waits_for_the_diagnosis_thread_and_loses_nothing(tmp_path):
+    """A 100-row ring read every 20 ms is always full when read: the loop must leave the reader its last slot."""
+    config = tmp_path / "tiny_ring.toml"
+    config.write_text("[loop]\nring_seconds = 0.01\n")
+    summary = tmp_path / "summary.json"
+    assert main(["--driver", "sim", "--config", str(config), "--pace", "fast", "--duration", "0.3", "--quiet",
+                 "--summary-json", str(summary)]) == 0
+    result = json.loads(summary.read_text())
+    assert result["ticks"] >= 3000 and result["diagnosis_thread"]["rows_lost"] == 0
