@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from diag.robust import HUBER_TUNING, _tukey_median
+from diag.robust import HUBER_TUNING, _residual_scale, _tukey_median, _weights
 from dsp._checks import require
 from hil.rotor import GMM_TO_KGM
 
@@ -181,17 +181,7 @@ def _irls(a, y, start, scale, tolerance, max_iterations, tuning, weights):
                 m += 1
             else:
                 normalised[i] = 0.0
-        sigma = scale
-        if sigma < 0.0:
-            centre = _tukey_median(usable[:m])
-            sigma = np.median(np.abs(usable[:m] - centre))
-        threshold = tuning * sigma
-        for i in range(n):
-            magnitude = abs(normalised[i])
-            if sigma == 0.0:  # more than half of the data fit exactly: those are the inliers
-                weights[i] = 1.0 if magnitude <= 1e-9 * max(abs(u), 1e-300) else 0.0
-            else:
-                weights[i] = 1.0 if magnitude <= threshold else threshold / magnitude
+        _weights(normalised, _residual_scale(usable[:m]) if scale < 0.0 else scale, abs(u), tuning, weights)
         numerator = 0j
         denominator = 0.0
         for i in range(n):
@@ -231,17 +221,7 @@ def _huber_irls_multi(a, y, start, tolerance, max_iterations, tuning, weights):
                 count += 1
             else:
                 normalised[i] = 0.0
-        sigma = np.median(np.abs(usable[:count] - _tukey_median(usable[:count])))
-        threshold = tuning * sigma
-        size = 0.0
-        for j in range(k):
-            size += abs(u[j]) ** 2
-        for i in range(m):
-            magnitude = abs(normalised[i])
-            if sigma == 0.0:
-                weights[i] = 1.0 if magnitude <= 1e-9 * max(np.sqrt(size), 1e-300) else 0.0
-            else:
-                weights[i] = 1.0 if magnitude <= threshold else threshold / magnitude
+        _weights(normalised, _residual_scale(usable[:count]), np.sqrt(np.sum(np.abs(u) ** 2)), tuning, weights)
         weighted = np.conj(a.T) * weights
         new = np.linalg.solve(weighted @ a, weighted @ y)
         change = np.sqrt(np.sum(np.abs(new - u) ** 2) / max(np.sum(np.abs(new) ** 2), 1e-300))

@@ -11,7 +11,7 @@ window they fall into: it is discarded and counted, never bridged.
 
 import numpy as np
 
-from diag.localize import InfluenceCache
+from diag.estimation import InfluenceCache
 from diag.phasors import SpeedBins
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_windows, reference_document
@@ -37,7 +37,6 @@ class LiveDiagnosis:
         self.windows_broken = 0  # windows discarded because ring rows were lost inside them
         self.rows_lost = 0
         self.result = None
-        self.estimations = 0
         self.changed = False
         self._cache = InfluenceCache(rotor, size=64)
         self._mark = self.columns.index("zero_mark")
@@ -99,7 +98,6 @@ class LiveDiagnosis:
                                            two_unbalances=s.two_unbalances, threshold=s.threshold,
                                            bin_rpm=s.bin_rpm, influence_cache=self._cache))
                 out["status"] = "estimated"
-                self.estimations += 1
             except DiagnosisInputError as error:
                 out["status"] = f"waiting: {error}"
         self.result = out

@@ -129,20 +129,21 @@ def operating_points(phasor_windows, bin_rpm=100.0, max_spread_rpm=None):
     return bins.points(), bins.dropped
 
 
-def relative_deviation(case, reference):
-    """dz = |z - z0| / |z0| per operating point and channel (eq. 6.1), for points present in both."""
-    ref = {round(p.speed_rpm): p for p in reference}
-    out = {}
-    for point in case:
-        match = ref.get(round(point.speed_rpm))
-        if match is not None:
-            out[round(point.speed_rpm)] = np.abs(point.phasors - match.phasors) / np.abs(match.phasors)
-    return out
+def pair_points(case, reference, bin_rpm=100.0):
+    """[(case point, reference point)] at the speed bins both visited, in case order."""
+    by_bin = {round(p.speed_rpm / bin_rpm): p for p in reference}
+    return [(p, by_bin[round(p.speed_rpm / bin_rpm)]) for p in case if round(p.speed_rpm / bin_rpm) in by_bin]
 
 
-def detect(case, reference, threshold=1.0):
-    """(event, bins that crossed, dz per bin): an event when any channel's dz exceeds ``threshold``."""
-    deviation = relative_deviation(case, reference)
+def relative_deviation(case, reference, bin_rpm=100.0, channels=slice(None)):
+    """dz = |z - z0| / |z0| per common speed bin (keyed by its centre, rpm) and channel (eq. 6.1)."""
+    return {round(p.speed_rpm / bin_rpm) * bin_rpm: np.abs(p.phasors[channels] - r.phasors[channels])
+            / np.abs(r.phasors[channels]) for p, r in pair_points(case, reference, bin_rpm)}
+
+
+def detect(case, reference, threshold=1.0, bin_rpm=100.0, channels=slice(None)):
+    """(event, bins that crossed, dz per bin): an event when any of ``channels``' dz exceeds ``threshold``."""
+    deviation = relative_deviation(case, reference, bin_rpm, channels)
     require(len(deviation) >= 1, "no operating point of the case matches a reference speed")
     crossed = sorted(speed for speed, dz in deviation.items() if np.nanmax(dz) > threshold)
     return bool(crossed), crossed, deviation

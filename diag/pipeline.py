@@ -10,20 +10,14 @@ optionally estimate two simultaneous unbalances.
 
 import numpy as np
 
-from diag.estimation import actuator_influence, closed_loop_correction
-from diag.localize import InfluenceCache, localise, localise_pairs
-from diag.phasors import OperatingPoint, detect
+from diag.estimation import InfluenceCache, actuator_influence, closed_loop_correction
+from diag.localize import localise, localise_pairs
+from diag.phasors import detect, pair_points
 from diag.recording import DiagnosisInputError
 from rt.config import ACTUATORS
 
 STACK_SENSORS = tuple(f"stack:{a}" for a in ACTUATORS)
 MIN_SPEED_RPM = 60.0
-
-
-def pair_points(case, reference, bin_rpm=100.0):
-    """[(case point, reference point)] at the speed bins both visited, in case order."""
-    by_bin = {round(p.speed_rpm / bin_rpm): p for p in reference}
-    return [(p, by_bin[round(p.speed_rpm / bin_rpm)]) for p in case if round(p.speed_rpm / bin_rpm) in by_bin]
 
 
 def diagnose_points(rotor, case, reference, method="wls", candidates="rings", closed_loop=False,
@@ -47,8 +41,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="rings", cl
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
         voltages = np.array([p.phasors[4:] - r.phasors[4:] for p, r in pairs])
         y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, STACK_SENSORS))
-    event, crossed, _ = detect([_displacement(p, r.speed_rpm) for p, r in pairs],
-                               [_displacement(r, r.speed_rpm) for _, r in pairs], threshold)
+    event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, 4))  # displacements only
     result = localise(rotor, y, speeds, STACK_SENSORS, kind=candidates, method=method, influence_cache=cache)
     best = result.best
     positions = rotor.spec.node_positions_m
@@ -86,8 +79,3 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="rings", cl
             "converged": top.converged,
         }
     return out
-
-
-def _displacement(point, speed_rpm):
-    """The displacement phasors alone, at the pair's common speed (eq. 6.1 compares matched bins)."""
-    return OperatingPoint(speed_rpm, point.phasors[:4], point.windows)

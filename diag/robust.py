@@ -230,15 +230,34 @@ def _centroid(vertices):
 
 
 def huber_weights(residuals, scale, tuning=HUBER_TUNING):
-    """Huber weights: 1 inside c = tuning * scale, c / |e| outside (eq. 5.45)."""
-    magnitude = np.abs(residuals)
-    threshold = tuning * scale
-    with np.errstate(divide="ignore", invalid="ignore"):
-        weights = np.where(magnitude <= threshold, 1.0, threshold / magnitude)
+    """Huber weights: 1 inside c = tuning * scale, c / |e| outside (eq. 5.45); ``scale`` > 0."""
+    residuals = np.ascontiguousarray(np.asarray(residuals, dtype=complex).ravel())
+    require(scale > 0, f"scale must be > 0, got {scale}")
+    weights = np.empty(residuals.size)
+    _weights(residuals, float(scale), 1.0, tuning, weights)
     return weights
 
 
 def residual_scale(residuals):
-    """sigma = median |e - T(e)| with T the Tukey halfspace median (thesis eq. 5.44, 2-D form)."""
-    centre = tukey_median(residuals)
-    return float(np.median(np.abs(np.asarray(residuals) - centre)))
+    """sigma = median |e - T(e)| with T the Tukey halfspace median (thesis eq. 5.47, 2-D form)."""
+    residuals = np.asarray(residuals, dtype=complex).ravel()
+    require(residuals.size >= 1 and bool(np.all(np.isfinite(residuals))), "residual_scale needs finite residuals")
+    return float(_residual_scale(np.ascontiguousarray(residuals)))
+
+
+@njit(cache=True, nogil=True)
+def _residual_scale(residuals):
+    return np.median(np.abs(residuals - _tukey_median(residuals)))
+
+
+@njit(cache=True, nogil=True)
+def _weights(residuals, scale, size, tuning, weights):
+    """Fill ``weights`` with the Huber weights of ``residuals`` at ``scale``. A zero scale means more than
+    half of the data fit exactly: those (|e| <= 1e-9 ``size``, size = the estimate's magnitude) are the inliers."""
+    threshold = tuning * scale
+    for i in range(residuals.shape[0]):
+        magnitude = abs(residuals[i])
+        if scale == 0.0:
+            weights[i] = 1.0 if magnitude <= 1e-9 * max(size, 1e-300) else 0.0
+        else:
+            weights[i] = 1.0 if magnitude <= threshold else threshold / magnitude

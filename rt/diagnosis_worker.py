@@ -105,8 +105,7 @@ class DiagnosisWorker:
         self.confinement = {}
         self.updates = 0
         self._stop = threading.Event()
-        self._recent = []  # chunks of the latest rows, at most the ring's capacity in all
-        self._recent_rows = 0
+        self._recent = []  # chunks read since the last refresh, after the rows it kept
         self._keep = int(ring.capacity)
         self._thread = threading.Thread(target=self._run, name="rt-diagnosis", daemon=True)
 
@@ -148,14 +147,11 @@ class DiagnosisWorker:
             self.live.feed(rows, lost)
         if rows.size:
             self._recent.append(rows)
-            self._recent_rows += rows.shape[0]
-            while self._recent_rows - self._recent[0].shape[0] >= self._keep:
-                self._recent_rows -= self._recent.pop(0).shape[0]
 
     def _refresh(self):
         if self._recent:
-            buffer = np.concatenate(self._recent)[-self._keep:]
-            self._recent, self._recent_rows = [buffer], buffer.shape[0]
+            buffer = np.concatenate(self._recent)[-self._keep:]  # at most the ring's capacity
+            self._recent = [buffer]
             result = one_x_phasors(buffer, revolutions=self.revolutions)
             if result is not None:
                 self.latest = result

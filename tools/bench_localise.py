@@ -7,7 +7,8 @@ import time
 
 import numpy as np
 
-from diag.localize import InfluenceCache, localise, localise_pairs
+from diag.estimation import InfluenceCache
+from diag.localize import localise, localise_pairs
 from diag.robust import tukey_median
 from hil.presets import preset_path
 from hil.rotor import load_spec

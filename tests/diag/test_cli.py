@@ -7,8 +7,7 @@ import pytest
 
 from diag.cli import main as diag_main
 from rt.cli import main as loop_main
-
-SPEEDS = "8000,10000,12000"
+from tests.diag._runs import stationary_run
 
 
 @pytest.fixture(scope="module")
@@ -17,12 +16,9 @@ def recordings(tmp_path_factory):
     paths = {}
     for name, unbalance, seed in (("case", "ring=2,gmm=100,deg=0", 11), ("reference", "ring=2,gmm=0", 12)):
         paths[name] = folder / f"{name}.h5"
-        assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                          "--unbalance", unbalance, "--seed", str(seed), "--record", str(paths[name])]) == 0
+        assert stationary_run([unbalance], seed, "--record", str(paths[name]))
     paths["two"] = folder / "two.h5"
-    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                      "--unbalance", "ring=2,gmm=100,deg=0", "--unbalance", "ring=4,gmm=60,deg=90", "--seed", "14",
-                      "--record", str(paths["two"])]) == 0
+    assert stationary_run(["ring=2,gmm=100,deg=0", "ring=4,gmm=60,deg=90"], 14, "--record", str(paths["two"]))
     paths["one_speed"] = folder / "one.h5"
     assert loop_main(["--driver", "sim", "--pace", "fast", "--speed-rpm", "9000", "--duration", "1.0", "--quiet",
                       "--seed", "13", "--record", str(paths["one_speed"])]) == 0
@@ -56,8 +52,7 @@ def test_two_simultaneous_unbalances_through_the_hil_chain(recordings, capsys):
 
 def test_a_saved_reference_serves_as_the_recording_does(recordings, tmp_path, capsys):
     saved = tmp_path / "ref.json"
-    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                      "--unbalance", "ring=2,gmm=0", "--seed", "12", "--save-reference", str(saved)]) == 0
+    assert stationary_run(["ring=2,gmm=0"], 12, "--save-reference", str(saved))
     capsys.readouterr()
     results = []
     for reference in (recordings["reference"], saved):  # the same run (seed 12), recorded and saved
@@ -97,9 +92,8 @@ def test_a_file_that_is_no_recording_is_refused(tmp_path, capsys):
 
 def test_rt_loop_diagnoses_live_against_a_reference(recordings, tmp_path, capsys):
     summary = tmp_path / "summary.json"
-    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                      "--unbalance", "ring=4,gmm=80,deg=60", "--seed", "15", "--reference", str(recordings["reference"]),
-                      "--summary-json", str(summary)]) == 0
+    assert stationary_run(["ring=4,gmm=80,deg=60"], 15, "--reference", str(recordings["reference"]),
+                          "--summary-json", str(summary))
     diagnosis = json.loads(summary.read_text())["diagnosis"]
     assert diagnosis["status"] == "estimated" and diagnosis["detected"] and diagnosis["location"] == "ring4"
     assert diagnosis["magnitude_gmm"] == pytest.approx(80.0, rel=0.05) and abs(diagnosis["phase_deg"] - 60.0) <= 3.0

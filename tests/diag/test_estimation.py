@@ -6,7 +6,8 @@ import scipy.optimize
 
 from diag.estimation import (actuator_influence, closed_loop_correction, estimate, huber_irls, influence, irls,
                              least_squares)
-from diag.localize import InfluenceCache, localise, localise_pairs
+from diag.estimation import InfluenceCache
+from diag.localize import localise, localise_pairs
 from hil.presets import preset_path
 from hil.rotor import GMM_TO_KGM, load_spec
 

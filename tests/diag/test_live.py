@@ -8,6 +8,7 @@ from diag.live import LiveDiagnosis
 from diag.recording import DiagnosisInputError, load_recording
 from rt.build import load_rotor
 from rt.cli import main as loop_main
+from tests.diag._runs import stationary_run
 
 
 @pytest.fixture(scope="module")
@@ -16,8 +17,7 @@ def recordings(tmp_path_factory):
     paths = {}
     for name, unbalance, seed in (("case", "ring=3,gmm=74,deg=-45", 51), ("reference", "ring=3,gmm=0", 52)):
         paths[name] = folder / f"{name}.h5"
-        assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", "8000,10000,12000", "--dwell", "1.5",
-                          "--quiet", "--unbalance", unbalance, "--seed", str(seed), "--record", str(paths[name])]) == 0
+        assert stationary_run([unbalance], seed, "--record", str(paths[name]))
     return paths
 
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from diag.phasors import OperatingPoint
-from diag.pipeline import STACK_SENSORS, diagnose_points, pair_points
+from diag.phasors import pair_points
+from diag.pipeline import STACK_SENSORS, diagnose_points
 from diag.recording import DiagnosisInputError
 from hil.presets import preset_path
 from hil.rotor import load_spec
