@@ -12,6 +12,9 @@ from drivers.base import (Driver, DriverError, DriverInitError, DriverIOError, D
 
 REGISTRY = {
     "sim": ("drivers.sim", "SimDriver"),
+    "can": ("drivers.canbus", "CanDriver"),
+    "serial": ("drivers.mavlink_serial", "SerialDriver"),
+    "replay": ("drivers.replay", "ReplayDriver"),
 }
 
 

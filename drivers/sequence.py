@@ -31,7 +31,10 @@ class SequenceCounters:
 
 
 class BlockSequence:
-    """``accept(seq, first_sample)`` -> (verdict, samples lost just before this block)."""
+    """``accept(seq, first_sample[, samples])`` -> (verdict, samples lost just before this block).
+
+    ``samples``: this block's length, where blocks are not all ``samples_per_block`` long (a replay).
+    """
 
     def __init__(self, samples_per_block, history=256):
         if samples_per_block < 1:
@@ -42,7 +45,7 @@ class BlockSequence:
         self._recent = deque(maxlen=int(history))
         self._recent_set = set()
 
-    def accept(self, seq, first_sample):
+    def accept(self, seq, first_sample, samples=None):
         key = (seq & 0xFFFF, first_sample & 0xFFFFFFFF)
         if self.next_sample is None:
             self.next_sample = first_sample & 0xFFFFFFFF
@@ -54,7 +57,7 @@ class BlockSequence:
             self.counters.late += 1
             return LATE, 0
         self._remember(key)
-        self.next_sample += ahead + self.samples_per_block
+        self.next_sample += ahead + (self.samples_per_block if samples is None else samples)
         if ahead == 0:
             self.counters.blocks_in_order += 1
             return IN_ORDER, 0

@@ -152,6 +152,14 @@ class StackElectrics:
         positive_number(self.amplifier_bandwidth_hz, "amplifier_bandwidth_hz")
 
 
+STABLE_MODE_FRACTION = 0.4  # highest mode kept, as a fraction of the step rate (RK4 limit: 2.8 / 2 pi = 0.45)
+
+
+def default_max_mode_hz(rate_hz):
+    """Modes kept by default at a step rate: up to 2.5 kHz, fewer where the rate cannot step them."""
+    return min(2500.0, STABLE_MODE_FRACTION * rate_hz)
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """White-noise standard deviations and the current's offset and drift."""
@@ -207,6 +215,10 @@ class PlantConfig:
         require(self.rotor.spec.active_bearing is not None, "the plant needs a rotor with an [active_bearing]")
         positive_number(self.rate_hz, "rate_hz")
         positive_number(self.max_mode_hz, "max_mode_hz")
+        # RK4 is stable for an undamped mode while omega h < 2.8: keep a margin below that.
+        require(self.max_mode_hz <= STABLE_MODE_FRACTION * self.rate_hz,
+                f"max_mode_hz must be <= {STABLE_MODE_FRACTION:g} x rate_hz = {STABLE_MODE_FRACTION * self.rate_hz:g} Hz "
+                f"(the RK4 step is unstable above), got {self.max_mode_hz:g}: lower it or raise the rate")
         for item in tuple(self.unbalances) + tuple(self.residual_unbalances):
             require(isinstance(item, Unbalance), "unbalances must be Unbalance items")
             self.node_of(item.plane)

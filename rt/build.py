@@ -11,9 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from drivers import driver_class
+from drivers import DriverError, driver_class
+from drivers.dbc import IMS_DBC
+from drivers.link import LINK_CHANNELS
 from dsp import fir, fxlms, hysteresis, ppf, selfsense
-from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, StackElectrics, Unbalance,
+from hil.plant import (Perturbation, default_max_mode_hz, PlantConfig, SensorNoise, SpeedProfile, StackElectrics, Unbalance,
                        residual_unbalance, stack_charge_c)
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
@@ -59,7 +61,7 @@ def plant_config(config, rotor):
             rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
             noise=SensorNoise() if sim.noise else SensorNoise.none(),
             perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
-            seed=sim.seed, rate_hz=config.loop.rate_hz,
+            seed=sim.seed, rate_hz=config.loop.rate_hz, max_mode_hz=default_max_mode_hz(config.loop.rate_hz),
         )
     except ValueError as error:
         raise ConfigError(f"[sim]: {error}") from None
@@ -80,15 +82,16 @@ def stated_hysteresis(electrics, model, rate_hz):
     return table
 
 
-def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, amplifier_hz):
+def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, amplifier_hz, delay_ticks=1):
     """S[m, n](f): voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
 
     The FE model's FRF to the stack elongation, through the self-sensing
-    chain's filter, one tick of transport (command -> plant step -> next
-    frame) and the amplifier's first-order lag.
+    chain's filter, ``delay_ticks`` of transport (sim: one, command -> plant
+    step -> next frame; over a link: one block) and the amplifier's
+    first-order lag.
     """
     response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
-    delay = np.exp(-2j * np.pi * grid_hz / rate_hz)
+    delay = np.exp(-2j * np.pi * grid_hz * delay_ticks / rate_hz)
     lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
     filt = selfsense.chain_response(chain, grid_hz)
     for m, actuator in enumerate(actuators):
@@ -104,7 +107,7 @@ class LoopSetup:
 
     config: object
     driver: object
-    plant_args: tuple
+    plant_args: tuple  # sim only (None over a link)
     plant_state: tuple
     frame: np.ndarray
     ss_args: tuple
@@ -121,10 +124,22 @@ class LoopSetup:
     ring: Ring
     chain: object
 
+    @property
+    def is_link(self):
+        """True when a bus driver feeds the loop (rt.loop.run_link_loop), False for the sim."""
+        return self.plant_args is None
+
+    @property
+    def kernel(self):
+        return loop.run_link_loop if self.is_link else loop.run_loop
+
     def kernel_args(self):
-        return (self.plant_args, self.plant_state, self.frame, self.ss_args, self.ss_state, self.ppf_args,
-                self.fx_args, self.safety_args, self.timing, self.counters, self.histograms, self.sums,
-                self.control, self.slots, self.ring.data, self.ring.counter, self.ring.consumed)
+        common = (self.ss_args, self.ss_state, self.ppf_args, self.fx_args, self.safety_args, self.timing,
+                  self.counters, self.histograms, self.sums, self.control, self.slots, self.ring.data,
+                  self.ring.counter, self.ring.consumed)
+        if self.is_link:
+            return (*self.driver.kernel_rings(), *common)
+        return (self.plant_args, self.plant_state, self.frame, *common)
 
     def set_slots(self, **values):
         """Sequence-locked update of parameter slots: ppf_on=(..4), fxlms_on, mu, gamma, ppf_scale."""
@@ -156,12 +171,16 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick,
     ``inject_inf`` the same with +Inf (fault tests).
     """
-    if config.driver.name != "sim":
-        raise ConfigError(f"[driver].name {config.driver.name!r}: only the sim driver runs in this version")
     rate = config.loop.rate_hz
     rotor = load_rotor(config.sim.spec)
-    driver = driver_class("sim")(plant_config(config, rotor)).open()
-    plant_args, plant_state, frame = driver.kernel()
+    if config.driver.name == "sim":
+        driver = open_driver(config, rotor)
+        plant_args, plant_state, frame = driver.kernel()
+        delay_ticks = 1
+    else:
+        driver = None  # opened last: its I/O threads start only once everything else is valid
+        plant_args = plant_state = frame = None
+        delay_ticks = config.driver.command_delay_ticks or link_block_samples(config)
 
     ab = rotor.spec.active_bearing
     ss = config.selfsense
@@ -192,7 +211,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     else:
         speed = config.sim.ramp_rpm[1] if config.sim.ramp_rpm else config.sim.speed_rpm
     table = secondary_path(rotor, chain, ctl.fxlms_actuators, ctl.fxlms_sensors, grid, speed, rate,
-                           StackElectrics().amplifier_bandwidth_hz)
+                           StackElectrics().amplifier_bandwidth_hz, delay_ticks)
     params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
     fx_args = (*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
                np.array([ACTUATORS.index(a) for a in ctl.fxlms_actuators], dtype=np.int64),
@@ -208,7 +227,9 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     pace = pace or config.loop.pace
     modes = {"fast": loop.PACE_FAST, "realtime": loop.PACE_REALTIME, "virtual": loop.PACE_VIRTUAL}
     timing = np.zeros(loop.TIMING_SIZE, dtype=np.int64)
-    timing[loop.T_MODE] = modes[pace]
+    timing[loop.T_MODE] = loop.PACE_LINK if plant_args is None else modes[pace]
+    timing[loop.T_LINK_WATCHDOG_NS] = int(config.driver.watchdog_ms * 1e6)
+    timing[loop.T_LINK_GIVE_UP_NS] = int(config.driver.give_up_s * 1e9)
     timing[loop.T_PERIOD] = int(round(1e9 / rate))
     timing[loop.T_SPIN] = int(config.loop.spin_us * 1e3)
     timing[loop.T_TICKS] = int(round(config.loop.duration_s * rate))
@@ -222,8 +243,15 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     injection = inject_nan if inject_nan is not None else inject_inf
     if injection is not None:
         timing[loop.T_INJECT_TICK] = int(injection[0])
-        timing[loop.T_INJECT_CHANNEL] = driver.plant.channel(injection[1])
         timing[loop.T_INJECT_INF] = int(inject_inf is not None)
+    if injection is not None:
+        channels = driver.channels if driver is not None else LINK_CHANNELS
+        try:
+            timing[loop.T_INJECT_CHANNEL] = list(channels).index(injection[1])
+        except ValueError:
+            raise ConfigError(f"cannot inject into {injection[1]!r}: channels are {', '.join(channels)}") from None
+    if driver is None:
+        driver = open_driver(config, rotor)
     slots = np.zeros(loop.SLOTS_SIZE)
     setup = LoopSetup(
         config=config, driver=driver, plant_args=plant_args, plant_state=plant_state, frame=frame,
@@ -238,6 +266,44 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
     return setup
+
+
+def link_block_samples(config):
+    """Samples per block of the configured link driver (the command's transport delay in lockstep)."""
+    d = config.driver
+    if d.name == "can":
+        from drivers.canbus import formats
+
+        try:
+            return formats(d.dbc or IMS_DBC)[0].samples
+        except (OSError, ValueError) as error:
+            raise ConfigError(f"[driver].dbc: {error}") from None
+    if d.name == "serial":
+        return d.samples_per_block
+    return 1  # replay: open loop, no plant behind it
+
+
+def open_driver(config, rotor):
+    """The configured driver, opened (ConfigError naming [driver] when it cannot be)."""
+    d = config.driver
+    link = {"watchdog_s": d.watchdog_ms / 1e3, "give_up_s": d.give_up_s, "reconnect_s": d.reconnect_s,
+            "ring_seconds": config.loop.ring_seconds}
+    dbc = {"dbc": d.dbc} if d.dbc else {}
+    try:
+        cls = driver_class(d.name)
+        if d.name == "sim":
+            driver = cls(plant_config(config, rotor))
+        elif d.name == "can":
+            driver = cls(config.loop.rate_hz, interface=d.interface, channel=d.channel, bitrate=d.bitrate,
+                         data_bitrate=d.data_bitrate, **dbc, **link)
+        elif d.name == "serial":
+            driver = cls(config.loop.rate_hz, device=d.device, baud=d.baud, samples_per_block=d.samples_per_block,
+                         **dbc, **link)
+        else:
+            driver = cls(d.recording, pace=d.replay_pace, rate_hz=config.loop.rate_hz, **link)
+        return driver.open()
+    except (DriverError, ValueError) as error:
+        raise ConfigError(f"[driver] {d.name}: {error}") from None
 
 
 def chain_response(config, freq_hz):

@@ -1,9 +1,12 @@
-"""``rt-loop``: run the 10 kHz loop against a driver (this version: the simulated rig).
+"""``rt-loop``: run the 10 kHz loop against a driver: the simulated rig, a DAQ over CAN or serial, a recording.
 
     rt-loop --driver sim                                   # IMS preset, 8000 rpm, 10 s, real time
     rt-loop --driver sim --pace fast --duration 30 --controller fxlms
     rt-loop --driver sim --ramp-rpm 4000:8000:18 --controller ppf --summary-json run.json
     rt-loop --driver sim --unbalance ring=4,gmm=100,deg=90 --seed 3 --record run.h5
+    rt-loop --driver can --interface socketcan --channel can0 --rate 5000 --controller fxlms
+    rt-loop --driver serial --device /dev/ttyUSB0 --baud 921600 --rate 2000
+    rt-loop --driver replay --recording run.h5 --replay-pace fast
 
 Exit status: 0 when the run ended normally, 1 when it ended with a latched
 safety fault (the reason is printed), 2 on bad input (one line, nothing run).
@@ -19,7 +22,7 @@ import numba
 from rt import loop
 from diag.live import LiveDiagnosis
 from rt.build import build, load_rotor, steps_duration_s
-from rt.config import CONTROLLERS, ConfigError, RigConfig, load_config
+from rt.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.recorder import Recorder
 from rt.runner import LoopRun, loop_cpu
@@ -61,10 +64,28 @@ def parser():
     p = argparse.ArgumentParser(prog="rt-loop", description="Run the deterministic 10 kHz self-sensing / control loop.",
                                 epilog="Defaults are the IMS test-bench preset with the sim driver; a --config "
                                        "file sets everything, the flags below override it.")
-    p.add_argument("--driver", default=None, help="driver name (this version: sim)")
+    p.add_argument("--driver", default=None, choices=DRIVERS,
+                   help="sim: the simulated rig (default); can, serial: a DAQ over a bus; replay: a recording")
     p.add_argument("--config", help="rig configuration TOML (docs/loop.md)")
-    p.add_argument("--duration", type=float, help="run time in seconds of loop time (default 10)")
-    p.add_argument("--pace", choices=("realtime", "fast"), help="realtime: 10 kHz wall clock; fast: as fast as possible")
+    p.add_argument("--duration", type=float, help="run time in seconds of loop time (default 10; replay: the "
+                                                    "recording's length)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="loop and DAQ sample rate (default 10000; the link "
+                                                           "must carry it: CAN FD 5000, serial 2000)")
+    link = p.add_argument_group("link drivers (docs/drivers.md)")
+    link.add_argument("--interface", help="can: python-can interface (socketcan, virtual, pcan, ...; default socketcan)")
+    link.add_argument("--channel", help="can: the interface's channel (default can0)")
+    link.add_argument("--bitrate", type=int, help="can: arbitration bit rate (default 1000000)")
+    link.add_argument("--data-bitrate", type=int, help="can: CAN FD data bit rate (default 5000000)")
+    link.add_argument("--dbc", help="can, serial: DBC file of the frames (default drivers/dbc/ims_daq.dbc)")
+    link.add_argument("--device", help="serial: pymavlink connection: /dev/ttyUSB0, /dev/pts/N, udpin:HOST:PORT, ...")
+    link.add_argument("--baud", type=int, help="serial: baud rate (default 921600)")
+    link.add_argument("--recording", metavar="RUN.h5", help="replay: the rt-loop recording to feed back")
+    link.add_argument("--replay-pace", choices=("original", "fast"), help="replay: at the recorded rate or as fast "
+                                                                          "as the loop takes it (default original)")
+    link.add_argument("--watchdog-ms", type=float, help="no input for this long: link fault, safe state (default 100)")
+    p.add_argument("--pace", choices=("realtime", "fast"),
+                   help="sim: realtime (wall clock) or fast (as fast as possible); a link driver is paced by the "
+                        "DAQ, and realtime only asks for real-time privileges for the loop thread")
     speed = p.add_mutually_exclusive_group()
     speed.add_argument("--speed-rpm", type=float, help="constant rotor speed (default 8000)")
     speed.add_argument("--ramp-rpm", type=_ramp, metavar="A:B:SECONDS", help="linear run-up from A to B rpm")
@@ -91,9 +112,21 @@ def parser():
 
 def configure(args):
     config = load_config(args.config) if args.config else RigConfig()
-    if args.driver:
-        config = config.replace("driver", name=args.driver)
-    loop_changes = {k: v for k, v in (("duration_s", args.duration), ("pace", args.pace)) if v is not None}
+    driver = {key: value for key, value in (
+        ("name", args.driver), ("interface", args.interface), ("channel", args.channel), ("bitrate", args.bitrate),
+        ("data_bitrate", args.data_bitrate), ("dbc", args.dbc), ("device", args.device), ("baud", args.baud),
+        ("recording", args.recording), ("replay_pace", args.replay_pace), ("watchdog_ms", args.watchdog_ms))
+        if value is not None}
+    if driver:
+        config = config.replace("driver", **driver)
+    rate = args.rate
+    duration = args.duration
+    if config.driver.name == "replay":
+        recorded_rate, recorded_s = recording_span(config.driver.recording)
+        rate = rate or recorded_rate
+        duration = duration or recorded_s
+    loop_changes = {k: v for k, v in (("duration_s", duration), ("pace", args.pace), ("rate_hz", rate))
+                    if v is not None}
     if loop_changes:
         config = config.replace("loop", **loop_changes)
     sim = {}
@@ -132,6 +165,25 @@ def configure(args):
     return config
 
 
+def recording_span(path):
+    """(rate_hz, seconds of loop time before the recording's stop ramp) of an rt-loop recording."""
+    import h5py
+    import numpy as np
+
+    from rt.safety import MODE_STOPPING
+
+    try:
+        with h5py.File(path, "r") as handle:
+            rate = float(handle.attrs["rate_hz"])
+            columns = [str(c) for c in handle["ticks"].attrs["columns"]]
+            mode = handle["ticks"][:, columns.index("safety_mode")]
+    except (OSError, KeyError, ValueError) as error:
+        raise ConfigError(f"--recording {path}: not an rt-loop recording: {error}") from None
+    stopping = np.flatnonzero(mode >= MODE_STOPPING)
+    rows = int(stopping[0]) if stopping.size else mode.size
+    return rate, max(rows, 1) / rate
+
+
 def live_diagnosis(config, ring):
     """The diagnosis the worker runs: against the reference recording when one is configured."""
     rotor = load_rotor(config.sim.spec)
@@ -149,7 +201,17 @@ def status_line(status):
             f"{status['compute_max_us']:6.1f} us  overruns {status['overruns']}"
             + (f"  1X 2H {abs(status['one_x']['virtual'][0]) * 1e6:5.2f} um" if status["one_x"] else "")
             + diagnosis_brief(status.get("diagnosis"))
+            + link_brief(status.get("link"))
             + (f"  FAULT@{fault[1]}: {fault[2]}" if fault[0] else ""))
+
+
+def link_brief(link):
+    """The link's loss counters for the status line."""
+    if not link:
+        return ""
+    return (f"  link blk {link['blocks_received']} lost {link['samples_lost']} dup {link['duplicates']} "
+            f"late {link['late']} crc {link['crc_failures']}" + (f" reconn {link['reconnects']}" if link['reconnects']
+                                                                 else ""))
 
 
 def diagnosis_brief(diagnosis):
@@ -171,11 +233,22 @@ def print_summary(summary, out):
               f"overruns {summary['overruns']}\n")
     if summary["pace"] == "realtime":
         out.write(f"wake lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, max {l['max']:.1f} us\n")
+    link = summary.get("link")
+    if link:
+        lat = link["latency_us"]
+        out.write(f"link {link['link']}: {link['blocks_received']} blocks, {link['samples_lost']} samples lost in "
+                  f"{link['gaps']} gaps, {link['duplicates']} duplicates, {link['late']} late, {link['crc_failures']} "
+                  f"CRC failures, {link['command_blocks_sent']} command blocks sent"
+                  + (f"; fault: {link['fault']}" if link["fault"] else "") + "\n")
+        if lat["p50"] is not None:
+            out.write(f"input-to-output latency (block in -> command block out) p50 {lat['p50']:.0f} us, "
+                      f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us over {lat['blocks']} blocks\n")
     privileges = ", ".join(f"{k} {v}" for k, v in summary["rt_privileges"].items())
     out.write(f"real-time setup: {privileges or 'none requested (pace fast)'}\n")
     for name, values in summary["actuators"].items():
         d = values["displacement_rms_um"]
-        out.write(f"  {name}: displacement rms virtual {d['virtual']:.3f} um, true {d['true']:.3f} um, "
+        true = f"{d['true']:.3f} um" if d["true"] is not None else "not measured"
+        out.write(f"  {name}: displacement rms virtual {d['virtual']:.3f} um, true {true}, "
                   f"command rms {values['command_rms_v']:.2f} V\n")
     one_x = summary.get("one_x")
     if one_x:
@@ -196,13 +269,19 @@ def print_summary(summary, out):
         out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}\n")
 
 
+def _close(setup):
+    if setup is not None:
+        setup.driver.close()
+
+
 def main(argv=None):
     args = parser().parse_args(argv)
+    setup = None
     try:
         config = configure(args)
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
         setup = build(config)
-        loop.run_loop.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
+        setup.kernel.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
         live = live_diagnosis(config, setup.ring)
         recorder = None
         if args.record:
@@ -210,9 +289,11 @@ def main(argv=None):
             setup.timing[loop.T_BACKPRESSURE] = 1
     except (ConfigError, ValueError) as error:  # DiagnosisInputError (a bad reference) is a ValueError
         print(f"rt-loop: {error}", file=sys.stderr)
+        _close(setup)
         return 2
     except OSError as error:
         print(f"rt-loop: cannot record to {args.record}: {error}", file=sys.stderr)
+        _close(setup)
         return 2
     if recorder is not None:
         recorder.start()
@@ -240,6 +321,7 @@ def main(argv=None):
     except KeyboardInterrupt:
         run.request_stop()  # ramps the stacks down at the slew limit
     run.wait()
+    setup.driver.close()  # a link driver's I/O threads end here
     worker.stop()
     if interactive:
         print(file=sys.stderr)

@@ -90,3 +90,16 @@ def wait_until_ns(deadline_ns, spin_ns):
     while now < deadline_ns:
         now = monotonic_ns()
     return now
+
+
+def shrink_timer_slack(nanoseconds=1):
+    """Ask Linux to wake the calling thread's sleeps within ``nanoseconds`` (default slack: 50 us).
+
+    Needs no privileges; the I/O threads of the link drivers and the DAQ-paced loop use it, since
+    their short polling sleeps otherwise last 50-100 us. Returns True if the kernel took it.
+    """
+    import ctypes
+    import ctypes.util
+
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    return libc.prctl(29, int(nanoseconds), 0, 0, 0) == 0  # PR_SET_TIMERSLACK

@@ -190,12 +190,42 @@ def _safety_section():
 SafetySection = _safety_section()
 
 
+DRIVERS = ("sim", "can", "serial", "replay")
+
+
 @dataclass(frozen=True)
 class DriverSection:
+    """Which driver feeds the loop, and its link (docs/drivers.md). Fields of other drivers are ignored."""
+
     name: str = "sim"
+    interface: str = "socketcan"  # can: any python-can interface (socketcan, virtual, pcan, kvaser, ...)
+    channel: str = "can0"  # can: the interface's channel
+    bitrate: int = 1_000_000  # can: arbitration bit rate, bit/s
+    data_bitrate: int = 5_000_000  # can: CAN FD data-phase bit rate, bit/s
+    dbc: str = ""  # can, serial: DBC file of the frames ("": drivers/dbc/ims_daq.dbc)
+    device: str = "/dev/ttyUSB0"  # serial: any pymavlink connection string (device, udpin:..., tcp:...)
+    baud: int = 921_600  # serial
+    samples_per_block: int = 5  # serial: samples per TUNNEL message (CAN: fixed by the DBC)
+    recording: str = ""  # replay: the HDF5 recording
+    replay_pace: str = "original"  # replay: original | fast
+    watchdog_ms: float = 100.0  # can, serial, replay: no input for this long -> link fault, safe state
+    give_up_s: float = 2.0  # after a link fault, no input for this long ends the run
+    reconnect_s: float = 5.0  # serial: how long to try reopening a lost connection
+    command_delay_ticks: int = 0  # samples from a command to the plant, for the secondary path (0: one block)
 
     def check(self, where):
-        _rule(bool(self.name), f"{where}.name must be a driver name")
+        _rule(self.name in DRIVERS, f"{where}.name must be one of {', '.join(DRIVERS)}, got {self.name!r}")
+        _rule(self.bitrate > 0 and self.data_bitrate > 0, f"{where}.bitrate and data_bitrate must be > 0")
+        _rule(self.baud > 0, f"{where}.baud must be > 0, got {self.baud}")
+        _rule(1 <= self.samples_per_block <= 255, f"{where}.samples_per_block must lie in 1..255, "
+              f"got {self.samples_per_block}")
+        _rule(self.replay_pace in ("original", "fast"),
+              f"{where}.replay_pace must be original or fast, got {self.replay_pace!r}")
+        _rule(self.watchdog_ms > 0 and self.give_up_s > 0 and self.reconnect_s >= 0,
+              f"{where}.watchdog_ms and give_up_s must be > 0, reconnect_s >= 0")
+        _rule(self.command_delay_ticks >= 0, f"{where}.command_delay_ticks must be >= 0")
+        if self.name == "replay":
+            _rule(bool(self.recording), f"{where}.recording: the replay driver needs a recording")
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,12 @@ Per tick (DESIGN.md section 4): read the frame -> self-sensing per actuator
 command -> plant step (sim driver) -> push the tick into the ring ->
 statistics -> pacing.
 
+Two loops share the per-sample work (:func:`process_sample`): :func:`run_loop`
+steps the simulated plant itself (sim driver), :func:`run_link_loop` takes
+samples from an input ring that a driver's I/O thread fills from the bus and
+puts the commands into an output ring the I/O thread sends (``PACE_LINK``:
+paced by the DAQ's sample clock, see docs/drivers.md).
+
 Pacing: ``PACE_FAST`` runs as fast as it can (sim only); ``PACE_REALTIME``
 waits for absolute deadlines on CLOCK_MONOTONIC (sleep, then spin the last
 ``spin_ns``); ``PACE_VIRTUAL`` runs the same deadline logic on a simulated
@@ -34,14 +40,17 @@ from rt.rings import push_row
 PACE_FAST = 0
 PACE_REALTIME = 1
 PACE_VIRTUAL = 2
+PACE_LINK = 3
 
 # timing (int64): mode, period_ns, spin_ns, ticks, stall_tick, stall_ns, virtual_compute_ns, settle_ticks,
 # fxlms_on_tick (FxLMS adapts from this tick on, when its slot is on: a switch-on that is part of the run),
 # inject_tick and inject_channel (test hook: that frame channel reads NaN at that tick; -1 = never),
-# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_inf (1: inject +Inf)
+# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_inf (1: inject +Inf),
+# link_watchdog_ns (PACE_LINK: no input sample for this long latches a link fault),
+# link_give_up_ns (PACE_LINK: no input for this long after a link fault ends the run)
 T_MODE, T_PERIOD, T_SPIN, T_TICKS, T_STALL_TICK, T_STALL_NS, T_VIRTUAL_NS, T_SETTLE, T_FXLMS_TICK, \
-    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF = range(13)
-TIMING_SIZE = 13
+    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF, T_LINK_WATCHDOG_NS, T_LINK_GIVE_UP_NS = range(15)
+TIMING_SIZE = 15
 
 # counters (int64)
 C_TICKS, C_OVERRUNS, C_CONSECUTIVE, C_MAX_CONSECUTIVE, C_MODE, C_FXLMS_STATUS, C_SETTLED, C_MAX_COMPUTE, \
@@ -61,13 +70,32 @@ HIST_BINS = 256
 HIST_PER_OCTAVE = 8
 
 # ring row: time, speed_rpm, angle, zero_mark, virtual x4 (m), true x4 (m), command x4 (V), filtered voltage x4 (V),
-# safety mode (rt.safety.MODE_*)
+# safety mode (rt.safety.MODE_*), then the raw input voltage x4 (V) and current x4 (A) the tick read (what the
+# replay driver feeds back), and input_lost (1: the sample never arrived; its measured columns are NaN)
 RING_COLUMNS = (["time_s", "speed_rpm", "angle_rad", "zero_mark"]
                 + [f"virtual_{a}_m" for a in ("2H", "2V", "3H", "3V")]
                 + [f"true_{a}_m" for a in ("2H", "2V", "3H", "3V")]
                 + [f"command_{a}_v" for a in ("2H", "2V", "3H", "3V")]
                 + [f"filtered_voltage_{a}_v" for a in ("2H", "2V", "3H", "3V")]
-                + ["safety_mode"])
+                + ["safety_mode"]
+                + [f"voltage_{a}_v" for a in ("2H", "2V", "3H", "3V")]
+                + [f"current_{a}_a" for a in ("2H", "2V", "3H", "3V")]
+                + ["input_lost"])
+R_SAFETY_MODE, R_VOLTAGE, R_CURRENT, R_INPUT_LOST = 20, 21, 25, 29
+
+# frame layout every driver delivers: time, speed, angle, zero mark, voltage x4, current x4, ..., true x4 (last)
+F_TIME, F_SPEED, F_ANGLE, F_ZERO, F_VOLTAGE, F_CURRENT = 0, 1, 2, 3, 4, 8
+FRAME_CHECKED = 12  # the channels a tick uses; a non-finite one latches a fault
+
+# PACE_LINK rings. Input row: DAQ sample index, arrival (CLOCK_MONOTONIC ns), lost flag, then the frame.
+# Output row: sample index, arrival of its input, command x4 (V).
+IN_INDEX, IN_ARRIVAL, IN_LOST, IN_FRAME = 0, 1, 2, 3
+OUT_INDEX, OUT_ARRIVAL, OUT_COMMAND = 0, 1, 2
+OUT_WIDTH = 6
+# link state (int64) shared with the driver's I/O thread: fault code (non-zero: the driver saw a fault, the
+# loop goes to the safe state), how many input rows the loop consumed, and the sample index it expects next.
+L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX = range(3)
+LINK_SIZE = 3
 
 # sums (float64): sums of squares of virtual x4, true x4 displacement, command deviation x4, then the count
 SUMS_SIZE = 13
@@ -95,33 +123,125 @@ def _read_slots(slots, snapshot):
 
 
 @njit(cache=True, nogil=True)
+def make_work(fx_args, slots, ring_width):
+    """Scratch arrays of :func:`process_sample`, allocated once per run."""
+    fx_scalars, fx_actuators, fx_sensors = fx_args[3], fx_args[6], fx_args[7]
+    return (np.empty(selfsense.OUT_SIZE), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(fx_sensors.shape[0]),
+            np.zeros(fx_actuators.shape[0]), fx_scalars.copy(), np.zeros(4), slots.copy(), np.zeros(ring_width))
+
+
+@njit(cache=True, nogil=True)
+def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, ppf_args, fx_args, safety_args,
+                   timing, counters, sums, slots, control, work, out):
+    """One sample: self-sensing -> controllers -> safety -> ring row; returns the safety mode.
+
+    ``frame`` (channels,) in the driver layout (``F_*``, true displacement in the last four);
+    ``fresh``: the frame is a new measurement (False: held over a lost sample, not summed);
+    ``link_fault``: a ``safety.FAULT_*`` code to latch now (0: none). The ring row is left
+    in ``work[-1]``, the command (V) in ``out`` (4,).
+    """
+    charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars = ss_args
+    histories, cursors, integrators = ss_state
+    bank, bank_state = ppf_args
+    grid, path_re, path_im, _, harmonic, weights, fx_actuators, fx_sensors = fx_args
+    safety_params, safety_state = safety_args
+    ss_out, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, row = work
+    _read_slots(slots, snapshot)
+    if control[K_RESET_FAULT] != 0:
+        safety.reset_fault(safety_state)
+        control[K_RESET_FAULT] = 0
+    offset = safety_params[2]
+    true_base = frame.shape[0] - 4
+
+    finite = True
+    for ch in range(FRAME_CHECKED):
+        if not np.isfinite(frame[ch]):
+            finite = False
+    for a in range(4):
+        selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], ss_scalars[a],
+                                 histories[a], cursors[a], integrators[a], frame[F_VOLTAGE + a], frame[F_CURRENT + a],
+                                 ss_out)
+        virtual[a] = ss_out[selfsense.OUT_DISPLACEMENT_M]
+        filtered[a] = ss_out[selfsense.OUT_FILTERED_VOLTAGE_V]
+        if not np.isfinite(virtual[a]):
+            finite = False
+
+    for a in range(4):
+        command[a] = offset
+    # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm).
+    ppf.bank_step(bank, bank_state, virtual, ppf_out)
+    for a in range(4):
+        if snapshot[S_PPF + a] != 0.0:
+            command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
+    if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
+        for n in range(fx_sensors.shape[0]):
+            fx_error[n] = virtual[fx_sensors[n]]
+        fx_live[0] = snapshot[S_MU]
+        fx_live[1] = snapshot[S_GAMMA]
+        counters[C_FXLMS_STATUS] = fxlms.fxlms_step(grid, path_re, path_im, fx_live, harmonic, weights,
+                                                    frame[F_ANGLE], frame[F_SPEED] / 60.0, fx_error, fx_out)
+        for m in range(fx_actuators.shape[0]):
+            command[fx_actuators[m]] += fx_out[m]
+
+    if link_fault != 0:
+        safety.latch(safety_state, tick, link_fault)
+    overrun_fault = counters[C_CONSECUTIVE] >= safety_params[6]
+    state_mode = safety.safety_step(safety_params, safety_state, command, finite, fresh, stopping, overrun_fault,
+                                    tick, out)
+    counters[C_MODE] = state_mode
+
+    row[F_TIME] = frame[F_TIME]
+    row[F_SPEED] = frame[F_SPEED]
+    row[F_ANGLE] = frame[F_ANGLE]
+    row[F_ZERO] = frame[F_ZERO]
+    measured = 1.0 if fresh else np.nan
+    for a in range(4):
+        row[4 + a] = virtual[a] * measured
+        row[8 + a] = frame[true_base + a] * measured
+        row[12 + a] = out[a]
+        row[16 + a] = filtered[a] * measured
+        row[R_VOLTAGE + a] = frame[F_VOLTAGE + a] * measured
+        row[R_CURRENT + a] = frame[F_CURRENT + a] * measured
+    row[R_SAFETY_MODE] = state_mode
+    row[R_INPUT_LOST] = 0.0 if fresh else 1.0
+    if fresh and tick >= timing[T_SETTLE] and not stopping:
+        for a in range(4):
+            sums[a] += virtual[a] * virtual[a]
+            sums[4 + a] += frame[true_base + a] * frame[true_base + a]
+            sums[8 + a] += (out[a] - offset) * (out[a] - offset)
+        sums[SUM_COUNT] += 1.0
+    return state_mode
+
+
+@njit(cache=True, nogil=True)
+def _push_with_backpressure(timing, control, ring_data, ring_counter, ring_consumed, row):
+    if timing[T_BACKPRESSURE] != 0:
+        # The tracked reader is behind: let it catch up. One slot stays free, because a reader gives up
+        # the row after the newest as possibly half-written (rt.rings) and a full ring would cost it a row.
+        while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] - 1 and control[K_STOP] == 0:
+            sleep_until_ns(monotonic_ns() + 200_000)
+    push_row(ring_data, ring_counter, row)
+
+
+@njit(cache=True, nogil=True)
+def _record_compute(histograms, counters, compute):
+    histograms[0, histogram_bin(compute)] += 1
+    if compute > counters[C_MAX_COMPUTE]:
+        counters[C_MAX_COMPUTE] = compute
+
+
+@njit(cache=True, nogil=True)
 def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_args, safety_args,
              timing, counters, histograms, sums, control, slots, ring_data, ring_counter, ring_consumed):
     """Run until ``timing[T_TICKS]`` ticks (then the stop ramp) or a stop request; see the module docstring."""
     lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std = plant_args
     modal, electric, clock, rng = plant_state
-    charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars = ss_args
-    histories, cursors, integrators = ss_state
-    bank, bank_state = ppf_args
-    grid, path_re, path_im, fx_scalars, harmonic, weights, fx_actuators, fx_sensors = fx_args
-    safety_params, safety_state = safety_args
+    work = make_work(fx_args, slots, ring_data.shape[1])
+    row = work[-1]
+    out = np.zeros(4)
 
     mode = timing[T_MODE]
     period = timing[T_PERIOD]
-    offset = safety_params[2]
-    true_base = frame.shape[0] - 4
-    snapshot = slots.copy()
-    ss_out = np.empty(selfsense.OUT_SIZE)
-    virtual = np.zeros(4)
-    filtered = np.zeros(4)
-    ppf_out = np.zeros(4)
-    fx_error = np.zeros(fx_sensors.shape[0])
-    fx_out = np.zeros(fx_actuators.shape[0])
-    fx_live = fx_scalars.copy()
-    command = np.zeros(4)
-    out = np.zeros(4)
-    row = np.zeros(ring_data.shape[1])
-
     virtual_now = np.int64(0)
     start = monotonic_ns() if mode != PACE_VIRTUAL else virtual_now
     deadline = start
@@ -129,77 +249,19 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
     tick = np.int64(0)
     while True:
         began = monotonic_ns() if mode != PACE_VIRTUAL else virtual_now
-        _read_slots(slots, snapshot)
-        if control[K_RESET_FAULT] != 0:
-            safety.reset_fault(safety_state)
-            control[K_RESET_FAULT] = 0
-
         # read: the frame measured after the previous plant step
         if tick == timing[T_INJECT_TICK]:
             frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
-        finite = True
-        for ch in range(12):
-            if not np.isfinite(frame[ch]):
-                finite = False
-
-        # self-sensing per actuator
-        for a in range(4):
-            selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], ss_scalars[a],
-                                     histories[a], cursors[a], integrators[a], frame[4 + a], frame[8 + a], ss_out)
-            virtual[a] = ss_out[selfsense.OUT_DISPLACEMENT_M]
-            filtered[a] = ss_out[selfsense.OUT_FILTERED_VOLTAGE_V]
-            if not np.isfinite(virtual[a]):
-                finite = False
-
-        # controllers
-        for a in range(4):
-            command[a] = offset
-        # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm).
-        ppf.bank_step(bank, bank_state, virtual, ppf_out)
-        for a in range(4):
-            if snapshot[S_PPF + a] != 0.0:
-                command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
-        if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
-            for n in range(fx_sensors.shape[0]):
-                fx_error[n] = virtual[fx_sensors[n]]
-            fx_live[0] = snapshot[S_MU]
-            fx_live[1] = snapshot[S_GAMMA]
-            counters[C_FXLMS_STATUS] = fxlms.fxlms_step(grid, path_re, path_im, fx_live, harmonic, weights,
-                                                        frame[2], frame[1] / 60.0, fx_error, fx_out)
-            for m in range(fx_actuators.shape[0]):
-                command[fx_actuators[m]] += fx_out[m]
-
-        # safety, then the command goes out (the plant steps with it)
         if tick >= timing[T_TICKS] or control[K_STOP] != 0:
             stopping = True
-        overrun_fault = counters[C_CONSECUTIVE] >= safety_params[6]
-        state_mode = safety.safety_step(safety_params, safety_state, command, finite, True, stopping,
-                                        overrun_fault, tick, out)
-        counters[C_MODE] = state_mode
+        state_mode = process_sample(frame, tick, True, 0, stopping, ss_args, ss_state, ppf_args, fx_args,
+                                    safety_args, timing, counters, sums, slots, control, work, out)
+        if mode == PACE_FAST:
+            _push_with_backpressure(timing, control, ring_data, ring_counter, ring_consumed, row)
+        else:
+            push_row(ring_data, ring_counter, row)
 
-        row[0] = frame[0]
-        row[1] = frame[1]
-        row[2] = frame[2]
-        row[3] = frame[3]
-        for a in range(4):
-            row[4 + a] = virtual[a]
-            row[8 + a] = frame[true_base + a]
-            row[12 + a] = out[a]
-            row[16 + a] = filtered[a]
-        row[20] = state_mode
-        if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
-            # The tracked reader is behind: let it catch up. One slot stays free, because a reader gives up
-            # the row after the newest as possibly half-written (rt.rings) and a full ring would cost it a row.
-            while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] - 1 and control[K_STOP] == 0:
-                sleep_until_ns(monotonic_ns() + 200_000)
-        push_row(ring_data, ring_counter, row)
-        if tick >= timing[T_SETTLE] and not stopping:
-            for a in range(4):
-                sums[a] += virtual[a] * virtual[a]
-                sums[4 + a] += frame[true_base + a] * frame[true_base + a]
-                sums[8 + a] += (out[a] - offset) * (out[a] - offset)
-            sums[SUM_COUNT] += 1.0
-
+        # the command goes out: the plant steps with it
         plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std,
                    modal, electric, clock, rng, out, frame)
         tick += 1
@@ -213,10 +275,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             ended = virtual_now
         else:
             ended = monotonic_ns()
-        compute = ended - began
-        histograms[0, histogram_bin(compute)] += 1
-        if compute > counters[C_MAX_COMPUTE]:
-            counters[C_MAX_COMPUTE] = compute
+        _record_compute(histograms, counters, ended - began)
         if state_mode == safety.MODE_STOPPED:
             break
         if mode == PACE_FAST:
@@ -244,6 +303,99 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             counters[C_MAX_LATE] = late
     counters[C_DONE] = 1
     return tick
+
+
+@njit(cache=True, nogil=True)
+def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_state, ppf_args, fx_args,
+                  safety_args, timing, counters, histograms, sums, control, slots, ring_data, ring_counter,
+                  ring_consumed):
+    """The DAQ-paced loop (``PACE_LINK``): one tick per input sample, in the order of the DAQ's sample index.
+
+    A row marked lost is processed on the previous frame held (filters stay on the time axis), with
+    its measured ring columns NaN and no command sent. No input for ``T_LINK_WATCHDOG_NS``, or a
+    fault code in ``link[L_FAULT]``, latches a link fault (the commands of every later sample go to
+    the offset); after ``T_LINK_GIVE_UP_NS`` without input the run ends. Histogram 1 holds the time
+    from a block's arrival to its command in the output ring.
+    """
+    work = make_work(fx_args, slots, ring_data.shape[1])
+    row = work[-1]
+    out = np.zeros(4)
+    out_row = np.zeros(OUT_WIDTH)
+    frame = np.zeros(in_data.shape[1] - IN_FRAME)
+    capacity = in_data.shape[0]
+    position = np.int64(0)
+    first_index = np.int64(-1)
+    tick = np.int64(0)
+    stopping = False
+    state_mode = safety.MODE_RUN
+    waiting_since = monotonic_ns()
+    pending_fault = 0
+    while True:
+        if in_counter[0] == position:
+            now = monotonic_ns()
+            if control[K_STOP] != 0 or (first_index >= 0 and tick + 1 >= timing[T_TICKS]):
+                stopping = True  # a stop request, or the run's samples are all in (a replay's end)
+            silent = now - waiting_since
+            if link[L_FAULT] != 0 and pending_fault == 0:
+                pending_fault = safety.FAULT_LINK
+            if silent > timing[T_LINK_WATCHDOG_NS] and pending_fault == 0 and not stopping:
+                pending_fault = safety.FAULT_LINK_TIMEOUT
+            if pending_fault != 0:
+                # No sample to act on: latch now, so every command from the next sample on is safe.
+                safety.latch(safety_args[1], tick + 1 if first_index >= 0 else 0, pending_fault)
+                counters[C_MODE] = safety.MODE_FAULT
+                if stopping or silent > timing[T_LINK_GIVE_UP_NS]:
+                    break
+            elif stopping and silent > timing[T_LINK_WATCHDOG_NS]:
+                break
+            sleep_until_ns(now + 20_000)
+            continue
+        slot = position % capacity
+        index = np.int64(in_data[slot, IN_INDEX])
+        arrival = np.int64(in_data[slot, IN_ARRIVAL])
+        lost = in_data[slot, IN_LOST] != 0.0
+        if not lost:
+            for ch in range(frame.shape[0]):
+                frame[ch] = in_data[slot, IN_FRAME + ch]
+        else:
+            # held over the lost sample, on the true time axis and angle
+            frame[F_TIME] = in_data[slot, IN_FRAME + F_TIME]
+            frame[F_ANGLE] = in_data[slot, IN_FRAME + F_ANGLE]
+        position += 1
+        link[L_IN_CONSUMED] = position
+        began = monotonic_ns()
+        waiting_since = began
+        if first_index < 0:
+            first_index = index
+        tick = index - first_index
+        link[L_NEXT_INDEX] = index + 1
+        if tick == timing[T_INJECT_TICK]:
+            frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
+        if tick >= timing[T_TICKS] or control[K_STOP] != 0:
+            stopping = True
+        fault = pending_fault
+        if link[L_FAULT] != 0:
+            fault = safety.FAULT_LINK
+        pending_fault = 0
+        state_mode = process_sample(frame, tick, not lost, fault, stopping, ss_args, ss_state, ppf_args, fx_args,
+                                    safety_args, timing, counters, sums, slots, control, work, out)
+        push_row(ring_data, ring_counter, row)
+        if not lost:
+            out_row[OUT_INDEX] = index
+            out_row[OUT_ARRIVAL] = arrival
+            for a in range(4):
+                out_row[OUT_COMMAND + a] = out[a]
+            push_row(out_data, out_counter, out_row)
+            ready = monotonic_ns()
+            histograms[1, histogram_bin(ready - arrival)] += 1
+            if ready - arrival > counters[C_MAX_LATE]:
+                counters[C_MAX_LATE] = ready - arrival
+        counters[C_TICKS] = tick + 1
+        _record_compute(histograms, counters, monotonic_ns() - began)
+        if state_mode == safety.MODE_STOPPED:
+            break
+    counters[C_DONE] = 1
+    return tick + 1
 
 
 def percentiles_us(histogram, quantiles=(0.5, 0.99, 0.999, 0.9999)):

@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from rt import loop, safety
+from rt.clock import shrink_timer_slack
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 PR_SET_TIMERSLACK = 29
@@ -61,8 +62,10 @@ class LoopRun:
         try:
             if self.realtime:
                 self.privileges = acquire_realtime()
+            elif self.setup.is_link:
+                shrink_timer_slack()  # its polling sleep waits for the next block
             began = time.perf_counter()
-            loop.run_loop(*self.setup.kernel_args())
+            self.setup.kernel(*self.setup.kernel_args())
             self.wall_time_s = time.perf_counter() - began
         except Exception as error:  # noqa: BLE001 - reported to the caller, not lost on the thread
             self.error = error
@@ -97,6 +100,7 @@ class LoopRun:
             "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.safety_args[1]),
             "one_x": self.diagnosis.latest if self.diagnosis is not None else None,
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
+            "link": self.setup.driver.counters.as_dict() if self.setup.is_link else None,
         }
 
     def summary(self):
@@ -115,9 +119,9 @@ class LoopRun:
         actuators = {}
         for a, name in enumerate(ACTUATORS):
             actuators[name] = {
-                "displacement_rms_um": {"virtual": float(np.sqrt(s.sums[a] / count) * 1e6),
-                                        "true": float(np.sqrt(s.sums[4 + a] / count) * 1e6)},
-                "command_rms_v": float(np.sqrt(s.sums[8 + a] / count)),
+                "displacement_rms_um": {"virtual": _finite(np.sqrt(s.sums[a] / count) * 1e6),
+                                        "true": _finite(np.sqrt(s.sums[4 + a] / count) * 1e6)},
+                "command_rms_v": _finite(np.sqrt(s.sums[8 + a] / count)),
             }
         wall = self.wall_time_s or float("nan")
         return {
@@ -125,12 +129,14 @@ class LoopRun:
             "sim_time_s": ticks / rate,
             "wall_time_s": wall,
             "realtime_factor": (ticks / rate) / wall if wall and wall > 0 else None,
-            "pace": {loop.PACE_FAST: "fast", loop.PACE_REALTIME: "realtime",
-                     loop.PACE_VIRTUAL: "virtual"}[int(s.timing[loop.T_MODE])],
+            "pace": {loop.PACE_FAST: "fast", loop.PACE_REALTIME: "realtime", loop.PACE_VIRTUAL: "virtual",
+                     loop.PACE_LINK: "link"}[int(s.timing[loop.T_MODE])],
             "overruns": int(s.counters[loop.C_OVERRUNS]),
             "max_consecutive_overruns": int(s.counters[loop.C_MAX_CONSECUTIVE]),
             "compute_time_us": stats(0, s.counters[loop.C_MAX_COMPUTE]),
-            "lateness_us": stats(1, s.counters[loop.C_MAX_LATE]),
+            "lateness_us": None if s.is_link else stats(1, s.counters[loop.C_MAX_LATE]),
+            # over a link: from a block's arrival to the loop's command for its last sample
+            "arrival_to_command_us": stats(1, s.counters[loop.C_MAX_LATE]) if s.is_link else None,
             "faults": [{"tick": tick, "time_s": tick / rate, "reason": reason}] if latched else [],
             "rt_privileges": self.privileges,
             "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
@@ -139,7 +145,14 @@ class LoopRun:
             "diagnosis_thread": (dict(self.diagnosis.confinement, rows_lost=self.diagnosis.rows_lost,
                                       error=self.diagnosis.error) if self.diagnosis is not None else None),
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
+            "link": s.driver.summary() if s.is_link else None,
         }
+
+
+def _finite(value):
+    """A float for JSON, None where the rig measures nothing (a link without that reference sensor)."""
+    value = float(value)
+    return value if np.isfinite(value) else None
 
 
 def _one_x_summary(latest):

@@ -7,7 +7,9 @@ Per tick and actuator the command passes, in this order:
    reason; from that same tick the target is the offset voltage. Only an
    explicit reset clears the latch.
 2. **Watchdog**: no fresh input frame for ``watchdog_ticks`` ticks latches a
-   stale-input fault (target: the offset).
+   stale-input fault (target: the offset). A driver's link fault (bus-off,
+   disconnect, no block within its wall-clock watchdog) is latched by the
+   DAQ-paced loop with :func:`latch` in the same way.
 3. **Stop**: a stop request ramps every stack to the offset, then to 0 V.
 4. **Window**: the controller's deviation from the offset is limited to
    +-``window_v``, then the command is clamped to [``min_v``, ``max_v``]
@@ -31,12 +33,16 @@ FAULT_NON_FINITE_INPUT = 1
 FAULT_NON_FINITE_COMMAND = 2
 FAULT_STALE_INPUT = 3
 FAULT_OVERRUNS = 4
+FAULT_LINK = 5
+FAULT_LINK_TIMEOUT = 6
 FAULT_NAMES = {
     FAULT_NONE: "none",
     FAULT_NON_FINITE_INPUT: "non-finite input sample",
     FAULT_NON_FINITE_COMMAND: "non-finite controller output",
     FAULT_STALE_INPUT: "stale input (watchdog)",
     FAULT_OVERRUNS: "consecutive overruns",
+    FAULT_LINK: "link fault (see the link counters: bus-off, error-passive, disconnect, transmit queue full)",
+    FAULT_LINK_TIMEOUT: "no input from the link within the watchdog time",
 }
 
 MODE_RUN = 0
@@ -98,7 +104,8 @@ def reset_fault(state):
 
 
 @njit(cache=True, nogil=True)
-def _latch(state, tick, reason):
+def latch(state, tick, reason):
+    """Latch a fault (``FAULT_*`` code) at ``tick`` unless one is latched already (the first reason stays)."""
     if state[_LATCHED] == 0.0:
         state[_LATCHED] = 1.0
         state[_TICK] = tick
@@ -123,14 +130,14 @@ def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fa
     else:
         state[_STALE] += 1.0
         if state[_STALE] >= params[5]:
-            _latch(state, tick, FAULT_STALE_INPUT)
+            latch(state, tick, FAULT_STALE_INPUT)
     if not inputs_finite:
-        _latch(state, tick, FAULT_NON_FINITE_INPUT)
+        latch(state, tick, FAULT_NON_FINITE_INPUT)
     if overrun_fault:
-        _latch(state, tick, FAULT_OVERRUNS)
+        latch(state, tick, FAULT_OVERRUNS)
     for a in range(4):
         if not np.isfinite(command_v[a]):
-            _latch(state, tick, FAULT_NON_FINITE_COMMAND)
+            latch(state, tick, FAULT_NON_FINITE_COMMAND)
 
     mode = MODE_RUN
     if stop:

@@ -1,25 +1,66 @@
-"""The driver contract, run against every registered driver that can run here (today: sim)."""
+"""The driver contract, run against every registered driver: sim, can (python-can's virtual bus, the fake DAQ
+on the other end), serial (a real pseudo-terminal, the fake DAQ on its master side) and replay (a recording)."""
 
 import numpy as np
 import pytest
 
 import drivers
 from drivers import DriverIOError, DriverUnavailableError, driver_class
+from hil.daq import can_daq, pty_daq
 from rt.build import plant_config, load_rotor
+from rt.cli import main
 from rt.config import RigConfig
+from tests.drivers.link_helpers import CAN_RATE_HZ, SERIAL_RATE_HZ, unique_channel
 
 
-def make_sim():
-    config = RigConfig()
-    return driver_class("sim")(plant_config(config, load_rotor(config.sim.spec)))
+def _plant(rate_hz):
+    config = RigConfig().replace("loop", rate_hz=rate_hz)
+    return plant_config(config, load_rotor(config.sim.spec))
 
 
-FACTORIES = {"sim": make_sim}
+def _with_daq(request, daq):
+    daq.start()
+
+    def finish():
+        daq.stop()
+        daq.close()
+
+    request.addfinalizer(finish)
+
+
+def make_sim(request):
+    return driver_class("sim")(_plant(10_000.0))
+
+
+def make_can(request):
+    channel = unique_channel()
+    _with_daq(request, can_daq(_plant(CAN_RATE_HZ), interface="virtual", channel=channel, pace="lockstep"))
+    return driver_class("can")(CAN_RATE_HZ, interface="virtual", channel=channel, watchdog_s=2.0)
+
+
+def make_serial(request):
+    daq = pty_daq(_plant(SERIAL_RATE_HZ), pace="lockstep")
+    _with_daq(request, daq)
+    return driver_class("serial")(SERIAL_RATE_HZ, device=daq.device, watchdog_s=2.0)
+
+
+@pytest.fixture(scope="module")
+def sim_recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("replay") / "run.h5"
+    assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.05", "--quiet", "--record", str(path)]) == 0
+    return path
+
+
+def make_replay(request):
+    return driver_class("replay")(request.getfixturevalue("sim_recording"), pace="fast")
+
+
+FACTORIES = {"sim": make_sim, "can": make_can, "serial": make_serial, "replay": make_replay}
 
 
 @pytest.fixture(params=sorted(FACTORIES))
 def driver(request):
-    made = FACTORIES[request.param]()
+    made = FACTORIES[request.param](request)
     yield made
     made.close()
 
@@ -56,5 +97,5 @@ def test_wrong_command_shape_is_refused(driver):
 
 
 def test_unknown_driver_is_unavailable_with_the_list():
-    with pytest.raises(DriverUnavailableError, match="unknown driver 'nope' .drivers: sim"):
+    with pytest.raises(DriverUnavailableError, match="unknown driver 'nope' .drivers: can, replay, serial, sim"):
         driver_class("nope")

@@ -39,7 +39,7 @@ def test_cantools_decodes_what_wire_encodes_and_encodes_the_same_bytes(database)
 
 
 def test_a_dbc_that_disagrees_with_the_block_layout_is_refused(database, tmp_path):
-    text = IMS_DBC.read_text().replace("SG_ s1_current_2H_a : 320|16@1- (1e-05,0.0)", "SG_ s1_current_2H_a : 320|16@1- (2e-05,0.0)")
+    text = IMS_DBC.read_text().replace("SG_ s1_current_2H_a : 320|16@1- (3e-05,0.0)", "SG_ s1_current_2H_a : 320|16@1- (2e-05,0.0)")
     assert "(2e-05,0.0)" in text
     bad = tmp_path / "bad.dbc"
     bad.write_text(text)

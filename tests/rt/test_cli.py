@@ -20,7 +20,7 @@ def test_fast_run_writes_a_summary(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--driver", "can"], "only the sim driver runs"),
+        (["--driver", "can", "--interface", "nosuchbus", "--rate", "5000"], "python-can interface 'nosuchbus'"),
         (["--duration", "-1"], "duration_s must be > 0"),
         (["--unbalance", "ring=9,gmm=1"], "unbalance plane 'ring9' is not in the spec"),
         (["--config", "/nonexistent.toml"], "cannot read"),

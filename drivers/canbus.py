@@ -1,0 +1,138 @@
+"""The ``can`` driver: sample blocks in CAN FD frames through any python-can interface.
+
+    rt-loop --driver can --interface socketcan --channel can0 --rate 5000
+    rt-loop --driver can --interface virtual --channel rig      # against tools/fake_daq.py in one process
+
+Frames are DAQ_BLOCK (DAQ -> rig PC) and COMMAND_BLOCK (rig PC -> DAQ) of the
+DBC file (``drivers/dbc/ims_daq.dbc`` or one given): their block formats are
+derived from it (:mod:`drivers.dbc`). CAN has no sequence numbers or
+end-to-end check: the block's seq, sample index and CRC-32 are the driver's.
+Error frames (socketcan reports controller state only so) are decoded: bus-off
+and error-passive are link faults; a full transmit queue too. Reconnect policy:
+the controller restarts itself (``ip link set canX type can restart-ms 100``);
+the driver resumes taking blocks when they flow again, the actuators stay at
+the offset until the fault is reset.
+"""
+
+from drivers.budget import can_budget
+from drivers.can_errors import decode_error_frame
+from drivers.dbc import IMS_DBC, block_format, load_database
+from drivers.link import LinkDriver, LinkEvent, Received
+from rt.clock import monotonic_ns
+
+INPUT_FRAME = "DAQ_BLOCK"
+COMMAND_FRAME = "COMMAND_BLOCK"
+
+
+class CanEndpoint:
+    """One end of the CAN link: python-can bus, the frame ids it sends and takes, error frames decoded.
+
+    Used by the driver (sends COMMAND_BLOCK, takes DAQ_BLOCK) and by the fake DAQ (the reverse).
+    """
+
+    def __init__(self, bus, send_id, send_length, receive_id, fd=True):
+        self.bus = bus
+        self.send_id = send_id
+        self.send_length = send_length
+        self.receive_id = receive_id
+        self.fd = fd
+        self.foreign_frames = 0
+
+    def send(self, payload):
+        import can
+
+        data = bytes(payload) + bytes(self.send_length - len(payload))
+        self.bus.send(can.Message(arbitration_id=self.send_id, is_extended_id=False, is_fd=self.fd,
+                                  bitrate_switch=self.fd, data=data))
+
+    def send_corrupted(self, payload):
+        """Send ``payload`` with one byte flipped inside its counts (the fake DAQ's injector)."""
+        damaged = bytearray(payload)
+        damaged[len(damaged) // 2] ^= 0x5A
+        self.send(bytes(damaged))
+
+    def send_error_frame(self, error_class, data):
+        import can
+
+        self.bus.send(can.Message(arbitration_id=error_class, is_extended_id=False, is_error_frame=True, data=data))
+
+    def receive(self, timeout_s):
+        message = self.bus.recv(timeout_s)
+        if message is None:
+            return []
+        arrival = monotonic_ns()
+        if message.is_error_frame:
+            frame = decode_error_frame(message.arbitration_id, message.data)
+            return [LinkEvent(name, fault=frame.fault and name in ("bus_off", "error_passive"))
+                    for name in frame.conditions]
+        if message.arbitration_id != self.receive_id or message.is_remote_frame:
+            self.foreign_frames += 1
+            return []
+        return [Received(bytes(message.data), arrival)]
+
+
+def formats(dbc_path=IMS_DBC):
+    """(input BlockFormat, command BlockFormat, database) of a DBC file."""
+    database = load_database(dbc_path)
+    return (block_format(database.get_message_by_name(INPUT_FRAME)),
+            block_format(database.get_message_by_name(COMMAND_FRAME)), database)
+
+
+class CanDriver(LinkDriver):
+    """``CanDriver(rate_hz, interface="socketcan", channel="can0", bitrate=1e6, data_bitrate=5e6, dbc=...)``."""
+
+    def __init__(self, rate_hz, interface="socketcan", channel="can0", bitrate=1_000_000, data_bitrate=5_000_000,
+                 dbc=IMS_DBC, fd=True, **link_options):
+        super().__init__(rate_hz, **link_options)
+        self.interface = interface
+        self.channel = channel
+        self.bitrate = int(bitrate)
+        self.data_bitrate = int(data_bitrate)
+        self.dbc = dbc
+        self.fd = fd
+        self.endpoint = None
+
+    def _prepare(self):
+        self.input_format, self.command_format, self._database = formats(self.dbc)
+
+    def _connect(self):
+        import can
+
+        command = self._database.get_message_by_name(COMMAND_FRAME)
+        daq = self._database.get_message_by_name(INPUT_FRAME)
+        options = {"fd": self.fd} if self.interface != "virtual" else {}
+        if self.interface not in ("virtual",):
+            options.update(bitrate=self.bitrate, data_bitrate=self.data_bitrate)
+        try:
+            bus = can.Bus(interface=self.interface, channel=self.channel, **options)
+        except (can.CanError, OSError, ValueError, ImportError) as error:
+            raise OSError(f"python-can interface {self.interface!r} channel {self.channel!r}: {error}") from None
+        self.endpoint = CanEndpoint(bus, command.frame_id, command.length, daq.frame_id, fd=self.fd)
+
+    def _receive(self, timeout_s):
+        return self.endpoint.receive(timeout_s)
+
+    def _send(self, payload):
+        import can
+
+        try:
+            self.endpoint.send(payload)
+        except can.CanOperationError as error:
+            # ENOBUFS on socketcan: the transmit queue is full, the bus does not take our frames
+            self.counters.events["transmit_queue_full"] = self.counters.events.get("transmit_queue_full", 0) + 1
+            raise OSError(f"transmit queue full: {error}") from None
+
+    def _disconnect(self):
+        if self.endpoint is not None:
+            self.endpoint.bus.shutdown()
+            self.endpoint = None
+
+    def budget(self):
+        blocks_per_s = self.rate_hz / self.input_format.samples
+        commands_per_s = self.rate_hz / self.command_format.samples
+        return can_budget((self.input_format.size_bytes, self.command_format.size_bytes),
+                          (blocks_per_s, commands_per_s), self.bitrate, self.data_bitrate, fd=self.fd)
+
+    def describe(self):
+        return f"python-can {self.interface} {self.channel}, CAN {'FD ' if self.fd else ''}{self.bitrate / 1e6:g}" + \
+            (f"/{self.data_bitrate / 1e6:g}" if self.fd else "") + " Mbit/s"

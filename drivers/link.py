@@ -1,0 +1,386 @@
+"""Drivers whose samples travel in blocks over a bus: I/O threads between the bus and two SPSC rings.
+
+::
+
+    bus --> rx thread: decode, CRC, sequence --> input ring  --> compiled loop (rt.loop.run_link_loop)
+    bus <-- tx thread: command blocks        <-- output ring <--
+
+The rx thread decodes every block (:mod:`drivers.wire`), classifies it by
+the DAQ's sample index (:mod:`drivers.sequence`) and pushes one input-ring
+row per sample; a gap becomes rows marked lost, so the loop's tick stays the
+DAQ's sample index and the recorded time axis never shifts. Duplicates, late
+(reordered) and corrupted blocks are dropped and counted. A link fault
+(bus-off, error-passive, a disconnect, a full transmit queue) sets the
+shared fault code the loop latches; the rx thread then follows the
+reconnect policy of :meth:`LinkDriver._recover`. The tx thread gathers the
+loop's commands into blocks, one per input block, and records the latency
+from the input block's arrival to its command block leaving (a log-binned
+histogram, as the loop's).
+
+The per-sample ``read``/``write`` of the driver contract run on the same
+rings (Python consumes the input ring instead of the compiled loop).
+
+Subclasses implement ``_prepare`` (the block formats), ``_connect``, ``_receive(timeout_s)`` (a list of
+:class:`Received` and :class:`LinkEvent`), ``_send(payload)``, ``_disconnect``
+and ``budget()``. The budget is checked between ``_prepare`` and ``_connect``.
+"""
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.base import Driver, DriverInitError, DriverIOError, DriverTimeoutError
+from drivers.budget import BudgetError, check
+from drivers.sequence import DUPLICATE, GAP, LATE, BlockSequence
+from drivers.wire import WireCrcError, WireError
+from rt import loop
+from rt.clock import monotonic_ns, shrink_timer_slack
+
+ACTUATORS = ("2H", "2V", "3H", "3V")
+# The frame every link driver delivers (rt.loop.F_*): what the DAQ measures, then the reference
+# displacement per stack (the strain gauge of 2H; NaN where the rig has none).
+LINK_CHANNELS = (("time_s", "speed_rpm", "angle_rad", "zero_mark")
+                 + tuple(f"voltage_{a}_v" for a in ACTUATORS) + tuple(f"current_{a}_a" for a in ACTUATORS)
+                 + tuple(f"true_stack_{a}_m" for a in ACTUATORS))
+# Block channel names that are not frame channel names.
+BLOCK_TO_FRAME = {"strain_2H_m": "true_stack_2H_m"}
+IN_WIDTH = loop.IN_FRAME + len(LINK_CHANNELS)
+
+
+@dataclass
+class Received:
+    """One payload from the bus: the block's bytes and when they arrived (CLOCK_MONOTONIC ns)."""
+
+    payload: bytes
+    arrival_ns: int
+
+
+@dataclass
+class Samples:
+    """Samples already decoded (the replay driver): the block's seq, first sample index, values (N, C)."""
+
+    seq: int
+    first_sample: int
+    values: np.ndarray
+    arrival_ns: int
+
+
+@dataclass
+class LinkEvent:
+    """Something the bus reported. ``fault``: True if it must take the actuators to the safe state."""
+
+    kind: str
+    fault: bool = False
+    detail: str = ""
+
+
+@dataclass
+class LinkCounters:
+    blocks_received: int = 0
+    samples_received: int = 0
+    samples_lost: int = 0
+    gaps: int = 0
+    duplicates: int = 0
+    late: int = 0
+    crc_failures: int = 0
+    malformed: int = 0
+    input_overflows: int = 0
+    command_blocks_sent: int = 0
+    commands_unsent: int = 0
+    send_failures: int = 0
+    reconnects: int = 0
+    events: dict = field(default_factory=dict)
+
+    def as_dict(self):
+        out = dict(self.__dict__)
+        out["events"] = dict(self.events)
+        return out
+
+
+def _latency_bin(nanoseconds):
+    return loop.histogram_bin.py_func(max(int(nanoseconds), 0))
+
+
+class LinkDriver(Driver):
+    """Base of the bus drivers. ``rate_hz``: the DAQ's sample rate; ``watchdog_s``: longest silence."""
+
+    def __init__(self, rate_hz, watchdog_s=0.1, ring_seconds=1.0, give_up_s=2.0, reconnect_s=5.0):
+        super().__init__()
+        if not rate_hz > 0:
+            raise DriverInitError(f"{type(self).__name__}: rate_hz must be > 0, got {rate_hz!r}")
+        if not watchdog_s > 0:
+            raise DriverInitError(f"{type(self).__name__}: watchdog_s must be > 0, got {watchdog_s!r}")
+        self.rate_hz = float(rate_hz)
+        self.watchdog_s = float(watchdog_s)
+        self.give_up_s = float(give_up_s)
+        self.reconnect_s = float(reconnect_s)
+        self.ring_rows = max(int(ring_seconds * rate_hz), 64)
+        self.input_format = None
+        self.command_format = None
+        self.channels = LINK_CHANNELS
+        self.counters = LinkCounters()
+        self.fault_reason = None
+        self.latency = np.zeros(loop.HIST_BINS, dtype=np.int64)
+        self.latency_max_ns = 0
+        self.wait_when_full = False  # replay: wait for the loop instead of counting an overflow
+        self._threads = []
+        self._running = threading.Event()
+        self._read_position = 0
+        self._last_index = None
+
+    # -- the rings the compiled loop shares --------------------------------------------------------
+    def _make_rings(self):
+        self.in_data = np.zeros((self.ring_rows, IN_WIDTH))
+        self.in_counter = np.zeros(1, dtype=np.int64)
+        self.out_data = np.zeros((self.ring_rows, loop.OUT_WIDTH))
+        self.out_counter = np.zeros(1, dtype=np.int64)
+        self.link = np.zeros(loop.LINK_SIZE, dtype=np.int64)
+        self._out_position = 0
+
+    def kernel_rings(self):
+        """(in_data, in_counter, out_data, out_counter, link) for :func:`rt.loop.run_link_loop`."""
+        self._require_open("hand its rings to the loop")
+        return self.in_data, self.in_counter, self.out_data, self.out_counter, self.link
+
+    # -- Driver template --------------------------------------------------------------------------
+    def _open(self):
+        self._make_rings()
+        self._prepare()
+        if self.input_format is None or self.command_format is None:
+            raise DriverInitError(f"{type(self).__name__}: _prepare must set input_format and command_format")
+        try:  # before touching the bus: a configuration the link cannot carry is refused up front
+            check(self.budget())
+        except BudgetError as error:
+            raise DriverInitError(f"{type(self).__name__}: the link cannot carry this configuration: {error}") from None
+        self._connect()
+        self._frame_columns = self._column_map(self.input_format.names)
+        self._sequence = BlockSequence(self.input_format.samples)
+        self._running.set()
+        self._threads = [threading.Thread(target=self._rx_loop, name=f"{type(self).__name__}-rx", daemon=True),
+                         threading.Thread(target=self._tx_loop, name=f"{type(self).__name__}-tx", daemon=True)]
+        for thread in self._threads:
+            thread.start()
+
+    def _close(self):
+        self._running.clear()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self._threads = []
+        self._disconnect()
+
+    def _read(self):
+        """The next received sample (lost ones skipped), waiting at most ``watchdog_s``."""
+        deadline = time.monotonic() + self.watchdog_s
+        while True:
+            if self.link[loop.L_FAULT] != 0:
+                raise DriverIOError(f"{type(self).__name__}: link fault: {self.fault_reason}")
+            if self._read_position < self.in_counter[0]:
+                row = self.in_data[self._read_position % self.ring_rows].copy()
+                self._read_position += 1
+                self.link[loop.L_IN_CONSUMED] = self._read_position
+                if row[loop.IN_LOST] != 0:
+                    continue
+                self._last_index = int(row[loop.IN_INDEX])
+                self._last_arrival = int(row[loop.IN_ARRIVAL])
+                return row[loop.IN_FRAME:]
+            if time.monotonic() > deadline:
+                raise DriverTimeoutError(f"{type(self).__name__}: no sample within {self.watchdog_s:g} s")
+            time.sleep(0.0002)
+
+    def _write(self, command_v):
+        """The command answering the sample read last."""
+        if self._last_index is None:
+            raise DriverIOError(f"{type(self).__name__}: write before the first read: a command answers a sample")
+        row = np.concatenate(([self._last_index, self._last_arrival], command_v))
+        self.out_data[self.out_counter[0] % self.ring_rows] = row
+        self.out_counter[0] += 1
+
+    # -- the subclass's part ----------------------------------------------------------------------
+    def _prepare(self):
+        """Set ``input_format`` and ``command_format`` (no I/O yet)."""
+        raise NotImplementedError
+
+    def _connect(self):
+        raise NotImplementedError
+
+    def _receive(self, timeout_s):
+        raise NotImplementedError
+
+    def _send(self, payload):
+        raise NotImplementedError
+
+    def _disconnect(self):
+        raise NotImplementedError
+
+    def budget(self):
+        raise NotImplementedError
+
+    def _recover(self):
+        """Reconnect policy after a fault, on the rx thread: True once a new connection is open. The
+        default does nothing and takes blocks again when they flow (a CAN controller restarts itself);
+        the serial driver reopens its connection."""
+        return False
+
+    # -- rx ---------------------------------------------------------------------------------------
+    def _column_map(self, names):
+        frame = {name: i for i, name in enumerate(LINK_CHANNELS)}
+        columns = []
+        for name in names:
+            target = BLOCK_TO_FRAME.get(name, name)
+            if target not in frame:
+                raise DriverInitError(f"{type(self).__name__}: block channel {name!r} has no place in the frame "
+                                      f"(frame channels: {', '.join(LINK_CHANNELS)})")
+            columns.append(loop.IN_FRAME + frame[target])
+        return np.array(columns)
+
+    def _rx_loop(self):
+        shrink_timer_slack()
+        while self._running.is_set():
+            try:
+                items = self._receive(0.05)
+            except Exception as error:  # noqa: BLE001 - any failure of the bus is a link fault, never a dead thread
+                items = [LinkEvent("receive_failed", fault=True, detail=str(error))]
+            for item in items:
+                if isinstance(item, LinkEvent):
+                    self._on_event(item)
+                elif isinstance(item, Samples):
+                    self._take(item.seq, item.first_sample, item.values, item.arrival_ns)
+                else:
+                    self._on_block(item)
+
+    def _on_event(self, event):
+        if event.kind == "crc_failure":
+            self.counters.crc_failures += 1
+            return
+        self.counters.events[event.kind] = self.counters.events.get(event.kind, 0) + 1
+        if event.fault:
+            self._fault(f"{event.kind}: {event.detail}" if event.detail else event.kind)
+            if self._running.is_set() and self._recover():
+                self.counters.reconnects += 1
+
+    def _fault(self, reason):
+        if self.fault_reason is None:
+            self.fault_reason = reason
+        self.link[loop.L_FAULT] = 1
+
+    def _on_block(self, received):
+        try:
+            seq, first, values = self.input_format.decode(received.payload[:self.input_format.size_bytes])
+        except WireCrcError:
+            self.counters.crc_failures += 1
+            return
+        except WireError:
+            self.counters.malformed += 1
+            return
+        self._take(seq, first, values, received.arrival_ns)
+
+    def _take(self, seq, first, values, arrival_ns):
+        """Account one decoded block and push its samples (after rows marking any gap before it)."""
+        verdict, lost = self._sequence.accept(seq, first, values.shape[0])
+        if verdict == DUPLICATE:
+            self.counters.duplicates += 1
+            return
+        if verdict == LATE:
+            self.counters.late += 1
+            return
+        samples = values.shape[0]
+        first_index = self._sequence.next_sample - samples  # unwrapped
+        if verdict == GAP:
+            self.counters.gaps += 1
+            self.counters.samples_lost += lost
+        rows = np.full((lost + samples, IN_WIDTH), np.nan)
+        indices = np.arange(first_index - lost, first_index + samples)
+        rows[:, loop.IN_INDEX] = indices
+        rows[:, loop.IN_ARRIVAL] = arrival_ns
+        rows[:, loop.IN_LOST] = 0.0
+        rows[:lost, loop.IN_LOST] = 1.0
+        rows[lost:, self._frame_columns] = values
+        rows[:, loop.IN_FRAME + loop.F_TIME] = indices / self.rate_hz
+        if lost and self._last_angle is not None:
+            # held samples advance on the last known speed, so the loop's phase reference stays right
+            step = 2 * np.pi * self._last_speed / 60.0 / self.rate_hz
+            rows[:lost, loop.IN_FRAME + loop.F_ANGLE] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
+        self._last_angle = rows[-1, loop.IN_FRAME + loop.F_ANGLE]
+        self._last_speed = rows[-1, loop.IN_FRAME + loop.F_SPEED]
+        self.counters.blocks_received += 1
+        self.counters.samples_received += samples
+        self._push(rows)
+
+    _last_angle = None
+    _last_speed = 0.0
+
+    def _push(self, rows):
+        while True:
+            free = self.ring_rows - 1 - (int(self.in_counter[0]) - int(self.link[loop.L_IN_CONSUMED]))
+            if free >= rows.shape[0]:
+                break
+            if not self.wait_when_full or not self._running.is_set():
+                self.counters.input_overflows += 1
+                self._fault("input ring overflow: the loop fell behind the link")
+                return
+            time.sleep(0.0005)
+        start = int(self.in_counter[0])
+        slots = np.arange(start, start + rows.shape[0]) % self.ring_rows
+        self.in_data[slots] = rows
+        self.in_counter[0] = start + rows.shape[0]  # publish after the rows (x86-64 keeps stores in order)
+
+    # -- tx ---------------------------------------------------------------------------------------
+    def _tx_loop(self):
+        samples = self.command_format.samples
+        pending = []
+        seq = 0
+        shrink_timer_slack()
+        while self._running.is_set():
+            end = int(self.out_counter[0])
+            if self._out_position == end:
+                time.sleep(0.0001)
+                continue
+            rows = self.out_data[np.arange(self._out_position, end) % self.ring_rows].copy()
+            self._out_position = end
+            for row in rows:
+                if pending and int(row[loop.OUT_INDEX]) != int(pending[-1][loop.OUT_INDEX]) + 1:
+                    self.counters.commands_unsent += len(pending)  # a block the loop did not finish
+                    pending = []
+                pending.append(row)
+                if len(pending) == samples:
+                    block = np.array(pending)
+                    pending = []
+                    self._send_block(block, seq)
+                    seq = (seq + 1) & 0xFFFF
+
+    def _send_block(self, block, seq):
+        first = int(block[0, loop.OUT_INDEX])
+        try:
+            payload = self.command_format.encode(block[:, loop.OUT_COMMAND:], seq, first)
+            self._send(payload)
+        except WireError as error:
+            self.counters.commands_unsent += block.shape[0]
+            self._fault(f"command not representable: {error}")
+            return
+        except Exception as error:  # noqa: BLE001 - a full queue, a dead port: the link has failed
+            self.counters.send_failures += 1
+            self._fault(f"send failed: {error}")
+            return
+        self.counters.command_blocks_sent += 1
+        latency = monotonic_ns() - int(block[-1, loop.OUT_ARRIVAL])
+        self.latency[_latency_bin(latency)] += 1
+        self.latency_max_ns = max(self.latency_max_ns, latency)
+
+    # -- reporting --------------------------------------------------------------------------------
+    def summary(self):
+        """The ``link`` key of rt-loop's summary."""
+        p50, p99, p999 = loop.percentiles_us(self.latency, (0.5, 0.99, 0.999))
+        return {
+            "driver": type(self).__name__, "link": self.describe(), "rate_hz": self.rate_hz,
+            "samples_per_block": self.input_format.samples if self.input_format else None,
+            "budget_utilisation": round(self.budget().utilisation, 4) if self.input_format else None,
+            **self.counters.as_dict(),
+            "fault": self.fault_reason,
+            "latency_us": {"p50": p50, "p99": p99, "p99_9": p999, "max": self.latency_max_ns / 1e3,
+                           "blocks": int(self.latency.sum())},
+        }
+
+    def describe(self):
+        return type(self).__name__

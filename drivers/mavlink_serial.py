@@ -1,0 +1,226 @@
+"""The ``serial`` driver: sample blocks in MAVLink 2 TUNNEL messages, through any pymavlink connection.
+
+    rt-loop --driver serial --device /dev/ttyUSB0 --baud 921600 --rate 2000
+    rt-loop --driver serial --device udpin:0.0.0.0:14550 --rate 2000   # a network DAQ
+
+Message choice: TUNNEL (id 385, common.xml) carries up to 128 bytes of
+payload whose encoding the sender states in ``payload_type``; values above
+32767 are reserved for local use, so rotorsense uses 32768 (DAQ -> rig PC,
+sample blocks) and 32769 (rig PC -> DAQ, command blocks). The payload is
+exactly the block of docs/wire-formats.md without its CRC-32 (MAVLink 2
+has its own CRC-16 with the message's CRC_EXTRA, and an 8-bit sequence): one
+decoder for CAN and serial, any MAVLink tool parses the frames, and no
+custom dialect has to be generated and shipped. DEBUG_FLOAT_ARRAY was the
+alternative: float32 values would double the bytes of int16 counts on a
+line that carries 9 bytes per 100 us tick. The channel codings are the
+DBC's (one source); blocks hold ``samples_per_block`` samples (5 by default:
+8 + 5 x 12 x 2 = 128 bytes).
+
+Loss: MAVLink CRC failures are counted as CRC failures (the block is gone:
+its samples are counted lost when the next block arrives), gaps of the
+MAVLink sequence apart. Reconnect policy: a read or write failure (the
+device vanished, the DAQ closed the line) is a link fault; the driver
+reopens the connection every 0.2 s for ``reconnect_s``; the actuators stay
+at the offset until the fault is reset.
+"""
+
+import os
+import select
+import time
+
+from drivers.base import DriverInitError
+from drivers.budget import serial_budget
+from drivers.canbus import formats
+from drivers.dbc import IMS_DBC
+from drivers.link import LinkDriver, LinkEvent, Received
+from drivers.wire import BlockFormat
+from rt.clock import monotonic_ns
+
+os.environ.setdefault("MAVLINK20", "1")
+
+PAYLOAD_TYPE_SAMPLES = 32768
+PAYLOAD_TYPE_COMMANDS = 32769
+TUNNEL_PAYLOAD_BYTES = 128
+TUNNEL_FIELD_BYTES = 5  # target_system, target_component, payload_type (2), payload_length
+DEFAULT_SAMPLES_PER_BLOCK = 5
+
+
+def serial_formats(samples_per_block=DEFAULT_SAMPLES_PER_BLOCK, dbc=IMS_DBC):
+    """(input, command) BlockFormats of the serial link: the DBC's channel codings, no CRC-32."""
+    daq, command, _ = formats(dbc)
+    return (BlockFormat(daq.channels, samples_per_block, daq.count_bytes, crc=False),
+            BlockFormat(command.channels, samples_per_block, command.count_bytes, crc=False))
+
+
+class FdPort:
+    """A file descriptor as a byte port (the fake DAQ's pty master)."""
+
+    def __init__(self, fd):
+        self.fd = fd
+
+    def write(self, data):
+        view = memoryview(data)
+        while view:
+            written = os.write(self.fd, view)
+            view = view[written:]
+
+    def read(self, timeout_s):
+        ready, _, _ = select.select([self.fd], [], [], timeout_s)
+        if not ready:
+            return b""
+        data = os.read(self.fd, 4096)
+        if not data:
+            raise OSError("the other end closed the line")
+        return data
+
+
+class MavutilPort:
+    """A pymavlink connection (serial device, udp, tcp) as a byte port."""
+
+    def __init__(self, connection):
+        self.connection = connection
+
+    def write(self, data):
+        if self.connection.write(data) == -1 or getattr(self.connection, "portdead", False):
+            raise OSError(f"{self.connection.address}: write failed, the device is gone")
+
+    def read(self, timeout_s):
+        if not self.connection.select(timeout_s):
+            return b""
+        return self.connection.recv(4096) or b""
+
+
+class MavlinkEndpoint:
+    """One end of the MAVLink link: TUNNEL messages of ``send_type`` out, of ``receive_type`` in."""
+
+    def __init__(self, port, send_type, receive_type, system, component=1):
+        from pymavlink.dialects.v20 import common
+
+        self._common = common
+        self.port = port
+        self.send_type = send_type
+        self.receive_type = receive_type
+        self.mav = common.MAVLink(port, system, component)
+        self.mav.robust_parsing = True
+        self._last_seq = None
+
+    def send(self, payload):
+        if len(payload) > TUNNEL_PAYLOAD_BYTES:
+            raise ValueError(f"a {len(payload)}-byte block exceeds TUNNEL's {TUNNEL_PAYLOAD_BYTES} bytes")
+        data = list(payload) + [0] * (TUNNEL_PAYLOAD_BYTES - len(payload))
+        self.mav.send(self._common.MAVLink_tunnel_message(0, 0, self.send_type, len(payload), data))
+
+    def encode(self, payload):
+        """The bytes :meth:`send` would write (the fake DAQ corrupts them on purpose)."""
+        data = list(payload) + [0] * (TUNNEL_PAYLOAD_BYTES - len(payload))
+        message = self._common.MAVLink_tunnel_message(0, 0, self.send_type, len(payload), data)
+        frame = message.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return frame
+
+    def send_corrupted(self, payload):
+        """Write the message of ``payload`` with one byte of its payload flipped: its CRC fails."""
+        frame = bytearray(self.encode(payload))
+        frame[10 + TUNNEL_FIELD_BYTES + 4] ^= 0x5A  # inside the block, past the MAVLink 2 header
+        self.port.write(bytes(frame))
+
+    def receive(self, timeout_s):
+        data = self.port.read(timeout_s)
+        if not data:
+            return []
+        arrival = monotonic_ns()
+        items = []
+        for message in self.mav.parse_buffer(data) or []:
+            kind = message.get_type()
+            if kind == "BAD_DATA":
+                reason = getattr(message, "reason", "")
+                items.append(LinkEvent("crc_failure" if "CRC" in reason else "bad_data", detail=reason))
+                continue
+            if kind != "TUNNEL" or message.payload_type != self.receive_type:
+                continue
+            seq = message.get_seq()
+            if self._last_seq is not None and (seq - self._last_seq - 1) % 256:
+                items.append(LinkEvent("mavlink_seq_gap"))
+            self._last_seq = seq
+            items.append(Received(bytes(message.payload[:message.payload_length]), arrival))
+        return items
+
+
+class SerialDriver(LinkDriver):
+    """``SerialDriver(rate_hz, device="/dev/ttyUSB0", baud=921600, samples_per_block=5)``."""
+
+    def __init__(self, rate_hz, device="/dev/ttyUSB0", baud=921_600, samples_per_block=DEFAULT_SAMPLES_PER_BLOCK,
+                 dbc=IMS_DBC, **link_options):
+        super().__init__(rate_hz, **link_options)
+        self.device = device
+        self.baud = int(baud)
+        self.samples_per_block = int(samples_per_block)
+        self.dbc = dbc
+        self.endpoint = None
+
+    def _open_connection(self):
+        from pymavlink import mavutil
+
+        connection = mavutil.mavlink_connection(self.device, baud=self.baud, source_system=255, source_component=1,
+                                                dialect="common")
+        return MavlinkEndpoint(MavutilPort(connection), PAYLOAD_TYPE_COMMANDS, PAYLOAD_TYPE_SAMPLES, 255)
+
+    def _prepare(self):
+        self.input_format, self.command_format = serial_formats(self.samples_per_block, self.dbc)
+        if self.input_format.size_bytes > TUNNEL_PAYLOAD_BYTES:
+            most = (TUNNEL_PAYLOAD_BYTES - 8) // (len(self.input_format.channels) * self.input_format.count_bytes)
+            raise DriverInitError(f"serial: a block of {self.samples_per_block} samples is "
+                                  f"{self.input_format.size_bytes} bytes, a TUNNEL message holds "
+                                  f"{TUNNEL_PAYLOAD_BYTES}: use at most {most} samples per block")
+
+    def _connect(self):
+        try:
+            self.endpoint = self._open_connection()
+        except Exception as error:  # noqa: BLE001 - serial, socket and pymavlink errors alike
+            raise OSError(f"pymavlink connection {self.device!r}: {error}") from None
+
+    def _receive(self, timeout_s):
+        if self.endpoint is None:
+            time.sleep(timeout_s)
+            return []
+        try:
+            return self.endpoint.receive(timeout_s)
+        except Exception as error:  # noqa: BLE001
+            return [LinkEvent("disconnect", fault=True, detail=str(error))]
+
+    def _send(self, payload):
+        if self.endpoint is None:
+            raise OSError("the connection is down")
+        self.endpoint.send(payload)  # a failure is a link fault (LinkDriver); the rx thread reconnects
+
+    def _recover(self):
+        self._drop_connection()
+        deadline = time.monotonic() + self.reconnect_s
+        while self._running.is_set() and time.monotonic() < deadline:
+            time.sleep(0.2)
+            try:
+                self.endpoint = self._open_connection()
+                return True
+            except Exception:  # noqa: BLE001 - not back yet
+                continue
+        return False
+
+    def _drop_connection(self):
+        endpoint, self.endpoint = self.endpoint, None
+        if endpoint is not None:
+            try:
+                endpoint.port.connection.close()
+            except Exception:  # noqa: BLE001 - closing a dead port may fail too
+                pass
+
+    def _disconnect(self):
+        self._drop_connection()
+
+    def budget(self):
+        overhead = TUNNEL_FIELD_BYTES
+        return serial_budget((self.input_format.size_bytes + overhead, self.command_format.size_bytes + overhead),
+                             (self.rate_hz / self.input_format.samples, self.rate_hz / self.command_format.samples),
+                             self.baud)
+
+    def describe(self):
+        return f"MAVLink 2 TUNNEL over {self.device} at {self.baud} baud"

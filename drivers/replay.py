@@ -1,0 +1,118 @@
+"""The ``replay`` driver: an rt-loop HDF5 recording fed back through the DAQ-paced loop.
+
+    rt-loop --driver replay --recording run.h5 --replay-pace fast --controller off
+
+The recording's raw inputs (voltage and current per stack, speed, angle,
+zero mark, and the reference displacement) go through the same self-sensing,
+controllers and safety as on the rig, paced at the recording's rate
+(``original``) or as fast as the loop takes them (``fast``). Stretches the
+recorder lost (``/gaps``) and samples the link lost (``input_lost``) come
+back as gaps: counted, marked, the time axis unshifted. Commands go nowhere
+(counted): a replay is open loop, so with a controller on it shows what the
+controller would have commanded, not what the plant would have done.
+"""
+
+import time
+
+import numpy as np
+
+from drivers.budget import Budget
+from drivers.link import ACTUATORS, LinkDriver, Samples
+from drivers.wire import BlockFormat, ChannelCoding
+from rt.clock import monotonic_ns
+
+RECORDED_CHANNELS = (("speed_rpm", "speed_rpm"), ("angle_rad", "angle_rad"), ("zero_mark", "zero_mark")) + \
+    tuple((f"voltage_{a}_v", f"voltage_{a}_v") for a in ACTUATORS) + \
+    tuple((f"current_{a}_a", f"current_{a}_a") for a in ACTUATORS) + \
+    tuple((f"true_{a}_m", f"true_stack_{a}_m") for a in ACTUATORS)  # (recording column, frame channel)
+BLOCK_SAMPLES = 10
+
+
+class ReplayDriver(LinkDriver):
+    """``ReplayDriver(path, pace="original"|"fast")``; the rate is the recording's."""
+
+    def __init__(self, path, pace="original", rate_hz=None, **link_options):
+        if pace not in ("original", "fast"):
+            raise ValueError(f"replay pace must be original or fast, got {pace!r}")
+        self.path = str(path)
+        self.pace = pace
+        self._rows, self._ticks, recorded_rate = self._load(self.path)
+        if rate_hz is not None and abs(rate_hz - recorded_rate) > 1e-9 * recorded_rate:
+            raise ValueError(f"{self.path}: recorded at {recorded_rate:g} Hz, the loop runs at {rate_hz:g} Hz: "
+                             "set [loop].rate_hz to the recording's rate")
+        super().__init__(recorded_rate, **link_options)
+        self.wait_when_full = pace == "fast"
+        self.commands_discarded = 0
+        self._cursor = 0
+        self._seq = 0
+        self._started = None
+
+    @staticmethod
+    def _load(path):
+        import h5py
+
+        try:
+            with h5py.File(path, "r") as handle:
+                columns = [str(c) for c in handle["ticks"].attrs["columns"]]
+                ticks = handle["ticks"][...]
+                rate = float(handle.attrs["rate_hz"])
+        except (OSError, KeyError) as error:
+            raise ValueError(f"{path}: not an rt-loop recording: {error}") from None
+        missing = [name for name, _ in RECORDED_CHANNELS if name not in columns]
+        if missing:
+            raise ValueError(f"{path}: the recording has no raw input columns ({', '.join(missing[:3])}, ...): "
+                             "it was made by an rt-loop older than the replay driver")
+        keep = np.ones(ticks.shape[0], dtype=bool)
+        if "input_lost" in columns:
+            keep = ticks[:, columns.index("input_lost")] == 0
+        index = np.round(ticks[keep, columns.index("time_s")] * rate).astype(np.int64)
+        values = ticks[keep][:, [columns.index(name) for name, _ in RECORDED_CHANNELS]]
+        return values, index, rate
+
+    def _prepare(self):
+        codings = tuple(ChannelCoding(frame, 1.0, 0.0) for _, frame in RECORDED_CHANNELS)
+        self.input_format = BlockFormat(codings, BLOCK_SAMPLES, crc=False)
+        self.command_format = BlockFormat(tuple(ChannelCoding(f"command_{a}_v", 1.0, 0.0) for a in ACTUATORS),
+                                          BLOCK_SAMPLES, crc=False)
+
+    def _connect(self):
+        self._started = time.monotonic()
+
+    def _receive(self, timeout_s):
+        if self._cursor >= self._ticks.size:
+            time.sleep(timeout_s)
+            return []
+        start = self._cursor
+        first = int(self._ticks[start])
+        # one block: consecutive ticks only, so a recorded gap stays a gap
+        stop = start + 1
+        while stop < min(start + BLOCK_SAMPLES, self._ticks.size) and self._ticks[stop] == first + (stop - start):
+            stop += 1
+        values = self._rows[start:stop]  # shorter before a gap or at the end
+        if self.pace == "original":
+            due = self._started + (first - int(self._ticks[0]) + values.shape[0]) / self.rate_hz
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(min(delay, timeout_s))
+                if time.monotonic() < due:
+                    return []
+        self._cursor = stop
+        self._seq = (self._seq + 1) & 0xFFFF
+        return [Samples(self._seq, first, values, monotonic_ns())]
+
+    def _send(self, payload):
+        self.commands_discarded += 1
+
+    def _disconnect(self):
+        pass
+
+    def budget(self):
+        return Budget("a file", 0.0, 1.0, "s per s")
+
+    @property
+    def finished(self):
+        """True once every recorded sample went into the input ring."""
+        return self._cursor >= self._ticks.size
+
+    def describe(self):
+        return f"replay of {self.path} ({self.pace})"

@@ -1,0 +1,295 @@
+"""The fake DAQ: the HIL plant behind a real bus endpoint, speaking the wire formats of docs/wire-formats.md.
+
+It plays the rig's DAQ front-end: samples the simulated plant at its own
+sample clock, sends blocks of samples, applies the command blocks it
+receives, and injects the faults a real link has. Two clocks:
+
+- ``lockstep``: the DAQ sends block k, then waits for the command block
+  answering it (or its watchdog) before it steps the plant through block k+1.
+  The run no longer depends on how fast this machine is, so a test's closed
+  loop over a bus is deterministic (the lockstep mode of HIL simulators, as
+  in PX4's SITL).
+- ``realtime``: the sample clock is the wall clock; the newest command block
+  received is applied at the next block boundary (benchmarks, a rig PC's vcan).
+
+Commands of block k act from block k+1 on (one block of transport delay).
+When no command arrives for ``command_watchdog_s`` (realtime), or the
+command answering a block does not come within it (lockstep), or the DAQ
+leaves the bus (bus-off), the DAQ takes every stack to the offset voltage
+(at the slew limit, as the rig PC's safety layer does): the DAQ side of the
+safe state. Values beyond the ADC's range saturate (counted in ``saturated``). ``applied`` logs the command the plant got
+at every sample, ``injected`` what the injector did.
+"""
+
+import os
+import threading
+import time
+import tty
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.plant import Plant
+
+FRAME_CHANNEL = {"strain_2H_m": "true_stack_2H_m"}  # block channel -> plant channel where the names differ
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """Faults to inject, by block number (0-based; ``*_every = k`` hits blocks k-1, 2k-1, ...; 0: never)."""
+
+    drop_every: int = 0
+    duplicate_every: int = 0
+    reorder_every: int = 0  # swap that block with the next one
+    corrupt_every: int = 0  # flip one byte inside the block
+    stall_at_block: int = -1
+    stall_s: float = 0.0
+    bus_off_at_block: int = -1  # CAN: error frame "bus_off", silence for bus_off_s, then "restarted"
+    bus_off_s: float = 0.5
+    disconnect_at_block: int = -1  # serial: the DAQ closes the line
+
+    def hits(self, every, block):
+        return every > 0 and (block + 1) % every == 0
+
+
+class FakeDaq:
+    """``FakeDaq(plant_config, endpoint, input_format, command_format, pace, faults, blocks)``; a thread.
+
+    ``endpoint``: a :class:`drivers.canbus.CanEndpoint` or :class:`drivers.mavlink_serial.MavlinkEndpoint`
+    (the DAQ's end); ``blocks``: stop after that many blocks (None: until :meth:`stop`).
+    """
+
+    def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
+                 blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, on_disconnect=None):
+        if pace not in ("lockstep", "realtime"):
+            raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
+        if input_format.samples != command_format.samples:
+            raise ValueError("input and command blocks must hold the same number of samples")
+        self.plant = Plant(plant_config)
+        self.rate_hz = plant_config.rate_hz
+        self.endpoint = endpoint
+        self.input_format = input_format
+        self.command_format = command_format
+        self.pace = pace
+        self.faults = faults
+        self.blocks = blocks
+        self.command_watchdog_s = float(command_watchdog_s)
+        self.offset_v = float(offset_v)
+        self.on_disconnect = on_disconnect
+        self.samples = input_format.samples
+        self.slew_step_v = float(slew_v_per_s) / self.rate_hz
+        self._low, self._high = input_format.limits()
+        self.saturated = 0  # samples x channels the ADC clipped
+        self._columns = [self.plant.channel(FRAME_CHANNEL.get(name, name)) for name in input_format.names]
+        self.applied = []
+        self.injected = {"dropped": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "stalls": 0,
+                         "stalled_blocks": 0, "bus_offs": 0, "disconnects": 0, "watchdog_trips": 0}
+        self.blocks_sent = 0
+        self.command_blocks_received = 0
+        self.safe_from_sample = None  # first sample the DAQ held at the offset because of a fault
+        self.error = None
+        self._commands = np.full((self.samples, 4), self.offset_v)  # next block's, V
+        self._latest = None  # (first_sample, commands) newest command block received
+        self._held = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="fake-daq", daemon=True)
+
+    # -- control --------------------------------------------------------------------------------
+    def start(self):
+        self._thread.start()
+        return self
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+    def join(self, timeout=None):
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+    @property
+    def applied_commands(self):
+        """(samples, 4) V: the command of every sample the plant stepped through."""
+        return np.vstack(self.applied) if self.applied else np.zeros((0, 4))
+
+    # -- the sample clock -----------------------------------------------------------------------
+    def _run(self):
+        try:
+            block = 0
+            next_time = time.monotonic()
+            last_command = time.monotonic()
+            while not self._stop.is_set() and (self.blocks is None or block < self.blocks):
+                first = block * self.samples
+                if self.pace == "realtime":
+                    next_time += self.samples / self.rate_hz
+                    delay = next_time - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                    if self._drain(0.0):
+                        last_command = time.monotonic()
+                        self._commands = self._latest[1]
+                    elif time.monotonic() - last_command > self.command_watchdog_s:
+                        self._go_safe(first, watchdog=True)
+                answerable = self._step_and_send(block, first)
+                if self.pace == "lockstep" and answerable:
+                    if self._await_answer(first):
+                        self._commands = self._latest[1]
+                    else:
+                        self._go_safe(first + self.samples, watchdog=True)
+                elif self.pace == "lockstep":
+                    self._commands = np.repeat(self._commands[-1:], self.samples, axis=0)
+                block += 1
+        except Exception as error:  # noqa: BLE001 - reported by the test or CLI that runs the DAQ
+            self.error = error
+
+    def _go_safe(self, sample, watchdog=False):
+        """The next block's commands: from the last applied toward the offset, at the slew limit."""
+        if watchdog:
+            self.injected["watchdog_trips"] += 1
+        last = self.applied[-1][-1].copy() if self.applied else np.full(4, self.offset_v)
+        for j in range(self.samples):
+            last += np.clip(self.offset_v - last, -self.slew_step_v, self.slew_step_v)
+            self._commands[j] = last
+        if self.safe_from_sample is None:
+            self.safe_from_sample = sample
+
+    def _step_and_send(self, block, first):
+        """Step the plant through one block, send it as the fault plan says; True if the rig can answer it."""
+        frames = self.plant.run(self._commands)
+        self.applied.append(self._commands.copy())
+        values = frames[:, self._columns]
+        clipped = np.clip(values, self._low, self._high)  # the ADC saturates; it never wraps
+        self.saturated += int(np.count_nonzero(clipped != values))
+        values = clipped
+        payload = self.input_format.encode(values, block & 0xFFFF, first)
+        plan = self.faults
+        if block == plan.bus_off_at_block:
+            self._bus_off(first)
+            return False
+        if block == plan.disconnect_at_block:
+            self.injected["disconnects"] += 1
+            self._go_safe(first)
+            if self.on_disconnect is not None:
+                self.on_disconnect()
+            self._stop.set()
+            return False
+        if block == plan.stall_at_block:
+            self.injected["stalls"] += 1
+            if self.pace == "lockstep":
+                time.sleep(plan.stall_s)
+            else:
+                self._stall_until = time.monotonic() + plan.stall_s
+        if self.pace == "realtime" and time.monotonic() < getattr(self, "_stall_until", 0.0):
+            self.injected["stalled_blocks"] += 1
+            return False
+        if plan.hits(plan.drop_every, block):
+            self.injected["dropped"] += 1
+            return False
+        if plan.hits(plan.corrupt_every, block):
+            self.injected["corrupted"] += 1
+            self.endpoint.send_corrupted(payload)
+            return False
+        if self._held is not None:
+            self._send(payload)
+            self._send(self._held)  # the held block arrives after its successor: late
+            self._held = None
+            return True
+        if plan.hits(plan.reorder_every, block):
+            self.injected["reordered"] += 1
+            self._held = payload
+            return False
+        self._send(payload)
+        if plan.hits(plan.duplicate_every, block):
+            self.injected["duplicated"] += 1
+            self._send(payload)
+        return True
+
+    def _send(self, payload):
+        self.endpoint.send(payload)
+        self.blocks_sent += 1
+
+    def _bus_off(self, first):
+        from drivers.can_errors import error_frame_bytes
+
+        self.injected["bus_offs"] += 1
+        self._go_safe(first)
+        self.endpoint.send_error_frame(*error_frame_bytes("bus_off"))
+        time.sleep(self.faults.bus_off_s)
+        self.endpoint.send_error_frame(*error_frame_bytes("restarted"))
+
+    # -- commands -------------------------------------------------------------------------------
+    def _drain(self, timeout_s):
+        """Take every command block waiting (the first wait up to ``timeout_s``); True if one came."""
+        got = False
+        while True:
+            items = self.endpoint.receive(timeout_s)
+            if not items:
+                return got
+            timeout_s = 0.0
+            for item in items:
+                if not hasattr(item, "payload"):
+                    continue
+                try:
+                    _, first, values = self.command_format.decode(item.payload[:self.command_format.size_bytes])
+                except ValueError:
+                    continue
+                self.command_blocks_received += 1
+                if self._latest is None or first >= self._latest[0]:
+                    self._latest = (first, values)
+                    got = True
+
+    def _await_answer(self, first):
+        deadline = time.monotonic() + self.command_watchdog_s
+        while not self._stop.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            self._drain(min(remaining, 0.05))
+            if self._latest is not None and self._latest[0] == first:
+                return True
+        return False
+
+
+def can_daq(plant_config, interface="virtual", channel="rig", dbc=None, **options):
+    """A FakeDaq on a python-can bus, sending DAQ_BLOCK and taking COMMAND_BLOCK of the DBC."""
+    import can
+
+    from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, CanEndpoint, formats
+    from drivers.dbc import IMS_DBC
+
+    input_format, command_format, database = formats(dbc or IMS_DBC)
+    daq, command = database.get_message_by_name(INPUT_FRAME), database.get_message_by_name(COMMAND_FRAME)
+    bus = can.Bus(interface=interface, channel=channel)
+    endpoint = CanEndpoint(bus, daq.frame_id, daq.length, command.frame_id)
+    fake = FakeDaq(plant_config, endpoint, input_format, command_format, **options)
+    fake.close = bus.shutdown
+    return fake
+
+
+def pty_daq(plant_config, samples_per_block=5, **options):
+    """A FakeDaq on the master side of a new pseudo-terminal; ``fake.device`` is the slave's path."""
+    from drivers.mavlink_serial import (PAYLOAD_TYPE_COMMANDS, PAYLOAD_TYPE_SAMPLES, FdPort, MavlinkEndpoint,
+                                        serial_formats)
+
+    master, slave = os.openpty()
+    tty.setraw(slave)  # no echo, no line discipline: bytes pass as they are
+    input_format, command_format = serial_formats(samples_per_block)
+    endpoint = MavlinkEndpoint(FdPort(master), PAYLOAD_TYPE_SAMPLES, PAYLOAD_TYPE_COMMANDS, system=1)
+    fds = {"master": master, "slave": slave}
+
+    def close():
+        for key in ("master", "slave"):
+            if fds[key] is not None:
+                os.close(fds[key])
+                fds[key] = None
+
+    def hang_up():
+        for key in ("slave", "master"):
+            if fds[key] is not None:
+                os.close(fds[key])
+                fds[key] = None
+
+    fake = FakeDaq(plant_config, endpoint, input_format, command_format, on_disconnect=hang_up, **options)
+    fake.device = os.ttyname(slave)
+    fake.close = close
+    return fake

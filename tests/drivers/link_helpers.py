@@ -1,0 +1,65 @@
+"""Running the DAQ-paced loop against the fake DAQ, in one process: python-can's virtual bus or a real pty."""
+
+import itertools
+import os
+
+from hil.daq import can_daq, pty_daq
+from rt.build import build, load_rotor, plant_config
+from rt.config import RigConfig
+from rt.runner import LoopRun
+
+CAN_RATE_HZ = 5000.0  # 12 channels and 4 commands at 10 kHz do not fit CAN FD 1/5 Mbit/s; at 5 kHz they do
+SERIAL_RATE_HZ = 2000.0  # 921600 baud carries 12 int16 channels at 2 kHz in blocks of 5 samples
+_channels = itertools.count()
+
+
+def unique_channel():
+    """A virtual CAN channel no other test uses (the virtual bus is per process, shared by name)."""
+    return f"test-{os.getpid()}-{next(_channels)}"
+
+
+def link_config(driver_fields, rate_hz, **sections):
+    """A rig config for ``driver`` at ``rate_hz``; serial needs the self-sensing band below its Nyquist."""
+    cfg = RigConfig().replace("loop", rate_hz=rate_hz, duration_s=0.4, pace="fast")
+    if rate_hz < 3000:
+        cfg = cfg.replace("selfsense", pass_hi_hz=600.0)
+    cfg = cfg.replace("driver", **driver_fields)
+    for section, changes in sections.items():
+        cfg = cfg.replace(section, **changes)
+    return cfg
+
+
+def fake_daq_for(cfg, **options):
+    """The fake DAQ the config's driver talks to, with the plant the sim driver would run."""
+    plant = plant_config(cfg.replace("driver", name="sim"), load_rotor(cfg.sim.spec))
+    if cfg.driver.name == "can":
+        return can_daq(plant, interface="virtual", channel=cfg.driver.channel, **options)
+    return pty_daq(plant, samples_per_block=cfg.driver.samples_per_block, **options)
+
+
+def can_setup(**sections):
+    channel = unique_channel()
+    return link_config({"name": "can", "interface": "virtual", "channel": channel, "watchdog_ms": 500.0},
+                       CAN_RATE_HZ, **sections)
+
+
+def serial_config(device, **sections):
+    return link_config({"name": "serial", "device": device, "watchdog_ms": 500.0}, SERIAL_RATE_HZ,
+                       safety={"watchdog_ticks": 25}, **sections)
+
+
+def run_against(cfg, daq):
+    """Run the loop of ``cfg`` with ``daq`` on the other end; (setup, ring rows, summary, daq)."""
+    setup = build(cfg)
+    try:
+        run = LoopRun(setup, realtime=False).start()
+        daq.start()
+        run.wait()
+    finally:
+        daq.stop()
+        setup.driver.close()
+        daq.close()
+    if daq.error is not None:
+        raise daq.error
+    rows, _ = setup.ring.reader().read()
+    return setup, rows, run.summary(), daq

@@ -1,0 +1,184 @@
+"""The can and serial drivers against the fake DAQ: exact loss accounting, safe state, closed loop, budget."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from drivers.can_errors import (CRTL_RX_PASSIVE, CRTL_TX_WARNING, ERR_BUSOFF, ERR_CRTL, ERR_RESTARTED,
+                                decode_error_frame, error_frame_bytes)
+from hil.daq import FaultPlan, pty_daq
+from rt import loop, safety
+from rt.build import load_rotor, plant_config
+from rt.cli import main
+from rt.config import RigConfig
+from tests.drivers.link_helpers import (CAN_RATE_HZ, SERIAL_RATE_HZ, can_setup, fake_daq_for, run_against,
+                                        serial_config)
+from tests.rt.test_loop import one_x
+
+OFFSET_V = 500.0
+FAULTS = FaultPlan(drop_every=7, duplicate_every=11, reorder_every=17, corrupt_every=13)
+
+
+def serial_pair(faults=FaultPlan(), **sections):
+    probe = RigConfig().replace("loop", rate_hz=SERIAL_RATE_HZ)
+    daq = pty_daq(plant_config(probe, load_rotor(probe.sim.spec)), pace="lockstep", faults=faults)
+    return serial_config(daq.device, **sections), daq
+
+
+def can_pair(faults=FaultPlan(), **sections):
+    cfg = can_setup(**sections)
+    return cfg, fake_daq_for(cfg, pace="lockstep", faults=faults)
+
+
+def expected_counts(daq):
+    blocks_lost = daq.injected["dropped"] + daq.injected["corrupted"] + daq.injected["reordered"]
+    return {"samples_lost": blocks_lost * daq.samples, "duplicates": daq.injected["duplicated"],
+            "late": daq.injected["reordered"], "crc_failures": daq.injected["corrupted"]}
+
+
+@pytest.mark.parametrize("pair", [can_pair, serial_pair], ids=["can-virtual", "serial-pty"])
+def test_every_injected_fault_is_counted_exactly_and_the_time_axis_never_shifts(pair):
+    cfg, daq = pair(FAULTS)
+    setup, rows, summary, daq = run_against(cfg, daq)
+    link = summary["link"]
+    assert all(daq.injected[k] > 0 for k in ("dropped", "duplicated", "reordered", "corrupted"))
+    assert {k: link[k] for k in expected_counts(daq)} == expected_counts(daq)
+    assert link["fault"] is None and summary["faults"] == []
+    # one ring row per DAQ sample: the time axis is the sample index, lost samples marked, never skipped
+    rate = cfg.loop.rate_hz
+    index = np.round(rows[:, 0] * rate)
+    assert np.array_equal(np.diff(index), np.ones(rows.shape[0] - 1))
+    lost = rows[:, loop.R_INPUT_LOST] == 1
+    assert lost.sum() == link["samples_lost"]
+    assert np.isnan(rows[lost, 4:12]).all() and np.isfinite(rows[~lost, 4:8]).all()
+    assert np.isfinite(rows[:, 12:16]).all()
+
+
+@pytest.mark.parametrize("pair,rate", [(can_pair, CAN_RATE_HZ), (serial_pair, SERIAL_RATE_HZ)],
+                         ids=["can-virtual", "serial-pty"])
+def test_closed_loop_fxlms_over_the_link_attenuates_as_the_sim_driver_does(pair, rate):
+    """The FxLMS demo (2H/2V, 8000 rpm) over the bus, the fake DAQ running the plant: within 5 % of the sim."""
+    sections = {"loop": {"duration_s": 3.0},
+                "controller": {"mode": "fxlms", "fxlms_on_s": 0.5, "fxlms_mu": 0.2 if rate > 3000 else 0.5}}
+    cfg, daq = pair(**sections)
+    _, rows, summary, _ = run_against(cfg, daq)
+    sim_cfg = cfg.replace("driver", name="sim")
+    from rt.build import build
+
+    sim = build(sim_cfg)
+    loop.run_loop(*sim.kernel_args())
+    sim_rows, _ = sim.ring.reader().read()
+
+    def attenuation(ticks, column):
+        before = slice(int(0.1 * rate), int(0.5 * rate))
+        after = slice(int(2.25 * rate), int(2.75 * rate))
+        return 1 - one_x(ticks[after], column, 8000.0) / one_x(ticks[before], column, 8000.0)
+
+    for column in (8, 4):  # true 2H (the strain gauge, through the link) and virtual 2H
+        over_link, in_sim = attenuation(rows, column), attenuation(sim_rows, column)
+        assert in_sim > 0.9 and abs(over_link - in_sim) <= 0.05, (column, over_link, in_sim)
+    assert summary["link"]["samples_lost"] == 0 and summary["faults"] == []
+
+
+def test_bus_off_takes_the_actuators_to_the_offset_within_one_tick_on_both_sides():
+    cfg, daq = can_pair(FaultPlan(bus_off_at_block=600, bus_off_s=0.3), loop={"duration_s": 0.5},
+                        controller={"mode": "fxlms", "fxlms_on_s": 0.0, "fxlms_mu": 0.2})
+    setup, rows, summary, daq = run_against(cfg, daq)
+    link = summary["link"]
+    assert link["events"]["bus_off"] == 1 and link["events"]["restarted"] == 1
+    assert "bus_off" in link["fault"]
+    fault = summary["faults"][0]
+    assert fault["reason"] == safety.FAULT_NAMES[safety.FAULT_LINK]
+    index = np.round(rows[:, 0] * cfg.loop.rate_hz).astype(int)
+    before = rows[index < fault["tick"]]
+    after = rows[index >= fault["tick"]]
+    assert np.max(np.abs(before[-50:, 12:16] - OFFSET_V)) > 0.01  # the FxLMS was acting
+    assert np.all(after[:, loop.R_SAFETY_MODE] != safety.MODE_RUN)
+    held = after[after[:, loop.R_SAFETY_MODE] == safety.MODE_FAULT]  # up to the stop ramp at the end
+    assert held.shape[0] > 100 and np.all(held[:, 12:16] == OFFSET_V)  # from the first tick after the fault
+    # the DAQ's side: from the bus-off on, its stacks get the offset
+    applied = daq.applied_commands
+    assert daq.safe_from_sample == 600 * daq.samples
+    assert np.all(applied[daq.safe_from_sample + daq.samples:] == OFFSET_V)
+
+
+def test_a_stall_beyond_the_watchdog_latches_a_link_fault_and_the_time_axis_stays():
+    cfg, daq = can_pair(FaultPlan(stall_at_block=300, stall_s=1.0), loop={"duration_s": 0.3},
+                        controller={"mode": "fxlms", "fxlms_on_s": 0.0, "fxlms_mu": 0.2},
+                        driver={"watchdog_ms": 300.0})
+    setup, rows, summary, daq = run_against(cfg, daq)
+    fault = summary["faults"][0]
+    assert fault["reason"] == safety.FAULT_NAMES[safety.FAULT_LINK_TIMEOUT]
+    assert fault["tick"] == 300 * daq.samples  # latched while waiting, for the next sample expected
+    index = np.round(rows[:, 0] * cfg.loop.rate_hz).astype(int)
+    assert np.array_equal(np.diff(index), np.ones(index.size - 1))  # lockstep: the stall lost nothing
+    held = rows[(index >= fault["tick"]) & (rows[:, loop.R_SAFETY_MODE] == safety.MODE_FAULT)]
+    assert held.shape[0] > 100 and np.all(held[:, 12:16] == OFFSET_V)
+    assert summary["link"]["samples_lost"] == 0
+
+
+def test_a_serial_disconnect_is_a_link_fault_and_the_driver_tries_to_reconnect():
+    cfg, daq = serial_pair(FaultPlan(disconnect_at_block=100), loop={"duration_s": 5.0},
+                           driver={"reconnect_s": 0.6, "give_up_s": 1.0})
+    setup, rows, summary, daq = run_against(cfg, daq)
+    link = summary["link"]
+    assert link["events"]["disconnect"] >= 1 and "disconnect" in link["fault"]
+    assert summary["faults"][0]["reason"] == safety.FAULT_NAMES[safety.FAULT_LINK]
+    assert link["reconnects"] == 0  # the pty is gone: every reopen failed, the run gave up
+    assert summary["ticks"] == 100 * daq.samples
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--driver", "can", "--interface", "virtual", "--channel", "budget", "--rate", "10000"],
+     "needs 1.38 s of bus time per s, CAN FD at 1/5 Mbit/s carries 1 s of bus time per s"),
+    (["--driver", "serial", "--device", "/dev/null", "--rate", "10000"],
+     r"needs 290k B/s, 921600 baud carries 92.2k B/s"),
+])
+def test_the_budget_check_refuses_an_impossible_rate_with_both_numbers(argv, message, capsys):
+    assert main(argv + ["--quiet"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_block_too_large_for_a_tunnel_message_is_refused_with_the_largest_that_fits(capsys, tmp_path):
+    (tmp_path / "rig.toml").write_text("[driver]\nsamples_per_block = 6\n[selfsense]\npass_hi_hz = 600.0\n")
+    assert main(["--driver", "serial", "--device", "/dev/null", "--rate", "2000", "--quiet", "--config",
+                 str(tmp_path / "rig.toml")]) == 2
+    assert "a block of 6 samples is 152 bytes, a TUNNEL message holds 128: use at most 5" in capsys.readouterr().err
+
+
+def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_gaps_to_the_recording(tmp_path):
+    cfg, daq = can_pair(FaultPlan(drop_every=9))
+    daq.start()
+    try:
+        status = main(["--driver", "can", "--interface", "virtual", "--channel", cfg.driver.channel, "--rate", "5000",
+                       "--duration", "0.3", "--pace", "fast", "--quiet", "--watchdog-ms", "500",
+                       "--summary-json", str(tmp_path / "s.json"), "--record", str(tmp_path / "run.h5")])
+    finally:
+        daq.stop()
+        daq.close()
+    assert status == 0
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["pace"] == "link" and summary["link"]["samples_lost"] == daq.injected["dropped"] * 2
+    assert summary["link"]["latency_us"]["blocks"] == summary["link"]["command_blocks_sent"] > 0
+    with h5py.File(tmp_path / "run.h5") as handle:
+        columns = list(handle["ticks"].attrs["columns"])
+        ticks = handle["ticks"][...]
+    lost = ticks[:, columns.index("input_lost")] == 1
+    assert lost.sum() == summary["link"]["samples_lost"]
+    assert np.allclose(np.diff(ticks[:, 0]), 1 / 5000.0)
+
+
+def test_error_frames_decode_as_the_kernel_writes_them():
+    assert decode_error_frame(ERR_BUSOFF, bytes(8)).conditions == ("bus_off",)
+    assert decode_error_frame(ERR_BUSOFF, bytes(8)).fault
+    passive = decode_error_frame(ERR_CRTL, bytes([0, CRTL_RX_PASSIVE, 0, 0, 0, 0, 0, 0]))
+    assert passive.fault and passive.conditions == ("error_passive",)
+    warning = decode_error_frame(ERR_CRTL, bytes([0, CRTL_TX_WARNING] + [0] * 6))
+    assert not warning.fault and warning.conditions == ("tx_warning",)
+    assert decode_error_frame(ERR_RESTARTED, b"").conditions == ("restarted",)
+    for condition in ("bus_off", "error_passive", "restarted", "no_ack", "rx_overflow"):
+        assert condition in decode_error_frame(*error_frame_bytes(condition)).conditions
+    with pytest.raises(ValueError, match="unknown error condition"):
+        error_frame_bytes("on_fire")

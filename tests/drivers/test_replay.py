@@ -1,0 +1,66 @@
+"""The replay driver: a recording fed back through the DAQ-paced loop reproduces what the loop computed."""
+
+import h5py
+import numpy as np
+import pytest
+
+from rt import loop
+from rt.cli import main
+
+RATE_HZ = 10_000.0
+
+
+def record(path, *extra):
+    assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.3", "--quiet", "--controller", "fxlms",
+                 "--fxlms-on", "0.05", "--record", str(path), *extra]) == 0
+    with h5py.File(path) as handle:
+        return list(handle["ticks"].attrs["columns"]), handle["ticks"][...], handle["gaps"][...]
+
+
+def test_replaying_a_sim_recording_reproduces_its_virtual_displacement_and_commands_bit_for_bit(tmp_path):
+    columns, original, _ = record(tmp_path / "sim.h5")
+    assert main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--replay-pace", "fast",
+                 "--controller", "fxlms", "--fxlms-on", "0.05", "--quiet", "--record", str(tmp_path / "replay.h5"),
+                 "--summary-json", str(tmp_path / "replay.json")]) == 0
+    with h5py.File(tmp_path / "replay.h5") as handle:
+        replayed = handle["ticks"][...]
+    running = int(0.3 * RATE_HZ)  # before the original's stop ramp
+    for name in ("virtual_2H_m", "virtual_3V_m", "filtered_voltage_2V_v", "command_2H_v", "command_2V_v"):
+        k = columns.index(name)
+        assert np.array_equal(replayed[:running, k], original[:running, k]), name
+    assert np.max(np.abs(original[:running, columns.index("command_2H_v")] - 500.0)) > 0.01  # the FxLMS acted
+    assert np.allclose(replayed[:running, 0], original[:running, 0], atol=1e-9)
+
+
+def test_a_recorded_gap_comes_back_as_lost_samples_on_the_same_time_axis(tmp_path):
+    columns, original, _ = record(tmp_path / "sim.h5")
+    with h5py.File(tmp_path / "sim.h5", "r+") as handle:  # cut 8 rows out (more than watchdog_ticks would fault)
+        ticks = handle["ticks"][...]
+        del handle["ticks"]
+        kept = np.r_[ticks[:1000], ticks[1008:]]
+        handle.create_dataset("ticks", data=kept).attrs["columns"] = columns
+    assert main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--replay-pace", "fast",
+                 "--quiet", "--record", str(tmp_path / "replay.h5"), "--duration", "0.3"]) == 0
+    with h5py.File(tmp_path / "replay.h5") as handle:
+        replayed = handle["ticks"][...]
+    lost = replayed[:, columns.index("input_lost")] == 1
+    assert lost.sum() == 8 and np.flatnonzero(lost)[0] == 1000
+    assert np.allclose(np.diff(replayed[:2500, 0]), 1 / RATE_HZ)
+
+
+def test_a_recording_without_raw_inputs_is_refused_with_the_reason(tmp_path, capsys):
+    path = tmp_path / "old.h5"
+    with h5py.File(path, "w") as handle:
+        handle.attrs["rate_hz"] = RATE_HZ
+        handle.create_dataset("ticks", data=np.zeros((10, 21))).attrs["columns"] = loop.RING_COLUMNS[:21]
+    assert main(["--driver", "replay", "--recording", str(path), "--quiet"]) == 2
+    assert "the recording has no raw input columns" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--driver", "replay"], "[driver].recording: the replay driver needs a recording"),
+    (["--driver", "replay", "--recording", "/nonexistent.h5"], "not an rt-loop recording"),
+])
+def test_bad_replay_input_is_one_line(argv, message, capsys):
+    assert main(argv + ["--quiet"]) == 2
+    assert message in capsys.readouterr().err
