@@ -1,0 +1,95 @@
+"""``rt-fake-daq``: the simulated rig behind a real bus, for ``rt-loop --driver can|serial`` without hardware.
+
+    rt-fake-daq --link can --interface socketcan --channel vcan0 --rate 5000      # then, in another shell:
+    rt-loop --driver can --interface socketcan --channel vcan0 --rate 5000 --controller fxlms
+
+    rt-fake-daq --link serial --rate 2000                    # prints the pty to give rt-loop --device
+    rt-fake-daq --link serial --rate 2000 --drop-every 50 --stall-at 2000 --stall-ms 500
+
+The plant is the one ``rt-loop --driver sim`` would run with the same
+``--config`` (speed, unbalances, seed, noise). ``--pace realtime`` (default)
+samples on the wall clock; ``--pace lockstep`` waits for each block's
+commands (deterministic, whatever the machine's speed). Faults are injected
+by block number. On exit (Ctrl-C, ``--duration``) it prints what it injected
+as JSON, the counts a ``rt-loop`` summary's ``link`` key must show.
+"""
+
+import argparse
+import json
+import sys
+
+from hil.daq import FaultPlan, can_daq, pty_daq
+from rt.build import load_rotor, plant_config
+from rt.config import ConfigError, RigConfig, load_config
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="rt-fake-daq", description="The HIL plant behind a CAN bus or a pseudo-terminal, "
+                                                                 "speaking rotorsense's wire formats (docs/wire-formats.md).")
+    p.add_argument("--link", choices=("can", "serial"), required=True, help="can: python-can bus; serial: a new pty")
+    p.add_argument("--config", help="rig configuration TOML: the plant's [sim] section and [loop].rate_hz")
+    p.add_argument("--rate", type=float, help="sample rate in Hz (default: the config's, 10000)")
+    p.add_argument("--interface", default="socketcan", help="can: python-can interface (default socketcan)")
+    p.add_argument("--channel", default="vcan0", help="can: channel (default vcan0)")
+    p.add_argument("--samples-per-block", type=int, default=5, help="serial: samples per TUNNEL message (default 5)")
+    p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--duration", type=float, help="stop after this many seconds of samples (default: until Ctrl-C)")
+    p.add_argument("--watchdog-ms", type=float, default=100.0,
+                   help="no command for this long: take the stacks to the offset (default 100)")
+    faults = p.add_argument_group("fault injection (by block number)")
+    for name, text in (("drop-every", "drop every K-th block"), ("duplicate-every", "send every K-th block twice"),
+                       ("reorder-every", "swap every K-th block with the next"),
+                       ("corrupt-every", "flip a byte of every K-th block")):
+        faults.add_argument(f"--{name}", type=int, default=0, metavar="K", help=text)
+    faults.add_argument("--stall-at", type=int, default=-1, metavar="BLOCK", help="stop sending at this block ...")
+    faults.add_argument("--stall-ms", type=float, default=0.0, help="... for this long")
+    faults.add_argument("--bus-off-at", type=int, default=-1, metavar="BLOCK", help="can: go bus-off at this block")
+    faults.add_argument("--bus-off-ms", type=float, default=500.0, help="can: ... for this long, then restart")
+    faults.add_argument("--disconnect-at", type=int, default=-1, metavar="BLOCK", help="serial: hang up at this block")
+    return p
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    try:
+        config = load_config(args.config) if args.config else RigConfig()
+        if args.rate:
+            config = config.replace("loop", rate_hz=args.rate)
+        plant = plant_config(config.replace("driver", name="sim"), load_rotor(config.sim.spec))
+        plan = FaultPlan(drop_every=args.drop_every, duplicate_every=args.duplicate_every,
+                         reorder_every=args.reorder_every, corrupt_every=args.corrupt_every,
+                         stall_at_block=args.stall_at, stall_s=args.stall_ms / 1e3, bus_off_at_block=args.bus_off_at,
+                         bus_off_s=args.bus_off_ms / 1e3, disconnect_at_block=args.disconnect_at)
+        options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
+                       offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
+        if args.link == "can":
+            daq = can_daq(plant, interface=args.interface, channel=args.channel, **options)
+            where = f"python-can {args.interface} {args.channel}"
+        else:
+            daq = pty_daq(plant, samples_per_block=args.samples_per_block, **options)
+            where = daq.device
+    except (ConfigError, ValueError, OSError) as error:
+        print(f"rt-fake-daq: {error}", file=sys.stderr)
+        return 2
+    if args.duration:
+        daq.blocks = int(args.duration * config.loop.rate_hz / daq.samples)
+    print(f"fake DAQ on {where}: {config.loop.rate_hz:g} Hz, {daq.samples} samples per block, pace {args.pace}",
+          flush=True)
+    daq.start()
+    try:
+        while not daq.join(0.2):
+            pass
+    except KeyboardInterrupt:
+        pass
+    daq.stop()
+    daq.close()
+    print(json.dumps({"blocks_sent": daq.blocks_sent, "command_blocks_received": daq.command_blocks_received,
+                      "saturated": daq.saturated, **daq.injected}), flush=True)
+    if daq.error is not None:
+        print(f"rt-fake-daq: stopped: {daq.error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

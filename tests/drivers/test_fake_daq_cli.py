@@ -1,0 +1,31 @@
+"""rt-fake-daq in its own process on a pseudo-terminal, rt-loop --driver serial --device /dev/pts/N against it."""
+
+import json
+import signal
+import subprocess
+import sys
+
+from rt.cli import main
+
+
+def test_rt_loop_over_a_pty_against_rt_fake_daq_in_another_process(tmp_path):
+    (tmp_path / "rig.toml").write_text("[loop]\nrate_hz = 2000.0\n[selfsense]\npass_hi_hz = 600.0\n")
+    daq = subprocess.Popen([sys.executable, "-m", "hil.daq_cli", "--link", "serial", "--config",
+                            str(tmp_path / "rig.toml"), "--pace", "lockstep", "--drop-every", "10",
+                            "--watchdog-ms", "500"], stdout=subprocess.PIPE, text=True)
+    try:
+        banner = daq.stdout.readline()
+        assert banner.startswith("fake DAQ on /dev/pts/"), banner
+        device = banner.split()[3].rstrip(":")
+        status = main(["--driver", "serial", "--device", device, "--config", str(tmp_path / "rig.toml"),
+                       "--duration", "0.5", "--pace", "fast", "--quiet", "--watchdog-ms", "1000",
+                       "--summary-json", str(tmp_path / "s.json")])
+    finally:
+        daq.send_signal(signal.SIGINT)
+        out, _ = daq.communicate(timeout=30)
+    assert status == 0
+    injected = json.loads(out.strip().splitlines()[-1])
+    link = json.loads((tmp_path / "s.json").read_text())["link"]
+    assert injected["dropped"] > 0
+    # the DAQ went on dropping after rt-loop closed: rt-loop saw the ones before its last block
+    assert link["samples_lost"] == 5 * ((link["blocks_received"] - 1) // 9)
