@@ -9,16 +9,20 @@ receives, and injects the faults a real link has. Two clocks:
   The run no longer depends on how fast this machine is, so a test's closed
   loop over a bus is deterministic (the lockstep mode of HIL simulators, as
   in PX4's SITL).
-- ``realtime``: the sample clock is the wall clock; the newest command block
-  received is applied at the next block boundary (benchmarks, a rig PC's vcan).
+- ``realtime``: the sample clock is the wall clock (benchmarks, a rig PC's vcan).
 
-Commands of block k act from block k+1 on (one block of transport delay).
-When no command arrives for ``command_watchdog_s`` (realtime), or the
-command answering a block does not come within it (lockstep), or the DAQ
-leaves the bus (bus-off), the DAQ takes every stack to the offset voltage
-(at the slew limit, as the rig PC's safety layer does): the DAQ side of the
-safe state. Values beyond the ADC's range saturate (counted in ``saturated``). ``applied`` logs the command the plant got
-at every sample, ``injected`` what the injector did.
+The command answering input sample s acts at sample s + ``command_delay``
+(default one block, the least possible; the rig's ``[driver].command_delay_ticks``
+must say the same, for the FxLMS secondary path): a fixed I/O latency, as a
+synchronous DAQ has. A command that has not arrived by then is counted in
+``commands_missing`` and the last one is held. When no command arrives for
+``command_watchdog_s`` (realtime), or the commands answering a block do not
+come within it (lockstep), or the DAQ leaves the bus (bus-off), the DAQ
+takes every stack to the offset voltage (at the slew limit, as the rig PC's
+safety layer does) until commands come again: the DAQ side of the safe
+state. Values beyond the ADC's range saturate (counted in ``saturated``).
+``applied`` logs the command the plant got at every sample, ``injected``
+what the injector did.
 """
 
 import os
@@ -60,7 +64,8 @@ class FakeDaq:
     """
 
     def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
-                 blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, on_disconnect=None):
+                 blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=None,
+                 on_disconnect=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if input_format.samples != command_format.samples:
@@ -77,6 +82,10 @@ class FakeDaq:
         self.offset_v = float(offset_v)
         self.on_disconnect = on_disconnect
         self.samples = input_format.samples
+        self.command_delay = self.samples if command_delay is None else int(command_delay)
+        if self.command_delay < self.samples:
+            raise ValueError(f"command_delay must be >= one block ({self.samples} samples): a command cannot act "
+                             f"before its block was sent, got {self.command_delay}")
         self.slew_step_v = float(slew_v_per_s) / self.rate_hz
         self._low, self._high = input_format.limits()
         self.saturated = 0  # samples x channels the ADC clipped
@@ -88,8 +97,11 @@ class FakeDaq:
         self.command_blocks_received = 0
         self.safe_from_sample = None  # first sample the DAQ held at the offset because of a fault
         self.error = None
-        self._commands = np.full((self.samples, 4), self.offset_v)  # next block's, V
-        self._latest = None  # (first_sample, commands) newest command block received
+        self._commands = np.full((self.samples, 4), self.offset_v)  # the block being stepped, V
+        self._answers = {}  # input sample index -> the command (4,) V answering it
+        self._newest_answer = -1
+        self._safe = False
+        self.commands_missing = 0
         self._held = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake-daq", daemon=True)
@@ -114,6 +126,7 @@ class FakeDaq:
 
     # -- the sample clock -----------------------------------------------------------------------
     def _run(self):
+        self.started_s = time.monotonic()
         try:
             block = 0
             next_time = time.monotonic()
@@ -127,31 +140,41 @@ class FakeDaq:
                         time.sleep(delay)
                     if self._drain(0.0):
                         last_command = time.monotonic()
-                        self._commands = self._latest[1]
                     elif time.monotonic() - last_command > self.command_watchdog_s:
                         self._go_safe(first, watchdog=True)
+                self._commands = self._block_commands(first)
                 answerable = self._step_and_send(block, first)
-                if self.pace == "lockstep" and answerable:
-                    if self._await_answer(first):
-                        self._commands = self._latest[1]
-                    else:
-                        self._go_safe(first + self.samples, watchdog=True)
-                elif self.pace == "lockstep":
-                    self._commands = np.repeat(self._commands[-1:], self.samples, axis=0)
+                if self.pace == "lockstep" and answerable and not self._await_answer(first):
+                    self._go_safe(first + self.samples, watchdog=True)
                 block += 1
         except Exception as error:  # noqa: BLE001 - reported by the test or CLI that runs the DAQ
             self.error = error
+        self.elapsed_s = time.monotonic() - self.started_s
 
     def _go_safe(self, sample, watchdog=False):
-        """The next block's commands: from the last applied toward the offset, at the slew limit."""
+        """From ``sample`` on, take the stacks to the offset (at the slew limit) until commands come again."""
         if watchdog:
             self.injected["watchdog_trips"] += 1
-        last = self.applied[-1][-1].copy() if self.applied else np.full(4, self.offset_v)
-        for j in range(self.samples):
-            last += np.clip(self.offset_v - last, -self.slew_step_v, self.slew_step_v)
-            self._commands[j] = last
+        self._safe = True
         if self.safe_from_sample is None:
             self.safe_from_sample = sample
+
+    def _block_commands(self, first):
+        """(N, 4) V for samples first.. : the command answering sample s - command_delay, else the last held."""
+        commands = np.empty((self.samples, 4))
+        last = self.applied[-1][-1].copy() if self.applied else np.full(4, self.offset_v)
+        for j in range(self.samples):
+            answered = first + j - self.command_delay
+            if self._safe:
+                last = last + np.clip(self.offset_v - last, -self.slew_step_v, self.slew_step_v)
+            elif answered in self._answers:
+                last = self._answers.pop(answered)
+            elif answered >= 0:
+                self.commands_missing += 1  # not received in time (or its block never reached the rig)
+            commands[j] = last
+        for stale in [k for k in self._answers if k < first + self.samples - self.command_delay]:
+            del self._answers[stale]
+        return commands
 
     def _step_and_send(self, block, first):
         """Step the plant through one block, send it as the fault plan says; True if the rig can answer it."""
@@ -234,18 +257,21 @@ class FakeDaq:
                 except ValueError:
                     continue
                 self.command_blocks_received += 1
-                if self._latest is None or first >= self._latest[0]:
-                    self._latest = (first, values)
-                    got = True
+                for j in range(values.shape[0]):
+                    self._answers[first + j] = values[j]
+                self._newest_answer = max(self._newest_answer, first + values.shape[0] - 1)
+                self._safe = False
+                got = True
 
     def _await_answer(self, first):
+        """Lockstep: wait until the commands answering every sample of the block from ``first`` are in."""
         deadline = time.monotonic() + self.command_watchdog_s
         while not self._stop.is_set():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return False
             self._drain(min(remaining, 0.05))
-            if self._latest is not None and self._latest[0] == first:
+            if self._newest_answer >= first + self.samples - 1:
                 return True
         return False
 

@@ -34,6 +34,9 @@ def parser():
     p.add_argument("--samples-per-block", type=int, default=5, help="serial: samples per TUNNEL message (default 5)")
     p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--duration", type=float, help="stop after this many seconds of samples (default: until Ctrl-C)")
+    p.add_argument("--command-delay", type=int, metavar="SAMPLES",
+                   help="a command acts this many samples after the sample it answers (default one block; rt-loop's "
+                        "[driver].command_delay_ticks must match)")
     p.add_argument("--watchdog-ms", type=float, default=100.0,
                    help="no command for this long: take the stacks to the offset (default 100)")
     faults = p.add_argument_group("fault injection (by block number)")
@@ -61,6 +64,7 @@ def main(argv=None):
                          stall_at_block=args.stall_at, stall_s=args.stall_ms / 1e3, bus_off_at_block=args.bus_off_at,
                          bus_off_s=args.bus_off_ms / 1e3, disconnect_at_block=args.disconnect_at)
         options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
+                       command_delay=args.command_delay,
                        offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
         if args.link == "can":
             daq = can_daq(plant, interface=args.interface, channel=args.channel, **options)

@@ -64,3 +64,13 @@ def test_a_recording_without_raw_inputs_is_refused_with_the_reason(tmp_path, cap
 def test_bad_replay_input_is_one_line(argv, message, capsys):
     assert main(argv + ["--quiet"]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_original_pace_is_never_faster_than_the_recording(tmp_path):
+    import time
+
+    record(tmp_path / "sim.h5")
+    began = time.monotonic()
+    assert main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--quiet",
+                 "--summary-json", str(tmp_path / "s.json")]) == 0
+    assert time.monotonic() - began >= 0.3  # 0.3 s of samples at their rate; only slower is possible
