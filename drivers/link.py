@@ -128,7 +128,10 @@ class LinkDriver(Driver):
         self._threads = []
         self._running = threading.Event()
         self._read_position = 0
-        self._last_index = None
+        self._last_index = None  # the sample read last through read() (write() answers it)
+        self._last_arrival = 0
+        self._last_angle = None  # encoder angle and speed of the newest sample: lost ones advance from them
+        self._last_speed = 0.0
 
     # -- the rings the compiled loop shares --------------------------------------------------------
     def _make_rings(self):
@@ -290,6 +293,12 @@ class LinkDriver(Driver):
         if verdict == GAP:
             self.counters.gaps += 1
             self.counters.samples_lost += lost
+        if lost > self.ring_rows - 1 - samples:
+            # more lost samples than the input ring holds: not a gap to bridge but a DAQ that restarted
+            # or jumped; say so, and do not fill memory with rows nobody can act on
+            self._fault(f"the DAQ's sample index jumped ahead by {lost} samples (more than the input ring's "
+                        f"{self.ring_rows})")
+            lost = 0
         rows = np.full((lost + samples, IN_WIDTH), np.nan)
         indices = np.arange(first_index - lost, first_index + samples)
         rows[:, loop.IN_INDEX] = indices
@@ -307,9 +316,6 @@ class LinkDriver(Driver):
         self.counters.blocks_received += 1
         self.counters.samples_received += samples
         self._push(rows)
-
-    _last_angle = None
-    _last_speed = 0.0
 
     def _push(self, rows):
         while True:

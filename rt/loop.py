@@ -35,7 +35,7 @@ from dsp import fxlms, ppf, selfsense
 from hil.plant import plant_step
 from rt import safety
 from rt.clock import monotonic_ns, sleep_until_ns, wait_until_ns
-from rt.rings import push_row
+from rt.rings import publish, push_row
 
 PACE_FAST = 0
 PACE_REALTIME = 1
@@ -123,29 +123,29 @@ def _read_slots(slots, snapshot):
 
 
 @njit(cache=True, nogil=True)
-def make_work(fx_args, slots, ring_width):
+def make_work(fx_args, slots):
     """Scratch arrays of :func:`process_sample`, allocated once per run."""
     fx_scalars, fx_actuators, fx_sensors = fx_args[3], fx_args[6], fx_args[7]
     return (np.empty(selfsense.OUT_SIZE), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(fx_sensors.shape[0]),
-            np.zeros(fx_actuators.shape[0]), fx_scalars.copy(), np.zeros(4), slots.copy(), np.zeros(ring_width))
+            np.zeros(fx_actuators.shape[0]), fx_scalars.copy(), np.zeros(4), slots.copy())
 
 
 @njit(cache=True, nogil=True)
 def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, ppf_args, fx_args, safety_args,
-                   timing, counters, sums, slots, control, work, out):
+                   timing, counters, sums, slots, control, work, out, row):
     """One sample: self-sensing -> controllers -> safety -> ring row; returns the safety mode.
 
     ``frame`` (channels,) in the driver layout (``F_*``, true displacement in the last four);
     ``fresh``: the frame is a new measurement (False: held over a lost sample, not summed);
-    ``link_fault``: a ``safety.FAULT_*`` code to latch now (0: none). The ring row is left
-    in ``work[-1]``, the command (V) in ``out`` (4,).
+    ``link_fault``: a ``safety.FAULT_*`` code to latch now (0: none). The ring row is written
+    into ``row`` (the ring's next slot itself: no copy), the command (V) into ``out`` (4,).
     """
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars = ss_args
     histories, cursors, integrators = ss_state
     bank, bank_state = ppf_args
     grid, path_re, path_im, _, harmonic, weights, fx_actuators, fx_sensors = fx_args
     safety_params, safety_state = safety_args
-    ss_out, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, row = work
+    ss_out, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
     _read_slots(slots, snapshot)
     if control[K_RESET_FAULT] != 0:
         safety.reset_fault(safety_state)
@@ -194,16 +194,23 @@ def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, 
     row[F_SPEED] = frame[F_SPEED]
     row[F_ANGLE] = frame[F_ANGLE]
     row[F_ZERO] = frame[F_ZERO]
-    measured = 1.0 if fresh else np.nan
     for a in range(4):
-        row[4 + a] = virtual[a] * measured
-        row[8 + a] = frame[true_base + a] * measured
+        row[4 + a] = virtual[a]
+        row[8 + a] = frame[true_base + a]
         row[12 + a] = out[a]
-        row[16 + a] = filtered[a] * measured
-        row[R_VOLTAGE + a] = frame[F_VOLTAGE + a] * measured
-        row[R_CURRENT + a] = frame[F_CURRENT + a] * measured
+        row[16 + a] = filtered[a]
+        row[R_VOLTAGE + a] = frame[F_VOLTAGE + a]
+        row[R_CURRENT + a] = frame[F_CURRENT + a]
     row[R_SAFETY_MODE] = state_mode
-    row[R_INPUT_LOST] = 0.0 if fresh else 1.0
+    row[R_INPUT_LOST] = 0.0
+    if not fresh:  # a held sample: nothing of it was measured
+        row[R_INPUT_LOST] = 1.0
+        for a in range(4):
+            row[4 + a] = np.nan
+            row[8 + a] = np.nan
+            row[16 + a] = np.nan
+            row[R_VOLTAGE + a] = np.nan
+            row[R_CURRENT + a] = np.nan
     if fresh and tick >= timing[T_SETTLE] and not stopping:
         for a in range(4):
             sums[a] += virtual[a] * virtual[a]
@@ -214,13 +221,11 @@ def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, 
 
 
 @njit(cache=True, nogil=True)
-def _push_with_backpressure(timing, control, ring_data, ring_counter, ring_consumed, row):
-    if timing[T_BACKPRESSURE] != 0:
-        # The tracked reader is behind: let it catch up. One slot stays free, because a reader gives up
-        # the row after the newest as possibly half-written (rt.rings) and a full ring would cost it a row.
-        while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] - 1 and control[K_STOP] == 0:
-            sleep_until_ns(monotonic_ns() + 200_000)
-    push_row(ring_data, ring_counter, row)
+def _wait_for_reader(control, ring_data, ring_counter, ring_consumed):
+    # The tracked reader is behind: let it catch up. One slot stays free, because a reader gives up
+    # the row after the newest as possibly half-written (rt.rings) and a full ring would cost it a row.
+    while ring_counter[0] - ring_consumed[0] >= ring_data.shape[0] - 1 and control[K_STOP] == 0:
+        sleep_until_ns(monotonic_ns() + 200_000)
 
 
 @njit(cache=True, nogil=True)
@@ -236,8 +241,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
     """Run until ``timing[T_TICKS]`` ticks (then the stop ramp) or a stop request; see the module docstring."""
     lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std = plant_args
     modal, electric, clock, rng = plant_state
-    work = make_work(fx_args, slots, ring_data.shape[1])
-    row = work[-1]
+    work = make_work(fx_args, slots)
     out = np.zeros(4)
 
     mode = timing[T_MODE]
@@ -254,12 +258,12 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
         if tick >= timing[T_TICKS] or control[K_STOP] != 0:
             stopping = True
+        if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
+            _wait_for_reader(control, ring_data, ring_counter, ring_consumed)
         state_mode = process_sample(frame, tick, True, 0, stopping, ss_args, ss_state, ppf_args, fx_args,
-                                    safety_args, timing, counters, sums, slots, control, work, out)
-        if mode == PACE_FAST:
-            _push_with_backpressure(timing, control, ring_data, ring_counter, ring_consumed, row)
-        else:
-            push_row(ring_data, ring_counter, row)
+                                    safety_args, timing, counters, sums, slots, control, work, out,
+                                    ring_data[ring_counter[0] % ring_data.shape[0]])
+        publish(ring_counter)
 
         # the command goes out: the plant steps with it
         plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std,
@@ -317,8 +321,7 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
     the offset); after ``T_LINK_GIVE_UP_NS`` without input the run ends. Histogram 1 holds the time
     from a block's arrival to its command in the output ring.
     """
-    work = make_work(fx_args, slots, ring_data.shape[1])
-    row = work[-1]
+    work = make_work(fx_args, slots)
     out = np.zeros(4)
     out_row = np.zeros(OUT_WIDTH)
     frame = np.zeros(in_data.shape[1] - IN_FRAME)
@@ -378,8 +381,9 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
             fault = safety.FAULT_LINK
         pending_fault = 0
         state_mode = process_sample(frame, tick, not lost, fault, stopping, ss_args, ss_state, ppf_args, fx_args,
-                                    safety_args, timing, counters, sums, slots, control, work, out)
-        push_row(ring_data, ring_counter, row)
+                                    safety_args, timing, counters, sums, slots, control, work, out,
+                                    ring_data[ring_counter[0] % ring_data.shape[0]])
+        publish(ring_counter)
         if not lost:
             out_row[OUT_INDEX] = index
             out_row[OUT_ARRIVAL] = arrival

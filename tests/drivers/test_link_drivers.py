@@ -1,6 +1,7 @@
 """The can and serial drivers against the fake DAQ: exact loss accounting, safe state, closed loop, budget."""
 
 import json
+import time
 
 import h5py
 import numpy as np
@@ -182,3 +183,23 @@ def test_error_frames_decode_as_the_kernel_writes_them():
         assert condition in decode_error_frame(*error_frame_bytes(condition)).conditions
     with pytest.raises(ValueError, match="unknown error condition"):
         error_frame_bytes("on_fire")
+
+
+def test_a_jump_of_the_sample_index_beyond_the_ring_is_a_fault_not_a_memory_blowup():
+    from drivers.canbus import CanDriver
+
+    cfg, daq = can_pair()
+    driver = CanDriver(CAN_RATE_HZ, interface="virtual", channel=cfg.driver.channel, ring_seconds=0.1)
+    with driver:
+        frames = np.zeros((2, 12))
+        frames[:, :8] = OFFSET_V
+        frames[:, 8:] = 0.0
+        for seq, first in ((0, 0), (1, 2), (2, 2 + 10 ** 9)):
+            daq.endpoint.send(daq.input_format.encode(np.clip(frames, *daq.input_format.limits()), seq, first))
+        deadline = time.monotonic() + 5
+        while driver.counters.blocks_received < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    daq.close()
+    assert driver.counters.blocks_received == 3 and driver.counters.samples_lost == 10 ** 9 - 2
+    assert "jumped ahead by 999999998 samples" in driver.fault_reason
+    assert driver.in_counter[0] == 6  # the three blocks, no billion rows
