@@ -27,6 +27,7 @@ and ``budget()``. The budget is checked between ``_prepare`` and ``_connect``.
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -125,6 +126,7 @@ class LinkDriver(Driver):
         self.latency = np.zeros(loop.HIST_BINS, dtype=np.int64)
         self.latency_max_ns = 0
         self.wait_when_full = False  # replay: wait for the loop instead of counting an overflow
+        self.gap_log = deque(maxlen=100_000)  # (first lost sample index, samples lost) of the latest gaps
         self._threads = []
         self._running = threading.Event()
         self._read_position = 0
@@ -293,6 +295,7 @@ class LinkDriver(Driver):
         if verdict == GAP:
             self.counters.gaps += 1
             self.counters.samples_lost += lost
+            self.gap_log.append((first_index - lost, lost))
         if lost > self.ring_rows - 1 - samples:
             # more lost samples than the input ring holds: not a gap to bridge but a DAQ that restarted
             # or jumped; say so, and do not fill memory with rows nobody can act on

@@ -52,7 +52,9 @@ def test_every_injected_fault_is_counted_exactly_and_the_time_axis_never_shifts(
     index = np.round(rows[:, 0] * rate)
     assert np.array_equal(np.diff(index), np.ones(rows.shape[0] - 1))
     lost = rows[:, loop.R_INPUT_LOST] == 1
-    assert lost.sum() == link["samples_lost"]
+    # the DAQ went on sending until it was stopped: compare with the gaps before the loop's last sample
+    last = index[-1]
+    assert lost.sum() == sum(n for first, n in setup.driver.gap_log if first <= last) > 0
     assert np.isnan(rows[lost, 4:12]).all() and np.isfinite(rows[~lost, 4:8]).all()
     assert np.isfinite(rows[:, 12:16]).all()
 
@@ -161,13 +163,16 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
         daq.close()
     assert status == 0
     summary = json.loads((tmp_path / "s.json").read_text())
-    assert summary["pace"] == "link" and summary["link"]["samples_lost"] == daq.injected["dropped"] * 2
+    # lockstep: after the loop's last command the DAQ sends one more block, then waits out its watchdog;
+    # the counters may hold that block's gap, the injector one more drop
+    counted = summary["link"]["samples_lost"]
+    assert summary["pace"] == "link" and 0 <= daq.injected["dropped"] * 2 - counted <= 2
     assert summary["link"]["latency_us"]["blocks"] == summary["link"]["command_blocks_sent"] > 0
     with h5py.File(tmp_path / "run.h5") as handle:
         columns = list(handle["ticks"].attrs["columns"])
         ticks = handle["ticks"][...]
     lost = ticks[:, columns.index("input_lost")] == 1
-    assert lost.sum() == summary["link"]["samples_lost"]
+    assert 0 <= counted - lost.sum() <= 2 and lost.sum() > 0
     assert np.allclose(np.diff(ticks[:, 0]), 1 / 5000.0)
 
 
