@@ -22,6 +22,7 @@ from hil.rotor import RotorModel
 from hil.spec import read_spec
 from rt import loop, safety
 from rt.config import ACTUATORS, ConfigError
+from rt.excitation import build_excitation, check_slew
 from rt.rings import Ring
 
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
@@ -123,6 +124,7 @@ class LoopSetup:
     slots: np.ndarray
     ring: Ring
     chain: object
+    excitation: object = None  # rt.excitation.Excitation
 
     @property
     def is_link(self):
@@ -135,7 +137,8 @@ class LoopSetup:
 
     def kernel_args(self):
         common = (self.ss_args, self.ss_state, self.ppf_args, self.fx_args, self.safety_args, self.timing,
-                  self.counters, self.histograms, self.sums, self.control, self.slots, self.ring.data,
+                  self.counters, self.histograms, self.sums, self.control, self.slots, self.excitation.signal,
+                  self.ring.data,
                   self.ring.counter, self.ring.consumed)
         if self.is_link:
             return (*self.driver.kernel_rings(), *common)
@@ -239,6 +242,12 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     timing[loop.T_SETTLE] = 4 * chain.charge_taps.shape[0]
     timing[loop.T_FXLMS_TICK] = int(round(ctl.fxlms_on_s * rate))
     timing[loop.T_INJECT_TICK] = -1
+    excitation = build_excitation(config.excitation, rate)
+    try:
+        check_slew(excitation, rate, config.safety.slew_v_per_s, config.safety.window_v)
+    except ValueError as error:
+        raise ConfigError(f"[excitation]: {error}") from None
+    timing[loop.T_EXCITE_TICK] = excitation.start_tick
 
     injection = inject_nan if inject_nan is not None else inject_inf
     if injection is not None:
@@ -261,6 +270,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         histograms=np.zeros((2, loop.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.SUMS_SIZE),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
         ring=Ring(int(config.loop.ring_seconds * rate), len(loop.RING_COLUMNS), loop.RING_COLUMNS), chain=chain,
+        excitation=excitation,
     )
     ppf_on = [a in ctl.ppf_actuators for a in ACTUATORS] if "ppf" in ctl.mode else [False] * 4
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,

@@ -24,6 +24,7 @@ from diag.live import LiveDiagnosis
 from rt.build import build, load_rotor, steps_duration_s
 from rt.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config
 from rt.diagnosis_worker import DiagnosisWorker
+from rt.excitation import excitation_end_s
 from rt.recorder import Recorder
 from rt.runner import LoopRun, loop_cpu
 
@@ -105,6 +106,10 @@ def parser():
     p.add_argument("--two-unbalances", action="store_true", help="the live diagnosis also estimates two at once")
     p.add_argument("--save-reference", metavar="REF.json",
                    help="write this run's operating points (1X phasors per speed bin) as a reference for later runs")
+    p.add_argument("--excite", choices=("chirp", "stepped_sine", "sine"),
+                   help="add an identification signal ([excitation] of --config sets its fields; default chirp "
+                        "0.1-600 Hz, 100 V, 20 s on 2H from 0.5 s; the duration follows unless given)")
+    p.add_argument("--excite-actuators", metavar="2H,2V,...", help="the actuators the --excite signal drives")
     p.add_argument("--summary-json", help="write the summary to this file")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     return p
@@ -155,6 +160,16 @@ def configure(args):
         controller["fxlms_on_s"] = args.fxlms_on
     if controller:
         config = config.replace("controller", **controller)
+    excitation = {}
+    if args.excite:
+        excitation["kind"] = args.excite
+    if args.excite_actuators:
+        excitation["actuators"] = tuple(a.strip() for a in args.excite_actuators.split(",") if a.strip())
+    if excitation:
+        config = config.replace("excitation", **excitation)
+    if config.excitation.kind != "none" and args.duration is None and not config.sim.steps_rpm:
+        config = config.replace("loop", duration_s=max(config.loop.duration_s,
+                                                       excitation_end_s(config.excitation) + 0.5))
     diagnosis = {}
     if args.reference:
         diagnosis["reference"] = args.reference

@@ -168,6 +168,43 @@ class ControllerSection:
               f"{where}.fxlms_grid_hz must be [start_hz, stop_hz, step_hz], got {list(self.fxlms_grid_hz)!r}")
 
 
+EXCITATIONS = ("none", "chirp", "stepped_sine", "sine")
+
+
+@dataclass(frozen=True)
+class ExcitationSection:
+    """A test signal added to the commands of ``actuators`` (identification runs; rt.excitation)."""
+
+    kind: str = "none"  # none | chirp | stepped_sine | sine
+    actuators: tuple = ("2H",)
+    start_s: float = 0.5  # loop time it begins
+    amplitude_v: float = 50.0  # chirp and stepped sine: 0-peak, V (100 V to 600 Hz needs 3.8e5 V/s of slew)
+    f0_hz: float = 0.1  # chirp: start frequency
+    f1_hz: float = 600.0  # chirp: end frequency
+    duration_s: float = 20.0  # chirp: length
+    freqs_hz: tuple = ()  # stepped sine: the frequencies in turn; sine: its one frequency
+    amplitudes_v: tuple = ()  # sine: the amplitudes in turn
+    dwell_s: float = 1.0  # stepped sine and sine: time at each step
+
+    def check(self, where):
+        _rule(self.kind in EXCITATIONS, f"{where}.kind must be one of {', '.join(EXCITATIONS)}, got {self.kind!r}")
+        _rule(len(self.actuators) >= 1 and all(a in ACTUATORS for a in self.actuators),
+              f"{where}.actuators must be actuators of {', '.join(ACTUATORS)}, got {list(self.actuators)!r}")
+        _rule(self.start_s >= 0 and self.duration_s > 0 and self.dwell_s > 0,
+              f"{where}.start_s must be >= 0, duration_s and dwell_s > 0")
+        _rule(self.amplitude_v > 0, f"{where}.amplitude_v must be > 0, got {self.amplitude_v:g}")
+        _rule(0 < self.f0_hz < self.f1_hz, f"{where}.f0_hz must lie in (0, f1_hz), got {self.f0_hz:g}, {self.f1_hz:g}")
+        _rule(all(isinstance(f, (int, float)) and f > 0 for f in self.freqs_hz),
+              f"{where}.freqs_hz must be frequencies > 0, got {list(self.freqs_hz)!r}")
+        _rule(all(isinstance(v, (int, float)) and v > 0 for v in self.amplitudes_v),
+              f"{where}.amplitudes_v must be amplitudes > 0, got {list(self.amplitudes_v)!r}")
+        if self.kind == "stepped_sine":
+            _rule(len(self.freqs_hz) >= 1, f"{where}.freqs_hz: a stepped sine needs at least one frequency")
+        if self.kind == "sine":
+            _rule(len(self.freqs_hz) == 1 and len(self.amplitudes_v) >= 1,
+                  f"{where}: a sine needs one frequency in freqs_hz and its amplitudes in amplitudes_v")
+
+
 def _check_safety(self, where):
     from rt.safety import SafetyParams
 
@@ -237,6 +274,7 @@ class RigConfig:
     controller: ControllerSection = field(default_factory=ControllerSection)
     safety: SafetySection = field(default_factory=SafetySection)
     diagnosis: DiagnosisSection = field(default_factory=DiagnosisSection)
+    excitation: ExcitationSection = field(default_factory=ExcitationSection)
 
     def replace(self, section, **changes):
         """A copy with fields of one section changed (validated)."""

@@ -47,10 +47,12 @@ PACE_LINK = 3
 # inject_tick and inject_channel (test hook: that frame channel reads NaN at that tick; -1 = never),
 # backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_inf (1: inject +Inf),
 # link_watchdog_ns (PACE_LINK: no input sample for this long latches a link fault),
-# link_give_up_ns (PACE_LINK: no input for this long after a link fault ends the run)
+# link_give_up_ns (PACE_LINK: no input for this long after a link fault ends the run),
+# excite_tick (the tick the excitation signal's first row is added at)
 T_MODE, T_PERIOD, T_SPIN, T_TICKS, T_STALL_TICK, T_STALL_NS, T_VIRTUAL_NS, T_SETTLE, T_FXLMS_TICK, \
-    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF, T_LINK_WATCHDOG_NS, T_LINK_GIVE_UP_NS = range(15)
-TIMING_SIZE = 15
+    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF, T_LINK_WATCHDOG_NS, T_LINK_GIVE_UP_NS, \
+    T_EXCITE_TICK = range(16)
+TIMING_SIZE = 16
 
 # counters (int64)
 C_TICKS, C_OVERRUNS, C_CONSECUTIVE, C_MAX_CONSECUTIVE, C_MODE, C_FXLMS_STATUS, C_SETTLED, C_MAX_COMPUTE, \
@@ -132,12 +134,13 @@ def make_work(fx_args, slots):
 
 @njit(cache=True, nogil=True)
 def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, ppf_args, fx_args, safety_args,
-                   timing, counters, sums, slots, control, work, out, row):
+                   timing, counters, sums, slots, excitation, control, work, out, row):
     """One sample: self-sensing -> controllers -> safety -> ring row; returns the safety mode.
 
     ``frame`` (channels,) in the driver layout (``F_*``, true displacement in the last four);
     ``fresh``: the frame is a new measurement (False: held over a lost sample, not summed);
-    ``link_fault``: a ``safety.FAULT_*`` code to latch now (0: none). The ring row is written
+    ``link_fault``: a ``safety.FAULT_*`` code to latch now (0: none); ``excitation`` (n, 4) V is
+    added to the command from tick ``T_EXCITE_TICK`` on (identification runs). The ring row is written
     into ``row`` (the ring's next slot itself: no copy), the command (V) into ``out`` (4,).
     """
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars = ss_args
@@ -182,6 +185,10 @@ def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, 
                                                     frame[F_ANGLE], frame[F_SPEED] / 60.0, fx_error, fx_out)
         for m in range(fx_actuators.shape[0]):
             command[fx_actuators[m]] += fx_out[m]
+    step = tick - timing[T_EXCITE_TICK]
+    if 0 <= step < excitation.shape[0]:
+        for a in range(4):
+            command[a] += excitation[step, a]
 
     if link_fault != 0:
         safety.latch(safety_state, tick, link_fault)
@@ -237,7 +244,7 @@ def _record_compute(histograms, counters, compute):
 
 @njit(cache=True, nogil=True)
 def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_args, safety_args,
-             timing, counters, histograms, sums, control, slots, ring_data, ring_counter, ring_consumed):
+             timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed):
     """Run until ``timing[T_TICKS]`` ticks (then the stop ramp) or a stop request; see the module docstring."""
     lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std = plant_args
     modal, electric, clock, rng = plant_state
@@ -261,7 +268,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
         if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
             _wait_for_reader(control, ring_data, ring_counter, ring_consumed)
         state_mode = process_sample(frame, tick, True, 0, stopping, ss_args, ss_state, ppf_args, fx_args,
-                                    safety_args, timing, counters, sums, slots, control, work, out,
+                                    safety_args, timing, counters, sums, slots, excitation, control, work, out,
                                     ring_data[ring_counter[0] % ring_data.shape[0]])
         publish(ring_counter)
 
@@ -311,7 +318,7 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
 
 @njit(cache=True, nogil=True)
 def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_state, ppf_args, fx_args,
-                  safety_args, timing, counters, histograms, sums, control, slots, ring_data, ring_counter,
+                  safety_args, timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter,
                   ring_consumed):
     """The DAQ-paced loop (``PACE_LINK``): one tick per input sample, in the order of the DAQ's sample index.
 
@@ -381,7 +388,7 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
             fault = safety.FAULT_LINK
         pending_fault = 0
         state_mode = process_sample(frame, tick, not lost, fault, stopping, ss_args, ss_state, ppf_args, fx_args,
-                                    safety_args, timing, counters, sums, slots, control, work, out,
+                                    safety_args, timing, counters, sums, slots, excitation, control, work, out,
                                     ring_data[ring_counter[0] % ring_data.shape[0]])
         publish(ring_counter)
         if not lost:
