@@ -1,0 +1,131 @@
+"""``rt-identify``: identification steps on rt-loop recordings of excitation runs.
+
+    rt-loop --driver sim --speed-rpm 0 --excite chirp --excite-actuators 2H --pace fast --record chirp_2H.h5
+    rt-identify chirp chirp_2H.h5 --input voltage_2H_v --output true_2H_m --plot frf.png --out frf_2H.npz
+    rt-identify antiresonance chirp_2H.h5 --actuator 2H --band 50:300 --out antiresonance_2H.json
+
+Every step reads recordings (and files earlier steps wrote) and writes a
+file; see docs/identification.md. Exit status: 0 done, 1 done but flagged
+(an FRF with too little coherence, a notch not pronounced enough to
+decouple), 2 bad input (one line, nothing written).
+"""
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance
+from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimate_frf, plot_frf
+from diag.ident.records import excited_records
+from diag.recording import DiagnosisInputError
+from rt.config import ACTUATORS
+
+FLAG_FRACTION = 0.5  # an FRF coherent in less of its excited band than this is flagged
+
+
+def _band(text):
+    try:
+        lo, hi = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--band must be LO:HI in Hz, got {text!r}") from None
+    if not 0 <= lo < hi:
+        raise argparse.ArgumentTypeError(f"--band must have 0 <= LO < HI, got {text!r}")
+    return lo, hi
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="rt-identify", description="Identify the rig's parameters from excitation runs "
+                                                                "recorded by rt-loop (docs/identification.md).")
+    steps = p.add_subparsers(dest="step", required=True)
+
+    chirp = steps.add_parser("chirp", help="FRF (H1-H4) and coherence of any recorded input to any output")
+    chirp.add_argument("recording", help="rt-loop recording of a run with --excite")
+    chirp.add_argument("--input", required=True, help="input column, e.g. voltage_2H_v or command_2H_v")
+    chirp.add_argument("--output", required=True, help="output column, e.g. true_2H_m or virtual_2H_m")
+    chirp.add_argument("--estimator", choices=ESTIMATORS, default="h1", help="the one plotted (default h1)")
+    chirp.add_argument("--min-coherence", type=float, default=0.8,
+                       help="bins below it are masked in the plot and flagged (default 0.8)")
+    chirp.add_argument("--resolution-hz", type=float, default=1.0, help="frequency resolution (default 1 Hz)")
+    chirp.add_argument("--plot", metavar="FRF.png", help="magnitude, phase and coherence")
+    chirp.add_argument("--out", metavar="FRF.npz", help="frequencies, the four estimators and the coherence")
+
+    anti = steps.add_parser("antiresonance", help="the anti-resonance of an actuator and how pronounced it is")
+    anti.add_argument("recording", help="rt-loop recording of a run exciting that actuator alone")
+    anti.add_argument("--actuator", choices=ACTUATORS, required=True)
+    anti.add_argument("--sensor", choices=("true", "virtual"), default="true",
+                      help="true: the strain gauge (default); virtual: the self-sensed displacement")
+    anti.add_argument("--band", type=_band, default=(50.0, 300.0), metavar="LO:HI", help="search band (default 50:300)")
+    anti.add_argument("--min-depth-db", type=float, default=DEFAULT_MIN_DEPTH_DB,
+                      help=f"a notch this deep is pronounced enough to decouple (default {DEFAULT_MIN_DEPTH_DB:g} dB)")
+    anti.add_argument("--resolution-hz", type=float, default=0.5, help="frequency resolution (default 0.5 Hz)")
+    anti.add_argument("--plot", metavar="FRF.png", help="the FRF around the notch")
+    anti.add_argument("--out", metavar="ANTI.json", help="the result, for the permittivity step")
+    return p
+
+
+def _frf(records, resolution_hz):
+    if not resolution_hz > 0:
+        raise FrfInputError(f"--resolution-hz must be > 0, got {resolution_hz!r}")
+    return estimate_frf(records.inputs, records.outputs, records.rate_hz, nperseg=int(round(records.rate_hz / resolution_hz)),
+                        input_name=records.input_name, output_name=records.output_name)
+
+
+def run_chirp(args, out):
+    records = excited_records(args.recording, args.input, args.output)
+    frf = _frf(records, args.resolution_hz)
+    exc = records.config.excitation
+    lo, hi = (exc.f0_hz, exc.f1_hz) if exc.kind == "chirp" else (min(exc.freqs_hz), max(exc.freqs_hz))
+    fraction = coherent_fraction(frf, max(lo, frf.freq_hz[1]), hi, args.min_coherence)
+    if args.out:
+        np.savez(args.out, freq_hz=frf.freq_hz, h1=frf.h1, h2=frf.h2, h3=frf.h3, h4=frf.h4, coherence=frf.coherence,
+                 input=args.input, output=args.output, min_coherence=args.min_coherence)
+    if args.plot:
+        plot_frf(frf, args.plot, args.estimator, args.min_coherence, title=f"{args.recording}",
+                 freq_range=(0.0, 1.2 * hi))
+    out.write(f"FRF {args.input} -> {args.output}: {frf.freq_hz.size} bins of {frf.freq_hz[1]:.3g} Hz, "
+              f"{frf.segments} segments; coherence >= {args.min_coherence:g} in {100 * fraction:.0f} % of the "
+              f"excited {lo:g}-{hi:g} Hz\n")
+    if fraction < FLAG_FRACTION:
+        out.write(f"FLAGGED: {args.output} hardly follows {args.input} (coherence >= {args.min_coherence:g} in "
+                  f"{100 * fraction:.0f} % of the band): was this actuator excited? Masked bins are NaN in the "
+                  "plot; do not use this FRF\n")
+        return 1
+    return 0
+
+
+def run_antiresonance(args, out):
+    records = excited_records(args.recording, f"voltage_{args.actuator}_v", f"{args.sensor}_{args.actuator}_m")
+    excited = records.config.excitation.actuators
+    if tuple(excited) != (args.actuator,):
+        raise DiagnosisInputError(f"{args.recording}: the run excited {', '.join(excited)}; the anti-resonance of "
+                                  f"{args.actuator} needs a run exciting it alone (--excite-actuators {args.actuator})")
+    frf = _frf(records, args.resolution_hz)
+    found = find_antiresonance(frf.freq_hz, frf.h1, *args.band, coherence=frf.coherence,
+                               min_depth_db=args.min_depth_db)
+    if args.out:
+        with open(args.out, "w") as handle:
+            json.dump({"format": "rotorsense-antiresonance-1", "actuator": args.actuator, "sensor": args.sensor,
+                       "recording": str(args.recording), **found.__dict__}, handle, indent=1)
+    if args.plot:
+        plot_frf(frf, args.plot, "h1", 0.0, title=f"{args.actuator}: anti-resonance {found.freq_hz:.2f} Hz, "
+                 f"{found.depth_db:.1f} dB", freq_range=args.band, marks_hz=(found.freq_hz,))
+    out.write(f"{args.actuator}: {found.describe()}\n")
+    return 0 if found.pronounced else 1
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    try:
+        return {"chirp": run_chirp, "antiresonance": run_antiresonance}[args.step](args, sys.stdout)
+    except (DiagnosisInputError, FrfInputError) as error:
+        print(f"rt-identify: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"rt-identify: cannot write: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
