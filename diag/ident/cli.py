@@ -18,6 +18,7 @@ import numpy as np
 
 from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance
 from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimate_frf, plot_frf
+from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
 from diag.recording import DiagnosisInputError
 from rt.config import ACTUATORS
@@ -62,7 +63,55 @@ def parser():
     anti.add_argument("--resolution-hz", type=float, default=0.5, help="frequency resolution (default 0.5 Hz)")
     anti.add_argument("--plot", metavar="FRF.png", help="the FRF around the notch")
     anti.add_argument("--out", metavar="ANTI.json", help="the result, for the permittivity step")
+    perm = steps.add_parser("permittivity", help="ellipse table of charge against voltage at the anti-resonance")
+    perm.add_argument("recording", help="rt-loop recording of a sine run at several amplitudes (--excite sine)")
+    perm.add_argument("--actuator", choices=ACTUATORS, required=True)
+    perm.add_argument("--antiresonance", metavar="ANTI.json", help="the antiresonance step's result: warns when "
+                                                                  "the run's frequency is off it")
+    perm.add_argument("--no-reference", action="store_true",
+                      help="do not remove the mechanical charge with the strain gauge (the thesis's method alone)")
+    perm.add_argument("--plot", metavar="LOOPS.png", help="measured loops and fitted ellipses")
+    perm.add_argument("--out", metavar="PERM.json", help="the table, for rt-identify config")
     return p
+
+
+OFF_ANTIRESONANCE = 0.02  # a sine further than this (relative) from the anti-resonance is warned about
+
+
+def run_permittivity(args, out):
+    found = identify_permittivity(args.recording, args.actuator, reference=not args.no_reference)
+    status = 0
+    freq = found.fits[0].freq_hz
+    if args.antiresonance:
+        anti = _load_json(args.antiresonance, "rotorsense-antiresonance-1")
+        off = abs(freq - anti["freq_hz"]) / anti["freq_hz"]
+        if off > OFF_ANTIRESONANCE:
+            out.write(f"WARNING: the run's {freq:.2f} Hz is {100 * off:.1f} % off the anti-resonance of "
+                      f"{anti['actuator']} at {anti['freq_hz']:.2f} Hz: the mechanical charge is not decoupled there\n")
+            status = 1
+    table = found.table
+    if args.out:
+        with open(args.out, "w") as handle:
+            json.dump({"format": "rotorsense-permittivity-1", "actuator": args.actuator, "freq_hz": freq,
+                       "decoupled_with_reference": found.decoupled, "amplitude_v": table.amplitude_v.tolist(),
+                       "capacitance_f": table.capacitance_f.tolist(), "loss_angle_rad": table.loss_angle_rad.tolist(),
+                       "mechanical_c_per_m": [f.mechanical_c_per_m for f in found.fits],
+                       "recording": str(args.recording)}, handle, indent=1)
+    if args.plot:
+        plot_loops(found, args.plot)
+    out.write(found.describe() + "\n")
+    return status
+
+
+def _load_json(path, expected):
+    try:
+        with open(path) as handle:
+            document = json.load(handle)
+    except (OSError, ValueError) as error:
+        raise DiagnosisInputError(f"{path}: cannot read: {error}") from None
+    if not isinstance(document, dict) or document.get("format") != expected:
+        raise DiagnosisInputError(f"{path}: not a {expected} file (written by rt-identify)")
+    return document
 
 
 def _frf(records, resolution_hz):
@@ -118,7 +167,8 @@ def run_antiresonance(args, out):
 def main(argv=None):
     args = parser().parse_args(argv)
     try:
-        return {"chirp": run_chirp, "antiresonance": run_antiresonance}[args.step](args, sys.stdout)
+        steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity}
+        return steps[args.step](args, sys.stdout)
     except (DiagnosisInputError, FrfInputError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)
         return 2

@@ -75,3 +75,67 @@ def test_a_run_without_excitation_is_refused_with_what_to_do(tmp_path, capsys):
 def test_an_unknown_column_is_refused_with_the_columns(chirps, capsys):
     assert identify(["chirp", str(chirps["2H"]), "--input", "volts", "--output", "true_2H_m"]) == 2
     assert "no column 'volts' (columns: time_s" in capsys.readouterr().err
+
+
+SINE = "[excitation]\nfreqs_hz = [{freq}]\namplitudes_v = [{amplitudes}]\ndwell_s = 0.6\n"
+
+
+def sine_run(folder, name, freq, amplitudes):
+    (folder / f"{name}.toml").write_text(SINE.format(freq=freq, amplitudes=", ".join(str(a) for a in amplitudes)))
+    path = folder / f"{name}.h5"
+    assert rt_loop(["--speed-rpm", "0", "--excite", "sine", "--excite-actuators", "2H", "--pace", "fast", "--quiet",
+                    "--config", str(folder / f"{name}.toml"), "--record", str(path)]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def sine_2h(tmp_path_factory, chirps):
+    folder = tmp_path_factory.mktemp("sine")
+    assert identify(["antiresonance", str(chirps["2H"]), "--actuator", "2H", "--out", str(folder / "anti.json")]) == 0
+    freq = json.loads((folder / "anti.json").read_text())["freq_hz"]
+    return sine_run(folder, "sine", round(freq, 2), (10.0, 30.0, 60.0, 120.0, 200.0)), folder / "anti.json"
+
+
+def true_table(freq, amplitudes, rate=10_000.0):
+    """The plant's own electrical charge (no mechanics) fitted the same way: what only the test knows."""
+    from dsp.hysteresis import fit_table
+    from hil.plant import StackElectrics, stack_charge_c
+
+    t = np.arange(int(rate * 0.6)) / rate
+    runs = []
+    for amplitude in amplitudes:
+        u = amplitude * np.sin(2 * np.pi * freq * t)
+        runs.append((u[t.size // 2:], stack_charge_c(StackElectrics(), u, rate)[t.size // 2:]))
+    return fit_table(runs)[0]
+
+
+def test_the_permittivity_table_is_within_2_percent_of_the_plants(sine_2h, tmp_path, capsys):
+    run, anti = sine_2h
+    assert identify(["permittivity", str(run), "--actuator", "2H", "--antiresonance", str(anti),
+                     "--out", str(tmp_path / "perm.json"), "--plot", str(tmp_path / "loops.png")]) == 0
+    found = json.loads((tmp_path / "perm.json").read_text())
+    truth = true_table(found["freq_hz"], found["amplitude_v"])
+    assert np.allclose(found["capacitance_f"], truth.capacitance_f, rtol=0.02)
+    assert np.allclose(found["loss_angle_rad"], truth.loss_angle_rad, atol=np.radians(0.5))
+    assert "residual" in capsys.readouterr().out  # the plant's loops are richer than ellipses: stated per amplitude
+
+
+def test_without_the_reference_the_anti_resonance_alone_leaves_mechanical_charge_in(sine_2h, tmp_path):
+    run, _ = sine_2h
+    assert identify(["permittivity", str(run), "--actuator", "2H", "--no-reference", "--out",
+                     str(tmp_path / "perm.json")]) == 0
+    found = json.loads((tmp_path / "perm.json").read_text())
+    truth = true_table(found["freq_hz"], found["amplitude_v"])
+    assert np.all(np.asarray(found["capacitance_f"]) / truth.capacitance_f > 1.15)  # the 6 dB notch decouples little
+
+
+def test_a_permittivity_run_off_the_anti_resonance_warns_with_both_frequencies(sine_2h, tmp_path, capsys):
+    _, anti = sine_2h
+    run = sine_run(tmp_path, "off", 150.0, (30.0,))
+    assert identify(["permittivity", str(run), "--actuator", "2H", "--antiresonance", str(anti)]) == 1
+    assert "the run's 150.00 Hz is 35." in capsys.readouterr().out
+
+
+def test_permittivity_from_a_chirp_run_is_refused(chirps, capsys):
+    assert identify(["permittivity", str(chirps["2H"]), "--actuator", "2H"]) == 2
+    assert "needs a sine run at several amplitudes" in capsys.readouterr().err
