@@ -336,3 +336,29 @@ def load_config(path):
         return parse_config(data)
     except ConfigError as error:
         raise ConfigError(f"{path}: {error}") from None
+
+
+def _toml_value(value, where):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        _rule(math.isfinite(value), f"{where}: cannot write {value!r} to TOML")
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v, where)}" for k, v in value.items()) + "}"
+    raise ConfigError(f"{where}: cannot write a {type(value).__name__} to TOML")
+
+
+def dump_config(data, header=""):
+    """TOML text of a config-shaped dict {section: {field: value}} (what :func:`parse_config` reads back)."""
+    lines = [f"# {line}" for line in header.splitlines()]
+    for section, fields in data.items():
+        lines += ["", f"[{section}]"]
+        lines += [f"{key} = {_toml_value(value, f'[{section}].{key}')}" for key, value in fields.items()]
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -13,15 +13,18 @@ decouple), 2 bad input (one line, nothing written).
 import argparse
 import json
 import sys
+import tomllib
 
 import numpy as np
 
 from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance
 from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimate_frf, plot_frf
+from diag.ident.gain import identify_gain
 from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
 from diag.recording import DiagnosisInputError
-from rt.config import ACTUATORS
+from dsp.hysteresis import HysteresisTable
+from rt.config import ACTUATORS, ConfigError, dump_config, parse_config
 
 FLAG_FRACTION = 0.5  # an FRF coherent in less of its excited band than this is flagged
 
@@ -72,7 +75,61 @@ def parser():
                       help="do not remove the mechanical charge with the strain gauge (the thesis's method alone)")
     perm.add_argument("--plot", metavar="LOOPS.png", help="measured loops and fitted ellipses")
     perm.add_argument("--out", metavar="PERM.json", help="the table, for rt-identify config")
+    gain = steps.add_parser("gain", help="the f1^-1 gain (m/C) from a run-up, against the strain gauge")
+    gain.add_argument("recording", help="rt-loop recording of a run-up (e.g. --ramp-rpm 4000:8000:18)")
+    gain.add_argument("--actuator", choices=ACTUATORS, required=True)
+    gain.add_argument("--permittivity", metavar="PERM.json", required=True, help="the permittivity step's table")
+    gain.add_argument("--out", metavar="GAIN.json", help="the gain, for rt-identify config")
+
+    config = steps.add_parser("config", help="a rig config for rt-loop --config with the identified parameters")
+    config.add_argument("--permittivity", metavar="PERM.json", required=True)
+    config.add_argument("--gain", metavar="GAIN.json", required=True)
+    config.add_argument("--base", metavar="RIG.toml", help="the rig config to start from (default: the defaults)")
+    config.add_argument("--out", metavar="IDENTIFIED.toml", required=True)
     return p
+
+
+def run_gain(args, out):
+    document = _load_json(args.permittivity, "rotorsense-permittivity-1")
+    table = HysteresisTable(np.array(document["amplitude_v"]), np.array(document["capacitance_f"]),
+                            np.array(document["loss_angle_rad"]))
+    fit = identify_gain(args.recording, args.actuator, table)
+    if args.out:
+        with open(args.out, "w") as handle:
+            json.dump({"format": "rotorsense-gain-1", "actuator": args.actuator, "gain_m_per_c": fit.gain_m_per_c,
+                       "residual": fit.residual, "bin_amplitudes_m": fit.bin_amplitudes_m,
+                       "bin_gains_m_per_c": fit.bin_gains_m_per_c, "spread": fit.spread, "linear": fit.linear,
+                       "permittivity": str(args.permittivity), "recording": str(args.recording)}, handle, indent=1)
+    out.write(fit.describe() + "\n")
+    return 0 if fit.linear else 1
+
+
+def run_config(args, out):
+    permittivity = _load_json(args.permittivity, "rotorsense-permittivity-1")
+    gain = _load_json(args.gain, "rotorsense-gain-1")
+    data = {}
+    if args.base:
+        try:
+            with open(args.base, "rb") as handle:
+                data = tomllib.load(handle)
+        except (OSError, tomllib.TOMLDecodeError) as error:
+            raise DiagnosisInputError(f"{args.base}: cannot read: {error}") from None
+    selfsense = dict(data.get("selfsense", {}))
+    selfsense.update(amplitude_v=permittivity["amplitude_v"], capacitance_f=permittivity["capacitance_f"],
+                     loss_angle_rad=permittivity["loss_angle_rad"], gain_m_per_c=gain["gain_m_per_c"])
+    data["selfsense"] = selfsense
+    try:
+        parse_config(data)  # the file rt-loop will read must be valid
+    except ConfigError as error:
+        raise DiagnosisInputError(f"the identified config would be invalid: {error}") from None
+    header = (f"Identified by rt-identify: permittivity of {permittivity['actuator']} from "
+              f"{permittivity['recording']}, f1^-1 gain of {gain['actuator']} from {gain['recording']}.\n"
+              "Used for all four actuators' self-sensing; rt-loop --config this file.")
+    with open(args.out, "w") as handle:
+        handle.write(dump_config(data, header))
+    out.write(f"wrote {args.out}: [selfsense] with {len(permittivity['amplitude_v'])} table rows and gain "
+              f"{gain['gain_m_per_c']:.6g} m/C\n")
+    return 0
 
 
 OFF_ANTIRESONANCE = 0.02  # a sine further than this (relative) from the anti-resonance is warned about
@@ -167,7 +224,8 @@ def run_antiresonance(args, out):
 def main(argv=None):
     args = parser().parse_args(argv)
     try:
-        steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity}
+        steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity,
+                 "gain": run_gain, "config": run_config}
         return steps[args.step](args, sys.stdout)
     except (DiagnosisInputError, FrfInputError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)

@@ -139,3 +139,61 @@ def test_a_permittivity_run_off_the_anti_resonance_warns_with_both_frequencies(s
 def test_permittivity_from_a_chirp_run_is_refused(chirps, capsys):
     assert identify(["permittivity", str(chirps["2H"]), "--actuator", "2H"]) == 2
     assert "needs a sine run at several amplitudes" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def run_up(tmp_path_factory):
+    path = tmp_path_factory.mktemp("runup") / "runup.h5"
+    assert rt_loop(["--ramp-rpm", "4000:8000:8", "--duration", "8", "--pace", "fast", "--quiet", "--record",
+                    str(path)]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def identified(sine_2h, run_up, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("identified")
+    run, anti = sine_2h
+    assert identify(["permittivity", str(run), "--actuator", "2H", "--out", str(folder / "perm.json")]) == 0
+    assert identify(["gain", str(run_up), "--actuator", "2H", "--permittivity", str(folder / "perm.json"),
+                     "--out", str(folder / "gain.json")]) == 0
+    return folder
+
+
+def test_the_f1_gain_from_a_run_up_is_within_2_percent_and_linear(identified):
+    found = json.loads((identified / "gain.json").read_text())
+    bearing = load_rotor("ims_testbench").spec.active_bearing
+    truth = 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
+    assert found["gain_m_per_c"] == pytest.approx(truth, rel=0.02)
+    assert found["linear"] and found["spread"] < 0.05 and found["residual"] < 0.05
+
+
+def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived_one(identified, tmp_path, capsys):
+    from tests.rt.test_loop import one_x
+
+    assert identify(["config", "--permittivity", str(identified / "perm.json"), "--gain",
+                     str(identified / "gain.json"), "--out", str(tmp_path / "identified.toml")]) == 0
+    capsys.readouterr()
+
+    def attenuation(*config):
+        path = tmp_path / f"run{len(config)}.h5"
+        assert rt_loop([*config, "--controller", "fxlms", "--fxlms-on", "0.5", "--duration", "3", "--pace", "fast",
+                        "--quiet", "--record", str(path), "--config", str(tmp_path / "mu.toml")]) == 0
+        import h5py
+
+        with h5py.File(path) as handle:
+            rows = handle["ticks"][...]
+        return 1 - one_x(rows[22500:27500], 8, 8000.0) / one_x(rows[1000:5000], 8, 8000.0)
+
+    (tmp_path / "mu.toml").write_text("[controller]\nfxlms_mu = 0.2\n")
+    model = attenuation()
+    text = (tmp_path / "identified.toml").read_text()
+    (tmp_path / "mu.toml").write_text(text + "\n[controller]\nfxlms_mu = 0.2\n")
+    with_identified = attenuation("--seed", "0")
+    print(f"1X true 2H attenuation: model-derived {model:.4f}, identified {with_identified:.4f}")
+    assert model > 0.9 and abs(with_identified - model) <= 0.05, (model, with_identified)
+
+
+def test_gain_refuses_a_file_that_is_not_a_permittivity_table(run_up, sine_2h, capsys):
+    _, anti = sine_2h
+    assert identify(["gain", str(run_up), "--actuator", "2H", "--permittivity", str(anti)]) == 2
+    assert "not a rotorsense-permittivity-1 file" in capsys.readouterr().err
