@@ -87,12 +87,17 @@ def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz
     """S[m, n](f): voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
 
     The FE model's FRF to the stack elongation, through the self-sensing
-    chain's filter, ``delay_ticks`` of transport (sim: one, command -> plant
-    step -> next frame; over a link: one block) and the amplifier's
-    first-order lag.
+    chain's filter, the transport and the amplifier's first-order lag. The
+    command acts ``delay_ticks`` samples after the sample it answers (sim:
+    one, command -> plant step -> next frame; over a link: one block) and is
+    held over that step (zero-order hold), so the response of the sampled
+    sequence lags by ``delay_ticks - 0.5`` samples: the hold's equivalent
+    e^(-j w T / 2) times the one-step index shift it already contains is
+    e^(+j w T / 2) away from a plain ``delay_ticks`` (measured in the HIL by
+    rt-identify secondary-path: a plain one-tick model lagged 5.8 deg at 320 Hz).
     """
     response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
-    delay = np.exp(-2j * np.pi * grid_hz * delay_ticks / rate_hz)
+    delay = np.exp(-2j * np.pi * grid_hz * (delay_ticks - 0.5) / rate_hz)
     lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
     filt = selfsense.chain_response(chain, grid_hz)
     for m, actuator in enumerate(actuators):
@@ -213,8 +218,11 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         speed = float(np.median(config.sim.steps_rpm))
     else:
         speed = config.sim.ramp_rpm[1] if config.sim.ramp_rpm else config.sim.speed_rpm
-    table = secondary_path(rotor, chain, ctl.fxlms_actuators, ctl.fxlms_sensors, grid, speed, rate,
-                           StackElectrics().amplifier_bandwidth_hz, delay_ticks)
+    if ctl.secondary_path:
+        table = identified_secondary_path(ctl)
+    else:
+        table = secondary_path(rotor, chain, ctl.fxlms_actuators, ctl.fxlms_sensors, grid, speed, rate,
+                               StackElectrics().amplifier_bandwidth_hz, delay_ticks)
     params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
     fx_args = (*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
                np.array([ACTUATORS.index(a) for a in ctl.fxlms_actuators], dtype=np.int64),
@@ -276,6 +284,21 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
     return setup
+
+
+def identified_secondary_path(ctl):
+    """The FxLMS table of ``[controller].secondary_path``, checked against the controller's actuators and sensors."""
+    from diag.ident.secondary_path import load_secondary_path
+
+    try:
+        identified = load_secondary_path(ctl.secondary_path)
+    except ValueError as error:
+        raise ConfigError(f"[controller].secondary_path: {error}") from None
+    if identified.actuators != tuple(ctl.fxlms_actuators) or identified.sensors != tuple(ctl.fxlms_sensors):
+        raise ConfigError(f"[controller].secondary_path {ctl.secondary_path}: identified for actuators "
+                          f"{list(identified.actuators)} and sensors {list(identified.sensors)}, the FxLMS uses "
+                          f"{list(ctl.fxlms_actuators)} and {list(ctl.fxlms_sensors)}")
+    return identified.table
 
 
 def link_block_samples(config):

@@ -155,6 +155,7 @@ class ControllerSection:
     fxlms_gamma: float = 1e-6
     fxlms_on_s: float = 0.0
     fxlms_grid_hz: tuple = (40.0, 320.0, 2.0)
+    secondary_path: str = ""  # an identified table (rt-identify secondary-path); "": from the FE model
 
     def check(self, where):
         _rule(self.mode in CONTROLLERS, f"{where}.mode must be one of {', '.join(CONTROLLERS)}, got {self.mode!r}")

@@ -22,6 +22,7 @@ from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimat
 from diag.ident.gain import identify_gain
 from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
+from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
 from diag.recording import DiagnosisInputError
 from dsp.hysteresis import HysteresisTable
 from rt.config import ACTUATORS, ConfigError, dump_config, parse_config
@@ -81,9 +82,18 @@ def parser():
     gain.add_argument("--permittivity", metavar="PERM.json", required=True, help="the permittivity step's table")
     gain.add_argument("--out", metavar="GAIN.json", help="the gain, for rt-identify config")
 
+    path = steps.add_parser("secondary-path", help="the FxLMS secondary-path table from stepped-sine runs")
+    path.add_argument("recordings", nargs="+", help="one stepped-sine run per actuator, at the operating speed")
+    path.add_argument("--sensors", default="2H,2V", help="the FxLMS error sensors (virtual displacements; "
+                                                         "default 2H,2V)")
+    path.add_argument("--min-coherence", type=float, default=0.8,
+                      help="actuator-to-own-sensor entries below it are flagged (default 0.8)")
+    path.add_argument("--out", metavar="PATH.npz", required=True, help="the table [controller].secondary_path reads")
+
     config = steps.add_parser("config", help="a rig config for rt-loop --config with the identified parameters")
     config.add_argument("--permittivity", metavar="PERM.json", required=True)
     config.add_argument("--gain", metavar="GAIN.json", required=True)
+    config.add_argument("--secondary-path", metavar="PATH.npz", help="the secondary-path step's table")
     config.add_argument("--base", metavar="RIG.toml", help="the rig config to start from (default: the defaults)")
     config.add_argument("--out", metavar="IDENTIFIED.toml", required=True)
     return p
@@ -104,6 +114,29 @@ def run_gain(args, out):
     return 0 if fit.linear else 1
 
 
+def run_secondary_path(args, out):
+    sensors = tuple(x.strip() for x in args.sensors.split(",") if x.strip())
+    identified = identify_secondary_path(args.recordings, sensors)
+    identified.save(args.out)
+    out.write(f"secondary path at {identified.speed_rpm:.0f} rpm, {identified.table.freq_hz.size} frequencies "
+              f"{identified.table.freq_hz[0]:g}-{identified.table.freq_hz[-1]:g} Hz, actuators "
+              f"{', '.join(identified.actuators)} -> virtual {', '.join(identified.sensors)}; wrote {args.out}\n")
+    status = 0
+    for m, actuator in enumerate(identified.actuators):
+        for n, sensor in enumerate(identified.sensors):
+            low = identified.table.freq_hz[identified.coherence[:, m, n] < args.min_coherence]
+            line = (f"  {actuator} -> {sensor}: |S| {np.abs(identified.table.response[:, m, n]).min():.3g} to "
+                    f"{np.abs(identified.table.response[:, m, n]).max():.3g} m/V, fit coherence min "
+                    f"{identified.coherence[:, m, n].min():.3f}")
+            if low.size and actuator == sensor:
+                line += f"; FLAGGED below {args.min_coherence:g} at {', '.join(f'{f:g}' for f in low)} Hz"
+                status = 1
+            elif low.size:
+                line += " (a cross path: small, its low coherence is expected)"
+            out.write(line + "\n")
+    return status
+
+
 def run_config(args, out):
     permittivity = _load_json(args.permittivity, "rotorsense-permittivity-1")
     gain = _load_json(args.gain, "rotorsense-gain-1")
@@ -118,6 +151,14 @@ def run_config(args, out):
     selfsense.update(amplitude_v=permittivity["amplitude_v"], capacitance_f=permittivity["capacitance_f"],
                      loss_angle_rad=permittivity["loss_angle_rad"], gain_m_per_c=gain["gain_m_per_c"])
     data["selfsense"] = selfsense
+    if args.secondary_path:
+        from pathlib import Path
+
+        identified = load_secondary_path(args.secondary_path)
+        controller = dict(data.get("controller", {}))
+        controller.update(secondary_path=str(Path(args.secondary_path).resolve()),
+                          fxlms_actuators=list(identified.actuators), fxlms_sensors=list(identified.sensors))
+        data["controller"] = controller
     try:
         parse_config(data)  # the file rt-loop will read must be valid
     except ConfigError as error:
@@ -225,9 +266,9 @@ def main(argv=None):
     args = parser().parse_args(argv)
     try:
         steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity,
-                 "gain": run_gain, "config": run_config}
+                 "gain": run_gain, "secondary-path": run_secondary_path, "config": run_config}
         return steps[args.step](args, sys.stdout)
-    except (DiagnosisInputError, FrfInputError) as error:
+    except (DiagnosisInputError, FrfInputError, ValueError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)
         return 2
     except OSError as error:

@@ -149,14 +149,53 @@ def run_up(tmp_path_factory):
     return path
 
 
+GRID_HZ = (40.0, 60.0, 80.0, 100.0, 120.0, 130.0, 136.0, 160.0, 200.0, 260.0, 320.0)
+STEPPED = "[excitation]\nfreqs_hz = [{grid}]\namplitude_v = 20.0\ndwell_s = 0.5\nstart_s = 1.0\n"
+
+
 @pytest.fixture(scope="module")
-def identified(sine_2h, run_up, tmp_path_factory):
+def stepped(tmp_path_factory):
+    """Stepped sines at 8000 rpm (the FxLMS demo's speed), one run per FxLMS actuator."""
+    folder = tmp_path_factory.mktemp("stepped")
+    (folder / "stepped.toml").write_text(STEPPED.format(grid=", ".join(str(f) for f in GRID_HZ)))
+    paths = []
+    for actuator in ("2H", "2V"):
+        paths.append(folder / f"stepped_{actuator}.h5")
+        assert rt_loop(["--speed-rpm", "8000", "--excite", "stepped_sine", "--excite-actuators", actuator, "--pace",
+                        "fast", "--quiet", "--config", str(folder / "stepped.toml"), "--record", str(paths[-1])]) == 0
+    return paths
+
+
+@pytest.fixture(scope="module")
+def identified(sine_2h, run_up, stepped, tmp_path_factory):
     folder = tmp_path_factory.mktemp("identified")
     run, anti = sine_2h
     assert identify(["permittivity", str(run), "--actuator", "2H", "--out", str(folder / "perm.json")]) == 0
     assert identify(["gain", str(run_up), "--actuator", "2H", "--permittivity", str(folder / "perm.json"),
                      "--out", str(folder / "gain.json")]) == 0
+    assert identify(["secondary-path", *map(str, stepped), "--out", str(folder / "path.npz")]) == 0
     return folder
+
+
+def test_the_secondary_path_is_within_5_percent_and_5_deg_of_the_plants_over_the_grid(identified):
+    """Truth: the FE model's path through the chain, transport, hold and amplifier (the plant is unperturbed)."""
+    from diag.ident.secondary_path import load_secondary_path
+    from hil.plant import StackElectrics
+    from rt.build import build, secondary_path
+    from rt.config import RigConfig
+
+    found = load_secondary_path(identified / "path.npz")
+    assert np.allclose(found.table.freq_hz, GRID_HZ) and found.speed_rpm == pytest.approx(8000.0, abs=1)
+    config = RigConfig()
+    truth = secondary_path(load_rotor(config.sim.spec), build(config).chain, ("2H", "2V"), ("2H", "2V"),
+                           np.asarray(GRID_HZ), 8000.0, config.loop.rate_hz, StackElectrics().amplifier_bandwidth_hz)
+    for m in range(2):
+        direct = truth.response[:, m, m]
+        ratio = found.table.response[:, m, m] / direct
+        assert np.max(np.abs(np.abs(ratio) - 1)) < 0.05 and np.max(np.abs(np.angle(ratio, deg=True))) < 5.0
+        assert np.all(found.coherence[:, m, m] > 0.99)  # the 130 and 136 Hz steps too, beside the 1X at 133 Hz
+        cross = found.table.response[:, m, 1 - m] - truth.response[:, m, 1 - m]
+        assert np.max(np.abs(cross) / np.abs(direct)) < 0.05  # the cross paths, 25x smaller, to 5 % of the direct
 
 
 def test_the_f1_gain_from_a_run_up_is_within_2_percent_and_linear(identified):
@@ -171,7 +210,8 @@ def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived
     from tests.rt.test_loop import one_x
 
     assert identify(["config", "--permittivity", str(identified / "perm.json"), "--gain",
-                     str(identified / "gain.json"), "--out", str(tmp_path / "identified.toml")]) == 0
+                     str(identified / "gain.json"), "--secondary-path", str(identified / "path.npz"),
+                     "--out", str(tmp_path / "identified.toml")]) == 0
     capsys.readouterr()
 
     def attenuation(*config):
@@ -187,7 +227,8 @@ def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived
     (tmp_path / "mu.toml").write_text("[controller]\nfxlms_mu = 0.2\n")
     model = attenuation()
     text = (tmp_path / "identified.toml").read_text()
-    (tmp_path / "mu.toml").write_text(text + "\n[controller]\nfxlms_mu = 0.2\n")
+    assert "secondary_path" in text
+    (tmp_path / "mu.toml").write_text(text.replace("[controller]", "[controller]\nfxlms_mu = 0.2"))
     with_identified = attenuation("--seed", "0")
     print(f"1X true 2H attenuation: model-derived {model:.4f}, identified {with_identified:.4f}")
     assert model > 0.9 and abs(with_identified - model) <= 0.05, (model, with_identified)
