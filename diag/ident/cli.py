@@ -96,6 +96,24 @@ def parser():
     config.add_argument("--secondary-path", metavar="PATH.npz", help="the secondary-path step's table")
     config.add_argument("--base", metavar="RIG.toml", help="the rig config to start from (default: the defaults)")
     config.add_argument("--out", metavar="IDENTIFIED.toml", required=True)
+    every = steps.add_parser("all", help="run every excitation and every step, write the rig config")
+    every.add_argument("--driver", default="sim", choices=("sim", "can", "serial"),
+                       help="what the runs go through (default sim; can/serial need the DAQ and [driver] in --config)")
+    every.add_argument("--config", help="the rig config to start from (also the config the result is based on)")
+    every.add_argument("--out-dir", default="identified", help="where every recording and result goes "
+                                                               "(default ./identified)")
+    every.add_argument("--actuator", choices=ACTUATORS, default="2H",
+                       help="the actuator with the strain gauge, for permittivity and gain (default 2H)")
+    every.add_argument("--speed-rpm", type=float, help="operating speed of the secondary path (default the config's)")
+    every.add_argument("--chirp-f0-hz", type=float, default=20.0)
+    every.add_argument("--chirp-f1-hz", type=float, default=300.0)
+    every.add_argument("--chirp-s", type=float, default=12.0, help="chirp length (default 12 s)")
+    every.add_argument("--amplitude-v", type=float, default=50.0, help="chirp amplitude (default 50 V)")
+    every.add_argument("--run-up-rpm", type=_band, default=(4000.0, 8000.0), metavar="FROM:TO")
+    every.add_argument("--run-up-s", type=float, default=8.0)
+    every.add_argument("--path-step-hz", type=float, default=10.0,
+                       help="secondary-path grid step over [controller].fxlms_grid_hz (default 10 Hz)")
+    every.add_argument("--path-amplitude-v", type=float, default=20.0)
     return p
 
 
@@ -262,11 +280,20 @@ def run_antiresonance(args, out):
     return 0 if found.pronounced else 1
 
 
+def _run_all(args, out):
+    from diag.ident.workflow import run_all
+
+    try:
+        return run_all(args, out)
+    except RuntimeError as error:
+        raise DiagnosisInputError(str(error)) from None
+
+
 def main(argv=None):
     args = parser().parse_args(argv)
     try:
         steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity,
-                 "gain": run_gain, "secondary-path": run_secondary_path, "config": run_config}
+                 "gain": run_gain, "secondary-path": run_secondary_path, "config": run_config, "all": _run_all}
         return steps[args.step](args, sys.stdout)
     except (DiagnosisInputError, FrfInputError, ValueError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)

@@ -238,3 +238,29 @@ def test_gain_refuses_a_file_that_is_not_a_permittivity_table(run_up, sine_2h, c
     _, anti = sine_2h
     assert identify(["gain", str(run_up), "--actuator", "2H", "--permittivity", str(anti)]) == 2
     assert "not a rotorsense-permittivity-1 file" in capsys.readouterr().err
+
+
+def test_rt_identify_all_runs_every_step_and_writes_a_config_rt_loop_reads(tmp_path, capsys):
+    from rt.config import load_config
+
+    assert identify(["all", "--out-dir", str(tmp_path / "all"), "--path-step-hz", "20"]) == 0
+    out = capsys.readouterr().out
+    assert "[7/7] secondary path and the config" in out and "identified in" in out
+    config = load_config(tmp_path / "all" / "identified.toml")
+    bearing = load_rotor("ims_testbench").spec.active_bearing
+    assert config.selfsense.gain_m_per_c == pytest.approx(1 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m),
+                                                          rel=0.02)
+    truth = true_table(json.loads((tmp_path / "all" / "permittivity.json").read_text())["freq_hz"],
+                       config.selfsense.amplitude_v)
+    assert np.allclose(config.selfsense.capacitance_f, truth.capacitance_f, rtol=0.02)
+    assert config.controller.secondary_path.endswith("secondary_path.npz")
+    for name in ("chirp.h5", "frf.png", "antiresonance.json", "permittivity.png", "gain.json", "secondary_path.npz"):
+        assert (tmp_path / "all" / name).exists(), name
+    assert rt_loop(["--config", str(tmp_path / "all" / "identified.toml"), "--pace", "fast", "--duration", "0.3",
+                    "--controller", "fxlms", "--quiet"]) == 0
+
+
+def test_rt_identify_all_stops_at_the_step_that_fails_with_its_reason(tmp_path, capsys):
+    (tmp_path / "bad.toml").write_text("[safety]\nslew_v_per_s = 1000.0\n")
+    assert identify(["all", "--out-dir", str(tmp_path / "all"), "--config", str(tmp_path / "bad.toml")]) == 2
+    assert "[excitation]: the excitation needs" in capsys.readouterr().err

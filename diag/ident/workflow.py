@@ -1,0 +1,163 @@
+"""``rt-identify all``: every excitation run and every step, from nothing to a rig config rt-loop reads.
+
+The runs go through ``rt-loop`` (in this process, any driver: the sim by
+default) and are recorded into the output folder; the steps read them and
+write their files there too, so a later step, or a person, can redo any one
+of them by hand with the commands of docs/identification.md:
+
+1. chirp on the permittivity actuator at standstill -> FRF, anti-resonance
+2. sine at that anti-resonance at several amplitudes -> permittivity table
+3. run-up -> f1^-1 gain
+4. stepped sine at the operating speed, one run per FxLMS actuator -> secondary path
+5. the config: the base config with the identified [selfsense] and [controller].secondary_path
+
+Each line of progress names the step and how long it took.
+"""
+
+import contextlib
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rt.config import RigConfig, dump_config, load_config
+
+AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
+
+
+class Progress:
+    """One line per step: '[k/n] what ... 3.2 s', and the times for the summary."""
+
+    def __init__(self, total, out):
+        self.total, self.out, self.done, self.times = total, out, 0, []
+
+    @contextlib.contextmanager
+    def step(self, what):
+        self.done += 1
+        self.out.write(f"[{self.done}/{self.total}] {what} ... ")
+        self.out.flush()
+        began = time.perf_counter()
+        yield
+        elapsed = time.perf_counter() - began
+        self.times.append((what, elapsed))
+        self.out.write(f"{elapsed:.1f} s\n")
+        self.out.flush()
+
+
+def _rt_loop(argv, log):
+    """rt-loop in this process, its report into ``log``; RuntimeError with the log's tail when it fails."""
+    from rt.cli import main as rt_loop
+
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer):
+        status = rt_loop(argv + ["--quiet"])
+    Path(log).write_text(buffer.getvalue())
+    if status != 0:
+        raise RuntimeError(f"rt-loop {' '.join(argv)} ended with status {status}: "
+                           + " | ".join(buffer.getvalue().strip().splitlines()[-3:]))
+
+
+def _identify(argv, log):
+    from diag.ident.cli import main as identify
+
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer):
+        status = identify(argv)
+    Path(log).write_text(buffer.getvalue())
+    if status == 2:
+        raise RuntimeError(f"rt-identify {argv[0]}: " + " | ".join(buffer.getvalue().strip().splitlines()[-2:]))
+    return status, buffer.getvalue()
+
+
+def run_all(args, out):
+    """Run everything into ``args.out_dir``; returns 0, or 1 when a step flagged its result."""
+    folder = Path(args.out_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    base = load_config(args.config) if args.config else RigConfig()
+    actuator = args.actuator
+    ctl = base.controller
+    speed = args.speed_rpm or base.sim.speed_rpm
+    start, stop, _ = ctl.fxlms_grid_hz
+    grid = np.arange(start, stop + args.path_step_hz / 2, args.path_step_hz)
+    common = ["--driver", args.driver, "--pace", "fast"]
+    base_args = ["--config", args.config] if args.config else []
+    flagged = []
+    progress = Progress(5 + len(ctl.fxlms_actuators), out)
+
+    def excitation_file(name, **fields):
+        data = {"excitation": fields}
+        path = folder / f"{name}.toml"
+        if args.config:
+            import tomllib
+
+            with open(args.config, "rb") as handle:
+                data = {**tomllib.load(handle), **data}
+        path.write_text(dump_config(data, f"rt-identify all: the {name} run"))
+        return path
+
+    def step_file(name):
+        return str(folder / name)
+
+    with progress.step(f"chirp {args.chirp_f0_hz:g}-{args.chirp_f1_hz:g} Hz on {actuator} at standstill"):
+        cfg = excitation_file("chirp", kind="chirp", actuators=[actuator], f0_hz=args.chirp_f0_hz,
+                              f1_hz=args.chirp_f1_hz, duration_s=args.chirp_s, amplitude_v=args.amplitude_v)
+        _rt_loop(common + ["--config", str(cfg), "--speed-rpm", "0", "--record", step_file("chirp.h5")],
+                 step_file("chirp.log"))
+    with progress.step(f"FRF and anti-resonance of {actuator}"):
+        _identify(["chirp", step_file("chirp.h5"), "--input", f"voltage_{actuator}_v", "--output",
+                   f"true_{actuator}_m", "--out", step_file("frf.npz"), "--plot", step_file("frf.png")],
+                  step_file("frf.log"))
+        status, text = _identify(["antiresonance", step_file("chirp.h5"), "--actuator", actuator, "--out",
+                                  step_file("antiresonance.json"), "--plot", step_file("antiresonance.png")],
+                                 step_file("antiresonance.log"))
+        if status:
+            flagged.append(text.strip())
+    import json
+
+    anti_hz = json.loads(Path(step_file("antiresonance.json")).read_text())["freq_hz"]
+    with progress.step(f"sine at {anti_hz:.2f} Hz on {actuator}, {len(AMPLITUDES_V)} amplitudes, permittivity"):
+        cfg = excitation_file("sine", kind="sine", actuators=[actuator], freqs_hz=[round(anti_hz, 3)],
+                              amplitudes_v=list(AMPLITUDES_V), dwell_s=0.6)
+        _rt_loop(common + ["--config", str(cfg), "--speed-rpm", "0", "--record", step_file("sine.h5")],
+                 step_file("sine.log"))
+        status, text = _identify(["permittivity", step_file("sine.h5"), "--actuator", actuator, "--antiresonance",
+                                  step_file("antiresonance.json"), "--out", step_file("permittivity.json"), "--plot",
+                                  step_file("permittivity.png")], step_file("permittivity.log"))
+        if status:
+            flagged.append(text.strip())
+    with progress.step(f"run-up {args.run_up_rpm[0]:g}-{args.run_up_rpm[1]:g} rpm, f1 gain of {actuator}"):
+        lo, hi = args.run_up_rpm
+        _rt_loop(common + base_args + ["--ramp-rpm", f"{lo}:{hi}:{args.run_up_s}", "--duration", str(args.run_up_s), "--record",
+                           step_file("runup.h5")], step_file("runup.log"))
+        status, text = _identify(["gain", step_file("runup.h5"), "--actuator", actuator, "--permittivity",
+                                  step_file("permittivity.json"), "--out", step_file("gain.json")],
+                                 step_file("gain.log"))
+        if status:
+            flagged.append(text.strip())
+    runs = []
+    for fx_actuator in ctl.fxlms_actuators:
+        with progress.step(f"stepped sine {grid[0]:g}-{grid[-1]:g} Hz ({grid.size} steps) on {fx_actuator} at "
+                           f"{speed:g} rpm"):
+            cfg = excitation_file(f"stepped_{fx_actuator}", kind="stepped_sine", actuators=[fx_actuator],
+                                  freqs_hz=[float(f) for f in grid], amplitude_v=args.path_amplitude_v, dwell_s=0.5,
+                                  start_s=1.0)
+            runs.append(step_file(f"stepped_{fx_actuator}.h5"))
+            _rt_loop(common + ["--config", str(cfg), "--speed-rpm", str(speed), "--record", runs[-1]],
+                     step_file(f"stepped_{fx_actuator}.log"))
+    with progress.step("secondary path and the config"):
+        status, text = _identify(["secondary-path", *runs, "--sensors", ",".join(ctl.fxlms_sensors), "--out",
+                                  step_file("secondary_path.npz")], step_file("secondary_path.log"))
+        if status:
+            flagged.append(text.strip())
+        _identify(["config", "--permittivity", step_file("permittivity.json"), "--gain", step_file("gain.json"),
+                   "--secondary-path", step_file("secondary_path.npz"), "--out", step_file("identified.toml")]
+                  + (["--base", args.config] if args.config else []), step_file("config.log"))
+    total = sum(t for _, t in progress.times)
+    out.write(f"identified in {total:.1f} s; wrote {folder / 'identified.toml'}: rt-loop --config "
+              f"{folder / 'identified.toml'}\n")
+    for what, seconds in progress.times:
+        out.write(f"  {seconds:6.1f} s ({100 * seconds / total:4.1f} %)  {what}\n")
+    for text in flagged:
+        out.write(f"FLAGGED: {text}\n")
+    return 1 if flagged else 0
