@@ -363,3 +363,27 @@ def dump_config(data, header=""):
         lines += ["", f"[{section}]"]
         lines += [f"{key} = {_toml_value(value, f'[{section}].{key}')}" for key, value in fields.items()]
     return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def dump_toml(data, header=""):
+    """TOML text of nested dicts and lists of dicts (a rotor spec's shape: [table], [a.b], [[array]])."""
+    lines = [f"# {line}" for line in header.splitlines()]
+
+    def scalars(table, where):
+        return [f"{k} = {_toml_value(v, f'{where}.{k}')}" for k, v in table.items()
+                if not isinstance(v, dict) and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))]
+
+    def emit(table, prefix):
+        for key, value in table.items():
+            name = f"{prefix}.{key}" if prefix else key
+            if isinstance(value, dict):
+                lines.extend(["", f"[{name}]", *scalars(value, name)])
+                emit({k: v for k, v in value.items() if isinstance(v, (dict, list))}, name)
+            elif isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
+                for item in value:
+                    lines.extend(["", f"[[{name}]]", *scalars(item, name)])
+
+    top = scalars(data, "")
+    lines.extend(top)
+    emit(data, "")
+    return "\n".join(lines).lstrip("\n") + "\n"

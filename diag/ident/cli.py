@@ -23,9 +23,10 @@ from diag.ident.gain import identify_gain
 from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
 from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
+from diag.ident.updating import PARAMETERS, measured_from_npz, plot_update, scale_spec_document, update_model
 from diag.recording import DiagnosisInputError
 from dsp.hysteresis import HysteresisTable
-from rt.config import ACTUATORS, ConfigError, dump_config, parse_config
+from rt.config import ACTUATORS, ConfigError, dump_config, dump_toml, parse_config
 
 FLAG_FRACTION = 0.5  # an FRF coherent in less of its excited band than this is flagged
 
@@ -96,6 +97,23 @@ def parser():
     config.add_argument("--secondary-path", metavar="PATH.npz", help="the secondary-path step's table")
     config.add_argument("--base", metavar="RIG.toml", help="the rig config to start from (default: the defaults)")
     config.add_argument("--out", metavar="IDENTIFIED.toml", required=True)
+    update = steps.add_parser("update", help="model updating: tune rotor-spec parameters to measured FRFs")
+    update.add_argument("--spec", required=True, help="the rotor spec to start from (TOML path or preset name)")
+    update.add_argument("--frf", action="append", required=True, metavar="FRF.npz",
+                        help="an rt-identify chirp result voltage_XX_v -> true_YY_m (repeat for several)")
+    update.add_argument("--param", action="append", required=True, metavar="NAME=LO:HI",
+                        help=f"a parameter and its absolute bounds (repeat); names: {', '.join(PARAMETERS)}")
+    update.add_argument("--band", type=_band, default=(20.0, 300.0), metavar="LO:HI")
+    update.add_argument("--step-hz", type=float, default=5.0, help="compare every this many Hz (default 5)")
+    update.add_argument("--min-coherence", type=float, default=0.8)
+    update.add_argument("--weight-frf", type=float, default=0.5, help="a of eq. 3.19 (default 0.5)")
+    update.add_argument("--popsize", type=int, default=8)
+    update.add_argument("--maxiter", type=int, default=20)
+    update.add_argument("--seed", type=int, default=0)
+    update.add_argument("--out", required=True, metavar="UPDATED.toml", help="the updated spec")
+    update.add_argument("--report", metavar="UPDATE.json", help="start and updated values, objective before/after")
+    update.add_argument("--plot", metavar="FRF.png", help="measured FRFs and the model before and after")
+
     every = steps.add_parser("all", help="run every excitation and every step, write the rig config")
     every.add_argument("--driver", default="sim", choices=("sim", "can", "serial"),
                        help="what the runs go through (default sim; can/serial need the DAQ and [driver] in --config)")
@@ -280,6 +298,58 @@ def run_antiresonance(args, out):
     return 0 if found.pronounced else 1
 
 
+def _param(text):
+    name, _, bounds = text.partition("=")
+    try:
+        lo, hi = (float(v) for v in bounds.split(":"))
+    except ValueError:
+        raise DiagnosisInputError(f"--param must be NAME=LO:HI, got {text!r}") from None
+    return name.strip(), (lo, hi)
+
+
+def run_update(args, out):
+    from hil.presets import resolve_spec
+    from hil.spec import read_spec
+
+    try:
+        spec_path = resolve_spec(args.spec)
+        spec = read_spec(spec_path)
+        with open(spec_path, "rb") as handle:
+            document = tomllib.load(handle)
+    except (FileNotFoundError, ValueError) as error:
+        raise DiagnosisInputError(f"--spec {args.spec}: {error}") from None
+    bounds = dict(_param(p) for p in args.param)
+    frfs = [measured_from_npz(path, args.band, args.step_hz, args.min_coherence) for path in args.frf]
+
+    def progress(generation, total, value):
+        out.write(f"  generation {generation}/{total}: V = {value:.4g}\n")
+        out.flush()
+
+    out.write(f"updating {', '.join(bounds)} against {len(frfs)} FRFs ({sum(f.freq_hz.size for f in frfs)} points) "
+              f"and the measured resonances ...\n")
+    result = update_model(spec, frfs, bounds, args.weight_frf, args.seed, args.popsize, args.maxiter, progress)
+    updated_document = scale_spec_document(document, dict(zip(result.names, result.factors)))
+    header = (f"{args.spec} updated by rt-identify update against {', '.join(args.frf)}: "
+              + ", ".join(f"{n} x{k:.4f}" for n, k in zip(result.names, result.factors)))
+    with open(args.out, "w") as handle:
+        handle.write(dump_toml(updated_document, header))
+    if args.report:
+        with open(args.report, "w") as handle:
+            json.dump({"format": "rotorsense-update-1", "parameters": list(result.names),
+                       "start": list(result.start_values), "updated": list(result.values),
+                       "factors": list(result.factors), "objective_before": list(result.before),
+                       "objective_after": list(result.after), "evaluations": result.evaluations}, handle, indent=1)
+    if args.plot:
+        plot_update(spec, result.spec, frfs, args.plot)
+    for name, start, value in zip(result.names, result.start_values, result.values):
+        out.write(f"  {name}: {start:.6g} -> {value:.6g} ({100 * (value / start - 1):+.1f} %)\n")
+    out.write(f"objective V {result.before[0]:.4g} -> {result.after[0]:.4g}, FRF deviation V_H {result.before[1]:.4g} "
+              f"-> {result.after[1]:.4g} ({result.before[1] / max(result.after[1], 1e-300):.0f}x less), "
+              f"resonances V_f {result.before[2]:.3g} -> {result.after[2]:.3g}; {result.evaluations} model "
+              f"evaluations; wrote {args.out}\n")
+    return 0
+
+
 def _run_all(args, out):
     from diag.ident.workflow import run_all
 
@@ -293,7 +363,8 @@ def main(argv=None):
     args = parser().parse_args(argv)
     try:
         steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity,
-                 "gain": run_gain, "secondary-path": run_secondary_path, "config": run_config, "all": _run_all}
+                 "gain": run_gain, "secondary-path": run_secondary_path, "config": run_config, "update": run_update,
+                 "all": _run_all}
         return steps[args.step](args, sys.stdout)
     except (DiagnosisInputError, FrfInputError, ValueError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)

@@ -264,3 +264,65 @@ def test_rt_identify_all_stops_at_the_step_that_fails_with_its_reason(tmp_path, 
     (tmp_path / "bad.toml").write_text("[safety]\nslew_v_per_s = 1000.0\n")
     assert identify(["all", "--out-dir", str(tmp_path / "all"), "--config", str(tmp_path / "bad.toml")]) == 2
     assert "[excitation]: the excitation needs" in capsys.readouterr().err
+
+
+PERTURBED = {"stack_stiffness": 1.15, "disc_spring_stiffness": 0.85, "bearing_stiffness": 1.15, "disk_mass": 0.85,
+             "youngs_modulus": 1.15}
+BOUNDS = ["stack_stiffness=0.9e8:1.8e8", "disc_spring_stiffness=2.5e7:5.5e7", "bearing_stiffness=2.5e7:5.5e7",
+          "disk_mass=8:16", "youngs_modulus=1.6e11:3.0e11"]
+
+
+@pytest.fixture(scope="module")
+def perturbed_spec(tmp_path_factory, chirps):
+    """The IMS spec with five parameters 15 % off, and the three FRFs of the chirp runs (the plant's truth)."""
+    import tomllib
+
+    from diag.ident.updating import scale_spec_document
+    from hil.presets import resolve_spec
+    from rt.config import dump_toml
+
+    folder = tmp_path_factory.mktemp("update")
+    with open(resolve_spec("ims_testbench"), "rb") as handle:
+        document = tomllib.load(handle)
+    (folder / "perturbed.toml").write_text(dump_toml(scale_spec_document(document, PERTURBED), "perturbed"))
+    frfs = []
+    for run, source, target in (("2H", "2H", "2H"), ("2H", "2H", "3H"), ("3H", "3H", "3H")):
+        frfs.append(folder / f"frf_{source}_{target}.npz")
+        assert identify(["chirp", str(chirps[run]), "--input", f"voltage_{source}_v", "--output", f"true_{target}_m",
+                         "--out", str(frfs[-1])]) == 0
+    return folder, frfs
+
+
+def test_model_updating_recovers_the_eigenfrequencies_and_cuts_the_frf_error_tenfold(perturbed_spec, tmp_path):
+    from diag.ident.updating import natural_frequencies
+    from hil.presets import resolve_spec
+    from hil.rotor import RotorModel
+    from hil.spec import read_spec
+
+    folder, frfs = perturbed_spec
+    argv = ["update", "--spec", str(folder / "perturbed.toml"), *[f"--frf={f}" for f in frfs],
+            *[f"--param={b}" for b in BOUNDS], "--popsize", "5", "--maxiter", "8", "--step-hz", "10",
+            "--out", str(tmp_path / "updated.toml"), "--report", str(tmp_path / "update.json"),
+            "--plot", str(tmp_path / "update.png")]
+    assert identify(argv) == 0
+    report = json.loads((tmp_path / "update.json").read_text())
+    assert report["objective_before"][1] / report["objective_after"][1] >= 10
+    truth = natural_frequencies(RotorModel(read_spec(resolve_spec("ims_testbench"))), 3)
+    start = natural_frequencies(RotorModel(read_spec(folder / "perturbed.toml")), 3)
+    updated = natural_frequencies(RotorModel(read_spec(tmp_path / "updated.toml")), 3)
+    assert np.max(np.abs(start / truth - 1)) > 0.05  # the start was off
+    assert np.max(np.abs(updated / truth - 1)) < 0.005  # the three modes up to 350 Hz, within 0.5 %
+
+
+def test_bounds_that_exclude_the_start_fail_with_the_parameter_named(perturbed_spec, tmp_path, capsys):
+    folder, frfs = perturbed_spec
+    assert identify(["update", "--spec", str(folder / "perturbed.toml"), f"--frf={frfs[0]}",
+                     "--param=stack_stiffness=1.5e8:1.8e8", "--out", str(tmp_path / "u.toml")]) == 2
+    assert "stack_stiffness: the bounds [1.5e+08, 1.8e+08] exclude the start value 1.3455e+08" in capsys.readouterr().err
+
+
+def test_an_unknown_parameter_is_refused_with_the_list(perturbed_spec, tmp_path, capsys):
+    folder, frfs = perturbed_spec
+    assert identify(["update", "--spec", str(folder / "perturbed.toml"), f"--frf={frfs[0]}",
+                     "--param=shaft_colour=1:2", "--out", str(tmp_path / "u.toml")]) == 2
+    assert "unknown parameter 'shaft_colour' (parameters: disk_mass" in capsys.readouterr().err
