@@ -27,6 +27,7 @@ and ``budget()``. The budget is checked between ``_prepare`` and ``_connect``.
 
 import threading
 import time
+from abc import abstractmethod
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -203,24 +204,29 @@ class LinkDriver(Driver):
         self.out_counter[0] += 1
 
     # -- the subclass's part ----------------------------------------------------------------------
+    @abstractmethod
     def _prepare(self):
         """Set ``input_format`` and ``command_format`` (no I/O yet)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _connect(self):
-        raise NotImplementedError
+        """Open the bus or connection."""
 
+    @abstractmethod
     def _receive(self, timeout_s):
-        raise NotImplementedError
+        """What arrived within ``timeout_s``: a list of :class:`Received`, :class:`Samples` and :class:`LinkEvent`."""
 
+    @abstractmethod
     def _send(self, payload):
-        raise NotImplementedError
+        """Put one command block's bytes on the bus (raise on failure: a link fault)."""
 
+    @abstractmethod
     def _disconnect(self):
-        raise NotImplementedError
+        """Release the bus or connection."""
 
+    @abstractmethod
     def budget(self):
-        raise NotImplementedError
+        """The :class:`drivers.budget.Budget` of this link and configuration."""
 
     def _recover(self):
         """Reconnect policy after a fault, on the rx thread: True once a new connection is open. The

@@ -210,8 +210,8 @@ class SerialDriver(LinkDriver):
         if endpoint is not None:
             try:
                 endpoint.port.connection.close()
-            except Exception:  # noqa: BLE001 - closing a dead port may fail too
-                pass
+            except Exception:  # noqa: BLE001 - closing a dead port may fail too; counted, nothing else to do
+                self.counters.events["close_failed"] = self.counters.events.get("close_failed", 0) + 1
 
     def _disconnect(self):
         self._drop_connection()

@@ -104,15 +104,10 @@ class ReplayDriver(LinkDriver):
         self.commands_discarded += 1
 
     def _disconnect(self):
-        pass
+        """A file needs no release: it was read whole at construction."""
 
     def budget(self):
         return Budget("a file", 0.0, 1.0, "s per s")
-
-    @property
-    def finished(self):
-        """True once every recorded sample went into the input ring."""
-        return self._cursor >= self._ticks.size
 
     def describe(self):
         return f"replay of {self.path} ({self.pace})"

@@ -81,10 +81,9 @@ def main(argv=None):
           flush=True)
     daq.start()
     try:
-        while not daq.join(0.2):
-            pass
+        daq.join()
     except KeyboardInterrupt:
-        pass
+        print("rt-fake-daq: stopping (Ctrl-C)", file=sys.stderr)
     daq.stop()
     daq.close()
     print(json.dumps({"blocks_sent": daq.blocks_sent, "command_blocks_received": daq.command_blocks_received,
