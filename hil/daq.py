@@ -65,7 +65,7 @@ class FakeDaq:
 
     def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
                  blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=None,
-                 on_disconnect=None):
+                 on_disconnect=None, on_close=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if input_format.samples != command_format.samples:
@@ -81,6 +81,8 @@ class FakeDaq:
         self.command_watchdog_s = float(command_watchdog_s)
         self.offset_v = float(offset_v)
         self.on_disconnect = on_disconnect
+        self._on_close = on_close
+        self._stall_until = 0.0  # realtime: blocks due before this monotonic time are not sent
         self.samples = input_format.samples
         self.command_delay = self.samples if command_delay is None else int(command_delay)
         if self.command_delay < self.samples:
@@ -91,6 +93,7 @@ class FakeDaq:
         self.saturated = 0  # samples x channels the ADC clipped
         self._columns = [self.plant.channel(FRAME_CHANNEL.get(name, name)) for name in input_format.names]
         self.applied = []
+        self.injection_log = []  # (first sample of the block, what was done to it), in order
         self.injected = {"dropped": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "stalls": 0,
                          "stalled_blocks": 0, "bus_offs": 0, "disconnects": 0, "watchdog_trips": 0}
         self.blocks_sent = 0
@@ -114,6 +117,12 @@ class FakeDaq:
     def stop(self):
         self._stop.set()
         self._thread.join(timeout=5.0)
+
+    def close(self):
+        """Release the bus endpoint (after :meth:`stop`)."""
+        if self._on_close is not None:
+            self._on_close()
+            self._on_close = None
 
     def join(self, timeout=None):
         self._thread.join(timeout)
@@ -202,14 +211,14 @@ class FakeDaq:
                 time.sleep(plan.stall_s)
             else:
                 self._stall_until = time.monotonic() + plan.stall_s
-        if self.pace == "realtime" and time.monotonic() < getattr(self, "_stall_until", 0.0):
+        if self.pace == "realtime" and time.monotonic() < self._stall_until:
             self.injected["stalled_blocks"] += 1
             return False
         if plan.hits(plan.drop_every, block):
-            self.injected["dropped"] += 1
+            self._inject("dropped", first)
             return False
         if plan.hits(plan.corrupt_every, block):
-            self.injected["corrupted"] += 1
+            self._inject("corrupted", first)
             self.endpoint.send_corrupted(payload)
             return False
         if self._held is not None:
@@ -218,14 +227,18 @@ class FakeDaq:
             self._held = None
             return True
         if plan.hits(plan.reorder_every, block):
-            self.injected["reordered"] += 1
+            self._inject("reordered", first)
             self._held = payload
             return False
         self._send(payload)
         if plan.hits(plan.duplicate_every, block):
-            self.injected["duplicated"] += 1
+            self._inject("duplicated", first)
             self._send(payload)
         return True
+
+    def _inject(self, kind, first):
+        self.injected[kind] += 1
+        self.injection_log.append((first, kind))
 
     def _send(self, payload):
         self.endpoint.send(payload)
@@ -287,9 +300,7 @@ def can_daq(plant_config, interface="virtual", channel="rig", dbc=None, **option
     daq, command = database.get_message_by_name(INPUT_FRAME), database.get_message_by_name(COMMAND_FRAME)
     bus = can.Bus(interface=interface, channel=channel)
     endpoint = CanEndpoint(bus, daq.frame_id, daq.length, command.frame_id)
-    fake = FakeDaq(plant_config, endpoint, input_format, command_format, **options)
-    fake.close = bus.shutdown
-    return fake
+    return FakeDaq(plant_config, endpoint, input_format, command_format, on_close=bus.shutdown, **options)
 
 
 def pty_daq(plant_config, samples_per_block=5, **options):
@@ -303,19 +314,14 @@ def pty_daq(plant_config, samples_per_block=5, **options):
     endpoint = MavlinkEndpoint(FdPort(master), PAYLOAD_TYPE_SAMPLES, PAYLOAD_TYPE_COMMANDS, system=1)
     fds = {"master": master, "slave": slave}
 
-    def close():
-        for key in ("master", "slave"):
-            if fds[key] is not None:
-                os.close(fds[key])
-                fds[key] = None
-
-    def hang_up():
+    def close_line():
+        """Both ends of the pty: the rig PC's reads then fail (a hang-up)."""
         for key in ("slave", "master"):
             if fds[key] is not None:
                 os.close(fds[key])
                 fds[key] = None
 
-    fake = FakeDaq(plant_config, endpoint, input_format, command_format, on_disconnect=hang_up, **options)
+    fake = FakeDaq(plant_config, endpoint, input_format, command_format, on_disconnect=close_line,
+                   on_close=close_line, **options)
     fake.device = os.ttyname(slave)
-    fake.close = close
     return fake

@@ -48,7 +48,7 @@ def _scale_disks(spec, value, fields):
 
 
 def _get_disks(spec, field):
-    return spec.disks[0].__getattribute__(field) if spec.disks else float("nan")
+    return getattr(spec.disks[0], field) if spec.disks else float("nan")
 
 
 # name -> (getter(spec) -> its value (the first of a group), setter(spec, factor) -> spec scaled by factor)

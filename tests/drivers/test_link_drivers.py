@@ -33,10 +33,14 @@ def can_pair(faults=FaultPlan(), **sections):
     return cfg, fake_daq_for(cfg, pace="lockstep", faults=faults)
 
 
-def expected_counts(daq):
-    blocks_lost = daq.injected["dropped"] + daq.injected["corrupted"] + daq.injected["reordered"]
-    return {"samples_lost": blocks_lost * daq.samples, "duplicates": daq.injected["duplicated"],
-            "late": daq.injected["reordered"], "crc_failures": daq.injected["corrupted"]}
+def expected_counts(daq, driver):
+    """What the driver must have counted, from the injector's log of the blocks before the last one it took
+    (the DAQ may have injected more after the loop had stopped reading)."""
+    seen = driver._sequence.next_sample
+    done = {kind: sum(1 for first, k in daq.injection_log if k == kind and first < seen)
+            for kind in ("dropped", "corrupted", "reordered", "duplicated")}
+    return {"samples_lost": (done["dropped"] + done["corrupted"] + done["reordered"]) * daq.samples,
+            "duplicates": done["duplicated"], "late": done["reordered"], "crc_failures": done["corrupted"]}
 
 
 @pytest.mark.parametrize("pair", [can_pair, serial_pair], ids=["can-virtual", "serial-pty"])
@@ -45,7 +49,9 @@ def test_every_injected_fault_is_counted_exactly_and_the_time_axis_never_shifts(
     setup, rows, summary, daq = run_against(cfg, daq)
     link = summary["link"]
     assert all(daq.injected[k] > 0 for k in ("dropped", "duplicated", "reordered", "corrupted"))
-    assert {k: link[k] for k in expected_counts(daq)} == expected_counts(daq)
+    expected = expected_counts(daq, setup.driver)
+    assert {k: link[k] for k in expected} == expected
+    assert all(v > 0 for v in expected.values())
     assert link["fault"] is None and summary["faults"] == []
     # one ring row per DAQ sample: the time axis is the sample index, lost samples marked, never skipped
     rate = cfg.loop.rate_hz
