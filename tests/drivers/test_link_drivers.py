@@ -114,9 +114,9 @@ def test_bus_off_takes_the_actuators_to_the_offset_within_one_tick_on_both_sides
 
 
 def test_a_stall_beyond_the_watchdog_latches_a_link_fault_and_the_time_axis_stays():
-    cfg, daq = can_pair(FaultPlan(stall_at_block=300, stall_s=1.0), loop={"duration_s": 0.3},
+    cfg, daq = can_pair(FaultPlan(stall_at_block=300, stall_s=1.5), loop={"duration_s": 0.3},
                         controller={"mode": "fxlms", "fxlms_on_s": 0.0, "fxlms_mu": 0.2},
-                        driver={"watchdog_ms": 300.0})
+                        driver={"watchdog_ms": 500.0})
     setup, rows, summary, daq = run_against(cfg, daq)
     fault = summary["faults"][0]
     assert fault["reason"] == safety.FAULT_NAMES[safety.FAULT_LINK_TIMEOUT]
