@@ -25,7 +25,11 @@ from rt.config import ConfigError, RigConfig, load_config
 
 def parser():
     p = argparse.ArgumentParser(prog="rt-fake-daq", description="The HIL plant behind a CAN bus or a pseudo-terminal, "
-                                                                 "speaking rotorsense's wire formats (docs/wire-formats.md).")
+                                                                 "speaking rotorsense's wire formats (docs/wire-formats.md).",
+                                epilog="It prints where it listens (the pty to give rt-loop --device), then runs until "
+                                       "Ctrl-C or --duration and prints what it injected as JSON: the counts the "
+                                       "rt-loop summary's link key must show. Exit status: 0, 1 when the DAQ "
+                                       "stopped on an error, 2 on bad input.")
     p.add_argument("--link", choices=("can", "serial"), required=True, help="can: python-can bus; serial: a new pty")
     p.add_argument("--config", help="rig configuration TOML: the plant's [sim] section and [loop].rate_hz")
     p.add_argument("--rate", type=float, help="sample rate in Hz (default: the config's, 10000)")

@@ -43,7 +43,12 @@ def _band(text):
 
 def parser():
     p = argparse.ArgumentParser(prog="rt-identify", description="Identify the rig's parameters from excitation runs "
-                                                                "recorded by rt-loop (docs/identification.md).")
+                                                                "recorded by rt-loop (docs/identification.md).",
+                                epilog="Everything at once: rt-identify all --driver sim --out-dir identified, then "
+                                       "rt-loop --config identified/identified.toml. Each step reads recordings and "
+                                       "earlier results and writes a file; 'rt-identify STEP --help' for its options. "
+                                       "Exit status: 0 done, 1 done but flagged (low coherence, a notch not "
+                                       "pronounced, a run off the anti-resonance, a gain not linear), 2 bad input.")
     steps = p.add_subparsers(dest="step", required=True)
 
     chirp = steps.add_parser("chirp", help="FRF (H1-H4) and coherence of any recorded input to any output")
