@@ -35,7 +35,7 @@ import numpy as np
 
 from drivers.base import Driver, DriverInitError, DriverIOError, DriverTimeoutError
 from drivers.budget import BudgetError, check
-from drivers.sequence import DUPLICATE, GAP, LATE, BlockSequence
+from drivers.sequence import DUPLICATE, GAP, LATE, BlockSequence, SequenceCounters
 from drivers.wire import WireCrcError, WireError
 from rt import loop
 from rt.clock import monotonic_ns, shrink_timer_slack
@@ -80,12 +80,9 @@ class LinkEvent:
 
 @dataclass
 class LinkCounters:
-    blocks_received: int = 0
+    """What the link saw besides the sequence accounting (:class:`drivers.sequence.SequenceCounters`)."""
+
     samples_received: int = 0
-    samples_lost: int = 0
-    gaps: int = 0
-    duplicates: int = 0
-    late: int = 0
     crc_failures: int = 0
     malformed: int = 0
     input_overflows: int = 0
@@ -130,6 +127,7 @@ class LinkDriver(Driver):
         self.gap_log = deque(maxlen=100_000)  # (first lost sample index, samples lost) of the latest gaps
         self._threads = []
         self._running = threading.Event()
+        self._sequence = None  # drivers.sequence.BlockSequence, made at open (it needs the block length)
         self._read_position = 0
         self._last_index = None  # the sample read last through read() (write() answers it)
         self._last_arrival = 0
@@ -289,18 +287,12 @@ class LinkDriver(Driver):
 
     def _take(self, seq, first, values, arrival_ns):
         """Account one decoded block and push its samples (after rows marking any gap before it)."""
-        verdict, lost = self._sequence.accept(seq, first, values.shape[0])
-        if verdict == DUPLICATE:
-            self.counters.duplicates += 1
-            return
-        if verdict == LATE:
-            self.counters.late += 1
+        verdict, lost = self._sequence.accept(seq, first, values.shape[0])  # counts gaps, duplicates, late
+        if verdict in (DUPLICATE, LATE):
             return
         samples = values.shape[0]
         first_index = self._sequence.next_sample - samples  # unwrapped
         if verdict == GAP:
-            self.counters.gaps += 1
-            self.counters.samples_lost += lost
             self.gap_log.append((first_index - lost, lost))
         if lost > self.ring_rows - 1 - samples:
             # more lost samples than the input ring holds: not a gap to bridge but a DAQ that restarted
@@ -322,7 +314,6 @@ class LinkDriver(Driver):
             rows[:lost, loop.IN_FRAME + loop.F_ANGLE] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
         self._last_angle = rows[-1, loop.IN_FRAME + loop.F_ANGLE]
         self._last_speed = rows[-1, loop.IN_FRAME + loop.F_SPEED]
-        self.counters.blocks_received += 1
         self.counters.samples_received += samples
         self._push(rows)
 
@@ -391,11 +382,18 @@ class LinkDriver(Driver):
             "driver": type(self).__name__, "link": self.describe(), "rate_hz": self.rate_hz,
             "samples_per_block": self.input_format.samples if self.input_format else None,
             "budget_utilisation": round(self.budget().utilisation, 4) if self.input_format else None,
-            **self.counters.as_dict(),
+            **self.counts(),
             "fault": self.fault_reason,
             "latency_us": {"p50": p50, "p99": p99, "p99_9": p999, "max": self.latency_max_ns / 1e3,
                            "blocks": int(self.latency.sum())},
         }
+
+    def counts(self):
+        """Every counter of the link: blocks taken, samples lost in gaps, duplicates, late, CRC failures, ..."""
+        sequence = self._sequence.counters if self._sequence is not None else SequenceCounters()
+        return {"blocks_received": sequence.blocks_in_order + sequence.gaps, "samples_lost": sequence.samples_lost,
+                "gaps": sequence.gaps, "duplicates": sequence.duplicates, "late": sequence.late,
+                **self.counters.as_dict()}
 
     def describe(self):
         return type(self).__name__

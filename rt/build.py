@@ -22,7 +22,7 @@ from hil.rotor import RotorModel
 from hil.spec import read_spec
 from rt import loop, safety
 from rt.config import ACTUATORS, ConfigError
-from rt.excitation import build_excitation, check_slew
+from rt.excitation import build_excitation, check_against_safety
 from rt.rings import Ring
 
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
@@ -252,7 +252,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     timing[loop.T_INJECT_TICK] = -1
     excitation = build_excitation(config.excitation, rate)
     try:
-        check_slew(excitation, rate, config.safety.slew_v_per_s, config.safety.window_v)
+        check_against_safety(excitation, rate, config.safety.slew_v_per_s, config.safety.window_v)
     except ValueError as error:
         raise ConfigError(f"[excitation]: {error}") from None
     timing[loop.T_EXCITE_TICK] = excitation.start_tick

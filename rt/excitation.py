@@ -85,7 +85,7 @@ def build_excitation(section, rate_hz):
     return Excitation(np.ascontiguousarray(signal), start, steps)
 
 
-def check_slew(excitation, rate_hz, slew_v_per_s, window_v):
+def check_against_safety(excitation, rate_hz, slew_v_per_s, window_v):
     """ValueError naming the fix when the safety layer would distort the signal (slew limit or window)."""
     if excitation.signal.shape[0] < 2:
         return

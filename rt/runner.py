@@ -100,7 +100,7 @@ class LoopRun:
             "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.safety_args[1]),
             "one_x": self.diagnosis.latest if self.diagnosis is not None else None,
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
-            "link": self.setup.driver.counters.as_dict() if self.setup.is_link else None,
+            "link": self.setup.driver.counts() if self.setup.is_link else None,
         }
 
     def summary(self):

@@ -57,17 +57,17 @@ def throughput(kind, blocks=20_000):
         began = time.perf_counter()
         sender = threading.Thread(target=lambda: [daq.endpoint.send(p) for p in payloads])
         sender.start()
-        while driver.counters.blocks_received + driver.counters.samples_lost // daq.samples < blocks:
+        while driver.counts()["blocks_received"] + driver.counts()["samples_lost"] // daq.samples < blocks:
             if time.perf_counter() - began > 120:
                 break
             time.sleep(0.001)
         elapsed = time.perf_counter() - began
         sender.join()
-        lost = driver.counters.samples_lost
+        lost = driver.counts()["samples_lost"]
     finally:
         driver.close()
         daq.close()
-    return driver.counters.blocks_received / elapsed, lost
+    return driver.counts()["blocks_received"] / elapsed, lost
 
 
 def closed_loop(kind, pace, seconds, delay_blocks):

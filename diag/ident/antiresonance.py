@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from diag.ident.frf import FrfInputError
+from diag.ident.frf import FrfInputError, refined_extremum_hz
 
 DEFAULT_MIN_DEPTH_DB = 5.0
 
@@ -70,12 +70,7 @@ def find_antiresonance(freq_hz, response, lo_hz, hi_hz, coherence=None, min_dept
         if best is None or depth > best[0]:
             best = (depth, i, left, right)
     depth, i, left, right = best
-    freq = float(freq_hz[band[i]])
-    a, b, c = log_mag[i - 1], log_mag[i], log_mag[i + 1]
-    curvature = a - 2 * b + c
-    if curvature > 0:
-        step = freq_hz[band[i + 1]] - freq_hz[band[i]]
-        freq += float(0.5 * (a - c) / curvature * step)
+    freq = refined_extremum_hz(freq_hz[band], log_mag, i)
     phase = np.unwrap(np.angle(response[band]))
     swing = float(np.degrees(abs(phase[right] - phase[left])))
     coh = float(coherence[band[i]]) if coherence is not None else float("nan")

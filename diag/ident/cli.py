@@ -23,7 +23,7 @@ from diag.ident.gain import identify_gain
 from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
 from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
-from diag.ident.updating import PARAMETERS, measured_from_npz, plot_update, scale_spec_document, update_model
+from diag.ident.updating import PARAMETERS, measured_from_npz, plot_update, update_model
 from diag.recording import DiagnosisInputError
 from dsp.hysteresis import HysteresisTable
 from rt.config import ACTUATORS, ConfigError, dump_config, dump_toml, parse_config
@@ -318,7 +318,7 @@ def run_update(args, out):
 
     try:
         spec_path = resolve_spec(args.spec)
-        spec = read_spec(spec_path)
+        spec = read_spec(spec_path)  # validates the file, names it on error
         with open(spec_path, "rb") as handle:
             document = tomllib.load(handle)
     except (FileNotFoundError, ValueError) as error:
@@ -332,12 +332,11 @@ def run_update(args, out):
 
     out.write(f"updating {', '.join(bounds)} against {len(frfs)} FRFs ({sum(f.freq_hz.size for f in frfs)} points) "
               f"and the measured resonances ...\n")
-    result = update_model(spec, frfs, bounds, args.weight_frf, args.seed, args.popsize, args.maxiter, progress)
-    updated_document = scale_spec_document(document, dict(zip(result.names, result.factors)))
+    result = update_model(document, frfs, bounds, args.weight_frf, args.seed, args.popsize, args.maxiter, progress)
     header = (f"{args.spec} updated by rt-identify update against {', '.join(args.frf)}: "
               + ", ".join(f"{n} x{k:.4f}" for n, k in zip(result.names, result.factors)))
     with open(args.out, "w") as handle:
-        handle.write(dump_toml(updated_document, header))
+        handle.write(dump_toml(result.document, header))
     if args.report:
         with open(args.report, "w") as handle:
             json.dump({"format": "rotorsense-update-1", "parameters": list(result.names),

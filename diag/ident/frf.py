@@ -108,6 +108,18 @@ def estimate_frf(inputs, outputs, fs, nperseg=None, input_name="input", output_n
     return Frf(freq, h1, h2, h3, h4, coherence, input_name, output_name, segments)
 
 
+def refined_extremum_hz(freq_hz, values, i):
+    """The frequency of the extremum at bin ``i`` of ``values`` (a local minimum or maximum, e.g. of log |H|),
+    refined by the parabola through the bin and its two neighbours (uniform bins; unrefined at an edge)."""
+    if i <= 0 or i >= len(values) - 1:
+        return float(freq_hz[i])
+    a, b, c = values[i - 1], values[i], values[i + 1]
+    curvature = a - 2 * b + c
+    if curvature == 0:
+        return float(freq_hz[i])
+    return float(freq_hz[i] + 0.5 * (a - c) / curvature * (freq_hz[i + 1] - freq_hz[i]))
+
+
 def coherent_fraction(frf, lo_hz, hi_hz, min_coherence):
     """Fraction of the bins in [lo_hz, hi_hz] with coherence >= ``min_coherence``."""
     band = frf.band(lo_hz, hi_hz)
@@ -126,8 +138,9 @@ def plot_frf(frfs, path, estimator="h1", min_coherence=0.0, title=None, freq_ran
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    frfs = list(frfs) if isinstance(frfs, (list, tuple)) else [frfs]
     figure, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for frf in frfs if isinstance(frfs, (list, tuple)) else [frfs]:
+    for frf in frfs:
         values = frf.masked(estimator, min_coherence)
         label = f"{frf.input_name} -> {frf.output_name} ({estimator.upper()})"
         axes[0].semilogy(frf.freq_hz, np.abs(values), label=label)
@@ -144,7 +157,7 @@ def plot_frf(frfs, path, estimator="h1", min_coherence=0.0, title=None, freq_ran
     axes[2].set_xlabel("frequency (Hz)")
     if freq_range is not None:
         axes[2].set_xlim(*freq_range)
-        for frf in frfs if isinstance(frfs, (list, tuple)) else [frfs]:
+        for frf in frfs:
             shown = frf.band(*freq_range) & np.isfinite(frf.masked(estimator, min_coherence))
             if shown.any():
                 values = np.abs(frf.estimator(estimator)[shown])

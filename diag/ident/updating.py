@@ -20,70 +20,87 @@ global search, the family of the thesis's genetic algorithm) over the
 parameters' bounds, started from the spec's own values (they are part of the
 first population), then polished by L-BFGS-B.
 
-Parameters (:data:`PARAMETERS`) scale groups of spec fields: all disks'
-masses, their inertias, the passive bearings' stiffnesses, the stack
-stiffness, the disc springs, the ball bearings of the active bearing, the
-shafts' Young's modulus, and the Rayleigh damping constants.
+Parameters (:data:`PARAMETERS`) scale groups of fields of the spec's TOML
+document: all disks' masses, their inertias, the passive bearings'
+stiffnesses, the stack stiffness, the disc springs, the ball bearings of the
+active bearing, the materials' Young's modulus, and the Rayleigh damping
+constants.
 """
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from scipy.optimize import differential_evolution
 from scipy.signal import find_peaks
 
+from diag.ident.frf import refined_extremum_hz
 from hil.rotor import RotorModel
+from hil.spec import parse_spec
 
 
 class UpdatingInputError(ValueError):
     """A parameter, bound or measurement the updating cannot use; the message names it."""
 
 
-def _scale_disks(spec, value, fields):
-    base = spec.disks
-    return dataclasses.replace(spec, disks=tuple(dataclasses.replace(d, **{f: value * getattr(d, f) for f in fields})
-                                                 for d in base))
-
-
-def _get_disks(spec, field):
-    return getattr(spec.disks[0], field) if spec.disks else float("nan")
-
-
-# name -> (getter(spec) -> its value (the first of a group), setter(spec, factor) -> spec scaled by factor)
+# Where each parameter lives in a spec TOML document ("*": every item of a list or table). The one
+# description of the parameters: the optimiser scales these fields and parses the document again, so the
+# spec it evaluates and the spec it writes cannot differ.
 PARAMETERS = {
-    "disk_mass": (lambda s: _get_disks(s, "mass_kg"), lambda s, k: _scale_disks(s, k, ("mass_kg",))),
-    "disk_inertia": (lambda s: _get_disks(s, "transverse_inertia_kgm2"),
-                     lambda s, k: _scale_disks(s, k, ("polar_inertia_kgm2", "transverse_inertia_kgm2"))),
-    "bearing_stiffness": (lambda s: s.bearings[0].kyy, lambda s, k: dataclasses.replace(
-        s, bearings=tuple(dataclasses.replace(b, kyy=k * b.kyy, kzz=k * b.kzz, kyz=k * b.kyz, kzy=k * b.kzy)
-                          for b in s.bearings))),
-    "stack_stiffness": (lambda s: s.active_bearing.stack_stiffness_n_per_m, lambda s, k: dataclasses.replace(
-        s, active_bearing=dataclasses.replace(s.active_bearing,
-                                              stack_stiffness_n_per_m=k * s.active_bearing.stack_stiffness_n_per_m))),
-    "disc_spring_stiffness": (lambda s: s.active_bearing.disc_spring_stiffness_n_per_m, lambda s, k: dataclasses.replace(
-        s, active_bearing=dataclasses.replace(
-            s.active_bearing, disc_spring_stiffness_n_per_m=k * s.active_bearing.disc_spring_stiffness_n_per_m))),
-    "ball_bearing_stiffness": (lambda s: s.active_bearing.ball_bearing_stiffness_n_per_m,
-                               lambda s, k: dataclasses.replace(s, active_bearing=dataclasses.replace(
-                                   s.active_bearing,
-                                   ball_bearing_stiffness_n_per_m=k * s.active_bearing.ball_bearing_stiffness_n_per_m))),
-    "youngs_modulus": (lambda s: s.elements[0].material.youngs_modulus_pa, lambda s, k: dataclasses.replace(
-        s, elements=tuple(dataclasses.replace(e, material=dataclasses.replace(
-            e.material, youngs_modulus_pa=k * e.material.youngs_modulus_pa)) for e in s.elements))),
-    "damping_alpha": (lambda s: s.alpha_per_s, lambda s, k: dataclasses.replace(s, alpha_per_s=k * s.alpha_per_s)),
-    "damping_beta": (lambda s: s.beta_s, lambda s, k: dataclasses.replace(s, beta_s=k * s.beta_s)),
+    "disk_mass": [("disks", "*", "mass_kg")],
+    "disk_inertia": [("disks", "*", "polar_inertia_kgm2"), ("disks", "*", "transverse_inertia_kgm2")],
+    "bearing_stiffness": [("bearings", "*", key) for key in ("kyy", "kzz", "kyz", "kzy")],
+    "stack_stiffness": [("active_bearing", "stack_stiffness_n_per_m")],
+    "disc_spring_stiffness": [("active_bearing", "disc_spring_stiffness_n_per_m")],
+    "ball_bearing_stiffness": [("active_bearing", "ball_bearing_stiffness_n_per_m")],
+    "youngs_modulus": [("materials", "*", "youngs_modulus_pa")],
+    "damping_alpha": [("damping", "alpha_per_s")],
+    "damping_beta": [("damping", "beta_s")],
 }
 
 
-def scaled_spec(spec, factors):
-    """``spec`` with each named parameter group scaled by its factor."""
+def _fields(node, path):
+    """(container, key) of every field ``path`` names in ``node``."""
+    if not path:
+        return []
+    head, rest = path[0], path[1:]
+    if head == "*":
+        items = node if isinstance(node, list) else list(node.values()) if isinstance(node, dict) else []
+        return [found for item in items for found in _fields(item, rest)]
+    if not isinstance(node, dict) or head not in node:
+        return []
+    return [(node, head)] if not rest else _fields(node[head], rest)
+
+
+def _parameter(name):
+    if name not in PARAMETERS:
+        raise UpdatingInputError(f"unknown parameter {name!r} (parameters: {', '.join(PARAMETERS)})")
+    return PARAMETERS[name]
+
+
+def start_value(document, name):
+    """The spec's value of a parameter (its first field), for bounds and reports."""
+    found = [f for path in _parameter(name) for f in _fields(document, path)]
+    if not found:
+        raise UpdatingInputError(f"{name}: the spec has no such field ({', '.join('.'.join(p) for p in PARAMETERS[name])})")
+    container, key = found[0]
+    return float(container[key])
+
+
+def scale_spec_document(document, factors):
+    """A deep copy of a spec TOML document (dict) with each parameter's fields scaled by its factor."""
+    import copy
+
+    document = copy.deepcopy(document)
     for name, factor in factors.items():
-        if name not in PARAMETERS:
-            raise UpdatingInputError(f"unknown parameter {name!r} (parameters: {', '.join(PARAMETERS)})")
-        spec = PARAMETERS[name][1](spec, float(factor))
-    return spec
+        for path in _parameter(name):
+            for container, key in _fields(document, path):
+                container[key] = float(container[key]) * float(factor)
+    return document
+
+
+def scaled_spec(document, factors, source="<updated spec>"):
+    """The :class:`hil.spec.RotorSpec` of the scaled document."""
+    return parse_spec(scale_spec_document(document, factors), source)
 
 
 @dataclass(frozen=True)
@@ -103,24 +120,7 @@ def resonance_peaks(freq_hz, response, coherence, min_coherence=0.8, prominence=
     """Prominent peaks of log |H| where coherent, each refined by a parabola through its bin and neighbours."""
     magnitude = np.log(np.abs(response))
     found, _ = find_peaks(magnitude, prominence=prominence)
-    peaks = []
-    for i in found:
-        if coherence[i] < min_coherence or i == 0 or i == magnitude.size - 1:
-            continue
-        a, b, c = magnitude[i - 1], magnitude[i], magnitude[i + 1]
-        shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c < 0 else 0.0
-        peaks.append(float(freq_hz[i] + shift * (freq_hz[i + 1] - freq_hz[i])))
-    return tuple(peaks)
-
-
-def measured_resonances(frfs, max_count=6):
-    """Resonance frequencies (Hz) of the measured FRFs (their ``peaks_hz``), merged within 2 %."""
-    peaks = [f for frf in frfs for f in frf.peaks_hz]
-    merged = []
-    for f in sorted(peaks):
-        if not merged or f > merged[-1] * 1.02:
-            merged.append(f)
-    return np.array(merged[:max_count])
+    return tuple(refined_extremum_hz(freq_hz, magnitude, i) for i in found if coherence[i] >= min_coherence)
 
 
 def coupled_dofs(rotor, vector):
@@ -158,31 +158,16 @@ def model_peak(rotor, frf, near_hz):
     found, _ = find_peaks(magnitude)
     if not found.size:
         return float(freq[np.argmax(magnitude)])  # the peak left the window: the deviation says so
-    i = found[np.argmin(np.abs(freq[found] - near_hz))]
-    a, b, c = magnitude[i - 1], magnitude[i], magnitude[i + 1]
-    shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c < 0 else 0.0
-    return float(freq[i] + shift * (freq[1] - freq[0]))
-
-
-def natural_frequencies(rotor, count):
-    """The ``count`` lowest undamped natural frequencies (Hz), each once (the y/z pairs merged)."""
-    values = scipy.linalg.eigh(rotor.K, rotor.M, eigvals_only=True, subset_by_index=[0, 2 * count + 1])
-    freqs = np.sqrt(np.abs(values)) / (2 * np.pi)
-    distinct = []
-    for f in freqs:
-        if not distinct or f > distinct[-1] * 1.001:
-            distinct.append(f)
-    return np.array(distinct[:count])
+    return refined_extremum_hz(freq, magnitude, found[np.argmin(np.abs(freq[found] - near_hz))])
 
 
 @dataclass(frozen=True)
 class Objective:
-    """V(factors) of eq. 3.19 for a start spec and measured FRFs."""
+    """V(factors) of eq. 3.19 for a start spec (its TOML document) and measured FRFs."""
 
-    spec: object
+    document: dict
     names: tuple
     frfs: tuple
-    resonances_hz: np.ndarray
     weight_frf: float = 0.5
 
     def weights(self, frf):
@@ -190,7 +175,7 @@ class Objective:
         return frf.coherence * ramp
 
     def parts(self, factors):
-        rotor = RotorModel(scaled_spec(self.spec, dict(zip(self.names, factors))))
+        rotor = RotorModel(scaled_spec(self.document, dict(zip(self.names, factors))))
         v_h = 0.0
         for frf in self.frfs:
             w = self.weights(frf)
@@ -218,16 +203,15 @@ class UpdateResult:
     before: tuple  # (V, V_H, V_f) of the start spec
     after: tuple
     evaluations: int
+    document: dict  # the updated spec's TOML document
     spec: object  # the updated RotorSpec
 
 
-def check_bounds(spec, bounds):
+def check_bounds(document, bounds):
     """Factor bounds (lo, hi) per parameter from absolute ``bounds`` {name: (lo, hi)}; the start must lie inside."""
     factors = []
     for name, (lo, hi) in bounds.items():
-        if name not in PARAMETERS:
-            raise UpdatingInputError(f"unknown parameter {name!r} (parameters: {', '.join(PARAMETERS)})")
-        start = PARAMETERS[name][0](spec)
+        start = start_value(document, name)
         if not (np.isfinite(start) and start != 0):
             raise UpdatingInputError(f"{name}: the spec's value is {start!r}: nothing to scale")
         if not lo < hi:
@@ -239,13 +223,14 @@ def check_bounds(spec, bounds):
     return factors
 
 
-def update_model(spec, frfs, bounds, weight_frf=0.5, seed=0, popsize=8, maxiter=20, progress=None):
-    """:class:`UpdateResult` of tuning ``bounds`` {parameter: (lo, hi) absolute} to match ``frfs``."""
+def update_model(document, frfs, bounds, weight_frf=0.5, seed=0, popsize=8, maxiter=20, progress=None):
+    """:class:`UpdateResult` of tuning ``bounds`` {parameter: (lo, hi) absolute} of the spec ``document`` (its
+    TOML as a dict) to match ``frfs``."""
     if not frfs:
         raise UpdatingInputError("model updating needs at least one measured FRF")
     names = tuple(bounds)
-    factor_bounds = check_bounds(spec, bounds)
-    objective = Objective(spec, names, tuple(frfs), measured_resonances(frfs), weight_frf)
+    factor_bounds = check_bounds(document, bounds)
+    objective = Objective(document, names, tuple(frfs), weight_frf)
     start = np.ones(len(names))
     before = objective.parts(start)
     generation = [0]
@@ -262,53 +247,11 @@ def update_model(spec, frfs, bounds, weight_frf=0.5, seed=0, popsize=8, maxiter=
         result = differential_evolution(objective, factor_bounds, x0=start, seed=seed, popsize=popsize,
                                         maxiter=maxiter, tol=1e-8, polish=True, callback=report, init="latinhypercube")
     after = objective.parts(result.x)
-    values = tuple(float(PARAMETERS[n][0](spec) * k) for n, k in zip(names, result.x))
-    return UpdateResult(names, tuple(float(PARAMETERS[n][0](spec)) for n in names), values, tuple(map(float, result.x)),
-                        (objective.weight_frf * before[0] + (1 - weight_frf) * before[1], *before),
-                        (float(result.fun), *after), int(result.nfev),
-                        scaled_spec(spec, dict(zip(names, result.x))))
-
-
-# Where each parameter lives in a spec TOML document ("*": every item of a list or table)
-SPEC_KEYS = {
-    "disk_mass": [("disks", "*", "mass_kg")],
-    "disk_inertia": [("disks", "*", "polar_inertia_kgm2"), ("disks", "*", "transverse_inertia_kgm2")],
-    "bearing_stiffness": [("bearings", "*", key) for key in ("kyy", "kzz", "kyz", "kzy")],
-    "stack_stiffness": [("active_bearing", "stack_stiffness_n_per_m")],
-    "disc_spring_stiffness": [("active_bearing", "disc_spring_stiffness_n_per_m")],
-    "ball_bearing_stiffness": [("active_bearing", "ball_bearing_stiffness_n_per_m")],
-    "youngs_modulus": [("materials", "*", "youngs_modulus_pa")],
-    "damping_alpha": [("damping", "alpha_per_s")],
-    "damping_beta": [("damping", "beta_s")],
-}
-
-
-def scale_spec_document(document, factors):
-    """A deep copy of a spec TOML document (dict) with the parameters' fields scaled: what write_spec saves."""
-    import copy
-
-    document = copy.deepcopy(document)
-
-    def walk(node, path, factor):
-        if not path:
-            return
-        head, rest = path[0], path[1:]
-        if head == "*":
-            items = node if isinstance(node, list) else list(node.values()) if isinstance(node, dict) else []
-            for item in items:
-                walk(item, rest, factor)
-        elif isinstance(node, dict) and head in node:
-            if rest:
-                walk(node[head], rest, factor)
-            else:
-                node[head] = float(node[head]) * factor
-
-    for name, factor in factors.items():
-        if name not in SPEC_KEYS:
-            raise UpdatingInputError(f"unknown parameter {name!r} (parameters: {', '.join(SPEC_KEYS)})")
-        for path in SPEC_KEYS[name]:
-            walk(document, path, float(factor))
-    return document
+    starts = tuple(start_value(document, n) for n in names)
+    factors = dict(zip(names, map(float, result.x)))
+    return UpdateResult(names, starts, tuple(v * factors[n] for n, v in zip(names, starts)), tuple(factors.values()),
+                        (weight_frf * before[0] + (1 - weight_frf) * before[1], *before), (float(result.fun), *after),
+                        int(result.nfev), scale_spec_document(document, factors), scaled_spec(document, factors))
 
 
 def measured_from_npz(path, band, step_hz, min_coherence):

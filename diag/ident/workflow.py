@@ -16,7 +16,9 @@ Each line of progress names the step and how long it took.
 
 import contextlib
 import io
+import json
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -89,8 +91,6 @@ def run_all(args, out):
         data = {"excitation": fields}
         path = folder / f"{name}.toml"
         if args.config:
-            import tomllib
-
             with open(args.config, "rb") as handle:
                 data = {**tomllib.load(handle), **data}
         path.write_text(dump_config(data, f"rt-identify all: the {name} run"))
@@ -113,8 +113,6 @@ def run_all(args, out):
                                  step_file("antiresonance.log"))
         if status:
             flagged.append(text.strip())
-    import json
-
     anti_hz = json.loads(Path(step_file("antiresonance.json")).read_text())["freq_hz"]
     with progress.step(f"sine at {anti_hz:.2f} Hz on {actuator}, {len(AMPLITUDES_V)} amplitudes, permittivity"):
         cfg = excitation_file("sine", kind="sine", actuators=[actuator], freqs_hz=[round(anti_hz, 3)],

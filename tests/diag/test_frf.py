@@ -103,3 +103,12 @@ def test_the_plot_is_a_png(tmp_path):
     frf = estimate_frf(*records(n=8192, output_noise=0.1), FS)
     plot_frf(frf, tmp_path / "frf.png", min_coherence=0.8, title="test")
     assert (tmp_path / "frf.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_refined_extremum_is_the_vertex_of_the_parabola_through_three_bins():
+    from diag.ident.frf import refined_extremum_hz
+
+    freq = np.arange(0.0, 20.0, 0.5)
+    assert refined_extremum_hz(freq, -(freq - 10.3) ** 2, 21) == pytest.approx(10.3)
+    assert refined_extremum_hz(freq, (freq - 7.1) ** 2, 14) == pytest.approx(7.1)
+    assert refined_extremum_hz(freq, freq, 0) == 0.0  # an edge stays unrefined

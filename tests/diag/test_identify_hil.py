@@ -294,7 +294,6 @@ def perturbed_spec(tmp_path_factory, chirps):
 
 
 def test_model_updating_recovers_the_eigenfrequencies_and_cuts_the_frf_error_tenfold(perturbed_spec, tmp_path):
-    from diag.ident.updating import natural_frequencies
     from hil.presets import resolve_spec
     from hil.rotor import RotorModel
     from hil.spec import read_spec
@@ -307,9 +306,14 @@ def test_model_updating_recovers_the_eigenfrequencies_and_cuts_the_frf_error_ten
     assert identify(argv) == 0
     report = json.loads((tmp_path / "update.json").read_text())
     assert report["objective_before"][1] / report["objective_after"][1] >= 10
-    truth = natural_frequencies(RotorModel(read_spec(resolve_spec("ims_testbench"))), 3)
-    start = natural_frequencies(RotorModel(read_spec(folder / "perturbed.toml")), 3)
-    updated = natural_frequencies(RotorModel(read_spec(tmp_path / "updated.toml")), 3)
+    def natural_frequencies(spec_path, count=3):
+        """The lowest modes at standstill, each once (the y and z planes share them)."""
+        freqs = RotorModel(read_spec(spec_path)).natural_frequencies_hz(0.0)
+        return freqs[np.r_[True, np.diff(freqs) > 1e-3 * freqs[1:]]][:count]
+
+    truth = natural_frequencies(resolve_spec("ims_testbench"))
+    start = natural_frequencies(folder / "perturbed.toml")
+    updated = natural_frequencies(tmp_path / "updated.toml")
     assert np.max(np.abs(start / truth - 1)) > 0.05  # the start was off
     assert np.max(np.abs(updated / truth - 1)) < 0.005  # the three modes up to 350 Hz, within 0.5 %
 

@@ -208,9 +208,10 @@ def test_a_jump_of_the_sample_index_beyond_the_ring_is_a_fault_not_a_memory_blow
         for seq, first in ((0, 0), (1, 2), (2, 2 + 10 ** 9)):
             daq.endpoint.send(daq.input_format.encode(np.clip(frames, *daq.input_format.limits()), seq, first))
         deadline = time.monotonic() + 5
-        while driver.counters.blocks_received < 3 and time.monotonic() < deadline:
+        while driver.counts()["blocks_received"] < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
     daq.close()
-    assert driver.counters.blocks_received == 3 and driver.counters.samples_lost == 10 ** 9 - 2
+    counts = driver.counts()
+    assert counts["blocks_received"] == 3 and counts["samples_lost"] == 10 ** 9 - 2
     assert "jumped ahead by 999999998 samples" in driver.fault_reason
     assert driver.in_counter[0] == 6  # the three blocks, no billion rows

@@ -1,0 +1,72 @@
+"""Identified against true: the numbers of docs/identification.md, from a folder `rt-identify all` wrote.
+
+    rt-identify all --driver sim --out-dir identified
+    python tools/ident_report.py identified
+
+The truth is what only the simulator knows: the plant's own electrical
+model fitted the same way (permittivity), the minimum of its model's FRF
+(anti-resonance), 1 / (n d33 k) (f1 gain) and the FE model's secondary path
+through the chain (the plant is the unperturbed IMS preset).
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from diag.ident.secondary_path import load_secondary_path  # noqa: E402
+from dsp.hysteresis import fit_table  # noqa: E402
+from hil.plant import StackElectrics, stack_charge_c  # noqa: E402
+from rt.build import build, load_rotor, secondary_path  # noqa: E402
+from rt.config import RigConfig  # noqa: E402
+
+
+def main(folder):
+    folder = Path(folder)
+    config = RigConfig()
+    rate = config.loop.rate_hz
+    rotor = load_rotor(config.sim.spec)
+
+    anti = json.loads((folder / "antiresonance.json").read_text())
+    actuator = anti["actuator"]
+    magnitude = lambda f: abs(rotor.frf(f"voltage:{actuator}", f"stack:{actuator}", np.array([f]), 0.0)[0])  # noqa: E731
+    true_anti = minimize_scalar(magnitude, bounds=(0.9 * anti["freq_hz"], 1.1 * anti["freq_hz"]), method="bounded").x
+    print(f"anti-resonance {actuator}: {anti['freq_hz']:.3f} Hz, true {true_anti:.3f} Hz "
+          f"({100 * (anti['freq_hz'] / true_anti - 1):+.2f} %), {anti['depth_db']:.1f} dB deep")
+
+    perm = json.loads((folder / "permittivity.json").read_text())
+    t = np.arange(int(rate * 0.6)) / rate
+    runs = []
+    for amplitude in perm["amplitude_v"]:
+        u = amplitude * np.sin(2 * np.pi * perm["freq_hz"] * t)
+        runs.append((u[t.size // 2:], stack_charge_c(StackElectrics(), u, rate)[t.size // 2:]))
+    truth, _ = fit_table(runs)
+    c_error = np.asarray(perm["capacitance_f"]) / truth.capacitance_f - 1
+    loss_error = np.degrees(np.asarray(perm["loss_angle_rad"]) - truth.loss_angle_rad)
+    print(f"permittivity: C' off by {', '.join(f'{100 * e:+.2f} %' for e in c_error)}; loss angle off by "
+          f"{', '.join(f'{e:+.2f} deg' for e in loss_error)}")
+
+    gain = json.loads((folder / "gain.json").read_text())
+    bearing = rotor.spec.active_bearing
+    true_gain = 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
+    print(f"f1 gain: {gain['gain_m_per_c']:.7g} m/C, true {true_gain:.7g} ({100 * (gain['gain_m_per_c'] / true_gain - 1):+.4f} %)")
+
+    found = load_secondary_path(folder / "secondary_path.npz")
+    true_path = secondary_path(rotor, build(config).chain, found.actuators, found.sensors, found.table.freq_hz,
+                               found.speed_rpm, rate, StackElectrics().amplifier_bandwidth_hz)
+    for m, a in enumerate(found.actuators):
+        n = found.sensors.index(a)
+        ratio = found.table.response[:, m, n] / true_path.response[:, m, n]
+        worst = np.argmax(np.abs(np.abs(ratio) - 1))
+        print(f"secondary path {a} -> {a}: magnitude within {100 * np.max(np.abs(np.abs(ratio) - 1)):.2f} % "
+              f"(worst at {found.table.freq_hz[worst]:g} Hz), phase within {np.max(np.abs(np.angle(ratio, deg=True))):.2f} deg; "
+              f"above 100 Hz {100 * np.max(np.abs(np.abs(ratio[found.table.freq_hz > 100]) - 1)):.2f} % and "
+              f"{np.max(np.abs(np.angle(ratio[found.table.freq_hz > 100], deg=True))):.2f} deg")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "identified")
