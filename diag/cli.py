@@ -19,7 +19,7 @@ import sys
 
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_points
-from rt.build import load_rotor
+from rt.build import model_rotor
 
 
 def diagnose(case_path, reference_path, method="wls", candidates="rings", sensors="virtual", revolutions=16,
@@ -29,7 +29,7 @@ def diagnose(case_path, reference_path, method="wls", candidates="rings", sensor
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
                               max_spread_rpm=max_spread_rpm)
     reference, _ = load_reference(reference_path, settings)
-    result = diagnose_points(load_rotor(config.sim.spec), case, reference, method=method, candidates=candidates,
+    result = diagnose_points(model_rotor(config), case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances)
     result.update(windows_dropped=dropped, sensors=sensors)
     return result

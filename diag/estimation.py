@@ -89,8 +89,10 @@ def influence(rotor, node, speeds_rpm, sensors):
     return InfluenceCache(rotor).rows([int(node)], speeds_rpm, sensors)[0]
 
 
-def actuator_influence(rotor, speeds_rpm, sensors, actuators=("2H", "2V", "3H", "3V")):
-    """H (speeds x sensors, actuators): sensor phasors per volt of each actuator at the 1X frequency."""
+def actuator_influence(rotor, speeds_rpm, sensors, actuators=None):
+    """H (speeds x sensors, actuators): sensor phasors per volt of each actuator (default: all of the rotor's,
+    in spec order) at the 1X frequency."""
+    actuators = rotor.actuator_names if actuators is None else actuators
     rows = np.array([rotor.output_row(name) for name in sensors])
     blocks = []
     for speed in speeds_rpm:

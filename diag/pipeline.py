@@ -14,18 +14,21 @@ from diag.estimation import InfluenceCache, actuator_influence, closed_loop_corr
 from diag.localize import localise, localise_pairs
 from diag.phasors import detect, pair_points
 from diag.recording import DiagnosisInputError
-from rt.config import ACTUATORS
 
-STACK_SENSORS = tuple(f"stack:{a}" for a in ACTUATORS)
 MIN_SPEED_RPM = 60.0
+
+
+def stack_sensors(rotor):
+    """The model outputs the displacement phasors are: every actuator's stack elongation, in spec order."""
+    return tuple(f"stack:{a}" for a in rotor.actuator_names)
 
 
 def diagnose_points(rotor, case, reference, method="wls", candidates="rings", closed_loop=False,
                     two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
 
-    Points hold 8 phasors: 4 displacements (m) then 4 voltages (V), see
-    :mod:`diag.recording`. Raises :class:`DiagnosisInputError` with what is
+    Points hold 2 x actuators phasors: a displacement (m) per actuator, then a
+    voltage (V) per actuator, see :mod:`diag.recording`. Raises :class:`DiagnosisInputError` with what is
     missing: fewer than two common speeds, a standstill point.
     """
     pairs = pair_points(case, reference, bin_rpm)
@@ -36,13 +39,15 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="rings", cl
             f"need at least two operating points at speeds common to case and reference, found {len(pairs)} "
             f"(case: {[round(p.speed_rpm) for p in case]} rpm, reference: {[round(p.speed_rpm) for p in reference]} rpm)")
     speeds = [p.speed_rpm for p, _ in pairs]
-    y = np.concatenate([p.phasors[:4] - r.phasors[:4] for p, r in pairs])
+    sensors = stack_sensors(rotor)
+    n = len(sensors)
+    y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in pairs])
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
-        voltages = np.array([p.phasors[4:] - r.phasors[4:] for p, r in pairs])
-        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, STACK_SENSORS))
-    event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, 4))  # displacements only
-    result = localise(rotor, y, speeds, STACK_SENSORS, kind=candidates, method=method, influence_cache=cache)
+        voltages = np.array([p.phasors[n:] - r.phasors[n:] for p, r in pairs])
+        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, sensors))
+    event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # displacements only
+    result = localise(rotor, y, speeds, sensors, kind=candidates, method=method, influence_cache=cache)
     best = result.best
     positions = rotor.spec.node_positions_m
     out = {
@@ -65,7 +70,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="rings", cl
                         "relative_residual": e.relative_residual} for name, e in zip(result.names, result.estimates)],
     }
     if two_unbalances:
-        paired = localise_pairs(rotor, y, speeds, STACK_SENSORS, kind=candidates, method=method, influence_cache=cache)
+        paired = localise_pairs(rotor, y, speeds, sensors, kind=candidates, method=method, influence_cache=cache)
         top = paired.best
         out["two_unbalances"] = {
             "location": list(top.names),

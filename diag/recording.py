@@ -1,11 +1,13 @@
 """Operating points from an rt-loop recording (HDF5) or from ring rows: channels, filter compensation, windows.
 
 Both the off-line ``rt-diag`` and the loop's diagnosis thread take phasors
-the same way: the 4 displacement channels (the self-sensed virtual
-displacement, compensated for the self-sensing filter's response, or the
-true stack elongation) and the 4 commanded voltages, compensated for the
-zero-order hold (half a sample) and the amplifier's lag, so that all eight
-share the encoder's time reference.
+the same way: one displacement channel per actuator (the self-sensed
+virtual displacement, compensated for the self-sensing filter's response,
+or the true stack elongation), then one commanded voltage per actuator,
+compensated for the zero-order hold (half a sample) and that actuator's
+amplifier lag (its nominal bandwidth in the model spec), so that all share
+the encoder's time reference. The actuators are those of the model spec
+(``config.model_spec``), in its order.
 """
 
 import json
@@ -13,12 +15,11 @@ import json
 import numpy as np
 
 from diag.phasors import OperatingPoint, operating_points, windows
-from hil.plant import StackElectrics
-from rt.build import chain_response
-from rt.config import ACTUATORS, ConfigError, parse_config
+from hil import layout
+from rt.build import chain_response, model_rotor
+from rt.config import ConfigError, parse_config
 from rt.safety import MODE_RUN
 
-AMPLIFIER_HZ = StackElectrics().amplifier_bandwidth_hz
 SENSOR_KINDS = ("virtual", "true")
 
 
@@ -26,21 +27,23 @@ class DiagnosisInputError(ValueError):
     """Data that cannot be diagnosed; the message says what is missing."""
 
 
-def channel_names(sensors):
-    """The 8 channels a phasor point holds: 4 displacements (m), then 4 commanded voltages (V)."""
+def channel_names(sensors, actuators):
+    """The 2 x actuators channels a phasor point holds: a displacement (m) per actuator, then a commanded
+    voltage (V) per actuator."""
     if sensors not in SENSOR_KINDS:
         raise DiagnosisInputError(f"sensors must be one of {', '.join(SENSOR_KINDS)}, got {sensors!r}")
-    return [f"{sensors}_{a}_m" for a in ACTUATORS] + [f"command_{a}_v" for a in ACTUATORS]
+    return [layout.displacement(sensors, a) for a in actuators] + [layout.command(a) for a in actuators]
 
 
-def compensation(config, sensors):
-    """Callable freq_hz -> complex (8,): the response each channel was seen through, to divide out."""
+def compensation(config, sensors, rotor):
+    """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out."""
     rate = config.loop.rate_hz
+    amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
 
     def response(freq_hz):
         displacement = chain_response(config, [freq_hz])[0] if sensors == "virtual" else 1.0
-        held = np.exp(-1j * np.pi * freq_hz / rate) / (1.0 + 1j * freq_hz / AMPLIFIER_HZ)
-        return np.array([displacement] * 4 + [held] * 4)
+        held = np.exp(-1j * np.pi * freq_hz / rate) / (1.0 + 1j * freq_hz / amplifiers_hz)
+        return np.concatenate([np.full(amplifiers_hz.size, displacement, dtype=complex), held])
 
     return response
 
@@ -61,18 +64,25 @@ def load_recording(path):
     return ticks, columns, config
 
 
-def phasor_windows(ticks, columns, config, sensors, revolutions):
+def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None):
     """Phasor windows of rows (recording ticks or ring rows with the same column names).
 
-    Rows the loop did not run normally (a fault, the stop ramp) are set to
-    NaN, so a window that holds one is dropped and counted, never averaged in.
+    ``rotor``: the model (default: the config's ``model_spec``). Rows the loop
+    did not run normally (a fault, the stop ramp) are set to NaN, so a window
+    that holds one is dropped and counted, never averaged in.
     """
-    indices = [columns.index(name) for name in channel_names(sensors)]
+    rotor = model_rotor(config) if rotor is None else rotor
+    names = channel_names(sensors, rotor.actuator_names)
+    missing = [name for name in names if name not in columns]
+    if missing:
+        raise DiagnosisInputError(f"the rows have no column {missing[0]!r}: recorded on another rig than the model "
+                                  f"{config.model_spec!r} (actuators {', '.join(rotor.actuator_names)})")
+    indices = [columns.index(name) for name in names]
     signals = ticks[:, indices].copy()
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
     time_s, speed, angle, mark = (ticks[:, columns.index(name)] for name in
                                   ("time_s", "speed_rpm", "angle_rad", "zero_mark"))
-    return windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors))
+    return windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors, rotor))
 
 
 def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0):
@@ -90,17 +100,18 @@ REFERENCE_FORMAT = "rotorsense-reference-1"
 
 
 def reference_document(points, config, windows_dropped=0):
-    """A JSON-ready reference: the operating points (speed, windows, 8 phasors as [re, im]) and how they were taken."""
+    """A JSON-ready reference: the operating points (speed, windows, 2 x actuators phasors as [re, im]) and how
+    they were taken."""
     s = config.diagnosis
     return {
         "format": REFERENCE_FORMAT,
-        "spec": config.sim.spec,
+        "spec": config.model_spec,
         "sensors": s.sensors,
         "window_revolutions": s.window_revolutions,
         "bin_rpm": s.bin_rpm,
         "max_spread_rpm": s.max_spread_rpm,
         "rate_hz": config.loop.rate_hz,
-        "channels": channel_names(s.sensors),
+        "channels": channel_names(s.sensors, model_rotor(config).actuator_names),
         "windows_dropped": int(windows_dropped),
         "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
                     "phasors": [[float(z.real), float(z.imag)] for z in p.phasors]} for p in points],
@@ -123,7 +134,7 @@ def load_reference(path, config):
         raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference ({error.strerror})") from None
     if head.startswith(b"\x89HDF"):
         points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm)
-        spec = reference_config.sim.spec
+        spec = reference_config.model_spec
     else:
         try:
             with open(path) as handle:
@@ -141,11 +152,12 @@ def load_reference(path, config):
                                      int(p["windows"])) for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None
-        if any(p.phasors.shape != (8,) or not np.all(np.isfinite(p.phasors)) for p in points):
-            raise DiagnosisInputError(f"{path}: every reference point needs 8 finite phasors")
+        width = 2 * len(model_rotor(config).actuator_names)
+        if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
+            raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (two per actuator)")
         spec = document.get("spec")
-    if spec != config.sim.spec:
-        raise DiagnosisInputError(f"{path}: recorded with rotor spec {spec!r}, this run uses {config.sim.spec!r}")
+    if spec != config.model_spec:
+        raise DiagnosisInputError(f"{path}: recorded with rotor spec {spec!r}, this run uses {config.model_spec!r}")
     if len(points) < 2:
         raise DiagnosisInputError(f"{path}: the reference holds {len(points)} operating point(s); "
                                   "it needs at least two stationary speeds")

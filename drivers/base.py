@@ -4,7 +4,7 @@ A driver moves sample frames in and actuator commands out::
 
     with driver_class("sim")(config) as driver:   # open() on enter, close() on exit
         frame = driver.read()                      # (channels,) float64, names in driver.channels
-        driver.write(command_v)                    # (4,) stack voltages, V
+        driver.write(command_v)                    # (driver.actuators,) stack voltages, V
 
 Subclasses implement ``_open``, ``_read``, ``_write`` and ``_close``; the
 base class checks state and shapes and turns every failure into a
@@ -37,13 +37,13 @@ class DriverUnavailableError(DriverError):
 
 
 class Driver(ABC):
-    """Template for every driver. ``channels``: names of the frame columns (set by ``_open``)."""
-
-    actuators = 4
+    """Template for every driver. ``channels``: names of the frame columns and ``actuators``: how many
+    stack voltages a command holds (both set by ``_open``, from the rig description)."""
 
     def __init__(self):
         self._is_open = False
         self.channels = ()
+        self.actuators = 0
 
     @property
     def is_open(self):
@@ -70,7 +70,7 @@ class Driver(ABC):
         return frame
 
     def write(self, command_v):
-        """Send the four stack voltages (V)."""
+        """Send one voltage (V) per actuator."""
         self._require_open("write")
         command = np.asarray(command_v, dtype=np.float64)
         if command.shape != (self.actuators,):
@@ -106,7 +106,7 @@ class Driver(ABC):
 
     @abstractmethod
     def _write(self, command_v):
-        """Send a checked (4,) command."""
+        """Send a checked (actuators,) command."""
 
     @abstractmethod
     def _close(self):

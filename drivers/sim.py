@@ -28,23 +28,21 @@ class SimDriver(Driver):
         except ValueError as error:
             raise DriverInitError(f"sim: {error}") from None
         self.channels = tuple(self.plant.channels)
-        offset = self.plant.scalars[2]
-        self._frame = self.plant.run(np.full((1, 4), offset))[0]  # the first frame, at t = one period
+        self.actuators = self.plant.layout.n_actuators
+        self._frame = self.plant.run(self.plant.offset_v[None, :])[0]  # the first frame, at t = one period
 
     def _read(self):
         return self._frame.copy()
 
     def _write(self, command_v):
-        state = self.plant.state
         frame = np.empty(len(self.channels))
-        plant_step(*self.plant.kernel_args(), state.modal, state.electric, state.clock, state.rng, command_v, frame)
+        plant_step(self.plant.kernel, self.plant.state, command_v, frame)
         self._frame = frame
 
     def _close(self):
         self.plant = None
 
     def kernel(self):
-        """(kernel argument tuple, state tuple, first frame) for the compiled loop."""
+        """(hil.plant.PlantKernel, PlantKernelState, first frame) for the compiled loop."""
         self._require_open("hand its kernel to the loop")
-        state = self.plant.state
-        return self.plant.kernel_args(), (state.modal, state.electric, state.clock, state.rng), self._frame.copy()
+        return self.plant.kernel, self.plant.state, self._frame.copy()

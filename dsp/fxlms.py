@@ -48,6 +48,10 @@ from numba import njit
 from dsp._checks import finite_number, positive_number, real_array, require
 from dsp._numerics import flush
 
+# The kernel's scalar vector (FxlmsParams.kernel_scalars), one position per name.
+SCALARS = ("mu", "leakage", "normalized", "regularization")
+MU, LEAKAGE, NORMALIZED, REGULARIZATION = range(len(SCALARS))
+
 STATUS_OK = 0
 STATUS_OUT_OF_TABLE = 1
 STATUS_BAD_INPUT = 2
@@ -140,7 +144,7 @@ class FxlmsParams:
         )
 
     def kernel_scalars(self):
-        """(4,) [mu, gamma, normalized (0/1), regularization] for the kernel."""
+        """(4,) in the order of :data:`SCALARS`: [mu, gamma (leakage), normalized (0/1), regularization]."""
         return np.array([self.mu, self.gamma, 1.0 if self.normalized else 0.0, self.regularization])
 
 
@@ -187,8 +191,8 @@ def _grid_position(freq_grid, frequency):
 @njit(cache=True, nogil=True)
 def _adapt(path_re, path_im, lower, upper, weight, scalars, weights, x0, x1, error):
     """Eqs B.5/B.6 for every actuator, with the table interpolated at (lower, upper, weight)."""
-    mu = scalars[0]
-    keep = 1.0 - scalars[1]
+    mu = scalars[MU]
+    keep = 1.0 - scalars[LEAKAGE]
     for m in range(weights.shape[0]):
         gradient0 = 0.0
         gradient1 = 0.0
@@ -202,8 +206,8 @@ def _adapt(path_re, path_im, lower, upper, weight, scalars, weights, x0, x1, err
             gradient1 += (sr * x1 - si * x0) * e
             power += sr * sr + si * si
         step = mu
-        if scalars[2] != 0.0:
-            step = mu / (scalars[3] + power)
+        if scalars[NORMALIZED] != 0.0:
+            step = mu / (scalars[REGULARIZATION] + power)
         weights[m, 0] = flush(keep * weights[m, 0] - step * gradient0)
         weights[m, 1] = flush(keep * weights[m, 1] - step * gradient1)
 

@@ -59,6 +59,9 @@ from dsp.hysteresis import HysteresisTable, electrical_charge
 
 TRAPEZOID_CORRECTION = np.array([-1.0 / 12.0, 7.0 / 6.0, -1.0 / 12.0])
 CURRENT_SAMPLING = ("average", "instantaneous")
+# The kernel's scalar vector (SelfSensingParams.kernel_args()[4]), one position per name.
+SCALARS = ("gain_m_per_c", "period_s", "weight_now", "weight_previous")
+GAIN_M_PER_C, PERIOD_S, WEIGHT_NOW, WEIGHT_PREVIOUS = range(len(SCALARS))
 OUT_DISPLACEMENT_M = 0
 OUT_MECHANICAL_CHARGE_C = 1
 OUT_FILTERED_VOLTAGE_V = 2
@@ -117,7 +120,8 @@ class SelfSensingParams:
         return cls(taps, hysteresis, gain_m_per_c, rate_hz, current_sampling)
 
     def _scalars(self):
-        """[gain_m_per_c, period_s, weight of this current sample, weight of the previous one]."""
+        """(4,) in the order of :data:`SCALARS`: [gain_m_per_c, period_s, weight of this current sample,
+        weight of the previous one]."""
         period = 1.0 / float(self.rate_hz)
         if self.current_sampling == "instantaneous":
             return np.array([float(self.gain_m_per_c), period, 0.5, 0.5])  # trapezoid
@@ -171,8 +175,8 @@ def reset(state):
 
 @njit(cache=True, nogil=True)
 def _push(history, cursor, length, integrator, scalars, voltage_v, current_a):
-    """Integrate the current (weights in scalars[2:4]), store charge and voltage; returns the newest index."""
-    charge = integrator[0] + scalars[1] * (scalars[2] * current_a + scalars[3] * integrator[1])
+    """Integrate the current (weights WEIGHT_NOW, WEIGHT_PREVIOUS), store charge and voltage; returns the newest index."""
+    charge = integrator[0] + scalars[PERIOD_S] * (scalars[WEIGHT_NOW] * current_a + scalars[WEIGHT_PREVIOUS] * integrator[1])
     integrator[0] = charge
     integrator[1] = current_a
     position = cursor[0] - 1
@@ -212,7 +216,7 @@ def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
     mechanical, voltage_f, voltage_q = _reconstruct(
         charge_taps, voltage_taps, quadrature_taps, table, history, position
     )
-    out[0] = scalars[0] * mechanical
+    out[0] = scalars[GAIN_M_PER_C] * mechanical
     out[1] = mechanical
     out[2] = voltage_f
     out[3] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
@@ -230,7 +234,7 @@ def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
     """
     length = charge_taps.shape[0]
     for n in range(voltage_v.shape[0]):
-        charge = integrator[0] + scalars[1] * (scalars[2] * current_a[n] + scalars[3] * integrator[1])
+        charge = integrator[0] + scalars[PERIOD_S] * (scalars[WEIGHT_NOW] * current_a[n] + scalars[WEIGHT_PREVIOUS] * integrator[1])
         integrator[0] = charge
         integrator[1] = current_a[n]
         position = cursor[0] - 1
@@ -247,7 +251,7 @@ def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
         voltage_f = dot_window(voltage_taps, history, 1, position)
         voltage_q = dot_window(quadrature_taps, history, 1, position)
         mechanical = charge_f - electrical_charge(table, voltage_f, voltage_q)
-        out[n, 0] = scalars[0] * mechanical
+        out[n, 0] = scalars[GAIN_M_PER_C] * mechanical
         out[n, 1] = mechanical
         out[n, 2] = voltage_f
         out[n, 3] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)

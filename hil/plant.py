@@ -14,7 +14,7 @@ quasi-static stack compliance, come out 4-13 % off near 350 Hz (the
 stiffness-proportional damping of the stiff truncated modes is i w beta).
 
 The gyroscopic term follows the speed, so a run-up is a linear
-parameter-varying system. Inputs ``u``: the four stack voltages about their
+parameter-varying system. Inputs ``u``: every stack voltage about its
 offset, and the rotating force of every unbalance U_i (kg m) at angle
 psi_i = theta + phi_i for a varying speed::
 
@@ -23,12 +23,13 @@ psi_i = theta + phi_i for a varying speed::
 with the shaft angle theta integrated from the speed profile. All unbalances
 turn together, so their sum is two fixed force patterns A and B weighted by
 g_A = Omega^2 cos theta + Omega' sin theta and g_B = Omega^2 sin theta -
-Omega' cos theta: six inputs in all, however many unbalances there are. One tick is
+Omega' cos theta: actuators + 2 inputs in all, however many unbalances there are. One tick is
 one classical Runge-Kutta step over the sample period, the command held and
 passed through the amplifier's first-order lag (solved exactly within the
 step). RK4 is stable for every kept mode (w T <= 1.6 at 2.5 kHz, limit 2.8).
 
-Electrics (per stack). The charge is a *true* hysteresis richer than the
+Electrics (per stack, from its actuator's ``electrics`` in the plant's
+spec). The charge is a *true* hysteresis richer than the
 ellipse the reconstruction assumes: a rate-independent Prandtl-Ishlinskii
 operator (a linear capacitance plus weighted play operators) plus dielectric
 loss as a leakage conductance, plus the mechanical charge
@@ -38,12 +39,13 @@ converter), plus white noise, an offset and a slow drift. Voltage, strain,
 force and eddy-current readings carry white noise; the encoder gives the
 wrapped shaft angle and a zero mark once per revolution.
 
-Frames (one float64 row per tick), channel names in :attr:`Plant.channels`:
-time_s, speed_rpm, angle_rad, zero_mark, voltage_v x4, current_a x4 (2H,
-2V, 3H, 3V), every spec sensor (noisy), then the noise-free stack
-elongations ``true_stack_*_m`` x4.
+Frames (one float64 row per tick): the sim frame of :mod:`hil.layout`
+(time, speed, angle, zero mark, voltage and current per actuator, every
+spec sensor with its noise, the noise-free stack elongation per actuator);
+names in :attr:`Plant.channels`, positions in :attr:`Plant.layout`.
 """
 
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,8 +54,9 @@ from numba import njit
 
 from dsp._checks import finite_number, positive_number, real_array, require
 from hil.noise import gaussian_pair, seed_state
+from hil.layout import RigLayout, true_stack
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
-from hil.spec import ACTUATORS
+from hil.spec import StackElectrics
 
 
 @dataclass(frozen=True)
@@ -124,34 +127,6 @@ class Unbalance:
         finite_number(self.phase_deg, "phase_deg")
 
 
-@dataclass(frozen=True)
-class StackElectrics:
-    """True electrical behaviour of each stack (plant side).
-
-    ``capacitance_f``: linear part; ``play_radii_v``/``play_weights_f``: the
-    Prandtl-Ishlinskii play operators (V, F) that make the loop hysteretic
-    and its slope grow with amplitude; ``leak_conductance_s``: dielectric
-    loss; ``amplifier_bandwidth_hz``: first-order lag of the voltage
-    amplifier. The defaults give about 2 uF over a 350-650 V loop (DESIGN.md).
-    """
-
-    capacitance_f: float = 1.62e-6
-    play_radii_v: tuple = (5.0, 15.0, 35.0, 70.0, 120.0)
-    play_weights_f: tuple = (1.2e-7, 1.0e-7, 8.0e-8, 6.0e-8, 4.0e-8)
-    leak_conductance_s: float = 2.0e-5
-    amplifier_bandwidth_hz: float = 5000.0
-
-    def __post_init__(self):
-        positive_number(self.capacitance_f, "capacitance_f")
-        radii = real_array(self.play_radii_v, "play_radii_v", ndim=1, min_length=0)
-        weights = real_array(self.play_weights_f, "play_weights_f", ndim=1, min_length=0)
-        require(radii.shape == weights.shape, "play_radii_v and play_weights_f must have the same length")
-        require(bool(np.all(radii > 0)), "play_radii_v must be > 0")
-        require(bool(np.all(weights >= 0)), "play_weights_f must be >= 0")
-        require(finite_number(self.leak_conductance_s, "leak_conductance_s") >= 0, "leak_conductance_s must be >= 0")
-        positive_number(self.amplifier_bandwidth_hz, "amplifier_bandwidth_hz")
-
-
 STABLE_MODE_FRACTION = 0.4  # highest mode kept, as a fraction of the step rate (RK4 limit: 2.8 / 2 pi = 0.45)
 
 
@@ -199,10 +174,12 @@ class Perturbation:
 
 @dataclass(frozen=True)
 class PlantConfig:
+    """The simulated rig: ``rotor`` built from the plant's spec (its actuators' ``electrics`` are the true
+    stacks), the speed profile, the unbalances, sensor noise, a perturbation of the mechanics, the seed."""
+
     rotor: RotorModel
     speed: SpeedProfile = field(default_factory=lambda: SpeedProfile.constant(0.0))
     unbalances: tuple = ()
-    electrics: StackElectrics = field(default_factory=StackElectrics)
     noise: SensorNoise = field(default_factory=SensorNoise)
     perturb: Perturbation = field(default_factory=Perturbation)
     seed: int = 0
@@ -212,7 +189,7 @@ class PlantConfig:
 
     def __post_init__(self):
         require(isinstance(self.rotor, RotorModel), "rotor must be a RotorModel")
-        require(self.rotor.spec.active_bearing is not None, "the plant needs a rotor with an [active_bearing]")
+        require(bool(self.rotor.actuator_names), "the plant needs a rotor with actuators ([[active_bearings]])")
         positive_number(self.rate_hz, "rate_hz")
         positive_number(self.max_mode_hz, "max_mode_hz")
         # RK4 is stable for an undamped mode while omega h < 2.8: keep a margin below that.
@@ -251,8 +228,37 @@ def residual_unbalance(rotor, total_gmm, seed=0, nodes=None):
     return tuple(Unbalance(f"node:{n}", share * rng.uniform(0.5, 1.5), rng.uniform(-180.0, 180.0)) for n in nodes)
 
 
-# Indices into the (8 + k) scalar vector of the kernel
-_S_PERIOD, _S_TAU, _S_OFFSET, _S_C0, _S_LEAK, _S_QGAIN, _S_OFFSET_I, _S_DRIFT_I, _S_DRIFT_W = range(9)
+PlantKernel = namedtuple("PlantKernel", (
+    "modal_stiffness modal_damping modal_gyroscopic modal_input modal_output residual residual_rate profile "
+    "play_radii_v play_weights_f noise_std lag_tau_s lag_half lag_full offset_v capacitance_f leak_conductance_s "
+    "charge_gain period_s current_offset_a current_drift_a current_drift_rad_s frame"))
+PlantKernel.__doc__ = """Everything :func:`plant_step` reads, built once per run by :class:`Plant`.
+
+Modal model (m modes, r mechanical outputs, k = actuators + 2 inputs):
+``modal_stiffness`` (m,) rad^2/s^2, ``modal_damping`` and ``modal_gyroscopic``
+(m, m), ``modal_input`` (m, k), ``modal_output`` (r, m), ``residual`` and
+``residual_rate`` (r, k) the static correction and its damping term;
+``profile`` (2, p) [times s, speeds rad/s]. Per actuator (a,): the
+amplifier's time constant ``lag_tau_s`` and its decay over half and a whole
+step (``lag_half``, ``lag_full``), ``offset_v``, linear ``capacitance_f``,
+``leak_conductance_s``, ``charge_gain`` (C per m of elongation, n d33 k_act),
+the play operators ``play_radii_v`` / ``play_weights_f`` (a, plays);
+``noise_std`` (frame width,) per channel; scalars ``period_s``, the current's
+``current_offset_a``, ``current_drift_a`` and ``current_drift_rad_s``;
+``frame``: the :class:`hil.layout.FrameIndex` it writes."""
+
+PlantKernelState = namedtuple("PlantKernelState", "modal electric clock rng")
+PlantKernelState.__doc__ = """modal (2, modes) [eta, eta']; electric (actuators, 3 + plays) per stack
+[U, q_leak, q_prev, plays...]; clock (3,) [t_s, angle_rad (unwrapped within a turn), drift phase];
+rng (2,) uint64."""
+
+
+@njit(cache=True, nogil=True)
+def _lag_factors(period_s, tau_s, half, full):
+    """The amplifier lag's decay over half and a whole step, per actuator (computed as the kernel would)."""
+    for a in range(tau_s.shape[0]):
+        half[a] = np.exp(-0.5 * period_s / tau_s[a])
+        full[a] = np.exp(-period_s / tau_s[a])
 
 
 class Plant:
@@ -261,6 +267,9 @@ class Plant:
     def __init__(self, config):
         self.config = config
         rotor = config.rotor
+        spec = rotor.spec
+        self.layout = RigLayout.from_spec(spec)
+        actuators = spec.actuators
         p = config.perturb
         mass = rotor.M * (1 + p.mass)
         stiffness = rotor.K * (1 + p.stiffness)
@@ -272,7 +281,7 @@ class Plant:
         values, shapes = values[keep], shapes[:, keep]
         self.mode_frequencies_hz = np.sqrt(values) / (2 * np.pi)
 
-        # Inputs: the four stack voltages, then two rotating force patterns A and B
+        # Inputs: every stack voltage, then two rotating force patterns A and B
         # (N per kg m of the configured unbalances): F(t) = g_A(t) A + g_B(t) B with
         # g_A = Omega^2 cos theta + Omega' sin theta, g_B = Omega^2 sin theta - Omega' cos theta.
         pattern_a = np.zeros(rotor.n_dof)
@@ -285,42 +294,53 @@ class Plant:
             pattern_a[z] += phasor.imag
             pattern_b[y] -= phasor.imag
             pattern_b[z] += phasor.real
-        inputs = np.column_stack([rotor.actuator_input(a) for a in ACTUATORS] + [pattern_a, pattern_b])
+        names = self.layout.actuators
+        inputs = np.column_stack([rotor.actuator_input(a) for a in names] + [pattern_a, pattern_b])
         self._rotor, self._shapes, self._values = rotor, shapes, values
         self._stiffness, self._damping = stiffness, damping
-        sensor_rows = [rotor.output_row(s.name) for s in rotor.spec.sensors]
-        truth_rows = [rotor.output_row(f"stack:{a}") for a in ACTUATORS]
+        sensor_rows = [rotor.output_row(s.name) for s in spec.sensors]
+        truth_rows = [rotor.output_row(f"stack:{a}") for a in names]
         self._outputs = np.vstack(sensor_rows + truth_rows)
-        self.modal_stiffness = np.ascontiguousarray(values)
+        modal_stiffness = np.ascontiguousarray(values)
         self.modal_damping = np.ascontiguousarray(shapes.T @ damping @ shapes)
-        self.modal_gyroscopic = np.ascontiguousarray(shapes.T @ gyroscopic @ shapes)
-        self.modal_output = np.ascontiguousarray(self._outputs @ shapes)
-        self.modal_input, self.residual, self.residual_rate = self._reduce(inputs)
-        self.profile = config.speed.kernel_table()
+        modal_gyroscopic = np.ascontiguousarray(shapes.T @ gyroscopic @ shapes)
+        modal_output = np.ascontiguousarray(self._outputs @ shapes)
+        modal_input, residual, residual_rate = self._reduce(inputs)
 
-        electrics, ab = config.electrics, rotor.spec.active_bearing
         noise = config.noise
-        self.scalars = np.array([
-            1.0 / config.rate_hz,
-            1.0 / (2 * np.pi * electrics.amplifier_bandwidth_hz),
-            ab.offset_v,
-            electrics.capacitance_f,
-            electrics.leak_conductance_s,
-            ab.n_d33_m_per_v * ab.stack_stiffness_n_per_m,
-            noise.current_offset_a,
-            noise.current_drift_a,
-            2 * np.pi * noise.current_drift_hz,
-        ])
-        self.play = np.ascontiguousarray(np.vstack([electrics.play_radii_v, electrics.play_weights_f]).reshape(2, -1))
-
-        names = [s.name for s in rotor.spec.sensors]
-        self.channels = (["time_s", "speed_rpm", "angle_rad", "zero_mark"]
-                         + [f"voltage_{a}_v" for a in ACTUATORS] + [f"current_{a}_a" for a in ACTUATORS]
-                         + names + [f"true_stack_{a}_m" for a in ACTUATORS])
+        bearings = [spec.bearing_of(a.name) for a in actuators]
+        plays = max(len(a.electrics.play_radii_v) for a in actuators)
+        radii = np.ones((len(actuators), plays))  # unused plays: radius 1 V, weight 0 (they add nothing)
+        weights = np.zeros((len(actuators), plays))
+        for k, actuator in enumerate(actuators):
+            count = len(actuator.electrics.play_radii_v)
+            radii[k, :count] = actuator.electrics.play_radii_v
+            weights[k, :count] = actuator.electrics.play_weights_f
+        period_s = 1.0 / config.rate_hz
+        tau = np.array([1.0 / (2 * np.pi * a.electrics.amplifier_bandwidth_hz) for a in actuators])
+        lag_half, lag_full = np.empty(len(actuators)), np.empty(len(actuators))
+        _lag_factors(period_s, tau, lag_half, lag_full)
         sigma = {"displacement": noise.displacement_m, "eddy_current": noise.displacement_m,
                  "strain": noise.strain_m, "force": noise.force_n}
-        self.noise_std = np.array([0.0] * 4 + [noise.voltage_v] * 4 + [noise.current_a] * 4
-                                  + [sigma[s.kind] for s in rotor.spec.sensors] + [0.0] * 4)
+        n = len(actuators)
+        noise_std = np.array([0.0] * 4 + [noise.voltage_v] * n + [noise.current_a] * n
+                             + [sigma[s.kind] for s in spec.sensors] + [0.0] * n)
+        self.kernel = PlantKernel(
+            modal_stiffness=modal_stiffness, modal_damping=self.modal_damping, modal_gyroscopic=modal_gyroscopic,
+            modal_input=modal_input, modal_output=modal_output, residual=residual, residual_rate=residual_rate,
+            profile=config.speed.kernel_table(),
+            play_radii_v=np.ascontiguousarray(radii), play_weights_f=np.ascontiguousarray(weights),
+            noise_std=noise_std, lag_tau_s=tau, lag_half=lag_half, lag_full=lag_full,
+            offset_v=np.array([b.offset_v for b in bearings]),
+            capacitance_f=np.array([a.electrics.capacitance_f for a in actuators]),
+            leak_conductance_s=np.array([a.electrics.leak_conductance_s for a in actuators]),
+            charge_gain=np.array([b.n_d33_m_per_v * b.stack_stiffness_n_per_m for b in bearings]),
+            period_s=period_s, current_offset_a=float(noise.current_offset_a),
+            current_drift_a=float(noise.current_drift_a), current_drift_rad_s=2 * np.pi * noise.current_drift_hz,
+            frame=self.layout.frame,
+        )
+        self.channels = list(self.layout.frame_channels)
+        self.noise_std = noise_std
         self.state = self.make_state()
 
     def _reduce(self, inputs):
@@ -339,7 +359,12 @@ class Plant:
 
     @property
     def modes_kept(self):
-        return self.modal_stiffness.shape[0]
+        return self.kernel.modal_stiffness.shape[0]
+
+    @property
+    def offset_v(self):
+        """(actuators,) the stacks' operating offsets, V."""
+        return self.kernel.offset_v
 
     def channel(self, name):
         """Column index of a channel name."""
@@ -350,24 +375,21 @@ class Plant:
 
     def make_state(self):
         """Fresh state at rest, t = 0, stacks at their offset voltage, noise seeded from config.seed."""
-        modes = self.modal_stiffness.shape[0]
+        k = self.kernel
+        modes = k.modal_stiffness.shape[0]
         phase = 2 * np.pi * ((self.config.seed * 0.6180339887498949) % 1.0)  # drift phase, from the seed
-        return PlantState(
+        n = k.offset_v.shape[0]
+        return PlantKernelState(
             modal=np.zeros((2, modes)),
-            electric=np.concatenate([np.full((4, 1), self.scalars[_S_OFFSET]), np.zeros((4, 2 + self.play.shape[1]))], axis=1),
+            electric=np.concatenate([k.offset_v[:, None], np.zeros((n, 2 + k.play_radii_v.shape[1]))], axis=1),
             clock=np.array([0.0, 0.0, phase]),
             rng=seed_state(self.config.seed),
         )
 
-    def kernel_args(self):
-        return (self.modal_stiffness, self.modal_damping, self.modal_gyroscopic, self.modal_input,
-                self.modal_output, self.residual, self.residual_rate, self.profile, self.scalars, self.play,
-                self.noise_std)
-
     def input_vector(self, name):
-        """Force pattern (n_dof,) of 'voltage:2H' (N per V) or 'force:N:y|z' / 'unbalance:PLANE:y|z' (unit force)."""
+        """Force pattern (n_dof,) of 'voltage:ACTUATOR' (N per V) or 'force:N:y|z' / 'unbalance:PLANE:y|z' (unit force)."""
         kind, _, rest = name.partition(":")
-        if kind == "voltage" and rest in ACTUATORS:
+        if kind == "voltage" and rest in self.layout.actuators:
             return self._rotor.actuator_input(rest)
         place, _, direction = rest.rpartition(":")
         if kind in ("unbalance", "force") and direction in ("y", "z"):
@@ -375,7 +397,8 @@ class Plant:
             vector = np.zeros(self._rotor.n_dof)
             vector[self._rotor.dof(node, direction)] = 1.0
             return vector
-        raise ValueError(f"unknown plant input {name!r} (voltage:2H..3V, force:N:y|z or unbalance:PLANE:y|z)")
+        raise ValueError(f"unknown plant input {name!r} (voltage:{'|'.join(self.layout.actuators)}, force:N:y|z "
+                         "or unbalance:PLANE:y|z)")
 
     def reduced_frf(self, input_name, channel, freq_hz, speed_rpm=0.0):
         """FRF of the reduced model (modes + damped static correction) from an input to a sensor channel.
@@ -383,41 +406,32 @@ class Plant:
         Compare with :meth:`hil.rotor.RotorModel.frf` to see what the modal truncation costs.
         """
         modal, residual, residual_rate = self._reduce(self.input_vector(input_name)[:, None])
-        row = self.channel(channel) - 12
-        require(0 <= row < self.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
+        k = self.kernel
+        row = self.channel(channel) - k.frame.sensors
+        require(0 <= row < k.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
         omega = speed_rpm * RPM_TO_RAD_S
         out = []
         for f in np.atleast_1d(freq_hz):
             w = 2 * np.pi * f
-            dynamic = np.diag(self.modal_stiffness - w * w) + 1j * w * (self.modal_damping + omega * self.modal_gyroscopic)
+            dynamic = np.diag(k.modal_stiffness - w * w) + 1j * w * (k.modal_damping + omega * k.modal_gyroscopic)
             response = np.linalg.solve(dynamic, modal[:, 0])
-            out.append(self.modal_output[row] @ response + residual[row, 0] - 1j * w * residual_rate[row, 0])
+            out.append(k.modal_output[row] @ response + residual[row, 0] - 1j * w * residual_rate[row, 0])
         return np.array(out)
 
     def run(self, commands_v, state=None):
-        """Step once per row of ``commands_v`` (n, 4) absolute stack voltages; returns frames (n, channels)."""
+        """Step once per row of ``commands_v`` (n, actuators) absolute stack voltages; returns frames (n, channels)."""
         commands = real_array(commands_v, "commands_v", ndim=2, finite=False)
-        require(commands.shape[1] == 4, f"commands_v must have shape (n, 4), got {commands.shape}")
+        n = self.layout.n_actuators
+        require(commands.shape[1] == n, f"commands_v must have shape (n, {n}), got {commands.shape}")
         state = self.state if state is None else state
         frames = np.empty((commands.shape[0], len(self.channels)))
-        plant_run(*self.kernel_args(), state.modal, state.electric, state.clock, state.rng, commands, frames)
+        plant_run(self.kernel, state, commands, frames)
         return frames
 
     def run_constant(self, ticks, voltage_v=None):
-        """``ticks`` steps with every stack at ``voltage_v`` (default: the offset)."""
-        level = self.scalars[_S_OFFSET] if voltage_v is None else voltage_v
-        return self.run(np.full((int(ticks), 4), float(level)))
-
-
-@dataclass(frozen=True)
-class PlantState:
-    """modal (2, modes) [eta, eta']; electric (4, 3 + plays) per stack [U, q_leak, q_prev, plays...];
-    clock (3,) [t_s, angle_rad (unwrapped within a turn), drift phase]; rng (2,) uint64."""
-
-    modal: np.ndarray
-    electric: np.ndarray
-    clock: np.ndarray
-    rng: np.ndarray
+        """``ticks`` steps with every stack at ``voltage_v`` (default: its offset)."""
+        level = self.offset_v if voltage_v is None else np.full(self.layout.n_actuators, float(voltage_v))
+        return self.run(np.tile(level, (int(ticks), 1)))
 
 
 @njit(cache=True, nogil=True)
@@ -436,11 +450,14 @@ def _speed(profile, time_s):
 
 @njit(cache=True, nogil=True)
 def _inputs(offset_v, command, voltage0, lag, omega, alpha, cos_t, sin_t, u):
-    """Input vector u (6,) at one instant: stack voltages about the offset, then g_A, g_B."""
-    for a in range(4):
-        u[a] = command[a] + (voltage0[a] - command[a]) * lag - offset_v
-    u[4] = omega * omega * cos_t + alpha * sin_t
-    u[5] = omega * omega * sin_t - alpha * cos_t
+    """Input vector u (actuators + 2,) at one instant: stack voltages about their offsets, then g_A, g_B.
+
+    ``lag`` (actuators,): the amplifier's remaining step response at this instant (1 at the step's start)."""
+    n = command.shape[0]
+    for a in range(n):
+        u[a] = command[a] + (voltage0[a] - command[a]) * lag[a] - offset_v[a]
+    u[n] = omega * omega * cos_t + alpha * sin_t
+    u[n + 1] = omega * omega * sin_t - alpha * cos_t
 
 
 @njit(cache=True, nogil=True)
@@ -456,26 +473,31 @@ def _acceleration(lam, damp, gyro, b, omega, eta, eta_dot, u, out):
 
 
 @njit(cache=True, nogil=True)
-def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
-               modal, electric, clock, rng, command, frame):
-    """Advance the plant one sample period with ``command`` (4,) V held, then write the frame at the new time.
+def plant_step(p, s, command, frame):
+    """Advance the plant one sample period with ``command`` (actuators,) V held, then write the frame at the new time.
 
-    Arrays as built by :class:`Plant` (see its ``kernel_args`` and ``PlantState``).
-    A non-finite command is treated as the offset voltage (the amplifier
+    ``p``: :class:`PlantKernel`; ``s``: :class:`PlantKernelState` (updated);
+    ``frame`` (p.frame.width,) written in the layout ``p.frame``. A
+    non-finite command is treated as the offset voltage (the amplifier
     cannot output NaN); the loop's safety layer is what reports it.
     """
+    lam, damp, gyro, b = p.modal_stiffness, p.modal_damping, p.modal_gyroscopic, p.modal_input
+    c, residual, residual_rate = p.modal_output, p.residual, p.residual_rate
+    modal, electric, clock = s.modal, s.electric, s.clock
+    layout = p.frame
+    actuators = layout.actuators
     n = lam.shape[0]
     n_in = b.shape[1]
-    h = scalars[0]
-    offset = scalars[2]
+    h = p.period_s
     t0 = clock[0]
     theta0 = clock[1]
-    held = np.empty(4)
-    voltage0 = np.empty(4)
-    for a in range(4):
-        held[a] = command[a] if np.isfinite(command[a]) else offset
+    held = np.empty(actuators)
+    voltage0 = np.empty(actuators)
+    ones = np.ones(actuators)
+    for a in range(actuators):
+        held[a] = command[a] if np.isfinite(command[a]) else p.offset_v[a]
         voltage0[a] = electric[a, 0]
-    omega0, alpha = _speed(profile, t0)
+    omega0, alpha = _speed(p.profile, t0)
 
     u = np.empty(n_in)
     eta = modal[0]
@@ -486,16 +508,14 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars,
     k4 = np.empty(n)
     e_tmp = np.empty(n)
     v_tmp = np.empty(n)
-    lag_half = np.exp(-0.5 * h / scalars[1])
-    lag_full = np.exp(-h / scalars[1])
 
     # stage 1 (s = 0)
-    _inputs(offset, held, voltage0, 1.0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
+    _inputs(p.offset_v, held, voltage0, ones, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
     _acceleration(lam, damp, gyro, b, omega0, eta, eta_dot, u, k1)
     # stages 2 and 3 (s = h/2)
     omega_m = omega0 + 0.5 * h * alpha
     theta_m = theta0 + 0.5 * h * omega0 + 0.125 * h * h * alpha
-    _inputs(offset, held, voltage0, lag_half, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
+    _inputs(p.offset_v, held, voltage0, p.lag_half, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
     for i in range(n):
         e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i]
         v_tmp[i] = eta_dot[i] + 0.5 * h * k1[i]
@@ -509,7 +529,7 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars,
     theta1 = theta0 + h * omega0 + 0.5 * h * h * alpha
     cos1 = np.cos(theta1)
     sin1 = np.sin(theta1)
-    _inputs(offset, held, voltage0, lag_full, omega1, alpha, cos1, sin1, u)
+    _inputs(p.offset_v, held, voltage0, p.lag_full, omega1, alpha, cos1, sin1, u)
     for i in range(n):
         e_tmp[i] = eta[i] + h * eta_dot[i] + 0.5 * h * h * k2[i]
         v_tmp[i] = eta_dot[i] + h * k3[i]
@@ -531,15 +551,14 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars,
 
     # input rates at t1, for the damped static correction
     u_dot = np.empty(n_in)
-    for a in range(4):
-        u_dot[a] = (held[a] - voltage0[a]) * lag_full / scalars[1]
-    u_dot[4] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
-    u_dot[5] = 3.0 * omega1 * alpha * sin1 + omega1**3 * cos1
+    for a in range(actuators):
+        u_dot[a] = (held[a] - voltage0[a]) * p.lag_full[a] / p.lag_tau_s[a]
+    u_dot[actuators] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
+    u_dot[actuators + 1] = 3.0 * omega1 * alpha * sin1 + omega1**3 * cos1
 
-    # mechanical outputs at t1 (u holds the inputs at s = h)
+    # mechanical outputs at t1 (u holds the inputs at s = h): spec sensors, then the stack elongations
     outputs = c.shape[0]
-    sensors = outputs - 4
-    base = 12
+    base = layout.sensors
     for r in range(outputs):
         total = 0.0
         for i in range(n):
@@ -550,29 +569,32 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars,
 
     # electrics at t1
     period = h
-    qgain = scalars[5]
-    drift = scalars[7] * np.sin(scalars[8] * t1 + clock[2])
-    for a in range(4):
+    drift = p.current_drift_a * np.sin(p.current_drift_rad_s * t1 + clock[2])
+    radii, weights = p.play_radii_v, p.play_weights_f
+    for a in range(actuators):
+        offset = p.offset_v[a]
         voltage = u[a] + offset
         previous = electric[a, 0]
         electric[a, 0] = voltage
-        electric[a, 1] += period * scalars[4] * (0.5 * (voltage + previous) - offset)
+        electric[a, 1] += period * p.leak_conductance_s[a] * (0.5 * (voltage + previous) - offset)
         x = voltage - offset
-        charge = scalars[3] * x + electric[a, 1]
-        for j in range(play.shape[1]):
+        charge = p.capacitance_f[a] * x + electric[a, 1]
+        for j in range(radii.shape[1]):
             state = electric[a, 3 + j]
-            state = max(x - play[0, j], min(x + play[0, j], state))
+            state = max(x - radii[a, j], min(x + radii[a, j], state))
             electric[a, 3 + j] = state
-            charge += play[1, j] * state
-        charge += qgain * frame[base + sensors + a]
-        frame[8 + a] = (charge - electric[a, 2]) / period + scalars[6] + drift
+            charge += weights[a, j] * state
+        charge += p.charge_gain[a] * frame[layout.true + a]
+        frame[layout.current + a] = (charge - electric[a, 2]) / period + p.current_offset_a + drift
         electric[a, 2] = charge
-        frame[4 + a] = voltage
+        frame[layout.voltage + a] = voltage
 
-    frame[0] = t1
-    frame[1] = omega1 / RPM_TO_RAD_S
-    frame[2] = theta1
-    frame[3] = zero_mark
+    frame[layout.time] = t1
+    frame[layout.speed] = omega1 / RPM_TO_RAD_S
+    frame[layout.angle] = theta1
+    frame[layout.zero_mark] = zero_mark
+    noise_std = p.noise_std
+    rng = s.rng
     for ch in range(0, frame.shape[0] - 1, 2):
         if noise_std[ch] != 0.0 or noise_std[ch + 1] != 0.0:
             g0, g1 = gaussian_pair(rng)
@@ -585,12 +607,10 @@ def plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars,
 
 
 @njit(cache=True, nogil=True)
-def plant_run(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
-              modal, electric, clock, rng, commands, frames):
-    """``plant_step`` for every row of commands (n, 4) into frames (n, channels)."""
+def plant_run(p, s, commands, frames):
+    """``plant_step`` for every row of commands (n, actuators) into frames (n, channels)."""
     for k in range(commands.shape[0]):
-        plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, scalars, play, noise_std,
-                   modal, electric, clock, rng, commands[k], frames[k])
+        plant_step(p, s, commands[k], frames[k])
 
 
 def stack_charge_c(electrics, voltage_deviation_v, rate_hz=10_000.0):

@@ -5,9 +5,9 @@ Equation of motion (thesis eqs 3.10/3.11)::
     M q'' + (D + Omega G0) q' + K q = F(t) + B_U U(t)
 
 with D = alpha M + beta K + bearing damping (eq. 3.8), Omega the spin speed in
-rad/s. DOF order: see :mod:`hil`. After the 4 DOF of each shaft node come the
-active bearing's 8: cage (y, slope_y, z, slope_z) and the stack masses of 2H,
-2V, 3H, 3V. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
+rad/s. DOF order: see :mod:`hil`. After the 4 DOF of each shaft node come,
+per active bearing in spec order, its cage (y, slope_y, z, slope_z; y, z for
+a one-plane cage) and the stack mass of each of its actuators in spec order. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
 angle phi from +y in the direction of rotation acts as F_y = U Omega^2 e^{i phi},
 F_z = -i U Omega^2 e^{i phi} (thesis eq. 5.25).
 """
@@ -18,7 +18,7 @@ import numpy as np
 import scipy.linalg
 
 from hil import elements
-from hil.spec import ACTUATORS, RotorSpec, SpecError, read_spec
+from hil.spec import RotorSpec, SpecError, read_spec
 
 GRAVITY_M_S2 = 9.80665
 RPM_TO_RAD_S = 2.0 * np.pi / 60.0
@@ -44,7 +44,17 @@ class RotorModel:
         self.spec = spec
         self.shaft_nodes = spec.node_count
         self.shaft_dofs = 4 * self.shaft_nodes
-        self.n_dof = self.shaft_dofs + (8 if spec.active_bearing else 0)
+        self.actuator_names = spec.actuator_names
+        self._cage_base = {}
+        self._stack_dof = {}
+        dof = self.shaft_dofs
+        for bearing in spec.active_bearings:
+            self._cage_base[bearing.name] = dof
+            dof += bearing.cage_dofs
+            for actuator in bearing.actuators:
+                self._stack_dof[actuator.name] = dof
+                dof += 1
+        self.n_dof = dof
         self._assemble()
 
     # -- DOF bookkeeping -----------------------------------------------------
@@ -56,25 +66,33 @@ class RotorModel:
         return 4 * node + {"y": 0, "z": 2}[direction]
 
     def stack_dof(self, actuator):
-        """Index of the stack-mass displacement (= stack elongation) of actuator '2H', '2V', '3H' or '3V'."""
-        self._need_active_bearing()
-        return self.shaft_dofs + 4 + ACTUATORS.index(actuator)
+        """Index of the stack-mass displacement (= stack elongation) of the named actuator."""
+        self._need_actuator(actuator)
+        return self._stack_dof[actuator]
 
     def cage_point(self, actuator):
         """Vector c with c @ q = cage displacement at the actuator's plane and direction."""
-        self._need_active_bearing()
-        plane = 0 if actuator[0] == "2" else 1
-        vertical = actuator[1] == "V"
-        offset = self._cage_offsets_m[plane]
+        self._need_actuator(actuator)
+        spec_actuator = self.spec.actuator(actuator)
+        return self._cage_vector(self.spec.bearing_of(actuator), spec_actuator.node, spec_actuator.direction)
+
+    def _cage_vector(self, bearing, node, direction):
         vector = np.zeros(self.n_dof)
-        base = self.shaft_dofs + (2 if vertical else 0)
+        base = self._cage_base[bearing.name]
+        if bearing.cage_dofs == 2:
+            vector[base + (1 if direction == "z" else 0)] = 1.0
+            return vector
+        positions = self.spec.node_positions_m
+        centre = 0.5 * (positions[bearing.nodes[0]] + positions[bearing.nodes[-1]])
+        base += 2 if direction == "z" else 0
         vector[base] = 1.0
-        vector[base + 1] = offset
+        vector[base + 1] = positions[node] - centre
         return vector
 
-    def _need_active_bearing(self):
-        if self.spec.active_bearing is None:
-            raise ValueError(f"spec {self.spec.name!r} has no [active_bearing]")
+    def _need_actuator(self, actuator):
+        if actuator not in self._stack_dof:
+            names = ", ".join(self.actuator_names) or "none: the spec has no [[active_bearings]]"
+            raise ValueError(f"unknown actuator {actuator!r} (actuators: {names})")
 
     # -- assembly --------------------------------------------------------------
 
@@ -104,51 +122,56 @@ class RotorModel:
             block = slice(4 * bearing.node, 4 * bearing.node + 4)
             stiffness[block, block] += k
             bearing_damping[block, block] += c
-        self._actuation = np.zeros((n, len(ACTUATORS)))
-        if self.spec.active_bearing is not None:
-            self._assemble_active_bearing(mass, stiffness)
+        self._actuation = np.zeros((n, len(self.actuator_names)))
+        for bearing in self.spec.active_bearings:
+            self._assemble_active_bearing(bearing, mass, stiffness)
         self.M = mass
         self.K = stiffness
         self.G0 = gyroscopic
         self.D = self.spec.alpha_per_s * mass + self.spec.beta_s * stiffness + bearing_damping
 
-    def _assemble_active_bearing(self, mass, stiffness):
-        ab = self.spec.active_bearing
-        positions = self.spec.node_positions_m
-        centre = 0.5 * (positions[ab.nodes[0]] + positions[ab.nodes[1]])
-        self._cage_offsets_m = tuple(positions[node] - centre for node in ab.nodes)
-        cage = self.shaft_dofs
-        mass[cage, cage] += ab.cage_mass_kg
-        mass[cage + 2, cage + 2] += ab.cage_mass_kg
-        mass[cage + 1, cage + 1] += ab.cage_inertia_kgm2
-        mass[cage + 3, cage + 3] += ab.cage_inertia_kgm2
+    def _assemble_active_bearing(self, ab, mass, stiffness):
+        cage = self._cage_base[ab.name]
+        if ab.cage_dofs == 2:
+            mass[cage, cage] += ab.cage_mass_kg
+            mass[cage + 1, cage + 1] += ab.cage_mass_kg
+        else:
+            mass[cage, cage] += ab.cage_mass_kg
+            mass[cage + 2, cage + 2] += ab.cage_mass_kg
+            mass[cage + 1, cage + 1] += ab.cage_inertia_kgm2
+            mass[cage + 3, cage + 3] += ab.cage_inertia_kgm2
 
         def spring(k, a, b=None):
             v = a.copy() if b is None else a - b
             stiffness[:, :] += k * np.outer(v, v)
 
-        for column, actuator in enumerate(ACTUATORS):
-            plane = 0 if actuator[0] == "2" else 1
-            direction = "z" if actuator[1] == "V" else "y"
-            rotor = np.zeros(self.n_dof)
-            rotor[self.dof(ab.nodes[plane], direction)] = 1.0
-            cage_point = self.cage_point(actuator)
-            stack = np.zeros(self.n_dof)
-            stack[self.stack_dof(actuator)] = 1.0
-            spring(ab.ball_bearing_stiffness_n_per_m, rotor, cage_point)
-            spring(ab.disc_spring_stiffness_n_per_m, cage_point)
-            spring(ab.contact_stiffness_n_per_m, stack, cage_point)
-            spring(ab.stack_stiffness_n_per_m, stack)
-            mass[self.stack_dof(actuator), self.stack_dof(actuator)] += ab.stack_mass_kg
-            # Free elongation n d33 U pushes the stack mass with k_act n d33 U (eq. 3.9).
-            self._actuation[self.stack_dof(actuator), column] = ab.stack_stiffness_n_per_m * ab.n_d33_m_per_v
+        acting = {(a.node, a.direction): a for a in ab.actuators}
+        columns = {name: column for column, name in enumerate(self.actuator_names)}
+        for node in ab.nodes:
+            for direction in ("y", "z"):
+                rotor = np.zeros(self.n_dof)
+                rotor[self.dof(node, direction)] = 1.0
+                cage_point = self._cage_vector(ab, node, direction)
+                spring(ab.ball_bearing_stiffness_n_per_m, rotor, cage_point)
+                spring(ab.disc_spring_stiffness_n_per_m, cage_point)
+                actuator = acting.get((node, direction))
+                if actuator is None:
+                    continue
+                stack_dof = self._stack_dof[actuator.name]
+                stack = np.zeros(self.n_dof)
+                stack[stack_dof] = 1.0
+                spring(ab.contact_stiffness_n_per_m, stack, cage_point)
+                spring(ab.stack_stiffness_n_per_m, stack)
+                mass[stack_dof, stack_dof] += ab.stack_mass_kg
+                # Free elongation n d33 U pushes the stack mass with k_act n d33 U (eq. 3.9).
+                self._actuation[stack_dof, columns[actuator.name]] = ab.stack_stiffness_n_per_m * ab.n_d33_m_per_v
 
     # -- inputs and outputs ----------------------------------------------------
 
     def actuator_input(self, actuator):
         """Force vector (N per V) of one actuator's voltage."""
-        self._need_active_bearing()
-        return self._actuation[:, ACTUATORS.index(actuator)].copy()
+        self._need_actuator(actuator)
+        return self._actuation[:, self.actuator_names.index(actuator)].copy()
 
     def unbalance_force(self, plane, unbalance_gmm=1.0, phase_deg=0.0, speed_rpm=None, omega_rad_s=None):
         """Complex force vector (N) of an unbalance on a named plane (or node int) at a speed."""
@@ -173,7 +196,7 @@ class RotorModel:
     def output_row(self, name):
         """Row vector r with r @ q = the named sensor's reading (m, or N for force sensors).
 
-        ``name``: a sensor of the spec, or 'node:N:y' / 'node:N:z' / 'stack:2H'.
+        ``name``: a sensor of the spec, or 'node:N:y' / 'node:N:z' / 'stack:ACTUATOR' (its elongation).
         """
         if name.startswith("node:"):
             try:
@@ -192,7 +215,7 @@ class RotorModel:
             if sensor.name == name:
                 return self._sensor_row(sensor)
         names = ", ".join(s.name for s in self.spec.sensors) or "none defined"
-        raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, stack:2H)")
+        raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, stack:ACTUATOR)")
 
     def _sensor_row(self, sensor):
         row = np.zeros(self.n_dof)
@@ -201,7 +224,7 @@ class RotorModel:
         elif sensor.kind == "strain":
             row[self.stack_dof(sensor.actuator)] = 1.0
         else:  # force transmitted through the contact from stack to cage, N
-            k = self.spec.active_bearing.contact_stiffness_n_per_m
+            k = self.spec.bearing_of(sensor.actuator).contact_stiffness_n_per_m
             row[self.stack_dof(sensor.actuator)] = k
             row -= k * self.cage_point(sensor.actuator)
         return row
@@ -230,11 +253,11 @@ class RotorModel:
         return {sensor.name: complex(self._sensor_row(sensor) @ response) for sensor in self.spec.sensors}
 
     def input_vector(self, name):
-        """Force pattern (N per input unit) of 'voltage:2H', 'force:N:y' or 'force:N:z'."""
+        """Force pattern (N per input unit) of 'voltage:ACTUATOR', 'force:N:y' or 'force:N:z'."""
         kind, _, rest = name.partition(":")
         if kind == "voltage":
-            if rest not in ACTUATORS:
-                raise ValueError(f"input {name!r}: actuator must be one of {', '.join(ACTUATORS)}")
+            if rest not in self.actuator_names:
+                raise ValueError(f"input {name!r}: actuator must be one of {', '.join(self.actuator_names)}")
             return self.actuator_input(rest).astype(complex)
         if kind == "force":
             try:
@@ -346,9 +369,8 @@ class RotorModel:
             for e in self.spec.elements
         )
         total = shaft + sum(d.mass_kg for d in self.spec.disks)
-        if not rotating_only and self.spec.active_bearing is not None:
-            ab = self.spec.active_bearing
-            total += ab.cage_mass_kg + 4 * ab.stack_mass_kg
+        if not rotating_only:
+            total += sum(ab.cage_mass_kg + len(ab.actuators) * ab.stack_mass_kg for ab in self.spec.active_bearings)
         return total
 
 

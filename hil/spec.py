@@ -19,7 +19,7 @@ from pathlib import Path
 
 SENSOR_KINDS_AT_NODE = ("displacement", "eddy_current")
 SENSOR_KINDS_AT_ACTUATOR = ("strain", "force")
-ACTUATORS = ("2H", "2V", "3H", "3V")
+DIRECTIONS = ("y", "z")
 
 
 class SpecError(ValueError):
@@ -66,15 +66,72 @@ class Bearing:
 
 
 @dataclass(frozen=True)
-class ActiveBearing:
-    """The double bearing of thesis Fig 3.10: planes 2 and 3 on one rigid cage.
+class StackElectrics:
+    """Electrical model of one piezo stack and its amplifier.
 
-    Per plane and direction: ball bearing (rotor node - cage), disc spring
-    (cage - ground), contact (cage - stack mass), stack (stack mass - ground,
-    with the free elongation n d33 U as its actuation).
+    In a model spec this is the rig's *nominal* model (data sheet or
+    identification): what self-sensing and the secondary path are designed
+    from. In the simulator's plant spec it is the *true* behaviour the
+    plant simulates. ``capacitance_f``: linear part; ``play_radii_v`` /
+    ``play_weights_f``: Prandtl-Ishlinskii play operators (V, F) that make the
+    charge-voltage loop hysteretic and its slope grow with amplitude;
+    ``leak_conductance_s``: dielectric loss; ``amplifier_bandwidth_hz``:
+    first-order lag of the voltage amplifier.
     """
 
+    capacitance_f: float
+    play_radii_v: tuple
+    play_weights_f: tuple
+    leak_conductance_s: float
+    amplifier_bandwidth_hz: float
+
+    def __post_init__(self):
+        for name in ("capacitance_f", "amplifier_bandwidth_hz"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise SpecError(f"{name} must be > 0, got {value!r}")
+        leak = self.leak_conductance_s
+        if isinstance(leak, bool) or not isinstance(leak, (int, float)) or not math.isfinite(leak) or leak < 0:
+            raise SpecError(f"leak_conductance_s must be >= 0, got {leak!r}")
+        radii, weights = tuple(self.play_radii_v), tuple(self.play_weights_f)
+        if len(radii) != len(weights):
+            raise SpecError("play_radii_v and play_weights_f must have the same length")
+        for value in radii + weights:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise SpecError(f"play_radii_v and play_weights_f must be finite numbers, got {value!r}")
+        if any(r <= 0 for r in radii):
+            raise SpecError("play_radii_v must be > 0")
+        if any(w < 0 for w in weights):
+            raise SpecError("play_weights_f must be >= 0")
+        object.__setattr__(self, "play_radii_v", tuple(float(r) for r in radii))
+        object.__setattr__(self, "play_weights_f", tuple(float(w) for w in weights))
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """One piezo stack of an active bearing: acts on shaft ``node`` in ``direction`` ('y' or 'z')."""
+
+    name: str
+    node: int
+    direction: str
+    electrics: StackElectrics
+
+
+@dataclass(frozen=True)
+class ActiveBearing:
+    """An active bearing (thesis Fig 3.10): ball bearings at one or more planes on one rigid cage.
+
+    Per plane and direction: ball bearing (rotor node - cage) and disc
+    spring (cage - ground); where an actuator acts: contact (cage - stack
+    mass) and stack (stack mass - ground, with the free elongation n d33 U
+    as its actuation). With one plane the cage only translates (its tilt is
+    not modelled); with more it translates and tilts about the middle of
+    its outer planes (``cage_inertia_kgm2``).
+    """
+
+    name: str
     nodes: tuple
+    actuators: tuple
     cage_mass_kg: float
     cage_inertia_kgm2: float
     ball_bearing_stiffness_n_per_m: float
@@ -84,6 +141,11 @@ class ActiveBearing:
     contact_stiffness_n_per_m: float
     n_d33_m_per_v: float
     offset_v: float
+
+    @property
+    def cage_dofs(self):
+        """Cage DOF count: 2 (y, z) for one plane, 4 (y, slope_y, z, slope_z) for more."""
+        return 2 if len(self.nodes) == 1 else 4
 
 
 @dataclass(frozen=True)
@@ -108,7 +170,7 @@ class RotorSpec:
     node_positions_m: tuple
     disks: tuple = ()
     bearings: tuple = ()
-    active_bearing: ActiveBearing = None
+    active_bearings: tuple = ()
     sensors: tuple = ()
     unbalance_planes: tuple = ()
     alpha_per_s: float = 0.0
@@ -118,6 +180,29 @@ class RotorSpec:
     @property
     def node_count(self):
         return len(self.node_positions_m)
+
+    @property
+    def actuators(self):
+        """Every actuator of every active bearing, in spec order (the order of every per-actuator column)."""
+        return tuple(a for bearing in self.active_bearings for a in bearing.actuators)
+
+    @property
+    def actuator_names(self):
+        return tuple(a.name for a in self.actuators)
+
+    def actuator(self, name):
+        """The :class:`Actuator` called ``name`` (ValueError naming the actuators otherwise)."""
+        for actuator in self.actuators:
+            if actuator.name == name:
+                return actuator
+        raise ValueError(f"unknown actuator {name!r} (actuators: {', '.join(self.actuator_names) or 'none'})")
+
+    def bearing_of(self, name):
+        """The :class:`ActiveBearing` that holds actuator ``name``."""
+        for bearing in self.active_bearings:
+            if any(a.name == name for a in bearing.actuators):
+                return bearing
+        self.actuator(name)  # raises, naming the actuators
 
 
 class _Table:
@@ -305,36 +390,98 @@ def _bearings(data, positions):
     return tuple(bearings)
 
 
-def _active_bearing(data, positions):
-    if "active_bearing" not in data:
-        return None
-    table = _Table(data["active_bearing"], "active_bearing")
-    nodes = table._get("nodes", True)
-    if not (isinstance(nodes, list) and len(nodes) == 2 and all(isinstance(n, int) and not isinstance(n, bool) for n in nodes)):
-        raise SpecError(f"active_bearing.nodes must be two integer shaft nodes [plane 2, plane 3], got {nodes!r}")
+ELECTRICS_FIELDS = ("capacitance_f", "play_radii_v", "play_weights_f", "leak_conductance_s", "amplifier_bandwidth_hz")
+
+
+def _electrics(values, path):
+    """A StackElectrics from a dict of its fields (every field present); SpecError names ``path``."""
+    unknown = sorted(set(values) - set(ELECTRICS_FIELDS))
+    if unknown:
+        raise SpecError(f"{path}: unknown field {unknown[0]!r} (fields: {', '.join(ELECTRICS_FIELDS)})")
+    missing = [name for name in ELECTRICS_FIELDS if name not in values]
+    if missing:
+        raise SpecError(f"{path}.{missing[0]} is missing (give it there or in [stack_electrics], the nominal "
+                        "electrical model of every stack)")
+    for key in ("play_radii_v", "play_weights_f"):
+        if not isinstance(values[key], (list, tuple)):
+            raise SpecError(f"{path}.{key} must be an array, got {values[key]!r}")
+    try:
+        return StackElectrics(**{name: values[name] for name in ELECTRICS_FIELDS})
+    except SpecError as error:
+        raise SpecError(f"{path}.{error}") from None
+
+
+def _actuators(bearing, nodes, default_electrics, positions):
+    raw = bearing._get("actuators", True)
+    if not isinstance(raw, list) or not raw:
+        raise SpecError(f"{bearing.path}.actuators must list at least one actuator "
+                        f"([[{bearing.path.split('[')[0]}.actuators]] tables)")
+    actuators, places = [], set()
+    for index, item in enumerate(raw):
+        table = _Table(item, f"{bearing.path}.actuators[{index}]")
+        name = table.text("name")
+        node = _node(table, positions)
+        if node not in nodes:
+            raise SpecError(f"{table.path}.node {node} is not a plane of this bearing (nodes {list(nodes)})")
+        direction = table.text("direction", choices=DIRECTIONS)
+        if (node, direction) in places:
+            raise SpecError(f"{table.path}: a second actuator at node {node} direction {direction}")
+        places.add((node, direction))
+        own = table._get("electrics", False) or {}
+        if not isinstance(own, dict):
+            raise SpecError(f"{table.path}.electrics must be a table, got {own!r}")
+        electrics = _electrics({**default_electrics, **own}, f"{table.path}.electrics")
+        table.finish()
+        actuators.append(Actuator(name, node, direction, electrics))
+    return tuple(actuators)
+
+
+def _active_bearings(data, positions):
+    if "active_bearing" in data:
+        raise SpecError("[active_bearing] is the old form: write it as [[active_bearings]] with a name and its "
+                        "[[active_bearings.actuators]] (name, node, direction), see docs/rotor-model.md")
+    default_electrics = data.get("stack_electrics", {})
+    if not isinstance(default_electrics, dict):
+        raise SpecError("stack_electrics must be a table")
+    bearings = []
     last = len(positions) - 1
-    for node in nodes:
-        if not 0 <= node <= last:
-            raise SpecError(f"active_bearing.nodes: node {node} is out of range 0..{last}")
-    if nodes[0] == nodes[1]:
-        raise SpecError("active_bearing.nodes must be two different nodes")
-    bearing = ActiveBearing(
-        nodes=tuple(nodes),
-        cage_mass_kg=table.number("cage_mass_kg", "positive"),
-        cage_inertia_kgm2=table.number("cage_inertia_kgm2", "positive"),
-        ball_bearing_stiffness_n_per_m=table.number("ball_bearing_stiffness_n_per_m", "positive"),
-        disc_spring_stiffness_n_per_m=table.number("disc_spring_stiffness_n_per_m", "non-negative"),
-        stack_stiffness_n_per_m=table.number("stack_stiffness_n_per_m", "positive"),
-        stack_mass_kg=table.number("stack_mass_kg", "positive"),
-        contact_stiffness_n_per_m=table.number("contact_stiffness_n_per_m", "positive"),
-        n_d33_m_per_v=table.number("n_d33_m_per_v", "positive"),
-        offset_v=table.number("offset_v", "non-negative", default=500.0),
-    )
-    table.finish()
-    return bearing
+    for table in _tables(data, "active_bearings"):
+        name = table.text("name", default=table.path)
+        nodes = table._get("nodes", True)
+        if not (isinstance(nodes, list) and nodes and all(isinstance(n, int) and not isinstance(n, bool) for n in nodes)):
+            raise SpecError(f"{table.path}.nodes must be one or more integer shaft nodes (its planes), got {nodes!r}")
+        for node in nodes:
+            if not 0 <= node <= last:
+                raise SpecError(f"{table.path}.nodes: node {node} is out of range 0..{last}")
+        if len(set(nodes)) != len(nodes):
+            raise SpecError(f"{table.path}.nodes must be different nodes, got {nodes!r}")
+        inertia = table.number("cage_inertia_kgm2", "positive") if len(nodes) > 1 else \
+            table.number("cage_inertia_kgm2", "non-negative", default=0.0)
+        bearing = ActiveBearing(
+            name=name,
+            nodes=tuple(nodes),
+            actuators=_actuators(table, nodes, default_electrics, positions),
+            cage_mass_kg=table.number("cage_mass_kg", "positive"),
+            cage_inertia_kgm2=inertia,
+            ball_bearing_stiffness_n_per_m=table.number("ball_bearing_stiffness_n_per_m", "positive"),
+            disc_spring_stiffness_n_per_m=table.number("disc_spring_stiffness_n_per_m", "non-negative"),
+            stack_stiffness_n_per_m=table.number("stack_stiffness_n_per_m", "positive"),
+            stack_mass_kg=table.number("stack_mass_kg", "positive"),
+            contact_stiffness_n_per_m=table.number("contact_stiffness_n_per_m", "positive"),
+            n_d33_m_per_v=table.number("n_d33_m_per_v", "positive"),
+            offset_v=table.number("offset_v", "non-negative", default=500.0),
+        )
+        table.finish()
+        bearings.append(bearing)
+    _unique(bearings, "active_bearings")
+    _unique([a for b in bearings for a in b.actuators], "actuators")
+    planes = [node for b in bearings for node in b.nodes]
+    if len(set(planes)) != len(planes):
+        raise SpecError("active_bearings: two bearings share a shaft node")
+    return tuple(bearings)
 
 
-def _sensors(data, positions, active_bearing):
+def _sensors(data, positions, actuator_names):
     sensors = []
     for table in _tables(data, "sensors"):
         name = table.text("name")
@@ -344,9 +491,9 @@ def _sensors(data, positions, active_bearing):
             direction = table.text("direction", choices=("y", "z"))
             sensor = Sensor(name, kind, node=node, direction=direction)
         else:
-            if active_bearing is None:
-                raise SpecError(f"{table.path}: a {kind} sensor needs an [active_bearing]")
-            actuator = table.text("actuator", choices=ACTUATORS)
+            if not actuator_names:
+                raise SpecError(f"{table.path}: a {kind} sensor needs an actuator ([[active_bearings]])")
+            actuator = table.text("actuator", choices=actuator_names)
             sensor = Sensor(name, kind, actuator=actuator)
         table.finish()
         sensors.append(sensor)
@@ -363,8 +510,8 @@ def _planes(data, positions):
     return tuple(planes)
 
 
-KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearing", "sensors",
-                  "unbalance_planes", "damping"}
+KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearings", "active_bearing",
+                  "stack_electrics", "sensors", "unbalance_planes", "damping"}
 
 
 def parse_spec(data, source="<spec>"):
@@ -377,7 +524,7 @@ def parse_spec(data, source="<spec>"):
     rotor.finish()
     materials = _materials(data)
     elements, positions = _shaft(data, materials)
-    active_bearing = _active_bearing(data, positions)
+    active_bearings = _active_bearings(data, positions)
     damping = _Table(data.get("damping", {}), "damping")
     alpha = damping.number("alpha_per_s", "non-negative", default=0.0)
     beta = damping.number("beta_s", "non-negative", default=0.0)
@@ -388,8 +535,8 @@ def parse_spec(data, source="<spec>"):
         node_positions_m=positions,
         disks=_disks(data, positions, materials),
         bearings=_bearings(data, positions),
-        active_bearing=active_bearing,
-        sensors=_sensors(data, positions, active_bearing),
+        active_bearings=active_bearings,
+        sensors=_sensors(data, positions, tuple(a.name for b in active_bearings for a in b.actuators)),
         unbalance_planes=_planes(data, positions),
         alpha_per_s=alpha,
         beta_s=beta,

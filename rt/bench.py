@@ -112,7 +112,7 @@ def measure_loop(seconds):
     setup = build(config)
     warm = build(config.replace("loop", duration_s=0.01, pace="fast"))
     loop.run_loop(*warm.kernel_args())
-    worker = DiagnosisWorker(setup.ring, loop_cpu(), period_s=1e-3, extra_work=busy_matmul()).start()
+    worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=1e-3, extra_work=busy_matmul()).start()
     run = LoopRun(setup, realtime=True, diagnosis=worker).start()
     run.wait()
     worker.stop()
@@ -158,7 +158,7 @@ def naive_pipeline(ticks=2000):
         s = table.at(min(max(frame[1] / 60.0, grid[0]), grid[-1]))
         rotated = s * np.exp(1j * phi)
         gradient = np.einsum("mnk,n->mk", np.stack([rotated.imag, rotated.real], -1), virtual[:2])
-        w = (1 - scalars[1]) * w - (scalars[0] / (scalars[3] + np.sum(np.abs(s) ** 2, axis=1)))[:, None] * gradient
+        w = (1 - scalars[fxlms.LEAKAGE]) * w - (scalars[fxlms.MU] / (scalars[fxlms.REGULARIZATION] + np.sum(np.abs(s) ** 2, axis=1)))[:, None] * gradient
         if not np.all(np.isfinite(target)):
             target[:] = 500.0
         command = np.clip(np.clip(target, 100.0, 900.0), command - step, command + step)

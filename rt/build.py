@@ -1,9 +1,11 @@
 """Assemble everything the compiled loop needs from a :class:`rt.config.RigConfig`.
 
 Self-sensing and FxLMS here use *stated* parameters derived from the model
-(the stacks' nominal electrical model fitted by ellipses, the FE model's
-secondary path), not the plant's perturbed truth; identifying them from
-excitation runs is the identification workflow's job.
+spec (``[model].spec``: its stacks' nominal electrical model fitted by
+ellipses, its FE model's secondary path), never the plant's truth (the sim's
+``[sim].spec`` with its ``perturb_*``); identifying them from excitation runs
+is the identification workflow's job. Every layout comes from the model
+spec's actuators and sensors (:class:`hil.layout.RigLayout`).
 """
 
 import dataclasses
@@ -13,15 +15,15 @@ from threadpoolctl import threadpool_limits
 
 from drivers import DriverError, driver_class
 from drivers.dbc import IMS_DBC
-from drivers.link import LINK_CHANNELS
 from dsp import fir, fxlms, hysteresis, ppf, selfsense
-from hil.plant import (Perturbation, default_max_mode_hz, PlantConfig, SensorNoise, SpeedProfile, StackElectrics, Unbalance,
+from hil.layout import RigLayout
+from hil.plant import (Perturbation, default_max_mode_hz, PlantConfig, SensorNoise, SpeedProfile, Unbalance,
                        residual_unbalance, stack_charge_c)
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.spec import read_spec
 from rt import loop, safety
-from rt.config import ACTUATORS, ConfigError
+from rt.config import ConfigError
 from rt.excitation import build_excitation, check_against_safety
 from rt.rings import Ring
 
@@ -29,15 +31,63 @@ FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
 
 
-def load_rotor(name):
+def load_rotor(name, where="[model].spec"):
+    """The RotorModel of a preset name or spec path (ConfigError naming ``where``)."""
     try:
         path = resolve_spec(name)
     except FileNotFoundError as error:
-        raise ConfigError(f"[sim].spec: {error}") from None
+        raise ConfigError(f"{where}: {error}") from None
     try:
         return RotorModel(read_spec(path))
     except ValueError as error:
-        raise ConfigError(f"[sim].spec: {error}") from None
+        raise ConfigError(f"{where}: {error}") from None
+
+
+def model_rotor(config):
+    """The model the loop believes: the RotorModel of ``config.model_spec``."""
+    return load_rotor(config.model_spec, "[model].spec" if config.model.spec else "[sim].spec")
+
+
+def rig_layout(rotor):
+    """The :class:`RigLayout` of a model (ConfigError when the spec has no actuators)."""
+    try:
+        return RigLayout.from_spec(rotor.spec)
+    except ValueError as error:
+        raise ConfigError(f"[model].spec {rotor.spec.name!r}: {error}") from None
+
+
+def plant_rotor(config, model):
+    """The simulated plant's RotorModel: the model itself, or [sim].spec with the model's channels."""
+    if config.plant_spec == config.model_spec:
+        return model
+    plant = load_rotor(config.plant_spec, "[sim].spec")
+    if not RigLayout.from_spec(plant.spec).same_channels(rig_layout(model)):
+        raise ConfigError(f"[sim].spec {config.plant_spec!r} has other actuators or sensors than the model "
+                          f"[model].spec {config.model_spec!r}: the plant must deliver the model's channels "
+                          f"(plant: {', '.join(plant.actuator_names)}; model: {', '.join(model.actuator_names)})")
+    return plant
+
+
+def default_fxlms_actuators(rotor):
+    """The actuators at the first plane of the first active bearing: FxLMS's default actuators and sensors."""
+    bearing = rotor.spec.active_bearings[0]
+    return tuple(a.name for a in bearing.actuators if a.node == bearing.actuators[0].node)
+
+
+def controller_channels(config, rotor):
+    """(ppf actuators, fxlms actuators, fxlms sensors) by name, defaults filled in and checked against the model."""
+    ctl = config.controller
+    layout = rig_layout(rotor)
+    ppf_names = ctl.ppf_actuators or layout.actuators
+    fx_actuators = ctl.fxlms_actuators or default_fxlms_actuators(rotor)
+    fx_sensors = ctl.fxlms_sensors or default_fxlms_actuators(rotor)
+    for name, names in (("ppf_actuators", ppf_names), ("fxlms_actuators", fx_actuators),
+                        ("fxlms_sensors", fx_sensors)):
+        try:
+            layout.indices(names, f"[controller].{name}")
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
+    return tuple(ppf_names), tuple(fx_actuators), tuple(fx_sensors)
 
 
 def speed_profile(sim):
@@ -54,6 +104,8 @@ def speed_profile(sim):
 
 
 def plant_config(config, rotor):
+    """The PlantConfig of the sim: ``rotor`` the plant's model (:func:`plant_rotor`), [sim]'s speeds,
+    unbalances, noise, perturbation and seed."""
     sim = config.sim
     try:
         unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
@@ -69,7 +121,7 @@ def plant_config(config, rotor):
 
 
 def stated_hysteresis(electrics, model, rate_hz):
-    """Ellipse table (or linear capacitance) of the stacks' *nominal* electrical model."""
+    """Ellipse table (or linear capacitance) of a stack's *nominal* electrical model (hil.spec.StackElectrics)."""
     t = np.arange(int(rate_hz * 0.1)) / rate_hz
     runs = []
     for amplitude in FIT_AMPLITUDES_V:
@@ -83,11 +135,12 @@ def stated_hysteresis(electrics, model, rate_hz):
     return table
 
 
-def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, amplifier_hz, delay_ticks=1):
+def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, delay_ticks=1):
     """S[m, n](f): voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
 
     The FE model's FRF to the stack elongation, through the self-sensing
-    chain's filter, the transport and the amplifier's first-order lag. The
+    chain's filter, the transport and the first-order lag of actuator m's
+    amplifier (its nominal ``amplifier_bandwidth_hz`` in the model spec). The
     command acts ``delay_ticks`` samples after the sample it answers (sim:
     one, command -> plant step -> next frame; over a link: one block) and is
     held over that step (zero-order hold), so the response of the sampled
@@ -98,9 +151,10 @@ def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz
     """
     response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
     delay = np.exp(-2j * np.pi * grid_hz * (delay_ticks - 0.5) / rate_hz)
-    lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
     filt = selfsense.chain_response(chain, grid_hz)
     for m, actuator in enumerate(actuators):
+        amplifier_hz = rotor.spec.actuator(actuator).electrics.amplifier_bandwidth_hz
+        lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
         for n, sensor in enumerate(sensors):
             frf = rotor.frf(f"voltage:{actuator}", f"stack:{sensor}", grid_hz, speed_rpm)
             response[:, m, n] = frf * filt * delay * lag
@@ -109,18 +163,24 @@ def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz
 
 @dataclass
 class LoopSetup:
-    """All arrays of one run, and what is needed to read them back."""
+    """All arrays of one run, and what is needed to read them back.
+
+    ``layout``: the rig's :class:`hil.layout.RigLayout` (ring columns, actuator names); ``lay``,
+    ``ss``, ``pp``, ``fx``, ``sf``: the loop's named kernel arguments (:mod:`rt.loop`).
+    """
 
     config: object
     driver: object
-    plant_args: tuple  # sim only (None over a link)
-    plant_state: tuple
+    rotor: object  # the model (hil.rotor.RotorModel) the loop believes
+    layout: RigLayout
+    plant: object  # sim only: hil.plant.PlantKernel (None over a link)
+    plant_state: object
     frame: np.ndarray
-    ss_args: tuple
-    ss_state: tuple
-    ppf_args: tuple
-    fx_args: tuple
-    safety_args: tuple
+    lay: loop.LoopLayout
+    ss: loop.SelfSenseBank
+    pp: loop.PpfBank
+    fx: loop.FxlmsSetup
+    sf: loop.SafetyLayer
     timing: np.ndarray
     counters: np.ndarray
     histograms: np.ndarray
@@ -128,37 +188,66 @@ class LoopSetup:
     control: np.ndarray
     slots: np.ndarray
     ring: Ring
-    chain: object
+    chain: object  # the self-sensing chain of the first actuator (the filter is every actuator's)
     excitation: object = None  # rt.excitation.Excitation
 
     @property
     def is_link(self):
         """True when a bus driver feeds the loop (rt.loop.run_link_loop), False for the sim."""
-        return self.plant_args is None
+        return self.plant is None
 
     @property
     def kernel(self):
         return loop.run_link_loop if self.is_link else loop.run_loop
 
     def kernel_args(self):
-        common = (self.ss_args, self.ss_state, self.ppf_args, self.fx_args, self.safety_args, self.timing,
-                  self.counters, self.histograms, self.sums, self.control, self.slots, self.excitation.signal,
-                  self.ring.data,
-                  self.ring.counter, self.ring.consumed)
+        common = (self.lay, self.ss, self.pp, self.fx, self.sf, self.timing, self.counters, self.histograms, self.sums,
+                  self.control, self.slots, self.excitation.signal, self.ring.data, self.ring.counter,
+                  self.ring.consumed)
         if self.is_link:
             return (*self.driver.kernel_rings(), *common)
-        return (self.plant_args, self.plant_state, self.frame, *common)
+        return (self.plant, self.plant_state, self.frame, *common)
 
     def set_slots(self, **values):
-        """Sequence-locked update of parameter slots: ppf_on=(..4), fxlms_on, mu, gamma, ppf_scale."""
+        """Sequence-locked update of parameter slots: ppf_on=(one bool per actuator), fxlms_on, mu, gamma,
+        ppf_scale."""
         names = {"fxlms_on": loop.S_FXLMS, "mu": loop.S_MU, "gamma": loop.S_GAMMA, "ppf_scale": loop.S_PPF_SCALE}
         self.slots[loop.S_SEQ] += 1
         for key, value in values.items():
             if key == "ppf_on":
-                self.slots[loop.S_PPF:loop.S_PPF + 4] = [float(bool(v)) for v in value]
+                self.slots[loop.S_PPF:loop.S_PPF + self.layout.n_actuators] = [float(bool(v)) for v in value]
             else:
                 self.slots[names[key]] = float(value)
         self.slots[loop.S_SEQ] += 1
+
+
+def self_sensing_bank(config, rotor, layout):
+    """(chains per actuator, SelfSenseBank): each actuator's chain from its nominal electrics and bearing."""
+    rate = config.loop.rate_hz
+    ss = config.selfsense
+    fitted = {}
+    chains = []
+    try:
+        for actuator in rotor.spec.actuators:
+            if ss.capacitance_f:
+                hyst = hysteresis.HysteresisTable(np.array(ss.amplitude_v), np.array(ss.capacitance_f),
+                                                  np.array(ss.loss_angle_rad))
+            else:
+                if actuator.electrics not in fitted:  # one fit per distinct nominal model
+                    fitted[actuator.electrics] = stated_hysteresis(actuator.electrics, ss.model, rate)
+                hyst = fitted[actuator.electrics]
+            bearing = rotor.spec.bearing_of(actuator.name)
+            gain = ss.gain_m_per_c or 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
+            chains.append(selfsense.SelfSensingParams.design(hyst, gain, rate, ss.order, ss.pass_lo_hz, ss.pass_hi_hz))
+    except ValueError as error:
+        raise ConfigError(f"[selfsense]: {error}") from None
+    args = [chain.kernel_args() for chain in chains]
+    stacked = [np.ascontiguousarray(np.stack([a[k] for a in args])) for k in range(5)]
+    state = selfsense.make_state(chains[0])
+    n = layout.n_actuators
+    bank = loop.SelfSenseBank(*stacked, np.repeat(state.history[None], n, axis=0), np.zeros((n, 1), dtype=np.int64),
+                              np.zeros((n, 2)))
+    return chains, bank
 
 
 def build(config, **kwargs):
@@ -180,37 +269,25 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     ``inject_inf`` the same with +Inf (fault tests).
     """
     rate = config.loop.rate_hz
-    rotor = load_rotor(config.sim.spec)
+    rotor = model_rotor(config)
+    layout = rig_layout(rotor)
     if config.driver.name == "sim":
-        driver = open_driver(config, rotor)
-        plant_args, plant_state, frame = driver.kernel()
+        driver = open_driver(config, plant_rotor(config, rotor), layout)
+        plant, plant_state, frame = driver.kernel()
         delay_ticks = 1
     else:
         driver = None  # opened last: its I/O threads start only once everything else is valid
-        plant_args = plant_state = frame = None
+        plant = plant_state = frame = None
         delay_ticks = config.driver.command_delay_ticks or link_block_samples(config)
 
-    ab = rotor.spec.active_bearing
-    ss = config.selfsense
-    try:
-        if ss.capacitance_f:
-            hyst = hysteresis.HysteresisTable(np.array(ss.amplitude_v), np.array(ss.capacitance_f),
-                                              np.array(ss.loss_angle_rad))
-        else:
-            hyst = stated_hysteresis(StackElectrics(), ss.model, rate)
-        gain = ss.gain_m_per_c or 1.0 / (ab.n_d33_m_per_v * ab.stack_stiffness_n_per_m)
-        chain = selfsense.SelfSensingParams.design(hyst, gain, rate, ss.order, ss.pass_lo_hz, ss.pass_hi_hz)
-    except ValueError as error:
-        raise ConfigError(f"[selfsense]: {error}") from None
-    args = chain.kernel_args()
-    ss_args = tuple(np.ascontiguousarray(np.repeat(a[None], 4, axis=0)) for a in args)
-    state = selfsense.make_state(chain)
-    ss_state = (np.repeat(state.history[None], 4, axis=0), np.zeros((4, 1), dtype=np.int64),
-                np.zeros((4, 2)))
+    chains, ss_bank = self_sensing_bank(config, rotor, layout)
+    chain = chains[0]
+    n = layout.n_actuators
 
     ctl = config.controller
+    ppf_names, fx_actuators, fx_sensors = controller_channels(config, rotor)
     bank = ppf.design_ppf(ctl.ppf_freq_hz, ctl.ppf_damping, ctl.ppf_gain, rate)
-    ppf_args = (bank, ppf.make_state(bank, 4))
+    pp = loop.PpfBank(bank, ppf.make_state(bank, n))
 
     start, stop, step = ctl.fxlms_grid_hz
     grid = np.arange(start, stop + step / 2, step)
@@ -219,26 +296,25 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     else:
         speed = config.sim.ramp_rpm[1] if config.sim.ramp_rpm else config.sim.speed_rpm
     if ctl.secondary_path:
-        table = identified_secondary_path(ctl)
+        table = identified_secondary_path(ctl, fx_actuators, fx_sensors)
     else:
-        table = secondary_path(rotor, chain, ctl.fxlms_actuators, ctl.fxlms_sensors, grid, speed, rate,
-                               StackElectrics().amplifier_bandwidth_hz, delay_ticks)
+        table = secondary_path(rotor, chain, fx_actuators, fx_sensors, grid, speed, rate, delay_ticks)
     params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
-    fx_args = (*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
-               np.array([ACTUATORS.index(a) for a in ctl.fxlms_actuators], dtype=np.int64),
-               np.array([ACTUATORS.index(a) for a in ctl.fxlms_sensors], dtype=np.int64))
+    fx = loop.FxlmsSetup(*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
+                         np.array(layout.indices(fx_actuators), dtype=np.int64),
+                         np.array(layout.indices(fx_sensors), dtype=np.int64))
 
     try:
         safety_params = safety.SafetyParams(**dataclasses.asdict(config.safety), rate_hz=rate)
     except ValueError as error:
         raise ConfigError(f"[safety]: {error}") from None
-    safety_state = safety.make_state(safety_params)
-    safety_state[5:9] = safety_params.offset_v  # the sim starts at the operating point, stacks preloaded at the offset
+    safety_state = safety.make_state(safety_params, n)
+    safety.outputs(safety_state)[:] = safety_params.offset_v  # the sim starts at the operating point, stacks preloaded
 
     pace = pace or config.loop.pace
     modes = {"fast": loop.PACE_FAST, "realtime": loop.PACE_REALTIME, "virtual": loop.PACE_VIRTUAL}
     timing = np.zeros(loop.TIMING_SIZE, dtype=np.int64)
-    timing[loop.T_MODE] = loop.PACE_LINK if plant_args is None else modes[pace]
+    timing[loop.T_MODE] = loop.PACE_LINK if plant is None else modes[pace]
     timing[loop.T_LINK_WATCHDOG_NS] = int(config.driver.watchdog_ms * 1e6)
     timing[loop.T_LINK_GIVE_UP_NS] = int(config.driver.give_up_s * 1e9)
     timing[loop.T_PERIOD] = int(round(1e9 / rate))
@@ -250,7 +326,10 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     timing[loop.T_SETTLE] = 4 * chain.charge_taps.shape[0]
     timing[loop.T_FXLMS_TICK] = int(round(ctl.fxlms_on_s * rate))
     timing[loop.T_INJECT_TICK] = -1
-    excitation = build_excitation(config.excitation, rate)
+    try:
+        excitation = build_excitation(config.excitation, rate, layout)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
     try:
         check_against_safety(excitation, rate, config.safety.slew_v_per_s, config.safety.window_v)
     except ValueError as error:
@@ -262,31 +341,41 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         timing[loop.T_INJECT_TICK] = int(injection[0])
         timing[loop.T_INJECT_INF] = int(inject_inf is not None)
     if injection is not None:
-        channels = driver.channels if driver is not None else LINK_CHANNELS
+        channels = driver.channels if driver is not None else layout.link_channels
         try:
             timing[loop.T_INJECT_CHANNEL] = list(channels).index(injection[1])
         except ValueError:
             raise ConfigError(f"cannot inject into {injection[1]!r}: channels are {', '.join(channels)}") from None
     if driver is None:
-        driver = open_driver(config, rotor)
-    slots = np.zeros(loop.SLOTS_SIZE)
+        driver = open_driver(config, rotor, layout)
+    slots = np.zeros(loop.slots_size(n))
+    lay = loop.LoopLayout(driver_frame_index(driver, layout), layout.ring)
     setup = LoopSetup(
-        config=config, driver=driver, plant_args=plant_args, plant_state=plant_state, frame=frame,
-        ss_args=ss_args, ss_state=ss_state, ppf_args=ppf_args, fx_args=fx_args,
-        safety_args=(safety_params.kernel_params(), safety_state), timing=timing,
-        counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
-        histograms=np.zeros((2, loop.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.SUMS_SIZE),
+        config=config, driver=driver, rotor=rotor, layout=layout, plant=plant, plant_state=plant_state, frame=frame,
+        lay=lay, ss=ss_bank, pp=pp, fx=fx, sf=loop.SafetyLayer(safety_params.kernel_params(), safety_state),
+        timing=timing, counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
+        histograms=np.zeros((2, loop.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
-        ring=Ring(int(config.loop.ring_seconds * rate), len(loop.RING_COLUMNS), loop.RING_COLUMNS), chain=chain,
+        ring=Ring(int(config.loop.ring_seconds * rate), len(layout.ring_columns), layout.ring_columns), chain=chain,
         excitation=excitation,
     )
-    ppf_on = [a in ctl.ppf_actuators for a in ACTUATORS] if "ppf" in ctl.mode else [False] * 4
+    ppf_on = [a in ppf_names for a in layout.actuators] if "ppf" in ctl.mode else [False] * n
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
     return setup
 
 
-def identified_secondary_path(ctl):
+def driver_frame_index(driver, layout):
+    """The FrameIndex of the frames ``driver`` delivers: the sim frame, or the link frame."""
+    if tuple(driver.channels) == layout.frame_channels:
+        return layout.frame
+    if tuple(driver.channels) == layout.link_channels:
+        return layout.link_frame
+    raise ConfigError(f"[driver] {type(driver).__name__}: its frame channels are not the rig's "
+                      f"({', '.join(driver.channels)})")
+
+
+def identified_secondary_path(ctl, actuators, sensors):
     """The FxLMS table of ``[controller].secondary_path``, checked against the controller's actuators and sensors."""
     from diag.ident.secondary_path import load_secondary_path
 
@@ -294,10 +383,10 @@ def identified_secondary_path(ctl):
         identified = load_secondary_path(ctl.secondary_path)
     except ValueError as error:
         raise ConfigError(f"[controller].secondary_path: {error}") from None
-    if identified.actuators != tuple(ctl.fxlms_actuators) or identified.sensors != tuple(ctl.fxlms_sensors):
+    if identified.actuators != tuple(actuators) or identified.sensors != tuple(sensors):
         raise ConfigError(f"[controller].secondary_path {ctl.secondary_path}: identified for actuators "
                           f"{list(identified.actuators)} and sensors {list(identified.sensors)}, the FxLMS uses "
-                          f"{list(ctl.fxlms_actuators)} and {list(ctl.fxlms_sensors)}")
+                          f"{list(actuators)} and {list(sensors)}")
     return identified.table
 
 
@@ -316,11 +405,14 @@ def link_block_samples(config):
     return 1  # replay: open loop, no plant behind it
 
 
-def open_driver(config, rotor):
-    """The configured driver, opened (ConfigError naming [driver] when it cannot be)."""
+def open_driver(config, rotor, layout):
+    """The configured driver, opened (ConfigError naming [driver] when it cannot be).
+
+    ``rotor``: the sim's plant model; ``layout``: the model's RigLayout (a link driver's frame and commands).
+    """
     d = config.driver
     link = {"watchdog_s": d.watchdog_ms / 1e3, "give_up_s": d.give_up_s, "reconnect_s": d.reconnect_s,
-            "ring_seconds": config.loop.ring_seconds}
+            "ring_seconds": config.loop.ring_seconds, "layout": layout}
     dbc = {"dbc": d.dbc} if d.dbc else {}
     try:
         cls = driver_class(d.name)

@@ -108,8 +108,9 @@ def parser():
                    help="write this run's operating points (1X phasors per speed bin) as a reference for later runs")
     p.add_argument("--excite", choices=("chirp", "stepped_sine", "sine"),
                    help="add an identification signal ([excitation] of --config sets its fields; default chirp "
-                        "0.1-600 Hz, 100 V, 20 s on 2H from 0.5 s; the duration follows unless given)")
-    p.add_argument("--excite-actuators", metavar="2H,2V,...", help="the actuators the --excite signal drives")
+                        "0.1-600 Hz, 50 V, 20 s on the spec's first actuator from 0.5 s; the duration follows unless given)")
+    p.add_argument("--excite-actuators", metavar="NAME,NAME,...",
+                   help="the actuators (names of the model spec) the --excite signal drives")
     p.add_argument("--summary-json", help="write the summary to this file")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     return p
@@ -199,22 +200,23 @@ def recording_span(path):
     return rate, max(rows, 1) / rate
 
 
-def live_diagnosis(config, ring):
-    """The diagnosis the worker runs: against the reference recording when one is configured."""
-    rotor = load_rotor(config.sim.spec)
+def live_diagnosis(config, ring, rotor):
+    """The diagnosis the worker runs (on the model ``rotor``): against the reference when one is configured."""
     if config.diagnosis.reference:
         return LiveDiagnosis.from_reference_file(config, rotor, ring.columns, config.diagnosis.reference)
     return LiveDiagnosis(config, rotor, ring.columns)
 
 
 def status_line(status):
+    """One line: time, speed, the first actuator's displacement and command, tick cost, 1X, diagnosis, link."""
     fault = status["fault"]
+    first = status["actuators"][0]
     return (f"t={status['time_s']:7.2f} s  {status['speed_rpm']:7.0f} rpm  "
-            f"2H virt/true {status['virtual_um'][0]:+6.2f}/{status['true_um'][0]:+6.2f} um  "
-            f"U2H {status['command_v'][0]:6.1f} V  "
+            f"{first} virt/true {status['virtual_um'][0]:+6.2f}/{status['true_um'][0]:+6.2f} um  "
+            f"U{first} {status['command_v'][0]:6.1f} V  "
             f"tick p50/p99/max {status['compute_p50_us'] or 0:4.1f}/{status['compute_p99_us'] or 0:5.1f}/"
             f"{status['compute_max_us']:6.1f} us  overruns {status['overruns']}"
-            + (f"  1X 2H {abs(status['one_x']['virtual'][0]) * 1e6:5.2f} um" if status["one_x"] else "")
+            + (f"  1X {first} {abs(status['one_x']['virtual'][0]) * 1e6:5.2f} um" if status["one_x"] else "")
             + diagnosis_brief(status.get("diagnosis"))
             + link_brief(status.get("link"))
             + (f"  FAULT@{fault[1]}: {fault[2]}" if fault[0] else ""))
@@ -297,7 +299,7 @@ def main(argv=None):
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
         setup = build(config)
         setup.kernel.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
-        live = live_diagnosis(config, setup.ring)
+        live = live_diagnosis(config, setup.ring, setup.rotor)
         recorder = None
         if args.record:
             recorder = Recorder(args.record, setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
@@ -316,7 +318,7 @@ def main(argv=None):
     waits_for_diagnosis = recorder is None and config.loop.pace == "fast"
     if waits_for_diagnosis:
         setup.timing[loop.T_BACKPRESSURE] = 1
-    worker = DiagnosisWorker(setup.ring, loop_cpu(), period_s=config.diagnosis.period_s,
+    worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
                              revolutions=config.diagnosis.revolutions, live=live,
                              tracks_consumption=waits_for_diagnosis).start()
     run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()

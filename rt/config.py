@@ -11,7 +11,6 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ACTUATORS = ("2H", "2V", "3H", "3V")
 CONTROLLERS = ("off", "ppf", "fxlms", "ppf+fxlms")
 
 
@@ -42,9 +41,25 @@ class LoopSection:
         _rule(0.01 <= self.ring_seconds <= 600, f"{where}.ring_seconds must lie in [0.01, 600], got {self.ring_seconds:g}")
 
 
+DEFAULT_SPEC = "ims_testbench"
+
+
+@dataclass(frozen=True)
+class ModelSection:
+    """The rig description the loop believes: the rotor spec (a preset name or a TOML path, nominal or
+    updated by rt-identify update) that self-sensing, the controllers' secondary path and the diagnosis are
+    designed from, and whose actuators and sensors give every layout. "" = the sim's plant spec
+    ([sim].spec), or the IMS preset when neither is set. A rig config needs only this."""
+
+    spec: str = ""
+
+    def check(self, where):
+        pass
+
+
 @dataclass(frozen=True)
 class SimSection:
-    spec: str = "ims_testbench"  # preset name or TOML path
+    spec: str = ""  # the simulated plant's spec (preset name or TOML path); "" = the model's ([model].spec)
     seed: int = 0
     speed_rpm: float = 8000.0
     ramp_rpm: tuple = ()  # (start, end, seconds) overrides speed_rpm
@@ -79,8 +94,9 @@ class SelfSenseSection:
     """Filter of the chain, and its parameters: stated from the model unless given here.
 
     ``amplitude_v``/``capacitance_f``/``loss_angle_rad``: an identified ellipse
-    table (one row per amplitude), used for all four actuators; empty = the
-    stacks' nominal model fitted at 110 Hz. ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act).
+    table (one row per amplitude), used for every actuator; empty = each
+    stack's nominal model (the model spec's ``electrics``) fitted at 110 Hz.
+    ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act) of each actuator's bearing.
     """
 
     order: int = 200
@@ -144,13 +160,19 @@ class DiagnosisSection:
 
 @dataclass(frozen=True)
 class ControllerSection:
+    """Controllers by actuator name (names of the model spec's actuators, checked when the loop is built).
+
+    ``ppf_actuators`` empty = every actuator; ``fxlms_actuators`` and ``fxlms_sensors`` empty = the
+    actuators at the first plane of the first active bearing (the IMS rig: 2H, 2V).
+    """
+
     mode: str = "off"
-    ppf_actuators: tuple = ACTUATORS
+    ppf_actuators: tuple = ()
     ppf_freq_hz: float = 130.0
     ppf_damping: float = 0.3
     ppf_gain: float = -2.0e12  # eq. A.1 g in V rad^2/s^2 per m: -49 % at the first resonance with ~60 V
-    fxlms_actuators: tuple = ("2H", "2V")
-    fxlms_sensors: tuple = ("2H", "2V")
+    fxlms_actuators: tuple = ()
+    fxlms_sensors: tuple = ()
     fxlms_mu: float = 0.03
     fxlms_gamma: float = 1e-6
     fxlms_on_s: float = 0.0
@@ -161,8 +183,8 @@ class ControllerSection:
         _rule(self.mode in CONTROLLERS, f"{where}.mode must be one of {', '.join(CONTROLLERS)}, got {self.mode!r}")
         for name in ("ppf_actuators", "fxlms_actuators", "fxlms_sensors"):
             values = getattr(self, name)
-            _rule(len(values) >= 1 and all(v in ACTUATORS for v in values) and len(set(values)) == len(values),
-                  f"{where}.{name} must be distinct actuators of {', '.join(ACTUATORS)}, got {list(values)!r}")
+            _rule(all(isinstance(v, str) and v for v in values) and len(set(values)) == len(values),
+                  f"{where}.{name} must be distinct actuator names, got {list(values)!r}")
         _rule(self.fxlms_on_s >= 0, f"{where}.fxlms_on_s must be >= 0")
         _rule(len(self.fxlms_grid_hz) == 3 and 0 < self.fxlms_grid_hz[0] < self.fxlms_grid_hz[1]
               and self.fxlms_grid_hz[2] > 0,
@@ -177,7 +199,7 @@ class ExcitationSection:
     """A test signal added to the commands of ``actuators`` (identification runs; rt.excitation)."""
 
     kind: str = "none"  # none | chirp | stepped_sine | sine
-    actuators: tuple = ("2H",)
+    actuators: tuple = ()  # by name; empty = the first actuator of the model spec
     start_s: float = 0.5  # loop time it begins
     amplitude_v: float = 50.0  # chirp and stepped sine: 0-peak, V (100 V to 600 Hz needs 3.8e5 V/s of slew)
     f0_hz: float = 0.1  # chirp: start frequency
@@ -189,8 +211,8 @@ class ExcitationSection:
 
     def check(self, where):
         _rule(self.kind in EXCITATIONS, f"{where}.kind must be one of {', '.join(EXCITATIONS)}, got {self.kind!r}")
-        _rule(len(self.actuators) >= 1 and all(a in ACTUATORS for a in self.actuators),
-              f"{where}.actuators must be actuators of {', '.join(ACTUATORS)}, got {list(self.actuators)!r}")
+        _rule(all(isinstance(a, str) and a for a in self.actuators) and len(set(self.actuators)) == len(self.actuators),
+              f"{where}.actuators must be distinct actuator names, got {list(self.actuators)!r}")
         _rule(self.start_s >= 0 and self.duration_s > 0 and self.dwell_s > 0,
               f"{where}.start_s must be >= 0, duration_s and dwell_s > 0")
         _rule(self.amplitude_v > 0, f"{where}.amplitude_v must be > 0, got {self.amplitude_v:g}")
@@ -270,12 +292,23 @@ class DriverSection:
 class RigConfig:
     loop: LoopSection = field(default_factory=LoopSection)
     driver: DriverSection = field(default_factory=DriverSection)
+    model: ModelSection = field(default_factory=ModelSection)
     sim: SimSection = field(default_factory=SimSection)
     selfsense: SelfSenseSection = field(default_factory=SelfSenseSection)
     controller: ControllerSection = field(default_factory=ControllerSection)
     safety: SafetySection = field(default_factory=SafetySection)
     diagnosis: DiagnosisSection = field(default_factory=DiagnosisSection)
     excitation: ExcitationSection = field(default_factory=ExcitationSection)
+
+    @property
+    def model_spec(self):
+        """The spec the loop believes (self-sensing, controllers, diagnosis, layouts): [model], else [sim]."""
+        return self.model.spec or self.sim.spec or DEFAULT_SPEC
+
+    @property
+    def plant_spec(self):
+        """The spec the simulator runs: [sim].spec, else the model's."""
+        return self.sim.spec or self.model_spec
 
     def replace(self, section, **changes):
         """A copy with fields of one section changed (validated)."""

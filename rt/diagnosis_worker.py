@@ -55,8 +55,9 @@ def confine_to_other_cores(loop_cpu):
     return got
 
 
-def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12), revolutions=REVOLUTIONS):
-    """1X phasors over the whole revolutions in ``rows`` (ring rows), or None if fewer than two marks.
+def one_x_phasors(rows, ring, revolutions=REVOLUTIONS):
+    """1X phasors over the whole revolutions in ``rows`` (ring rows, columns by ``ring``: a
+    hil.layout.RingIndex), or None if fewer than two marks.
 
     Only rows the loop ran normally (safety mode RUN) count: a fault or the
     stop ramp moves the stacks by tens of micrometres.
@@ -64,20 +65,20 @@ def one_x_phasors(rows, virtual_columns=range(4, 8), true_columns=range(8, 12), 
     Returns dict with mean speed, its spread, the number of revolutions and
     complex phasors (m) of the virtual and true displacement per actuator.
     """
-    running = np.flatnonzero(rows[:, 20] != MODE_RUN)
+    running = np.flatnonzero(rows[:, ring.safety_mode] != MODE_RUN)
     if running.size:
         rows = rows[: running[0]]
-    marks = np.flatnonzero(rows[:, 3] > 0.5)
+    marks = np.flatnonzero(rows[:, ring.zero_mark] > 0.5)
     if marks.size < 2:
         return None
     start, stop = marks[max(0, marks.size - 1 - revolutions)], marks[-1]
     window = rows[start:stop]
-    angle = np.unwrap(window[:, 2])
+    angle = np.unwrap(window[:, ring.angle])
     basis = np.exp(-1j * angle)
     phasors = {}
-    for kind, columns in (("virtual", virtual_columns), ("true", true_columns)):
-        phasors[kind] = [complex(2.0 * np.mean(window[:, c] * basis)) for c in columns]
-    return {"speed_rpm": float(window[:, 1].mean()), "speed_spread_rpm": float(np.ptp(window[:, 1])),
+    for kind, first in (("virtual", ring.virtual), ("true", ring.true)):
+        phasors[kind] = [complex(2.0 * np.mean(window[:, c] * basis)) for c in range(first, first + ring.actuators)]
+    return {"speed_rpm": float(window[:, ring.speed].mean()), "speed_spread_rpm": float(np.ptp(window[:, ring.speed])),
             "revolutions": int(min(revolutions, marks.size - 1)), **phasors}
 
 
@@ -90,9 +91,11 @@ class DiagnosisWorker:
     ``tracks_consumption`` (a fast run that nobody records) the loop waits for it instead: nothing lost.
     """
 
-    def __init__(self, ring, loop_cpu, period_s=0.25, extra_work=None, revolutions=REVOLUTIONS, live=None,
+    def __init__(self, ring, ring_index, loop_cpu, period_s=0.25, extra_work=None, revolutions=REVOLUTIONS, live=None,
                  poll_s=0.02, tracks_consumption=False):
+        """``ring``: the loop's rt.rings.Ring; ``ring_index``: its columns (hil.layout.RingIndex)."""
         self.reader = RingReader(ring, tracks_consumption=tracks_consumption)
+        self.ring_index = ring_index
         self.loop_cpu = loop_cpu
         self.period_s = period_s
         self.poll_s = min(poll_s, period_s)
@@ -152,7 +155,7 @@ class DiagnosisWorker:
         if self._recent:
             buffer = np.concatenate(self._recent)[-self._keep:]  # at most the ring's capacity
             self._recent = [buffer]
-            result = one_x_phasors(buffer, revolutions=self.revolutions)
+            result = one_x_phasors(buffer, self.ring_index, revolutions=self.revolutions)
             if result is not None:
                 self.latest = result
                 self.updates += 1

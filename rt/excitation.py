@@ -16,8 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import chirp
 
-from rt.config import ACTUATORS
-
 TAPER_S = 0.01
 
 
@@ -33,7 +31,7 @@ class Step:
 
 @dataclass(frozen=True)
 class Excitation:
-    """``signal`` (ticks, 4) V from ``start_tick`` on; ``steps`` for stepped and multi-amplitude sines."""
+    """``signal`` (ticks, actuators) V from ``start_tick`` on; ``steps`` for stepped and multi-amplitude sines."""
 
     signal: np.ndarray
     start_tick: int
@@ -55,12 +53,15 @@ def _taper(n, rate_hz):
     return window
 
 
-def build_excitation(section, rate_hz):
-    """The :class:`Excitation` of an ``[excitation]`` section (empty signal for kind "none")."""
+def build_excitation(section, rate_hz, layout):
+    """The :class:`Excitation` of an ``[excitation]`` section (empty signal for kind "none").
+
+    ``layout``: the rig's :class:`hil.layout.RigLayout`; ``section.actuators`` empty = its first actuator.
+    """
     start = int(round(section.start_s * rate_hz))
-    columns = [ACTUATORS.index(a) for a in section.actuators]
+    columns = layout.indices(section.actuators or layout.actuators[:1], "[excitation].actuators")
     if section.kind == "none":
-        return Excitation(np.zeros((0, 4)), start, ())
+        return Excitation(np.zeros((0, layout.n_actuators)), start, ())
     if section.kind == "chirp":
         n = int(round(section.duration_s * rate_hz))
         t = np.arange(n) / rate_hz
@@ -80,7 +81,7 @@ def build_excitation(section, rate_hz):
             steps.append(Step(freq, amplitude, start + k * n_step, start + (k + 1) * n_step))
         wave = np.concatenate(pieces)
         steps = tuple(steps)
-    signal = np.zeros((wave.size, 4))
+    signal = np.zeros((wave.size, layout.n_actuators))
     signal[:, columns] = wave[:, None]
     return Excitation(np.ascontiguousarray(signal), start, steps)
 

@@ -28,6 +28,8 @@ same even sequence number before and after copying, so it never acts on a
 half-written set.
 """
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
 
@@ -63,45 +65,55 @@ COUNTERS_SIZE = 10
 K_STOP, K_RESET_FAULT = range(2)
 CONTROL_SIZE = 2
 
-# slots (float64): [sequence, ppf_on x4, fxlms_on, fxlms_mu, fxlms_gamma, ppf_gain_scale]
-S_SEQ, S_PPF, S_FXLMS = 0, 1, 5
-S_MU, S_GAMMA, S_PPF_SCALE = 6, 7, 8
-SLOTS_SIZE = 9
+# slots (float64): [sequence, fxlms_on, fxlms_mu, fxlms_gamma, ppf_gain_scale, ppf_on per actuator]
+S_SEQ, S_FXLMS, S_MU, S_GAMMA, S_PPF_SCALE, S_PPF = range(6)
+
+
+def slots_size(actuators):
+    return S_PPF + int(actuators)
+
 
 HIST_BINS = 256
 HIST_PER_OCTAVE = 8
 
-# ring row: time, speed_rpm, angle, zero_mark, virtual x4 (m), true x4 (m), command x4 (V), filtered voltage x4 (V),
-# safety mode (rt.safety.MODE_*), then the raw input voltage x4 (V) and current x4 (A) the tick read (what the
-# replay driver feeds back), and input_lost (1: the sample never arrived; its measured columns are NaN)
-RING_COLUMNS = (["time_s", "speed_rpm", "angle_rad", "zero_mark"]
-                + [f"virtual_{a}_m" for a in ("2H", "2V", "3H", "3V")]
-                + [f"true_{a}_m" for a in ("2H", "2V", "3H", "3V")]
-                + [f"command_{a}_v" for a in ("2H", "2V", "3H", "3V")]
-                + [f"filtered_voltage_{a}_v" for a in ("2H", "2V", "3H", "3V")]
-                + ["safety_mode"]
-                + [f"voltage_{a}_v" for a in ("2H", "2V", "3H", "3V")]
-                + [f"current_{a}_a" for a in ("2H", "2V", "3H", "3V")]
-                + ["input_lost"])
-R_SAFETY_MODE, R_VOLTAGE, R_CURRENT, R_INPUT_LOST = 20, 21, 25, 29
-
-# frame layout every driver delivers: time, speed, angle, zero mark, voltage x4, current x4, ..., true x4 (last)
-F_TIME, F_SPEED, F_ANGLE, F_ZERO, F_VOLTAGE, F_CURRENT = 0, 1, 2, 3, 4, 8
-FRAME_CHECKED = 12  # the channels a tick uses; a non-finite one latches a fault
-
-# PACE_LINK rings. Input row: DAQ sample index, arrival (CLOCK_MONOTONIC ns), lost flag, then the frame.
-# Output row: sample index, arrival of its input, command x4 (V).
+# PACE_LINK rings. Input row: DAQ sample index, arrival (CLOCK_MONOTONIC ns), lost flag, then the link frame
+# (hil.layout). Output row: sample index, arrival of its input, then one command (V) per actuator.
 IN_INDEX, IN_ARRIVAL, IN_LOST, IN_FRAME = 0, 1, 2, 3
 OUT_INDEX, OUT_ARRIVAL, OUT_COMMAND = 0, 1, 2
-OUT_WIDTH = 6
+
+
+def out_width(actuators):
+    return OUT_COMMAND + int(actuators)
+
+
 # link state (int64) shared with the driver's I/O thread: fault code (non-zero: the driver saw a fault, the
 # loop goes to the safe state), how many input rows the loop consumed, and the sample index it expects next.
 L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX = range(3)
 LINK_SIZE = 3
 
-# sums (float64): sums of squares of virtual x4, true x4 displacement, command deviation x4, then the count
-SUMS_SIZE = 13
-SUM_COUNT = 12
+# sums (float64): the count of summed ticks, then per actuator the sums of squares of the virtual
+# displacement, of the true displacement and of the command's deviation from the offset
+SUM_COUNT, SUM_VIRTUAL = 0, 1
+
+
+def sums_size(actuators):
+    return SUM_VIRTUAL + 3 * int(actuators)
+
+
+# What the compiled loop takes, by name (rt.build makes them from the rig description and config).
+LoopLayout = namedtuple("LoopLayout", "frame ring")
+LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex."""
+SelfSenseBank = namedtuple("SelfSenseBank", "charge_taps voltage_taps quadrature_taps tables scalars histories "
+                                            "cursors integrators")
+SelfSenseBank.__doc__ = """One self-sensing chain per actuator, stacked on axis 0 (dsp.selfsense.kernel_args
+and its state): taps (a, L), tables (a, rows, 3), scalars (a, 4), histories (a, 2, 2L), cursors (a, 1) int64,
+integrators (a, 2)."""
+PpfBank = namedtuple("PpfBank", "bank state")
+FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
+FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
+positions (int64) of its m actuators and n error sensors among the rig's actuators."""
+SafetyLayer = namedtuple("SafetyLayer", "params state")
+SafetyLayer.__doc__ = """rt.safety.SafetyKernelParams and the safety state (5 + actuators,)."""
 
 
 @njit(cache=True, nogil=True)
@@ -125,104 +137,103 @@ def _read_slots(slots, snapshot):
 
 
 @njit(cache=True, nogil=True)
-def make_work(fx_args, slots):
+def make_work(fx, slots, actuators):
     """Scratch arrays of :func:`process_sample`, allocated once per run."""
-    fx_scalars, fx_actuators, fx_sensors = fx_args[3], fx_args[6], fx_args[7]
-    return (np.empty(selfsense.OUT_SIZE), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(fx_sensors.shape[0]),
-            np.zeros(fx_actuators.shape[0]), fx_scalars.copy(), np.zeros(4), slots.copy())
+    return (np.empty(selfsense.OUT_SIZE), np.zeros(actuators), np.zeros(actuators), np.zeros(actuators),
+            np.zeros(fx.sensors.shape[0]), np.zeros(fx.actuators.shape[0]), fx.scalars.copy(), np.zeros(actuators),
+            slots.copy())
 
 
 @njit(cache=True, nogil=True)
-def process_sample(frame, tick, fresh, link_fault, stopping, ss_args, ss_state, ppf_args, fx_args, safety_args,
-                   timing, counters, sums, slots, excitation, control, work, out, row):
+def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf, timing, counters, sums, slots,
+                   excitation, control, work, out, row):
     """One sample: self-sensing -> controllers -> safety -> ring row; returns the safety mode.
 
-    ``frame`` (channels,) in the driver layout (``F_*``, true displacement in the last four);
-    ``fresh``: the frame is a new measurement (False: held over a lost sample, not summed);
-    ``link_fault``: a ``safety.FAULT_*`` code to latch now (0: none); ``excitation`` (n, 4) V is
-    added to the command from tick ``T_EXCITE_TICK`` on (identification runs). The ring row is written
-    into ``row`` (the ring's next slot itself: no copy), the command (V) into ``out`` (4,).
+    ``frame`` in the layout ``lay.frame`` (:class:`LoopLayout`); ``fresh``: the frame is a new
+    measurement (False: held over a lost sample, not summed); ``link_fault``: a ``safety.FAULT_*``
+    code to latch now (0: none); ``excitation`` (n, actuators) V is added to the command from tick
+    ``T_EXCITE_TICK`` on (identification runs). The ring row is written into ``row`` (the ring's
+    next slot itself: no copy) in the layout ``lay.ring``, the command (V) into ``out`` (actuators,).
     """
-    charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars = ss_args
-    histories, cursors, integrators = ss_state
-    bank, bank_state = ppf_args
-    grid, path_re, path_im, _, harmonic, weights, fx_actuators, fx_sensors = fx_args
-    safety_params, safety_state = safety_args
+    fi = lay.frame
+    ri = lay.ring
+    actuators = fi.actuators
     ss_out, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
     _read_slots(slots, snapshot)
     if control[K_RESET_FAULT] != 0:
-        safety.reset_fault(safety_state)
+        safety.reset_fault(sf.state)
         control[K_RESET_FAULT] = 0
-    offset = safety_params[2]
-    true_base = frame.shape[0] - 4
+    offset = sf.params.offset_v
 
     finite = True
-    for ch in range(FRAME_CHECKED):
+    for ch in range(fi.sensors):  # time, speed, angle, zero mark, voltages, currents
         if not np.isfinite(frame[ch]):
             finite = False
-    for a in range(4):
-        selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], ss_scalars[a],
-                                 histories[a], cursors[a], integrators[a], frame[F_VOLTAGE + a], frame[F_CURRENT + a],
-                                 ss_out)
+    for a in range(actuators):
+        selfsense.selfsense_step(ss.charge_taps[a], ss.voltage_taps[a], ss.quadrature_taps[a], ss.tables[a],
+                                 ss.scalars[a], ss.histories[a], ss.cursors[a], ss.integrators[a],
+                                 frame[fi.voltage + a], frame[fi.current + a], ss_out)
         virtual[a] = ss_out[selfsense.OUT_DISPLACEMENT_M]
         filtered[a] = ss_out[selfsense.OUT_FILTERED_VOLTAGE_V]
         if not np.isfinite(virtual[a]):
             finite = False
 
-    for a in range(4):
+    for a in range(actuators):
         command[a] = offset
     # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm).
-    ppf.bank_step(bank, bank_state, virtual, ppf_out)
-    for a in range(4):
+    ppf.bank_step(pp.bank, pp.state, virtual, ppf_out)
+    for a in range(actuators):
         if snapshot[S_PPF + a] != 0.0:
             command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
     if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
-        for n in range(fx_sensors.shape[0]):
-            fx_error[n] = virtual[fx_sensors[n]]
-        fx_live[0] = snapshot[S_MU]
-        fx_live[1] = snapshot[S_GAMMA]
-        counters[C_FXLMS_STATUS] = fxlms.fxlms_step(grid, path_re, path_im, fx_live, harmonic, weights,
-                                                    frame[F_ANGLE], frame[F_SPEED] / 60.0, fx_error, fx_out)
-        for m in range(fx_actuators.shape[0]):
-            command[fx_actuators[m]] += fx_out[m]
+        for n in range(fx.sensors.shape[0]):
+            fx_error[n] = virtual[fx.sensors[n]]
+        fx_live[fxlms.MU] = snapshot[S_MU]
+        fx_live[fxlms.LEAKAGE] = snapshot[S_GAMMA]
+        counters[C_FXLMS_STATUS] = fxlms.fxlms_step(fx.grid, fx.path_re, fx.path_im, fx_live, fx.harmonic,
+                                                    fx.weights, frame[fi.angle], frame[fi.speed] / 60.0, fx_error,
+                                                    fx_out)
+        for m in range(fx.actuators.shape[0]):
+            command[fx.actuators[m]] += fx_out[m]
     step = tick - timing[T_EXCITE_TICK]
     if 0 <= step < excitation.shape[0]:
-        for a in range(4):
+        for a in range(actuators):
             command[a] += excitation[step, a]
 
     if link_fault != 0:
-        safety.latch(safety_state, tick, link_fault)
-    overrun_fault = counters[C_CONSECUTIVE] >= safety_params[6]
-    state_mode = safety.safety_step(safety_params, safety_state, command, finite, fresh, stopping, overrun_fault,
-                                    tick, out)
+        safety.latch(sf.state, tick, link_fault)
+    overrun_fault = counters[C_CONSECUTIVE] >= sf.params.max_consecutive_overruns
+    state_mode = safety.safety_step(sf.params, sf.state, command, finite, fresh, stopping, overrun_fault, tick, out)
     counters[C_MODE] = state_mode
 
-    row[F_TIME] = frame[F_TIME]
-    row[F_SPEED] = frame[F_SPEED]
-    row[F_ANGLE] = frame[F_ANGLE]
-    row[F_ZERO] = frame[F_ZERO]
-    for a in range(4):
-        row[4 + a] = virtual[a]
-        row[8 + a] = frame[true_base + a]
-        row[12 + a] = out[a]
-        row[16 + a] = filtered[a]
-        row[R_VOLTAGE + a] = frame[F_VOLTAGE + a]
-        row[R_CURRENT + a] = frame[F_CURRENT + a]
-    row[R_SAFETY_MODE] = state_mode
-    row[R_INPUT_LOST] = 0.0
+    row[ri.time] = frame[fi.time]
+    row[ri.speed] = frame[fi.speed]
+    row[ri.angle] = frame[fi.angle]
+    row[ri.zero_mark] = frame[fi.zero_mark]
+    for a in range(actuators):
+        row[ri.virtual + a] = virtual[a]
+        row[ri.true + a] = frame[fi.true + a]
+        row[ri.command + a] = out[a]
+        row[ri.filtered + a] = filtered[a]
+        row[ri.voltage + a] = frame[fi.voltage + a]
+        row[ri.current + a] = frame[fi.current + a]
+    row[ri.safety_mode] = state_mode
+    row[ri.input_lost] = 0.0
     if not fresh:  # a held sample: nothing of it was measured
-        row[R_INPUT_LOST] = 1.0
-        for a in range(4):
-            row[4 + a] = np.nan
-            row[8 + a] = np.nan
-            row[16 + a] = np.nan
-            row[R_VOLTAGE + a] = np.nan
-            row[R_CURRENT + a] = np.nan
+        row[ri.input_lost] = 1.0
+        for a in range(actuators):
+            row[ri.virtual + a] = np.nan
+            row[ri.true + a] = np.nan
+            row[ri.filtered + a] = np.nan
+            row[ri.voltage + a] = np.nan
+            row[ri.current + a] = np.nan
     if fresh and tick >= timing[T_SETTLE] and not stopping:
-        for a in range(4):
-            sums[a] += virtual[a] * virtual[a]
-            sums[4 + a] += frame[true_base + a] * frame[true_base + a]
-            sums[8 + a] += (out[a] - offset) * (out[a] - offset)
+        true_sums = SUM_VIRTUAL + actuators
+        command_sums = SUM_VIRTUAL + 2 * actuators
+        for a in range(actuators):
+            sums[SUM_VIRTUAL + a] += virtual[a] * virtual[a]
+            sums[true_sums + a] += frame[fi.true + a] * frame[fi.true + a]
+            sums[command_sums + a] += (out[a] - offset) * (out[a] - offset)
         sums[SUM_COUNT] += 1.0
     return state_mode
 
@@ -243,13 +254,15 @@ def _record_compute(histograms, counters, compute):
 
 
 @njit(cache=True, nogil=True)
-def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_args, safety_args,
-             timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed):
-    """Run until ``timing[T_TICKS]`` ticks (then the stop ramp) or a stop request; see the module docstring."""
-    lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std = plant_args
-    modal, electric, clock, rng = plant_state
-    work = make_work(fx_args, slots)
-    out = np.zeros(4)
+def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, histograms, sums, control, slots,
+             excitation, ring_data, ring_counter, ring_consumed):
+    """Run until ``timing[T_TICKS]`` ticks (then the stop ramp) or a stop request; see the module docstring.
+
+    ``plant``/``plant_state``: hil.plant.PlantKernel and PlantKernelState; ``frame``: the first frame.
+    """
+    actuators = lay.frame.actuators
+    work = make_work(fx, slots, actuators)
+    out = np.zeros(actuators)
 
     mode = timing[T_MODE]
     period = timing[T_PERIOD]
@@ -267,14 +280,13 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
             stopping = True
         if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
             _wait_for_reader(control, ring_data, ring_counter, ring_consumed)
-        state_mode = process_sample(frame, tick, True, 0, stopping, ss_args, ss_state, ppf_args, fx_args,
-                                    safety_args, timing, counters, sums, slots, excitation, control, work, out,
+        state_mode = process_sample(frame, tick, True, 0, stopping, lay, ss, pp, fx, sf, timing, counters, sums,
+                                    slots, excitation, control, work, out,
                                     ring_data[ring_counter[0] % ring_data.shape[0]])
         publish(ring_counter)
 
         # the command goes out: the plant steps with it
-        plant_step(lam, damp, gyro, b, c, residual, residual_rate, profile, pscalars, play, noise_std,
-                   modal, electric, clock, rng, out, frame)
+        plant_step(plant, plant_state, out, frame)
         tick += 1
         counters[C_TICKS] = tick
 
@@ -317,9 +329,8 @@ def run_loop(plant_args, plant_state, frame, ss_args, ss_state, ppf_args, fx_arg
 
 
 @njit(cache=True, nogil=True)
-def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_state, ppf_args, fx_args,
-                  safety_args, timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter,
-                  ring_consumed):
+def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx, sf, timing, counters,
+                  histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed):
     """The DAQ-paced loop (``PACE_LINK``): one tick per input sample, in the order of the DAQ's sample index.
 
     A row marked lost is processed on the previous frame held (filters stay on the time axis), with
@@ -328,9 +339,10 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
     the offset); after ``T_LINK_GIVE_UP_NS`` without input the run ends. Histogram 1 holds the time
     from a block's arrival to its command in the output ring.
     """
-    work = make_work(fx_args, slots)
-    out = np.zeros(4)
-    out_row = np.zeros(OUT_WIDTH)
+    actuators = lay.frame.actuators
+    work = make_work(fx, slots, actuators)
+    out = np.zeros(actuators)
+    out_row = np.zeros(out_data.shape[1])
     frame = np.zeros(in_data.shape[1] - IN_FRAME)
     capacity = in_data.shape[0]
     position = np.int64(0)
@@ -352,7 +364,7 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
                 pending_fault = safety.FAULT_LINK_TIMEOUT
             if pending_fault != 0:
                 # No sample to act on: latch now, so every command from the next sample on is safe.
-                safety.latch(safety_args[1], tick + 1 if first_index >= 0 else 0, pending_fault)
+                safety.latch(sf.state, tick + 1 if first_index >= 0 else 0, pending_fault)
                 counters[C_MODE] = safety.MODE_FAULT
                 if stopping or silent > timing[T_LINK_GIVE_UP_NS]:
                     break
@@ -369,8 +381,8 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
                 frame[ch] = in_data[slot, IN_FRAME + ch]
         else:
             # held over the lost sample, on the true time axis and angle
-            frame[F_TIME] = in_data[slot, IN_FRAME + F_TIME]
-            frame[F_ANGLE] = in_data[slot, IN_FRAME + F_ANGLE]
+            frame[lay.frame.time] = in_data[slot, IN_FRAME + lay.frame.time]
+            frame[lay.frame.angle] = in_data[slot, IN_FRAME + lay.frame.angle]
         position += 1
         link[L_IN_CONSUMED] = position
         began = monotonic_ns()
@@ -387,14 +399,14 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, ss_args, ss_
         if link[L_FAULT] != 0:
             fault = safety.FAULT_LINK
         pending_fault = 0
-        state_mode = process_sample(frame, tick, not lost, fault, stopping, ss_args, ss_state, ppf_args, fx_args,
-                                    safety_args, timing, counters, sums, slots, excitation, control, work, out,
+        state_mode = process_sample(frame, tick, not lost, fault, stopping, lay, ss, pp, fx, sf, timing, counters,
+                                    sums, slots, excitation, control, work, out,
                                     ring_data[ring_counter[0] % ring_data.shape[0]])
         publish(ring_counter)
         if not lost:
             out_row[OUT_INDEX] = index
             out_row[OUT_ARRIVAL] = arrival
-            for a in range(4):
+            for a in range(actuators):
                 out_row[OUT_COMMAND + a] = out[a]
             push_row(out_data, out_counter, out_row)
             ready = monotonic_ns()

@@ -18,7 +18,6 @@ from rt.clock import shrink_timer_slack
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 PR_SET_TIMERSLACK = 29
-ACTUATORS = ("2H", "2V", "3H", "3V")
 
 
 def loop_cpu():
@@ -93,11 +92,14 @@ class LoopRun:
         produced = s.ring.produced
         row = s.ring.data[(produced - 1) % s.ring.capacity] if produced else np.zeros(s.ring.data.shape[1])
         p50, p99 = loop.percentiles_us(s.histograms[0], (0.5, 0.99))
+        ri = s.layout.ring
+        n = ri.actuators
         return {
-            "time_s": row[0], "speed_rpm": row[1],
-            "virtual_um": row[4:8] * 1e6, "true_um": row[8:12] * 1e6, "command_v": row[12:16],
+            "time_s": row[ri.time], "speed_rpm": row[ri.speed], "actuators": s.layout.actuators,
+            "virtual_um": row[ri.virtual:ri.virtual + n] * 1e6, "true_um": row[ri.true:ri.true + n] * 1e6,
+            "command_v": row[ri.command:ri.command + n],
             "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": s.counters[loop.C_MAX_COMPUTE] / 1e3,
-            "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.safety_args[1]),
+            "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.sf.state),
             "one_x": self.diagnosis.latest if self.diagnosis is not None else None,
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
             "link": self.setup.driver.counts() if self.setup.is_link else None,
@@ -114,14 +116,15 @@ class LoopRun:
             values["max"] = maximum / 1e3
             return values
 
-        latched, tick, reason = safety.fault_info(s.safety_args[1])
+        latched, tick, reason = safety.fault_info(s.sf.state)
         count = max(s.sums[loop.SUM_COUNT], 1.0)
+        n = s.layout.n_actuators
         actuators = {}
-        for a, name in enumerate(ACTUATORS):
+        for a, name in enumerate(s.layout.actuators):
             actuators[name] = {
-                "displacement_rms_um": {"virtual": _finite(np.sqrt(s.sums[a] / count) * 1e6),
-                                        "true": _finite(np.sqrt(s.sums[4 + a] / count) * 1e6)},
-                "command_rms_v": _finite(np.sqrt(s.sums[8 + a] / count)),
+                "displacement_rms_um": {"virtual": _finite(np.sqrt(s.sums[loop.SUM_VIRTUAL + a] / count) * 1e6),
+                                        "true": _finite(np.sqrt(s.sums[loop.SUM_VIRTUAL + n + a] / count) * 1e6)},
+                "command_rms_v": _finite(np.sqrt(s.sums[loop.SUM_VIRTUAL + 2 * n + a] / count)),
             }
         wall = self.wall_time_s or float("nan")
         return {
@@ -141,7 +144,7 @@ class LoopRun:
             "rt_privileges": self.privileges,
             "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
             "actuators": actuators,
-            "one_x": _one_x_summary(self.diagnosis.latest) if self.diagnosis is not None else None,
+            "one_x": _one_x_summary(self.diagnosis.latest, s.layout.actuators) if self.diagnosis is not None else None,
             "diagnosis_thread": (dict(self.diagnosis.confinement, rows_lost=self.diagnosis.rows_lost,
                                       error=self.diagnosis.error) if self.diagnosis is not None else None),
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
@@ -155,12 +158,12 @@ def _finite(value):
     return value if np.isfinite(value) else None
 
 
-def _one_x_summary(latest):
-    """Phasors as amplitude (um, 0-peak) and phase (deg, from the encoder zero mark) per actuator."""
+def _one_x_summary(latest, actuators):
+    """Phasors as amplitude (um, 0-peak) and phase (deg, from the encoder zero mark) per actuator (names)."""
     if latest is None:
         return None
     out = {"speed_rpm": latest["speed_rpm"], "revolutions": latest["revolutions"]}
     for kind in ("virtual", "true"):
         out[kind] = {name: {"amplitude_um": abs(z) * 1e6, "phase_deg": float(np.degrees(np.angle(z)))}
-                     for name, z in zip(ACTUATORS, latest[kind])}
+                     for name, z in zip(actuators, latest[kind])}
     return out

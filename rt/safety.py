@@ -21,6 +21,7 @@ Per tick and actuator the command passes, in this order:
 Reasons are the ``FAULT_*`` codes; ``FAULT_NAMES`` spells them for people.
 """
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,9 +51,13 @@ MODE_FAULT = 1
 MODE_STOPPING = 2
 MODE_STOPPED = 3
 
-# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase] + outputs (4,)
+# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase] + one output per actuator
 _LATCHED, _TICK, _REASON, _STALE, _STOP = range(5)
-STATE_SIZE = 5 + 4
+OUTPUTS = 5  # first output column of the state
+
+SafetyKernelParams = namedtuple("SafetyKernelParams", "min_v max_v offset_v window_v step_v watchdog_ticks "
+                                                      "max_consecutive_overruns")
+SafetyKernelParams.__doc__ = """The kernel's limits (floats): V, the largest step per tick (V), counts."""
 
 
 @dataclass(frozen=True)
@@ -84,14 +89,20 @@ class SafetyParams:
                     f"{name} must be an integer >= 1, got {value!r}")
 
     def kernel_params(self):
-        """(7,) [min_v, max_v, offset_v, window_v, max step per tick V, watchdog ticks, max overruns]."""
-        return np.array([self.min_v, self.max_v, self.offset_v, self.window_v, self.slew_v_per_s / self.rate_hz,
-                         float(self.watchdog_ticks), float(self.max_consecutive_overruns)])
+        """The :class:`SafetyKernelParams` of these limits at ``rate_hz``."""
+        return SafetyKernelParams(float(self.min_v), float(self.max_v), float(self.offset_v), float(self.window_v),
+                                  self.slew_v_per_s / self.rate_hz, float(self.watchdog_ticks),
+                                  float(self.max_consecutive_overruns))
 
 
-def make_state(params):
-    """Fresh safety state: no fault, outputs at 0 V (the stacks start unpowered)."""
-    return np.zeros(STATE_SIZE)
+def make_state(params, actuators):
+    """Fresh safety state for ``actuators`` stacks: no fault, outputs at 0 V (the stacks start unpowered)."""
+    return np.zeros(OUTPUTS + int(actuators))
+
+
+def outputs(state):
+    """The view of the outputs (actuators,) V in a safety state."""
+    return state[OUTPUTS:]
 
 
 @njit(cache=True, nogil=True)
@@ -114,28 +125,29 @@ def latch(state, tick, reason):
 
 @njit(cache=True, nogil=True)
 def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fault, tick, out):
-    """One tick of the safety layer for four actuators; returns a ``MODE_*`` code.
+    """One tick of the safety layer for every actuator; returns a ``MODE_*`` code.
 
-    params (7,) from :meth:`SafetyParams.kernel_params`; state (9,) from
-    :func:`make_state`; command_v (4,) controller output in V (absolute);
-    inputs_finite, fresh, stop, overrun_fault: booleans of this tick; out (4,) V.
+    params: :class:`SafetyKernelParams`; state (5 + actuators,) from
+    :func:`make_state`; command_v (actuators,) controller output in V (absolute);
+    inputs_finite, fresh, stop, overrun_fault: booleans of this tick; out (actuators,) V.
     """
-    low = params[0]
-    high = params[1]
-    offset = params[2]
-    window = params[3]
-    step = params[4]
+    low = params.min_v
+    high = params.max_v
+    offset = params.offset_v
+    window = params.window_v
+    step = params.step_v
+    actuators = command_v.shape[0]
     if fresh:
         state[_STALE] = 0.0
     else:
         state[_STALE] += 1.0
-        if state[_STALE] >= params[5]:
+        if state[_STALE] >= params.watchdog_ticks:
             latch(state, tick, FAULT_STALE_INPUT)
     if not inputs_finite:
         latch(state, tick, FAULT_NON_FINITE_INPUT)
     if overrun_fault:
         latch(state, tick, FAULT_OVERRUNS)
-    for a in range(4):
+    for a in range(actuators):
         if not np.isfinite(command_v[a]):
             latch(state, tick, FAULT_NON_FINITE_COMMAND)
 
@@ -146,7 +158,7 @@ def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fa
         mode = MODE_FAULT
 
     settled = True
-    for a in range(4):
+    for a in range(actuators):
         if mode == MODE_RUN:
             deviation = min(max(command_v[a] - offset, -window), window)
             target = min(max(offset + deviation, low), high)
@@ -155,9 +167,9 @@ def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fa
         else:
             # stop: to the offset first, then down to 0 V (or min_v) once all are there
             target = offset if state[_STOP] == 0.0 else max(low, 0.0)
-        previous = state[5 + a]
+        previous = state[OUTPUTS + a]
         value = min(max(target, previous - step), previous + step)
-        state[5 + a] = value
+        state[OUTPUTS + a] = value
         out[a] = value
         if value != target:
             settled = False

@@ -1,0 +1,189 @@
+"""Every layout of a rig, derived in one place from its rig description (the rotor spec).
+
+The actuators and sensors of a :class:`hil.spec.RotorSpec` decide the
+columns of everything that moves a sample around:
+
+* the **sim frame** the plant writes each tick: time, speed, angle, zero
+  mark, the voltage and current of every actuator, every spec sensor
+  (noisy), then the noise-free stack elongation of every actuator;
+* the **link frame** a bus driver delivers: the same without the spec
+  sensors (a DAQ block carries the reference elongations it has, NaN for
+  the others);
+* the **ring row** the loop writes per tick, which is also a recording's
+  row: time, speed, angle, zero mark, then per actuator the virtual
+  (self-sensed) displacement, the true elongation, the command, the
+  filtered voltage, then the safety mode, the raw voltage and current the
+  tick read, and ``input_lost``;
+* the **command** the loop sends: one voltage per actuator.
+
+Kernels get the column positions as the namedtuples :class:`FrameIndex` and
+:class:`RingIndex` (arguments, never module globals: numba would freeze a
+global into its on-disk cache). Nothing else in the package computes a
+column number; it asks a :class:`RigLayout` by name.
+
+Per-actuator columns are in the spec's actuator order. Units are the last
+``_``-separated part of a name (``_v``, ``_a``, ``_m``, ``_rpm``) except for
+the few in :data:`UNITS`.
+"""
+
+from collections import namedtuple
+
+from hil.spec import SENSOR_KINDS_AT_ACTUATOR
+
+FrameIndex = namedtuple("FrameIndex", "time speed angle zero_mark voltage current sensors true actuators width")
+FrameIndex.__doc__ = """Column positions of a frame: first column of each per-actuator group, counts, width.
+
+``voltage``, ``current``, ``true``: first column of the group of ``actuators``
+columns; ``sensors``: first spec-sensor column (the mechanical outputs of
+the plant start here; a link frame has none, so ``sensors == true``);
+``width``: the frame's length. The channels a tick checks for finiteness
+are ``[0, sensors)``: time, speed, angle, zero mark, voltages, currents."""
+
+RingIndex = namedtuple("RingIndex", "time speed angle zero_mark virtual true command filtered safety_mode voltage "
+                                    "current input_lost actuators width")
+RingIndex.__doc__ = """Column positions of a ring row (= a recording row); per-actuator groups by first column."""
+
+UNITS = {"time_s": "s", "speed_rpm": "rpm", "angle_rad": "rad", "zero_mark": "1", "safety_mode": "rt.safety.MODE_*",
+         "input_lost": "1"}
+HEAD = ("time_s", "speed_rpm", "angle_rad", "zero_mark")
+SENSOR_UNITS = {"displacement": "m", "eddy_current": "m", "strain": "m", "force": "N"}
+
+
+def unit(name):
+    """Unit of a column name: the table above, else its last ``_`` part."""
+    return UNITS.get(name, name.rsplit("_", 1)[-1])
+
+
+def voltage(actuator):
+    return f"voltage_{actuator}_v"
+
+
+def current(actuator):
+    return f"current_{actuator}_a"
+
+
+def true_stack(actuator):
+    """Frame channel of the stack elongation (plant: noise-free; link: a strain gauge's reading or NaN)."""
+    return f"true_stack_{actuator}_m"
+
+
+def command(actuator):
+    return f"command_{actuator}_v"
+
+
+def displacement(kind, actuator):
+    """Ring column of an actuator's displacement, ``kind`` 'virtual' (self-sensed) or 'true' (reference)."""
+    return f"{kind}_{actuator}_m"
+
+
+class RigLayout:
+    """The layouts of one rig description. ``actuators``: names in column order; ``sensors``: spec sensors.
+
+    Build it with :meth:`from_spec`. Two rigs with equal layouts can be
+    swapped for each other (a model spec and the plant spec it simulates
+    must agree, see :meth:`same_channels`).
+    """
+
+    def __init__(self, actuators, sensors=()):
+        self.actuators = tuple(actuators)
+        if not self.actuators:
+            raise ValueError("the rig has no actuators: a spec needs [[active_bearings]] with actuators")
+        self.sensors = tuple(sensors)  # hil.spec.Sensor items
+        n = len(self.actuators)
+        s = len(self.sensors)
+        self.frame_channels = (HEAD + tuple(voltage(a) for a in self.actuators)
+                               + tuple(current(a) for a in self.actuators)
+                               + tuple(x.name for x in self.sensors) + tuple(true_stack(a) for a in self.actuators))
+        self.frame = FrameIndex(0, 1, 2, 3, 4, 4 + n, 4 + 2 * n, 4 + 2 * n + s, n, 4 + 3 * n + s)
+        self.link_channels = (HEAD + tuple(voltage(a) for a in self.actuators)
+                              + tuple(current(a) for a in self.actuators) + tuple(true_stack(a) for a in self.actuators))
+        self.link_frame = FrameIndex(0, 1, 2, 3, 4, 4 + n, 4 + 2 * n, 4 + 2 * n, n, 4 + 3 * n)
+        groups = ("virtual", "true", "command", "filtered")
+        self.ring_columns = (HEAD + tuple(displacement("virtual", a) for a in self.actuators)
+                             + tuple(displacement("true", a) for a in self.actuators)
+                             + tuple(command(a) for a in self.actuators)
+                             + tuple(f"filtered_voltage_{a}_v" for a in self.actuators)
+                             + ("safety_mode",) + tuple(voltage(a) for a in self.actuators)
+                             + tuple(current(a) for a in self.actuators) + ("input_lost",))
+        first = {group: 4 + k * n for k, group in enumerate(groups)}
+        mode = 4 + 4 * n
+        self.ring = RingIndex(0, 1, 2, 3, first["virtual"], first["true"], first["command"], first["filtered"], mode,
+                              mode + 1, mode + 1 + n, mode + 1 + 2 * n, n, mode + 2 + 2 * n)
+        self.command_channels = tuple(command(a) for a in self.actuators)
+
+    @classmethod
+    def from_spec(cls, spec):
+        """The layout of a :class:`hil.spec.RotorSpec` (ValueError if it has no actuators)."""
+        return cls(spec.actuator_names, spec.sensors)
+
+    @property
+    def n_actuators(self):
+        return len(self.actuators)
+
+    def index(self, name):
+        """Position of an actuator name (ValueError naming the actuators otherwise)."""
+        try:
+            return self.actuators.index(name)
+        except ValueError:
+            raise ValueError(f"unknown actuator {name!r} (actuators: {', '.join(self.actuators)})") from None
+
+    def indices(self, names, what="actuators"):
+        """Positions of actuator names, as a list; ValueError naming ``what`` and the actuators on a bad one."""
+        out = []
+        for name in names:
+            if name not in self.actuators:
+                raise ValueError(f"{what}: unknown actuator {name!r} (actuators: {', '.join(self.actuators)})")
+            out.append(self.actuators.index(name))
+        return out
+
+    def ring_column(self, name):
+        try:
+            return self.ring_columns.index(name)
+        except ValueError:
+            raise ValueError(f"unknown ring column {name!r} (columns: {', '.join(self.ring_columns)})") from None
+
+    def ring_units(self):
+        return tuple(unit(name) for name in self.ring_columns)
+
+    def frame_units(self):
+        kinds = {x.name: SENSOR_UNITS[x.kind] for x in self.sensors}
+        return tuple(kinds.get(name) or unit(name) for name in self.frame_channels)
+
+    def block_target(self, name):
+        """Link-frame channel a DAQ block channel fills: itself, or for ``{strain sensor}_m`` the elongation
+        of that sensor's actuator (None if it has no place in the frame)."""
+        if name in self.link_channels:
+            return name
+        for sensor in self.sensors:
+            if sensor.kind == "strain" and name == f"{sensor.name}_m":
+                return true_stack(sensor.actuator)
+        return None
+
+    def strain_sensor_of(self, actuator):
+        """The spec's strain sensor on ``actuator`` (its elongation as measured), or None."""
+        for sensor in self.sensors:
+            if sensor.kind == "strain" and sensor.actuator == actuator:
+                return sensor
+        return None
+
+    def same_channels(self, other):
+        """True when ``other`` has the same actuators and sensors in the same order (the same layouts)."""
+        return (self.actuators == other.actuators
+                and tuple((x.name, x.kind, x.actuator) for x in self.sensors)
+                == tuple((x.name, x.kind, x.actuator) for x in other.sensors))
+
+    def describe(self):
+        """A JSON-ready dict of every layout: names -> columns and units."""
+        def table(names, units):
+            return [{"column": i, "name": n, "unit": u} for i, (n, u) in enumerate(zip(names, units))]
+
+        return {
+            "actuators": list(self.actuators),
+            "sensors": [{"name": x.name, "kind": x.kind,
+                         **({"actuator": x.actuator} if x.kind in SENSOR_KINDS_AT_ACTUATOR
+                            else {"node": x.node, "direction": x.direction})} for x in self.sensors],
+            "sim_frame": table(self.frame_channels, self.frame_units()),
+            "link_frame": table(self.link_channels, tuple(unit(n) for n in self.link_channels)),
+            "ring_and_recording": table(self.ring_columns, self.ring_units()),
+            "command": table(self.command_channels, tuple(unit(n) for n in self.command_channels)),
+        }
