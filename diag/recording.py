@@ -48,6 +48,19 @@ def compensation(config, sensors, rotor):
     return response
 
 
+def excited_actuators(config):
+    """The actuators a recorded run's [excitation] drove, by name (empty section: the model's first)."""
+    return tuple(config.excitation.actuators) or model_rotor(config).actuator_names[:1]
+
+
+def require_actuator(columns, actuator, path):
+    """DiagnosisInputError unless a recording's ``columns`` hold ``actuator`` (its voltage column)."""
+    if layout.voltage(actuator) not in columns:
+        present = [c[len("voltage_"):-len("_v")] for c in columns if c.startswith("voltage_") and c.endswith("_v")]
+        raise DiagnosisInputError(f"{path}: no actuator {actuator!r} in this recording (actuators: "
+                                  f"{', '.join(present) or 'none'})")
+
+
 def load_recording(path):
     """(ticks (n, columns), column names, RigConfig) of an rt-loop recording."""
     import h5py

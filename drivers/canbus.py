@@ -4,8 +4,10 @@
     rt-loop --driver can --interface virtual --channel rig      # against tools/fake_daq.py in one process
 
 Frames are DAQ_BLOCK (DAQ -> rig PC) and COMMAND_BLOCK (rig PC -> DAQ) of the
-DBC file (``drivers/dbc/ims_daq.dbc`` or one given): their block formats are
-derived from it (:mod:`drivers.dbc`). CAN has no sequence numbers or
+DBC file given, or of the DBC generated from the rig description
+(:func:`drivers.dbc.generate_dbc`; for the IMS preset the same as
+``drivers/dbc/ims_daq.dbc``): their block formats are derived from it and
+checked against the rig's channels (:mod:`drivers.dbc`). CAN has no sequence numbers or
 end-to-end check: the block's seq, sample index and CRC-32 are the driver's.
 Error frames (socketcan reports controller state only so) are decoded: bus-off
 and error-passive are link faults; a full transmit queue too. Reconnect policy:
@@ -16,7 +18,7 @@ the offset until the fault is reset.
 
 from drivers.budget import can_budget
 from drivers.can_errors import decode_error_frame
-from drivers.dbc import IMS_DBC, block_format, load_database
+from drivers.dbc import block_format, generate_dbc, load_database, load_dbc_text
 from drivers.link import LinkDriver, LinkEvent, Received
 from rt.clock import monotonic_ns
 
@@ -71,19 +73,26 @@ class CanEndpoint:
         return [Received(bytes(message.data), arrival)]
 
 
-def formats(dbc_path=IMS_DBC):
-    """(input BlockFormat, command BlockFormat, database) of a DBC file."""
-    database = load_database(dbc_path)
+def formats(dbc_path=None, spec=None):
+    """(input BlockFormat, command BlockFormat, database) of a DBC file, or (``dbc_path`` empty) of the DBC
+    generated from the rig description ``spec`` (a hil.spec.RotorSpec)."""
+    if dbc_path:
+        database = load_database(dbc_path)
+    elif spec is not None:
+        database = load_dbc_text(generate_dbc(spec))
+    else:
+        raise ValueError("formats: give a DBC file or the rig's spec to generate one from")
     return (block_format(database.get_message_by_name(INPUT_FRAME)),
             block_format(database.get_message_by_name(COMMAND_FRAME)), database)
 
 
 class CanDriver(LinkDriver):
-    """``CanDriver(rate_hz, interface="socketcan", channel="can0", bitrate=1e6, data_bitrate=5e6, dbc=...)``."""
+    """``CanDriver(rate_hz, layout, interface="socketcan", channel="can0", bitrate=1e6, data_bitrate=5e6, dbc="")``;
+    ``dbc`` "" = generated from the rig description (``layout.spec``)."""
 
-    def __init__(self, rate_hz, interface="socketcan", channel="can0", bitrate=1_000_000, data_bitrate=5_000_000,
-                 dbc=IMS_DBC, fd=True, **link_options):
-        super().__init__(rate_hz, **link_options)
+    def __init__(self, rate_hz, layout, interface="socketcan", channel="can0", bitrate=1_000_000,
+                 data_bitrate=5_000_000, dbc="", fd=True, **link_options):
+        super().__init__(rate_hz, layout, **link_options)
         self.interface = interface
         self.channel = channel
         self.bitrate = int(bitrate)
@@ -93,7 +102,7 @@ class CanDriver(LinkDriver):
         self.endpoint = None
 
     def _prepare(self):
-        self.input_format, self.command_format, self._database = formats(self.dbc)
+        self.input_format, self.command_format, self._database = formats(self.dbc, self.layout.spec)
 
     def _connect(self):
         import can

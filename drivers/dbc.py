@@ -1,20 +1,37 @@
 """The CAN frames of the sample blocks, described in a DBC file (cantools): the DBC is the single source.
 
-``drivers/dbc/ims_daq.dbc`` describes the IMS rig's two CAN FD frames,
-DAQ_BLOCK (2 samples of 12 input channels) and COMMAND_BLOCK (2 samples of
-the four stack voltages), signal by signal with scale, offset and unit, so
-any CAN tool (cantools, SavvyCAN, CANalyzer) decodes a bus trace. The
-:class:`drivers.wire.BlockFormat` a driver encodes with is derived from it,
-and the derivation checks that the DBC lays the signals out as the block
-format does (docs/wire-formats.md). Needs cantools.
+A rig's two CAN FD frames are DAQ_BLOCK (samples of the input channels) and
+COMMAND_BLOCK (samples of one voltage per actuator), signal by signal with
+scale, offset and unit, so any CAN tool (cantools, SavvyCAN, CANalyzer)
+decodes a bus trace. :func:`generate_dbc` writes them from the rig
+description (the voltage and current of every actuator, angle, speed, zero
+mark, and the strain gauges asked for; as many samples as fit a frame);
+``drivers/dbc/ims_daq.dbc`` is what it writes for the IMS preset (2 samples
+of 12 channels, the strain gauge of 2H; a test keeps the two equal). The
+:class:`drivers.wire.BlockFormat` a driver encodes with is derived from the
+DBC, the derivation checks that the DBC lays the signals out as the block
+format does, and :func:`check_against_layout` that its channels are the
+rig's (docs/wire-formats.md). Needs cantools.
 """
 
+import math
 import re
 from pathlib import Path
 
-from drivers.wire import HEADER, BlockFormat, ChannelCoding, WireFormatError
+from drivers.budget import FD_LENGTHS
+from drivers.wire import CRC, HEADER, BlockFormat, ChannelCoding, WireFormatError
+from hil import layout as names
 
 IMS_DBC = Path(__file__).with_name("dbc") / "ims_daq.dbc"
+INPUT_FRAME_ID, COMMAND_FRAME_ID = 256, 257
+CAN_FD_BYTES = 64
+# Channel codings (physical = offset + scale * int16 count): the resolution and range each kind needs.
+VOLTAGE_SCALE_V = 0.05  # +-1638 V about the offset
+CURRENT_SCALE_A = 3e-5  # +-0.98 A
+ANGLE_SCALE_RAD = 2 * math.pi / 65536  # the encoder angle over one turn, offset pi
+SPEED_SCALE_RPM, SPEED_OFFSET_RPM = 0.5, 16384.0  # 0 .. 32767 rpm
+STRAIN_SCALE_M = 1e-9  # +-32.8 um
+DBC_UNITS = {"1": ""}  # a count has no unit in a DBC
 HEADER_SIGNALS = (("seq", 0, 16), ("samples", 16, 8), ("channels", 24, 8), ("first_sample", 32, 32))
 SAMPLE_SIGNAL = re.compile(r"^s(\d+)_(.+)$")
 
@@ -65,3 +82,118 @@ def block_format(message):
     if layout.size_bytes > message.length:
         raise WireFormatError(f"{message.name}: a block of {layout.size_bytes} bytes exceeds the frame's {message.length}")
     return layout
+
+
+def channel_codings(spec, references=()):
+    """(input codings, command codings) of a rig (hil.spec.RotorSpec): every actuator's voltage and current,
+    the encoder angle, speed and zero mark, then ``references`` (names of strain sensors of the spec) as
+    ``NAME_m``; the commands one voltage per actuator."""
+    layout = names.RigLayout.from_spec(spec)
+    offsets = {a.name: spec.bearing_of(a.name).offset_v for a in spec.actuators}
+    inputs = [ChannelCoding(names.voltage(a), VOLTAGE_SCALE_V, offsets[a]) for a in layout.actuators]
+    inputs += [ChannelCoding(names.current(a), CURRENT_SCALE_A, 0.0) for a in layout.actuators]
+    inputs += [ChannelCoding("angle_rad", ANGLE_SCALE_RAD, math.pi), ChannelCoding("speed_rpm", SPEED_SCALE_RPM,
+                                                                                     SPEED_OFFSET_RPM),
+               ChannelCoding("zero_mark", 1.0, 0.0)]
+    strain = {x.name: x for x in spec.sensors if x.kind == "strain"}
+    for name in references:
+        if name not in strain:
+            raise WireFormatError(f"reference {name!r} is not a strain sensor of the spec "
+                                  f"(strain sensors: {', '.join(strain) or 'none'})")
+        inputs.append(ChannelCoding(f"{name}_m", STRAIN_SCALE_M, 0.0))
+    commands = [ChannelCoding(names.command(a), VOLTAGE_SCALE_V, offsets[a]) for a in layout.actuators]
+    return tuple(inputs), tuple(commands)
+
+
+def default_references(spec):
+    """The strain gauge of the first actuator, if it has one: the reference identification uses."""
+    first = spec.actuator_names[0]
+    return tuple(x.name for x in spec.sensors if x.kind == "strain" and x.actuator == first)[:1]
+
+
+def most_samples(channels, frame_bytes=CAN_FD_BYTES, count_bytes=2, crc=True):
+    """The most samples of ``channels`` codings a block of at most ``frame_bytes`` holds (0: not even one)."""
+    room = frame_bytes - HEADER.size - (CRC.size if crc else 0)
+    return max(room // (len(channels) * count_bytes), 0)
+
+
+def generate_dbc(spec, samples=None, references=None, version=None):
+    """DBC text of a rig's DAQ_BLOCK and COMMAND_BLOCK (CAN FD): see the module docstring.
+
+    ``samples``: per block (default: as many as fit 64 bytes); ``references``: strain sensors carried
+    (default :func:`default_references`). WireFormatError when one sample does not fit a frame.
+    """
+    references = default_references(spec) if references is None else tuple(references)
+    inputs, commands = channel_codings(spec, references)
+    fit = min(most_samples(inputs), most_samples(commands))
+    if fit < 1:
+        raise WireFormatError(f"one sample of {len(inputs)} channels does not fit a {CAN_FD_BYTES}-byte CAN FD "
+                              f"frame: carry fewer reference channels, or use another link")
+    samples = fit if samples is None else int(samples)
+    if not 1 <= samples <= fit:
+        raise WireFormatError(f"{samples} samples per block do not fit a CAN FD frame: at most {fit} of "
+                              f"{len(inputs)} channels")
+    daq = BlockFormat(inputs, samples)
+    command = BlockFormat(commands, samples)
+    version = version or f"rotorsense-{_slug(spec.name)}-daq-1"
+    lines = [f'VERSION "{version}"', "", "NS_ :", "", "BS_:", "", "BU_: DAQ RIG_PC", ""]
+    for frame_id, name, sender, block in ((INPUT_FRAME_ID, "DAQ_BLOCK", "DAQ", daq),
+                                          (COMMAND_FRAME_ID, "COMMAND_BLOCK", "RIG_PC", command)):
+        length = next(n for n in FD_LENGTHS if n >= block.size_bytes)
+        lines.append(f"BO_ {frame_id} {name}: {length} {sender}")
+        lines += [f' SG_ {signal} : {start}|{bits}@1+ (1,0) [0|{2 ** bits - 1}] "" Vector__XXX'
+                  for signal, start, bits in HEADER_SIGNALS]
+        bit = 8 * HEADER.size
+        for sample in range(block.samples):
+            for coding in block.channels:
+                low, high = coding.offset + coding.scale * -32768, coding.offset + coding.scale * 32767
+                unit = DBC_UNITS.get(names.unit(coding.name), names.unit(coding.name))
+                lines.append(f" SG_ s{sample}_{coding.name} : {bit}|16@1- ({coding.scale!r},{coding.offset!r}) "
+                             f'[{low!r}|{high!r}] "{unit}" Vector__XXX')
+                bit += 16
+        lines.append(f' SG_ crc32 : {bit}|32@1+ (1,0) [0|4294967295] "" Vector__XXX')
+        lines.append("")
+    lines.append('CM_ "rotorsense sample blocks (docs/wire-formats.md): seq, samples, channels, first_sample, then the '
+                 'counts sample-major, then CRC-32 (zlib) of the bytes before it.";')
+    lines.append(f'CM_ BO_ {INPUT_FRAME_ID} "DAQ to rig PC: {samples} samples of the {len(inputs)} input channels of the '
+                 f'{spec.name} ({daq.size_bytes} of {_fd(daq)} bytes).";')
+    lines.append(f'CM_ BO_ {COMMAND_FRAME_ID} "Rig PC to DAQ: {samples} samples of the {len(commands)} stack voltage '
+                 f'commands ({command.size_bytes} of {_fd(command)} bytes).";')
+    lines += ['BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN",' + ",".join(['"reserved"'] * 12)
+              + ',"StandardCAN_FD","ExtendedCAN_FD";', 'BA_DEF_DEF_ "VFrameFormat" "StandardCAN";',
+              f'BA_ "VFrameFormat" BO_ {INPUT_FRAME_ID} 14;', f'BA_ "VFrameFormat" BO_ {COMMAND_FRAME_ID} 14;']
+    return "\n".join(lines) + "\n"
+
+
+def load_dbc_text(text):
+    """The cantools database of DBC text (a generated DBC needs no file)."""
+    import cantools
+
+    return cantools.database.load_string(text, "dbc")
+
+
+def check_against_layout(input_format, command_format, layout):
+    """WireFormatError unless the blocks carry a rig's channels: every input channel has a place in the link
+    frame (hil.layout.RigLayout.block_target), the voltage and current of every actuator, the angle,
+    speed and zero mark are there, and the command block is one voltage per actuator in the rig's order."""
+    for name in input_format.names:
+        if layout.block_target(name) is None:
+            raise WireFormatError(f"DAQ_BLOCK channel {name!r} is not a channel of the rig (actuators "
+                                  f"{', '.join(layout.actuators)}; strain sensors as NAME_m)")
+    needed = [names.voltage(a) for a in layout.actuators] + [names.current(a) for a in layout.actuators] + \
+        ["angle_rad", "speed_rpm", "zero_mark"]
+    missing = [name for name in needed if name not in input_format.names]
+    if missing:
+        raise WireFormatError(f"DAQ_BLOCK lacks {missing[0]!r}: the loop needs every actuator's voltage and "
+                              "current, the angle, the speed and the zero mark")
+    if command_format.names != layout.command_channels:
+        raise WireFormatError(f"COMMAND_BLOCK carries {list(command_format.names)}, the rig's actuators need "
+                              f"{list(layout.command_channels)}")
+
+
+def _fd(block):
+    return next(n for n in FD_LENGTHS if n >= block.size_bytes)
+
+
+def _slug(text):
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")

@@ -35,20 +35,14 @@ import numpy as np
 
 from drivers.base import Driver, DriverInitError, DriverIOError, DriverTimeoutError
 from drivers.budget import BudgetError, check
+from drivers.dbc import check_against_layout
 from drivers.sequence import DUPLICATE, GAP, LATE, BlockSequence, SequenceCounters
 from drivers.wire import WireCrcError, WireError
 from rt import loop
 from rt.clock import monotonic_ns, shrink_timer_slack
 
-ACTUATORS = ("2H", "2V", "3H", "3V")
-# The frame every link driver delivers (rt.loop.F_*): what the DAQ measures, then the reference
-# displacement per stack (the strain gauge of 2H; NaN where the rig has none).
-LINK_CHANNELS = (("time_s", "speed_rpm", "angle_rad", "zero_mark")
-                 + tuple(f"voltage_{a}_v" for a in ACTUATORS) + tuple(f"current_{a}_a" for a in ACTUATORS)
-                 + tuple(f"true_stack_{a}_m" for a in ACTUATORS))
-# Block channel names that are not frame channel names.
-BLOCK_TO_FRAME = {"strain_2H_m": "true_stack_2H_m"}
-IN_WIDTH = loop.IN_FRAME + len(LINK_CHANNELS)
+# The frame every link driver delivers is the link frame of hil.layout: what the DAQ measures, then the
+# reference elongation per stack (a strain gauge the block carries as NAME_m; NaN where it carries none).
 
 
 @dataclass
@@ -103,10 +97,14 @@ def _latency_bin(nanoseconds):
 
 
 class LinkDriver(Driver):
-    """Base of the bus drivers. ``rate_hz``: the DAQ's sample rate; ``watchdog_s``: longest silence."""
+    """Base of the bus drivers. ``rate_hz``: the DAQ's sample rate; ``layout``: the rig's
+    :class:`hil.layout.RigLayout` (its link frame and commands); ``watchdog_s``: longest silence."""
 
-    def __init__(self, rate_hz, watchdog_s=0.1, ring_seconds=1.0, give_up_s=2.0, reconnect_s=5.0):
+    def __init__(self, rate_hz, layout, watchdog_s=0.1, ring_seconds=1.0, give_up_s=2.0, reconnect_s=5.0):
         super().__init__()
+        if layout is None or not hasattr(layout, "link_channels"):
+            raise DriverInitError(f"{type(self).__name__}: needs the rig's layout (hil.layout.RigLayout), got "
+                                  f"{layout!r}")
         if not rate_hz > 0:
             raise DriverInitError(f"{type(self).__name__}: rate_hz must be > 0, got {rate_hz!r}")
         if not watchdog_s > 0:
@@ -118,7 +116,10 @@ class LinkDriver(Driver):
         self.ring_rows = max(int(ring_seconds * rate_hz), 64)
         self.input_format = None
         self.command_format = None
-        self.channels = LINK_CHANNELS
+        self.layout = layout
+        self.channels = layout.link_channels
+        self.actuators = layout.n_actuators
+        self.in_width = loop.IN_FRAME + len(self.channels)
         self.counters = LinkCounters()
         self.fault_reason = None
         self.latency = np.zeros(loop.HIST_BINS, dtype=np.int64)
@@ -136,9 +137,9 @@ class LinkDriver(Driver):
 
     # -- the rings the compiled loop shares --------------------------------------------------------
     def _make_rings(self):
-        self.in_data = np.zeros((self.ring_rows, IN_WIDTH))
+        self.in_data = np.zeros((self.ring_rows, self.in_width))
         self.in_counter = np.zeros(1, dtype=np.int64)
-        self.out_data = np.zeros((self.ring_rows, loop.OUT_WIDTH))
+        self.out_data = np.zeros((self.ring_rows, loop.out_width(self.actuators)))
         self.out_counter = np.zeros(1, dtype=np.int64)
         self.link = np.zeros(loop.LINK_SIZE, dtype=np.int64)
         self._out_position = 0
@@ -154,6 +155,10 @@ class LinkDriver(Driver):
         self._prepare()
         if self.input_format is None or self.command_format is None:
             raise DriverInitError(f"{type(self).__name__}: _prepare must set input_format and command_format")
+        try:
+            check_against_layout(self.input_format, self.command_format, self.layout)
+        except WireError as error:
+            raise DriverInitError(f"{type(self).__name__}: the link's blocks do not fit the rig: {error}") from None
         try:  # before touching the bus: a configuration the link cannot carry is refused up front
             check(self.budget())
         except BudgetError as error:
@@ -234,13 +239,13 @@ class LinkDriver(Driver):
 
     # -- rx ---------------------------------------------------------------------------------------
     def _column_map(self, names):
-        frame = {name: i for i, name in enumerate(LINK_CHANNELS)}
+        frame = {name: i for i, name in enumerate(self.channels)}
         columns = []
         for name in names:
-            target = BLOCK_TO_FRAME.get(name, name)
+            target = self.layout.block_target(name)
             if target not in frame:
                 raise DriverInitError(f"{type(self).__name__}: block channel {name!r} has no place in the frame "
-                                      f"(frame channels: {', '.join(LINK_CHANNELS)})")
+                                      f"(frame channels: {', '.join(self.channels)})")
             columns.append(loop.IN_FRAME + frame[target])
         return np.array(columns)
 
@@ -300,20 +305,21 @@ class LinkDriver(Driver):
             self._fault(f"the DAQ's sample index jumped ahead by {lost} samples (more than the input ring's "
                         f"{self.ring_rows})")
             lost = 0
-        rows = np.full((lost + samples, IN_WIDTH), np.nan)
+        rows = np.full((lost + samples, self.in_width), np.nan)
         indices = np.arange(first_index - lost, first_index + samples)
         rows[:, loop.IN_INDEX] = indices
         rows[:, loop.IN_ARRIVAL] = arrival_ns
         rows[:, loop.IN_LOST] = 0.0
         rows[:lost, loop.IN_LOST] = 1.0
         rows[lost:, self._frame_columns] = values
-        rows[:, loop.IN_FRAME + loop.F_TIME] = indices / self.rate_hz
+        frame = self.layout.link_frame
+        rows[:, loop.IN_FRAME + frame.time] = indices / self.rate_hz
         if lost and self._last_angle is not None:
             # held samples advance on the last known speed, so the loop's phase reference stays right
             step = 2 * np.pi * self._last_speed / 60.0 / self.rate_hz
-            rows[:lost, loop.IN_FRAME + loop.F_ANGLE] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
-        self._last_angle = rows[-1, loop.IN_FRAME + loop.F_ANGLE]
-        self._last_speed = rows[-1, loop.IN_FRAME + loop.F_SPEED]
+            rows[:lost, loop.IN_FRAME + frame.angle] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
+        self._last_angle = rows[-1, loop.IN_FRAME + frame.angle]
+        self._last_speed = rows[-1, loop.IN_FRAME + frame.speed]
         self.counters.samples_received += samples
         self._push(rows)
 

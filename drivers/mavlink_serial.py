@@ -31,7 +31,6 @@ import time
 from drivers.base import DriverInitError
 from drivers.budget import serial_budget
 from drivers.canbus import formats
-from drivers.dbc import IMS_DBC
 from drivers.link import LinkDriver, LinkEvent, Received
 from drivers.wire import BlockFormat
 from rt.clock import monotonic_ns
@@ -45,9 +44,10 @@ TUNNEL_FIELD_BYTES = 5  # target_system, target_component, payload_type (2), pay
 DEFAULT_SAMPLES_PER_BLOCK = 5
 
 
-def serial_formats(samples_per_block=DEFAULT_SAMPLES_PER_BLOCK, dbc=IMS_DBC):
-    """(input, command) BlockFormats of the serial link: the DBC's channel codings, no CRC-32."""
-    daq, command, _ = formats(dbc)
+def serial_formats(samples_per_block=DEFAULT_SAMPLES_PER_BLOCK, dbc="", spec=None):
+    """(input, command) BlockFormats of the serial link: the DBC's channel codings (``dbc`` "": the DBC
+    generated from the rig description ``spec``), no CRC-32."""
+    daq, command, _ = formats(dbc, spec)
     return (BlockFormat(daq.channels, samples_per_block, daq.count_bytes, crc=False),
             BlockFormat(command.channels, samples_per_block, command.count_bytes, crc=False))
 
@@ -147,11 +147,11 @@ class MavlinkEndpoint:
 
 
 class SerialDriver(LinkDriver):
-    """``SerialDriver(rate_hz, device="/dev/ttyUSB0", baud=921600, samples_per_block=5)``."""
+    """``SerialDriver(rate_hz, layout, device="/dev/ttyUSB0", baud=921600, samples_per_block=5, dbc="")``."""
 
-    def __init__(self, rate_hz, device="/dev/ttyUSB0", baud=921_600, samples_per_block=DEFAULT_SAMPLES_PER_BLOCK,
-                 dbc=IMS_DBC, **link_options):
-        super().__init__(rate_hz, **link_options)
+    def __init__(self, rate_hz, layout, device="/dev/ttyUSB0", baud=921_600,
+                 samples_per_block=DEFAULT_SAMPLES_PER_BLOCK, dbc="", **link_options):
+        super().__init__(rate_hz, layout, **link_options)
         self.device = device
         self.baud = int(baud)
         self.samples_per_block = int(samples_per_block)
@@ -166,7 +166,7 @@ class SerialDriver(LinkDriver):
         return MavlinkEndpoint(MavutilPort(connection), PAYLOAD_TYPE_COMMANDS, PAYLOAD_TYPE_SAMPLES, 255)
 
     def _prepare(self):
-        self.input_format, self.command_format = serial_formats(self.samples_per_block, self.dbc)
+        self.input_format, self.command_format = serial_formats(self.samples_per_block, self.dbc, self.layout.spec)
         if self.input_format.size_bytes > TUNNEL_PAYLOAD_BYTES:
             most = (TUNNEL_PAYLOAD_BYTES - 8) // (len(self.input_format.channels) * self.input_format.count_bytes)
             raise DriverInitError(f"serial: a block of {self.samples_per_block} samples is "

@@ -17,30 +17,36 @@ import time
 import numpy as np
 
 from drivers.budget import Budget
-from drivers.link import ACTUATORS, LinkDriver, Samples
+from drivers.link import LinkDriver, Samples
 from drivers.wire import BlockFormat, ChannelCoding
+from hil import layout as names
 from rt.clock import monotonic_ns
 
-RECORDED_CHANNELS = (("speed_rpm", "speed_rpm"), ("angle_rad", "angle_rad"), ("zero_mark", "zero_mark")) + \
-    tuple((f"voltage_{a}_v", f"voltage_{a}_v") for a in ACTUATORS) + \
-    tuple((f"current_{a}_a", f"current_{a}_a") for a in ACTUATORS) + \
-    tuple((f"true_{a}_m", f"true_stack_{a}_m") for a in ACTUATORS)  # (recording column, frame channel)
 BLOCK_SAMPLES = 10
+
+
+def recorded_channels(layout):
+    """(recording column, link-frame channel) pairs a replay feeds back, for a rig's layout."""
+    per_actuator = [(names.voltage(a), names.voltage(a)) for a in layout.actuators]
+    per_actuator += [(names.current(a), names.current(a)) for a in layout.actuators]
+    per_actuator += [(names.displacement("true", a), names.true_stack(a)) for a in layout.actuators]
+    return (("speed_rpm", "speed_rpm"), ("angle_rad", "angle_rad"), ("zero_mark", "zero_mark")) + tuple(per_actuator)
 
 
 class ReplayDriver(LinkDriver):
     """``ReplayDriver(path, pace="original"|"fast")``; the rate is the recording's."""
 
-    def __init__(self, path, pace="original", rate_hz=None, **link_options):
+    def __init__(self, path, layout, pace="original", rate_hz=None, **link_options):
         if pace not in ("original", "fast"):
             raise ValueError(f"replay pace must be original or fast, got {pace!r}")
         self.path = str(path)
         self.pace = pace
-        self._rows, self._ticks, recorded_rate = self._load(self.path)
+        self.recorded = recorded_channels(layout)
+        self._rows, self._ticks, recorded_rate = self._load(self.path, self.recorded)
         if rate_hz is not None and abs(rate_hz - recorded_rate) > 1e-9 * recorded_rate:
             raise ValueError(f"{self.path}: recorded at {recorded_rate:g} Hz, the loop runs at {rate_hz:g} Hz: "
                              "set [loop].rate_hz to the recording's rate")
-        super().__init__(recorded_rate, **link_options)
+        super().__init__(recorded_rate, layout, **link_options)
         self.wait_when_full = pace == "fast"
         self.commands_discarded = 0
         self._cursor = 0
@@ -48,7 +54,7 @@ class ReplayDriver(LinkDriver):
         self._started = None
 
     @staticmethod
-    def _load(path):
+    def _load(path, recorded):
         import h5py
 
         try:
@@ -58,21 +64,21 @@ class ReplayDriver(LinkDriver):
                 rate = float(handle.attrs["rate_hz"])
         except (OSError, KeyError) as error:
             raise ValueError(f"{path}: not an rt-loop recording: {error}") from None
-        missing = [name for name, _ in RECORDED_CHANNELS if name not in columns]
+        missing = [name for name, _ in recorded if name not in columns]
         if missing:
-            raise ValueError(f"{path}: the recording has no raw input columns ({', '.join(missing[:3])}, ...): "
-                             "it was made by an rt-loop older than the replay driver")
+            raise ValueError(f"{path}: the recording has no column {missing[0]!r} ({len(missing)} missing): made by "
+                             "an rt-loop older than the replay driver, or on a rig with other actuators")
         keep = np.ones(ticks.shape[0], dtype=bool)
         if "input_lost" in columns:
             keep = ticks[:, columns.index("input_lost")] == 0
         index = np.round(ticks[keep, columns.index("time_s")] * rate).astype(np.int64)
-        values = ticks[keep][:, [columns.index(name) for name, _ in RECORDED_CHANNELS]]
+        values = ticks[keep][:, [columns.index(name) for name, _ in recorded]]
         return values, index, rate
 
     def _prepare(self):
-        codings = tuple(ChannelCoding(frame, 1.0, 0.0) for _, frame in RECORDED_CHANNELS)
+        codings = tuple(ChannelCoding(frame, 1.0, 0.0) for _, frame in self.recorded)
         self.input_format = BlockFormat(codings, BLOCK_SAMPLES, crc=False)
-        self.command_format = BlockFormat(tuple(ChannelCoding(f"command_{a}_v", 1.0, 0.0) for a in ACTUATORS),
+        self.command_format = BlockFormat(tuple(ChannelCoding(name, 1.0, 0.0) for name in self.layout.command_channels),
                                           BLOCK_SAMPLES, crc=False)
 
     def _connect(self):

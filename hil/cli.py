@@ -36,8 +36,9 @@ def parser():
     p = argparse.ArgumentParser(
         prog="rt-model",
         description="Natural frequencies, Campbell diagram and FRFs of a rotor spec (TOML file or shipped preset name).",
-        epilog="Inputs for --frf: voltage:2H|2V|3H|3V, force:NODE:y|z, unbalance:PLANE (run-up response per g mm). "
-        "Outputs: a sensor name of the spec, node:NODE:y|z, stack:2H.",
+        epilog="Inputs for --frf: voltage:ACTUATOR (an actuator name of the spec), force:NODE:y|z, unbalance:PLANE "
+        "(run-up response per g mm). Outputs: a sensor name of the spec, node:NODE:y|z, stack:ACTUATOR (its "
+        "elongation). Exit status: 0 done, 2 bad input (one line).",
     )
     p.add_argument("spec", help="rotor spec file (.toml) or preset name, e.g. ims_testbench")
     p.add_argument("--speeds-rpm", type=_speeds, default=[0.0, 5000.0, 10000.0],

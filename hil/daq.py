@@ -35,8 +35,6 @@ import numpy as np
 
 from hil.plant import Plant
 
-FRAME_CHANNEL = {"strain_2H_m": "true_stack_2H_m"}  # block channel -> plant channel where the names differ
-
 
 @dataclass(frozen=True)
 class FaultPlan:
@@ -89,9 +87,13 @@ class FakeDaq:
             raise ValueError(f"command_delay must be >= one block ({self.samples} samples): a command cannot act "
                              f"before its block was sent, got {self.command_delay}")
         self.slew_step_v = float(slew_v_per_s) / self.rate_hz
+        self.actuators = self.plant.layout.n_actuators
+        if len(command_format.channels) != self.actuators:
+            raise ValueError(f"the command block holds {len(command_format.channels)} channels, the plant has "
+                             f"{self.actuators} actuators ({', '.join(self.plant.layout.actuators)})")
         self._low, self._high = input_format.limits()
         self.saturated = 0  # samples x channels the ADC clipped
-        self._columns = [self.plant.channel(FRAME_CHANNEL.get(name, name)) for name in input_format.names]
+        self._columns = [self.plant.channel(self._plant_channel(name)) for name in input_format.names]
         self.applied = []
         self.injection_log = []  # (first sample of the block, what was done to it), in order
         self.injected = {"dropped": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "stalls": 0,
@@ -100,8 +102,8 @@ class FakeDaq:
         self.command_blocks_received = 0
         self.safe_from_sample = None  # first sample the DAQ held at the offset because of a fault
         self.error = None
-        self._commands = np.full((self.samples, 4), self.offset_v)  # the block being stepped, V
-        self._answers = {}  # input sample index -> the command (4,) V answering it
+        self._commands = np.full((self.samples, self.actuators), self.offset_v)  # the block being stepped, V
+        self._answers = {}  # input sample index -> the command (actuators,) V answering it
         self._newest_answer = -1
         self._safe = False
         self.commands_missing = 0
@@ -110,6 +112,14 @@ class FakeDaq:
         self._thread = threading.Thread(target=self._run, name="fake-daq", daemon=True)
 
     # -- control --------------------------------------------------------------------------------
+    def _plant_channel(self, name):
+        """The plant channel a block channel samples (ValueError naming the block channel if none)."""
+        target = self.plant.layout.block_target(name)
+        if target is None:
+            raise ValueError(f"block channel {name!r} is not a channel of the plant "
+                             f"({', '.join(self.plant.layout.link_channels)} or a strain sensor's NAME_m)")
+        return target
+
     def start(self):
         self._thread.start()
         return self
@@ -130,8 +140,8 @@ class FakeDaq:
 
     @property
     def applied_commands(self):
-        """(samples, 4) V: the command of every sample the plant stepped through."""
-        return np.vstack(self.applied) if self.applied else np.zeros((0, 4))
+        """(samples, actuators) V: the command of every sample the plant stepped through."""
+        return np.vstack(self.applied) if self.applied else np.zeros((0, self.actuators))
 
     # -- the sample clock -----------------------------------------------------------------------
     def _run(self):
@@ -169,9 +179,10 @@ class FakeDaq:
             self.safe_from_sample = sample
 
     def _block_commands(self, first):
-        """(N, 4) V for samples first.. : the command answering sample s - command_delay, else the last held."""
-        commands = np.empty((self.samples, 4))
-        last = self.applied[-1][-1].copy() if self.applied else np.full(4, self.offset_v)
+        """(N, actuators) V for samples first.. : the command answering sample s - command_delay, else the last
+        held."""
+        commands = np.empty((self.samples, self.actuators))
+        last = self.applied[-1][-1].copy() if self.applied else np.full(self.actuators, self.offset_v)
         for j in range(self.samples):
             answered = first + j - self.command_delay
             if self._safe:
@@ -290,13 +301,13 @@ class FakeDaq:
 
 
 def can_daq(plant_config, interface="virtual", channel="rig", dbc=None, **options):
-    """A FakeDaq on a python-can bus, sending DAQ_BLOCK and taking COMMAND_BLOCK of the DBC."""
+    """A FakeDaq on a python-can bus, sending DAQ_BLOCK and taking COMMAND_BLOCK of the DBC (default: the one
+    generated from the plant's spec, as the rig PC's can driver does)."""
     import can
 
     from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, CanEndpoint, formats
-    from drivers.dbc import IMS_DBC
 
-    input_format, command_format, database = formats(dbc or IMS_DBC)
+    input_format, command_format, database = formats(dbc, plant_config.rotor.spec)
     daq, command = database.get_message_by_name(INPUT_FRAME), database.get_message_by_name(COMMAND_FRAME)
     bus = can.Bus(interface=interface, channel=channel)
     endpoint = CanEndpoint(bus, daq.frame_id, daq.length, command.frame_id)
@@ -310,7 +321,7 @@ def pty_daq(plant_config, samples_per_block=5, **options):
 
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line discipline: bytes pass as they are
-    input_format, command_format = serial_formats(samples_per_block)
+    input_format, command_format = serial_formats(samples_per_block, spec=plant_config.rotor.spec)
     endpoint = MavlinkEndpoint(FdPort(master), PAYLOAD_TYPE_SAMPLES, PAYLOAD_TYPE_COMMANDS, system=1)
     fds = {"master": master, "slave": slave}
 

@@ -19,7 +19,7 @@ import json
 import sys
 
 from hil.daq import FaultPlan, can_daq, pty_daq
-from rt.build import load_rotor, plant_config
+from rt.build import model_rotor, plant_config, plant_rotor
 from rt.config import ConfigError, RigConfig, load_config
 
 
@@ -62,7 +62,7 @@ def main(argv=None):
         config = load_config(args.config) if args.config else RigConfig()
         if args.rate:
             config = config.replace("loop", rate_hz=args.rate)
-        plant = plant_config(config.replace("driver", name="sim"), load_rotor(config.sim.spec))
+        plant = plant_config(config.replace("driver", name="sim"), plant_rotor(config, model_rotor(config)))
         plan = FaultPlan(drop_every=args.drop_every, duplicate_every=args.duplicate_every,
                          reorder_every=args.reorder_every, corrupt_every=args.corrupt_every,
                          stall_at_block=args.stall_at, stall_s=args.stall_ms / 1e3, bus_off_at_block=args.bus_off_at,

@@ -21,9 +21,9 @@ Kernels get the column positions as the namedtuples :class:`FrameIndex` and
 global into its on-disk cache). Nothing else in the package computes a
 column number; it asks a :class:`RigLayout` by name.
 
-Per-actuator columns are in the spec's actuator order. Units are the last
-``_``-separated part of a name (``_v``, ``_a``, ``_m``, ``_rpm``) except for
-the few in :data:`UNITS`.
+Per-actuator columns are in the spec's actuator order. A name ends in its
+unit (``_v`` V, ``_a`` A, ``_m`` m, ``_rpm``, ``_s``, ``_rad``), except for the
+few in :data:`UNITS`.
 """
 
 from collections import namedtuple
@@ -43,15 +43,17 @@ RingIndex = namedtuple("RingIndex", "time speed angle zero_mark virtual true com
                                     "current input_lost actuators width")
 RingIndex.__doc__ = """Column positions of a ring row (= a recording row); per-actuator groups by first column."""
 
-UNITS = {"time_s": "s", "speed_rpm": "rpm", "angle_rad": "rad", "zero_mark": "1", "safety_mode": "rt.safety.MODE_*",
-         "input_lost": "1"}
+UNITS = {"zero_mark": "1", "safety_mode": "rt.safety.MODE_*", "input_lost": "1"}
+SUFFIX_UNITS = {"v": "V", "a": "A", "m": "m", "s": "s", "rpm": "rpm", "rad": "rad", "n": "N"}
 HEAD = ("time_s", "speed_rpm", "angle_rad", "zero_mark")
 SENSOR_UNITS = {"displacement": "m", "eddy_current": "m", "strain": "m", "force": "N"}
 
 
 def unit(name):
-    """Unit of a column name: the table above, else its last ``_`` part."""
-    return UNITS.get(name, name.rsplit("_", 1)[-1])
+    """Unit of a column name: :data:`UNITS`, else the unit its last ``_`` part names (``""`` if none)."""
+    if name in UNITS:
+        return UNITS[name]
+    return SUFFIX_UNITS.get(name.rsplit("_", 1)[-1], "")
 
 
 def voltage(actuator):
@@ -84,7 +86,8 @@ class RigLayout:
     must agree, see :meth:`same_channels`).
     """
 
-    def __init__(self, actuators, sensors=()):
+    def __init__(self, actuators, sensors=(), spec=None):
+        self.spec = spec  # the hil.spec.RotorSpec it came from, if any (a DBC is generated from it)
         self.actuators = tuple(actuators)
         if not self.actuators:
             raise ValueError("the rig has no actuators: a spec needs [[active_bearings]] with actuators")
@@ -114,7 +117,7 @@ class RigLayout:
     @classmethod
     def from_spec(cls, spec):
         """The layout of a :class:`hil.spec.RotorSpec` (ValueError if it has no actuators)."""
-        return cls(spec.actuator_names, spec.sensors)
+        return cls(spec.actuator_names, spec.sensors, spec)
 
     @property
     def n_actuators(self):

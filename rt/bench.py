@@ -127,41 +127,46 @@ def naive_pipeline(ticks=2000):
     setup = build(config.replace("loop", duration_s=0.01, pace="fast"))
     chain = setup.chain
     plant = setup.driver.plant
-    bank = setup.ppf_args[0]
-    grid, re_, im_, scalars, harmonic, weights, _, _ = setup.fx_args
-    table = fxlms.SecondaryPathTable(grid, re_ + 1j * im_)
+    bank = setup.pp.bank
+    fx = setup.fx
+    grid, scalars = fx.grid, fx.scalars
+    table = fxlms.SecondaryPathTable(grid, fx.path_re + 1j * fx.path_im)
+    fi = setup.lay.frame
+    n = fi.actuators
+    offset = setup.sf.params.offset_v
     taps = (chain.charge_taps, chain.voltage_taps, chain.quadrature_taps)
-    zi = [[np.zeros(t.size - 1) for t in taps] for _ in range(4)]
-    ppf_zi = [np.zeros((1, 2)) for _ in range(4)]
-    charge = np.zeros(4)
-    w = np.zeros((2, 2))
-    frame = plant.run(np.full((1, 4), 500.0))[0]
-    command = np.full(4, 500.0)
+    zi = [[np.zeros(t.size - 1) for t in taps] for _ in range(n)]
+    ppf_zi = [np.zeros((1, 2)) for _ in range(n)]
+    charge = np.zeros(n)
+    w = np.zeros((fx.actuators.size, 2))
+    frame = plant.run(np.full((1, n), offset))[0]
+    command = np.full(n, offset)
     times = np.empty(ticks)
     step = 20.0
     for k in range(ticks):
         began = time.perf_counter()
-        virtual = np.empty(4)
-        for a in range(4):
-            charge[a] += frame[8 + a] / 10_000.0
+        virtual = np.empty(n)
+        for a in range(n):
+            charge[a] += frame[fi.current + a] / 10_000.0
             qf, zi[a][0] = scipy.signal.lfilter(taps[0], 1.0, [charge[a]], zi=zi[a][0])
-            uf, zi[a][1] = scipy.signal.lfilter(taps[1], 1.0, [frame[4 + a]], zi=zi[a][1])
-            uq, zi[a][2] = scipy.signal.lfilter(taps[2], 1.0, [frame[4 + a]], zi=zi[a][2])
+            uf, zi[a][1] = scipy.signal.lfilter(taps[1], 1.0, [frame[fi.voltage + a]], zi=zi[a][1])
+            uq, zi[a][2] = scipy.signal.lfilter(taps[2], 1.0, [frame[fi.voltage + a]], zi=zi[a][2])
             virtual[a] = chain.gain_m_per_c * (qf[0] - chain.hysteresis.electrical_charge_c(uf[0], uq[0]))
-        target = np.full(4, 500.0)
-        for a in range(4):
+        target = np.full(n, offset)
+        for a in range(n):
             y, ppf_zi[a] = scipy.signal.sosfilt(bank, [virtual[a]], zi=ppf_zi[a])
             target[a] += y[0]
-        phi = frame[2]
+        phi = frame[fi.angle]
         x = np.array([np.sin(phi), np.cos(phi)])
-        target[:2] += w @ x
-        s = table.at(min(max(frame[1] / 60.0, grid[0]), grid[-1]))
+        target[fx.actuators] += w @ x
+        s = table.at(min(max(frame[fi.speed] / 60.0, grid[0]), grid[-1]))
         rotated = s * np.exp(1j * phi)
-        gradient = np.einsum("mnk,n->mk", np.stack([rotated.imag, rotated.real], -1), virtual[:2])
-        w = (1 - scalars[fxlms.LEAKAGE]) * w - (scalars[fxlms.MU] / (scalars[fxlms.REGULARIZATION] + np.sum(np.abs(s) ** 2, axis=1)))[:, None] * gradient
+        gradient = np.einsum("mnk,n->mk", np.stack([rotated.imag, rotated.real], -1), virtual[fx.sensors])
+        normalised = scalars[fxlms.MU] / (scalars[fxlms.REGULARIZATION] + np.sum(np.abs(s) ** 2, axis=1))
+        w = (1 - scalars[fxlms.LEAKAGE]) * w - normalised[:, None] * gradient
         if not np.all(np.isfinite(target)):
-            target[:] = 500.0
-        command = np.clip(np.clip(target, 100.0, 900.0), command - step, command + step)
+            target[:] = offset
+        command = np.clip(np.clip(target, offset - 400.0, offset + 400.0), command - step, command + step)
         frame = plant.run(command[None, :])[0]
         times[k] = time.perf_counter() - began
     return times

@@ -14,7 +14,6 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from drivers import DriverError, driver_class
-from drivers.dbc import IMS_DBC
 from dsp import fir, fxlms, hysteresis, ppf, selfsense
 from hil.layout import RigLayout
 from hil.plant import (Perturbation, default_max_mode_hz, PlantConfig, SensorNoise, SpeedProfile, Unbalance,
@@ -278,7 +277,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     else:
         driver = None  # opened last: its I/O threads start only once everything else is valid
         plant = plant_state = frame = None
-        delay_ticks = config.driver.command_delay_ticks or link_block_samples(config)
+        delay_ticks = config.driver.command_delay_ticks or link_block_samples(config, rotor)
 
     chains, ss_bank = self_sensing_bank(config, rotor, layout)
     chain = chains[0]
@@ -390,14 +389,14 @@ def identified_secondary_path(ctl, actuators, sensors):
     return identified.table
 
 
-def link_block_samples(config):
+def link_block_samples(config, rotor):
     """Samples per block of the configured link driver (the command's transport delay in lockstep)."""
     d = config.driver
     if d.name == "can":
         from drivers.canbus import formats
 
         try:
-            return formats(d.dbc or IMS_DBC)[0].samples
+            return formats(d.dbc, rotor.spec)[0].samples
         except (OSError, ValueError) as error:
             raise ConfigError(f"[driver].dbc: {error}") from None
     if d.name == "serial":
@@ -413,7 +412,7 @@ def open_driver(config, rotor, layout):
     d = config.driver
     link = {"watchdog_s": d.watchdog_ms / 1e3, "give_up_s": d.give_up_s, "reconnect_s": d.reconnect_s,
             "ring_seconds": config.loop.ring_seconds, "layout": layout}
-    dbc = {"dbc": d.dbc} if d.dbc else {}
+    dbc = {"dbc": d.dbc}
     try:
         cls = driver_class(d.name)
         if d.name == "sim":

@@ -77,7 +77,8 @@ def parser():
     link.add_argument("--channel", help="can: the interface's channel (default can0)")
     link.add_argument("--bitrate", type=int, help="can: arbitration bit rate (default 1000000)")
     link.add_argument("--data-bitrate", type=int, help="can: CAN FD data bit rate (default 5000000)")
-    link.add_argument("--dbc", help="can, serial: DBC file of the frames (default drivers/dbc/ims_daq.dbc)")
+    link.add_argument("--dbc", help="can, serial: DBC file of the frames (default: generated from the rig "
+                                    "description, rt-layout --dbc writes it)")
     link.add_argument("--device", help="serial: pymavlink connection: /dev/ttyUSB0, /dev/pts/N, udpin:HOST:PORT, ...")
     link.add_argument("--baud", type=int, help="serial: baud rate (default 921600)")
     link.add_argument("--recording", metavar="RUN.h5", help="replay: the rt-loop recording to feed back")

@@ -262,7 +262,7 @@ class DriverSection:
     channel: str = "can0"  # can: the interface's channel
     bitrate: int = 1_000_000  # can: arbitration bit rate, bit/s
     data_bitrate: int = 5_000_000  # can: CAN FD data-phase bit rate, bit/s
-    dbc: str = ""  # can, serial: DBC file of the frames ("": drivers/dbc/ims_daq.dbc)
+    dbc: str = ""  # can, serial: DBC file of the frames ("": generated from the model spec, see rt-layout)
     device: str = "/dev/ttyUSB0"  # serial: any pymavlink connection string (device, udpin:..., tcp:...)
     baud: int = 921_600  # serial
     samples_per_block: int = 5  # serial: samples per TUNNEL message (CAN: fixed by the DBC)
@@ -413,8 +413,9 @@ def dump_toml(data, header=""):
                 lines.extend(["", f"[{name}]", *scalars(value, name)])
                 emit({k: v for k, v in value.items() if isinstance(v, (dict, list))}, name)
             elif isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
-                for item in value:
+                for item in value:  # nested tables and arrays of tables belong to the item just opened
                     lines.extend(["", f"[[{name}]]", *scalars(item, name)])
+                    emit({k: v for k, v in item.items() if isinstance(v, (dict, list))}, name)
 
     top = scalars(data, "")
     lines.extend(top)

@@ -56,12 +56,31 @@ def _taper(n, rate_hz):
 def build_excitation(section, rate_hz, layout):
     """The :class:`Excitation` of an ``[excitation]`` section (empty signal for kind "none").
 
-    ``layout``: the rig's :class:`hil.layout.RigLayout`; ``section.actuators`` empty = its first actuator.
+    ``layout``: the rig's :class:`hil.layout.RigLayout`; ``section.actuators`` empty = its first actuator
+    (ValueError naming an unknown one).
     """
+    columns = layout.indices(excited_actuators(section, layout), "[excitation].actuators")
+    wave, start, steps = _waveform(section, rate_hz)
+    signal = np.zeros((wave.size, layout.n_actuators))
+    signal[:, columns] = wave[:, None]
+    return Excitation(np.ascontiguousarray(signal), start, steps)
+
+
+def excited_actuators(section, layout):
+    """The names of the actuators an ``[excitation]`` drives (empty: the rig's first)."""
+    return tuple(section.actuators) or layout.actuators[:1]
+
+
+def excitation_steps(section, rate_hz):
+    """The :class:`Step` tuple of an ``[excitation]`` (where each step lies; identification cuts by it)."""
+    return _waveform(section, rate_hz)[2]
+
+
+def _waveform(section, rate_hz):
+    """(wave (ticks,) V, start tick, steps) of an ``[excitation]`` section."""
     start = int(round(section.start_s * rate_hz))
-    columns = layout.indices(section.actuators or layout.actuators[:1], "[excitation].actuators")
     if section.kind == "none":
-        return Excitation(np.zeros((0, layout.n_actuators)), start, ())
+        return np.zeros(0), start, ()
     if section.kind == "chirp":
         n = int(round(section.duration_s * rate_hz))
         t = np.arange(n) / rate_hz
@@ -81,9 +100,7 @@ def build_excitation(section, rate_hz, layout):
             steps.append(Step(freq, amplitude, start + k * n_step, start + (k + 1) * n_step))
         wave = np.concatenate(pieces)
         steps = tuple(steps)
-    signal = np.zeros((wave.size, layout.n_actuators))
-    signal[:, columns] = wave[:, None]
-    return Excitation(np.ascontiguousarray(signal), start, steps)
+    return wave, start, steps
 
 
 def check_against_safety(excitation, rate_hz, slew_v_per_s, window_v):

@@ -2,7 +2,8 @@
 
 File layout::
 
-    /ticks            (n, 21) float64, one row per tick (columns in attrs "columns", units in "units")
+    /ticks            (n, columns) float64, one ring row per tick (hil.layout: names in attrs "columns",
+                      units in "units")
     /gaps             (k, 2) int64, [first tick index, rows lost] for every stretch the recorder lost
     attrs             config (JSON), versions, rate_hz, created_utc, and at the end summary (JSON)
 
@@ -22,13 +23,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-UNITS = {"time_s": "s", "speed_rpm": "rpm", "angle_rad": "rad", "zero_mark": "1", "safety_mode": "rt.safety.MODE_*"}
-
-
-def _unit(column):
-    if column in UNITS:
-        return UNITS[column]
-    return column.rsplit("_", 1)[-1]
+from hil.layout import unit
 
 
 def versions():
@@ -70,7 +65,7 @@ class Recorder:
         self.gaps = self.file.create_dataset("gaps", shape=(0, 2), maxshape=(None, 2), dtype="i8", chunks=(256, 2))
         columns = ring.columns or [f"c{i}" for i in range(width)]
         self.ticks.attrs["columns"] = columns
-        self.ticks.attrs["units"] = [_unit(c) for c in columns]
+        self.ticks.attrs["units"] = [unit(c) for c in columns]
         self.file.attrs["config"] = json.dumps(asdict(config))
         self.file.attrs["versions"] = json.dumps(versions())
         self.file.attrs["rate_hz"] = rate_hz

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from drivers.canbus import CanDriver  # noqa: E402
 from drivers.mavlink_serial import SerialDriver  # noqa: E402
 from hil.daq import can_daq, pty_daq  # noqa: E402
-from rt.build import load_rotor, plant_config  # noqa: E402
+from rt.build import model_rotor, plant_config, plant_rotor  # noqa: E402
 from rt.config import RigConfig  # noqa: E402
 from tests.drivers.link_helpers import can_setup, fake_daq_for, run_against, serial_config  # noqa: E402
 from tests.rt.test_loop import one_x  # noqa: E402
@@ -37,7 +37,7 @@ from tests.rt.test_loop import one_x  # noqa: E402
 
 def _plant(rate):
     config = RigConfig().replace("loop", rate_hz=rate)
-    return plant_config(config, load_rotor(config.sim.spec))
+    return plant_config(config, plant_rotor(config, model_rotor(config)))
 
 
 def throughput(kind, blocks=20_000):

@@ -15,9 +15,9 @@ import numpy as np
 
 from diag.recording import phasor_points
 from diag.localize import localise
-from rt.build import load_rotor
+from diag.pipeline import stack_sensors
+from rt.build import model_rotor
 from rt.cli import main as loop_main
-from rt.config import ACTUATORS
 
 SPEEDS = "8000,9000,10000,11000,12000"
 
@@ -38,14 +38,15 @@ def with_outliers(y):
 def table(folder):
     record(folder / "reference.h5", "ring=1,gmm=0", 50)
     reference, _, config = phasor_points(folder / "reference.h5", "virtual", 16, 10.0)
-    rotor = load_rotor(config.sim.spec)
-    sensors = [f"stack:{a}" for a in ACTUATORS]
+    rotor = model_rotor(config)
+    sensors = stack_sensors(rotor)
+    n = len(sensors)
     rows = []
     for ring in (1, 2, 3, 4):
         record(folder / f"ring{ring}.h5", f"ring={ring},gmm=100,deg=0", 60 + ring)
         case, _, _ = phasor_points(folder / f"ring{ring}.h5", "virtual", 16, 10.0)
         speeds = [p.speed_rpm for p in case]
-        y = np.array([p.phasors[:4] - r.phasors[:4] for p, r in zip(case, reference)])  # displacements only
+        y = np.array([p.phasors[:n] - r.phasors[:n] for p, r in zip(case, reference)])  # displacements only
         for label, data in (("no", y), ("2 of 5", with_outliers(y))):
             for method in ("ls", "wls"):
                 result = localise(rotor, data.ravel(), speeds, sensors, method=method)

@@ -13,9 +13,9 @@ import numpy as np
 
 from diag.recording import phasor_points
 from diag.localize import localise
-from rt.build import load_rotor
+from diag.pipeline import stack_sensors
+from rt.build import model_rotor
 from rt.cli import main as loop_main
-from rt.config import ACTUATORS
 
 SPEEDS = "8000,9000,10000,11000,12000"
 CASES = [(1, 1, 57, -45), (2, 1, 74, -45), (3, 1, 103, -45), (4, 2, 57, 0), (5, 2, 74, 0),
@@ -39,14 +39,15 @@ def main():
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
         reference, _, config = record(folder, "reference", "ring=1,gmm=0", 300)
-        rotor = load_rotor(config.sim.spec)
-        sensors = [f"stack:{a}" for a in ACTUATORS]
+        rotor = model_rotor(config)
+        sensors = stack_sensors(rotor)
+        n = len(sensors)
         print("| case | test unbalance (ring, g mm, deg) | rotorsense: located, g mm, deg, error % / deg | "
               "thesis Table 6.4: ring, g mm, deg |")
         print("| --- | --- | --- | --- |")
         for case, ring, gmm, deg in CASES:
             points, _, _ = record(folder, f"case{case}", f"ring={ring},gmm={gmm},deg={deg}", 300 + case)
-            y = np.concatenate([p.phasors[:4] - r.phasors[:4] for p, r in zip(points, reference)])
+            y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in zip(points, reference)])
             result = localise(rotor, y, [p.speed_rpm for p in points], sensors, method="wls")
             best = result.best
             error_phase = (best.phase_deg - deg + 180) % 360 - 180

@@ -20,8 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from diag.ident.secondary_path import load_secondary_path  # noqa: E402
 from dsp.hysteresis import fit_table  # noqa: E402
-from hil.plant import StackElectrics, stack_charge_c  # noqa: E402
-from rt.build import build, load_rotor, secondary_path  # noqa: E402
+from hil.plant import stack_charge_c  # noqa: E402
+from rt.build import build, model_rotor, plant_rotor, secondary_path  # noqa: E402
 from rt.config import RigConfig  # noqa: E402
 
 
@@ -29,7 +29,8 @@ def main(folder):
     folder = Path(folder)
     config = RigConfig()
     rate = config.loop.rate_hz
-    rotor = load_rotor(config.sim.spec)
+    rotor = model_rotor(config)
+    plant = plant_rotor(config, rotor)  # the truth the identified values are compared with
 
     anti = json.loads((folder / "antiresonance.json").read_text())
     actuator = anti["actuator"]
@@ -43,7 +44,7 @@ def main(folder):
     runs = []
     for amplitude in perm["amplitude_v"]:
         u = amplitude * np.sin(2 * np.pi * perm["freq_hz"] * t)
-        runs.append((u[t.size // 2:], stack_charge_c(StackElectrics(), u, rate)[t.size // 2:]))
+        runs.append((u[t.size // 2:], stack_charge_c(plant.spec.actuator(actuator).electrics, u, rate)[t.size // 2:]))
     truth, _ = fit_table(runs)
     c_error = np.asarray(perm["capacitance_f"]) / truth.capacitance_f - 1
     loss_error = np.degrees(np.asarray(perm["loss_angle_rad"]) - truth.loss_angle_rad)
@@ -51,13 +52,13 @@ def main(folder):
           f"{', '.join(f'{e:+.2f} deg' for e in loss_error)}")
 
     gain = json.loads((folder / "gain.json").read_text())
-    bearing = rotor.spec.active_bearing
+    bearing = plant.spec.bearing_of(gain['actuator'])
     true_gain = 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
     print(f"f1 gain: {gain['gain_m_per_c']:.7g} m/C, true {true_gain:.7g} ({100 * (gain['gain_m_per_c'] / true_gain - 1):+.4f} %)")
 
     found = load_secondary_path(folder / "secondary_path.npz")
     true_path = secondary_path(rotor, build(config).chain, found.actuators, found.sensors, found.table.freq_hz,
-                               found.speed_rpm, rate, StackElectrics().amplifier_bandwidth_hz)
+                               found.speed_rpm, rate)
     for m, a in enumerate(found.actuators):
         n = found.sensors.index(a)
         ratio = found.table.response[:, m, n] / true_path.response[:, m, n]

@@ -23,11 +23,11 @@ from hil.spec import parse_spec
 # (section, index or key, field, log10-scaled, lower, upper)
 PARAMETERS = [
     ("bearings", 0, "kyy", True, 6.0, 10.0),
-    ("active_bearing", None, "ball_bearing_stiffness_n_per_m", True, 7.5, 9.0),
+    ("active_bearings", 0, "ball_bearing_stiffness_n_per_m", True, 7.5, 9.0),
     ("disks", 0, "transverse_inertia_kgm2", False, 0.001, 0.5),
-    ("active_bearing", None, "disc_spring_stiffness_n_per_m", True, 4.0, 9.0),
-    ("active_bearing", None, "cage_mass_kg", False, 0.5, 8.0),
-    ("active_bearing", None, "contact_stiffness_n_per_m", True, 8.0, 10.0),
+    ("active_bearings", 0, "disc_spring_stiffness_n_per_m", True, 4.0, 9.0),
+    ("active_bearings", 0, "cage_mass_kg", False, 0.5, 8.0),
+    ("active_bearings", 0, "contact_stiffness_n_per_m", True, 8.0, 10.0),
     ("disks", 0, "polar_inertia_kgm2", False, 0.002, 0.5),
 ]
 

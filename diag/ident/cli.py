@@ -4,6 +4,8 @@
     rt-identify chirp chirp_2H.h5 --input voltage_2H_v --output true_2H_m --plot frf.png --out frf_2H.npz
     rt-identify antiresonance chirp_2H.h5 --actuator 2H --band 50:300 --out antiresonance_2H.json
 
+(2H: an actuator of the IMS preset; any actuator name of the recording's model spec.)
+
 Every step reads recordings (and files earlier steps wrote) and writes a
 file; see docs/identification.md. Exit status: 0 done, 1 done but flagged
 (an FRF with too little coherence, a notch not pronounced enough to
@@ -24,9 +26,10 @@ from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
 from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
 from diag.ident.updating import PARAMETERS, measured_from_npz, plot_update, update_model
-from diag.recording import DiagnosisInputError
+from diag.recording import DiagnosisInputError, excited_actuators
 from dsp.hysteresis import HysteresisTable
-from rt.config import ACTUATORS, ConfigError, dump_config, dump_toml, parse_config
+from hil import layout
+from rt.config import ConfigError, dump_config, dump_toml, parse_config
 
 FLAG_FRACTION = 0.5  # an FRF coherent in less of its excited band than this is flagged
 
@@ -53,8 +56,9 @@ def parser():
 
     chirp = steps.add_parser("chirp", help="FRF (H1-H4) and coherence of any recorded input to any output")
     chirp.add_argument("recording", help="rt-loop recording of a run with --excite")
-    chirp.add_argument("--input", required=True, help="input column, e.g. voltage_2H_v or command_2H_v")
-    chirp.add_argument("--output", required=True, help="output column, e.g. true_2H_m or virtual_2H_m")
+    chirp.add_argument("--input", required=True, help="input column, voltage_NAME_v or command_NAME_v (NAME: an "
+                                                      "actuator)")
+    chirp.add_argument("--output", required=True, help="output column, true_NAME_m or virtual_NAME_m")
     chirp.add_argument("--estimator", choices=ESTIMATORS, default="h1", help="the one plotted (default h1)")
     chirp.add_argument("--min-coherence", type=float, default=0.8,
                        help="bins below it are masked in the plot and flagged (default 0.8)")
@@ -64,7 +68,7 @@ def parser():
 
     anti = steps.add_parser("antiresonance", help="the anti-resonance of an actuator and how pronounced it is")
     anti.add_argument("recording", help="rt-loop recording of a run exciting that actuator alone")
-    anti.add_argument("--actuator", choices=ACTUATORS, required=True)
+    anti.add_argument("--actuator", required=True, metavar="NAME", help="an actuator of the recording's rig")
     anti.add_argument("--sensor", choices=("true", "virtual"), default="true",
                       help="true: the strain gauge (default); virtual: the self-sensed displacement")
     anti.add_argument("--band", type=_band, default=(50.0, 300.0), metavar="LO:HI", help="search band (default 50:300)")
@@ -75,7 +79,7 @@ def parser():
     anti.add_argument("--out", metavar="ANTI.json", help="the result, for the permittivity step")
     perm = steps.add_parser("permittivity", help="ellipse table of charge against voltage at the anti-resonance")
     perm.add_argument("recording", help="rt-loop recording of a sine run at several amplitudes (--excite sine)")
-    perm.add_argument("--actuator", choices=ACTUATORS, required=True)
+    perm.add_argument("--actuator", required=True, metavar="NAME", help="an actuator of the recording's rig")
     perm.add_argument("--antiresonance", metavar="ANTI.json", help="the antiresonance step's result: warns when "
                                                                   "the run's frequency is off it")
     perm.add_argument("--no-reference", action="store_true",
@@ -84,14 +88,15 @@ def parser():
     perm.add_argument("--out", metavar="PERM.json", help="the table, for rt-identify config")
     gain = steps.add_parser("gain", help="the f1^-1 gain (m/C) from a run-up, against the strain gauge")
     gain.add_argument("recording", help="rt-loop recording of a run-up (e.g. --ramp-rpm 4000:8000:18)")
-    gain.add_argument("--actuator", choices=ACTUATORS, required=True)
+    gain.add_argument("--actuator", required=True, metavar="NAME", help="an actuator of the recording's rig")
     gain.add_argument("--permittivity", metavar="PERM.json", required=True, help="the permittivity step's table")
     gain.add_argument("--out", metavar="GAIN.json", help="the gain, for rt-identify config")
 
     path = steps.add_parser("secondary-path", help="the FxLMS secondary-path table from stepped-sine runs")
     path.add_argument("recordings", nargs="+", help="one stepped-sine run per actuator, at the operating speed")
-    path.add_argument("--sensors", default="2H,2V", help="the FxLMS error sensors (virtual displacements; "
-                                                         "default 2H,2V)")
+    path.add_argument("--sensors", default="", metavar="NAME,NAME",
+                      help="the FxLMS error sensors by actuator name (virtual displacements; default: the actuators "
+                           "at the first plane of the first active bearing, as [controller].fxlms_sensors)")
     path.add_argument("--min-coherence", type=float, default=0.8,
                       help="actuator-to-own-sensor entries below it are flagged (default 0.8)")
     path.add_argument("--out", metavar="PATH.npz", required=True, help="the table [controller].secondary_path reads")
@@ -125,8 +130,9 @@ def parser():
     every.add_argument("--config", help="the rig config to start from (also the config the result is based on)")
     every.add_argument("--out-dir", default="identified", help="where every recording and result goes "
                                                                "(default ./identified)")
-    every.add_argument("--actuator", choices=ACTUATORS, default="2H",
-                       help="the actuator with the strain gauge, for permittivity and gain (default 2H)")
+    every.add_argument("--actuator", metavar="NAME",
+                       help="the actuator with the strain gauge, for permittivity and gain (default: the model spec's "
+                            "first)")
     every.add_argument("--speed-rpm", type=float, help="operating speed of the secondary path (default the config's)")
     every.add_argument("--chirp-f0-hz", type=float, default=20.0)
     every.add_argument("--chirp-f1-hz", type=float, default=300.0)
@@ -157,6 +163,11 @@ def run_gain(args, out):
 
 def run_secondary_path(args, out):
     sensors = tuple(x.strip() for x in args.sensors.split(",") if x.strip())
+    if not sensors:
+        from diag.recording import load_recording
+        from rt.build import default_fxlms_actuators, model_rotor
+
+        sensors = default_fxlms_actuators(model_rotor(load_recording(args.recordings[0])[2]))
     identified = identify_secondary_path(args.recordings, sensors)
     identified.save(args.out)
     out.write(f"secondary path at {identified.speed_rpm:.0f} rpm, {identified.table.freq_hz.size} frequencies "
@@ -206,7 +217,7 @@ def run_config(args, out):
         raise DiagnosisInputError(f"the identified config would be invalid: {error}") from None
     header = (f"Identified by rt-identify: permittivity of {permittivity['actuator']} from "
               f"{permittivity['recording']}, f1^-1 gain of {gain['actuator']} from {gain['recording']}.\n"
-              "Used for all four actuators' self-sensing; rt-loop --config this file.")
+              "Used for every actuator's self-sensing; rt-loop --config this file.")
     with open(args.out, "w") as handle:
         handle.write(dump_config(data, header))
     out.write(f"wrote {args.out}: [selfsense] with {len(permittivity['amplitude_v'])} table rows and gain "
@@ -284,9 +295,10 @@ def run_chirp(args, out):
 
 
 def run_antiresonance(args, out):
-    records = excited_records(args.recording, f"voltage_{args.actuator}_v", f"{args.sensor}_{args.actuator}_m")
-    excited = records.config.excitation.actuators
-    if tuple(excited) != (args.actuator,):
+    records = excited_records(args.recording, layout.voltage(args.actuator),
+                              layout.displacement(args.sensor, args.actuator))
+    excited = excited_actuators(records.config)
+    if excited != (args.actuator,):
         raise DiagnosisInputError(f"{args.recording}: the run excited {', '.join(excited)}; the anti-resonance of "
                                   f"{args.actuator} needs a run exciting it alone (--excite-actuators {args.actuator})")
     frf = _frf(records, args.resolution_hz)

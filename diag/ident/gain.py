@@ -22,8 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, hilbert, sosfiltfilt
 
-from diag.recording import DiagnosisInputError, load_recording
+from diag.recording import DiagnosisInputError, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable
+from hil import layout
 from rt.safety import MODE_RUN
 
 LINEARITY_BINS = 4
@@ -58,10 +59,12 @@ def identify_gain(path, actuator, table):
     if not isinstance(table, HysteresisTable):
         raise TypeError("table must be a dsp.hysteresis.HysteresisTable")
     ticks, columns, config = load_recording(path)
+    require_actuator(columns, actuator, path)
     rate = config.loop.rate_hz
-    reference = ticks[:, columns.index(f"true_{actuator}_m")]
+    reference_column = layout.displacement("true", actuator)
+    reference = ticks[:, columns.index(reference_column)]
     if not np.all(np.isfinite(reference)):
-        raise DiagnosisInputError(f"{path}: no reference displacement for {actuator} (true_{actuator}_m is not "
+        raise DiagnosisInputError(f"{path}: no reference displacement for {actuator} ({reference_column} is not "
                                   "measured everywhere): the gain needs the strain gauge")
     if np.any(ticks[:, columns.index("safety_mode")] != MODE_RUN):
         running = ticks[:, columns.index("safety_mode")] == MODE_RUN
@@ -75,8 +78,8 @@ def identify_gain(path, actuator, table):
     sos = butter(2, [config.selfsense.pass_lo_hz, min(config.selfsense.pass_hi_hz, 0.45 * rate)], "bandpass",
                  fs=rate, output="sos")
     band = lambda values: sosfiltfilt(sos, values)[edge:-edge]  # noqa: E731
-    u = band(ticks[:, columns.index(f"voltage_{actuator}_v")])
-    q = band(np.cumsum(ticks[:, columns.index(f"current_{actuator}_a")]) / rate)
+    u = band(ticks[:, columns.index(layout.voltage(actuator))])
+    q = band(np.cumsum(ticks[:, columns.index(layout.current(actuator))]) / rate)
     dl = band(reference)
     q_mech = q - table.electrical_charge_c(u, np.imag(hilbert(u)))
     gain = float(np.dot(dl, q_mech) / np.dot(q_mech, q_mech))

@@ -25,9 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, hilbert, sosfiltfilt
 
-from diag.recording import DiagnosisInputError, load_recording
+from diag.recording import DiagnosisInputError, excited_actuators, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable, fit_ellipse
-from rt.excitation import build_excitation
+from hil import layout
+from rt.excitation import excitation_steps
 from rt.safety import MODE_RUN
 
 SETTLE_S = 0.15  # after a step starts: the structure's transient dies out
@@ -80,25 +81,27 @@ def identify_permittivity(path, actuator, reference=True):
     """:class:`Permittivity` of ``actuator`` from a sine run at several amplitudes recorded at ``path``."""
     ticks, columns, config = load_recording(path)
     exc = config.excitation
-    if exc.kind != "sine" or tuple(exc.actuators) != (actuator,):
+    excited = excited_actuators(config)
+    if exc.kind != "sine" or excited != (actuator,):
         raise DiagnosisInputError(f"{path}: the permittivity needs a sine run at several amplitudes exciting {actuator} "
                                   f"alone (rt-loop --excite sine --excite-actuators {actuator}); this run: "
-                                  f"{exc.kind} on {', '.join(exc.actuators)}")
+                                  f"{exc.kind} on {', '.join(excited)}")
     if len(exc.amplitudes_v) < 1:
         raise DiagnosisInputError(f"{path}: the sine run has no amplitudes")
     rate = config.loop.rate_hz
     pad, settle = int(PAD_S * rate), int(SETTLE_S * rate)
     taper = int(0.01 * rate)
-    reference_column = f"true_{actuator}_m"
+    require_actuator(columns, actuator, path)
+    reference_column = layout.displacement("true", actuator)
     index = np.round(ticks[:, columns.index("time_s")] * rate).astype(np.int64)
     if not np.array_equal(np.diff(index), np.ones(index.size - 1, dtype=np.int64)):
         raise DiagnosisInputError(f"{path}: the recording has gaps (/gaps): identify from a complete run")
-    voltage = ticks[:, columns.index(f"voltage_{actuator}_v")]
-    current = ticks[:, columns.index(f"current_{actuator}_a")]
+    voltage = ticks[:, columns.index(layout.voltage(actuator))]
+    current = ticks[:, columns.index(layout.current(actuator))]
     moved = ticks[:, columns.index(reference_column)]
     use_reference = reference and bool(np.all(np.isfinite(moved)))
     fits = []
-    for step in build_excitation(exc, rate).steps:
+    for step in excitation_steps(exc, rate):
         first, stop = step.first_tick - index[0] + settle, step.stop_tick - index[0] - taper
         if first - pad < 0 or stop + pad > ticks.shape[0]:
             raise DiagnosisInputError(f"{path}: the run ended before the {step.amplitude_v:g} V step was over")

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from diag.recording import DiagnosisInputError, load_recording
+from diag.recording import DiagnosisInputError, excited_actuators, load_recording
 from dsp.fxlms import SecondaryPathTable
-from rt.config import ACTUATORS
-from rt.excitation import TAPER_S, build_excitation
+from hil import layout as names
+from rt.excitation import TAPER_S, excitation_steps
 from rt.safety import MODE_RUN
 
 SETTLE_S = 0.25
@@ -85,11 +85,15 @@ def _phasor(signal, time_s, freq_hz):
 def _one_run(path, sensors):
     ticks, columns, config = load_recording(path)
     exc = config.excitation
-    if exc.kind != "stepped_sine" or len(exc.actuators) != 1:
+    actuators = excited_actuators(config)
+    if exc.kind != "stepped_sine" or len(actuators) != 1:
         raise DiagnosisInputError(f"{path}: the secondary path needs stepped-sine runs exciting one actuator each "
-                                  f"(rt-loop --excite stepped_sine --excite-actuators 2H); this run: {exc.kind} on "
-                                  f"{', '.join(exc.actuators)}")
-    actuator = exc.actuators[0]
+                                  f"(rt-loop --excite stepped_sine --excite-actuators NAME); this run: {exc.kind} on "
+                                  f"{', '.join(actuators)}")
+    actuator = actuators[0]
+    missing = [s for s in sensors if names.displacement("virtual", s) not in columns]
+    if missing:
+        raise DiagnosisInputError(f"{path}: sensor {missing[0]!r} is not an actuator of this recording's rig")
     rate = config.loop.rate_hz
     if np.any(ticks[:, columns.index("safety_mode")][: int((exc.start_s + len(exc.freqs_hz) * exc.dwell_s) * rate)]
               != MODE_RUN):
@@ -97,8 +101,8 @@ def _one_run(path, sensors):
     time_s = ticks[:, columns.index("time_s")]
     angle = ticks[:, columns.index("angle_rad")]
     speed = float(np.median(ticks[:, columns.index("speed_rpm")]))
-    command = ticks[:, columns.index(f"command_{actuator}_v")] - config.safety.offset_v
-    outputs = [ticks[:, columns.index(f"virtual_{s}_m")] for s in sensors]
+    command = ticks[:, columns.index(names.command(actuator))] - config.safety.offset_v
+    outputs = [ticks[:, columns.index(names.displacement("virtual", s))] for s in sensors]
     start = int(round(exc.start_s * rate))
     lead = slice(int(0.2 * rate), start)  # after the filters' start-up, before the excitation
     revolutions = speed / 60.0 * (start - lead.start) / rate
@@ -114,7 +118,7 @@ def _one_run(path, sensors):
     settle, taper = int(SETTLE_S * rate), int(TAPER_S * rate)
     response = np.zeros((len(exc.freqs_hz), len(sensors)), dtype=complex)
     quality = np.zeros((len(exc.freqs_hz), len(sensors)))
-    for k, step in enumerate(build_excitation(exc, rate).steps):
+    for k, step in enumerate(excitation_steps(exc, rate)):
         window = slice(step.first_tick + settle, step.stop_tick - taper)
         if window.stop > ticks.shape[0] or window.stop - window.start < int(2 * rate / step.freq_hz):
             raise DiagnosisInputError(f"{path}: the {step.freq_hz:g} Hz step is too short after {SETTLE_S:g} s of "
@@ -130,13 +134,13 @@ def _one_run(path, sensors):
     return actuator, np.asarray(exc.freqs_hz, dtype=float), speed, response, quality
 
 
-def identify_secondary_path(paths, sensors=("2H", "2V")):
-    """:class:`IdentifiedPath` from one stepped-sine recording per actuator (the same grid and speed in all)."""
+def identify_secondary_path(paths, sensors):
+    """:class:`IdentifiedPath` from one stepped-sine recording per actuator (the same grid and speed in all);
+    ``sensors``: the FxLMS error sensors by actuator name (their virtual displacements)."""
     if not paths:
         raise DiagnosisInputError("the secondary path needs one stepped-sine run per actuator")
-    for s in sensors:
-        if s not in ACTUATORS:
-            raise DiagnosisInputError(f"sensor {s!r} is not one of {', '.join(ACTUATORS)}")
+    if not sensors:
+        raise DiagnosisInputError("the secondary path needs at least one sensor")
     runs = [_one_run(p, sensors) for p in paths]
     actuators = [r[0] for r in runs]
     if len(set(actuators)) != len(actuators):

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hil import layout
+from rt.build import controller_channels, model_rotor
 from rt.config import RigConfig, dump_config, load_config
 
 AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
@@ -77,15 +79,20 @@ def run_all(args, out):
     folder = Path(args.out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     base = load_config(args.config) if args.config else RigConfig()
-    actuator = args.actuator
+    model = model_rotor(base)
+    actuator = args.actuator or model.actuator_names[0]
+    if actuator not in model.actuator_names:
+        raise RuntimeError(f"--actuator {actuator!r} is not an actuator of {base.model_spec!r} "
+                           f"({', '.join(model.actuator_names)})")
     ctl = base.controller
+    _, fx_actuators, fx_sensors = controller_channels(base, model)
     speed = args.speed_rpm or base.sim.speed_rpm
     start, stop, _ = ctl.fxlms_grid_hz
     grid = np.arange(start, stop + args.path_step_hz / 2, args.path_step_hz)
     common = ["--driver", args.driver, "--pace", "fast"]
     base_args = ["--config", args.config] if args.config else []
     flagged = []
-    progress = Progress(5 + len(ctl.fxlms_actuators), out)
+    progress = Progress(5 + len(fx_actuators), out)
 
     def excitation_file(name, **fields):
         data = {"excitation": fields}
@@ -105,8 +112,8 @@ def run_all(args, out):
         _rt_loop(common + ["--config", str(cfg), "--speed-rpm", "0", "--record", step_file("chirp.h5")],
                  step_file("chirp.log"))
     with progress.step(f"FRF and anti-resonance of {actuator}"):
-        _identify(["chirp", step_file("chirp.h5"), "--input", f"voltage_{actuator}_v", "--output",
-                   f"true_{actuator}_m", "--out", step_file("frf.npz"), "--plot", step_file("frf.png")],
+        _identify(["chirp", step_file("chirp.h5"), "--input", layout.voltage(actuator), "--output",
+                   layout.displacement("true", actuator), "--out", step_file("frf.npz"), "--plot", step_file("frf.png")],
                   step_file("frf.log"))
         status, text = _identify(["antiresonance", step_file("chirp.h5"), "--actuator", actuator, "--out",
                                   step_file("antiresonance.json"), "--plot", step_file("antiresonance.png")],
@@ -134,7 +141,7 @@ def run_all(args, out):
         if status:
             flagged.append(text.strip())
     runs = []
-    for fx_actuator in ctl.fxlms_actuators:
+    for fx_actuator in fx_actuators:
         with progress.step(f"stepped sine {grid[0]:g}-{grid[-1]:g} Hz ({grid.size} steps) on {fx_actuator} at "
                            f"{speed:g} rpm"):
             cfg = excitation_file(f"stepped_{fx_actuator}", kind="stepped_sine", actuators=[fx_actuator],
@@ -144,7 +151,7 @@ def run_all(args, out):
             _rt_loop(common + ["--config", str(cfg), "--speed-rpm", str(speed), "--record", runs[-1]],
                      step_file(f"stepped_{fx_actuator}.log"))
     with progress.step("secondary path and the config"):
-        status, text = _identify(["secondary-path", *runs, "--sensors", ",".join(ctl.fxlms_sensors), "--out",
+        status, text = _identify(["secondary-path", *runs, "--sensors", ",".join(fx_sensors), "--out",
                                   step_file("secondary_path.npz")], step_file("secondary_path.log"))
         if status:
             flagged.append(text.strip())

@@ -5,12 +5,11 @@ import pytest
 
 from diag.recording import phasor_points
 from diag.localize import localise
-from rt.build import load_rotor
+from diag.pipeline import stack_sensors
+from rt.build import model_rotor
 from rt.cli import main as loop_main
-from rt.config import ACTUATORS
 
 SPEEDS = "8000,9000,10000,11000,12000"
-SENSORS = [f"stack:{a}" for a in ACTUATORS]
 
 
 def record(path, unbalance, seed):
@@ -22,7 +21,7 @@ def record(path, unbalance, seed):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     points, _, config = record(tmp_path_factory.mktemp("t62") / "reference.h5", "ring=1,gmm=0", 150)
-    return points, load_rotor(config.sim.spec)
+    return points, model_rotor(config)
 
 
 @pytest.mark.parametrize("ring", [1, 2, 3, 4])
@@ -32,11 +31,11 @@ def test_each_ring_is_found_with_magnitude_and_phase(reference, ring, tmp_path):
     speeds = [p.speed_rpm for p in case]
     assert len(speeds) == 5
     y = np.array([p.phasors[:4] - r.phasors[:4] for p, r in zip(case, ref_points)])  # displacements; 4: are volts
-    clean = localise(rotor, y.ravel(), speeds, SENSORS, method="ls")
+    clean = localise(rotor, y.ravel(), speeds, stack_sensors(rotor), method="ls")
     assert clean.location == f"ring{ring}"
     assert clean.best.magnitude_gmm == pytest.approx(100.0, rel=0.05) and abs(clean.best.phase_deg) <= 3.0
     y[1] *= 0.5 * np.exp(1j * np.radians(45.0))
     y[3] *= 2.0 * np.exp(1j * np.radians(135.0))
-    robust = localise(rotor, y.ravel(), speeds, SENSORS, method="wls")
+    robust = localise(rotor, y.ravel(), speeds, stack_sensors(rotor), method="wls")
     assert robust.location == f"ring{ring}"
     assert robust.best.magnitude_gmm == pytest.approx(100.0, rel=0.06) and abs(robust.best.phase_deg) <= 4.0

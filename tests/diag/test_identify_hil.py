@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from diag.ident.cli import main as identify
-from rt.build import load_rotor
+from rt.build import load_rotor, model_rotor
 from rt.cli import main as rt_loop
 
 CHIRP = "[excitation]\nf0_hz = 20.0\nf1_hz = 300.0\nduration_s = 12.0\namplitude_v = 50.0\n"
@@ -99,13 +99,14 @@ def sine_2h(tmp_path_factory, chirps):
 def true_table(freq, amplitudes, rate=10_000.0):
     """The plant's own electrical charge (no mechanics) fitted the same way: what only the test knows."""
     from dsp.hysteresis import fit_table
-    from hil.plant import StackElectrics, stack_charge_c
+    from hil.plant import stack_charge_c
 
+    electrics = load_rotor("ims_testbench").spec.actuator("2H").electrics  # the sim's plant is the preset itself
     t = np.arange(int(rate * 0.6)) / rate
     runs = []
     for amplitude in amplitudes:
         u = amplitude * np.sin(2 * np.pi * freq * t)
-        runs.append((u[t.size // 2:], stack_charge_c(StackElectrics(), u, rate)[t.size // 2:]))
+        runs.append((u[t.size // 2:], stack_charge_c(electrics, u, rate)[t.size // 2:]))
     return fit_table(runs)[0]
 
 
@@ -180,15 +181,14 @@ def identified(sine_2h, run_up, stepped, tmp_path_factory):
 def test_the_secondary_path_is_within_5_percent_and_5_deg_of_the_plants_over_the_grid(identified):
     """Truth: the FE model's path through the chain, transport, hold and amplifier (the plant is unperturbed)."""
     from diag.ident.secondary_path import load_secondary_path
-    from hil.plant import StackElectrics
     from rt.build import build, secondary_path
     from rt.config import RigConfig
 
     found = load_secondary_path(identified / "path.npz")
     assert np.allclose(found.table.freq_hz, GRID_HZ) and found.speed_rpm == pytest.approx(8000.0, abs=1)
     config = RigConfig()
-    truth = secondary_path(load_rotor(config.sim.spec), build(config).chain, ("2H", "2V"), ("2H", "2V"),
-                           np.asarray(GRID_HZ), 8000.0, config.loop.rate_hz, StackElectrics().amplifier_bandwidth_hz)
+    truth = secondary_path(model_rotor(config), build(config).chain, ("2H", "2V"), ("2H", "2V"),
+                           np.asarray(GRID_HZ), 8000.0, config.loop.rate_hz)
     for m in range(2):
         direct = truth.response[:, m, m]
         ratio = found.table.response[:, m, m] / direct
@@ -200,7 +200,7 @@ def test_the_secondary_path_is_within_5_percent_and_5_deg_of_the_plants_over_the
 
 def test_the_f1_gain_from_a_run_up_is_within_2_percent_and_linear(identified):
     found = json.loads((identified / "gain.json").read_text())
-    bearing = load_rotor("ims_testbench").spec.active_bearing
+    bearing = load_rotor("ims_testbench").spec.bearing_of("2H")
     truth = 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
     assert found["gain_m_per_c"] == pytest.approx(truth, rel=0.02)
     assert found["linear"] and found["spread"] < 0.05 and found["residual"] < 0.05
@@ -247,7 +247,7 @@ def test_rt_identify_all_runs_every_step_and_writes_a_config_rt_loop_reads(tmp_p
     out = capsys.readouterr().out
     assert "[7/7] secondary path and the config" in out and "identified in" in out
     config = load_config(tmp_path / "all" / "identified.toml")
-    bearing = load_rotor("ims_testbench").spec.active_bearing
+    bearing = load_rotor("ims_testbench").spec.bearing_of("2H")
     assert config.selfsense.gain_m_per_c == pytest.approx(1 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m),
                                                           rel=0.02)
     truth = true_table(json.loads((tmp_path / "all" / "permittivity.json").read_text())["freq_hz"],

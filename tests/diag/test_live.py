@@ -6,7 +6,7 @@ import pytest
 from diag.cli import diagnose
 from diag.live import LiveDiagnosis
 from diag.recording import DiagnosisInputError, load_recording
-from rt.build import load_rotor
+from rt.build import load_rotor, model_rotor
 from rt.cli import main as loop_main
 from tests.diag._runs import stationary_run
 
@@ -23,7 +23,7 @@ def recordings(tmp_path_factory):
 
 def fed_in_chunks(path, reference, lose_at=None, seed=0):
     ticks, columns, config = load_recording(path)
-    live = LiveDiagnosis.from_reference_file(config, load_rotor(config.sim.spec), columns, reference)
+    live = LiveDiagnosis.from_reference_file(config, model_rotor(config), columns, reference)
     rng = np.random.default_rng(seed)
     start = 0
     while start < ticks.shape[0]:
@@ -60,7 +60,7 @@ def test_rows_lost_by_the_ring_break_one_window_and_are_counted(recordings):
 
 def test_waits_for_two_common_operating_points(recordings):
     ticks, columns, config = load_recording(recordings["case"])
-    live = LiveDiagnosis.from_reference_file(config, load_rotor(config.sim.spec), columns, recordings["reference"])
+    live = LiveDiagnosis.from_reference_file(config, model_rotor(config), columns, recordings["reference"])
     live.feed(ticks[:12_000])  # 1.2 s at 8000 rpm: one operating point
     result = live.update()
     assert result["status"].startswith("waiting: need at least two operating points")
@@ -69,7 +69,7 @@ def test_waits_for_two_common_operating_points(recordings):
 
 def test_a_reference_without_two_speeds_or_of_another_rotor_is_refused(recordings, tmp_path):
     ticks, columns, config = load_recording(recordings["case"])
-    rotor = load_rotor(config.sim.spec)
+    rotor = model_rotor(config)
     one = tmp_path / "one.h5"
     assert loop_main(["--driver", "sim", "--pace", "fast", "--speed-rpm", "9000", "--duration", "1", "--quiet",
                       "--record", str(one)]) == 0

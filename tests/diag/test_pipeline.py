@@ -5,7 +5,7 @@ import pytest
 
 from diag.phasors import OperatingPoint
 from diag.phasors import pair_points
-from diag.pipeline import STACK_SENSORS, diagnose_points
+from diag.pipeline import diagnose_points, stack_sensors
 from diag.recording import DiagnosisInputError
 from hil.presets import preset_path
 from hil.rotor import load_spec
@@ -21,7 +21,7 @@ def rotor():
 def points(rotor, gmm, deg, speeds=SPEEDS, offset=0.0, reported_rpm=0.0):
     """Operating points whose displacement phasors are the model's response (+ a common baseline)."""
     out = []
-    rows = np.array([rotor.output_row(n) for n in STACK_SENSORS])
+    rows = np.array([rotor.output_row(n) for n in stack_sensors(rotor)])
     for s in speeds:
         response = np.zeros(4, dtype=complex)
         if gmm and s > 0:

@@ -4,7 +4,7 @@ import itertools
 import os
 
 from hil.daq import can_daq, pty_daq
-from rt.build import build, load_rotor, plant_config
+from rt.build import build, model_rotor, plant_config
 from rt.config import RigConfig
 from rt.runner import LoopRun
 
@@ -31,7 +31,7 @@ def link_config(driver_fields, rate_hz, **sections):
 
 def fake_daq_for(cfg, **options):
     """The fake DAQ the config's driver talks to, with the plant the sim driver would run."""
-    plant = plant_config(cfg.replace("driver", name="sim"), load_rotor(cfg.sim.spec))
+    plant = plant_config(cfg.replace("driver", name="sim"), model_rotor(cfg))
     if cfg.driver.name == "can":
         return can_daq(plant, interface="virtual", channel=cfg.driver.channel, **options)
     return pty_daq(plant, samples_per_block=cfg.driver.samples_per_block, **options)

@@ -7,7 +7,7 @@ import pytest
 import drivers
 from drivers import DriverIOError, DriverUnavailableError, driver_class
 from hil.daq import can_daq, pty_daq
-from rt.build import plant_config, load_rotor
+from rt.build import model_rotor, plant_config, rig_layout
 from rt.cli import main
 from rt.config import RigConfig
 from tests.drivers.link_helpers import CAN_RATE_HZ, SERIAL_RATE_HZ, unique_channel
@@ -15,7 +15,7 @@ from tests.drivers.link_helpers import CAN_RATE_HZ, SERIAL_RATE_HZ, unique_chann
 
 def _plant(rate_hz):
     config = RigConfig().replace("loop", rate_hz=rate_hz)
-    return plant_config(config, load_rotor(config.sim.spec))
+    return plant_config(config, model_rotor(config))
 
 
 def _with_daq(request, daq):
@@ -28,6 +28,10 @@ def _with_daq(request, daq):
     request.addfinalizer(finish)
 
 
+def _layout():
+    return rig_layout(model_rotor(RigConfig()))
+
+
 def make_sim(request):
     return driver_class("sim")(_plant(10_000.0))
 
@@ -35,13 +39,13 @@ def make_sim(request):
 def make_can(request):
     channel = unique_channel()
     _with_daq(request, can_daq(_plant(CAN_RATE_HZ), interface="virtual", channel=channel, pace="lockstep"))
-    return driver_class("can")(CAN_RATE_HZ, interface="virtual", channel=channel, watchdog_s=2.0)
+    return driver_class("can")(CAN_RATE_HZ, _layout(), interface="virtual", channel=channel, watchdog_s=2.0)
 
 
 def make_serial(request):
     daq = pty_daq(_plant(SERIAL_RATE_HZ), pace="lockstep")
     _with_daq(request, daq)
-    return driver_class("serial")(SERIAL_RATE_HZ, device=daq.device, watchdog_s=2.0)
+    return driver_class("serial")(SERIAL_RATE_HZ, _layout(), device=daq.device, watchdog_s=2.0)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +56,7 @@ def sim_recording(tmp_path_factory):
 
 
 def make_replay(request):
-    return driver_class("replay")(request.getfixturevalue("sim_recording"), pace="fast")
+    return driver_class("replay")(request.getfixturevalue("sim_recording"), _layout(), pace="fast")
 
 
 FACTORIES = {"sim": make_sim, "can": make_can, "serial": make_serial, "replay": make_replay}

@@ -11,7 +11,7 @@ from drivers.can_errors import (CRTL_RX_PASSIVE, CRTL_TX_WARNING, ERR_BUSOFF, ER
                                 decode_error_frame, error_frame_bytes)
 from hil.daq import FaultPlan, pty_daq
 from rt import loop, safety
-from rt.build import load_rotor, plant_config
+from rt.build import model_rotor, plant_config, rig_layout
 from rt.cli import main
 from rt.config import RigConfig
 from tests.drivers.link_helpers import (CAN_RATE_HZ, SERIAL_RATE_HZ, can_setup, fake_daq_for, run_against,
@@ -21,10 +21,12 @@ from tests.rt.test_loop import one_x
 OFFSET_V = 500.0
 FAULTS = FaultPlan(drop_every=7, duplicate_every=11, reorder_every=17, corrupt_every=13)
 
+IMS = rig_layout(model_rotor(RigConfig())).ring  # the IMS preset's ring columns
+
 
 def serial_pair(faults=FaultPlan(), **sections):
     probe = RigConfig().replace("loop", rate_hz=SERIAL_RATE_HZ)
-    daq = pty_daq(plant_config(probe, load_rotor(probe.sim.spec)), pace="lockstep", faults=faults)
+    daq = pty_daq(plant_config(probe, model_rotor(probe)), pace="lockstep", faults=faults)
     return serial_config(daq.device, **sections), daq
 
 
@@ -57,7 +59,7 @@ def test_every_injected_fault_is_counted_exactly_and_the_time_axis_never_shifts(
     rate = cfg.loop.rate_hz
     index = np.round(rows[:, 0] * rate)
     assert np.array_equal(np.diff(index), np.ones(rows.shape[0] - 1))
-    lost = rows[:, loop.R_INPUT_LOST] == 1
+    lost = rows[:, IMS.input_lost] == 1
     # the DAQ went on sending until it was stopped: compare with the gaps before the loop's last sample
     last = index[-1]
     assert lost.sum() == sum(n for first, n in setup.driver.gap_log if first <= last) > 0
@@ -104,8 +106,8 @@ def test_bus_off_takes_the_actuators_to_the_offset_within_one_tick_on_both_sides
     before = rows[index < fault["tick"]]
     after = rows[index >= fault["tick"]]
     assert np.max(np.abs(before[-50:, 12:16] - OFFSET_V)) > 0.01  # the FxLMS was acting
-    assert np.all(after[:, loop.R_SAFETY_MODE] != safety.MODE_RUN)
-    held = after[after[:, loop.R_SAFETY_MODE] == safety.MODE_FAULT]  # up to the stop ramp at the end
+    assert np.all(after[:, IMS.safety_mode] != safety.MODE_RUN)
+    held = after[after[:, IMS.safety_mode] == safety.MODE_FAULT]  # up to the stop ramp at the end
     assert held.shape[0] > 100 and np.all(held[:, 12:16] == OFFSET_V)  # from the first tick after the fault
     # the DAQ's side: from the bus-off on, its stacks get the offset
     applied = daq.applied_commands
@@ -123,7 +125,7 @@ def test_a_stall_beyond_the_watchdog_latches_a_link_fault_and_the_time_axis_stay
     assert fault["tick"] == 300 * daq.samples  # latched while waiting, for the next sample expected
     index = np.round(rows[:, 0] * cfg.loop.rate_hz).astype(int)
     assert np.array_equal(np.diff(index), np.ones(index.size - 1))  # lockstep: the stall lost nothing
-    held = rows[(index >= fault["tick"]) & (rows[:, loop.R_SAFETY_MODE] == safety.MODE_FAULT)]
+    held = rows[(index >= fault["tick"]) & (rows[:, IMS.safety_mode] == safety.MODE_FAULT)]
     assert held.shape[0] > 100 and np.all(held[:, 12:16] == OFFSET_V)
     assert summary["link"]["samples_lost"] == 0
 
@@ -200,7 +202,8 @@ def test_a_jump_of_the_sample_index_beyond_the_ring_is_a_fault_not_a_memory_blow
     from drivers.canbus import CanDriver
 
     cfg, daq = can_pair()
-    driver = CanDriver(CAN_RATE_HZ, interface="virtual", channel=cfg.driver.channel, ring_seconds=0.1)
+    driver = CanDriver(CAN_RATE_HZ, rig_layout(model_rotor(cfg)), interface="virtual", channel=cfg.driver.channel,
+                       ring_seconds=0.1)
     with driver:
         frames = np.zeros((2, 12))
         frames[:, :8] = OFFSET_V

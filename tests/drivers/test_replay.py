@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from rt import loop
+from rt.build import model_rotor, rig_layout
 from rt.cli import main
+from rt.config import RigConfig
 
 RATE_HZ = 10_000.0
 
@@ -52,9 +54,10 @@ def test_a_recording_without_raw_inputs_is_refused_with_the_reason(tmp_path, cap
     path = tmp_path / "old.h5"
     with h5py.File(path, "w") as handle:
         handle.attrs["rate_hz"] = RATE_HZ
-        handle.create_dataset("ticks", data=np.zeros((10, 21))).attrs["columns"] = loop.RING_COLUMNS[:21]
+        columns = rig_layout(model_rotor(RigConfig())).ring_columns[:21]  # before the raw voltage and current
+        handle.create_dataset("ticks", data=np.zeros((10, 21))).attrs["columns"] = columns
     assert main(["--driver", "replay", "--recording", str(path), "--quiet"]) == 2
-    assert "the recording has no raw input columns" in capsys.readouterr().err
+    assert "the recording has no column 'voltage_2H_v'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv,message", [

@@ -54,4 +54,4 @@ def test_bad_spec_file_names_field(tmp_path, capsys):
 
 def test_module_runs_as_a_program_with_help():
     done = subprocess.run([sys.executable, "-m", "hil.cli", "--help"], capture_output=True, text=True, check=True)
-    assert "--campbell" in done.stdout and "voltage:2H" in done.stdout
+    assert "--campbell" in done.stdout and "voltage:ACTUATOR" in done.stdout

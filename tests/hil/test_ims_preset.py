@@ -40,7 +40,7 @@ def test_actuator_2h_sees_its_anti_resonance_near_110_hz(rotor):
 
 def test_ring_4_is_closest_to_the_active_bearing(rotor):
     spec = rotor.spec
-    bearing_x = spec.node_positions_m[spec.active_bearing.nodes[0]]
+    bearing_x = spec.node_positions_m[spec.active_bearings[0].nodes[0]]
     distance = {p.name: abs(spec.node_positions_m[p.node] - bearing_x) for p in spec.unbalance_planes}
     assert sorted(distance) == ["ring1", "ring2", "ring3", "ring4"]
     assert min(distance, key=distance.get) == "ring4"
@@ -52,7 +52,8 @@ def test_sensors_and_stacks_are_those_of_the_rig(rotor):
         assert ("strain", actuator) in kinds and ("force", actuator) in kinds
     eddy_planes = {(s.node, s.direction) for s in rotor.spec.sensors if s.kind == "eddy_current"}
     assert len({node for node, _ in eddy_planes}) == 2 and {d for _, d in eddy_planes} == {"y", "z"}
-    bearing = rotor.spec.active_bearing
+    assert rotor.spec.actuator_names == ("2H", "2V", "3H", "3V")
+    bearing = rotor.spec.active_bearings[0]
     assert bearing.stack_stiffness_n_per_m == pytest.approx(117e6, rel=0.01)
     assert bearing.n_d33_m_per_v == pytest.approx(1.2e-7)
     # eq. 3.9: the blocked force per volt is n k_act d33

@@ -162,7 +162,7 @@ def test_nan_command_holds_the_offset(rotor):
         (lambda r: SpeedProfile((1.0,), (0.0,)), "must start at 0"),
         (lambda r: SpeedProfile.constant(-5.0), "speeds_rpm must be >= 0"),
         (lambda r: Perturbation(stiffness=-1.5), "perturb stiffness must be > -1"),
-        (lambda r: StackElectrics(capacitance_f=-1e-6), "capacitance_f must be > 0"),
+        (lambda r: StackElectrics(-1e-6, (), (), 0.0, 5000.0), "capacitance_f must be > 0"),
         (lambda r: PlantConfig(r, max_mode_hz=1.0).rotor and Plant(PlantConfig(r, max_mode_hz=1.0)), "no mode lies below"),
     ],
 )

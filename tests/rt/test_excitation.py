@@ -6,9 +6,11 @@ import pytest
 from rt import loop
 from rt.build import build
 from rt.config import ConfigError, RigConfig
+from hil.layout import RigLayout
 from rt.excitation import TAPER_S, build_excitation
 
 RATE_HZ = 10_000.0
+LAYOUT = RigLayout(("2H", "2V", "3H", "3V"))  # the IMS preset's actuators
 
 
 def section(**fields):
@@ -17,7 +19,7 @@ def section(**fields):
 
 def test_the_chirp_is_the_closed_form_linear_sweep_inside_its_tapers():
     exc = build_excitation(section(kind="chirp", f0_hz=1.0, f1_hz=500.0, duration_s=2.0, amplitude_v=50.0,
-                                   actuators=("2V",)), RATE_HZ)
+                                   actuators=("2V",)), RATE_HZ, LAYOUT)
     t = np.arange(exc.signal.shape[0]) / RATE_HZ
     expected = 50.0 * np.sin(2 * np.pi * (1.0 * t + (500.0 - 1.0) * t ** 2 / (2 * 2.0)))
     inner = slice(int(TAPER_S * RATE_HZ), -int(TAPER_S * RATE_HZ))
@@ -28,7 +30,7 @@ def test_the_chirp_is_the_closed_form_linear_sweep_inside_its_tapers():
 
 def test_stepped_sine_steps_have_their_frequency_and_amplitude():
     exc = build_excitation(section(kind="stepped_sine", freqs_hz=(50.0, 120.0, 300.0), dwell_s=0.5,
-                                   amplitude_v=20.0), RATE_HZ)
+                                   amplitude_v=20.0), RATE_HZ, LAYOUT)
     assert [(s.freq_hz, s.amplitude_v) for s in exc.steps] == [(50.0, 20.0), (120.0, 20.0), (300.0, 20.0)]
     for step in exc.steps:
         piece = exc.signal[step.first_tick - exc.start_tick:step.stop_tick - exc.start_tick, 0]
@@ -38,7 +40,7 @@ def test_stepped_sine_steps_have_their_frequency_and_amplitude():
 
 
 def test_a_sine_at_several_amplitudes():
-    exc = build_excitation(section(kind="sine", freqs_hz=(110.0,), amplitudes_v=(10.0, 40.0), dwell_s=0.2), RATE_HZ)
+    exc = build_excitation(section(kind="sine", freqs_hz=(110.0,), amplitudes_v=(10.0, 40.0), dwell_s=0.2), RATE_HZ, LAYOUT)
     assert [s.amplitude_v for s in exc.steps] == [10.0, 40.0]
     assert np.max(np.abs(exc.signal[:2000, 0])) == pytest.approx(10.0, rel=1e-3)
     assert np.max(np.abs(exc.signal[2000:, 0])) == pytest.approx(40.0, rel=1e-3)
@@ -72,8 +74,13 @@ def test_an_excitation_the_safety_layer_would_distort_is_refused_with_the_fix(fi
     ({"kind": "sine", "freqs_hz": (110.0, 120.0), "amplitudes_v": (10.0,)}, "a sine needs one frequency"),
     ({"kind": "noise"}, "kind must be one of none, chirp, stepped_sine, sine"),
     ({"kind": "chirp", "f0_hz": 700.0}, "f0_hz must lie in \\(0, f1_hz\\)"),
-    ({"actuators": ("2X",)}, "actuators must be actuators of 2H, 2V, 3H, 3V"),
+    ({"actuators": ("2H", "2H")}, "actuators must be distinct actuator names"),
 ])
 def test_bad_excitation_sections_name_the_rule(fields, message):
     with pytest.raises(ConfigError, match=message):
         RigConfig().replace("excitation", **fields)
+
+
+def test_an_excitation_on_an_actuator_the_rig_does_not_have_is_refused_when_the_loop_is_built():
+    with pytest.raises(ConfigError, match=r"\[excitation\].actuators: unknown actuator '2X' \(actuators: 2H, 2V, 3H, 3V\)"):
+        build(RigConfig().replace("excitation", kind="chirp", actuators=("2X",)))

@@ -43,11 +43,11 @@ def test_same_seed_gives_bit_identical_runs_and_another_seed_does_not():
 
 def test_nan_in_a_current_channel_latches_at_that_tick_and_heads_to_offset():
     setup, rows = run(config(controller={"mode": "fxlms"}), inject_nan=(1500, "current_2V_a"))
-    latched, tick, reason = safety.fault_info(setup.safety_args[1])
+    latched, tick, reason = safety.fault_info(setup.sf.state)
     assert (latched, tick, reason) == (True, 1500, "non-finite input sample")
     command = rows[:, 12:16]
     before, after = command[1499], command[1500]
-    step = setup.safety_args[0][4]
+    step = setup.sf.params.step_v
     for a in range(4):  # from the faulting tick on, every command moves toward the offset (or sits on it)
         assert abs(after[a] - 500.0) <= max(abs(before[a] - 500.0) - step, 0.0) + 1e-9
     assert np.all(np.abs(command[1600:5000] - 500.0) < 1e-9)  # until the stop ramp at the end (tick 5000)
@@ -58,7 +58,7 @@ def test_a_350_us_stall_counts_exactly_three_overruns_and_rephases_without_a_bur
     setup, rows = run(cfg, pace="virtual", stall_tick=1000, stall_ns=350_000, virtual_compute_ns=5_000)
     assert setup.counters[loop.C_OVERRUNS] == 3
     assert setup.counters[loop.C_MAX_CONSECUTIVE] == 1
-    assert safety.fault_info(setup.safety_args[1])[0] is False
+    assert safety.fault_info(setup.sf.state)[0] is False
     # lateness histogram: every on-time tick woke exactly at its deadline on the virtual clock
     assert setup.histograms[1].sum() == setup.counters[loop.C_TICKS] - 1 - 1
 
@@ -66,7 +66,7 @@ def test_a_350_us_stall_counts_exactly_three_overruns_and_rephases_without_a_bur
 def test_consecutive_overruns_latch_a_fault():
     cfg = config(loop={"duration_s": 0.05})
     setup, _ = run(cfg, pace="virtual", virtual_compute_ns=150_000)  # every tick takes 1.5 periods
-    assert safety.fault_info(setup.safety_args[1])[2] == "consecutive overruns"
+    assert safety.fault_info(setup.sf.state)[2] == "consecutive overruns"
 
 
 def test_fxlms_switched_on_reduces_the_1x_bearing_displacement_by_90_percent_within_8_s():
@@ -96,7 +96,7 @@ def test_runner_summary_has_the_documented_keys():
 
 
 def test_slots_are_not_read_while_a_write_is_in_progress():
-    slots = np.zeros(loop.SLOTS_SIZE)
+    slots = np.zeros(loop.slots_size(4))
     snapshot = slots.copy()
     slots[loop.S_SEQ] = 3  # odd: a writer is mid-update
     slots[loop.S_MU] = 9.0
@@ -123,7 +123,7 @@ def test_ppf_on_the_run_up_cuts_the_first_resonance_peak_by_a_third():
 
 def test_inf_in_the_encoder_angle_latches_a_fault():
     setup, _ = run(config(controller={"mode": "fxlms"}), inject_inf=(777, "angle_rad"))
-    assert safety.fault_info(setup.safety_args[1]) == (True, 777, "non-finite input sample")
+    assert safety.fault_info(setup.sf.state) == (True, 777, "non-finite input sample")
 
 
 def test_ppf_switched_on_through_the_slots_while_the_loop_runs():

@@ -21,13 +21,13 @@ def run(state, commands, finite=True, fresh=True, stop=False, overrun=False, sta
 
 
 def at_offset():
-    state = safety.make_state(PARAMS)
+    state = safety.make_state(PARAMS, 4)
     run(state, [[500.0] * 4] * 60)  # ramp up from 0 V at the slew limit
     return state
 
 
 def test_starts_at_zero_and_ramps_to_the_command_at_the_slew_limit():
-    state = safety.make_state(PARAMS)
+    state = safety.make_state(PARAMS, 4)
     outputs, _ = run(state, [[500.0] * 4] * 60)
     assert np.all(np.abs(np.diff(outputs[:, 0], prepend=0.0)) <= STEP_V + 1e-12)
     assert outputs[49, 0] == pytest.approx(500.0) and outputs[48, 0] < 500.0
@@ -43,7 +43,7 @@ def test_window_and_clamp_hold_under_a_saturated_controller():
 
 def test_clamp_never_lets_a_stack_see_tension():
     params = safety.SafetyParams(offset_v=100.0, window_v=400.0)
-    state = safety.make_state(params)
+    state = safety.make_state(params, 4)
     out = np.empty(4)
     for k in range(200):
         safety.safety_step(params.kernel_params(), state, np.full(4, -300.0), True, True, False, False, k, out)

@@ -1,0 +1,165 @@
+"""``rt-layout``: the layouts a rig description gives, for review before the rig is wired.
+
+    rt-layout                                    # the IMS preset at the defaults (10 kHz)
+    rt-layout my_rig.toml --rate 5000            # a rotor spec of your own
+    rt-layout --config rig.toml --json           # the model of a rig config, as JSON
+    rt-layout my_rig.toml --dbc my_rig.dbc       # also write the CAN DBC generated for it
+
+It prints every actuator (bearing, plane node, direction, nominal
+electrics) and sensor, then every layout derived from them (hil.layout):
+the simulator's frame, the link frame a DAQ delivers, the ring row that is
+also a recording's row, the command; then the wire frames (CAN FD
+DAQ_BLOCK / COMMAND_BLOCK, MAVLink 2 TUNNEL) and whether each link carries
+them at the rate (the bus budget rt-loop checks before it touches a bus).
+
+Exit status: 0 printed (a link that cannot carry the rate is reported, not
+an error), 2 bad input (one line, nothing written).
+"""
+
+import argparse
+import json
+import sys
+
+from drivers.budget import BudgetError, can_budget, check, serial_budget
+from drivers.canbus import COMMAND_FRAME, INPUT_FRAME
+from drivers.dbc import block_format, default_references, generate_dbc, load_dbc_text
+from drivers.mavlink_serial import TUNNEL_FIELD_BYTES, TUNNEL_PAYLOAD_BYTES
+from drivers.wire import BlockFormat, WireError
+from hil.layout import RigLayout
+from rt.build import load_rotor
+from rt.config import DEFAULT_SPEC, ConfigError, RigConfig, load_config
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="rt-layout", description="Print the channels, columns, units and wire frames a "
+                                "rig description gives, and the bus budget of each link.",
+                                epilog="Exit status: 0 printed (links that cannot carry the rate are reported), "
+                                       "2 bad input.")
+    p.add_argument("spec", nargs="?", help="rotor spec (TOML path or preset name; default: the --config's model, "
+                                           f"else {DEFAULT_SPEC})")
+    p.add_argument("--config", help="rig config whose [model].spec, [loop].rate_hz and [driver] link settings "
+                                    "to use")
+    p.add_argument("--rate", type=float, metavar="HZ", help="sample rate for the budgets (default the config's, 10000)")
+    p.add_argument("--references", metavar="NAME,NAME",
+                   help="strain sensors the DAQ block carries (default: the first actuator's strain gauge, if any; "
+                        "'' for none)")
+    p.add_argument("--samples", type=int, help="CAN: samples per block (default: as many as fit 64 bytes)")
+    p.add_argument("--dbc", metavar="OUT.dbc", help="write the generated DBC to this file")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    return p
+
+
+def describe(config, spec, references=None, samples=None):
+    """A JSON-ready dict: the rig's actuators, sensors, layouts and wire frames with their budgets."""
+    layout = RigLayout.from_spec(spec)
+    rate = config.loop.rate_hz
+    d = config.driver
+    out = layout.describe()
+    out["spec"] = spec.name
+    out["rate_hz"] = rate
+    out["actuators"] = [{"name": a.name, "bearing": spec.bearing_of(a.name).name, "node": a.node,
+                         "direction": a.direction, "offset_v": spec.bearing_of(a.name).offset_v,
+                         "capacitance_f": a.electrics.capacitance_f,
+                         "amplifier_bandwidth_hz": a.electrics.amplifier_bandwidth_hz} for a in spec.actuators]
+    references = default_references(spec) if references is None else tuple(references)
+    links = {}
+    try:
+        text = generate_dbc(spec, samples=samples, references=references)
+        database = load_dbc_text(text)
+        daq = block_format(database.get_message_by_name(INPUT_FRAME))
+        command = block_format(database.get_message_by_name(COMMAND_FRAME))
+        links["can"] = _link(daq, command, lambda: can_budget((daq.size_bytes, command.size_bytes),
+                                                              (rate / daq.samples, rate / command.samples),
+                                                              d.bitrate, d.data_bitrate))
+    except WireError as error:
+        text = None
+        links["can"] = {"error": str(error)}
+    if text is not None:
+        daq_s = BlockFormat(daq.channels, d.samples_per_block, daq.count_bytes, crc=False)
+        command_s = BlockFormat(command.channels, d.samples_per_block, command.count_bytes, crc=False)
+        if daq_s.size_bytes > TUNNEL_PAYLOAD_BYTES:
+            links["serial"] = {"error": f"a block of {d.samples_per_block} samples is {daq_s.size_bytes} bytes, a "
+                                        f"TUNNEL message holds {TUNNEL_PAYLOAD_BYTES}"}
+        else:
+            links["serial"] = _link(daq_s, command_s, lambda: serial_budget(
+                (daq_s.size_bytes + TUNNEL_FIELD_BYTES, command_s.size_bytes + TUNNEL_FIELD_BYTES),
+                (rate / daq_s.samples, rate / command_s.samples), d.baud))
+    out["links"] = links
+    return out, text
+
+
+def _link(daq, command, budget):
+    entry = {"samples_per_block": daq.samples, "input_channels": list(daq.names), "input_bytes": daq.size_bytes,
+             "command_channels": list(command.names), "command_bytes": command.size_bytes}
+    try:
+        found = budget()
+        entry["budget"] = found.describe()
+        entry["utilisation"] = round(found.utilisation, 4)
+        check(found)
+        entry["fits"] = True
+    except BudgetError as error:
+        entry["fits"] = False
+        entry["budget"] = str(error)
+    return entry
+
+
+def print_text(info, out):
+    out.write(f"rig {info['spec']!r} at {info['rate_hz']:g} Hz: {len(info['actuators'])} actuators, "
+              f"{len(info['sensors'])} sensors\n")
+    for a in info["actuators"]:
+        out.write(f"  actuator {a['name']}: {a['bearing']!r} node {a['node']} {a['direction']}, offset "
+                  f"{a['offset_v']:g} V, nominal {a['capacitance_f'] * 1e6:.3g} uF, amplifier "
+                  f"{a['amplifier_bandwidth_hz']:g} Hz\n")
+    for s in info["sensors"]:
+        where = f"on {s['actuator']}" if "actuator" in s else f"node {s['node']} {s['direction']}"
+        out.write(f"  sensor {s['name']}: {s['kind']} {where}\n")
+    for key, title in (("sim_frame", "sim frame (the plant, per tick)"), ("link_frame", "link frame (a DAQ, per "
+                       "sample)"), ("ring_and_recording", "ring row = recording row"), ("command", "command")):
+        rows = info[key]
+        out.write(f"{title}: {len(rows)} columns\n")
+        out.write("".join(f"  {r['column']:3d}  {r['name']:<28s} {r['unit']}\n" for r in rows))
+    for name, link in info["links"].items():
+        if "error" in link:
+            out.write(f"{name}: cannot carry this rig: {link['error']}\n")
+            continue
+        verdict = "fits" if link["fits"] else "DOES NOT FIT"
+        out.write(f"{name}: {link['samples_per_block']} samples per block, input {link['input_bytes']} bytes "
+                  f"({', '.join(link['input_channels'])}), command {link['command_bytes']} bytes; {verdict}: "
+                  f"{link['budget']}\n")
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    try:
+        config = load_config(args.config) if args.config else RigConfig()
+        if args.rate is not None:
+            config = config.replace("loop", rate_hz=args.rate)
+        spec = load_rotor(args.spec or config.model_spec, "spec").spec
+        RigLayout.from_spec(spec)
+        references = None
+        if args.references is not None:
+            references = tuple(x.strip() for x in args.references.split(",") if x.strip())
+        info, text = describe(config, spec, references, args.samples)
+        if args.dbc:
+            if text is None:
+                raise ConfigError(f"--dbc: no DBC for this rig: {info['links']['can']['error']}")
+            with open(args.dbc, "w") as handle:
+                handle.write(text)
+    except (ConfigError, ValueError) as error:
+        print(f"rt-layout: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"rt-layout: cannot write {args.dbc}: {error.strerror}", file=sys.stderr)
+        return 2
+    if args.json:
+        json.dump(info, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print_text(info, sys.stdout)
+        if args.dbc:
+            print(f"wrote {args.dbc}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
