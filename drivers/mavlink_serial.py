@@ -120,9 +120,9 @@ class MavlinkEndpoint:
 
     def send_corrupted(self, payload):
         """Write the message of ``payload`` with one byte of its payload flipped: its CRC fails."""
-        frame = bytearray(self.encode(payload))
-        frame[10 + TUNNEL_FIELD_BYTES + 4] ^= 0x5A  # inside the block, past the MAVLink 2 header
-        self.port.write(bytes(frame))
+        message = bytearray(self.encode(payload))
+        message[10 + TUNNEL_FIELD_BYTES + 4] ^= 0x5A  # inside the block, past the MAVLink 2 header
+        self.port.write(bytes(message))
 
     def receive(self, timeout_s):
         data = self.port.read(timeout_s)

@@ -50,7 +50,9 @@ def parser():
 
 
 def describe(config, spec, references=None, samples=None):
-    """A JSON-ready dict: the rig's actuators, sensors, layouts and wire frames with their budgets."""
+    """(A JSON-ready dict: the rig's actuators, sensors, layouts and wire frames with their budgets; the DBC
+    text, or None when the rig's frames do not fit CAN FD). ``references`` or ``samples`` asked for and
+    impossible: WireError (the user's input), not a report."""
     layout = RigLayout.from_spec(spec)
     rate = config.loop.rate_hz
     d = config.driver
@@ -61,6 +63,7 @@ def describe(config, spec, references=None, samples=None):
                          "direction": a.direction, "offset_v": spec.bearing_of(a.name).offset_v,
                          "capacitance_f": a.electrics.capacitance_f,
                          "amplifier_bandwidth_hz": a.electrics.amplifier_bandwidth_hz} for a in spec.actuators]
+    asked = references
     references = default_references(spec) if references is None else tuple(references)
     links = {}
     try:
@@ -72,6 +75,8 @@ def describe(config, spec, references=None, samples=None):
                                                               (rate / daq.samples, rate / command.samples),
                                                               d.bitrate, d.data_bitrate))
     except WireError as error:
+        if samples is not None or asked is not None:
+            raise
         text = None
         links["can"] = {"error": str(error)}
     if text is not None:

@@ -45,3 +45,69 @@ def test_a_dbc_that_disagrees_with_the_block_layout_is_refused(database, tmp_pat
     bad.write_text(text)
     with pytest.raises(WireFormatError, match="s1_current_2H_a must start at bit 320 with the scale and offset of sample 0"):
         block_format(load_database(bad).get_message_by_name("DAQ_BLOCK"))
+
+
+# -- the DBC from the rig description ------------------------------------------------------------------------
+
+def test_the_shipped_ims_dbc_is_what_the_generator_writes_for_the_ims_preset():
+    from drivers.dbc import generate_dbc
+    from hil.presets import preset_path
+    from hil.spec import read_spec
+
+    assert generate_dbc(read_spec(preset_path()), version="rotorsense-ims-daq-1") == IMS_DBC.read_text()
+
+
+@pytest.mark.parametrize("make, samples, channels", [("two", 3, 8), ("six", 1, 16)])
+def test_a_rigs_dbc_carries_its_actuators_and_the_first_strain_gauge(make, samples, channels):
+    """Channels: voltage and current per stack, angle, speed, zero mark, the first stack's gauge; samples: as
+    many int16 samples as fit 64 bytes after the 8-byte header and the 4-byte CRC (two: 3 x 16 = 48 <= 52)."""
+    from drivers.dbc import generate_dbc, load_dbc_text
+    from hil.spec import parse_spec
+    from tests.rigs import six_actuator_rig, two_actuator_rig
+
+    spec = parse_spec({"two": two_actuator_rig, "six": six_actuator_rig}[make]())
+    n = len(spec.actuators)
+    assert channels == 2 * n + 3 + 1
+    fit = (64 - 8 - 4) // (channels * 2)  # header 8 bytes, CRC 4, int16 counts
+    database = load_dbc_text(generate_dbc(spec))
+    daq = block_format(database.get_message_by_name("DAQ_BLOCK"))
+    command = block_format(database.get_message_by_name("COMMAND_BLOCK"))
+    assert daq.samples == fit == samples and len(daq.channels) == channels
+    assert daq.names[-1] == f"gauge_{spec.actuator_names[0]}_m"
+    assert command.names == tuple(f"command_{a}_v" for a in spec.actuator_names)
+
+
+def test_blocks_that_do_not_fit_the_rig_are_refused_naming_what_differs():
+    from drivers.dbc import check_against_layout, channel_codings
+    from drivers.wire import BlockFormat
+    from hil.layout import RigLayout
+    from hil.spec import parse_spec
+    from tests.rigs import two_actuator_rig
+
+    spec = parse_spec(two_actuator_rig())
+    layout = RigLayout.from_spec(spec)
+    inputs, commands = channel_codings(spec)
+    check_against_layout(BlockFormat(inputs, 1), BlockFormat(commands, 1), layout)  # its own blocks fit
+    ims = load_database()
+    ims_daq, ims_command = (block_format(ims.get_message_by_name(m)) for m in ("DAQ_BLOCK", "COMMAND_BLOCK"))
+    with pytest.raises(WireFormatError, match=r"DAQ_BLOCK channel 'voltage_2H_v' is not a channel of the rig"):
+        check_against_layout(ims_daq, ims_command, layout)
+    with pytest.raises(WireFormatError, match=r"DAQ_BLOCK lacks 'current_up_a'"):
+        check_against_layout(BlockFormat(inputs[:3] + inputs[4:], 1), BlockFormat(commands, 1), layout)
+    with pytest.raises(WireFormatError, match=r"COMMAND_BLOCK carries \['command_up_v', 'command_left_v'\]"):
+        check_against_layout(BlockFormat(inputs, 1), BlockFormat(commands[::-1], 1), layout)
+
+
+def test_a_rig_too_large_for_one_can_fd_frame_is_refused_with_the_reason():
+    from drivers.dbc import generate_dbc
+    from hil.spec import parse_spec
+    from tests.rigs import six_actuator_rig
+
+    spec = six_actuator_rig()
+    bearing = spec["active_bearings"][0]
+    for k in range(12):  # 6 + 12 stacks: 36 V/I channels + 4 = 40 int16 = 80 bytes, more than 64
+        spec["active_bearings"].append({**{k: v for k, v in bearing.items() if k != "actuators"},
+                                        "name": f"extra{k}", "nodes": [8 + k],
+                                        "actuators": [{"name": f"x{k}", "node": 8 + k, "direction": "y"}]})
+    with pytest.raises(WireFormatError, match="one sample of 40 channels does not fit a 64-byte CAN FD frame"):
+        generate_dbc(parse_spec(spec))

@@ -1,0 +1,59 @@
+"""A rig other than the IMS bench over the buses: its DBC generated from its description, the fake DAQ running
+its plant, closed-loop FxLMS as in the sim."""
+
+import numpy as np
+import pytest
+
+from rt import loop
+from rt.build import build
+from tests.drivers.link_helpers import (CAN_RATE_HZ, SERIAL_RATE_HZ, fake_daq_for, link_config, run_against,
+                                        unique_channel)
+from tests.rigs import two_actuator_rig, write_spec
+from tests.rt.test_loop import one_x
+
+SPEED_RPM = 8000.0
+
+
+@pytest.fixture(scope="module")
+def spec_path(tmp_path_factory):
+    return write_spec(two_actuator_rig(), tmp_path_factory.mktemp("rig") / "two.toml")
+
+
+def can_pair(spec_path, **sections):
+    cfg = link_config({"name": "can", "interface": "virtual", "channel": unique_channel(), "watchdog_ms": 500.0},
+                      CAN_RATE_HZ, model={"spec": spec_path}, **sections)
+    return cfg, fake_daq_for(cfg, pace="lockstep")
+
+
+def serial_pair(spec_path, **sections):
+    probe = link_config({"name": "sim"}, SERIAL_RATE_HZ, model={"spec": spec_path})
+    daq = fake_daq_for(probe.replace("driver", name="serial"), pace="lockstep")
+    cfg = link_config({"name": "serial", "device": daq.device, "watchdog_ms": 500.0}, SERIAL_RATE_HZ,
+                      model={"spec": spec_path}, safety={"watchdog_ticks": 25}, **sections)
+    return cfg, daq
+
+
+@pytest.mark.parametrize("pair,rate", [(can_pair, CAN_RATE_HZ), (serial_pair, SERIAL_RATE_HZ)],
+                         ids=["can-virtual", "serial-pty"])
+def test_fxlms_on_a_two_stack_rig_over_the_link_attenuates_as_in_the_sim(spec_path, pair, rate):
+    sections = {"loop": {"duration_s": 3.0},
+                "controller": {"mode": "fxlms", "fxlms_on_s": 0.5, "fxlms_mu": 0.2 if rate > 3000 else 0.5}}
+    cfg, daq = pair(spec_path, **sections)
+    setup, rows, summary, _ = run_against(cfg, daq)
+    assert setup.driver.channels == setup.layout.link_channels and setup.layout.actuators == ("left", "up")
+    assert setup.driver.input_format.names[-1] == "gauge_left_m"  # the generated DBC's reference channel
+    sim = build(cfg.replace("driver", name="sim"))
+    loop.run_loop(*sim.kernel_args())
+    sim_rows, _ = sim.ring.reader().read()
+    ri = setup.layout.ring
+
+    def attenuation(ticks, column):
+        before = slice(int(0.1 * rate), int(0.5 * rate))
+        after = slice(int(2.25 * rate), int(2.75 * rate))
+        return 1 - one_x(ticks[after], column, SPEED_RPM) / one_x(ticks[before], column, SPEED_RPM)
+
+    for column in (ri.true, ri.virtual):  # the gauge of 'left' (through the link) and its virtual displacement
+        over_link, in_sim = attenuation(rows, column), attenuation(sim_rows, column)
+        assert in_sim > 0.9 and abs(over_link - in_sim) <= 0.05, (column, over_link, in_sim)
+    assert np.isnan(rows[:, ri.true + 1]).all()  # 'up' has no gauge on the link: not measured, never invented
+    assert summary["link"]["samples_lost"] == 0 and summary["faults"] == []

@@ -1,0 +1,76 @@
+"""hil.layout: every layout of a rig from its description, the IMS preset's as the code before it laid them out."""
+
+import pytest
+
+from hil.layout import RigLayout, unit
+from hil.presets import preset_path
+from hil.spec import Sensor, read_spec
+
+IMS = ("2H", "2V", "3H", "3V")
+
+
+@pytest.fixture(scope="module")
+def ims():
+    return RigLayout.from_spec(read_spec(preset_path()))
+
+
+def test_the_ims_ring_row_is_the_one_recordings_have_always_had(ims):
+    """The 30 columns of every IMS recording made before the layouts were derived (written out by hand)."""
+    expected = (["time_s", "speed_rpm", "angle_rad", "zero_mark"] + [f"virtual_{a}_m" for a in IMS]
+                + [f"true_{a}_m" for a in IMS] + [f"command_{a}_v" for a in IMS]
+                + [f"filtered_voltage_{a}_v" for a in IMS] + ["safety_mode"] + [f"voltage_{a}_v" for a in IMS]
+                + [f"current_{a}_a" for a in IMS] + ["input_lost"])
+    assert ims.ring_columns == tuple(expected)
+    r = ims.ring
+    assert (r.virtual, r.true, r.command, r.filtered, r.safety_mode, r.voltage, r.current, r.input_lost, r.width) == \
+        (4, 8, 12, 16, 20, 21, 25, 29, 30)
+
+
+def test_the_ims_frames(ims):
+    f, link = ims.frame, ims.link_frame
+    assert (f.voltage, f.current, f.sensors, f.true, f.width) == (4, 8, 12, 24, 28)  # 12 spec sensors
+    assert (link.voltage, link.current, link.sensors, link.true, link.width) == (4, 8, 12, 12, 16)
+    assert ims.frame_channels[f.sensors:f.true] == tuple(s.name for s in read_spec(preset_path()).sensors)
+    assert ims.link_channels[link.true:] == tuple(f"true_stack_{a}_m" for a in IMS)
+    assert ims.command_channels == tuple(f"command_{a}_v" for a in IMS)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 6, 8])
+def test_any_number_of_actuators_gives_contiguous_groups_in_name_order(n):
+    names = tuple(f"act{k}" for k in range(n))
+    sensors = (Sensor("probe", "eddy_current", node=3, direction="y"),)
+    layout = RigLayout(names, sensors)
+    r, f = layout.ring, layout.frame
+    for group, start in (("virtual", r.virtual), ("true", r.true), ("command", r.command), ("voltage", r.voltage)):
+        suffix = "v" if group in ("command", "voltage") else "m"
+        assert layout.ring_columns[start:start + n] == tuple(f"{group}_{a}_{suffix}" for a in names)
+    assert r.width == len(layout.ring_columns) == 6 * n + 6
+    assert f.width == len(layout.frame_channels) == 3 * n + 5 and layout.frame_channels[f.sensors] == "probe"
+    assert layout.indices(names[::-1]) == list(range(n))[::-1]
+
+
+def test_bad_names_are_refused_with_the_rigs_actuators():
+    layout = RigLayout(("a", "b"))
+    with pytest.raises(ValueError, match=r"\[x\].y: unknown actuator 'c' \(actuators: a, b\)"):
+        layout.indices(["a", "c"], "[x].y")
+    with pytest.raises(ValueError, match="the rig has no actuators"):
+        RigLayout(())
+
+
+def test_a_strain_gauge_block_channel_fills_its_actuators_elongation(ims):
+    assert ims.block_target("strain_2H_m") == "true_stack_2H_m"
+    assert ims.block_target("voltage_3V_v") == "voltage_3V_v"
+    assert ims.block_target("strain_2H") is None and ims.block_target("force_2H_n") is None
+
+
+def test_units_come_from_the_names():
+    assert [unit(n) for n in ("time_s", "voltage_2H_v", "current_a_a", "true_x_m", "speed_rpm", "zero_mark",
+                              "safety_mode")] == ["s", "V", "A", "m", "rpm", "1", "rt.safety.MODE_*"]
+
+
+def test_describe_lists_every_column_with_its_unit(ims):
+    info = ims.describe()
+    assert info["actuators"] == list(IMS)
+    assert [r["name"] for r in info["ring_and_recording"]] == list(ims.ring_columns)
+    forces = [r for r in info["sim_frame"] if r["name"].startswith("force_")]
+    assert forces and all(r["unit"] == "N" for r in forces)

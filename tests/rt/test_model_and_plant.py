@@ -1,0 +1,111 @@
+"""The model the loop believes ([model].spec) apart from the plant the simulator runs ([sim].spec)."""
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from diag.pipeline import diagnose_points
+from dsp import selfsense
+from hil.presets import preset_path
+from hil.rotor import RotorModel
+from hil.spec import parse_spec
+from rt.build import build, load_rotor, secondary_path, stated_hysteresis, steps_duration_s
+from rt.config import ConfigError, RigConfig
+from tests.rigs import two_actuator_rig, write_spec
+from tests.rt.test_rigs import diagnosed, run
+
+CAPACITANCE_SCALE = 1.10  # the plant's stacks have 10 % more capacitance than their nominal model
+DISC_SPRING_SCALE = 1.25
+
+
+@pytest.fixture(scope="module")
+def perturbed(tmp_path_factory):
+    """The IMS preset with stiffer disc springs and larger stack capacitances: a plant the model misjudges."""
+    spec = tomllib.loads(preset_path().read_text())
+    spec["rotor"]["name"] = "IMS bench, as built"
+    spec["stack_electrics"]["capacitance_f"] *= CAPACITANCE_SCALE
+    spec["active_bearings"][0]["disc_spring_stiffness_n_per_m"] *= DISC_SPRING_SCALE
+    return write_spec(spec, tmp_path_factory.mktemp("plant") / "as_built.toml")
+
+
+def test_the_loop_designs_from_the_model_and_the_sim_runs_the_plant(perturbed):
+    config = RigConfig().replace("sim", spec=perturbed).replace("model", spec="ims_testbench")
+    setup = build(config)
+    nominal = load_rotor("ims_testbench")
+    plant = setup.driver.plant_config.rotor
+    assert setup.rotor.spec.name == "IMS rotor test bench" and plant.spec.name == "IMS bench, as built"
+    nominal_table = stated_hysteresis(nominal.spec.actuators[0].electrics, "ellipse", config.loop.rate_hz)
+    plant_table = stated_hysteresis(plant.spec.actuators[0].electrics, "ellipse", config.loop.rate_hz)
+    assert np.array_equal(setup.ss.tables[0], nominal_table.kernel_table())
+    assert not np.allclose(setup.ss.tables[0], plant_table.kernel_table(), rtol=0.05)
+    grid = setup.fx.grid
+    model_path = secondary_path(nominal, setup.chain, ("2H", "2V"), ("2H", "2V"), grid, 8000.0, 10_000.0)
+    scale = np.max(np.abs(model_path.response))  # one BLAS thread in build, several here: rounding differs
+    assert np.max(np.abs(setup.fx.path_re + 1j * setup.fx.path_im - model_path.response)) <= 1e-9 * scale
+    # the plant's own electrics are what the sim's currents come from
+    assert setup.driver.plant.kernel.capacitance_f[0] == pytest.approx(
+        nominal.spec.actuators[0].electrics.capacitance_f * CAPACITANCE_SCALE)
+
+
+def test_a_model_that_misjudges_the_stacks_self_senses_worse(perturbed):
+    """The electrical charge the chain subtracts is the nominal stack's: 10 % too little for the as-built one, so
+    under a 200 Hz, 50 V sine on 2H at standstill the virtual displacement departs from the true one."""
+    freq = 200.0
+
+    def error(model):
+        config = (RigConfig().replace("sim", spec=perturbed, speed_rpm=0.0).replace("model", spec=model)
+                  .replace("loop", duration_s=1.2, pace="fast")
+                  .replace("excitation", kind="sine", freqs_hz=(freq,), amplitudes_v=(50.0,), dwell_s=1.0,
+                           start_s=0.1, actuators=("2H",)))
+        setup, rows = run(config)
+        ri = setup.layout.ring
+        window = slice(4000, 10000)
+        t = rows[window, ri.time]
+        basis = np.exp(-2j * np.pi * freq * t)
+        virtual = np.mean(rows[window, ri.virtual] * basis) / selfsense.chain_response(setup.chain, [freq])[0]
+        true = np.mean(rows[window, ri.true] * basis)
+        return abs(virtual / true - 1)
+
+    same, apart = error(perturbed), error("ims_testbench")
+    print(f"virtual vs true at {freq:g} Hz: {100 * same:.2f} % with the right model, {100 * apart:.2f} % with the nominal")
+    assert apart > 5 * same and apart > 0.05, (same, apart)
+
+
+def test_the_live_diagnosis_estimates_with_the_model(perturbed):
+    base = (RigConfig().replace("sim", spec=perturbed, steps_rpm=(8000.0, 10000.0), dwell_s=1.5)
+            .replace("model", spec="ims_testbench"))
+    base = base.replace("loop", pace="fast", duration_s=steps_duration_s(base.sim))
+    reference, _ = diagnosed(base.replace("sim", unbalances=()))
+    points = reference.bins.points(base.diagnosis.min_windows)
+    live, result = diagnosed(base.replace("sim", unbalances=({"ring": "ring3", "gmm": 80.0, "deg": -60.0},)), points)
+    case = live.bins.points(base.diagnosis.min_windows)
+    nominal = load_rotor("ims_testbench")
+    as_built = RotorModel(parse_spec(tomllib.loads(open(perturbed).read())))
+    with_model = diagnose_points(nominal, case, points)
+    with_plant = diagnose_points(as_built, case, points)
+    assert result["magnitude_gmm"] == with_model["magnitude_gmm"] and result["phase_deg"] == with_model["phase_deg"]
+    assert abs(with_plant["magnitude_gmm"] - with_model["magnitude_gmm"]) > 0.1  # the model does make a difference
+    assert result["location"] == "ring3"
+
+
+def test_only_a_sim_spec_is_both_model_and_plant():
+    config = RigConfig().replace("sim", spec="ims_testbench")
+    assert config.model_spec == config.plant_spec == "ims_testbench"
+    assert RigConfig().model_spec == RigConfig().plant_spec == "ims_testbench"
+
+
+def test_a_plant_with_other_channels_than_the_model_is_refused(tmp_path):
+    other = write_spec(two_actuator_rig(), tmp_path / "two.toml")
+    with pytest.raises(ConfigError, match=r"\[sim\].spec .* has other actuators or sensors than the model .* "
+                                          r"\(plant: left, up; model: 2H, 2V, 3H, 3V\)"):
+        build(RigConfig().replace("sim", spec=other).replace("model", spec="ims_testbench"))
+
+
+def test_a_model_without_actuators_is_refused(tmp_path):
+    spec = tomllib.loads(preset_path().read_text())
+    spec.pop("active_bearings")
+    spec["sensors"] = [s for s in spec["sensors"] if s["kind"] == "eddy_current"]
+    path = write_spec(spec, tmp_path / "passive.toml")
+    with pytest.raises(ConfigError, match=r"the rig has no actuators"):
+        build(RigConfig().replace("model", spec=path))
