@@ -230,7 +230,7 @@ def residual_unbalance(rotor, total_gmm, seed=0, nodes=None):
 
 PlantKernel = namedtuple("PlantKernel", (
     "modal_stiffness modal_damping modal_gyroscopic modal_input modal_output residual residual_rate profile "
-    "play_radii_v play_weights_f noise_std lag_tau_s lag_half lag_full offset_v capacitance_f leak_conductance_s "
+    "play_radii_v play_weights_f noise_std lag_tau_s lag_start lag_half lag_full offset_v capacitance_f leak_conductance_s "
     "charge_gain period_s current_offset_a current_drift_a current_drift_rad_s frame"))
 PlantKernel.__doc__ = """Everything :func:`plant_step` reads, built once per run by :class:`Plant`.
 
@@ -239,8 +239,8 @@ Modal model (m modes, r mechanical outputs, k = actuators + 2 inputs):
 (m, m), ``modal_input`` (m, k), ``modal_output`` (r, m), ``residual`` and
 ``residual_rate`` (r, k) the static correction and its damping term;
 ``profile`` (2, p) [times s, speeds rad/s]. Per actuator (a,): the
-amplifier's time constant ``lag_tau_s`` and its decay over half and a whole
-step (``lag_half``, ``lag_full``), ``offset_v``, linear ``capacitance_f``,
+amplifier's time constant ``lag_tau_s`` and its decay at the step's start,
+over half and over a whole step (``lag_start`` = 1, ``lag_half``, ``lag_full``), ``offset_v``, linear ``capacitance_f``,
 ``leak_conductance_s``, ``charge_gain`` (C per m of elongation, n d33 k_act),
 the play operators ``play_radii_v`` / ``play_weights_f`` (a, plays);
 ``noise_std`` (frame width,) per channel; scalars ``period_s``, the current's
@@ -330,7 +330,8 @@ class Plant:
             modal_input=modal_input, modal_output=modal_output, residual=residual, residual_rate=residual_rate,
             profile=config.speed.kernel_table(),
             play_radii_v=np.ascontiguousarray(radii), play_weights_f=np.ascontiguousarray(weights),
-            noise_std=noise_std, lag_tau_s=tau, lag_half=lag_half, lag_full=lag_full,
+            noise_std=noise_std, lag_tau_s=tau, lag_start=np.ones(len(actuators)), lag_half=lag_half,
+            lag_full=lag_full,
             offset_v=np.array([b.offset_v for b in bearings]),
             capacitance_f=np.array([a.electrics.capacitance_f for a in actuators]),
             leak_conductance_s=np.array([a.electrics.leak_conductance_s for a in actuators]),
@@ -493,7 +494,6 @@ def plant_step(p, s, command, frame):
     theta0 = clock[1]
     held = np.empty(actuators)
     voltage0 = np.empty(actuators)
-    ones = np.ones(actuators)
     for a in range(actuators):
         held[a] = command[a] if np.isfinite(command[a]) else p.offset_v[a]
         voltage0[a] = electric[a, 0]
@@ -510,7 +510,7 @@ def plant_step(p, s, command, frame):
     v_tmp = np.empty(n)
 
     # stage 1 (s = 0)
-    _inputs(p.offset_v, held, voltage0, ones, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
+    _inputs(p.offset_v, held, voltage0, p.lag_start, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
     _acceleration(lam, damp, gyro, b, omega0, eta, eta_dot, u, k1)
     # stages 2 and 3 (s = h/2)
     omega_m = omega0 + 0.5 * h * alpha

@@ -1,0 +1,78 @@
+"""Tick cost of this source tree against another one (an earlier commit), side by side in alternating runs.
+
+Usage::
+
+    git worktree add /tmp/before <commit>          # the build to compare with, outside this checkout
+    python tools/bench_ab.py --baseline /tmp/before [--rounds 9] [--ticks 50000]
+
+Each round starts one fresh process per tree, in alternating order: it builds the IMS preset's loop
+(sim driver, 8000 rpm, PPF + FxLMS 2x2 on, pace fast), compiles it (numba's cache of that tree), then
+times the compiled ``run_loop`` over ``--ticks`` ticks three times and reports the fastest. The table gives
+the median over rounds of the per-tick cost and the ratio this / baseline, with the spread. Nothing is
+written; both trees' numba caches live in their own ``__pycache__`` folders.
+"""
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+PROBE = r"""
+import json, sys, time
+from rt.build import build
+from rt.config import RigConfig
+ticks = int(sys.argv[1])
+config = (RigConfig().replace("loop", pace="fast", duration_s=ticks / 10_000.0)
+          .replace("controller", mode="ppf+fxlms"))
+warm = build(config.replace("loop", duration_s=0.01))
+warm.kernel(*warm.kernel_args())  # compiled (or loaded from the cache) before timing
+times = []
+for _ in range(3):
+    setup = build(config)
+    args = setup.kernel_args()
+    began = time.perf_counter()
+    setup.kernel(*args)
+    times.append((time.perf_counter() - began) / ticks)
+print(json.dumps({"tick_us": min(times) * 1e6}))
+"""
+
+
+def measure(tree, ticks):
+    done = subprocess.run([sys.executable, "-c", PROBE, str(ticks)], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree)
+    if done.returncode != 0:
+        raise SystemExit(f"bench_ab: the probe failed in {tree}: {done.stderr.strip().splitlines()[-1]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])["tick_us"]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", type=Path, required=True, help="the source tree to compare with")
+    parser.add_argument("--rounds", type=int, default=9)
+    parser.add_argument("--ticks", type=int, default=50_000)
+    args = parser.parse_args()
+    if not (args.baseline / "rt" / "loop.py").is_file():
+        raise SystemExit(f"bench_ab: {args.baseline} is not a rotorsense source tree (no rt/loop.py)")
+    results = {"baseline": [], "this": []}
+    for round_ in range(args.rounds):
+        order = [("baseline", args.baseline), ("this", HERE)]
+        for name, tree in order if round_ % 2 == 0 else order[::-1]:
+            results[name].append(measure(tree, args.ticks))
+        print(f"round {round_ + 1}/{args.rounds}: baseline {results['baseline'][-1]:.3f} us, "
+              f"this {results['this'][-1]:.3f} us", file=sys.stderr, flush=True)
+    ratios = [t / b for t, b in zip(results["this"], results["baseline"])]
+    print("| build | tick us, median | min | max |")
+    print("| --- | --- | --- | --- |")
+    for name in ("baseline", "this"):
+        values = results[name]
+        print(f"| {name} | {statistics.median(values):.3f} | {min(values):.3f} | {max(values):.3f} |")
+    print(f"\nthis / baseline per round: median {statistics.median(ratios):.3f} "
+          f"(min {min(ratios):.3f}, max {max(ratios):.3f}) over {args.rounds} rounds of {args.ticks} ticks")
+
+
+if __name__ == "__main__":
+    main()
