@@ -228,24 +228,33 @@ def residual_unbalance(rotor, total_gmm, seed=0, nodes=None):
     return tuple(Unbalance(f"node:{n}", share * rng.uniform(0.5, 1.5), rng.uniform(-180.0, 180.0)) for n in nodes)
 
 
+# Per-actuator columns of PlantKernel.stacks (one declaration, one position per name).
+STACK_FIELDS = ("lag_tau_s", "lag_start", "lag_half", "lag_full", "offset_v", "capacitance_f", "leak_conductance_s",
+                "charge_gain_c_per_m")
+ST_TAU, ST_LAG_START, ST_LAG_HALF, ST_LAG_FULL, ST_OFFSET, ST_CAPACITANCE, ST_LEAK, ST_CHARGE_GAIN = \
+    range(len(STACK_FIELDS))
+
 PlantKernel = namedtuple("PlantKernel", (
     "modal_stiffness modal_damping modal_gyroscopic modal_input modal_output residual residual_rate profile "
-    "play_radii_v play_weights_f noise_std lag_tau_s lag_start lag_half lag_full offset_v capacitance_f leak_conductance_s "
-    "charge_gain period_s current_offset_a current_drift_a current_drift_rad_s frame"))
+    "play_radii_v play_weights_f noise_std stacks period_s current_offset_a current_drift_a current_drift_rad_s "
+    "frame"))
 PlantKernel.__doc__ = """Everything :func:`plant_step` reads, built once per run by :class:`Plant`.
 
 Modal model (m modes, r mechanical outputs, k = actuators + 2 inputs):
 ``modal_stiffness`` (m,) rad^2/s^2, ``modal_damping`` and ``modal_gyroscopic``
 (m, m), ``modal_input`` (m, k), ``modal_output`` (r, m), ``residual`` and
 ``residual_rate`` (r, k) the static correction and its damping term;
-``profile`` (2, p) [times s, speeds rad/s]. Per actuator (a,): the
-amplifier's time constant ``lag_tau_s`` and its decay at the step's start,
-over half and over a whole step (``lag_start`` = 1, ``lag_half``, ``lag_full``), ``offset_v``, linear ``capacitance_f``,
-``leak_conductance_s``, ``charge_gain`` (C per m of elongation, n d33 k_act),
-the play operators ``play_radii_v`` / ``play_weights_f`` (a, plays);
-``noise_std`` (frame width,) per channel; scalars ``period_s``, the current's
-``current_offset_a``, ``current_drift_a`` and ``current_drift_rad_s``;
-``frame``: the :class:`hil.layout.FrameIndex` it writes."""
+``profile`` (2, p) [times s, speeds rad/s]. Per actuator: ``stacks``
+(actuators, len(STACK_FIELDS)), columns ``ST_*``: the amplifier's time
+constant and its decay at the step's start (1), over half and over a whole
+step, the offset (V), the linear capacitance (F), the leakage conductance
+(S) and the charge per metre of elongation (n d33 k_act, C/m); the play
+operators ``play_radii_v`` / ``play_weights_f`` (actuators, plays);
+``noise_std`` (frame width,) per channel; scalars ``period_s``, the
+current's ``current_offset_a``, ``current_drift_a`` and
+``current_drift_rad_s``; ``frame``: the :class:`hil.layout.FrameIndex` it
+writes. (The per-actuator values share one array: each array a compiled
+kernel takes out of a tuple costs it a reference count per call.)"""
 
 PlantKernelState = namedtuple("PlantKernelState", "modal electric clock rng")
 PlantKernelState.__doc__ = """modal (2, modes) [eta, eta']; electric (actuators, 3 + plays) per stack
@@ -254,11 +263,12 @@ rng (2,) uint64."""
 
 
 @njit(cache=True, nogil=True)
-def _lag_factors(period_s, tau_s, half, full):
+def _lag_factors(period_s, stacks):
     """The amplifier lag's decay over half and a whole step, per actuator (computed as the kernel would)."""
-    for a in range(tau_s.shape[0]):
-        half[a] = np.exp(-0.5 * period_s / tau_s[a])
-        full[a] = np.exp(-period_s / tau_s[a])
+    for a in range(stacks.shape[0]):
+        stacks[a, ST_LAG_START] = 1.0
+        stacks[a, ST_LAG_HALF] = np.exp(-0.5 * period_s / stacks[a, ST_TAU])
+        stacks[a, ST_LAG_FULL] = np.exp(-period_s / stacks[a, ST_TAU])
 
 
 class Plant:
@@ -317,9 +327,13 @@ class Plant:
             radii[k, :count] = actuator.electrics.play_radii_v
             weights[k, :count] = actuator.electrics.play_weights_f
         period_s = 1.0 / config.rate_hz
-        tau = np.array([1.0 / (2 * np.pi * a.electrics.amplifier_bandwidth_hz) for a in actuators])
-        lag_half, lag_full = np.empty(len(actuators)), np.empty(len(actuators))
-        _lag_factors(period_s, tau, lag_half, lag_full)
+        stacks = np.zeros((len(actuators), len(STACK_FIELDS)))
+        stacks[:, ST_TAU] = [1.0 / (2 * np.pi * a.electrics.amplifier_bandwidth_hz) for a in actuators]
+        stacks[:, ST_OFFSET] = [b.offset_v for b in bearings]
+        stacks[:, ST_CAPACITANCE] = [a.electrics.capacitance_f for a in actuators]
+        stacks[:, ST_LEAK] = [a.electrics.leak_conductance_s for a in actuators]
+        stacks[:, ST_CHARGE_GAIN] = [b.n_d33_m_per_v * b.stack_stiffness_n_per_m for b in bearings]
+        _lag_factors(period_s, stacks)
         sigma = {"displacement": noise.displacement_m, "eddy_current": noise.displacement_m,
                  "strain": noise.strain_m, "force": noise.force_n}
         n = len(actuators)
@@ -330,13 +344,7 @@ class Plant:
             modal_input=modal_input, modal_output=modal_output, residual=residual, residual_rate=residual_rate,
             profile=config.speed.kernel_table(),
             play_radii_v=np.ascontiguousarray(radii), play_weights_f=np.ascontiguousarray(weights),
-            noise_std=noise_std, lag_tau_s=tau, lag_start=np.ones(len(actuators)), lag_half=lag_half,
-            lag_full=lag_full,
-            offset_v=np.array([b.offset_v for b in bearings]),
-            capacitance_f=np.array([a.electrics.capacitance_f for a in actuators]),
-            leak_conductance_s=np.array([a.electrics.leak_conductance_s for a in actuators]),
-            charge_gain=np.array([b.n_d33_m_per_v * b.stack_stiffness_n_per_m for b in bearings]),
-            period_s=period_s, current_offset_a=float(noise.current_offset_a),
+            noise_std=noise_std, stacks=stacks, period_s=period_s, current_offset_a=float(noise.current_offset_a),
             current_drift_a=float(noise.current_drift_a), current_drift_rad_s=2 * np.pi * noise.current_drift_hz,
             frame=self.layout.frame,
         )
@@ -365,7 +373,7 @@ class Plant:
     @property
     def offset_v(self):
         """(actuators,) the stacks' operating offsets, V."""
-        return self.kernel.offset_v
+        return self.kernel.stacks[:, ST_OFFSET].copy()
 
     def channel(self, name):
         """Column index of a channel name."""
@@ -379,10 +387,10 @@ class Plant:
         k = self.kernel
         modes = k.modal_stiffness.shape[0]
         phase = 2 * np.pi * ((self.config.seed * 0.6180339887498949) % 1.0)  # drift phase, from the seed
-        n = k.offset_v.shape[0]
+        n = k.stacks.shape[0]
         return PlantKernelState(
             modal=np.zeros((2, modes)),
-            electric=np.concatenate([k.offset_v[:, None], np.zeros((n, 2 + k.play_radii_v.shape[1]))], axis=1),
+            electric=np.concatenate([k.stacks[:, ST_OFFSET, None], np.zeros((n, 2 + k.play_radii_v.shape[1]))], axis=1),
             clock=np.array([0.0, 0.0, phase]),
             rng=seed_state(self.config.seed),
         )
@@ -450,13 +458,13 @@ def _speed(profile, time_s):
 
 
 @njit(cache=True, nogil=True)
-def _inputs(offset_v, command, voltage0, lag, omega, alpha, cos_t, sin_t, u):
+def _inputs(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u):
     """Input vector u (actuators + 2,) at one instant: stack voltages about their offsets, then g_A, g_B.
 
-    ``lag`` (actuators,): the amplifier's remaining step response at this instant (1 at the step's start)."""
+    ``lag``: the ``stacks`` column of the amplifier's remaining step response at this instant."""
     n = command.shape[0]
     for a in range(n):
-        u[a] = command[a] + (voltage0[a] - command[a]) * lag[a] - offset_v[a]
+        u[a] = command[a] + (voltage0[a] - command[a]) * stacks[a, lag] - stacks[a, ST_OFFSET]
     u[n] = omega * omega * cos_t + alpha * sin_t
     u[n + 1] = omega * omega * sin_t - alpha * cos_t
 
@@ -482,22 +490,33 @@ def plant_step(p, s, command, frame):
     non-finite command is treated as the offset voltage (the amplifier
     cannot output NaN); the loop's safety layer is what reports it.
     """
-    lam, damp, gyro, b = p.modal_stiffness, p.modal_damping, p.modal_gyroscopic, p.modal_input
-    c, residual, residual_rate = p.modal_output, p.residual, p.residual_rate
-    modal, electric, clock = s.modal, s.electric, s.clock
-    layout = p.frame
+    plant_step_arrays(p.modal_stiffness, p.modal_damping, p.modal_gyroscopic, p.modal_input, p.modal_output,
+                      p.residual, p.residual_rate, p.profile, p.play_radii_v, p.play_weights_f, p.noise_std,
+                      p.stacks, p.period_s, p.current_offset_a, p.current_drift_a, p.current_drift_rad_s, p.frame,
+                      s.modal, s.electric, s.clock, s.rng, command, frame)
+
+
+@njit(cache=True, nogil=True)
+def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
+                      period_s, current_offset_a, current_drift_a, current_drift_rad_s, layout, modal, electric,
+                      clock, rng, command, frame):
+    """:func:`plant_step` on the fields of a PlantKernel and a PlantKernelState, in their order.
+
+    For a loop that steps the plant every tick: it takes the fields out of the tuples once per run
+    (each array taken out of a tuple inside a compiled function costs a reference count, per call).
+    """
     actuators = layout.actuators
     n = lam.shape[0]
     n_in = b.shape[1]
-    h = p.period_s
+    h = period_s
     t0 = clock[0]
     theta0 = clock[1]
     held = np.empty(actuators)
     voltage0 = np.empty(actuators)
     for a in range(actuators):
-        held[a] = command[a] if np.isfinite(command[a]) else p.offset_v[a]
+        held[a] = command[a] if np.isfinite(command[a]) else stacks[a, ST_OFFSET]
         voltage0[a] = electric[a, 0]
-    omega0, alpha = _speed(p.profile, t0)
+    omega0, alpha = _speed(profile, t0)
 
     u = np.empty(n_in)
     eta = modal[0]
@@ -510,12 +529,12 @@ def plant_step(p, s, command, frame):
     v_tmp = np.empty(n)
 
     # stage 1 (s = 0)
-    _inputs(p.offset_v, held, voltage0, p.lag_start, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
+    _inputs(stacks, ST_LAG_START, held, voltage0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
     _acceleration(lam, damp, gyro, b, omega0, eta, eta_dot, u, k1)
     # stages 2 and 3 (s = h/2)
     omega_m = omega0 + 0.5 * h * alpha
     theta_m = theta0 + 0.5 * h * omega0 + 0.125 * h * h * alpha
-    _inputs(p.offset_v, held, voltage0, p.lag_half, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
+    _inputs(stacks, ST_LAG_HALF, held, voltage0, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
     for i in range(n):
         e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i]
         v_tmp[i] = eta_dot[i] + 0.5 * h * k1[i]
@@ -529,7 +548,7 @@ def plant_step(p, s, command, frame):
     theta1 = theta0 + h * omega0 + 0.5 * h * h * alpha
     cos1 = np.cos(theta1)
     sin1 = np.sin(theta1)
-    _inputs(p.offset_v, held, voltage0, p.lag_full, omega1, alpha, cos1, sin1, u)
+    _inputs(stacks, ST_LAG_FULL, held, voltage0, omega1, alpha, cos1, sin1, u)
     for i in range(n):
         e_tmp[i] = eta[i] + h * eta_dot[i] + 0.5 * h * h * k2[i]
         v_tmp[i] = eta_dot[i] + h * k3[i]
@@ -552,7 +571,7 @@ def plant_step(p, s, command, frame):
     # input rates at t1, for the damped static correction
     u_dot = np.empty(n_in)
     for a in range(actuators):
-        u_dot[a] = (held[a] - voltage0[a]) * p.lag_full[a] / p.lag_tau_s[a]
+        u_dot[a] = (held[a] - voltage0[a]) * stacks[a, ST_LAG_FULL] / stacks[a, ST_TAU]
     u_dot[actuators] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
     u_dot[actuators + 1] = 3.0 * omega1 * alpha * sin1 + omega1**3 * cos1
 
@@ -569,23 +588,22 @@ def plant_step(p, s, command, frame):
 
     # electrics at t1
     period = h
-    drift = p.current_drift_a * np.sin(p.current_drift_rad_s * t1 + clock[2])
-    radii, weights = p.play_radii_v, p.play_weights_f
+    drift = current_drift_a * np.sin(current_drift_rad_s * t1 + clock[2])
     for a in range(actuators):
-        offset = p.offset_v[a]
+        offset = stacks[a, ST_OFFSET]
         voltage = u[a] + offset
         previous = electric[a, 0]
         electric[a, 0] = voltage
-        electric[a, 1] += period * p.leak_conductance_s[a] * (0.5 * (voltage + previous) - offset)
+        electric[a, 1] += period * stacks[a, ST_LEAK] * (0.5 * (voltage + previous) - offset)
         x = voltage - offset
-        charge = p.capacitance_f[a] * x + electric[a, 1]
+        charge = stacks[a, ST_CAPACITANCE] * x + electric[a, 1]
         for j in range(radii.shape[1]):
             state = electric[a, 3 + j]
             state = max(x - radii[a, j], min(x + radii[a, j], state))
             electric[a, 3 + j] = state
             charge += weights[a, j] * state
-        charge += p.charge_gain[a] * frame[layout.true + a]
-        frame[layout.current + a] = (charge - electric[a, 2]) / period + p.current_offset_a + drift
+        charge += stacks[a, ST_CHARGE_GAIN] * frame[layout.true + a]
+        frame[layout.current + a] = (charge - electric[a, 2]) / period + current_offset_a + drift
         electric[a, 2] = charge
         frame[layout.voltage + a] = voltage
 
@@ -593,8 +611,6 @@ def plant_step(p, s, command, frame):
     frame[layout.speed] = omega1 / RPM_TO_RAD_S
     frame[layout.angle] = theta1
     frame[layout.zero_mark] = zero_mark
-    noise_std = p.noise_std
-    rng = s.rng
     for ch in range(0, frame.shape[0] - 1, 2):
         if noise_std[ch] != 0.0 or noise_std[ch + 1] != 0.0:
             g0, g1 = gaussian_pair(rng)
@@ -609,8 +625,13 @@ def plant_step(p, s, command, frame):
 @njit(cache=True, nogil=True)
 def plant_run(p, s, commands, frames):
     """``plant_step`` for every row of commands (n, actuators) into frames (n, channels)."""
+    lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
+        current_offset_a, current_drift_a, current_drift_rad_s, layout = p
+    modal, electric, clock, rng = s
     for k in range(commands.shape[0]):
-        plant_step(p, s, commands[k], frames[k])
+        plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
+                          period_s, current_offset_a, current_drift_a, current_drift_rad_s, layout, modal, electric,
+                          clock, rng, commands[k], frames[k])
 
 
 def stack_charge_c(electrics, voltage_deviation_v, rate_hz=10_000.0):

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from dsp import fxlms, ppf, selfsense
-from hil.plant import plant_step
+from hil.plant import plant_step_arrays
 from rt import safety
 from rt.clock import monotonic_ns, sleep_until_ns, wait_until_ns
 from rt.rings import publish, push_row
@@ -158,6 +158,8 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     fi = lay.frame
     ri = lay.ring
     actuators = fi.actuators
+    # each array taken out of a tuple costs a reference count: once per tick here, not once per actuator
+    charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, histories, cursors, integrators = ss
     ss_out, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
     _read_slots(slots, snapshot)
     if control[K_RESET_FAULT] != 0:
@@ -170,9 +172,9 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         if not np.isfinite(frame[ch]):
             finite = False
     for a in range(actuators):
-        selfsense.selfsense_step(ss.charge_taps[a], ss.voltage_taps[a], ss.quadrature_taps[a], ss.tables[a],
-                                 ss.scalars[a], ss.histories[a], ss.cursors[a], ss.integrators[a],
-                                 frame[fi.voltage + a], frame[fi.current + a], ss_out)
+        selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], ss_scalars[a],
+                                 histories[a], cursors[a], integrators[a], frame[fi.voltage + a],
+                                 frame[fi.current + a], ss_out)
         virtual[a] = ss_out[selfsense.OUT_DISPLACEMENT_M]
         filtered[a] = ss_out[selfsense.OUT_FILTERED_VOLTAGE_V]
         if not np.isfinite(virtual[a]):
@@ -186,15 +188,16 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         if snapshot[S_PPF + a] != 0.0:
             command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
     if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
-        for n in range(fx.sensors.shape[0]):
-            fx_error[n] = virtual[fx.sensors[n]]
+        fx_sensors, fx_actuators = fx.sensors, fx.actuators
+        for n in range(fx_sensors.shape[0]):
+            fx_error[n] = virtual[fx_sensors[n]]
         fx_live[fxlms.MU] = snapshot[S_MU]
         fx_live[fxlms.LEAKAGE] = snapshot[S_GAMMA]
         counters[C_FXLMS_STATUS] = fxlms.fxlms_step(fx.grid, fx.path_re, fx.path_im, fx_live, fx.harmonic,
                                                     fx.weights, frame[fi.angle], frame[fi.speed] / 60.0, fx_error,
                                                     fx_out)
-        for m in range(fx.actuators.shape[0]):
-            command[fx.actuators[m]] += fx_out[m]
+        for m in range(fx_actuators.shape[0]):
+            command[fx_actuators[m]] += fx_out[m]
     step = tick - timing[T_EXCITE_TICK]
     if 0 <= step < excitation.shape[0]:
         for a in range(actuators):
@@ -263,6 +266,10 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
     actuators = lay.frame.actuators
     work = make_work(fx, slots, actuators)
     out = np.zeros(actuators)
+    # the plant's arrays out of their tuples once per run, not once per tick (each costs a reference count)
+    lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
+        current_offset_a, current_drift_a, current_drift_rad_s, plant_frame = plant
+    modal, electric, clock, rng = plant_state
 
     mode = timing[T_MODE]
     period = timing[T_PERIOD]
@@ -286,7 +293,9 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
         publish(ring_counter)
 
         # the command goes out: the plant steps with it
-        plant_step(plant, plant_state, out, frame)
+        plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
+                          period_s, current_offset_a, current_drift_a, current_drift_rad_s, plant_frame, modal,
+                          electric, clock, rng, out, frame)
         tick += 1
         counters[C_TICKS] = tick
 

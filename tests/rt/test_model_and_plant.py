@@ -7,6 +7,7 @@ import pytest
 
 from diag.pipeline import diagnose_points
 from dsp import selfsense
+from hil.plant import ST_CAPACITANCE
 from hil.presets import preset_path
 from hil.rotor import RotorModel
 from hil.spec import parse_spec
@@ -44,7 +45,7 @@ def test_the_loop_designs_from_the_model_and_the_sim_runs_the_plant(perturbed):
     scale = np.max(np.abs(model_path.response))  # one BLAS thread in build, several here: rounding differs
     assert np.max(np.abs(setup.fx.path_re + 1j * setup.fx.path_im - model_path.response)) <= 1e-9 * scale
     # the plant's own electrics are what the sim's currents come from
-    assert setup.driver.plant.kernel.capacitance_f[0] == pytest.approx(
+    assert setup.driver.plant.kernel.stacks[0, ST_CAPACITANCE] == pytest.approx(
         nominal.spec.actuators[0].electrics.capacitance_f * CAPACITANCE_SCALE)
 
 
