@@ -16,7 +16,8 @@ import numpy as np
 
 from diag.phasors import OperatingPoint, operating_points, windows
 from hil import layout
-from rt.build import chain_response, model_rotor
+from rt import excitation as rt_excitation
+from rt.build import chain_response, model_layout, model_rotor
 from rt.config import ConfigError, parse_config
 from rt.safety import MODE_RUN
 
@@ -50,13 +51,13 @@ def compensation(config, sensors, rotor):
 
 def excited_actuators(config):
     """The actuators a recorded run's [excitation] drove, by name (empty section: the model's first)."""
-    return tuple(config.excitation.actuators) or model_rotor(config).actuator_names[:1]
+    return rt_excitation.excited_actuators(config.excitation, model_layout(config))
 
 
 def require_actuator(columns, actuator, path):
     """DiagnosisInputError unless a recording's ``columns`` hold ``actuator`` (its voltage column)."""
     if layout.voltage(actuator) not in columns:
-        present = [c[len("voltage_"):-len("_v")] for c in columns if c.startswith("voltage_") and c.endswith("_v")]
+        present = [found[1] for found in map(layout.actuator_column, columns) if found and found[0] == "voltage"]
         raise DiagnosisInputError(f"{path}: no actuator {actuator!r} in this recording (actuators: "
                                   f"{', '.join(present) or 'none'})")
 
@@ -124,7 +125,7 @@ def reference_document(points, config, windows_dropped=0):
         "bin_rpm": s.bin_rpm,
         "max_spread_rpm": s.max_spread_rpm,
         "rate_hz": config.loop.rate_hz,
-        "channels": channel_names(s.sensors, model_rotor(config).actuator_names),
+        "channels": channel_names(s.sensors, model_layout(config).actuators),
         "windows_dropped": int(windows_dropped),
         "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
                     "phasors": [[float(z.real), float(z.imag)] for z in p.phasors]} for p in points],
@@ -165,7 +166,7 @@ def load_reference(path, config):
                                      int(p["windows"])) for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None
-        width = 2 * len(model_rotor(config).actuator_names)
+        width = 2 * model_layout(config).n_actuators
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (two per actuator)")
         spec = document.get("spec")

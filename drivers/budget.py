@@ -88,7 +88,7 @@ def can_budget(block_bytes_each_way, blocks_per_s_each_way, arbitration_bps=1_00
                               f"({limit} bytes): use fewer samples or channels per block")
     needed_s = 0.0
     for size, rate in zip(block_bytes_each_way, blocks_per_s_each_way):
-        frame_s = can_fd_frame_time_s(arbitration_bps, data_bps, _fd_length(size)) if fd else \
+        frame_s = can_fd_frame_time_s(arbitration_bps, data_bps, fd_length(size)) if fd else \
             can_classic_frame_bits(size) / arbitration_bps
         needed_s += rate * frame_s
     name = (f"CAN FD at {arbitration_bps / 1e6:g}/{data_bps / 1e6:g} Mbit/s" if fd
@@ -106,7 +106,8 @@ def serial_budget(payload_bytes_each_way, messages_per_s_each_way, baud):
     return Budget(f"{baud} baud", needed, serial_bytes_per_s(baud), "B/s")
 
 
-def _fd_length(size):
+def fd_length(size):
+    """The shortest CAN FD data length that holds ``size`` bytes (BudgetError beyond 64)."""
     for length in FD_LENGTHS:
         if size <= length:
             return length

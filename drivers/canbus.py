@@ -86,6 +86,12 @@ def formats(dbc_path=None, spec=None):
             block_format(database.get_message_by_name(COMMAND_FRAME)), database)
 
 
+def can_link_budget(input_format, command_format, rate_hz, bitrate=1_000_000, data_bitrate=5_000_000, fd=True):
+    """The bus budget of the DAQ and command blocks at ``rate_hz`` samples/s on one CAN bus."""
+    return can_budget((input_format.size_bytes, command_format.size_bytes),
+                      (rate_hz / input_format.samples, rate_hz / command_format.samples), bitrate, data_bitrate, fd=fd)
+
+
 class CanDriver(LinkDriver):
     """``CanDriver(rate_hz, layout, interface="socketcan", channel="can0", bitrate=1e6, data_bitrate=5e6, dbc="")``;
     ``dbc`` "" = generated from the rig description (``layout.spec``)."""
@@ -137,10 +143,8 @@ class CanDriver(LinkDriver):
             self.endpoint = None
 
     def budget(self):
-        blocks_per_s = self.rate_hz / self.input_format.samples
-        commands_per_s = self.rate_hz / self.command_format.samples
-        return can_budget((self.input_format.size_bytes, self.command_format.size_bytes),
-                          (blocks_per_s, commands_per_s), self.bitrate, self.data_bitrate, fd=self.fd)
+        return can_link_budget(self.input_format, self.command_format, self.rate_hz, self.bitrate, self.data_bitrate,
+                               self.fd)
 
     def describe(self):
         return f"python-can {self.interface} {self.channel}, CAN {'FD ' if self.fd else ''}{self.bitrate / 1e6:g}" + \

@@ -18,7 +18,7 @@ import math
 import re
 from pathlib import Path
 
-from drivers.budget import FD_LENGTHS
+from drivers.budget import fd_length
 from drivers.wire import CRC, HEADER, BlockFormat, ChannelCoding, WireFormatError
 from hil import layout as names
 
@@ -111,6 +111,14 @@ def default_references(spec):
     return tuple(x.name for x in spec.sensors if x.kind == "strain" and x.actuator == first)[:1]
 
 
+def rig_formats(spec, samples, references=None, crc=True):
+    """(input, command) BlockFormats of a rig with ``samples`` per block: :func:`channel_codings` with
+    ``references`` (default :func:`default_references`); any size (a link checks its own limit)."""
+    references = default_references(spec) if references is None else tuple(references)
+    inputs, commands = channel_codings(spec, references)
+    return BlockFormat(inputs, samples, crc=crc), BlockFormat(commands, samples, crc=crc)
+
+
 def most_samples(channels, frame_bytes=CAN_FD_BYTES, count_bytes=2, crc=True):
     """The most samples of ``channels`` codings a block of at most ``frame_bytes`` holds (0: not even one)."""
     room = frame_bytes - HEADER.size - (CRC.size if crc else 0)
@@ -133,13 +141,12 @@ def generate_dbc(spec, samples=None, references=None, version=None):
     if not 1 <= samples <= fit:
         raise WireFormatError(f"{samples} samples per block do not fit a CAN FD frame: at most {fit} of "
                               f"{len(inputs)} channels")
-    daq = BlockFormat(inputs, samples)
-    command = BlockFormat(commands, samples)
+    daq, command = rig_formats(spec, samples, references)
     version = version or f"rotorsense-{_slug(spec.name)}-daq-1"
     lines = [f'VERSION "{version}"', "", "NS_ :", "", "BS_:", "", "BU_: DAQ RIG_PC", ""]
     for frame_id, name, sender, block in ((INPUT_FRAME_ID, "DAQ_BLOCK", "DAQ", daq),
                                           (COMMAND_FRAME_ID, "COMMAND_BLOCK", "RIG_PC", command)):
-        length = next(n for n in FD_LENGTHS if n >= block.size_bytes)
+        length = fd_length(block.size_bytes)
         lines.append(f"BO_ {frame_id} {name}: {length} {sender}")
         lines += [f' SG_ {signal} : {start}|{bits}@1+ (1,0) [0|{2 ** bits - 1}] "" Vector__XXX'
                   for signal, start, bits in HEADER_SIGNALS]
@@ -156,9 +163,9 @@ def generate_dbc(spec, samples=None, references=None, version=None):
     lines.append('CM_ "rotorsense sample blocks (docs/wire-formats.md): seq, samples, channels, first_sample, then the '
                  'counts sample-major, then CRC-32 (zlib) of the bytes before it.";')
     lines.append(f'CM_ BO_ {INPUT_FRAME_ID} "DAQ to rig PC: {samples} samples of the {len(inputs)} input channels of the '
-                 f'{spec.name} ({daq.size_bytes} of {_fd(daq)} bytes).";')
+                 f'{spec.name} ({daq.size_bytes} of {fd_length(daq.size_bytes)} bytes).";')
     lines.append(f'CM_ BO_ {COMMAND_FRAME_ID} "Rig PC to DAQ: {samples} samples of the {len(commands)} stack voltage '
-                 f'commands ({command.size_bytes} of {_fd(command)} bytes).";')
+                 f'commands ({command.size_bytes} of {fd_length(command.size_bytes)} bytes).";')
     lines += ['BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN",' + ",".join(['"reserved"'] * 12)
               + ',"StandardCAN_FD","ExtendedCAN_FD";', 'BA_DEF_DEF_ "VFrameFormat" "StandardCAN";',
               f'BA_ "VFrameFormat" BO_ {INPUT_FRAME_ID} 14;', f'BA_ "VFrameFormat" BO_ {COMMAND_FRAME_ID} 14;']
@@ -189,10 +196,6 @@ def check_against_layout(input_format, command_format, layout):
     if command_format.names != layout.command_channels:
         raise WireFormatError(f"COMMAND_BLOCK carries {list(command_format.names)}, the rig's actuators need "
                               f"{list(layout.command_channels)}")
-
-
-def _fd(block):
-    return next(n for n in FD_LENGTHS if n >= block.size_bytes)
 
 
 def _slug(text):

@@ -28,9 +28,9 @@ import os
 import select
 import time
 
-from drivers.base import DriverInitError
-from drivers.budget import serial_budget
+from drivers.budget import BudgetError, serial_budget
 from drivers.canbus import formats
+from drivers.dbc import rig_formats
 from drivers.link import LinkDriver, LinkEvent, Received
 from drivers.wire import BlockFormat
 from rt.clock import monotonic_ns
@@ -45,11 +45,26 @@ DEFAULT_SAMPLES_PER_BLOCK = 5
 
 
 def serial_formats(samples_per_block=DEFAULT_SAMPLES_PER_BLOCK, dbc="", spec=None):
-    """(input, command) BlockFormats of the serial link: the DBC's channel codings (``dbc`` "": the DBC
-    generated from the rig description ``spec``), no CRC-32."""
+    """(input, command) BlockFormats of the serial link, no CRC-32: the channel codings of the DBC file
+    ``dbc``, or ("") those the rig description ``spec`` gives (:func:`drivers.dbc.rig_formats`)."""
+    if not dbc:
+        if spec is None:
+            raise ValueError("serial_formats: give a DBC file or the rig's spec")
+        return rig_formats(spec, samples_per_block, crc=False)
     daq, command, _ = formats(dbc, spec)
     return (BlockFormat(daq.channels, samples_per_block, daq.count_bytes, crc=False),
             BlockFormat(command.channels, samples_per_block, command.count_bytes, crc=False))
+
+
+def serial_link_budget(input_format, command_format, rate_hz, baud):
+    """The bus budget of blocks in TUNNEL messages at ``rate_hz`` samples/s over ``baud`` (8N1)."""
+    if input_format.size_bytes > TUNNEL_PAYLOAD_BYTES:
+        most = (TUNNEL_PAYLOAD_BYTES - 8) // (len(input_format.channels) * input_format.count_bytes)
+        raise BudgetError(f"a block of {input_format.samples} samples is {input_format.size_bytes} bytes, a TUNNEL "
+                          f"message holds {TUNNEL_PAYLOAD_BYTES}: use at most {most} samples per block")
+    overhead = TUNNEL_FIELD_BYTES
+    return serial_budget((input_format.size_bytes + overhead, command_format.size_bytes + overhead),
+                         (rate_hz / input_format.samples, rate_hz / command_format.samples), baud)
 
 
 class FdPort:
@@ -167,11 +182,6 @@ class SerialDriver(LinkDriver):
 
     def _prepare(self):
         self.input_format, self.command_format = serial_formats(self.samples_per_block, self.dbc, self.layout.spec)
-        if self.input_format.size_bytes > TUNNEL_PAYLOAD_BYTES:
-            most = (TUNNEL_PAYLOAD_BYTES - 8) // (len(self.input_format.channels) * self.input_format.count_bytes)
-            raise DriverInitError(f"serial: a block of {self.samples_per_block} samples is "
-                                  f"{self.input_format.size_bytes} bytes, a TUNNEL message holds "
-                                  f"{TUNNEL_PAYLOAD_BYTES}: use at most {most} samples per block")
 
     def _connect(self):
         try:
@@ -217,10 +227,7 @@ class SerialDriver(LinkDriver):
         self._drop_connection()
 
     def budget(self):
-        overhead = TUNNEL_FIELD_BYTES
-        return serial_budget((self.input_format.size_bytes + overhead, self.command_format.size_bytes + overhead),
-                             (self.rate_hz / self.input_format.samples, self.rate_hz / self.command_format.samples),
-                             self.baud)
+        return serial_link_budget(self.input_format, self.command_format, self.rate_hz, self.baud)
 
     def describe(self):
         return f"MAVLink 2 TUNNEL over {self.device} at {self.baud} baud"

@@ -216,10 +216,10 @@ def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
     mechanical, voltage_f, voltage_q = _reconstruct(
         charge_taps, voltage_taps, quadrature_taps, table, history, position
     )
-    out[0] = scalars[GAIN_M_PER_C] * mechanical
-    out[1] = mechanical
-    out[2] = voltage_f
-    out[3] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+    out[OUT_DISPLACEMENT_M] = scalars[GAIN_M_PER_C] * mechanical
+    out[OUT_MECHANICAL_CHARGE_C] = mechanical
+    out[OUT_FILTERED_VOLTAGE_V] = voltage_f
+    out[OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
 
 
 @njit(cache=True, nogil=True)
@@ -251,10 +251,10 @@ def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
         voltage_f = dot_window(voltage_taps, history, 1, position)
         voltage_q = dot_window(quadrature_taps, history, 1, position)
         mechanical = charge_f - electrical_charge(table, voltage_f, voltage_q)
-        out[n, 0] = scalars[GAIN_M_PER_C] * mechanical
-        out[n, 1] = mechanical
-        out[n, 2] = voltage_f
-        out[n, 3] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+        out[n, OUT_DISPLACEMENT_M] = scalars[GAIN_M_PER_C] * mechanical
+        out[n, OUT_MECHANICAL_CHARGE_C] = mechanical
+        out[n, OUT_FILTERED_VOLTAGE_V] = voltage_f
+        out[n, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
 
 
 def reconstruct_all(voltage_v, current_a, params, state=None):

@@ -26,6 +26,7 @@ unit (``_v`` V, ``_a`` A, ``_m`` m, ``_rpm``, ``_s``, ``_rad``), except for the
 few in :data:`UNITS`.
 """
 
+import re
 from collections import namedtuple
 
 from hil.spec import SENSOR_KINDS_AT_ACTUATOR
@@ -76,6 +77,21 @@ def command(actuator):
 def displacement(kind, actuator):
     """Ring column of an actuator's displacement, ``kind`` 'virtual' (self-sensed) or 'true' (reference)."""
     return f"{kind}_{actuator}_m"
+
+
+PER_ACTUATOR = re.compile(r"(virtual|true_stack|true|command|filtered_voltage|voltage|current)_(\w+)_(m|v|a)")
+
+
+def actuator_column(name):
+    """(group, actuator) of a per-actuator column name such as ``voltage_2H_v`` -> ('voltage', '2H'); None for
+    any other name (time_s, safety_mode, a spec sensor's name). ``true_stack_NAME_m`` (a frame channel) is read
+    as group 'true_stack', before the ring's ``true_NAME_m``."""
+    found = PER_ACTUATOR.fullmatch(name)
+    if found is None or (found.group(1), found.group(3)) not in {
+            ("virtual", "m"), ("true", "m"), ("command", "v"), ("filtered_voltage", "v"), ("voltage", "v"),
+            ("current", "a"), ("true_stack", "m")}:
+        return None
+    return found.group(1), found.group(2)
 
 
 class RigLayout:

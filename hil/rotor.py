@@ -83,7 +83,8 @@ class RotorModel:
             vector[base + (1 if direction == "z" else 0)] = 1.0
             return vector
         positions = self.spec.node_positions_m
-        centre = 0.5 * (positions[bearing.nodes[0]] + positions[bearing.nodes[-1]])
+        planes = [positions[n] for n in bearing.nodes]
+        centre = 0.5 * (min(planes) + max(planes))  # the middle of the outer planes, in whatever order listed
         base += 2 if direction == "z" else 0
         vector[base] = 1.0
         vector[base + 1] = positions[node] - centre

@@ -13,6 +13,7 @@ which must coincide with a node to within 1 um).
 """
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ from pathlib import Path
 SENSOR_KINDS_AT_NODE = ("displacement", "eddy_current")
 SENSOR_KINDS_AT_ACTUATOR = ("strain", "force")
 DIRECTIONS = ("y", "z")
+CHANNEL_NAME = re.compile(r"[A-Za-z0-9_]+")  # actuator and sensor names become column and CAN signal names
 
 
 class SpecError(ValueError):
@@ -256,6 +258,14 @@ class _Table:
             raise SpecError(f"{self.path}.{key} must be one of {', '.join(choices)}, got {value!r}")
         return value
 
+    def channel_name(self, key):
+        """A name that becomes part of column and CAN signal names: letters, digits and underscores."""
+        value = self.text(key)
+        if not CHANNEL_NAME.fullmatch(value):
+            raise SpecError(f"{self.path}.{key} must be letters, digits and underscores only (it names columns and "
+                            f"CAN signals), got {value!r}")
+        return value
+
     def has(self, key):
         return key in self.data
 
@@ -419,7 +429,7 @@ def _actuators(bearing, nodes, default_electrics, positions):
     actuators, places = [], set()
     for index, item in enumerate(raw):
         table = _Table(item, f"{bearing.path}.actuators[{index}]")
-        name = table.text("name")
+        name = table.channel_name("name")
         node = _node(table, positions)
         if node not in nodes:
             raise SpecError(f"{table.path}.node {node} is not a plane of this bearing (nodes {list(nodes)})")
@@ -484,7 +494,7 @@ def _active_bearings(data, positions):
 def _sensors(data, positions, actuator_names):
     sensors = []
     for table in _tables(data, "sensors"):
-        name = table.text("name")
+        name = table.channel_name("name")
         kind = table.text("kind", choices=SENSOR_KINDS_AT_NODE + SENSOR_KINDS_AT_ACTUATOR)
         if kind in SENSOR_KINDS_AT_NODE:
             node = _node(table, positions)

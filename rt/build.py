@@ -30,21 +30,39 @@ FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
 
 
+def load_spec_file(name, where="[model].spec"):
+    """The validated RotorSpec of a preset name or spec path (ConfigError naming ``where``)."""
+    try:
+        return read_spec(resolve_spec(name))
+    except (FileNotFoundError, ValueError) as error:
+        raise ConfigError(f"{where}: {error}") from None
+
+
 def load_rotor(name, where="[model].spec"):
     """The RotorModel of a preset name or spec path (ConfigError naming ``where``)."""
+    spec = load_spec_file(name, where)
     try:
-        path = resolve_spec(name)
-    except FileNotFoundError as error:
-        raise ConfigError(f"{where}: {error}") from None
-    try:
-        return RotorModel(read_spec(path))
+        return RotorModel(spec)
     except ValueError as error:
         raise ConfigError(f"{where}: {error}") from None
 
 
+def _model_where(config):
+    return "[model].spec" if config.model.spec else "[sim].spec"
+
+
 def model_rotor(config):
     """The model the loop believes: the RotorModel of ``config.model_spec``."""
-    return load_rotor(config.model_spec, "[model].spec" if config.model.spec else "[sim].spec")
+    return load_rotor(config.model_spec, _model_where(config))
+
+
+def model_layout(config):
+    """The RigLayout of ``config.model_spec`` (no FE model is assembled: for names and columns only)."""
+    spec = load_spec_file(config.model_spec, _model_where(config))
+    try:
+        return RigLayout.from_spec(spec)
+    except ValueError as error:
+        raise ConfigError(f"{_model_where(config)} {spec.name!r}: {error}") from None
 
 
 def rig_layout(rotor):
@@ -60,17 +78,36 @@ def plant_rotor(config, model):
     if config.plant_spec == config.model_spec:
         return model
     plant = load_rotor(config.plant_spec, "[sim].spec")
-    if not RigLayout.from_spec(plant.spec).same_channels(rig_layout(model)):
+    if not plant.actuator_names or not RigLayout.from_spec(plant.spec).same_channels(rig_layout(model)):
         raise ConfigError(f"[sim].spec {config.plant_spec!r} has other actuators or sensors than the model "
                           f"[model].spec {config.model_spec!r}: the plant must deliver the model's channels "
                           f"(plant: {', '.join(plant.actuator_names)}; model: {', '.join(model.actuator_names)})")
+    for name in model.actuator_names:
+        ours, theirs = model.spec.bearing_of(name).offset_v, plant.spec.bearing_of(name).offset_v
+        if ours != theirs:
+            raise ConfigError(f"[sim].spec {config.plant_spec!r}: actuator {name!r} operates at offset_v {theirs:g} V, "
+                              f"the model at {ours:g} V: the DAQ's voltage coding and the loop need one operating point")
     return plant
 
 
+def check_offsets(rotor, offset_v):
+    """ConfigError unless every actuator of the model operates at ``offset_v`` ([safety].offset_v): the loop
+    centres every command, and the safety layer every fault, on that one voltage."""
+    for bearing in rotor.spec.active_bearings:
+        if bearing.offset_v != offset_v:
+            raise ConfigError(f"[safety].offset_v is {offset_v:g} V, active bearing {bearing.name!r} of the model "
+                              f"operates at offset_v {bearing.offset_v:g} V: set them equal")
+
+
 def default_fxlms_actuators(rotor):
-    """The actuators at the first plane of the first active bearing: FxLMS's default actuators and sensors."""
+    """The actuators at the first plane (as listed in ``nodes``) of the first active bearing that has any:
+    FxLMS's default actuators and sensors, in spec order."""
     bearing = rotor.spec.active_bearings[0]
-    return tuple(a.name for a in bearing.actuators if a.node == bearing.actuators[0].node)
+    for plane in bearing.nodes:
+        here = tuple(a.name for a in bearing.actuators if a.node == plane)
+        if here:
+            return here
+    return ()
 
 
 def controller_channels(config, rotor):
@@ -307,6 +344,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         safety_params = safety.SafetyParams(**dataclasses.asdict(config.safety), rate_hz=rate)
     except ValueError as error:
         raise ConfigError(f"[safety]: {error}") from None
+    check_offsets(rotor, safety_params.offset_v)
     safety_state = safety.make_state(safety_params, n)
     safety.outputs(safety_state)[:] = safety_params.offset_v  # the sim starts at the operating point, stacks preloaded
 

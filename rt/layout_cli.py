@@ -20,11 +20,12 @@ import argparse
 import json
 import sys
 
-from drivers.budget import BudgetError, can_budget, check, serial_budget
-from drivers.canbus import COMMAND_FRAME, INPUT_FRAME
-from drivers.dbc import block_format, default_references, generate_dbc, load_dbc_text
-from drivers.mavlink_serial import TUNNEL_FIELD_BYTES, TUNNEL_PAYLOAD_BYTES
-from drivers.wire import BlockFormat, WireError
+from drivers.budget import BudgetError, check
+from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, can_link_budget, formats
+from drivers.dbc import (block_format, check_against_layout, default_references, generate_dbc, load_dbc_text,
+                         rig_formats)
+from drivers.mavlink_serial import serial_formats, serial_link_budget
+from drivers.wire import WireError
 from hil.layout import RigLayout
 from rt.build import load_rotor
 from rt.config import DEFAULT_SPEC, ConfigError, RigConfig, load_config
@@ -38,7 +39,7 @@ def parser():
     p.add_argument("spec", nargs="?", help="rotor spec (TOML path or preset name; default: the --config's model, "
                                            f"else {DEFAULT_SPEC})")
     p.add_argument("--config", help="rig config whose [model].spec, [loop].rate_hz and [driver] link settings "
-                                    "to use")
+                                    "(bitrate, data_bitrate, baud, samples_per_block, dbc) to use")
     p.add_argument("--rate", type=float, metavar="HZ", help="sample rate for the budgets (default the config's, 10000)")
     p.add_argument("--references", metavar="NAME,NAME",
                    help="strain sensors the DAQ block carries (default: the first actuator's strain gauge, if any; "
@@ -66,29 +67,24 @@ def describe(config, spec, references=None, samples=None):
     asked = references
     references = default_references(spec) if references is None else tuple(references)
     links = {}
+    text = None
     try:
-        text = generate_dbc(spec, samples=samples, references=references)
-        database = load_dbc_text(text)
-        daq = block_format(database.get_message_by_name(INPUT_FRAME))
-        command = block_format(database.get_message_by_name(COMMAND_FRAME))
-        links["can"] = _link(daq, command, lambda: can_budget((daq.size_bytes, command.size_bytes),
-                                                              (rate / daq.samples, rate / command.samples),
-                                                              d.bitrate, d.data_bitrate))
-    except WireError as error:
-        if samples is not None or asked is not None:
-            raise
-        text = None
-        links["can"] = {"error": str(error)}
-    if text is not None:
-        daq_s = BlockFormat(daq.channels, d.samples_per_block, daq.count_bytes, crc=False)
-        command_s = BlockFormat(command.channels, d.samples_per_block, command.count_bytes, crc=False)
-        if daq_s.size_bytes > TUNNEL_PAYLOAD_BYTES:
-            links["serial"] = {"error": f"a block of {d.samples_per_block} samples is {daq_s.size_bytes} bytes, a "
-                                        f"TUNNEL message holds {TUNNEL_PAYLOAD_BYTES}"}
+        if d.dbc:  # the rig config's own DBC: its frames, checked against the rig's channels
+            daq, command, _ = formats(d.dbc)
+            check_against_layout(daq, command, layout)
         else:
-            links["serial"] = _link(daq_s, command_s, lambda: serial_budget(
-                (daq_s.size_bytes + TUNNEL_FIELD_BYTES, command_s.size_bytes + TUNNEL_FIELD_BYTES),
-                (rate / daq_s.samples, rate / command_s.samples), d.baud))
+            text = generate_dbc(spec, samples=samples, references=references)
+            database = load_dbc_text(text)
+            daq = block_format(database.get_message_by_name(INPUT_FRAME))
+            command = block_format(database.get_message_by_name(COMMAND_FRAME))
+        links["can"] = _link(daq, command, lambda: can_link_budget(daq, command, rate, d.bitrate, d.data_bitrate))
+    except WireError as error:
+        if samples is not None or asked is not None or d.dbc:
+            raise
+        links["can"] = {"error": str(error)}
+    daq_s, command_s = serial_formats(d.samples_per_block, d.dbc, spec) if d.dbc else \
+        rig_formats(spec, d.samples_per_block, references, crc=False)
+    links["serial"] = _link(daq_s, command_s, lambda: serial_link_budget(daq_s, command_s, rate, d.baud))
     out["links"] = links
     return out, text
 
@@ -147,7 +143,8 @@ def main(argv=None):
         info, text = describe(config, spec, references, args.samples)
         if args.dbc:
             if text is None:
-                raise ConfigError(f"--dbc: no DBC for this rig: {info['links']['can']['error']}")
+                reason = info["links"]["can"].get("error") or f"[driver].dbc names the rig's DBC, {config.driver.dbc}"
+                raise ConfigError(f"--dbc: no DBC generated: {reason}")
             with open(args.dbc, "w") as handle:
                 handle.write(text)
     except (ConfigError, ValueError) as error:

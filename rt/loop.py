@@ -100,6 +100,12 @@ def sums_size(actuators):
     return SUM_VIRTUAL + 3 * int(actuators)
 
 
+def sum_groups(actuators):
+    """(virtual, true, command) slices of the sums vector, one entry per actuator each."""
+    n = int(actuators)
+    return tuple(slice(SUM_VIRTUAL + k * n, SUM_VIRTUAL + (k + 1) * n) for k in range(3))
+
+
 # What the compiled loop takes, by name (rt.build makes them from the rig description and config).
 LoopLayout = namedtuple("LoopLayout", "frame ring")
 LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex."""

@@ -118,13 +118,12 @@ class LoopRun:
 
         latched, tick, reason = safety.fault_info(s.sf.state)
         count = max(s.sums[loop.SUM_COUNT], 1.0)
-        n = s.layout.n_actuators
+        virtual, true, command = (np.sqrt(s.sums[group] / count) for group in loop.sum_groups(s.layout.n_actuators))
         actuators = {}
         for a, name in enumerate(s.layout.actuators):
             actuators[name] = {
-                "displacement_rms_um": {"virtual": _finite(np.sqrt(s.sums[loop.SUM_VIRTUAL + a] / count) * 1e6),
-                                        "true": _finite(np.sqrt(s.sums[loop.SUM_VIRTUAL + n + a] / count) * 1e6)},
-                "command_rms_v": _finite(np.sqrt(s.sums[loop.SUM_VIRTUAL + 2 * n + a] / count)),
+                "displacement_rms_um": {"virtual": _finite(virtual[a] * 1e6), "true": _finite(true[a] * 1e6)},
+                "command_rms_v": _finite(command[a]),
             }
         wall = self.wall_time_s or float("nan")
         return {

@@ -61,6 +61,25 @@ def six_actuator_rig():
     return spec
 
 
+def one_actuator_rig():
+    """One active bearing plane (node 52) with a single horizontal stack, 'solo'; vertically only its springs."""
+    spec = _ims_rotor()
+    spec["rotor"] = {"name": "one-stack rig"}
+    spec["active_bearings"] = [_bearing("single bearing", [52], [("solo", 52, "y")], cage_mass_kg=7.97)]
+    spec["sensors"] = _strain_gauges(["solo"])
+    return spec
+
+
+def eight_actuator_rig():
+    """Four one-plane active bearings (nodes 20, 30, 50, 54), a y and a z stack each, listed z first."""
+    spec = _ims_rotor()
+    spec["rotor"] = {"name": "eight-stack rig"}
+    spec["active_bearings"] = [_bearing(f"plane {node}", [node], [(f"p{node}_z", node, "z"), (f"p{node}_y", node, "y")])
+                               for node in (20, 30, 50, 54)]
+    spec["sensors"] = []
+    return spec
+
+
 def write_spec(spec, path):
     """Write a spec dict as TOML to ``path``; returns the path as a string (for [model].spec)."""
     path.write_text(dump_toml(copy.deepcopy(spec), "a rig description written by the tests"))

@@ -15,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("rt", "drivers", "dsp", "diag", "hil")
 EXEMPT = {"hil/layout.py"}  # the one place that lays columns out (hil/presets/ holds the IMS spec: TOML)
 IMS_NAME = re.compile(r"(?<![A-Za-z0-9])[23][HV](?![a-z0-9])")
-ARRAYS = {"row", "rows", "frame", "frames", "ticks", "scalars", "params", "sums", "slots", "command", "commands"}
+ARRAYS = {"row", "rows", "frame", "frames", "ticks", "scalars", "params", "sums", "slots", "command", "commands",
+          "out"}
 
 
 def sources():

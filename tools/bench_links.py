@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from drivers.canbus import CanDriver  # noqa: E402
 from drivers.mavlink_serial import SerialDriver  # noqa: E402
 from hil.daq import can_daq, pty_daq  # noqa: E402
-from rt.build import model_rotor, plant_config, plant_rotor  # noqa: E402
+from rt.build import model_rotor, plant_config, plant_rotor, rig_layout  # noqa: E402
 from rt.config import RigConfig  # noqa: E402
 from tests.drivers.link_helpers import can_setup, fake_daq_for, run_against, serial_config  # noqa: E402
 from tests.rt.test_loop import one_x  # noqa: E402
@@ -43,14 +43,15 @@ def _plant(rate):
 def throughput(kind, blocks=20_000):
     """Blocks/s through the driver's rx path, sender as fast as it can."""
     rate = 5000.0 if kind == "can" else 2000.0
+    layout = rig_layout(model_rotor(RigConfig()))
     if kind == "can":
         channel = f"bench-{time.monotonic_ns()}"
         daq = can_daq(_plant(rate), interface="virtual", channel=channel)
-        driver = CanDriver(rate, interface="virtual", channel=channel, ring_seconds=2 * blocks * 2 / rate)
+        driver = CanDriver(rate, layout, interface="virtual", channel=channel, ring_seconds=2 * blocks * 2 / rate)
     else:
         daq = pty_daq(_plant(rate))
-        driver = SerialDriver(rate, device=daq.device, ring_seconds=2 * blocks * 5 / rate)
-    frames = daq.plant.run(np.full((daq.samples, 4), 500.0))[:, daq._columns]
+        driver = SerialDriver(rate, layout, device=daq.device, ring_seconds=2 * blocks * 5 / rate)
+    frames = daq.plant.run(np.tile(daq.plant.offset_v, (daq.samples, 1)))[:, daq._columns]
     payloads = [daq.input_format.encode(frames, k & 0xFFFF, k * daq.samples) for k in range(blocks)]
     driver.open()
     try:

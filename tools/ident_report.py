@@ -57,7 +57,7 @@ def main(folder):
     print(f"f1 gain: {gain['gain_m_per_c']:.7g} m/C, true {true_gain:.7g} ({100 * (gain['gain_m_per_c'] / true_gain - 1):+.4f} %)")
 
     found = load_secondary_path(folder / "secondary_path.npz")
-    true_path = secondary_path(rotor, build(config).chain, found.actuators, found.sensors, found.table.freq_hz,
+    true_path = secondary_path(plant, build(config).chain, found.actuators, found.sensors, found.table.freq_hz,
                                found.speed_rpm, rate)
     for m, a in enumerate(found.actuators):
         n = found.sensors.index(a)

@@ -95,8 +95,9 @@ def parser():
     path = steps.add_parser("secondary-path", help="the FxLMS secondary-path table from stepped-sine runs")
     path.add_argument("recordings", nargs="+", help="one stepped-sine run per actuator, at the operating speed")
     path.add_argument("--sensors", default="", metavar="NAME,NAME",
-                      help="the FxLMS error sensors by actuator name (virtual displacements; default: the actuators "
-                           "at the first plane of the first active bearing, as [controller].fxlms_sensors)")
+                      help="the FxLMS error sensors by actuator name (virtual displacements; default: the first "
+                           "recording's [controller].fxlms_sensors, whose default is the actuators at the first plane "
+                           "of the first active bearing)")
     path.add_argument("--min-coherence", type=float, default=0.8,
                       help="actuator-to-own-sensor entries below it are flagged (default 0.8)")
     path.add_argument("--out", metavar="PATH.npz", required=True, help="the table [controller].secondary_path reads")
@@ -163,11 +164,12 @@ def run_gain(args, out):
 
 def run_secondary_path(args, out):
     sensors = tuple(x.strip() for x in args.sensors.split(",") if x.strip())
-    if not sensors:
+    if not sensors:  # the recorded runs' own [controller].fxlms_sensors, defaults filled in from their model
         from diag.recording import load_recording
-        from rt.build import default_fxlms_actuators, model_rotor
+        from rt.build import controller_channels, model_rotor
 
-        sensors = default_fxlms_actuators(model_rotor(load_recording(args.recordings[0])[2]))
+        config = load_recording(args.recordings[0])[2]
+        sensors = controller_channels(config, model_rotor(config))[2]
     identified = identify_secondary_path(args.recordings, sensors)
     identified.save(args.out)
     out.write(f"secondary path at {identified.speed_rpm:.0f} rpm, {identified.table.freq_hz.size} frequencies "

@@ -34,6 +34,7 @@ from scipy.optimize import differential_evolution
 from scipy.signal import find_peaks
 
 from diag.ident.frf import refined_extremum_hz
+from hil.layout import actuator_column
 from hil.rotor import RotorModel
 from hil.spec import parse_spec
 
@@ -256,18 +257,16 @@ def update_model(document, frfs, bounds, weight_frf=0.5, seed=0, popsize=8, maxi
 
 def measured_from_npz(path, band, step_hz, min_coherence):
     """A :class:`MeasuredFrf` from an ``rt-identify chirp`` file: H1 where coherent, in ``band``, every ``step_hz``."""
-    import re
-
     try:
         with np.load(path) as data:
             freq, h1, coherence = data["freq_hz"], data["h1"], data["coherence"]
             columns = (str(data["input"]), str(data["output"]))
     except (OSError, KeyError, ValueError) as error:
         raise UpdatingInputError(f"{path}: not an FRF written by rt-identify chirp ({error})") from None
-    source, target = (re.fullmatch(r"voltage_(\w\w)_v", columns[0]), re.fullmatch(r"true_(\w\w)_m", columns[1]))
-    if not (source and target):
+    source, target = actuator_column(columns[0]), actuator_column(columns[1])
+    if not (source and target and source[0] == "voltage" and target[0] == "true"):
         raise UpdatingInputError(f"{path}: an FRF {columns[0]} -> {columns[1]}; model updating compares stack "
-                                 "voltage (voltage_XX_v) to stack elongation (true_XX_m)")
+                                 "voltage (voltage_NAME_v) to stack elongation (true_NAME_m)")
     spacing = freq[1] - freq[0]
     take = max(int(round(step_hz / spacing)), 1)
     keep = np.flatnonzero((freq >= band[0]) & (freq <= band[1]) & (coherence >= min_coherence))[::take]
@@ -275,7 +274,7 @@ def measured_from_npz(path, band, step_hz, min_coherence):
         raise UpdatingInputError(f"{path}: fewer than 5 coherent bins in {band[0]:g}-{band[1]:g} Hz")
     inside = (freq >= band[0]) & (freq <= band[1])
     peaks = resonance_peaks(freq[inside], h1[inside], coherence[inside], min_coherence)
-    return MeasuredFrf(f"voltage:{source.group(1)}", f"stack:{target.group(1)}", freq[keep], h1[keep], coherence[keep],
+    return MeasuredFrf(f"voltage:{source[1]}", f"stack:{target[1]}", freq[keep], h1[keep], coherence[keep],
                        peaks)
 
 

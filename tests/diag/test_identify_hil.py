@@ -330,3 +330,27 @@ def test_an_unknown_parameter_is_refused_with_the_list(perturbed_spec, tmp_path,
     assert identify(["update", "--spec", str(folder / "perturbed.toml"), f"--frf={frfs[0]}",
                      "--param=shaft_colour=1:2", "--out", str(tmp_path / "u.toml")]) == 2
     assert "unknown parameter 'shaft_colour' (parameters: disk_mass" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("source, target, expected", [
+    ("voltage_left_v", "true_up_m", ("voltage:left", "stack:up")),
+    ("voltage_M_y_v", "true_B_z_m", ("voltage:M_y", "stack:B_z")),
+])
+def test_model_updating_reads_an_frf_between_any_actuators(tmp_path, source, target, expected):
+    from diag.ident.updating import measured_from_npz
+
+    freq = np.arange(0.0, 301.0)
+    h1 = 1e-8 / (1 + 1j * freq / 100.0)
+    np.savez(tmp_path / "frf.npz", freq_hz=freq, h1=h1, coherence=np.ones_like(freq), input=source, output=target)
+    measured = measured_from_npz(tmp_path / "frf.npz", (20.0, 300.0), 5.0, 0.8)
+    assert (measured.input_name, measured.output_name) == expected and measured.freq_hz[0] == 20.0
+
+
+def test_model_updating_refuses_an_frf_that_is_not_voltage_to_elongation(tmp_path):
+    from diag.ident.updating import UpdatingInputError, measured_from_npz
+
+    freq = np.arange(0.0, 301.0)
+    np.savez(tmp_path / "frf.npz", freq_hz=freq, h1=np.ones_like(freq, dtype=complex), coherence=np.ones_like(freq),
+             input="command_left_v", output="true_up_m")
+    with pytest.raises(UpdatingInputError, match="compares stack voltage \\(voltage_NAME_v\\)"):
+        measured_from_npz(tmp_path / "frf.npz", (20.0, 300.0), 5.0, 0.8)

@@ -57,3 +57,30 @@ def test_fxlms_on_a_two_stack_rig_over_the_link_attenuates_as_in_the_sim(spec_pa
         assert in_sim > 0.9 and abs(over_link - in_sim) <= 0.05, (column, over_link, in_sim)
     assert np.isnan(rows[:, ri.true + 1]).all()  # 'up' has no gauge on the link: not measured, never invented
     assert summary["link"]["samples_lost"] == 0 and summary["faults"] == []
+
+
+def test_the_budget_refuses_a_six_stack_rig_at_10_khz_with_both_numbers(tmp_path, capsys):
+    from rt.cli import main
+    from tests.rigs import six_actuator_rig
+
+    spec = write_spec(six_actuator_rig(), tmp_path / "six.toml")
+    (tmp_path / "rig.toml").write_text(f'[model]\nspec = "{spec}"\n')
+    assert main(["--driver", "can", "--interface", "virtual", "--channel", unique_channel(), "--rate", "10000",
+                 "--config", str(tmp_path / "rig.toml"), "--quiet"]) == 2
+    # one sample of 16 channels per 46-byte frame (48 on the bus), both ways, 10 000 times a second
+    assert "needs 2.27 s of bus time per s, CAN FD at 1/5 Mbit/s carries 1 s of bus time per s" in capsys.readouterr().err
+
+
+def test_a_rig_too_large_for_can_fd_still_gets_serial_blocks(tmp_path):
+    from drivers.mavlink_serial import serial_formats
+    from hil.spec import parse_spec
+    from tests.rigs import eight_actuator_rig
+
+    spec = eight_actuator_rig()
+    bearing = spec["active_bearings"][0]
+    for k in range(6):  # 8 + 6 stacks: 28 V/I channels + 3 = 31 int16, more than a CAN FD frame holds
+        spec["active_bearings"].append({**{key: v for key, v in bearing.items() if key != "actuators"},
+                                        "name": f"extra{k}", "nodes": [8 + k],
+                                        "actuators": [{"name": f"x{k}", "node": 8 + k, "direction": "y"}]})
+    daq, command = serial_formats(1, spec=parse_spec(spec))
+    assert len(daq.channels) == 31 and daq.size_bytes == 8 + 62 and len(command.channels) == 14

@@ -100,6 +100,10 @@ def edit(change):
     (lambda s: s.update(active_bearing={"nodes": [1, 2]}), r"\[active_bearing\] is the old form"),
     (lambda s: s.update(sensors=[{"name": "g", "kind": "strain", "actuator": "zz"}]),
      r"sensors\[0\].actuator must be one of a, b, got 'zz'"),
+    (lambda s: s["active_bearings"][0]["actuators"][0].update(name="front left"),
+     r"actuators\[0\].name must be letters, digits and underscores only .*, got 'front left'"),
+    (lambda s: s.update(sensors=[{"name": "g,1", "kind": "strain", "actuator": "a"}]),
+     r"sensors\[0\].name must be letters, digits and underscores only"),
 ])
 def test_a_bad_active_bearing_names_the_field_and_the_rule(change, message):
     with pytest.raises(SpecError, match=message):
@@ -119,3 +123,13 @@ def test_a_rotor_without_active_bearings_has_no_actuators():
     spec.pop("active_bearings")
     rotor = RotorModel(parse_spec(spec))
     assert rotor.actuator_names == () and rotor.n_dof == 4 * (ELEMENTS + 1)
+
+
+def test_a_cage_of_three_planes_does_not_depend_on_the_order_its_planes_are_listed():
+    """The cage tilts about the middle of its outer planes, wherever the list puts them."""
+    def frequencies(nodes):
+        spec = shaft_with([bearing(nodes, [("a", 8, "y"), ("b", 12, "z")], cage_inertia_kgm2=0.003)])
+        return RotorModel(parse_spec(spec)).natural_frequencies_hz(0.0)[:8]
+
+    assert np.allclose(frequencies([8, 10, 12]), frequencies([8, 12, 10]), rtol=1e-12)
+    assert np.allclose(frequencies([8, 10, 12]), frequencies([12, 10, 8]), rtol=1e-12)

@@ -74,6 +74,7 @@ def test_a_model_that_misjudges_the_stacks_self_senses_worse(perturbed):
 
 
 def test_the_live_diagnosis_estimates_with_the_model(perturbed):
+    """Recorded on the as-built plant, diagnosed with the nominal model: exactly what that model says."""
     base = (RigConfig().replace("sim", spec=perturbed, steps_rpm=(8000.0, 10000.0), dwell_s=1.5)
             .replace("model", spec="ims_testbench"))
     base = base.replace("loop", pace="fast", duration_s=steps_duration_s(base.sim))
@@ -86,7 +87,10 @@ def test_the_live_diagnosis_estimates_with_the_model(perturbed):
     with_model = diagnose_points(nominal, case, points)
     with_plant = diagnose_points(as_built, case, points)
     assert result["magnitude_gmm"] == with_model["magnitude_gmm"] and result["phase_deg"] == with_model["phase_deg"]
-    assert abs(with_plant["magnitude_gmm"] - with_model["magnitude_gmm"]) > 0.1  # the model does make a difference
+    # the live result carries the model's error: the as-built model would find the 80 g mm (measured 79.9),
+    # the nominal one the bench misjudges finds 75.5 g mm
+    assert with_plant["magnitude_gmm"] == pytest.approx(80.0, rel=0.01)
+    assert abs(with_model["magnitude_gmm"] - 80.0) > 3.0
     assert result["location"] == "ring3"
 
 
@@ -110,3 +114,15 @@ def test_a_model_without_actuators_is_refused(tmp_path):
     path = write_spec(spec, tmp_path / "passive.toml")
     with pytest.raises(ConfigError, match=r"the rig has no actuators"):
         build(RigConfig().replace("model", spec=path))
+
+
+def test_an_operating_point_that_is_not_the_safety_layers_is_refused(tmp_path):
+    spec = tomllib.loads(preset_path().read_text())
+    spec["active_bearings"][0]["offset_v"] = 300.0
+    path = write_spec(spec, tmp_path / "low.toml")
+    with pytest.raises(ConfigError, match=r"\[safety\].offset_v is 500 V, active bearing 'double bearing' of the "
+                                          r"model operates at offset_v 300 V: set them equal"):
+        build(RigConfig().replace("model", spec=path))
+    with pytest.raises(ConfigError, match=r"actuator '2H' operates at offset_v 300 V, the model at 500 V"):
+        build(RigConfig().replace("sim", spec=path).replace("model", spec="ims_testbench"))
+    build(RigConfig().replace("model", spec=path).replace("safety", offset_v=300.0))  # equal: fine

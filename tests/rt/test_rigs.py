@@ -12,7 +12,7 @@ from rt.build import build, steps_duration_s
 from rt.config import ConfigError, RigConfig
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.runner import LoopRun, loop_cpu
-from tests.rigs import six_actuator_rig, two_actuator_rig, write_spec
+from tests.rigs import eight_actuator_rig, one_actuator_rig, six_actuator_rig, two_actuator_rig, write_spec
 from tests.rt.test_loop import one_x
 
 RIGS = {"two": two_actuator_rig, "six": six_actuator_rig}
@@ -84,20 +84,20 @@ def test_ppf_on_every_actuator_damps_the_bearing_displacement(rig):
 def test_fxlms_on_a_subset_of_actuators_cancels_the_1x_at_its_sensors(rig, subset):
     name, spec, path = rig
     actuators = [a["name"] for bearing in spec["active_bearings"] for a in bearing["actuators"]]
-    # default: the first plane's actuators; named: the first and the last actuator of the spec
-    chosen = {} if subset == "default" else {"fxlms_actuators": (actuators[0], actuators[-1]),
-                                             "fxlms_sensors": (actuators[0], actuators[-1])}
+    # default: the first plane's actuators; named: the spec's last actuator alone, its own sensor (1 x 1)
+    chosen = {} if subset == "default" else {"fxlms_actuators": (actuators[-1],), "fxlms_sensors": (actuators[-1],)}
     cfg = dict(sim={"speed_rpm": SPEED_RPM})
     _, passive = run(config_for(path, **cfg))
     setup, active = run(config_for(path, controller={"mode": "fxlms", "fxlms_on_s": 0.5, **chosen}, **cfg))
     ri = setup.layout.ring
     sensors = setup.fx.sensors
-    assert len(sensors) == 2
+    assert len(sensors) == (2 if subset == "default" else 1)
     window = slice(-10300, -300)  # the last second before the stop ramp, 1.5 s after switch-on
     for a in sensors:
         reduction = 1 - one_x(active[window], ri.true + a, SPEED_RPM) / one_x(passive[window], ri.true + a, SPEED_RPM)
         assert reduction >= 0.9, (name, setup.layout.actuators[a], reduction)  # measured 96-97 %
     others = [a for a in range(ri.actuators) if a not in setup.fx.actuators]
+    assert others or (name, subset) == ("two", "default")  # the default drives both stacks of the two-stack rig
     running = active[:, ri.safety_mode] == safety.MODE_RUN  # before the stop ramp
     assert np.all(active[running][:, ri.command + np.array(others, dtype=int)] == 500.0)  # the others untouched
 
@@ -137,3 +137,19 @@ def test_the_live_diagnosis_locates_and_sizes_the_unbalance(rig, controller):
     tolerance = (0.02, 2.0) if controller == "off" else (0.1, 10.0)
     assert result["magnitude_gmm"] == pytest.approx(100.0, rel=tolerance[0])
     assert abs(result["phase_deg"] - 30.0) <= tolerance[1]
+
+
+@pytest.mark.parametrize("make, count", [(one_actuator_rig, 1), (eight_actuator_rig, 8)])
+def test_one_and_eight_actuators_run_with_ppf_and_fxlms(make, count, tmp_path):
+    path = write_spec(make(), tmp_path / "rig.toml")
+    cfg = dict(sim={"speed_rpm": SPEED_RPM})
+    _, passive = run(config_for(path, **cfg))
+    setup, active = run(config_for(path, controller={"mode": "ppf+fxlms", "fxlms_on_s": 0.5}, **cfg))
+    ri = setup.layout.ring
+    assert ri.actuators == count and setup.sf.state.shape == (5 + count,)
+    assert safety.fault_info(setup.sf.state)[0] is False
+    window = slice(-10300, -300)
+    for a in setup.fx.sensors:  # one rig: 'solo'; eight: the first plane's z and y stacks, in spec order
+        reduction = 1 - one_x(active[window], ri.true + a, SPEED_RPM) / one_x(passive[window], ri.true + a, SPEED_RPM)
+        assert reduction >= 0.9, (setup.layout.actuators[a], reduction)
+    assert setup.layout.actuators[:2] == (("solo",) if count == 1 else ("p20_z", "p20_y"))
