@@ -16,3 +16,7 @@ safety layer relies on), allocation- and exception-free inside a step.
 Parameters live in frozen dataclasses in SI units with the unit in the name,
 validated up front with a ``ValueError`` that names the broken rule.
 """
+
+from dsp.cache import ensure_fresh
+
+ensure_fresh()  # before any kernel runs: numba's cache must not hold a build of other sources

@@ -6,3 +6,5 @@ displacement y (horizontal, m), ``4n + 1`` slope in the x-y plane
 up, m), ``4n + 3`` slope in the x-z plane (rad). The shaft spins about +x,
 turning +y towards +z. The active bearing's own DOFs follow the shaft's.
 """
+
+import dsp  # noqa: F401,E402 - dsp.cache keeps numba's on-disk cache in step with the kernel sources

@@ -256,10 +256,12 @@ current's ``current_offset_a``, ``current_drift_a`` and
 writes. (The per-actuator values share one array: each array a compiled
 kernel takes out of a tuple costs it a reference count per call.)"""
 
-PlantKernelState = namedtuple("PlantKernelState", "modal electric clock rng")
+PlantKernelState = namedtuple("PlantKernelState", "modal electric clock rng stages inputs")
 PlantKernelState.__doc__ = """modal (2, modes) [eta, eta']; electric (actuators, 3 + plays) per stack
 [U, q_leak, q_prev, plays...]; clock (3,) [t_s, angle_rad (unwrapped within a turn), drift phase];
-rng (2,) uint64."""
+rng (2,) uint64; scratch the step overwrites, allocated once so that a tick allocates nothing:
+stages (6, modes) [k1, k2, k3, k4, eta and eta' of a stage], inputs (4, actuators + 2) [command held,
+voltage at the step's start, u, u']."""
 
 
 @njit(cache=True, nogil=True)
@@ -393,6 +395,8 @@ class Plant:
             electric=np.concatenate([k.stacks[:, ST_OFFSET, None], np.zeros((n, 2 + k.play_radii_v.shape[1]))], axis=1),
             clock=np.array([0.0, 0.0, phase]),
             rng=seed_state(self.config.seed),
+            stages=np.zeros((6, modes)),
+            inputs=np.zeros((4, k.modal_input.shape[1])),
         )
 
     def input_vector(self, name):
@@ -461,8 +465,9 @@ def _speed(profile, time_s):
 def _inputs(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u):
     """Input vector u (actuators + 2,) at one instant: stack voltages about their offsets, then g_A, g_B.
 
-    ``lag``: the ``stacks`` column of the amplifier's remaining step response at this instant."""
-    n = command.shape[0]
+    ``lag``: the ``stacks`` column of the amplifier's remaining step response at this instant; ``command``
+    and ``voltage0`` hold one entry per actuator (of ``stacks``) at their start."""
+    n = stacks.shape[0]
     for a in range(n):
         u[a] = command[a] + (voltage0[a] - command[a]) * stacks[a, lag] - stacks[a, ST_OFFSET]
     u[n] = omega * omega * cos_t + alpha * sin_t
@@ -493,13 +498,13 @@ def plant_step(p, s, command, frame):
     plant_step_arrays(p.modal_stiffness, p.modal_damping, p.modal_gyroscopic, p.modal_input, p.modal_output,
                       p.residual, p.residual_rate, p.profile, p.play_radii_v, p.play_weights_f, p.noise_std,
                       p.stacks, p.period_s, p.current_offset_a, p.current_drift_a, p.current_drift_rad_s, p.frame,
-                      s.modal, s.electric, s.clock, s.rng, command, frame)
+                      s.modal, s.electric, s.clock, s.rng, s.stages, s.inputs, command, frame)
 
 
 @njit(cache=True, nogil=True)
 def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
                       period_s, current_offset_a, current_drift_a, current_drift_rad_s, layout, modal, electric,
-                      clock, rng, command, frame):
+                      clock, rng, stages, inputs, command, frame):
     """:func:`plant_step` on the fields of a PlantKernel and a PlantKernelState, in their order.
 
     For a loop that steps the plant every tick: it takes the fields out of the tuples once per run
@@ -511,22 +516,15 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     h = period_s
     t0 = clock[0]
     theta0 = clock[1]
-    held = np.empty(actuators)
-    voltage0 = np.empty(actuators)
+    held, voltage0, u, u_dot = inputs[0], inputs[1], inputs[2], inputs[3]  # held, voltage0: the first entries
     for a in range(actuators):
         held[a] = command[a] if np.isfinite(command[a]) else stacks[a, ST_OFFSET]
         voltage0[a] = electric[a, 0]
     omega0, alpha = _speed(profile, t0)
 
-    u = np.empty(n_in)
     eta = modal[0]
     eta_dot = modal[1]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    e_tmp = np.empty(n)
-    v_tmp = np.empty(n)
+    k1, k2, k3, k4, e_tmp, v_tmp = stages[0], stages[1], stages[2], stages[3], stages[4], stages[5]
 
     # stage 1 (s = 0)
     _inputs(stacks, ST_LAG_START, held, voltage0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
@@ -569,7 +567,6 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     clock[1] = theta1
 
     # input rates at t1, for the damped static correction
-    u_dot = np.empty(n_in)
     for a in range(actuators):
         u_dot[a] = (held[a] - voltage0[a]) * stacks[a, ST_LAG_FULL] / stacks[a, ST_TAU]
     u_dot[actuators] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
@@ -627,11 +624,11 @@ def plant_run(p, s, commands, frames):
     """``plant_step`` for every row of commands (n, actuators) into frames (n, channels)."""
     lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
         current_offset_a, current_drift_a, current_drift_rad_s, layout = p
-    modal, electric, clock, rng = s
+    modal, electric, clock, rng, stages, inputs = s
     for k in range(commands.shape[0]):
         plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
                           period_s, current_offset_a, current_drift_a, current_drift_rad_s, layout, modal, electric,
-                          clock, rng, commands[k], frames[k])
+                          clock, rng, stages, inputs, commands[k], frames[k])
 
 
 def stack_charge_c(electrics, voltage_deviation_v, rate_hz=10_000.0):

@@ -275,7 +275,7 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
     # the plant's arrays out of their tuples once per run, not once per tick (each costs a reference count)
     lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
         current_offset_a, current_drift_a, current_drift_rad_s, plant_frame = plant
-    modal, electric, clock, rng = plant_state
+    modal, electric, clock, rng, stages, inputs = plant_state
 
     mode = timing[T_MODE]
     period = timing[T_PERIOD]
@@ -301,7 +301,7 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
         # the command goes out: the plant steps with it
         plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
                           period_s, current_offset_a, current_drift_a, current_drift_rad_s, plant_frame, modal,
-                          electric, clock, rng, out, frame)
+                          electric, clock, rng, stages, inputs, out, frame)
         tick += 1
         counters[C_TICKS] = tick
 

@@ -1,22 +1,27 @@
-"""The kernel convention of DESIGN.md section 3, checked on every compiled function in dsp/, hil/ and diag/."""
+"""The kernel convention of DESIGN.md section 3, checked on every compiled function of every package:
+dsp/, hil/, diag/ (diag/ident/ too), drivers/ and rt/."""
 
 import dataclasses
 import importlib
+import inspect
 import pkgutil
+import re
 
 import pytest
 from numba.core.registry import CPUDispatcher
 
 import diag
+import drivers
 import dsp
 import hil
+import rt
 
 MODULES = [
-    importlib.import_module(f"{package.__name__}.{info.name}")
-    for package in (dsp, hil, diag)
-    for info in pkgutil.iter_modules(package.__path__)
-    if info.name not in ("cli",)
+    importlib.import_module(info.name)
+    for package in (dsp, hil, diag, drivers, rt)
+    for info in pkgutil.walk_packages(package.__path__, prefix=f"{package.__name__}.")
 ]
+ALLOCATION = re.compile(r"\bnp\.(empty|zeros|ones|full|array|concatenate|stack|copy)\b|\.copy\(")
 KERNELS = sorted(
     {
         (module.__name__, name): obj
@@ -30,8 +35,8 @@ KERNELS = sorted(
 def test_every_dsp_module_was_found():
     names = {module.__name__ for module in MODULES}
     assert {"dsp.fir", "dsp.iir", "dsp.ppf", "dsp.hysteresis", "dsp.selfsense", "dsp.fxlms"} <= names
-    assert {"hil.plant", "hil.noise"} <= names
-    assert len(KERNELS) >= 18
+    assert {"hil.plant", "hil.noise", "rt.loop", "rt.safety", "rt.clock", "diag.robust"} <= names
+    assert len(KERNELS) >= 30
 
 
 @pytest.mark.parametrize("key, kernel", KERNELS, ids=[f"{m}.{n}" for (m, n), _ in KERNELS])
@@ -43,12 +48,32 @@ def test_kernel_is_nogil_cached_and_never_fastmath(key, kernel):  # noqa: D103
 
 
 def test_parameter_classes_are_frozen():
+    """Parameter and result classes of the kernels, the physics and the estimators (the loop's and the drivers'
+    run-time records, such as counters, are not parameters)."""
     classes = [
         obj
         for module in MODULES
+        if module.__name__.split(".")[0] in ("dsp", "hil", "diag")
         for obj in vars(module).values()
         if isinstance(obj, type) and dataclasses.is_dataclass(obj) and obj.__module__ == module.__name__
     ]
     assert len(classes) >= 8
     for cls in classes:
         assert cls.__dataclass_params__.frozen, f"{cls.__name__} must be a frozen dataclass"
+
+
+STEP_KERNELS = [(key, kernel) for key, kernel in KERNELS if "_step" in key[1]]
+
+
+@pytest.mark.parametrize("key, kernel", STEP_KERNELS, ids=[f"{m}.{n}" for (m, n), _ in STEP_KERNELS])
+def test_a_per_sample_step_allocates_nothing(key, kernel):
+    """A ``*_step`` kernel runs every tick: its scratch comes with its state, allocated once per run."""
+    source = inspect.getsource(kernel.py_func)
+    body = source.split('"""')[-1] if source.count('"""') >= 2 else source  # past the docstring
+    found = ALLOCATION.search(body)
+    assert found is None, f"{key} allocates per call: {found.group(0)}"
+
+
+def test_the_step_kernels_were_found():
+    names = {name for (_, name), _ in STEP_KERNELS}
+    assert {"plant_step", "plant_step_arrays", "selfsense_step", "fxlms_step", "bank_step", "safety_step"} <= names
