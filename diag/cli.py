@@ -19,7 +19,7 @@ import sys
 
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_points
-from rt.build import model_rotor
+from hil.rig import model_rotor
 
 
 def diagnose(case_path, reference_path, method="wls", candidates="rings", sensors="virtual", revolutions=16,

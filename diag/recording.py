@@ -16,10 +16,10 @@ import numpy as np
 
 from diag.phasors import OperatingPoint, operating_points, windows
 from hil import layout
-from rt import excitation as rt_excitation
-from rt.build import chain_response, model_layout, model_rotor
-from rt.config import ConfigError, parse_config
-from rt.safety import MODE_RUN
+from dsp import excitation as excitation_signals
+from hil.rig import chain_response, model_layout, model_rotor
+from hil.config import ConfigError, parse_config
+from dsp.safety import MODE_RUN
 
 SENSOR_KINDS = ("virtual", "true")
 
@@ -51,7 +51,7 @@ def compensation(config, sensors, rotor):
 
 def excited_actuators(config):
     """The actuators a recorded run's [excitation] drove, by name (empty section: the model's first)."""
-    return rt_excitation.excited_actuators(config.excitation, model_layout(config))
+    return excitation_signals.excited_actuators(config.excitation, model_layout(config))
 
 
 def require_actuator(columns, actuator, path):

@@ -17,10 +17,10 @@ the offset until the fault is reset.
 """
 
 from drivers.budget import can_budget
-from drivers.can_errors import decode_error_frame
+from drivers.can_errors import decode_error_frame, error_frame_bytes
 from drivers.dbc import block_format, generate_dbc, load_database, load_dbc_text
 from drivers.link import LinkDriver, LinkEvent, Received
-from rt.clock import monotonic_ns
+from dsp.clock import monotonic_ns
 
 INPUT_FRAME = "DAQ_BLOCK"
 COMMAND_FRAME = "COMMAND_BLOCK"
@@ -52,6 +52,10 @@ class CanEndpoint:
         damaged = bytearray(payload)
         damaged[len(damaged) // 2] ^= 0x5A
         self.send(bytes(damaged))
+
+    def send_condition(self, condition):
+        """Send the error frame a controller in ``condition`` (bus_off, restarted, ...) sends (the fake DAQ's)."""
+        self.send_error_frame(*error_frame_bytes(condition))
 
     def send_error_frame(self, error_class, data):
         import can

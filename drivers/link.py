@@ -38,8 +38,9 @@ from drivers.budget import BudgetError, check
 from drivers.dbc import check_against_layout
 from drivers.sequence import DUPLICATE, GAP, LATE, BlockSequence, SequenceCounters
 from drivers.wire import WireCrcError, WireError
-from rt import loop
-from rt.clock import monotonic_ns, shrink_timer_slack
+from drivers import rings  # the rings' row layout, shared with rt.loop.run_link_loop
+from dsp.histogram import HIST_BINS, histogram_bin, percentiles_us
+from dsp.clock import monotonic_ns, shrink_timer_slack
 
 # The frame every link driver delivers is the link frame of hil.layout: what the DAQ measures, then the
 # reference elongation per stack (a strain gauge the block carries as NAME_m; NaN where it carries none).
@@ -93,7 +94,7 @@ class LinkCounters:
 
 
 def _latency_bin(nanoseconds):
-    return loop.histogram_bin.py_func(max(int(nanoseconds), 0))
+    return histogram_bin.py_func(max(int(nanoseconds), 0))
 
 
 class LinkDriver(Driver):
@@ -119,10 +120,10 @@ class LinkDriver(Driver):
         self.layout = layout
         self.channels = layout.link_channels
         self.actuators = layout.n_actuators
-        self.in_width = loop.IN_FRAME + len(self.channels)
+        self.in_width = rings.IN_FRAME + len(self.channels)
         self.counters = LinkCounters()
         self.fault_reason = None
-        self.latency = np.zeros(loop.HIST_BINS, dtype=np.int64)
+        self.latency = np.zeros(HIST_BINS, dtype=np.int64)
         self.latency_max_ns = 0
         self.wait_when_full = False  # replay: wait for the loop instead of counting an overflow
         self.gap_log = deque(maxlen=100_000)  # (first lost sample index, samples lost) of the latest gaps
@@ -139,9 +140,9 @@ class LinkDriver(Driver):
     def _make_rings(self):
         self.in_data = np.zeros((self.ring_rows, self.in_width))
         self.in_counter = np.zeros(1, dtype=np.int64)
-        self.out_data = np.zeros((self.ring_rows, loop.out_width(self.actuators)))
+        self.out_data = np.zeros((self.ring_rows, rings.out_width(self.actuators)))
         self.out_counter = np.zeros(1, dtype=np.int64)
-        self.link = np.zeros(loop.LINK_SIZE, dtype=np.int64)
+        self.link = np.zeros(rings.LINK_SIZE, dtype=np.int64)
         self._out_position = 0
 
     def kernel_rings(self):
@@ -183,17 +184,17 @@ class LinkDriver(Driver):
         """The next received sample (lost ones skipped), waiting at most ``watchdog_s``."""
         deadline = time.monotonic() + self.watchdog_s
         while True:
-            if self.link[loop.L_FAULT] != 0:
+            if self.link[rings.L_FAULT] != 0:
                 raise DriverIOError(f"{type(self).__name__}: link fault: {self.fault_reason}")
             if self._read_position < self.in_counter[0]:
                 row = self.in_data[self._read_position % self.ring_rows].copy()
                 self._read_position += 1
-                self.link[loop.L_IN_CONSUMED] = self._read_position
-                if row[loop.IN_LOST] != 0:
+                self.link[rings.L_IN_CONSUMED] = self._read_position
+                if row[rings.IN_LOST] != 0:
                     continue
-                self._last_index = int(row[loop.IN_INDEX])
-                self._last_arrival = int(row[loop.IN_ARRIVAL])
-                return row[loop.IN_FRAME:]
+                self._last_index = int(row[rings.IN_INDEX])
+                self._last_arrival = int(row[rings.IN_ARRIVAL])
+                return row[rings.IN_FRAME:]
             if time.monotonic() > deadline:
                 raise DriverTimeoutError(f"{type(self).__name__}: no sample within {self.watchdog_s:g} s")
             time.sleep(0.0002)
@@ -246,7 +247,7 @@ class LinkDriver(Driver):
             if target not in frame:
                 raise DriverInitError(f"{type(self).__name__}: block channel {name!r} has no place in the frame "
                                       f"(frame channels: {', '.join(self.channels)})")
-            columns.append(loop.IN_FRAME + frame[target])
+            columns.append(rings.IN_FRAME + frame[target])
         return np.array(columns)
 
     def _rx_loop(self):
@@ -277,7 +278,7 @@ class LinkDriver(Driver):
     def _fault(self, reason):
         if self.fault_reason is None:
             self.fault_reason = reason
-        self.link[loop.L_FAULT] = 1
+        self.link[rings.L_FAULT] = 1
 
     def _on_block(self, received):
         try:
@@ -307,25 +308,25 @@ class LinkDriver(Driver):
             lost = 0
         rows = np.full((lost + samples, self.in_width), np.nan)
         indices = np.arange(first_index - lost, first_index + samples)
-        rows[:, loop.IN_INDEX] = indices
-        rows[:, loop.IN_ARRIVAL] = arrival_ns
-        rows[:, loop.IN_LOST] = 0.0
-        rows[:lost, loop.IN_LOST] = 1.0
+        rows[:, rings.IN_INDEX] = indices
+        rows[:, rings.IN_ARRIVAL] = arrival_ns
+        rows[:, rings.IN_LOST] = 0.0
+        rows[:lost, rings.IN_LOST] = 1.0
         rows[lost:, self._frame_columns] = values
         frame = self.layout.link_frame
-        rows[:, loop.IN_FRAME + frame.time] = indices / self.rate_hz
+        rows[:, rings.IN_FRAME + frame.time] = indices / self.rate_hz
         if lost and self._last_angle is not None:
             # held samples advance on the last known speed, so the loop's phase reference stays right
             step = 2 * np.pi * self._last_speed / 60.0 / self.rate_hz
-            rows[:lost, loop.IN_FRAME + frame.angle] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
-        self._last_angle = rows[-1, loop.IN_FRAME + frame.angle]
-        self._last_speed = rows[-1, loop.IN_FRAME + frame.speed]
+            rows[:lost, rings.IN_FRAME + frame.angle] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
+        self._last_angle = rows[-1, rings.IN_FRAME + frame.angle]
+        self._last_speed = rows[-1, rings.IN_FRAME + frame.speed]
         self.counters.samples_received += samples
         self._push(rows)
 
     def _push(self, rows):
         while True:
-            free = self.ring_rows - 1 - (int(self.in_counter[0]) - int(self.link[loop.L_IN_CONSUMED]))
+            free = self.ring_rows - 1 - (int(self.in_counter[0]) - int(self.link[rings.L_IN_CONSUMED]))
             if free >= rows.shape[0]:
                 break
             if not self.wait_when_full or not self._running.is_set():
@@ -352,7 +353,7 @@ class LinkDriver(Driver):
             rows = self.out_data[np.arange(self._out_position, end) % self.ring_rows].copy()
             self._out_position = end
             for row in rows:
-                if pending and int(row[loop.OUT_INDEX]) != int(pending[-1][loop.OUT_INDEX]) + 1:
+                if pending and int(row[rings.OUT_INDEX]) != int(pending[-1][rings.OUT_INDEX]) + 1:
                     self.counters.commands_unsent += len(pending)  # a block the loop did not finish
                     pending = []
                 pending.append(row)
@@ -363,9 +364,9 @@ class LinkDriver(Driver):
                     seq = (seq + 1) & 0xFFFF
 
     def _send_block(self, block, seq):
-        first = int(block[0, loop.OUT_INDEX])
+        first = int(block[0, rings.OUT_INDEX])
         try:
-            payload = self.command_format.encode(block[:, loop.OUT_COMMAND:], seq, first)
+            payload = self.command_format.encode(block[:, rings.OUT_COMMAND:], seq, first)
             self._send(payload)
         except WireError as error:
             self.counters.commands_unsent += block.shape[0]
@@ -376,14 +377,14 @@ class LinkDriver(Driver):
             self._fault(f"send failed: {error}")
             return
         self.counters.command_blocks_sent += 1
-        latency = monotonic_ns() - int(block[-1, loop.OUT_ARRIVAL])
+        latency = monotonic_ns() - int(block[-1, rings.OUT_ARRIVAL])
         self.latency[_latency_bin(latency)] += 1
         self.latency_max_ns = max(self.latency_max_ns, latency)
 
     # -- reporting --------------------------------------------------------------------------------
     def summary(self):
         """The ``link`` key of rt-loop's summary."""
-        p50, p99, p999 = loop.percentiles_us(self.latency, (0.5, 0.99, 0.999))
+        p50, p99, p999 = percentiles_us(self.latency, (0.5, 0.99, 0.999))
         return {
             "driver": type(self).__name__, "link": self.describe(), "rate_hz": self.rate_hz,
             "samples_per_block": self.input_format.samples if self.input_format else None,

@@ -33,7 +33,7 @@ from drivers.canbus import formats
 from drivers.dbc import rig_formats
 from drivers.link import LinkDriver, LinkEvent, Received
 from drivers.wire import BlockFormat
-from rt.clock import monotonic_ns
+from dsp.clock import monotonic_ns
 
 os.environ.setdefault("MAVLINK20", "1")
 

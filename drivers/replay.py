@@ -20,7 +20,7 @@ from drivers.budget import Budget
 from drivers.link import LinkDriver, Samples
 from drivers.wire import BlockFormat, ChannelCoding
 from hil import layout as names
-from rt.clock import monotonic_ns
+from dsp.clock import monotonic_ns
 
 BLOCK_SAMPLES = 10
 

@@ -25,10 +25,8 @@ state. Values beyond the ADC's range saturate (counted in ``saturated``).
 what the injector did.
 """
 
-import os
 import threading
 import time
-import tty
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,8 +55,9 @@ class FaultPlan:
 class FakeDaq:
     """``FakeDaq(plant_config, endpoint, input_format, command_format, pace, faults, blocks)``; a thread.
 
-    ``endpoint``: a :class:`drivers.canbus.CanEndpoint` or :class:`drivers.mavlink_serial.MavlinkEndpoint`
-    (the DAQ's end); ``blocks``: stop after that many blocks (None: until :meth:`stop`).
+    ``endpoint``: the DAQ's end of a bus, any object with ``send(payload)``, ``receive(timeout_s)`` (and, for
+    the fault injector, ``send_corrupted`` and, on CAN, ``send_condition(name)``: an error frame): :func:`drivers.fake_daq.can_daq` and
+    :func:`drivers.fake_daq.pty_daq` give it a python-can bus or a pseudo-terminal; ``blocks``: stop after that many blocks (None: until :meth:`stop`).
     """
 
     def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
@@ -256,13 +255,11 @@ class FakeDaq:
         self.blocks_sent += 1
 
     def _bus_off(self, first):
-        from drivers.can_errors import error_frame_bytes
-
         self.injected["bus_offs"] += 1
         self._go_safe(first)
-        self.endpoint.send_error_frame(*error_frame_bytes("bus_off"))
+        self.endpoint.send_condition("bus_off")
         time.sleep(self.faults.bus_off_s)
-        self.endpoint.send_error_frame(*error_frame_bytes("restarted"))
+        self.endpoint.send_condition("restarted")
 
     # -- commands -------------------------------------------------------------------------------
     def _drain(self, timeout_s):
@@ -298,41 +295,3 @@ class FakeDaq:
             if self._newest_answer >= first + self.samples - 1:
                 return True
         return False
-
-
-def can_daq(plant_config, interface="virtual", channel="rig", dbc=None, **options):
-    """A FakeDaq on a python-can bus, sending DAQ_BLOCK and taking COMMAND_BLOCK of the DBC (default: the one
-    generated from the plant's spec, as the rig PC's can driver does)."""
-    import can
-
-    from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, CanEndpoint, formats
-
-    input_format, command_format, database = formats(dbc, plant_config.rotor.spec)
-    daq, command = database.get_message_by_name(INPUT_FRAME), database.get_message_by_name(COMMAND_FRAME)
-    bus = can.Bus(interface=interface, channel=channel)
-    endpoint = CanEndpoint(bus, daq.frame_id, daq.length, command.frame_id)
-    return FakeDaq(plant_config, endpoint, input_format, command_format, on_close=bus.shutdown, **options)
-
-
-def pty_daq(plant_config, samples_per_block=5, **options):
-    """A FakeDaq on the master side of a new pseudo-terminal; ``fake.device`` is the slave's path."""
-    from drivers.mavlink_serial import (PAYLOAD_TYPE_COMMANDS, PAYLOAD_TYPE_SAMPLES, FdPort, MavlinkEndpoint,
-                                        serial_formats)
-
-    master, slave = os.openpty()
-    tty.setraw(slave)  # no echo, no line discipline: bytes pass as they are
-    input_format, command_format = serial_formats(samples_per_block, spec=plant_config.rotor.spec)
-    endpoint = MavlinkEndpoint(FdPort(master), PAYLOAD_TYPE_SAMPLES, PAYLOAD_TYPE_COMMANDS, system=1)
-    fds = {"master": master, "slave": slave}
-
-    def close_line():
-        """Both ends of the pty: the rig PC's reads then fail (a hang-up)."""
-        for key in ("slave", "master"):
-            if fds[key] is not None:
-                os.close(fds[key])
-                fds[key] = None
-
-    fake = FakeDaq(plant_config, endpoint, input_format, command_format, on_disconnect=close_line,
-                   on_close=close_line, **options)
-    fake.device = os.ttyname(slave)
-    return fake

@@ -44,7 +44,7 @@ RingIndex = namedtuple("RingIndex", "time speed angle zero_mark virtual true com
                                     "current input_lost actuators width")
 RingIndex.__doc__ = """Column positions of a ring row (= a recording row); per-actuator groups by first column."""
 
-UNITS = {"zero_mark": "1", "safety_mode": "rt.safety.MODE_*", "input_lost": "1"}
+UNITS = {"zero_mark": "1", "safety_mode": "dsp.safety.MODE_*", "input_lost": "1"}
 SUFFIX_UNITS = {"v": "V", "a": "A", "m": "m", "s": "s", "rpm": "rpm", "rad": "rad", "n": "N"}
 HEAD = ("time_s", "speed_rpm", "angle_rad", "zero_mark")
 SENSOR_UNITS = {"displacement": "m", "eddy_current": "m", "strain": "m", "force": "N"}
@@ -83,7 +83,7 @@ PER_ACTUATOR = re.compile(r"(virtual|true_stack|true|command|filtered_voltage|vo
 
 
 def actuator_column(name):
-    """(group, actuator) of a per-actuator column name such as ``voltage_2H_v`` -> ('voltage', '2H'); None for
+    """(group, actuator) of a per-actuator column name such as ``voltage_left_v`` -> ("voltage", "left"); None for
     any other name (time_s, safety_mode, a spec sensor's name). ``true_stack_NAME_m`` (a frame channel) is read
     as group 'true_stack', before the ring's ``true_NAME_m``."""
     found = PER_ACTUATOR.fullmatch(name)

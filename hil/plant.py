@@ -54,9 +54,8 @@ from numba import njit
 
 from dsp._checks import finite_number, positive_number, real_array, require
 from hil.noise import gaussian_pair, seed_state
-from hil.layout import RigLayout, true_stack
+from hil.layout import RigLayout
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
-from hil.spec import StackElectrics
 
 
 @dataclass(frozen=True)

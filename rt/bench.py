@@ -32,10 +32,11 @@ import scipy.signal
 from numba import njit
 
 from dsp import fxlms
+from dsp import histogram
 from rt import loop
 from rt.build import build
-from rt.clock import monotonic_ns, sleep_until_ns
-from rt.config import RigConfig
+from dsp.clock import monotonic_ns, sleep_until_ns
+from hil.config import RigConfig
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.markdown import write_section
 from rt.runner import LoopRun, acquire_realtime, loop_cpu
@@ -71,17 +72,17 @@ def stall_floor(duration_ns, period_ns, spin_ns, gaps, lateness):
         while last < deadline:
             now = monotonic_ns()
             gap = now - last
-            gaps[loop.histogram_bin(gap)] += 1
+            gaps[histogram.histogram_bin(gap)] += 1
             if gap > longest:
                 longest = gap
             last = now
-        lateness[loop.histogram_bin(last - deadline)] += 1
+        lateness[histogram.histogram_bin(last - deadline)] += 1
     return lost, longest
 
 
 def measure_stall_floor(seconds, period_ns, spin_ns):
-    gaps = np.zeros(loop.HIST_BINS, dtype=np.int64)
-    lateness = np.zeros(loop.HIST_BINS, dtype=np.int64)
+    gaps = np.zeros(histogram.HIST_BINS, dtype=np.int64)
+    lateness = np.zeros(histogram.HIST_BINS, dtype=np.int64)
     stall_floor(1_000_000, period_ns, spin_ns, gaps, lateness)  # compile outside the measurement
     gaps[:] = 0
     lateness[:] = 0
@@ -95,8 +96,8 @@ def measure_stall_floor(seconds, period_ns, spin_ns):
     thread.start()
     thread.join()
     keys = ("p50", "p99", "p99_9", "p99_99")
-    return {"gaps_us": dict(zip(keys, loop.percentiles_us(gaps))), "longest_gap_us": result["longest"] / 1e3,
-            "lateness_us": dict(zip(keys, loop.percentiles_us(lateness))),
+    return {"gaps_us": dict(zip(keys, histogram.percentiles_us(gaps))), "longest_gap_us": result["longest"] / 1e3,
+            "lateness_us": dict(zip(keys, histogram.percentiles_us(lateness))),
             "periods_lost": int(result["lost"]), "periods_lost_per_s": result["lost"] / seconds,
             "privileges": result["privileges"]}
 

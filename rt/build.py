@@ -1,4 +1,4 @@
-"""Assemble everything the compiled loop needs from a :class:`rt.config.RigConfig`.
+"""Assemble everything the compiled loop needs from a :class:`hil.config.RigConfig`.
 
 Self-sensing and FxLMS here use *stated* parameters derived from the model
 spec (``[model].spec``: its stacks' nominal electrical model fitted by
@@ -10,150 +10,24 @@ spec's actuators and sensors (:class:`hil.layout.RigLayout`).
 
 import dataclasses
 from dataclasses import dataclass
+
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from diag.ident.secondary_path import load_secondary_path, model_secondary_path
 from drivers import DriverError, driver_class
-from dsp import fir, fxlms, hysteresis, ppf, selfsense
+from drivers.canbus import formats
+from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
+from dsp.excitation import build_excitation, check_against_safety
+from hil.config import ConfigError
 from hil.layout import RigLayout
-from hil.plant import (Perturbation, default_max_mode_hz, PlantConfig, SensorNoise, SpeedProfile, Unbalance,
-                       residual_unbalance, stack_charge_c)
-from hil.presets import resolve_spec
-from hil.rotor import RotorModel
-from hil.spec import read_spec
-from rt import loop, safety
-from rt.config import ConfigError
-from rt.excitation import build_excitation, check_against_safety
+from hil.plant import stack_charge_c
+from hil.rig import check_offsets, controller_channels, model_rotor, plant_config, plant_rotor, rig_layout
+from rt import loop
 from rt.rings import Ring
 
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
-
-
-def load_spec_file(name, where="[model].spec"):
-    """The validated RotorSpec of a preset name or spec path (ConfigError naming ``where``)."""
-    try:
-        return read_spec(resolve_spec(name))
-    except (FileNotFoundError, ValueError) as error:
-        raise ConfigError(f"{where}: {error}") from None
-
-
-def load_rotor(name, where="[model].spec"):
-    """The RotorModel of a preset name or spec path (ConfigError naming ``where``)."""
-    spec = load_spec_file(name, where)
-    try:
-        return RotorModel(spec)
-    except ValueError as error:
-        raise ConfigError(f"{where}: {error}") from None
-
-
-def _model_where(config):
-    return "[model].spec" if config.model.spec else "[sim].spec"
-
-
-def model_rotor(config):
-    """The model the loop believes: the RotorModel of ``config.model_spec``."""
-    return load_rotor(config.model_spec, _model_where(config))
-
-
-def model_layout(config):
-    """The RigLayout of ``config.model_spec`` (no FE model is assembled: for names and columns only)."""
-    spec = load_spec_file(config.model_spec, _model_where(config))
-    try:
-        return RigLayout.from_spec(spec)
-    except ValueError as error:
-        raise ConfigError(f"{_model_where(config)} {spec.name!r}: {error}") from None
-
-
-def rig_layout(rotor):
-    """The :class:`RigLayout` of a model (ConfigError when the spec has no actuators)."""
-    try:
-        return RigLayout.from_spec(rotor.spec)
-    except ValueError as error:
-        raise ConfigError(f"[model].spec {rotor.spec.name!r}: {error}") from None
-
-
-def plant_rotor(config, model):
-    """The simulated plant's RotorModel: the model itself, or [sim].spec with the model's channels."""
-    if config.plant_spec == config.model_spec:
-        return model
-    plant = load_rotor(config.plant_spec, "[sim].spec")
-    if not plant.actuator_names or not RigLayout.from_spec(plant.spec).same_channels(rig_layout(model)):
-        raise ConfigError(f"[sim].spec {config.plant_spec!r} has other actuators or sensors than the model "
-                          f"[model].spec {config.model_spec!r}: the plant must deliver the model's channels "
-                          f"(plant: {', '.join(plant.actuator_names)}; model: {', '.join(model.actuator_names)})")
-    for name in model.actuator_names:
-        ours, theirs = model.spec.bearing_of(name).offset_v, plant.spec.bearing_of(name).offset_v
-        if ours != theirs:
-            raise ConfigError(f"[sim].spec {config.plant_spec!r}: actuator {name!r} operates at offset_v {theirs:g} V, "
-                              f"the model at {ours:g} V: the DAQ's voltage coding and the loop need one operating point")
-    return plant
-
-
-def check_offsets(rotor, offset_v):
-    """ConfigError unless every actuator of the model operates at ``offset_v`` ([safety].offset_v): the loop
-    centres every command, and the safety layer every fault, on that one voltage."""
-    for bearing in rotor.spec.active_bearings:
-        if bearing.offset_v != offset_v:
-            raise ConfigError(f"[safety].offset_v is {offset_v:g} V, active bearing {bearing.name!r} of the model "
-                              f"operates at offset_v {bearing.offset_v:g} V: set them equal")
-
-
-def default_fxlms_actuators(rotor):
-    """The actuators at the first plane (as listed in ``nodes``) of the first active bearing that has any:
-    FxLMS's default actuators and sensors, in spec order."""
-    bearing = rotor.spec.active_bearings[0]
-    for plane in bearing.nodes:
-        here = tuple(a.name for a in bearing.actuators if a.node == plane)
-        if here:
-            return here
-    return ()
-
-
-def controller_channels(config, rotor):
-    """(ppf actuators, fxlms actuators, fxlms sensors) by name, defaults filled in and checked against the model."""
-    ctl = config.controller
-    layout = rig_layout(rotor)
-    ppf_names = ctl.ppf_actuators or layout.actuators
-    fx_actuators = ctl.fxlms_actuators or default_fxlms_actuators(rotor)
-    fx_sensors = ctl.fxlms_sensors or default_fxlms_actuators(rotor)
-    for name, names in (("ppf_actuators", ppf_names), ("fxlms_actuators", fx_actuators),
-                        ("fxlms_sensors", fx_sensors)):
-        try:
-            layout.indices(names, f"[controller].{name}")
-        except ValueError as error:
-            raise ConfigError(str(error)) from None
-    return tuple(ppf_names), tuple(fx_actuators), tuple(fx_sensors)
-
-
-def speed_profile(sim):
-    if sim.steps_rpm:
-        times, speeds = [0.0], [float(sim.steps_rpm[0])]
-        for speed in sim.steps_rpm[1:]:
-            times += [times[-1] + sim.dwell_s, times[-1] + sim.dwell_s + sim.transition_s]
-            speeds += [speeds[-1], float(speed)]
-        return SpeedProfile(tuple(times), tuple(speeds))
-    if sim.ramp_rpm:
-        start, end, seconds = sim.ramp_rpm
-        return SpeedProfile.ramp(start, end, seconds)
-    return SpeedProfile.constant(sim.speed_rpm)
-
-
-def plant_config(config, rotor):
-    """The PlantConfig of the sim: ``rotor`` the plant's model (:func:`plant_rotor`), [sim]'s speeds,
-    unbalances, noise, perturbation and seed."""
-    sim = config.sim
-    try:
-        unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
-        residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()
-        return PlantConfig(
-            rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
-            noise=SensorNoise() if sim.noise else SensorNoise.none(),
-            perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
-            seed=sim.seed, rate_hz=config.loop.rate_hz, max_mode_hz=default_max_mode_hz(config.loop.rate_hz),
-        )
-    except ValueError as error:
-        raise ConfigError(f"[sim]: {error}") from None
 
 
 def stated_hysteresis(electrics, model, rate_hz):
@@ -169,32 +43,6 @@ def stated_hysteresis(electrics, model, rate_hz):
     if model == "linear":
         return hysteresis.HysteresisTable.linear(float(np.median(table.capacitance_f)))
     return table
-
-
-def secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, delay_ticks=1):
-    """S[m, n](f): voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
-
-    The FE model's FRF to the stack elongation, through the self-sensing
-    chain's filter, the transport and the first-order lag of actuator m's
-    amplifier (its nominal ``amplifier_bandwidth_hz`` in the model spec). The
-    command acts ``delay_ticks`` samples after the sample it answers (sim:
-    one, command -> plant step -> next frame; over a link: one block) and is
-    held over that step (zero-order hold), so the response of the sampled
-    sequence lags by ``delay_ticks - 0.5`` samples: the hold's equivalent
-    e^(-j w T / 2) times the one-step index shift it already contains is
-    e^(+j w T / 2) away from a plain ``delay_ticks`` (measured in the HIL by
-    rt-identify secondary-path: a plain one-tick model lagged 5.8 deg at 320 Hz).
-    """
-    response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
-    delay = np.exp(-2j * np.pi * grid_hz * (delay_ticks - 0.5) / rate_hz)
-    filt = selfsense.chain_response(chain, grid_hz)
-    for m, actuator in enumerate(actuators):
-        amplifier_hz = rotor.spec.actuator(actuator).electrics.amplifier_bandwidth_hz
-        lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
-        for n, sensor in enumerate(sensors):
-            frf = rotor.frf(f"voltage:{actuator}", f"stack:{sensor}", grid_hz, speed_rpm)
-            response[:, m, n] = frf * filt * delay * lag
-    return fxlms.SecondaryPathTable(grid_hz, response)
 
 
 @dataclass
@@ -225,7 +73,7 @@ class LoopSetup:
     slots: np.ndarray
     ring: Ring
     chain: object  # the self-sensing chain of the first actuator (the filter is every actuator's)
-    excitation: object = None  # rt.excitation.Excitation
+    excitation: object = None  # dsp.excitation.Excitation
 
     @property
     def is_link(self):
@@ -334,7 +182,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     if ctl.secondary_path:
         table = identified_secondary_path(ctl, fx_actuators, fx_sensors)
     else:
-        table = secondary_path(rotor, chain, fx_actuators, fx_sensors, grid, speed, rate, delay_ticks)
+        table = model_secondary_path(rotor, chain, fx_actuators, fx_sensors, grid, speed, rate, delay_ticks)
     params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
     fx = loop.FxlmsSetup(*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
                          np.array(layout.indices(fx_actuators), dtype=np.int64),
@@ -391,7 +239,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         config=config, driver=driver, rotor=rotor, layout=layout, plant=plant, plant_state=plant_state, frame=frame,
         lay=lay, ss=ss_bank, pp=pp, fx=fx, sf=loop.SafetyLayer(safety_params.kernel_params(), safety_state),
         timing=timing, counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
-        histograms=np.zeros((2, loop.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
+        histograms=np.zeros((2, histogram.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
         ring=Ring(int(config.loop.ring_seconds * rate), len(layout.ring_columns), layout.ring_columns), chain=chain,
         excitation=excitation,
@@ -414,8 +262,6 @@ def driver_frame_index(driver, layout):
 
 def identified_secondary_path(ctl, actuators, sensors):
     """The FxLMS table of ``[controller].secondary_path``, checked against the controller's actuators and sensors."""
-    from diag.ident.secondary_path import load_secondary_path
-
     try:
         identified = load_secondary_path(ctl.secondary_path)
     except ValueError as error:
@@ -431,8 +277,6 @@ def link_block_samples(config, rotor):
     """Samples per block of the configured link driver (the command's transport delay in lockstep)."""
     d = config.driver
     if d.name == "can":
-        from drivers.canbus import formats
-
         try:
             return formats(d.dbc, rotor.spec)[0].samples
         except (OSError, ValueError) as error:
@@ -466,15 +310,3 @@ def open_driver(config, rotor, layout):
         return driver.open()
     except (DriverError, ValueError) as error:
         raise ConfigError(f"[driver] {d.name}: {error}") from None
-
-
-def chain_response(config, freq_hz):
-    """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config."""
-    ss = config.selfsense
-    taps = np.pad(fir.design_bandpass(config.loop.rate_hz, ss.order, ss.pass_lo_hz, ss.pass_hi_hz), 1)
-    return fir.response(taps, freq_hz, config.loop.rate_hz)
-
-
-def steps_duration_s(sim):
-    """Loop time that visits every speed of ``sim.steps_rpm`` for its dwell."""
-    return len(sim.steps_rpm) * sim.dwell_s + (len(sim.steps_rpm) - 1) * sim.transition_s

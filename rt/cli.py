@@ -15,18 +15,10 @@ safety fault (the reason is printed), 2 on bad input (one line, nothing run).
 import argparse
 import json
 import sys
-import time
 
-import numba
-
-from rt import loop
-from diag.live import LiveDiagnosis
-from rt.build import build, load_rotor, steps_duration_s
-from rt.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config
-from rt.diagnosis_worker import DiagnosisWorker
-from rt.excitation import excitation_end_s
-from rt.recorder import Recorder
-from rt.runner import LoopRun, loop_cpu
+from dsp.safety import MODE_STOPPING
+from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
+from rt.session import Session
 
 
 def _ramp(text):
@@ -118,76 +110,32 @@ def parser():
 
 
 def configure(args):
+    """The run's config: the --config file (or the defaults) with the flags on it (:func:`hil.config.overlay`)."""
     config = load_config(args.config) if args.config else RigConfig()
-    driver = {key: value for key, value in (
-        ("name", args.driver), ("interface", args.interface), ("channel", args.channel), ("bitrate", args.bitrate),
-        ("data_bitrate", args.data_bitrate), ("dbc", args.dbc), ("device", args.device), ("baud", args.baud),
-        ("recording", args.recording), ("replay_pace", args.replay_pace), ("watchdog_ms", args.watchdog_ms))
-        if value is not None}
-    if driver:
-        config = config.replace("driver", **driver)
-    rate = args.rate
-    duration = args.duration
-    if config.driver.name == "replay":
-        recorded_rate, recorded_s = recording_span(config.driver.recording)
+    rate, duration = args.rate, args.duration
+    recording = args.recording or config.driver.recording
+    if (args.driver or config.driver.name) == "replay" and recording:  # its rate and length, unless given
+        recorded_rate, recorded_s = recording_span(recording)
         rate = rate or recorded_rate
         duration = duration or recorded_s
-    loop_changes = {k: v for k, v in (("duration_s", duration), ("pace", args.pace), ("rate_hz", rate))
-                    if v is not None}
-    if loop_changes:
-        config = config.replace("loop", **loop_changes)
-    sim = {}
-    if args.speed_rpm is not None:
-        sim.update(speed_rpm=args.speed_rpm, ramp_rpm=())
-    if args.ramp_rpm is not None:
-        sim["ramp_rpm"] = args.ramp_rpm
-    if args.steps_rpm is not None:
-        sim["steps_rpm"] = args.steps_rpm
-    if args.dwell is not None:
-        sim["dwell_s"] = args.dwell
-    if args.unbalance:
-        sim["unbalances"] = tuple(args.unbalance)
-    if args.seed is not None:
-        sim["seed"] = args.seed
-    if args.no_noise:
-        sim["noise"] = False
-    if sim:
-        config = config.replace("sim", **sim)
-    if config.sim.steps_rpm and args.duration is None:
-        config = config.replace("loop", duration_s=steps_duration_s(config.sim))
-    controller = {}
-    if args.controller:
-        controller["mode"] = args.controller
-    if args.fxlms_on is not None:
-        controller["fxlms_on_s"] = args.fxlms_on
-    if controller:
-        config = config.replace("controller", **controller)
-    excitation = {}
-    if args.excite:
-        excitation["kind"] = args.excite
+    excite_actuators = None
     if args.excite_actuators:
-        excitation["actuators"] = tuple(a.strip() for a in args.excite_actuators.split(",") if a.strip())
-    if excitation:
-        config = config.replace("excitation", **excitation)
-    if config.excitation.kind != "none" and args.duration is None and not config.sim.steps_rpm:
-        config = config.replace("loop", duration_s=max(config.loop.duration_s,
-                                                       excitation_end_s(config.excitation) + 0.5))
-    diagnosis = {}
-    if args.reference:
-        diagnosis["reference"] = args.reference
-    if args.two_unbalances:
-        diagnosis["two_unbalances"] = True
-    if diagnosis:
-        config = config.replace("diagnosis", **diagnosis)
-    return config
+        excite_actuators = tuple(a.strip() for a in args.excite_actuators.split(",") if a.strip())
+    return overlay(
+        config, driver=args.driver, interface=args.interface, channel=args.channel, bitrate=args.bitrate,
+        data_bitrate=args.data_bitrate, dbc=args.dbc, device=args.device, baud=args.baud, recording=args.recording,
+        replay_pace=args.replay_pace, watchdog_ms=args.watchdog_ms, duration_s=duration, pace=args.pace,
+        rate_hz=rate, speed_rpm=args.speed_rpm, ramp_rpm=args.ramp_rpm, steps_rpm=args.steps_rpm,
+        dwell_s=args.dwell, unbalances=tuple(args.unbalance) if args.unbalance else None, seed=args.seed,
+        noise=False if args.no_noise else None, controller=args.controller, fxlms_on_s=args.fxlms_on,
+        excite=args.excite, excite_actuators=excite_actuators, reference=args.reference,
+        two_unbalances=True if args.two_unbalances else None)
 
 
 def recording_span(path):
     """(rate_hz, seconds of loop time before the recording's stop ramp) of an rt-loop recording."""
     import h5py
     import numpy as np
-
-    from rt.safety import MODE_STOPPING
 
     try:
         with h5py.File(path, "r") as handle:
@@ -199,13 +147,6 @@ def recording_span(path):
     stopping = np.flatnonzero(mode >= MODE_STOPPING)
     rows = int(stopping[0]) if stopping.size else mode.size
     return rate, max(rows, 1) / rate
-
-
-def live_diagnosis(config, ring, rotor):
-    """The diagnosis the worker runs (on the model ``rotor``): against the reference when one is configured."""
-    if config.diagnosis.reference:
-        return LiveDiagnosis.from_reference_file(config, rotor, ring.columns, config.diagnosis.reference)
-    return LiveDiagnosis(config, rotor, ring.columns)
 
 
 def status_line(status):
@@ -287,78 +228,45 @@ def print_summary(summary, out):
         out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}\n")
 
 
-def _close(setup):
-    if setup is not None:
-        setup.driver.close()
-
-
 def main(argv=None):
+    """rt-loop: flags into a config (:func:`configure`), one :class:`rt.session.Session`, the summary printed."""
     args = parser().parse_args(argv)
-    setup = None
     try:
         config = configure(args)
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
-        setup = build(config)
-        setup.kernel.compile(tuple(numba.typeof(a) for a in setup.kernel_args()))
-        live = live_diagnosis(config, setup.ring, setup.rotor)
-        recorder = None
-        if args.record:
-            recorder = Recorder(args.record, setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
-            setup.timing[loop.T_BACKPRESSURE] = 1
+        session = Session(config, record=args.record)
     except (ConfigError, ValueError) as error:  # DiagnosisInputError (a bad reference) is a ValueError
         print(f"rt-loop: {error}", file=sys.stderr)
-        _close(setup)
         return 2
     except OSError as error:
         print(f"rt-loop: cannot record to {args.record}: {error}", file=sys.stderr)
-        _close(setup)
         return 2
-    if recorder is not None:
-        recorder.start()
-    # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
-    waits_for_diagnosis = recorder is None and config.loop.pace == "fast"
-    if waits_for_diagnosis:
-        setup.timing[loop.T_BACKPRESSURE] = 1
-    worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
-                             revolutions=config.diagnosis.revolutions, live=live,
-                             tracks_consumption=waits_for_diagnosis).start()
-    run = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
     interactive = sys.stderr.isatty() and not args.quiet
-    period = 1.0 / config.loop.status_hz
-    announced = False
-    try:
-        while run.running:
-            time.sleep(period)
-            if not announced and run.privileges and not args.quiet:
-                print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in run.privileges.items()), file=sys.stderr)
-                announced = True
-            if not args.quiet:
-                line = status_line(run.status())
-                print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=sys.stderr,
-                      flush=True)
-    except KeyboardInterrupt:
-        run.request_stop()  # ramps the stacks down at the slew limit
-    run.wait()
-    setup.driver.close()  # a link driver's I/O threads end here
-    worker.stop()
+
+    def show(status):
+        line = status_line(status)
+        print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=sys.stderr, flush=True)
+
+    def announce(privileges):
+        print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in privileges.items()), file=sys.stderr)
+
+    result = session.run(status=None if args.quiet else show, on_privileges=None if args.quiet else announce)
     if interactive:
         print(file=sys.stderr)
-    summary = run.summary()
-    if recorder is not None:
-        written, lost = recorder.stop(summary)
-        summary["recording"] = {"file": args.record, "rows": written, "rows_lost": lost}
+    summary = result.summary
     print_summary(summary, sys.stdout)
-    if recorder is not None:
-        print(f"recorded {written} ticks to {args.record}" + (f", {lost} lost (see /gaps)" if lost else ""))
+    recording = summary.get("recording")
+    if recording is not None:
+        print(f"recorded {recording['rows']} ticks to {args.record}"
+              + (f", {recording['rows_lost']} lost (see /gaps)" if recording["rows_lost"] else ""))
     if args.save_reference:
-        document = live.reference_document()
         with open(args.save_reference, "w") as handle:
-            json.dump(document, handle, indent=1)
-        print(f"saved {len(document['points'])} operating points as a reference to {args.save_reference}")
+            json.dump(result.reference, handle, indent=1)
+        print(f"saved {len(result.reference['points'])} operating points as a reference to {args.save_reference}")
     if args.summary_json:
         with open(args.summary_json, "w") as handle:
             json.dump(summary, handle, indent=2)
-    return 1 if summary["faults"] else 0
+    return result.exit_status
 
 
 if __name__ == "__main__":

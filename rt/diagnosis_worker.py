@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from rt.rings import RingReader
-from rt.safety import MODE_RUN
+from dsp.safety import MODE_RUN
 
 REVOLUTIONS = 8
 

@@ -27,8 +27,8 @@ from drivers.dbc import (block_format, check_against_layout, default_references,
 from drivers.mavlink_serial import serial_formats, serial_link_budget
 from drivers.wire import WireError
 from hil.layout import RigLayout
-from rt.build import load_rotor
-from rt.config import DEFAULT_SPEC, ConfigError, RigConfig, load_config
+from hil.rig import load_rotor
+from hil.config import DEFAULT_SPEC, ConfigError, RigConfig, load_config
 
 
 def parser():

@@ -33,10 +33,13 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from drivers.rings import (IN_ARRIVAL, IN_FRAME, IN_INDEX, IN_LOST, L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX, OUT_ARRIVAL,
+                           OUT_COMMAND, OUT_INDEX)
 from dsp import fxlms, ppf, selfsense
+from dsp.histogram import histogram_bin
 from hil.plant import plant_step_arrays
-from rt import safety
-from rt.clock import monotonic_ns, sleep_until_ns, wait_until_ns
+from dsp import safety
+from dsp.clock import monotonic_ns, sleep_until_ns, wait_until_ns
 from rt.rings import publish, push_row
 
 PACE_FAST = 0
@@ -73,23 +76,6 @@ def slots_size(actuators):
     return S_PPF + int(actuators)
 
 
-HIST_BINS = 256
-HIST_PER_OCTAVE = 8
-
-# PACE_LINK rings. Input row: DAQ sample index, arrival (CLOCK_MONOTONIC ns), lost flag, then the link frame
-# (hil.layout). Output row: sample index, arrival of its input, then one command (V) per actuator.
-IN_INDEX, IN_ARRIVAL, IN_LOST, IN_FRAME = 0, 1, 2, 3
-OUT_INDEX, OUT_ARRIVAL, OUT_COMMAND = 0, 1, 2
-
-
-def out_width(actuators):
-    return OUT_COMMAND + int(actuators)
-
-
-# link state (int64) shared with the driver's I/O thread: fault code (non-zero: the driver saw a fault, the
-# loop goes to the safe state), how many input rows the loop consumed, and the sample index it expects next.
-L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX = range(3)
-LINK_SIZE = 3
 
 # sums (float64): the count of summed ticks, then per actuator the sums of squares of the virtual
 # displacement, of the true displacement and of the command's deviation from the offset
@@ -119,16 +105,7 @@ FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic wei
 FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
 positions (int64) of its m actuators and n error sensors among the rig's actuators."""
 SafetyLayer = namedtuple("SafetyLayer", "params state")
-SafetyLayer.__doc__ = """rt.safety.SafetyKernelParams and the safety state (5 + actuators,)."""
-
-
-@njit(cache=True, nogil=True)
-def histogram_bin(nanoseconds):
-    """Log-binned index, 8 bins per octave of nanoseconds."""
-    if nanoseconds < 1:
-        return 0
-    index = int(HIST_PER_OCTAVE * np.log2(float(nanoseconds)))
-    return min(index, HIST_BINS - 1)
+SafetyLayer.__doc__ = """dsp.safety.SafetyKernelParams and the safety state (5 + actuators,)."""
 
 
 @njit(cache=True, nogil=True)
@@ -434,13 +411,3 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp,
             break
     counters[C_DONE] = 1
     return tick + 1
-
-
-def percentiles_us(histogram, quantiles=(0.5, 0.99, 0.999, 0.9999)):
-    """Upper bin edges (us) at the given quantiles of a log-binned histogram; None if empty."""
-    total = histogram.sum()
-    if total == 0:
-        return [None] * len(quantiles)
-    cumulative = np.cumsum(histogram) / total
-    edges = 2.0 ** ((np.arange(histogram.size) + 1) / HIST_PER_OCTAVE) / 1e3
-    return [float(edges[np.searchsorted(cumulative, q)]) for q in quantiles]

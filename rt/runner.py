@@ -13,8 +13,10 @@ import time
 
 import numpy as np
 
-from rt import loop, safety
-from rt.clock import shrink_timer_slack
+from dsp import safety
+from dsp import histogram
+from rt import loop
+from dsp.clock import shrink_timer_slack
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 PR_SET_TIMERSLACK = 29
@@ -91,7 +93,7 @@ class LoopRun:
         s = self.setup
         produced = s.ring.produced
         row = s.ring.data[(produced - 1) % s.ring.capacity] if produced else np.zeros(s.ring.data.shape[1])
-        p50, p99 = loop.percentiles_us(s.histograms[0], (0.5, 0.99))
+        p50, p99 = histogram.percentiles_us(s.histograms[0], (0.5, 0.99))
         ri = s.layout.ring
         n = ri.actuators
         return {
@@ -112,7 +114,7 @@ class LoopRun:
         keys = ("p50", "p99", "p99_9", "p99_99")
 
         def stats(index, maximum):
-            values = dict(zip(keys, loop.percentiles_us(s.histograms[index])))
+            values = dict(zip(keys, histogram.percentiles_us(s.histograms[index])))
             values["max"] = maximum / 1e3
             return values
 

@@ -9,7 +9,7 @@ import copy
 import tomllib
 
 from hil.presets import preset_path
-from rt.config import dump_toml
+from hil.config import dump_toml
 
 MECHANICS = {  # the IMS stacks, disc springs and ball bearings (hil/presets/ims_testbench.toml)
     "ball_bearing_stiffness_n_per_m": 4.80e8, "disc_spring_stiffness_n_per_m": 4.35e7,

@@ -24,7 +24,10 @@ HERE = Path(__file__).resolve().parents[1]
 PROBE = r"""
 import json, sys, time
 from rt.build import build
-from rt.config import RigConfig
+try:
+    from hil.config import RigConfig
+except ImportError:  # a tree from before the rig config moved to hil/
+    from rt.config import RigConfig
 ticks = int(sys.argv[1])
 config = (RigConfig().replace("loop", pace="fast", duration_s=ticks / 10_000.0)
           .replace("controller", mode="ppf+fxlms"))

@@ -28,9 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from drivers.canbus import CanDriver  # noqa: E402
 from drivers.mavlink_serial import SerialDriver  # noqa: E402
-from hil.daq import can_daq, pty_daq  # noqa: E402
-from rt.build import model_rotor, plant_config, plant_rotor, rig_layout  # noqa: E402
-from rt.config import RigConfig  # noqa: E402
+from drivers.fake_daq import can_daq, pty_daq  # noqa: E402
+from hil.rig import model_rotor, plant_config, plant_rotor, rig_layout  # noqa: E402
+from hil.config import RigConfig  # noqa: E402
 from tests.drivers.link_helpers import can_setup, fake_daq_for, run_against, serial_config  # noqa: E402
 from tests.rt.test_loop import one_x  # noqa: E402
 

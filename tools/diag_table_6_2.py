@@ -16,16 +16,18 @@ import numpy as np
 from diag.recording import phasor_points
 from diag.localize import localise
 from diag.pipeline import stack_sensors
-from rt.build import model_rotor
-from rt.cli import main as loop_main
+from hil.rig import model_rotor
+from hil.config import RigConfig, overlay
+from rt.session import run
 
-SPEEDS = "8000,9000,10000,11000,12000"
+SPEEDS = (8000.0, 9000.0, 10000.0, 11000.0, 12000.0)
 
 
-def record(path, unbalance, seed):
-    code = loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                      "--unbalance", unbalance, "--seed", str(seed), "--record", str(path)])
-    assert code == 0
+def record(path, ring, gmm, seed):
+    """One stationary run over SPEEDS with ``gmm`` at 0 deg on ring ``ring``, through rt.session.run."""
+    config = overlay(RigConfig(), pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, seed=seed,
+                     unbalances=({"ring": f"ring{ring}", "gmm": float(gmm), "deg": 0.0},))
+    assert run(config, record=path).exit_status == 0
 
 
 def with_outliers(y):
@@ -36,14 +38,14 @@ def with_outliers(y):
 
 
 def table(folder):
-    record(folder / "reference.h5", "ring=1,gmm=0", 50)
+    record(folder / "reference.h5", 1, 0.0, 50)
     reference, _, config = phasor_points(folder / "reference.h5", "virtual", 16, 10.0)
     rotor = model_rotor(config)
     sensors = stack_sensors(rotor)
     n = len(sensors)
     rows = []
     for ring in (1, 2, 3, 4):
-        record(folder / f"ring{ring}.h5", f"ring={ring},gmm=100,deg=0", 60 + ring)
+        record(folder / f"ring{ring}.h5", ring, 100.0, 60 + ring)
         case, _, _ = phasor_points(folder / f"ring{ring}.h5", "virtual", 16, 10.0)
         speeds = [p.speed_rpm for p in case]
         y = np.array([p.phasors[:n] - r.phasors[:n] for p, r in zip(case, reference)])  # displacements only

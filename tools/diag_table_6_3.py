@@ -14,31 +14,32 @@ import numpy as np
 from diag.recording import phasor_points
 from diag.localize import localise
 from diag.pipeline import stack_sensors
-from rt.build import model_rotor
-from rt.cli import main as loop_main
+from hil.rig import model_rotor
+from hil.config import RigConfig, overlay
+from rt.session import run
 
-SPEEDS = "8000,9000,10000,11000,12000"
+SPEEDS = (8000.0, 9000.0, 10000.0, 11000.0, 12000.0)
 CASES = [(1, 1, 57, -45), (2, 1, 74, -45), (3, 1, 103, -45), (4, 2, 57, 0), (5, 2, 74, 0),
          (6, 3, 57, -45), (7, 3, 74, -45), (8, 3, 103, -45)]
 # Thesis Table 6.4 (detected ring, magnitude g mm, phase deg)
 THESIS = {1: ("3", 17.2, 41), 2: ("1", 82.5, -136), 3: ("1", 123.6, -2), 4: ("4", 11.7, 33.8), 5: ("1,2", 86.1, -9),
           6: ("1,2", 52.9, -13), 7: ("1,2", 84.3, -34), 8: ("1", 89.3, -56)}
-PERTURB = "perturb_stiffness = 0.03\nperturb_damping = 0.20\nperturb_mass = -0.02\n"
+PERTURB = {"perturb_stiffness": 0.03, "perturb_damping": 0.20, "perturb_mass": -0.02}
 
 
-def record(folder, name, unbalance, seed):
-    config = folder / f"{name}.toml"
-    config.write_text("[loop]\npace = 'fast'\n[sim]\n" + PERTURB)
+def record(folder, name, ring, gmm, deg, seed):
+    """One stationary run over SPEEDS on the perturbed plant, through rt.session.run; its operating points."""
+    config = overlay(RigConfig().replace("sim", **PERTURB), pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, seed=seed,
+                     unbalances=({"ring": f"ring{ring}", "gmm": float(gmm), "deg": float(deg)},))
     path = folder / f"{name}.h5"
-    assert loop_main(["--config", str(config), "--driver", "sim", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                      "--unbalance", unbalance, "--seed", str(seed), "--record", str(path)]) == 0
+    assert run(config, record=path).exit_status == 0
     return phasor_points(path, "virtual", 16, 10.0)
 
 
 def main():
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
-        reference, _, config = record(folder, "reference", "ring=1,gmm=0", 300)
+        reference, _, config = record(folder, "reference", 1, 0, 0, 300)
         rotor = model_rotor(config)
         sensors = stack_sensors(rotor)
         n = len(sensors)
@@ -46,7 +47,7 @@ def main():
               "thesis Table 6.4: ring, g mm, deg |")
         print("| --- | --- | --- | --- |")
         for case, ring, gmm, deg in CASES:
-            points, _, _ = record(folder, f"case{case}", f"ring={ring},gmm={gmm},deg={deg}", 300 + case)
+            points, _, _ = record(folder, f"case{case}", ring, gmm, deg, 300 + case)
             y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in zip(points, reference)])
             result = localise(rotor, y, [p.speed_rpm for p in points], sensors, method="wls")
             best = result.best

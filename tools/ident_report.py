@@ -21,8 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from diag.ident.secondary_path import load_secondary_path  # noqa: E402
 from dsp.hysteresis import fit_table  # noqa: E402
 from hil.plant import stack_charge_c  # noqa: E402
-from rt.build import build, model_rotor, plant_rotor, secondary_path  # noqa: E402
-from rt.config import RigConfig  # noqa: E402
+from diag.ident.secondary_path import model_secondary_path  # noqa: E402
+from hil.rig import model_rotor, plant_rotor  # noqa: E402
+from rt.build import build  # noqa: E402
+from hil.config import RigConfig  # noqa: E402
 
 
 def main(folder):
@@ -57,7 +59,7 @@ def main(folder):
     print(f"f1 gain: {gain['gain_m_per_c']:.7g} m/C, true {true_gain:.7g} ({100 * (gain['gain_m_per_c'] / true_gain - 1):+.4f} %)")
 
     found = load_secondary_path(folder / "secondary_path.npz")
-    true_path = secondary_path(plant, build(config).chain, found.actuators, found.sensors, found.table.freq_hz,
+    true_path = model_secondary_path(plant, build(config).chain, found.actuators, found.sensors, found.table.freq_hz,
                                found.speed_rpm, rate)
     for m, a in enumerate(found.actuators):
         n = found.sensors.index(a)

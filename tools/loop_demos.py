@@ -18,8 +18,9 @@ import numpy as np
 
 from rt import loop
 from hil import layout as names
-from rt.build import build, controller_channels
-from rt.config import RigConfig
+from hil.rig import controller_channels
+from rt.build import build
+from hil.config import RigConfig
 
 BLOCK = 1000  # 0.1 s envelope blocks
 

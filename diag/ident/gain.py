@@ -25,7 +25,7 @@ from scipy.signal import butter, hilbert, sosfiltfilt
 from diag.recording import DiagnosisInputError, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable
 from hil import layout
-from rt.safety import MODE_RUN
+from dsp.safety import MODE_RUN
 
 LINEARITY_BINS = 4
 MAX_SPREAD = 0.05  # gains of the amplitude bins further apart than this (relative) fail the linearity check

@@ -28,8 +28,8 @@ from scipy.signal import butter, hilbert, sosfiltfilt
 from diag.recording import DiagnosisInputError, excited_actuators, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable, fit_ellipse
 from hil import layout
-from rt.excitation import excitation_steps
-from rt.safety import MODE_RUN
+from dsp.excitation import excitation_steps
+from dsp.safety import MODE_RUN
 
 SETTLE_S = 0.15  # after a step starts: the structure's transient dies out
 HIGHPASS_HZ = 20.0

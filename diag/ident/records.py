@@ -5,8 +5,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from diag.recording import DiagnosisInputError, load_recording
-from rt.excitation import excitation_end_s
-from rt.safety import MODE_RUN
+from dsp.excitation import excitation_end_s
+from dsp.safety import MODE_RUN
 
 TAIL_S = 0.2  # kept after the excitation ends: the response rings on
 

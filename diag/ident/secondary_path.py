@@ -24,10 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from diag.recording import DiagnosisInputError, excited_actuators, load_recording
+from dsp import selfsense
 from dsp.fxlms import SecondaryPathTable
 from hil import layout as names
-from rt.excitation import TAPER_S, excitation_steps
-from rt.safety import MODE_RUN
+from dsp.excitation import TAPER_S, excitation_steps
+from dsp.safety import MODE_RUN
 
 SETTLE_S = 0.25
 HARMONICS = 3  # 1X, 2X and 3X of the unbalance response are removed
@@ -155,3 +156,29 @@ def identify_secondary_path(paths, sensors):
     response = np.stack([r[3] for r in runs], axis=1)[order]
     coherence = np.stack([r[4] for r in runs], axis=1)[order]
     return IdentifiedPath(SecondaryPathTable(grid[order], response), coherence, tuple(actuators), tuple(sensors), speed)
+
+
+def model_secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, rate_hz, delay_ticks=1):
+    """S[m, n](f) from the model: voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
+
+    The FE model's FRF to the stack elongation, through the self-sensing
+    chain's filter, the transport and the first-order lag of actuator m's
+    amplifier (its nominal ``amplifier_bandwidth_hz`` in the model spec). The
+    command acts ``delay_ticks`` samples after the sample it answers (sim:
+    one, command -> plant step -> next frame; over a link: one block) and is
+    held over that step (zero-order hold), so the response of the sampled
+    sequence lags by ``delay_ticks - 0.5`` samples: the hold's equivalent
+    e^(-j w T / 2) times the one-step index shift it already contains is
+    e^(+j w T / 2) away from a plain ``delay_ticks`` (measured in the HIL by
+    rt-identify secondary-path: a plain one-tick model lagged 5.8 deg at 320 Hz).
+    """
+    response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
+    delay = np.exp(-2j * np.pi * grid_hz * (delay_ticks - 0.5) / rate_hz)
+    filt = selfsense.chain_response(chain, grid_hz)
+    for m, actuator in enumerate(actuators):
+        amplifier_hz = rotor.spec.actuator(actuator).electrics.amplifier_bandwidth_hz
+        lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
+        for n, sensor in enumerate(sensors):
+            frf = rotor.frf(f"voltage:{actuator}", f"stack:{sensor}", grid_hz, speed_rpm)
+            response[:, m, n] = frf * filt * delay * lag
+    return SecondaryPathTable(grid_hz, response)

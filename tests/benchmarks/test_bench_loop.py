@@ -7,7 +7,7 @@ per tick over a 1 s run, measured like the kernels in test_bench_dsp.py.
 
 from rt import loop
 from rt.build import build
-from rt.config import RigConfig
+from hil.config import RigConfig
 
 TICKS = 10_000
 

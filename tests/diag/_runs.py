@@ -1,13 +1,24 @@
-"""The stationary HIL runs the diagnosis tests record: three speeds, 1.5 s each, the sim at --pace fast."""
+"""The stationary HIL runs the diagnosis tests record: three speeds, 1.5 s each, the sim as fast as it goes."""
 
-from rt.cli import main as loop_main
+from hil.config import RigConfig, overlay
+from rt.session import run
 
-SPEEDS = "8000,10000,12000"
+SPEEDS = (8000.0, 10000.0, 12000.0)
 
 
-def stationary_run(unbalances, seed, *extra):
-    """rt-loop over SPEEDS with the given ``--unbalance`` values and ``--seed``; True when it exits 0."""
-    argv = ["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet", "--seed", str(seed)]
-    for unbalance in unbalances:
-        argv += ["--unbalance", unbalance]
-    return loop_main(argv + list(extra)) == 0
+def ring(number, gmm, deg=0.0):
+    """A test unbalance on ring ``number``: [sim].unbalances' item."""
+    return {"ring": f"ring{number}", "gmm": float(gmm), "deg": float(deg)}
+
+
+def stationary_config(unbalances, seed, **options):
+    """The config of a run over SPEEDS with ``unbalances`` (see :func:`ring`) and noise ``seed``."""
+    return overlay(RigConfig(), driver="sim", pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, seed=seed,
+                   unbalances=tuple(unbalances), **options)
+
+
+def stationary_run(unbalances, seed, record=None, reference=None, **options):
+    """One such run through the session API (rt.session.run); returns its RunResult, asserting a clean end."""
+    result = run(stationary_config(unbalances, seed, **options), record=record, reference=reference)
+    assert result.exit_status == 0, result.faults
+    return result

@@ -7,21 +7,22 @@ import pytest
 
 from diag.cli import main as diag_main
 from rt.cli import main as loop_main
-from tests.diag._runs import stationary_run
+from hil.config import RigConfig, overlay
+from rt.session import run
+from tests.diag._runs import SPEEDS, ring, stationary_run
 
 
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory):
     folder = tmp_path_factory.mktemp("diag")
     paths = {}
-    for name, unbalance, seed in (("case", "ring=2,gmm=100,deg=0", 11), ("reference", "ring=2,gmm=0", 12)):
+    for name, unbalance, seed in (("case", ring(2, 100), 11), ("reference", ring(2, 0), 12)):
         paths[name] = folder / f"{name}.h5"
-        assert stationary_run([unbalance], seed, "--record", str(paths[name]))
+        stationary_run([unbalance], seed, record=paths[name])
     paths["two"] = folder / "two.h5"
-    assert stationary_run(["ring=2,gmm=100,deg=0", "ring=4,gmm=60,deg=90"], 14, "--record", str(paths["two"]))
+    stationary_run([ring(2, 100), ring(4, 60, 90)], 14, record=paths["two"])
     paths["one_speed"] = folder / "one.h5"
-    assert loop_main(["--driver", "sim", "--pace", "fast", "--speed-rpm", "9000", "--duration", "1.0", "--quiet",
-                      "--seed", "13", "--record", str(paths["one_speed"])]) == 0
+    run(overlay(RigConfig(), pace="fast", speed_rpm=9000.0, duration_s=1.0, seed=13), record=paths["one_speed"])
     return paths
 
 
@@ -52,8 +53,7 @@ def test_two_simultaneous_unbalances_through_the_hil_chain(recordings, capsys):
 
 def test_a_saved_reference_serves_as_the_recording_does(recordings, tmp_path, capsys):
     saved = tmp_path / "ref.json"
-    assert stationary_run(["ring=2,gmm=0"], 12, "--save-reference", str(saved))
-    capsys.readouterr()
+    saved.write_text(json.dumps(stationary_run([ring(2, 0)], 12).reference))
     results = []
     for reference in (recordings["reference"], saved):  # the same run (seed 12), recorded and saved
         assert diag_main([str(recordings["case"]), "--reference", str(reference), "--json"]) == 0
@@ -91,9 +91,11 @@ def test_a_file_that_is_no_recording_is_refused(tmp_path, capsys):
 
 
 def test_rt_loop_diagnoses_live_against_a_reference(recordings, tmp_path, capsys):
+    """Through rt-loop's flags: its summary JSON and its printed summary say the same."""
     summary = tmp_path / "summary.json"
-    assert stationary_run(["ring=4,gmm=80,deg=60"], 15, "--reference", str(recordings["reference"]),
-                          "--summary-json", str(summary))
+    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", ",".join(f"{s:g}" for s in SPEEDS),
+                      "--dwell", "1.5", "--quiet", "--seed", "15", "--unbalance", "ring=4,gmm=80,deg=60",
+                      "--reference", str(recordings["reference"]), "--summary-json", str(summary)]) == 0
     diagnosis = json.loads(summary.read_text())["diagnosis"]
     assert diagnosis["status"] == "estimated" and diagnosis["detected"] and diagnosis["location"] == "ring4"
     assert diagnosis["magnitude_gmm"] == pytest.approx(80.0, rel=0.05) and abs(diagnosis["phase_deg"] - 60.0) <= 3.0
@@ -114,20 +116,19 @@ def test_rt_loop_refuses_a_reference_it_cannot_use(recordings, tmp_path, capsys)
 def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_path, capsys):
     """Thesis Table 6.8 situation: FxLMS on 2H/2V at 8000 and 10000 rpm, 74 g mm at ring 3; off-line and live."""
     paths = {name: tmp_path / f"{name}.h5" for name in ("case", "reference")}
-    summary = tmp_path / "summary.json"
-    for name, unbalance, seed, extra in (("reference", "ring=3,gmm=0", 32, []),
-                                         ("case", "ring=3,gmm=74,deg=120", 31,
-                                          ["--reference", str(paths["reference"]), "--summary-json", str(summary)])):
-        assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", "8000,10000", "--dwell", "6",
-                          "--controller", "fxlms", "--quiet", "--unbalance", unbalance, "--seed", str(seed),
-                          "--record", str(paths[name])] + extra) == 0
+    runs = {}
+    for name, unbalance, seed, reference in (("reference", ring(3, 0), 32, None),
+                                             ("case", ring(3, 74, 120), 31, paths["reference"])):
+        config = overlay(RigConfig(), pace="fast", steps_rpm=(8000.0, 10000.0), dwell_s=6.0, controller="fxlms",
+                         unbalances=(unbalance,), seed=seed)
+        runs[name] = run(config, record=paths[name], reference=reference)
     capsys.readouterr()
     results = {}
     for flag in ([], ["--closed-loop"]):
         assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json"]
                          + flag) == 0
         results[bool(flag)] = json.loads(capsys.readouterr().out)
-    live = json.loads(summary.read_text())["diagnosis"]
+    live = runs["case"].summary["diagnosis"]
     for corrected in (results[True], live):
         assert corrected["location"] == "ring3" and corrected["closed_loop"]
         assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)

@@ -9,19 +9,24 @@ import json
 
 import pytest
 
-from rt.cli import main as loop_main
+from hil.config import RigConfig, overlay
+from rt.session import run
+from tests.diag._runs import ring
 
-RUN_UP = ["--driver", "sim", "--pace", "fast", "--ramp-rpm", "8000:12000:177.8", "--duration", "177.8", "--quiet"]
+
+def run_up(unbalance, seed, reference=None):
+    """The thesis's run-up: 8000 -> 12000 rpm at 22.5 rpm/s, the sim as fast as it goes."""
+    config = overlay(RigConfig(), pace="fast", ramp_rpm=(8000.0, 12000.0, 177.8), duration_s=177.8,
+                     unbalances=(unbalance,), seed=seed)
+    return run(config, reference=reference)
 
 
 def test_run_up_at_22_5_rpm_per_s_gives_magnitude_and_phase_within_10(tmp_path):
-    reference, summary = tmp_path / "ru_ref.json", tmp_path / "ru.json"
-    assert loop_main(RUN_UP + ["--unbalance", "ring=2,gmm=0", "--seed", "42", "--save-reference", str(reference)]) == 0
-    saved = json.loads(reference.read_text())
+    reference = tmp_path / "ru_ref.json"
+    saved = run_up(ring(2, 0), 42).reference
     assert len(saved["points"]) >= 35 and saved["windows_dropped"] == 0
-    assert loop_main(RUN_UP + ["--unbalance", "ring=2,gmm=100,deg=30", "--seed", "41", "--reference", str(reference),
-                               "--summary-json", str(summary)]) == 0
-    result = json.loads(summary.read_text())
+    reference.write_text(json.dumps(saved))
+    result = run_up(ring(2, 100, 30), 41, reference=reference).summary
     diagnosis = result["diagnosis"]
     assert diagnosis["status"] == "estimated" and diagnosis["location"] == "ring2"
     assert diagnosis["magnitude_gmm"] == pytest.approx(100.0, rel=0.10)

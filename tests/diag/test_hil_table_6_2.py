@@ -6,28 +6,30 @@ import pytest
 from diag.recording import phasor_points
 from diag.localize import localise
 from diag.pipeline import stack_sensors
-from rt.build import model_rotor
-from rt.cli import main as loop_main
+from hil.rig import model_rotor
+from hil.config import RigConfig, overlay
+from rt.session import run
+from tests.diag._runs import ring as on_ring
 
-SPEEDS = "8000,9000,10000,11000,12000"
+SPEEDS = (8000.0, 9000.0, 10000.0, 11000.0, 12000.0)
 
 
 def record(path, unbalance, seed):
-    assert loop_main(["--driver", "sim", "--pace", "fast", "--steps-rpm", SPEEDS, "--dwell", "1.5", "--quiet",
-                      "--unbalance", unbalance, "--seed", str(seed), "--record", str(path)]) == 0
+    config = overlay(RigConfig(), pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, unbalances=(unbalance,), seed=seed)
+    assert run(config, record=path).exit_status == 0
     return phasor_points(path, "virtual", 16, 10.0)
 
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    points, _, config = record(tmp_path_factory.mktemp("t62") / "reference.h5", "ring=1,gmm=0", 150)
+    points, _, config = record(tmp_path_factory.mktemp("t62") / "reference.h5", on_ring(1, 0), 150)
     return points, model_rotor(config)
 
 
 @pytest.mark.parametrize("ring", [1, 2, 3, 4])
 def test_each_ring_is_found_with_magnitude_and_phase(reference, ring, tmp_path):
     ref_points, rotor = reference
-    case, _, _ = record(tmp_path / "case.h5", f"ring={ring},gmm=100,deg=0", 160 + ring)
+    case, _, _ = record(tmp_path / "case.h5", on_ring(ring, 100), 160 + ring)
     speeds = [p.speed_rpm for p in case]
     assert len(speeds) == 5
     y = np.array([p.phasors[:4] - r.phasors[:4] for p, r in zip(case, ref_points)])  # displacements; 4: are volts

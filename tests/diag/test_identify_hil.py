@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from diag.ident.cli import main as identify
-from rt.build import load_rotor, model_rotor
+from rt.identify_cli import main as identify
+from hil.rig import load_rotor, model_rotor
 from rt.cli import main as rt_loop
 
 CHIRP = "[excitation]\nf0_hz = 20.0\nf1_hz = 300.0\nduration_s = 12.0\namplitude_v = 50.0\n"
@@ -181,13 +181,14 @@ def identified(sine_2h, run_up, stepped, tmp_path_factory):
 def test_the_secondary_path_is_within_5_percent_and_5_deg_of_the_plants_over_the_grid(identified):
     """Truth: the FE model's path through the chain, transport, hold and amplifier (the plant is unperturbed)."""
     from diag.ident.secondary_path import load_secondary_path
-    from rt.build import build, secondary_path
-    from rt.config import RigConfig
+    from diag.ident.secondary_path import model_secondary_path
+    from rt.build import build
+    from hil.config import RigConfig
 
     found = load_secondary_path(identified / "path.npz")
     assert np.allclose(found.table.freq_hz, GRID_HZ) and found.speed_rpm == pytest.approx(8000.0, abs=1)
     config = RigConfig()
-    truth = secondary_path(model_rotor(config), build(config).chain, ("2H", "2V"), ("2H", "2V"),
+    truth = model_secondary_path(model_rotor(config), build(config).chain, ("2H", "2V"), ("2H", "2V"),
                            np.asarray(GRID_HZ), 8000.0, config.loop.rate_hz)
     for m in range(2):
         direct = truth.response[:, m, m]
@@ -241,7 +242,7 @@ def test_gain_refuses_a_file_that_is_not_a_permittivity_table(run_up, sine_2h, c
 
 
 def test_rt_identify_all_runs_every_step_and_writes_a_config_rt_loop_reads(tmp_path, capsys):
-    from rt.config import load_config
+    from hil.config import load_config
 
     assert identify(["all", "--out-dir", str(tmp_path / "all"), "--path-step-hz", "20"]) == 0
     out = capsys.readouterr().out
@@ -279,7 +280,7 @@ def perturbed_spec(tmp_path_factory, chirps):
 
     from diag.ident.updating import scale_spec_document
     from hil.presets import resolve_spec
-    from rt.config import dump_toml
+    from hil.config import dump_toml
 
     folder = tmp_path_factory.mktemp("update")
     with open(resolve_spec("ims_testbench"), "rb") as handle:

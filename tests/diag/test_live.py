@@ -6,18 +6,19 @@ import pytest
 from diag.cli import diagnose
 from diag.live import LiveDiagnosis
 from diag.recording import DiagnosisInputError, load_recording
-from rt.build import load_rotor, model_rotor
-from rt.cli import main as loop_main
-from tests.diag._runs import stationary_run
+from hil.rig import model_rotor
+from hil.config import RigConfig, overlay
+from rt.session import run
+from tests.diag._runs import ring, stationary_run
 
 
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory):
     folder = tmp_path_factory.mktemp("live")
     paths = {}
-    for name, unbalance, seed in (("case", "ring=3,gmm=74,deg=-45", 51), ("reference", "ring=3,gmm=0", 52)):
+    for name, unbalance, seed in (("case", ring(3, 74, -45), 51), ("reference", ring(3, 0), 52)):
         paths[name] = folder / f"{name}.h5"
-        assert stationary_run([unbalance], seed, "--record", str(paths[name]))
+        stationary_run([unbalance], seed, record=paths[name])
     return paths
 
 
@@ -71,8 +72,7 @@ def test_a_reference_without_two_speeds_or_of_another_rotor_is_refused(recording
     ticks, columns, config = load_recording(recordings["case"])
     rotor = model_rotor(config)
     one = tmp_path / "one.h5"
-    assert loop_main(["--driver", "sim", "--pace", "fast", "--speed-rpm", "9000", "--duration", "1", "--quiet",
-                      "--record", str(one)]) == 0
+    run(overlay(RigConfig(), pace="fast", speed_rpm=9000.0, duration_s=1.0), record=one)
     with pytest.raises(DiagnosisInputError, match="at least two stationary speeds"):
         LiveDiagnosis.from_reference_file(config, rotor, columns, one)
     other = config.replace("sim", spec=str(tmp_path / "elsewhere.toml"))

@@ -3,9 +3,10 @@
 import itertools
 import os
 
-from hil.daq import can_daq, pty_daq
-from rt.build import build, model_rotor, plant_config
-from rt.config import RigConfig
+from drivers.fake_daq import can_daq, pty_daq
+from hil.rig import model_rotor, plant_config
+from rt.build import build
+from hil.config import RigConfig
 from rt.runner import LoopRun
 
 CAN_RATE_HZ = 5000.0  # 12 channels and 4 commands at 10 kHz do not fit CAN FD 1/5 Mbit/s; at 5 kHz they do

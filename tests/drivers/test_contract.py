@@ -6,10 +6,10 @@ import pytest
 
 import drivers
 from drivers import DriverIOError, DriverUnavailableError, driver_class
-from hil.daq import can_daq, pty_daq
-from rt.build import model_rotor, plant_config, rig_layout
-from rt.cli import main
-from rt.config import RigConfig
+from drivers.fake_daq import can_daq, pty_daq
+from hil.rig import model_rotor, plant_config, rig_layout
+from rt.session import run
+from hil.config import RigConfig, overlay
 from tests.drivers.link_helpers import CAN_RATE_HZ, SERIAL_RATE_HZ, unique_channel
 
 
@@ -51,7 +51,7 @@ def make_serial(request):
 @pytest.fixture(scope="module")
 def sim_recording(tmp_path_factory):
     path = tmp_path_factory.mktemp("replay") / "run.h5"
-    assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.05", "--quiet", "--record", str(path)]) == 0
+    run(overlay(RigConfig(), pace="fast", duration_s=0.05), record=path)
     return path
 
 

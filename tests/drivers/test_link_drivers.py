@@ -9,11 +9,13 @@ import pytest
 
 from drivers.can_errors import (CRTL_RX_PASSIVE, CRTL_TX_WARNING, ERR_BUSOFF, ERR_CRTL, ERR_RESTARTED,
                                 decode_error_frame, error_frame_bytes)
-from hil.daq import FaultPlan, pty_daq
-from rt import loop, safety
-from rt.build import model_rotor, plant_config, rig_layout
+from drivers.fake_daq import pty_daq
+from hil.daq import FaultPlan
+from dsp import safety
+from rt import loop
+from hil.rig import model_rotor, plant_config, rig_layout
 from rt.cli import main
-from rt.config import RigConfig
+from hil.config import RigConfig
 from tests.drivers.link_helpers import (CAN_RATE_HZ, SERIAL_RATE_HZ, can_setup, fake_daq_for, run_against,
                                         serial_config)
 from tests.rt.test_loop import one_x

@@ -4,17 +4,16 @@ import h5py
 import numpy as np
 import pytest
 
-from rt import loop
-from rt.build import model_rotor, rig_layout
+from hil.rig import model_rotor, rig_layout
+from hil.config import RigConfig, overlay
 from rt.cli import main
-from rt.config import RigConfig
+from rt.session import run
 
 RATE_HZ = 10_000.0
 
 
-def record(path, *extra):
-    assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.3", "--quiet", "--controller", "fxlms",
-                 "--fxlms-on", "0.05", "--record", str(path), *extra]) == 0
+def record(path, **options):
+    run(overlay(RigConfig(), pace="fast", duration_s=0.3, controller="fxlms", fxlms_on_s=0.05, **options), record=path)
     with h5py.File(path) as handle:
         return list(handle["ticks"].attrs["columns"]), handle["ticks"][...], handle["gaps"][...]
 

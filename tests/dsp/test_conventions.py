@@ -35,7 +35,7 @@ KERNELS = sorted(
 def test_every_dsp_module_was_found():
     names = {module.__name__ for module in MODULES}
     assert {"dsp.fir", "dsp.iir", "dsp.ppf", "dsp.hysteresis", "dsp.selfsense", "dsp.fxlms"} <= names
-    assert {"hil.plant", "hil.noise", "rt.loop", "rt.safety", "rt.clock", "diag.robust"} <= names
+    assert {"hil.plant", "hil.noise", "rt.loop", "dsp.safety", "dsp.clock", "diag.robust"} <= names
     assert len(KERNELS) >= 30
 
 

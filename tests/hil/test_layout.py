@@ -65,7 +65,7 @@ def test_a_strain_gauge_block_channel_fills_its_actuators_elongation(ims):
 
 def test_units_come_from_the_names():
     assert [unit(n) for n in ("time_s", "voltage_2H_v", "current_a_a", "true_x_m", "speed_rpm", "zero_mark",
-                              "safety_mode")] == ["s", "V", "A", "m", "rpm", "1", "rt.safety.MODE_*"]
+                              "safety_mode")] == ["s", "V", "A", "m", "rpm", "1", "dsp.safety.MODE_*"]
 
 
 def test_describe_lists_every_column_with_its_unit(ims):

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from dsp import hysteresis
-from hil.plant import (Perturbation, Plant, PlantConfig, SensorNoise, SpeedProfile, StackElectrics,
+from hil.spec import StackElectrics
+from hil.plant import (Perturbation, Plant, PlantConfig, SensorNoise, SpeedProfile,
                        Unbalance)
 from hil.presets import preset_path
 from hil.rotor import load_spec

@@ -5,9 +5,9 @@ import pytest
 
 from rt import loop
 from rt.build import build
-from rt.config import ConfigError, RigConfig
+from hil.config import ConfigError, RigConfig
 from hil.layout import RigLayout
-from rt.excitation import TAPER_S, build_excitation
+from dsp.excitation import TAPER_S, build_excitation
 
 RATE_HZ = 10_000.0
 LAYOUT = RigLayout(("2H", "2V", "3H", "3V"))  # the IMS preset's actuators

@@ -19,7 +19,7 @@ import scipy
 
 from rt import loop
 from rt.build import build
-from rt.config import RigConfig
+from hil.config import RigConfig
 
 RECORDED_WITH = {"numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1"}
 DIGESTS = {

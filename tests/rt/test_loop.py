@@ -2,9 +2,10 @@
 
 import numpy as np
 
-from rt import loop, safety
+from dsp import safety
+from rt import loop
 from rt.build import build
-from rt.config import RigConfig
+from hil.config import RigConfig
 from rt.runner import LoopRun
 
 RATE_HZ = 10_000.0

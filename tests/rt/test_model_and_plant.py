@@ -11,8 +11,10 @@ from hil.plant import ST_CAPACITANCE
 from hil.presets import preset_path
 from hil.rotor import RotorModel
 from hil.spec import parse_spec
-from rt.build import build, load_rotor, secondary_path, stated_hysteresis, steps_duration_s
-from rt.config import ConfigError, RigConfig
+from diag.ident.secondary_path import model_secondary_path
+from hil.rig import load_rotor
+from rt.build import build, stated_hysteresis
+from hil.config import ConfigError, RigConfig, steps_duration_s
 from tests.rigs import two_actuator_rig, write_spec
 from tests.rt.test_rigs import diagnosed, run
 
@@ -41,7 +43,7 @@ def test_the_loop_designs_from_the_model_and_the_sim_runs_the_plant(perturbed):
     assert np.array_equal(setup.ss.tables[0], nominal_table.kernel_table())
     assert not np.allclose(setup.ss.tables[0], plant_table.kernel_table(), rtol=0.05)
     grid = setup.fx.grid
-    model_path = secondary_path(nominal, setup.chain, ("2H", "2V"), ("2H", "2V"), grid, 8000.0, 10_000.0)
+    model_path = model_secondary_path(nominal, setup.chain, ("2H", "2V"), ("2H", "2V"), grid, 8000.0, 10_000.0)
     scale = np.max(np.abs(model_path.response))  # one BLAS thread in build, several here: rounding differs
     assert np.max(np.abs(setup.fx.path_re + 1j * setup.fx.path_im - model_path.response)) <= 1e-9 * scale
     # the plant's own electrics are what the sim's currents come from

@@ -9,15 +9,14 @@ import time
 import h5py
 import numpy as np
 
-from rt.cli import main
-from rt.config import RigConfig
+from hil.config import RigConfig, overlay
+from rt.session import run
 from rt.recorder import Recorder
 from rt.rings import Ring, push_row
 
 
 def record(path, seed):
-    assert main(["--driver", "sim", "--pace", "fast", "--duration", "1.5", "--seed", str(seed), "--quiet",
-                 "--record", str(path)]) == 0
+    run(overlay(RigConfig(), pace="fast", duration_s=1.5, seed=seed), record=path)
     with h5py.File(path, "r") as f:
         return f["ticks"][:], f.attrs["rows_lost"], dict(f["ticks"].attrs)
 

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from diag.live import LiveDiagnosis
-from rt import loop, safety
-from rt.build import build, steps_duration_s
-from rt.config import ConfigError, RigConfig
+from dsp import safety
+from rt import loop
+from rt.build import build
+from hil.config import ConfigError, RigConfig, steps_duration_s
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.runner import LoopRun, loop_cpu
 from tests.rigs import eight_actuator_rig, one_actuator_rig, six_actuator_rig, two_actuator_rig, write_spec

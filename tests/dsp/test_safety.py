@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rt import safety
+from dsp import safety
 
 PARAMS = safety.SafetyParams(slew_v_per_s=1e5)  # 10 V per tick at 10 kHz
 STEP_V = 10.0

@@ -24,8 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from hil import layout
-from rt.build import controller_channels, model_rotor
-from rt.config import RigConfig, dump_config, load_config
+from hil.config import RigConfig, dump_config, load_config, overlay
+from hil.rig import controller_channels, model_rotor
+from rt.cli import print_summary
+from rt.session import Session
 
 AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 
@@ -49,22 +51,20 @@ class Progress:
         self.out.flush()
 
 
-def _rt_loop(argv, log):
-    """rt-loop in this process, its report into ``log``; RuntimeError with the log's tail when it fails."""
-    from rt.cli import main as rt_loop
-
+def _run(config, record, log):
+    """One excitation run (a :class:`rt.session.Session`), recorded to ``record``, its summary into ``log``;
+    RuntimeError naming the run when it ends with a fault."""
+    result = Session(config, record=record).run()
     buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer):
-        status = rt_loop(argv + ["--quiet"])
+    print_summary(result.summary, buffer)
     Path(log).write_text(buffer.getvalue())
-    if status != 0:
-        raise RuntimeError(f"rt-loop {' '.join(argv)} ended with status {status}: "
-                           + " | ".join(buffer.getvalue().strip().splitlines()[-3:]))
+    if result.exit_status != 0:
+        raise RuntimeError(f"the run recorded to {record} ended with a fault: "
+                           + " | ".join(buffer.getvalue().strip().splitlines()[-2:]))
 
 
-def _identify(argv, log):
-    from diag.ident.cli import main as identify
-
+def _identify(identify, argv, log):
+    """One rt-identify step (``identify``: its ``main(argv)``) in this process, its report into ``log``."""
     buffer = io.StringIO()
     with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer):
         status = identify(argv)
@@ -74,8 +74,10 @@ def _identify(argv, log):
     return status, buffer.getvalue()
 
 
-def run_all(args, out):
-    """Run everything into ``args.out_dir``; returns 0, or 1 when a step flagged its result."""
+def run_all(args, out, identify):
+    """Run everything into ``args.out_dir``; returns 0, or 1 when a step flagged its result.
+
+    ``identify``: rt-identify's ``main(argv)``, which runs each step (passed in: the CLI runs this workflow)."""
     folder = Path(args.out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     base = load_config(args.config) if args.config else RigConfig()
@@ -89,8 +91,10 @@ def run_all(args, out):
     speed = args.speed_rpm or base.sim.speed_rpm
     start, stop, _ = ctl.fxlms_grid_hz
     grid = np.arange(start, stop + args.path_step_hz / 2, args.path_step_hz)
-    common = ["--driver", args.driver, "--pace", "fast"]
-    base_args = ["--config", args.config] if args.config else []
+
+    def run_config(path=None, **options):
+        """The config of one run: its excitation file (or the base config), fast, through the chosen driver."""
+        return overlay(load_config(path) if path else base, driver=args.driver, pace="fast", **options)
     flagged = []
     progress = Progress(5 + len(fx_actuators), out)
 
@@ -109,13 +113,12 @@ def run_all(args, out):
     with progress.step(f"chirp {args.chirp_f0_hz:g}-{args.chirp_f1_hz:g} Hz on {actuator} at standstill"):
         cfg = excitation_file("chirp", kind="chirp", actuators=[actuator], f0_hz=args.chirp_f0_hz,
                               f1_hz=args.chirp_f1_hz, duration_s=args.chirp_s, amplitude_v=args.amplitude_v)
-        _rt_loop(common + ["--config", str(cfg), "--speed-rpm", "0", "--record", step_file("chirp.h5")],
-                 step_file("chirp.log"))
+        _run(run_config(cfg, speed_rpm=0.0), step_file("chirp.h5"), step_file("chirp.log"))
     with progress.step(f"FRF and anti-resonance of {actuator}"):
-        _identify(["chirp", step_file("chirp.h5"), "--input", layout.voltage(actuator), "--output",
+        _identify(identify, ["chirp", step_file("chirp.h5"), "--input", layout.voltage(actuator), "--output",
                    layout.displacement("true", actuator), "--out", step_file("frf.npz"), "--plot", step_file("frf.png")],
                   step_file("frf.log"))
-        status, text = _identify(["antiresonance", step_file("chirp.h5"), "--actuator", actuator, "--out",
+        status, text = _identify(identify, ["antiresonance", step_file("chirp.h5"), "--actuator", actuator, "--out",
                                   step_file("antiresonance.json"), "--plot", step_file("antiresonance.png")],
                                  step_file("antiresonance.log"))
         if status:
@@ -124,18 +127,17 @@ def run_all(args, out):
     with progress.step(f"sine at {anti_hz:.2f} Hz on {actuator}, {len(AMPLITUDES_V)} amplitudes, permittivity"):
         cfg = excitation_file("sine", kind="sine", actuators=[actuator], freqs_hz=[round(anti_hz, 3)],
                               amplitudes_v=list(AMPLITUDES_V), dwell_s=0.6)
-        _rt_loop(common + ["--config", str(cfg), "--speed-rpm", "0", "--record", step_file("sine.h5")],
-                 step_file("sine.log"))
-        status, text = _identify(["permittivity", step_file("sine.h5"), "--actuator", actuator, "--antiresonance",
+        _run(run_config(cfg, speed_rpm=0.0), step_file("sine.h5"), step_file("sine.log"))
+        status, text = _identify(identify, ["permittivity", step_file("sine.h5"), "--actuator", actuator, "--antiresonance",
                                   step_file("antiresonance.json"), "--out", step_file("permittivity.json"), "--plot",
                                   step_file("permittivity.png")], step_file("permittivity.log"))
         if status:
             flagged.append(text.strip())
     with progress.step(f"run-up {args.run_up_rpm[0]:g}-{args.run_up_rpm[1]:g} rpm, f1 gain of {actuator}"):
         lo, hi = args.run_up_rpm
-        _rt_loop(common + base_args + ["--ramp-rpm", f"{lo}:{hi}:{args.run_up_s}", "--duration", str(args.run_up_s), "--record",
-                           step_file("runup.h5")], step_file("runup.log"))
-        status, text = _identify(["gain", step_file("runup.h5"), "--actuator", actuator, "--permittivity",
+        _run(run_config(ramp_rpm=(float(lo), float(hi), float(args.run_up_s)), duration_s=float(args.run_up_s)),
+             step_file("runup.h5"), step_file("runup.log"))
+        status, text = _identify(identify, ["gain", step_file("runup.h5"), "--actuator", actuator, "--permittivity",
                                   step_file("permittivity.json"), "--out", step_file("gain.json")],
                                  step_file("gain.log"))
         if status:
@@ -148,14 +150,13 @@ def run_all(args, out):
                                   freqs_hz=[float(f) for f in grid], amplitude_v=args.path_amplitude_v, dwell_s=0.5,
                                   start_s=1.0)
             runs.append(step_file(f"stepped_{fx_actuator}.h5"))
-            _rt_loop(common + ["--config", str(cfg), "--speed-rpm", str(speed), "--record", runs[-1]],
-                     step_file(f"stepped_{fx_actuator}.log"))
+            _run(run_config(cfg, speed_rpm=float(speed)), runs[-1], step_file(f"stepped_{fx_actuator}.log"))
     with progress.step("secondary path and the config"):
-        status, text = _identify(["secondary-path", *runs, "--sensors", ",".join(fx_sensors), "--out",
+        status, text = _identify(identify, ["secondary-path", *runs, "--sensors", ",".join(fx_sensors), "--out",
                                   step_file("secondary_path.npz")], step_file("secondary_path.log"))
         if status:
             flagged.append(text.strip())
-        _identify(["config", "--permittivity", step_file("permittivity.json"), "--gain", step_file("gain.json"),
+        _identify(identify, ["config", "--permittivity", step_file("permittivity.json"), "--gain", step_file("gain.json"),
                    "--secondary-path", step_file("secondary_path.npz"), "--out", step_file("identified.toml")]
                   + (["--base", args.config] if args.config else []), step_file("config.log"))
     total = sum(t for _, t in progress.times)

@@ -18,9 +18,10 @@ import argparse
 import json
 import sys
 
-from hil.daq import FaultPlan, can_daq, pty_daq
-from rt.build import model_rotor, plant_config, plant_rotor
-from rt.config import ConfigError, RigConfig, load_config
+from drivers.fake_daq import can_daq, pty_daq
+from hil.daq import FaultPlan
+from hil.rig import model_rotor, plant_config, plant_rotor
+from hil.config import ConfigError, RigConfig, load_config
 
 
 def parser():

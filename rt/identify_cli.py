@@ -26,10 +26,14 @@ from diag.ident.permittivity import identify_permittivity, plot_loops
 from diag.ident.records import excited_records
 from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
 from diag.ident.updating import PARAMETERS, measured_from_npz, plot_update, update_model
-from diag.recording import DiagnosisInputError, excited_actuators
+from diag.recording import DiagnosisInputError, excited_actuators, load_recording
 from dsp.hysteresis import HysteresisTable
 from hil import layout
-from rt.config import ConfigError, dump_config, dump_toml, parse_config
+from hil.config import ConfigError, dump_config, dump_toml, parse_config
+from hil.presets import resolve_spec
+from hil.rig import controller_channels, model_rotor
+from hil.spec import read_spec
+from rt.identify_all import run_all
 
 FLAG_FRACTION = 0.5  # an FRF coherent in less of its excited band than this is flagged
 
@@ -165,9 +169,6 @@ def run_gain(args, out):
 def run_secondary_path(args, out):
     sensors = tuple(x.strip() for x in args.sensors.split(",") if x.strip())
     if not sensors:  # the recorded runs' own [controller].fxlms_sensors, defaults filled in from their model
-        from diag.recording import load_recording
-        from rt.build import controller_channels, model_rotor
-
         config = load_recording(args.recordings[0])[2]
         sensors = controller_channels(config, model_rotor(config))[2]
     identified = identify_secondary_path(args.recordings, sensors)
@@ -327,9 +328,6 @@ def _param(text):
 
 
 def run_update(args, out):
-    from hil.presets import resolve_spec
-    from hil.spec import read_spec
-
     try:
         spec_path = resolve_spec(args.spec)
         spec = read_spec(spec_path)  # validates the file, names it on error
@@ -369,10 +367,8 @@ def run_update(args, out):
 
 
 def _run_all(args, out):
-    from diag.ident.workflow import run_all
-
     try:
-        return run_all(args, out)
+        return run_all(args, out, main)
     except RuntimeError as error:
         raise DiagnosisInputError(str(error)) from None
 

@@ -2,7 +2,7 @@
 
 import time
 
-from rt.clock import monotonic_ns, sleep_until_ns, wait_until_ns
+from dsp.clock import monotonic_ns, sleep_until_ns, wait_until_ns
 
 
 def test_compiled_clock_is_the_monotonic_clock():

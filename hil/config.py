@@ -11,6 +11,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from dsp.excitation import excitation_end_s
+from dsp.safety import SafetyParams
+
 CONTROLLERS = ("off", "ppf", "fxlms", "ppf+fxlms")
 
 
@@ -196,7 +199,7 @@ EXCITATIONS = ("none", "chirp", "stepped_sine", "sine")
 
 @dataclass(frozen=True)
 class ExcitationSection:
-    """A test signal added to the commands of ``actuators`` (identification runs; rt.excitation)."""
+    """A test signal added to the commands of ``actuators`` (identification runs; dsp.excitation)."""
 
     kind: str = "none"  # none | chirp | stepped_sine | sine
     actuators: tuple = ()  # by name; empty = the first actuator of the model spec
@@ -229,8 +232,6 @@ class ExcitationSection:
 
 
 def _check_safety(self, where):
-    from rt.safety import SafetyParams
-
     try:
         SafetyParams(**dataclasses.asdict(self))
     except ValueError as error:
@@ -238,10 +239,8 @@ def _check_safety(self, where):
 
 
 def _safety_section():
-    """[safety] has the fields and defaults of rt.safety.SafetyParams (one source of truth), minus the
+    """[safety] has the fields and defaults of dsp.safety.SafetyParams (one source of truth), minus the
     rate, which is the loop's."""
-    from rt.safety import SafetyParams
-
     fields = [(f.name, f.type, field(default=f.default)) for f in dataclasses.fields(SafetyParams)
               if f.name != "rate_hz"]
     return dataclasses.make_dataclass("SafetySection", fields, namespace={"check": _check_safety}, frozen=True)
@@ -315,6 +314,59 @@ class RigConfig:
         updated = dataclasses.replace(getattr(self, section), **changes)
         updated.check(f"[{section}]")
         return dataclasses.replace(self, **{section: updated})
+
+
+def steps_duration_s(sim):
+    """Loop time that visits every speed of ``sim.steps_rpm`` for its dwell."""
+    return len(sim.steps_rpm) * sim.dwell_s + (len(sim.steps_rpm) - 1) * sim.transition_s
+
+
+OVERLAY_SECTIONS = {
+    "driver": ("name", "interface", "channel", "bitrate", "data_bitrate", "dbc", "device", "baud", "recording",
+               "replay_pace", "watchdog_ms"),
+    "loop": ("duration_s", "pace", "rate_hz"),
+    "sim": ("speed_rpm", "ramp_rpm", "steps_rpm", "dwell_s", "unbalances", "seed", "noise"),
+    "controller": ("mode", "fxlms_on_s"),
+    "excitation": ("kind", "actuators"),
+    "diagnosis": ("reference", "two_unbalances"),
+}
+
+
+def overlay(config, **values):
+    """The one place run options go onto a config (rt-loop's flags, a session's arguments).
+
+    ``values``: fields of the sections in :data:`OVERLAY_SECTIONS` by their bare name (``driver`` for
+    ``[driver].name``, ``controller`` for ``[controller].mode``, ``excite`` for ``[excitation].kind``), None
+    = keep the config's. A speed given replaces the config's speed program: ``speed_rpm`` clears
+    ``ramp_rpm`` and ``steps_rpm``, ``ramp_rpm`` clears ``steps_rpm``. Without a ``duration_s``, a steps
+    program runs for its dwells and an excitation to its end (plus 0.5 s). ConfigError names a bad value.
+    """
+    aliases = {"driver": ("driver", "name"), "controller": ("controller", "mode"), "excite": ("excitation", "kind"),
+               "excite_actuators": ("excitation", "actuators")}
+    changes = {}
+    for key, value in values.items():
+        if value is None:
+            continue
+        section, field_name = aliases.get(key, (None, key))
+        if section is None:
+            section = next((s for s, names in OVERLAY_SECTIONS.items() if key in names), None)
+        _rule(section is not None, f"unknown run option {key!r}")
+        changes.setdefault(section, {})[field_name] = value
+    sim = changes.get("sim", {})
+    if "speed_rpm" in sim:
+        sim.setdefault("ramp_rpm", ())
+        sim.setdefault("steps_rpm", ())
+    if sim.get("ramp_rpm"):
+        sim.setdefault("steps_rpm", ())
+    for section, fields in changes.items():
+        config = config.replace(section, **fields)
+    if "duration_s" not in changes.get("loop", {}):
+        if config.sim.steps_rpm:
+            config = config.replace("loop", duration_s=steps_duration_s(config.sim))
+        elif config.excitation.kind != "none":
+            config = config.replace("loop", duration_s=max(config.loop.duration_s,
+                                                           excitation_end_s(config.excitation) + 0.5))
+    return config
 
 
 def _coerce(value, default, where):

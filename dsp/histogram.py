@@ -1,0 +1,31 @@
+"""Log-binned histograms of nanosecond durations, filled inside compiled loops (8 bins per octave).
+
+The loop's compute time and wake lateness, and a link's input-to-output latency, go into 256 bins
+covering 1 ns to about 4 s; :func:`percentiles_us` reads a quantile back as its bin's upper edge (up to
+9 % high), ``None`` for an empty histogram.
+"""
+
+import numpy as np
+from numba import njit
+
+HIST_BINS = 256
+HIST_PER_OCTAVE = 8
+
+
+@njit(cache=True, nogil=True)
+def histogram_bin(nanoseconds):
+    """Log-binned index, 8 bins per octave of nanoseconds."""
+    if nanoseconds < 1:
+        return 0
+    index = int(HIST_PER_OCTAVE * np.log2(float(nanoseconds)))
+    return min(index, HIST_BINS - 1)
+
+
+def percentiles_us(histogram, quantiles=(0.5, 0.99, 0.999, 0.9999)):
+    """Upper bin edges (us) at the given quantiles of a log-binned histogram; None if empty."""
+    total = histogram.sum()
+    if total == 0:
+        return [None] * len(quantiles)
+    cumulative = np.cumsum(histogram) / total
+    edges = 2.0 ** ((np.arange(histogram.size) + 1) / HIST_PER_OCTAVE) / 1e3
+    return [float(edges[np.searchsorted(cumulative, q)]) for q in quantiles]

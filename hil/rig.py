@@ -1,0 +1,156 @@
+"""The rig description a rig config names: the model, the plant, the layouts, the controllers' channels.
+
+A rig config (:mod:`hil.config`) names rotor specs; this module turns them
+into what every layer builds from: the model the loop believes
+(:func:`model_rotor`, ``[model].spec``), the plant the simulator runs
+(:func:`plant_rotor`, ``[sim].spec`` with the model's channels), the
+layouts (:func:`model_layout`, :func:`rig_layout`), the controllers'
+actuators and sensors by name (:func:`controller_channels`), the sim's
+:class:`hil.plant.PlantConfig` (:func:`plant_config`) and the self-sensing
+filter's response (:func:`chain_response`). Every problem is a
+:class:`hil.config.ConfigError` naming the section.
+"""
+
+import numpy as np
+
+from dsp import fir
+from hil.config import ConfigError
+from hil.layout import RigLayout
+from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, Unbalance, default_max_mode_hz,
+                       residual_unbalance)
+from hil.presets import resolve_spec
+from hil.rotor import RotorModel
+from hil.spec import read_spec
+
+
+def load_spec_file(name, where="[model].spec"):
+    """The validated RotorSpec of a preset name or spec path (ConfigError naming ``where``)."""
+    try:
+        return read_spec(resolve_spec(name))
+    except (FileNotFoundError, ValueError) as error:
+        raise ConfigError(f"{where}: {error}") from None
+
+
+def load_rotor(name, where="[model].spec"):
+    """The RotorModel of a preset name or spec path (ConfigError naming ``where``)."""
+    spec = load_spec_file(name, where)
+    try:
+        return RotorModel(spec)
+    except ValueError as error:
+        raise ConfigError(f"{where}: {error}") from None
+
+
+def _model_where(config):
+    return "[model].spec" if config.model.spec else "[sim].spec"
+
+
+def model_rotor(config):
+    """The model the loop believes: the RotorModel of ``config.model_spec``."""
+    return load_rotor(config.model_spec, _model_where(config))
+
+
+def model_layout(config):
+    """The RigLayout of ``config.model_spec`` (no FE model is assembled: for names and columns only)."""
+    spec = load_spec_file(config.model_spec, _model_where(config))
+    try:
+        return RigLayout.from_spec(spec)
+    except ValueError as error:
+        raise ConfigError(f"{_model_where(config)} {spec.name!r}: {error}") from None
+
+
+def rig_layout(rotor):
+    """The :class:`RigLayout` of a model (ConfigError when the spec has no actuators)."""
+    try:
+        return RigLayout.from_spec(rotor.spec)
+    except ValueError as error:
+        raise ConfigError(f"[model].spec {rotor.spec.name!r}: {error}") from None
+
+
+def plant_rotor(config, model):
+    """The simulated plant's RotorModel: the model itself, or [sim].spec with the model's channels."""
+    if config.plant_spec == config.model_spec:
+        return model
+    plant = load_rotor(config.plant_spec, "[sim].spec")
+    if not plant.actuator_names or not RigLayout.from_spec(plant.spec).same_channels(rig_layout(model)):
+        raise ConfigError(f"[sim].spec {config.plant_spec!r} has other actuators or sensors than the model "
+                          f"[model].spec {config.model_spec!r}: the plant must deliver the model's channels "
+                          f"(plant: {', '.join(plant.actuator_names)}; model: {', '.join(model.actuator_names)})")
+    for name in model.actuator_names:
+        ours, theirs = model.spec.bearing_of(name).offset_v, plant.spec.bearing_of(name).offset_v
+        if ours != theirs:
+            raise ConfigError(f"[sim].spec {config.plant_spec!r}: actuator {name!r} operates at offset_v {theirs:g} V, "
+                              f"the model at {ours:g} V: the DAQ's voltage coding and the loop need one operating point")
+    return plant
+
+
+def check_offsets(rotor, offset_v):
+    """ConfigError unless every actuator of the model operates at ``offset_v`` ([safety].offset_v): the loop
+    centres every command, and the safety layer every fault, on that one voltage."""
+    for bearing in rotor.spec.active_bearings:
+        if bearing.offset_v != offset_v:
+            raise ConfigError(f"[safety].offset_v is {offset_v:g} V, active bearing {bearing.name!r} of the model "
+                              f"operates at offset_v {bearing.offset_v:g} V: set them equal")
+
+
+def default_fxlms_actuators(rotor):
+    """The actuators at the first plane (as listed in ``nodes``) of the first active bearing that has any:
+    FxLMS's default actuators and sensors, in spec order."""
+    bearing = rotor.spec.active_bearings[0]
+    for plane in bearing.nodes:
+        here = tuple(a.name for a in bearing.actuators if a.node == plane)
+        if here:
+            return here
+    return ()
+
+
+def controller_channels(config, rotor):
+    """(ppf actuators, fxlms actuators, fxlms sensors) by name, defaults filled in and checked against the model."""
+    ctl = config.controller
+    layout = rig_layout(rotor)
+    ppf_names = ctl.ppf_actuators or layout.actuators
+    fx_actuators = ctl.fxlms_actuators or default_fxlms_actuators(rotor)
+    fx_sensors = ctl.fxlms_sensors or default_fxlms_actuators(rotor)
+    for name, names in (("ppf_actuators", ppf_names), ("fxlms_actuators", fx_actuators),
+                        ("fxlms_sensors", fx_sensors)):
+        try:
+            layout.indices(names, f"[controller].{name}")
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
+    return tuple(ppf_names), tuple(fx_actuators), tuple(fx_sensors)
+
+
+def speed_profile(sim):
+    if sim.steps_rpm:
+        times, speeds = [0.0], [float(sim.steps_rpm[0])]
+        for speed in sim.steps_rpm[1:]:
+            times += [times[-1] + sim.dwell_s, times[-1] + sim.dwell_s + sim.transition_s]
+            speeds += [speeds[-1], float(speed)]
+        return SpeedProfile(tuple(times), tuple(speeds))
+    if sim.ramp_rpm:
+        start, end, seconds = sim.ramp_rpm
+        return SpeedProfile.ramp(start, end, seconds)
+    return SpeedProfile.constant(sim.speed_rpm)
+
+
+def plant_config(config, rotor):
+    """The PlantConfig of the sim: ``rotor`` the plant's model (:func:`plant_rotor`), [sim]'s speeds,
+    unbalances, noise, perturbation and seed."""
+    sim = config.sim
+    try:
+        unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
+        residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()
+        return PlantConfig(
+            rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
+            noise=SensorNoise() if sim.noise else SensorNoise.none(),
+            perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
+            seed=sim.seed, rate_hz=config.loop.rate_hz, max_mode_hz=default_max_mode_hz(config.loop.rate_hz),
+        )
+    except ValueError as error:
+        raise ConfigError(f"[sim]: {error}") from None
+
+
+def chain_response(config, freq_hz):
+    """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config."""
+    ss = config.selfsense
+    taps = np.pad(fir.design_bandpass(config.loop.rate_hz, ss.order, ss.pass_lo_hz, ss.pass_hi_hz), 1)
+    return fir.response(taps, freq_hz, config.loop.rate_hz)

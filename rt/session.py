@@ -1,0 +1,139 @@
+"""Experiments from Python: one run of the loop as a function call, with what rt-loop's summary holds.
+
+    from hil.config import RigConfig
+    from rt.session import run
+
+    config = RigConfig().replace("loop", pace="fast", duration_s=3.0).replace("controller", mode="fxlms")
+    result = run(config, record="run.h5")
+    result.summary["actuators"]["2H"]["displacement_rms_um"]     # what --summary-json writes
+    result.reference                                              # this run's operating points (--save-reference)
+
+:class:`Session` builds everything the configured run needs up front (a
+bad config, reference or output path is a ``ConfigError`` / ``ValueError``
+/ ``OSError`` before any tick runs), then :meth:`Session.run` runs the
+compiled loop on its own thread with the diagnosis thread and the recorder
+beside it, calling ``status`` with the live status about ``status_hz``
+times a second, and returns a :class:`RunResult`. rt-loop is this plus flag
+parsing and printing.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numba
+
+from diag.live import LiveDiagnosis
+from rt import loop
+from rt.build import build
+from rt.diagnosis_worker import DiagnosisWorker
+from rt.recorder import Recorder
+from rt.runner import LoopRun, loop_cpu
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """``summary``: exactly what ``rt-loop --summary-json`` writes (a JSON-ready dict: ticks, timing,
+    faults, per-actuator rms, 1X, diagnosis, link, and ``recording`` {file, rows, rows_lost} when
+    recorded); ``reference``: the run's operating points as a saved reference's content;
+    ``privileges``: the real-time setup the loop got."""
+
+    summary: dict
+    reference: dict
+    privileges: dict
+
+    @property
+    def faults(self):
+        return self.summary["faults"]
+
+    @property
+    def exit_status(self):
+        """rt-loop's exit status of this run: 0 ended normally, 1 ended with a latched safety fault."""
+        return 1 if self.faults else 0
+
+
+class Session:
+    """One configured run of the loop: built at construction, run once by :meth:`run`.
+
+    ``record``: an HDF5 path to record every tick to (None: no recording). The driver is closed when
+    the run ends, or by :meth:`close` if it never runs.
+    """
+
+    def __init__(self, config, record=None):
+        self.config = config
+        self.record = record
+        self.setup = build(config)
+        try:
+            self.setup.kernel.compile(tuple(numba.typeof(a) for a in self.setup.kernel_args()))
+            self.live = self._live_diagnosis()
+            self.recorder = None
+            if record:
+                self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
+                self.setup.timing[loop.T_BACKPRESSURE] = 1
+        except BaseException:
+            self.close()
+            raise
+        self._ran = False
+
+    def _live_diagnosis(self):
+        config, setup = self.config, self.setup
+        if config.diagnosis.reference:
+            return LiveDiagnosis.from_reference_file(config, setup.rotor, setup.ring.columns,
+                                                     config.diagnosis.reference)
+        return LiveDiagnosis(config, setup.rotor, setup.ring.columns)
+
+    def close(self):
+        """Release the driver (idempotent)."""
+        self.setup.driver.close()
+
+    def run(self, status=None, on_privileges=None):
+        """Run to the end (or Ctrl-C: the stop ramp) and return the :class:`RunResult`.
+
+        ``status(dict)``: called with :meth:`rt.runner.LoopRun.status` at ``[loop].status_hz``;
+        ``on_privileges(dict)``: called once with the real-time setup the loop thread got.
+        """
+        if self._ran:
+            raise RuntimeError("a Session runs once: make a new one for the next run")
+        self._ran = True
+        config, setup = self.config, self.setup
+        if self.recorder is not None:
+            self.recorder.start()
+        # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
+        waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
+        if waits_for_diagnosis:
+            setup.timing[loop.T_BACKPRESSURE] = 1
+        worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
+                                 revolutions=config.diagnosis.revolutions, live=self.live,
+                                 tracks_consumption=waits_for_diagnosis).start()
+        running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
+        period = 1.0 / config.loop.status_hz
+        announced = False
+        try:
+            while running.running:
+                time.sleep(period)
+                if not announced and running.privileges and on_privileges is not None:
+                    on_privileges(running.privileges)
+                    announced = True
+                if status is not None:
+                    status(running.status())
+        except KeyboardInterrupt:
+            running.request_stop()  # ramps the stacks down at the slew limit
+        try:
+            running.wait()
+        finally:
+            self.close()  # a link driver's I/O threads end here
+            worker.stop()
+        summary = running.summary()
+        if self.recorder is not None:
+            written, lost = self.recorder.stop(summary)
+            summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost}
+        return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
+
+
+def run(config, duration_s=None, record=None, reference=None, status=None):
+    """One run of ``config`` (``duration_s`` and ``reference``, a recording or saved reference of the same
+    speeds, override its [loop] and [diagnosis] fields); returns the :class:`RunResult`."""
+    if duration_s is not None:
+        config = config.replace("loop", duration_s=float(duration_s))
+    if reference is not None:
+        config = config.replace("diagnosis", reference=str(reference))
+    return Session(config, record=record).run(status=status)
