@@ -96,6 +96,12 @@ class Driver(ABC):
             raise DriverIOError(f"{type(self).__name__}: cannot {action}: the driver is closed")
 
     # -- to implement ---------------------------------------------------------
+    @classmethod
+    @abstractmethod
+    def from_config(cls, config, layout, plant=None):
+        """The driver a rig config (hil.config.RigConfig) describes in its [driver] and [loop] sections, not
+        opened; ``layout``: the rig's hil.layout.RigLayout; ``plant``: the sim's hil.plant.PlantConfig."""
+
     @abstractmethod
     def _open(self):
         """Connect; set ``self.channels``."""

@@ -111,6 +111,12 @@ class CanDriver(LinkDriver):
         self.fd = fd
         self.endpoint = None
 
+    @classmethod
+    def from_config(cls, config, layout, plant=None):
+        d = config.driver
+        return cls(config.loop.rate_hz, interface=d.interface, channel=d.channel, bitrate=d.bitrate,
+                   data_bitrate=d.data_bitrate, dbc=d.dbc, **cls.link_options(config, layout))
+
     def _prepare(self):
         self.input_format, self.command_format, self._database = formats(self.dbc, self.layout.spec)
 

@@ -136,6 +136,14 @@ class LinkDriver(Driver):
         self._last_angle = None  # encoder angle and speed of the newest sample: lost ones advance from them
         self._last_speed = 0.0
 
+    @staticmethod
+    def link_options(config, layout):
+        """The keyword arguments every link driver takes from a rig config: watchdog, give-up and reconnect
+        times ([driver]), the rings' length ([loop].ring_seconds) and the rig's layout."""
+        d = config.driver
+        return {"watchdog_s": d.watchdog_ms / 1e3, "give_up_s": d.give_up_s, "reconnect_s": d.reconnect_s,
+                "ring_seconds": config.loop.ring_seconds, "layout": layout}
+
     # -- the rings the compiled loop shares --------------------------------------------------------
     def _make_rings(self):
         self.in_data = np.zeros((self.ring_rows, self.in_width))

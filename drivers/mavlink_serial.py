@@ -173,6 +173,12 @@ class SerialDriver(LinkDriver):
         self.dbc = dbc
         self.endpoint = None
 
+    @classmethod
+    def from_config(cls, config, layout, plant=None):
+        d = config.driver
+        return cls(config.loop.rate_hz, device=d.device, baud=d.baud, samples_per_block=d.samples_per_block,
+                   dbc=d.dbc, **cls.link_options(config, layout))
+
     def _open_connection(self):
         from pymavlink import mavutil
 

@@ -53,6 +53,12 @@ class ReplayDriver(LinkDriver):
         self._seq = 0
         self._started = None
 
+    @classmethod
+    def from_config(cls, config, layout, plant=None):
+        d = config.driver
+        options = cls.link_options(config, layout)
+        return cls(d.recording, options.pop("layout"), pace=d.replay_pace, rate_hz=config.loop.rate_hz, **options)
+
     @staticmethod
     def _load(path, recorded):
         import h5py

@@ -22,6 +22,12 @@ class SimDriver(Driver):
         self.plant = None
         self._frame = None
 
+    @classmethod
+    def from_config(cls, config, layout, plant=None):
+        if plant is None:
+            raise DriverInitError("sim: needs the plant's PlantConfig (hil.rig.plant_config)")
+        return cls(plant)
+
     def _open(self):
         try:
             self.plant = Plant(self.plant_config)

@@ -287,26 +287,13 @@ def link_block_samples(config, rotor):
 
 
 def open_driver(config, rotor, layout):
-    """The configured driver, opened (ConfigError naming [driver] when it cannot be).
+    """The configured driver from its registry entry, opened (ConfigError naming [driver] when it cannot be).
 
-    ``rotor``: the sim's plant model; ``layout``: the model's RigLayout (a link driver's frame and commands).
+    ``rotor``: the sim's plant model (its PlantConfig comes from hil.rig); ``layout``: the model's RigLayout.
     """
-    d = config.driver
-    link = {"watchdog_s": d.watchdog_ms / 1e3, "give_up_s": d.give_up_s, "reconnect_s": d.reconnect_s,
-            "ring_seconds": config.loop.ring_seconds, "layout": layout}
-    dbc = {"dbc": d.dbc}
+    name = config.driver.name
     try:
-        cls = driver_class(d.name)
-        if d.name == "sim":
-            driver = cls(plant_config(config, rotor))
-        elif d.name == "can":
-            driver = cls(config.loop.rate_hz, interface=d.interface, channel=d.channel, bitrate=d.bitrate,
-                         data_bitrate=d.data_bitrate, **dbc, **link)
-        elif d.name == "serial":
-            driver = cls(config.loop.rate_hz, device=d.device, baud=d.baud, samples_per_block=d.samples_per_block,
-                         **dbc, **link)
-        else:
-            driver = cls(d.recording, pace=d.replay_pace, rate_hz=config.loop.rate_hz, **link)
-        return driver.open()
+        plant = plant_config(config, rotor) if name == "sim" else None
+        return driver_class(name).from_config(config, layout, plant).open()
     except (DriverError, ValueError) as error:
-        raise ConfigError(f"[driver] {d.name}: {error}") from None
+        raise ConfigError(f"[driver] {name}: {error}") from None

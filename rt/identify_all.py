@@ -16,13 +16,13 @@ Each line of progress names the step and how long it took.
 
 import contextlib
 import io
-import json
 import time
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
+from diag.ident.antiresonance import load_antiresonance
 from hil import layout
 from hil.config import RigConfig, dump_config, load_config, overlay
 from hil.rig import controller_channels, model_rotor
@@ -123,7 +123,7 @@ def run_all(args, out, identify):
                                  step_file("antiresonance.log"))
         if status:
             flagged.append(text.strip())
-    anti_hz = json.loads(Path(step_file("antiresonance.json")).read_text())["freq_hz"]
+    anti_hz = load_antiresonance(step_file("antiresonance.json"))["freq_hz"]
     with progress.step(f"sine at {anti_hz:.2f} Hz on {actuator}, {len(AMPLITUDES_V)} amplitudes, permittivity"):
         cfg = excitation_file("sine", kind="sine", actuators=[actuator], freqs_hz=[round(anti_hz, 3)],
                               amplitudes_v=list(AMPLITUDES_V), dwell_s=0.6)

@@ -19,15 +19,14 @@ import tomllib
 
 import numpy as np
 
-from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance
+from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance, load_antiresonance, save_antiresonance
 from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimate_frf, plot_frf
-from diag.ident.gain import identify_gain
-from diag.ident.permittivity import identify_permittivity, plot_loops
+from diag.ident.gain import identify_gain, load_gain, save_gain
+from diag.ident.permittivity import identify_permittivity, load_permittivity, plot_loops, save_permittivity
 from diag.ident.records import excited_records
 from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
 from diag.ident.updating import PARAMETERS, measured_from_npz, plot_update, update_model
 from diag.recording import DiagnosisInputError, excited_actuators, load_recording
-from dsp.hysteresis import HysteresisTable
 from hil import layout
 from hil.config import ConfigError, dump_config, dump_toml, parse_config
 from hil.presets import resolve_spec
@@ -152,16 +151,10 @@ def parser():
 
 
 def run_gain(args, out):
-    document = _load_json(args.permittivity, "rotorsense-permittivity-1")
-    table = HysteresisTable(np.array(document["amplitude_v"]), np.array(document["capacitance_f"]),
-                            np.array(document["loss_angle_rad"]))
+    table, _ = load_permittivity(args.permittivity)
     fit = identify_gain(args.recording, args.actuator, table)
     if args.out:
-        with open(args.out, "w") as handle:
-            json.dump({"format": "rotorsense-gain-1", "actuator": args.actuator, "gain_m_per_c": fit.gain_m_per_c,
-                       "residual": fit.residual, "bin_amplitudes_m": fit.bin_amplitudes_m,
-                       "bin_gains_m_per_c": fit.bin_gains_m_per_c, "spread": fit.spread, "linear": fit.linear,
-                       "permittivity": str(args.permittivity), "recording": str(args.recording)}, handle, indent=1)
+        save_gain(fit, args.permittivity, args.recording, args.out)
     out.write(fit.describe() + "\n")
     return 0 if fit.linear else 1
 
@@ -193,8 +186,8 @@ def run_secondary_path(args, out):
 
 
 def run_config(args, out):
-    permittivity = _load_json(args.permittivity, "rotorsense-permittivity-1")
-    gain = _load_json(args.gain, "rotorsense-gain-1")
+    _, permittivity = load_permittivity(args.permittivity)
+    gain = load_gain(args.gain)
     data = {}
     if args.base:
         try:
@@ -236,35 +229,18 @@ def run_permittivity(args, out):
     status = 0
     freq = found.fits[0].freq_hz
     if args.antiresonance:
-        anti = _load_json(args.antiresonance, "rotorsense-antiresonance-1")
+        anti = load_antiresonance(args.antiresonance)
         off = abs(freq - anti["freq_hz"]) / anti["freq_hz"]
         if off > OFF_ANTIRESONANCE:
             out.write(f"WARNING: the run's {freq:.2f} Hz is {100 * off:.1f} % off the anti-resonance of "
                       f"{anti['actuator']} at {anti['freq_hz']:.2f} Hz: the mechanical charge is not decoupled there\n")
             status = 1
-    table = found.table
     if args.out:
-        with open(args.out, "w") as handle:
-            json.dump({"format": "rotorsense-permittivity-1", "actuator": args.actuator, "freq_hz": freq,
-                       "decoupled_with_reference": found.decoupled, "amplitude_v": table.amplitude_v.tolist(),
-                       "capacitance_f": table.capacitance_f.tolist(), "loss_angle_rad": table.loss_angle_rad.tolist(),
-                       "mechanical_c_per_m": [f.mechanical_c_per_m for f in found.fits],
-                       "recording": str(args.recording)}, handle, indent=1)
+        save_permittivity(found, args.actuator, args.recording, args.out)
     if args.plot:
         plot_loops(found, args.plot)
     out.write(found.describe() + "\n")
     return status
-
-
-def _load_json(path, expected):
-    try:
-        with open(path) as handle:
-            document = json.load(handle)
-    except (OSError, ValueError) as error:
-        raise DiagnosisInputError(f"{path}: cannot read: {error}") from None
-    if not isinstance(document, dict) or document.get("format") != expected:
-        raise DiagnosisInputError(f"{path}: not a {expected} file (written by rt-identify)")
-    return document
 
 
 def _frf(records, resolution_hz):
@@ -308,9 +284,7 @@ def run_antiresonance(args, out):
     found = find_antiresonance(frf.freq_hz, frf.h1, *args.band, coherence=frf.coherence,
                                min_depth_db=args.min_depth_db)
     if args.out:
-        with open(args.out, "w") as handle:
-            json.dump({"format": "rotorsense-antiresonance-1", "actuator": args.actuator, "sensor": args.sensor,
-                       "recording": str(args.recording), **found.__dict__}, handle, indent=1)
+        save_antiresonance(found, args.actuator, args.sensor, args.recording, args.out)
     if args.plot:
         plot_frf(frf, args.plot, "h1", 0.0, title=f"{args.actuator}: anti-resonance {found.freq_hz:.2f} Hz, "
                  f"{found.depth_db:.1f} dB", freq_range=args.band, marks_hz=(found.freq_hz,))

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from diag.ident.documents import read_document, write_document
 from diag.ident.frf import FrfInputError, refined_extremum_hz
 
 DEFAULT_MIN_DEPTH_DB = 5.0
@@ -41,6 +42,20 @@ class AntiResonance:
         verdict = "pronounced" if self.pronounced else f"NOT pronounced (below {self.min_depth_db:g} dB)"
         return (f"anti-resonance at {self.freq_hz:.2f} Hz, {self.depth_db:.1f} dB deep, phase swing "
                 f"{self.phase_swing_deg:.0f} deg, coherence {self.coherence:.2f} there: {verdict}")
+
+
+ANTIRESONANCE_FORMAT = "rotorsense-antiresonance-1"
+
+
+def save_antiresonance(found, actuator, sensor, recording, path):
+    """Write an :class:`AntiResonance` as the file rt-identify permittivity reads."""
+    write_document(path, ANTIRESONANCE_FORMAT, {"actuator": actuator, "sensor": sensor, "recording": str(recording),
+                                                **found.__dict__})
+
+
+def load_antiresonance(path):
+    """The dict of an anti-resonance file."""
+    return read_document(path, ANTIRESONANCE_FORMAT)
 
 
 def find_antiresonance(freq_hz, response, lo_hz, hi_hz, coherence=None, min_depth_db=DEFAULT_MIN_DEPTH_DB):

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, hilbert, sosfiltfilt
 
+from diag.ident.documents import read_document, write_document
 from diag.recording import DiagnosisInputError, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable
 from hil import layout
@@ -52,6 +53,22 @@ class GainFit:
         return (f"{self.actuator}: f1^-1 gain {self.gain_m_per_c:.6g} m/C, residual {100 * self.residual:.2f} % of the "
                 f"reference, over {self.samples} samples; per amplitude bin: {bins}; spread {100 * self.spread:.2f} %: "
                 f"{verdict}")
+
+
+GAIN_FORMAT = "rotorsense-gain-1"
+
+
+def save_gain(fit, permittivity_path, recording, path):
+    """Write a :class:`GainFit` as the file rt-identify config reads."""
+    write_document(path, GAIN_FORMAT, {
+        "actuator": fit.actuator, "gain_m_per_c": fit.gain_m_per_c, "residual": fit.residual,
+        "bin_amplitudes_m": fit.bin_amplitudes_m, "bin_gains_m_per_c": fit.bin_gains_m_per_c, "spread": fit.spread,
+        "linear": fit.linear, "permittivity": str(permittivity_path), "recording": str(recording)})
+
+
+def load_gain(path):
+    """The dict of a gain file."""
+    return read_document(path, GAIN_FORMAT)
 
 
 def identify_gain(path, actuator, table):

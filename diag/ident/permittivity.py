@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, hilbert, sosfiltfilt
 
+from diag.ident.documents import read_document, write_document
 from diag.recording import DiagnosisInputError, excited_actuators, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable, fit_ellipse
 from hil import layout
@@ -70,6 +71,27 @@ class Permittivity:
                          f", g = {fit.mechanical_c_per_m:.4g} C/m")
             lines.append(line)
         return "\n".join(lines)
+
+
+PERMITTIVITY_FORMAT = "rotorsense-permittivity-1"
+
+
+def save_permittivity(found, actuator, recording, path):
+    """Write a :class:`Permittivity` as the table file rt-identify gain and config read."""
+    table = found.table
+    write_document(path, PERMITTIVITY_FORMAT, {
+        "actuator": actuator, "freq_hz": found.fits[0].freq_hz, "decoupled_with_reference": found.decoupled,
+        "amplitude_v": table.amplitude_v.tolist(), "capacitance_f": table.capacitance_f.tolist(),
+        "loss_angle_rad": table.loss_angle_rad.tolist(),
+        "mechanical_c_per_m": [f.mechanical_c_per_m for f in found.fits], "recording": str(recording)})
+
+
+def load_permittivity(path):
+    """(HysteresisTable, the file's dict) of a permittivity file."""
+    document = read_document(path, PERMITTIVITY_FORMAT)
+    table = HysteresisTable(np.array(document["amplitude_v"]), np.array(document["capacitance_f"]),
+                            np.array(document["loss_angle_rad"]))
+    return table, document
 
 
 def _filtered(values, rate_hz):
