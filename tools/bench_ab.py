@@ -22,11 +22,11 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 PROBE = r"""
-import json, sys, time
+import json, os, sys, time
 from rt.build import build
-try:
+if os.path.exists("hil/config.py"):  # run in the tree itself: its own config module, wherever it lives
     from hil.config import RigConfig
-except ImportError:  # a tree from before the rig config moved to hil/
+else:  # a tree from before the rig config moved to hil/
     from rt.config import RigConfig
 ticks = int(sys.argv[1])
 config = (RigConfig().replace("loop", pace="fast", duration_s=ticks / 10_000.0)
