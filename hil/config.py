@@ -57,7 +57,8 @@ class ModelSection:
     spec: str = ""
 
     def check(self, where):
-        pass
+        _rule(isinstance(self.spec, str) and self.spec == self.spec.strip(),
+              f"{where}.spec must be a preset name or a TOML path without surrounding spaces, got {self.spec!r}")
 
 
 @dataclass(frozen=True)
