@@ -2,7 +2,7 @@
 
 Usage::
 
-    git worktree add /tmp/before <commit>          # the build to compare with, outside this checkout
+    git clone -q . /tmp/before && git -C /tmp/before checkout -q <commit>   # the build to compare with
     python tools/bench_ab.py --baseline /tmp/before [--rounds 9] [--ticks 50000]
 
 Each round starts one fresh process per tree, in alternating order: it builds the IMS preset's loop
