@@ -1,9 +1,10 @@
 """``rt-identify all``: every excitation run and every step, from nothing to a rig config rt-loop reads.
 
-The runs go through ``rt-loop`` (in this process, any driver: the sim by
-default) and are recorded into the output folder; the steps read them and
-write their files there too, so a later step, or a person, can redo any one
-of them by hand with the commands of docs/identification.md:
+The runs go through the session API (:mod:`rt.session`, any driver: the sim
+by default), each from a config file written into the output folder, and
+are recorded there; the steps are called as functions, read the recordings
+and write their files there too, so a later step, or a person, can redo any
+one of them by hand with the commands of docs/identification.md:
 
 1. chirp on the permittivity actuator at standstill -> FRF, anti-resonance
 2. sine at that anti-resonance at several amplitudes -> permittivity table
@@ -63,21 +64,24 @@ def _run(config, record, log):
                            + " | ".join(buffer.getvalue().strip().splitlines()[-2:]))
 
 
-def _identify(identify, argv, log):
-    """One rt-identify step (``identify``: its ``main(argv)``) in this process, its report into ``log``."""
+def _identify(run_step, step, log, **values):
+    """One identification step, called as a function (``run_step(step, report, **values)``), its report into
+    ``log``; (exit status 0 or 1, the report). RuntimeError naming the step when its input is bad."""
     buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer), contextlib.redirect_stderr(buffer):
-        status = identify(argv)
+    try:
+        status = run_step(step, buffer, **values)
+    except (ValueError, OSError) as error:  # DiagnosisInputError, FrfInputError and the like
+        Path(log).write_text(buffer.getvalue() + f"{error}\n")
+        raise RuntimeError(f"rt-identify {step}: {error}") from None
     Path(log).write_text(buffer.getvalue())
-    if status == 2:
-        raise RuntimeError(f"rt-identify {argv[0]}: " + " | ".join(buffer.getvalue().strip().splitlines()[-2:]))
     return status, buffer.getvalue()
 
 
-def run_all(args, out, identify):
+def run_all(args, out, run_step):
     """Run everything into ``args.out_dir``; returns 0, or 1 when a step flagged its result.
 
-    ``identify``: rt-identify's ``main(argv)``, which runs each step (passed in: the CLI runs this workflow)."""
+    ``run_step(step, report, **values)``: runs one rt-identify step as a function (passed in by the CLI,
+    which runs this workflow)."""
     folder = Path(args.out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     base = load_config(args.config) if args.config else RigConfig()
@@ -115,12 +119,12 @@ def run_all(args, out, identify):
                               f1_hz=args.chirp_f1_hz, duration_s=args.chirp_s, amplitude_v=args.amplitude_v)
         _run(run_config(cfg, speed_rpm=0.0), step_file("chirp.h5"), step_file("chirp.log"))
     with progress.step(f"FRF and anti-resonance of {actuator}"):
-        _identify(identify, ["chirp", step_file("chirp.h5"), "--input", layout.voltage(actuator), "--output",
-                   layout.displacement("true", actuator), "--out", step_file("frf.npz"), "--plot", step_file("frf.png")],
-                  step_file("frf.log"))
-        status, text = _identify(identify, ["antiresonance", step_file("chirp.h5"), "--actuator", actuator, "--out",
-                                  step_file("antiresonance.json"), "--plot", step_file("antiresonance.png")],
-                                 step_file("antiresonance.log"))
+        _identify(run_step, "chirp", step_file("frf.log"), recording=step_file("chirp.h5"),
+                  input=layout.voltage(actuator), output=layout.displacement("true", actuator),
+                  out=step_file("frf.npz"), plot=step_file("frf.png"))
+        status, text = _identify(run_step, "antiresonance", step_file("antiresonance.log"),
+                                 recording=step_file("chirp.h5"), actuator=actuator,
+                                 out=step_file("antiresonance.json"), plot=step_file("antiresonance.png"))
         if status:
             flagged.append(text.strip())
     anti_hz = load_antiresonance(step_file("antiresonance.json"))["freq_hz"]
@@ -128,18 +132,19 @@ def run_all(args, out, identify):
         cfg = excitation_file("sine", kind="sine", actuators=[actuator], freqs_hz=[round(anti_hz, 3)],
                               amplitudes_v=list(AMPLITUDES_V), dwell_s=0.6)
         _run(run_config(cfg, speed_rpm=0.0), step_file("sine.h5"), step_file("sine.log"))
-        status, text = _identify(identify, ["permittivity", step_file("sine.h5"), "--actuator", actuator, "--antiresonance",
-                                  step_file("antiresonance.json"), "--out", step_file("permittivity.json"), "--plot",
-                                  step_file("permittivity.png")], step_file("permittivity.log"))
+        status, text = _identify(run_step, "permittivity", step_file("permittivity.log"),
+                                 recording=step_file("sine.h5"), actuator=actuator,
+                                 antiresonance=step_file("antiresonance.json"), out=step_file("permittivity.json"),
+                                 plot=step_file("permittivity.png"))
         if status:
             flagged.append(text.strip())
     with progress.step(f"run-up {args.run_up_rpm[0]:g}-{args.run_up_rpm[1]:g} rpm, f1 gain of {actuator}"):
         lo, hi = args.run_up_rpm
         _run(run_config(ramp_rpm=(float(lo), float(hi), float(args.run_up_s)), duration_s=float(args.run_up_s)),
              step_file("runup.h5"), step_file("runup.log"))
-        status, text = _identify(identify, ["gain", step_file("runup.h5"), "--actuator", actuator, "--permittivity",
-                                  step_file("permittivity.json"), "--out", step_file("gain.json")],
-                                 step_file("gain.log"))
+        status, text = _identify(run_step, "gain", step_file("gain.log"), recording=step_file("runup.h5"),
+                                 actuator=actuator, permittivity=step_file("permittivity.json"),
+                                 out=step_file("gain.json"))
         if status:
             flagged.append(text.strip())
     runs = []
@@ -152,13 +157,13 @@ def run_all(args, out, identify):
             runs.append(step_file(f"stepped_{fx_actuator}.h5"))
             _run(run_config(cfg, speed_rpm=float(speed)), runs[-1], step_file(f"stepped_{fx_actuator}.log"))
     with progress.step("secondary path and the config"):
-        status, text = _identify(identify, ["secondary-path", *runs, "--sensors", ",".join(fx_sensors), "--out",
-                                  step_file("secondary_path.npz")], step_file("secondary_path.log"))
+        status, text = _identify(run_step, "secondary-path", step_file("secondary_path.log"), recordings=runs,
+                                 sensors=",".join(fx_sensors), out=step_file("secondary_path.npz"))
         if status:
             flagged.append(text.strip())
-        _identify(identify, ["config", "--permittivity", step_file("permittivity.json"), "--gain", step_file("gain.json"),
-                   "--secondary-path", step_file("secondary_path.npz"), "--out", step_file("identified.toml")]
-                  + (["--base", args.config] if args.config else []), step_file("config.log"))
+        _identify(run_step, "config", step_file("config.log"), permittivity=step_file("permittivity.json"),
+                  gain=step_file("gain.json"), secondary_path=step_file("secondary_path.npz"),
+                  out=step_file("identified.toml"), base=args.config)
     total = sum(t for _, t in progress.times)
     out.write(f"identified in {total:.1f} s; wrote {folder / 'identified.toml'}: rt-loop --config "
               f"{folder / 'identified.toml'}\n")

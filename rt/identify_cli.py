@@ -47,6 +47,21 @@ def _band(text):
     return lo, hi
 
 
+class _Steps:
+    """The subcommands, remembered by name (so a step's defaults can be read without parsing)."""
+
+    def __init__(self, subparsers):
+        self.subparsers = subparsers
+        self.parsers = {}
+
+    def add_parser(self, name, **options):
+        self.parsers[name] = self.subparsers.add_parser(name, **options)
+        return self.parsers[name]
+
+
+STEP_PARSERS = {}  # step name -> its argparse parser, filled by parser()
+
+
 def parser():
     p = argparse.ArgumentParser(prog="rt-identify", description="Identify the rig's parameters from excitation runs "
                                                                 "recorded by rt-loop (docs/identification.md).",
@@ -55,7 +70,7 @@ def parser():
                                        "earlier results and writes a file; 'rt-identify STEP --help' for its options. "
                                        "Exit status: 0 done, 1 done but flagged (low coherence, a notch not "
                                        "pronounced, a run off the anti-resonance, a gain not linear), 2 bad input.")
-    steps = p.add_subparsers(dest="step", required=True)
+    steps = _Steps(p.add_subparsers(dest="step", required=True))
 
     chirp = steps.add_parser("chirp", help="FRF (H1-H4) and coherence of any recorded input to any output")
     chirp.add_argument("recording", help="rt-loop recording of a run with --excite")
@@ -147,6 +162,7 @@ def parser():
     every.add_argument("--path-step-hz", type=float, default=10.0,
                        help="secondary-path grid step over [controller].fxlms_grid_hz (default 10 Hz)")
     every.add_argument("--path-amplitude-v", type=float, default=20.0)
+    STEP_PARSERS.update(steps.parsers)
     return p
 
 
@@ -340,20 +356,38 @@ def run_update(args, out):
     return 0
 
 
+def step_arguments(step, **values):
+    """The arguments rt-identify STEP takes, as a namespace: the step's defaults with ``values`` on them
+    (option names with underscores). TypeError names a required one that is missing."""
+    if not STEP_PARSERS:
+        parser()
+    actions = [a for a in STEP_PARSERS[step]._actions if a.dest != "help"]
+    missing = [a.dest for a in actions if a.required and a.dest not in values]
+    if missing:
+        raise TypeError(f"rt-identify {step} needs {', '.join(missing)}")
+    return argparse.Namespace(**{**{a.dest: a.default for a in actions}, **values})
+
+
+def run_step(step, report, **values):
+    """Run one identification step as a function (the workflow's way): its exit status (0, 1 flagged)."""
+    return STEPS[step](step_arguments(step, **values), report)
+
+
 def _run_all(args, out):
     try:
-        return run_all(args, out, main)
+        return run_all(args, out, run_step)
     except RuntimeError as error:
         raise DiagnosisInputError(str(error)) from None
+
+
+STEPS = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity, "gain": run_gain,
+         "secondary-path": run_secondary_path, "config": run_config, "update": run_update, "all": _run_all}
 
 
 def main(argv=None):
     args = parser().parse_args(argv)
     try:
-        steps = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity,
-                 "gain": run_gain, "secondary-path": run_secondary_path, "config": run_config, "update": run_update,
-                 "all": _run_all}
-        return steps[args.step](args, sys.stdout)
+        return STEPS[args.step](args, sys.stdout)
     except (DiagnosisInputError, FrfInputError, ValueError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)
         return 2
