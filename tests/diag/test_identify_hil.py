@@ -8,7 +8,16 @@ from scipy.optimize import minimize_scalar
 
 from rt.identify_cli import main as identify
 from hil.rig import load_rotor, model_rotor
-from rt.cli import main as rt_loop
+from hil.config import RigConfig, load_config, overlay
+from rt.session import run
+
+
+def loop_run(config_path=None, record=None, **options):
+    """A run through the session API: the config file (if any) with run options on it, fast; a clean end."""
+    base = load_config(config_path) if config_path else RigConfig()
+    result = run(overlay(base, pace="fast", **options), record=record)
+    assert result.exit_status == 0, result.faults
+    return result
 
 CHIRP = "[excitation]\nf0_hz = 20.0\nf1_hz = 300.0\nduration_s = 12.0\namplitude_v = 50.0\n"
 
@@ -20,8 +29,7 @@ def chirps(tmp_path_factory):
     paths = {}
     for actuator in ("2H", "3H"):
         paths[actuator] = folder / f"chirp_{actuator}.h5"
-        assert rt_loop(["--speed-rpm", "0", "--excite", "chirp", "--excite-actuators", actuator, "--pace", "fast",
-                        "--quiet", "--config", str(folder / "chirp.toml"), "--record", str(paths[actuator])]) == 0
+        loop_run(folder / "chirp.toml", paths[actuator], speed_rpm=0.0, excite="chirp", excite_actuators=(actuator,))
     return paths
 
 
@@ -67,7 +75,7 @@ def test_the_anti_resonance_of_an_actuator_the_run_did_not_excite_alone_is_refus
 
 
 def test_a_run_without_excitation_is_refused_with_what_to_do(tmp_path, capsys):
-    assert rt_loop(["--pace", "fast", "--duration", "0.1", "--quiet", "--record", str(tmp_path / "plain.h5")]) == 0
+    loop_run(record=tmp_path / "plain.h5", duration_s=0.1)
     assert identify(["chirp", str(tmp_path / "plain.h5"), "--input", "voltage_2H_v", "--output", "true_2H_m"]) == 2
     assert "recorded without an excitation" in capsys.readouterr().err
 
@@ -83,8 +91,7 @@ SINE = "[excitation]\nfreqs_hz = [{freq}]\namplitudes_v = [{amplitudes}]\ndwell_
 def sine_run(folder, name, freq, amplitudes):
     (folder / f"{name}.toml").write_text(SINE.format(freq=freq, amplitudes=", ".join(str(a) for a in amplitudes)))
     path = folder / f"{name}.h5"
-    assert rt_loop(["--speed-rpm", "0", "--excite", "sine", "--excite-actuators", "2H", "--pace", "fast", "--quiet",
-                    "--config", str(folder / f"{name}.toml"), "--record", str(path)]) == 0
+    loop_run(folder / f"{name}.toml", path, speed_rpm=0.0, excite="sine", excite_actuators=("2H",))
     return path
 
 
@@ -145,8 +152,7 @@ def test_permittivity_from_a_chirp_run_is_refused(chirps, capsys):
 @pytest.fixture(scope="module")
 def run_up(tmp_path_factory):
     path = tmp_path_factory.mktemp("runup") / "runup.h5"
-    assert rt_loop(["--ramp-rpm", "4000:8000:8", "--duration", "8", "--pace", "fast", "--quiet", "--record",
-                    str(path)]) == 0
+    loop_run(record=path, ramp_rpm=(4000.0, 8000.0, 8.0), duration_s=8.0)
     return path
 
 
@@ -162,8 +168,8 @@ def stepped(tmp_path_factory):
     paths = []
     for actuator in ("2H", "2V"):
         paths.append(folder / f"stepped_{actuator}.h5")
-        assert rt_loop(["--speed-rpm", "8000", "--excite", "stepped_sine", "--excite-actuators", actuator, "--pace",
-                        "fast", "--quiet", "--config", str(folder / "stepped.toml"), "--record", str(paths[-1])]) == 0
+        loop_run(folder / "stepped.toml", paths[-1], speed_rpm=8000.0, excite="stepped_sine",
+                 excite_actuators=(actuator,))
     return paths
 
 
@@ -183,7 +189,6 @@ def test_the_secondary_path_is_within_5_percent_and_5_deg_of_the_plants_over_the
     from diag.ident.secondary_path import load_secondary_path
     from diag.ident.secondary_path import model_secondary_path
     from rt.build import build
-    from hil.config import RigConfig
 
     found = load_secondary_path(identified / "path.npz")
     assert np.allclose(found.table.freq_hz, GRID_HZ) and found.speed_rpm == pytest.approx(8000.0, abs=1)
@@ -215,10 +220,9 @@ def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived
                      "--out", str(tmp_path / "identified.toml")]) == 0
     capsys.readouterr()
 
-    def attenuation(*config):
-        path = tmp_path / f"run{len(config)}.h5"
-        assert rt_loop([*config, "--controller", "fxlms", "--fxlms-on", "0.5", "--duration", "3", "--pace", "fast",
-                        "--quiet", "--record", str(path), "--config", str(tmp_path / "mu.toml")]) == 0
+    def attenuation(name):
+        path = tmp_path / f"{name}.h5"
+        loop_run(tmp_path / "mu.toml", path, controller="fxlms", fxlms_on_s=0.5, duration_s=3.0)
         import h5py
 
         with h5py.File(path) as handle:
@@ -226,11 +230,11 @@ def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived
         return 1 - one_x(rows[22500:27500], 8, 8000.0) / one_x(rows[1000:5000], 8, 8000.0)
 
     (tmp_path / "mu.toml").write_text("[controller]\nfxlms_mu = 0.2\n")
-    model = attenuation()
+    model = attenuation("model")
     text = (tmp_path / "identified.toml").read_text()
     assert "secondary_path" in text
     (tmp_path / "mu.toml").write_text(text.replace("[controller]", "[controller]\nfxlms_mu = 0.2"))
-    with_identified = attenuation("--seed", "0")
+    with_identified = attenuation("identified")
     print(f"1X true 2H attenuation: model-derived {model:.4f}, identified {with_identified:.4f}")
     assert model > 0.9 and abs(with_identified - model) <= 0.05, (model, with_identified)
 
@@ -242,7 +246,6 @@ def test_gain_refuses_a_file_that_is_not_a_permittivity_table(run_up, sine_2h, c
 
 
 def test_rt_identify_all_runs_every_step_and_writes_a_config_rt_loop_reads(tmp_path, capsys):
-    from hil.config import load_config
 
     assert identify(["all", "--out-dir", str(tmp_path / "all"), "--path-step-hz", "20"]) == 0
     out = capsys.readouterr().out
@@ -257,8 +260,7 @@ def test_rt_identify_all_runs_every_step_and_writes_a_config_rt_loop_reads(tmp_p
     assert config.controller.secondary_path.endswith("secondary_path.npz")
     for name in ("chirp.h5", "frf.png", "antiresonance.json", "permittivity.png", "gain.json", "secondary_path.npz"):
         assert (tmp_path / "all" / name).exists(), name
-    assert rt_loop(["--config", str(tmp_path / "all" / "identified.toml"), "--pace", "fast", "--duration", "0.3",
-                    "--controller", "fxlms", "--quiet"]) == 0
+    loop_run(tmp_path / "all" / "identified.toml", duration_s=0.3, controller="fxlms")
 
 
 def test_rt_identify_all_stops_at_the_step_that_fails_with_its_reason(tmp_path, capsys):
@@ -287,9 +289,9 @@ def perturbed_spec(tmp_path_factory, chirps):
         document = tomllib.load(handle)
     (folder / "perturbed.toml").write_text(dump_toml(scale_spec_document(document, PERTURBED), "perturbed"))
     frfs = []
-    for run, source, target in (("2H", "2H", "2H"), ("2H", "2H", "3H"), ("3H", "3H", "3H")):
+    for chirp_run, source, target in (("2H", "2H", "2H"), ("2H", "2H", "3H"), ("3H", "3H", "3H")):
         frfs.append(folder / f"frf_{source}_{target}.npz")
-        assert identify(["chirp", str(chirps[run]), "--input", f"voltage_{source}_v", "--output", f"true_{target}_m",
+        assert identify(["chirp", str(chirps[chirp_run]), "--input", f"voltage_{source}_v", "--output", f"true_{target}_m",
                          "--out", str(frfs[-1])]) == 0
     return folder, frfs
 
