@@ -362,6 +362,9 @@ def step_arguments(step, **values):
     if not STEP_PARSERS:
         parser()
     actions = [a for a in STEP_PARSERS[step]._actions if a.dest != "help"]
+    unknown = sorted(set(values) - {a.dest for a in actions})
+    if unknown:
+        raise TypeError(f"rt-identify {step} has no argument {unknown[0]!r}")
     missing = [a.dest for a in actions if a.required and a.dest not in values]
     if missing:
         raise TypeError(f"rt-identify {step} needs {', '.join(missing)}")

@@ -85,6 +85,10 @@ class LoopRun:
             raise self.error
         return not self._thread.is_alive()
 
+    def join(self, timeout=None):
+        """Wait for the loop thread to end, without raising its error (see :meth:`wait`)."""
+        self._thread.join(timeout)
+
     def request_stop(self):
         self.setup.control[loop.K_STOP] = 1
 

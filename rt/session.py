@@ -5,7 +5,7 @@
 
     config = RigConfig().replace("loop", pace="fast", duration_s=3.0).replace("controller", mode="fxlms")
     result = run(config, record="run.h5")
-    result.summary["actuators"]["2H"]["displacement_rms_um"]     # what --summary-json writes
+    result.summary["actuators"]                                   # what --summary-json writes, per actuator
     result.reference                                              # this run's operating points (--save-reference)
 
 :class:`Session` builds everything the configured run needs up front (a
@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numba
 
 from diag.live import LiveDiagnosis
+from hil.config import overlay
 from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
@@ -61,18 +62,18 @@ class Session:
     def __init__(self, config, record=None):
         self.config = config
         self.record = record
+        self._ran = False
+        self.recorder = None
         self.setup = build(config)
         try:
             self.setup.kernel.compile(tuple(numba.typeof(a) for a in self.setup.kernel_args()))
             self.live = self._live_diagnosis()
-            self.recorder = None
             if record:
                 self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
         except BaseException:
             self.close()
             raise
-        self._ran = False
 
     def _live_diagnosis(self):
         config, setup = self.config, self.setup
@@ -82,34 +83,59 @@ class Session:
         return LiveDiagnosis(config, setup.rotor, setup.ring.columns)
 
     def close(self):
-        """Release the driver (idempotent)."""
+        """Release the driver, and a recording file a run never used (idempotent)."""
         self.setup.driver.close()
+        if self.recorder is not None and not self._ran:
+            self.recorder.stop()
+            self.recorder = None
 
     def run(self, status=None, on_privileges=None):
         """Run to the end (or Ctrl-C: the stop ramp) and return the :class:`RunResult`.
 
         ``status(dict)``: called with :meth:`rt.runner.LoopRun.status` at ``[loop].status_hz``;
-        ``on_privileges(dict)``: called once with the real-time setup the loop thread got.
+        ``on_privileges(dict)``: called once with the real-time setup the loop thread got. Whatever ends
+        the run (an exception from a callback too), the loop is stopped, the driver closed, the diagnosis
+        thread joined and the recording closed before this returns or raises.
         """
         if self._ran:
             raise RuntimeError("a Session runs once: make a new one for the next run")
         self._ran = True
         config, setup = self.config, self.setup
+        worker = running = summary = None
+        try:
+            if self.recorder is not None:
+                self.recorder.start()
+            # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
+            waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
+            if waits_for_diagnosis:
+                setup.timing[loop.T_BACKPRESSURE] = 1
+            worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
+                                     revolutions=config.diagnosis.revolutions, live=self.live,
+                                     tracks_consumption=waits_for_diagnosis).start()
+            running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
+            self._watch(running, status, on_privileges, 1.0 / config.loop.status_hz)
+            running.wait()
+            summary = running.summary()
+        finally:
+            if running is not None and running.running:  # an exception on this side: the stop ramp, then end
+                running.request_stop()
+                running.join()
+            self.setup.driver.close()  # a link driver's I/O threads end here
+            if worker is not None:
+                worker.stop()
+            if self.recorder is not None:
+                written, lost = self.recorder.stop(summary)
         if self.recorder is not None:
-            self.recorder.start()
-        # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
-        waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
-        if waits_for_diagnosis:
-            setup.timing[loop.T_BACKPRESSURE] = 1
-        worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
-                                 revolutions=config.diagnosis.revolutions, live=self.live,
-                                 tracks_consumption=waits_for_diagnosis).start()
-        running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
-        period = 1.0 / config.loop.status_hz
+            summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost}
+        return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
+
+    @staticmethod
+    def _watch(running, status, on_privileges, period_s):
+        """Call the callbacks while the loop runs; Ctrl-C requests the stop ramp."""
         announced = False
         try:
             while running.running:
-                time.sleep(period)
+                time.sleep(period_s)
                 if not announced and running.privileges and on_privileges is not None:
                     on_privileges(running.privileges)
                     announced = True
@@ -117,23 +143,11 @@ class Session:
                     status(running.status())
         except KeyboardInterrupt:
             running.request_stop()  # ramps the stacks down at the slew limit
-        try:
-            running.wait()
-        finally:
-            self.close()  # a link driver's I/O threads end here
-            worker.stop()
-        summary = running.summary()
-        if self.recorder is not None:
-            written, lost = self.recorder.stop(summary)
-            summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost}
-        return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
 
 
 def run(config, duration_s=None, record=None, reference=None, status=None):
     """One run of ``config`` (``duration_s`` and ``reference``, a recording or saved reference of the same
     speeds, override its [loop] and [diagnosis] fields); returns the :class:`RunResult`."""
-    if duration_s is not None:
-        config = config.replace("loop", duration_s=float(duration_s))
-    if reference is not None:
-        config = config.replace("diagnosis", reference=str(reference))
+    config = overlay(config, duration_s=None if duration_s is None else float(duration_s),
+                     reference=None if reference is None else str(reference))
     return Session(config, record=record).run(status=status)

@@ -22,7 +22,8 @@ def recordings(tmp_path_factory):
     paths["two"] = folder / "two.h5"
     stationary_run([ring(2, 100), ring(4, 60, 90)], 14, record=paths["two"])
     paths["one_speed"] = folder / "one.h5"
-    run(overlay(RigConfig(), pace="fast", speed_rpm=9000.0, duration_s=1.0, seed=13), record=paths["one_speed"])
+    assert run(overlay(RigConfig(), pace="fast", speed_rpm=9000.0, duration_s=1.0, seed=13),
+               record=paths["one_speed"]).exit_status == 0
     return paths
 
 
@@ -122,6 +123,7 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
         config = overlay(RigConfig(), pace="fast", steps_rpm=(8000.0, 10000.0), dwell_s=6.0, controller="fxlms",
                          unbalances=(unbalance,), seed=seed)
         runs[name] = run(config, record=paths[name], reference=reference)
+        assert runs[name].exit_status == 0
     capsys.readouterr()
     results = {}
     for flag in ([], ["--closed-loop"]):

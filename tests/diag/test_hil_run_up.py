@@ -18,7 +18,9 @@ def run_up(unbalance, seed, reference=None):
     """The thesis's run-up: 8000 -> 12000 rpm at 22.5 rpm/s, the sim as fast as it goes."""
     config = overlay(RigConfig(), pace="fast", ramp_rpm=(8000.0, 12000.0, 177.8), duration_s=177.8,
                      unbalances=(unbalance,), seed=seed)
-    return run(config, reference=reference)
+    result = run(config, reference=reference)
+    assert result.exit_status == 0, result.faults
+    return result
 
 
 def test_run_up_at_22_5_rpm_per_s_gives_magnitude_and_phase_within_10(tmp_path):

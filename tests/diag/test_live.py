@@ -72,7 +72,7 @@ def test_a_reference_without_two_speeds_or_of_another_rotor_is_refused(recording
     ticks, columns, config = load_recording(recordings["case"])
     rotor = model_rotor(config)
     one = tmp_path / "one.h5"
-    run(overlay(RigConfig(), pace="fast", speed_rpm=9000.0, duration_s=1.0), record=one)
+    assert run(overlay(RigConfig(), pace="fast", speed_rpm=9000.0, duration_s=1.0), record=one).exit_status == 0
     with pytest.raises(DiagnosisInputError, match="at least two stationary speeds"):
         LiveDiagnosis.from_reference_file(config, rotor, columns, one)
     other = config.replace("sim", spec=str(tmp_path / "elsewhere.toml"))

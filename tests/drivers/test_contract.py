@@ -51,7 +51,7 @@ def make_serial(request):
 @pytest.fixture(scope="module")
 def sim_recording(tmp_path_factory):
     path = tmp_path_factory.mktemp("replay") / "run.h5"
-    run(overlay(RigConfig(), pace="fast", duration_s=0.05), record=path)
+    assert run(overlay(RigConfig(), pace="fast", duration_s=0.05), record=path).exit_status == 0
     return path
 
 

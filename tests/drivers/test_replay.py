@@ -13,7 +13,9 @@ RATE_HZ = 10_000.0
 
 
 def record(path, **options):
-    run(overlay(RigConfig(), pace="fast", duration_s=0.3, controller="fxlms", fxlms_on_s=0.05, **options), record=path)
+    result = run(overlay(RigConfig(), pace="fast", duration_s=0.3, controller="fxlms", fxlms_on_s=0.05, **options),
+                 record=path)
+    assert result.exit_status == 0
     with h5py.File(path) as handle:
         return list(handle["ticks"].attrs["columns"]), handle["ticks"][...], handle["gaps"][...]
 

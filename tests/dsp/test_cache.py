@@ -63,18 +63,42 @@ def test_editing_a_callee_in_another_file_changes_the_fused_result_on_the_next_r
     assert after - 500.0 == pytest.approx(3.0 * (before - 500.0), rel=1e-9)
 
 
-def test_a_fresh_cache_is_kept_and_a_stale_one_purged(tmp_path):
+def test_a_fresh_cache_is_kept_and_a_stale_one_purged(tmp_path, monkeypatch):
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(cache, "_mirror_bases", lambda: [])
     for package in cache.PACKAGES:
         (tmp_path / package / "__pycache__").mkdir(parents=True)
     (tmp_path / "dsp" / "k.py").write_text("from numba import njit\n")
     cached = tmp_path / "dsp" / "__pycache__" / "k.f-1.py311.nbi"
+
+    def check():
+        cache._fresh.discard(tmp_path)
+        return cache.ensure_fresh(tmp_path)
+
     cached.write_text("index")
-    assert cache.ensure_fresh(tmp_path) == 1 and not cached.exists()  # no stamp yet: another build
+    assert check() == 1 and not cached.exists()  # no stamp yet: another build
     cached.write_text("index")
-    cache._fresh.discard(tmp_path)
-    assert cache.ensure_fresh(tmp_path) == 0 and cached.exists()  # stamped: the sources are the cache's
+    assert check() == 0 and cached.exists()  # stamped: the sources are the cache's
     (tmp_path / "dsp" / "k.py").write_text("from numba import njit  # edited\n")
-    cache._fresh.discard(tmp_path)
-    assert cache.ensure_fresh(tmp_path) == 1 and not cached.exists()
-    (tmp_path / "dsp" / "plain.py").write_text("x = 1\n")  # no kernel: not part of the key
+    assert check() == 1 and not cached.exists()
+    cached.write_text("index")
+    (tmp_path / "drivers" / "rings.py").write_text("IN_FRAME = 3\n")  # a constant a kernel compiles in
+    assert check() == 1 and not cached.exists()
     assert [p.name for p in cache.kernel_sources(tmp_path)] == ["k.py"]
+
+
+def test_in_numba_cache_dir_only_this_packages_files_are_purged(tmp_path, monkeypatch):
+    base = tmp_path / "numba_cache"
+    monkeypatch.setattr(cache, "_mirror_bases", lambda: [base])
+    root = tmp_path / "tree"
+    (root / "dsp").mkdir(parents=True)
+    (root / "dsp" / "k.py").write_text("from numba import njit\n")
+    ours = cache._mirrored_dir(base, root / "dsp" / "k.py")
+    ours.mkdir(parents=True)
+    (ours / "k.f-1.py311.nbi").write_text("index")
+    foreign = base / "dsp_0123456789abcdef" / "k.f-1.py311.nbi"  # another project's dsp/k.py
+    foreign.parent.mkdir(parents=True)
+    foreign.write_text("index")
+    cache._fresh.discard(root)
+    assert cache.ensure_fresh(root) == 1
+    assert not (ours / "k.f-1.py311.nbi").exists() and foreign.exists()

@@ -62,7 +62,9 @@ def test_parameter_classes_are_frozen():
         assert cls.__dataclass_params__.frozen, f"{cls.__name__} must be a frozen dataclass"
 
 
-STEP_KERNELS = [(key, kernel) for key, kernel in KERNELS if "_step" in key[1]]
+# the per-sample steps, the fused tick's per-sample function and the plant step's callees
+PER_TICK = {"process_sample", "_inputs", "_acceleration", "_speed", "_read_slots"}
+STEP_KERNELS = [(key, kernel) for key, kernel in KERNELS if "_step" in key[1] or key[1] in PER_TICK]
 
 
 @pytest.mark.parametrize("key, kernel", STEP_KERNELS, ids=[f"{m}.{n}" for (m, n), _ in STEP_KERNELS])
@@ -76,4 +78,5 @@ def test_a_per_sample_step_allocates_nothing(key, kernel):
 
 def test_the_step_kernels_were_found():
     names = {name for (_, name), _ in STEP_KERNELS}
-    assert {"plant_step", "plant_step_arrays", "selfsense_step", "fxlms_step", "bank_step", "safety_step"} <= names
+    assert {"plant_step", "plant_step_arrays", "selfsense_step", "fxlms_step", "bank_step", "safety_step",
+            "process_sample", "_inputs", "_acceleration"} <= names

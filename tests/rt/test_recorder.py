@@ -16,7 +16,7 @@ from rt.rings import Ring, push_row
 
 
 def record(path, seed):
-    run(overlay(RigConfig(), pace="fast", duration_s=1.5, seed=seed), record=path)
+    assert run(overlay(RigConfig(), pace="fast", duration_s=1.5, seed=seed), record=path).exit_status == 0
     with h5py.File(path, "r") as f:
         return f["ticks"][:], f.attrs["rows_lost"], dict(f["ticks"].attrs)
 

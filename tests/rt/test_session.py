@@ -56,6 +56,34 @@ def test_a_speed_given_replaces_the_configs_speed_program():
 
 def test_rt_loop_s_speed_flag_overrides_a_configs_steps(tmp_path, capsys):
     (tmp_path / "rig.toml").write_text("[sim]\nsteps_rpm = [8000.0, 9000.0]\n")
-    assert main(["--config", str(tmp_path / "rig.toml"), "--speed-rpm", "6000", "--pace", "fast", "--duration", "0.2",
-                 "--quiet", "--summary-json", str(tmp_path / "s.json")]) == 0
-    assert json.loads((tmp_path / "s.json").read_text())["ticks"] == 2026  # 0.2 s, not the steps' 7 s
+    assert main(["--config", str(tmp_path / "rig.toml"), "--speed-rpm", "6000", "--pace", "fast", "--quiet",
+                 "--summary-json", str(tmp_path / "s.json")]) == 0
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["ticks"] == 100026  # the default 10 s, not the steps' 7 s
+    assert summary["one_x"]["speed_rpm"] == pytest.approx(6000.0)  # at 6000 rpm, not 8000 then 9000
+
+
+def test_a_callback_that_fails_ends_the_run_cleanly(tmp_path):
+    """The loop is stopped, the diagnosis thread joined and the recording closed: the file reads back."""
+    import threading
+
+    import h5py
+
+    def broken(status):
+        raise BrokenPipeError("the status display went away")
+
+    session = Session(overlay(RigConfig(), pace="realtime", duration_s=5.0), record=tmp_path / "r.h5")
+    with pytest.raises(BrokenPipeError):
+        session.run(status=broken)
+    assert not [t for t in threading.enumerate() if t.name in ("rt-loop", "rt-diagnosis", "rt-recorder")]
+    with h5py.File(tmp_path / "r.h5", "r") as handle:  # closed: plain h5py opens it
+        assert handle["ticks"].shape[0] > 0
+
+
+def test_a_session_that_never_runs_releases_its_recording(tmp_path):
+    import h5py
+
+    session = Session(overlay(RigConfig(), **FAST), record=tmp_path / "r.h5")
+    session.close()
+    with h5py.File(tmp_path / "r.h5", "r") as handle:
+        assert handle["ticks"].shape[0] == 0
