@@ -58,10 +58,9 @@ def _mirror_bases():
         bases.append(Path(configured))
     try:
         from numba.misc.appdirs import AppDirs
-
-        bases.append(Path(AppDirs(appname="numba", appauthor=False).user_cache_dir))
-    except ImportError:  # an older or newer numba without it: the in-tree cache is still kept fresh
-        pass
+    except ImportError:  # a numba without it: the in-tree and NUMBA_CACHE_DIR caches are still kept fresh
+        return bases
+    bases.append(Path(AppDirs(appname="numba", appauthor=False).user_cache_dir))
     return bases
 
 
