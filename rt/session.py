@@ -101,7 +101,8 @@ class Session:
             raise RuntimeError("a Session runs once: make a new one for the next run")
         self._ran = True
         config, setup = self.config, self.setup
-        worker = running = summary = None
+        worker = running = None
+        completed = False
         try:
             if self.recorder is not None:
                 self.recorder.start()
@@ -115,17 +116,19 @@ class Session:
             running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
             self._watch(running, status, on_privileges, 1.0 / config.loop.status_hz)
             running.wait()
-            summary = running.summary()
+            completed = True
         finally:
             if running is not None and running.running:  # an exception on this side: the stop ramp, then end
                 running.request_stop()
                 running.join()
             self.setup.driver.close()  # a link driver's I/O threads end here
             if worker is not None:
-                worker.stop()
-            if self.recorder is not None:
-                written, lost = self.recorder.stop(summary)
+                worker.stop()  # takes in every row the loop published: the summary's 1X and diagnosis
+            if not completed and self.recorder is not None:
+                self.recorder.stop()
+        summary = running.summary()
         if self.recorder is not None:
+            written, lost = self.recorder.stop(summary)
             summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost}
         return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
 
