@@ -94,6 +94,13 @@ def actuator_column(name):
     return found.group(1), found.group(2)
 
 
+def _position(names, name, what):
+    try:
+        return names.index(name)
+    except ValueError:
+        raise ValueError(f"unknown {what} {name!r} ({what}s: {', '.join(names)})") from None
+
+
 class RigLayout:
     """The layouts of one rig description. ``actuators``: names in column order; ``sensors``: spec sensors.
 
@@ -156,10 +163,12 @@ class RigLayout:
         return out
 
     def ring_column(self, name):
-        try:
-            return self.ring_columns.index(name)
-        except ValueError:
-            raise ValueError(f"unknown ring column {name!r} (columns: {', '.join(self.ring_columns)})") from None
+        """Position of a ring (recording) column name (ValueError naming the columns otherwise)."""
+        return _position(self.ring_columns, name, "ring column")
+
+    def frame_column(self, name):
+        """Position of a sim-frame channel name (ValueError naming the channels otherwise)."""
+        return _position(self.frame_channels, name, "channel")
 
     def ring_units(self):
         return tuple(unit(name) for name in self.ring_columns)

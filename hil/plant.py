@@ -377,11 +377,8 @@ class Plant:
         return self.kernel.stacks[:, ST_OFFSET].copy()
 
     def channel(self, name):
-        """Column index of a channel name."""
-        try:
-            return self.channels.index(name)
-        except ValueError:
-            raise ValueError(f"unknown channel {name!r} (channels: {', '.join(self.channels)})") from None
+        """Column index of a channel name (ValueError naming the channels otherwise)."""
+        return self.layout.frame_column(name)
 
     def make_state(self):
         """Fresh state at rest, t = 0, stacks at their offset voltage, noise seeded from config.seed."""
