@@ -17,6 +17,10 @@ In one run, on the loop's core and with the same real-time privileges:
 
 Prints both histograms' percentiles and the ratio of the medians; ``--json``
 writes the numbers, ``--write BENCHMARKS.md`` replaces its rt-bench section.
+
+``--parts`` measures something else instead: where the fused tick's time goes,
+each part of the loop timed on its own over one run's data (:mod:`rt.tick_parts`),
+in its own section of the file ``--write`` names.
 """
 
 import argparse
@@ -42,6 +46,7 @@ from rt.markdown import write_section
 from rt.runner import LoopRun, acquire_realtime, loop_cpu
 
 BEGIN, END = "<!-- rt-bench:begin -->", "<!-- rt-bench:end -->"
+PARTS_BEGIN, PARTS_END = "<!-- rt-bench-parts:begin -->", "<!-- rt-bench-parts:end -->"
 
 
 @njit(cache=True, nogil=True)
@@ -208,7 +213,14 @@ def main(argv=None):
     parser.add_argument("--duration", type=float, default=10.0, help="seconds for the floor and for the loop (default 10)")
     parser.add_argument("--json", type=Path, help="write the numbers as JSON")
     parser.add_argument("--write", type=Path, metavar="MARKDOWN", help="replace the rt-bench section of this file")
+    parser.add_argument("--parts", action="store_true",
+                        help="instead: time each part of the tick on its own (plant, self-sensing, controllers, "
+                             "safety, ring, statistics, the controller side, the whole tick)")
+    parser.add_argument("--ticks", type=int, default=50_000, help="--parts: ticks per part and round (default 50000)")
+    parser.add_argument("--rounds", type=int, default=7, help="--parts: rounds, parts alternating (default 7)")
     args = parser.parse_args(argv)
+    if args.parts:
+        return parts_main(args, argv)
     if not 0.1 <= args.duration <= 600:
         print(f"rt-bench: --duration must lie in [0.1, 600] s, got {args.duration:g}", file=sys.stderr)
         return 2
@@ -232,6 +244,35 @@ def main(argv=None):
         args.json.write_text(json.dumps(serialisable, indent=2, default=float))
     if args.write:
         write_section(args.write, BEGIN, END, text, "rt-bench: loop latency against the stall floor")
+    return 0
+
+
+def parts_main(args, argv):
+    """``rt-bench --parts``: the tick's breakdown (rt.tick_parts), printed and optionally written."""
+    from rt import tick_parts
+
+    if not 1_000 <= args.ticks <= 1_000_000:
+        print(f"rt-bench: --ticks must lie in [1000, 1000000], got {args.ticks}", file=sys.stderr)
+        return 2
+    if not 1 <= args.rounds <= 1000:
+        print(f"rt-bench: --rounds must lie in [1, 1000], got {args.rounds}", file=sys.stderr)
+        return 2
+    print(f"recording {args.ticks} ticks, then {args.rounds} rounds of every part (the first compiles) ...",
+          file=sys.stderr, flush=True)
+    results = tick_parts.measure(args.ticks, args.rounds,
+                                 progress=lambda done, total: print(f"round {done}/{total}", file=sys.stderr,
+                                                                    flush=True))
+    command = " ".join(["rt-bench"] + (argv if argv is not None else sys.argv[1:]))
+    machine = (f"{platform.processor() or platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores, "
+               f"Linux {platform.release()}, Python {platform.python_version()}")
+    text = "\n".join([PARTS_BEGIN, f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine}, "
+                                    f"command `{command}` (IMS preset, 8000 rpm, PPF + FxLMS 2x2).", "",
+                      tick_parts.table(results), PARTS_END])
+    print(text)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    if args.write:
+        write_section(args.write, PARTS_BEGIN, PARTS_END, text, "Where the tick's time goes (rt-bench --parts)")
     return 0
 
 

@@ -1,0 +1,223 @@
+"""Where the fused tick's time goes: each part of :func:`rt.loop.run_loop` timed on its own, on one run's data.
+
+One closed-loop run of the sim (the loop itself, pace fast) is recorded;
+its commands replayed through a fresh plant give back every frame the loop
+saw (checked: the self-sensed displacement of the replay equals the
+recording's, bit for bit). Each part then runs over the same N ticks in its
+own compiled loop, calling the very kernels the loop calls:
+
+- ``plant``: the HIL plant step (what only the sim runs);
+- ``self-sensing``: every actuator's chain;
+- ``PPF`` and ``FxLMS``: the controllers;
+- ``safety``: the safety layer on the recorded commands;
+- ``ring row``: writing the tick's row into the ring and publishing it;
+- ``statistics``: the two clock reads, the compute histogram and the RMS sums;
+- ``controller side``: everything but the plant, i.e. :func:`rt.loop.process_sample`
+  (read slots, finite checks, self-sensing, controllers, safety, row) plus
+  publishing and the statistics, on the recorded frames: what a rig PC runs
+  per sample;
+- ``whole tick``: :func:`rt.loop.run_loop` itself.
+
+The remainder (controller side minus its parts) is the glue: the slot read,
+finite checks, copies, call boundaries. Rounds alternate the parts, each part's
+number is the median over rounds of ns per tick.
+"""
+
+import copy
+import statistics
+import time
+
+import numpy as np
+from numba import njit
+
+from dsp import fxlms, ppf, safety, selfsense
+from dsp.clock import monotonic_ns
+from hil.plant import plant_run
+from hil.config import RigConfig
+from rt import loop
+from rt.build import build
+from rt.rings import publish
+
+PARTS = ("plant", "self-sensing", "PPF", "FxLMS", "safety", "ring row", "statistics", "controller side",
+         "whole tick")
+CONTROLLER_PARTS = ("self-sensing", "PPF", "FxLMS", "safety", "ring row", "statistics")
+
+
+@njit(cache=True, nogil=True)
+def _selfsense_part(ss, voltage, current, virtual):
+    charge_taps, voltage_taps, quadrature_taps, tables, scalars, histories, cursors, integrators = ss
+    out = np.empty(selfsense.OUT_SIZE)
+    for k in range(voltage.shape[0]):
+        for a in range(voltage.shape[1]):
+            selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], scalars[a],
+                                     histories[a], cursors[a], integrators[a], voltage[k, a], current[k, a], out)
+            virtual[k, a] = out[selfsense.OUT_DISPLACEMENT_M]
+
+
+@njit(cache=True, nogil=True)
+def _ppf_part(bank, state, virtual, out):
+    for k in range(virtual.shape[0]):
+        ppf.bank_step(bank, state, virtual[k], out)
+
+
+@njit(cache=True, nogil=True)
+def _fxlms_part(fx, angle, speed_rpm, virtual, out):
+    error = np.empty(fx.sensors.shape[0])
+    for k in range(angle.shape[0]):
+        for n in range(fx.sensors.shape[0]):
+            error[n] = virtual[k, fx.sensors[n]]
+        fxlms.fxlms_step(fx.grid, fx.path_re, fx.path_im, fx.scalars, fx.harmonic, fx.weights, angle[k],
+                         speed_rpm[k] / 60.0, error, out)
+
+
+@njit(cache=True, nogil=True)
+def _safety_part(sf, commands, out):
+    for k in range(commands.shape[0]):
+        safety.safety_step(sf.params, sf.state, commands[k], True, True, False, False, k, out)
+
+
+@njit(cache=True, nogil=True)
+def _ring_part(rows, ring_data, ring_counter):
+    for k in range(rows.shape[0]):
+        row = ring_data[ring_counter[0] % ring_data.shape[0]]
+        for column in range(rows.shape[1]):
+            row[column] = rows[k, column]
+        publish(ring_counter)
+
+
+@njit(cache=True, nogil=True)
+def _statistics_part(virtual, histograms, counters, sums):
+    actuators = virtual.shape[1]
+    for k in range(virtual.shape[0]):
+        began = monotonic_ns()
+        for a in range(actuators):
+            sums[1 + a] += virtual[k, a] * virtual[k, a]
+            sums[1 + actuators + a] += virtual[k, a] * virtual[k, a]
+            sums[1 + 2 * actuators + a] += virtual[k, a] * virtual[k, a]
+        sums[0] += 1.0
+        loop._record_compute(histograms, counters, monotonic_ns() - began)
+
+
+@njit(cache=True, nogil=True)
+def _controller_part(frames, lay, ss, pp, fx, sf, timing, counters, histograms, sums, control, slots, excitation,
+                     ring_data, ring_counter):
+    """run_loop without the plant: the loop's per-sample work on recorded frames (fresh: True)."""
+    actuators = lay.frame.actuators
+    work = loop.make_work(fx, slots, actuators)
+    out = np.zeros(actuators)
+    for tick in range(frames.shape[0]):
+        began = monotonic_ns()
+        loop.process_sample(frames[tick], tick, True, 0, False, lay, ss, pp, fx, sf, timing, counters, sums, slots,
+                            excitation, control, work, out, ring_data[ring_counter[0] % ring_data.shape[0]])
+        publish(ring_counter)
+        loop._record_compute(histograms, counters, monotonic_ns() - began)
+
+
+def _config(ticks, speed_rpm, controller):
+    return (RigConfig().replace("loop", pace="fast", duration_s=ticks / 10_000.0, ring_seconds=ticks / 10_000.0 + 0.01)
+            .replace("controller", mode=controller).replace("sim", speed_rpm=speed_rpm))
+
+
+def record(ticks=50_000, speed_rpm=8000.0, controller="ppf+fxlms"):
+    """Run the loop once; returns (setup, frames (ticks, width) as the loop saw them, ring rows (ticks, columns))."""
+    setup = build(_config(ticks, speed_rpm, controller))
+    loop.run_loop(*setup.kernel_args())
+    ri = setup.layout.ring
+    rows = setup.ring.data[:ticks].copy()
+    commands = np.ascontiguousarray(rows[:, ri.command:ri.command + ri.actuators])
+    plant = setup.driver.plant
+    state = plant.make_state()
+    first = plant.run(plant.offset_v[None, :], state)  # the sim driver's first frame: one step at the offset
+    frames = np.vstack([first, plant.run(commands[:-1], state)])
+    return setup, frames, rows
+
+
+
+
+def measure(ticks=50_000, rounds=7, speed_rpm=8000.0, controller="ppf+fxlms", progress=None):
+    """ns per tick of every part in :data:`PARTS`: {part: [one value per round]}; checks the replay first."""
+    setup, frames, rows = record(ticks, speed_rpm, controller)
+    lay, ri = setup.lay, setup.layout.ring
+    fi = lay.frame
+    n = fi.actuators
+    voltage = np.ascontiguousarray(frames[:, fi.voltage:fi.voltage + n])
+    current = np.ascontiguousarray(frames[:, fi.current:fi.current + n])
+    virtual = np.ascontiguousarray(rows[:, ri.virtual:ri.virtual + n])
+    commands = np.ascontiguousarray(rows[:, ri.command:ri.command + n])
+    angle = np.ascontiguousarray(frames[:, fi.angle])
+    speed = np.ascontiguousarray(frames[:, fi.speed])
+
+    template = build(_config(ticks, speed_rpm, controller))  # fresh states, copied for every part's run
+    check = copy.deepcopy(template)
+    replayed = np.empty_like(virtual)
+    _selfsense_part(check.ss, voltage, current, replayed)
+    if not np.array_equal(replayed, virtual, equal_nan=True):
+        raise RuntimeError("tick_parts: the replayed frames do not reproduce the loop's self-sensing; "
+                           "the breakdown would not time the loop's data")
+
+    def run_part(part):
+        s = copy.deepcopy(template)
+        plant = s.driver.plant
+        if part == "plant":
+            state, out = plant.make_state(), np.empty_like(frames)
+            began = time.perf_counter()
+            plant_run(plant.kernel, state, commands, out)
+        elif part == "self-sensing":
+            out = np.empty_like(virtual)
+            began = time.perf_counter()
+            _selfsense_part(s.ss, voltage, current, out)
+        elif part == "PPF":
+            out = np.empty(n)
+            began = time.perf_counter()
+            _ppf_part(s.pp.bank, s.pp.state, virtual, out)
+        elif part == "FxLMS":
+            out = np.empty(s.fx.actuators.shape[0])
+            began = time.perf_counter()
+            _fxlms_part(s.fx, angle, speed, virtual, out)
+        elif part == "safety":
+            out = np.empty(n)
+            began = time.perf_counter()
+            _safety_part(s.sf, commands, out)
+        elif part == "ring row":
+            began = time.perf_counter()
+            _ring_part(rows, s.ring.data, s.ring.counter)
+        elif part == "statistics":
+            began = time.perf_counter()
+            _statistics_part(virtual, s.histograms, s.counters, s.sums)
+        elif part == "controller side":
+            began = time.perf_counter()
+            _controller_part(frames, s.lay, s.ss, s.pp, s.fx, s.sf, s.timing, s.counters, s.histograms, s.sums,
+                             s.control, s.slots, s.excitation.signal, s.ring.data, s.ring.counter)
+        else:
+            began = time.perf_counter()
+            loop.run_loop(*s.kernel_args())
+        return (time.perf_counter() - began) / ticks * 1e9
+
+    results = {part: [] for part in PARTS}
+    for part in PARTS:  # compile (or load) every part once outside the timing
+        run_part(part)
+    for round_ in range(rounds):
+        order = PARTS if round_ % 2 == 0 else PARTS[::-1]
+        for part in order:
+            results[part].append(run_part(part))
+        if progress:
+            progress(round_ + 1, rounds)
+    return results
+
+
+def table(results):
+    """Markdown rows: part, median ns per tick, min, max, share of the whole tick."""
+    median = {part: statistics.median(values) for part, values in results.items()}
+    whole = median["whole tick"]
+    lines = ["| part | ns per tick, median | min | max | share of the whole tick |",
+             "| --- | --- | --- | --- | --- |"]
+    for part in PARTS:
+        values = results[part]
+        lines.append(f"| {part} | {median[part]:.0f} | {min(values):.0f} | {max(values):.0f} | "
+                     f"{100 * median[part] / whole:.0f} % |")
+    glue = median["controller side"] - sum(median[p] for p in CONTROLLER_PARTS)
+    lines.append(f"| glue (controller side minus its parts) | {glue:.0f} | | | {100 * glue / whole:.0f} % |")
+    lines.append(f"| plant + controller side (against the whole tick) | "
+                 f"{median['plant'] + median['controller side']:.0f} | | | "
+                 f"{100 * (median['plant'] + median['controller side']) / whole:.0f} % |")
+    return "\n".join(lines)
