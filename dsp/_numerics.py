@@ -1,4 +1,4 @@
-"""Numerical primitives shared by the kernels: denormal flushing and the dot product.
+"""Numerical primitives shared by the kernels: denormal flushing, the transposed-form FIR, the biquad.
 
 Subnormal (denormal) float64 numbers, below 2.2e-308, make every arithmetic
 operation on them 65-80x slower on x86. A decaying filter state or FxLMS
@@ -14,6 +14,7 @@ the subnormal range that a stored value times any sane coefficient
 through unchanged, so flushing never hides a fault.
 """
 
+import numpy as np
 from numba import njit
 
 FLUSH_BELOW = 1e-200
@@ -27,31 +28,52 @@ def flush(value):
     return value
 
 
-@njit(cache=True, nogil=True)
-def dot_window(taps, buffer, row, start):
-    """``sum(taps[k] * buffer[row, start + k])`` over ``k < len(taps)``; buffer is 2-D.
+# ---------------------------------------------------------------------------
+# FIR in transposed form
+# ---------------------------------------------------------------------------
+#
+# y[n] = sum_k taps[k] x[n - k]. The direct form keeps the inputs and takes a dot
+# product per sample: a reduction, which the compiler may not reorder (nor so
+# vectorise) without fast-math, and fast-math would make the rounding depend on
+# the CPU's vector width. The transposed form keeps the partial sums of the
+# coming outputs instead: each new input is added into them, scaled by the
+# taps (an elementwise update of contiguous memory, vectorised as it stands and
+# rounded the same way on every CPU), and the oldest partial sum is complete:
+# that is the output. Each output is summed from its oldest input to its newest.
+#
+# Layout: one row of 2L partial sums per filtered signal and a position p in
+# [0, L). The partial sum of the output p + k lives at column p + k, so each
+# update touches the contiguous columns [p, p + L); when p reaches L the upper
+# half moves down (L copies every L samples) and is cleared.
+#
+# Flushing: the inputs are flushed (``flush``) before they enter, so every
+# stored partial sum is a sum of products of a normal number >= FLUSH_BELOW
+# and a tap; with |tap| > 1e-100 none of them can be subnormal.
 
-    Four independent accumulators break the add-latency chain; without
-    fastmath the compiler may not reorder a single running sum, so this is
-    what keeps a 201-tap product near the machine's throughput. The result
-    differs from a left-to-right sum only by rounding (~1e-16 relative).
+
+@njit(cache=True, nogil=True)
+def accumulate(taps, tap_row, partial, row, position, value):
+    """``partial[row, position + k] += taps[tap_row, k] * value`` for every k < taps.shape[1]."""
+    base = np.uint64(position)  # unsigned: no negative-index wraparound, so the update vectorises
+    for k in range(taps.shape[1]):
+        partial[row, base + np.uint64(k)] += taps[tap_row, k] * value
+
+
+@njit(cache=True, nogil=True)
+def advance(partial, first_row, rows, position, length):
+    """The position after ``position`` for rows [first_row, first_row + rows) of ``partial``; returns it.
+
+    At the end of the window the pending partial sums (columns [length, 2 length)) move down to
+    [0, length) and the upper half is cleared.
     """
-    n = taps.shape[0]
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    a3 = 0.0
-    k = 0
-    while k + 4 <= n:
-        a0 += taps[k] * buffer[row, start + k]
-        a1 += taps[k + 1] * buffer[row, start + k + 1]
-        a2 += taps[k + 2] * buffer[row, start + k + 2]
-        a3 += taps[k + 3] * buffer[row, start + k + 3]
-        k += 4
-    while k < n:
-        a0 += taps[k] * buffer[row, start + k]
-        k += 1
-    return (a0 + a1) + (a2 + a3)
+    position += 1
+    if position < length:
+        return position
+    for row in range(first_row, first_row + rows):
+        for k in range(length):
+            partial[row, k] = partial[row, length + k]
+            partial[row, length + k] = 0.0
+    return 0
 
 
 @njit(cache=True, nogil=True)

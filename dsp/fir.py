@@ -27,7 +27,7 @@ import scipy.signal
 from numba import njit
 
 from dsp._checks import frequency_below_nyquist, positive_number, real_array, require, signal_2d
-from dsp._numerics import dot_window, flush
+from dsp._numerics import accumulate, advance, flush
 
 METHODS = ("equiripple", "least_squares", "window")
 
@@ -194,19 +194,19 @@ def response(taps, freq_hz, rate_hz):
 
 @dataclass(frozen=True)
 class FirState:
-    """Delay lines of a multichannel FIR.
+    """State of a multichannel FIR in transposed form (``dsp._numerics``).
 
-    ``history``: (channels, 2*taps) float64, each sample written twice so the
-    newest ``taps`` samples are always contiguous; ``cursor``: (1,) int64, the
-    index of the newest sample.
+    ``partial``: (channels, 2*taps) float64, the partial sums of the coming
+    outputs, the next one at column ``cursor[0]``; ``cursor``: (1,) int64, the
+    position in [0, taps).
     """
 
-    history: np.ndarray
+    partial: np.ndarray
     cursor: np.ndarray
 
     @property
     def channels(self):
-        return self.history.shape[0]
+        return self.partial.shape[0]
 
 
 def make_state(taps, channels=1):
@@ -214,51 +214,46 @@ def make_state(taps, channels=1):
     taps = real_array(taps, "taps", ndim=1)
     require(int(channels) >= 1, f"channels must be >= 1, got {channels}")
     return FirState(
-        history=np.zeros((int(channels), 2 * taps.shape[0])),
+        partial=np.zeros((int(channels), 2 * taps.shape[0])),
         cursor=np.zeros(1, dtype=np.int64),
     )
 
 
 def reset(state):
     """Clear a :class:`FirState` in place (after a NaN, or between runs)."""
-    state.history[:] = 0.0
+    state.partial[:] = 0.0
     state.cursor[0] = 0
 
 
 @njit(cache=True, nogil=True)
-def fir_step(taps, history, cursor, x, out):
+def fir_step(taps, partial, cursor, x, out):
     """One sample of every channel: ``out[c] = sum_k taps[k] x_c[n - k]``.
 
-    taps (L,), history (C, 2L), cursor (1,) int64, x (C,), out (C,).
+    taps (L,) contiguous, partial (C, 2L), cursor (1,) int64, x (C,), out (C,).
     """
     length = taps.shape[0]
-    position = cursor[0] - 1
-    if position < 0:
-        position += length
-    cursor[0] = position
+    rows = taps.reshape((1, length))
+    position = cursor[0]
     for channel in range(x.shape[0]):
-        value = flush(x[channel])
-        history[channel, position] = value
-        history[channel, position + length] = value
-        out[channel] = dot_window(taps, history, channel, position)
+        accumulate(rows, 0, partial, channel, position, flush(x[channel]))
+        out[channel] = partial[channel, position]
+    cursor[0] = advance(partial, 0, x.shape[0], position, length)
 
 
 @njit(cache=True, nogil=True)
-def fir_run(taps, history, cursor, x, y):
+def fir_run(taps, partial, cursor, x, y):
     """``fir_step`` over every row of x (n, C) into y (n, C)."""
     length = taps.shape[0]
+    rows = taps.reshape((1, length))
+    position = cursor[0]
     for n in range(x.shape[0]):
-        # Inlined fir_step: row views of x and y per sample would cost a
+        # fir_step written out: row views of x and y per sample would cost a
         # reference-count round trip each.
-        position = cursor[0] - 1
-        if position < 0:
-            position += length
-        cursor[0] = position
         for channel in range(x.shape[1]):
-            value = flush(x[n, channel])
-            history[channel, position] = value
-            history[channel, position + length] = value
-            y[n, channel] = dot_window(taps, history, channel, position)
+            accumulate(rows, 0, partial, channel, position, flush(x[n, channel]))
+            y[n, channel] = partial[channel, position]
+        position = advance(partial, 0, x.shape[1], position, length)
+    cursor[0] = position
 
 
 def filter_samples(taps, x, state=None):
@@ -274,10 +269,10 @@ def filter_samples(taps, x, state=None):
     if state is None:
         state = make_state(taps, samples.shape[1])
     require(
-        state.history.shape == (samples.shape[1], 2 * taps.shape[0]),
-        f"state was made for {state.history.shape[0]} channel(s) and "
-        f"{state.history.shape[1] // 2} taps, got {samples.shape[1]} channel(s) and {taps.shape[0]} taps",
+        state.partial.shape == (samples.shape[1], 2 * taps.shape[0]),
+        f"state was made for {state.partial.shape[0]} channel(s) and "
+        f"{state.partial.shape[1] // 2} taps, got {samples.shape[1]} channel(s) and {taps.shape[0]} taps",
     )
     out = np.empty_like(samples)
-    fir_run(taps, state.history, state.cursor, samples, out)
+    fir_run(np.ascontiguousarray(taps), state.partial, state.cursor, samples, out)
     return out[:, 0] if was_1d else out

@@ -5,6 +5,8 @@ covering 1 ns to about 4 s; :func:`percentiles_us` reads a quantile back as its 
 9 % high), ``None`` for an empty histogram.
 """
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -12,12 +14,25 @@ HIST_BINS = 256
 HIST_PER_OCTAVE = 8
 
 
+# 2^(j/8), j = 1..7: the bin edges within an octave
+_EDGES_IN_OCTAVE = 2.0 ** (np.arange(1, HIST_PER_OCTAVE) / HIST_PER_OCTAVE)
+
+
 @njit(cache=True, nogil=True)
 def histogram_bin(nanoseconds):
-    """Log-binned index, 8 bins per octave of nanoseconds."""
+    """Log-binned index, 8 bins per octave of nanoseconds: floor(8 log2(ns)), 0 below 1 ns, capped.
+
+    Without a logarithm (it costs a tick more than the rest of the statistics): the octave from
+    the exponent, the bin within it by comparing the mantissa with the edges 2^(j/8).
+    """
     if nanoseconds < 1:
         return 0
-    index = int(HIST_PER_OCTAVE * np.log2(float(nanoseconds)))
+    mantissa, exponent = math.frexp(float(nanoseconds))  # ns = mantissa 2^exponent, mantissa in [0.5, 1)
+    fraction = 2.0 * mantissa
+    index = HIST_PER_OCTAVE * (exponent - 1)
+    for edge in _EDGES_IN_OCTAVE:
+        if fraction >= edge:
+            index += 1
     return min(index, HIST_BINS - 1)
 
 

@@ -340,20 +340,26 @@ def electrical_charge(table, voltage_v, quadrature_v):
     table: (3, k) from :meth:`HysteresisTable.kernel_table`; voltage_v and
     quadrature_v: the filtered voltage and its quadrature (V).
     """
+    return electrical_charge_of(table.reshape((1, table.shape[0], table.shape[1])), 0, voltage_v, quadrature_v)
+
+
+@njit(cache=True, nogil=True)
+def electrical_charge_of(tables, index, voltage_v, quadrature_v):
+    """:func:`electrical_charge` with table ``index`` of a stack ``tables`` (n, 3, k) (no per-call view)."""
     amplitude = np.sqrt(voltage_v * voltage_v + quadrature_v * quadrature_v)
-    rows = table.shape[1]
-    if rows == 1 or amplitude <= table[0, 0]:
-        capacitance = table[1, 0]
-        tan_loss = table[2, 0]
-    elif amplitude >= table[0, rows - 1]:
-        capacitance = table[1, rows - 1]
-        tan_loss = table[2, rows - 1]
+    rows = tables.shape[2]
+    if rows == 1 or amplitude <= tables[index, 0, 0]:
+        capacitance = tables[index, 1, 0]
+        tan_loss = tables[index, 2, 0]
+    elif amplitude >= tables[index, 0, rows - 1]:
+        capacitance = tables[index, 1, rows - 1]
+        tan_loss = tables[index, 2, rows - 1]
     else:
         upper = 1
-        while table[0, upper] < amplitude:
+        while tables[index, 0, upper] < amplitude:
             upper += 1
         lower = upper - 1
-        weight = (amplitude - table[0, lower]) / (table[0, upper] - table[0, lower])
-        capacitance = table[1, lower] + weight * (table[1, upper] - table[1, lower])
-        tan_loss = table[2, lower] + weight * (table[2, upper] - table[2, lower])
+        weight = (amplitude - tables[index, 0, lower]) / (tables[index, 0, upper] - tables[index, 0, lower])
+        capacitance = tables[index, 1, lower] + weight * (tables[index, 1, upper] - tables[index, 1, lower])
+        tan_loss = tables[index, 2, lower] + weight * (tables[index, 2, upper] - tables[index, 2, lower])
     return capacitance * (voltage_v + tan_loss * quadrature_v)

@@ -47,6 +47,7 @@ quadrature's gain error against the band-pass (within 1.3 % over 100-300 Hz,
 = 0.04 it is at most 1.6e-3 of the electrical charge.
 """
 
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,8 +55,8 @@ from numba import njit
 
 from dsp import fir
 from dsp._checks import finite_number, positive_number, real_array, require
-from dsp._numerics import dot_window, flush
-from dsp.hysteresis import HysteresisTable, electrical_charge
+from dsp._numerics import accumulate, advance, flush
+from dsp.hysteresis import HysteresisTable, electrical_charge_of
 
 TRAPEZOID_CORRECTION = np.array([-1.0 / 12.0, 7.0 / 6.0, -1.0 / 12.0])
 CURRENT_SAMPLING = ("average", "instantaneous")
@@ -152,113 +153,96 @@ def chain_response(params, freq_hz):
     return fir.response(params.voltage_taps, freq_hz, params.rate_hz)
 
 
-@dataclass(frozen=True)
-class SelfSensingState:
-    """history (2, 2L): delay lines of charge (row 0) and voltage (row 1);
-    cursor (1,) int64; integrator (2,): [charge_c, previous current_a]."""
+SelfSensingBank = namedtuple("SelfSensingBank", "charge_taps voltage_taps quadrature_taps tables scalars partial "
+                                                "cursors integrators")
+SelfSensingBank.__doc__ = """Every actuator's chain, stacked on axis 0, in :func:`bank_step`'s argument order.
 
-    history: np.ndarray
-    cursor: np.ndarray
-    integrator: np.ndarray
-
-
-def make_state(params):
-    length = params.charge_taps.shape[0]
-    return SelfSensingState(np.zeros((2, 2 * length)), np.zeros(1, dtype=np.int64), np.zeros(2))
+Parameters: ``charge_taps``, ``voltage_taps``, ``quadrature_taps`` (a, L), or (1, L) when every chain
+has the same filters (then shared: one copy in the cache instead of a), ``tables`` (a, 3, rows)
+(:meth:`dsp.hysteresis.HysteresisTable.kernel_table` each), ``scalars`` (a, 4) (:data:`SCALARS`).
+State: ``partial`` (3a, 2L) the FIRs' partial sums in transposed form (``dsp._numerics``), rows
+3a, 3a + 1, 3a + 2 the charge, voltage and quadrature of actuator a; ``cursors`` (a,) int64 each
+actuator's position in [0, L); ``integrators`` (a, 2): [charge_c, previous current_a]."""
 
 
-def reset(state):
-    state.history[:] = 0.0
-    state.cursor[0] = 0
-    state.integrator[:] = 0.0
+def make_bank(chains):
+    """A :class:`SelfSensingBank` at rest for a sequence of :class:`SelfSensingParams` (one per actuator).
 
-
-@njit(cache=True, nogil=True)
-def _push(history, cursor, length, integrator, scalars, voltage_v, current_a):
-    """Integrate the current (weights WEIGHT_NOW, WEIGHT_PREVIOUS), store charge and voltage; returns the newest index."""
-    charge = integrator[0] + scalars[PERIOD_S] * (scalars[WEIGHT_NOW] * current_a + scalars[WEIGHT_PREVIOUS] * integrator[1])
-    integrator[0] = charge
-    integrator[1] = current_a
-    position = cursor[0] - 1
-    if position < 0:
-        position += length
-    cursor[0] = position
-    charge = flush(charge)
-    voltage = flush(voltage_v)
-    history[0, position] = charge
-    history[0, position + length] = charge
-    history[1, position] = voltage
-    history[1, position + length] = voltage
-    return position
-
-
-@njit(cache=True, nogil=True)
-def _reconstruct(charge_taps, voltage_taps, quadrature_taps, table, history, position):
-    """(mechanical charge_c, filtered voltage_v, quadrature voltage_v) at the newest sample."""
-    charge_f = dot_window(charge_taps, history, 0, position)
-    voltage_f = dot_window(voltage_taps, history, 1, position)
-    voltage_q = dot_window(quadrature_taps, history, 1, position)
-    return charge_f - electrical_charge(table, voltage_f, voltage_q), voltage_f, voltage_q
-
-
-@njit(cache=True, nogil=True)
-def selfsense_step(charge_taps, voltage_taps, quadrature_taps, table, scalars,
-                   history, cursor, integrator, voltage_v, current_a, out):
-    """One sample of the chain for one actuator.
-
-    scalars: (4,) [gain_m_per_c, sample period s, integration weights of this and
-    the previous current sample]. Writes ``out`` (4,):
-    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v]
-    (indices ``OUT_*``); the filtered voltage shares the displacement's delay,
-    so voltage and displacement phasors have one time reference.
+    The chains must share their FIR length and their hysteresis table's row count (ValueError otherwise).
     """
-    position = _push(history, cursor, charge_taps.shape[0], integrator, scalars, voltage_v, current_a)
-    mechanical, voltage_f, voltage_q = _reconstruct(
-        charge_taps, voltage_taps, quadrature_taps, table, history, position
-    )
-    out[OUT_DISPLACEMENT_M] = scalars[GAIN_M_PER_C] * mechanical
-    out[OUT_MECHANICAL_CHARGE_C] = mechanical
-    out[OUT_FILTERED_VOLTAGE_V] = voltage_f
-    out[OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+    chains = list(chains)
+    require(len(chains) >= 1, "make_bank needs at least one SelfSensingParams")
+    require(all(isinstance(c, SelfSensingParams) for c in chains), "chains must be SelfSensingParams")
+    args = [c.kernel_args() for c in chains]
+    for k, name in enumerate(("charge_taps", "voltage_taps", "quadrature_taps", "table", "scalars")):
+        shapes = {a[k].shape for a in args}
+        require(len(shapes) == 1, f"the chains of one bank must share the shape of their {name}, got {sorted(shapes)}")
+    stacked = [np.ascontiguousarray(np.stack([a[k] for a in args])) for k in range(5)]
+    n, length = stacked[0].shape
+    if all(np.array_equal(taps, taps[:1].repeat(n, axis=0)) for taps in stacked[:3]):
+        stacked[:3] = [np.ascontiguousarray(taps[:1]) for taps in stacked[:3]]  # shared: a third of the cache
+    return SelfSensingBank(*stacked, partial=np.zeros((3 * n, 2 * length)), cursors=np.zeros(n, dtype=np.int64),
+                           integrators=np.zeros((n, 2)))
+
+
+def reset(bank):
+    """Clear a bank's state in place (the chains start from rest)."""
+    bank.partial[:] = 0.0
+    bank.cursors[:] = 0
+    bank.integrators[:] = 0.0
 
 
 @njit(cache=True, nogil=True)
-def selfsense_run(charge_taps, voltage_taps, quadrature_taps, table, scalars,
-                  history, cursor, integrator, voltage_v, current_a, out):
-    """The chain over arrays voltage_v (n,), current_a (n,) into out (n, 4).
+def bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
+              voltage_v, current_a, out):
+    """One sample of every actuator's chain (shapes in :class:`SelfSensingBank`).
 
-    The body is :func:`selfsense_step` written out flat, on purpose: calling
-    the step (or its two helpers, which return tuples) per sample is not
-    inlined by numba and measured 84-100 ns against 29 ns flat.
-    ``tests/dsp/test_selfsense.py`` asserts that step and run agree exactly.
+    voltage_v (a,) V and current_a (a,) A this sample; writes ``out`` (a, OUT_SIZE):
+    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v] per
+    actuator (columns ``OUT_*``); the filtered voltage shares the displacement's delay, so
+    voltage and displacement phasors have one time reference. Inlined into its callers
+    (``inline="always"``): a per-sample call boundary costs more than a chain's bookkeeping.
     """
-    length = charge_taps.shape[0]
+    length = charge_taps.shape[1]
+    for a in range(voltage_v.shape[0]):
+        current = current_a[a]
+        charge = integrators[a, 0] + scalars[a, PERIOD_S] * (scalars[a, WEIGHT_NOW] * current
+                                                             + scalars[a, WEIGHT_PREVIOUS] * integrators[a, 1])
+        integrators[a, 0] = charge
+        integrators[a, 1] = current
+        voltage = flush(voltage_v[a])
+        position = cursors[a]
+        row = 3 * a
+        taps = a if charge_taps.shape[0] > 1 else 0  # one set shared by every chain (make_bank)
+        accumulate(charge_taps, taps, partial, row, position, flush(charge))
+        accumulate(voltage_taps, taps, partial, row + 1, position, voltage)
+        accumulate(quadrature_taps, taps, partial, row + 2, position, voltage)
+        charge_f = partial[row, position]
+        voltage_f = partial[row + 1, position]
+        voltage_q = partial[row + 2, position]
+        cursors[a] = advance(partial, row, 3, position, length)
+        mechanical = charge_f - electrical_charge_of(tables, a, voltage_f, voltage_q)
+        out[a, OUT_DISPLACEMENT_M] = scalars[a, GAIN_M_PER_C] * mechanical
+        out[a, OUT_MECHANICAL_CHARGE_C] = mechanical
+        out[a, OUT_FILTERED_VOLTAGE_V] = voltage_f
+        out[a, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+
+
+@njit(cache=True, nogil=True)
+def bank_run(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
+             voltage_v, current_a, out):
+    """:func:`bank_step` over every row of voltage_v and current_a (n, a) into out (n, a, OUT_SIZE)."""
     for n in range(voltage_v.shape[0]):
-        charge = integrator[0] + scalars[PERIOD_S] * (scalars[WEIGHT_NOW] * current_a[n] + scalars[WEIGHT_PREVIOUS] * integrator[1])
-        integrator[0] = charge
-        integrator[1] = current_a[n]
-        position = cursor[0] - 1
-        if position < 0:
-            position += length
-        cursor[0] = position
-        charge = flush(charge)
-        voltage = flush(voltage_v[n])
-        history[0, position] = charge
-        history[0, position + length] = charge
-        history[1, position] = voltage
-        history[1, position + length] = voltage
-        charge_f = dot_window(charge_taps, history, 0, position)
-        voltage_f = dot_window(voltage_taps, history, 1, position)
-        voltage_q = dot_window(quadrature_taps, history, 1, position)
-        mechanical = charge_f - electrical_charge(table, voltage_f, voltage_q)
-        out[n, OUT_DISPLACEMENT_M] = scalars[GAIN_M_PER_C] * mechanical
-        out[n, OUT_MECHANICAL_CHARGE_C] = mechanical
-        out[n, OUT_FILTERED_VOLTAGE_V] = voltage_f
-        out[n, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+        bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
+                  voltage_v[n], current_a[n], out[n])
 
 
 def reconstruct_all(voltage_v, current_a, params, state=None):
-    """The chain over arrays (n,); returns (n, 4) rows as in :func:`selfsense_step`."""
+    """The chain over arrays (n,); returns (n, 4) rows as in :func:`bank_step`.
+
+    ``state``: a one-actuator :class:`SelfSensingBank` (``make_bank([params])``) to process a
+    stream in chunks; it must have been made for ``params``.
+    """
     voltage = real_array(voltage_v, "voltage_v", ndim=1, finite=False)
     current = real_array(current_a, "current_a", ndim=1, finite=False)
     require(
@@ -267,21 +251,23 @@ def reconstruct_all(voltage_v, current_a, params, state=None):
     )
     require(isinstance(params, SelfSensingParams), "params must be a SelfSensingParams")
     if state is None:
-        state = make_state(params)
+        state = make_bank([params])
+    require(isinstance(state, SelfSensingBank) and state.cursors.shape[0] == 1,
+            "state must be a one-actuator SelfSensingBank (make_bank([params]))")
     require(
-        state.history.shape == (2, 2 * params.charge_taps.shape[0]),
-        "state was made for other params (delay-line length differs)",
+        state.partial.shape == (3, 2 * params.charge_taps.shape[0])
+        and all(np.array_equal(mine[0], theirs) for mine, theirs in zip(state[:5], params.kernel_args())),
+        "state was made for other params (make_bank([params]))",
     )
-    out = np.empty((voltage.shape[0], OUT_SIZE))
-    selfsense_run(*params.kernel_args(), state.history, state.cursor, state.integrator,
-                  voltage, current, out)
-    return out
+    out = np.empty((voltage.shape[0], 1, OUT_SIZE))
+    bank_run(*state, voltage[:, None], current[:, None], out)
+    return out[:, 0, :]
 
 
 def reconstruct(voltage_v, current_a, params, state=None):
     """Displacement (m), shape (n,), from actuator voltage (V) and current (A), shapes (n,).
 
     The first ``len(params.charge_taps)`` samples are the filters' start-up.
-    Pass a state from :func:`make_state` to process a stream in chunks.
+    Pass a state from ``make_bank([params])`` to process a stream in chunks.
     """
     return reconstruct_all(voltage_v, current_a, params, state)[:, OUT_DISPLACEMENT_M]

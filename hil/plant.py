@@ -236,7 +236,7 @@ ST_TAU, ST_LAG_START, ST_LAG_HALF, ST_LAG_FULL, ST_OFFSET, ST_CAPACITANCE, ST_LE
 PlantKernel = namedtuple("PlantKernel", (
     "modal_stiffness modal_damping modal_gyroscopic modal_input modal_output residual residual_rate profile "
     "play_radii_v play_weights_f noise_std stacks period_s current_offset_a current_drift_a current_drift_rad_s "
-    "frame"))
+    "fused_speeds fused frame"))
 PlantKernel.__doc__ = """Everything :func:`plant_step` reads, built once per run by :class:`Plant`.
 
 Modal model (m modes, r mechanical outputs, k = actuators + 2 inputs):
@@ -251,16 +251,42 @@ step, the offset (V), the linear capacitance (F), the leakage conductance
 operators ``play_radii_v`` / ``play_weights_f`` (actuators, plays);
 ``noise_std`` (frame width,) per channel; scalars ``period_s``, the
 current's ``current_offset_a``, ``current_drift_a`` and
-``current_drift_rad_s``; ``frame``: the :class:`hil.layout.FrameIndex` it
-writes. (The per-actuator values share one array: each array a compiled
-kernel takes out of a tuple costs it a reference count per call.)"""
+``current_drift_rad_s``; ``fused_speeds`` (S,) rad/s, the speeds the
+profile holds (a constant speed, steps, the hold after a ramp), and ``fused``
+(S, 2 modes + 3 k, 2 modes) the step at each of them as one matrix
+(:func:`fused_rk4`): at those speeds one tick is one matrix-vector product,
+elsewhere (a speed that changes within the step) the four stages;
+``frame``: the :class:`hil.layout.FrameIndex` it writes. (The per-actuator values share one array: each array a compiled
+kernel takes out of a tuple costs it a reference count per call.) The five
+matrices are stored column-major (Fortran order): the step forms each
+matrix-vector product column by column, ``out[:] += M[:, j] * x[j]``, which
+the compiler vectorises over contiguous columns while every output element
+is summed in the same order as a row-by-row dot product (so the results are
+bit for bit those of the row form)."""
 
-PlantKernelState = namedtuple("PlantKernelState", "modal electric clock rng stages inputs")
+PlantKernelState = namedtuple("PlantKernelState", "modal electric clock rng stages inputs damping_now")
 PlantKernelState.__doc__ = """modal (2, modes) [eta, eta']; electric (actuators, 3 + plays) per stack
-[U, q_leak, q_prev, plays...]; clock (3,) [t_s, angle_rad (unwrapped within a turn), drift phase];
-rng (2,) uint64; scratch the step overwrites, allocated once so that a tick allocates nothing:
-stages (6, modes) [k1, k2, k3, k4, eta and eta' of a stage], inputs (4, actuators + 2) [command held,
-voltage at the step's start, u, u']."""
+[U, q_leak, q_prev, plays...]; clock (7,) [t_s, angle_rad (unwrapped within a turn), drift phase, the
+speed (rad/s) ``damping_now`` was formed for (NaN: not yet), the angle the last step ended on unless it
+wrapped (NaN otherwise), its cosine and sine (the next step starts there: one sincos a tick saved)]; rng (2,) uint64; scratch the step
+overwrites, allocated once so that a tick allocates nothing: stages (6, modes) [k1, k2, k3, k4, eta and
+eta' of a stage], inputs (6, actuators + 2) [command held, voltage at the step's start, u at the
+step's start, middle and end, u' at its end],
+damping_now (modes, modes) column-major: modal damping + speed x modal gyroscopic, formed once per
+distinct speed (at a constant speed once per run)."""
+
+
+def held_speeds_rad_s(profile):
+    """(S,) the distinct speeds (rad/s) a profile table (2, p) holds over a stretch of time or after its end.
+
+    Exactly the values :func:`_speed` returns with a zero slope there, so the step finds them by equality.
+    """
+    times, speeds = profile
+    held = {float(speeds[-1])}
+    for k in range(1, times.shape[0]):
+        if times[k] > times[k - 1] and speeds[k] == speeds[k - 1]:
+            held.add(float(speeds[k - 1]))
+    return np.array(sorted(held))
 
 
 @njit(cache=True, nogil=True)
@@ -340,14 +366,23 @@ class Plant:
         n = len(actuators)
         noise_std = np.array([0.0] * 4 + [noise.voltage_v] * n + [noise.current_a] * n
                              + [sigma[s.kind] for s in spec.sensors] + [0.0] * n)
+        profile = config.speed.kernel_table()
+        held_speeds = held_speeds_rad_s(profile)
+        damping_f = np.asfortranarray(self.modal_damping)
+        gyroscopic_f = np.asfortranarray(modal_gyroscopic)
+        input_f = np.asfortranarray(modal_input)
+        fused = np.zeros((held_speeds.shape[0], 2 * values.shape[0] + 3 * inputs.shape[1], 2 * values.shape[0]))
+        for entry, omega in enumerate(held_speeds):
+            fused[entry] = fused_rk4(modal_stiffness, damping_f, gyroscopic_f, input_f, float(omega), period_s)
         self.kernel = PlantKernel(
-            modal_stiffness=modal_stiffness, modal_damping=self.modal_damping, modal_gyroscopic=modal_gyroscopic,
-            modal_input=modal_input, modal_output=modal_output, residual=residual, residual_rate=residual_rate,
-            profile=config.speed.kernel_table(),
+            modal_stiffness=modal_stiffness, modal_damping=damping_f, modal_gyroscopic=gyroscopic_f, modal_input=input_f,
+            modal_output=np.asfortranarray(modal_output), residual=np.asfortranarray(residual),
+            residual_rate=np.asfortranarray(residual_rate),
+            profile=profile,
             play_radii_v=np.ascontiguousarray(radii), play_weights_f=np.ascontiguousarray(weights),
             noise_std=noise_std, stacks=stacks, period_s=period_s, current_offset_a=float(noise.current_offset_a),
             current_drift_a=float(noise.current_drift_a), current_drift_rad_s=2 * np.pi * noise.current_drift_hz,
-            frame=self.layout.frame,
+            fused_speeds=held_speeds, fused=fused, frame=self.layout.frame,
         )
         self.channels = list(self.layout.frame_channels)
         self.noise_std = noise_std
@@ -389,10 +424,11 @@ class Plant:
         return PlantKernelState(
             modal=np.zeros((2, modes)),
             electric=np.concatenate([k.stacks[:, ST_OFFSET, None], np.zeros((n, 2 + k.play_radii_v.shape[1]))], axis=1),
-            clock=np.array([0.0, 0.0, phase]),
+            clock=np.array([0.0, 0.0, phase, np.nan, np.nan, 1.0, 0.0]),
             rng=seed_state(self.config.seed),
             stages=np.zeros((6, modes)),
-            inputs=np.zeros((4, k.modal_input.shape[1])),
+            inputs=np.zeros((6, k.modal_input.shape[1])),
+            damping_now=np.zeros((modes, modes), order="F"),
         )
 
     def input_vector(self, name):
@@ -471,15 +507,135 @@ def _inputs(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u):
 
 
 @njit(cache=True, nogil=True)
-def _acceleration(lam, damp, gyro, b, omega, eta, eta_dot, u, out):
+def _damping_at(damp, gyro, omega, clock, damping_now):
+    """Form ``damping_now = damp + omega gyro`` (column-major) unless it already holds that speed's."""
+    if clock[3] == omega:
+        return
+    n = damp.shape[0]
+    for j in range(n):
+        for i in range(n):
+            damping_now[i, j] = damp[i, j] + omega * gyro[i, j]
+    clock[3] = omega
+
+
+@njit(cache=True, nogil=True)
+def _acceleration(lam, damping_now, b, eta, eta_dot, u, out):
+    """eta'' = -Lambda eta - (D + Omega G) eta' + B u, column by column (each out[i] summed over j, then k)."""
     n = lam.shape[0]
     for i in range(n):
-        total = -lam[i] * eta[i]
-        for j in range(n):
-            total -= (damp[i, j] + omega * gyro[i, j]) * eta_dot[j]
-        for k in range(u.shape[0]):
-            total += b[i, k] * u[k]
-        out[i] = total
+        out[i] = -lam[i] * eta[i]
+    for j in range(n):
+        rate = eta_dot[j]
+        for i in range(n):
+            out[i] -= damping_now[i, j] * rate
+    for k in range(u.shape[0]):
+        value = u[k]
+        for i in range(n):
+            out[i] += b[i, k] * value
+
+
+@njit(cache=True, nogil=True)
+def _rk4_step(lam, damp, gyro, b, omega0, omega_m, omega1, h, clock, damping_now, eta, eta_dot, u_start, u_half, u_end,
+              stages):
+    """One classical Runge-Kutta step of eta'' = -Lambda eta - (D + Omega G) eta' + B u, eta and eta' in place.
+
+    The speeds and inputs at s = 0, h/2 (stages 2 and 3) and h; ``stages`` (6, modes) scratch."""
+    n = lam.shape[0]
+    k1, k2, k3, k4, e_tmp, v_tmp = stages[0], stages[1], stages[2], stages[3], stages[4], stages[5]
+    _damping_at(damp, gyro, omega0, clock, damping_now)
+    _acceleration(lam, damping_now, b, eta, eta_dot, u_start, k1)
+    for i in range(n):
+        e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i]
+        v_tmp[i] = eta_dot[i] + 0.5 * h * k1[i]
+    _damping_at(damp, gyro, omega_m, clock, damping_now)
+    _acceleration(lam, damping_now, b, e_tmp, v_tmp, u_half, k2)
+    for i in range(n):
+        e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i] + 0.25 * h * h * k1[i]
+        v_tmp[i] = eta_dot[i] + 0.5 * h * k2[i]
+    _acceleration(lam, damping_now, b, e_tmp, v_tmp, u_half, k3)
+    for i in range(n):
+        e_tmp[i] = eta[i] + h * eta_dot[i] + 0.5 * h * h * k2[i]
+        v_tmp[i] = eta_dot[i] + h * k3[i]
+    _damping_at(damp, gyro, omega1, clock, damping_now)
+    _acceleration(lam, damping_now, b, e_tmp, v_tmp, u_end, k4)
+    # RK4 for the second-order system (Runge-Kutta-Nystrom form of the classical scheme)
+    for i in range(n):
+        eta[i] = eta[i] + h * eta_dot[i] + h * h / 6.0 * (k1[i] + k2[i] + k3[i])
+        eta_dot[i] = eta_dot[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True, nogil=True)
+def fused_rk4(lam, damp, gyro, b, omega, h):
+    """The RK4 step at a constant speed as one matrix: (2 modes + 3 inputs, 2 modes), row j the column j of F in
+
+        [eta; eta'](t + h) = F [eta; eta'; u(t); u(t + h/2); u(t + h)].
+
+    RK4 is linear in the state and the stage inputs, so F is the step itself applied to the unit
+    vectors (:func:`_rk4_step`, nothing derived by hand). Stored transposed (C order), so that
+    the step reads each column of F contiguously."""
+    n = lam.shape[0]
+    k = b.shape[1]
+    columns = 2 * n + 3 * k
+    out = np.zeros((columns, 2 * n))
+    eta, eta_dot = np.zeros(n), np.zeros(n)
+    inputs = np.zeros((3, k))
+    stages = np.zeros((6, n))
+    clock = np.array([0.0, 0.0, 0.0, np.nan, np.nan, 1.0, 0.0])
+    damping_now = np.zeros((n, n)).T  # column-major, as the state's
+    for column in range(columns):
+        eta[:] = 0.0
+        eta_dot[:] = 0.0
+        inputs[:] = 0.0
+        if column < n:
+            eta[column] = 1.0
+        elif column < 2 * n:
+            eta_dot[column - n] = 1.0
+        else:
+            inputs[(column - 2 * n) // k, (column - 2 * n) % k] = 1.0
+        _rk4_step(lam, damp, gyro, b, omega, omega, omega, h, clock, damping_now, eta, eta_dot, inputs[0], inputs[1],
+                  inputs[2], stages)
+        out[column, :n] = eta
+        out[column, n:] = eta_dot
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _fused_entry(fused_speeds, omega):
+    """Index of ``omega`` (rad/s) among the speeds with a fused step, -1 if it has none."""
+    for entry in range(fused_speeds.shape[0]):
+        if fused_speeds[entry] == omega:
+            return entry
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _fused_step(fused, entry, modal, u_start, u_half, u_end, stages):
+    """[eta; eta'] <- F [eta; eta'; u_start; u_half; u_end] with F = fused[entry] (transposed), column by column.
+
+    Over the state as one contiguous vector of 2 modes (``modal`` (2, modes) is C-ordered), into the
+    first 2 modes entries of the ``stages`` scratch, then back."""
+    size = 2 * modal.shape[1]
+    k = u_start.shape[0]
+    state = modal.reshape(size)
+    new = stages.reshape(stages.shape[0] * stages.shape[1])
+    for i in range(size):
+        new[i] = 0.0
+    for j in range(size):
+        _add_column(fused, entry, j, state[j], new, size)
+    for m in range(k):
+        _add_column(fused, entry, size + m, u_start[m], new, size)
+    for m in range(k):
+        _add_column(fused, entry, size + k + m, u_half[m], new, size)
+    for m in range(k):
+        _add_column(fused, entry, size + 2 * k + m, u_end[m], new, size)
+    for i in range(size):
+        state[i] = new[i]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_column(fused, entry, column, value, out, size):
+    for i in range(size):
+        out[i] += fused[entry, column, i] * value
 
 
 @njit(cache=True, nogil=True)
@@ -493,14 +649,15 @@ def plant_step(p, s, command, frame):
     """
     plant_step_arrays(p.modal_stiffness, p.modal_damping, p.modal_gyroscopic, p.modal_input, p.modal_output,
                       p.residual, p.residual_rate, p.profile, p.play_radii_v, p.play_weights_f, p.noise_std,
-                      p.stacks, p.period_s, p.current_offset_a, p.current_drift_a, p.current_drift_rad_s, p.frame,
-                      s.modal, s.electric, s.clock, s.rng, s.stages, s.inputs, command, frame)
+                      p.stacks, p.period_s, p.current_offset_a, p.current_drift_a, p.current_drift_rad_s,
+                      p.fused_speeds, p.fused, p.frame, s.modal, s.electric, s.clock, s.rng, s.stages, s.inputs,
+                      s.damping_now, command, frame)
 
 
 @njit(cache=True, nogil=True)
 def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
-                      period_s, current_offset_a, current_drift_a, current_drift_rad_s, layout, modal, electric,
-                      clock, rng, stages, inputs, command, frame):
+                      period_s, current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused, layout,
+                      modal, electric, clock, rng, stages, inputs, damping_now, command, frame):
     """:func:`plant_step` on the fields of a PlantKernel and a PlantKernelState, in their order.
 
     For a loop that steps the plant every tick: it takes the fields out of the tuples once per run
@@ -512,45 +669,34 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     h = period_s
     t0 = clock[0]
     theta0 = clock[1]
-    held, voltage0, u, u_dot = inputs[0], inputs[1], inputs[2], inputs[3]  # held, voltage0: the first entries
+    # held, voltage0: one entry per actuator; u at the step's start, middle and end; u' at its end
+    held, voltage0, u_start, u_half, u, u_dot = inputs[0], inputs[1], inputs[2], inputs[3], inputs[4], inputs[5]
     for a in range(actuators):
         held[a] = command[a] if np.isfinite(command[a]) else stacks[a, ST_OFFSET]
         voltage0[a] = electric[a, 0]
     omega0, alpha = _speed(profile, t0)
 
-    eta = modal[0]
-    eta_dot = modal[1]
-    k1, k2, k3, k4, e_tmp, v_tmp = stages[0], stages[1], stages[2], stages[3], stages[4], stages[5]
-
-    # stage 1 (s = 0)
-    _inputs(stacks, ST_LAG_START, held, voltage0, omega0, alpha, np.cos(theta0), np.sin(theta0), u)
-    _acceleration(lam, damp, gyro, b, omega0, eta, eta_dot, u, k1)
-    # stages 2 and 3 (s = h/2)
+    # the inputs at s = 0, h/2 and h (the command held through the amplifier's lag, the unbalance forces)
+    if clock[4] == theta0:  # the angle the last step ended on (not wrapped since): its cosine and sine
+        cos0, sin0 = clock[5], clock[6]
+    else:
+        cos0, sin0 = np.cos(theta0), np.sin(theta0)
+    _inputs(stacks, ST_LAG_START, held, voltage0, omega0, alpha, cos0, sin0, u_start)
     omega_m = omega0 + 0.5 * h * alpha
     theta_m = theta0 + 0.5 * h * omega0 + 0.125 * h * h * alpha
-    _inputs(stacks, ST_LAG_HALF, held, voltage0, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u)
-    for i in range(n):
-        e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i]
-        v_tmp[i] = eta_dot[i] + 0.5 * h * k1[i]
-    _acceleration(lam, damp, gyro, b, omega_m, e_tmp, v_tmp, u, k2)
-    for i in range(n):
-        e_tmp[i] = eta[i] + 0.5 * h * eta_dot[i] + 0.25 * h * h * k1[i]
-        v_tmp[i] = eta_dot[i] + 0.5 * h * k2[i]
-    _acceleration(lam, damp, gyro, b, omega_m, e_tmp, v_tmp, u, k3)
-    # stage 4 (s = h)
+    _inputs(stacks, ST_LAG_HALF, held, voltage0, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u_half)
     omega1 = omega0 + h * alpha
     theta1 = theta0 + h * omega0 + 0.5 * h * h * alpha
     cos1 = np.cos(theta1)
     sin1 = np.sin(theta1)
     _inputs(stacks, ST_LAG_FULL, held, voltage0, omega1, alpha, cos1, sin1, u)
-    for i in range(n):
-        e_tmp[i] = eta[i] + h * eta_dot[i] + 0.5 * h * h * k2[i]
-        v_tmp[i] = eta_dot[i] + h * k3[i]
-    _acceleration(lam, damp, gyro, b, omega1, e_tmp, v_tmp, u, k4)
-    # RK4 for the second-order system (Runge-Kutta-Nystrom form of the classical scheme)
-    for i in range(n):
-        eta[i] = eta[i] + h * eta_dot[i] + h * h / 6.0 * (k1[i] + k2[i] + k3[i])
-        eta_dot[i] = eta_dot[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+    entry = _fused_entry(fused_speeds, omega0) if alpha == 0.0 else -1
+    if entry >= 0:
+        _fused_step(fused, entry, modal, u_start, u_half, u, stages)
+    else:
+        _rk4_step(lam, damp, gyro, b, omega0, omega_m, omega1, h, clock, damping_now, modal[0], modal[1], u_start,
+                  u_half, u, stages)
 
     # clock and encoder
     t1 = t0 + h
@@ -561,6 +707,9 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
         theta1 -= two_pi * np.floor(theta1 / two_pi)
         zero_mark = 1.0
     clock[1] = theta1
+    clock[4] = theta1 if zero_mark == 0.0 else np.nan
+    clock[5] = cos1
+    clock[6] = sin1
 
     # input rates at t1, for the damped static correction
     for a in range(actuators):
@@ -568,16 +717,22 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     u_dot[actuators] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
     u_dot[actuators + 1] = 3.0 * omega1 * alpha * sin1 + omega1**3 * cos1
 
-    # mechanical outputs at t1 (u holds the inputs at s = h): spec sensors, then the stack elongations
+    eta = modal[0]
+    # mechanical outputs at t1 (u holds the inputs at s = h): spec sensors, then the stack elongations;
+    # column by column, each output summed over the modes, then over the inputs (as a row dot product)
     outputs = c.shape[0]
     base = layout.sensors
     for r in range(outputs):
-        total = 0.0
-        for i in range(n):
-            total += c[r, i] * eta[i]
-        for k in range(n_in):
-            total += residual[r, k] * u[k] - residual_rate[r, k] * u_dot[k]
-        frame[base + r] = total
+        frame[base + r] = 0.0
+    for i in range(n):
+        value = eta[i]
+        for r in range(outputs):
+            frame[base + r] += c[r, i] * value
+    for k in range(n_in):
+        value = u[k]
+        rate = u_dot[k]
+        for r in range(outputs):
+            frame[base + r] += residual[r, k] * value - residual_rate[r, k] * rate
 
     # electrics at t1
     period = h
@@ -619,12 +774,12 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
 def plant_run(p, s, commands, frames):
     """``plant_step`` for every row of commands (n, actuators) into frames (n, channels)."""
     lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
-        current_offset_a, current_drift_a, current_drift_rad_s, layout = p
-    modal, electric, clock, rng, stages, inputs = s
+        current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused, layout = p
+    modal, electric, clock, rng, stages, inputs, damping_now = s
     for k in range(commands.shape[0]):
         plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
-                          period_s, current_offset_a, current_drift_a, current_drift_rad_s, layout, modal, electric,
-                          clock, rng, stages, inputs, commands[k], frames[k])
+                          period_s, current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused,
+                          layout, modal, electric, clock, rng, stages, inputs, damping_now, commands[k], frames[k])
 
 
 def stack_charge_c(electrics, voltage_deviation_v, rate_hz=10_000.0):

@@ -61,7 +61,7 @@ class LoopSetup:
     plant_state: object
     frame: np.ndarray
     lay: loop.LoopLayout
-    ss: loop.SelfSenseBank
+    ss: object  # dsp.selfsense.SelfSensingBank
     pp: loop.PpfBank
     fx: loop.FxlmsSetup
     sf: loop.SafetyLayer
@@ -106,7 +106,7 @@ class LoopSetup:
 
 
 def self_sensing_bank(config, rotor, layout):
-    """(chains per actuator, SelfSenseBank): each actuator's chain from its nominal electrics and bearing."""
+    """(chains per actuator, dsp.selfsense.SelfSensingBank): each actuator's chain from its nominal electrics and bearing."""
     rate = config.loop.rate_hz
     ss = config.selfsense
     fitted = {}
@@ -125,12 +125,10 @@ def self_sensing_bank(config, rotor, layout):
             chains.append(selfsense.SelfSensingParams.design(hyst, gain, rate, ss.order, ss.pass_lo_hz, ss.pass_hi_hz))
     except ValueError as error:
         raise ConfigError(f"[selfsense]: {error}") from None
-    args = [chain.kernel_args() for chain in chains]
-    stacked = [np.ascontiguousarray(np.stack([a[k] for a in args])) for k in range(5)]
-    state = selfsense.make_state(chains[0])
-    n = layout.n_actuators
-    bank = loop.SelfSenseBank(*stacked, np.repeat(state.history[None], n, axis=0), np.zeros((n, 1), dtype=np.int64),
-                              np.zeros((n, 2)))
+    try:
+        bank = selfsense.make_bank(chains)
+    except ValueError as error:
+        raise ConfigError(f"[selfsense]: {error}") from None
     return chains, bank
 
 

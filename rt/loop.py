@@ -94,12 +94,9 @@ def sum_groups(actuators):
 
 # What the compiled loop takes, by name (rt.build makes them from the rig description and config).
 LoopLayout = namedtuple("LoopLayout", "frame ring")
-LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex."""
-SelfSenseBank = namedtuple("SelfSenseBank", "charge_taps voltage_taps quadrature_taps tables scalars histories "
-                                            "cursors integrators")
-SelfSenseBank.__doc__ = """One self-sensing chain per actuator, stacked on axis 0 (dsp.selfsense.kernel_args
-and its state): taps (a, L), tables (a, rows, 3), scalars (a, 4), histories (a, 2, 2L), cursors (a, 1) int64,
-integrators (a, 2)."""
+LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex.
+
+The self-sensing bank is a dsp.selfsense.SelfSensingBank (one chain per actuator)."""
 PpfBank = namedtuple("PpfBank", "bank state")
 FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
 FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
@@ -119,66 +116,74 @@ def _read_slots(slots, snapshot):
     return slots[S_SEQ] == first
 
 
+WORK_FIELDS = "voltage current selfsensed virtual filtered ppf_out fx_error fx_out fx_live command snapshot"
+
+
 @njit(cache=True, nogil=True)
 def make_work(fx, slots, actuators):
-    """Scratch arrays of :func:`process_sample`, allocated once per run."""
-    return (np.empty(selfsense.OUT_SIZE), np.zeros(actuators), np.zeros(actuators), np.zeros(actuators),
-            np.zeros(fx.sensors.shape[0]), np.zeros(fx.actuators.shape[0]), fx.scalars.copy(), np.zeros(actuators),
-            slots.copy())
+    """Scratch arrays of :func:`process_sample`, allocated once per run (in the order of WORK_FIELDS)."""
+    return (np.zeros(actuators), np.zeros(actuators), np.empty((actuators, selfsense.OUT_SIZE)), np.zeros(actuators),
+            np.zeros(actuators), np.zeros(actuators), np.zeros(fx.sensors.shape[0]), np.zeros(fx.actuators.shape[0]),
+            fx.scalars.copy(), np.zeros(actuators), slots.copy())
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf, timing, counters, sums, slots,
                    excitation, control, work, out, row):
     """One sample: self-sensing -> controllers -> safety -> ring row; returns the safety mode.
 
-    ``frame`` in the layout ``lay.frame`` (:class:`LoopLayout`); ``fresh``: the frame is a new
+    ``frame`` in the layout ``fi`` (hil.layout.FrameIndex); ``fresh``: the frame is a new
     measurement (False: held over a lost sample, not summed); ``link_fault``: a ``safety.FAULT_*``
     code to latch now (0: none); ``excitation`` (n, actuators) V is added to the command from tick
     ``T_EXCITE_TICK`` on (identification runs). The ring row is written into ``row`` (the ring's
-    next slot itself: no copy) in the layout ``lay.ring``, the command (V) into ``out`` (actuators,).
+    next slot itself: no copy) in the layout ``ri``, the command (V) into ``out`` (actuators,).
+
+    ``work``: the scratch arrays of :func:`make_work` (:data:`WORK_FIELDS`). Inlined into both
+    loops (``inline="always"``): called, it costs the tick its argument passing and a reference
+    count for every array it takes out of its tuples.
     """
-    fi = lay.frame
-    ri = lay.ring
+    fi, ri = lay
+    charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
+    ppf_bank, ppf_state = pp
+    fx_grid, fx_path_re, fx_path_im, _, fx_harmonic, fx_weights, fx_actuators, fx_sensors = fx
+    safety_params, safety_state = sf
+    w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
     actuators = fi.actuators
-    # each array taken out of a tuple costs a reference count: once per tick here, not once per actuator
-    charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, histories, cursors, integrators = ss
-    ss_out, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
     _read_slots(slots, snapshot)
     if control[K_RESET_FAULT] != 0:
-        safety.reset_fault(sf.state)
+        safety.reset_fault(safety_state)
         control[K_RESET_FAULT] = 0
-    offset = sf.params.offset_v
+    offset = safety_params.offset_v
 
     finite = True
     for ch in range(fi.sensors):  # time, speed, angle, zero mark, voltages, currents
         if not np.isfinite(frame[ch]):
             finite = False
     for a in range(actuators):
-        selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], ss_scalars[a],
-                                 histories[a], cursors[a], integrators[a], frame[fi.voltage + a],
-                                 frame[fi.current + a], ss_out)
-        virtual[a] = ss_out[selfsense.OUT_DISPLACEMENT_M]
-        filtered[a] = ss_out[selfsense.OUT_FILTERED_VOLTAGE_V]
+        w_voltage[a] = frame[fi.voltage + a]
+        w_current[a] = frame[fi.current + a]
+    selfsense.bank_step(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
+                        w_voltage, w_current, selfsensed)
+    for a in range(actuators):
+        virtual[a] = selfsensed[a, selfsense.OUT_DISPLACEMENT_M]
+        filtered[a] = selfsensed[a, selfsense.OUT_FILTERED_VOLTAGE_V]
         if not np.isfinite(virtual[a]):
             finite = False
 
     for a in range(actuators):
         command[a] = offset
     # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm).
-    ppf.bank_step(pp.bank, pp.state, virtual, ppf_out)
+    ppf.bank_step(ppf_bank, ppf_state, virtual, ppf_out)
     for a in range(actuators):
         if snapshot[S_PPF + a] != 0.0:
             command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
     if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
-        fx_sensors, fx_actuators = fx.sensors, fx.actuators
         for n in range(fx_sensors.shape[0]):
             fx_error[n] = virtual[fx_sensors[n]]
         fx_live[fxlms.MU] = snapshot[S_MU]
         fx_live[fxlms.LEAKAGE] = snapshot[S_GAMMA]
-        counters[C_FXLMS_STATUS] = fxlms.fxlms_step(fx.grid, fx.path_re, fx.path_im, fx_live, fx.harmonic,
-                                                    fx.weights, frame[fi.angle], frame[fi.speed] / 60.0, fx_error,
-                                                    fx_out)
+        counters[C_FXLMS_STATUS] = fxlms.fxlms_step(fx_grid, fx_path_re, fx_path_im, fx_live, fx_harmonic, fx_weights,
+                                                    frame[fi.angle], frame[fi.speed] / 60.0, fx_error, fx_out)
         for m in range(fx_actuators.shape[0]):
             command[fx_actuators[m]] += fx_out[m]
     step = tick - timing[T_EXCITE_TICK]
@@ -187,9 +192,10 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
             command[a] += excitation[step, a]
 
     if link_fault != 0:
-        safety.latch(sf.state, tick, link_fault)
-    overrun_fault = counters[C_CONSECUTIVE] >= sf.params.max_consecutive_overruns
-    state_mode = safety.safety_step(sf.params, sf.state, command, finite, fresh, stopping, overrun_fault, tick, out)
+        safety.latch(safety_state, tick, link_fault)
+    overrun_fault = counters[C_CONSECUTIVE] >= safety_params.max_consecutive_overruns
+    state_mode = safety.safety_step(safety_params, safety_state, command, finite, fresh, stopping, overrun_fault, tick,
+                                    out)
     counters[C_MODE] = state_mode
 
     row[ri.time] = frame[fi.time]
@@ -249,10 +255,9 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
     actuators = lay.frame.actuators
     work = make_work(fx, slots, actuators)
     out = np.zeros(actuators)
-    # the plant's arrays out of their tuples once per run, not once per tick (each costs a reference count)
     lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
-        current_offset_a, current_drift_a, current_drift_rad_s, plant_frame = plant
-    modal, electric, clock, rng, stages, inputs = plant_state
+        current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused, plant_frame = plant
+    modal, electric, clock, rng, stages, inputs, damping_now = plant_state
 
     mode = timing[T_MODE]
     period = timing[T_PERIOD]
@@ -277,8 +282,8 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
 
         # the command goes out: the plant steps with it
         plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
-                          period_s, current_offset_a, current_drift_a, current_drift_rad_s, plant_frame, modal,
-                          electric, clock, rng, stages, inputs, out, frame)
+                          period_s, current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused,
+                          plant_frame, modal, electric, clock, rng, stages, inputs, damping_now, out, frame)
         tick += 1
         counters[C_TICKS] = tick
 

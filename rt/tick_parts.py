@@ -2,8 +2,7 @@
 
 One closed-loop run of the sim (the loop itself, pace fast) is recorded;
 its commands replayed through a fresh plant give back every frame the loop
-saw (checked: the self-sensed displacement of the replay equals the
-recording's, bit for bit). Each part then runs over the same N ticks in its
+saw. Each part then runs over the same N ticks in its
 own compiled loop, calling the very kernels the loop calls:
 
 - ``plant``: the HIL plant step (what only the sim runs);
@@ -12,10 +11,11 @@ own compiled loop, calling the very kernels the loop calls:
 - ``safety``: the safety layer on the recorded commands;
 - ``ring row``: writing the tick's row into the ring and publishing it;
 - ``statistics``: the two clock reads, the compute histogram and the RMS sums;
-- ``controller side``: everything but the plant, i.e. :func:`rt.loop.process_sample`
-  (read slots, finite checks, self-sensing, controllers, safety, row) plus
-  publishing and the statistics, on the recorded frames: what a rig PC runs
-  per sample;
+- ``controller side``: everything but the plant: :func:`rt.loop.run_link_loop`,
+  the loop a rig PC runs, fed the recorded frames from a full input ring
+  (taking each sample, self-sensing, controllers, safety, ring row, the
+  command into the output ring, statistics); it also checks the harness: its
+  self-sensed displacement must equal the sim loop's bit for bit;
 - ``whole tick``: :func:`rt.loop.run_loop` itself.
 
 The remainder (controller side minus its parts) is the glue: the slot read,
@@ -36,22 +36,12 @@ from hil.plant import plant_run
 from hil.config import RigConfig
 from rt import loop
 from rt.build import build
+from drivers.rings import IN_ARRIVAL, IN_FRAME, IN_INDEX, LINK_SIZE, out_width
 from rt.rings import publish
 
 PARTS = ("plant", "self-sensing", "PPF", "FxLMS", "safety", "ring row", "statistics", "controller side",
          "whole tick")
 CONTROLLER_PARTS = ("self-sensing", "PPF", "FxLMS", "safety", "ring row", "statistics")
-
-
-@njit(cache=True, nogil=True)
-def _selfsense_part(ss, voltage, current, virtual):
-    charge_taps, voltage_taps, quadrature_taps, tables, scalars, histories, cursors, integrators = ss
-    out = np.empty(selfsense.OUT_SIZE)
-    for k in range(voltage.shape[0]):
-        for a in range(voltage.shape[1]):
-            selfsense.selfsense_step(charge_taps[a], voltage_taps[a], quadrature_taps[a], tables[a], scalars[a],
-                                     histories[a], cursors[a], integrators[a], voltage[k, a], current[k, a], out)
-            virtual[k, a] = out[selfsense.OUT_DISPLACEMENT_M]
 
 
 @njit(cache=True, nogil=True)
@@ -98,19 +88,29 @@ def _statistics_part(virtual, histograms, counters, sums):
         loop._record_compute(histograms, counters, monotonic_ns() - began)
 
 
-@njit(cache=True, nogil=True)
-def _controller_part(frames, lay, ss, pp, fx, sf, timing, counters, histograms, sums, control, slots, excitation,
-                     ring_data, ring_counter):
-    """run_loop without the plant: the loop's per-sample work on recorded frames (fresh: True)."""
-    actuators = lay.frame.actuators
-    work = loop.make_work(fx, slots, actuators)
-    out = np.zeros(actuators)
-    for tick in range(frames.shape[0]):
-        began = monotonic_ns()
-        loop.process_sample(frames[tick], tick, True, 0, False, lay, ss, pp, fx, sf, timing, counters, sums, slots,
-                            excitation, control, work, out, ring_data[ring_counter[0] % ring_data.shape[0]])
-        publish(ring_counter)
-        loop._record_compute(histograms, counters, monotonic_ns() - began)
+def _controller_side(setup, frames):
+    """Arguments of :func:`rt.loop.run_link_loop` that feed it ``frames`` (sim layout) from a full input ring.
+
+    The loop a rig PC runs, with every sample already there: it takes them in order, sends every
+    command to the output ring and, one watchdog (1 us) after the last, ends.
+    """
+    layout, fi = setup.layout, setup.lay.frame
+    link = layout.link_frame
+    n, ticks = fi.actuators, frames.shape[0]
+    in_data = np.zeros((ticks, IN_FRAME + link.width))
+    in_data[:, IN_INDEX] = np.arange(ticks)
+    in_data[:, IN_ARRIVAL] = time.monotonic_ns()
+    for sim_at, link_at, width in ((fi.time, link.time, 1), (fi.speed, link.speed, 1), (fi.angle, link.angle, 1),
+                                   (fi.zero_mark, link.zero_mark, 1), (fi.voltage, link.voltage, n),
+                                   (fi.current, link.current, n), (fi.true, link.true, n)):
+        in_data[:, IN_FRAME + link_at:IN_FRAME + link_at + width] = frames[:, sim_at:sim_at + width]
+    timing = setup.timing.copy()
+    timing[loop.T_MODE] = loop.PACE_LINK
+    timing[loop.T_LINK_WATCHDOG_NS] = 1_000
+    return (in_data, np.array([ticks], dtype=np.int64), np.zeros((1024, out_width(n))), np.zeros(1, dtype=np.int64),
+            np.zeros(LINK_SIZE, dtype=np.int64), loop.LoopLayout(link, layout.ring), setup.ss, setup.pp, setup.fx,
+            setup.sf, timing, setup.counters, setup.histograms, setup.sums, setup.control, setup.slots,
+            setup.excitation.signal, setup.ring.data, setup.ring.counter, setup.ring.consumed)
 
 
 def _config(ticks, speed_rpm, controller):
@@ -149,11 +149,11 @@ def measure(ticks=50_000, rounds=7, speed_rpm=8000.0, controller="ppf+fxlms", pr
 
     template = build(_config(ticks, speed_rpm, controller))  # fresh states, copied for every part's run
     check = copy.deepcopy(template)
-    replayed = np.empty_like(virtual)
-    _selfsense_part(check.ss, voltage, current, replayed)
+    loop.run_link_loop(*_controller_side(check, frames))
+    replayed = check.ring.data[:ticks, ri.virtual:ri.virtual + n]
     if not np.array_equal(replayed, virtual, equal_nan=True):
-        raise RuntimeError("tick_parts: the replayed frames do not reproduce the loop's self-sensing; "
-                           "the breakdown would not time the loop's data")
+        raise RuntimeError("tick_parts: the loop fed the replayed frames does not reproduce the sim loop's "
+                           "self-sensing; the breakdown would not time the loop's data")
 
     def run_part(part):
         s = copy.deepcopy(template)
@@ -163,9 +163,9 @@ def measure(ticks=50_000, rounds=7, speed_rpm=8000.0, controller="ppf+fxlms", pr
             began = time.perf_counter()
             plant_run(plant.kernel, state, commands, out)
         elif part == "self-sensing":
-            out = np.empty_like(virtual)
+            out = np.empty((ticks, n, selfsense.OUT_SIZE))
             began = time.perf_counter()
-            _selfsense_part(s.ss, voltage, current, out)
+            selfsense.bank_run(*s.ss, voltage, current, out)
         elif part == "PPF":
             out = np.empty(n)
             began = time.perf_counter()
@@ -185,9 +185,9 @@ def measure(ticks=50_000, rounds=7, speed_rpm=8000.0, controller="ppf+fxlms", pr
             began = time.perf_counter()
             _statistics_part(virtual, s.histograms, s.counters, s.sums)
         elif part == "controller side":
+            args = _controller_side(s, frames)
             began = time.perf_counter()
-            _controller_part(frames, s.lay, s.ss, s.pp, s.fx, s.sf, s.timing, s.counters, s.histograms, s.sums,
-                             s.control, s.slots, s.excitation.signal, s.ring.data, s.ring.counter)
+            loop.run_link_loop(*args)
         else:
             began = time.perf_counter()
             loop.run_loop(*s.kernel_args())

@@ -75,7 +75,7 @@ def test_nan_leaves_the_fir_after_its_length_and_reset_cleans_at_once(rng):
     assert np.all(np.isnan(y[10 : 10 + TAPS.size])) and np.all(np.isfinite(y[10 + TAPS.size :]))
     state = fir.make_state(TAPS)
     fir.filter_samples(TAPS, bad[:20], state)
-    assert np.isnan(state.history).any()
+    assert np.isnan(state.partial).any()
     fir.reset(state)
     np.testing.assert_array_equal(fir.filter_samples(TAPS, x, state), fir.filter_samples(TAPS, x))
 
@@ -139,4 +139,4 @@ def test_tiny_inputs_are_flushed_not_subnormal():
     state = fir.make_state(TAPS)
     y = fir.filter_samples(TAPS, x, state)
     assert np.all(y == 0.0)
-    assert np.all(state.history == 0.0)
+    assert np.all(state.partial == 0.0)

@@ -104,7 +104,7 @@ def test_filtered_voltage_shares_the_displacement_time_reference():
 def test_chunked_stream_equals_one_pass():
     voltage, current, _, _ = synthetic_actuator(3, seconds=0.5)
     params = ellipse_params()
-    state = selfsense.make_state(params)
+    state = selfsense.make_bank([params])
     pieces = [selfsense.reconstruct(voltage[a:b], current[a:b], params, state)
               for a, b in [(0, 1), (1, 999), (999, 5000)]]
     np.testing.assert_array_equal(np.concatenate(pieces), selfsense.reconstruct(voltage, current, params))
@@ -113,7 +113,7 @@ def test_chunked_stream_equals_one_pass():
 def test_nan_current_poisons_the_integrator_until_reset():
     voltage, current, _, _ = synthetic_actuator(4, seconds=0.2)
     params = ellipse_params()
-    state = selfsense.make_state(params)
+    state = selfsense.make_bank([params])
     bad = current.copy()
     bad[100] = np.nan
     assert np.isnan(selfsense.reconstruct(voltage, bad, params, state)[-1])
@@ -135,17 +135,16 @@ def test_bad_inputs_are_refused():
         selfsense.SelfSensingParams(params.bandpass_taps, 2e-6, 1.0)
     with pytest.raises(ValueError, match="state was made for other params"):
         other = ellipse_params(order=100)
-        selfsense.reconstruct(np.zeros(5), np.zeros(5), params, selfsense.make_state(other))
+        selfsense.reconstruct(np.zeros(5), np.zeros(5), params, selfsense.make_bank([other]))
 
 
 def test_per_sample_step_equals_the_array_run():
     voltage, current, _, _ = synthetic_actuator(5, seconds=0.1)
     params = ellipse_params()
-    state = selfsense.make_state(params)
-    row = np.empty(selfsense.OUT_SIZE)
+    state = selfsense.make_bank([params])
+    row = np.empty((1, selfsense.OUT_SIZE))
     stepped = np.empty((voltage.size, selfsense.OUT_SIZE))
-    args = params.kernel_args()
     for n in range(voltage.size):
-        selfsense.selfsense_step(*args, state.history, state.cursor, state.integrator, voltage[n], current[n], row)
-        stepped[n] = row
+        selfsense.bank_step(*state, voltage[n:n + 1], current[n:n + 1], row)
+        stepped[n] = row[0]
     np.testing.assert_array_equal(stepped, selfsense.reconstruct_all(voltage, current, params))

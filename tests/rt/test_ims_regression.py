@@ -1,42 +1,92 @@
-"""The IMS preset reproduces, bit for bit, the recordings of the build before the rig description drove the core.
+"""The IMS preset reproduces the recordings of the builds before: within rounding anywhere, bit for bit here.
 
-The digests are SHA-256 of the whole ``/ticks`` dataset (float64, C order) of
+Two fixed-seed runs, as
 
     rt-loop --driver sim --pace fast --duration 1 --seed 3 --controller off --record off.h5
     rt-loop --driver sim --pace fast --duration 2 --seed 3 --controller ppf+fxlms --record on.h5
 
-as commit 1ee4ad8 (the last before the change) wrote them on this project's machine (x86-64, numpy 2.4.6,
-scipy 1.17.1, numba 0.68.1). Other library versions may round differently (the FE model's eigenvectors come
-from LAPACK): there the digests say nothing, and the test says so instead of failing.
+write them (the whole ``/ticks``: 30 columns, the run and its 26-tick stop ramp).
+
+**Within rounding, on any machine.** ``data/ims_reference.npz`` holds every 100th row of both runs
+as commit 990ed47 (the build before the faster-tick change, itself bit-identical to 1ee4ad8, the
+build before the rig description drove the core) wrote them on this project's machine. Every
+column must agree with it to 1e-8 of that column's largest magnitude. Why that bound: the same
+build on the same machine differs from itself by up to 1.2e-10 with OpenBLAS's Sandybridge or
+Prescott kernels instead of its Haswell ones (``OPENBLAS_CORETYPE``: the FE model's degenerate
+mode pairs come out of LAPACK rotated differently), so a CPU of another family may move a run
+that far; the faster tick's own arithmetic (the FIRs summed in transposed form, the RK4 step as
+one matrix at a constant speed) moves it by at most 1e-14 (BENCHMARKS.md). Anything that changes
+the model, the filters, the controllers or the noise moves it by orders of magnitude more.
+
+**Bit for bit, in the environment the digests were taken in** (library versions, the CPU LLVM
+compiles for, OpenBLAS's kernel set): SHA-256 of the whole rows of this build. Elsewhere that
+part says why it does not apply instead of failing.
 """
 
 import hashlib
+from pathlib import Path
 
-import numpy as np
+import llvmlite.binding as llvm
 import numba
+import numpy as np
 import pytest
 import scipy
+from threadpoolctl import threadpool_info
 
 from rt import loop
 from rt.build import build
 from hil.config import RigConfig
 
-RECORDED_WITH = {"numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1"}
+REFERENCE = Path(__file__).parent / "data" / "ims_reference.npz"
+RUNS = {"off": 1.0, "ppf+fxlms": 2.0}
+TOLERANCE = 1e-8  # of each column's largest magnitude (module docstring)
+DIGESTS_TAKEN_IN = {"numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1", "cpu": "znver3", "openblas": "Haswell"}
 DIGESTS = {
-    ("off", 1.0): "2c291b28b526d3c4c1fd52a25d5b5de5132f1552bd1152a94e4884837797ef94",
-    ("ppf+fxlms", 2.0): "baf84879a31f01159234d90c5dceaa7fab0693c66f62e76515a827ce424df39e",
+    "off": "ef6e693165a3f101cc027f29a5cfae06924e8591d98ceb1c21964278a14fae0c",
+    "ppf+fxlms": "83f32f68e2e137b64b243aa5e8f582a3789594bc5af1487379b25d02a18d5e96",
 }
 
 
-@pytest.mark.parametrize("controller, duration_s", sorted(DIGESTS))
-def test_a_fixed_seed_ims_run_is_bit_identical_to_the_build_before(controller, duration_s):
-    versions = {"numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__}
-    if versions != RECORDED_WITH:
-        pytest.skip(f"digests recorded with {RECORDED_WITH}, this is {versions}")
+def environment():
+    openblas = [i.get("architecture") for i in threadpool_info() if i.get("internal_api") == "openblas"]
+    return {"numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__,
+            "cpu": llvm.get_host_cpu_name(), "openblas": openblas[0] if openblas else None}
+
+
+@pytest.fixture(scope="module", params=sorted(RUNS))
+def run(request):
+    controller = request.param
+    duration_s = RUNS[controller]
     config = (RigConfig().replace("loop", pace="fast", duration_s=duration_s, ring_seconds=duration_s + 1.0)
               .replace("sim", seed=3).replace("controller", mode=controller))
     setup = build(config)
     loop.run_loop(*setup.kernel_args())
     rows, lost = setup.ring.reader().read()
-    assert lost == 0 and rows.shape == (int(duration_s * 10_000) + 26, 30)  # the run, then the 26-tick stop ramp
-    assert hashlib.sha256(np.ascontiguousarray(rows).tobytes()).hexdigest() == DIGESTS[(controller, duration_s)]
+    assert lost == 0
+    return controller, rows, setup.layout.ring_columns
+
+
+def test_a_fixed_seed_ims_run_reproduces_the_build_before_within_rounding(run):
+    controller, rows, columns = run
+    name = controller.replace("+", "_")
+    with np.load(REFERENCE) as reference:
+        assert tuple(reference["columns"]) == tuple(columns)
+        assert rows.shape == tuple(reference[f"{name}_shape"])
+        expected = reference[f"{name}_rows"]
+        scale = reference[f"{name}_column_max"]
+        ticks = reference[f"{name}_ticks"]
+    actual = rows[ticks]
+    bound = TOLERANCE * np.where(scale > 0, scale, 1.0)
+    difference = np.abs(actual - expected)
+    worst = int(np.argmax(np.max(difference / bound, axis=0)))
+    assert np.all(difference <= bound), (
+        f"{controller}: column {columns[worst]} differs by {np.max(difference[:, worst]):.3g}, "
+        f"more than {TOLERANCE:g} of its largest magnitude {scale[worst]:.3g}")
+
+
+def test_a_fixed_seed_ims_run_is_bit_identical_where_the_digests_were_taken(run):
+    controller, rows, _ = run
+    here = environment()
+    if here != DIGESTS_TAKEN_IN:
+        pytest.skip(f"digests taken with {DIGESTS_TAKEN_IN}, this is {here} (the rounding test above still holds)")
+    assert hashlib.sha256(np.ascontiguousarray(rows).tobytes()).hexdigest() == DIGESTS[controller]
