@@ -41,10 +41,10 @@ def flush(value):
 # rounded the same way on every CPU), and the oldest partial sum is complete:
 # that is the output. Each output is summed from its oldest input to its newest.
 #
-# Layout: one row of 2L partial sums per filtered signal and a position p in
-# [0, L). The partial sum of the output p + k lives at column p + k, so each
-# update touches the contiguous columns [p, p + L); when p reaches L the upper
-# half moves down (L copies every L samples) and is cleared.
+# Layout: one circular row of L partial sums per filtered signal and a position
+# p in [0, L): the partial sum of the output p + k lives at column (p + k) mod L.
+# An update touches two contiguous stretches, [p, L) and [0, p); the output is
+# column p, which is then cleared for the output L samples later.
 #
 # Flushing: the inputs are flushed (``flush``) before they enter, so every
 # stored partial sum is a sum of products of a normal number >= FLUSH_BELOW
@@ -53,27 +53,22 @@ def flush(value):
 
 @njit(cache=True, nogil=True)
 def accumulate(taps, tap_row, partial, row, position, value):
-    """``partial[row, position + k] += taps[tap_row, k] * value`` for every k < taps.shape[1]."""
-    base = np.uint64(position)  # unsigned: no negative-index wraparound, so the update vectorises
-    for k in range(taps.shape[1]):
-        partial[row, base + np.uint64(k)] += taps[tap_row, k] * value
+    """``partial[row, (position + k) mod L] += taps[tap_row, k] * value`` for every k < L = taps.shape[1]."""
+    length = np.uint64(taps.shape[1])
+    start = np.uint64(position)  # unsigned: no negative-index wraparound, so both stretches vectorise
+    first = length - start
+    for k in range(first):
+        partial[row, start + k] += taps[tap_row, k] * value
+    for k in range(first, length):
+        partial[row, k - first] += taps[tap_row, k] * value
 
 
 @njit(cache=True, nogil=True)
-def advance(partial, first_row, rows, position, length):
-    """The position after ``position`` for rows [first_row, first_row + rows) of ``partial``; returns it.
-
-    At the end of the window the pending partial sums (columns [length, 2 length)) move down to
-    [0, length) and the upper half is cleared.
-    """
-    position += 1
-    if position < length:
-        return position
-    for row in range(first_row, first_row + rows):
-        for k in range(length):
-            partial[row, k] = partial[row, length + k]
-            partial[row, length + k] = 0.0
-    return 0
+def take_output(partial, row, position):
+    """The complete output at ``position`` of ``partial[row]``; the slot is cleared for the output L samples on."""
+    value = partial[row, position]
+    partial[row, position] = 0.0
+    return value
 
 
 @njit(cache=True, nogil=True)

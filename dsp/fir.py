@@ -27,7 +27,7 @@ import scipy.signal
 from numba import njit
 
 from dsp._checks import frequency_below_nyquist, positive_number, real_array, require, signal_2d
-from dsp._numerics import accumulate, advance, flush
+from dsp._numerics import accumulate, flush, take_output
 
 METHODS = ("equiripple", "least_squares", "window")
 
@@ -196,9 +196,9 @@ def response(taps, freq_hz, rate_hz):
 class FirState:
     """State of a multichannel FIR in transposed form (``dsp._numerics``).
 
-    ``partial``: (channels, 2*taps) float64, the partial sums of the coming
-    outputs, the next one at column ``cursor[0]``; ``cursor``: (1,) int64, the
-    position in [0, taps).
+    ``partial``: (channels, taps) float64, the partial sums of the coming
+    outputs (a circular row each), the next one at column ``cursor[0]``;
+    ``cursor``: (1,) int64, the position in [0, taps).
     """
 
     partial: np.ndarray
@@ -214,7 +214,7 @@ def make_state(taps, channels=1):
     taps = real_array(taps, "taps", ndim=1)
     require(int(channels) >= 1, f"channels must be >= 1, got {channels}")
     return FirState(
-        partial=np.zeros((int(channels), 2 * taps.shape[0])),
+        partial=np.zeros((int(channels), taps.shape[0])),
         cursor=np.zeros(1, dtype=np.int64),
     )
 
@@ -229,15 +229,15 @@ def reset(state):
 def fir_step(taps, partial, cursor, x, out):
     """One sample of every channel: ``out[c] = sum_k taps[k] x_c[n - k]``.
 
-    taps (L,) contiguous, partial (C, 2L), cursor (1,) int64, x (C,), out (C,).
+    taps (L,) contiguous, partial (C, L), cursor (1,) int64, x (C,), out (C,).
     """
     length = taps.shape[0]
     rows = taps.reshape((1, length))
     position = cursor[0]
     for channel in range(x.shape[0]):
         accumulate(rows, 0, partial, channel, position, flush(x[channel]))
-        out[channel] = partial[channel, position]
-    cursor[0] = advance(partial, 0, x.shape[0], position, length)
+        out[channel] = take_output(partial, channel, position)
+    cursor[0] = (position + 1) % length
 
 
 @njit(cache=True, nogil=True)
@@ -251,8 +251,8 @@ def fir_run(taps, partial, cursor, x, y):
         # reference-count round trip each.
         for channel in range(x.shape[1]):
             accumulate(rows, 0, partial, channel, position, flush(x[n, channel]))
-            y[n, channel] = partial[channel, position]
-        position = advance(partial, 0, x.shape[1], position, length)
+            y[n, channel] = take_output(partial, channel, position)
+        position = (position + 1) % length
     cursor[0] = position
 
 
@@ -269,9 +269,9 @@ def filter_samples(taps, x, state=None):
     if state is None:
         state = make_state(taps, samples.shape[1])
     require(
-        state.partial.shape == (samples.shape[1], 2 * taps.shape[0]),
+        state.partial.shape == (samples.shape[1], taps.shape[0]),
         f"state was made for {state.partial.shape[0]} channel(s) and "
-        f"{state.partial.shape[1] // 2} taps, got {samples.shape[1]} channel(s) and {taps.shape[0]} taps",
+        f"{state.partial.shape[1]} taps, got {samples.shape[1]} channel(s) and {taps.shape[0]} taps",
     )
     out = np.empty_like(samples)
     fir_run(np.ascontiguousarray(taps), state.partial, state.cursor, samples, out)

@@ -55,7 +55,7 @@ from numba import njit
 
 from dsp import fir
 from dsp._checks import finite_number, positive_number, real_array, require
-from dsp._numerics import accumulate, advance, flush
+from dsp._numerics import accumulate, flush, take_output
 from dsp.hysteresis import HysteresisTable, electrical_charge_of
 
 TRAPEZOID_CORRECTION = np.array([-1.0 / 12.0, 7.0 / 6.0, -1.0 / 12.0])
@@ -160,7 +160,7 @@ SelfSensingBank.__doc__ = """Every actuator's chain, stacked on axis 0, in :func
 Parameters: ``charge_taps``, ``voltage_taps``, ``quadrature_taps`` (a, L), or (1, L) when every chain
 has the same filters (then shared: one copy in the cache instead of a), ``tables`` (a, 3, rows)
 (:meth:`dsp.hysteresis.HysteresisTable.kernel_table` each), ``scalars`` (a, 4) (:data:`SCALARS`).
-State: ``partial`` (3a, 2L) the FIRs' partial sums in transposed form (``dsp._numerics``), rows
+State: ``partial`` (3a, L) the FIRs' partial sums in transposed form (``dsp._numerics``), rows
 3a, 3a + 1, 3a + 2 the charge, voltage and quadrature of actuator a; ``cursors`` (a,) int64 each
 actuator's position in [0, L); ``integrators`` (a, 2): [charge_c, previous current_a]."""
 
@@ -181,7 +181,7 @@ def make_bank(chains):
     n, length = stacked[0].shape
     if all(np.array_equal(taps, taps[:1].repeat(n, axis=0)) for taps in stacked[:3]):
         stacked[:3] = [np.ascontiguousarray(taps[:1]) for taps in stacked[:3]]  # shared: a third of the cache
-    return SelfSensingBank(*stacked, partial=np.zeros((3 * n, 2 * length)), cursors=np.zeros(n, dtype=np.int64),
+    return SelfSensingBank(*stacked, partial=np.zeros((3 * n, length)), cursors=np.zeros(n, dtype=np.int64),
                            integrators=np.zeros((n, 2)))
 
 
@@ -217,10 +217,10 @@ def bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, parti
         accumulate(charge_taps, taps, partial, row, position, flush(charge))
         accumulate(voltage_taps, taps, partial, row + 1, position, voltage)
         accumulate(quadrature_taps, taps, partial, row + 2, position, voltage)
-        charge_f = partial[row, position]
-        voltage_f = partial[row + 1, position]
-        voltage_q = partial[row + 2, position]
-        cursors[a] = advance(partial, row, 3, position, length)
+        charge_f = take_output(partial, row, position)
+        voltage_f = take_output(partial, row + 1, position)
+        voltage_q = take_output(partial, row + 2, position)
+        cursors[a] = (position + 1) % length
         mechanical = charge_f - electrical_charge_of(tables, a, voltage_f, voltage_q)
         out[a, OUT_DISPLACEMENT_M] = scalars[a, GAIN_M_PER_C] * mechanical
         out[a, OUT_MECHANICAL_CHARGE_C] = mechanical
@@ -255,7 +255,7 @@ def reconstruct_all(voltage_v, current_a, params, state=None):
     require(isinstance(state, SelfSensingBank) and state.cursors.shape[0] == 1,
             "state must be a one-actuator SelfSensingBank (make_bank([params]))")
     require(
-        state.partial.shape == (3, 2 * params.charge_taps.shape[0])
+        state.partial.shape == (3, params.charge_taps.shape[0])
         and all(np.array_equal(mine[0], theirs) for mine, theirs in zip(state[:5], params.kernel_args())),
         "state was made for other params (make_bank([params]))",
     )

@@ -77,14 +77,17 @@ def _ring_part(rows, ring_data, ring_counter):
 
 @njit(cache=True, nogil=True)
 def _statistics_part(virtual, histograms, counters, sums):
+    """The loop's statistics per tick: two clock reads, the compute histogram, three RMS sums per actuator."""
     actuators = virtual.shape[1]
+    true_sums = loop.SUM_VIRTUAL + actuators
+    command_sums = loop.SUM_VIRTUAL + 2 * actuators
     for k in range(virtual.shape[0]):
         began = monotonic_ns()
         for a in range(actuators):
-            sums[1 + a] += virtual[k, a] * virtual[k, a]
-            sums[1 + actuators + a] += virtual[k, a] * virtual[k, a]
-            sums[1 + 2 * actuators + a] += virtual[k, a] * virtual[k, a]
-        sums[0] += 1.0
+            sums[loop.SUM_VIRTUAL + a] += virtual[k, a] * virtual[k, a]
+            sums[true_sums + a] += virtual[k, a] * virtual[k, a]
+            sums[command_sums + a] += virtual[k, a] * virtual[k, a]
+        sums[loop.SUM_COUNT] += 1.0
         loop._record_compute(histograms, counters, monotonic_ns() - began)
 
 
