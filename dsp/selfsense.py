@@ -192,25 +192,26 @@ def reset(bank):
     bank.integrators[:] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
-              voltage_v, current_a, out):
-    """One sample of every actuator's chain (shapes in :class:`SelfSensingBank`).
+              voltage_v, current_a, out, sample):
+    """Sample ``sample`` of every actuator's chain (the bank's shapes in :class:`SelfSensingBank`).
 
-    voltage_v (a,) V and current_a (a,) A this sample; writes ``out`` (a, OUT_SIZE):
+    voltage_v (n, a) V and current_a (n, a) A; writes ``out[sample]`` of out (n, a, OUT_SIZE):
     [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v] per
     actuator (columns ``OUT_*``); the filtered voltage shares the displacement's delay, so
-    voltage and displacement phasors have one time reference. Inlined into its callers
-    (``inline="always"``): a per-sample call boundary costs more than a chain's bookkeeping.
+    voltage and displacement phasors have one time reference. Rows by index, not views (a
+    view costs a reference count per call); inlined into its callers (``inline="always"``):
+    a per-sample call boundary costs more than a chain's bookkeeping.
     """
     length = charge_taps.shape[1]
-    for a in range(voltage_v.shape[0]):
-        current = current_a[a]
+    for a in range(voltage_v.shape[1]):
+        current = current_a[sample, a]
         charge = integrators[a, 0] + scalars[a, PERIOD_S] * (scalars[a, WEIGHT_NOW] * current
                                                              + scalars[a, WEIGHT_PREVIOUS] * integrators[a, 1])
         integrators[a, 0] = charge
         integrators[a, 1] = current
-        voltage = flush(voltage_v[a])
+        voltage = flush(voltage_v[sample, a])
         position = cursors[a]
         row = 3 * a
         taps = a if charge_taps.shape[0] > 1 else 0  # one set shared by every chain (make_bank)
@@ -222,10 +223,10 @@ def bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, parti
         voltage_q = take_output(partial, row + 2, position)
         cursors[a] = (position + 1) % length
         mechanical = charge_f - electrical_charge_of(tables, a, voltage_f, voltage_q)
-        out[a, OUT_DISPLACEMENT_M] = scalars[a, GAIN_M_PER_C] * mechanical
-        out[a, OUT_MECHANICAL_CHARGE_C] = mechanical
-        out[a, OUT_FILTERED_VOLTAGE_V] = voltage_f
-        out[a, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
+        out[sample, a, OUT_DISPLACEMENT_M] = scalars[a, GAIN_M_PER_C] * mechanical
+        out[sample, a, OUT_MECHANICAL_CHARGE_C] = mechanical
+        out[sample, a, OUT_FILTERED_VOLTAGE_V] = voltage_f
+        out[sample, a, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
 
 
 @njit(cache=True, nogil=True)
@@ -234,7 +235,7 @@ def bank_run(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partia
     """:func:`bank_step` over every row of voltage_v and current_a (n, a) into out (n, a, OUT_SIZE)."""
     for n in range(voltage_v.shape[0]):
         bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
-                  voltage_v[n], current_a[n], out[n])
+                  voltage_v, current_a, out, n)
 
 
 def reconstruct_all(voltage_v, current_a, params, state=None):

@@ -122,7 +122,8 @@ WORK_FIELDS = "voltage current selfsensed virtual filtered ppf_out fx_error fx_o
 @njit(cache=True, nogil=True)
 def make_work(fx, slots, actuators):
     """Scratch arrays of :func:`process_sample`, allocated once per run (in the order of WORK_FIELDS)."""
-    return (np.zeros(actuators), np.zeros(actuators), np.empty((actuators, selfsense.OUT_SIZE)), np.zeros(actuators),
+    return (np.zeros((1, actuators)), np.zeros((1, actuators)), np.empty((1, actuators, selfsense.OUT_SIZE)),
+            np.zeros(actuators),
             np.zeros(actuators), np.zeros(actuators), np.zeros(fx.sensors.shape[0]), np.zeros(fx.actuators.shape[0]),
             fx.scalars.copy(), np.zeros(actuators), slots.copy())
 
@@ -160,13 +161,13 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         if not np.isfinite(frame[ch]):
             finite = False
     for a in range(actuators):
-        w_voltage[a] = frame[fi.voltage + a]
-        w_current[a] = frame[fi.current + a]
+        w_voltage[0, a] = frame[fi.voltage + a]
+        w_current[0, a] = frame[fi.current + a]
     selfsense.bank_step(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
-                        w_voltage, w_current, selfsensed)
+                        w_voltage, w_current, selfsensed, 0)
     for a in range(actuators):
-        virtual[a] = selfsensed[a, selfsense.OUT_DISPLACEMENT_M]
-        filtered[a] = selfsensed[a, selfsense.OUT_FILTERED_VOLTAGE_V]
+        virtual[a] = selfsensed[0, a, selfsense.OUT_DISPLACEMENT_M]
+        filtered[a] = selfsensed[0, a, selfsense.OUT_FILTERED_VOLTAGE_V]
         if not np.isfinite(virtual[a]):
             finite = False
 

@@ -142,9 +142,9 @@ def test_per_sample_step_equals_the_array_run():
     voltage, current, _, _ = synthetic_actuator(5, seconds=0.1)
     params = ellipse_params()
     state = selfsense.make_bank([params])
-    row = np.empty((1, selfsense.OUT_SIZE))
+    row = np.empty((1, 1, selfsense.OUT_SIZE))
     stepped = np.empty((voltage.size, selfsense.OUT_SIZE))
     for n in range(voltage.size):
-        selfsense.bank_step(*state, voltage[n:n + 1], current[n:n + 1], row)
-        stepped[n] = row[0]
+        selfsense.bank_step(*state, voltage[n:n + 1, None], current[n:n + 1, None], row, 0)
+        stepped[n] = row[0, 0]
     np.testing.assert_array_equal(stepped, selfsense.reconstruct_all(voltage, current, params))

@@ -1,0 +1,80 @@
+"""How far this tree's recordings are from another tree's: the IMS regression runs in both, column by column.
+
+Usage::
+
+    git clone -q . /tmp/before && git -C /tmp/before checkout -q <commit>   # the build to compare with
+    python tools/compare_recordings.py --baseline /tmp/before
+
+Runs the two fixed-seed runs of ``tests/rt/test_ims_regression.py`` (controller off for 1 s and
+PPF + FxLMS for 2 s, seed 3, pace fast) in a fresh process per tree and prints, per run, whether the
+rows are bit-identical and the largest difference of each column relative to that column's largest
+magnitude (the worst six). Nothing is written but temporary files.
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parents[1]
+RUNS = {"off": 1.0, "ppf+fxlms": 2.0}
+PROBE = r"""
+import sys, numpy as np
+from rt import loop
+from rt.build import build
+try:
+    from hil.config import RigConfig
+except ImportError:  # a tree from before the rig config moved to hil/
+    from rt.config import RigConfig
+out = {}
+for controller, duration_s in ((c, float(d)) for c, d in (a.split("=") for a in sys.argv[2:])):
+    config = (RigConfig().replace("loop", pace="fast", duration_s=duration_s, ring_seconds=duration_s + 1.0)
+              .replace("sim", seed=3).replace("controller", mode=controller))
+    setup = build(config)
+    loop.run_loop(*setup.kernel_args())
+    rows, lost = setup.ring.reader().read()
+    out[controller] = rows
+    out[controller + " columns"] = np.array(setup.layout.ring_columns)
+np.savez(sys.argv[1], **out)
+"""
+
+
+def record(tree, path):
+    done = subprocess.run([sys.executable, "-c", PROBE, str(path)] + [f"{c}={d}" for c, d in RUNS.items()],
+                          capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree)
+    if done.returncode != 0:
+        raise SystemExit(f"compare_recordings: the runs failed in {tree}: {done.stderr.strip().splitlines()[-1]}")
+    return np.load(path)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", type=Path, required=True, help="the source tree to compare with")
+    args = parser.parse_args()
+    if not (args.baseline / "rt" / "loop.py").is_file():
+        raise SystemExit(f"compare_recordings: {args.baseline} is not a rotorsense source tree (no rt/loop.py)")
+    with tempfile.TemporaryDirectory() as folder:
+        print("recording in the baseline tree, then in this one ...", file=sys.stderr, flush=True)
+        baseline = record(args.baseline, Path(folder) / "baseline.npz")
+        this = record(HERE, Path(folder) / "this.npz")
+        for controller in RUNS:
+            old, new = baseline[controller], this[controller]
+            columns = list(this[controller + " columns"])
+            if old.shape != new.shape or list(baseline[controller + " columns"]) != columns:
+                print(f"{controller}: the recordings differ in shape or columns ({old.shape} and {new.shape})")
+                continue
+            scale = np.nanmax(np.abs(old), axis=0)
+            scale[scale == 0] = 1.0
+            relative = np.nanmax(np.abs(new - old), axis=0) / scale
+            worst = np.argsort(relative)[::-1][:6]
+            verdict = "bit-identical" if np.array_equal(old, new, equal_nan=True) else "differ"
+            print(f"{controller} ({old.shape[0]} rows): {verdict}; largest difference relative to the column's "
+                  f"largest magnitude: " + ", ".join(f"{columns[i]} {relative[i]:.1e}" for i in worst))
+
+
+if __name__ == "__main__":
+    main()
