@@ -47,11 +47,15 @@ def flush(value):
 # column p, which is then cleared for the output L samples later.
 #
 # Flushing: the inputs are flushed (``flush``) before they enter, so every
-# stored partial sum is a sum of products of a normal number >= FLUSH_BELOW
-# and a tap; with |tap| > 1e-100 none of them can be subnormal.
+# product is a multiple of ulp(FLUSH_BELOW |tap|) ~ 2e-16 FLUSH_BELOW |tap|,
+# and so is every partial sum however they cancel: with |tap| > 1e-90 that
+# is above the subnormal range (2.2e-308). Filter taps are nowhere near.
+#
+# Both helpers are inlined into their callers (``inline="always"``): a call
+# per filter and sample costs a short filter more than its arithmetic.
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def accumulate(taps, tap_row, partial, row, position, value):
     """``partial[row, (position + k) mod L] += taps[tap_row, k] * value`` for every k < L = taps.shape[1]."""
     length = np.uint64(taps.shape[1])
@@ -63,7 +67,7 @@ def accumulate(taps, tap_row, partial, row, position, value):
         partial[row, k - first] += taps[tap_row, k] * value
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def take_output(partial, row, position):
     """The complete output at ``position`` of ``partial[row]``; the slot is cleared for the output L samples on."""
     value = partial[row, position]

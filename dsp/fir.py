@@ -242,7 +242,7 @@ def fir_step(taps, partial, cursor, x, out):
 
 @njit(cache=True, nogil=True)
 def fir_run(taps, partial, cursor, x, y):
-    """``fir_step`` over every row of x (n, C) into y (n, C)."""
+    """``fir_step`` over every row of x (n, C) into y (n, C); taps (L,) contiguous."""
     length = taps.shape[0]
     rows = taps.reshape((1, length))
     position = cursor[0]
@@ -260,7 +260,7 @@ def filter_samples(taps, x, state=None):
     """Filter ``x`` of shape (n,) or (n, channels) with the compiled kernel.
 
     Returns y of the same shape. Pass a :class:`FirState` from
-    :func:`make_state` to carry the delay line across calls (chunked
+    :func:`make_state` to carry the partial sums across calls (chunked
     processing); without one the filter starts from rest, like
     ``scipy.signal.lfilter(taps, 1.0, x, axis=0)``.
     """
@@ -273,6 +273,8 @@ def filter_samples(taps, x, state=None):
         f"state was made for {state.partial.shape[0]} channel(s) and "
         f"{state.partial.shape[1]} taps, got {samples.shape[1]} channel(s) and {taps.shape[0]} taps",
     )
+    require(0 <= int(state.cursor[0]) < taps.shape[0],
+            f"state's cursor must lie in [0, {taps.shape[0]}), got {int(state.cursor[0])}")
     out = np.empty_like(samples)
     fir_run(np.ascontiguousarray(taps), state.partial, state.cursor, samples, out)
     return out[:, 0] if was_1d else out

@@ -337,13 +337,13 @@ def fit_table(runs, method="harmonic"):
 def electrical_charge(table, voltage_v, quadrature_v):
     """Per-sample electrical charge (C) of the ellipse model.
 
-    table: (3, k) from :meth:`HysteresisTable.kernel_table`; voltage_v and
-    quadrature_v: the filtered voltage and its quadrature (V).
+    table: (3, k) C-contiguous, from :meth:`HysteresisTable.kernel_table`;
+    voltage_v and quadrature_v: the filtered voltage and its quadrature (V).
     """
     return electrical_charge_of(table.reshape((1, table.shape[0], table.shape[1])), 0, voltage_v, quadrature_v)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def electrical_charge_of(tables, index, voltage_v, quadrature_v):
     """:func:`electrical_charge` with table ``index`` of a stack ``tables`` (n, 3, k) (no per-call view)."""
     amplitude = np.sqrt(voltage_v * voltage_v + quadrature_v * quadrature_v)

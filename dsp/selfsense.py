@@ -134,7 +134,8 @@ class SelfSensingParams:
         return (self.charge_taps.shape[0] - 1) // 2
 
     def kernel_args(self):
-        """The arrays the compiled step takes, in its argument order."""
+        """(charge_taps, voltage_taps, quadrature_taps, table (3, k), scalars (4,)): the chain's parameters,
+        which :func:`make_bank` stacks, one row per actuator, in :func:`bank_step`'s argument order."""
         return (
             self.charge_taps,
             self.voltage_taps,
@@ -260,6 +261,8 @@ def reconstruct_all(voltage_v, current_a, params, state=None):
         and all(np.array_equal(mine[0], theirs) for mine, theirs in zip(state[:5], params.kernel_args())),
         "state was made for other params (make_bank([params]))",
     )
+    require(state.cursors.shape == (1,) and 0 <= int(state.cursors[0]) < params.charge_taps.shape[0]
+            and state.integrators.shape == (1, 2), "state is not a one-chain bank at a valid position")
     out = np.empty((voltage.shape[0], 1, OUT_SIZE))
     bank_run(*state, voltage[:, None], current[:, None], out)
     return out[:, 0, :]

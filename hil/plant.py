@@ -254,11 +254,13 @@ current's ``current_offset_a``, ``current_drift_a`` and
 ``current_drift_rad_s``; ``fused_speeds`` (S,) rad/s, the speeds the
 profile holds (a constant speed, steps, the hold after a ramp), and ``fused``
 (S, 2 modes + 3 k, 2 modes) the step at each of them as one matrix
-(:func:`fused_rk4`): at those speeds one tick is one matrix-vector product,
-elsewhere (a speed that changes within the step) the four stages;
+(:func:`fused_rk4`): a step that starts at one of those speeds with a zero
+slope is one matrix-vector product, a step within a ramp the four stages
+(both take the speed and slope at the step's start, so a step in which a
+ramp begins or a jump falls is the same either way);
 ``frame``: the :class:`hil.layout.FrameIndex` it writes. (The per-actuator values share one array: each array a compiled
-kernel takes out of a tuple costs it a reference count per call.) The five
-matrices are stored column-major (Fortran order): the step forms each
+kernel takes out of a tuple costs it a reference count per call.) The six
+matrices (damping, gyroscopic, input, output, residual, residual_rate) are stored column-major (Fortran order): the step forms each
 matrix-vector product column by column, ``out[:] += M[:, j] * x[j]``, which
 the compiler vectorises over contiguous columns while every output element
 is summed in the same order as a row-by-row dot product (so the results are
@@ -272,8 +274,8 @@ wrapped (NaN otherwise), its cosine and sine (the next step starts there: one si
 overwrites, allocated once so that a tick allocates nothing: stages (6, modes) [k1, k2, k3, k4, eta and
 eta' of a stage], inputs (6, actuators + 2) [command held, voltage at the step's start, u at the
 step's start, middle and end, u' at its end],
-damping_now (modes, modes) column-major: modal damping + speed x modal gyroscopic, formed once per
-distinct speed (at a constant speed once per run)."""
+damping_now (modes, modes) column-major: modal damping + speed x modal gyroscopic, formed by the
+four-stage step whenever its speed changes (the fused step, at a held speed, needs none)."""
 
 
 def held_speeds_rad_s(profile):
@@ -566,7 +568,8 @@ def _rk4_step(lam, damp, gyro, b, omega0, omega_m, omega1, h, clock, damping_now
 
 @njit(cache=True, nogil=True)
 def fused_rk4(lam, damp, gyro, b, omega, h):
-    """The RK4 step at a constant speed as one matrix: (2 modes + 3 inputs, 2 modes), row j the column j of F in
+    """The RK4 step at a constant speed as one matrix: (2 modes + 3 k, 2 modes) for k inputs, row j the
+    column j of F in
 
         [eta; eta'](t + h) = F [eta; eta'; u(t); u(t + h/2); u(t + h)].
 

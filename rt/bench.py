@@ -20,11 +20,13 @@ writes the numbers, ``--write BENCHMARKS.md`` replaces its rt-bench section.
 
 ``--parts`` measures something else instead: where the fused tick's time goes,
 each part of the loop timed on its own over one run's data (:mod:`rt.tick_parts`),
-in its own section of the file ``--write`` names.
+in its own section of the file ``--write`` names. It runs in the calling thread,
+unpinned and without real-time privileges: it compares parts, not latencies.
 """
 
 import argparse
 import json
+import os
 import platform
 import sys
 import threading
@@ -212,13 +214,21 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="rt-bench", description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=10.0, help="seconds for the floor and for the loop (default 10)")
     parser.add_argument("--json", type=Path, help="write the numbers as JSON")
-    parser.add_argument("--write", type=Path, metavar="MARKDOWN", help="replace the rt-bench section of this file")
+    parser.add_argument("--write", type=Path, metavar="MARKDOWN",
+                        help="replace the rt-bench section of this file (with --parts: its --parts section)")
     parser.add_argument("--parts", action="store_true",
                         help="instead: time each part of the tick on its own (plant, self-sensing, controllers, "
                              "safety, ring, statistics, the controller side, the whole tick)")
     parser.add_argument("--ticks", type=int, default=50_000, help="--parts: ticks per part and round (default 50000)")
     parser.add_argument("--rounds", type=int, default=7, help="--parts: rounds, parts alternating (default 7)")
     args = parser.parse_args(argv)
+    given = set(argv if argv is not None else sys.argv[1:])
+    if args.parts and any(flag.split("=")[0] == "--duration" for flag in given):
+        print("rt-bench: --duration has no effect with --parts (it times --ticks ticks per part)", file=sys.stderr)
+        return 2
+    if not args.parts and any(flag.split("=")[0] in ("--ticks", "--rounds") for flag in given):
+        print("rt-bench: --ticks and --rounds go with --parts", file=sys.stderr)
+        return 2
     if args.parts:
         return parts_main(args, argv)
     if not 0.1 <= args.duration <= 600:
@@ -232,7 +242,7 @@ def main(argv=None):
     naive = naive_pipeline()
     ratio = 1e6 * np.median(naive) / run["compute_time_us"]["p50"]
     result = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-              "machine": f"{platform.processor() or platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores, "
+              "machine": f"{platform.processor() or platform.machine()}, {len(os.sched_getaffinity(0))} cores, "
                          f"Linux {platform.release()}, Python {platform.python_version()}",
               "stall_floor": floor, "loop": run, "naive": naive, "ratio": ratio}
     command = " ".join(["rt-bench"] + (argv if argv is not None else sys.argv[1:]))
@@ -263,7 +273,7 @@ def parts_main(args, argv):
                                  progress=lambda done, total: print(f"round {done}/{total}", file=sys.stderr,
                                                                     flush=True))
     command = " ".join(["rt-bench"] + (argv if argv is not None else sys.argv[1:]))
-    machine = (f"{platform.processor() or platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores, "
+    machine = (f"{platform.processor() or platform.machine()}, {len(os.sched_getaffinity(0))} cores, "
                f"Linux {platform.release()}, Python {platform.python_version()}")
     text = "\n".join([PARTS_BEGIN, f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine}, "
                                     f"command `{command}` (IMS preset, 8000 rpm, PPF + FxLMS 2x2).", "",

@@ -133,11 +133,11 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
                    excitation, control, work, out, row):
     """One sample: self-sensing -> controllers -> safety -> ring row; returns the safety mode.
 
-    ``frame`` in the layout ``fi`` (hil.layout.FrameIndex); ``fresh``: the frame is a new
+    ``frame`` in the layout ``lay.frame`` (hil.layout.FrameIndex); ``fresh``: the frame is a new
     measurement (False: held over a lost sample, not summed); ``link_fault``: a ``safety.FAULT_*``
     code to latch now (0: none); ``excitation`` (n, actuators) V is added to the command from tick
     ``T_EXCITE_TICK`` on (identification runs). The ring row is written into ``row`` (the ring's
-    next slot itself: no copy) in the layout ``ri``, the command (V) into ``out`` (actuators,).
+    next slot itself: no copy) in the layout ``lay.ring``, the command (V) into ``out`` (actuators,).
 
     ``work``: the scratch arrays of :func:`make_work` (:data:`WORK_FIELDS`). Inlined into both
     loops (``inline="always"``): called, it costs the tick its argument passing and a reference

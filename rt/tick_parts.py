@@ -135,8 +135,6 @@ def record(ticks=50_000, speed_rpm=8000.0, controller="ppf+fxlms"):
     return setup, frames, rows
 
 
-
-
 def measure(ticks=50_000, rounds=7, speed_rpm=8000.0, controller="ppf+fxlms", progress=None):
     """ns per tick of every part in :data:`PARTS`: {part: [one value per round]}; checks the replay first."""
     setup, frames, rows = record(ticks, speed_rpm, controller)

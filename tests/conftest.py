@@ -11,8 +11,9 @@ def assert_samples_equal(actual, reference, rtol=1e-12):
     """Sample-by-sample equality to ``rtol`` of the reference's peak magnitude.
 
     Relative to the peak rather than to each sample: a sample near a zero
-    crossing has no meaningful relative error, and the kernels' four-way
-    accumulation differs from a left-to-right sum by rounding only.
+    crossing has no meaningful relative error, and the kernels' summation
+    order (the FIRs' transposed form, for one) differs from a reference's by
+    rounding only.
     """
     actual = np.asarray(actual)
     reference = np.asarray(reference)

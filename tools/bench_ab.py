@@ -58,7 +58,8 @@ def measure_cli(tree, duration_s):
                                str(duration_s), "--controller", "ppf+fxlms", "--summary-json", str(summary)],
                               capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree)
         if done.returncode != 0:
-            raise SystemExit(f"bench_ab: rt-loop failed in {tree}: {done.stderr.strip().splitlines()[-1]}")
+            last = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+        raise SystemExit(f"bench_ab: rt-loop failed in {tree}: {last}")
         result = json.loads(summary.read_text())
     return result["realtime_factor"], result["compute_time_us"]["p50"]
 
@@ -67,7 +68,8 @@ def measure(tree, ticks):
     done = subprocess.run([sys.executable, "-c", PROBE, str(ticks)], capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree)
     if done.returncode != 0:
-        raise SystemExit(f"bench_ab: the probe failed in {tree}: {done.stderr.strip().splitlines()[-1]}")
+        last = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+        raise SystemExit(f"bench_ab: the probe failed in {tree}: {last}")
     return json.loads(done.stdout.strip().splitlines()[-1])["tick_us"]
 
 

@@ -4,11 +4,14 @@ Usage::
 
     git clone -q . /tmp/before && git -C /tmp/before checkout -q <commit>   # the build to compare with
     python tools/compare_recordings.py --baseline /tmp/before
+    python tools/compare_recordings.py --baseline /tmp/before --write-reference ims_reference.npz
 
 Runs the two fixed-seed runs of ``tests/rt/test_ims_regression.py`` (controller off for 1 s and
 PPF + FxLMS for 2 s, seed 3, pace fast) in a fresh process per tree and prints, per run, whether the
 rows are bit-identical and the largest difference of each column relative to that column's largest
-magnitude (the worst six). Nothing is written but temporary files.
+magnitude (the worst six). ``--write-reference PATH`` also writes the baseline's rows in the form
+that test reads (every 100th row, the stop ramp's rows, each column's largest magnitude); nothing
+else is written but temporary files.
 """
 
 import argparse
@@ -37,6 +40,8 @@ for controller, duration_s in ((c, float(d)) for c, d in (a.split("=") for a in 
     setup = build(config)
     loop.run_loop(*setup.kernel_args())
     rows, lost = setup.ring.reader().read()
+    if lost:
+        raise SystemExit(f"{controller}: the ring lost {lost} rows")
     out[controller] = rows
     out[controller + " columns"] = np.array(setup.layout.ring_columns)
 np.savez(sys.argv[1], **out)
@@ -47,20 +52,46 @@ def record(tree, path):
     done = subprocess.run([sys.executable, "-c", PROBE, str(path)] + [f"{c}={d}" for c, d in RUNS.items()],
                           capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree)
     if done.returncode != 0:
-        raise SystemExit(f"compare_recordings: the runs failed in {tree}: {done.stderr.strip().splitlines()[-1]}")
-    return np.load(path)
+        last = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+        raise SystemExit(f"compare_recordings: the runs failed in {tree}: {last}")
+    with np.load(path) as recorded:
+        return {key: recorded[key] for key in recorded.files}
+
+
+STOP_RAMP_TICKS = 26  # the loop's stop ramp after the run's last tick
+
+
+def write_reference(recorded, path):
+    """The reference tests/rt/test_ims_regression.py reads, from one tree's recordings."""
+    out = {"columns": recorded["off columns"]}
+    for controller in RUNS:
+        rows = recorded[controller]
+        ticks = np.union1d(np.arange(0, rows.shape[0], 100), np.arange(rows.shape[0] - STOP_RAMP_TICKS, rows.shape[0]))
+        name = controller.replace("+", "_")
+        out[f"{name}_ticks"] = ticks
+        out[f"{name}_rows"] = rows[ticks]
+        out[f"{name}_column_max"] = np.nanmax(np.abs(rows), axis=0)
+        out[f"{name}_shape"] = np.array(rows.shape)
+    np.savez_compressed(path, **out)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, required=True, help="the source tree to compare with")
+    parser.add_argument("--write-reference", type=Path, metavar="PATH",
+                        help="also write the baseline's rows as the IMS regression test's reference (.npz)")
     args = parser.parse_args()
+    if args.write_reference is not None and not args.write_reference.parent.is_dir():
+        raise SystemExit(f"compare_recordings: {args.write_reference.parent} is not a folder")
     if not (args.baseline / "rt" / "loop.py").is_file():
         raise SystemExit(f"compare_recordings: {args.baseline} is not a rotorsense source tree (no rt/loop.py)")
     with tempfile.TemporaryDirectory() as folder:
         print("recording in the baseline tree, then in this one ...", file=sys.stderr, flush=True)
         baseline = record(args.baseline, Path(folder) / "baseline.npz")
         this = record(HERE, Path(folder) / "this.npz")
+        if args.write_reference is not None:
+            write_reference(baseline, args.write_reference)
+            print(f"wrote {args.write_reference}", file=sys.stderr)
         for controller in RUNS:
             old, new = baseline[controller], this[controller]
             columns = list(this[controller + " columns"])

@@ -3,6 +3,7 @@ import pytest
 
 from dsp import hysteresis as hy
 from dsp import selfsense
+from tests.conftest import assert_samples_equal
 
 RATE_HZ = 10_000.0
 CAPACITANCE_F = 2.0e-6
@@ -138,13 +139,58 @@ def test_bad_inputs_are_refused():
         selfsense.reconstruct(np.zeros(5), np.zeros(5), params, selfsense.make_bank([other]))
 
 
-def test_per_sample_step_equals_the_array_run():
-    voltage, current, _, _ = synthetic_actuator(5, seconds=0.1)
+def numpy_chain(voltage, current, params):
+    """The chain of the module docstring written with numpy alone: trapezoid or mean-current integral,
+    np.convolve with each FIR, the ellipse model of HysteresisTable.electrical_charge_c."""
+    period = 1.0 / params.rate_hz
+    if params.current_sampling == "instantaneous":
+        charge = np.cumsum(period * 0.5 * (current + np.concatenate([[0.0], current[:-1]])))
+    else:
+        charge = np.cumsum(period * current)
+    n = voltage.size
+    charge_f = np.convolve(charge, params.charge_taps)[:n]
+    voltage_f = np.convolve(voltage, params.voltage_taps)[:n]
+    voltage_q = np.convolve(voltage, params.quadrature_taps)[:n]
+    mechanical = charge_f - params.hysteresis.electrical_charge_c(voltage_f, voltage_q)
+    return params.gain_m_per_c * mechanical, voltage_f
+
+
+@pytest.mark.parametrize("sampling", ["instantaneous", "average"])
+def test_the_compiled_chain_equals_the_chain_written_with_numpy(sampling):
+    voltage, current, _, _ = synthetic_actuator(5, seconds=0.3)
+    params = ellipse_params(current_sampling=sampling)
+    rows = selfsense.reconstruct_all(voltage, current, params)
+    displacement, filtered = numpy_chain(voltage, current, params)
+    assert_samples_equal(rows[:, selfsense.OUT_DISPLACEMENT_M], displacement, rtol=1e-10)
+    assert_samples_equal(rows[:, selfsense.OUT_FILTERED_VOLTAGE_V], filtered, rtol=1e-12)
+
+
+def test_a_bank_of_chains_with_their_own_filters_equals_each_chain_alone():
+    chains = [ellipse_params(order=200), ellipse_params(order=200, pass_lo_hz=60.0),
+              ellipse_params(order=200, pass_hi_hz=800.0)]
+    bank = selfsense.make_bank(chains)
+    assert bank.charge_taps.shape == (3, chains[0].charge_taps.size)  # not shared: each its own
+    signals = [synthetic_actuator(seed, seconds=0.2) for seed in (7, 8, 9)]
+    voltage = np.column_stack([s[0] for s in signals])
+    current = np.column_stack([s[1] for s in signals])
+    out = np.empty((voltage.shape[0], 3, selfsense.OUT_SIZE))
+    selfsense.bank_run(*bank, voltage, current, out)
+    for a, chain in enumerate(chains):
+        np.testing.assert_array_equal(out[:, a], selfsense.reconstruct_all(voltage[:, a], current[:, a], chain))
+    shared = selfsense.make_bank([chains[0], chains[0]])
+    assert shared.charge_taps.shape == (1, chains[0].charge_taps.size)
+
+
+def test_a_bank_refuses_chains_of_different_lengths():
+    with pytest.raises(ValueError, match="must share the shape of their charge_taps"):
+        selfsense.make_bank([ellipse_params(order=200), ellipse_params(order=100)])
+    with pytest.raises(ValueError, match="at least one"):
+        selfsense.make_bank([])
+
+
+def test_a_state_at_an_impossible_position_is_refused():
     params = ellipse_params()
     state = selfsense.make_bank([params])
-    row = np.empty((1, 1, selfsense.OUT_SIZE))
-    stepped = np.empty((voltage.size, selfsense.OUT_SIZE))
-    for n in range(voltage.size):
-        selfsense.bank_step(*state, voltage[n:n + 1, None], current[n:n + 1, None], row, 0)
-        stepped[n] = row[0, 0]
-    np.testing.assert_array_equal(stepped, selfsense.reconstruct_all(voltage, current, params))
+    state.cursors[0] = params.charge_taps.size
+    with pytest.raises(ValueError, match="valid position"):
+        selfsense.reconstruct(np.zeros(5), np.zeros(5), params, state)

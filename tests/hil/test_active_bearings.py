@@ -133,6 +133,6 @@ def test_a_cage_of_three_planes_does_not_depend_on_the_order_its_planes_are_list
 
     # Listing the planes in another order assembles the same matrices in another order: the eigenvalues
     # then differ by LAPACK's rounding, which is CPU-dependent (1e-11 relative seen with OpenBLAS's
-    # Haswell kernels); a real dependence on the order would move them by far more than 1e-9.
-    assert np.allclose(frequencies([8, 10, 12]), frequencies([8, 12, 10]), rtol=1e-9)
-    assert np.allclose(frequencies([8, 10, 12]), frequencies([12, 10, 8]), rtol=1e-9)
+    # Haswell kernels); a real dependence on the order would move them by far more than 1e-10.
+    assert np.allclose(frequencies([8, 10, 12]), frequencies([8, 12, 10]), rtol=1e-10)
+    assert np.allclose(frequencies([8, 10, 12]), frequencies([12, 10, 8]), rtol=1e-10)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hil.plant import (Plant, PlantConfig, SensorNoise, SpeedProfile, Unbalance, _rk4_step, fused_rk4,
-                       held_speeds_rad_s, plant_run)
+from hil.plant import (Plant, PlantConfig, SensorNoise, SpeedProfile, Unbalance, _fused_entry, _rk4_step, _speed,
+                       fused_rk4, held_speeds_rad_s, plant_run)
 from hil.presets import preset_path
 from hil.rotor import RPM_TO_RAD_S, load_spec
 
@@ -56,15 +56,27 @@ def test_a_run_with_the_fused_step_equals_the_staged_run_to_rounding(rotor, prof
     plant_run(staged_only(plant), plant.make_state(), commands, staged)
     scale = np.max(np.abs(staged), axis=0)
     scale[scale == 0] = 1.0
-    assert np.max(np.abs(fused - staged) / scale) <= 1e-12
-    assert plant.kernel.fused_speeds.size >= 1 and not np.array_equal(fused, staged)  # fused ran: it rounds otherwise
+    assert np.max(np.abs(fused - staged) / scale) <= 1e-13  # 2e-14 measured
+    # every tick that starts with a zero slope found its fused matrix (so none fell back to the stages)
+    table, k = plant.kernel.profile, plant.kernel
+    for t in np.arange(ticks) / RATE_HZ:
+        omega, alpha = _speed(table, t)
+        if alpha == 0.0:
+            assert _fused_entry(k.fused_speeds, omega) >= 0, t
 
 
-def test_held_speeds_are_the_profile_values_the_speed_rests_on():
-    def held(profile):
-        return sorted(held_speeds_rad_s(profile.kernel_table()) / RPM_TO_RAD_S)
-
-    assert held(SpeedProfile.constant(8000.0)) == pytest.approx([8000.0])
-    assert held(SpeedProfile.steps([(0.0, 7000.0), (2.0, 9000.0), (4.0, 7000.0)])) == pytest.approx([7000.0, 9000.0])
-    assert held(SpeedProfile.ramp(8000.0, 12000.0, 10.0)) == pytest.approx([12000.0])  # held after the end only
-    assert held(SpeedProfile.ramp(8000.0, 12000.0, 10.0, hold_s=1.0)) == pytest.approx([8000.0, 12000.0])
+@pytest.mark.parametrize("profile, rpm, times_s", [
+    (SpeedProfile.constant(8000.0), [8000.0], [0.0, 1.0, 100.0]),
+    (SpeedProfile.steps([(0.0, 7000.0), (2.0, 9000.0), (4.0, 7000.0)]), [7000.0, 9000.0], [0.0, 1.9, 2.0, 3.5, 4.0, 9.0]),
+    (SpeedProfile.ramp(8000.0, 12000.0, 10.0), [12000.0], [10.0, 11.0]),  # held after the end only
+    (SpeedProfile.ramp(8000.0, 12000.0, 10.0, hold_s=1.0), [8000.0, 12000.0], [0.0, 0.5, 11.0, 20.0]),
+])
+def test_held_speeds_are_exactly_what_the_step_reads_while_the_speed_rests(profile, rpm, times_s):
+    table = profile.kernel_table()
+    held = held_speeds_rad_s(table)
+    np.testing.assert_allclose(sorted(held / RPM_TO_RAD_S), rpm, rtol=1e-15)
+    for t in times_s:  # the step finds its matrix by equality: the value must be _speed's, bit for bit
+        omega, alpha = _speed(table, t)
+        assert alpha == 0.0 and omega in held, t
+    if len(table[0]) > 1 and table[1, 0] != table[1, -1]:  # inside a ramp the slope is not zero
+        assert _speed(table, 0.5 * (table[0, -2] + table[0, -1]))[1] != 0.0

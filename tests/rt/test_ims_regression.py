@@ -7,23 +7,26 @@ Two fixed-seed runs, as
 
 write them (the whole ``/ticks``: 30 columns, the run and its 26-tick stop ramp).
 
-**Within rounding, on any machine.** ``data/ims_reference.npz`` holds every 100th row of both runs
-as commit 990ed47 (the build before the faster-tick change, itself bit-identical to 1ee4ad8, the
-build before the rig description drove the core) wrote them on this project's machine. Every
-column must agree with it to 1e-8 of that column's largest magnitude. Why that bound: the same
-build on the same machine differs from itself by up to 1.2e-10 with OpenBLAS's Sandybridge or
-Prescott kernels instead of its Haswell ones (``OPENBLAS_CORETYPE``: the FE model's degenerate
-mode pairs come out of LAPACK rotated differently), so a CPU of another family may move a run
-that far; the faster tick's own arithmetic (the FIRs summed in transposed form, the RK4 step as
-one matrix at a constant speed) moves it by at most 1e-14 (BENCHMARKS.md). Anything that changes
-the model, the filters, the controllers or the noise moves it by orders of magnitude more.
+**Within rounding, on any machine.** ``data/ims_reference.npz`` holds every 100th row and the
+26 rows of the stop ramp of both runs as commit 990ed47 (the build before the faster-tick change,
+itself bit-identical to 1ee4ad8, the build before the rig description drove the core) wrote them
+on this project's machine (``python tools/compare_recordings.py --baseline TREE
+--write-reference PATH`` writes such a file from any tree). Every column must agree with it to
+1e-9 of that column's largest magnitude. Why that bound: the same build on the same machine
+differs from itself by up to 1.2e-10 with OpenBLAS's Sandybridge or Prescott kernels instead of
+its Haswell ones (``OPENBLAS_CORETYPE``: the FE model's degenerate mode pairs come out of LAPACK
+rotated differently), so a CPU of another family may move a run that far; the faster tick's own
+arithmetic (the FIRs summed in transposed form, the RK4 step as one matrix at a constant speed)
+moves it by about 1e-14 (BENCHMARKS.md). Anything that changes the model, the filters, the
+controllers or the noise moves it by orders of magnitude more.
 
 **Bit for bit, in the environment the digests were taken in** (library versions, the CPU LLVM
-compiles for, OpenBLAS's kernel set): SHA-256 of the whole rows of this build. Elsewhere that
+compiles for and numba's CPU settings, the kernel set of every OpenBLAS loaded): SHA-256 of the whole rows of this build. Elsewhere that
 part says why it does not apply instead of failing.
 """
 
 import hashlib
+import os
 from pathlib import Path
 
 import llvmlite.binding as llvm
@@ -31,6 +34,7 @@ import numba
 import numpy as np
 import pytest
 import scipy
+import scipy.linalg  # noqa: F401 - loads its OpenBLAS, which the environment names
 from threadpoolctl import threadpool_info
 
 from rt import loop
@@ -39,8 +43,9 @@ from hil.config import RigConfig
 
 REFERENCE = Path(__file__).parent / "data" / "ims_reference.npz"
 RUNS = {"off": 1.0, "ppf+fxlms": 2.0}
-TOLERANCE = 1e-8  # of each column's largest magnitude (module docstring)
-DIGESTS_TAKEN_IN = {"numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1", "cpu": "znver3", "openblas": "Haswell"}
+TOLERANCE = 1e-9  # of each column's largest magnitude (module docstring)
+DIGESTS_TAKEN_IN = {"numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1", "cpu": "znver3", "numba_cpu": ("", ""),
+                    "openblas": ("Haswell", "Haswell")}
 DIGESTS = {
     "off": "ef6e693165a3f101cc027f29a5cfae06924e8591d98ceb1c21964278a14fae0c",
     "ppf+fxlms": "83f32f68e2e137b64b243aa5e8f582a3789594bc5af1487379b25d02a18d5e96",
@@ -48,9 +53,11 @@ DIGESTS = {
 
 
 def environment():
-    openblas = [i.get("architecture") for i in threadpool_info() if i.get("internal_api") == "openblas"]
+    openblas = tuple(sorted(i.get("architecture") or "" for i in threadpool_info() if i.get("internal_api") == "openblas"))
     return {"numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__,
-            "cpu": llvm.get_host_cpu_name(), "openblas": openblas[0] if openblas else None}
+            "cpu": llvm.get_host_cpu_name(), "numba_cpu": (os.environ.get("NUMBA_CPU_NAME", ""),
+                                                           os.environ.get("NUMBA_CPU_FEATURES", "")),
+            "openblas": openblas}
 
 
 @pytest.fixture(scope="module", params=sorted(RUNS))
