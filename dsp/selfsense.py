@@ -135,7 +135,7 @@ class SelfSensingParams:
 
     def kernel_args(self):
         """(charge_taps, voltage_taps, quadrature_taps, table (3, k), scalars (4,)): the chain's parameters,
-        which :func:`make_bank` stacks, one row per actuator, in :func:`bank_step`'s argument order."""
+        which :func:`make_bank` stacks, one row per actuator, in :func:`bank_run`'s argument order."""
         return (
             self.charge_taps,
             self.voltage_taps,
@@ -156,7 +156,7 @@ def chain_response(params, freq_hz):
 
 SelfSensingBank = namedtuple("SelfSensingBank", "charge_taps voltage_taps quadrature_taps tables scalars partial "
                                                 "cursors integrators")
-SelfSensingBank.__doc__ = """Every actuator's chain, stacked on axis 0, in :func:`bank_step`'s argument order.
+SelfSensingBank.__doc__ = """Every actuator's chain, stacked on axis 0, in :func:`bank_run`'s argument order.
 
 Parameters: ``charge_taps``, ``voltage_taps``, ``quadrature_taps`` (a, L), or (1, L) when every chain
 has the same filters (then shared: one copy in the cache instead of a), ``tables`` (a, 3, rows)
@@ -193,54 +193,46 @@ def reset(bank):
     bank.integrators[:] = 0.0
 
 
-@njit(cache=True, nogil=True, inline="always")
-def bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
-              voltage_v, current_a, out, sample):
-    """Sample ``sample`` of every actuator's chain (the bank's shapes in :class:`SelfSensingBank`).
-
-    voltage_v (n, a) V and current_a (n, a) A; writes ``out[sample]`` of out (n, a, OUT_SIZE):
-    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v] per
-    actuator (columns ``OUT_*``); the filtered voltage shares the displacement's delay, so
-    voltage and displacement phasors have one time reference. Rows by index, not views (a
-    view costs a reference count per call); inlined into its callers (``inline="always"``):
-    a per-sample call boundary costs more than a chain's bookkeeping.
-    """
-    length = charge_taps.shape[1]
-    for a in range(voltage_v.shape[1]):
-        current = current_a[sample, a]
-        charge = integrators[a, 0] + scalars[a, PERIOD_S] * (scalars[a, WEIGHT_NOW] * current
-                                                             + scalars[a, WEIGHT_PREVIOUS] * integrators[a, 1])
-        integrators[a, 0] = charge
-        integrators[a, 1] = current
-        voltage = flush(voltage_v[sample, a])
-        position = cursors[a]
-        row = 3 * a
-        taps = a if charge_taps.shape[0] > 1 else 0  # one set shared by every chain (make_bank)
-        accumulate(charge_taps, taps, partial, row, position, flush(charge))
-        accumulate(voltage_taps, taps, partial, row + 1, position, voltage)
-        accumulate(quadrature_taps, taps, partial, row + 2, position, voltage)
-        charge_f = take_output(partial, row, position)
-        voltage_f = take_output(partial, row + 1, position)
-        voltage_q = take_output(partial, row + 2, position)
-        cursors[a] = (position + 1) % length
-        mechanical = charge_f - electrical_charge_of(tables, a, voltage_f, voltage_q)
-        out[sample, a, OUT_DISPLACEMENT_M] = scalars[a, GAIN_M_PER_C] * mechanical
-        out[sample, a, OUT_MECHANICAL_CHARGE_C] = mechanical
-        out[sample, a, OUT_FILTERED_VOLTAGE_V] = voltage_f
-        out[sample, a, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
-
-
 @njit(cache=True, nogil=True)
 def bank_run(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
              voltage_v, current_a, out):
-    """:func:`bank_step` over every row of voltage_v and current_a (n, a) into out (n, a, OUT_SIZE)."""
-    for n in range(voltage_v.shape[0]):
-        bank_step(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partial, cursors, integrators,
-                  voltage_v, current_a, out, n)
+    """Every actuator's chain over the rows of voltage_v (n, a) V and current_a (n, a) A, into out (n, a, OUT_SIZE).
+
+    The bank's arrays as in :class:`SelfSensingBank`. Per row and actuator:
+    [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v] (columns
+    ``OUT_*``); the filtered voltage shares the displacement's delay, so voltage and
+    displacement phasors have one time reference. The loop calls it once a tick with one row
+    (n = 1): a plain call takes its arrays as they are, where an inlined one (numba's
+    ``inline="always"``) would pay a reference count for each array at every call.
+    """
+    length = charge_taps.shape[1]
+    for sample in range(voltage_v.shape[0]):
+        for a in range(voltage_v.shape[1]):
+            current = current_a[sample, a]
+            charge = integrators[a, 0] + scalars[a, PERIOD_S] * (scalars[a, WEIGHT_NOW] * current
+                                                                 + scalars[a, WEIGHT_PREVIOUS] * integrators[a, 1])
+            integrators[a, 0] = charge
+            integrators[a, 1] = current
+            voltage = flush(voltage_v[sample, a])
+            position = cursors[a]
+            row = 3 * a
+            taps = a if charge_taps.shape[0] > 1 else 0  # one set shared by every chain (make_bank)
+            accumulate(charge_taps, taps, partial, row, position, flush(charge))
+            accumulate(voltage_taps, taps, partial, row + 1, position, voltage)
+            accumulate(quadrature_taps, taps, partial, row + 2, position, voltage)
+            charge_f = take_output(partial, row, position)
+            voltage_f = take_output(partial, row + 1, position)
+            voltage_q = take_output(partial, row + 2, position)
+            cursors[a] = position + 1 if position + 1 < length else 0
+            mechanical = charge_f - electrical_charge_of(tables, a, voltage_f, voltage_q)
+            out[sample, a, OUT_DISPLACEMENT_M] = scalars[a, GAIN_M_PER_C] * mechanical
+            out[sample, a, OUT_MECHANICAL_CHARGE_C] = mechanical
+            out[sample, a, OUT_FILTERED_VOLTAGE_V] = voltage_f
+            out[sample, a, OUT_VOLTAGE_AMPLITUDE_V] = np.sqrt(voltage_f * voltage_f + voltage_q * voltage_q)
 
 
 def reconstruct_all(voltage_v, current_a, params, state=None):
-    """The chain over arrays (n,); returns (n, 4) rows as in :func:`bank_step`.
+    """The chain over arrays (n,); returns (n, 4) rows as in :func:`bank_run`.
 
     ``state``: a one-actuator :class:`SelfSensingBank` (``make_bank([params])``) to process a
     stream in chunks; it must have been made for ``params``.

@@ -163,8 +163,8 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     for a in range(actuators):
         w_voltage[0, a] = frame[fi.voltage + a]
         w_current[0, a] = frame[fi.current + a]
-    selfsense.bank_step(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
-                        w_voltage, w_current, selfsensed, 0)
+    selfsense.bank_run(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
+                       w_voltage, w_current, selfsensed)  # this tick: one row
     for a in range(actuators):
         virtual[a] = selfsensed[0, a, selfsense.OUT_DISPLACEMENT_M]
         filtered[a] = selfsensed[0, a, selfsense.OUT_FILTERED_VOLTAGE_V]

@@ -59,7 +59,7 @@ def measure_cli(tree, duration_s):
                               capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(tree)}, cwd=tree)
         if done.returncode != 0:
             last = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
-        raise SystemExit(f"bench_ab: rt-loop failed in {tree}: {last}")
+            raise SystemExit(f"bench_ab: rt-loop failed in {tree}: {last}")
         result = json.loads(summary.read_text())
     return result["realtime_factor"], result["compute_time_us"]["p50"]
 

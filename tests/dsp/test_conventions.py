@@ -63,7 +63,7 @@ def test_parameter_classes_are_frozen():
 
 
 # the per-sample steps, the fused tick's per-sample function and the plant step's callees
-PER_TICK = {"process_sample", "_inputs", "_acceleration", "_damping_at", "_speed", "_read_slots", "accumulate",
+PER_TICK = {"process_sample", "bank_run", "_inputs", "_acceleration", "_damping_at", "_speed", "_read_slots", "accumulate",
             "take_output", "electrical_charge_of"}
 STEP_KERNELS = [(key, kernel) for key, kernel in KERNELS if "_step" in key[1] or key[1] in PER_TICK]
 
@@ -81,5 +81,4 @@ def test_the_step_kernels_were_found():
     names = {name for (_, name), _ in STEP_KERNELS}
     assert {"plant_step", "plant_step_arrays", "fxlms_step", "bank_step", "safety_step", "process_sample", "_inputs",
             "_acceleration", "_damping_at", "accumulate", "take_output", "electrical_charge_of"} <= names
-    modules = {module for (module, name), _ in STEP_KERNELS if name == "bank_step"}
-    assert {"dsp.ppf", "dsp.selfsense"} <= modules
+    assert ("dsp.selfsense", "bank_run") in {key for key, _ in STEP_KERNELS}  # the loop's per-tick chain call
