@@ -85,13 +85,7 @@ def main():
         raise SystemExit(f"bench_ab: {args.baseline} is not a rotorsense source tree (no rt/loop.py)")
     if args.cli:
         return compare_cli(args)
-    results = {"baseline": [], "this": []}
-    for round_ in range(args.rounds):
-        order = [("baseline", args.baseline), ("this", HERE)]
-        for name, tree in order if round_ % 2 == 0 else order[::-1]:
-            results[name].append(measure(tree, args.ticks))
-        print(f"round {round_ + 1}/{args.rounds}: baseline {results['baseline'][-1]:.3f} us, "
-              f"this {results['this'][-1]:.3f} us", file=sys.stderr, flush=True)
+    results = alternate(args, lambda tree: measure(tree, args.ticks), lambda us: f"{us:.3f} us")
     ratios = [t / b for t, b in zip(results["this"], results["baseline"])]
     print("| build | tick us, median | min | max |")
     print("| --- | --- | --- | --- |")
@@ -102,14 +96,20 @@ def main():
           f"(min {min(ratios):.3f}, max {max(ratios):.3f}) over {args.rounds} rounds of {args.ticks} ticks")
 
 
-def compare_cli(args):
+def alternate(args, measure_one, shown):
+    """{"baseline": [...], "this": [...]}: ``measure_one(tree)`` per tree and round, the order alternating."""
     results = {"baseline": [], "this": []}
     for round_ in range(args.rounds):
         order = [("baseline", args.baseline), ("this", HERE)]
         for name, tree in order if round_ % 2 == 0 else order[::-1]:
-            results[name].append(measure_cli(tree, args.duration))
-        print(f"round {round_ + 1}/{args.rounds}: baseline {results['baseline'][-1][0]:.1f}x, "
-              f"this {results['this'][-1][0]:.1f}x real time", file=sys.stderr, flush=True)
+            results[name].append(measure_one(tree))
+        print(f"round {round_ + 1}/{args.rounds}: baseline {shown(results['baseline'][-1])}, "
+              f"this {shown(results['this'][-1])}", file=sys.stderr, flush=True)
+    return results
+
+
+def compare_cli(args):
+    results = alternate(args, lambda tree: measure_cli(tree, args.duration), lambda r: f"{r[0]:.1f}x real time")
     ratios = [t[0] / b[0] for t, b in zip(results["this"], results["baseline"])]
     print("| build | real-time factor, median | min | max | tick compute p50 us, median |")
     print("| --- | --- | --- | --- | --- |")
