@@ -105,7 +105,7 @@ class LoopSetup:
         self.slots[loop.S_SEQ] += 1
 
 
-def self_sensing_bank(config, rotor, layout):
+def self_sensing_bank(config, rotor):
     """(chains per actuator, dsp.selfsense.SelfSensingBank): each actuator's chain from its nominal electrics and bearing."""
     rate = config.loop.rate_hz
     ss = config.selfsense
@@ -162,7 +162,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         plant = plant_state = frame = None
         delay_ticks = config.driver.command_delay_ticks or link_block_samples(config, rotor)
 
-    chains, ss_bank = self_sensing_bank(config, rotor, layout)
+    chains, ss_bank = self_sensing_bank(config, rotor)
     chain = chains[0]
     n = layout.n_actuators
 
