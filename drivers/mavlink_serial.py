@@ -68,22 +68,42 @@ def serial_link_budget(input_format, command_format, rate_hz, baud):
 
 
 class FdPort:
-    """A file descriptor as a byte port (the fake DAQ's pty master)."""
+    """A file descriptor as a byte port (the fake DAQ's pty master), never blocking in a write.
 
-    def __init__(self, fd):
+    With nobody reading the other end, a blocking write into a full pty waits for ever, and it holds
+    the line so that closing it waits too: the fake DAQ could then end neither on its own nor on
+    Ctrl-C. The fd is made non-blocking: a write waits for room in short selects, so closing the line
+    never waits for it, and after ``write_timeout_s`` without room it raises OSError, which ends the
+    DAQ's thread with the reason (long enough for a rig PC that is still compiling its loop).
+    """
+
+    def __init__(self, fd, write_timeout_s=60.0):
         self.fd = fd
+        self.write_timeout_s = write_timeout_s
+        os.set_blocking(fd, False)
 
     def write(self, data):
         view = memoryview(data)
+        deadline = time.monotonic() + self.write_timeout_s
         while view:
-            written = os.write(self.fd, view)
-            view = view[written:]
+            try:
+                view = view[os.write(self.fd, view):]
+            except BlockingIOError:
+                pass
+            if view:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise OSError(f"the line took no data for {self.write_timeout_s:g} s: nobody reads it")
+                select.select([], [self.fd], [], min(remaining, 0.1))
 
     def read(self, timeout_s):
         ready, _, _ = select.select([self.fd], [], [], timeout_s)
         if not ready:
             return b""
-        data = os.read(self.fd, 4096)
+        try:
+            data = os.read(self.fd, 4096)
+        except BlockingIOError:
+            return b""
         if not data:
             raise OSError("the other end closed the line")
         return data
