@@ -22,7 +22,9 @@ def test_rt_loop_over_a_pty_against_rt_fake_daq_in_another_process(tmp_path):
                        "--summary-json", str(tmp_path / "s.json")])
     finally:
         daq.send_signal(signal.SIGINT)
-        out, _ = daq.communicate(timeout=30)
+        # generous: on a cold cache (a fresh CI clone) the DAQ compiles its plant step in its thread, which holds
+        # the GIL while numba compiles, so its Ctrl-C is taken only when that compile ends
+        out, _ = daq.communicate(timeout=180)
     assert status == 0
     injected = json.loads(out.strip().splitlines()[-1])
     link = json.loads((tmp_path / "s.json").read_text())["link"]
