@@ -87,9 +87,10 @@ class FdPort:
         deadline = time.monotonic() + self.write_timeout_s
         while view:
             try:
-                view = view[os.write(self.fd, view):]
-            except BlockingIOError:
-                pass
+                written = os.write(self.fd, view)
+            except BlockingIOError:  # no room at all just now: wait for some below
+                written = 0
+            view = view[written:]
             if view:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
