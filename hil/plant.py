@@ -612,33 +612,44 @@ def _fused_entry(fused_speeds, omega):
 
 
 @njit(cache=True, nogil=True)
-def _fused_step(fused, entry, modal, u_start, u_half, u_end, stages):
+def _fused_step(fused, entry, modal, stage_inputs, stages):
     """[eta; eta'] <- F [eta; eta'; u_start; u_half; u_end] with F = fused[entry] (transposed), column by column.
 
-    Over the state as one contiguous vector of 2 modes (``modal`` (2, modes) is C-ordered), into the
-    first 2 modes entries of the ``stages`` scratch, then back."""
+    ``stage_inputs`` (3, k): the rows u_start, u_half, u_end (C-ordered, so one vector of the last
+    3 k columns' factors). Over the state as one contiguous vector of 2 modes (``modal`` (2, modes)
+    is C-ordered), into the first 2 modes entries of the ``stages`` scratch, then back."""
     size = 2 * modal.shape[1]
-    k = u_start.shape[0]
     state = modal.reshape(size)
     new = stages.reshape(stages.shape[0] * stages.shape[1])
     for i in range(size):
         new[i] = 0.0
-    for j in range(size):
-        _add_column(fused, entry, j, state[j], new, size)
-    for m in range(k):
-        _add_column(fused, entry, size + m, u_start[m], new, size)
-    for m in range(k):
-        _add_column(fused, entry, size + k + m, u_half[m], new, size)
-    for m in range(k):
-        _add_column(fused, entry, size + 2 * k + m, u_end[m], new, size)
+    _add_columns(fused, entry, 0, state, new, size)
+    _add_columns(fused, entry, size, stage_inputs.reshape(stage_inputs.shape[0] * stage_inputs.shape[1]), new, size)
     for i in range(size):
         state[i] = new[i]
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _add_column(fused, entry, column, value, out, size):
-    for i in range(size):
-        out[i] += fused[entry, column, i] * value
+def _add_columns(fused, entry, first, values, out, size):
+    """out[:size] += sum over j of fused[entry, first + j, :size] * values[j], added in the order of j.
+
+    Four columns per pass over ``out``: each entry still gets its terms one at a time in column
+    order (the same roundings as one column per pass), but ``out`` is loaded and stored a quarter
+    as often, which is what bounds the one-column loop."""
+    count = values.shape[0]
+    j = 0
+    while j + 4 <= count:
+        c = first + j
+        v0, v1, v2, v3 = values[j], values[j + 1], values[j + 2], values[j + 3]
+        for i in range(size):
+            out[i] = (((out[i] + fused[entry, c, i] * v0) + fused[entry, c + 1, i] * v1)
+                      + fused[entry, c + 2, i] * v2) + fused[entry, c + 3, i] * v3
+        j += 4
+    while j < count:
+        value = values[j]
+        for i in range(size):
+            out[i] += fused[entry, first + j, i] * value
+        j += 1
 
 
 @njit(cache=True, nogil=True)
@@ -696,7 +707,7 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
 
     entry = _fused_entry(fused_speeds, omega0) if alpha == 0.0 else -1
     if entry >= 0:
-        _fused_step(fused, entry, modal, u_start, u_half, u, stages)
+        _fused_step(fused, entry, modal, inputs[2:5], stages)
     else:
         _rk4_step(lam, damp, gyro, b, omega0, omega_m, omega1, h, clock, damping_now, modal[0], modal[1], u_start,
                   u_half, u, stages)

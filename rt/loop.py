@@ -407,12 +407,13 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp,
             for a in range(actuators):
                 out_row[OUT_COMMAND + a] = out[a]
             push_row(out_data, out_counter, out_row)
-            ready = monotonic_ns()
+        ready = monotonic_ns()  # one clock read ends both the compute time and the latency
+        if not lost:
             histograms[1, histogram_bin(ready - arrival)] += 1
             if ready - arrival > counters[C_MAX_LATE]:
                 counters[C_MAX_LATE] = ready - arrival
         counters[C_TICKS] = tick + 1
-        _record_compute(histograms, counters, monotonic_ns() - began)
+        _record_compute(histograms, counters, ready - began)
         if state_mode == safety.MODE_STOPPED:
             break
     counters[C_DONE] = 1
