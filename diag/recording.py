@@ -19,6 +19,7 @@ from hil import layout
 from dsp import excitation as excitation_signals
 from hil.rig import chain_response, model_layout, model_rotor
 from hil.config import ConfigError, parse_config
+from hil.recording_file import RecordingError, open_recording
 from dsp.safety import MODE_RUN
 
 SENSOR_KINDS = ("virtual", "true")
@@ -63,19 +64,16 @@ def require_actuator(columns, actuator, path):
 
 
 def load_recording(path):
-    """(ticks (n, columns), column names, RigConfig) of an rt-loop recording."""
-    import h5py
-
+    """(ticks (n, columns), column names, RigConfig) of an rt-loop recording (hil.recording_file reads it)."""
     try:
-        with h5py.File(path, "r") as f:
-            ticks = f["ticks"][:]
-            columns = [c.decode() if isinstance(c, bytes) else str(c) for c in f["ticks"].attrs["columns"]]
-            config = parse_config(json.loads(f.attrs["config"]))
-    except (OSError, KeyError) as error:
-        raise DiagnosisInputError(f"{path}: not an rt-loop recording ({error})") from None
+        recording = open_recording(path)
+        ticks = recording.ticks()
+        config = parse_config(recording.config)
+    except RecordingError as error:
+        raise DiagnosisInputError(str(error)) from None
     except ConfigError as error:
         raise DiagnosisInputError(f"{path}: its stored config is invalid: {error}") from None
-    return ticks, columns, config
+    return ticks, recording.columns, config
 
 
 def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None):

@@ -20,6 +20,7 @@ from drivers.budget import Budget
 from drivers.link import LinkDriver, Samples
 from drivers.wire import BlockFormat, ChannelCoding
 from hil import layout as names
+from hil.recording_file import open_recording
 from dsp.clock import monotonic_ns
 
 BLOCK_SAMPLES = 10
@@ -61,15 +62,8 @@ class ReplayDriver(LinkDriver):
 
     @staticmethod
     def _load(path, recorded):
-        import h5py
-
-        try:
-            with h5py.File(path, "r") as handle:
-                columns = [str(c) for c in handle["ticks"].attrs["columns"]]
-                ticks = handle["ticks"][...]
-                rate = float(handle.attrs["rate_hz"])
-        except (OSError, KeyError) as error:
-            raise ValueError(f"{path}: not an rt-loop recording: {error}") from None
+        recording = open_recording(path)  # RecordingError (a ValueError) names what is wrong
+        columns, ticks, rate = recording.columns, recording.ticks(), recording.rate_hz
         missing = [name for name, _ in recorded if name not in columns]
         if missing:
             raise ValueError(f"{path}: the recording has no column {missing[0]!r} ({len(missing)} missing): made by "

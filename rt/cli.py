@@ -9,15 +9,22 @@
     rt-loop --driver replay --recording run.h5 --replay-pace fast
 
 Exit status: 0 when the run ended normally, 1 when it ended with a latched
-safety fault (the reason is printed), 2 on bad input (one line, nothing run).
+safety fault (the reason is printed), 2 on bad input (one line, nothing run),
+130 when interrupted (Ctrl-C, SIGTERM) before the run started. Ctrl-C or
+SIGTERM during the run ramps the stacks down and ends it as usual: summary
+printed, recording closed.
 """
 
 import argparse
 import json
+import math
+import signal
 import sys
+from pathlib import Path
 
 from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
+from hil.recording_file import RecordingError, check_output_path, open_recording, parts_folder
 from rt.session import Session
 
 
@@ -92,7 +99,10 @@ def parser():
                    help="test unbalance (repeatable); replaces the config's")
     p.add_argument("--seed", type=int, help="seed of every noise source of the sim")
     p.add_argument("--no-noise", action="store_true", help="sim without sensor noise and drift")
-    p.add_argument("--record", metavar="FILE.h5", help="record every tick to HDF5 (flushed every second)")
+    p.add_argument("--record", metavar="FILE.h5",
+                   help="record every tick: FILE.h5 (an HDF5 index any HDF5 tool opens) and FILE.h5.parts/ (the "
+                        "data); durable every second, so a killed run keeps all but its last second")
+    p.add_argument("--overwrite", action="store_true", help="--record may replace a recording already there")
     p.add_argument("--reference", metavar="REF",
                    help="diagnose the unbalance live against a run of the same speeds without it: its recording "
                         "(.h5) or its saved reference (.json); [diagnosis] in the config sets method, candidates, ...")
@@ -134,19 +144,29 @@ def configure(args):
 
 def recording_span(path):
     """(rate_hz, seconds of loop time before the recording's stop ramp) of an rt-loop recording."""
-    import h5py
     import numpy as np
 
     try:
-        with h5py.File(path, "r") as handle:
-            rate = float(handle.attrs["rate_hz"])
-            columns = [str(c) for c in handle["ticks"].attrs["columns"]]
-            mode = handle["ticks"][:, columns.index("safety_mode")]
-    except (OSError, KeyError, ValueError) as error:
-        raise ConfigError(f"--recording {path}: not an rt-loop recording: {error}") from None
+        recording = open_recording(path)
+        mode = recording.ticks()[:, recording.columns.index("safety_mode")]
+    except (RecordingError, ValueError) as error:
+        raise ConfigError(f"--recording {path}: {error}") from None
     stopping = np.flatnonzero(mode >= MODE_STOPPING)
     rows = int(stopping[0]) if stopping.size else mode.size
-    return rate, max(rows, 1) / rate
+    return recording.rate_hz, max(rows, 1) / recording.rate_hz
+
+
+def check_outputs(args):
+    """Every output path a run will write, checked before it starts (RecordingError naming the flag)."""
+    for flag, path in (("--summary-json", args.summary_json), ("--save-reference", args.save_reference)):
+        if path:
+            check_output_path(path, flag)
+    if args.overwrite and not args.record:
+        raise RecordingError("--overwrite applies to --record only, and no --record was given")
+    if args.record:  # checked again, with the lock taken, when the recorder opens it
+        check_output_path(args.record, "--record")
+        if not args.overwrite and (Path(args.record).exists() or parts_folder(args.record).exists()):
+            raise RecordingError(f"--record {args.record}: a recording is there already (--overwrite replaces it)")
 
 
 def status_line(status):
@@ -231,16 +251,25 @@ def print_summary(summary, out):
 def main(argv=None):
     """rt-loop: flags into a config (:func:`configure`), one :class:`rt.session.Session`, the summary printed."""
     args = parser().parse_args(argv)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        print(f"rt-loop: --duration must be a finite number of seconds > 0, got {args.duration:g}", file=sys.stderr)
+        return 2
+    # SIGTERM (systemd, timeout, kill) ends a run as Ctrl-C does: the stop ramp, the summary, the recording closed
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
+        check_outputs(args)
         config = configure(args)
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
-        session = Session(config, record=args.record)
-    except (ConfigError, ValueError) as error:  # DiagnosisInputError (a bad reference) is a ValueError
+        session = Session(config, record=args.record, overwrite=args.overwrite)
+    except (ConfigError, ValueError) as error:  # RecordingError, DiagnosisInputError (a bad reference) too
         print(f"rt-loop: {error}", file=sys.stderr)
         return 2
     except OSError as error:
         print(f"rt-loop: cannot record to {args.record}: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("rt-loop: interrupted before the run started; nothing ran", file=sys.stderr)
+        return 130
     interactive = sys.stderr.isatty() and not args.quiet
 
     def show(status):
@@ -251,6 +280,7 @@ def main(argv=None):
         print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in privileges.items()), file=sys.stderr)
 
     result = session.run(status=None if args.quiet else show, on_privileges=None if args.quiet else announce)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the recording is closed: a SIGTERM now just ends the process
     if interactive:
         print(file=sys.stderr)
     summary = result.summary
@@ -267,6 +297,10 @@ def main(argv=None):
         with open(args.summary_json, "w") as handle:
             json.dump(summary, handle, indent=2)
     return result.exit_status
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -55,11 +55,13 @@ class RunResult:
 class Session:
     """One configured run of the loop: built at construction, run once by :meth:`run`.
 
-    ``record``: an HDF5 path to record every tick to (None: no recording). The driver is closed when
+    ``record``: a recording path (hil.recording_file: ``PATH`` and ``PATH.parts/``) to record every tick to
+    (None: no recording); ``overwrite``: replace a recording already there (otherwise refused, like a path
+    another process records to: hil.recording_file.RecordingError, before anything runs). The driver is closed when
     the run ends, or by :meth:`close` if it never runs.
     """
 
-    def __init__(self, config, record=None):
+    def __init__(self, config, record=None, overwrite=False):
         self.config = config
         self.record = record
         self._ran = False
@@ -69,7 +71,8 @@ class Session:
             self.setup.kernel.compile(tuple(numba.typeof(a) for a in self.setup.kernel_args()))
             self.live = self._live_diagnosis()
             if record:
-                self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu())
+                self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu(),
+                                         overwrite=overwrite)
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
         except BaseException:
             self.close()
@@ -148,9 +151,9 @@ class Session:
             running.request_stop()  # ramps the stacks down at the slew limit
 
 
-def run(config, duration_s=None, record=None, reference=None, status=None):
+def run(config, duration_s=None, record=None, reference=None, status=None, overwrite=False):
     """One run of ``config`` (``duration_s`` and ``reference``, a recording or saved reference of the same
     speeds, override its [loop] and [diagnosis] fields); returns the :class:`RunResult`."""
     config = overlay(config, duration_s=None if duration_s is None else float(duration_s),
                      reference=None if reference is None else str(reference))
-    return Session(config, record=record).run(status=status)
+    return Session(config, record=record, overwrite=overwrite).run(status=status)

@@ -37,12 +37,14 @@ def test_replaying_a_sim_recording_reproduces_its_virtual_displacement_and_comma
 
 def test_a_recorded_gap_comes_back_as_lost_samples_on_the_same_time_axis(tmp_path):
     columns, original, _ = record(tmp_path / "sim.h5")
-    with h5py.File(tmp_path / "sim.h5", "r+") as handle:  # cut 8 rows out (more than watchdog_ticks would fault)
-        ticks = handle["ticks"][...]
-        del handle["ticks"]
+    with h5py.File(tmp_path / "sim.h5", "r") as source, h5py.File(tmp_path / "cut.h5", "w") as handle:
+        # the same run with 8 rows cut out (more than watchdog_ticks would fault), as a single-file recording
+        ticks = source["ticks"][...]
+        for key in ("rate_hz", "config"):
+            handle.attrs[key] = source.attrs[key]
         kept = np.r_[ticks[:1000], ticks[1008:]]
         handle.create_dataset("ticks", data=kept).attrs["columns"] = columns
-    assert main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--replay-pace", "fast",
+    assert main(["--driver", "replay", "--recording", str(tmp_path / "cut.h5"), "--replay-pace", "fast",
                  "--quiet", "--record", str(tmp_path / "replay.h5"), "--duration", "0.3"]) == 0
     with h5py.File(tmp_path / "replay.h5") as handle:
         replayed = handle["ticks"][...]
@@ -63,7 +65,7 @@ def test_a_recording_without_raw_inputs_is_refused_with_the_reason(tmp_path, cap
 
 @pytest.mark.parametrize("argv,message", [
     (["--driver", "replay"], "[driver].recording: the replay driver needs a recording"),
-    (["--driver", "replay", "--recording", "/nonexistent.h5"], "not an rt-loop recording"),
+    (["--driver", "replay", "--recording", "/nonexistent.h5"], "/nonexistent.h5: no such file"),
 ])
 def test_bad_replay_input_is_one_line(argv, message, capsys):
     assert main(argv + ["--quiet"]) == 2

@@ -1,5 +1,7 @@
-"""HDF5 recordings: complete and bit-identical at --pace fast, losses marked, a killed run keeps its ticks."""
+"""HDF5 recordings: complete and bit-identical at --pace fast, losses marked, a killed run keeps all but its last
+second in a file plain h5py opens, SIGTERM ends a run as Ctrl-C does, bad output paths refused before any work."""
 
+import json
 import os
 import signal
 import subprocess
@@ -8,8 +10,11 @@ import time
 
 import h5py
 import numpy as np
+import pytest
 
 from hil.config import RigConfig, overlay
+from hil.recording_file import open_recording
+from rt.cli import main
 from rt.session import run
 from rt.recorder import Recorder
 from rt.rings import Ring, push_row
@@ -49,26 +54,86 @@ def test_a_lapped_recorder_marks_the_gap_and_keeps_the_time_axis(tmp_path):
         assert f.attrs["rows_lost"] == 251
 
 
-def test_a_killed_run_keeps_all_but_the_last_second(tmp_path):
-    path = tmp_path / "killed.h5"
+def start_recording_run(path, *extra):
+    """An rt-loop recording in real time, in another process, once its recording holds 2 s (about a second
+    more, at random, before it returns): (process, rows seen)."""
     process = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "sim", "--duration", "60", "--quiet",
-                                "--record", str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 120
-        ticks = 0
-        while time.monotonic() < deadline and ticks < 20000:
-            time.sleep(0.5)
-            if path.exists():
-                try:
-                    with h5py.File(path, "r", swmr=True) as f:
-                        ticks = f["ticks"].shape[0]
-                except (OSError, KeyError):
-                    ticks = 0
-        assert ticks >= 20000, "the recording did not grow"
-    finally:
-        os.kill(process.pid, signal.SIGKILL)
-        process.wait()
-    with h5py.File(path, "r", swmr=True) as f:
+                                "--record", str(path), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.monotonic() + 150
+    seen = 0
+    while time.monotonic() < deadline and seen < 20000 and process.poll() is None:
+        time.sleep(0.5)
+        if path.exists():
+            with h5py.File(path, "r") as f:  # plain h5py, while the writer runs
+                seen = f["ticks"].shape[0]
+    if seen < 20000:
+        process.kill()
+        raise AssertionError(f"the recording did not grow: {process.communicate()[1][-2000:]}")
+    time.sleep(np.random.default_rng().uniform(0.0, 1.0))  # a random moment
+    with h5py.File(path, "r") as f:
+        seen = f["ticks"].shape[0]
+    return process, seen
+
+
+def test_a_killed_run_keeps_all_but_the_last_second_in_a_file_every_reader_opens(tmp_path):
+    path = tmp_path / "killed.h5"
+    process, seen = start_recording_run(path)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    with h5py.File(path, "r") as f:  # no h5clear, no swmr flag
         kept = f["ticks"][:]
-    assert kept.shape[0] >= ticks
+        assert not f.attrs["complete"]
+    # the loop ran about 1 s (one flush interval) past the last flush a reader can see; at most that is lost
+    assert seen <= kept.shape[0] <= seen + 10_000 + 2_000
     np.testing.assert_allclose(np.diff(kept[:, 0]), 1e-4, rtol=1e-6)
+    recording = open_recording(path)
+    assert "did not end cleanly" in recording.describe_end()
+    np.testing.assert_array_equal(recording.ticks(), kept)
+    assert main(["--driver", "replay", "--recording", str(path), "--replay-pace", "fast", "--quiet",
+                 "--duration", "0.5"]) == 0  # the replay driver reads it
+
+
+def test_sigterm_ends_a_recording_run_as_ctrl_c_does(tmp_path):
+    path, summary = tmp_path / "term.h5", tmp_path / "term.json"
+    process, seen = start_recording_run(path, "--summary-json", str(summary))
+    process.send_signal(signal.SIGTERM)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err[-2000:]
+    assert "ran " in out and f"to {path}" in out
+    written = json.loads(summary.read_text())
+    recording = open_recording(path)
+    assert recording.complete and recording.summary["ticks"] == written["ticks"] == recording.rows >= seen
+    assert written["recording"]["rows"] == recording.rows
+
+
+@pytest.mark.parametrize("flags,message", [
+    (["--summary-json", "{tmp}/missing/s.json"], "--summary-json {tmp}/missing/s.json: the folder {tmp}/missing "
+                                                  "does not exist"),
+    (["--save-reference", "{tmp}/missing/r.json"], "--save-reference {tmp}/missing/r.json: the folder"),
+    (["--record", "{tmp}/missing/r.h5"], "--record {tmp}/missing/r.h5: the folder {tmp}/missing does not exist"),
+    (["--summary-json", "{tmp}"], "is a folder, not a file name"),
+    (["--overwrite"], "--overwrite applies to --record only"),
+    (["--duration", "inf"], "--duration must be a finite number of seconds > 0, got inf"),
+    (["--duration", "nan"], "--duration must be a finite number of seconds > 0, got nan"),
+])
+def test_an_output_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys, flags, message):
+    argv = [flag.format(tmp=tmp_path) for flag in flags]
+    assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.1", "--quiet", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message.format(tmp=tmp_path) in err[-1] and "Traceback" not in "".join(err)
+    assert not any("preparing the loop" in line for line in err)  # refused before the build
+
+
+def test_an_existing_recording_is_kept_unless_overwrite_is_given(tmp_path, capsys):
+    path = tmp_path / "r.h5"
+    base = ["--driver", "sim", "--pace", "fast", "--duration", "0.2", "--quiet", "--record", str(path)]
+    assert main(base) == 0
+    rows = open_recording(path).rows
+    capsys.readouterr()
+    assert main(base[:5] + ["0.1"] + base[6:]) == 2
+    err = capsys.readouterr().err
+    assert "a recording is there already (--overwrite replaces it)" in err and "preparing the loop" not in err
+    assert open_recording(path).rows == rows
+    assert main(base[:5] + ["0.1"] + base[6:] + ["--overwrite"]) == 0
+    assert open_recording(path).rows < rows

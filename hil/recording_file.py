@@ -1,0 +1,333 @@
+"""rt-loop recordings on disk: the one writer and the one reader, crash-safe and exclusive.
+
+``rt-loop --record run.h5`` gives two things side by side::
+
+    run.h5          the index, an ordinary HDF5 file: attrs format, config (JSON), versions (JSON),
+                    rate_hz, created_utc, rows_lost, complete, summary (JSON); /ticks a virtual dataset
+                    over the parts (columns and units in its attrs); /gaps (k, 2) int64
+                    [first tick index, rows lost] for every stretch the recorder lost
+    run.h5.parts/   the data: part-000000.h5, part-000001.h5, ... each /ticks (rows, columns) float64,
+                    chunked, every chunk Fletcher-32 checksummed, at most one flush interval of ticks
+
+Every part and every new index is written under a temporary name, fsynced and
+renamed into place (a rename is atomic), so whatever ends the process,
+SIGKILL or a power loss included, ``run.h5`` is a closed, consistent HDF5 file
+that plain h5py and any HDF5 tool open, holding every part flushed before:
+all but the last flush interval (1 s) of ticks. ``complete`` is true only
+after a clean end (the summary stored); a recording without it was cut short,
+and :func:`open_recording` says so. Move or copy both together.
+
+A writer holds an exclusive ``flock`` on ``run.h5.parts/`` for its whole life
+(it dies with the process: no stale lock file), so a second writer to the
+same path is refused before it starts; an existing recording is replaced only
+when the writer is told to (``overwrite``).
+
+Recordings made before this format (one HDF5 file with /ticks and /gaps)
+still read; one that a killed older rt-loop left flagged open is named as
+such, with the h5clear command that frees it.
+"""
+
+import errno
+import fcntl
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+FORMAT = "rotorsense-recording-2"
+PARTS_SUFFIX = ".parts"
+CHUNK_ROWS = 4096
+
+
+class RecordingError(ValueError):
+    """A recording that cannot be written or read as asked; the message names the file and the reason."""
+
+
+def parts_folder(path):
+    """The folder of a recording's parts: ``run.h5`` -> ``run.h5.parts``."""
+    path = Path(path)
+    return path.with_name(path.name + PARTS_SUFFIX)
+
+
+def _fsync_path(path, directory=False):
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def check_output_path(path, what):
+    """RecordingError unless ``path`` could be created: its folder exists and is writable, it is not a folder."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise RecordingError(f"{what} {path}: is a folder, not a file name")
+    if not folder.is_dir():
+        raise RecordingError(f"{what} {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise RecordingError(f"{what} {path}: the folder {folder} is not writable")
+
+
+class RecordingWriter:
+    """Writes one recording (module docstring): :meth:`append` rows, :meth:`flush` at least every second,
+    :meth:`finish` once.
+
+    ``columns``/``units``: one name and unit per column; ``attrs``: the index's attributes (values
+    stored as given: strings, numbers). Raises :class:`RecordingError` before anything is written
+    when the folder is missing, the path is being recorded by another process, or a recording is
+    there and ``overwrite`` is false.
+    """
+
+    def __init__(self, path, columns, units, attrs, overwrite=False):
+        self.path = Path(path)
+        self.parts = parts_folder(self.path)
+        self.columns = [str(c) for c in columns]
+        self.units = [str(u) for u in units]
+        self.attrs = dict(attrs)
+        self.width = len(self.columns)
+        check_output_path(self.path, "--record")
+        existed = self.path.exists() or self.parts.exists()
+        made_folder = not self.parts.exists()
+        try:
+            self.parts.mkdir(exist_ok=True)
+            self._lock = os.open(self.parts, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError as error:
+            raise RecordingError(f"--record {self.path}: cannot make {self.parts}: {error.strerror}") from None
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as error:
+            os.close(self._lock)
+            if error.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise RecordingError(f"--record {self.path}: another process is recording to it") from None
+            raise RecordingError(f"--record {self.path}: cannot lock {self.parts}: {error.strerror}") from None
+        if existed and not overwrite:
+            self._release(remove_folder=made_folder)
+            raise RecordingError(f"--record {self.path}: a recording is there already (--overwrite replaces it)")
+        for old in self.parts.iterdir():  # the lock is ours: what is left of an earlier recording goes
+            if old.is_file() and (old.name.startswith("part-") or old.name.endswith(".tmp")):
+                old.unlink()
+        self.part_rows = []
+        self.gaps = []
+        self._pending = []
+        self.rows_lost = 0
+        self.closed = False
+        self._write_index(complete=False, summary=None)  # readable from the start
+
+    def _release(self, remove_folder=False):
+        fcntl.flock(self._lock, fcntl.LOCK_UN)
+        os.close(self._lock)
+        if remove_folder:
+            try:
+                self.parts.rmdir()
+            except OSError:
+                pass  # not empty after all: someone else's files stay
+
+    @property
+    def rows_written(self):
+        """Rows in flushed parts (what a reader sees now)."""
+        return sum(self.part_rows)
+
+    def append(self, rows):
+        """Queue rows (n, columns) for the next :meth:`flush`."""
+        rows = np.asarray(rows, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != self.width:
+            raise ValueError(f"rows must be (n, {self.width}), got {rows.shape}")
+        if rows.shape[0]:
+            self._pending.append(rows.copy())
+
+    def add_gap(self, first_tick, lost):
+        """Mark ``lost`` rows from tick ``first_tick`` on as lost (they are not in the file)."""
+        self.gaps.append((int(first_tick), int(lost)))
+        self.rows_lost += int(lost)
+
+    def flush(self):
+        """Write the queued rows as the next part, then the index that includes it (both durable on return)."""
+        if self._pending:
+            rows = np.concatenate(self._pending)
+            self._pending = []
+            name = self.parts / f"part-{len(self.part_rows):06d}.h5"
+            self._write_atomically(name, lambda f: self._part(f, rows))
+            self.part_rows.append(rows.shape[0])
+        self._write_index(complete=False, summary=None)
+
+    def finish(self, summary=None):
+        """Flush, write the final index (``complete`` true, the summary as JSON), release the lock."""
+        if self.closed:
+            return
+        self.flush()
+        self._write_index(complete=True, summary=summary)
+        self.closed = True
+        self._release()
+
+    def abandon(self):
+        """Release the lock without a final index (the recording stays as last flushed, marked incomplete)."""
+        if not self.closed:
+            self.closed = True
+            self._release()
+
+    def _part(self, handle, rows):
+        handle.create_dataset("ticks", data=rows, chunks=(min(CHUNK_ROWS, rows.shape[0]), self.width),
+                              fletcher32=True)
+
+    def _write_atomically(self, final, write):
+        import h5py
+
+        temporary = final.with_name(final.name + ".tmp")
+        with h5py.File(temporary, "w") as handle:
+            write(handle)
+        _fsync_path(temporary)
+        os.replace(temporary, final)
+        _fsync_path(final.parent, directory=True)
+
+    def _write_index(self, complete, summary):
+        import h5py
+
+        def write(handle):
+            total = self.rows_written
+            if total:
+                layout = h5py.VirtualLayout(shape=(total, self.width), dtype="f8")
+                start = 0
+                for number, rows in enumerate(self.part_rows):
+                    source = f"{self.parts.name}/part-{number:06d}.h5"
+                    layout[start:start + rows] = h5py.VirtualSource(source, "ticks", shape=(rows, self.width))
+                    start += rows
+                ticks = handle.create_virtual_dataset("ticks", layout, fillvalue=np.nan)
+            else:
+                ticks = handle.create_dataset("ticks", shape=(0, self.width), dtype="f8")
+            ticks.attrs["columns"] = self.columns
+            ticks.attrs["units"] = self.units
+            handle.create_dataset("gaps", data=np.array(self.gaps, dtype=np.int64).reshape(-1, 2))
+            handle.create_dataset("part_rows", data=np.array(self.part_rows, dtype=np.int64))
+            for key, value in self.attrs.items():
+                handle.attrs[key] = value
+            handle.attrs["format"] = FORMAT
+            handle.attrs["rows_lost"] = self.rows_lost
+            handle.attrs["complete"] = bool(complete)
+            handle.attrs["summary"] = json.dumps(summary if summary is not None else {})
+
+        temporary = self.parts / "index.h5.tmp"
+        with h5py.File(temporary, "w") as handle:
+            write(handle)
+        _fsync_path(temporary)
+        os.replace(temporary, self.path)
+        _fsync_path(self.path.parent if str(self.path.parent) else Path("."), directory=True)
+
+
+class Recording:
+    """An rt-loop recording opened by :func:`open_recording`; :meth:`ticks` reads the rows.
+
+    ``columns``, ``units`` (lists of str), ``rate_hz``, ``config`` (the stored config, a dict),
+    ``summary`` (dict, empty if the run did not end cleanly), ``gaps`` (k, 2) int64, ``rows``,
+    ``complete`` (False: the run was cut short, its last flush interval and summary missing),
+    ``format`` ("rotorsense-recording-2", or "rotorsense-recording-1" for the single-file format).
+    """
+
+    def __init__(self, path):
+        import h5py
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise RecordingError(f"{self.path}: no such file")
+        try:
+            with h5py.File(self.path, "r") as handle:
+                self._read_index(handle)
+        except OSError as error:
+            text = str(error)
+            if "already open for write" in text or "file locking" in text.lower():
+                raise RecordingError(f"{self.path}: left flagged open by a killed writer (an rt-loop before "
+                                     f"recording format 2); `h5clear -s {self.path}` frees it") from None
+            raise RecordingError(f"{self.path}: not an HDF5 file, or damaged ({text})") from None
+        except KeyError as error:
+            raise RecordingError(f"{self.path}: not an rt-loop recording (no {error})") from None
+
+    def _read_index(self, handle):
+        ticks = handle["ticks"]
+        self.columns = [c.decode() if isinstance(c, bytes) else str(c) for c in ticks.attrs["columns"]]
+        self.units = [u.decode() if isinstance(u, bytes) else str(u) for u in ticks.attrs.get("units", [])]
+        self.rate_hz = float(handle.attrs["rate_hz"])
+        self.config = json.loads(handle.attrs["config"])
+        self.summary = json.loads(handle.attrs.get("summary", "{}"))
+        self.gaps = handle["gaps"][...].astype(np.int64).reshape(-1, 2) if "gaps" in handle else np.zeros((0, 2),
+                                                                                                          np.int64)
+        self.rows = int(ticks.shape[0])
+        self.format = str(handle.attrs.get("format", "rotorsense-recording-1"))
+        if self.format == FORMAT:
+            self.complete = bool(handle.attrs["complete"])
+            self.part_rows = [int(r) for r in handle["part_rows"][...]]
+        else:
+            self.complete = bool(self.summary)
+            self.part_rows = None
+
+    def ticks(self):
+        """Every recorded row (rows, columns) float64; RecordingError naming the rows and time range of a
+        missing part or a chunk whose checksum fails (never NaN or damaged rows in their place)."""
+        import h5py
+
+        if self.part_rows is None:
+            try:
+                with h5py.File(self.path, "r") as handle:
+                    return self._read_chunks(handle["ticks"], 0, self.path.name)
+            except OSError as error:
+                raise RecordingError(f"{self.path}: cannot read its ticks ({error})") from None
+        out = np.empty((self.rows, len(self.columns)))
+        folder = parts_folder(self.path)
+        start = 0
+        for number, rows in enumerate(self.part_rows):
+            part = folder / f"part-{number:06d}.h5"
+            where = f"rows {start}-{start + rows - 1}, t = {self._time_of(start):.3f}-{self._time_of(start + rows):.3f} s"
+            if not part.is_file():
+                raise RecordingError(f"{self.path}: its part {part.name} ({where}) is missing from {folder}")
+            try:
+                with h5py.File(part, "r") as handle:
+                    data = handle["ticks"]
+                    if data.shape != (rows, len(self.columns)):
+                        raise RecordingError(f"{self.path}: its part {part.name} ({where}) holds {data.shape} rows "
+                                             f"x columns, the index says {(rows, len(self.columns))}")
+                    out[start:start + rows] = self._read_chunks(data, start, part.name)
+            except OSError as error:
+                raise RecordingError(f"{self.path}: its part {part.name} ({where}) cannot be read ({error})") from None
+            start += rows
+        return out
+
+    def _time_of(self, row):
+        """About the loop time (s) of a row, from the rate and the gaps before it."""
+        return (row + lost_before(self.gaps, row)) / self.rate_hz
+
+    def _read_chunks(self, data, first_row, name):
+        """The dataset chunk by chunk, so a failing checksum names its rows (``first_row``: of the dataset's row 0)."""
+        rows = data.shape[0]
+        step = data.chunks[0] if data.chunks else max(rows, 1)
+        out = np.empty(data.shape)
+        for start in range(0, rows, step):
+            stop = min(start + step, rows)
+            try:
+                out[start:stop] = data[start:stop]
+            except OSError as error:
+                a, b = first_row + start, first_row + stop
+                raise RecordingError(f"{self.path}: damaged data in {name}, rows {a}-{b - 1} "
+                                     f"(t = {self._time_of(a):.3f}-{self._time_of(b):.3f} s): {error}; "
+                                     "no row of it is used") from None
+        return out
+
+    def describe_end(self):
+        """One line on how the recording ended, for the tools that read it."""
+        if self.complete:
+            return f"{self.rows} rows, complete"
+        return (f"{self.rows} rows; the run did not end cleanly (killed?): its last flush interval (<= 1 s) and "
+                "its summary are missing")
+
+
+def lost_before(gaps, row):
+    """Ticks lost before the ``row``-th recorded row (gaps (k, 2) [first tick, count], in order)."""
+    lost = 0
+    for first, count in gaps:
+        if first <= row + lost:
+            lost += int(count)
+    return lost
+
+
+def open_recording(path):
+    """:class:`Recording` of ``path`` (RecordingError with the reason if it is not a readable recording)."""
+    return Recording(path)

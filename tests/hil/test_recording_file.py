@@ -1,0 +1,196 @@
+"""The recording format (hil.recording_file): durable parts behind an atomically replaced index, an exclusive
+writer, damage named by its rows and time, the single-file format of earlier builds still read."""
+
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from hil.recording_file import FORMAT, RecordingError, RecordingWriter, open_recording, parts_folder
+
+COLUMNS = ["time_s", "speed_rpm", "value"]
+RATE_HZ = 10_000.0
+ATTRS = {"config": json.dumps({}), "rate_hz": RATE_HZ}
+
+
+def rows(first, count):
+    """``count`` rows from tick ``first``: time (s), a constant speed and the tick index as the value."""
+    ticks = np.arange(first, first + count, dtype=np.float64)
+    return np.column_stack([(ticks + 1) / RATE_HZ, np.full(count, 8000.0), ticks])
+
+
+def writer(path, **options):
+    return RecordingWriter(path, COLUMNS, ["s", "rpm", "1"], ATTRS, **options)
+
+
+def test_each_flush_is_a_readable_recording_and_the_end_marks_it_complete(tmp_path):
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    with h5py.File(path, "r") as handle:  # readable before the first row
+        assert handle["ticks"].shape == (0, 3) and not handle.attrs["complete"]
+    w.append(rows(0, 5000))
+    w.flush()
+    w.append(rows(5000, 3000))  # queued, not flushed: not in the file yet
+    with h5py.File(path, "r") as handle:  # plain h5py, while the writer is open
+        np.testing.assert_array_equal(handle["ticks"][:], rows(0, 5000))
+        assert handle.attrs["format"] == FORMAT
+    w.finish({"ticks": 8000})
+    recording = open_recording(path)
+    assert recording.complete and recording.summary == {"ticks": 8000} and recording.rows == 8000
+    np.testing.assert_array_equal(recording.ticks(), rows(0, 8000))
+    assert sorted(p.name for p in parts_folder(path).iterdir()) == ["part-000000.h5", "part-000001.h5"]
+
+
+def test_a_second_writer_is_refused_and_the_first_stays_intact(tmp_path):
+    path = tmp_path / "run.h5"
+    first = writer(path)
+    first.append(rows(0, 100))
+    first.flush()
+    for overwrite in (False, True):  # not even with --overwrite
+        with pytest.raises(RecordingError, match="another process is recording to it"):
+            writer(path, overwrite=overwrite)
+    first.append(rows(100, 100))
+    first.finish()
+    np.testing.assert_array_equal(open_recording(path).ticks(), rows(0, 200))
+
+
+def test_the_lock_dies_with_a_killed_writer(tmp_path):
+    path = tmp_path / "run.h5"
+    script = ("import sys, os, json; sys.path.insert(0, sys.argv[2]);"
+              "from hil.recording_file import RecordingWriter;"
+              "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
+              "print('locked', flush=True); sys.stdin.read()")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    holder = subprocess.Popen([sys.executable, "-c", script, str(path), root], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(RecordingError, match="another process"):
+            writer(path, overwrite=True)
+    finally:
+        holder.kill()
+        holder.wait()
+    writer(path, overwrite=True).finish()  # no stale lock: the kernel dropped it with the process
+    assert open_recording(path).complete
+
+
+def test_an_existing_recording_needs_overwrite_and_is_then_replaced_whole(tmp_path):
+    path = tmp_path / "run.h5"
+    old = writer(path)
+    for k in range(3):
+        old.append(rows(100 * k, 100))
+        old.flush()
+    old.finish()
+    with pytest.raises(RecordingError, match="a recording is there already"):
+        writer(path)
+    assert open_recording(path).rows == 300  # refused: untouched
+    new = writer(path, overwrite=True)
+    new.append(rows(0, 10))
+    new.finish()
+    assert open_recording(path).rows == 10
+    assert [p.name for p in parts_folder(path).iterdir()] == ["part-000000.h5"]  # nothing of the old left
+
+
+@pytest.mark.parametrize("name,message", [
+    ("missing/run.h5", "the folder .*missing does not exist"),
+    (".", "is a folder"),
+])
+def test_a_path_that_cannot_be_recorded_to_is_refused_before_anything_is_written(tmp_path, name, message):
+    with pytest.raises(RecordingError, match=message):
+        writer(tmp_path / name)
+    assert list(tmp_path.iterdir()) == []
+
+
+def damage_chunk(part, chunk_index):
+    """Overwrite the middle of one stored chunk of a part's /ticks with other bytes."""
+    with h5py.File(part, "r") as handle:
+        info = handle["ticks"].id.get_chunk_info(chunk_index)
+    with open(part, "r+b") as handle:
+        handle.seek(info.byte_offset + info.size // 2)
+        handle.write(bytes(range(256)) * 4)
+
+
+def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    w.append(rows(0, 10_000))
+    w.flush()
+    w.append(rows(10_000, 10_000))
+    w.finish()
+    damage_chunk(parts_folder(path) / "part-000001.h5", 1)  # the part's rows 4096-8191: rows 14096-18191
+    with pytest.raises(RecordingError) as raised:
+        open_recording(path).ticks()
+    text = str(raised.value)
+    assert "damaged data in part-000001.h5, rows 14096-18191 (t = 1.410-1.819 s)" in text
+    with h5py.File(path, "r") as handle:  # plain HDF5 checks the same checksum
+        with pytest.raises(OSError):
+            handle["ticks"][14096:18192]
+
+
+def test_a_missing_part_is_named_not_filled_in(tmp_path):
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    for k in range(2):
+        w.append(rows(5000 * k, 5000))
+        w.flush()
+    w.finish()
+    (parts_folder(path) / "part-000000.h5").unlink()
+    with pytest.raises(RecordingError, match=r"part part-000000.h5 \(rows 0-4999, t = 0.000-0.500 s\) is missing"):
+        open_recording(path).ticks()
+
+
+def test_a_lost_stretch_is_in_the_gaps_and_shifts_the_named_times(tmp_path):
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    w.append(rows(0, 1000))
+    w.add_gap(1000, 4000)
+    w.append(rows(5000, 1000))
+    w.finish()
+    recording = open_recording(path)
+    assert recording.gaps.tolist() == [[1000, 4000]] and recording.rows == 2000
+    assert recording._time_of(1000) == pytest.approx(0.5)  # row 1000 is tick 5000
+
+
+def test_a_single_file_recording_of_earlier_builds_still_reads(tmp_path):
+    path = tmp_path / "old.h5"
+    with h5py.File(path, "w") as handle:
+        ticks = handle.create_dataset("ticks", data=rows(0, 50), chunks=(16, 3))
+        ticks.attrs["columns"] = COLUMNS
+        handle.create_dataset("gaps", data=np.zeros((0, 2), dtype=np.int64))
+        handle.attrs["config"] = "{}"
+        handle.attrs["rate_hz"] = RATE_HZ
+        handle.attrs["summary"] = json.dumps({"ticks": 50})
+    recording = open_recording(path)
+    assert recording.format == "rotorsense-recording-1" and recording.complete
+    np.testing.assert_array_equal(recording.ticks(), rows(0, 50))
+
+
+def test_a_file_an_older_killed_writer_left_flagged_open_is_named_with_its_fix(tmp_path):
+    path = tmp_path / "swmr.h5"
+    script = ("import h5py, os, sys; f = h5py.File(sys.argv[1], 'w', libver='latest');"
+              "d = f.create_dataset('ticks', shape=(0, 1), maxshape=(None, 1), chunks=(4, 1));"
+              "f.swmr_mode = True; f.flush(); os._exit(0)")  # ends without closing: the flag stays set
+    subprocess.run([sys.executable, "-c", script, str(path)], check=True)
+    with pytest.raises(RecordingError, match=r"left flagged open by a killed writer.*h5clear -s"):
+        open_recording(path)
+
+
+@pytest.mark.parametrize("content,message", [(b"", "not an HDF5 file"), (b"x" * 4096, "not an HDF5 file")])
+def test_what_is_not_a_recording_is_one_clear_error(tmp_path, content, message):
+    path = tmp_path / "bad.h5"
+    path.write_bytes(content)
+    with pytest.raises(RecordingError, match=message):
+        open_recording(path)
+    with pytest.raises(RecordingError, match="no such file"):
+        open_recording(tmp_path / "absent.h5")
+
+
+def test_rows_of_the_wrong_width_are_refused(tmp_path):
+    w = writer(tmp_path / "run.h5")
+    with pytest.raises(ValueError, match=r"rows must be \(n, 3\)"):
+        w.append(np.zeros((4, 2)))
+    w.finish()
