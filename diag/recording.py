@@ -67,6 +67,8 @@ def load_recording(path):
     """(ticks (n, columns), column names, RigConfig) of an rt-loop recording (hil.recording_file reads it)."""
     try:
         recording = open_recording(path)
+        if recording.config is None:
+            raise RecordingError(f"{path}: not an rt-loop recording (no stored config)")
         ticks = recording.ticks()
         config = parse_config(recording.config)
     except RecordingError as error:

@@ -218,7 +218,8 @@ class RecordingWriter:
 class Recording:
     """An rt-loop recording opened by :func:`open_recording`; :meth:`ticks` reads the rows.
 
-    ``columns``, ``units`` (lists of str), ``rate_hz``, ``config`` (the stored config, a dict),
+    ``columns``, ``units`` (lists of str), ``rate_hz``, ``config`` (the stored config, a dict; None in a
+    single-file recording that has none),
     ``summary`` (dict, empty if the run did not end cleanly), ``gaps`` (k, 2) int64, ``rows``,
     ``complete`` (False: the run was cut short, its last flush interval and summary missing),
     ``format`` ("rotorsense-recording-2", or "rotorsense-recording-1" for the single-file format).
@@ -238,7 +239,8 @@ class Recording:
             if "already open for write" in text or "file locking" in text.lower():
                 raise RecordingError(f"{self.path}: left flagged open by a killed writer (an rt-loop before "
                                      f"recording format 2); `h5clear -s {self.path}` frees it") from None
-            raise RecordingError(f"{self.path}: not an HDF5 file, or damaged ({text})") from None
+            raise RecordingError(f"{self.path}: not an rt-loop recording: not an HDF5 file, or damaged "
+                                 f"({text})") from None
         except KeyError as error:
             raise RecordingError(f"{self.path}: not an rt-loop recording (no {error})") from None
 
@@ -247,7 +249,7 @@ class Recording:
         self.columns = [c.decode() if isinstance(c, bytes) else str(c) for c in ticks.attrs["columns"]]
         self.units = [u.decode() if isinstance(u, bytes) else str(u) for u in ticks.attrs.get("units", [])]
         self.rate_hz = float(handle.attrs["rate_hz"])
-        self.config = json.loads(handle.attrs["config"])
+        self.config = json.loads(handle.attrs["config"]) if "config" in handle.attrs else None
         self.summary = json.loads(handle.attrs.get("summary", "{}"))
         self.gaps = handle["gaps"][...].astype(np.int64).reshape(-1, 2) if "gaps" in handle else np.zeros((0, 2),
                                                                                                           np.int64)

@@ -251,8 +251,8 @@ def print_summary(summary, out):
 def main(argv=None):
     """rt-loop: flags into a config (:func:`configure`), one :class:`rt.session.Session`, the summary printed."""
     args = parser().parse_args(argv)
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        print(f"rt-loop: --duration must be a finite number of seconds > 0, got {args.duration:g}", file=sys.stderr)
+    if args.duration is not None and not math.isfinite(args.duration):  # [loop].duration_s checks the rest
+        print(f"rt-loop: --duration must be a finite number of seconds, got {args.duration:g}", file=sys.stderr)
         return 2
     # SIGTERM (systemd, timeout, kill) ends a run as Ctrl-C does: the stop ramp, the summary, the recording closed
     signal.signal(signal.SIGTERM, _interrupt)

@@ -55,7 +55,7 @@ class Progress:
 def _run(config, record, log):
     """One excitation run (a :class:`rt.session.Session`), recorded to ``record``, its summary into ``log``;
     RuntimeError naming the run when it ends with a fault."""
-    result = Session(config, record=record).run()
+    result = Session(config, record=record, overwrite=True).run()  # the folder is this workflow's own output
     buffer = io.StringIO()
     print_summary(result.summary, buffer)
     Path(log).write_text(buffer.getvalue())

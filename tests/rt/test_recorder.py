@@ -114,8 +114,8 @@ def test_sigterm_ends_a_recording_run_as_ctrl_c_does(tmp_path):
     (["--record", "{tmp}/missing/r.h5"], "--record {tmp}/missing/r.h5: the folder {tmp}/missing does not exist"),
     (["--summary-json", "{tmp}"], "is a folder, not a file name"),
     (["--overwrite"], "--overwrite applies to --record only"),
-    (["--duration", "inf"], "--duration must be a finite number of seconds > 0, got inf"),
-    (["--duration", "nan"], "--duration must be a finite number of seconds > 0, got nan"),
+    (["--duration", "inf"], "--duration must be a finite number of seconds, got inf"),
+    (["--duration", "nan"], "--duration must be a finite number of seconds, got nan"),
 ])
 def test_an_output_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys, flags, message):
     argv = [flag.format(tmp=tmp_path) for flag in flags]

@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from hil.recording_file import RecordingError
 from hil.config import ConfigError, RigConfig, overlay, steps_duration_s
 from rt.cli import main
 from rt.session import RunResult, Session, run
@@ -32,7 +33,7 @@ def test_a_recorded_run_says_where_and_how_much(tmp_path):
 def test_bad_input_is_refused_before_any_tick(tmp_path):
     with pytest.raises(ConfigError, match=r"\[controller\].mode must be one of"):
         overlay(RigConfig(), controller="magic")
-    with pytest.raises(OSError):
+    with pytest.raises(RecordingError, match="the folder .*missing does not exist"):
         Session(overlay(RigConfig(), **FAST), record=tmp_path / "missing" / "r.h5")
     session = Session(overlay(RigConfig(), **FAST))
     session.run()
