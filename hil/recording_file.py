@@ -29,6 +29,7 @@ such, with the h5clear command that frees it.
 
 import errno
 import fcntl
+import io
 import json
 import os
 from pathlib import Path
@@ -110,7 +111,9 @@ class RecordingWriter:
                 old.unlink()
         self.part_rows = []
         self.gaps = []
-        self._pending = []
+        self.pending = []
+        self.rows_appended = 0
+        self.rows_written = 0
         self.rows_lost = 0
         self.closed = False
         self._write_index(complete=False, summary=None)  # readable from the start
@@ -122,12 +125,7 @@ class RecordingWriter:
             try:
                 self.parts.rmdir()
             except OSError:
-                pass  # not empty after all: someone else's files stay
-
-    @property
-    def rows_written(self):
-        """Rows in flushed parts (what a reader sees now)."""
-        return sum(self.part_rows)
+                return  # not empty after all: someone else's files stay
 
     def append(self, rows):
         """Queue rows (n, columns) for the next :meth:`flush`."""
@@ -135,7 +133,8 @@ class RecordingWriter:
         if rows.ndim != 2 or rows.shape[1] != self.width:
             raise ValueError(f"rows must be (n, {self.width}), got {rows.shape}")
         if rows.shape[0]:
-            self._pending.append(rows.copy())
+            self.pending.append(rows.copy())
+            self.rows_appended += rows.shape[0]
 
     def add_gap(self, first_tick, lost):
         """Mark ``lost`` rows from tick ``first_tick`` on as lost (they are not in the file)."""
@@ -144,11 +143,11 @@ class RecordingWriter:
 
     def flush(self):
         """Write the queued rows as the next part, then the index that includes it (both durable on return)."""
-        if self._pending:
-            rows = np.concatenate(self._pending)
-            self._pending = []
+        if self.pending:
+            rows = np.concatenate(self.pending)
             name = self.parts / f"part-{len(self.part_rows):06d}.h5"
             self._write_atomically(name, lambda f: self._part(f, rows))
+            self.pending = []
             self.part_rows.append(rows.shape[0])
         self._write_index(complete=False, summary=None)
 
@@ -171,21 +170,43 @@ class RecordingWriter:
         handle.create_dataset("ticks", data=rows, chunks=(min(CHUNK_ROWS, rows.shape[0]), self.width),
                               fletcher32=True)
 
-    def _write_atomically(self, final, write):
+    def _write_atomically(self, final, write, temporary=None):
+        """Build a file with ``write(handle)`` in memory, write it to ``temporary`` (default FINAL.tmp), fsync,
+        rename it onto ``final``, fsync the folder.
+
+        HDF5 itself never writes to the disk: a full or failing disk is one OSError from ``os.write``
+        here, with nothing half-open left inside the HDF5 library."""
         import h5py
 
-        temporary = final.with_name(final.name + ".tmp")
-        with h5py.File(temporary, "w") as handle:
+        temporary = final.with_name(final.name + ".tmp") if temporary is None else temporary
+        image = io.BytesIO()
+        with h5py.File(image, "w") as handle:
             write(handle)
-        _fsync_path(temporary)
-        os.replace(temporary, final)
-        _fsync_path(final.parent, directory=True)
+        view = image.getbuffer()
+        data = memoryview(view)
+        try:
+            fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                while data:
+                    data = data[os.write(fd, data):]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(temporary, final)
+        except BaseException:
+            temporary.unlink(missing_ok=True)  # a file that did not make it leaves nothing behind
+            raise
+        finally:
+            data.release()
+            view.release()
+        _fsync_path(final.parent if str(final.parent) else Path("."), directory=True)
 
     def _write_index(self, complete, summary):
         import h5py
 
+        total = sum(self.part_rows)
+
         def write(handle):
-            total = self.rows_written
             if total:
                 layout = h5py.VirtualLayout(shape=(total, self.width), dtype="f8")
                 start = 0
@@ -207,13 +228,8 @@ class RecordingWriter:
             handle.attrs["complete"] = bool(complete)
             handle.attrs["summary"] = json.dumps(summary if summary is not None else {})
 
-        temporary = self.parts / "index.h5.tmp"
-        with h5py.File(temporary, "w") as handle:
-            write(handle)
-        _fsync_path(temporary)
-        os.replace(temporary, self.path)
-        _fsync_path(self.path.parent if str(self.path.parent) else Path("."), directory=True)
-
+        self._write_atomically(self.path, write, temporary=self.parts / "index.h5.tmp")
+        self.rows_written = total  # what a reader sees now
 
 class Recording:
     """An rt-loop recording opened by :func:`open_recording`; :meth:`ticks` reads the rows.

@@ -10,7 +10,9 @@
 
 Exit status: 0 when the run ended normally, 1 when it ended with a latched
 safety fault (the reason is printed), 2 on bad input (one line, nothing run),
-130 when interrupted (Ctrl-C, SIGTERM) before the run started. Ctrl-C or
+3 when the run went to its end but its recording stopped early (a full
+disk: the reason printed, the file holds the ticks before), 130 when
+interrupted (Ctrl-C, SIGTERM) before the run started. Ctrl-C or
 SIGTERM during the run ramps the stacks down and ends it as usual: summary
 printed, recording closed.
 """
@@ -63,7 +65,9 @@ def _unbalance(text):
 def parser():
     p = argparse.ArgumentParser(prog="rt-loop", description="Run the deterministic 10 kHz self-sensing / control loop.",
                                 epilog="Defaults are the IMS test-bench preset with the sim driver; a --config "
-                                       "file sets everything, the flags below override it.")
+                                       "file sets everything, these flags override it. Exit status: 0 ended "
+                                       "normally, 1 a latched safety fault, 2 bad input (nothing run), 3 the "
+                                       "recording stopped early (the run went on), 130 interrupted before the run.")
     p.add_argument("--driver", default=None, choices=DRIVERS,
                    help="sim: the simulated rig (default); can, serial: a DAQ over a bus; replay: a recording")
     p.add_argument("--config", help="rig configuration TOML (docs/loop.md)")
@@ -289,6 +293,10 @@ def main(argv=None):
     if recording is not None:
         print(f"recorded {recording['rows']} ticks to {args.record}"
               + (f", {recording['rows_lost']} lost (see /gaps)" if recording["rows_lost"] else ""))
+        if recording["error"]:
+            print(f"rt-loop: the recording stopped early ({recording['error']}); the run went on, "
+                  f"{recording['rows_not_recorded']} ticks are not in {args.record}, which holds the ticks "
+                  "before", file=sys.stderr)
     if args.save_reference:
         with open(args.save_reference, "w") as handle:
             json.dump(result.reference, handle, indent=1)

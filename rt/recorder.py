@@ -8,6 +8,12 @@ axis: the lost stretch is recorded in /gaps and the next rows carry their own
 tick times. At ``--pace fast`` the loop waits for the recorder instead
 (backpressure), so fast sim recordings are complete and bit-identical for
 one seed.
+
+A recording that cannot go on (a full or failing disk) stops cleanly and the
+run goes on: the file keeps every part flushed before (a readable recording,
+not marked complete), the recorder keeps taking rows from the ring without
+writing them (so a loop waiting for it never stalls), counts them in
+``rows_not_recorded``, and :attr:`Recorder.error` holds the reason.
 """
 
 import json
@@ -49,6 +55,7 @@ class Recorder:
         self.poll_s = poll_s
         self.flush_s = flush_s
         self.error = None
+        self._discarded = 0
         self.loop_cpu = loop_cpu
         self.confinement = {}
         width = ring.data.shape[1]
@@ -88,21 +95,40 @@ class Recorder:
                     self.writer.flush()
                     last_flush = time.monotonic()
             self._append()
-        except Exception as error:  # noqa: BLE001 - reported by stop(), not lost on the thread
-            self.error = error
+        except Exception as error:  # noqa: BLE001 - the stated policy: stop recording, the run goes on
+            self._give_up(error)
+            while not self._stop.wait(self.poll_s):
+                self._discard()
+            self._discard()
+
+    @property
+    def rows_not_recorded(self):
+        """Rows taken from the ring that are not in the file: after a failure, and those the failure cut off."""
+        return self._discarded + self.writer.rows_appended - self.writer.rows_written
+
+    def _give_up(self, error):
+        self.error = error
+        self.writer.abandon()
+
+    def _discard(self):
+        rows, lost = self.reader.read()
+        self._discarded += rows.shape[0] + lost
 
     def stop(self, summary=None):
-        """Drain the ring, write the last part and the final index with the summary; returns rows written and lost."""
+        """Drain the ring, write the last part and the final index with the summary; returns rows written and
+        lost (lapped). After a failure (:attr:`error`) the file stays as last flushed; nothing is raised."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()
-        else:
-            self._append()
-        try:
-            if self.error is None:
+        elif self.error is None:
+            try:
+                self._append()
+            except Exception as error:  # noqa: BLE001 - as in the thread
+                self._give_up(error)
+        if self.error is None:
+            try:
                 self.writer.finish(summary)
-        finally:
-            self.writer.abandon()  # the lock goes whatever happened
-        if self.error is not None:
-            raise self.error
+            except Exception as error:  # noqa: BLE001 - as in the thread
+                self._give_up(error)
+        self.writer.abandon()  # the lock goes whatever happened
         return self.writer.rows_written, self.reader.lost

@@ -34,8 +34,8 @@ from rt.runner import LoopRun, loop_cpu
 @dataclass(frozen=True)
 class RunResult:
     """``summary``: exactly what ``rt-loop --summary-json`` writes (a JSON-ready dict: ticks, timing,
-    faults, per-actuator rms, 1X, diagnosis, link, and ``recording`` {file, rows, rows_lost} when
-    recorded); ``reference``: the run's operating points as a saved reference's content;
+    faults, per-actuator rms, 1X, diagnosis, link, and ``recording`` {file, rows, rows_lost, error,
+    rows_not_recorded} when recorded: ``error`` the reason the recording stopped early, None if it did not); ``reference``: the run's operating points as a saved reference's content;
     ``privileges``: the real-time setup the loop got."""
 
     summary: dict
@@ -48,8 +48,12 @@ class RunResult:
 
     @property
     def exit_status(self):
-        """rt-loop's exit status of this run: 0 ended normally, 1 ended with a latched safety fault."""
-        return 1 if self.faults else 0
+        """rt-loop's exit status of this run: 0 ended normally, 1 ended with a latched safety fault, 3 ran to
+        its end but its recording stopped early (the file holds the rows up to there)."""
+        if self.faults:
+            return 1
+        recording = self.summary.get("recording")
+        return 3 if recording and recording.get("error") else 0
 
 
 class Session:
@@ -132,7 +136,10 @@ class Session:
         summary = running.summary()
         if self.recorder is not None:
             written, lost = self.recorder.stop(summary)
-            summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost}
+            error = self.recorder.error
+            summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost,
+                                    "error": None if error is None else f"{type(error).__name__}: {error}",
+                                    "rows_not_recorded": self.recorder.rows_not_recorded}
         return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
 
     @staticmethod

@@ -137,3 +137,33 @@ def test_an_existing_recording_is_kept_unless_overwrite_is_given(tmp_path, capsy
     assert open_recording(path).rows == rows
     assert main(base[:5] + ["0.1"] + base[6:] + ["--overwrite"]) == 0
     assert open_recording(path).rows < rows
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MiB tmpfs (less than one second of ticks), mounted for the test."""
+    folder = tmp_path / "disk"
+    folder.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(folder)], capture_output=True,
+                             text=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"mounting a small tmpfs needs root: {mounted.stderr.strip()}")
+    yield folder
+    subprocess.run(["umount", "-l", str(folder)], check=False)
+
+
+def test_a_disk_that_fills_stops_the_recording_cleanly_and_the_run_goes_on(small_disk, tmp_path, capsys):
+    path, summary = small_disk / "full.h5", tmp_path / "s.json"
+    # pace fast: the loop waits for the recorder, so a recorder that stopped taking rows would stall it
+    status = main(["--driver", "sim", "--pace", "fast", "--duration", "3", "--quiet", "--record", str(path),
+                   "--summary-json", str(summary)])
+    err = capsys.readouterr().err
+    assert status == 3, err
+    assert "the recording stopped early (OSError" in err and "No space left" in err
+    written = json.loads(summary.read_text())
+    recording = written["recording"]
+    assert written["ticks"] >= 30_000 and recording["error"]
+    assert recording["rows"] + recording["rows_not_recorded"] == written["ticks"]  # every tick accounted for
+    kept = open_recording(path)  # what was flushed before stays a readable recording
+    assert not kept.complete and kept.rows == recording["rows"]
+    assert not [p for p in (small_disk / "full.h5.parts").iterdir() if p.name.endswith(".tmp")]
