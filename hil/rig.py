@@ -136,6 +136,13 @@ def plant_config(config, rotor):
     """The PlantConfig of the sim: ``rotor`` the plant's model (:func:`plant_rotor`), [sim]'s speeds,
     unbalances, noise, perturbation and seed."""
     sim = config.sim
+    fastest_rpm = max((sim.speed_rpm,) if not (sim.ramp_rpm or sim.steps_rpm) else
+                      tuple(sim.steps_rpm) if sim.steps_rpm else tuple(sim.ramp_rpm[:2]))
+    nyquist_hz = config.loop.rate_hz / 2.0
+    if not fastest_rpm / 60.0 < nyquist_hz:
+        raise ConfigError(f"[sim]: the fastest speed, {fastest_rpm:g} rpm, turns at {fastest_rpm / 60.0:g} Hz, not "
+                          f"below half the loop rate ({nyquist_hz:g} Hz): its 1X would alias; at "
+                          f"{config.loop.rate_hz:g} Hz the speed must stay below {60.0 * nyquist_hz:g} rpm")
     try:
         unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
         residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()

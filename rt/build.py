@@ -144,11 +144,12 @@ def build(config, **kwargs):
 
 
 def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None,
-           inject_inf=None):
+           inject_inf=None, clear_tick=-1):
     """A :class:`LoopSetup` ready to run. ``pace``: 'fast', 'realtime' or 'virtual' (tests).
 
     ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick,
-    ``inject_inf`` the same with +Inf (fault tests).
+    ``inject_inf`` the same with +Inf; ``clear_tick`` resets a latched fault at that tick, as
+    :meth:`rt.runner.LoopRun.clear_fault` does (fault tests).
     """
     rate = config.loop.rate_hz
     rotor = model_rotor(config)
@@ -209,6 +210,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     timing[loop.T_SETTLE] = 4 * chain.charge_taps.shape[0]
     timing[loop.T_FXLMS_TICK] = int(round(ctl.fxlms_on_s * rate))
     timing[loop.T_INJECT_TICK] = -1
+    timing[loop.T_CLEAR_TICK] = clear_tick
     try:
         excitation = build_excitation(config.excitation, rate, layout)
     except ValueError as error:

@@ -14,7 +14,8 @@ safety fault (the reason is printed), 2 on bad input (one line, nothing run),
 disk: the reason printed, the file holds the ticks before), 130 when
 interrupted (Ctrl-C, SIGTERM) before the run started. Ctrl-C or
 SIGTERM during the run ramps the stacks down and ends it as usual: summary
-printed, recording closed.
+printed, recording closed. SIGUSR1 clears a latched safety fault (the
+summary still lists it, marked cleared).
 """
 
 import argparse
@@ -208,10 +209,17 @@ def diagnosis_brief(diagnosis):
             f"({len(diagnosis['operating_points'])} pts)")
 
 
+def _shown(value, spec, unit="", missing="not finite"):
+    """``value`` in the format ``spec`` with its unit, or ``missing`` where the summary holds None."""
+    if value is None:
+        return missing
+    return f"{value:{spec}}" + (f" {unit}" if unit and unit != "x" else unit)
+
+
 def print_summary(summary, out):
     c, l = summary["compute_time_us"], summary["lateness_us"]
     out.write(f"ran {summary['ticks']} ticks = {summary['sim_time_s']:.2f} s loop time in {summary['wall_time_s']:.2f} s "
-              f"({summary['realtime_factor']:.1f}x real time, pace {summary['pace']})\n")
+              f"({_shown(summary['realtime_factor'], '.1f', 'x')} real time, pace {summary['pace']})\n")
     out.write(f"tick compute p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, p99.9 {c['p99_9']:.1f} us, max {c['max']:.1f} us; "
               f"overruns {summary['overruns']}\n")
     if summary["pace"] == "realtime":
@@ -230,14 +238,14 @@ def print_summary(summary, out):
     out.write(f"real-time setup: {privileges or 'none requested (pace fast)'}\n")
     for name, values in summary["actuators"].items():
         d = values["displacement_rms_um"]
-        true = f"{d['true']:.3f} um" if d["true"] is not None else "not measured"
-        out.write(f"  {name}: displacement rms virtual {d['virtual']:.3f} um, true {true}, "
-                  f"command rms {values['command_rms_v']:.2f} V\n")
+        true = _shown(d["true"], ".3f", "um", missing="not measured")
+        out.write(f"  {name}: displacement rms virtual {_shown(d['virtual'], '.3f', 'um')}, true {true}, "
+                  f"command rms {_shown(values['command_rms_v'], '.2f', 'V')}\n")
     one_x = summary.get("one_x")
     if one_x:
         out.write(f"1X over the last {one_x['revolutions']} revolutions at {one_x['speed_rpm']:.0f} rpm (virtual / true): "
-                  + ", ".join(f"{n} {one_x['virtual'][n]['amplitude_um']:.3f}/{one_x['true'][n]['amplitude_um']:.3f} um"
-                              for n in one_x["virtual"]) + "\n")
+                  + ", ".join(f"{n} {_shown(one_x['virtual'][n]['amplitude_um'], '.3f')}/"
+                              f"{_shown(one_x['true'][n]['amplitude_um'], '.3f')} um" for n in one_x["virtual"]) + "\n")
     diagnosis = summary.get("diagnosis")
     if diagnosis and diagnosis.get("status") == "estimated":
         out.write(f"diagnosis ({diagnosis['method']}{', closed loop' if diagnosis['closed_loop'] else ''}, "
@@ -249,7 +257,8 @@ def print_summary(summary, out):
         out.write(f"diagnosis: {diagnosis['status']}; {len(diagnosis['operating_points_seen'])} operating points "
                   f"seen, {diagnosis['windows_dropped']} windows dropped\n")
     for fault in summary["faults"]:
-        out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}\n")
+        out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}"
+                  + (" (cleared during the run)" if fault["cleared"] else "") + "\n")
 
 
 def main(argv=None):
@@ -283,7 +292,14 @@ def main(argv=None):
     def announce(privileges):
         print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in privileges.items()), file=sys.stderr)
 
+    def clear(signum, frame):
+        fault = session.clear_fault()
+        print(f"rt-loop: SIGUSR1: cleared the fault at tick {fault['tick']} ({fault['reason']})" if fault else
+              "rt-loop: SIGUSR1: no fault latched, nothing to clear", file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGUSR1, clear)  # an operator clears a latched fault without a restart
     result = session.run(status=None if args.quiet else show, on_privileges=None if args.quiet else announce)
+    signal.signal(signal.SIGUSR1, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the recording is closed: a SIGTERM now just ends the process
     if interactive:
         print(file=sys.stderr)

@@ -53,11 +53,12 @@ PACE_LINK = 3
 # backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_inf (1: inject +Inf),
 # link_watchdog_ns (PACE_LINK: no input sample for this long latches a link fault),
 # link_give_up_ns (PACE_LINK: no input for this long after a link fault ends the run),
-# excite_tick (the tick the excitation signal's first row is added at)
+# excite_tick (the tick the excitation signal's first row is added at),
+# clear_tick (test hook: a fault reset requested at that tick, as K_RESET_FAULT does; -1 = never)
 T_MODE, T_PERIOD, T_SPIN, T_TICKS, T_STALL_TICK, T_STALL_NS, T_VIRTUAL_NS, T_SETTLE, T_FXLMS_TICK, \
     T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF, T_LINK_WATCHDOG_NS, T_LINK_GIVE_UP_NS, \
-    T_EXCITE_TICK = range(16)
-TIMING_SIZE = 16
+    T_EXCITE_TICK, T_CLEAR_TICK = range(17)
+TIMING_SIZE = 17
 
 # counters (int64)
 C_TICKS, C_OVERRUNS, C_CONSECUTIVE, C_MAX_CONSECUTIVE, C_MODE, C_FXLMS_STATUS, C_SETTLED, C_MAX_COMPUTE, \
@@ -151,7 +152,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
     actuators = fi.actuators
     _read_slots(slots, snapshot)
-    if control[K_RESET_FAULT] != 0:
+    if control[K_RESET_FAULT] != 0 or tick == timing[T_CLEAR_TICK]:
         safety.reset_fault(safety_state)
         control[K_RESET_FAULT] = 0
     offset = safety_params.offset_v
@@ -161,8 +162,12 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         if not np.isfinite(frame[ch]):
             finite = False
     for a in range(actuators):
-        w_voltage[0, a] = frame[fi.voltage + a]
-        w_current[0, a] = frame[fi.current + a]
+        # A non-finite raw sample latches the fault (below) but never enters the chain: the previous
+        # sample is held, so filters and integrators stay finite and the channel works after a clear.
+        if np.isfinite(frame[fi.voltage + a]):
+            w_voltage[0, a] = frame[fi.voltage + a]
+        if np.isfinite(frame[fi.current + a]):
+            w_current[0, a] = frame[fi.current + a]
     selfsense.bank_run(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
                        w_voltage, w_current, selfsensed)  # this tick: one row
     for a in range(actuators):
@@ -178,7 +183,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     for a in range(actuators):
         if snapshot[S_PPF + a] != 0.0:
             command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
-    if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
+    if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK] and finite:  # no step on a bad sample
         for n in range(fx_sensors.shape[0]):
             fx_error[n] = virtual[fx_sensors[n]]
         fx_live[fxlms.MU] = snapshot[S_MU]

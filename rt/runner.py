@@ -57,6 +57,7 @@ class LoopRun:
         self.privileges = {}
         self.wall_time_s = None
         self.error = None
+        self.cleared_faults = []
         self._thread = threading.Thread(target=self._run, name="rt-loop", daemon=True)
 
     def _run(self):
@@ -91,6 +92,18 @@ class LoopRun:
 
     def request_stop(self):
         self.setup.control[loop.K_STOP] = 1
+
+    def clear_fault(self):
+        """Ask the loop to clear its latched safety fault at its next tick (the commands then ramp back from
+        the offset). Returns the fault cleared as the summary lists it, or None if none was latched; the
+        summary keeps it, marked ``cleared``."""
+        latched, tick, reason = safety.fault_info(self.setup.sf.state)
+        if not latched:
+            return None
+        fault = {"tick": tick, "time_s": tick / self.setup.config.loop.rate_hz, "reason": reason, "cleared": True}
+        self.cleared_faults.append(fault)
+        self.setup.control[loop.K_RESET_FAULT] = 1
+        return fault
 
     def status(self):
         """A dict for the status line: time, speed, virtual/true displacement, command, stats."""
@@ -145,7 +158,9 @@ class LoopRun:
             "lateness_us": None if s.is_link else stats(1, s.counters[loop.C_MAX_LATE]),
             # over a link: from a block's arrival to the loop's command for its last sample
             "arrival_to_command_us": stats(1, s.counters[loop.C_MAX_LATE]) if s.is_link else None,
-            "faults": [{"tick": tick, "time_s": tick / rate, "reason": reason}] if latched else [],
+            # every fault of the run: those cleared during it, then the one latched at its end
+            "faults": self.cleared_faults + ([{"tick": tick, "time_s": tick / rate, "reason": reason,
+                                               "cleared": False}] if latched else []),
             "rt_privileges": self.privileges,
             "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
             "actuators": actuators,

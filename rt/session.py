@@ -48,9 +48,10 @@ class RunResult:
 
     @property
     def exit_status(self):
-        """rt-loop's exit status of this run: 0 ended normally, 1 ended with a latched safety fault, 3 ran to
-        its end but its recording stopped early (the file holds the rows up to there)."""
-        if self.faults:
+        """rt-loop's exit status of this run: 0 ended normally (faults cleared during it included), 1 ended with
+        a latched safety fault, 3 ran to its end but its recording stopped early (the file holds the rows up
+        to there)."""
+        if any(not fault["cleared"] for fault in self.faults):
             return 1
         recording = self.summary.get("recording")
         return 3 if recording and recording.get("error") else 0
@@ -69,6 +70,7 @@ class Session:
         self.config = config
         self.record = record
         self._ran = False
+        self._running = None
         self.recorder = None
         self.setup = build(config)
         try:
@@ -121,6 +123,7 @@ class Session:
                                      revolutions=config.diagnosis.revolutions, live=self.live,
                                      tracks_consumption=waits_for_diagnosis).start()
             running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
+            self._running = running
             self._watch(running, status, on_privileges, 1.0 / config.loop.status_hz)
             running.wait()
             completed = True
@@ -141,6 +144,12 @@ class Session:
                                     "error": None if error is None else f"{type(error).__name__}: {error}",
                                     "rows_not_recorded": self.recorder.rows_not_recorded}
         return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
+
+    def clear_fault(self):
+        """Clear the running loop's latched safety fault (:meth:`rt.runner.LoopRun.clear_fault`); the fault
+        cleared, or None if none was latched or the loop is not running."""
+        running = self._running
+        return running.clear_fault() if running is not None and running.running else None
 
     @staticmethod
     def _watch(running, status, on_privileges, period_s):

@@ -1,5 +1,7 @@
 """The compiled loop with the sim driver: determinism, faults, overrun policy, closed-loop FxLMS."""
 
+import time
+
 import numpy as np
 
 from dsp import safety
@@ -7,6 +9,7 @@ from rt import loop
 from rt.build import build
 from hil.config import RigConfig
 from rt.runner import LoopRun
+from rt.session import RunResult
 
 RATE_HZ = 10_000.0
 
@@ -143,3 +146,44 @@ def test_ppf_switched_on_through_the_slots_while_the_loop_runs():
     command = rows[:, 12] - 500.0
     assert np.all(command[:2000] == 0.0)
     assert np.std(command[switched_at + 500:14_900]) > 1.0
+
+
+def test_after_a_nan_sample_and_a_clear_the_channel_recovers_and_fxlms_converges_again():
+    """A DAQ glitch (one NaN current sample) while FxLMS acts: the fault latches in that tick and the commands
+    go to the offset; after the clear (0.1 s later) the self-sensed channel is finite and FxLMS cuts the 1X by
+    90 % again, as in the run without the glitch."""
+    speed = 8000.0
+    cfg = config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": speed},
+                 controller={"mode": "fxlms", "fxlms_on_s": 0.0})
+    setup, glitched = run(cfg, inject_nan=(20_000, "current_2V_a"), clear_tick=21_000)
+    _, clean = run(cfg)
+    _, passive = run(config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": speed}))
+    ri = setup.layout.ring
+    virtual_2v, command = ri.virtual + 1, slice(ri.command, ri.command + 4)
+    assert glitched[19_999, ri.safety_mode] == safety.MODE_RUN and glitched[20_000, ri.safety_mode] == safety.MODE_FAULT
+    assert np.isnan(glitched[20_000, ri.current + 1])  # the recorded raw sample is the glitch itself
+    assert np.all(np.abs(glitched[20_200:21_000, command] - 500.0) < 1e-9)  # at the offset until the clear
+    assert np.all(np.isfinite(glitched[20_000:, virtual_2v]))  # the chain never took the NaN in
+    assert glitched[21_000, ri.safety_mode] == safety.MODE_RUN and safety.fault_info(setup.sf.state)[0] is False
+    window = slice(-10_200, -200)  # the last second before the stop ramp: 9 s after the clear
+    for column in (ri.true, ri.true + 1):  # true displacement at 2H and 2V
+        reduction = 1 - one_x(glitched[window], column, speed) / one_x(passive[window], column, speed)
+        clean_reduction = 1 - one_x(clean[window], column, speed) / one_x(passive[window], column, speed)
+        assert reduction >= 0.9 and abs(reduction - clean_reduction) <= 0.02, (column, reduction, clean_reduction)
+    # the virtual displacement agrees with the true one as in the clean run
+    agreement = one_x(glitched[window], virtual_2v, speed) / one_x(glitched[window], ri.true + 1, speed)
+    clean_agreement = one_x(clean[window], virtual_2v, speed) / one_x(clean[window], ri.true + 1, speed)
+    assert abs(agreement - clean_agreement) <= 0.02 * clean_agreement, (agreement, clean_agreement)
+
+
+def test_clear_fault_clears_a_latched_fault_and_the_summary_keeps_it_marked_cleared():
+    setup = build(config(loop={"duration_s": 1.5, "pace": "realtime"}), inject_nan=(2000, "current_2H_a"))
+    running = LoopRun(setup, realtime=False).start()
+    while running.running and not safety.fault_info(setup.sf.state)[0]:
+        time.sleep(0.01)
+    cleared = running.clear_fault()
+    running.wait(60)
+    assert cleared == {"tick": 2000, "time_s": 0.2, "reason": "non-finite input sample", "cleared": True}
+    summary = running.summary()
+    assert summary["faults"] == [cleared]  # nothing latched at the end
+    assert RunResult(summary=summary, reference={}, privileges={}).exit_status == 0
