@@ -19,6 +19,7 @@ import sys
 
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_points
+from hil.outputs import check_plot_output
 from hil.rig import model_rotor
 
 
@@ -79,9 +80,11 @@ def main(argv=None):
     p.add_argument("--plot", help="draw the relative residual along the shaft to this PNG")
     args = p.parse_args(argv)
     try:
+        if args.plot:
+            check_plot_output(args.plot)  # before the work, not after it
         result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,
                           closed_loop=args.closed_loop, two_unbalances=args.two_unbalances)
-    except (DiagnosisInputError, ValueError) as error:
+    except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2
     if args.plot:

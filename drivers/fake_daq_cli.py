@@ -16,6 +16,7 @@ as JSON, the counts a ``rt-loop`` summary's ``link`` key must show.
 
 import argparse
 import json
+import math
 import sys
 
 from drivers.fake_daq import can_daq, pty_daq
@@ -34,9 +35,9 @@ def parser():
     p.add_argument("--link", choices=("can", "serial"), required=True, help="can: python-can bus; serial: a new pty")
     p.add_argument("--config", help="rig configuration TOML: the plant's [sim] section and [loop].rate_hz")
     p.add_argument("--rate", type=float, help="sample rate in Hz (default: the config's, 10000)")
-    p.add_argument("--interface", default="socketcan", help="can: python-can interface (default socketcan)")
-    p.add_argument("--channel", default="vcan0", help="can: channel (default vcan0)")
-    p.add_argument("--samples-per-block", type=int, default=5, help="serial: samples per TUNNEL message (default 5)")
+    p.add_argument("--interface", help="can: python-can interface (default socketcan)")
+    p.add_argument("--channel", help="can: channel (default vcan0)")
+    p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default 5)")
     p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--duration", type=float, help="stop after this many seconds of samples (default: until Ctrl-C)")
     p.add_argument("--command-delay", type=int, metavar="SAMPLES",
@@ -57,11 +58,28 @@ def parser():
     return p
 
 
+def check_arguments(args):
+    """ValueError naming a flag out of range, or one with no effect on this --link."""
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration must be a finite number of seconds > 0, got {args.duration:g}")
+    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
+        raise ValueError(f"--rate must be a finite rate > 0 Hz, got {args.rate:g}")
+    only = {"can": (("--interface", args.interface is not None), ("--channel", args.channel is not None),
+                    ("--bus-off-at", args.bus_off_at >= 0)),
+            "serial": (("--samples-per-block", args.samples_per_block is not None),
+                       ("--disconnect-at", args.disconnect_at >= 0))}
+    for link, flags in only.items():
+        for flag, given in flags:
+            if given and args.link != link:
+                raise ValueError(f"{flag} acts on --link {link} only; this DAQ uses --link {args.link}")
+
+
 def main(argv=None):
     args = parser().parse_args(argv)
     try:
+        check_arguments(args)
         config = load_config(args.config) if args.config else RigConfig()
-        if args.rate:
+        if args.rate is not None:
             config = config.replace("loop", rate_hz=args.rate)
         plant = plant_config(config.replace("driver", name="sim"), plant_rotor(config, model_rotor(config)))
         plan = FaultPlan(drop_every=args.drop_every, duplicate_every=args.duplicate_every,
@@ -72,10 +90,11 @@ def main(argv=None):
                        command_delay=args.command_delay,
                        offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
         if args.link == "can":
-            daq = can_daq(plant, interface=args.interface, channel=args.channel, **options)
-            where = f"python-can {args.interface} {args.channel}"
+            interface, channel = args.interface or "socketcan", args.channel or "vcan0"
+            daq = can_daq(plant, interface=interface, channel=channel, **options)
+            where = f"python-can {interface} {channel}"
         else:
-            daq = pty_daq(plant, samples_per_block=args.samples_per_block, **options)
+            daq = pty_daq(plant, samples_per_block=args.samples_per_block or 5, **options)
             where = daq.device
     except (ConfigError, ValueError, OSError) as error:
         print(f"rt-fake-daq: {error}", file=sys.stderr)

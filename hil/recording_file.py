@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.outputs import OutputError, check_output_path
+
 FORMAT = "rotorsense-recording-2"
 PARTS_SUFFIX = ".parts"
 CHUNK_ROWS = 4096
@@ -59,18 +61,6 @@ def _fsync_path(path, directory=False):
         os.close(fd)
 
 
-def check_output_path(path, what):
-    """RecordingError unless ``path`` could be created: its folder exists and is writable, it is not a folder."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise RecordingError(f"{what} {path}: is a folder, not a file name")
-    if not folder.is_dir():
-        raise RecordingError(f"{what} {path}: the folder {folder} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise RecordingError(f"{what} {path}: the folder {folder} is not writable")
-
-
 class RecordingWriter:
     """Writes one recording (module docstring): :meth:`append` rows, :meth:`flush` at least every second,
     :meth:`finish` once.
@@ -88,7 +78,10 @@ class RecordingWriter:
         self.units = [str(u) for u in units]
         self.attrs = dict(attrs)
         self.width = len(self.columns)
-        check_output_path(self.path, "--record")
+        try:
+            check_output_path(self.path, "--record")
+        except OutputError as error:
+            raise RecordingError(str(error)) from None
         existed = self.path.exists() or self.parts.exists()
         made_folder = not self.parts.exists()
         try:

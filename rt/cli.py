@@ -27,7 +27,8 @@ from pathlib import Path
 
 from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
-from hil.recording_file import RecordingError, check_output_path, open_recording, parts_folder
+from hil.outputs import check_output_path
+from hil.recording_file import RecordingError, open_recording, parts_folder
 from rt.session import Session
 
 
@@ -161,8 +162,41 @@ def recording_span(path):
     return recording.rate_hz, max(rows, 1) / recording.rate_hz
 
 
+# flag (its argparse dest) -> the drivers it acts on
+DRIVER_FLAGS = {
+    "interface": ("can",), "channel": ("can",), "bitrate": ("can",), "data_bitrate": ("can",),
+    "dbc": ("can", "serial"), "device": ("serial",), "baud": ("serial",), "recording": ("replay",),
+    "replay_pace": ("replay",), "watchdog_ms": ("can", "serial", "replay"),
+    "speed_rpm": ("sim",), "ramp_rpm": ("sim",), "steps_rpm": ("sim",), "dwell": ("sim",), "unbalance": ("sim",),
+    "seed": ("sim",), "no_noise": ("sim",),
+}
+
+
+def _flag(dest):
+    return "--" + dest.replace("_", "-")
+
+
+def check_combination(args, config):
+    """ConfigError naming a flag that would have no effect in this combination (a silent no-op hides a mistake)."""
+    driver = config.driver.name
+    for dest, drivers in DRIVER_FLAGS.items():
+        value = getattr(args, dest)
+        if value not in (None, False) and driver not in drivers:
+            raise ConfigError(f"{_flag(dest)} acts on the {' and '.join(drivers)} driver{'s' * (len(drivers) > 1)} "
+                              f"only; this run uses the {driver} driver")
+    if args.fxlms_on is not None and "fxlms" not in config.controller.mode:
+        raise ConfigError(f"--fxlms-on switches the FxLMS on, but the controller is {config.controller.mode!r} "
+                          "(--controller fxlms or ppf+fxlms)")
+    if args.two_unbalances and not config.diagnosis.reference:
+        raise ConfigError("--two-unbalances needs a live diagnosis: give --reference REF")
+    if args.excite_actuators and config.excitation.kind == "none":
+        raise ConfigError("--excite-actuators needs an excitation: give --excite (or [excitation].kind)")
+    if args.dwell is not None and not config.sim.steps_rpm:
+        raise ConfigError("--dwell is the time at each of --steps-rpm, and the run has no steps")
+
+
 def check_outputs(args):
-    """Every output path a run will write, checked before it starts (RecordingError naming the flag)."""
+    """Every output path a run will write, checked before it starts (a ValueError naming the flag)."""
     for flag, path in (("--summary-json", args.summary_json), ("--save-reference", args.save_reference)):
         if path:
             check_output_path(path, flag)
@@ -272,6 +306,7 @@ def main(argv=None):
     try:
         check_outputs(args)
         config = configure(args)
+        check_combination(args, config)
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
         session = Session(config, record=args.record, overwrite=args.overwrite)
     except (ConfigError, ValueError) as error:  # RecordingError, DiagnosisInputError (a bad reference) too

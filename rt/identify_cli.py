@@ -20,6 +20,7 @@ import tomllib
 import numpy as np
 
 from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance, load_antiresonance, save_antiresonance
+from hil.outputs import check_output_path, check_plot_output
 from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimate_frf, plot_frf
 from diag.ident.gain import identify_gain, load_gain, save_gain
 from diag.ident.permittivity import identify_permittivity, load_permittivity, plot_loops, save_permittivity
@@ -387,9 +388,18 @@ STEPS = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity":
          "secondary-path": run_secondary_path, "config": run_config, "update": run_update, "all": _run_all}
 
 
+def check_outputs(args):
+    """The step's --out and --plot, checked before it works (OutputError naming the flag)."""
+    if getattr(args, "out", None):
+        check_output_path(args.out, "--out")
+    if getattr(args, "plot", None):
+        check_plot_output(args.plot)
+
+
 def main(argv=None):
     args = parser().parse_args(argv)
     try:
+        check_outputs(args)
         return STEPS[args.step](args, sys.stdout)
     except (DiagnosisInputError, FrfInputError, ValueError) as error:
         print(f"rt-identify: {error}", file=sys.stderr)

@@ -136,3 +136,23 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
         assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)
         assert abs(corrected["phase_deg"] - 120.0) <= 10.0
     assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it
+
+
+@pytest.mark.parametrize("plot,message", [
+    ("{tmp}/missing/r.png", "rt-diag: --plot {tmp}/missing/r.png: the folder {tmp}/missing does not exist"),
+    ("{tmp}", "rt-diag: --plot {tmp}: is a folder, not a file name"),
+])
+def test_a_plot_that_cannot_be_written_is_refused_before_the_diagnosis(tmp_path, capsys, plot, message):
+    absent = tmp_path / "absent.h5"  # would fail later, in the work: the plot's check comes first
+    assert diag_main([str(absent), "--reference", str(absent), "--plot", plot.format(tmp=tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == message.format(tmp=tmp_path)
+
+
+def test_a_plot_without_matplotlib_names_the_extra_to_install(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    absent = tmp_path / "absent.h5"
+    assert diag_main([str(absent), "--reference", str(absent), "--plot", str(tmp_path / "r.png")]) == 2
+    assert "drawing needs matplotlib, which is not installed: pip install 'rotorsense[plot]'" in capsys.readouterr().err

@@ -5,6 +5,9 @@ import signal
 import subprocess
 import sys
 
+import pytest
+
+from drivers.fake_daq_cli import main as fake_daq_main
 from rt.cli import main
 
 
@@ -31,3 +34,19 @@ def test_rt_loop_over_a_pty_against_rt_fake_daq_in_another_process(tmp_path):
     assert injected["dropped"] > 0
     # the DAQ went on dropping after rt-loop closed: rt-loop saw the ones before its last block
     assert link["samples_lost"] == 5 * ((link["blocks_received"] - 1) // 9)
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--link", "serial", "--rate", "0"], "--rate must be a finite rate > 0 Hz, got 0"),
+    (["--link", "serial", "--rate", "nan"], "--rate must be a finite rate > 0 Hz, got nan"),
+    (["--link", "serial", "--duration", "inf"], "--duration must be a finite number of seconds > 0, got inf"),
+    (["--link", "serial", "--duration", "0"], "--duration must be a finite number of seconds > 0, got 0"),
+    (["--link", "serial", "--channel", "vcan1"], "--channel acts on --link can only; this DAQ uses --link serial"),
+    (["--link", "serial", "--bus-off-at", "3"], "--bus-off-at acts on --link can only"),
+    (["--link", "can", "--samples-per-block", "4"], "--samples-per-block acts on --link serial only"),
+    (["--link", "can", "--disconnect-at", "3"], "--disconnect-at acts on --link serial only"),
+])
+def test_bad_fake_daq_flags_are_one_line_and_exit_2(argv, message, capsys):
+    assert fake_daq_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"rt-fake-daq: {message}")

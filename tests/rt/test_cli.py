@@ -24,11 +24,23 @@ def test_fast_run_writes_a_summary(tmp_path, capsys):
         (["--duration", "-1"], "duration_s must be > 0"),
         (["--unbalance", "ring=9,gmm=1"], "unbalance plane 'ring9' is not in the spec"),
         (["--config", "/nonexistent.toml"], "cannot read"),
+        (["--speed-rpm", "1e9"], "the fastest speed, 1e+09 rpm, turns at 1.66667e+07 Hz, not below half the loop "
+                                 "rate (5000 Hz)"),
+        # a flag with no effect in the combination is an error, not a silent no-op
+        (["--device", "/dev/ttyUSB0"], "--device acts on the serial driver only; this run uses the sim driver"),
+        (["--driver", "can", "--interface", "virtual", "--baud", "9600"], "--baud acts on the serial driver only"),
+        (["--driver", "can", "--interface", "virtual", "--seed", "3"], "--seed acts on the sim driver only"),
+        (["--fxlms-on", "1"], "--fxlms-on switches the FxLMS on, but the controller is 'off'"),
+        (["--controller", "ppf", "--fxlms-on", "1"], "but the controller is 'ppf'"),
+        (["--two-unbalances"], "--two-unbalances needs a live diagnosis: give --reference REF"),
+        (["--excite-actuators", "2H"], "--excite-actuators needs an excitation"),
+        (["--dwell", "2"], "--dwell is the time at each of --steps-rpm, and the run has no steps"),
     ],
 )
 def test_bad_input_exits_2_with_a_reason(argv, message, capsys):
     assert main(argv + ["--quiet"]) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1] and not any("Traceback" in line for line in err)
 
 
 def test_bad_config_file_names_the_field(tmp_path, capsys):
