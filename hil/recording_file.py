@@ -4,10 +4,12 @@
 
     run.h5          the index, an ordinary HDF5 file: attrs format, config (JSON), versions (JSON),
                     rate_hz, created_utc, rows_lost, complete, summary (JSON); /ticks a virtual dataset
-                    over the parts (columns and units in its attrs); /gaps (k, 2) int64
+                    over the parts (columns and units in its attrs; grouped: below); /gaps (k, 2) int64
                     [first tick index, rows lost] for every stretch the recorder lost
     run.h5.parts/   the data: part-000000.h5, part-000001.h5, ... each /ticks (rows, columns) float64,
-                    chunked, every chunk Fletcher-32 checksummed, at most one flush interval of ticks
+                    chunked, every chunk Fletcher-32 checksummed, at most one flush interval of ticks;
+                    group-L-NNNNNN.h5, virtual datasets over 64 parts (L = 1) or 64 groups of level L - 1,
+                    written once, so the index maps fewer than 64 entries per level however long the run
 
 Every part and every new index is written under a temporary name, fsynced and
 renamed into place (a rename is atomic), so whatever ends the process,
@@ -41,6 +43,7 @@ from hil.outputs import OutputError, check_output_path
 FORMAT = "rotorsense-recording-2"
 PARTS_SUFFIX = ".parts"
 CHUNK_ROWS = 4096
+GROUP_SIZE = 64  # entries per group file of the index's hierarchy
 
 
 class RecordingError(ValueError):
@@ -100,9 +103,11 @@ class RecordingWriter:
             self._release(remove_folder=made_folder)
             raise RecordingError(f"--record {self.path}: a recording is there already (--overwrite replaces it)")
         for old in self.parts.iterdir():  # the lock is ours: what is left of an earlier recording goes
-            if old.is_file() and (old.name.startswith("part-") or old.name.endswith(".tmp")):
+            if old.is_file() and (old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp")):
                 old.unlink()
         self.part_rows = []
+        self.levels = [[]]  # per level, the (file name, rows) not grouped yet: parts, then group files
+        self.groups_written = {}
         self.gaps = []
         self.pending = []
         self.rows_appended = 0
@@ -142,6 +147,8 @@ class RecordingWriter:
             self._write_atomically(name, lambda f: self._part(f, rows))
             self.pending = []
             self.part_rows.append(rows.shape[0])
+            self.levels[0].append((name.name, rows.shape[0]))
+            self._group()
         self._write_index(complete=False, summary=None)
 
     def finish(self, summary=None):
@@ -194,22 +201,43 @@ class RecordingWriter:
             view.release()
         _fsync_path(final.parent if str(final.parent) else Path("."), directory=True)
 
-    def _write_index(self, complete, summary):
+    def _virtual_ticks(self, handle, entries, prefix=""):
+        """/ticks of ``handle`` as a virtual dataset over ``entries`` [(file name, rows)] in order (their
+        /ticks), named with ``prefix`` (a folder relative to ``handle``'s file); an empty dataset without any."""
         import h5py
 
+        total = sum(rows for _, rows in entries)
+        if not total:
+            return handle.create_dataset("ticks", shape=(0, self.width), dtype="f8")
+        layout = h5py.VirtualLayout(shape=(total, self.width), dtype="f8")
+        start = 0
+        for name, rows in entries:
+            layout[start:start + rows] = h5py.VirtualSource(prefix + name, "ticks", shape=(rows, self.width))
+            start += rows
+        return handle.create_virtual_dataset("ticks", layout, fillvalue=np.nan)
+
+    def _group(self):
+        """Fold every GROUP_SIZE oldest entries of a level into one group file of the next (written once), so
+        the index maps fewer than GROUP_SIZE entries per level: rewriting it each second costs the same after
+        an hour as after a minute."""
+        level = 0
+        while level < len(self.levels):
+            while len(self.levels[level]) >= GROUP_SIZE:
+                members, self.levels[level] = self.levels[level][:GROUP_SIZE], self.levels[level][GROUP_SIZE:]
+                if level + 1 == len(self.levels):
+                    self.levels.append([])
+                self.groups_written[level] = self.groups_written.get(level, 0) + 1
+                name = f"group-{level + 1}-{self.groups_written[level] - 1:06d}.h5"
+                self._write_atomically(self.parts / name, lambda f: self._virtual_ticks(f, members))
+                self.levels[level + 1].append((name, sum(rows for _, rows in members)))
+            level += 1
+
+    def _write_index(self, complete, summary):
         total = sum(self.part_rows)
+        entries = [entry for level in reversed(self.levels) for entry in level]  # the oldest (grouped) first
 
         def write(handle):
-            if total:
-                layout = h5py.VirtualLayout(shape=(total, self.width), dtype="f8")
-                start = 0
-                for number, rows in enumerate(self.part_rows):
-                    source = f"{self.parts.name}/part-{number:06d}.h5"
-                    layout[start:start + rows] = h5py.VirtualSource(source, "ticks", shape=(rows, self.width))
-                    start += rows
-                ticks = handle.create_virtual_dataset("ticks", layout, fillvalue=np.nan)
-            else:
-                ticks = handle.create_dataset("ticks", shape=(0, self.width), dtype="f8")
+            ticks = self._virtual_ticks(handle, entries, prefix=f"{self.parts.name}/")
             ticks.attrs["columns"] = self.columns
             ticks.attrs["units"] = self.units
             handle.create_dataset("gaps", data=np.array(self.gaps, dtype=np.int64).reshape(-1, 2))

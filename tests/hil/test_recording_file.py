@@ -194,3 +194,24 @@ def test_rows_of_the_wrong_width_are_refused(tmp_path):
     with pytest.raises(ValueError, match=r"rows must be \(n, 3\)"):
         w.append(np.zeros((4, 2)))
     w.finish()
+
+
+def test_the_index_maps_fewer_than_a_group_per_level_however_many_parts(tmp_path, monkeypatch):
+    import hil.recording_file as recording_file
+
+    monkeypatch.setattr(recording_file, "GROUP_SIZE", 3)  # 3 parts a group, 3 groups a group of groups
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    for k in range(14):  # 14 = 9 (one level-2 group) + 3 (one level-1 group) + 2 parts
+        w.append(rows(10 * k, 10))
+        w.flush()
+        with h5py.File(path, "r") as handle:
+            assert handle["ticks"].shape[0] == 10 * (k + 1)
+            assert len(handle["ticks"].virtual_sources()) <= 3 * 2 + 2  # < GROUP_SIZE entries per level
+    w.finish()
+    with h5py.File(path, "r") as handle:  # plain HDF5 follows the groups down to the parts
+        np.testing.assert_array_equal(handle["ticks"][:], rows(0, 140))
+        names = sorted(source.file_name for source in handle["ticks"].virtual_sources())
+    assert names == ["run.h5.parts/group-1-000003.h5", "run.h5.parts/group-2-000000.h5",
+                     "run.h5.parts/part-000012.h5", "run.h5.parts/part-000013.h5"]
+    np.testing.assert_array_equal(open_recording(path).ticks(), rows(0, 140))
