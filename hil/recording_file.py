@@ -167,8 +167,11 @@ class RecordingWriter:
             self._release()
 
     def _part(self, handle, rows):
-        handle.create_dataset("ticks", data=rows, chunks=(min(CHUNK_ROWS, rows.shape[0]), self.width),
-                              fletcher32=True)
+        count = rows.shape[0]
+        chunks = -(-count // CHUNK_ROWS)
+        # chunks of equal rows, at most CHUNK_ROWS: a part of 10 000 rows is 3 x 3334, not 3 x 4096 with
+        # the last mostly padding (HDF5 stores every chunk whole)
+        handle.create_dataset("ticks", data=rows, chunks=(-(-count // chunks), self.width), fletcher32=True)
 
     def _write_atomically(self, final, write, temporary=None):
         """Build a file with ``write(handle)`` in memory, write it to ``temporary`` (default FINAL.tmp), fsync,

@@ -121,14 +121,15 @@ def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
     w.flush()
     w.append(rows(10_000, 10_000))
     w.finish()
-    damage_chunk(parts_folder(path) / "part-000001.h5", 1)  # the part's rows 4096-8191: rows 14096-18191
+    # 10 000 rows in 3 equal chunks of at most 4096: 3334 each, so chunk 1 is the part's rows 3334-6667
+    damage_chunk(parts_folder(path) / "part-000001.h5", 1)
     with pytest.raises(RecordingError) as raised:
         open_recording(path).ticks()
     text = str(raised.value)
-    assert "damaged data in part-000001.h5, rows 14096-18191 (t = 1.410-1.819 s)" in text
+    assert "damaged data in part-000001.h5, rows 13334-16667 (t = 1.333-1.667 s)" in text
     with h5py.File(path, "r") as handle:  # plain HDF5 checks the same checksum
         with pytest.raises(OSError):
-            handle["ticks"][14096:18192]
+            handle["ticks"][13334:16668]
 
 
 def test_a_missing_part_is_named_not_filled_in(tmp_path):
