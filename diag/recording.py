@@ -70,6 +70,7 @@ def load_recording(path):
         if recording.config is None:
             raise RecordingError(f"{path}: not an rt-loop recording (no stored config)")
         ticks = recording.ticks()
+        recording.note_if_cut_short()
         config = parse_config(recording.config)
     except RecordingError as error:
         raise DiagnosisInputError(str(error)) from None

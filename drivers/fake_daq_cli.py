@@ -53,7 +53,7 @@ def parser():
     faults.add_argument("--stall-at", type=int, default=-1, metavar="BLOCK", help="stop sending at this block ...")
     faults.add_argument("--stall-ms", type=float, default=0.0, help="... for this long")
     faults.add_argument("--bus-off-at", type=int, default=-1, metavar="BLOCK", help="can: go bus-off at this block")
-    faults.add_argument("--bus-off-ms", type=float, default=500.0, help="can: ... for this long, then restart")
+    faults.add_argument("--bus-off-ms", type=float, help="can: ... for this long, then restart (default 500)")
     faults.add_argument("--disconnect-at", type=int, default=-1, metavar="BLOCK", help="serial: hang up at this block")
     return p
 
@@ -64,8 +64,10 @@ def check_arguments(args):
         raise ValueError(f"--duration must be a finite number of seconds > 0, got {args.duration:g}")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise ValueError(f"--rate must be a finite rate > 0 Hz, got {args.rate:g}")
+    if args.samples_per_block is not None and not 1 <= args.samples_per_block <= 255:
+        raise ValueError(f"--samples-per-block must lie in 1..255, got {args.samples_per_block}")
     only = {"can": (("--interface", args.interface is not None), ("--channel", args.channel is not None),
-                    ("--bus-off-at", args.bus_off_at >= 0)),
+                    ("--bus-off-at", args.bus_off_at >= 0), ("--bus-off-ms", args.bus_off_ms is not None)),
             "serial": (("--samples-per-block", args.samples_per_block is not None),
                        ("--disconnect-at", args.disconnect_at >= 0))}
     for link, flags in only.items():
@@ -85,7 +87,8 @@ def main(argv=None):
         plan = FaultPlan(drop_every=args.drop_every, duplicate_every=args.duplicate_every,
                          reorder_every=args.reorder_every, corrupt_every=args.corrupt_every,
                          stall_at_block=args.stall_at, stall_s=args.stall_ms / 1e3, bus_off_at_block=args.bus_off_at,
-                         bus_off_s=args.bus_off_ms / 1e3, disconnect_at_block=args.disconnect_at)
+                         bus_off_s=(500.0 if args.bus_off_ms is None else args.bus_off_ms) / 1e3,
+                         disconnect_at_block=args.disconnect_at)
         options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
                        command_delay=args.command_delay,
                        offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
@@ -94,7 +97,8 @@ def main(argv=None):
             daq = can_daq(plant, interface=interface, channel=channel, **options)
             where = f"python-can {interface} {channel}"
         else:
-            daq = pty_daq(plant, samples_per_block=args.samples_per_block or 5, **options)
+            daq = pty_daq(plant, samples_per_block=5 if args.samples_per_block is None else args.samples_per_block,
+                          **options)
             where = daq.device
     except (ConfigError, ValueError, OSError) as error:
         print(f"rt-fake-daq: {error}", file=sys.stderr)

@@ -64,6 +64,7 @@ class ReplayDriver(LinkDriver):
     def _load(path, recorded):
         recording = open_recording(path)  # RecordingError (a ValueError) names what is wrong
         columns, ticks, rate = recording.columns, recording.ticks(), recording.rate_hz
+        recording.note_if_cut_short()
         missing = [name for name, _ in recorded if name not in columns]
         if missing:
             raise ValueError(f"{path}: the recording has no column {missing[0]!r} ({len(missing)} missing): made by "

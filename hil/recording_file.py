@@ -34,6 +34,7 @@ import fcntl
 import io
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,7 @@ from hil.outputs import OutputError, check_output_path
 FORMAT = "rotorsense-recording-2"
 PARTS_SUFFIX = ".parts"
 CHUNK_ROWS = 4096
+LOCK_NAME = ".lock"
 GROUP_SIZE = 64  # entries per group file of the index's hierarchy
 
 
@@ -89,7 +91,9 @@ class RecordingWriter:
         made_folder = not self.parts.exists()
         try:
             self.parts.mkdir(exist_ok=True)
-            self._lock = os.open(self.parts, os.O_RDONLY | os.O_DIRECTORY)
+            # the flock's target: a plain file opened for writing (NFS emulates flock with byte-range locks,
+            # which need one); its existence means nothing, only the lock on it does
+            self._lock = os.open(self.parts / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as error:
             raise RecordingError(f"--record {self.path}: cannot make {self.parts}: {error.strerror}") from None
         try:
@@ -99,27 +103,34 @@ class RecordingWriter:
             if error.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
                 raise RecordingError(f"--record {self.path}: another process is recording to it") from None
             raise RecordingError(f"--record {self.path}: cannot lock {self.parts}: {error.strerror}") from None
-        if existed and not overwrite:
-            self._release(remove_folder=made_folder)
-            raise RecordingError(f"--record {self.path}: a recording is there already (--overwrite replaces it)")
-        for old in self.parts.iterdir():  # the lock is ours: what is left of an earlier recording goes
-            if old.is_file() and (old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp")):
-                old.unlink()
-        self.part_rows = []
-        self.levels = [[]]  # per level, the (file name, rows) not grouped yet: parts, then group files
-        self.groups_written = {}
-        self.gaps = []
-        self.pending = []
-        self.rows_appended = 0
-        self.rows_written = 0
-        self.rows_lost = 0
         self.closed = False
-        self._write_index(complete=False, summary=None)  # readable from the start
+        try:
+            if existed and not overwrite:
+                raise RecordingError(f"--record {self.path}: a recording is there already (--overwrite replaces it)")
+            for old in self.parts.iterdir():  # the lock is ours: what is left of an earlier recording goes
+                if old.is_file() and (old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp")):
+                    old.unlink()
+            self.part_rows = []
+            self.levels = [[]]  # per level, the (file name, rows) not grouped yet: parts, then group files
+            self.groups_written = {}
+            self.gaps = []
+            self.pending = []
+            self.rows_appended = 0
+            self.rows_written = 0
+            self.rows_lost = 0
+            self._write_index(complete=False, summary=None)  # readable from the start
+        except BaseException as error:
+            self.closed = True
+            self._release(remove_folder=made_folder)
+            if isinstance(error, OSError):
+                raise RecordingError(f"--record {self.path}: cannot write there: {error}") from None
+            raise
 
     def _release(self, remove_folder=False):
         fcntl.flock(self._lock, fcntl.LOCK_UN)
         os.close(self._lock)
         if remove_folder:
+            (self.parts / LOCK_NAME).unlink(missing_ok=True)
             try:
                 self.parts.rmdir()
             except OSError:
@@ -141,6 +152,8 @@ class RecordingWriter:
 
     def flush(self):
         """Write the queued rows as the next part, then the index that includes it (both durable on return)."""
+        if self.closed:
+            raise RecordingError(f"{self.path}: the writer is closed (finished, abandoned or failed)")
         if self.pending:
             rows = np.concatenate(self.pending)
             name = self.parts / f"part-{len(self.part_rows):06d}.h5"
@@ -152,11 +165,12 @@ class RecordingWriter:
         self._write_index(complete=False, summary=None)
 
     def finish(self, summary=None):
-        """Flush, write the final index (``complete`` true, the summary as JSON), release the lock."""
+        """Flush, write the final index, release the lock. ``summary`` (the run's, stored as JSON): given, the
+        recording is marked ``complete``; None (a run that did not end cleanly), it is not."""
         if self.closed:
             return
         self.flush()
-        self._write_index(complete=True, summary=summary)
+        self._write_index(complete=summary is not None, summary=summary)
         self.closed = True
         self._release()
 
@@ -165,6 +179,18 @@ class RecordingWriter:
         if not self.closed:
             self.closed = True
             self._release()
+
+    def discard(self):
+        """Remove the recording this writer made (index, parts, its folder) and release the lock: for a run
+        that never started. Only files of this format go; anything else in the folder stays."""
+        if self.closed:
+            return
+        self.closed = True
+        for old in self.parts.iterdir():
+            if old.is_file() and (old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp")):
+                old.unlink()
+        self.path.unlink(missing_ok=True)
+        self._release(remove_folder=True)
 
     def _part(self, handle, rows):
         count = rows.shape[0]
@@ -215,7 +241,9 @@ class RecordingWriter:
         layout = h5py.VirtualLayout(shape=(total, self.width), dtype="f8")
         start = 0
         for name, rows in entries:
-            layout[start:start + rows] = h5py.VirtualSource(prefix + name, "ticks", shape=(rows, self.width))
+            # HDF5 reads a virtual source's file name as a printf pattern: a literal % is written %%
+            source = (prefix + name).replace("%", "%%")
+            layout[start:start + rows] = h5py.VirtualSource(source, "ticks", shape=(rows, self.width))
             start += rows
         return handle.create_virtual_dataset("ticks", layout, fillvalue=np.nan)
 
@@ -226,12 +254,15 @@ class RecordingWriter:
         level = 0
         while level < len(self.levels):
             while len(self.levels[level]) >= GROUP_SIZE:
-                members, self.levels[level] = self.levels[level][:GROUP_SIZE], self.levels[level][GROUP_SIZE:]
+                members = self.levels[level][:GROUP_SIZE]
+                number = self.groups_written.get(level, 0)
+                name = f"group-{level + 1}-{number:06d}.h5"
+                self._write_atomically(self.parts / name, lambda f: self._virtual_ticks(f, members))
+                # only once the group file is in place do its members leave the level
+                self.groups_written[level] = number + 1
+                self.levels[level] = self.levels[level][GROUP_SIZE:]
                 if level + 1 == len(self.levels):
                     self.levels.append([])
-                self.groups_written[level] = self.groups_written.get(level, 0) + 1
-                name = f"group-{level + 1}-{self.groups_written[level] - 1:06d}.h5"
-                self._write_atomically(self.parts / name, lambda f: self._virtual_ticks(f, members))
                 self.levels[level + 1].append((name, sum(rows for _, rows in members)))
             level += 1
 
@@ -276,16 +307,27 @@ class Recording:
                 self._read_index(handle)
         except OSError as error:
             text = str(error)
-            if "already open for write" in text or "file locking" in text.lower():
+            if "already open for write" in text:
                 raise RecordingError(f"{self.path}: left flagged open by a killed writer (an rt-loop before "
                                      f"recording format 2); `h5clear -s {self.path}` frees it") from None
+            if "unable to lock file" in text.lower():
+                raise RecordingError(f"{self.path}: another process has it open for writing (an rt-loop before "
+                                     "recording format 2?)") from None
             raise RecordingError(f"{self.path}: not an rt-loop recording: not an HDF5 file, or damaged "
                                  f"({text})") from None
-        except KeyError as error:
-            raise RecordingError(f"{self.path}: not an rt-loop recording (no {error})") from None
 
     def _read_index(self, handle):
+        missing = [what for what, there in (("/ticks dataset", "ticks" in handle),
+                                            ("rate_hz attribute", "rate_hz" in handle.attrs)) if not there]
+        if missing:
+            raise RecordingError(f"{self.path}: not an rt-loop recording (no {' and no '.join(missing)})")
         ticks = handle["ticks"]
+        if "columns" not in ticks.attrs:
+            raise RecordingError(f"{self.path}: not an rt-loop recording (its /ticks names no columns)")
+        self.format = str(handle.attrs.get("format", "rotorsense-recording-1"))
+        if self.format not in ("rotorsense-recording-1", FORMAT):
+            raise RecordingError(f"{self.path}: written in {self.format!r}, which this rotorsense cannot read "
+                                 f"(it reads rotorsense-recording-1 and {FORMAT}): a newer build made it")
         self.columns = [c.decode() if isinstance(c, bytes) else str(c) for c in ticks.attrs["columns"]]
         self.units = [u.decode() if isinstance(u, bytes) else str(u) for u in ticks.attrs.get("units", [])]
         self.rate_hz = float(handle.attrs["rate_hz"])
@@ -294,7 +336,6 @@ class Recording:
         self.gaps = handle["gaps"][...].astype(np.int64).reshape(-1, 2) if "gaps" in handle else np.zeros((0, 2),
                                                                                                           np.int64)
         self.rows = int(ticks.shape[0])
-        self.format = str(handle.attrs.get("format", "rotorsense-recording-1"))
         if self.format == FORMAT:
             self.complete = bool(handle.attrs["complete"])
             self.part_rows = [int(r) for r in handle["part_rows"][...]]
@@ -302,23 +343,31 @@ class Recording:
             self.complete = bool(self.summary)
             self.part_rows = None
 
-    def ticks(self):
-        """Every recorded row (rows, columns) float64; RecordingError naming the rows and time range of a
-        missing part or a chunk whose checksum fails (never NaN or damaged rows in their place)."""
+    def ticks(self, columns=None):
+        """The recorded rows (rows, columns) float64, every column or those named in ``columns`` (in that
+        order); RecordingError naming the rows and loop time of a missing part or of a chunk whose checksum
+        fails (never NaN or damaged rows in their place)."""
         import h5py
 
+        if columns is None:
+            indices = list(range(len(self.columns)))
+        else:
+            unknown = [name for name in columns if name not in self.columns]
+            if unknown:
+                raise RecordingError(f"{self.path}: no column {unknown[0]!r} in this recording")
+            indices = [self.columns.index(name) for name in columns]
         if self.part_rows is None:
             try:
                 with h5py.File(self.path, "r") as handle:
-                    return self._read_chunks(handle["ticks"], 0, self.path.name)
+                    return self._read_chunks(handle["ticks"], 0, self.path.name, indices)
             except OSError as error:
                 raise RecordingError(f"{self.path}: cannot read its ticks ({error})") from None
-        out = np.empty((self.rows, len(self.columns)))
+        out = np.empty((self.rows, len(indices)))
         folder = parts_folder(self.path)
         start = 0
         for number, rows in enumerate(self.part_rows):
             part = folder / f"part-{number:06d}.h5"
-            where = f"rows {start}-{start + rows - 1}, t = {self._time_of(start):.3f}-{self._time_of(start + rows):.3f} s"
+            where = self._where(start, start + rows)
             if not part.is_file():
                 raise RecordingError(f"{self.path}: its part {part.name} ({where}) is missing from {folder}")
             try:
@@ -327,38 +376,55 @@ class Recording:
                     if data.shape != (rows, len(self.columns)):
                         raise RecordingError(f"{self.path}: its part {part.name} ({where}) holds {data.shape} rows "
                                              f"x columns, the index says {(rows, len(self.columns))}")
-                    out[start:start + rows] = self._read_chunks(data, start, part.name)
+                    out[start:start + rows] = self._read_chunks(data, start, part.name, indices)
             except OSError as error:
                 raise RecordingError(f"{self.path}: its part {part.name} ({where}) cannot be read ({error})") from None
             start += rows
         return out
 
+    def column(self, name):
+        """One column (rows,) by name (:meth:`ticks` reading only it)."""
+        return self.ticks([name])[:, 0]
+
     def _time_of(self, row):
-        """About the loop time (s) of a row, from the rate and the gaps before it."""
+        """The loop time (s from the start, ticks / rate) of the ``row``-th recorded row, gaps counted."""
         return (row + lost_before(self.gaps, row)) / self.rate_hz
 
-    def _read_chunks(self, data, first_row, name):
-        """The dataset chunk by chunk, so a failing checksum names its rows (``first_row``: of the dataset's row 0)."""
+    def _where(self, first, stop):
+        """Rows [first, stop) and the loop time they span (the end: the last row's tick plus one period)."""
+        return (f"rows {first}-{stop - 1}, loop time {self._time_of(first):.3f}-"
+                f"{self._time_of(stop - 1) + 1.0 / self.rate_hz:.3f} s")
+
+    def _read_chunks(self, data, first_row, name, indices):
+        """Columns ``indices`` of the dataset chunk by chunk, so a failing checksum names its rows
+        (``first_row``: the recording's row of the dataset's row 0)."""
         rows = data.shape[0]
         step = data.chunks[0] if data.chunks else max(rows, 1)
-        out = np.empty(data.shape)
+        out = np.empty((rows, len(indices)))
+        every = indices == list(range(data.shape[1]))
         for start in range(0, rows, step):
             stop = min(start + step, rows)
             try:
-                out[start:stop] = data[start:stop]
+                block = data[start:stop]
             except OSError as error:
-                a, b = first_row + start, first_row + stop
-                raise RecordingError(f"{self.path}: damaged data in {name}, rows {a}-{b - 1} "
-                                     f"(t = {self._time_of(a):.3f}-{self._time_of(b):.3f} s): {error}; "
-                                     "no row of it is used") from None
+                raise RecordingError(f"{self.path}: damaged data in {name}, "
+                                     f"{self._where(first_row + start, first_row + stop)}: {error}; no row of it "
+                                     "is used") from None
+            out[start:stop] = block if every else block[:, indices]
         return out
+
+    def note_if_cut_short(self, out=None):
+        """Write one line to ``out`` (default stderr) when the run did not end cleanly; the tools that read a
+        recording call it, so a cut-short recording is never taken for a whole one unnoticed."""
+        if not self.complete:
+            print(f"note: {self.path}: {self.describe_end()}", file=sys.stderr if out is None else out)
 
     def describe_end(self):
         """One line on how the recording ended, for the tools that read it."""
         if self.complete:
             return f"{self.rows} rows, complete"
-        return (f"{self.rows} rows; the run did not end cleanly (killed?): its last flush interval (<= 1 s) and "
-                "its summary are missing")
+        return (f"{self.rows} rows; the run did not end cleanly (killed?): its last flush interval (<= 1 s of "
+                "wall time) and its summary are missing")
 
 
 def lost_before(gaps, row):

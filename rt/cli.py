@@ -21,8 +21,10 @@ summary still lists it, marked cleared).
 import argparse
 import json
 import math
+import os
 import signal
 import sys
+import threading
 from pathlib import Path
 
 from dsp.safety import MODE_STOPPING
@@ -154,9 +156,9 @@ def recording_span(path):
 
     try:
         recording = open_recording(path)
-        mode = recording.ticks()[:, recording.columns.index("safety_mode")]
-    except (RecordingError, ValueError) as error:
-        raise ConfigError(f"--recording {path}: {error}") from None
+        mode = recording.column("safety_mode")
+    except RecordingError as error:
+        raise ConfigError(f"--recording: {error}") from None
     stopping = np.flatnonzero(mode >= MODE_STOPPING)
     rows = int(stopping[0]) if stopping.size else mode.size
     return recording.rate_hz, max(rows, 1) / recording.rate_hz
@@ -181,7 +183,7 @@ def check_combination(args, config):
     driver = config.driver.name
     for dest, drivers in DRIVER_FLAGS.items():
         value = getattr(args, dest)
-        if value not in (None, False) and driver not in drivers:
+        if value is not None and value is not False and driver not in drivers:  # 0 is a value given
             raise ConfigError(f"{_flag(dest)} acts on the {' and '.join(drivers)} driver{'s' * (len(drivers) > 1)} "
                               f"only; this run uses the {driver} driver")
     if args.fxlms_on is not None and "fxlms" not in config.controller.mode:
@@ -205,7 +207,12 @@ def check_outputs(args):
     if args.record:  # checked again, with the lock taken, when the recorder opens it
         check_output_path(args.record, "--record")
         if not args.overwrite and (Path(args.record).exists() or parts_folder(args.record).exists()):
-            raise RecordingError(f"--record {args.record}: a recording is there already (--overwrite replaces it)")
+            raise RecordingError(f"--record {args.record}: a recording is there already, or being recorded "
+                                 "(--overwrite replaces one that no process is recording)")
+        for flag, source in (("--recording", args.recording), ("--reference", args.reference)):
+            if source and Path(source).exists() and Path(args.record).exists() and \
+                    Path(source).resolve() == Path(args.record).resolve():
+                raise RecordingError(f"--record {args.record} is also the {flag} this run reads")
 
 
 def status_line(status):
@@ -292,7 +299,7 @@ def print_summary(summary, out):
                   f"seen, {diagnosis['windows_dropped']} windows dropped\n")
     for fault in summary["faults"]:
         out.write(f"FAULT at tick {fault['tick']} ({fault['time_s']:.4f} s): {fault['reason']}"
-                  + (" (cleared during the run)" if fault["cleared"] else "") + "\n")
+                  + (" (cleared during the run)" if fault.get("cleared") else "") + "\n")
 
 
 def main(argv=None):
@@ -301,8 +308,53 @@ def main(argv=None):
     if args.duration is not None and not math.isfinite(args.duration):  # [loop].duration_s checks the rest
         print(f"rt-loop: --duration must be a finite number of seconds, got {args.duration:g}", file=sys.stderr)
         return 2
-    # SIGTERM (systemd, timeout, kill) ends a run as Ctrl-C does: the stop ramp, the summary, the recording closed
-    signal.signal(signal.SIGTERM, _interrupt)
+    with _SignalHandlers() as handlers:
+        return _run(args, handlers)
+
+
+class _SignalHandlers:
+    """rt-loop's signals, for the life of one :func:`main` (the previous handlers come back after it).
+
+    SIGINT and SIGTERM (Ctrl-C, systemd, timeout, kill) before the run: nothing has run, exit 130;
+    during it: the stop ramp is requested (no exception, so a second signal while the stacks ramp down
+    cannot cut the summary or the recording short); after it: ignored while the summary and the
+    recording are written. SIGUSR1 during the run clears a latched fault. Messages go straight to the
+    file descriptor: a handler must not re-enter a print the status line may be in."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
+
+    def __init__(self):
+        self.session = None
+        self.previous = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():  # only the main thread may set handlers
+            for number in self.SIGNALS:
+                self.previous[number] = signal.signal(number, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for number, handler in self.previous.items():
+            signal.signal(number, handler)
+
+    def _handle(self, number, frame):
+        session = self.session
+        if number == signal.SIGUSR1:
+            fault = session.clear_fault() if session is not None else None
+            _say("SIGUSR1: " + (f"cleared the fault at tick {fault['tick']} ({fault['reason']})" if fault else
+                                "no fault latched in a running loop, nothing cleared"))
+            return
+        if session is None:
+            raise KeyboardInterrupt  # before the run: nothing ran
+        if session.request_stop():
+            _say(f"{signal.Signals(number).name}: stopping (the stop ramp, then the summary)")
+
+
+def _say(text):
+    os.write(sys.stderr.fileno(), f"\nrt-loop: {text}\n".encode())
+
+
+def _run(args, handlers):
     try:
         check_outputs(args)
         config = configure(args)
@@ -327,15 +379,8 @@ def main(argv=None):
     def announce(privileges):
         print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in privileges.items()), file=sys.stderr)
 
-    def clear(signum, frame):
-        fault = session.clear_fault()
-        print(f"rt-loop: SIGUSR1: cleared the fault at tick {fault['tick']} ({fault['reason']})" if fault else
-              "rt-loop: SIGUSR1: no fault latched, nothing to clear", file=sys.stderr, flush=True)
-
-    signal.signal(signal.SIGUSR1, clear)  # an operator clears a latched fault without a restart
+    handlers.session = session
     result = session.run(status=None if args.quiet else show, on_privileges=None if args.quiet else announce)
-    signal.signal(signal.SIGUSR1, signal.SIG_DFL)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the recording is closed: a SIGTERM now just ends the process
     if interactive:
         print(file=sys.stderr)
     summary = result.summary
@@ -356,10 +401,6 @@ def main(argv=None):
         with open(args.summary_json, "w") as handle:
             json.dump(summary, handle, indent=2)
     return result.exit_status
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -59,6 +59,9 @@ def _run(config, record, log):
     buffer = io.StringIO()
     print_summary(result.summary, buffer)
     Path(log).write_text(buffer.getvalue())
+    recording_error = (result.summary.get("recording") or {}).get("error")
+    if recording_error:
+        raise RuntimeError(f"the run recorded to {record} could not be recorded whole: {recording_error}")
     if result.exit_status != 0:
         raise RuntimeError(f"the run recorded to {record} ended with a fault: "
                            + " | ".join(buffer.getvalue().strip().splitlines()[-2:]))

@@ -183,7 +183,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     for a in range(actuators):
         if snapshot[S_PPF + a] != 0.0:
             command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]
-    if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK] and finite:  # no step on a bad sample
+    if snapshot[S_FXLMS] != 0.0 and tick >= timing[T_FXLMS_TICK]:
         for n in range(fx_sensors.shape[0]):
             fx_error[n] = virtual[fx_sensors[n]]
         fx_live[fxlms.MU] = snapshot[S_MU]

@@ -111,12 +111,17 @@ class Recorder:
         self.writer.abandon()
 
     def _discard(self):
-        rows, lost = self.reader.read()
-        self._discarded += rows.shape[0] + lost
+        rows, _ = self.reader.read()  # rows the ring lapped are in reader.lost already
+        self._discarded += rows.shape[0]
+
+    def discard(self):
+        """For a run that never started: remove the recording (nothing of a run is in it) and its lock."""
+        self.writer.discard()
 
     def stop(self, summary=None):
-        """Drain the ring, write the last part and the final index with the summary; returns rows written and
-        lost (lapped). After a failure (:attr:`error`) the file stays as last flushed; nothing is raised."""
+        """Drain the ring, write the last part and the final index with the summary (None: a run that did not
+        end cleanly, the recording not marked complete); returns rows written and lost (lapped). After a
+        failure (:attr:`error`) the file stays as last flushed; nothing is raised."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()

@@ -101,7 +101,8 @@ class LoopRun:
         if not latched:
             return None
         fault = {"tick": tick, "time_s": tick / self.setup.config.loop.rate_hz, "reason": reason, "cleared": True}
-        self.cleared_faults.append(fault)
+        if fault not in self.cleared_faults:  # asked twice before the loop acted: one fault
+            self.cleared_faults.append(fault)
         self.setup.control[loop.K_RESET_FAULT] = 1
         return fault
 
@@ -159,8 +160,9 @@ class LoopRun:
             # over a link: from a block's arrival to the loop's command for its last sample
             "arrival_to_command_us": stats(1, s.counters[loop.C_MAX_LATE]) if s.is_link else None,
             # every fault of the run: those cleared during it, then the one latched at its end
-            "faults": self.cleared_faults + ([{"tick": tick, "time_s": tick / rate, "reason": reason,
-                                               "cleared": False}] if latched else []),
+            # (a clear asked for but never acted on, the loop having ended first, lists its fault as latched)
+            "faults": [f for f in self.cleared_faults if not (latched and f["tick"] == tick)]
+            + ([{"tick": tick, "time_s": tick / rate, "reason": reason, "cleared": False}] if latched else []),
             "rt_privileges": self.privileges,
             "ring": {"produced": s.ring.produced, "capacity": s.ring.capacity},
             "actuators": actuators,

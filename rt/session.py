@@ -51,7 +51,7 @@ class RunResult:
         """rt-loop's exit status of this run: 0 ended normally (faults cleared during it included), 1 ended with
         a latched safety fault, 3 ran to its end but its recording stopped early (the file holds the rows up
         to there)."""
-        if any(not fault["cleared"] for fault in self.faults):
+        if any(not fault.get("cleared", False) for fault in self.faults):  # summaries before "cleared": latched
             return 1
         recording = self.summary.get("recording")
         return 3 if recording and recording.get("error") else 0
@@ -92,10 +92,10 @@ class Session:
         return LiveDiagnosis(config, setup.rotor, setup.ring.columns)
 
     def close(self):
-        """Release the driver, and a recording file a run never used (idempotent)."""
+        """Release the driver, and remove the recording of a run that never ran (idempotent)."""
         self.setup.driver.close()
         if self.recorder is not None and not self._ran:
-            self.recorder.stop()
+            self.recorder.discard()  # no run, no recording: nothing left to block the path
             self.recorder = None
 
     def run(self, status=None, on_privileges=None):
@@ -144,6 +144,15 @@ class Session:
                                     "error": None if error is None else f"{type(error).__name__}: {error}",
                                     "rows_not_recorded": self.recorder.rows_not_recorded}
         return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
+
+    def request_stop(self):
+        """Ask for the stop ramp (as Ctrl-C does), also before :meth:`run` (the loop then ramps down from its
+        first tick); False once the loop has ended (nothing left to stop)."""
+        running = self._running
+        if running is not None and not running.running:
+            return False
+        self.setup.control[loop.K_STOP] = 1
+        return True
 
     def clear_fault(self):
         """Clear the running loop's latched safety fault (:meth:`rt.runner.LoopRun.clear_fault`); the fault

@@ -32,7 +32,7 @@ def record(folder, name, ring, gmm, deg, seed):
     config = overlay(RigConfig().replace("sim", **PERTURB), pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, seed=seed,
                      unbalances=({"ring": f"ring{ring}", "gmm": float(gmm), "deg": float(deg)},))
     path = folder / f"{name}.h5"
-    assert run(config, record=path).exit_status == 0
+    assert run(config, record=path, overwrite=True).exit_status == 0  # the tool's own output folder
     return phasor_points(path, "virtual", 16, 10.0)
 
 

@@ -42,7 +42,7 @@ def test_each_flush_is_a_readable_recording_and_the_end_marks_it_complete(tmp_pa
     recording = open_recording(path)
     assert recording.complete and recording.summary == {"ticks": 8000} and recording.rows == 8000
     np.testing.assert_array_equal(recording.ticks(), rows(0, 8000))
-    assert sorted(p.name for p in parts_folder(path).iterdir()) == ["part-000000.h5", "part-000001.h5"]
+    assert sorted(p.name for p in parts_folder(path).iterdir()) == [".lock", "part-000000.h5", "part-000001.h5"]
 
 
 def test_a_second_writer_is_refused_and_the_first_stays_intact(tmp_path):
@@ -74,7 +74,7 @@ def test_the_lock_dies_with_a_killed_writer(tmp_path):
     finally:
         holder.kill()
         holder.wait()
-    writer(path, overwrite=True).finish()  # no stale lock: the kernel dropped it with the process
+    writer(path, overwrite=True).finish({})  # no stale lock: the kernel dropped it with the process
     assert open_recording(path).complete
 
 
@@ -92,7 +92,7 @@ def test_an_existing_recording_needs_overwrite_and_is_then_replaced_whole(tmp_pa
     new.append(rows(0, 10))
     new.finish()
     assert open_recording(path).rows == 10
-    assert [p.name for p in parts_folder(path).iterdir()] == ["part-000000.h5"]  # nothing of the old left
+    assert sorted(p.name for p in parts_folder(path).iterdir()) == [".lock", "part-000000.h5"]  # none of the old
 
 
 @pytest.mark.parametrize("name,message", [
@@ -126,7 +126,7 @@ def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
     with pytest.raises(RecordingError) as raised:
         open_recording(path).ticks()
     text = str(raised.value)
-    assert "damaged data in part-000001.h5, rows 13334-16667 (t = 1.333-1.667 s)" in text
+    assert "damaged data in part-000001.h5, rows 13334-16667, loop time 1.333-1.667 s" in text
     with h5py.File(path, "r") as handle:  # plain HDF5 checks the same checksum
         with pytest.raises(OSError):
             handle["ticks"][13334:16668]
@@ -140,7 +140,8 @@ def test_a_missing_part_is_named_not_filled_in(tmp_path):
         w.flush()
     w.finish()
     (parts_folder(path) / "part-000000.h5").unlink()
-    with pytest.raises(RecordingError, match=r"part part-000000.h5 \(rows 0-4999, t = 0.000-0.500 s\) is missing"):
+    with pytest.raises(RecordingError,
+                       match=r"part part-000000.h5 \(rows 0-4999, loop time 0.000-0.500 s\) is missing"):
         open_recording(path).ticks()
 
 
@@ -154,6 +155,9 @@ def test_a_lost_stretch_is_in_the_gaps_and_shifts_the_named_times(tmp_path):
     recording = open_recording(path)
     assert recording.gaps.tolist() == [[1000, 4000]] and recording.rows == 2000
     assert recording._time_of(1000) == pytest.approx(0.5)  # row 1000 is tick 5000
+    # rows 0-999 are ticks 0-999: they end at tick 1000 (0.1 s), the gap after them not counted in
+    assert recording._where(0, 1000) == "rows 0-999, loop time 0.000-0.100 s"
+    assert recording._where(1000, 2000) == "rows 1000-1999, loop time 0.500-0.600 s"
 
 
 def test_a_single_file_recording_of_earlier_builds_still_reads(tmp_path):
@@ -188,6 +192,75 @@ def test_what_is_not_a_recording_is_one_clear_error(tmp_path, content, message):
         open_recording(path)
     with pytest.raises(RecordingError, match="no such file"):
         open_recording(tmp_path / "absent.h5")
+
+
+def test_only_a_summary_marks_a_recording_complete_and_a_discarded_one_leaves_nothing(tmp_path):
+    w = writer(tmp_path / "cut.h5")
+    w.append(rows(0, 10))
+    w.finish()  # no summary: the run did not end cleanly
+    cut = open_recording(tmp_path / "cut.h5")
+    assert not cut.complete and cut.rows == 10 and "did not end cleanly" in cut.describe_end()
+    w = writer(tmp_path / "never.h5")
+    w.append(rows(0, 10))
+    w.flush()
+    w.discard()  # a run that never started
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.h5", "cut.h5.parts"]
+    writer(tmp_path / "never.h5").finish({})  # and the lock is gone
+
+
+def test_a_writer_that_cannot_write_its_first_index_releases_the_lock_and_its_folder(tmp_path, monkeypatch):
+    import hil.recording_file as recording_file
+
+    def full(fd, data):
+        raise OSError(28, "No space left on device")
+
+    with monkeypatch.context() as patched:
+        patched.setattr(recording_file.os, "write", full)
+        with pytest.raises(RecordingError, match="cannot write there: .*No space left on device"):
+            writer(tmp_path / "run.h5")
+    assert list(tmp_path.iterdir()) == []  # nothing left behind, so nothing blocks the next try
+    writer(tmp_path / "run.h5").finish({})
+
+
+@pytest.mark.parametrize("name", ["speed_100%.h5", "a%b%d.h5"])
+def test_a_percent_sign_in_the_name_is_a_literal_for_hdf5_too(tmp_path, name):
+    path = tmp_path / name
+    w = writer(path)
+    w.append(rows(0, 20))
+    w.finish({})
+    with h5py.File(path, "r") as handle:  # HDF5 would read % as a printf pattern in a virtual source's name
+        np.testing.assert_array_equal(handle["ticks"][:], rows(0, 20))
+    np.testing.assert_array_equal(open_recording(path).ticks(), rows(0, 20))
+
+
+def test_columns_are_read_alone_by_name(tmp_path):
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    for k in range(3):
+        w.append(rows(100 * k, 100))
+        w.flush()
+    w.finish({})
+    recording = open_recording(path)
+    np.testing.assert_array_equal(recording.column("value"), np.arange(300.0))
+    np.testing.assert_array_equal(recording.ticks(["value", "time_s"]), rows(0, 300)[:, [2, 0]])
+    with pytest.raises(RecordingError, match="no column 'nope'"):
+        recording.column("nope")
+
+
+def test_a_newer_format_and_a_file_without_ticks_are_refused_by_name(tmp_path):
+    newer = tmp_path / "newer.h5"
+    w = writer(newer)
+    w.finish({})
+    with h5py.File(newer, "r+") as handle:
+        handle.attrs["format"] = "rotorsense-recording-9"
+    with pytest.raises(RecordingError, match="written in 'rotorsense-recording-9', which this rotorsense cannot "
+                                             "read"):
+        open_recording(newer)
+    bare = tmp_path / "bare.h5"
+    with h5py.File(bare, "w") as handle:
+        handle.attrs["rate_hz"] = 1.0
+    with pytest.raises(RecordingError, match=r"not an rt-loop recording \(no /ticks dataset\)"):
+        open_recording(bare)
 
 
 def test_rows_of_the_wrong_width_are_refused(tmp_path):

@@ -30,6 +30,7 @@ def test_fast_run_writes_a_summary(tmp_path, capsys):
         (["--device", "/dev/ttyUSB0"], "--device acts on the serial driver only; this run uses the sim driver"),
         (["--driver", "can", "--interface", "virtual", "--baud", "9600"], "--baud acts on the serial driver only"),
         (["--driver", "can", "--interface", "virtual", "--seed", "3"], "--seed acts on the sim driver only"),
+        (["--driver", "can", "--interface", "virtual", "--seed", "0"], "--seed acts on the sim driver only"),
         (["--fxlms-on", "1"], "--fxlms-on switches the FxLMS on, but the controller is 'off'"),
         (["--controller", "ppf", "--fxlms-on", "1"], "but the controller is 'ppf'"),
         (["--two-unbalances"], "--two-unbalances needs a live diagnosis: give --reference REF"),

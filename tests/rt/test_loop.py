@@ -3,6 +3,7 @@
 import time
 
 import numpy as np
+import pytest
 
 from dsp import safety
 from rt import loop
@@ -148,20 +149,28 @@ def test_ppf_switched_on_through_the_slots_while_the_loop_runs():
     assert np.std(command[switched_at + 500:14_900]) > 1.0
 
 
-def test_after_a_nan_sample_and_a_clear_the_channel_recovers_and_fxlms_converges_again():
-    """A DAQ glitch (one NaN current sample) while FxLMS acts: the fault latches in that tick and the commands
-    go to the offset; after the clear (0.1 s later) the self-sensed channel is finite and FxLMS cuts the 1X by
-    90 % again, as in the run without the glitch."""
-    speed = 8000.0
-    cfg = config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": speed},
+@pytest.fixture(scope="module")
+def ten_seconds_at_8000():
+    """(config of 10 s of FxLMS from the start, the run of it without a glitch, the run without control)."""
+    cfg = config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": 8000.0},
                  controller={"mode": "fxlms", "fxlms_on_s": 0.0})
-    setup, glitched = run(cfg, inject_nan=(20_000, "current_2V_a"), clear_tick=21_000)
-    _, clean = run(cfg)
-    _, passive = run(config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": speed}))
+    return cfg, run(cfg)[1], run(config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": 8000.0}))[1]
+
+
+@pytest.mark.parametrize("channel", ["current_2V_a", "angle_rad"])
+def test_after_a_nan_sample_and_a_clear_the_channel_recovers_and_fxlms_converges_again(ten_seconds_at_8000, channel):
+    """A DAQ glitch (one NaN sample: a stack current, which feeds the self-sensing chain, or the encoder angle,
+    which feeds FxLMS) while FxLMS acts: the fault latches in that tick and the commands go to the offset;
+    after the clear (0.1 s later) the self-sensed channel is finite and FxLMS cuts the 1X by 90 % again, as
+    in the run without the glitch."""
+    speed = 8000.0
+    cfg, clean, passive = ten_seconds_at_8000
+    setup, glitched = run(cfg, inject_nan=(20_000, channel), clear_tick=21_000)
     ri = setup.layout.ring
     virtual_2v, command = ri.virtual + 1, slice(ri.command, ri.command + 4)
     assert glitched[19_999, ri.safety_mode] == safety.MODE_RUN and glitched[20_000, ri.safety_mode] == safety.MODE_FAULT
-    assert np.isnan(glitched[20_000, ri.current + 1])  # the recorded raw sample is the glitch itself
+    recorded = ri.current + 1 if channel == "current_2V_a" else ri.angle
+    assert np.isnan(glitched[20_000, recorded])  # the recorded raw sample is the glitch itself
     assert np.all(np.abs(glitched[20_200:21_000, command] - 500.0) < 1e-9)  # at the offset until the clear
     assert np.all(np.isfinite(glitched[20_000:, virtual_2v]))  # the chain never took the NaN in
     assert glitched[21_000, ri.safety_mode] == safety.MODE_RUN and safety.fault_info(setup.sf.state)[0] is False

@@ -94,13 +94,15 @@ def test_a_killed_run_keeps_all_but_the_last_second_in_a_file_every_reader_opens
                  "--duration", "0.5"]) == 0  # the replay driver reads it
 
 
-def test_sigterm_ends_a_recording_run_as_ctrl_c_does(tmp_path):
+def test_sigterm_ends_a_recording_run_as_ctrl_c_does_and_a_second_signal_changes_nothing(tmp_path):
     path, summary = tmp_path / "term.h5", tmp_path / "term.json"
     process, seen = start_recording_run(path, "--summary-json", str(summary))
     process.send_signal(signal.SIGTERM)
+    time.sleep(0.05)
+    process.send_signal(signal.SIGINT)  # impatient: a second signal while the stacks ramp down cuts nothing short
     out, err = process.communicate(timeout=60)
     assert process.returncode == 0, err[-2000:]
-    assert "ran " in out and f"to {path}" in out
+    assert "ran " in out and f"to {path}" in out and "SIGTERM: stopping" in err and "Traceback" not in err
     written = json.loads(summary.read_text())
     recording = open_recording(path)
     assert recording.complete and recording.summary["ticks"] == written["ticks"] == recording.rows >= seen
@@ -133,7 +135,8 @@ def test_an_existing_recording_is_kept_unless_overwrite_is_given(tmp_path, capsy
     capsys.readouterr()
     assert main(base[:5] + ["0.1"] + base[6:]) == 2
     err = capsys.readouterr().err
-    assert "a recording is there already (--overwrite replaces it)" in err and "preparing the loop" not in err
+    assert "a recording is there already, or being recorded (--overwrite replaces one that no process is recording)" \
+        in err and "preparing the loop" not in err
     assert open_recording(path).rows == rows
     assert main(base[:5] + ["0.1"] + base[6:] + ["--overwrite"]) == 0
     assert open_recording(path).rows < rows
@@ -167,3 +170,35 @@ def test_a_disk_that_fills_stops_the_recording_cleanly_and_the_run_goes_on(small
     kept = open_recording(path)  # what was flushed before stays a readable recording
     assert not kept.complete and kept.rows == recording["rows"]
     assert not [p for p in (small_disk / "full.h5.parts").iterdir() if p.name.endswith(".tmp")]
+
+
+def test_a_writer_that_fails_mid_run_stops_recording_and_keeps_draining_the_ring(tmp_path, monkeypatch):
+    """The recorder thread's own path (the tmpfs test above mostly ends in the final flush): after the
+    failure it keeps taking rows, so a loop that waits for it (pace fast) is never held up."""
+    import hil.recording_file as recording_file
+
+    real_write, calls = os.write, []
+
+    def failing_after_two_files(fd, data):  # the first index and the first part go through
+        calls.append(fd)
+        if len(calls) > 2:
+            raise OSError(28, "No space left on device")
+        return real_write(fd, data)
+
+    ring = Ring(200, 21)
+    recorder = Recorder(tmp_path / "r.h5", ring, RigConfig(), 10_000.0, poll_s=0.001, flush_s=0.0)
+    monkeypatch.setattr(recording_file.os, "write", failing_after_two_files)
+    recorder.start()
+    row = np.zeros(21)
+    for tick in range(5000):  # 25 ring lengths: it is lapped unless the recorder keeps reading
+        row[0] = tick * 1e-4
+        while ring.counter[0] - ring.consumed[0] >= ring.data.shape[0] - 1:  # the loop's backpressure
+            time.sleep(0.0005)
+        push_row(ring.data, ring.counter, row)
+    written, lost = recorder.stop({"ticks": 5000})
+    monkeypatch.undo()
+    assert isinstance(recorder.error, OSError) and "No space left" in str(recorder.error)
+    assert lost == 0 and written + recorder.rows_not_recorded == 5000 and written < 5000
+    kept = open_recording(tmp_path / "r.h5")
+    assert not kept.complete and kept.rows == written  # as last flushed, not marked complete
+    np.testing.assert_array_equal(kept.ticks()[:, 0], np.arange(written) * 1e-4)

@@ -27,7 +27,8 @@ def test_a_run_returns_exactly_what_rt_loop_writes_as_its_summary(tmp_path):
 
 def test_a_recorded_run_says_where_and_how_much(tmp_path):
     result = run(overlay(RigConfig(), **FAST), record=tmp_path / "r.h5")
-    assert result.summary["recording"] == {"file": str(tmp_path / "r.h5"), "rows": 5026, "rows_lost": 0}
+    assert result.summary["recording"] == {"file": str(tmp_path / "r.h5"), "rows": 5026, "rows_lost": 0,
+                                           "error": None, "rows_not_recorded": 0}
 
 
 def test_bad_input_is_refused_before_any_tick(tmp_path):
@@ -82,9 +83,7 @@ def test_a_callback_that_fails_ends_the_run_cleanly(tmp_path):
 
 
 def test_a_session_that_never_runs_releases_its_recording(tmp_path):
-    import h5py
-
     session = Session(overlay(RigConfig(), **FAST), record=tmp_path / "r.h5")
     session.close()
-    with h5py.File(tmp_path / "r.h5", "r") as handle:
-        assert handle["ticks"].shape[0] == 0
+    assert list(tmp_path.iterdir()) == []  # no run, no recording left to block the path
+    Session(overlay(RigConfig(), **FAST), record=tmp_path / "r.h5").close()  # and no lock held
