@@ -302,14 +302,23 @@ def print_summary(summary, out):
                   + (" (cleared during the run)" if fault.get("cleared") else "") + "\n")
 
 
-def main(argv=None):
-    """rt-loop: flags into a config (:func:`configure`), one :class:`rt.session.Session`, the summary printed."""
+def main(argv=None, restore_signals=True):
+    """rt-loop: flags into a config (:func:`configure`), one :class:`rt.session.Session`, the summary printed.
+
+    ``restore_signals``: put the previous signal handlers back on return (for callers in the same process);
+    the command itself (:func:`command`) keeps its own to the end, so a signal in the last moment of an
+    ended run does not turn its exit status into a kill."""
     args = parser().parse_args(argv)
     if args.duration is not None and not math.isfinite(args.duration):  # [loop].duration_s checks the rest
         print(f"rt-loop: --duration must be a finite number of seconds, got {args.duration:g}", file=sys.stderr)
         return 2
-    with _SignalHandlers() as handlers:
+    with _SignalHandlers(restore_signals) as handlers:
         return _run(args, handlers)
+
+
+def command():
+    """The ``rt-loop`` executable."""
+    sys.exit(main(restore_signals=False))
 
 
 class _SignalHandlers:
@@ -323,8 +332,10 @@ class _SignalHandlers:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1)
 
-    def __init__(self):
+    def __init__(self, restore=True):
         self.session = None
+        self.restore = restore
+        self.ended = False
         self.previous = {}
 
     def __enter__(self):
@@ -334,10 +345,14 @@ class _SignalHandlers:
         return self
 
     def __exit__(self, *exc):
-        for number, handler in self.previous.items():
-            signal.signal(number, handler)
+        self.ended = True  # from now on every signal is ignored, until the previous handlers are back
+        if self.restore:
+            for number, handler in self.previous.items():
+                signal.signal(number, handler)
 
     def _handle(self, number, frame):
+        if self.ended:
+            return
         session = self.session
         if number == signal.SIGUSR1:
             fault = session.clear_fault() if session is not None else None
@@ -404,4 +419,4 @@ def _run(args, handlers):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    command()
