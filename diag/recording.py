@@ -17,7 +17,7 @@ import numpy as np
 from diag.phasors import OperatingPoint, operating_points, windows
 from hil import layout
 from dsp import excitation as excitation_signals
-from hil.rig import chain_response, model_layout, model_rotor
+from hil.rig import chain_taps, model_layout, model_rotor
 from hil.config import ConfigError, parse_config
 from hil.recording_file import RecordingError, open_recording
 from dsp.safety import MODE_RUN
@@ -41,9 +41,13 @@ def compensation(config, sensors, rotor):
     """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
+    taps = chain_taps(config) if sensors == "virtual" else None  # designed once, not per window
+    delays = np.arange(0 if taps is None else taps.size)
 
     def response(freq_hz):
-        displacement = chain_response(config, [freq_hz])[0] if sensors == "virtual" else 1.0
+        # the taps' DTFT at one frequency, sum_n h[n] exp(-j 2 pi f n / fs): what hil.rig.chain_response
+        # gives (scipy's freqz, 50x slower per call; tests/diag/test_recording.py compares the two)
+        displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if sensors == "virtual" else 1.0
         held = np.exp(-1j * np.pi * freq_hz / rate) / (1.0 + 1j * freq_hz / amplifiers_hz)
         return np.concatenate([np.full(amplifiers_hz.size, displacement, dtype=complex), held])
 

@@ -156,8 +156,13 @@ def plant_config(config, rotor):
         raise ConfigError(f"[sim]: {error}") from None
 
 
-def chain_response(config, freq_hz):
-    """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config."""
+def chain_taps(config):
+    """The self-sensing chain's filter as taps (band-pass, one sample of delay each side), from a rig config."""
     ss = config.selfsense
-    taps = np.pad(fir.design_bandpass(config.loop.rate_hz, ss.order, ss.pass_lo_hz, ss.pass_hi_hz), 1)
-    return fir.response(taps, freq_hz, config.loop.rate_hz)
+    return np.pad(fir.design_bandpass(config.loop.rate_hz, ss.order, ss.pass_lo_hz, ss.pass_hi_hz), 1)
+
+
+def chain_response(config, freq_hz, taps=None):
+    """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config
+    (``taps``: :func:`chain_taps` of it, when the caller evaluates many frequencies: designing them is the cost)."""
+    return fir.response(chain_taps(config) if taps is None else taps, freq_hz, config.loop.rate_hz)
