@@ -19,8 +19,9 @@ all but the last flush interval (1 s) of ticks. ``complete`` is true only
 after a clean end (the summary stored); a recording without it was cut short,
 and :func:`open_recording` says so. Move or copy both together.
 
-A writer holds an exclusive ``flock`` on ``run.h5.parts/`` for its whole life
-(it dies with the process: no stale lock file), so a second writer to the
+A writer holds an exclusive ``flock`` on ``run.h5.parts/.lock`` for its whole
+life (the lock dies with the process; the file itself means nothing, so a
+killed writer leaves no stale lock), so a second writer to the
 same path is refused before it starts; an existing recording is replaced only
 when the writer is told to (``overwrite``).
 
@@ -29,6 +30,7 @@ still read; one that a killed older rt-loop left flagged open is named as
 such, with the h5clear command that frees it.
 """
 
+import contextlib
 import errno
 import fcntl
 import io
@@ -50,6 +52,16 @@ GROUP_SIZE = 64  # entries per group file of the index's hierarchy
 
 class RecordingError(ValueError):
     """A recording that cannot be written or read as asked; the message names the file and the reason."""
+
+
+def recording_exists(path):
+    """True if a recording (its index, or any part or group file) is at ``path``; a parts folder holding only
+    the lock file or temporary files is none."""
+    path = Path(path)
+    folder = parts_folder(path)
+    if path.exists():
+        return True
+    return folder.is_dir() and any(p.name != LOCK_NAME and not p.name.endswith(".tmp") for p in folder.iterdir())
 
 
 def parts_folder(path):
@@ -87,7 +99,6 @@ class RecordingWriter:
             check_output_path(self.path, "--record")
         except OutputError as error:
             raise RecordingError(str(error)) from None
-        existed = self.path.exists() or self.parts.exists()
         made_folder = not self.parts.exists()
         try:
             self.parts.mkdir(exist_ok=True)
@@ -95,6 +106,9 @@ class RecordingWriter:
             # which need one); its existence means nothing, only the lock on it does
             self._lock = os.open(self.parts / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as error:
+            if made_folder:
+                with contextlib.suppress(OSError):  # not empty after all: not ours to clean
+                    self.parts.rmdir()
             raise RecordingError(f"--record {self.path}: cannot make {self.parts}: {error.strerror}") from None
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -104,6 +118,7 @@ class RecordingWriter:
                 raise RecordingError(f"--record {self.path}: another process is recording to it") from None
             raise RecordingError(f"--record {self.path}: cannot lock {self.parts}: {error.strerror}") from None
         self.closed = False
+        existed = recording_exists(self.path)  # with the lock held: no writer is making one now
         try:
             if existed and not overwrite:
                 raise RecordingError(f"--record {self.path}: a recording is there already (--overwrite replaces it)")
@@ -121,6 +136,8 @@ class RecordingWriter:
             self._write_index(complete=False, summary=None)  # readable from the start
         except BaseException as error:
             self.closed = True
+            if not existed:  # an index this writer renamed into place before failing goes too
+                self.path.unlink(missing_ok=True)
             self._release(remove_folder=made_folder)
             if isinstance(error, OSError):
                 raise RecordingError(f"--record {self.path}: cannot write there: {error}") from None
@@ -310,11 +327,13 @@ class Recording:
             if "already open for write" in text:
                 raise RecordingError(f"{self.path}: left flagged open by a killed writer (an rt-loop before "
                                      f"recording format 2); `h5clear -s {self.path}` frees it") from None
-            if "unable to lock file" in text.lower():
+            if getattr(error, "errno", None) == errno.EAGAIN or "errno = 11" in text:
                 raise RecordingError(f"{self.path}: another process has it open for writing (an rt-loop before "
                                      "recording format 2?)") from None
             raise RecordingError(f"{self.path}: not an rt-loop recording: not an HDF5 file, or damaged "
                                  f"({text})") from None
+        except KeyError as error:
+            raise RecordingError(f"{self.path}: a damaged or foreign index (missing {error})") from None
 
     def _read_index(self, handle):
         missing = [what for what, there in (("/ticks dataset", "ticks" in handle),
@@ -349,6 +368,8 @@ class Recording:
         fails (never NaN or damaged rows in their place)."""
         import h5py
 
+        if isinstance(columns, str):
+            raise TypeError("columns must be a list of names (column(name) reads one)")
         if columns is None:
             indices = list(range(len(self.columns)))
         else:

@@ -30,7 +30,7 @@ from pathlib import Path
 from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
-from hil.recording_file import RecordingError, open_recording, parts_folder
+from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
 from rt.session import Session
 
 
@@ -197,6 +197,23 @@ def check_combination(args, config):
         raise ConfigError("--dwell is the time at each of --steps-rpm, and the run has no steps")
 
 
+def check_same_files(args, config):
+    """RecordingError when an output of the run is one of its inputs or another of its outputs (the later write
+    would destroy the earlier file): --record (and its parts folder), --summary-json, --save-reference against
+    each other and against the recording replayed and the reference read (flags or config)."""
+    outputs = [(flag, path) for flag, path in (("--record", args.record), ("--summary-json", args.summary_json),
+                                               ("--save-reference", args.save_reference)) if path]
+    if args.record:
+        outputs.append(("--record's parts folder", str(parts_folder(args.record))))
+    inputs = [(what, path) for what, path in (("the recording replayed", config.driver.recording
+                                               if config.driver.name == "replay" else ""),
+                                              ("the reference read", config.diagnosis.reference)) if path]
+    for index, (flag, path) in enumerate(outputs):
+        for other, source in outputs[index + 1:] + inputs:
+            if Path(path).resolve() == Path(source).resolve():
+                raise RecordingError(f"{flag} {path} is also {other}: one of them would destroy the other")
+
+
 def check_outputs(args):
     """Every output path a run will write, checked before it starts (a ValueError naming the flag)."""
     for flag, path in (("--summary-json", args.summary_json), ("--save-reference", args.save_reference)):
@@ -206,13 +223,9 @@ def check_outputs(args):
         raise RecordingError("--overwrite applies to --record only, and no --record was given")
     if args.record:  # checked again, with the lock taken, when the recorder opens it
         check_output_path(args.record, "--record")
-        if not args.overwrite and (Path(args.record).exists() or parts_folder(args.record).exists()):
+        if not args.overwrite and recording_exists(args.record):
             raise RecordingError(f"--record {args.record}: a recording is there already, or being recorded "
                                  "(--overwrite replaces one that no process is recording)")
-        for flag, source in (("--recording", args.recording), ("--reference", args.reference)):
-            if source and Path(source).exists() and Path(args.record).exists() and \
-                    Path(source).resolve() == Path(args.record).resolve():
-                raise RecordingError(f"--record {args.record} is also the {flag} this run reads")
 
 
 def status_line(status):
@@ -348,7 +361,7 @@ class _SignalHandlers:
         self.ended = True  # from now on every signal is ignored, until the previous handlers are back
         if self.restore:
             for number, handler in self.previous.items():
-                signal.signal(number, handler)
+                signal.signal(number, signal.SIG_DFL if handler is None else handler)
 
     def _handle(self, number, frame):
         if self.ended:
@@ -366,7 +379,10 @@ class _SignalHandlers:
 
 
 def _say(text):
-    os.write(sys.stderr.fileno(), f"\nrt-loop: {text}\n".encode())
+    try:
+        os.write(sys.stderr.fileno(), f"\nrt-loop: {text}\n".encode())
+    except (OSError, ValueError):  # no stderr to write to (closed pipe, captured): the signal still acts
+        return
 
 
 def _run(args, handlers):
@@ -374,13 +390,14 @@ def _run(args, handlers):
         check_outputs(args)
         config = configure(args)
         check_combination(args, config)
+        check_same_files(args, config)
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
-        session = Session(config, record=args.record, overwrite=args.overwrite)
+        session = handlers.session = Session(config, record=args.record, overwrite=args.overwrite)
     except (ConfigError, ValueError) as error:  # RecordingError, DiagnosisInputError (a bad reference) too
         print(f"rt-loop: {error}", file=sys.stderr)
         return 2
-    except OSError as error:
-        print(f"rt-loop: cannot record to {args.record}: {error}", file=sys.stderr)
+    except OSError as error:  # a device, a bus, a reference file
+        print(f"rt-loop: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rt-loop: interrupted before the run started; nothing ran", file=sys.stderr)
@@ -394,7 +411,6 @@ def _run(args, handlers):
     def announce(privileges):
         print("real-time setup: " + ", ".join(f"{k} {v}" for k, v in privileges.items()), file=sys.stderr)
 
-    handlers.session = session
     result = session.run(status=None if args.quiet else show, on_privileges=None if args.quiet else announce)
     if interactive:
         print(file=sys.stderr)

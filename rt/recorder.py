@@ -63,9 +63,13 @@ class Recorder:
         attrs = {"config": json.dumps(asdict(config)), "versions": json.dumps(versions()), "rate_hz": rate_hz,
                  "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         self.writer = RecordingWriter(path, columns, [unit(c) for c in columns], attrs, overwrite=overwrite)
-        self.reader = ring.reader(tracks_consumption=True)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="rt-recorder", daemon=True)
+        try:
+            self.reader = ring.reader(tracks_consumption=True)
+            self._stop = threading.Event()
+            self._thread = threading.Thread(target=self._run, name="rt-recorder", daemon=True)
+        except BaseException:  # (Ctrl-C here too) nobody else holds this writer: take its files back
+            self.writer.discard()
+            raise
 
     @property
     def rows_written(self):

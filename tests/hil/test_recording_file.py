@@ -289,3 +289,16 @@ def test_the_index_maps_fewer_than_a_group_per_level_however_many_parts(tmp_path
     assert names == ["run.h5.parts/group-1-000003.h5", "run.h5.parts/group-2-000000.h5",
                      "run.h5.parts/part-000012.h5", "run.h5.parts/part-000013.h5"]
     np.testing.assert_array_equal(open_recording(path).ticks(), rows(0, 140))
+
+
+def test_a_parts_folder_holding_only_its_lock_file_is_no_recording(tmp_path):
+    path = tmp_path / "run.h5"
+    w = writer(path)
+    w.append(rows(0, 10))
+    w.finish({})
+    path.unlink()
+    for part in parts_folder(path).glob("*.h5"):  # what `rm run.h5 run.h5.parts/*` leaves: the dot file
+        part.unlink()
+    w = writer(path)  # not refused as "a recording is there already"
+    w.finish({})
+    assert open_recording(path).rows == 0

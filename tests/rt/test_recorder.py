@@ -116,6 +116,10 @@ def test_sigterm_ends_a_recording_run_as_ctrl_c_does_and_a_second_signal_changes
     (["--record", "{tmp}/missing/r.h5"], "--record {tmp}/missing/r.h5: the folder {tmp}/missing does not exist"),
     (["--summary-json", "{tmp}"], "is a folder, not a file name"),
     (["--overwrite"], "--overwrite applies to --record only"),
+    (["--record", "{tmp}/x.h5", "--summary-json", "{tmp}/x.h5"], "--record {tmp}/x.h5 is also --summary-json: one "
+                                                                "of them would destroy the other"),
+    (["--save-reference", "{tmp}/s.json", "--summary-json", "{tmp}/s.json"], "--summary-json {tmp}/s.json is also "
+                                                                             "--save-reference"),
     (["--duration", "inf"], "--duration must be a finite number of seconds, got inf"),
     (["--duration", "nan"], "--duration must be a finite number of seconds, got nan"),
 ])
@@ -177,28 +181,32 @@ def test_a_writer_that_fails_mid_run_stops_recording_and_keeps_draining_the_ring
     failure it keeps taking rows, so a loop that waits for it (pace fast) is never held up."""
     import hil.recording_file as recording_file
 
-    real_write, calls = os.write, []
+    real_write, parts = os.write, set()
 
-    def failing_after_two_files(fd, data):  # the first index and the first part go through
-        calls.append(fd)
-        if len(calls) > 2:
-            raise OSError(28, "No space left on device")
+    def failing_after_one_part(fd, data):  # the disk fills after the first part (indexes still go through)
+        target = os.readlink(f"/proc/self/fd/{fd}")
+        if "part-" in target:
+            parts.add(target)
+            if len(parts) > 1:
+                raise OSError(28, "No space left on device")
         return real_write(fd, data)
 
     ring = Ring(200, 21)
     recorder = Recorder(tmp_path / "r.h5", ring, RigConfig(), 10_000.0, poll_s=0.001, flush_s=0.0)
-    monkeypatch.setattr(recording_file.os, "write", failing_after_two_files)
+    monkeypatch.setattr(recording_file.os, "write", failing_after_one_part)
     recorder.start()
     row = np.zeros(21)
-    for tick in range(5000):  # 25 ring lengths: it is lapped unless the recorder keeps reading
+    deadline = time.monotonic() + 60
+    for tick in range(5000):  # 25 ring lengths: it would stall here unless the recorder keeps reading
         row[0] = tick * 1e-4
         while ring.counter[0] - ring.consumed[0] >= ring.data.shape[0] - 1:  # the loop's backpressure
+            assert time.monotonic() < deadline, f"the recorder stopped taking rows at tick {tick}"
             time.sleep(0.0005)
         push_row(ring.data, ring.counter, row)
     written, lost = recorder.stop({"ticks": 5000})
     monkeypatch.undo()
     assert isinstance(recorder.error, OSError) and "No space left" in str(recorder.error)
-    assert lost == 0 and written + recorder.rows_not_recorded == 5000 and written < 5000
+    assert lost == 0 and written + recorder.rows_not_recorded == 5000 and 0 < written < 5000
     kept = open_recording(tmp_path / "r.h5")
     assert not kept.complete and kept.rows == written  # as last flushed, not marked complete
     np.testing.assert_array_equal(kept.ticks()[:, 0], np.arange(written) * 1e-4)
