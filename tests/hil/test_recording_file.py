@@ -27,6 +27,16 @@ def writer(path, **options):
     return RecordingWriter(path, COLUMNS, ["s", "rpm", "1"], ATTRS, **options)
 
 
+def recorded(path, parts, rows_each, summary=None):
+    """A finished recording of ``parts`` parts of ``rows_each`` rows (:func:`rows` from tick 0 on)."""
+    w = writer(path)
+    for k in range(parts):
+        w.append(rows(rows_each * k, rows_each))
+        w.flush()
+    w.finish(summary)
+    return path
+
+
 def test_each_flush_is_a_readable_recording_and_the_end_marks_it_complete(tmp_path):
     path = tmp_path / "run.h5"
     w = writer(path)
@@ -79,12 +89,7 @@ def test_the_lock_dies_with_a_killed_writer(tmp_path):
 
 
 def test_an_existing_recording_needs_overwrite_and_is_then_replaced_whole(tmp_path):
-    path = tmp_path / "run.h5"
-    old = writer(path)
-    for k in range(3):
-        old.append(rows(100 * k, 100))
-        old.flush()
-    old.finish()
+    path = recorded(tmp_path / "run.h5", 3, 100)
     with pytest.raises(RecordingError, match="a recording is there already"):
         writer(path)
     assert open_recording(path).rows == 300  # refused: untouched
@@ -133,12 +138,7 @@ def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
 
 
 def test_a_missing_part_is_named_not_filled_in(tmp_path):
-    path = tmp_path / "run.h5"
-    w = writer(path)
-    for k in range(2):
-        w.append(rows(5000 * k, 5000))
-        w.flush()
-    w.finish()
+    path = recorded(tmp_path / "run.h5", 2, 5000)
     (parts_folder(path) / "part-000000.h5").unlink()
     with pytest.raises(RecordingError,
                        match=r"part part-000000.h5 \(rows 0-4999, loop time 0.000-0.500 s\) is missing"):
@@ -234,13 +234,7 @@ def test_a_percent_sign_in_the_name_is_a_literal_for_hdf5_too(tmp_path, name):
 
 
 def test_columns_are_read_alone_by_name(tmp_path):
-    path = tmp_path / "run.h5"
-    w = writer(path)
-    for k in range(3):
-        w.append(rows(100 * k, 100))
-        w.flush()
-    w.finish({})
-    recording = open_recording(path)
+    recording = open_recording(recorded(tmp_path / "run.h5", 3, 100, {}))
     np.testing.assert_array_equal(recording.column("value"), np.arange(300.0))
     np.testing.assert_array_equal(recording.ticks(["value", "time_s"]), rows(0, 300)[:, [2, 0]])
     with pytest.raises(RecordingError, match="no column 'nope'"):
