@@ -82,6 +82,8 @@ def main(argv=None):
     try:
         if args.plot:
             check_plot_output(args.plot)  # before the work, not after it
+        print("rt-diag: reading both recordings and taking the 1X phasors (the first run compiles the "
+              "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,
                           closed_loop=args.closed_loop, two_unbalances=args.two_unbalances)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
