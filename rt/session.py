@@ -35,8 +35,9 @@ from rt.runner import LoopRun, loop_cpu
 class RunResult:
     """``summary``: exactly what ``rt-loop --summary-json`` writes (a JSON-ready dict: ticks, timing,
     faults, per-actuator rms, 1X, diagnosis, link, and ``recording`` {file, rows, rows_lost, error,
-    rows_not_recorded} when recorded: ``error`` the reason the recording stopped early, None if it did not); ``reference``: the run's operating points as a saved reference's content;
-    ``privileges``: the real-time setup the loop got."""
+    rows_not_recorded} when recorded: ``error`` the reason the recording stopped early, None if it did
+    not); ``reference``: the run's operating points as a saved reference's content; ``privileges``: the
+    real-time setup the loop got."""
 
     summary: dict
     reference: dict
