@@ -14,7 +14,6 @@ format does, and :func:`check_against_layout` that its channels are the
 rig's (docs/wire-formats.md). Needs cantools.
 """
 
-import math
 import re
 from pathlib import Path
 
@@ -25,12 +24,7 @@ from hil import layout as names
 IMS_DBC = Path(__file__).with_name("dbc") / "ims_daq.dbc"
 INPUT_FRAME_ID, COMMAND_FRAME_ID = 256, 257
 CAN_FD_BYTES = 64
-# Channel codings (physical = offset + scale * int16 count): the resolution and range each kind needs.
-VOLTAGE_SCALE_V = 0.05  # +-1638 V about the offset
-CURRENT_SCALE_A = 3e-5  # +-0.98 A
-ANGLE_SCALE_RAD = 2 * math.pi / 65536  # the encoder angle over one turn, offset pi
-SPEED_SCALE_RPM, SPEED_OFFSET_RPM = 0.5, 16384.0  # 0 .. 32767 rpm
-STRAIN_SCALE_M = 1e-9  # +-32.8 um
+# Channel codings (physical = offset + scale * int16 count): the rig description's ADC model (hil.spec.AdcModel).
 DBC_UNITS = {"1": ""}  # a count has no unit in a DBC
 HEADER_SIGNALS = (("seq", 0, 16), ("samples", 16, 8), ("channels", 24, 8), ("first_sample", 32, 32))
 SAMPLE_SIGNAL = re.compile(r"^s(\d+)_(.+)$")
@@ -89,19 +83,19 @@ def channel_codings(spec, references=()):
     the encoder angle, speed and zero mark, then ``references`` (names of strain sensors of the spec) as
     ``NAME_m``; the commands one voltage per actuator."""
     layout = names.RigLayout.from_spec(spec)
-    offsets = {a.name: spec.bearing_of(a.name).offset_v for a in spec.actuators}
-    inputs = [ChannelCoding(names.voltage(a), VOLTAGE_SCALE_V, offsets[a]) for a in layout.actuators]
-    inputs += [ChannelCoding(names.current(a), CURRENT_SCALE_A, 0.0) for a in layout.actuators]
-    inputs += [ChannelCoding("angle_rad", ANGLE_SCALE_RAD, math.pi), ChannelCoding("speed_rpm", SPEED_SCALE_RPM,
-                                                                                     SPEED_OFFSET_RPM),
-               ChannelCoding("zero_mark", 1.0, 0.0)]
+
+    def coding(name):
+        return ChannelCoding(name, *layout.adc_coding(name))
+
+    inputs = [coding(names.voltage(a)) for a in layout.actuators] + [coding(names.current(a)) for a in layout.actuators]
+    inputs += [coding("angle_rad"), coding("speed_rpm"), coding("zero_mark")]
     strain = {x.name: x for x in spec.sensors if x.kind == "strain"}
     for name in references:
         if name not in strain:
             raise WireFormatError(f"reference {name!r} is not a strain sensor of the spec "
                                   f"(strain sensors: {', '.join(strain) or 'none'})")
-        inputs.append(ChannelCoding(f"{name}_m", STRAIN_SCALE_M, 0.0))
-    commands = [ChannelCoding(names.command(a), VOLTAGE_SCALE_V, offsets[a]) for a in layout.actuators]
+        inputs.append(coding(f"{name}_m"))
+    commands = [coding(names.command(a)) for a in layout.actuators]
     return tuple(inputs), tuple(commands)
 
 

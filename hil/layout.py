@@ -26,8 +26,11 @@ unit (``_v`` V, ``_a`` A, ``_m`` m, ``_rpm``, ``_s``, ``_rad``), except for the
 few in :data:`UNITS`.
 """
 
+import math
 import re
 from collections import namedtuple
+
+import numpy as np
 
 from hil.spec import SENSOR_KINDS_AT_ACTUATOR
 
@@ -199,6 +202,50 @@ class RigLayout:
         return (self.actuators == other.actuators
                 and tuple((x.name, x.kind, x.actuator) for x in self.sensors)
                 == tuple((x.name, x.kind, x.actuator) for x in other.sensors))
+
+    def adc_coding(self, name):
+        """(scale, offset) of DAQ channel ``name`` in the rig description's ADC model (hil.spec.AdcModel):
+        value = offset + scale * count. Channels: every actuator's voltage, current and command, angle_rad,
+        speed_rpm, zero_mark, and ``NAME_m`` of a strain sensor; ValueError for any other name."""
+        adc = self.spec.adc
+        fixed = {"angle_rad": (adc.angle_resolution_rad, math.pi),
+                 "speed_rpm": (adc.speed_resolution_rpm, adc.speed_centre_rpm), "zero_mark": (1.0, 0.0)}
+        if name in fixed:
+            return fixed[name]
+        group = actuator_column(name)
+        if group is not None and group[1] in self.actuators:
+            kind, actuator = group
+            if kind in ("voltage", "command"):
+                return adc.voltage_resolution_v, self.spec.bearing_of(actuator).offset_v
+            if kind == "current":
+                return adc.current_resolution_a, 0.0
+        if any(x.kind == "strain" and name == f"{x.name}_m" for x in self.sensors):
+            return adc.strain_resolution_m, 0.0
+        raise ValueError(f"{name!r} is no DAQ channel of the rig (voltages, currents, commands, angle_rad, "
+                         "speed_rpm, zero_mark, a strain sensor's NAME_m)")
+
+    def recording_codings(self, rate_hz):
+        """(scales, offsets), each (ring width,) float64: how a compact recording stores each ring column as
+        integer counts (value = offset + scale * count). The DAQ's channels at their ADC coding (exact for a
+        link driver, whose values are those counts); displacements at the strain gauges' resolution, the
+        filtered voltage at the voltage resolution about 0; time in ticks; safety mode and flags as they are."""
+        adc = self.spec.adc
+        scales, offsets = [], []
+        for name in self.ring_columns:
+            group = actuator_column(name)
+            if name == "time_s":
+                coding = (1.0 / rate_hz, 0.0)
+            elif name in ("safety_mode", "input_lost"):
+                coding = (1.0, 0.0)
+            elif group is not None and group[0] in ("virtual", "true"):
+                coding = (adc.strain_resolution_m, 0.0)
+            elif group is not None and group[0] == "filtered_voltage":
+                coding = (adc.voltage_resolution_v, 0.0)
+            else:
+                coding = self.adc_coding(name)
+            scales.append(coding[0])
+            offsets.append(coding[1])
+        return np.array(scales), np.array(offsets)
 
     def describe(self):
         """A JSON-ready dict of every layout: names -> columns and units."""

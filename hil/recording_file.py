@@ -6,8 +6,9 @@
                     rate_hz, created_utc, rows_lost, complete, summary (JSON); /ticks a virtual dataset
                     over the parts (columns and units in its attrs; grouped: below); /gaps (k, 2) int64
                     [first tick index, rows lost] for every stretch the recorder lost
-    run.h5.parts/   the data: part-000000.h5, part-000001.h5, ... each /ticks (rows, columns) float64,
-                    chunked, every chunk Fletcher-32 checksummed, at most one flush interval of ticks;
+    run.h5.parts/   the data: part-000000.h5, part-000001.h5, ... each /ticks (rows, columns), one column
+                    per chunk, every chunk deflate-compressed and Fletcher-32 checksummed, at most one
+                    flush interval of ticks;
                     group-L-NNNNNN.h5, virtual datasets over 64 parts (L = 1) or 64 groups of level L - 1,
                     written once, so the index maps fewer than 64 entries per level however long the run
 
@@ -25,8 +26,21 @@ killed writer leaves no stale lock), so a second writer to the
 same path is refused before it starts; an existing recording is replaced only
 when the writer is told to (``overwrite``).
 
-Recordings made before this format (one HDF5 file with /ticks and /gaps)
-still read; one that a killed older rt-loop left flagged open is named as
+**Compact or full precision.** A compact recording (the default) stores
+every column as int32 counts, ``value = offset + scale * count`` (the
+/ticks attrs ``scale`` and ``offset``, one per column, also in every part),
+the scales from the rig description's ADC model (hil.layout.RigLayout.
+recording_codings); three counts are reserved: ``COUNT_NAN``, ``COUNT_POS_INF``
+and ``COUNT_NEG_INF``, so a non-finite sample stays what it was; a finite
+value beyond the int32 range is stored at the nearest limit and counted in
+the index's ``saturated`` (per column). A full-precision one stores float64
+values (``coding`` = "float64"). Either way the chunks go through HDF5's
+shuffle and deflate filters: both are built into every HDF5 library, so
+h5py, h5dump, HDFView and MATLAB read the data without a plugin (Blosc or
+Zstandard would need one in every reader, for a few percent less).
+
+Recordings made before this format (format 2, float64 without codings, and
+format 1, one HDF5 file with /ticks and /gaps) still read; one that a killed older rt-loop left flagged open is named as
 such, with the h5clear command that frees it.
 """
 
@@ -43,11 +57,42 @@ import numpy as np
 
 from hil.outputs import OutputError, check_output_path
 
-FORMAT = "rotorsense-recording-2"
+FORMAT = "rotorsense-recording-3"
+READABLE_FORMATS = ("rotorsense-recording-1", "rotorsense-recording-2", FORMAT)
 PARTS_SUFFIX = ".parts"
 CHUNK_ROWS = 4096
 LOCK_NAME = ".lock"
 GROUP_SIZE = 64  # entries per group file of the index's hierarchy
+DEFLATE_LEVEL = 4  # zlib's level: 6 saves 10 % more at half the speed (BENCHMARKS.md, "Recording")
+COUNT_NAN = -(2 ** 31)  # the reserved int32 counts of a compact recording
+COUNT_POS_INF = 2 ** 31 - 1
+COUNT_NEG_INF = -(2 ** 31) + 1
+COUNT_LOWEST, COUNT_HIGHEST = COUNT_NEG_INF + 1, COUNT_POS_INF - 1  # the finite counts
+
+
+def encode_counts(rows, scales, offsets):
+    """(counts (n, columns) int32, saturated (columns,) int64) of float64 ``rows`` at ``scales``/``offsets``
+    (columns,): the nearest count, non-finite values as the reserved counts, finite values beyond the
+    int32 range at the nearest finite count (and counted)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        exact = (rows - offsets) / scales
+    counts = np.rint(np.nan_to_num(exact, nan=0.0, posinf=COUNT_HIGHEST + 1.0, neginf=COUNT_LOWEST - 1.0))
+    finite = np.isfinite(rows)
+    beyond = finite & ((counts > COUNT_HIGHEST) | (counts < COUNT_LOWEST))
+    counts = np.clip(counts, COUNT_LOWEST, COUNT_HIGHEST).astype(np.int32)
+    counts[np.isnan(rows)] = COUNT_NAN
+    counts[rows == np.inf] = COUNT_POS_INF
+    counts[rows == -np.inf] = COUNT_NEG_INF
+    return counts, beyond.sum(axis=0).astype(np.int64)
+
+
+def decode_counts(counts, scales, offsets):
+    """float64 values of int32 ``counts`` (n, columns) (:func:`encode_counts`' inverse, to the resolution)."""
+    values = offsets + scales * counts.astype(np.float64)
+    values[counts == COUNT_NAN] = np.nan
+    values[counts == COUNT_POS_INF] = np.inf
+    values[counts == COUNT_NEG_INF] = -np.inf
+    return values
 
 
 class RecordingError(ValueError):
@@ -83,18 +128,30 @@ class RecordingWriter:
     :meth:`finish` once.
 
     ``columns``/``units``: one name and unit per column; ``attrs``: the index's attributes (values
-    stored as given: strings, numbers). Raises :class:`RecordingError` before anything is written
+    stored as given: strings, numbers); ``codings``: (scales, offsets), each (columns,), for a compact
+    recording (int32 counts), None for full precision (float64). Raises :class:`RecordingError` before anything is written
     when the folder is missing, the path is being recorded by another process, or a recording is
     there and ``overwrite`` is false.
     """
 
-    def __init__(self, path, columns, units, attrs, overwrite=False):
+    def __init__(self, path, columns, units, attrs, overwrite=False, codings=None):
         self.path = Path(path)
         self.parts = parts_folder(self.path)
         self.columns = [str(c) for c in columns]
         self.units = [str(u) for u in units]
         self.attrs = dict(attrs)
         self.width = len(self.columns)
+        self.codings = None
+        if codings is not None:
+            scales, offsets = (np.asarray(c, dtype=np.float64) for c in codings)
+            if scales.shape != (self.width,) or offsets.shape != (self.width,):
+                raise ValueError(f"codings must be two arrays of {self.width} (one per column), got "
+                                 f"{scales.shape} and {offsets.shape}")
+            if not (np.all(np.isfinite(scales)) and np.all(scales > 0) and np.all(np.isfinite(offsets))):
+                raise ValueError("codings: every scale must be finite and > 0, every offset finite")
+            self.codings = (scales, offsets)
+        self.dtype = "f8" if self.codings is None else "i4"
+        self.saturated = np.zeros(self.width, dtype=np.int64)
         try:
             check_output_path(self.path, "--record")
         except OutputError as error:
@@ -133,6 +190,8 @@ class RecordingWriter:
             self.rows_appended = 0
             self.rows_written = 0
             self.rows_lost = 0
+            self.data_bytes = 0  # of the parts and group files written
+            self.index_bytes = 0
             self._write_index(complete=False, summary=None)  # readable from the start
         except BaseException as error:
             self.closed = True
@@ -174,7 +233,7 @@ class RecordingWriter:
         if self.pending:
             rows = np.concatenate(self.pending)
             name = self.parts / f"part-{len(self.part_rows):06d}.h5"
-            self._write_atomically(name, lambda f: self._part(f, rows))
+            self.data_bytes += self._write_atomically(name, lambda f: self._part(f, rows))
             self.pending = []
             self.part_rows.append(rows.shape[0])
             self.levels[0].append((name.name, rows.shape[0]))
@@ -212,13 +271,26 @@ class RecordingWriter:
     def _part(self, handle, rows):
         count = rows.shape[0]
         chunks = -(-count // CHUNK_ROWS)
-        # chunks of equal rows, at most CHUNK_ROWS: a part of 10 000 rows is 3 x 3334, not 3 x 4096 with
-        # the last mostly padding (HDF5 stores every chunk whole)
-        handle.create_dataset("ticks", data=rows, chunks=(-(-count // chunks), self.width), fletcher32=True)
+        if self.codings is not None:
+            rows, saturated = encode_counts(rows, *self.codings)
+            self.saturated += saturated
+        # one column per chunk (a column compresses far better alone, and a reader of a few columns
+        # decompresses only theirs); chunks of equal rows, at most CHUNK_ROWS: a part of 10 000 rows is
+        # 3 x 3334, not 3 x 4096 with the last mostly padding (HDF5 stores every chunk whole)
+        data = handle.create_dataset("ticks", data=rows, chunks=(-(-count // chunks), 1), shuffle=True,
+                                     compression="gzip", compression_opts=DEFLATE_LEVEL, fletcher32=True)
+        self._describe_coding(data)
+
+    def _describe_coding(self, data):
+        data.attrs["coding"] = "float64" if self.codings is None else "int32 counts"
+        if self.codings is not None:
+            data.attrs["scale"], data.attrs["offset"] = self.codings
+            data.attrs["count_nan"], data.attrs["count_pos_inf"], data.attrs["count_neg_inf"] = (
+                COUNT_NAN, COUNT_POS_INF, COUNT_NEG_INF)
 
     def _write_atomically(self, final, write, temporary=None):
         """Build a file with ``write(handle)`` in memory, write it to ``temporary`` (default FINAL.tmp), fsync,
-        rename it onto ``final``, fsync the folder.
+        rename it onto ``final``, fsync the folder; returns the file's size in bytes.
 
         HDF5 itself never writes to the disk: a full or failing disk is one OSError from ``os.write``
         here, with nothing half-open left inside the HDF5 library."""
@@ -230,6 +302,7 @@ class RecordingWriter:
             write(handle)
         view = image.getbuffer()
         data = memoryview(view)
+        size = len(data)
         try:
             fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
             try:
@@ -246,6 +319,7 @@ class RecordingWriter:
             data.release()
             view.release()
         _fsync_path(final.parent if str(final.parent) else Path("."), directory=True)
+        return size
 
     def _virtual_ticks(self, handle, entries, prefix=""):
         """/ticks of ``handle`` as a virtual dataset over ``entries`` [(file name, rows)] in order (their
@@ -254,15 +328,17 @@ class RecordingWriter:
 
         total = sum(rows for _, rows in entries)
         if not total:
-            return handle.create_dataset("ticks", shape=(0, self.width), dtype="f8")
-        layout = h5py.VirtualLayout(shape=(total, self.width), dtype="f8")
+            return handle.create_dataset("ticks", shape=(0, self.width), dtype=self.dtype)
+        layout = h5py.VirtualLayout(shape=(total, self.width), dtype=self.dtype)
         start = 0
         for name, rows in entries:
             # HDF5 reads a virtual source's file name as a printf pattern: a literal % is written %%
             source = (prefix + name).replace("%", "%%")
             layout[start:start + rows] = h5py.VirtualSource(source, "ticks", shape=(rows, self.width))
             start += rows
-        return handle.create_virtual_dataset("ticks", layout, fillvalue=np.nan)
+        # a missing source reads as the fill value in other HDF5 tools: NaN, or the NaN count
+        return handle.create_virtual_dataset("ticks", layout,
+                                             fillvalue=np.nan if self.codings is None else COUNT_NAN)
 
     def _group(self):
         """Fold every GROUP_SIZE oldest entries of a level into one group file of the next (written once), so
@@ -274,7 +350,7 @@ class RecordingWriter:
                 members = self.levels[level][:GROUP_SIZE]
                 number = self.groups_written.get(level, 0)
                 name = f"group-{level + 1}-{number:06d}.h5"
-                self._write_atomically(self.parts / name, lambda f: self._virtual_ticks(f, members))
+                self.data_bytes += self._write_atomically(self.parts / name, lambda f: self._virtual_ticks(f, members))
                 # only once the group file is in place do its members leave the level
                 self.groups_written[level] = number + 1
                 self.levels[level] = self.levels[level][GROUP_SIZE:]
@@ -291,17 +367,24 @@ class RecordingWriter:
             ticks = self._virtual_ticks(handle, entries, prefix=f"{self.parts.name}/")
             ticks.attrs["columns"] = self.columns
             ticks.attrs["units"] = self.units
+            self._describe_coding(ticks)
             handle.create_dataset("gaps", data=np.array(self.gaps, dtype=np.int64).reshape(-1, 2))
             handle.create_dataset("part_rows", data=np.array(self.part_rows, dtype=np.int64))
             for key, value in self.attrs.items():
                 handle.attrs[key] = value
             handle.attrs["format"] = FORMAT
             handle.attrs["rows_lost"] = self.rows_lost
+            handle.attrs["saturated"] = self.saturated
             handle.attrs["complete"] = bool(complete)
             handle.attrs["summary"] = json.dumps(summary if summary is not None else {})
 
-        self._write_atomically(self.path, write, temporary=self.parts / "index.h5.tmp")
+        self.index_bytes = self._write_atomically(self.path, write, temporary=self.parts / "index.h5.tmp")
         self.rows_written = total  # what a reader sees now
+
+    @property
+    def bytes_on_disk(self):
+        """Bytes of the recording as it stands: the index, every part and group file."""
+        return self.index_bytes + self.data_bytes
 
 class Recording:
     """An rt-loop recording opened by :func:`open_recording`; :meth:`ticks` reads the rows.
@@ -310,7 +393,9 @@ class Recording:
     single-file recording that has none),
     ``summary`` (dict, empty if the run did not end cleanly), ``gaps`` (k, 2) int64, ``rows``,
     ``complete`` (False: the run was cut short, its last flush interval and summary missing),
-    ``format`` ("rotorsense-recording-2", or "rotorsense-recording-1" for the single-file format).
+    ``format`` ("rotorsense-recording-3", "-2" (float64 parts), "-1" (the single-file format)),
+    ``coding`` ("int32 counts": compact, or "float64"), ``scales``/``offsets`` ((columns,) float64, or
+    None for float64), ``saturated`` ((columns,) int64: values stored at the int32 limit).
     """
 
     def __init__(self, path):
@@ -344,9 +429,9 @@ class Recording:
         if "columns" not in ticks.attrs:
             raise RecordingError(f"{self.path}: not an rt-loop recording (its /ticks names no columns)")
         self.format = str(handle.attrs.get("format", "rotorsense-recording-1"))
-        if self.format not in ("rotorsense-recording-1", FORMAT):
+        if self.format not in READABLE_FORMATS:
             raise RecordingError(f"{self.path}: written in {self.format!r}, which this rotorsense cannot read "
-                                 f"(it reads rotorsense-recording-1 and {FORMAT}): a newer build made it")
+                                 f"(it reads {', '.join(READABLE_FORMATS)}): a newer build made it")
         self.columns = [c.decode() if isinstance(c, bytes) else str(c) for c in ticks.attrs["columns"]]
         self.units = [u.decode() if isinstance(u, bytes) else str(u) for u in ticks.attrs.get("units", [])]
         self.rate_hz = float(handle.attrs["rate_hz"])
@@ -355,7 +440,18 @@ class Recording:
         self.gaps = handle["gaps"][...].astype(np.int64).reshape(-1, 2) if "gaps" in handle else np.zeros((0, 2),
                                                                                                           np.int64)
         self.rows = int(ticks.shape[0])
-        if self.format == FORMAT:
+        self.coding = str(ticks.attrs.get("coding", "float64"))
+        self.scales = self.offsets = None
+        if self.coding == "int32 counts":
+            self.scales = np.asarray(ticks.attrs["scale"], dtype=np.float64)
+            self.offsets = np.asarray(ticks.attrs["offset"], dtype=np.float64)
+            if self.scales.shape != (len(self.columns),) or self.offsets.shape != (len(self.columns),):
+                raise RecordingError(f"{self.path}: a damaged index (its scales and offsets do not match its "
+                                     f"{len(self.columns)} columns)")
+        elif self.coding != "float64":
+            raise RecordingError(f"{self.path}: its /ticks coding {self.coding!r} is unknown to this rotorsense")
+        self.saturated = np.asarray(handle.attrs.get("saturated", np.zeros(len(self.columns))), dtype=np.int64)
+        if self.format != "rotorsense-recording-1":
             self.complete = bool(handle.attrs["complete"])
             self.part_rows = [int(r) for r in handle["part_rows"][...]]
         else:
@@ -397,6 +493,11 @@ class Recording:
                     if data.shape != (rows, len(self.columns)):
                         raise RecordingError(f"{self.path}: its part {part.name} ({where}) holds {data.shape} rows "
                                              f"x columns, the index says {(rows, len(self.columns))}")
+                    if str(data.attrs.get("coding", "float64")) != self.coding or (
+                            self.scales is not None and not (np.array_equal(data.attrs["scale"], self.scales)
+                                                             and np.array_equal(data.attrs["offset"], self.offsets))):
+                        raise RecordingError(f"{self.path}: its part {part.name} ({where}) is coded otherwise than "
+                                             "the index says (a part of another recording?)")
                     out[start:start + rows] = self._read_chunks(data, start, part.name, indices)
             except OSError as error:
                 raise RecordingError(f"{self.path}: its part {part.name} ({where}) cannot be read ({error})") from None
@@ -417,22 +518,39 @@ class Recording:
                 f"{self._time_of(stop - 1) + 1.0 / self.rate_hz:.3f} s")
 
     def _read_chunks(self, data, first_row, name, indices):
-        """Columns ``indices`` of the dataset chunk by chunk, so a failing checksum names its rows
-        (``first_row``: the recording's row of the dataset's row 0)."""
+        """Columns ``indices`` of the dataset as float64 (decoded): a column at a time where each chunk holds
+        one (format 3), else all at once; after a failed read, chunk by chunk, so the error names the rows of
+        the chunk whose checksum fails (``first_row``: the recording's row of the dataset's row 0)."""
+        rows = data.shape[0]
+        out = np.empty((rows, len(indices)))
+        columns = [[column] for column in indices] if data.chunks and data.chunks[1] == 1 else [None]
+        for wanted in columns:
+            try:
+                if wanted is None:
+                    out[:] = data[...][:, indices]
+                else:
+                    out[:, indices.index(wanted[0])] = data[:, wanted[0]]
+            except OSError:
+                self._locate_damage(data, first_row, name, wanted)
+                raise
+        if self.scales is not None:
+            out = decode_counts(out, self.scales[indices], self.offsets[indices])
+        return out
+
+    def _locate_damage(self, data, first_row, name, wanted):
+        """Raise RecordingError naming the first chunk (of column ``wanted[0]``, or of any: None) that cannot
+        be read."""
         rows = data.shape[0]
         step = data.chunks[0] if data.chunks else max(rows, 1)
-        out = np.empty((rows, len(indices)))
-        every = indices == list(range(data.shape[1]))
         for start in range(0, rows, step):
             stop = min(start + step, rows)
             try:
-                block = data[start:stop]
+                data[start:stop] if wanted is None else data[start:stop, wanted[0]]
             except OSError as error:
+                column = "" if wanted is None else f", column {self.columns[wanted[0]]}"
                 raise RecordingError(f"{self.path}: damaged data in {name}, "
-                                     f"{self._where(first_row + start, first_row + stop)}: {error}; no row of it "
-                                     "is used") from None
-            out[start:stop] = block if every else block[:, indices]
-        return out
+                                     f"{self._where(first_row + start, first_row + stop)}{column}: {error}; no "
+                                     "row of it is used") from None
 
     def note_if_cut_short(self, out=None):
         """Write one line to ``out`` (default stderr) when the run did not end cleanly; the tools that read a

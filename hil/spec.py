@@ -165,6 +165,34 @@ class UnbalancePlane:
     node: int
 
 
+ADC_COUNT_BITS = 16  # the DAQ's counts: signed 16-bit, so a channel spans +-32768 resolutions about its centre
+
+
+@dataclass(frozen=True)
+class AdcModel:
+    """The DAQ's converters, per channel kind: the physical value of one count and the centre of the range.
+
+    A channel's value is ``centre + resolution * count`` with ``count`` a signed 16-bit integer
+    (:data:`ADC_COUNT_BITS`), so its range is ``centre +- 32768 * resolution``. Stack voltages (and the commands
+    the DAC sends) are centred on their actuator's ``offset_v``; currents and strains on 0; the encoder angle on
+    pi (one turn); the speed on ``speed_centre_rpm``. The link drivers' wire codings and the compact recordings
+    both follow it (docs/wire-formats.md, docs/loop.md). The sim delivers unquantised values; a recording of a
+    sim run stores them at these resolutions.
+    """
+
+    voltage_resolution_v: float = 0.05  # +-1638 V about the offset
+    current_resolution_a: float = 3e-5  # +-0.98 A
+    angle_resolution_rad: float = 2 * math.pi / 65536  # one turn in 16 bits
+    speed_resolution_rpm: float = 0.5
+    speed_centre_rpm: float = 16384.0  # 0 .. 32767.5 rpm
+    strain_resolution_m: float = 1e-9  # +-32.8 um
+
+    def span(self, resolution, centre=0.0):
+        """(lowest, highest) value a channel of ``resolution`` about ``centre`` converts."""
+        half = 2 ** (ADC_COUNT_BITS - 1)
+        return centre - resolution * half, centre + resolution * (half - 1)
+
+
 @dataclass(frozen=True)
 class RotorSpec:
     name: str
@@ -177,6 +205,7 @@ class RotorSpec:
     unbalance_planes: tuple = ()
     alpha_per_s: float = 0.0
     beta_s: float = 0.0
+    adc: AdcModel = field(default_factory=AdcModel)
     source: str = field(default="", compare=False)
 
     @property
@@ -521,7 +550,18 @@ def _planes(data, positions):
 
 
 KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearings", "active_bearing",
-                  "stack_electrics", "sensors", "unbalance_planes", "damping"}
+                  "stack_electrics", "sensors", "unbalance_planes", "damping", "adc"}
+
+
+def _adc(data):
+    """The [adc] table (every field optional, defaults :class:`AdcModel`'s): resolutions > 0, centre finite."""
+    table = _Table(data.get("adc", {}), "adc")
+    default = AdcModel()
+    values = {name: table.number(name, "finite" if name == "speed_centre_rpm" else "positive",
+                                 default=getattr(default, name))
+              for name in AdcModel.__dataclass_fields__}
+    table.finish()
+    return AdcModel(**values)
 
 
 def parse_spec(data, source="<spec>"):
@@ -550,6 +590,7 @@ def parse_spec(data, source="<spec>"):
         unbalance_planes=_planes(data, positions),
         alpha_per_s=alpha,
         beta_s=beta,
+        adc=_adc(data),
         source=str(source),
     )
 

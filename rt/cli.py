@@ -31,7 +31,7 @@ from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
 from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
-from rt.session import Session
+from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
 
 
 def _ramp(text):
@@ -111,6 +111,9 @@ def parser():
                    help="record every tick: FILE.h5 (an HDF5 index any HDF5 tool opens) and FILE.h5.parts/ (the "
                         "data); durable every second, so a killed run keeps all but its last second")
     p.add_argument("--overwrite", action="store_true", help="--record may replace a recording already there")
+    p.add_argument("--record-precision", choices=RECORD_PRECISIONS,
+                   help="compact (default): every column as int32 counts at the rig's ADC resolutions (docs/loop.md, "
+                        "about 0.2 MB/s on the IMS rig); full: float64, lossless (about 1.2 MB/s)")
     p.add_argument("--reference", metavar="REF",
                    help="diagnose the unbalance live against a run of the same speeds without it: its recording "
                         "(.h5) or its saved reference (.json); [diagnosis] in the config sets method, candidates, ...")
@@ -219,8 +222,9 @@ def check_outputs(args):
     for flag, path in (("--summary-json", args.summary_json), ("--save-reference", args.save_reference)):
         if path:
             check_output_path(path, flag)
-    if args.overwrite and not args.record:
-        raise RecordingError("--overwrite applies to --record only, and no --record was given")
+    for flag, given in (("--overwrite", args.overwrite), ("--record-precision", args.record_precision)):
+        if given and not args.record:
+            raise RecordingError(f"{flag} applies to --record only, and no --record was given")
     if args.record:  # checked again, with the lock taken, when the recorder opens it
         check_output_path(args.record, "--record")
         if not args.overwrite and recording_exists(args.record):
@@ -391,8 +395,11 @@ def _run(args, handlers):
         config = configure(args)
         check_combination(args, config)
         check_same_files(args, config)
+        if args.record and (args.record_precision or "compact") == "compact":
+            check_compact_duration(config)
         print("preparing the loop (numba compiles it on first use, cached afterwards) ...", file=sys.stderr, flush=True)
-        session = handlers.session = Session(config, record=args.record, overwrite=args.overwrite)
+        session = handlers.session = Session(config, record=args.record, overwrite=args.overwrite,
+                                             record_precision=args.record_precision or "compact")
     except (ConfigError, ValueError) as error:  # RecordingError, DiagnosisInputError (a bad reference) too
         print(f"rt-loop: {error}", file=sys.stderr)
         return 2
@@ -418,8 +425,13 @@ def _run(args, handlers):
     print_summary(summary, sys.stdout)
     recording = summary.get("recording")
     if recording is not None:
-        print(f"recorded {recording['rows']} ticks to {args.record}"
-              + (f", {recording['rows_lost']} lost (see /gaps)" if recording["rows_lost"] else ""))
+        seconds = recording["rows"] / config.loop.rate_hz
+        rate = f", {recording['bytes'] / seconds / 1e6:.2f} MB per second of loop time" if seconds > 0 else ""
+        print(f"recorded {recording['rows']} ticks to {args.record} ({recording['precision']}, "
+              f"{recording['bytes'] / 1e6:.1f} MB{rate})"
+              + (f", {recording['rows_lost']} lost (see /gaps)" if recording["rows_lost"] else "")
+              + (f", {recording['values_saturated']} values beyond the int32 range stored at its limit"
+                 if recording["values_saturated"] else ""))
         if recording["error"]:
             print(f"rt-loop: the recording stopped early ({recording['error']}); the run went on, "
                   f"{recording['rows_not_recorded']} ticks are not in {args.record}, which holds the ticks "

@@ -30,6 +30,8 @@ from rt.diagnosis_worker import DiagnosisWorker
 from rt.recorder import Recorder
 from rt.runner import LoopRun, loop_cpu
 
+RECORD_PRECISIONS = ("compact", "full")
+
 
 @dataclass(frozen=True)
 class RunResult:
@@ -58,18 +60,35 @@ class RunResult:
         return 3 if recording and recording.get("error") else 0
 
 
+def check_compact_duration(config):
+    """ValueError when a compact recording's time column (int32 ticks) cannot hold the run (59.6 h at 10 kHz)."""
+    from hil.recording_file import COUNT_HIGHEST
+
+    ticks = config.loop.duration_s * config.loop.rate_hz
+    if ticks > COUNT_HIGHEST:
+        raise ValueError(f"a compact recording holds at most {COUNT_HIGHEST} ticks ({COUNT_HIGHEST / config.loop.rate_hz / 3600:.1f} h "
+                         f"at {config.loop.rate_hz:g} Hz), the run is {config.loop.duration_s:g} s: use "
+                         "--record-precision full")
+
+
 class Session:
     """One configured run of the loop: built at construction, run once by :meth:`run`.
 
     ``record``: a recording path (hil.recording_file: ``PATH`` and ``PATH.parts/``) to record every tick to
     (None: no recording); ``overwrite``: replace a recording already there (otherwise refused, like a path
-    another process records to: hil.recording_file.RecordingError, before anything runs). The driver is closed when
+    another process records to: hil.recording_file.RecordingError, before anything runs); ``record_precision``:
+    "compact" (int32 counts at the rig's ADC resolutions, hil.layout.RigLayout.recording_codings) or "full"
+    (float64). The driver is closed when
     the run ends, or by :meth:`close` if it never runs.
     """
 
-    def __init__(self, config, record=None, overwrite=False):
+    def __init__(self, config, record=None, overwrite=False, record_precision="compact"):
+        if record_precision not in RECORD_PRECISIONS:
+            raise ValueError(f"record_precision must be one of {', '.join(RECORD_PRECISIONS)}, got "
+                             f"{record_precision!r}")
         self.config = config
         self.record = record
+        self.record_precision = record_precision
         self._ran = False
         self._running = None
         self.recorder = None
@@ -78,8 +97,12 @@ class Session:
             self.setup.kernel.compile(tuple(numba.typeof(a) for a in self.setup.kernel_args()))
             self.live = self._live_diagnosis()
             if record:
+                codings = None
+                if record_precision == "compact":
+                    check_compact_duration(config)
+                    codings = self.setup.layout.recording_codings(config.loop.rate_hz)
                 self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu(),
-                                         overwrite=overwrite)
+                                         overwrite=overwrite, codings=codings)
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
         except BaseException:
             self.close()
@@ -141,9 +164,12 @@ class Session:
         if self.recorder is not None:
             written, lost = self.recorder.stop(summary)
             error = self.recorder.error
+            writer = self.recorder.writer
             summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost,
                                     "error": None if error is None else f"{type(error).__name__}: {error}",
-                                    "rows_not_recorded": self.recorder.rows_not_recorded}
+                                    "rows_not_recorded": self.recorder.rows_not_recorded,
+                                    "precision": self.record_precision, "bytes": writer.bytes_on_disk,
+                                    "values_saturated": int(writer.saturated.sum())}
         return RunResult(summary=summary, reference=self.live.reference_document(), privileges=running.privileges)
 
     def request_stop(self):
@@ -177,9 +203,10 @@ class Session:
             running.request_stop()  # ramps the stacks down at the slew limit
 
 
-def run(config, duration_s=None, record=None, reference=None, status=None, overwrite=False):
+def run(config, duration_s=None, record=None, reference=None, status=None, overwrite=False,
+        record_precision="compact"):
     """One run of ``config`` (``duration_s`` and ``reference``, a recording or saved reference of the same
     speeds, override its [loop] and [diagnosis] fields); returns the :class:`RunResult`."""
     config = overlay(config, duration_s=None if duration_s is None else float(duration_s),
                      reference=None if reference is None else str(reference))
-    return Session(config, record=record, overwrite=overwrite).run(status=status)
+    return Session(config, record=record, overwrite=overwrite, record_precision=record_precision).run(status=status)

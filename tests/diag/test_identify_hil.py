@@ -223,10 +223,9 @@ def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived
     def attenuation(name):
         path = tmp_path / f"{name}.h5"
         loop_run(tmp_path / "mu.toml", path, controller="fxlms", fxlms_on_s=0.5, duration_s=3.0)
-        import h5py
+        from hil.recording_file import open_recording
 
-        with h5py.File(path) as handle:
-            rows = handle["ticks"][...]
+        rows = open_recording(path).ticks()
         return 1 - one_x(rows[22500:27500], 8, 8000.0) / one_x(rows[1000:5000], 8, 8000.0)
 
     (tmp_path / "mu.toml").write_text("[controller]\nfxlms_mu = 0.2\n")

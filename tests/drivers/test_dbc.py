@@ -57,6 +57,22 @@ def test_the_shipped_ims_dbc_is_what_the_generator_writes_for_the_ims_preset():
     assert generate_dbc(read_spec(preset_path()), version="rotorsense-ims-daq-1") == IMS_DBC.read_text()
 
 
+def test_the_dbc_codings_follow_the_rig_descriptions_adc_model():
+    import dataclasses
+
+    from drivers.dbc import channel_codings
+    from hil.presets import preset_path
+    from hil.spec import read_spec
+
+    ims = read_spec(preset_path())
+    finer = dataclasses.replace(ims, adc=dataclasses.replace(ims.adc, voltage_resolution_v=0.02,
+                                                             current_resolution_a=1e-5))
+    inputs, commands = channel_codings(finer)
+    by_name = {c.name: (c.scale, c.offset) for c in inputs + commands}
+    assert by_name["voltage_2H_v"] == by_name["command_3V_v"] == (0.02, 500.0)
+    assert by_name["current_3H_a"] == (1e-5, 0.0) and by_name["speed_rpm"] == (0.5, 16384.0)
+
+
 @pytest.mark.parametrize("make, samples, channels", [("two", 3, 8), ("six", 1, 16)])
 def test_a_rigs_dbc_carries_its_actuators_and_the_first_strain_gauge(make, samples, channels):
     """Channels: voltage and current per stack, angle, speed, zero mark, the first stack's gauge; samples: as

@@ -3,7 +3,6 @@
 import json
 import time
 
-import h5py
 import numpy as np
 import pytest
 
@@ -11,6 +10,7 @@ from drivers.can_errors import (CRTL_RX_PASSIVE, CRTL_TX_WARNING, ERR_BUSOFF, ER
                                 decode_error_frame, error_frame_bytes)
 from drivers.fake_daq import pty_daq
 from hil.daq import FaultPlan
+from hil.recording_file import open_recording
 from dsp import safety
 from rt import loop
 from hil.rig import model_rotor, plant_config, rig_layout
@@ -178,9 +178,8 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     counted = summary["link"]["samples_lost"]
     assert summary["pace"] == "link" and 0 <= daq.injected["dropped"] * 2 - counted <= 2
     assert summary["link"]["latency_us"]["blocks"] == summary["link"]["command_blocks_sent"] > 0
-    with h5py.File(tmp_path / "run.h5") as handle:
-        columns = list(handle["ticks"].attrs["columns"])
-        ticks = handle["ticks"][...]
+    recording = open_recording(tmp_path / "run.h5")
+    columns, ticks = recording.columns, recording.ticks()
     lost = ticks[:, columns.index("input_lost")] == 1
     assert 0 <= counted - lost.sum() <= 2 and lost.sum() > 0
     assert np.allclose(np.diff(ticks[:, 0]), 1 / 5000.0)

@@ -6,27 +6,28 @@ import pytest
 
 from hil.rig import model_rotor, rig_layout
 from hil.config import RigConfig, overlay
+from hil.recording_file import open_recording
 from rt.cli import main
 from rt.session import run
 
 RATE_HZ = 10_000.0
 
 
-def record(path, **options):
+def record(path, precision="full", **options):
+    """A sim run at full precision (the replay sees what the loop saw, to the bit), read back."""
     result = run(overlay(RigConfig(), pace="fast", duration_s=0.3, controller="fxlms", fxlms_on_s=0.05, **options),
-                 record=path)
+                 record=path, record_precision=precision)
     assert result.exit_status == 0
-    with h5py.File(path) as handle:
-        return list(handle["ticks"].attrs["columns"]), handle["ticks"][...], handle["gaps"][...]
+    recording = open_recording(path)
+    return recording.columns, recording.ticks(), recording.gaps
 
 
 def test_replaying_a_sim_recording_reproduces_its_virtual_displacement_and_commands_bit_for_bit(tmp_path):
     columns, original, _ = record(tmp_path / "sim.h5")
     assert main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--replay-pace", "fast",
                  "--controller", "fxlms", "--fxlms-on", "0.05", "--quiet", "--record", str(tmp_path / "replay.h5"),
-                 "--summary-json", str(tmp_path / "replay.json")]) == 0
-    with h5py.File(tmp_path / "replay.h5") as handle:
-        replayed = handle["ticks"][...]
+                 "--record-precision", "full", "--summary-json", str(tmp_path / "replay.json")]) == 0
+    replayed = open_recording(tmp_path / "replay.h5").ticks()
     running = int(0.3 * RATE_HZ)  # before the original's stop ramp
     for name in ("virtual_2H_m", "virtual_3V_m", "filtered_voltage_2V_v", "command_2H_v", "command_2V_v"):
         k = columns.index(name)
@@ -36,18 +37,16 @@ def test_replaying_a_sim_recording_reproduces_its_virtual_displacement_and_comma
 
 
 def test_a_recorded_gap_comes_back_as_lost_samples_on_the_same_time_axis(tmp_path):
-    columns, original, _ = record(tmp_path / "sim.h5")
+    columns, ticks, _ = record(tmp_path / "sim.h5")
     with h5py.File(tmp_path / "sim.h5", "r") as source, h5py.File(tmp_path / "cut.h5", "w") as handle:
         # the same run with 8 rows cut out (more than watchdog_ticks would fault), as a single-file recording
-        ticks = source["ticks"][...]
         for key in ("rate_hz", "config"):
             handle.attrs[key] = source.attrs[key]
         kept = np.r_[ticks[:1000], ticks[1008:]]
         handle.create_dataset("ticks", data=kept).attrs["columns"] = columns
     assert main(["--driver", "replay", "--recording", str(tmp_path / "cut.h5"), "--replay-pace", "fast",
                  "--quiet", "--record", str(tmp_path / "replay.h5"), "--duration", "0.3"]) == 0
-    with h5py.File(tmp_path / "replay.h5") as handle:
-        replayed = handle["ticks"][...]
+    replayed = open_recording(tmp_path / "replay.h5").ticks()
     lost = replayed[:, columns.index("input_lost")] == 1
     assert lost.sum() == 8 and np.flatnonzero(lost)[0] == 1000
     assert np.allclose(np.diff(replayed[:2500, 0]), 1 / RATE_HZ)

@@ -74,3 +74,26 @@ def test_describe_lists_every_column_with_its_unit(ims):
     assert [r["name"] for r in info["ring_and_recording"]] == list(ims.ring_columns)
     forces = [r for r in info["sim_frame"] if r["name"].startswith("force_")]
     assert forces and all(r["unit"] == "N" for r in forces)
+
+
+def test_the_ims_recording_codings_follow_its_adc_model(ims):
+    """Each ring column's (scale, offset), written out from docs/loop.md's table of the compact recording."""
+    import math
+
+    import numpy as np
+
+    per_actuator = {"virtual": (1e-9, 0.0), "true": (1e-9, 0.0), "command": (0.05, 500.0),
+                    "filtered_voltage": (0.05, 0.0), "voltage": (0.05, 500.0), "current": (3e-5, 0.0)}
+    expected = {"time_s": (1e-4, 0.0), "speed_rpm": (0.5, 16384.0), "angle_rad": (2 * math.pi / 65536, math.pi),
+                "zero_mark": (1.0, 0.0), "safety_mode": (1.0, 0.0), "input_lost": (1.0, 0.0)}
+    for group, coding in per_actuator.items():
+        expected.update({f"{group}_{a}_{'m' if group in ('virtual', 'true') else 'a' if group == 'current' else 'v'}":
+                         coding for a in IMS})
+    scales, offsets = ims.recording_codings(10_000.0)
+    assert len(expected) == len(ims.ring_columns) == scales.shape[0]
+    for name, scale, offset in zip(ims.ring_columns, scales, offsets):
+        assert (scale, offset) == pytest.approx(expected[name], rel=1e-15, abs=0.0), name
+    assert ims.recording_codings(5_000.0)[0][0] == 2e-4  # time in ticks of the loop's rate
+    with pytest.raises(ValueError, match="'virtual_2H_m' is no DAQ channel"):
+        ims.adc_coding("virtual_2H_m")
+    assert np.all(scales > 0)

@@ -110,13 +110,14 @@ def test_a_path_that_cannot_be_recorded_to_is_refused_before_anything_is_written
     assert list(tmp_path.iterdir()) == []
 
 
-def damage_chunk(part, chunk_index):
-    """Overwrite the middle of one stored chunk of a part's /ticks with other bytes."""
+def damage_chunk(part, first_row, column):
+    """Overwrite the middle of the stored chunk of a part's /ticks from ``first_row`` of ``column`` with other
+    bytes."""
     with h5py.File(part, "r") as handle:
-        info = handle["ticks"].id.get_chunk_info(chunk_index)
-    with open(part, "r+b") as handle:
+        info = handle["ticks"].id.get_chunk_info_by_coord((first_row, column))
+    with open(part, "r+b") as handle:  # 8 bytes: compressed chunks are small, the damage stays inside this one
         handle.seek(info.byte_offset + info.size // 2)
-        handle.write(bytes(range(256)) * 4)
+        handle.write(bytes(range(1, 9)))
 
 
 def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
@@ -126,12 +127,13 @@ def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
     w.flush()
     w.append(rows(10_000, 10_000))
     w.finish()
-    # 10 000 rows in 3 equal chunks of at most 4096: 3334 each, so chunk 1 is the part's rows 3334-6667
-    damage_chunk(parts_folder(path) / "part-000001.h5", 1)
+    # 10 000 rows in 3 equal chunks of at most 4096: 3334 each, so the second is the part's rows 3334-6667
+    damage_chunk(parts_folder(path) / "part-000001.h5", 3334, 2)
     with pytest.raises(RecordingError) as raised:
         open_recording(path).ticks()
     text = str(raised.value)
-    assert "damaged data in part-000001.h5, rows 13334-16667, loop time 1.333-1.667 s" in text
+    assert "damaged data in part-000001.h5, rows 13334-16667, loop time 1.333-1.667 s, column value:" in text
+    np.testing.assert_array_equal(open_recording(path).ticks(["time_s"])[:, 0], rows(0, 20_000)[:, 0])  # intact
     with h5py.File(path, "r") as handle:  # plain HDF5 checks the same checksum
         with pytest.raises(OSError):
             handle["ticks"][13334:16668]
@@ -296,3 +298,83 @@ def test_a_parts_folder_holding_only_its_lock_file_is_no_recording(tmp_path):
     w = writer(path)  # not refused as "a recording is there already"
     w.finish({})
     assert open_recording(path).rows == 0
+
+
+# -- compact recordings: int32 counts at stated resolutions -----------------------------------------------------
+SCALES, OFFSETS = np.array([1e-4, 0.5, 0.05]), np.array([0.0, 16384.0, 500.0])
+
+
+def test_counts_round_trip_exactly_for_values_a_daq_delivers_and_to_half_a_resolution_otherwise():
+    from hil.recording_file import decode_counts, encode_counts
+
+    counts = np.random.default_rng(1).integers(-32768, 32768, size=(1000, 3))
+    delivered = OFFSETS + SCALES * counts.astype(np.float64)  # as drivers.wire decodes a DAQ block
+    stored, saturated = encode_counts(delivered, SCALES, OFFSETS)
+    assert stored.dtype == np.int32 and not saturated.any()
+    assert np.array_equal(decode_counts(stored, SCALES, OFFSETS), delivered)  # bit for bit
+    anywhere = np.random.default_rng(2).uniform(-1e3, 1e3, size=(1000, 3)) + OFFSETS
+    back = decode_counts(encode_counts(anywhere, SCALES, OFFSETS)[0], SCALES, OFFSETS)
+    assert np.all(np.abs(back - anywhere) <= SCALES / 2 * (1 + 1e-9))
+
+
+def test_non_finite_samples_stay_what_they_were_and_values_beyond_int32_saturate_counted():
+    from hil.recording_file import COUNT_HIGHEST, COUNT_LOWEST, decode_counts, encode_counts
+
+    values = np.array([[np.nan, np.inf, -np.inf], [1e300, -1e300, 500.0], [1e5, 0.0, 500.0 + 0.05 * 2 ** 31]])
+    stored, saturated = encode_counts(values, SCALES, OFFSETS)
+    back = decode_counts(stored, SCALES, OFFSETS)
+    assert np.isnan(back[0, 0]) and back[0, 1] == np.inf and back[0, 2] == -np.inf
+    assert stored[1].tolist() == [COUNT_HIGHEST, COUNT_LOWEST, 0] and stored[2, 2] == COUNT_HIGHEST
+    assert saturated.tolist() == [1, 1, 1]  # 1e300, -1e300 and 2**31 counts; 1e5 s at 1e-4 s (1e9 counts) fits
+    assert back[2, 0] == 1e5
+
+
+def compact_writer(path):
+    return writer(path, codings=(SCALES, OFFSETS))
+
+
+def test_a_compact_recording_reads_back_to_half_a_resolution_and_any_hdf5_tool_decodes_it(tmp_path):
+    path = tmp_path / "run.h5"
+    w = compact_writer(path)
+    data = rows(0, 5000)
+    data[:, 2] = 500.0 + 0.013 * data[:, 2]  # off the 0.05 grid
+    data[17, 2] = np.nan
+    w.append(data)
+    w.finish({"ticks": 5000})
+    recording = open_recording(path)
+    assert (recording.format, recording.coding) == (FORMAT, "int32 counts") and not recording.saturated.any()
+    back = recording.ticks()
+    assert np.isnan(back[17, 2]) and np.isnan(data[17, 2])
+    keep = ~np.isnan(data[:, 2])
+    assert np.all(np.abs(back[keep] - data[keep]) <= SCALES / 2 * (1 + 1e-9))
+    with h5py.File(path, "r") as handle:  # plain h5py: counts and the attrs that decode them
+        ticks = handle["ticks"]
+        assert ticks.dtype == np.int32 and ticks.attrs["coding"] == "int32 counts"
+        plain = ticks.attrs["offset"] + ticks.attrs["scale"] * ticks[:]
+        assert ticks[17, 2] == ticks.attrs["count_nan"]
+        np.testing.assert_array_equal(plain[keep], back[keep])
+
+
+def test_a_part_coded_otherwise_than_its_index_is_refused(tmp_path):
+    path = tmp_path / "run.h5"
+    w = compact_writer(path)
+    w.append(rows(0, 100))
+    w.finish({})
+    other = tmp_path / "other.h5"
+    w = writer(other)  # full precision
+    w.append(rows(0, 100))
+    w.finish({})
+    os.replace(parts_folder(other) / "part-000000.h5", parts_folder(path) / "part-000000.h5")
+    with pytest.raises(RecordingError, match="part-000000.h5 .* is coded otherwise than the index says"):
+        open_recording(path).ticks()
+
+
+@pytest.mark.parametrize("codings,message", [
+    ((SCALES[:2], OFFSETS), "codings must be two arrays of 3"),
+    ((np.array([1e-4, 0.0, 0.05]), OFFSETS), "every scale must be finite and > 0"),
+    ((SCALES, np.array([0.0, np.nan, 0.0])), "every offset finite"),
+])
+def test_bad_codings_are_refused_before_anything_is_written(tmp_path, codings, message):
+    with pytest.raises(ValueError, match=message):
+        writer(tmp_path / "run.h5", codings=codings)
+    assert list(tmp_path.iterdir()) == []

@@ -47,6 +47,9 @@ def broken(path, value):
         (("sensors", 0, "kind"), "strain", r"sensors\[0\]: a strain sensor needs an actuator \(\[\[active_bearings\]\]\)"),
         (("unbalance_planes", 0, "position_m"), 0.52, r"position_m 0.52 is not on a shaft node \(nearest node 5"),
         (("colour",), "red", "unknown section 'colour'"),
+        (("adc",), {"voltage_resolution_v": 0.0}, r"adc.voltage_resolution_v must be > 0, got 0"),
+        (("adc",), {"speed_centre_rpm": float("inf")}, r"adc.speed_centre_rpm must be finite"),
+        (("adc",), {"bits": 12}, r"adc: unknown field 'bits'"),
     ],
 )
 def test_bad_spec_names_field_and_rule(path, value, message):
@@ -85,3 +88,13 @@ def test_subdivision_and_positions():
     assert spec.node_count == 11
     assert spec.node_positions_m[-1] == pytest.approx(1.0)
     assert spec.unbalance_planes[0].node == 5
+
+
+def test_the_adc_model_defaults_to_the_ims_daq_and_a_spec_may_state_its_own():
+    from hil.spec import AdcModel
+
+    spec = parse_spec(BASE)
+    assert spec.adc == AdcModel() and spec.adc.voltage_resolution_v == 0.05
+    assert spec.adc.span(0.05, 500.0) == (500.0 - 0.05 * 32768, 500.0 + 0.05 * 32767)  # signed 16-bit counts
+    own = parse_spec({**copy.deepcopy(BASE), "adc": {"current_resolution_a": 1e-5}})
+    assert own.adc.current_resolution_a == 1e-5 and own.adc.voltage_resolution_v == 0.05

@@ -20,10 +20,17 @@ from rt.recorder import Recorder
 from rt.rings import Ring, push_row
 
 
+def decoded(ticks):
+    """A compact recording's values as any HDF5 tool gets them: offset + scale * count, from /ticks' attrs."""
+    counts = ticks[:]
+    assert counts.dtype == np.int32 and ticks.attrs["coding"] == "int32 counts"
+    return ticks.attrs["offset"] + ticks.attrs["scale"] * counts
+
+
 def record(path, seed):
     assert run(overlay(RigConfig(), pace="fast", duration_s=1.5, seed=seed), record=path).exit_status == 0
     with h5py.File(path, "r") as f:
-        return f["ticks"][:], f.attrs["rows_lost"], dict(f["ticks"].attrs)
+        return decoded(f["ticks"]), f.attrs["rows_lost"], dict(f["ticks"].attrs)
 
 
 def test_fast_recordings_are_complete_and_bit_identical_for_one_seed(tmp_path):
@@ -35,6 +42,25 @@ def test_fast_recordings_are_complete_and_bit_identical_for_one_seed(tmp_path):
     assert not np.array_equal(first[:, 4:8], other[:, 4:8])  # every virtual sensor sees other noise
     assert list(attrs["columns"])[:2] == ["time_s", "speed_rpm"] and list(attrs["units"])[:2] == ["s", "rpm"]
     np.testing.assert_allclose(np.diff(first[:, 0]), 1e-4, rtol=1e-6)
+
+
+def test_a_compact_recording_holds_the_full_one_to_half_a_resolution_in_at_most_0_24_mb_per_second(tmp_path):
+    """The issue's budget, on the IMS rig with both controllers acting (their commands are the least
+    compressible); the two runs are the same to the bit (one seed, --pace fast)."""
+    config = overlay(RigConfig(), pace="fast", duration_s=8.0, seed=3, controller="ppf+fxlms", fxlms_on_s=0.2)
+    compact = run(config, record=tmp_path / "compact.h5").summary["recording"]
+    full = run(config, record=tmp_path / "full.h5", record_precision="full").summary["recording"]
+    assert (compact["precision"], full["precision"]) == ("compact", "full")
+    assert compact["bytes"] / 8.0 <= 0.24e6 < full["bytes"] / 8.0
+    on_disk = sum(p.stat().st_size for p in (tmp_path / "compact.h5.parts").iterdir()) + \
+        (tmp_path / "compact.h5").stat().st_size
+    assert on_disk == compact["bytes"] and compact["values_saturated"] == 0
+    small, whole = open_recording(tmp_path / "compact.h5"), open_recording(tmp_path / "full.h5")
+    assert whole.coding == "float64" and small.coding == "int32 counts"
+    error = np.abs(small.ticks() - whole.ticks())
+    assert np.all(error <= small.scales / 2 * (1 + 1e-9))
+    commands = whole.ticks(["command_2H_v"])[:, 0]
+    assert np.ptp(commands) > 1.0  # the controllers acted
 
 
 def test_a_lapped_recorder_marks_the_gap_and_keeps_the_time_axis(tmp_path):
@@ -82,7 +108,7 @@ def test_a_killed_run_keeps_all_but_the_last_second_in_a_file_every_reader_opens
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     with h5py.File(path, "r") as f:  # no h5clear, no swmr flag
-        kept = f["ticks"][:]
+        kept = decoded(f["ticks"])
         assert not f.attrs["complete"]
     # the loop ran about 1 s (one flush interval) past the last flush a reader can see; at most that is lost
     assert seen <= kept.shape[0] <= seen + 10_000 + 2_000
@@ -116,6 +142,9 @@ def test_sigterm_ends_a_recording_run_as_ctrl_c_does_and_a_second_signal_changes
     (["--record", "{tmp}/missing/r.h5"], "--record {tmp}/missing/r.h5: the folder {tmp}/missing does not exist"),
     (["--summary-json", "{tmp}"], "is a folder, not a file name"),
     (["--overwrite"], "--overwrite applies to --record only"),
+    (["--record-precision", "full"], "--record-precision applies to --record only"),
+    (["--record", "{tmp}/x.h5", "--duration", "1e9"], "a compact recording holds at most 2147483646 ticks (59.7 h "
+                                                      "at 10000 Hz), the run is 1e+09 s: use --record-precision full"),
     (["--record", "{tmp}/x.h5", "--summary-json", "{tmp}/x.h5"], "--record {tmp}/x.h5 is also --summary-json: one "
                                                                 "of them would destroy the other"),
     (["--save-reference", "{tmp}/s.json", "--summary-json", "{tmp}/s.json"], "--summary-json {tmp}/s.json is also "
@@ -148,7 +177,7 @@ def test_an_existing_recording_is_kept_unless_overwrite_is_given(tmp_path, capsy
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 2 MiB tmpfs (less than one second of ticks), mounted for the test."""
+    """A 2 MiB tmpfs (less than two seconds of full-precision ticks), mounted for the test."""
     folder = tmp_path / "disk"
     folder.mkdir()
     mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(folder)], capture_output=True,
@@ -163,7 +192,7 @@ def test_a_disk_that_fills_stops_the_recording_cleanly_and_the_run_goes_on(small
     path, summary = small_disk / "full.h5", tmp_path / "s.json"
     # pace fast: the loop waits for the recorder, so a recorder that stopped taking rows would stall it
     status = main(["--driver", "sim", "--pace", "fast", "--duration", "3", "--quiet", "--record", str(path),
-                   "--summary-json", str(summary)])
+                   "--record-precision", "full", "--summary-json", str(summary)])
     err = capsys.readouterr().err
     assert status == 3, err
     assert "the recording stopped early (OSError" in err and "No space left" in err

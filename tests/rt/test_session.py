@@ -27,8 +27,13 @@ def test_a_run_returns_exactly_what_rt_loop_writes_as_its_summary(tmp_path):
 
 def test_a_recorded_run_says_where_and_how_much(tmp_path):
     result = run(overlay(RigConfig(), **FAST), record=tmp_path / "r.h5")
-    assert result.summary["recording"] == {"file": str(tmp_path / "r.h5"), "rows": 5026, "rows_lost": 0,
-                                           "error": None, "rows_not_recorded": 0}
+    recording = result.summary["recording"]
+    on_disk = (tmp_path / "r.h5").stat().st_size + sum(p.stat().st_size for p in (tmp_path / "r.h5.parts").iterdir())
+    assert recording == {"file": str(tmp_path / "r.h5"), "rows": 5026, "rows_lost": 0, "error": None,
+                         "rows_not_recorded": 0, "precision": "compact", "bytes": on_disk, "values_saturated": 0}
+    with pytest.raises(ValueError, match="record_precision must be one of compact, full, got 'half'"):
+        Session(overlay(RigConfig(), **FAST), record=tmp_path / "x.h5", record_precision="half")
+    assert not (tmp_path / "x.h5").exists()
 
 
 def test_bad_input_is_refused_before_any_tick(tmp_path):
