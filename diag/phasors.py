@@ -46,28 +46,47 @@ def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, com
     signals = np.asarray(signals, dtype=float)
     require(signals.ndim == 2 and signals.shape[0] == len(time_s), "signals must have shape (ticks, channels)")
     require(int(revolutions) >= 1, f"revolutions must be >= 1, got {revolutions}")
+    revolutions = int(revolutions)
     marks = np.flatnonzero(np.asarray(zero_mark) > 0.5)
-    theta = np.unwrap(np.asarray(angle_rad, dtype=float))
+    count = len(range(0, marks.size - revolutions, revolutions))
+    if count == 0:
+        return []
+    bounds = marks[:count * revolutions + 1:revolutions]  # window k: rows bounds[k] .. bounds[k + 1] - 1
+    starts, stop = bounds[:-1], bounds[-1]
+    theta = np.unwrap(np.asarray(angle_rad, dtype=float))[:stop]
+    x = signals[:stop]
+    finite = np.isfinite(x)
+    # each channel about its own mean, so the variance's sums do not cancel an offset (a 500 V command)
+    centre = np.array([x[finite[:, c], c].mean() if finite[:, c].any() else 0.0 for c in range(x.shape[1])])
+    x = np.where(finite, x - centre, 0.0)
+    cos, sin = np.cos(theta), np.sin(theta)
+
+    def sums(values):  # per window, over its rows (np.add.reduceat: one pass, segment by segment)
+        return np.add.reduceat(values, starts, axis=0)
+
+    rows = np.diff(bounds).astype(float)
+    c1, s1, cc, cs, ss = (sums(v) for v in (cos, sin, cos * cos, cos * sin, sin * sin))
+    # the normal equations of x ~ c + a cos + b sin, one 3 x 3 system per window, all channels at once
+    normal = np.stack([np.stack([rows, c1, s1], -1), np.stack([c1, cc, cs], -1), np.stack([s1, cs, ss], -1)], 1)
+    right = np.stack([sums(x), sums(x * cos[:, None]), sums(x * sin[:, None])], 1)  # (windows, 3, channels)
+    coeffs = np.linalg.solve(normal, right)
+    whole = sums((~finite).astype(np.int64)) == 0  # (windows, channels): no non-finite sample in the window
+    coeffs = np.where(whole[:, None, :], coeffs, np.nan)
+    mean = right[:, 0] / rows[:, None]
+    variance = np.maximum(sums(x * x) / rows[:, None] - mean * mean, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        quality = np.where(variance > 0, 0.5 * (coeffs[:, 1] ** 2 + coeffs[:, 2] ** 2) / variance, 0.0)
+    quality = np.clip(np.where(whole, quality, 0.0), 0.0, 1.0)
+    phasors = coeffs[:, 1] - 1j * coeffs[:, 2]
+    speed = np.asarray(speed_rpm, dtype=float)[:stop]
+    speed_mean = sums(speed) / rows
+    spread = np.maximum.reduceat(speed, starts) - np.minimum.reduceat(speed, starts)
     out = []
-    for first in range(0, marks.size - revolutions, revolutions):
-        start, stop = marks[first], marks[first + revolutions]
-        x = signals[start:stop]
-        angle = theta[start:stop]
-        basis = np.column_stack([np.ones(angle.size), np.cos(angle), np.sin(angle)])
-        finite = np.all(np.isfinite(x), axis=0)
-        coeffs = np.full((3, x.shape[1]), np.nan)
-        if finite.any():
-            coeffs[:, finite], *_ = np.linalg.lstsq(basis, x[:, finite], rcond=None)
-        phasors = coeffs[1] - 1j * coeffs[2]
-        speed = np.asarray(speed_rpm[start:stop], dtype=float)
+    for k in range(count):
+        window = phasors[k]
         if compensation is not None:
-            phasors = phasors / np.asarray(compensation(speed.mean() / 60.0))
-        variance = x.var(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            quality = np.where(variance > 0, 0.5 * (coeffs[1] ** 2 + coeffs[2] ** 2) / variance, 0.0)
-        quality = np.where(finite, quality, 0.0)
-        out.append(PhasorWindow(float(speed.mean()), float(np.ptp(speed)), int(revolutions), phasors,
-                                np.clip(quality, 0.0, 1.0)))
+            window = window / np.asarray(compensation(speed_mean[k] / 60.0))
+        out.append(PhasorWindow(float(speed_mean[k]), float(spread[k]), revolutions, window, quality[k]))
     return out
 
 

@@ -67,20 +67,28 @@ def require_actuator(columns, actuator, path):
                                   f"{', '.join(present) or 'none'})")
 
 
-def load_recording(path):
-    """(ticks (n, columns), column names, RigConfig) of an rt-loop recording (hil.recording_file reads it)."""
+def load_recording(path, columns=None):
+    """(ticks (n, columns), column names, RigConfig) of an rt-loop recording (hil.recording_file reads it).
+
+    ``columns``: None (every column), or a callable RigConfig -> the column names to read (only those
+    are decompressed; a name the recording lacks raises DiagnosisInputError)."""
     try:
         recording = open_recording(path)
         if recording.config is None:
             raise RecordingError(f"{path}: not an rt-loop recording (no stored config)")
-        ticks = recording.ticks()
-        recording.note_if_cut_short()
         config = parse_config(recording.config)
+        names = recording.columns if columns is None else list(columns(config))
+        missing = [name for name in names if name not in recording.columns]
+        if missing:
+            raise DiagnosisInputError(f"{path}: the recording has no column {missing[0]!r}: recorded on another "
+                                      f"rig than the model {config.model_spec!r}?")
+        ticks = recording.ticks(None if columns is None else names)
+        recording.note_if_cut_short()
     except RecordingError as error:
         raise DiagnosisInputError(str(error)) from None
     except ConfigError as error:
         raise DiagnosisInputError(f"{path}: its stored config is invalid: {error}") from None
-    return ticks, recording.columns, config
+    return ticks, list(names), config
 
 
 def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None):
@@ -104,9 +112,16 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None):
     return windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors, rotor))
 
 
+PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
+
+
 def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0):
-    """Operating points of a recording (see :func:`phasor_windows`): (points, windows dropped, config)."""
-    ticks, columns, config = load_recording(path)
+    """Operating points of a recording (see :func:`phasor_windows`): (points, windows dropped, config).
+    Only the columns the phasors need are read."""
+    def needed(config):
+        return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, model_layout(config).actuators)
+
+    ticks, columns, config = load_recording(path, columns=needed)
     running = ticks[:, columns.index("safety_mode")] == MODE_RUN
     if not running.any():
         raise DiagnosisInputError(f"{path}: no tick ran normally (faulted from the start?)")

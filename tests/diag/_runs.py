@@ -17,8 +17,9 @@ def stationary_config(unbalances, seed, **options):
                    unbalances=tuple(unbalances), **options)
 
 
-def stationary_run(unbalances, seed, record=None, reference=None, **options):
+def stationary_run(unbalances, seed, record=None, reference=None, record_precision="compact", **options):
     """One such run through the session API (rt.session.run); returns its RunResult, asserting a clean end."""
-    result = run(stationary_config(unbalances, seed, **options), record=record, reference=reference)
+    result = run(stationary_config(unbalances, seed, **options), record=record, reference=reference,
+                 record_precision=record_precision)
     assert result.exit_status == 0, result.faults
     return result

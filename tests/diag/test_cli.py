@@ -53,14 +53,19 @@ def test_two_simultaneous_unbalances_through_the_hil_chain(recordings, capsys):
 
 
 def test_a_saved_reference_serves_as_the_recording_does(recordings, tmp_path, capsys):
-    saved = tmp_path / "ref.json"
-    saved.write_text(json.dumps(stationary_run([ring(2, 0)], 12).reference))
+    """The loop saves the operating points it computed from its own (float64) rows: the same as rt-diag takes
+    from a full-precision recording of that run, and within the last printed digit of a compact one."""
+    saved, full = tmp_path / "ref.json", tmp_path / "full.h5"
+    saved.write_text(json.dumps(stationary_run([ring(2, 0)], 12, record=full, record_precision="full").reference))
     results = []
-    for reference in (recordings["reference"], saved):  # the same run (seed 12), recorded and saved
+    for reference in (full, saved, recordings["reference"]):  # the same run (seed 12): full, saved, compact
         assert diag_main([str(recordings["case"]), "--reference", str(reference), "--json"]) == 0
         results.append(json.loads(capsys.readouterr().out))
     assert results[1]["magnitude_gmm"] == pytest.approx(results[0]["magnitude_gmm"], rel=1e-9)
     assert results[1]["phase_deg"] == pytest.approx(results[0]["phase_deg"], abs=1e-7)
+    assert results[2]["magnitude_gmm"] == pytest.approx(results[0]["magnitude_gmm"], abs=0.005)  # printed: 0.01
+    assert results[2]["phase_deg"] == pytest.approx(results[0]["phase_deg"], abs=0.005)
+    assert results[2]["magnitude_gmm"] != results[0]["magnitude_gmm"]  # the compact one is quantised
 
 
 @pytest.mark.parametrize("content, message", [

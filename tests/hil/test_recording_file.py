@@ -378,3 +378,19 @@ def test_bad_codings_are_refused_before_anything_is_written(tmp_path, codings, m
     with pytest.raises(ValueError, match=message):
         writer(tmp_path / "run.h5", codings=codings)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_format_2_recording_of_the_build_before_reads_as_it_was_written(tmp_path):
+    """tests/hil/data/format2.h5(.parts): float64 parts without codings, written by commit 0d71574's writer from
+    this file's :func:`rows` (300 rows, then 200); read from a copy, as a user's old recording is."""
+    import shutil
+    from pathlib import Path
+
+    data = Path(__file__).with_name("data")
+    shutil.copy(data / "format2.h5", tmp_path / "old.h5")
+    shutil.copytree(data / "format2.h5.parts", tmp_path / "old.h5.parts")
+    recording = open_recording(tmp_path / "old.h5")
+    assert (recording.format, recording.coding, recording.complete) == ("rotorsense-recording-2", "float64", True)
+    assert recording.part_rows == [300, 200] and recording.summary == {"ticks": 500}
+    np.testing.assert_array_equal(recording.ticks(), rows(0, 500))
+    np.testing.assert_array_equal(recording.ticks(["value"])[:, 0], np.arange(500.0))
