@@ -5,9 +5,12 @@ marks. The 1X phasor of a channel x over the window is the least-squares fit
 
     x[k] ~ c + Re(X exp(i theta[k]))
 
-with theta the *measured* shaft angle, unwrapped: the reference follows the
-encoder, so a changing speed (a run-up) is tracked in the angle domain,
-order tracking without resampling. Fitting the offset c alongside keeps an
+with theta the *measured* shaft angle (only its cosine and sine enter, so
+wrapped or unwrapped alike): the reference follows the encoder, so a
+changing speed (a run-up) is tracked in the angle domain, order tracking
+without resampling. One pass gathers every window's sums
+(dsp.synchronous.window_sums); the 3 x 3 normal equations are solved per
+window. Fitting the offset c alongside keeps an
 offset from leaking even though the window's ends fall up to one sample
 after the zero marks (a plain average of x exp(-i theta) leaked 0.5 % of a
 2.5x larger offset). Channels seen through a
@@ -17,11 +20,13 @@ one time reference (phase relative to the encoder zero mark, in the
 direction of rotation; x(t) = Re(X e^{i theta(t)})).
 """
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from dsp._checks import require
+from dsp.synchronous import window_sums
 
 
 @dataclass(frozen=True)
@@ -51,35 +56,33 @@ def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, com
     count = len(range(0, marks.size - revolutions, revolutions))
     if count == 0:
         return []
-    bounds = marks[:count * revolutions + 1:revolutions]  # window k: rows bounds[k] .. bounds[k + 1] - 1
+    bounds = marks[:count * revolutions + 1:revolutions].astype(np.int64)  # window k: bounds[k] .. bounds[k+1]-1
     starts, stop = bounds[:-1], bounds[-1]
-    theta = np.unwrap(np.asarray(angle_rad, dtype=float))[:stop]
+    theta = np.asarray(angle_rad, dtype=float)[:stop]  # wrapped or not: the fit takes its cos and sin only
     x = signals[:stop]
-    finite = np.isfinite(x)
-    # each channel about its own mean, so the variance's sums do not cancel an offset (a 500 V command)
-    centre = np.array([x[finite[:, c], c].mean() if finite[:, c].any() else 0.0 for c in range(x.shape[1])])
-    x = np.where(finite, x - centre, 0.0)
-    cos, sin = np.cos(theta), np.sin(theta)
-
-    def sums(values):  # per window, over its rows (np.add.reduceat: one pass, segment by segment)
-        return np.add.reduceat(values, starts, axis=0)
-
-    rows = np.diff(bounds).astype(float)
-    c1, s1, cc, cs, ss = (sums(v) for v in (cos, sin, cos * cos, cos * sin, sin * sin))
+    # each channel about its level (the median of a sample of rows), so the sum of x^2 does not cancel an
+    # offset (a 500 V command)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN channel: centred on 0
+        centre = np.nan_to_num(np.nanmedian(x[::97], axis=0))
+    basis = np.empty((count, 6))
+    moments = np.empty((count, 4, x.shape[1]))
+    nonfinite = np.empty((count, x.shape[1]), dtype=np.int64)
+    window_sums(theta, x, centre, bounds, basis, moments, nonfinite)
+    rows, c1, s1, cc, cs, ss = basis.T
     # the normal equations of x ~ c + a cos + b sin, one 3 x 3 system per window, all channels at once
     normal = np.stack([np.stack([rows, c1, s1], -1), np.stack([c1, cc, cs], -1), np.stack([s1, cs, ss], -1)], 1)
-    right = np.stack([sums(x), sums(x * cos[:, None]), sums(x * sin[:, None])], 1)  # (windows, 3, channels)
-    coeffs = np.linalg.solve(normal, right)
-    whole = sums((~finite).astype(np.int64)) == 0  # (windows, channels): no non-finite sample in the window
+    coeffs = np.linalg.solve(normal, moments[:, :3])
+    whole = nonfinite == 0  # (windows, channels): no non-finite sample in the window
     coeffs = np.where(whole[:, None, :], coeffs, np.nan)
-    mean = right[:, 0] / rows[:, None]
-    variance = np.maximum(sums(x * x) / rows[:, None] - mean * mean, 0.0)
+    mean = moments[:, 0] / rows[:, None]
+    variance = np.maximum(moments[:, 3] / rows[:, None] - mean * mean, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         quality = np.where(variance > 0, 0.5 * (coeffs[:, 1] ** 2 + coeffs[:, 2] ** 2) / variance, 0.0)
     quality = np.clip(np.where(whole, quality, 0.0), 0.0, 1.0)
     phasors = coeffs[:, 1] - 1j * coeffs[:, 2]
     speed = np.asarray(speed_rpm, dtype=float)[:stop]
-    speed_mean = sums(speed) / rows
+    speed_mean = np.add.reduceat(speed, starts) / rows
     spread = np.maximum.reduceat(speed, starts) - np.minimum.reduceat(speed, starts)
     out = []
     for k in range(count):

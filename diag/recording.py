@@ -37,11 +37,13 @@ def channel_names(sensors, actuators):
     return [layout.displacement(sensors, a) for a in actuators] + [layout.command(a) for a in actuators]
 
 
-def compensation(config, sensors, rotor):
-    """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out."""
+def compensation(config, sensors, rotor, taps=None):
+    """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out.
+    ``taps``: the self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
-    taps = chain_taps(config) if sensors == "virtual" else None  # designed once, not per window
+    if sensors == "virtual" and taps is None:
+        taps = chain_taps(config)  # designed once, not per window
     delays = np.arange(0 if taps is None else taps.size)
 
     def response(freq_hz):
@@ -72,6 +74,12 @@ def load_recording(path, columns=None):
 
     ``columns``: None (every column), or a callable RigConfig -> the column names to read (only those
     are decompressed; a name the recording lacks raises DiagnosisInputError)."""
+    return _read_recording(path, columns)[:3]
+
+
+def _read_recording(path, columns, order="C"):
+    """:func:`load_recording`'s result and the hil.recording_file.Recording; ``order``: the ticks' layout
+    (hil.recording_file.Recording.ticks)."""
     try:
         recording = open_recording(path)
         if recording.config is None:
@@ -82,19 +90,20 @@ def load_recording(path, columns=None):
         if missing:
             raise DiagnosisInputError(f"{path}: the recording has no column {missing[0]!r}: recorded on another "
                                       f"rig than the model {config.model_spec!r}?")
-        ticks = recording.ticks(None if columns is None else names)
+        ticks = recording.ticks(None if columns is None else names, order=order)
         recording.note_if_cut_short()
     except RecordingError as error:
         raise DiagnosisInputError(str(error)) from None
     except ConfigError as error:
         raise DiagnosisInputError(f"{path}: its stored config is invalid: {error}") from None
-    return ticks, list(names), config
+    return ticks, list(names), config, recording
 
 
-def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None):
+def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, taps=None):
     """Phasor windows of rows (recording ticks or ring rows with the same column names).
 
-    ``rotor``: the model (default: the config's ``model_spec``). Rows the loop
+    ``rotor``: the model (default: the config's ``model_spec``); ``taps``: the self-sensing filter
+    (:func:`compensation`). Rows the loop
     did not run normally (a fault, the stop ramp) are set to NaN, so a window
     that holds one is dropped and counted, never averaged in.
     """
@@ -105,11 +114,11 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None):
         raise DiagnosisInputError(f"the rows have no column {missing[0]!r}: recorded on another rig than the model "
                                   f"{config.model_spec!r} (actuators {', '.join(rotor.actuator_names)})")
     indices = [columns.index(name) for name in names]
-    signals = ticks[:, indices].copy()
+    signals = ticks[:, indices]  # a copy (fancy indexing)
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
     time_s, speed, angle, mark = (ticks[:, columns.index(name)] for name in
                                   ("time_s", "speed_rpm", "angle_rad", "zero_mark"))
-    return windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors, rotor))
+    return windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors, rotor, taps))
 
 
 PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
@@ -121,11 +130,11 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     def needed(config):
         return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, model_layout(config).actuators)
 
-    ticks, columns, config = load_recording(path, columns=needed)
+    ticks, columns, config, recording = _read_recording(path, needed, order="F")  # phasors take columns
     running = ticks[:, columns.index("safety_mode")] == MODE_RUN
     if not running.any():
         raise DiagnosisInputError(f"{path}: no tick ran normally (faulted from the start?)")
-    found = phasor_windows(ticks, columns, config, sensors, revolutions)
+    found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
     return points, dropped, config
 

@@ -14,7 +14,6 @@ Chirp: linear in frequency from ``f0_hz`` to ``f1_hz`` over ``duration_s``
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import chirp
 
 TAPER_S = 0.01
 
@@ -82,6 +81,8 @@ def _waveform(section, rate_hz):
     if section.kind == "none":
         return np.zeros(0), start, ()
     if section.kind == "chirp":
+        from scipy.signal import chirp  # here, not at import (dsp.fir says why)
+
         n = int(round(section.duration_s * rate_hz))
         t = np.arange(n) / rate_hz
         wave = section.amplitude_v * chirp(t, section.f0_hz, section.duration_s, section.f1_hz, method="linear",

@@ -23,7 +23,6 @@ The delay is the price: order/2 samples (10 ms for order 200 at 10 kHz, i.e.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 from numba import njit
 
 from dsp._checks import frequency_below_nyquist, positive_number, real_array, require, signal_2d
@@ -107,6 +106,8 @@ class BandpassSpec:
 
     def design(self):
         """The taps, shape (order + 1,), float64, symmetric, summing to zero."""
+        import scipy.signal  # here, not at import: it costs a second, and a reader of recordings never designs
+
         n = self.taps_count
         if self.method == "window":
             taps = scipy.signal.firwin(
@@ -182,6 +183,8 @@ def quadrature_taps(taps):
 
 def response(taps, freq_hz, rate_hz):
     """Complex frequency response of ``taps`` at ``freq_hz`` (array), delay included."""
+    import scipy.signal
+
     freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=np.float64))
     _, h = scipy.signal.freqz(taps, worN=freq_hz, fs=rate_hz)
     return h

@@ -13,7 +13,6 @@ as ``scipy.signal.sosfilt``, one state row per channel and section.
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 from numba import njit
 
 from dsp import _sos
@@ -42,6 +41,8 @@ class HighpassSpec:
         )
 
     def design(self):
+        import scipy.signal  # here, not at import (dsp.fir says why)
+
         sos = scipy.signal.butter(
             self.order, self.corner_hz, btype="highpass", fs=self.rate_hz, output="sos"
         )
@@ -55,6 +56,8 @@ def design_highpass(rate_hz=10_000, corner_hz=40.0, order=2):
 
 def response(sos, freq_hz, rate_hz):
     """Complex response of a cascade ``sos`` at ``freq_hz``."""
+    import scipy.signal
+
     freq_hz = np.atleast_1d(np.asarray(freq_hz, dtype=np.float64))
     _, h = scipy.signal.sosfreqz(_sos.checked_sos(sos), worN=freq_hz, fs=rate_hz)
     return h

@@ -3,7 +3,8 @@
 ``rt-loop --record run.h5`` gives two things side by side::
 
     run.h5          the index, an ordinary HDF5 file: attrs format, config (JSON), versions (JSON),
-                    rate_hz, created_utc, rows_lost, complete, summary (JSON); /ticks a virtual dataset
+                    rate_hz, created_utc, rows_lost, saturated, complete, summary (JSON),
+                    selfsense_taps (the self-sensing filter the virtual displacement went through); /ticks a virtual dataset
                     over the parts (columns and units in its attrs; grouped: below); /gaps (k, 2) int64
                     [first tick index, rows lost] for every stretch the recorder lost
     run.h5.parts/   the data: part-000000.h5, part-000001.h5, ... each /ticks (rows, columns), one column
@@ -60,10 +61,10 @@ from hil.outputs import OutputError, check_output_path
 FORMAT = "rotorsense-recording-3"
 READABLE_FORMATS = ("rotorsense-recording-1", "rotorsense-recording-2", FORMAT)
 PARTS_SUFFIX = ".parts"
-CHUNK_ROWS = 4096
+CHUNK_ROWS = 16384  # 1.6 s at 10 kHz: 13 % smaller and faster to read than 4096 (BENCHMARKS.md, "Recording")
 LOCK_NAME = ".lock"
 GROUP_SIZE = 64  # entries per group file of the index's hierarchy
-DEFLATE_LEVEL = 4  # zlib's level: 6 saves 10 % more at half the speed (BENCHMARKS.md, "Recording")
+DEFLATE_LEVEL = 1  # zlib's level: 4 saves 6 % more, and reads back at half the speed
 COUNT_NAN = -(2 ** 31)  # the reserved int32 counts of a compact recording
 COUNT_POS_INF = 2 ** 31 - 1
 COUNT_NEG_INF = -(2 ** 31) + 1
@@ -86,12 +87,15 @@ def encode_counts(rows, scales, offsets):
     return counts, beyond.sum(axis=0).astype(np.int64)
 
 
-def decode_counts(counts, scales, offsets):
-    """float64 values of int32 ``counts`` (n, columns) (:func:`encode_counts`' inverse, to the resolution)."""
-    values = offsets + scales * counts.astype(np.float64)
-    values[counts == COUNT_NAN] = np.nan
-    values[counts == COUNT_POS_INF] = np.inf
-    values[counts == COUNT_NEG_INF] = -np.inf
+def decode_counts(counts, scales, offsets, out=None):
+    """float64 values of int32 ``counts`` (n, columns), or (n,) of one column with scalar ``scales`` and
+    ``offsets`` (:func:`encode_counts`' inverse, to the resolution); into ``out`` if given."""
+    values = np.multiply(counts, scales, dtype=np.float64, out=out)
+    values += offsets
+    if counts.size and (counts.min() <= COUNT_NEG_INF or counts.max() == COUNT_POS_INF):  # rare: find them
+        values[counts == COUNT_NAN] = np.nan
+        values[counts == COUNT_POS_INF] = np.inf
+        values[counts == COUNT_NEG_INF] = -np.inf
     return values
 
 
@@ -275,8 +279,8 @@ class RecordingWriter:
             rows, saturated = encode_counts(rows, *self.codings)
             self.saturated += saturated
         # one column per chunk (a column compresses far better alone, and a reader of a few columns
-        # decompresses only theirs); chunks of equal rows, at most CHUNK_ROWS: a part of 10 000 rows is
-        # 3 x 3334, not 3 x 4096 with the last mostly padding (HDF5 stores every chunk whole)
+        # decompresses only theirs); chunks of equal rows, at most CHUNK_ROWS: a part of 40 000 rows is
+        # 3 x 13334, not 3 x 16384 with the last mostly padding (HDF5 stores every chunk whole)
         data = handle.create_dataset("ticks", data=rows, chunks=(-(-count // chunks), 1), shuffle=True,
                                      compression="gzip", compression_opts=DEFLATE_LEVEL, fletcher32=True)
         self._describe_coding(data)
@@ -395,7 +399,8 @@ class Recording:
     ``complete`` (False: the run was cut short, its last flush interval and summary missing),
     ``format`` ("rotorsense-recording-3", "-2" (float64 parts), "-1" (the single-file format)),
     ``coding`` ("int32 counts": compact, or "float64"), ``scales``/``offsets`` ((columns,) float64, or
-    None for float64), ``saturated`` ((columns,) int64: values stored at the int32 limit).
+    None for float64), ``saturated`` ((columns,) int64: values stored at the int32 limit),
+    ``selfsense_taps`` (the self-sensing chain's filter as taps, hil.rig.chain_taps; None before format 3).
     """
 
     def __init__(self, path):
@@ -451,6 +456,8 @@ class Recording:
         elif self.coding != "float64":
             raise RecordingError(f"{self.path}: its /ticks coding {self.coding!r} is unknown to this rotorsense")
         self.saturated = np.asarray(handle.attrs.get("saturated", np.zeros(len(self.columns))), dtype=np.int64)
+        taps = handle.attrs.get("selfsense_taps")
+        self.selfsense_taps = None if taps is None else np.asarray(taps, dtype=np.float64)
         if self.format != "rotorsense-recording-1":
             self.complete = bool(handle.attrs["complete"])
             self.part_rows = [int(r) for r in handle["part_rows"][...]]
@@ -458,14 +465,17 @@ class Recording:
             self.complete = bool(self.summary)
             self.part_rows = None
 
-    def ticks(self, columns=None):
+    def ticks(self, columns=None, order="C"):
         """The recorded rows (rows, columns) float64, every column or those named in ``columns`` (in that
         order); RecordingError naming the rows and loop time of a missing part or of a chunk whose checksum
-        fails (never NaN or damaged rows in their place)."""
+        fails (never NaN or damaged rows in their place). ``order``: the array's memory layout, "C" (rows
+        contiguous) or "F" (columns contiguous: faster to fill, and to read a column at a time)."""
         import h5py
 
         if isinstance(columns, str):
             raise TypeError("columns must be a list of names (column(name) reads one)")
+        if order not in ("C", "F"):
+            raise ValueError(f"order must be 'C' or 'F', got {order!r}")
         if columns is None:
             indices = list(range(len(self.columns)))
         else:
@@ -476,10 +486,13 @@ class Recording:
         if self.part_rows is None:
             try:
                 with h5py.File(self.path, "r") as handle:
-                    return self._read_chunks(handle["ticks"], 0, self.path.name, indices)
+                    ticks = handle["ticks"]
+                    out = np.empty((ticks.shape[0], len(indices)), order=order)
+                    self._read_chunks(ticks, 0, self.path.name, indices, out)
+                    return out
             except OSError as error:
                 raise RecordingError(f"{self.path}: cannot read its ticks ({error})") from None
-        out = np.empty((self.rows, len(indices)))
+        out = np.empty((self.rows, len(indices)), order=order)
         folder = parts_folder(self.path)
         start = 0
         for number, rows in enumerate(self.part_rows):
@@ -498,7 +511,7 @@ class Recording:
                                                              and np.array_equal(data.attrs["offset"], self.offsets))):
                         raise RecordingError(f"{self.path}: its part {part.name} ({where}) is coded otherwise than "
                                              "the index says (a part of another recording?)")
-                    out[start:start + rows] = self._read_chunks(data, start, part.name, indices)
+                    self._read_chunks(data, start, part.name, indices, out[start:start + rows])
             except OSError as error:
                 raise RecordingError(f"{self.path}: its part {part.name} ({where}) cannot be read ({error})") from None
             start += rows
@@ -517,25 +530,29 @@ class Recording:
         return (f"rows {first}-{stop - 1}, loop time {self._time_of(first):.3f}-"
                 f"{self._time_of(stop - 1) + 1.0 / self.rate_hz:.3f} s")
 
-    def _read_chunks(self, data, first_row, name, indices):
-        """Columns ``indices`` of the dataset as float64 (decoded): a column at a time where each chunk holds
-        one (format 3), else all at once; after a failed read, chunk by chunk, so the error names the rows of
-        the chunk whose checksum fails (``first_row``: the recording's row of the dataset's row 0)."""
-        rows = data.shape[0]
-        out = np.empty((rows, len(indices)))
+    def _read_chunks(self, data, first_row, name, indices, out):
+        """Columns ``indices`` of the dataset, decoded, into ``out`` (rows, len(indices)) float64: a column at a
+        time where each chunk holds one (format 3), else all at once; after a failed read, chunk by chunk, so
+        the error names the rows of the chunk whose checksum fails (``first_row``: the recording's row of the
+        dataset's row 0)."""
         columns = [[column] for column in indices] if data.chunks and data.chunks[1] == 1 else [None]
         for wanted in columns:
             try:
                 if wanted is None:
-                    out[:] = data[...][:, indices]
+                    block = data[...][:, indices]
+                    out[:] = block if self.scales is None else decode_counts(block, self.scales[indices],
+                                                                              self.offsets[indices])
                 else:
-                    out[:, indices.index(wanted[0])] = data[:, wanted[0]]
+                    column = wanted[0]
+                    values = data[:, column]  # contiguous, one column's chunks only
+                    target = out[:, indices.index(column)]
+                    if self.scales is None:
+                        target[:] = values
+                    else:
+                        decode_counts(values, self.scales[column], self.offsets[column], out=target)
             except OSError:
                 self._locate_damage(data, first_row, name, wanted)
                 raise
-        if self.scales is not None:
-            out = decode_counts(out, self.scales[indices], self.offsets[indices])
-        return out
 
     def _locate_damage(self, data, first_row, name, wanted):
         """Raise RecordingError naming the first chunk (of column ``wanted[0]``, or of any: None) that cannot

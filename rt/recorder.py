@@ -47,11 +47,11 @@ class Recorder:
     """Appends every ring row to a recording (hil.recording_file) until :meth:`stop`.
 
     ``codings``: (scales, offsets) per column for a compact recording, None for full precision
-    (hil.recording_file.RecordingWriter). Raises hil.recording_file.RecordingError before anything is written when the path cannot be
+    (hil.recording_file.RecordingWriter); ``attrs``: more index attributes (name -> value). Raises hil.recording_file.RecordingError before anything is written when the path cannot be
     recorded to (missing folder, another writer, an existing recording without ``overwrite``)."""
 
     def __init__(self, path, ring, config, rate_hz, poll_s=0.02, flush_s=1.0, loop_cpu=None, overwrite=False,
-                 codings=None):
+                 codings=None, attrs=None):
         self.path = path
         self.ring = ring
         self.poll_s = poll_s
@@ -63,7 +63,7 @@ class Recorder:
         width = ring.data.shape[1]
         columns = ring.columns or [f"c{i}" for i in range(width)]
         attrs = {"config": json.dumps(asdict(config)), "versions": json.dumps(versions()), "rate_hz": rate_hz,
-                 "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+                 "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **(attrs or {})}
         self.writer = RecordingWriter(path, columns, [unit(c) for c in columns], attrs, overwrite=overwrite,
                                       codings=codings)
         try:

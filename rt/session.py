@@ -24,6 +24,7 @@ import numba
 
 from diag.live import LiveDiagnosis
 from hil.config import overlay
+from hil.rig import chain_taps
 from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
@@ -101,8 +102,10 @@ class Session:
                 if record_precision == "compact":
                     check_compact_duration(config)
                     codings = self.setup.layout.recording_codings(config.loop.rate_hz)
+                # the filter the virtual displacement is seen through, so a reader need not design it again
+                taps = {"selfsense_taps": chain_taps(config)}
                 self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu(),
-                                         overwrite=overwrite, codings=codings)
+                                         overwrite=overwrite, codings=codings, attrs=taps)
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
         except BaseException:
             self.close()

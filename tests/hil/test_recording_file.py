@@ -123,20 +123,20 @@ def damage_chunk(part, first_row, column):
 def test_a_damaged_chunk_is_named_by_its_rows_and_time_and_never_read(tmp_path):
     path = tmp_path / "run.h5"
     w = writer(path)
-    w.append(rows(0, 10_000))
+    w.append(rows(0, 40_000))
     w.flush()
-    w.append(rows(10_000, 10_000))
+    w.append(rows(40_000, 40_000))
     w.finish()
-    # 10 000 rows in 3 equal chunks of at most 4096: 3334 each, so the second is the part's rows 3334-6667
-    damage_chunk(parts_folder(path) / "part-000001.h5", 3334, 2)
+    # 40 000 rows in 3 equal chunks of at most 16384: 13334 each, so the second is the part's rows 13334-26667
+    damage_chunk(parts_folder(path) / "part-000001.h5", 13334, 2)
     with pytest.raises(RecordingError) as raised:
         open_recording(path).ticks()
     text = str(raised.value)
-    assert "damaged data in part-000001.h5, rows 13334-16667, loop time 1.333-1.667 s, column value:" in text
-    np.testing.assert_array_equal(open_recording(path).ticks(["time_s"])[:, 0], rows(0, 20_000)[:, 0])  # intact
+    assert "damaged data in part-000001.h5, rows 53334-66667, loop time 5.333-6.667 s, column value:" in text
+    np.testing.assert_array_equal(open_recording(path).ticks(["time_s"])[:, 0], rows(0, 80_000)[:, 0])  # intact
     with h5py.File(path, "r") as handle:  # plain HDF5 checks the same checksum
         with pytest.raises(OSError):
-            handle["ticks"][13334:16668]
+            handle["ticks"][53334:66668]
 
 
 def test_a_missing_part_is_named_not_filled_in(tmp_path):
@@ -353,6 +353,15 @@ def test_a_compact_recording_reads_back_to_half_a_resolution_and_any_hdf5_tool_d
         plain = ticks.attrs["offset"] + ticks.attrs["scale"] * ticks[:]
         assert ticks[17, 2] == ticks.attrs["count_nan"]
         np.testing.assert_array_equal(plain[keep], back[keep])
+
+
+def test_columns_read_in_either_memory_layout_and_a_bad_layout_is_refused(tmp_path):
+    recording = open_recording(recorded(tmp_path / "run.h5", 3, 700))
+    by_columns = recording.ticks(["value", "time_s"], order="F")
+    assert by_columns.flags.f_contiguous and not recording.ticks().flags.f_contiguous
+    np.testing.assert_array_equal(by_columns, rows(0, 2100)[:, [2, 0]])
+    with pytest.raises(ValueError, match="order must be 'C' or 'F', got 'K'"):
+        recording.ticks(order="K")
 
 
 def test_a_part_coded_otherwise_than_its_index_is_refused(tmp_path):

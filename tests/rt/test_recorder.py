@@ -61,6 +61,9 @@ def test_a_compact_recording_holds_the_full_one_to_half_a_resolution_in_at_most_
     assert np.all(error <= small.scales / 2 * (1 + 1e-9))
     commands = whole.ticks(["command_2H_v"])[:, 0]
     assert np.ptp(commands) > 1.0  # the controllers acted
+    from hil.rig import chain_taps
+
+    np.testing.assert_array_equal(small.selfsense_taps, chain_taps(config))  # rt-diag need not design them
 
 
 def test_a_lapped_recorder_marks_the_gap_and_keeps_the_time_axis(tmp_path):
