@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.outputs import OutputError, check_plot_output
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.spec import SpecError, read_spec
@@ -124,6 +125,14 @@ def frf_png(freq, response, title, path):
 
 
 def run(args, out):
+    if args.png and not args.frf:
+        raise SpecError("--png needs --frf IN OUT")
+    for flag, path in (("--campbell", args.campbell), ("--png", args.png)):
+        if path:  # before any work: a drawing that cannot be saved would be lost after it
+            try:
+                check_plot_output(path, flag)
+            except OutputError as error:
+                raise SpecError(str(error)) from None
     rotor = _load(args.spec)
     if args.modes < 1:
         raise SpecError(f"--modes must be >= 1, got {args.modes}")
@@ -145,8 +154,6 @@ def run(args, out):
         if args.png:
             frf_png(freq, response, f"{args.frf[0]} -> {args.frf[1]} at {args.speed_rpm:g} rpm", args.png)
             result["frf"]["png"] = str(args.png)
-    elif args.png:
-        raise SpecError("--png needs --frf IN OUT")
     if args.json:
         json.dump(result, out)
         out.write("\n")

@@ -35,12 +35,16 @@ def test_campbell_and_frf_pngs_are_written(tmp_path, capsys):
         (["ims_testbench", "--frf", "voltage:2H", "nothing"], "unknown output 'nothing'"),
         (["ims_testbench", "--png", "x.png"], "--png needs --frf"),
         (["ims_testbench", "--frf", "voltage:2H", "strain_2H", "--freq-hz", "9:1:1"], "--freq-hz"),
+        (["ims_testbench", "--campbell", "/nonexistent/c.png"],
+         "--campbell /nonexistent/c.png: the folder /nonexistent does not exist"),
+        (["ims_testbench", "--frf", "voltage:2H", "strain_2H", "--png", "/nonexistent/f.png"],
+         "--png /nonexistent/f.png: the folder /nonexistent does not exist"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert message in err and err.count("\n") == 1
+    assert message in err and err.count("\n") == 1  # one line: refused before "drawing ..." or any output
 
 
 def test_bad_spec_file_names_field(tmp_path, capsys):
