@@ -61,9 +61,10 @@ from hil.outputs import OutputError, check_output_path
 FORMAT = "rotorsense-recording-3"
 READABLE_FORMATS = ("rotorsense-recording-1", "rotorsense-recording-2", FORMAT)
 PARTS_SUFFIX = ".parts"
-CHUNK_ROWS = 16384  # 1.6 s at 10 kHz: 13 % smaller and faster to read than 4096 (BENCHMARKS.md, "Recording")
+CHUNK_ROWS = 16384  # 1.6 s at 10 kHz: smaller and faster to read than 4096 rows (BENCHMARKS.md, "Recording")
 LOCK_NAME = ".lock"
 GROUP_SIZE = 64  # entries per group file of the index's hierarchy
+SMALL_PART_ROWS = 2048  # a part of at most this many rows is read whole, not a column at a time
 DEFLATE_LEVEL = 1  # zlib's level: 4 saves 6 % more, and reads back at half the speed
 COUNT_NAN = -(2 ** 31)  # the reserved int32 counts of a compact recording
 COUNT_POS_INF = 2 ** 31 - 1
@@ -532,10 +533,12 @@ class Recording:
 
     def _read_chunks(self, data, first_row, name, indices, out):
         """Columns ``indices`` of the dataset, decoded, into ``out`` (rows, len(indices)) float64: a column at a
-        time where each chunk holds one (format 3), else all at once; after a failed read, chunk by chunk, so
+        time where each chunk holds one (format 3), else (and for a part of a few rows, where one read costs
+        less than one per column) all at once; after a failed read, chunk by chunk, so
         the error names the rows of the chunk whose checksum fails (``first_row``: the recording's row of the
         dataset's row 0)."""
-        columns = [[column] for column in indices] if data.chunks and data.chunks[1] == 1 else [None]
+        by_column = data.chunks and data.chunks[1] == 1 and data.shape[0] > SMALL_PART_ROWS
+        columns = [[column] for column in indices] if by_column else [None]
         for wanted in columns:
             try:
                 if wanted is None:
