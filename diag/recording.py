@@ -11,6 +11,7 @@ the encoder's time reference. The actuators are those of the model spec
 """
 
 import json
+import sys
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from hil import layout
 from dsp import excitation as excitation_signals
 from hil.rig import chain_taps, model_layout, model_rotor
 from hil.config import ConfigError, parse_config
+from hil.presets import resolve_spec
 from hil.recording_file import RecordingError, open_recording
 from dsp.safety import MODE_RUN
 
@@ -77,6 +79,22 @@ def load_recording(path, columns=None):
     return _read_recording(path, columns)[:3]
 
 
+def note_if_spec_changed(recording, config, out=None):
+    """One ``note:`` line when the model spec file differs from the text the recording kept: the diagnosis
+    uses the file as it is now."""
+    kept = (recording.rig_description or {}).get("model_spec")
+    if kept is None:
+        return
+    try:
+        now = resolve_spec(config.model_spec).read_text()
+    except OSError:
+        now = None
+    if now != kept:
+        print(f"note: {recording.path}: the model spec {config.model_spec!r} "
+              f"{'is not found' if now is None else 'has changed'} since this recording was made "
+              "(the recording keeps its text, attribute rig_description)", file=sys.stderr if out is None else out)
+
+
 def _read_recording(path, columns, order="C"):
     """:func:`load_recording`'s result and the hil.recording_file.Recording; ``order``: the ticks' layout
     (hil.recording_file.Recording.ticks)."""
@@ -92,6 +110,7 @@ def _read_recording(path, columns, order="C"):
                                       f"rig than the model {config.model_spec!r}?")
         ticks = recording.ticks(None if columns is None else names, order=order)
         recording.note_if_cut_short()
+        note_if_spec_changed(recording, config)
     except RecordingError as error:
         raise DiagnosisInputError(str(error)) from None
     except ConfigError as error:

@@ -4,7 +4,8 @@
 
     run.h5          the index, an ordinary HDF5 file: attrs format, config (JSON), versions (JSON),
                     rate_hz, created_utc, rows_lost, saturated, complete, summary (JSON),
-                    selfsense_taps (the self-sensing filter the virtual displacement went through); /ticks a virtual dataset
+                    selfsense_taps (the self-sensing filter the virtual displacement went through),
+                    rig_description (JSON: the model and plant specs' TOML text); /ticks a virtual dataset
                     over the parts (columns and units in its attrs; grouped: below); /gaps (k, 2) int64
                     [first tick index, rows lost] for every stretch the recorder lost
     run.h5.parts/   the data: part-000000.h5, part-000001.h5, ... each /ticks (rows, columns), one column
@@ -401,7 +402,8 @@ class Recording:
     ``format`` ("rotorsense-recording-3", "-2" (float64 parts), "-1" (the single-file format)),
     ``coding`` ("int32 counts": compact, or "float64"), ``scales``/``offsets`` ((columns,) float64, or
     None for float64), ``saturated`` ((columns,) int64: values stored at the int32 limit),
-    ``selfsense_taps`` (the self-sensing chain's filter as taps, hil.rig.chain_taps; None before format 3).
+    ``selfsense_taps`` (the self-sensing chain's filter as taps, hil.rig.chain_taps; None before format 3),
+    ``rig_description`` ({"model_spec", "plant_spec"}: the specs' TOML text at recording time; None before).
     """
 
     def __init__(self, path):
@@ -457,6 +459,8 @@ class Recording:
         elif self.coding != "float64":
             raise RecordingError(f"{self.path}: its /ticks coding {self.coding!r} is unknown to this rotorsense")
         self.saturated = np.asarray(handle.attrs.get("saturated", np.zeros(len(self.columns))), dtype=np.int64)
+        described = handle.attrs.get("rig_description")
+        self.rig_description = None if described is None else json.loads(described)
         taps = handle.attrs.get("selfsense_taps")
         self.selfsense_taps = None if taps is None else np.asarray(taps, dtype=np.float64)
         if self.format != "rotorsense-recording-1":

@@ -40,6 +40,12 @@ def load_rotor(name, where="[model].spec"):
         raise ConfigError(f"{where}: {error}") from None
 
 
+def rig_description(config):
+    """{"model_spec": TOML text, "plant_spec": TOML text} of a config's specs, as a recording keeps them."""
+    return {"model_spec": resolve_spec(config.model_spec).read_text(),
+            "plant_spec": resolve_spec(config.plant_spec).read_text()}
+
+
 def _model_where(config):
     return "[model].spec" if config.model.spec else "[sim].spec"
 

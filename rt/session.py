@@ -17,6 +17,7 @@ times a second, and returns a :class:`RunResult`. rt-loop is this plus flag
 parsing and printing.
 """
 
+import json
 import time
 from dataclasses import dataclass
 
@@ -24,7 +25,7 @@ import numba
 
 from diag.live import LiveDiagnosis
 from hil.config import overlay
-from hil.rig import chain_taps
+from hil.rig import chain_taps, rig_description
 from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
@@ -102,10 +103,10 @@ class Session:
                 if record_precision == "compact":
                     check_compact_duration(config)
                     codings = self.setup.layout.recording_codings(config.loop.rate_hz)
-                # the filter the virtual displacement is seen through, so a reader need not design it again
-                taps = {"selfsense_taps": chain_taps(config)}
+                attrs = {"selfsense_taps": chain_taps(config),  # what the virtual displacement went through
+                         "rig_description": json.dumps(rig_description(config))}
                 self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu(),
-                                         overwrite=overwrite, codings=codings, attrs=taps)
+                                         overwrite=overwrite, codings=codings, attrs=attrs)
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
         except BaseException:
             self.close()
