@@ -44,7 +44,10 @@ def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, com
     """Split a recording into windows of ``revolutions`` whole revolutions and take each 1X phasor.
 
     signals (n, channels); compensation: callable freq_hz -> complex (channels,)
-    response to divide by (None: no filter). ``quality`` per channel: the part
+    response to divide by (None: no filter). A channel's phasor is NaN in a
+    window holding a non-finite sample of it, a non-finite angle, or hardly
+    any distinct angles (a shaft at rest): such a window is dropped, never
+    averaged in. ``quality`` per channel: the part
     of the window's variance the 1X component explains (1 = a pure tone).
     Returns a list of :class:`PhasorWindow`.
     """
@@ -72,17 +75,21 @@ def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, com
     rows, c1, s1, cc, cs, ss = basis.T
     # the normal equations of x ~ c + a cos + b sin, one 3 x 3 system per window, all channels at once
     normal = np.stack([np.stack([rows, c1, s1], -1), np.stack([c1, cc, cs], -1), np.stack([s1, cs, ss], -1)], 1)
-    coeffs = np.linalg.solve(normal, moments[:, :3])
-    whole = nonfinite == 0  # (windows, channels): no non-finite sample in the window
-    coeffs = np.where(whole[:, None, :], coeffs, np.nan)
-    mean = moments[:, 0] / rows[:, None]
-    variance = np.maximum(moments[:, 3] / rows[:, None] - mean * mean, 0.0)
+    # a window of hardly any distinct angles (a shaft resting on its mark) has no 1X: its phasors stay NaN
     with np.errstate(invalid="ignore", divide="ignore"):
+        conditioned = np.linalg.cond(normal) < 1e8  # the basis' own condition number below 1e4
+    coeffs = np.full((count, 3, x.shape[1]), np.nan)
+    coeffs[conditioned] = np.linalg.solve(normal[conditioned], moments[conditioned, :3])
+    whole = (nonfinite == 0) & conditioned[:, None]  # (windows, channels): a 1X fit of finite samples
+    coeffs = np.where(whole[:, None, :], coeffs, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a window without a finite angle: dropped below
+        mean = moments[:, 0] / rows[:, None]
+        variance = np.maximum(moments[:, 3] / rows[:, None] - mean * mean, 0.0)
         quality = np.where(variance > 0, 0.5 * (coeffs[:, 1] ** 2 + coeffs[:, 2] ** 2) / variance, 0.0)
     quality = np.clip(np.where(whole, quality, 0.0), 0.0, 1.0)
     phasors = coeffs[:, 1] - 1j * coeffs[:, 2]
     speed = np.asarray(speed_rpm, dtype=float)[:stop]
-    speed_mean = np.add.reduceat(speed, starts) / rows
+    speed_mean = np.add.reduceat(speed, starts) / np.diff(bounds)
     spread = np.maximum.reduceat(speed, starts) - np.minimum.reduceat(speed, starts)
     out = []
     for k in range(count):

@@ -25,7 +25,7 @@ def window_sums(theta_rad, signals, centre, bounds, basis, moments, nonfinite):
     indices, increasing, the last at most n; outputs, overwritten: ``basis`` (windows, 6) float64
     [rows, sum cos, sum sin, sum cos^2, sum cos sin, sum sin^2], ``moments`` (windows, 4, channels)
     [sum x, sum x cos, sum x sin, sum x^2] over the finite samples, ``nonfinite`` (windows, channels)
-    int64 samples left out.
+    int64 samples left out (a row whose angle is not finite counts in every channel).
     """
     channels = signals.shape[1]
     for k in range(bounds.shape[0] - 1):
@@ -37,6 +37,10 @@ def window_sums(theta_rad, signals, centre, bounds, basis, moments, nonfinite):
         for ch in range(channels):
             nonfinite[k, ch] = 0
         for row in range(bounds[k], bounds[k + 1]):
+            if not np.isfinite(theta_rad[row]):  # no angle, no basis: the row is left out, in every channel
+                for ch in range(channels):
+                    nonfinite[k, ch] += 1
+                continue
             c = math.cos(theta_rad[row])
             s = math.sin(theta_rad[row])
             basis[k, 0] += 1.0

@@ -207,6 +207,8 @@ class RigLayout:
         """(scale, offset) of DAQ channel ``name`` in the rig description's ADC model (hil.spec.AdcModel):
         value = offset + scale * count. Channels: every actuator's voltage, current and command, angle_rad,
         speed_rpm, zero_mark, and ``NAME_m`` of a strain sensor; ValueError for any other name."""
+        if self.spec is None:
+            raise ValueError("this layout was built without a rig description: no ADC model to code with")
         adc = self.spec.adc
         fixed = {"angle_rad": (adc.angle_resolution_rad, math.pi),
                  "speed_rpm": (adc.speed_resolution_rpm, adc.speed_centre_rpm), "zero_mark": (1.0, 0.0)}
@@ -228,13 +230,15 @@ class RigLayout:
         """(scales, offsets), each (ring width,) float64: how a compact recording stores each ring column as
         integer counts (value = offset + scale * count). The DAQ's channels at their ADC coding (exact for a
         link driver, whose values are those counts); displacements at the strain gauges' resolution, the
-        filtered voltage at the voltage resolution about 0; time in ticks; safety mode and flags as they are."""
+        filtered voltage at the voltage resolution about 0; time in ticks from the first row's time (offset
+        NaN: hil.recording_file.RecordingWriter takes it from the first row); safety mode and flags as they
+        are."""
         adc = self.spec.adc
         scales, offsets = [], []
         for name in self.ring_columns:
             group = actuator_column(name)
             if name == "time_s":
-                coding = (1.0 / rate_hz, 0.0)
+                coding = (1.0 / rate_hz, np.nan)  # about the first row's time: a DAQ's clock starts anywhere
             elif name in ("safety_mode", "input_lost"):
                 coding = (1.0, 0.0)
             elif group is not None and group[0] in ("virtual", "true"):

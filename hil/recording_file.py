@@ -135,7 +135,8 @@ class RecordingWriter:
 
     ``columns``/``units``: one name and unit per column; ``attrs``: the index's attributes (values
     stored as given: strings, numbers); ``codings``: (scales, offsets), each (columns,), for a compact
-    recording (int32 counts), None for full precision (float64). Raises :class:`RecordingError` before anything is written
+    recording (int32 counts; an offset NaN: the column's first recorded value), None for full precision
+    (float64). Raises :class:`RecordingError` before anything is written
     when the folder is missing, the path is being recorded by another process, or a recording is
     there and ``overwrite`` is false.
     """
@@ -153,8 +154,9 @@ class RecordingWriter:
             if scales.shape != (self.width,) or offsets.shape != (self.width,):
                 raise ValueError(f"codings must be two arrays of {self.width} (one per column), got "
                                  f"{scales.shape} and {offsets.shape}")
-            if not (np.all(np.isfinite(scales)) and np.all(scales > 0) and np.all(np.isfinite(offsets))):
-                raise ValueError("codings: every scale must be finite and > 0, every offset finite")
+            if not (np.all(np.isfinite(scales)) and np.all(scales > 0) and not np.any(np.isinf(offsets))):
+                raise ValueError("codings: every scale must be finite and > 0, every offset finite (or NaN: the "
+                                 "column's first recorded value)")
             self.codings = (scales, offsets)
         self.dtype = "f8" if self.codings is None else "i4"
         self.saturated = np.zeros(self.width, dtype=np.int64)
@@ -278,6 +280,7 @@ class RecordingWriter:
         count = rows.shape[0]
         chunks = -(-count // CHUNK_ROWS)
         if self.codings is not None:
+            self._resolve_offsets(rows)
             rows, saturated = encode_counts(rows, *self.codings)
             self.saturated += saturated
         # one column per chunk (a column compresses far better alone, and a reader of a few columns
@@ -286,6 +289,17 @@ class RecordingWriter:
         data = handle.create_dataset("ticks", data=rows, chunks=(-(-count // chunks), 1), shuffle=True,
                                      compression="gzip", compression_opts=DEFLATE_LEVEL, fletcher32=True)
         self._describe_coding(data)
+
+    def _resolve_offsets(self, rows):
+        """A NaN offset becomes the column's first finite value (0 if none), at the first part: a clock that
+        starts anywhere (a DAQ's sample index: days of uptime) is stored relative to the recording's start."""
+        scales, offsets = self.codings
+        if np.isnan(offsets).any():
+            offsets = offsets.copy()
+            for column in np.flatnonzero(np.isnan(offsets)):
+                finite = rows[np.isfinite(rows[:, column]), column]
+                offsets[column] = finite[0] if finite.size else 0.0
+            self.codings = (scales, offsets)
 
     def _describe_coding(self, data):
         data.attrs["coding"] = "float64" if self.codings is None else "int32 counts"
@@ -460,7 +474,10 @@ class Recording:
             raise RecordingError(f"{self.path}: its /ticks coding {self.coding!r} is unknown to this rotorsense")
         self.saturated = np.asarray(handle.attrs.get("saturated", np.zeros(len(self.columns))), dtype=np.int64)
         described = handle.attrs.get("rig_description")
-        self.rig_description = None if described is None else json.loads(described)
+        try:
+            self.rig_description = None if described is None else json.loads(described)
+        except (TypeError, ValueError):
+            raise RecordingError(f"{self.path}: a damaged index (its rig_description is not JSON)") from None
         taps = handle.attrs.get("selfsense_taps")
         self.selfsense_taps = None if taps is None else np.asarray(taps, dtype=np.float64)
         if self.format != "rotorsense-recording-1":
@@ -537,29 +554,34 @@ class Recording:
 
     def _read_chunks(self, data, first_row, name, indices, out):
         """Columns ``indices`` of the dataset, decoded, into ``out`` (rows, len(indices)) float64: a column at a
-        time where each chunk holds one (format 3), else (and for a part of a few rows, where one read costs
-        less than one per column) all at once; after a failed read, chunk by chunk, so
-        the error names the rows of the chunk whose checksum fails (``first_row``: the recording's row of the
-        dataset's row 0)."""
-        by_column = data.chunks and data.chunks[1] == 1 and data.shape[0] > SMALL_PART_ROWS
-        columns = [[column] for column in indices] if by_column else [None]
-        for wanted in columns:
-            try:
-                if wanted is None:
-                    block = data[...][:, indices]
-                    out[:] = block if self.scales is None else decode_counts(block, self.scales[indices],
-                                                                              self.offsets[indices])
-                else:
-                    column = wanted[0]
+        time where each chunk holds one column (format 3); a part of a few rows whole (one read costs less
+        than one per column); otherwise (formats 1 and 2) one chunk of rows at a time, so memory stays a
+        chunk's. After a failed read, chunk by chunk, so the error names the rows of the chunk whose checksum
+        fails (``first_row``: the recording's row of the dataset's row 0)."""
+        rows = data.shape[0]
+        if data.chunks and data.chunks[1] == 1 and rows > SMALL_PART_ROWS:
+            for position, column in enumerate(indices):  # a column named twice fills both places
+                try:
                     values = data[:, column]  # contiguous, one column's chunks only
-                    target = out[:, indices.index(column)]
-                    if self.scales is None:
-                        target[:] = values
-                    else:
-                        decode_counts(values, self.scales[column], self.offsets[column], out=target)
+                except OSError:
+                    self._locate_damage(data, first_row, name, [column])
+                    raise
+                target = out[:, position]
+                if self.scales is None:
+                    target[:] = values
+                else:
+                    decode_counts(values, self.scales[column], self.offsets[column], out=target)
+            return
+        step = rows if rows <= SMALL_PART_ROWS or not data.chunks else data.chunks[0]
+        for start in range(0, rows, max(step, 1)):
+            stop = min(start + step, rows)
+            try:
+                block = data[start:stop][:, indices]
             except OSError:
-                self._locate_damage(data, first_row, name, wanted)
+                self._locate_damage(data, first_row, name, None)
                 raise
+            out[start:stop] = block if self.scales is None else decode_counts(block, self.scales[indices],
+                                                                              self.offsets[indices])
 
     def _locate_damage(self, data, first_row, name, wanted):
         """Raise RecordingError naming the first chunk (of column ``wanted[0]``, or of any: None) that cannot

@@ -165,15 +165,12 @@ class UnbalancePlane:
     node: int
 
 
-ADC_COUNT_BITS = 16  # the DAQ's counts: signed 16-bit, so a channel spans +-32768 resolutions about its centre
-
-
 @dataclass(frozen=True)
 class AdcModel:
     """The DAQ's converters, per channel kind: the physical value of one count and the centre of the range.
 
     A channel's value is ``centre + resolution * count`` with ``count`` a signed 16-bit integer
-    (:data:`ADC_COUNT_BITS`), so its range is ``centre +- 32768 * resolution``. Stack voltages (and the commands
+    (the wire formats' count), so its range is ``centre +- 32768 * resolution``. Stack voltages (and the commands
     the DAC sends) are centred on their actuator's ``offset_v``; currents and strains on 0; the encoder angle on
     pi (one turn); the speed on ``speed_centre_rpm``. The link drivers' wire codings and the compact recordings
     both follow it (docs/wire-formats.md, docs/loop.md). The sim delivers unquantised values; a recording of a
@@ -186,11 +183,6 @@ class AdcModel:
     speed_resolution_rpm: float = 0.5
     speed_centre_rpm: float = 16384.0  # 0 .. 32767.5 rpm
     strain_resolution_m: float = 1e-9  # +-32.8 um
-
-    def span(self, resolution, centre=0.0):
-        """(lowest, highest) value a channel of ``resolution`` about ``centre`` converts."""
-        half = 2 ** (ADC_COUNT_BITS - 1)
-        return centre - resolution * half, centre + resolution * (half - 1)
 
 
 @dataclass(frozen=True)

@@ -113,7 +113,7 @@ def parser():
     p.add_argument("--overwrite", action="store_true", help="--record may replace a recording already there")
     p.add_argument("--record-precision", choices=RECORD_PRECISIONS,
                    help="compact (default): every column as int32 counts at the rig's ADC resolutions (docs/loop.md, "
-                        "about 0.2 MB/s on the IMS rig); full: float64, lossless (about 1.2 MB/s)")
+                        "about 0.2 MB/s on the IMS rig); full: float64, lossless (about 1.5 MB/s)")
     p.add_argument("--reference", metavar="REF",
                    help="diagnose the unbalance live against a run of the same speeds without it: its recording "
                         "(.h5) or its saved reference (.json); [diagnosis] in the config sets method, candidates, ...")

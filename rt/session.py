@@ -63,7 +63,7 @@ class RunResult:
 
 
 def check_compact_duration(config):
-    """ValueError when a compact recording's time column (int32 ticks) cannot hold the run (59.6 h at 10 kHz)."""
+    """ValueError when a compact recording's time column (int32 ticks) cannot hold the run (59.7 h at 10 kHz)."""
     from hil.recording_file import COUNT_HIGHEST
 
     ticks = config.loop.duration_s * config.loop.rate_hz

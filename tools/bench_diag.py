@@ -51,7 +51,7 @@ def diagnose(tree, folder):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, required=True, help="a checkout of the commit to compare with")
-    parser.add_argument("--work", type=Path, required=True, help="folder for the recordings (about 0.5 GB)")
+    parser.add_argument("--work", type=Path, required=True, help="folder for the recordings (about 0.9 GB: the baseline's are float64)")
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args(argv)
     trees = {"baseline": args.baseline.resolve(), "this tree": HERE}

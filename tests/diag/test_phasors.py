@@ -64,3 +64,25 @@ def test_operating_points_drop_nan_windows_and_detection_follows_eq_6_1():
                                   max_spread_rpm=50.0)
     event, crossed, _ = detect(doubled, reference)
     assert event and crossed == [8000, 9000]
+
+
+def lstsq_phasor(angle, x):
+    """The 1X phasor of one window by numpy's least squares on [1, cos, sin]: the reference."""
+    coeffs, *_ = np.linalg.lstsq(np.column_stack([np.ones(angle.size), np.cos(angle), np.sin(angle)]), x, rcond=None)
+    return coeffs[1] - 1j * coeffs[2]
+
+
+def test_too_few_marks_give_no_window_and_a_nan_angle_or_a_resting_shaft_drop_only_their_window():
+    t, speed, angle, marks, theta = encoder(lambda t: np.full(t.size, 6000.0), 0.5)
+    x = np.real(1e-6 * np.exp(0.3j) * np.exp(1j * theta))[:, None]
+    assert windows(t[:300], speed[:300], angle[:300], marks[:300], x[:300], revolutions=8) == []
+    edges = np.flatnonzero(marks > 0.5)
+    angle = angle.copy()
+    angle[edges[1] + 5] = np.nan  # a lost encoder sample in the first window
+    angle[edges[3]:edges[4]] = angle[edges[3]]  # the third window: the shaft stands still at one angle
+    result = windows(t, speed, angle, marks, x, revolutions=1)
+    for k in (1, 3):  # no 1X without an angle or at one angle: NaN, so the window is dropped and counted
+        assert np.isnan(result[k].phasors[0]) and result[k].quality[0] == 0.0
+    for k in (0, 2, 4, 5):
+        rows = slice(edges[k], edges[k + 1])
+        assert result[k].phasors[0] == pytest.approx(lstsq_phasor(angle[rows], x[rows, 0]), rel=1e-9)

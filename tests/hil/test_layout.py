@@ -84,12 +84,14 @@ def test_the_ims_recording_codings_follow_its_adc_model(ims):
 
     per_actuator = {"virtual": (1e-9, 0.0), "true": (1e-9, 0.0), "command": (0.05, 500.0),
                     "filtered_voltage": (0.05, 0.0), "voltage": (0.05, 500.0), "current": (3e-5, 0.0)}
-    expected = {"time_s": (1e-4, 0.0), "speed_rpm": (0.5, 16384.0), "angle_rad": (2 * math.pi / 65536, math.pi),
+    expected = {"time_s": (1e-4, -1.0), "speed_rpm": (0.5, 16384.0), "angle_rad": (2 * math.pi / 65536, math.pi),
                 "zero_mark": (1.0, 0.0), "safety_mode": (1.0, 0.0), "input_lost": (1.0, 0.0)}
     for group, coding in per_actuator.items():
         expected.update({f"{group}_{a}_{'m' if group in ('virtual', 'true') else 'a' if group == 'current' else 'v'}":
                          coding for a in IMS})
     scales, offsets = ims.recording_codings(10_000.0)
+    assert np.isnan(offsets[0])  # time about the first row's (the writer takes it): a DAQ clock starts anywhere
+    offsets = np.where(np.isnan(offsets), -1.0, offsets)
     assert len(expected) == len(ims.ring_columns) == scales.shape[0]
     for name, scale, offset in zip(ims.ring_columns, scales, offsets):
         assert (scale, offset) == pytest.approx(expected[name], rel=1e-15, abs=0.0), name
@@ -97,3 +99,8 @@ def test_the_ims_recording_codings_follow_its_adc_model(ims):
     with pytest.raises(ValueError, match="'virtual_2H_m' is no DAQ channel"):
         ims.adc_coding("virtual_2H_m")
     assert np.all(scales > 0)
+
+
+def test_a_layout_without_a_rig_description_has_no_adc_coding():
+    with pytest.raises(ValueError, match="built without a rig description: no ADC model"):
+        RigLayout(IMS).adc_coding("voltage_2H_v")

@@ -381,7 +381,7 @@ def test_a_part_coded_otherwise_than_its_index_is_refused(tmp_path):
 @pytest.mark.parametrize("codings,message", [
     ((SCALES[:2], OFFSETS), "codings must be two arrays of 3"),
     ((np.array([1e-4, 0.0, 0.05]), OFFSETS), "every scale must be finite and > 0"),
-    ((SCALES, np.array([0.0, np.nan, 0.0])), "every offset finite"),
+    ((SCALES, np.array([0.0, np.inf, 0.0])), "every offset finite"),
 ])
 def test_bad_codings_are_refused_before_anything_is_written(tmp_path, codings, message):
     with pytest.raises(ValueError, match=message):
@@ -403,3 +403,35 @@ def test_a_format_2_recording_of_the_build_before_reads_as_it_was_written(tmp_pa
     assert recording.part_rows == [300, 200] and recording.summary == {"ticks": 500}
     np.testing.assert_array_equal(recording.ticks(), rows(0, 500))
     np.testing.assert_array_equal(recording.ticks(["value"])[:, 0], np.arange(500.0))
+
+
+def test_a_clock_that_started_days_ago_is_stored_from_the_recordings_start_not_saturated(tmp_path):
+    """A DAQ's sample index runs from its power-on: 3.5 days at 10 kHz is 3e9 ticks, beyond int32. With the
+    offset NaN (hil.layout's time coding) the writer stores time from the first row's."""
+    from hil.recording_file import decode_counts
+
+    path = tmp_path / "run.h5"
+    w = writer(path, codings=(SCALES, np.array([np.nan, 16384.0, 500.0])))
+    data = rows(0, 3000)
+    data[:, 0] += 300_000.0  # s
+    w.append(data[:1000])
+    w.flush()
+    w.append(data[1000:])
+    w.finish({})
+    recording = open_recording(path)
+    assert recording.offsets[0] == data[0, 0] and not recording.saturated.any()
+    back = recording.ticks()
+    assert np.all(np.abs(back[:, 0] - data[:, 0]) <= 1e-4 / 2 * (1 + 1e-6))
+    np.testing.assert_array_equal(np.round(back[:, 0] * RATE_HZ), np.round(data[:, 0] * RATE_HZ))  # same ticks
+    with h5py.File(path, "r") as handle:  # every part carries the resolved offset
+        counts = handle["ticks"][:, 0]
+        assert counts[0] == 0 and counts[-1] == 2999
+        np.testing.assert_array_equal(decode_counts(counts, 1e-4, handle["ticks"].attrs["offset"][0]), back[:, 0])
+
+
+@pytest.mark.parametrize("parts,rows_each", [(2, 5000), (3, 100)])  # column by column, and parts read whole
+def test_a_column_asked_for_twice_comes_back_twice(tmp_path, parts, rows_each):
+    path = recorded(tmp_path / "run.h5", parts, rows_each)
+    back = open_recording(path).ticks(["value", "value", "time_s"])
+    expected = rows(0, parts * rows_each)
+    np.testing.assert_array_equal(back, expected[:, [2, 2, 0]])

@@ -95,6 +95,5 @@ def test_the_adc_model_defaults_to_the_ims_daq_and_a_spec_may_state_its_own():
 
     spec = parse_spec(BASE)
     assert spec.adc == AdcModel() and spec.adc.voltage_resolution_v == 0.05
-    assert spec.adc.span(0.05, 500.0) == (500.0 - 0.05 * 32768, 500.0 + 0.05 * 32767)  # signed 16-bit counts
     own = parse_spec({**copy.deepcopy(BASE), "adc": {"current_resolution_a": 1e-5}})
     assert own.adc.current_resolution_a == 1e-5 and own.adc.voltage_resolution_v == 0.05
