@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from rt.cli import main
@@ -84,3 +85,48 @@ def test_an_unrecorded_fast_run_waits_for_the_diagnosis_thread_and_loses_nothing
                  "--summary-json", str(summary)]) == 0
     result = json.loads(summary.read_text())
     assert result["ticks"] >= 3000 and result["diagnosis_thread"]["rows_lost"] == 0
+
+
+def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
+    """A DAQ glitch (one NaN current sample, replayed at its original pace) latches a fault; SIGUSR1 to the
+    running process clears it, the summary keeps it marked cleared, and the run ends with status 0."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+
+    from hil.config import RigConfig, overlay
+    from hil.recording_file import open_recording
+    from rt.session import run
+
+    source = tmp_path / "sim.h5"
+    assert run(overlay(RigConfig(), pace="fast", duration_s=6.0), record=source,
+               record_precision="full").exit_status == 0
+    recording = open_recording(source)
+    ticks = recording.ticks()
+    ticks[5000, recording.columns.index("current_2V_a")] = np.nan  # 0.5 s into the run
+    glitched = tmp_path / "glitch.h5"
+    with h5py.File(glitched, "w") as handle:  # the single-file format the reader keeps reading
+        handle.attrs["rate_hz"] = recording.rate_hz
+        handle.attrs["config"] = json.dumps(recording.config)
+        handle.create_dataset("ticks", data=ticks).attrs["columns"] = recording.columns
+    out, summary = tmp_path / "out.h5", tmp_path / "s.json"
+    process = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "replay", "--recording", str(glitched),
+                                "--replay-pace", "original", "--quiet", "--record", str(out), "--summary-json",
+                                str(summary)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    rows = 0
+    while time.monotonic() < deadline and rows < 15_000 and process.poll() is None:  # 1 s past the glitch
+        time.sleep(0.2)
+        if out.exists():
+            rows = open_recording(out).rows
+    assert rows >= 15_000, process.communicate()[1][-2000:]
+    os.kill(process.pid, signal.SIGUSR1)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    assert "SIGUSR1: cleared the fault at tick 500" in err  # tick 5000 or one after, as the loop latched it
+    faults = json.loads(summary.read_text())["faults"]
+    assert len(faults) == 1 and faults[0]["cleared"] and faults[0]["tick"] in (5000, 5001)
