@@ -61,7 +61,9 @@ def plot(result, path):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0].replace("``", ""),
+                                epilog="Exit status: 0 diagnosed, 2 bad input (one line naming the file or flag; "
+                                       "nothing written).")
     p.add_argument("case", help="recording with the unbalance to find (rt-loop --record)")
     p.add_argument("--reference", required=True,
                    help="recording of the same speeds without it, or a reference saved by rt-loop --save-reference")

@@ -38,7 +38,9 @@ def parser():
     p.add_argument("--interface", help="can: python-can interface (default socketcan)")
     p.add_argument("--channel", help="can: channel (default vcan0)")
     p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default 5)")
-    p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime",
+                   help="realtime (default): the sample clock is the wall clock; lockstep: each block waits for "
+                        "the commands answering the one before (a deterministic closed loop)")
     p.add_argument("--duration", type=float, help="stop after this many seconds of samples (default: until Ctrl-C)")
     p.add_argument("--command-delay", type=int, metavar="SAMPLES",
                    help="a command acts this many samples after the sample it answers (default one block; rt-loop's "

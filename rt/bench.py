@@ -184,7 +184,6 @@ def markdown(result, command):
     floor, run, naive = result["stall_floor"], result["loop"], result["naive"]
     c, l, g, fl = run["compute_time_us"], run["lateness_us"], floor["gaps_us"], floor["lateness_us"]
     return "\n".join([
-        BEGIN,
         f"Measured {result['date']} on {result['machine']}, command `{command}`.",
         "",
         "| measurement | p50 | p99 | p99.9 | max | events |",
@@ -206,12 +205,13 @@ def markdown(result, command):
         f"so a stall burst in either moves this). "
         f"Privileges: {', '.join(f'{k} {v}' for k, v in run['rt_privileges'].items())}; diagnosis thread: "
         f"{', '.join(f'{k} {v}' for k, v in (run['diagnosis_thread'] or {}).items())}.",
-        END,
     ])
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="rt-bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="rt-bench", description=__doc__.splitlines()[0].replace("``", ""),
+                                     epilog="Exit status: 0 measured (and written), 2 bad input (one line, "
+                                            "nothing measured).")
     parser.add_argument("--duration", type=float, default=10.0, help="seconds for the floor and for the loop (default 10)")
     parser.add_argument("--json", type=Path, help="write the numbers as JSON")
     parser.add_argument("--write", type=Path, metavar="MARKDOWN",
@@ -275,9 +275,8 @@ def parts_main(args, argv):
     command = " ".join(["rt-bench"] + (argv if argv is not None else sys.argv[1:]))
     machine = (f"{platform.processor() or platform.machine()}, {len(os.sched_getaffinity(0))} cores, "
                f"Linux {platform.release()}, Python {platform.python_version()}")
-    text = "\n".join([PARTS_BEGIN, f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine}, "
-                                    f"command `{command}` (IMS preset, 8000 rpm, PPF + FxLMS 2x2).", "",
-                      tick_parts.table(results), PARTS_END])
+    text = "\n".join([f"Measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} on {machine}, "
+                      f"command `{command}` (IMS preset, 8000 rpm, PPF + FxLMS 2x2).", "", tick_parts.table(results)])
     print(text)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))

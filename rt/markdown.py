@@ -5,8 +5,11 @@ from pathlib import Path
 
 
 def write_section(path, begin, end, text, heading):
-    """Put ``text`` (which starts with ``begin`` and ends with ``end``) into the file at ``path``."""
+    """Put ``text`` between the markers ``begin`` and ``end`` into the file at ``path`` (replacing what was
+    between them, or as a new section under ``heading``). The markers are written here, so text printed on
+    a terminal carries none."""
     path = Path(path)
+    text = f"{begin}\n{text}\n{end}"
     old = path.read_text() if path.exists() else "# Benchmarks\n"
     if begin in old:
         new = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: text, old, flags=re.S)

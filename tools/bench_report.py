@@ -74,13 +74,11 @@ def machine(data):
 
 def section(data, command):
     return "\n".join([
-        BEGIN,
         f"Measured {data.get('datetime', '')[:19].replace('T', ' ')} UTC on: {machine(data)}.",
         "",
         f"Command: `{command}`",
         "",
         table(data),
-        END,
     ])
 
 

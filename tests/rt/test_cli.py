@@ -62,7 +62,11 @@ def test_rt_bench_reports_floor_loop_and_naive(tmp_path, capsys):
     result = json.loads(out.read_text())
     assert {"stall_floor", "loop", "naive", "ratio"} <= set(result)
     assert result["loop"]["ticks"] >= 2000
-    assert "rt-bench:begin" in md.read_text()
+    written = md.read_text()
+    assert written.count("<!-- rt-bench:begin -->") == written.count("<!-- rt-bench:end -->") == 1
+    assert "<!--" not in capsys.readouterr().out  # the markers go into the file, not onto the terminal
+    assert bench_main(["--duration", "0.2", "--write", str(md)]) == 0  # a second write replaces the section
+    assert md.read_text().count("<!-- rt-bench:begin -->") == 1
     assert bench_main(["--duration", "0"]) == 2
 
 
