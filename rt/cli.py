@@ -28,7 +28,7 @@ import threading
 from pathlib import Path
 
 from dsp.safety import MODE_STOPPING
-from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
+from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, SimSection, load_config, overlay
 from hil.outputs import check_output_path
 from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
 from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
@@ -244,7 +244,29 @@ def status_line(status):
             + (f"  1X {first} {abs(status['one_x']['virtual'][0]) * 1e6:5.2f} um" if status["one_x"] else "")
             + diagnosis_brief(status.get("diagnosis"))
             + link_brief(status.get("link"))
+            + unbalance_brief(status.get("sim_unbalances"))
             + (f"  FAULT@{fault[1]}: {fault[2]}" if fault[0] else ""))
+
+
+def unbalance_brief(unbalances):
+    """The sim's test unbalances for the status line ("" when the run is not the sim)."""
+    if unbalances is None:
+        return ""
+    test = [u for u in unbalances["test"] if u["gmm"] > 0]
+    return "  unb " + (",".join(f"{u['ring']}:{u['gmm']:g}gmm@{u['deg']:g}" for u in test) or "none")
+
+
+def describe_unbalances(unbalances):
+    """One summary line on the sim's unbalances (None when the run is not the sim)."""
+    if unbalances is None:
+        return None
+    test = [u for u in unbalances["test"] if u["gmm"] > 0]
+    said = "; ".join(f"{u['ring']} {u['gmm']:g} g mm at {u['deg']:g} deg" for u in test) or "none"
+    default = [dict(u, deg=float(u.get("deg", 0.0)), gmm=float(u["gmm"])) for u in SimSection().unbalances]
+    hint = (" (the sim's default: a reference run needs --unbalance ring=2,gmm=0)"
+            if unbalances["test"] == default else "")
+    return (f"sim test unbalances: {said}{hint}; the rotor's own residual {unbalances['residual_gmm']:g} g mm "
+            "([sim].residual_gmm)")
 
 
 def link_brief(link):
@@ -292,6 +314,9 @@ def print_summary(summary, out):
         if lat["p50"] is not None:
             out.write(f"input-to-output latency (block in -> command block out) p50 {lat['p50']:.0f} us, "
                       f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us over {lat['blocks']} blocks\n")
+    unbalances = describe_unbalances(summary.get("sim_unbalances"))
+    if unbalances:
+        out.write(unbalances + "\n")
     privileges = ", ".join(f"{k} {v}" for k, v in summary["rt_privileges"].items())
     out.write(f"real-time setup: {privileges or 'none requested (pace fast)'}\n")
     for name, values in summary["actuators"].items():

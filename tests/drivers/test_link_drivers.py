@@ -177,6 +177,7 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     # the counters may hold that block's gap, the injector one more drop
     counted = summary["link"]["samples_lost"]
     assert summary["pace"] == "link" and 0 <= daq.injected["dropped"] * 2 - counted <= 2
+    assert summary["sim_unbalances"] is None  # a link run carries no simulated unbalance to tell
     assert summary["link"]["latency_us"]["blocks"] == summary["link"]["command_blocks_sent"] > 0
     recording = open_recording(tmp_path / "run.h5")
     columns, ticks = recording.columns, recording.ticks()

@@ -15,7 +15,25 @@ def test_fast_run_writes_a_summary(tmp_path, capsys):
     assert code == 0
     summary = json.loads(path.read_text())
     assert summary["ticks"] >= 3000 and summary["faults"] == []
-    assert "ran" in capsys.readouterr().out
+    assert summary["sim_unbalances"] == {"test": [{"ring": "ring4", "gmm": 50.0, "deg": 90.0}], "residual_gmm": 10.0}
+    out = capsys.readouterr().out
+    assert "ran" in out and "sim test unbalances: ring4 50 g mm at 90 deg; the rotor's own residual 10 g mm" in out
+
+
+@pytest.mark.parametrize("flags, said", [
+    ([], "ring2 100 g mm at 0 deg (the sim's default: a reference run needs --unbalance ring=2,gmm=0)"),
+    (["--unbalance", "ring=2,gmm=0"], "none;"),
+])
+def test_a_run_says_which_test_unbalance_it_carries(flags, said, capsys):
+    """The sim's default test unbalance is never recorded into a run meant as a reference unnoticed."""
+    from rt.cli import unbalance_brief
+
+    assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.1", "--quiet", *flags]) == 0
+    assert f"sim test unbalances: {said}" in capsys.readouterr().out
+    test = [{"ring": "ring2", "gmm": 100.0, "deg": 0.0}] if not flags else [{"ring": "ring2", "gmm": 0.0, "deg": 0.0}]
+    assert unbalance_brief({"test": test, "residual_gmm": 10.0}) == ("  unb ring2:100gmm@0" if not flags else
+                                                                     "  unb none")
+    assert unbalance_brief(None) == ""  # a link or a replay: no sim unbalance to tell
 
 
 @pytest.mark.parametrize(
