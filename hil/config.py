@@ -103,9 +103,9 @@ class SelfSenseSection:
     ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act) of each actuator's bearing.
     """
 
-    order: int = 200
+    order: int = 0  # 0: from the loop rate, 200 taps down to 4 kHz, 25 ms of taps below (:func:`selfsense_order`)
     pass_lo_hz: float = 40.0
-    pass_hi_hz: float = 1000.0
+    pass_hi_hz: float = 0.0  # 0: from the loop rate, min(1000 Hz, 0.4 rate_hz) (:func:`selfsense_pass_hi_hz`)
     model: str = "ellipse"  # ellipse | linear
     amplitude_v: tuple = ()
     capacitance_f: tuple = ()
@@ -113,11 +113,36 @@ class SelfSenseSection:
     gain_m_per_c: float = 0.0
 
     def check(self, where):
+        _rule(isinstance(self.order, int) and not isinstance(self.order, bool) and self.order >= 0,
+              f"{where}.order must be an integer >= 0 (0: from the loop rate), got {self.order!r}")
+        _rule(math.isfinite(self.pass_hi_hz) and self.pass_hi_hz >= 0,
+              f"{where}.pass_hi_hz must be >= 0 (0: from the loop rate), got {self.pass_hi_hz!r}")
         _rule(self.model in ("ellipse", "linear"), f"{where}.model must be ellipse or linear, got {self.model!r}")
         _rule(len(self.amplitude_v) == len(self.capacitance_f) == len(self.loss_angle_rad),
               f"{where}: amplitude_v, capacitance_f and loss_angle_rad must have the same length")
         _rule(math.isfinite(self.gain_m_per_c) and self.gain_m_per_c >= 0,
               f"{where}.gain_m_per_c must be >= 0 (0: from the model), got {self.gain_m_per_c!r}")
+
+
+PASS_HI_DEFAULT_HZ = 1000.0  # the thesis's upper band edge
+PASS_HI_RATE_FRACTION = 0.4  # below the FIR's upper stop edge 1.1 x pass_hi_hz < rate / 2
+
+
+ORDER_DEFAULT = 200  # the thesis's FIR order at 10 kHz
+
+
+def selfsense_order(config):
+    """The self-sensing FIR's order: [selfsense].order, or (0) 200 where the rate is 4 kHz or more, else
+    the even order spanning 25 ms (at the serial link's 2 kHz: 50 ms of group delay would be 200's)."""
+    given = config.selfsense.order
+    return given if given > 0 else min(ORDER_DEFAULT, 2 * round(0.025 * config.loop.rate_hz))
+
+
+def selfsense_pass_hi_hz(config):
+    """The self-sensing band's upper edge (Hz): [selfsense].pass_hi_hz, or (0) 1000 Hz where the loop rate
+    allows it, 0.4 x the rate below 2500 Hz (at the serial link's 2 kHz: 800 Hz)."""
+    given = config.selfsense.pass_hi_hz
+    return given if given > 0 else min(PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION * config.loop.rate_hz)
 
 
 @dataclass(frozen=True)

@@ -316,7 +316,11 @@ class Plant:
         gyroscopic = rotor.G0 * (1 + p.mass)
         values, shapes = scipy.linalg.eigh(stiffness, mass)
         keep = np.sqrt(np.abs(values)) / (2 * np.pi) <= config.max_mode_hz
-        require(bool(keep.any()), f"no mode lies below max_mode_hz = {config.max_mode_hz:g} Hz")
+        if not keep.any():
+            lowest_hz = float(np.sqrt(np.abs(values)).min() / (2 * np.pi))
+            raise ValueError(f"no mode lies below max_mode_hz = {config.max_mode_hz:g} Hz: the rotor's first mode is "
+                             f"at {lowest_hz:.1f} Hz, which a rate of at least {lowest_hz / STABLE_MODE_FRACTION:.0f} "
+                             f"Hz can step (max_mode_hz <= {STABLE_MODE_FRACTION:g} x rate_hz)")
         values, shapes = values[keep], shapes[:, keep]
         self.mode_frequencies_hz = np.sqrt(values) / (2 * np.pi)
 

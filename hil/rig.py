@@ -14,7 +14,7 @@ filter's response (:func:`chain_response`). Every problem is a
 import numpy as np
 
 from dsp import fir
-from hil.config import ConfigError
+from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz
 from hil.layout import RigLayout
 from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, Unbalance, default_max_mode_hz,
                        residual_unbalance)
@@ -165,7 +165,8 @@ def plant_config(config, rotor):
 def chain_taps(config):
     """The self-sensing chain's filter as taps (band-pass, one sample of delay each side), from a rig config."""
     ss = config.selfsense
-    return np.pad(fir.design_bandpass(config.loop.rate_hz, ss.order, ss.pass_lo_hz, ss.pass_hi_hz), 1)
+    return np.pad(fir.design_bandpass(config.loop.rate_hz, selfsense_order(config), ss.pass_lo_hz,
+                                      selfsense_pass_hi_hz(config)), 1)
 
 
 def chain_response(config, freq_hz, taps=None):

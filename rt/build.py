@@ -19,7 +19,7 @@ from drivers import DriverError, driver_class
 from drivers.canbus import formats
 from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
-from hil.config import ConfigError
+from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz
 from hil.layout import RigLayout
 from hil.plant import stack_charge_c
 from hil.rig import check_offsets, controller_channels, model_rotor, plant_config, plant_rotor, rig_layout
@@ -122,7 +122,8 @@ def self_sensing_bank(config, rotor):
                 hyst = fitted[actuator.electrics]
             bearing = rotor.spec.bearing_of(actuator.name)
             gain = ss.gain_m_per_c or 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
-            chains.append(selfsense.SelfSensingParams.design(hyst, gain, rate, ss.order, ss.pass_lo_hz, ss.pass_hi_hz))
+            chains.append(selfsense.SelfSensingParams.design(hyst, gain, rate, selfsense_order(config), ss.pass_lo_hz,
+                                                             selfsense_pass_hi_hz(config)))
     except ValueError as error:
         raise ConfigError(f"[selfsense]: {error}") from None
     try:

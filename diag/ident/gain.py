@@ -26,6 +26,7 @@ from diag.ident.documents import read_document, write_document
 from diag.recording import DiagnosisInputError, load_recording, require_actuator
 from dsp.hysteresis import HysteresisTable
 from hil import layout
+from hil.config import selfsense_pass_hi_hz
 from dsp.safety import MODE_RUN
 
 LINEARITY_BINS = 4
@@ -92,7 +93,7 @@ def identify_gain(path, actuator, table):
     edge = int(EDGE_S * rate)
     if ticks.shape[0] < 4 * edge + LINEARITY_BINS * 100:
         raise DiagnosisInputError(f"{path}: {ticks.shape[0]} samples are too few for the gain")
-    sos = butter(2, [config.selfsense.pass_lo_hz, min(config.selfsense.pass_hi_hz, 0.45 * rate)], "bandpass",
+    sos = butter(2, [config.selfsense.pass_lo_hz, min(selfsense_pass_hi_hz(config), 0.45 * rate)], "bandpass",
                  fs=rate, output="sos")
     band = lambda values: sosfiltfilt(sos, values)[edge:-edge]  # noqa: E731
     u = band(ticks[:, columns.index(layout.voltage(actuator))])

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from hil.config import RigConfig
 from rt.cli import main
 
 
@@ -152,3 +153,36 @@ def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
     assert "SIGUSR1: cleared the fault at tick 500" in err  # tick 5000 or one after, as the loop latched it
     faults = json.loads(summary.read_text())["faults"]
     assert len(faults) == 1 and faults[0]["cleared"] and faults[0]["tick"] in (5000, 5001)
+
+
+def test_the_self_sensing_band_follows_the_rate_where_the_config_does_not_set_it():
+    from hil.config import overlay, selfsense_order, selfsense_pass_hi_hz
+
+    for rate, order, upper in ((10_000.0, 200, 1000.0), (5_000.0, 200, 1000.0), (2_000.0, 100, 800.0)):
+        config = overlay(RigConfig(), rate_hz=rate)
+        assert (selfsense_order(config), selfsense_pass_hi_hz(config)) == (order, upper)
+    given = RigConfig().replace("selfsense", order=120, pass_hi_hz=600.0)
+    assert (selfsense_order(given), selfsense_pass_hi_hz(given)) == (120, 600.0)  # the config's own win
+
+
+def test_the_serial_links_rate_runs_the_sim_and_self_senses_the_1x(tmp_path):
+    """docs/drivers.md's serial rate (2 kHz) without a hand-written config: the derived band (order 100,
+    40-800 Hz) keeps the self-sensed 1X within 2 % of the true stack elongation's."""
+    path = tmp_path / "s.json"
+    assert main(["--rate", "2000", "--duration", "2", "--pace", "fast", "--quiet", "--summary-json", str(path)]) == 0
+    one_x = json.loads(path.read_text())["one_x"]
+    for name, seen in one_x["virtual"].items():
+        assert seen["amplitude_um"] == pytest.approx(one_x["true"][name]["amplitude_um"], rel=0.02), name
+
+
+def test_a_rate_the_plant_cannot_step_names_the_lowest_that_can(capsys):
+    import scipy.linalg
+
+    from hil.rig import model_rotor
+
+    rotor = model_rotor(RigConfig())
+    first_mode_hz = np.sqrt(scipy.linalg.eigh(rotor.K, rotor.M, eigvals_only=True).min()) / (2 * np.pi)
+    assert main(["--rate", "123", "--duration", "1", "--pace", "fast", "--quiet", "--speed-rpm", "3000"]) == 2
+    err = capsys.readouterr().err
+    assert f"the rotor's first mode is at {first_mode_hz:.1f} Hz, which a rate of at least " \
+           f"{first_mode_hz / 0.4:.0f} Hz can step" in err
