@@ -103,7 +103,7 @@ class SelfSenseSection:
     ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act) of each actuator's bearing.
     """
 
-    order: int = 0  # 0: from the loop rate, 200 taps down to 4 kHz, 25 ms of taps below (:func:`selfsense_order`)
+    order: int = 0  # 0: from the loop rate, 200 down to 4 kHz, 25 ms of group delay below (:func:`selfsense_order`)
     pass_lo_hz: float = 40.0
     pass_hi_hz: float = 0.0  # 0: from the loop rate, min(1000 Hz, 0.4 rate_hz) (:func:`selfsense_pass_hi_hz`)
     model: str = "ellipse"  # ellipse | linear
@@ -131,11 +131,23 @@ PASS_HI_RATE_FRACTION = 0.4  # below the FIR's upper stop edge 1.1 x pass_hi_hz 
 ORDER_DEFAULT = 200  # the thesis's FIR order at 10 kHz
 
 
+LOWEST_DERIVED_RATE_HZ = 800.0  # below it a 25 ms filter has fewer than 40 taps: the self-sensed 1X goes wrong
+
+
 def selfsense_order(config):
     """The self-sensing FIR's order: [selfsense].order, or (0) 200 where the rate is 4 kHz or more, else
-    the even order spanning 25 ms (at the serial link's 2 kHz: 50 ms of group delay would be 200's)."""
+    the even order of 25 ms group delay (at the serial link's 2 kHz 100: 200 would delay by 50 ms).
+    ConfigError below 800 Hz without an order of the config's own: the derived filter would be too short
+    (order 14 at 272 Hz put the self-sensed 1X 68 % off)."""
     given = config.selfsense.order
-    return given if given > 0 else min(ORDER_DEFAULT, 2 * round(0.025 * config.loop.rate_hz))
+    if given > 0:
+        return given
+    rate = config.loop.rate_hz
+    if rate < LOWEST_DERIVED_RATE_HZ:
+        raise ConfigError(f"[loop].rate_hz {rate:g} Hz: the self-sensing filter is derived from the rate from "
+                          f"{LOWEST_DERIVED_RATE_HZ:g} Hz up (order 40 there); below, set [selfsense].order and "
+                          "pass_hi_hz yourself")
+    return min(ORDER_DEFAULT, 2 * round(0.025 * rate))
 
 
 def selfsense_pass_hi_hz(config):

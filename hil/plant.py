@@ -45,6 +45,7 @@ spec sensor with its noise, the noise-free stack elongation per actuator);
 names in :attr:`Plant.channels`, positions in :attr:`Plant.layout`.
 """
 
+import math
 from collections import namedtuple
 from dataclasses import dataclass, field
 
@@ -319,8 +320,9 @@ class Plant:
         if not keep.any():
             lowest_hz = float(np.sqrt(np.abs(values)).min() / (2 * np.pi))
             raise ValueError(f"no mode lies below max_mode_hz = {config.max_mode_hz:g} Hz: the rotor's first mode is "
-                             f"at {lowest_hz:.1f} Hz, which a rate of at least {lowest_hz / STABLE_MODE_FRACTION:.0f} "
-                             f"Hz can step (max_mode_hz <= {STABLE_MODE_FRACTION:g} x rate_hz)")
+                             f"at {lowest_hz:.1f} Hz, which a rate of at least "
+                             f"{math.ceil(lowest_hz / STABLE_MODE_FRACTION):d} Hz can step (max_mode_hz <= "
+                             f"{STABLE_MODE_FRACTION:g} x rate_hz)")
         values, shapes = values[keep], shapes[:, keep]
         self.mode_frequencies_hz = np.sqrt(values) / (2 * np.pi)
 

@@ -43,6 +43,7 @@ from rt import loop
 from rt.build import build
 from dsp.clock import monotonic_ns, sleep_until_ns
 from hil.config import RigConfig
+from hil.outputs import OutputError, check_output_path
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.markdown import write_section
 from rt.runner import LoopRun, acquire_realtime, loop_cpu
@@ -222,6 +223,13 @@ def main(argv=None):
     parser.add_argument("--ticks", type=int, default=50_000, help="--parts: ticks per part and round (default 50000)")
     parser.add_argument("--rounds", type=int, default=7, help="--parts: rounds, parts alternating (default 7)")
     args = parser.parse_args(argv)
+    for flag, path in (("--json", args.json), ("--write", args.write)):
+        if path is not None:  # before measuring: a result that cannot be written would be lost after it
+            try:
+                check_output_path(path, flag)
+            except OutputError as error:
+                print(f"rt-bench: {error}", file=sys.stderr)
+                return 2
     given = set(argv if argv is not None else sys.argv[1:])
     if args.parts and any(flag.split("=")[0] == "--duration" for flag in given):
         print("rt-bench: --duration has no effect with --parts (it times --ticks ticks per part)", file=sys.stderr)

@@ -12,6 +12,8 @@ def write_section(path, begin, end, text, heading):
     text = f"{begin}\n{text}\n{end}"
     old = path.read_text() if path.exists() else "# Benchmarks\n"
     if begin in old:
+        if end not in old.split(begin, 1)[1]:
+            raise ValueError(f"{path}: {begin} without {end} after it: the section's end was edited away")
         new = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: text, old, flags=re.S)
     else:
         new = old.rstrip("\n") + f"\n\n## {heading}\n\n" + text + "\n"

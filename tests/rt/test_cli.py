@@ -87,6 +87,8 @@ def test_rt_bench_reports_floor_loop_and_naive(tmp_path, capsys):
     assert bench_main(["--duration", "0.2", "--write", str(md)]) == 0  # a second write replaces the section
     assert md.read_text().count("<!-- rt-bench:begin -->") == 1
     assert bench_main(["--duration", "0"]) == 2
+    assert bench_main(["--duration", "0.2", "--write", str(tmp_path / "missing" / "B.md")]) == 2  # before measuring
+    assert "--write " in capsys.readouterr().err
 
 
 def test_identified_selfsense_table_from_the_config_file_is_used(tmp_path, capsys):
@@ -136,10 +138,13 @@ def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
         handle.attrs["rate_hz"] = recording.rate_hz
         handle.attrs["config"] = json.dumps(recording.config)
         handle.create_dataset("ticks", data=ticks).attrs["columns"] = recording.columns
-    out, summary = tmp_path / "out.h5", tmp_path / "s.json"
+    out, summary, lenient = tmp_path / "out.h5", tmp_path / "s.json", tmp_path / "lenient.toml"
+    # real time on a loaded test machine: overruns must not latch a second fault of their own
+    lenient.write_text("[safety]\nmax_consecutive_overruns = 1000000\n")
     process = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "replay", "--recording", str(glitched),
                                 "--replay-pace", "original", "--quiet", "--record", str(out), "--summary-json",
-                                str(summary)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                str(summary), "--config", str(lenient)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     rows = 0
     while time.monotonic() < deadline and rows < 15_000 and process.poll() is None:  # 1 s past the glitch
@@ -150,9 +155,9 @@ def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
     os.kill(process.pid, signal.SIGUSR1)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 0, err
-    assert "SIGUSR1: cleared the fault at tick 500" in err  # tick 5000 or one after, as the loop latched it
     faults = json.loads(summary.read_text())["faults"]
-    assert len(faults) == 1 and faults[0]["cleared"] and faults[0]["tick"] in (5000, 5001)
+    assert len(faults) == 1 and faults[0]["cleared"] and faults[0]["tick"] in (5000, 5001)  # as the loop latched it
+    assert f"SIGUSR1: cleared the fault at tick {faults[0]['tick']} (" in err
 
 
 def test_the_self_sensing_band_follows_the_rate_where_the_config_does_not_set_it():
@@ -176,6 +181,8 @@ def test_the_serial_links_rate_runs_the_sim_and_self_senses_the_1x(tmp_path):
 
 
 def test_a_rate_the_plant_cannot_step_names_the_lowest_that_can(capsys):
+    import math
+
     import scipy.linalg
 
     from hil.rig import model_rotor
@@ -185,4 +192,10 @@ def test_a_rate_the_plant_cannot_step_names_the_lowest_that_can(capsys):
     assert main(["--rate", "123", "--duration", "1", "--pace", "fast", "--quiet", "--speed-rpm", "3000"]) == 2
     err = capsys.readouterr().err
     assert f"the rotor's first mode is at {first_mode_hz:.1f} Hz, which a rate of at least " \
-           f"{first_mode_hz / 0.4:.0f} Hz can step" in err
+           f"{math.ceil(first_mode_hz / 0.4)} Hz can step" in err
+
+
+def test_a_rate_too_low_for_the_derived_self_sensing_filter_is_refused_with_the_way_out(capsys):
+    assert main(["--rate", "600", "--duration", "1", "--pace", "fast", "--quiet", "--speed-rpm", "3000"]) == 2
+    assert ("[loop].rate_hz 600 Hz: the self-sensing filter is derived from the rate from 800 Hz up (order 40 "
+            "there); below, set [selfsense].order and pass_hi_hz yourself") in capsys.readouterr().err
