@@ -56,8 +56,13 @@ class _Steps:
         self.parsers = {}
 
     def add_parser(self, name, **options):
+        options.setdefault("epilog", STEP_EXIT_STATUS)
         self.parsers[name] = self.subparsers.add_parser(name, **options)
         return self.parsers[name]
+
+
+STEP_EXIT_STATUS = ("Exit status: 0 done, 1 done but flagged (the reason printed; the file written), 2 bad input "
+                    "(one line, nothing written).")
 
 
 STEP_PARSERS = {}  # step name -> its argparse parser, filled by parser()
@@ -144,7 +149,10 @@ def parser():
     update.add_argument("--report", metavar="UPDATE.json", help="start and updated values, objective before/after")
     update.add_argument("--plot", metavar="FRF.png", help="measured FRFs and the model before and after")
 
-    every = steps.add_parser("all", help="run every excitation and every step, write the rig config")
+    every = steps.add_parser("all", help="run every excitation and every step, write the rig config",
+                             epilog="Exit status: 0 every step done, 1 a step flagged its result (listed at the "
+                                    "end), 2 a step failed or the input was bad (the reason in one line; the "
+                                    "steps before it keep their files).")
     every.add_argument("--driver", default="sim", choices=("sim", "can", "serial"),
                        help="what the runs go through (default sim; can/serial need the DAQ and [driver] in --config)")
     every.add_argument("--config", help="the rig config to start from (also the config the result is based on)")

@@ -20,3 +20,16 @@ def test_help_states_the_exit_statuses_without_markup(name, capsys):
     assert text.startswith(f"usage: {name}") and "Exit status" in text
     for markup in ("``", "**", "<!--", ":mod:", ":func:"):
         assert markup not in text, f"{name} --help shows {markup!r}"
+
+
+def test_every_rt_identify_step_states_its_exit_statuses(capsys):
+    from rt.identify_cli import STEP_PARSERS, main, parser
+
+    parser()
+    assert {"chirp", "antiresonance", "permittivity", "gain", "secondary-path", "config", "update", "all"} <= \
+        set(STEP_PARSERS)
+    for step in STEP_PARSERS:
+        with pytest.raises(SystemExit):
+            main([step, "--help"])
+        text = capsys.readouterr().out
+        assert text.startswith(f"usage: rt-identify {step}") and "Exit status: 0 " in text, step
