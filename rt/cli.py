@@ -28,10 +28,11 @@ import threading
 from pathlib import Path
 
 from dsp.safety import MODE_STOPPING
-from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, SimSection, load_config, overlay
+from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
 from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
 from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
+from rt.runner import sim_unbalances
 
 
 def _ramp(text):
@@ -262,9 +263,8 @@ def describe_unbalances(unbalances):
         return None
     test = [u for u in unbalances["test"] if u["gmm"] > 0]
     said = "; ".join(f"{u['ring']} {u['gmm']:g} g mm at {u['deg']:g} deg" for u in test) or "none"
-    default = [dict(u, deg=float(u.get("deg", 0.0)), gmm=float(u["gmm"])) for u in SimSection().unbalances]
     hint = (" (the sim's default: a reference run needs --unbalance ring=2,gmm=0)"
-            if unbalances["test"] == default else "")
+            if unbalances["test"] == sim_unbalances(RigConfig())["test"] else "")
     return (f"sim test unbalances: {said}{hint}; the rotor's own residual {unbalances['residual_gmm']:g} g mm "
             "([sim].residual_gmm)")
 

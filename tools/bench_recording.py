@@ -4,6 +4,7 @@ Usage (from any folder; everything is written into a temporary folder and remove
 
     python tools/bench_recording.py [--rounds 4] [--duration 10]     # rt-loop with and without --record
     python tools/bench_recording.py --flushes 3600                     # the writer's flush cost as parts pile up
+    python tools/bench_recording.py --storage run.h5                   # other chunkings / levels of a recording
 
 The first form runs ``rt-loop --driver sim --duration D --controller ppf+fxlms`` in real time, in turn
 without and with ``--record`` (alternating, each in a fresh process), and prints a row per run: overruns,
@@ -22,6 +23,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 HERE = Path(__file__).resolve().parents[1]
 
@@ -93,12 +96,53 @@ def flush_cost(flushes):
         print(f"read back {ticks.shape[0]} rows of {flushes} parts: {time.perf_counter() - began:.2f} s")
 
 
+def storage(path):
+    """A compact recording's counts stored again with other chunkings and deflate levels, in memory: the bytes,
+    and the time to read the 13 columns rt-diag's phasors take (best of 3)."""
+    import io
+
+    import h5py
+
+    from hil.recording_file import encode_counts, open_recording
+
+    recording = open_recording(path)
+    if recording.scales is None:
+        raise SystemExit(f"bench_recording: {path} is not a compact recording")
+    counts, _ = encode_counts(recording.ticks(), recording.scales, np.nan_to_num(recording.offsets))
+    wanted = sorted(recording.columns.index(name) for name in recording.columns
+                    if name in ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
+                    or name.startswith(("virtual_", "command_")))
+    layouts = [("one column per chunk, 16384 rows, level 1 (rotorsense)", (16384, 1), 1),
+               ("one column per chunk, 16384 rows, level 4", (16384, 1), 4),
+               ("one column per chunk, 4096 rows, level 4", (4096, 1), 4),
+               ("every column in one chunk, 4096 rows, level 4", (4096, counts.shape[1]), 4)]
+    seconds = counts.shape[0] / recording.rate_hz
+    for label, chunks, level in layouts:
+        image = io.BytesIO()
+        with h5py.File(image, "w") as handle:
+            handle.create_dataset("ticks", data=counts, chunks=chunks, shuffle=True, compression="gzip",
+                                  compression_opts=level, fletcher32=True)
+        best = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            with h5py.File(image, "r") as handle:
+                for column in wanted:
+                    handle["ticks"][:, column]
+            best = min(best, time.perf_counter() - start)
+        print(f"{label}: {len(image.getvalue()) / seconds / 1e6:.3f} MB/s, {len(wanted)} columns read in {best:.2f} s")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=4, help="runs with and without --record (default 4 each)")
     parser.add_argument("--duration", type=float, default=10.0, help="seconds of loop time per run (default 10)")
     parser.add_argument("--flushes", type=int, help="time the writer's flushes instead, up to this many parts")
+    parser.add_argument("--storage", type=Path, metavar="RUN.h5",
+                        help="store a compact recording's counts with other chunkings and levels instead")
     args = parser.parse_args()
+    if args.storage:
+        storage(args.storage)
+        return
     if args.rounds < 1 or not args.duration > 0 or (args.flushes is not None and args.flushes < 1):
         raise SystemExit("bench_recording: --rounds, --duration and --flushes must be > 0")
     if args.flushes:

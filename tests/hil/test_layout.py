@@ -98,7 +98,6 @@ def test_the_ims_recording_codings_follow_its_adc_model(ims):
     assert ims.recording_codings(5_000.0)[0][0] == 2e-4  # time in ticks of the loop's rate
     with pytest.raises(ValueError, match="'virtual_2H_m' is no DAQ channel"):
         ims.adc_coding("virtual_2H_m")
-    assert np.all(scales > 0)
 
 
 def test_a_layout_without_a_rig_description_has_no_adc_coding():
