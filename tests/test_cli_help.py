@@ -1,6 +1,8 @@
 """Every command's --help, as pyproject.toml installs them: it states the exit statuses and carries no markup."""
 
 import importlib
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -33,3 +35,17 @@ def test_every_rt_identify_step_states_its_exit_statuses(capsys):
             main([step, "--help"])
         text = capsys.readouterr().out
         assert text.startswith(f"usage: rt-identify {step}") and "Exit status: 0 " in text, step
+
+
+TOOLS = sorted((Path(__file__).resolve().parents[1] / "tools").glob("*.py"))
+
+
+@pytest.mark.parametrize("tool", TOOLS, ids=[tool.name for tool in TOOLS])
+def test_every_tool_answers_help_from_another_folder(tool, tmp_path):
+    """tools/X.py run by its path from a folder outside the clone: --help does no work, states the exit statuses."""
+    done = subprocess.run([sys.executable, str(tool), "--help"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"usage: python tools/{tool.name}") and "Exit status" in done.stdout
+    assert "``" not in done.stdout and "<!--" not in done.stdout
+    assert list(tmp_path.iterdir()) == []  # nothing written where it ran

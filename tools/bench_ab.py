@@ -1,20 +1,20 @@
 """Tick cost of this source tree against another one (an earlier commit), side by side in alternating runs.
 
-Usage::
+Usage:
 
     git clone -q . /tmp/before && git -C /tmp/before checkout -q <commit>   # the build to compare with
     python tools/bench_ab.py --baseline /tmp/before [--rounds 9] [--ticks 50000]
     python tools/bench_ab.py --baseline /tmp/before --cli [--duration 10]
 
-``--cli`` times the command a user runs instead: ``rt-loop --driver sim --pace fast --duration D
---controller ppf+fxlms`` (the IMS preset at its default 8000 rpm) in each tree, and reports the
+`--cli` times the command a user runs instead: `rt-loop --driver sim --pace fast --duration D
+--controller ppf+fxlms` (the IMS preset at its default 8000 rpm) in each tree, and reports the
 real-time factor and the median tick compute time of its summary.
 
 Each round starts one fresh process per tree, in alternating order: it builds the IMS preset's loop
 (sim driver, 8000 rpm, PPF + FxLMS 2x2 on, pace fast), compiles it (numba's cache of that tree), then
-times the compiled ``run_loop`` over ``--ticks`` ticks three times and reports the fastest. The table gives
+times the compiled `run_loop` over `--ticks` ticks three times and reports the fastest. The table gives
 the median over rounds of the per-tick cost and the ratio this / baseline, with the spread. Nothing is
-written; both trees' numba caches live in their own ``__pycache__`` folders.
+written; both trees' numba caches live in their own `__pycache__` folders.
 """
 
 import argparse
@@ -74,7 +74,8 @@ def measure(tree, ticks):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/bench_ab.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 measured; 1 a run or the probe failed, or --baseline is not a rotorsense tree (one line).")
     parser.add_argument("--baseline", type=Path, required=True, help="the source tree to compare with")
     parser.add_argument("--rounds", type=int, default=9)
     parser.add_argument("--ticks", type=int, default=50_000)

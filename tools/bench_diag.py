@@ -2,11 +2,11 @@
 
     python tools/bench_diag.py --baseline /tmp/before --work /tmp/bench_diag [--rounds 5]
 
-Each tree records the documented pair into its own folder under ``--work`` (once: kept for later calls),
-then ``python -m diag.cli case.h5 --reference ref.h5`` of each tree runs in turn, ``--rounds`` times after
+Each tree records the documented pair into its own folder under `--work` (once: kept for later calls),
+then `python -m diag.cli case.h5 --reference ref.h5` of each tree runs in turn, `--rounds` times after
 one warm-up each (the warm-up compiles or loads the numba cache), and the wall times' medians and their
-ratio are printed with the result lines, which must agree. ``--baseline``: a checkout of another commit
-(``git clone -q . /tmp/before && git -C /tmp/before checkout -q COMMIT``), run with this interpreter.
+ratio are printed with the result lines, which must agree. `--baseline`: a checkout of another commit
+(`git clone -q . /tmp/before && git -C /tmp/before checkout -q COMMIT`), run with this interpreter.
 """
 
 import argparse
@@ -49,7 +49,8 @@ def diagnose(tree, folder):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/bench_diag.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 measured; 1 a recording or rt-diag failed in a tree (its stderr follows); 2 bad flags.")
     parser.add_argument("--baseline", type=Path, required=True, help="a checkout of the commit to compare with")
     parser.add_argument("--work", type=Path, required=True, help="folder for the recordings (about 0.9 GB: the baseline's are float64)")
     parser.add_argument("--rounds", type=int, default=5)

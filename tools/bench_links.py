@@ -12,7 +12,7 @@
    command block handed to the bus) p50/p99, the 1X reduction of the true 2H
    displacement 0.5 s before the end against before switch-on, and what was lost.
 
-Medians over ``--repeats`` runs; the machine is shared, so read the ratios.
+Medians over `--repeats` runs; the machine is shared, so read the ratios.
 """
 
 import argparse
@@ -95,7 +95,8 @@ def closed_loop(kind, pace, seconds, delay_blocks):
 
 
 def main():
-    p = argparse.ArgumentParser()
+    p = argparse.ArgumentParser(prog="python tools/bench_links.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Exit status: 0 measured; 2 bad flags.")
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
     print("| measurement | CAN FD over python-can virtual (5 kHz, 2 samples/block) | MAVLink 2 over a pty (2 kHz, 5 samples/block) |")

@@ -1,8 +1,9 @@
 """Localisation cost: all 57 nodes x 5 speeds x 4 stack sensors, model rows cached, LS and WLS (IRLS).
 
-Usage: ``python tools/bench_localise.py`` prints the BENCHMARKS.md rows (medians of repeated runs).
+Usage: `python tools/bench_localise.py` prints the BENCHMARKS.md rows (medians of repeated runs).
 """
 
+import argparse
 import time
 
 import numpy as np
@@ -51,5 +52,13 @@ def main():
     print(f"| WLS (Huber IRLS, Tukey-median scale) at all 57 nodes (located {robust.location}) | {wls * 1e3:.0f} ms | <= 10 ms |")
 
 
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/bench_localise.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed.")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
+    parse_args()
     main()

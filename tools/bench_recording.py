@@ -1,15 +1,15 @@
 """What recording costs the loop, and what the recording costs on disk: side by side, alternating.
 
-Usage (from any folder; everything is written into a temporary folder and removed)::
+Usage (from any folder; everything is written into a temporary folder and removed):
 
     python tools/bench_recording.py [--rounds 4] [--duration 10]     # rt-loop with and without --record
     python tools/bench_recording.py --flushes 3600                     # the writer's flush cost as parts pile up
     python tools/bench_recording.py --storage run.h5                   # other chunkings / levels of a recording
 
-The first form runs ``rt-loop --driver sim --duration D --controller ppf+fxlms`` in real time, in turn
-without and with ``--record`` (alternating, each in a fresh process), and prints a row per run: overruns,
+The first form runs `rt-loop --driver sim --duration D --controller ppf+fxlms` in real time, in turn
+without and with `--record` (alternating, each in a fresh process), and prints a row per run: overruns,
 tick compute p99 / p99.9 / max, and for the recorded runs the rows written, lost and not recorded and the
-bytes per second of loop time on disk (index and parts). The second writes ``--flushes`` one-second parts
+bytes per second of loop time on disk (index and parts). The second writes `--flushes` one-second parts
 of 10 rows through hil.recording_file.RecordingWriter and prints the time of a flush (the part, then the
 index; both fsynced) at a few part counts, then the time to read it all back.
 """
@@ -133,7 +133,8 @@ def storage(path):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/bench_recording.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 measured; 1 a run failed or a recording is not compact (one line); 2 bad flags.")
     parser.add_argument("--rounds", type=int, default=4, help="runs with and without --record (default 4 each)")
     parser.add_argument("--duration", type=float, default=10.0, help="seconds of loop time per run (default 10)")
     parser.add_argument("--flushes", type=int, help="time the writer's flushes instead, up to this many parts")

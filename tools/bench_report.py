@@ -1,6 +1,6 @@
 """Turn a pytest-benchmark JSON of tests/benchmarks into the kernel table of BENCHMARKS.md.
 
-Usage::
+Usage:
 
     pytest tests/benchmarks --benchmark-enable --benchmark-json=.benchmarks/dsp.json
     python tools/bench_report.py .benchmarks/dsp.json [--write BENCHMARKS.md]
@@ -83,7 +83,8 @@ def section(data, command):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/bench_report.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed (and written); 1 the JSON cannot be read; 2 bad flags.")
     parser.add_argument("json", type=Path, help="pytest-benchmark JSON file")
     parser.add_argument("--write", type=Path, help="replace the dsp section of this markdown file")
     parser.add_argument(

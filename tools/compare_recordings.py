@@ -1,15 +1,15 @@
 """How far this tree's recordings are from another tree's: the IMS regression runs in both, column by column.
 
-Usage::
+Usage:
 
     git clone -q . /tmp/before && git -C /tmp/before checkout -q <commit>   # the build to compare with
     python tools/compare_recordings.py --baseline /tmp/before
     python tools/compare_recordings.py --baseline /tmp/before --write-reference ims_reference.npz
 
-Runs the two fixed-seed runs of ``tests/rt/test_ims_regression.py`` (controller off for 1 s and
+Runs the two fixed-seed runs of `tests/rt/test_ims_regression.py` (controller off for 1 s and
 PPF + FxLMS for 2 s, seed 3, pace fast) in a fresh process per tree and prints, per run, whether the
 rows are bit-identical and the largest difference of each column relative to that column's largest
-magnitude (the worst six). ``--write-reference PATH`` also writes the baseline's rows in the form
+magnitude (the worst six). `--write-reference PATH` also writes the baseline's rows in the form
 that test reads (every 100th row, the stop ramp's rows, each column's largest magnitude); nothing
 else is written but temporary files.
 """
@@ -76,7 +76,8 @@ def write_reference(recorded, path):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/compare_recordings.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 compared; 1 the runs failed in a tree or a path is wrong (one line); 2 bad flags.")
     parser.add_argument("--baseline", type=Path, required=True, help="the source tree to compare with")
     parser.add_argument("--write-reference", type=Path, metavar="PATH",
                         help="also write the baseline's rows as the IMS regression test's reference (.npz)")

@@ -2,7 +2,7 @@
 
 ROSS is an independent open-source rotordynamics code; it is not a runtime
 dependency (it is heavy and needs plotly < 6). Run in an environment that has
-both::
+both:
 
     python -m venv /tmp/ross && /tmp/ross/bin/pip install ross-rotordynamics 'plotly<6' -e .
     /tmp/ross/bin/python tools/compare_ross.py
@@ -12,6 +12,7 @@ exits 1 if any of the first six differ by more than 1 %. The output is
 recorded in docs/rotor-model.md.
 """
 
+import argparse
 import sys
 
 import numpy as np
@@ -50,6 +51,12 @@ def ross_model():
 
 
 def main():
+    try:
+        import ross  # noqa: F401
+    except ImportError:
+        print("compare_ross: needs ROSS in this environment (see --help: pip install ross-rotordynamics "
+              "'plotly<6' -e .)", file=sys.stderr)
+        return 2
     ours = rotorsense_model()
     theirs = ross_model()
     worst = 0.0
@@ -68,5 +75,13 @@ def main():
     return 0 if worst <= 0.01 else 1
 
 
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/compare_ross.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 agree within 1 %; 1 a frequency differs by more; 2 ROSS is not installed.")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
+    parse_args()
     sys.exit(main())

@@ -1,7 +1,7 @@
 """Thesis Table 6.2 through the whole HIL chain: 100 g mm at 0 deg on each ring, five stationary speeds.
 
-Usage: ``python tools/diag_table_6_2.py [--out folder]``. Records a reference and one case per ring with
-``rt-loop --pace fast --steps-rpm 8000,...,12000`` (each with its own noise seed), takes 1X phasors of the
+Usage: `python tools/diag_table_6_2.py [--out folder]`. Records a reference and one case per ring with
+`rt-loop --pace fast --steps-rpm 8000,...,12000` (each with its own noise seed), takes 1X phasors of the
 virtual (self-sensed) displacement, and estimates with LS and WLS, clean and with the thesis's outliers
 (operating point 2 x0.5 at +45 deg, operating point 4 x2 at +135 deg). Prints the markdown table of
 docs/diagnosis.md.
@@ -59,7 +59,8 @@ def table(folder):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/diag_table_6_2.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed; non-zero when a run or the diagnosis failed.")
     parser.add_argument("--out", type=Path, help="keep the recordings in this folder")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:

@@ -1,11 +1,12 @@
 """Thesis Table 6.3 cases in the HIL with noise and a stated model mismatch, next to the thesis's Table 6.4.
 
-Usage: ``python tools/diag_table_6_3.py``. The plant differs from the reference model by
-+3 % stiffness, +20 % damping and -2 % mass (``[sim] perturb_*``); the diagnosis uses the unperturbed
+Usage: `python tools/diag_table_6_3.py`. The plant differs from the reference model by
++3 % stiffness, +20 % damping and -2 % mass (`[sim] perturb_*`); the diagnosis uses the unperturbed
 preset. Cases 1-8 (rings 1-3; the thesis left ring 4 out, see docs/diagnosis.md), five stationary speeds
 8000-12000 rpm, virtual sensors, WLS. Prints the markdown table of docs/diagnosis.md.
 """
 
+import argparse
 import tempfile
 from pathlib import Path
 
@@ -58,5 +59,13 @@ def main():
                   f"{thesis[0]}, {thesis[1]}, {thesis[2]} |")
 
 
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/diag_table_6_3.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed; non-zero when a run or the diagnosis failed (the traceback says which).")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
+    parse_args()
     main()

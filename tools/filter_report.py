@@ -1,9 +1,10 @@
 """Print the filter trade-off tables of docs/filters.md from the designs in dsp/.
 
-Usage: ``python tools/filter_report.py`` (markdown to stdout). Every number in
+Usage: `python tools/filter_report.py` (markdown to stdout). Every number in
 docs/filters.md comes from this script; rerun it after changing a design.
 """
 
+import argparse
 import numpy as np
 
 from dsp import fir, iir
@@ -86,5 +87,13 @@ def main():
     print(quadrature_rows())
 
 
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/filter_report.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed.")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
+    parse_args()
     main()

@@ -9,6 +9,7 @@ model fitted the same way (permittivity), the minimum of its model's FRF
 through the chain (the plant is the unperturbed IMS preset).
 """
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -27,8 +28,16 @@ from rt.build import build  # noqa: E402
 from hil.config import RigConfig  # noqa: E402
 
 
+REQUIRED = ("antiresonance.json", "permittivity.json", "gain.json", "secondary_path.npz")
+
+
 def main(folder):
     folder = Path(folder)
+    missing = [name for name in REQUIRED if not (folder / name).is_file()]
+    if missing:
+        print(f"ident_report: {folder} lacks {', '.join(missing)}: give the --out-dir of "
+              "`rt-identify all --driver sim --out-dir FOLDER`", file=sys.stderr)
+        return 2
     config = RigConfig()
     rate = config.loop.rate_hz
     rotor = model_rotor(config)
@@ -71,5 +80,14 @@ def main(folder):
               f"{np.max(np.abs(np.angle(ratio[found.table.freq_hz > 100], deg=True))):.2f} deg")
 
 
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/ident_report.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed; 2 when the folder lacks a file rt-identify all writes.")
+    parser.add_argument("folder", nargs="?", default="identified", type=Path,
+                        help="the --out-dir of rt-identify all (default: identified)")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "identified")
+    sys.exit(main(parse_args().folder))

@@ -1,6 +1,6 @@
 """The two closed-loop demonstrations of docs/loop-demos.md, run through the same code path as rt-loop.
 
-Usage: ``python tools/loop_demos.py --out FOLDER`` (needs the plot extra).
+Usage: `python tools/loop_demos.py --out FOLDER` (needs the plot extra).
 Prints the numbers quoted in docs/loop-demos.md and writes its two PNGs.
 
 1. PPF on a 4000 -> 8000 rpm run-up in 18 s (thesis Fig 4.12): envelope of
@@ -83,7 +83,8 @@ def fxlms_switch_on():
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/loop_demos.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed and written; non-zero when a run failed or matplotlib is missing.")
     parser.add_argument("--out", type=Path, required=True,
                         help="folder for the PNGs (made if missing; docs/img holds the documented ones)")
     args = parser.parse_args()

@@ -1,6 +1,6 @@
 """What the HIL plant's modal reduction costs: kept modes and FRF error against the full FE model.
 
-Usage: ``python tools/plant_report.py [--max-mode-hz 2500]``; prints the
+Usage: `python tools/plant_report.py [--max-mode-hz 2500]`; prints the
 markdown table recorded in docs/rotor-model.md.
 """
 
@@ -23,7 +23,8 @@ PAIRS = [
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python tools/plant_report.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed; 2 bad flags.")
     parser.add_argument("--max-mode-hz", type=float, default=2500.0)
     parser.add_argument("--speed-rpm", type=float, default=0.0)
     args = parser.parse_args()

@@ -1,13 +1,14 @@
 """Refit the TUNED parameters of hil/presets/ims_testbench.toml to the rig's targets.
 
-Usage: ``python tools/tune_ims_preset.py`` prints the fitted values and the
+Usage: `python tools/tune_ims_preset.py` prints the fitted values and the
 targets they reach; copy them into the preset by hand (with their comments).
-``python tools/tune_ims_preset.py --report`` prints what the shipped preset reaches.
+`python tools/tune_ims_preset.py --report` prints what the shipped preset reaches.
 
 Targets (DESIGN.md section 5): natural frequencies at standstill 109 and
 220 Hz, first forward critical at 6500 rpm, anti-resonance of 2H near 110 Hz.
 """
 
+import argparse
 import copy
 import sys
 import tomllib
@@ -75,8 +76,8 @@ def report():
           f"first forward critical {critical:.0f} rpm; 2H anti-resonance {anti:.1f} Hz")
 
 
-def main():
-    if "--report" in sys.argv[1:]:
+def main(report_only=False):
+    if report_only:
         report()
         return
     base = tomllib.loads(preset_path().read_text())
@@ -95,5 +96,13 @@ def main():
     print("relative errors (f1, f2, anti-resonance/2, critical):", np.round(residuals(solution.x, base), 4))
 
 
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/tune_ims_preset.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 fitted (or reported).")
+    parser.add_argument("--report", action="store_true", help="print what the shipped preset reaches; fit nothing")
+    return parser.parse_args(argv)
+
+
 if __name__ == "__main__":
-    main()
+    main(parse_args().report)
