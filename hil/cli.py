@@ -6,13 +6,17 @@ Examples::
     rt-model my_rotor.toml --speeds-rpm 0,3000,6000 --json
     rt-model ims_testbench --campbell campbell.png --max-rpm 17700
     rt-model ims_testbench --frf voltage:2H strain_2H --png frf.png --speed-rpm 0
+    rt-model ims_testbench --write-spec my_rig.toml                      # a rig description to edit
+    rt-model ims_testbench --scale stack_stiffness=1.15 --write-spec stiffer.toml
 
 Exits 0 on success, 2 with a one-line reason on bad input.
 """
 
 import argparse
 import json
+import math
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +24,9 @@ import numpy as np
 from hil.outputs import OutputError, check_plot_output
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
-from hil.spec import SpecError, read_spec
+from hil.config import dump_toml
+from hil.spec import SpecError, parse_spec, read_spec
+from hil.spec_parameters import PARAMETERS, SpecParameterError, scale_spec_document
 
 
 def _speeds(text):
@@ -52,15 +58,61 @@ def parser():
     p.add_argument("--freq-hz", default="5:400:0.5", help="FRF grid START:STOP:STEP in Hz (default 5:400:0.5)")
     p.add_argument("--speed-rpm", type=float, default=0.0, help="rotor speed for the FRF (default 0)")
     p.add_argument("--png", type=Path, help="with --frf: draw magnitude and phase to this PNG")
+    p.add_argument("--scale", action="append", default=[], metavar="PARAM=FACTOR",
+                   help="scale a parameter group of the spec before anything else (repeatable; parameters: "
+                        + ", ".join(PARAMETERS) + "); e.g. --scale stack_stiffness=1.15")
+    p.add_argument("--write-spec", type=Path, metavar="OUT.toml",
+                   help="write the spec (scaled, with --scale) as TOML: a rig description to edit, or the "
+                        "perturbed start of an rt-identify update study; an existing file is not replaced")
     return p
 
 
-def _load(name):
+def _factors(scales):
+    """{parameter: factor} of the --scale PARAM=FACTOR options."""
+    factors = {}
+    for text in scales:
+        name, _, value = text.partition("=")
+        try:
+            factor = float(value)
+        except ValueError:
+            raise SpecError(f"--scale must be PARAM=FACTOR, got {text!r}") from None
+        if not math.isfinite(factor) or factor <= 0:
+            raise SpecError(f"--scale {name}: the factor must be a finite number > 0, got {value}")
+        if name in factors:
+            raise SpecError(f"--scale {name} given twice")
+        factors[name] = factor
+    return factors
+
+
+def _load(name, factors=None, write_to=None):
+    """The RotorModel of spec ``name`` with ``factors`` applied; with ``write_to``, that spec written as TOML."""
     try:
         path = resolve_spec(name)
     except FileNotFoundError as error:
         raise SpecError(str(error).strip('"')) from None
-    return RotorModel(read_spec(path))
+    if not factors and write_to is None:
+        return RotorModel(read_spec(path))
+    try:
+        with open(path, "rb") as handle:
+            document = tomllib.load(handle)
+    except (OSError, tomllib.TOMLDecodeError) as error:
+        raise SpecError(f"{path}: {error}") from None
+    try:
+        document = scale_spec_document(document, factors or {})
+    except SpecParameterError as error:
+        raise SpecError(f"--scale {error}") from None
+    scaled = ", ".join(f"{n} x{f:g}" for n, f in (factors or {}).items())
+    spec = parse_spec(document, f"{path}" + (f" ({scaled})" if scaled else ""))
+    if write_to is not None:
+        header = f"written by rt-model from {path}" + (f", scaled: {scaled}" if scaled else "")
+        try:
+            with open(write_to, "x") as handle:
+                handle.write(dump_toml(document, header) + "\n")
+        except FileExistsError:
+            raise SpecError(f"--write-spec {write_to} exists; remove it or give another name") from None
+        except OSError as error:
+            raise SpecError(f"--write-spec {write_to}: {error.strerror}") from None
+    return RotorModel(spec)
 
 
 def _grid(text):
@@ -133,7 +185,7 @@ def run(args, out):
                 check_plot_output(path, flag)
             except OutputError as error:
                 raise SpecError(str(error)) from None
-    rotor = _load(args.spec)
+    rotor = _load(args.spec, _factors(args.scale), args.write_spec)
     if args.modes < 1:
         raise SpecError(f"--modes must be >= 1, got {args.modes}")
     table = [rotor.natural_frequencies_hz(speed)[: args.modes] for speed in args.speeds_rpm]
@@ -158,6 +210,8 @@ def run(args, out):
         json.dump(result, out)
         out.write("\n")
         return
+    if args.write_spec:
+        out.write(f"wrote {args.write_spec}" + (f" ({', '.join(args.scale)})" if args.scale else "") + "\n")
     out.write(f"{rotor.spec.name}: {rotor.shaft_nodes} nodes, {rotor.n_dof} DOF, "
               f"rotor mass {rotor.total_mass_kg():.2f} kg\n")
     out.write("damped natural frequencies (Hz)\n")

@@ -20,7 +20,7 @@ global search, the family of the thesis's genetic algorithm) over the
 parameters' bounds, started from the spec's own values (they are part of the
 first population), then polished by L-BFGS-B.
 
-Parameters (:data:`PARAMETERS`) scale groups of fields of the spec's TOML
+Parameters (:data:`hil.spec_parameters.PARAMETERS`) scale groups of fields of the spec's TOML
 document: all disks' masses, their inertias, the passive bearings'
 stiffnesses, the stack stiffness, the disc springs, the ball bearings of the
 active bearing, the materials' Young's modulus, and the Rayleigh damping
@@ -37,71 +37,11 @@ from diag.ident.frf import refined_extremum_hz
 from hil.layout import actuator_column
 from hil.rotor import RotorModel
 from hil.spec import parse_spec
+from hil.spec_parameters import PARAMETERS, SpecParameterError, scale_spec_document, scaled_spec, start_value
 
 
-class UpdatingInputError(ValueError):
+class UpdatingInputError(SpecParameterError):
     """A parameter, bound or measurement the updating cannot use; the message names it."""
-
-
-# Where each parameter lives in a spec TOML document ("*": every item of a list or table). The one
-# description of the parameters: the optimiser scales these fields and parses the document again, so the
-# spec it evaluates and the spec it writes cannot differ.
-PARAMETERS = {
-    "disk_mass": [("disks", "*", "mass_kg")],
-    "disk_inertia": [("disks", "*", "polar_inertia_kgm2"), ("disks", "*", "transverse_inertia_kgm2")],
-    "bearing_stiffness": [("bearings", "*", key) for key in ("kyy", "kzz", "kyz", "kzy")],
-    "stack_stiffness": [("active_bearings", "*", "stack_stiffness_n_per_m")],
-    "disc_spring_stiffness": [("active_bearings", "*", "disc_spring_stiffness_n_per_m")],
-    "ball_bearing_stiffness": [("active_bearings", "*", "ball_bearing_stiffness_n_per_m")],
-    "youngs_modulus": [("materials", "*", "youngs_modulus_pa")],
-    "damping_alpha": [("damping", "alpha_per_s")],
-    "damping_beta": [("damping", "beta_s")],
-}
-
-
-def _fields(node, path):
-    """(container, key) of every field ``path`` names in ``node``."""
-    if not path:
-        return []
-    head, rest = path[0], path[1:]
-    if head == "*":
-        items = node if isinstance(node, list) else list(node.values()) if isinstance(node, dict) else []
-        return [found for item in items for found in _fields(item, rest)]
-    if not isinstance(node, dict) or head not in node:
-        return []
-    return [(node, head)] if not rest else _fields(node[head], rest)
-
-
-def _parameter(name):
-    if name not in PARAMETERS:
-        raise UpdatingInputError(f"unknown parameter {name!r} (parameters: {', '.join(PARAMETERS)})")
-    return PARAMETERS[name]
-
-
-def start_value(document, name):
-    """The spec's value of a parameter (its first field), for bounds and reports."""
-    found = [f for path in _parameter(name) for f in _fields(document, path)]
-    if not found:
-        raise UpdatingInputError(f"{name}: the spec has no such field ({', '.join('.'.join(p) for p in PARAMETERS[name])})")
-    container, key = found[0]
-    return float(container[key])
-
-
-def scale_spec_document(document, factors):
-    """A deep copy of a spec TOML document (dict) with each parameter's fields scaled by its factor."""
-    import copy
-
-    document = copy.deepcopy(document)
-    for name, factor in factors.items():
-        for path in _parameter(name):
-            for container, key in _fields(document, path):
-                container[key] = float(container[key]) * float(factor)
-    return document
-
-
-def scaled_spec(document, factors, source="<updated spec>"):
-    """The :class:`hil.spec.RotorSpec` of the scaled document."""
-    return parse_spec(scale_spec_document(document, factors), source)
 
 
 @dataclass(frozen=True)

@@ -59,3 +59,47 @@ def test_bad_spec_file_names_field(tmp_path, capsys):
 def test_module_runs_as_a_program_with_help():
     done = subprocess.run([sys.executable, "-m", "hil.cli", "--help"], capture_output=True, text=True, check=True)
     assert "--campbell" in done.stdout and "voltage:ACTUATOR" in done.stdout
+
+
+def test_write_spec_copies_the_preset_and_scale_changes_what_it_describes(tmp_path, capsys):
+    """--write-spec gives a file with the preset's frequencies; --scale stack_stiffness=1.15 gives those of the
+    preset's TOML text with its stack stiffness edited by hand (the independent route)."""
+    from hil.presets import preset_path
+
+    copied, scaled = tmp_path / "my_rig.toml", tmp_path / "stiffer.toml"
+    assert main(["ims_testbench", "--write-spec", str(copied), "--json"]) == 0
+    preset = json.loads(capsys.readouterr().out.splitlines()[-1])["natural_frequencies_hz"]
+    assert main([str(copied), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["natural_frequencies_hz"] == preset
+
+    assert main(["ims_testbench", "--scale", "stack_stiffness=1.15", "--write-spec", str(scaled), "--json"]) == 0
+    from_flag = json.loads(capsys.readouterr().out.splitlines()[-1])["natural_frequencies_hz"]
+    text = preset_path().read_text()
+    assert text.count("stack_stiffness_n_per_m = 1.17e8") == 1
+    (tmp_path / "by_hand.toml").write_text(text.replace("stack_stiffness_n_per_m = 1.17e8",
+                                                        f"stack_stiffness_n_per_m = {1.17e8 * 1.15!r}"))
+    assert main([str(tmp_path / "by_hand.toml"), "--json"]) == 0
+    by_hand = json.loads(capsys.readouterr().out)["natural_frequencies_hz"]
+    assert from_flag == by_hand and from_flag != preset
+    assert main([str(scaled), "--json"]) == 0 and json.loads(capsys.readouterr().out)["natural_frequencies_hz"] == by_hand
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--scale", "colour=2"], "--scale unknown parameter 'colour' (parameters: disk_mass"),
+    (["--scale", "disk_mass"], "--scale must be PARAM=FACTOR, got 'disk_mass'"),
+    (["--scale", "disk_mass=0"], "--scale disk_mass: the factor must be a finite number > 0, got 0"),
+    (["--scale", "disk_mass=nan"], "--scale disk_mass: the factor must be a finite number > 0, got nan"),
+    (["--scale", "disk_mass=2", "--scale", "disk_mass=3"], "--scale disk_mass given twice"),
+])
+def test_bad_scales_exit_2_with_one_line(argv, message, capsys):
+    assert main(["ims_testbench", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"rt-model: {message}"), err
+
+
+def test_write_spec_never_replaces_a_file(tmp_path, capsys):
+    target = tmp_path / "mine.toml"
+    target.write_text("# my own rig\n")
+    assert main(["ims_testbench", "--write-spec", str(target)]) == 2
+    assert f"--write-spec {target} exists" in capsys.readouterr().err
+    assert target.read_text() == "# my own rig\n"
