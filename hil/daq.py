@@ -166,7 +166,8 @@ class FakeDaq:
                     self._go_safe(first + self.samples, watchdog=True)
                 block += 1
         except Exception as error:  # noqa: BLE001 - reported by the test or CLI that runs the DAQ
-            self.error = error
+            if not (self._stop.is_set() and isinstance(error, OSError)):
+                self.error = error  # an OSError once stopped is the endpoint closed under a blocked write
         self.elapsed_s = time.monotonic() - self.started_s
 
     def _go_safe(self, sample, watchdog=False):

@@ -33,7 +33,8 @@ SKIPPED = {
                                                "an install, then this suite)",
     ("loop.md", "rt-loop [--driver"): "rt-loop's synopsis (placeholders); test_docs_commands.py parses its flags",
 }
-NUMBER = re.compile(r"[+-]?\d+(?:\.\d+)?(?:e[+-]?\d+)?")
+# a number standing alone: "ring2", "2H" and "x1.15" are names, compared as words
+NUMBER = re.compile(r"(?<![A-Za-z_\d.])[+-]?\d+(?:\.\d+)?(?:e[+-]?\d+)?(?![A-Za-z_\d])")
 
 
 def skip_reason(block):
@@ -84,6 +85,9 @@ def test_the_matcher_takes_a_rounding_of_the_last_digit_and_nothing_else():
     assert not line_matches(shown, "detected; location ring2 (margin 42.35): 99.91 g mm at 0.15 deg, 3 operating points")
     assert not line_matches(shown, "detected; location ring3 (margin 42.33): 99.91 g mm at 0.15 deg, 3 operating points")
     assert not line_matches(shown, "detected; location ring2 (margin 42.33): 99.91 g mm at 0.15 deg, 5 operating points")
+    assert not line_matches("2H: 1.692 um, -49 %", "2V: 1.692 um, -49 %")
+    assert not line_matches("2H: 1.692 um, -49 %", "2H: 1.692 um, +49 %")
+    assert line_matches("2H: 1.692 um, -49 %", "2H:   1.693 um, -48 %")
     assert unmatched_output(["b 1.0", "...anything", "c 2"], "a\nb 1.1\nx\nc 3\nc 2\n") is None
     assert unmatched_output(["c 2", "b 1.0"], "b 1.0\nc 2\n") == "b 1.0"  # in order
 

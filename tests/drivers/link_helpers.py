@@ -20,10 +20,8 @@ def unique_channel():
 
 
 def link_config(driver_fields, rate_hz, **sections):
-    """A rig config for ``driver`` at ``rate_hz``; serial needs the self-sensing band below its Nyquist."""
+    """A rig config for ``driver`` at ``rate_hz`` (the self-sensing filter derived from the rate)."""
     cfg = RigConfig().replace("loop", rate_hz=rate_hz, duration_s=0.4, pace="fast")
-    if rate_hz < 3000:
-        cfg = cfg.replace("selfsense", pass_hi_hz=600.0)
     cfg = cfg.replace("driver", **driver_fields)
     for section, changes in sections.items():
         cfg = cfg.replace(section, **changes)

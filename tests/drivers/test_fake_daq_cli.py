@@ -12,7 +12,7 @@ from rt.cli import main
 
 
 def test_rt_loop_over_a_pty_against_rt_fake_daq_in_another_process(tmp_path):
-    (tmp_path / "rig.toml").write_text("[loop]\nrate_hz = 2000.0\n[selfsense]\npass_hi_hz = 600.0\n")
+    (tmp_path / "rig.toml").write_text("[loop]\nrate_hz = 2000.0\n")
     daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", "--link", "serial", "--config",
                             str(tmp_path / "rig.toml"), "--pace", "lockstep", "--drop-every", "10",
                             "--watchdog-ms", "500"], stdout=subprocess.PIPE, text=True)

@@ -155,7 +155,7 @@ def test_the_budget_check_refuses_an_impossible_rate_with_both_numbers(argv, mes
 
 
 def test_a_block_too_large_for_a_tunnel_message_is_refused_with_the_largest_that_fits(capsys, tmp_path):
-    (tmp_path / "rig.toml").write_text("[driver]\nsamples_per_block = 6\n[selfsense]\npass_hi_hz = 600.0\n")
+    (tmp_path / "rig.toml").write_text("[driver]\nsamples_per_block = 6\n")
     assert main(["--driver", "serial", "--device", "/dev/null", "--rate", "2000", "--quiet", "--config",
                  str(tmp_path / "rig.toml")]) == 2
     assert "a block of 6 samples is 152 bytes, a TUNNEL message holds 128: use at most 5" in capsys.readouterr().err

@@ -1,0 +1,101 @@
+"""docs/drivers.md's CAN and serial examples at their documented rates against rt-fake-daq, flags only.
+
+The commands are read from docs/drivers.md itself; no config file is written. Changed from the page, and
+why: the serial device is the pty rt-fake-daq prints (the page's /dev/ttyUSB0 is a real adapter); CAN runs
+on python-can's ``virtual`` interface with both ends in this process (the page's socketcan needs a vcan
+interface and root); the DAQ runs ``--pace lockstep`` (start-up against a DAQ already streaming in real
+time is issue 17's) and both ends get a ``--duration``. What must hold with the rate-derived defaults:
+the run ends normally, no sample is lost, no fault latches, and the self-sensed 1X at the first actuator
+agrees with the strain gauge's.
+"""
+
+import json
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from drivers.fake_daq_cli import main as fake_daq_main
+from rt.cli import main as rt_loop
+from tests.docs_blocks import ROOT
+from tests.drivers.link_helpers import unique_channel
+
+DRIVERS_MD = " ".join((ROOT / "docs" / "drivers.md").read_text().split())  # inline commands wrap lines
+LOOP_S = 2.0
+
+
+def documented(start):
+    """The words of the inline command of docs/drivers.md that starts with ``start`` (exactly one)."""
+    found = re.findall(r"`(" + re.escape(start) + r"[^`]*)`", DRIVERS_MD)
+    assert len(found) == 1, f"docs/drivers.md has {len(found)} commands starting {start!r}"
+    return shlex.split(found[0])
+
+
+def check_summary(path, rate_hz):
+    summary = json.loads(path.read_text())
+    # at the documented rate, none short; past the duration only the stop ramp (to the offset at the slew limit)
+    assert round(LOOP_S * rate_hz) <= summary["ticks"] < round((LOOP_S + 0.01) * rate_hz)
+    assert summary["faults"] == [] and summary["link"]["samples_lost"] == 0
+    one_x = summary["one_x"]
+    first = next(iter(one_x["virtual"]))
+    virtual, true = one_x["virtual"][first]["amplitude_um"], one_x["true"][first]["amplitude_um"]
+    assert true > 0.5  # the 1X of 100 g mm at 8000 rpm, about 1.7 um
+    assert abs(virtual / true - 1) < 0.05, (virtual, true)  # self-sensing holds at this rate's derived filter
+    return summary
+
+
+def test_the_serial_example_at_2_khz_against_rt_fake_daq_in_another_process(tmp_path):
+    daq_words = documented("rt-fake-daq --link serial")
+    loop_words = documented("rt-loop --driver serial")
+    assert "--rate" in daq_words and "--rate" in loop_words and "--config" not in daq_words + loop_words
+    daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", *daq_words[1:], "--pace", "lockstep"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        banner = daq.stdout.readline()
+        assert banner.startswith("fake DAQ on /dev/pts/"), banner + daq.stderr.read()
+        device = banner.split()[3].rstrip(":")
+        argv = [device if word == "/dev/ttyUSB0" else word for word in loop_words[1:]]
+        assert device in argv
+        status = rt_loop([*argv, "--duration", str(LOOP_S), "--quiet", "--summary-json", str(tmp_path / "s.json")])
+    finally:
+        daq.send_signal(signal.SIGINT)
+        out, err = daq.communicate(timeout=180)  # a cold cache: the DAQ compiles its plant step first
+    assert status == 0
+    assert daq.returncode == 0, err
+    summary = check_summary(tmp_path / "s.json", float(loop_words[loop_words.index("--rate") + 1]))
+    assert json.loads(out.strip().splitlines()[-1])["blocks_sent"] >= summary["link"]["blocks_received"]
+
+
+def test_the_can_example_at_5_khz_against_rt_fake_daq_on_the_virtual_bus(tmp_path):
+    channel = unique_channel()
+    daq_words = documented("rt-fake-daq --link can")
+    loop_words = documented("rt-loop --driver can")
+    assert "--config" not in daq_words + loop_words
+
+    def on_virtual(words):
+        swapped = {"socketcan": "virtual", "vcan0": channel, "can0": channel}
+        return [swapped.get(word, word) for word in words[1:]]
+
+    # the DAQ starts sending before rt-loop listens (its first blocks go unanswered, 20 ms each): a few blocks
+    # more than the loop takes, so that it never waits for a block that will not come
+    daq_argv = on_virtual(daq_words) + ["--pace", "lockstep", "--duration", str(LOOP_S + 0.05), "--watchdog-ms", "20"]
+    daq_status = []
+    daq = threading.Thread(target=lambda: daq_status.append(fake_daq_main(daq_argv)), daemon=True)
+    daq.start()
+    status = rt_loop([*on_virtual(loop_words), "--duration", str(LOOP_S), "--quiet",
+                      "--summary-json", str(tmp_path / "s.json")])
+    daq.join(timeout=60)
+    assert not daq.is_alive(), "rt-fake-daq did not end at its --duration"
+    assert status == 0 and daq_status == [0]
+    check_summary(tmp_path / "s.json", float(loop_words[loop_words.index("--rate") + 1]))
+
+
+@pytest.mark.parametrize("start", ["rt-fake-daq --link can", "rt-fake-daq --link serial", "rt-loop --driver can",
+                                   "rt-loop --driver serial"])
+def test_the_examples_name_their_rate(start):
+    words = documented(start)
+    assert words[words.index("--rate") + 1] in ("5000", "2000")
