@@ -214,7 +214,7 @@ class ControllerSection:
     ppf_gain: float = -2.0e12  # eq. A.1 g in V rad^2/s^2 per m: -49 % at the first resonance with ~60 V
     fxlms_actuators: tuple = ()
     fxlms_sensors: tuple = ()
-    fxlms_mu: float = 0.03
+    fxlms_mu: float = 0.0  # normalised step; 0: from the loop rate (fxlms_mu below), 0.03 at 10 kHz
     fxlms_gamma: float = 1e-6
     fxlms_on_s: float = 0.0
     fxlms_grid_hz: tuple = (40.0, 320.0, 2.0)
@@ -227,12 +227,41 @@ class ControllerSection:
             _rule(all(isinstance(v, str) and v for v in values) and len(set(values)) == len(values),
                   f"{where}.{name} must be distinct actuator names, got {list(values)!r}")
         _rule(self.fxlms_on_s >= 0, f"{where}.fxlms_on_s must be >= 0")
+        _rule(math.isfinite(self.fxlms_mu) and self.fxlms_mu >= 0,
+              f"{where}.fxlms_mu must be a finite step >= 0 (0: from the loop rate), got {self.fxlms_mu:g}")
         _rule(len(self.fxlms_grid_hz) == 3 and 0 < self.fxlms_grid_hz[0] < self.fxlms_grid_hz[1]
               and self.fxlms_grid_hz[2] > 0,
               f"{where}.fxlms_grid_hz must be [start_hz, stop_hz, step_hz], got {list(self.fxlms_grid_hz)!r}")
 
 
 EXCITATIONS = ("none", "chirp", "stepped_sine", "sine")
+
+
+FXLMS_MU_REFERENCE = 0.03  # the normalised step at 10 kHz (the FxLMS demo: -98.5 % in 7-8 s)
+FXLMS_MU_REFERENCE_RATE_HZ = 10_000.0
+FXLMS_MU_MAX = 0.5
+
+
+def fxlms_mu(config):
+    """The FxLMS normalised step: [controller].fxlms_mu, or (0) 0.03 x 10 kHz / the loop rate, at most 0.5.
+
+    The weights take one step per sample, so a step that suits 10 kHz would adapt 5x slower in seconds
+    at the serial link's 2 kHz; scaled with the rate, a switch-on settles in the same loop time at every
+    rate (0.06 at 5 kHz, 0.15 at 2 kHz). The cap keeps a very low rate's step well inside the normalised
+    step's stable range."""
+    given = config.controller.fxlms_mu
+    if given > 0:
+        return given
+    return min(FXLMS_MU_MAX, FXLMS_MU_REFERENCE * (FXLMS_MU_REFERENCE_RATE_HZ / config.loop.rate_hz))
+
+
+def speed_range_rpm(sim):
+    """(lowest, highest) shaft speed in rpm of the sim's speed program (steps, ramp or constant)."""
+    if sim.steps_rpm:
+        return float(min(sim.steps_rpm)), float(max(sim.steps_rpm))
+    if sim.ramp_rpm:
+        return float(min(sim.ramp_rpm[:2])), float(max(sim.ramp_rpm[:2]))
+    return float(sim.speed_rpm), float(sim.speed_rpm)
 
 
 @dataclass(frozen=True)

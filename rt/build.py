@@ -8,6 +8,7 @@ is the identification workflow's job. Every layout comes from the model
 spec's actuators and sensors (:class:`hil.layout.RigLayout`).
 """
 
+import math
 import dataclasses
 from dataclasses import dataclass
 
@@ -19,7 +20,7 @@ from drivers import DriverError, driver_class
 from drivers.canbus import formats
 from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
-from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz
+from hil.config import PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm
 from hil.layout import RigLayout
 from hil.plant import stack_charge_c
 from hil.rig import check_offsets, controller_channels, model_rotor, plant_config, plant_rotor, rig_layout
@@ -133,6 +134,24 @@ def self_sensing_bank(config, rotor):
     return chains, bank
 
 
+def check_one_x_in_band(config):
+    """ConfigError when the sim's speed program puts the 1X above the self-sensing band: the controllers act
+    on the virtual displacement, which the band-pass would attenuate there. (On a link the speed is the
+    rig's, not the config's, so only the sim is checked.)"""
+    top_rpm = speed_range_rpm(config.sim)[1]
+    upper_hz = selfsense_pass_hi_hz(config)
+    if top_rpm / 60.0 > upper_hz:
+        rate, top_hz = config.loop.rate_hz, top_rpm / 60.0
+        derived = (f"or leave it 0 and run at {math.ceil(top_hz / PASS_HI_RATE_FRACTION):g} Hz or more, where the "
+                   "band derived from the rate reaches it" if top_hz <= PASS_HI_DEFAULT_HZ else
+                   f"the band derived from the rate stops at {PASS_HI_DEFAULT_HZ:g} Hz")
+        raise ConfigError(
+            f"[selfsense]: the run's 1X reaches {top_hz:g} Hz ({top_rpm:g} rpm), above the self-sensing band's "
+            f"upper edge pass_hi_hz = {upper_hz:g} Hz, so the controllers would act on an attenuated displacement; "
+            f"set [selfsense].pass_hi_hz between {top_hz:g} and {rate / 2.2:g} Hz (its stop edge 1.1 x pass_hi_hz "
+            f"below half the rate), {derived}")
+
+
 def build(config, **kwargs):
     """A :class:`LoopSetup` ready to run; see :func:`_build` for the keyword arguments.
 
@@ -169,6 +188,8 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     n = layout.n_actuators
 
     ctl = config.controller
+    if ctl.mode != "off" and config.driver.name == "sim":
+        check_one_x_in_band(config)
     ppf_names, fx_actuators, fx_sensors = controller_channels(config, rotor)
     bank = ppf.design_ppf(ctl.ppf_freq_hz, ctl.ppf_damping, ctl.ppf_gain, rate)
     pp = loop.PpfBank(bank, ppf.make_state(bank, n))
@@ -183,7 +204,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         table = identified_secondary_path(ctl, fx_actuators, fx_sensors)
     else:
         table = model_secondary_path(rotor, chain, fx_actuators, fx_sensors, grid, speed, rate, delay_ticks)
-    params = fxlms.FxlmsParams(mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma, normalized=True)
+    params = fxlms.FxlmsParams(mu=fxlms_mu(config), gamma=ctl.fxlms_gamma, normalized=True)
     fx = loop.FxlmsSetup(*fxlms.kernel_table(table), params.kernel_scalars(), params.harmonic, fxlms.make_state(table),
                          np.array(layout.indices(fx_actuators), dtype=np.int64),
                          np.array(layout.indices(fx_sensors), dtype=np.int64))
@@ -246,7 +267,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         excitation=excitation,
     )
     ppf_on = [a in ppf_names for a in layout.actuators] if "ppf" in ctl.mode else [False] * n
-    setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=ctl.fxlms_mu, gamma=ctl.fxlms_gamma,
+    setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=fxlms_mu(config), gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
     return setup
 

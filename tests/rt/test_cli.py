@@ -199,3 +199,66 @@ def test_a_rate_too_low_for_the_derived_self_sensing_filter_is_refused_with_the_
     assert main(["--rate", "600", "--duration", "1", "--pace", "fast", "--quiet", "--speed-rpm", "3000"]) == 2
     assert ("[loop].rate_hz 600 Hz: the self-sensing filter is derived from the rate from 800 Hz up (order 40 "
             "there); below, set [selfsense].order and pass_hi_hz yourself") in capsys.readouterr().err
+
+
+def test_the_fxlms_step_follows_the_rate_where_the_config_does_not_set_it():
+    from hil.config import fxlms_mu, overlay
+
+    for rate, mu in ((10_000.0, 0.03), (5_000.0, 0.06), (2_000.0, 0.15), (500.0, 0.5), (100.0, 0.5)):
+        assert fxlms_mu(overlay(RigConfig(), rate_hz=rate)) == pytest.approx(mu, rel=1e-12), rate
+    assert fxlms_mu(RigConfig()) == 0.03  # exactly: the documented 10 kHz runs stay bit for bit
+    assert fxlms_mu(overlay(RigConfig(), rate_hz=2000.0).replace("controller", fxlms_mu=0.2)) == 0.2
+
+
+def _fxlms_residuals(rate_hz, mu=0.0):
+    """1X of the true 2H elongation 0.5 and 1.5 s after an FxLMS switch-on at 0.5 s, as fractions of before."""
+    from hil.config import overlay
+    from rt import loop
+    from rt.build import build
+    from tests.rt.test_loop import one_x
+
+    config = overlay(RigConfig(), pace="fast", duration_s=2.2, controller="fxlms", fxlms_on_s=0.5, rate_hz=rate_hz)
+    setup = build(config.replace("controller", fxlms_mu=mu))
+    loop.run_loop(*setup.kernel_args())
+    rows, _ = setup.ring.reader().read()
+    column = setup.layout.ring_columns.index("true_2H_m")
+
+    def amplitude(start_s, stop_s):
+        inside = (rows[:, 0] >= start_s) & (rows[:, 0] < stop_s)
+        return one_x(rows[inside], column, config.sim.speed_rpm)
+
+    before = amplitude(0.1, 0.5)
+    return np.array([amplitude(1.0, 1.15), amplitude(2.0, 2.15)]) / before
+
+
+def test_fxlms_adapts_in_the_same_loop_time_at_the_serial_rate_as_at_10_khz():
+    """The derived step (0.15 at 2 kHz) leaves the same fraction of the 1X 0.5 s and 1.5 s after switch-on as
+    0.03 at 10 kHz, within 3 points; the 10 kHz step taken at 2 kHz would leave far more."""
+    at_10_khz = _fxlms_residuals(10_000.0)
+    at_2_khz = _fxlms_residuals(2_000.0)
+    assert at_10_khz[1] < 0.3  # adapting, not yet settled: the comparison can tell rates apart
+    np.testing.assert_allclose(at_2_khz, at_10_khz, atol=0.03)
+    unscaled = _fxlms_residuals(2_000.0, mu=0.03)
+    assert np.all(unscaled > at_10_khz + 0.2)
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--speed-rpm", "70000"],
+     "[selfsense]: the run's 1X reaches 1166.67 Hz (70000 rpm), above the self-sensing band's upper edge "
+     "pass_hi_hz = 1000 Hz, so the controllers would act on an attenuated displacement; set "
+     "[selfsense].pass_hi_hz between 1166.67 and 4545.45 Hz (its stop edge 1.1 x pass_hi_hz below half the rate), "
+     "the band derived from the rate stops at 1000 Hz"),
+    (["--rate", "2000", "--ramp-rpm", "8000:54000:10"],  # 900 Hz at the top; 800 Hz the band at 2 kHz
+     "[selfsense]: the run's 1X reaches 900 Hz (54000 rpm), above the self-sensing band's upper edge "
+     "pass_hi_hz = 800 Hz, so the controllers would act on an attenuated displacement; set "
+     "[selfsense].pass_hi_hz between 900 and 909.091 Hz (its stop edge 1.1 x pass_hi_hz below half the rate), "
+     "or leave it 0 and run at 2250 Hz or more, where the band derived from the rate reaches it"),
+])
+def test_a_controlled_run_whose_1x_leaves_the_self_sensing_band_is_refused(argv, message, capsys):
+    assert main([*argv, "--controller", "ppf", "--duration", "0.1", "--pace", "fast", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"rt-loop: {message}"
+
+
+def test_an_uncontrolled_run_above_the_band_still_runs():
+    assert main(["--speed-rpm", "70000", "--duration", "0.05", "--pace", "fast", "--quiet"]) == 0
