@@ -94,6 +94,8 @@ def main(argv=None):
         options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
                        command_delay=args.command_delay,
                        offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
+        print("rt-fake-daq: preparing the plant (numba compiles its step on first use, cached afterwards) ...",
+              file=sys.stderr, flush=True)
         if args.link == "can":
             interface, channel = args.interface or "socketcan", args.channel or "vcan0"
             daq = can_daq(plant, interface=interface, channel=channel, **options)

@@ -28,12 +28,14 @@ import threading
 from pathlib import Path
 
 from dsp.safety import MODE_STOPPING
-from hil.config import CONTROLLERS, DRIVERS, ConfigError, RigConfig, load_config, overlay
+from hil.config import CONTROLLERS, DRIVERS, ConfigError, ExcitationSection, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
 from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
 from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
 from rt.runner import sim_unbalances
 
+
+_CHIRP = ExcitationSection()  # the --excite help states its defaults from the section itself
 
 def _ramp(text):
     try:
@@ -123,7 +125,8 @@ def parser():
                    help="write this run's operating points (1X phasors per speed bin) as a reference for later runs")
     p.add_argument("--excite", choices=("chirp", "stepped_sine", "sine"),
                    help="add an identification signal ([excitation] of --config sets its fields; default chirp "
-                        "0.1-600 Hz, 50 V, 20 s on the spec's first actuator from 0.5 s; the duration follows unless given)")
+                        f"{_CHIRP.f0_hz:g}-{_CHIRP.f1_hz:g} Hz, {_CHIRP.amplitude_v:g} V, {_CHIRP.duration_s:g} s on "
+                        f"the spec's first actuator from {_CHIRP.start_s:g} s; the duration follows unless given)")
     p.add_argument("--excite-actuators", metavar="NAME,NAME,...",
                    help="the actuators (names of the model spec) the --excite signal drives")
     p.add_argument("--summary-json", help="write the summary to this file")
