@@ -5,8 +5,10 @@ missing argument fails here with the file and line. Each line is parsed,
 not run: the command's own argparse parser takes it, then the test stops
 it before any work. Synopsis lines (``[--method ls|wls]``, ``...``,
 placeholders) are set apart and counted; ``python tools/X.py`` lines are
-checked for the tool's file only. Not covered yet: running the commands and
-comparing what they print (issue 16's docs test), commands quoted inline.
+checked for the tool's file only. Commands quoted inline in the prose are often fragments
+(`rt-identify chirp`, `rt-loop --config`): for them, every ``--flag`` must be an option of that
+command (or of its rt-identify step). Running the blocks and comparing what they print:
+tests/test_docs_run.py.
 """
 
 import argparse
@@ -98,3 +100,69 @@ def test_a_documented_command_parses(where, number, line, monkeypatch, capsys):
         return
     error = parse_error(words, monkeypatch, capsys)
     assert error is None, f"{where}:{number}: `{line}` does not parse: {error}"
+
+
+class Captured(Exception):
+    """Raised with the parser itself when a command's main asks it to parse: its options, nothing run."""
+
+
+def inline_commands():
+    """(file, line number, span) of every inline code span in the prose that starts with an installed command."""
+    found = []
+    for path in DOCS:
+        kept, inside = [], False
+        for raw in path.read_text().splitlines():
+            if raw.startswith("```"):
+                inside = not inside
+                kept.append("")
+            else:
+                kept.append("" if inside else raw)
+        text = "\n".join(kept)
+        for match in re.finditer(r"`([^`]+)`", text):
+            span = " ".join(match.group(1).split())
+            words = span.split()
+            if len(words) > 1 and words[0] in SCRIPTS:
+                found.append((path.relative_to(ROOT), text.count("\n", 0, match.start()) + 1, span))
+    return found
+
+
+def options_of(words, monkeypatch):
+    """The option strings the command ``words[0]`` (and its subcommand ``words[1]``, if it has one) accepts."""
+    def capture(self, args=None, namespace=None):
+        raise Captured(self)
+
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", capture)
+    module = importlib.import_module(SCRIPTS[words[0]].split(":")[0])
+    try:
+        module.main(words[1:])
+    except Captured as captured:
+        parser = captured.args[0]
+    else:
+        raise AssertionError(f"{words[0]} never asked its parser")
+    options = set(parser._option_string_actions)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and len(words) > 1 and words[1] in action.choices:
+            options |= set(action.choices[words[1]]._option_string_actions)
+    return options
+
+
+INLINE = inline_commands()
+
+
+def test_the_prose_quotes_commands_to_check():
+    assert len(INLINE) >= 40
+
+
+def test_the_inline_check_catches_a_flag_that_does_not_exist(monkeypatch):
+    assert "--no-such-flag" not in options_of(["rt-loop"], monkeypatch)
+    assert "--antiresonance" in options_of(["rt-identify", "permittivity"], monkeypatch)
+    assert "--antiresonance" not in options_of(["rt-identify", "chirp"], monkeypatch)
+
+
+@pytest.mark.parametrize("where,number,span", INLINE, ids=[f"{w}:{n}" for w, n, _ in INLINE])
+def test_every_flag_of_a_command_quoted_in_the_prose_exists(where, number, span, monkeypatch):
+    words = span.split()
+    options = options_of(words, monkeypatch)
+    flags = [word.split("=")[0].strip("[]") for word in words if word.lstrip("[").startswith("--")]
+    unknown = [flag for flag in flags if flag not in options]
+    assert not unknown, f"{where}:{number}: `{span}` names {', '.join(unknown)}, which {words[0]} does not have"
