@@ -9,7 +9,7 @@ Modules, one job each:
 - :mod:`dsp.selfsense`   the self-sensing chain: voltage and current -> displacement
 - :mod:`dsp.fxlms`       narrowband MIMO FxLMS with a secondary-path lookup table
 
-Kernel convention (DESIGN.md section 3): every per-sample kernel is a plain
+Kernel convention (docs/dsp.md): every per-sample kernel is a plain
 ``@njit(cache=True, nogil=True)`` function over preallocated float64/int64
 arrays, never compiled with ``fastmath`` (it would delete the NaN checks the
 safety layer relies on), allocation- and exception-free inside a step.

@@ -1,6 +1,6 @@
 """The compiled 10 kHz loop: one nogil function runs the whole run, Python only watches shared arrays.
 
-Per tick (DESIGN.md section 4): read the frame -> self-sensing per actuator
+Per tick (docs/loop.md, "One tick"): read the frame -> self-sensing per actuator
 -> controllers (PPF bank and/or FxLMS, per the parameter slots) -> safety ->
 command -> plant step (sim driver) -> push the tick into the ring ->
 statistics -> pacing.

@@ -1,4 +1,4 @@
-"""The layers of DESIGN.md section 2, read from the sources with ``ast``: no import circle, no upward import.
+"""The layers of docs/architecture.md, read from the sources with ``ast``: no import circle, no upward import.
 
 dsp (kernels) <- hil (physics, the rig description and config) <- drivers and diag side by side <- rt
 (the composition root: loop, build, CLIs). Every import counts, at module level or inside a function.

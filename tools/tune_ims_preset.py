@@ -4,7 +4,7 @@ Usage: `python tools/tune_ims_preset.py` prints the fitted values and the
 targets they reach; copy them into the preset by hand (with their comments).
 `python tools/tune_ims_preset.py --report` prints what the shipped preset reaches.
 
-Targets (DESIGN.md section 5): natural frequencies at standstill 109 and
+Targets (docs/rotor-model.md, the rig's numbers): natural frequencies at standstill 109 and
 220 Hz, first forward critical at 6500 rpm, anti-resonance of 2H near 110 Hz.
 """
 

@@ -1,4 +1,4 @@
-"""The kernel convention of DESIGN.md section 3, checked on every compiled function of every package:
+"""The kernel convention of docs/dsp.md, checked on every compiled function of every package:
 dsp/, hil/, diag/ (diag/ident/ too), drivers/ and rt/."""
 
 import dataclasses

@@ -8,7 +8,7 @@ from tests.conftest import assert_samples_equal
 RATE_HZ = 10_000.0
 CAPACITANCE_F = 2.0e-6
 LOSS_RAD = 0.04
-GAIN_M_PER_C = 1e-6 / 1.4e-5  # 1.4e-5 C of mechanical charge per um (n d33 k_act, DESIGN.md)
+GAIN_M_PER_C = 1e-6 / 1.4e-5  # 1.4e-5 C of mechanical charge per um (n d33 k_act, docs/rotor-model.md's rig table)
 TONES_HZ = np.array([50.0, 80.0, 110.0, 160.0, 220.0, 300.0])
 
 

@@ -1,4 +1,4 @@
-"""The shipped IMS test-bench preset reproduces the rig's numbers (DESIGN.md section 5)."""
+"""The shipped IMS test-bench preset reproduces the rig's numbers (docs/rotor-model.md, "The IMS test-bench preset")."""
 
 import numpy as np
 import pytest
