@@ -392,7 +392,7 @@ class LinkDriver(Driver):
     # -- reporting --------------------------------------------------------------------------------
     def summary(self):
         """The ``link`` key of rt-loop's summary."""
-        p50, p99, p999 = percentiles_us(self.latency, (0.5, 0.99, 0.999))
+        p50, p99, p999 = percentiles_us(self.latency, (0.5, 0.99, 0.999), max_us=self.latency_max_ns / 1e3)
         return {
             "driver": type(self).__name__, "link": self.describe(), "rate_hz": self.rate_hz,
             "samples_per_block": self.input_format.samples if self.input_format else None,

@@ -36,11 +36,15 @@ def histogram_bin(nanoseconds):
     return min(index, HIST_BINS - 1)
 
 
-def percentiles_us(histogram, quantiles=(0.5, 0.99, 0.999, 0.9999)):
-    """Upper bin edges (us) at the given quantiles of a log-binned histogram; None if empty."""
+def percentiles_us(histogram, quantiles=(0.5, 0.99, 0.999, 0.9999), max_us=None):
+    """Upper bin edges (us) at the given quantiles of a log-binned histogram; None if empty.
+
+    A bin's upper edge can lie above every value in it; given the largest value seen (``max_us``), each
+    percentile is capped there, so none is ever printed above the max."""
     total = histogram.sum()
     if total == 0:
         return [None] * len(quantiles)
     cumulative = np.cumsum(histogram) / total
     edges = 2.0 ** ((np.arange(histogram.size) + 1) / HIST_PER_OCTAVE) / 1e3
-    return [float(edges[np.searchsorted(cumulative, q)]) for q in quantiles]
+    values = [float(edges[np.searchsorted(cumulative, q)]) for q in quantiles]
+    return values if max_us is None else [min(value, float(max_us)) for value in values]

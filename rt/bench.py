@@ -104,7 +104,8 @@ def measure_stall_floor(seconds, period_ns, spin_ns):
     thread.start()
     thread.join()
     keys = ("p50", "p99", "p99_9", "p99_99")
-    return {"gaps_us": dict(zip(keys, histogram.percentiles_us(gaps))), "longest_gap_us": result["longest"] / 1e3,
+    return {"gaps_us": dict(zip(keys, histogram.percentiles_us(gaps, max_us=result["longest"] / 1e3))),
+            "longest_gap_us": result["longest"] / 1e3,
             "lateness_us": dict(zip(keys, histogram.percentiles_us(lateness))),
             "periods_lost": int(result["lost"]), "periods_lost_per_s": result["lost"] / seconds,
             "privileges": result["privileges"]}

@@ -121,7 +121,7 @@ class LoopRun:
         s = self.setup
         produced = s.ring.produced
         row = s.ring.data[(produced - 1) % s.ring.capacity] if produced else np.zeros(s.ring.data.shape[1])
-        p50, p99 = histogram.percentiles_us(s.histograms[0], (0.5, 0.99))
+        p50, p99 = histogram.percentiles_us(s.histograms[0], (0.5, 0.99), max_us=s.counters[loop.C_MAX_COMPUTE] / 1e3)
         ri = s.layout.ring
         n = ri.actuators
         return {
@@ -144,7 +144,7 @@ class LoopRun:
         keys = ("p50", "p99", "p99_9", "p99_99")
 
         def stats(index, maximum):
-            values = dict(zip(keys, histogram.percentiles_us(s.histograms[index])))
+            values = dict(zip(keys, histogram.percentiles_us(s.histograms[index], max_us=maximum / 1e3)))
             values["max"] = maximum / 1e3
             return values
 

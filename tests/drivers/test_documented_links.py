@@ -40,6 +40,8 @@ def check_summary(path, rate_hz):
     # at the documented rate, none short; past the duration only the stop ramp (to the offset at the slew limit)
     assert round(LOOP_S * rate_hz) <= summary["ticks"] < round((LOOP_S + 0.01) * rate_hz)
     assert summary["faults"] == [] and summary["link"]["samples_lost"] == 0
+    latency = summary["link"]["latency_us"]
+    assert latency["p50"] <= latency["p99"] <= latency["p99_9"] <= latency["max"]  # never a percentile above the max
     one_x = summary["one_x"]
     first = next(iter(one_x["virtual"]))
     virtual, true = one_x["virtual"][first]["amplitude_um"], one_x["true"][first]["amplitude_um"]

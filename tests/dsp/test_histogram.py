@@ -29,3 +29,15 @@ def test_a_percentile_is_the_upper_edge_of_its_bin():
     assert p50 == p99 == 2.0 ** (80 / 8) / 1e3
     assert p999 == 2.0 ** ((histogram_bin(1_000_000) + 1) / 8) / 1e3
     assert percentiles_us(np.zeros(HIST_BINS, dtype=np.int64)) == [None] * 4
+
+
+def test_a_percentile_never_lies_above_the_max_it_is_given():
+    """1000 ns ten times: its bin's upper edge is 2^(80/8) = 1024 ns, above every value; capped at the max."""
+    from dsp.histogram import HIST_BINS, histogram_bin, percentiles_us
+
+    counts = np.zeros(HIST_BINS, dtype=np.int64)
+    counts[histogram_bin(1000)] = 10
+    assert percentiles_us(counts, (0.5, 0.99)) == [1.024, 1.024]  # the edge alone: above the max
+    assert percentiles_us(counts, (0.5, 0.99), max_us=1.0) == [1.0, 1.0]
+    assert percentiles_us(counts, (0.5,), max_us=5.0) == [1.024]  # a larger max changes nothing
+    assert percentiles_us(np.zeros(HIST_BINS, dtype=np.int64), (0.5,), max_us=1.0) == [None]
