@@ -31,7 +31,10 @@ def pty_daq(plant_config, samples_per_block=5, **options):
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line discipline: bytes pass as they are
     input_format, command_format = serial_formats(samples_per_block, spec=plant_config.rotor.spec)
-    endpoint = MavlinkEndpoint(FdPort(master), PAYLOAD_TYPE_SAMPLES, PAYLOAD_TYPE_COMMANDS, system=1)
+    # the DAQ never waits for a full line: a block nobody reads is not sent (counted), so its clock (real
+    # time) or its offers to a rig PC not yet there (lockstep) go on, and it ends when told to
+    port = FdPort(master, drop_when_full=True)
+    endpoint = MavlinkEndpoint(port, PAYLOAD_TYPE_SAMPLES, PAYLOAD_TYPE_COMMANDS, system=1)
     fds = {"master": master, "slave": slave}
 
     def close_line():

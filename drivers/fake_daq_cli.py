@@ -8,16 +8,23 @@
 
 The plant is the one ``rt-loop --driver sim`` would run with the same
 ``--config`` (speed, unbalances, seed, noise). ``--pace realtime`` (default)
-samples on the wall clock; ``--pace lockstep`` waits for each block's
-commands (deterministic, whatever the machine's speed). Faults are injected
-by block number. On exit (Ctrl-C, ``--duration``) it prints what it injected
-as JSON, the counts a ``rt-loop`` summary's ``link`` key must show.
+samples on the wall clock from start-up, as a real DAQ streams from power-on,
+whether a rig PC listens or not (blocks a full line cannot take are not sent,
+counted), and goes on for the next rig PC when one leaves; ``--pace lockstep``
+waits for each block's commands (deterministic, whatever the machine's
+speed), offers its first block until a rig PC answers, and ends when the rig
+PC has been silent for ``--peer-gone-s`` (default 2 s). Faults are injected by
+block number. On exit (Ctrl-C, SIGTERM, ``--duration``, the rig PC gone) it
+prints what it injected as JSON, the counts a ``rt-loop`` summary's ``link``
+key must show, and why it ended.
 """
 
 import argparse
 import json
 import math
+import signal
 import sys
+import threading
 
 from drivers.fake_daq import can_daq, pty_daq
 from hil.daq import FaultPlan
@@ -29,9 +36,10 @@ def parser():
     p = argparse.ArgumentParser(prog="rt-fake-daq", description="The HIL plant behind a CAN bus or a pseudo-terminal, "
                                                                  "speaking rotorsense's wire formats (docs/wire-formats.md).",
                                 epilog="It prints where it listens (the pty to give rt-loop --device), then runs until "
-                                       "Ctrl-C or --duration and prints what it injected as JSON: the counts the "
-                                       "rt-loop summary's link key must show. Exit status: 0, 1 when the DAQ "
-                                       "stopped on an error, 2 on bad input.")
+                                       "Ctrl-C, SIGTERM, --duration or (lockstep) the rig PC gone, and prints what "
+                                       "it injected as JSON: the counts the rt-loop summary's link key must show, "
+                                       "and why it ended. Exit status: 0, 1 when the DAQ stopped on an error, 2 on "
+                                       "bad input.")
     p.add_argument("--link", choices=("can", "serial"), required=True, help="can: python-can bus; serial: a new pty")
     p.add_argument("--config", help="rig configuration TOML: the plant's [sim] section and [loop].rate_hz")
     p.add_argument("--rate", type=float, help="sample rate in Hz (default: the config's, 10000)")
@@ -47,6 +55,9 @@ def parser():
                         "[driver].command_delay_ticks must match)")
     p.add_argument("--watchdog-ms", type=float, default=100.0,
                    help="no command for this long: take the stacks to the offset (default 100)")
+    p.add_argument("--peer-gone-s", type=float, metavar="S",
+                   help="end once the rig PC that answered has been silent this long (default: lockstep 2, "
+                        "realtime never: a real-time DAQ streams on for the next rig PC)")
     faults = p.add_argument_group("fault injection (by block number)")
     for name, text in (("drop-every", "drop every K-th block"), ("duplicate-every", "send every K-th block twice"),
                        ("reorder-every", "swap every K-th block with the next"),
@@ -66,6 +77,8 @@ def check_arguments(args):
         raise ValueError(f"--duration must be a finite number of seconds > 0, got {args.duration:g}")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise ValueError(f"--rate must be a finite rate > 0 Hz, got {args.rate:g}")
+    if args.peer_gone_s is not None and not (math.isfinite(args.peer_gone_s) and args.peer_gone_s > 0):
+        raise ValueError(f"--peer-gone-s must be a finite number of seconds > 0, got {args.peer_gone_s:g}")
     if args.samples_per_block is not None and not 1 <= args.samples_per_block <= 255:
         raise ValueError(f"--samples-per-block must lie in 1..255, got {args.samples_per_block}")
     only = {"can": (("--interface", args.interface is not None), ("--channel", args.channel is not None),
@@ -91,8 +104,9 @@ def main(argv=None):
                          stall_at_block=args.stall_at, stall_s=args.stall_ms / 1e3, bus_off_at_block=args.bus_off_at,
                          bus_off_s=(500.0 if args.bus_off_ms is None else args.bus_off_ms) / 1e3,
                          disconnect_at_block=args.disconnect_at)
+        peer_gone_s = args.peer_gone_s if args.peer_gone_s is not None else (2.0 if args.pace == "lockstep" else None)
         options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
-                       command_delay=args.command_delay,
+                       command_delay=args.command_delay, peer_gone_s=peer_gone_s,
                        offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
         print("rt-fake-daq: preparing the plant (numba compiles its step on first use, cached afterwards) ...",
               file=sys.stderr, flush=True)
@@ -111,14 +125,32 @@ def main(argv=None):
         daq.blocks = int(args.duration * config.loop.rate_hz / daq.samples)
     print(f"fake DAQ on {where}: {config.loop.rate_hz:g} Hz, {daq.samples} samples per block, pace {args.pace}",
           flush=True)
-    daq.start()
+    requested = []
+
+    def request_stop(number, frame):
+        requested.append(signal.Signals(number).name)
+
+    if threading.current_thread() is threading.main_thread():  # Ctrl-C, systemd, kill: a clean end with the report
+        previous = {number: signal.signal(number, request_stop) for number in (signal.SIGINT, signal.SIGTERM)}
+    else:
+        previous = {}
     try:
-        daq.join()
-    except KeyboardInterrupt:
-        print("rt-fake-daq: stopping (Ctrl-C)", file=sys.stderr)
-    daq.stop()
-    daq.close()
-    print(json.dumps({"blocks_sent": daq.blocks_sent, "command_blocks_received": daq.command_blocks_received,
+        daq.start()
+        while not daq.join(0.1) and not requested:
+            pass
+        if requested:
+            print(f"rt-fake-daq: stopping ({requested[0]})", file=sys.stderr, flush=True)
+        elif daq.ended == "peer_gone":
+            print(f"rt-fake-daq: the rig PC has been silent for {peer_gone_s:g} s: it left; stopping", file=sys.stderr,
+                  flush=True)
+        daq.stop()
+        daq.close()
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    print(json.dumps({"ended": requested[0] if requested else daq.ended, "blocks_sent": daq.blocks_sent,
+                      "resent_before_peer": daq.resent_before_peer, "unsent_line_full": daq.unsent_line_full,
+                      "command_blocks_received": daq.command_blocks_received,
                       "saturated": daq.saturated, **daq.injected}), flush=True)
     if daq.error is not None:
         print(f"rt-fake-daq: stopped: {daq.error}", file=sys.stderr)

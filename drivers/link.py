@@ -78,6 +78,10 @@ class LinkCounters:
     """What the link saw besides the sequence accounting (:class:`drivers.sequence.SequenceCounters`)."""
 
     samples_received: int = 0
+    blocks_skipped: int = 0  # whole blocks arrived but passed over to sync to the newest (before the loop ran)
+    samples_skipped: int = 0
+    sync_discarded: int = 0  # damaged or partial messages before the first whole block (joining mid-stream)
+    syncs: int = 0
     crc_failures: int = 0
     malformed: int = 0
     input_overflows: int = 0
@@ -135,6 +139,9 @@ class LinkDriver(Driver):
         self._last_arrival = 0
         self._last_angle = None  # encoder angle and speed of the newest sample: lost ones advance from them
         self._last_speed = 0.0
+        self._synced = False
+        self._newest_waiting = None  # before the sync: the newest whole block, (seq, first, values, arrival ns)
+        self._drained_ns = None  # when the backlog was read (the loop had started)
 
     @staticmethod
     def link_options(config, layout):
@@ -191,6 +198,7 @@ class LinkDriver(Driver):
     def _read(self):
         """The next received sample (lost ones skipped), waiting at most ``watchdog_s``."""
         deadline = time.monotonic() + self.watchdog_s
+        self.link[rings.L_STARTED] = 1  # Python takes the samples now: the rx thread syncs to the newest block
         while True:
             if self.link[rings.L_FAULT] != 0:
                 raise DriverIOError(f"{type(self).__name__}: link fault: {self.fault_reason}")
@@ -258,6 +266,8 @@ class LinkDriver(Driver):
             columns.append(rings.IN_FRAME + frame[target])
         return np.array(columns)
 
+    sync_at_start = True  # a bus DAQ streams from power-on; the replay's file starts where it starts
+
     def _rx_loop(self):
         shrink_timer_slack()
         while self._running.is_set():
@@ -265,6 +275,8 @@ class LinkDriver(Driver):
                 items = self._receive(0.05)
             except Exception as error:  # noqa: BLE001 - any failure of the bus is a link fault, never a dead thread
                 items = [LinkEvent("receive_failed", fault=True, detail=str(error))]
+            if self.sync_at_start and not self._synced:
+                items = self._sync(items)
             for item in items:
                 if isinstance(item, LinkEvent):
                     self._on_event(item)
@@ -272,6 +284,75 @@ class LinkDriver(Driver):
                     self._take(item.seq, item.first_sample, item.values, item.arrival_ns)
                 else:
                     self._on_block(item)
+
+    def _sync(self, items):
+        """Joining a DAQ that is already streaming, on the rx thread; the items to process now are returned.
+
+        Until the loop has started, only the newest whole block is kept. Once it runs, whatever the bus still
+        holds is read at once (the backlog: a pty's buffer, a socket's queue) and the run begins at the
+        first block that arrives after it, fresh from the DAQ; a DAQ that sends nothing new within a few
+        block periods (lockstep: it waits for the answer to the newest one) is joined at the newest block
+        of the backlog. Every block passed over is counted (``blocks_skipped``, ``samples_skipped``);
+        damaged or partial messages before the first whole one (a line joined mid-message) are
+        ``sync_discarded``, not CRC failures. The bus's other events pass through."""
+        started = bool(self.link[rings.L_STARTED])
+        backlog = started and self._drained_ns is None
+        if backlog:
+            items = list(items)
+            while self._running.is_set():
+                more = self._receive(0.0)
+                if not more:
+                    break
+                items.extend(more)
+        keep, fresh = [], None
+        for item in items:
+            if isinstance(item, LinkEvent):
+                if item.kind in ("crc_failure", "bad_data"):
+                    self.counters.sync_discarded += 1
+                else:
+                    keep.append(item)
+                continue
+            try:
+                block = (*self.input_format.decode(item.payload[:self.input_format.size_bytes]), item.arrival_ns)
+            except WireError:
+                self.counters.sync_discarded += 1
+                continue
+            if not started or backlog:
+                self._pass_over(self._newest_waiting)
+                self._newest_waiting = block
+            else:
+                self._pass_over(fresh)
+                fresh = block
+        now = monotonic_ns()
+        if backlog:
+            self._drained_ns = now
+            return keep
+        if not started:
+            return keep
+        if fresh is not None:
+            self._pass_over(self._newest_waiting)
+            chosen = fresh
+        elif self._newest_waiting is not None and now - self._drained_ns > self._sync_wait_ns:
+            chosen = self._newest_waiting
+        else:
+            return keep
+        self._newest_waiting = None
+        self._synced = True
+        self.counters.syncs += 1
+        # latency counts from the sync: a block of the backlog may have waited for the loop to start
+        keep.append(Samples(chosen[0], chosen[1], chosen[2], chosen[3] if chosen is fresh else now))
+        return keep
+
+    @property
+    def _sync_wait_ns(self):
+        """How long the sync waits for a fresh block after the backlog: four block periods, 2-50 ms."""
+        period_s = self.input_format.samples / self.rate_hz
+        return int(min(max(4 * period_s, 0.002), 0.05) * 1e9)
+
+    def _pass_over(self, block):
+        if block is not None:
+            self.counters.blocks_skipped += 1
+            self.counters.samples_skipped += block[2].shape[0]
 
     def _on_event(self, event):
         if event.kind == "crc_failure":

@@ -34,6 +34,7 @@ from drivers.dbc import rig_formats
 from drivers.link import LinkDriver, LinkEvent, Received
 from drivers.wire import BlockFormat
 from dsp.clock import monotonic_ns
+from hil.daq import LineFull
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -74,26 +75,39 @@ class FdPort:
     the line so that closing it waits too: the fake DAQ could then end neither on its own nor on
     Ctrl-C. The fd is made non-blocking: a write waits for room in short selects, so closing the line
     never waits for it, and after ``write_timeout_s`` without room it raises OSError, which ends the
-    DAQ's thread with the reason (long enough for a rig PC that is still compiling its loop).
+    DAQ's thread with the reason (long enough for a rig PC that is still compiling its loop). With
+    ``drop_when_full`` (a real-time DAQ: its sample clock never waits for the line) a message the line
+    has no room for at all raises :class:`hil.daq.LineFull` instead, and nothing of it is written; one
+    the line took in part is finished if room comes within ``finish_s`` (one block period is plenty for a
+    reader), else it is cut there and LineFull raised: the clock stalls that long at most, and the
+    reader's parser discards the cut message (a real line's overrun does the same).
     """
 
-    def __init__(self, fd, write_timeout_s=60.0):
+    def __init__(self, fd, write_timeout_s=60.0, drop_when_full=False, finish_s=0.01):
         self.fd = fd
         self.write_timeout_s = write_timeout_s
+        self.drop_when_full = drop_when_full
+        self.finish_s = finish_s
         os.set_blocking(fd, False)
 
     def write(self, data):
         view = memoryview(data)
-        deadline = time.monotonic() + self.write_timeout_s
+        deadline = time.monotonic() + (self.finish_s if self.drop_when_full else self.write_timeout_s)
+        first = True
         while view:
             try:
                 written = os.write(self.fd, view)
             except BlockingIOError:  # no room at all just now: wait for some below
                 written = 0
+                if first and self.drop_when_full:
+                    raise LineFull("the line has no room: nobody reads it") from None
+            first = False
             view = view[written:]
             if view:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
+                    if self.drop_when_full:
+                        raise LineFull(f"the line took {len(data) - len(view)} of {len(data)} bytes: cut")
                     raise OSError(f"the line took no data for {self.write_timeout_s:g} s: nobody reads it")
                 select.select([], [self.fd], [], min(remaining, 0.1))
 

@@ -31,7 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.plant import Plant
+from hil.plant import Plant, plant_run
+
+
+class LineFull(OSError):
+    """The line has no room for a block now (nobody reads the other end): a real-time DAQ's sample clock does
+    not wait for it, the block is not sent (counted in ``FakeDaq.unsent_line_full``)."""
 
 
 @dataclass(frozen=True)
@@ -62,12 +67,16 @@ class FakeDaq:
 
     def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
                  blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=None,
-                 on_disconnect=None, on_close=None):
+                 on_disconnect=None, on_close=None, peer_gone_s=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if input_format.samples != command_format.samples:
             raise ValueError("input and command blocks must hold the same number of samples")
         self.plant = Plant(plant_config)
+        # compile the plant's step here, in the caller's thread: a numba compile holds the GIL, and in the
+        # DAQ's thread it would stall the rig PC's threads of the same process mid-run (no rows: no step)
+        plant_run(self.plant.kernel, self.plant.state, np.empty((0, self.plant.layout.n_actuators)),
+                  np.empty((0, len(self.plant.channels))))
         self.rate_hz = plant_config.rate_hz
         self.endpoint = endpoint
         self.input_format = input_format
@@ -76,6 +85,14 @@ class FakeDaq:
         self.faults = faults
         self.blocks = blocks
         self.command_watchdog_s = float(command_watchdog_s)
+        if peer_gone_s is not None and not peer_gone_s > 0:
+            raise ValueError(f"peer_gone_s must be > 0 s (or None: never), got {peer_gone_s!r}")
+        self.peer_gone_s = peer_gone_s
+        self.peer_seen = False  # a command block has come: a rig PC is (or was) on the other end
+        self.resent_before_peer = 0  # lockstep: block 0 offered again while no rig PC answered
+        self.ended = None  # why the clock stopped: "blocks", "stopped", "peer_gone", "disconnect", "error"
+        self._last_command_s = None
+        self._last_payload = None
         self.offset_v = float(offset_v)
         self.on_disconnect = on_disconnect
         self._on_close = on_close
@@ -98,6 +115,7 @@ class FakeDaq:
         self.injected = {"dropped": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "stalls": 0,
                          "stalled_blocks": 0, "bus_offs": 0, "disconnects": 0, "watchdog_trips": 0}
         self.blocks_sent = 0
+        self.unsent_line_full = 0  # blocks a full line (no reader) could not take: a real-time clock never waits
         self.command_blocks_received = 0
         self.safe_from_sample = None  # first sample the DAQ held at the offset because of a fault
         self.error = None
@@ -150,6 +168,9 @@ class FakeDaq:
             next_time = time.monotonic()
             last_command = time.monotonic()
             while not self._stop.is_set() and (self.blocks is None or block < self.blocks):
+                if self._peer_gone():
+                    self.ended = "peer_gone"
+                    break
                 first = block * self.samples
                 if self.pace == "realtime":
                     next_time += self.samples / self.rate_hz
@@ -162,17 +183,32 @@ class FakeDaq:
                         self._go_safe(first, watchdog=True)
                 self._commands = self._block_commands(first)
                 answerable = self._step_and_send(block, first)
-                if self.pace == "lockstep" and answerable and not self._await_answer(first):
-                    self._go_safe(first + self.samples, watchdog=True)
+                if self.pace == "lockstep" and answerable:
+                    while not self._await_answer(first):
+                        if self.peer_seen or self._stop.is_set():
+                            self._go_safe(first + self.samples, watchdog=True)
+                            break
+                        # no rig PC yet: the plant waits for one, and the block is offered again (a bus
+                        # joined later never saw it; a pty's reader skips the copies when it syncs)
+                        self._send(self._last_payload)
+                        self.resent_before_peer += 1
                 block += 1
+            if self.ended is None:
+                self.ended = "stopped" if self._stop.is_set() else "blocks"
         except Exception as error:  # noqa: BLE001 - reported by the test or CLI that runs the DAQ
+            self.ended = "error"
             if not (self._stop.is_set() and isinstance(error, OSError)):
                 self.error = error  # an OSError once stopped is the endpoint closed under a blocked write
         self.elapsed_s = time.monotonic() - self.started_s
 
+    def _peer_gone(self):
+        """True once the rig PC that answered has been silent for ``peer_gone_s``."""
+        return (self.peer_gone_s is not None and self._last_command_s is not None
+                and time.monotonic() - self._last_command_s > self.peer_gone_s)
+
     def _go_safe(self, sample, watchdog=False):
         """From ``sample`` on, take the stacks to the offset (at the slew limit) until commands come again."""
-        if watchdog:
+        if watchdog and not self._safe:  # a trip is the change to the safe state, not every block spent in it
             self.injected["watchdog_trips"] += 1
         self._safe = True
         if self.safe_from_sample is None:
@@ -214,6 +250,7 @@ class FakeDaq:
             self._go_safe(first)
             if self.on_disconnect is not None:
                 self.on_disconnect()
+            self.ended = "disconnect"
             self._stop.set()
             return False
         if block == plan.stall_at_block:
@@ -230,7 +267,10 @@ class FakeDaq:
             return False
         if plan.hits(plan.corrupt_every, block):
             self._inject("corrupted", first)
-            self.endpoint.send_corrupted(payload)
+            try:
+                self.endpoint.send_corrupted(payload)
+            except LineFull:
+                self.unsent_line_full += 1
             return False
         if self._held is not None:
             self._send(payload)
@@ -252,7 +292,12 @@ class FakeDaq:
         self.injection_log.append((first, kind))
 
     def _send(self, payload):
-        self.endpoint.send(payload)
+        self._last_payload = payload
+        try:
+            self.endpoint.send(payload)
+        except LineFull:
+            self.unsent_line_full += 1
+            return
         self.blocks_sent += 1
 
     def _bus_off(self, first):
@@ -279,6 +324,8 @@ class FakeDaq:
                 except ValueError:
                     continue
                 self.command_blocks_received += 1
+                self.peer_seen = True
+                self._last_command_s = time.monotonic()
                 for j in range(values.shape[0]):
                     self._answers[first + j] = values[j]
                 self._newest_answer = max(self._newest_answer, first + values.shape[0] - 1)

@@ -33,7 +33,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from drivers.rings import (IN_ARRIVAL, IN_FRAME, IN_INDEX, IN_LOST, L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX, OUT_ARRIVAL,
+from drivers.rings import (IN_ARRIVAL, IN_FRAME, IN_INDEX, IN_LOST, L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX, L_STARTED,
+                           OUT_ARRIVAL,
                            OUT_COMMAND, OUT_INDEX)
 from dsp import fxlms, ppf, selfsense
 from dsp.histogram import histogram_bin
@@ -339,7 +340,8 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp,
     A row marked lost is processed on the previous frame held (filters stay on the time axis), with
     its measured ring columns NaN and no command sent. No input for ``T_LINK_WATCHDOG_NS``, or a
     fault code in ``link[L_FAULT]``, latches a link fault (the commands of every later sample go to
-    the offset); after ``T_LINK_GIVE_UP_NS`` without input the run ends. Histogram 1 holds the time
+    the offset); after ``T_LINK_GIVE_UP_NS`` without input the run ends (the peer is gone). Before the
+    first sample only the give-up time applies: waiting for a DAQ to start streaming is no fault. Histogram 1 holds the time
     from a block's arrival to its command in the output ring.
     """
     actuators = lay.frame.actuators
@@ -355,12 +357,23 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp,
     state_mode = safety.MODE_RUN
     waiting_since = monotonic_ns()
     pending_fault = 0
+    link[L_STARTED] = 1  # the rx thread syncs to the newest block from now on (drivers.link)
     while True:
         if in_counter[0] == position:
             now = monotonic_ns()
             if control[K_STOP] != 0 or (first_index >= 0 and tick + 1 >= timing[T_TICKS]):
                 stopping = True  # a stop request, or the run's samples are all in (a replay's end)
             silent = now - waiting_since
+            if first_index < 0 and link[L_FAULT] == 0:
+                # no sample yet: a DAQ not streaming yet is no fault until the give-up (peer gone) time
+                if stopping:
+                    break
+                if silent > timing[T_LINK_GIVE_UP_NS]:
+                    safety.latch(sf.state, 0, safety.FAULT_LINK_TIMEOUT)
+                    counters[C_MODE] = safety.MODE_FAULT
+                    break
+                sleep_until_ns(now + 20_000)
+                continue
             if link[L_FAULT] != 0 and pending_fault == 0:
                 pending_fault = safety.FAULT_LINK
             if silent > timing[T_LINK_WATCHDOG_NS] and pending_fault == 0 and not stopping:

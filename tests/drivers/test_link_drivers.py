@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 
+from drivers import rings
 from drivers.can_errors import (CRTL_RX_PASSIVE, CRTL_TX_WARNING, ERR_BUSOFF, ERR_CRTL, ERR_RESTARTED,
                                 decode_error_frame, error_frame_bytes)
 from drivers.fake_daq import pty_daq
@@ -207,14 +208,15 @@ def test_a_jump_of_the_sample_index_beyond_the_ring_is_a_fault_not_a_memory_blow
     driver = CanDriver(CAN_RATE_HZ, rig_layout(model_rotor(cfg)), interface="virtual", channel=cfg.driver.channel,
                        ring_seconds=0.1)
     with driver:
+        driver.link[rings.L_STARTED] = 1  # as the loop does when it starts: the rx thread takes blocks from now on
         frames = np.zeros((2, 12))
         frames[:, :8] = OFFSET_V
         frames[:, 8:] = 0.0
         for seq, first in ((0, 0), (1, 2), (2, 2 + 10 ** 9)):
             daq.endpoint.send(daq.input_format.encode(np.clip(frames, *daq.input_format.limits()), seq, first))
-        deadline = time.monotonic() + 5
-        while driver.counts()["blocks_received"] < 3 and time.monotonic() < deadline:
-            time.sleep(0.01)
+            deadline = time.monotonic() + 5  # one at a time: sent at once, the sync would start at the newest
+            while driver.counts()["blocks_received"] < seq + 1 and time.monotonic() < deadline:
+                time.sleep(0.01)
     daq.close()
     counts = driver.counts()
     assert counts["blocks_received"] == 3 and counts["samples_lost"] == 10 ** 9 - 2

@@ -1,0 +1,109 @@
+"""A rig PC meets a DAQ that is already streaming, leaves, and a second one joins; both ends end by themselves.
+
+Over a real pty (rt-fake-daq in its own process, rt-loop in this one) and python-can's virtual bus (both in
+this process). What must hold: the rig PC syncs to the newest block (the backlog skipped and counted, the
+partial message at connect no CRC failure), no fault latches, every block and command is accounted for
+exactly between the two ends, and rt-fake-daq ends on SIGTERM (real time) or when its rig PC has gone
+(lockstep), printing its report.
+"""
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from drivers.fake_daq_cli import main as fake_daq_main
+from rt.cli import main as rt_loop
+from tests.drivers.link_helpers import unique_channel
+
+
+def start_serial_daq(tmp_path, *flags):
+    """rt-fake-daq --link serial --rate 2000 in its own process; (process, pty device)."""
+    daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", "--link", "serial", "--rate", "2000", *flags],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    banner = daq.stdout.readline()
+    assert banner.startswith("fake DAQ on /dev/pts/"), banner + daq.stderr.read()
+    return daq, banner.split()[3].rstrip(":")
+
+
+def run_rig_pc(tmp_path, name, *argv):
+    """One rt-loop run as a rig PC would start it; (exit status, its summary)."""
+    path = tmp_path / f"{name}.json"
+    status = rt_loop([*argv, "--duration", "1.5", "--quiet", "--summary-json", str(path)])
+    return status, json.loads(path.read_text())
+
+
+def report(out):
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def check_joined_cleanly(status, summary):
+    link = summary["link"]
+    assert status == 0 and summary["faults"] == [], summary["faults"]
+    assert link["syncs"] == 1 and link["samples_lost"] == 0 and link["crc_failures"] == 0
+    assert link["commands_unsent"] == 0 and link["input_overflows"] == 0
+    return link
+
+
+def test_two_rig_pcs_in_turn_join_a_real_time_daq_streaming_over_a_pty(tmp_path):
+    daq, device = start_serial_daq(tmp_path)
+    try:
+        time.sleep(1.0)  # the DAQ streams into the line with nobody reading: its buffer fills, blocks go unsent
+        # the link watchdog is raised from 100 ms: what is tested is the sync and the accounting, not how
+        # promptly this shared host schedules three processes' threads (BENCHMARKS.md measures that)
+        argv = ["--driver", "serial", "--device", device, "--rate", "2000", "--watchdog-ms", "1000"]
+        first = check_joined_cleanly(*run_rig_pc(tmp_path, "first", *argv))
+        time.sleep(0.5)  # between the two the DAQ goes on streaming, its stacks at the offset
+        second = check_joined_cleanly(*run_rig_pc(tmp_path, "second", *argv))
+    finally:
+        daq.send_signal(signal.SIGTERM)
+        out, err = daq.communicate(timeout=60)
+    assert daq.returncode == 0, err
+    assert "rt-fake-daq: stopping (SIGTERM)" in err
+    injected = report(out)
+    assert injected["ended"] == "SIGTERM" and injected["unsent_line_full"] > 0  # it streamed with nobody reading
+    # the first rig PC found a backlog and skipped it; each one's partial first message is no CRC failure
+    assert first["blocks_skipped"] > 0
+    # every command block either rig PC sent reached the DAQ, and nothing else did
+    assert injected["command_blocks_received"] == first["command_blocks_sent"] + second["command_blocks_sent"]
+    assert injected["watchdog_trips"] >= 2  # the DAQ went safe without a rig PC, before and between the two
+
+
+def test_a_lockstep_daq_offers_its_first_block_until_answered_survives_drops_and_ends_when_the_rig_pc_left(tmp_path):
+    daq, device = start_serial_daq(tmp_path, "--pace", "lockstep", "--drop-every", "10")
+    try:
+        time.sleep(1.0)  # lockstep: the plant waits for a rig PC, block 0 offered every 100 ms
+        status, summary = run_rig_pc(tmp_path, "rig", "--driver", "serial", "--device", device, "--rate", "2000")
+        out, err = daq.communicate(timeout=60)  # no signal: it ends 2 s after the rig PC's last command
+    finally:
+        if daq.poll() is None:
+            daq.kill()
+    link = summary["link"]
+    assert status == 0 and summary["faults"] == []  # default watchdogs: a dropped block is a gap, not a fault
+    injected = report(out)
+    assert daq.returncode == 0 and injected["ended"] == "peer_gone", err
+    assert "the rig PC has been silent for 2 s: it left" in err
+    assert injected["resent_before_peer"] >= 5  # ~10 offers in the second before rt-loop started
+    assert link["syncs"] == 1 and link["duplicates"] == 0 and link["crc_failures"] == 0
+    # blocks 9, 19, 29, ... were dropped: every gap the rig PC saw is one of them, counted exactly
+    taken = link["blocks_received"]  # blocks 0 .. taken + gaps - 1 reached it or were dropped on the way
+    assert link["gaps"] == (taken + link["gaps"]) // 10 and link["samples_lost"] == 5 * link["gaps"]
+    assert injected["command_blocks_received"] == link["command_blocks_sent"]
+
+
+def test_a_second_rig_pc_joins_a_lockstep_daq_on_the_virtual_can_bus(tmp_path):
+    channel = unique_channel()
+    daq_status = []
+    daq = threading.Thread(daemon=True, target=lambda: daq_status.append(fake_daq_main(
+        ["--link", "can", "--interface", "virtual", "--channel", channel, "--rate", "5000", "--pace", "lockstep",
+         "--peer-gone-s", "3", "--duration", "30"])))
+    daq.start()
+    time.sleep(0.5)
+    argv = ["--driver", "can", "--interface", "virtual", "--channel", channel, "--rate", "5000"]
+    first = check_joined_cleanly(*run_rig_pc(tmp_path, "first", *argv))
+    second = check_joined_cleanly(*run_rig_pc(tmp_path, "second", *argv))
+    daq.join(timeout=60)  # it ends 3 s after the second rig PC's last command
+    assert not daq.is_alive() and daq_status == [0]
+    assert first["blocks_received"] > 0 and second["blocks_received"] > 0
