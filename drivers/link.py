@@ -140,8 +140,13 @@ class LinkDriver(Driver):
         self._last_angle = None  # encoder angle and speed of the newest sample: lost ones advance from them
         self._last_speed = 0.0
         self._synced = False
+        self._pending_sync = None  # the sync just made, logged when its block is taken
         self._newest_waiting = None  # before the sync: the newest whole block, (seq, first, values, arrival ns)
         self._drained_ns = None  # when the backlog was read (the loop had started)
+        self._last_take_ns = None  # arrival of the newest block taken (a longer silence than the watchdog resyncs)
+        self._resync_skipped_from = None  # mid-run resync: samples_skipped when it began
+        self._sync_skipped_from = 0  # samples_skipped when the current sync began
+        self.sync_log = deque(maxlen=100)  # per sync: where the run (re)started, what was skipped and lost
 
     @staticmethod
     def link_options(config, layout):
@@ -267,6 +272,7 @@ class LinkDriver(Driver):
         return np.array(columns)
 
     sync_at_start = True  # a bus DAQ streams from power-on; the replay's file starts where it starts
+    backlog_quiet = 0.5  # block periods without a block that end a backlog (SerialDriver: a pty's pauses)
 
     def _rx_loop(self):
         shrink_timer_slack()
@@ -275,6 +281,9 @@ class LinkDriver(Driver):
                 items = self._receive(0.05)
             except Exception as error:  # noqa: BLE001 - any failure of the bus is a link fault, never a dead thread
                 items = [LinkEvent("receive_failed", fault=True, detail=str(error))]
+            if self._synced and self._last_take_ns is not None and self._resyncs_now(items):
+                self._synced, self._drained_ns = False, None
+                self._resync_skipped_from = self._sync_skipped_from = self.counters.samples_skipped
             if self.sync_at_start and not self._synced:
                 items = self._sync(items)
             for item in items:
@@ -285,22 +294,34 @@ class LinkDriver(Driver):
                 else:
                     self._on_block(item)
 
+    def _resyncs_now(self, items):
+        """True when blocks arrive after a silence longer than the watchdog: the rig PC (its process stopped,
+        descheduled) or the line was silent, and what queued meanwhile is a backlog to skip, as at start.
+        Arrival times, not the time of taking: a stop that falls while a read's blocks are being taken
+        must not hide the silence after them."""
+        arrivals = [item.arrival_ns for item in items if isinstance(item, Received)]
+        return (self.sync_at_start and self.link[rings.L_STARTED] == 1 and bool(arrivals)
+                and min(arrivals) - self._last_take_ns > self.watchdog_s * 1e9)
+
     def _sync(self, items):
         """Joining a DAQ that is already streaming, on the rx thread; the items to process now are returned.
 
         Until the loop has started, only the newest whole block is kept. Once it runs, whatever the bus still
         holds is read at once (the backlog: a pty's buffer, a socket's queue) and the run begins at the
-        first block that arrives after it, fresh from the DAQ; a DAQ that sends nothing new within a few
-        block periods (lockstep: it waits for the answer to the newest one) is joined at the newest block
-        of the backlog. Every block passed over is counted (``blocks_skipped``, ``samples_skipped``);
+        first block that arrives after it, fresh from the DAQ; a DAQ that sends nothing new within 150 ms
+        (lockstep: it waits for the answer to the newest one) is joined at the newest block of the backlog. Every block passed over is counted (``blocks_skipped``, ``samples_skipped``);
         damaged or partial messages before the first whole one (a line joined mid-message) are
         ``sync_discarded``, not CRC failures. The bus's other events pass through."""
         started = bool(self.link[rings.L_STARTED])
         backlog = started and self._drained_ns is None
         if backlog:
+            # the backlog flows without pause, a live DAQ pauses between blocks: the backlog ends at the first
+            # quiet spell of ``backlog_quiet`` block periods (never reading for more than a second)
+            quiet_s = self.backlog_quiet * self.input_format.samples / self.rate_hz
             items = list(items)
-            while self._running.is_set():
-                more = self._receive(0.0)
+            until = monotonic_ns() + 1_000_000_000
+            while self._running.is_set() and monotonic_ns() < until:
+                more = self._receive(quiet_s)
                 if not more:
                     break
                 items.extend(more)
@@ -339,15 +360,17 @@ class LinkDriver(Driver):
         self._newest_waiting = None
         self._synced = True
         self.counters.syncs += 1
+        self._pending_sync = {"first_sample": int(chosen[1]),
+                              "samples_skipped": self.counters.samples_skipped - self._sync_skipped_from}
         # latency counts from the sync: a block of the backlog may have waited for the loop to start
         keep.append(Samples(chosen[0], chosen[1], chosen[2], chosen[3] if chosen is fresh else now))
         return keep
 
-    @property
-    def _sync_wait_ns(self):
-        """How long the sync waits for a fresh block after the backlog: four block periods, 2-50 ms."""
-        period_s = self.input_format.samples / self.rate_hz
-        return int(min(max(4 * period_s, 0.002), 0.05) * 1e9)
+    # How long the sync waits for a fresh block after the backlog before it starts at the backlog's newest:
+    # longer than a lockstep DAQ waits for an answer (100 ms by default) before it sends again. Starting at
+    # the backlog's newest while a live DAQ's next block is merely late would put the blocks it could not
+    # send meanwhile (its line was full) right after the start, as lost samples.
+    _sync_wait_ns = 150_000_000
 
     def _pass_over(self, block):
         if block is not None:
@@ -385,11 +408,26 @@ class LinkDriver(Driver):
         verdict, lost = self._sequence.accept(seq, first, values.shape[0])  # counts gaps, duplicates, late
         if verdict in (DUPLICATE, LATE):
             return
+        self._last_take_ns = arrival_ns  # the arrival of the newest block taken
         samples = values.shape[0]
         first_index = self._sequence.next_sample - samples  # unwrapped
         if verdict == GAP:
             self.gap_log.append((first_index - lost, lost))
-        if lost > self.ring_rows - 1 - samples:
+        jump = 0
+        sync, self._pending_sync = self._pending_sync, None
+        if sync is not None:
+            sync["samples_lost"] = 0
+            self.sync_log.append(sync)
+        if self._resync_skipped_from is not None:
+            # a resync after a silence: the samples passed over arrived and were skipped, not lost; the loop
+            # gets one row marking the gap (its tick jumps to the DAQ's index), not a held row per sample
+            skipped = self.counters.samples_skipped - self._resync_skipped_from
+            self._resync_skipped_from = None
+            if verdict == GAP:
+                self._sequence.counters.samples_lost -= min(skipped, lost)
+                sync["samples_lost"] = max(lost - skipped, 0)  # sent while the rig PC was away, never arrived
+                jump, lost = lost - 1, 1
+        elif lost > self.ring_rows - 1 - samples:
             # more lost samples than the input ring holds: not a gap to bridge but a DAQ that restarted
             # or jumped; say so, and do not fill memory with rows nobody can act on
             self._fault(f"the DAQ's sample index jumped ahead by {lost} samples (more than the input ring's "
@@ -407,7 +445,8 @@ class LinkDriver(Driver):
         if lost and self._last_angle is not None:
             # held samples advance on the last known speed, so the loop's phase reference stays right
             step = 2 * np.pi * self._last_speed / 60.0 / self.rate_hz
-            rows[:lost, rings.IN_FRAME + frame.angle] = (self._last_angle + step * np.arange(1, lost + 1)) % (2 * np.pi)
+            advance = step * (jump + np.arange(1, lost + 1))  # a resync's marking row: past the whole gap
+            rows[:lost, rings.IN_FRAME + frame.angle] = (self._last_angle + advance) % (2 * np.pi)
         self._last_angle = rows[-1, rings.IN_FRAME + frame.angle]
         self._last_speed = rows[-1, rings.IN_FRAME + frame.speed]
         self.counters.samples_received += samples
@@ -480,6 +519,7 @@ class LinkDriver(Driver):
             "budget_utilisation": round(self.budget().utilisation, 4) if self.input_format else None,
             **self.counts(),
             "fault": self.fault_reason,
+            "sync_log": list(self.sync_log),
             "latency_us": {"p50": p50, "p99": p99, "p99_9": p999, "max": self.latency_max_ns / 1e3,
                            "blocks": int(self.latency.sum())},
         }

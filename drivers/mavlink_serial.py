@@ -199,6 +199,10 @@ class MavlinkEndpoint:
 class SerialDriver(LinkDriver):
     """``SerialDriver(rate_hz, layout, device="/dev/ttyUSB0", baud=921600, samples_per_block=5, dbc="")``."""
 
+    # a tty hands a full buffer over in pieces (the kernel moves it on asynchronously, later under load):
+    # a backlog may pause for a millisecond or two, a live DAQ pauses a whole block period between blocks
+    backlog_quiet = 0.8
+
     def __init__(self, rate_hz, layout, device="/dev/ttyUSB0", baud=921_600,
                  samples_per_block=DEFAULT_SAMPLES_PER_BLOCK, dbc="", **link_options):
         super().__init__(rate_hz, layout, **link_options)

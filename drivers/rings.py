@@ -18,7 +18,7 @@ def out_width(actuators):
 
 # link state (int64) shared with the driver's I/O thread: fault code (non-zero: the driver saw a fault, the
 # loop goes to the safe state), how many input rows the loop consumed, the sample index it expects next, and
-# whether the loop has started taking samples (until then the rx thread keeps only the newest block: the
-# samples of a DAQ that streamed before the loop was ready are skipped, not queued).
+# whether the loop takes samples: 0 not yet (the rx thread keeps only the newest block: the samples of a DAQ
+# that streamed before the loop was ready are skipped, not queued), 1 running, 2 ended.
 L_FAULT, L_IN_CONSUMED, L_NEXT_INDEX, L_STARTED = range(4)
 LINK_SIZE = 4

@@ -434,5 +434,6 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp,
         _record_compute(histograms, counters, ready - began)
         if state_mode == safety.MODE_STOPPED:
             break
+    link[L_STARTED] = 2  # ended: the rx thread resyncs no more (its DAQ may pause once nobody answers)
     counters[C_DONE] = 1
     return tick + 1

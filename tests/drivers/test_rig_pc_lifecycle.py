@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+import numpy as np
+
 from drivers.fake_daq_cli import main as fake_daq_main
 from rt.cli import main as rt_loop
 from tests.drivers.link_helpers import unique_channel
@@ -107,3 +109,48 @@ def test_a_second_rig_pc_joins_a_lockstep_daq_on_the_virtual_can_bus(tmp_path):
     daq.join(timeout=60)  # it ends 3 s after the second rig PC's last command
     assert not daq.is_alive() and daq_status == [0]
     assert first["blocks_received"] > 0 and second["blocks_received"] > 0
+
+
+def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on_from_the_newest(tmp_path):
+    """SIGSTOP of the rig PC for 0.5 s (its watchdog 100 ms): on SIGCONT the line holds what fitted of those
+    0.5 s (the rest the DAQ could not send); the rig PC resyncs to the newest block, counting the queued
+    ones skipped and the unsent ones lost, marks the gap with one row (the recorded time axis jumps by
+    exactly both), and the stall beyond the watchdog is the one fault latched."""
+    daq, device = start_serial_daq(tmp_path)
+    summary_path = tmp_path / "rig.json"
+    rig = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "serial", "--device", device, "--rate", "2000",
+                            "--duration", "4", "--record", str(tmp_path / "rig.h5"), "--summary-json", str(summary_path)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        for line in rig.stderr:  # its status lines: stop it once it has taken 200 blocks (0.5 s) after its sync
+            if " link blk " in line and int(line.split(" link blk ")[1].split()[0]) >= 200:
+                break
+        rig.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        rig.send_signal(signal.SIGCONT)
+        rig_err = rig.stderr.read()
+        rig.wait(timeout=120)
+    finally:
+        daq.send_signal(signal.SIGTERM)
+        out, err = daq.communicate(timeout=60)
+    summary = json.loads(summary_path.read_text())
+    link = summary["link"]
+    assert rig.returncode == 1, rig_err  # the latched fault
+    assert [fault["reason"] for fault in summary["faults"]] == ["no input from the link within the watchdog time"]
+    start, resync = link["sync_log"]
+    assert link["syncs"] == 2 and start["samples_lost"] == 0
+    assert link["samples_skipped"] == start["samples_skipped"] + resync["samples_skipped"]
+    gap = resync["samples_skipped"] + resync["samples_lost"]
+    assert 0.3 * 2000 < gap < 1.0 * 2000  # the 0.5 s it was stopped, less what came before the sync
+    assert report(out)["command_blocks_received"] == link["command_blocks_sent"]
+
+    from hil.recording_file import open_recording
+
+    rows = open_recording(tmp_path / "rig.h5").ticks(["time_s", "voltage_2H_v"])
+    jumps = np.flatnonzero(np.round(np.diff(rows[:, 0]) * 2000) > 1)
+    assert len(jumps) == 1  # the resync: the row marking the gap, then the block it synced to
+    assert round((rows[jumps[0] + 2, 0] - rows[jumps[0], 0]) * 2000) - 1 == gap
+    # every other lost sample is a held row of an ordinary gap (the line full while the rig PC was away:
+    # where the sync caught the tail of the backlog, the DAQ's unsent blocks follow as a gap)
+    held = int(np.isnan(rows[:, 1]).sum()) - 1
+    assert link["samples_lost"] == resync["samples_lost"] + held
