@@ -314,6 +314,12 @@ def print_summary(summary, out):
                   f"{link['gaps']} gaps, {link['duplicates']} duplicates, {link['late']} late, {link['crc_failures']} "
                   f"CRC failures, {link['command_blocks_sent']} command blocks sent"
                   + (f"; fault: {link['fault']}" if link["fault"] else "") + "\n")
+        syncs = link.get("sync_log") or []
+        if syncs:
+            out.write(f"joined the DAQ at its sample {syncs[0]['first_sample']} ({syncs[0]['samples_skipped']} samples "
+                      f"already queued skipped, {link['sync_discarded']} partial messages discarded)"
+                      + (f"; {len(syncs) - 1} resyncs after silences, {sum(x['samples_skipped'] for x in syncs[1:])} "
+                         "samples skipped" if len(syncs) > 1 else "") + "\n")
         if lat["p50"] is not None:
             out.write(f"input-to-output latency (block in -> command block out) p50 {lat['p50']:.0f} us, "
                       f"p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us over {lat['blocks']} blocks\n")
