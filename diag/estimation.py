@@ -269,3 +269,14 @@ def _checked(a, y):
     require(np.linalg.norm(y) > 0, "the observations are all zero: no unbalance response to estimate from")
     return a, y
 
+
+
+def warm_kernels():
+    """Compile (or load) the estimators' kernels on a toy problem, before a run whose live diagnosis will
+    call them (see :func:`diag.phasors.warm_kernels`: a compile mid-run stalls the link's threads)."""
+    a = np.array([1.0 + 0.5j, 0.8 - 0.2j, 1.3 + 0.1j, 0.9 + 0.9j, 1.1 - 0.4j])
+    y = a * (0.3 - 0.2j) + np.array([1e-3, -2e-3, 1e-3j, 0.0, 2e-3j])
+    huber_irls(a, y)
+    irls(a, y, start=0.3 - 0.2j)
+    pair = np.ascontiguousarray(np.stack([a, a[::-1]], axis=1))
+    _huber_irls_multi(pair, y, np.array([0.3 - 0.2j, 0.0j]), 1e-4, 50, HUBER_TUNING, np.ones(y.size))

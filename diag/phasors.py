@@ -176,3 +176,14 @@ def detect(case, reference, threshold=1.0, bin_rpm=100.0, channels=slice(None)):
     require(len(deviation) >= 1, "no operating point of the case matches a reference speed")
     crossed = sorted(speed for speed, dz in deviation.items() if np.nanmax(dz) > threshold)
     return bool(crossed), crossed, deviation
+
+
+def warm_kernels():
+    """Compile (or load from the cache) the kernel :func:`phasors` runs, on a toy input, before a run whose
+    diagnosis thread will call it: a first call compiles while holding the GIL, and mid-run that stalls
+    a link driver's I/O threads past the link watchdog."""
+    theta = np.linspace(0.0, 4.0 * np.pi, 8)
+    for layout in (np.ascontiguousarray, np.asfortranarray):  # the loop's rows and rt-diag's columns
+        signals = layout(np.stack([np.cos(theta), np.sin(theta)], axis=1))
+        window_sums(theta, signals, np.zeros(2), np.array([0, 4, 8], dtype=np.int64), np.empty((2, 6)),
+                    np.empty((2, 4, 2)), np.empty((2, 2), dtype=np.int64))

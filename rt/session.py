@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numba
 
+from diag import estimation, phasors
 from diag.live import LiveDiagnosis
 from hil.config import overlay
 from hil.rig import chain_taps, rig_description
@@ -33,6 +34,15 @@ from rt.recorder import Recorder
 from rt.runner import LoopRun, loop_cpu
 
 RECORD_PRECISIONS = ("compact", "full")
+
+
+def warm_diagnosis(live):
+    """Load the compiled kernels the diagnosis thread will call (phasors; with a reference, the estimators),
+    so that none is compiled while the loop runs: a compile holds the GIL, and a link driver's I/O threads
+    stalled past the link watchdog latch a fault no one injected."""
+    phasors.warm_kernels()
+    if live is not None and getattr(live, "reference", None) is not None:
+        estimation.warm_kernels()
 
 
 @dataclass(frozen=True)
@@ -147,6 +157,7 @@ class Session:
             waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
             if waits_for_diagnosis:
                 setup.timing[loop.T_BACKPRESSURE] = 1
+            warm_diagnosis(self.live)  # before the loop: no compile of the diagnosis thread's holds the GIL mid-run
             worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
                                      revolutions=config.diagnosis.revolutions, live=self.live,
                                      tracks_consumption=waits_for_diagnosis).start()

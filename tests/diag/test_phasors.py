@@ -86,3 +86,17 @@ def test_too_few_marks_give_no_window_and_a_nan_angle_or_a_resting_shaft_drop_on
     for k in (0, 2, 4, 5):
         rows = slice(edges[k], edges[k + 1])
         assert result[k].phasors[0] == pytest.approx(lstsq_phasor(angle[rows], x[rows, 0]), rel=1e-9)
+
+
+def test_warming_loads_the_phasor_and_estimator_kernels_before_a_run():
+    """The diagnosis thread's kernels are compiled (or loaded) before the loop starts (rt.session.warm_diagnosis):
+    a first call compiles holding the GIL, and mid-run that stalled a link's I/O threads past the watchdog."""
+    from diag import estimation, phasors
+    from dsp.synchronous import window_sums
+
+    phasors.warm_kernels()
+    estimation.warm_kernels()
+    layouts = {signature[1].layout for signature in window_sums.signatures}
+    assert {"C", "F"} <= layouts  # the loop's rows and rt-diag's columns
+    for kernel in (estimation._huber_irls, estimation._irls, estimation._huber_irls_multi):
+        assert kernel.signatures, kernel
