@@ -36,7 +36,7 @@ def parser():
     p = argparse.ArgumentParser(prog="rt-fake-daq", description="The HIL plant behind a CAN bus or a pseudo-terminal, "
                                                                  "speaking rotorsense's wire formats (docs/wire-formats.md).",
                                 epilog="It prints where it listens (the pty to give rt-loop --device), then runs until "
-                                       "Ctrl-C, SIGTERM, --duration or (lockstep) the rig PC gone, and prints what "
+                                       "Ctrl-C, SIGTERM, --duration or the rig PC gone for --peer-gone-s, and prints what "
                                        "it injected as JSON: the counts the rt-loop summary's link key must show, "
                                        "and why it ended. Exit status: 0, 1 when the DAQ stopped on an error, 2 on "
                                        "bad input.")
@@ -54,7 +54,9 @@ def parser():
                    help="a command acts this many samples after the sample it answers (default one block; rt-loop's "
                         "[driver].command_delay_ticks must match)")
     p.add_argument("--watchdog-ms", type=float, default=100.0,
-                   help="no command for this long: take the stacks to the offset (default 100)")
+                   help="no command for this long: take the stacks to the offset (default 100); lockstep: how long "
+                        "it waits for a block's answer, and how often it offers its first block to a rig PC not "
+                        "yet there")
     p.add_argument("--peer-gone-s", type=float, metavar="S",
                    help="end once the rig PC that answered has been silent this long (default: lockstep 2, "
                         "realtime never: a real-time DAQ streams on for the next rig PC)")

@@ -141,6 +141,7 @@ class LinkDriver(Driver):
         self._last_speed = 0.0
         self._synced = False
         self._pending_sync = None  # the sync just made, logged when its block is taken
+        self._passed_over = set()  # first sample indices of the blocks the current sync passed over
         self._newest_waiting = None  # before the sync: the newest whole block, (seq, first, values, arrival ns)
         self._drained_ns = None  # when the backlog was read (the loop had started)
         self._last_take_ns = None  # arrival of the newest block taken (a longer silence than the watchdog resyncs)
@@ -202,7 +203,9 @@ class LinkDriver(Driver):
 
     def _read(self):
         """The next received sample (lost ones skipped), waiting at most ``watchdog_s``."""
-        deadline = time.monotonic() + self.watchdog_s
+        # before the first sample, waiting for a DAQ (and the sync) is no fault until the give-up time
+        deadline = time.monotonic() + (self.watchdog_s if self._last_index is not None else
+                                       max(self.watchdog_s, self.give_up_s))
         self.link[rings.L_STARTED] = 1  # Python takes the samples now: the rx thread syncs to the newest block
         while True:
             if self.link[rings.L_FAULT] != 0:
@@ -217,7 +220,8 @@ class LinkDriver(Driver):
                 self._last_arrival = int(row[rings.IN_ARRIVAL])
                 return row[rings.IN_FRAME:]
             if time.monotonic() > deadline:
-                raise DriverTimeoutError(f"{type(self).__name__}: no sample within {self.watchdog_s:g} s")
+                waited = self.watchdog_s if self._last_index is not None else max(self.watchdog_s, self.give_up_s)
+                raise DriverTimeoutError(f"{type(self).__name__}: no sample within {waited:g} s")
             time.sleep(0.0002)
 
     def _write(self, command_v):
@@ -321,10 +325,15 @@ class LinkDriver(Driver):
             items = list(items)
             until = monotonic_ns() + 1_000_000_000
             while self._running.is_set() and monotonic_ns() < until:
-                more = self._receive(quiet_s)
+                try:
+                    more = self._receive(quiet_s)
+                except Exception as error:  # noqa: BLE001 - as in _rx_loop: a link fault, never a dead thread
+                    more = [LinkEvent("receive_failed", fault=True, detail=str(error))]
                 if not more:
                     break
                 items.extend(more)
+                if any(isinstance(item, LinkEvent) and item.fault for item in more):
+                    break
         keep, fresh = [], None
         for item in items:
             if isinstance(item, LinkEvent):
@@ -357,7 +366,11 @@ class LinkDriver(Driver):
             chosen = self._newest_waiting
         else:
             return keep
+        if chosen[1] in self._passed_over:  # a copy of the block it starts at was counted passed over
+            self.counters.blocks_skipped -= 1
+            self.counters.samples_skipped -= chosen[2].shape[0]
         self._newest_waiting = None
+        self._passed_over = set()
         self._synced = True
         self.counters.syncs += 1
         self._pending_sync = {"first_sample": int(chosen[1]),
@@ -373,7 +386,10 @@ class LinkDriver(Driver):
     _sync_wait_ns = 150_000_000
 
     def _pass_over(self, block):
-        if block is not None:
+        """Count a block the sync passes over, once per sample index: copies of it (a lockstep DAQ's offers,
+        duplicates) are not samples skipped again."""
+        if block is not None and block[1] not in self._passed_over:
+            self._passed_over.add(block[1])
             self.counters.blocks_skipped += 1
             self.counters.samples_skipped += block[2].shape[0]
 

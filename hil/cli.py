@@ -185,9 +185,9 @@ def run(args, out):
                 check_plot_output(path, flag)
             except OutputError as error:
                 raise SpecError(str(error)) from None
-    rotor = _load(args.spec, _factors(args.scale), args.write_spec)
-    if args.modes < 1:
+    if args.modes < 1:  # before --write-spec writes anything
         raise SpecError(f"--modes must be >= 1, got {args.modes}")
+    rotor = _load(args.spec, _factors(args.scale), args.write_spec)
     table = [rotor.natural_frequencies_hz(speed)[: args.modes] for speed in args.speeds_rpm]
     result = {"spec": rotor.spec.name, "speeds_rpm": args.speeds_rpm,
               "natural_frequencies_hz": [[round(float(f), 4) for f in row] for row in table]}

@@ -185,7 +185,9 @@ class FakeDaq:
                 answerable = self._step_and_send(block, first)
                 if self.pace == "lockstep" and answerable:
                     while not self._await_answer(first):
-                        if self.peer_seen or self._stop.is_set():
+                        if self._stop.is_set():
+                            break
+                        if self.peer_seen:
                             self._go_safe(first + self.samples, watchdog=True)
                             break
                         # no rig PC yet: the plant waits for one, and the block is offered again (a bus

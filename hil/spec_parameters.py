@@ -69,9 +69,12 @@ def scale_spec_document(document, factors):
             raise SpecParameterError(f"{name}: a scale factor must be a finite number > 0, got {factor!r}")
     document = copy.deepcopy(document)
     for name, factor in factors.items():
-        for path in _parameter(name):
-            for container, key in _fields(document, path):
-                container[key] = float(container[key]) * float(factor)
+        found = [f for path in _parameter(name) for f in _fields(document, path)]
+        if not found:
+            raise SpecParameterError(f"{name}: the spec has no such field "
+                                     f"({', '.join('.'.join(p) for p in PARAMETERS[name])}): nothing to scale")
+        for container, key in found:
+            container[key] = float(container[key]) * float(factor)
     return document
 
 

@@ -145,11 +145,16 @@ def check_one_x_in_band(config):
         derived = (f"or leave it 0 and run at {math.ceil(top_hz / PASS_HI_RATE_FRACTION):g} Hz or more, where the "
                    "band derived from the rate reaches it" if top_hz <= PASS_HI_DEFAULT_HZ else
                    f"the band derived from the rate stops at {PASS_HI_DEFAULT_HZ:g} Hz")
+        if top_hz < rate / 2.2:
+            remedy = (f"set [selfsense].pass_hi_hz between {top_hz:g} and {rate / 2.2:g} Hz (its stop edge "
+                      f"1.1 x pass_hi_hz below half the rate), {derived}")
+        else:  # no band edge at this rate holds it
+            remedy = (f"no pass_hi_hz at {rate:g} Hz holds it (its stop edge 1.1 x pass_hi_hz must lie below half "
+                      f"the rate): run at {math.ceil(top_hz * 2.2):g} Hz or more and set pass_hi_hz, {derived}")
         raise ConfigError(
             f"[selfsense]: the run's 1X reaches {top_hz:g} Hz ({top_rpm:g} rpm), above the self-sensing band's "
             f"upper edge pass_hi_hz = {upper_hz:g} Hz, so the controllers would act on an attenuated displacement; "
-            f"set [selfsense].pass_hi_hz between {top_hz:g} and {rate / 2.2:g} Hz (its stop edge 1.1 x pass_hi_hz "
-            f"below half the rate), {derived}")
+            + remedy)
 
 
 def build(config, **kwargs):

@@ -3,8 +3,9 @@
 The commands are read from docs/drivers.md itself; no config file is written. Changed from the page, and
 why: the serial device is the pty rt-fake-daq prints (the page's /dev/ttyUSB0 is a real adapter); CAN runs
 on python-can's ``virtual`` interface with both ends in this process (the page's socketcan needs a vcan
-interface and root); the DAQ runs ``--pace lockstep`` (start-up against a DAQ already streaming in real
-time is issue 17's) and both ends get a ``--duration``. What must hold with the rate-derived defaults:
+interface and root); the DAQ runs ``--pace lockstep``, so the run does not depend on this host's scheduling
+(joining a DAQ streaming in real time is tests/drivers/test_rig_pc_lifecycle.py's), and both ends get a
+``--duration``. What must hold with the rate-derived defaults:
 the run ends normally, no sample is lost, no fault latches, and the self-sensed 1X at the first actuator
 agrees with the strain gauge's.
 """
@@ -69,7 +70,7 @@ def test_the_serial_example_at_2_khz_against_rt_fake_daq_in_another_process(tmp_
     assert status == 0
     assert daq.returncode == 0, err
     summary = check_summary(tmp_path / "s.json", float(loop_words[loop_words.index("--rate") + 1]))
-    assert json.loads(out.strip().splitlines()[-1])["blocks_sent"] >= summary["link"]["blocks_received"]
+    assert json.loads(out.strip().splitlines()[-1])["command_blocks_received"] == summary["link"]["command_blocks_sent"]
 
 
 def test_the_can_example_at_5_khz_against_rt_fake_daq_on_the_virtual_bus(tmp_path):
@@ -82,8 +83,8 @@ def test_the_can_example_at_5_khz_against_rt_fake_daq_on_the_virtual_bus(tmp_pat
         swapped = {"socketcan": "virtual", "vcan0": channel, "can0": channel}
         return [swapped.get(word, word) for word in words[1:]]
 
-    # the DAQ starts sending before rt-loop listens (its first blocks go unanswered, 20 ms each): a few blocks
-    # more than the loop takes, so that it never waits for a block that will not come
+    # the DAQ offers its first block every 20 ms until rt-loop answers; a few blocks more than the loop takes,
+    # so that the loop never waits for a block that will not come
     daq_argv = on_virtual(daq_words) + ["--pace", "lockstep", "--duration", str(LOOP_S + 0.05), "--watchdog-ms", "20"]
     daq_status = []
     daq = threading.Thread(target=lambda: daq_status.append(fake_daq_main(daq_argv)), daemon=True)

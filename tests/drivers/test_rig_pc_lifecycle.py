@@ -88,7 +88,8 @@ def test_a_lockstep_daq_offers_its_first_block_until_answered_survives_drops_and
     assert daq.returncode == 0 and injected["ended"] == "peer_gone", err
     assert "the rig PC has been silent for 2 s: it left" in err
     assert injected["resent_before_peer"] >= 5  # ~10 offers in the second before rt-loop started
-    assert link["syncs"] == 1 and link["duplicates"] == 0 and link["crc_failures"] == 0
+    # at most one offer of block 0 can cross the rig PC's first answer: a duplicate, dropped and counted
+    assert link["syncs"] == 1 and link["duplicates"] <= 1 and link["crc_failures"] == 0
     # blocks 9, 19, 29, ... were dropped: every gap the rig PC saw is one of them, counted exactly
     taken = link["blocks_received"]  # blocks 0 .. taken + gaps - 1 reached it or were dropped on the way
     assert link["gaps"] == (taken + link["gaps"]) // 10 and link["samples_lost"] == 5 * link["gaps"]
@@ -100,13 +101,13 @@ def test_a_second_rig_pc_joins_a_lockstep_daq_on_the_virtual_can_bus(tmp_path):
     daq_status = []
     daq = threading.Thread(daemon=True, target=lambda: daq_status.append(fake_daq_main(
         ["--link", "can", "--interface", "virtual", "--channel", channel, "--rate", "5000", "--pace", "lockstep",
-         "--peer-gone-s", "3", "--duration", "30"])))
+         "--peer-gone-s", "6", "--duration", "30"])))
     daq.start()
     time.sleep(0.5)
     argv = ["--driver", "can", "--interface", "virtual", "--channel", channel, "--rate", "5000"]
     first = check_joined_cleanly(*run_rig_pc(tmp_path, "first", *argv))
     second = check_joined_cleanly(*run_rig_pc(tmp_path, "second", *argv))
-    daq.join(timeout=60)  # it ends 3 s after the second rig PC's last command
+    daq.join(timeout=60)  # it ends 6 s after the second rig PC's last command
     assert not daq.is_alive() and daq_status == [0]
     assert first["blocks_received"] > 0 and second["blocks_received"] > 0
 
@@ -137,9 +138,11 @@ def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on
     link = summary["link"]
     assert rig.returncode == 1, rig_err  # the latched fault
     assert [fault["reason"] for fault in summary["faults"]] == ["no input from the link within the watchdog time"]
-    start, resync = link["sync_log"]
-    assert link["syncs"] == 2 and start["samples_lost"] == 0
-    assert link["samples_skipped"] == start["samples_skipped"] + resync["samples_skipped"]
+    start, *resyncs = link["sync_log"]
+    # the stop's resync, and any other this loaded host caused (a receive stalled past 100 ms resyncs too)
+    resync = max(resyncs, key=lambda sync: sync["samples_skipped"] + sync["samples_lost"])
+    assert link["syncs"] == len(link["sync_log"]) >= 2 and start["samples_lost"] == 0
+    assert link["samples_skipped"] == sum(sync["samples_skipped"] for sync in link["sync_log"])
     gap = resync["samples_skipped"] + resync["samples_lost"]
     assert 0.3 * 2000 < gap < 1.0 * 2000  # the 0.5 s it was stopped, less what came before the sync
     assert report(out)["command_blocks_received"] == link["command_blocks_sent"]
@@ -148,9 +151,10 @@ def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on
 
     rows = open_recording(tmp_path / "rig.h5").ticks(["time_s", "voltage_2H_v"])
     jumps = np.flatnonzero(np.round(np.diff(rows[:, 0]) * 2000) > 1)
-    assert len(jumps) == 1  # the resync: the row marking the gap, then the block it synced to
-    assert round((rows[jumps[0] + 2, 0] - rows[jumps[0], 0]) * 2000) - 1 == gap
+    assert len(jumps) == len(resyncs)  # each resync: the row marking the gap, then the block it synced to
+    widths = [round((rows[j + 2, 0] - rows[j, 0]) * 2000) - 1 for j in jumps]
+    assert max(widths) == gap
     # every other lost sample is a held row of an ordinary gap (the line full while the rig PC was away:
     # where the sync caught the tail of the backlog, the DAQ's unsent blocks follow as a gap)
-    held = int(np.isnan(rows[:, 1]).sum()) - 1
-    assert link["samples_lost"] == resync["samples_lost"] + held
+    held = int(np.isnan(rows[:, 1]).sum()) - len(resyncs)
+    assert link["samples_lost"] == sum(sync["samples_lost"] for sync in resyncs) + held

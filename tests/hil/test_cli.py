@@ -103,3 +103,17 @@ def test_write_spec_never_replaces_a_file(tmp_path, capsys):
     assert main(["ims_testbench", "--write-spec", str(target)]) == 2
     assert f"--write-spec {target} exists" in capsys.readouterr().err
     assert target.read_text() == "# my own rig\n"
+
+
+def test_scaling_a_parameter_the_spec_has_no_field_for_is_an_error_and_writes_nothing(tmp_path, capsys):
+    from hil.presets import preset_path
+
+    text = preset_path().read_text()
+    start = text.index("[damping]")
+    end = text.index("\n[", start + 1)
+    (tmp_path / "undamped.toml").write_text(text[:start] + text[end + 1:])
+    target = tmp_path / "scaled.toml"
+    assert main([str(tmp_path / "undamped.toml"), "--scale", "damping_alpha=3", "--write-spec", str(target)]) == 2
+    assert "damping_alpha: the spec has no such field (damping.alpha_per_s): nothing to scale" in capsys.readouterr().err
+    assert not target.exists()
+    assert main(["ims_testbench", "--modes", "0", "--write-spec", str(target)]) == 2 and not target.exists()

@@ -253,6 +253,11 @@ def test_fxlms_adapts_in_the_same_loop_time_at_the_serial_rate_as_at_10_khz():
      "pass_hi_hz = 800 Hz, so the controllers would act on an attenuated displacement; set "
      "[selfsense].pass_hi_hz between 900 and 909.091 Hz (its stop edge 1.1 x pass_hi_hz below half the rate), "
      "or leave it 0 and run at 2250 Hz or more, where the band derived from the rate reaches it"),
+    (["--rate", "2000", "--ramp-rpm", "8000:57000:10"],  # 950 Hz: beyond any band edge at 2 kHz (909 Hz)
+     "[selfsense]: the run's 1X reaches 950 Hz (57000 rpm), above the self-sensing band's upper edge "
+     "pass_hi_hz = 800 Hz, so the controllers would act on an attenuated displacement; no pass_hi_hz at 2000 Hz "
+     "holds it (its stop edge 1.1 x pass_hi_hz must lie below half the rate): run at 2090 Hz or more and set "
+     "pass_hi_hz, or leave it 0 and run at 2375 Hz or more, where the band derived from the rate reaches it"),
 ])
 def test_a_controlled_run_whose_1x_leaves_the_self_sensing_band_is_refused(argv, message, capsys):
     assert main([*argv, "--controller", "ppf", "--duration", "0.1", "--pace", "fast", "--quiet"]) == 2
