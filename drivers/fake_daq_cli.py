@@ -138,8 +138,9 @@ def main(argv=None):
         previous = {}
     try:
         daq.start()
-        while not daq.join(0.1) and not requested:
-            pass
+        while not requested:  # a signal's handler only notes it: the DAQ is stopped here, in the main thread
+            if daq.join(0.1):
+                break
         if requested:
             print(f"rt-fake-daq: stopping ({requested[0]})", file=sys.stderr, flush=True)
         elif daq.ended == "peer_gone":

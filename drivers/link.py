@@ -145,7 +145,6 @@ class LinkDriver(Driver):
         self._newest_waiting = None  # before the sync: the newest whole block, (seq, first, values, arrival ns)
         self._drained_ns = None  # when the backlog was read (the loop had started)
         self._last_take_ns = None  # arrival of the newest block taken (a longer silence than the watchdog resyncs)
-        self._resync_skipped_from = None  # mid-run resync: samples_skipped when it began
         self._sync_skipped_from = 0  # samples_skipped when the current sync began
         self.sync_log = deque(maxlen=100)  # per sync: where the run (re)started, what was skipped and lost
 
@@ -287,7 +286,7 @@ class LinkDriver(Driver):
                 items = [LinkEvent("receive_failed", fault=True, detail=str(error))]
             if self._synced and self._last_take_ns is not None and self._resyncs_now(items):
                 self._synced, self._drained_ns = False, None
-                self._resync_skipped_from = self._sync_skipped_from = self.counters.samples_skipped
+                self._sync_skipped_from = self.counters.samples_skipped
             if self.sync_at_start and not self._synced:
                 items = self._sync(items)
             for item in items:
@@ -434,11 +433,10 @@ class LinkDriver(Driver):
         if sync is not None:
             sync["samples_lost"] = 0
             self.sync_log.append(sync)
-        if self._resync_skipped_from is not None:
+        if sync is not None and len(self.sync_log) > 1:
             # a resync after a silence: the samples passed over arrived and were skipped, not lost; the loop
             # gets one row marking the gap (its tick jumps to the DAQ's index), not a held row per sample
-            skipped = self.counters.samples_skipped - self._resync_skipped_from
-            self._resync_skipped_from = None
+            skipped = sync["samples_skipped"]
             if verdict == GAP:
                 self._sequence.counters.samples_lost -= min(skipped, lost)
                 sync["samples_lost"] = max(lost - skipped, 0)  # sent while the rig PC was away, never arrived

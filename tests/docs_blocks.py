@@ -70,5 +70,17 @@ def fenced_blocks(path):
     return joined
 
 
+def prose(path):
+    """The text of ``path`` with every fenced block's lines (fences included) blanked: line numbers kept."""
+    kept, inside = [], False
+    for raw in path.read_text().splitlines():
+        if raw.startswith("```"):
+            inside = not inside
+            kept.append("")
+        else:
+            kept.append("" if inside else raw)
+    return "\n".join(kept)
+
+
 def all_blocks():
     return [block for path in DOCS for block in fenced_blocks(path)]

@@ -15,14 +15,11 @@ import argparse
 import importlib
 import re
 import shlex
-import tomllib
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+from tests.docs_blocks import DOCS, ROOT, SCRIPTS, all_blocks, prose
+
 SYNOPSIS = re.compile(r"\[|\||\.\.\.|<|>|\$\(|\bFILE\b|\bCASE\b|\bREF\b|\bPTY\b|PID")
 
 
@@ -34,15 +31,9 @@ def command_lines():
     """(file, line number, command line) of every documented command: the ``&&`` segments of a code block's
     lines that start with an installed command (``.venv/bin/`` stripped) or ``python tools/``."""
     found = []
-    for path in DOCS:
-        inside = False
+    for block in all_blocks():
         pending = ""
-        for number, raw in enumerate(path.read_text().splitlines(), start=1):
-            if raw.startswith("```"):
-                inside = not inside
-                continue
-            if not inside:
-                continue
+        for number, raw in enumerate(block.lines, start=block.line + 1):
             line = pending + raw.split(" #")[0].strip()
             if line.endswith("\\"):
                 pending = line[:-1] + " "
@@ -53,7 +44,7 @@ def command_lines():
                 words = segment.split()
                 if words and (words[0] in SCRIPTS or (len(words) > 1 and words[0] == "python"
                                                       and words[1].startswith("tools/"))):
-                    found.append((path.relative_to(ROOT), number, segment))
+                    found.append((block.path.relative_to(ROOT), number, segment))
     return found
 
 
@@ -110,14 +101,7 @@ def inline_commands():
     """(file, line number, span) of every inline code span in the prose that starts with an installed command."""
     found = []
     for path in DOCS:
-        kept, inside = [], False
-        for raw in path.read_text().splitlines():
-            if raw.startswith("```"):
-                inside = not inside
-                kept.append("")
-            else:
-                kept.append("" if inside else raw)
-        text = "\n".join(kept)
+        text = prose(path)
         for match in re.finditer(r"`([^`]+)`", text):
             span = " ".join(match.group(1).split())
             words = span.split()
