@@ -14,6 +14,7 @@ REGISTRY = {
     "sim": ("drivers.sim", "SimDriver"),
     "can": ("drivers.canbus", "CanDriver"),
     "serial": ("drivers.mavlink_serial", "SerialDriver"),
+    "shm": ("drivers.shm", "ShmDriver"),
     "replay": ("drivers.replay", "ReplayDriver"),
 }
 

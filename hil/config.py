@@ -316,7 +316,7 @@ def _safety_section():
 SafetySection = _safety_section()
 
 
-DRIVERS = ("sim", "can", "serial", "replay")
+DRIVERS = ("sim", "can", "serial", "shm", "replay")
 
 
 @dataclass(frozen=True)
@@ -332,9 +332,10 @@ class DriverSection:
     device: str = "/dev/ttyUSB0"  # serial: any pymavlink connection string (device, udpin:..., tcp:...)
     baud: int = 921_600  # serial
     samples_per_block: int = 5  # serial: samples per TUNNEL message (CAN: fixed by the DBC)
+    shm_path: str = "/dev/shm/rotorsense"  # shm: the segment the DAQ process writes (docs/drivers.md)
     recording: str = ""  # replay: the HDF5 recording
     replay_pace: str = "original"  # replay: original | fast
-    watchdog_ms: float = 100.0  # can, serial, replay: no input for this long -> link fault, safe state
+    watchdog_ms: float = 100.0  # can, serial, shm, replay: no input for this long -> link fault, safe state
     give_up_s: float = 2.0  # after a link fault, no input for this long ends the run
     reconnect_s: float = 5.0  # serial: how long to try reopening a lost connection
     command_delay_ticks: int = 0  # samples from a command to the plant, for the secondary path (0: one block)
@@ -389,7 +390,7 @@ def steps_duration_s(sim):
 
 
 OVERLAY_SECTIONS = {
-    "driver": ("name", "interface", "channel", "bitrate", "data_bitrate", "dbc", "device", "baud", "recording",
+    "driver": ("name", "interface", "channel", "bitrate", "data_bitrate", "dbc", "device", "baud", "shm_path", "recording",
                "replay_pace", "watchdog_ms"),
     "loop": ("duration_s", "pace", "rate_hz"),
     "sim": ("speed_rpm", "ramp_rpm", "steps_rpm", "dwell_s", "unbalances", "seed", "noise"),

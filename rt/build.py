@@ -26,6 +26,7 @@ from hil.plant import stack_charge_c
 from hil.rig import check_offsets, controller_channels, model_rotor, plant_config, plant_rotor, rig_layout
 from rt import loop
 from rt.rings import Ring
+from rt.shm_loop import run_shm_loop
 
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
@@ -83,7 +84,10 @@ class LoopSetup:
 
     @property
     def kernel(self):
-        return loop.run_link_loop if self.is_link else loop.run_loop
+        """The compiled loop: the sim's, the link drivers' (rings filled by I/O threads) or shared memory's."""
+        if not self.is_link:
+            return loop.run_loop
+        return run_shm_loop if getattr(self.driver, "compiled_loop", None) == "shm" else loop.run_link_loop
 
     def kernel_args(self):
         common = (self.lay, self.ss, self.pp, self.fx, self.sf, self.timing, self.counters, self.histograms, self.sums,
@@ -310,7 +314,7 @@ def link_block_samples(config, rotor):
             raise ConfigError(f"[driver].dbc: {error}") from None
     if d.name == "serial":
         return d.samples_per_block
-    return 1  # replay: open loop, no plant behind it
+    return 1  # shm: one sample per block  # replay: open loop, no plant behind it
 
 
 def open_driver(config, rotor, layout):

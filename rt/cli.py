@@ -91,6 +91,8 @@ def parser():
                                     "description, rt-layout --dbc writes it)")
     link.add_argument("--device", help="serial: pymavlink connection: /dev/ttyUSB0, /dev/pts/N, udpin:HOST:PORT, ...")
     link.add_argument("--baud", type=int, help="serial: baud rate (default 921600)")
+    link.add_argument("--shm-path", metavar="PATH", help="shm: the shared-memory segment the DAQ process writes "
+                                                        "(default /dev/shm/rotorsense)")
     link.add_argument("--recording", metavar="RUN.h5", help="replay: the rt-loop recording to feed back")
     link.add_argument("--replay-pace", choices=("original", "fast"), help="replay: at the recorded rate or as fast "
                                                                           "as the loop takes it (default original)")
@@ -148,7 +150,8 @@ def configure(args):
         excite_actuators = tuple(a.strip() for a in args.excite_actuators.split(",") if a.strip())
     return overlay(
         config, driver=args.driver, interface=args.interface, channel=args.channel, bitrate=args.bitrate,
-        data_bitrate=args.data_bitrate, dbc=args.dbc, device=args.device, baud=args.baud, recording=args.recording,
+        data_bitrate=args.data_bitrate, dbc=args.dbc, device=args.device, baud=args.baud, shm_path=args.shm_path,
+        recording=args.recording,
         replay_pace=args.replay_pace, watchdog_ms=args.watchdog_ms, duration_s=duration, pace=args.pace,
         rate_hz=rate, speed_rpm=args.speed_rpm, ramp_rpm=args.ramp_rpm, steps_rpm=args.steps_rpm,
         dwell_s=args.dwell, unbalances=tuple(args.unbalance) if args.unbalance else None, seed=args.seed,
@@ -175,7 +178,7 @@ def recording_span(path):
 DRIVER_FLAGS = {
     "interface": ("can",), "channel": ("can",), "bitrate": ("can",), "data_bitrate": ("can",),
     "dbc": ("can", "serial"), "device": ("serial",), "baud": ("serial",), "recording": ("replay",),
-    "replay_pace": ("replay",), "watchdog_ms": ("can", "serial", "replay"),
+    "replay_pace": ("replay",), "watchdog_ms": ("can", "serial", "shm", "replay"), "shm_path": ("shm",),
     "speed_rpm": ("sim",), "ramp_rpm": ("sim",), "steps_rpm": ("sim",), "dwell": ("sim",), "unbalance": ("sim",),
     "seed": ("sim",), "no_noise": ("sim",),
 }

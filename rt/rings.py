@@ -20,25 +20,16 @@ targets x86-64 rig PCs; on ARM treat the last row of each read as suspect
 """
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from dsp._checks import require
-
-
-@intrinsic
-def _release_fence(typingctx):
-    def codegen(context, builder, signature, args):
-        builder.fence("release")
-        return context.get_dummy_value()
-
-    return types.void(), codegen
+from dsp.ordering import release_fence
 
 
 @njit(cache=True, nogil=True)
 def publish(counter):
     """Make the rows written so far visible: release fence, then counter += 1."""
-    _release_fence()
+    release_fence()
     counter[0] += 1
 
 
