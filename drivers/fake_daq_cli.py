@@ -1,10 +1,13 @@
-"""``rt-fake-daq``: the simulated rig behind a real bus, for ``rt-loop --driver can|serial`` without hardware.
+"""``rt-fake-daq``: the simulated rig behind a real bus, for ``rt-loop --driver can|serial|shm`` without hardware.
 
     rt-fake-daq --link can --interface socketcan --channel vcan0 --rate 5000      # then, in another shell:
     rt-loop --driver can --interface socketcan --channel vcan0 --rate 5000 --controller fxlms
 
     rt-fake-daq --link serial --rate 2000                    # prints the pty to give rt-loop --device
     rt-fake-daq --link serial --rate 2000 --drop-every 50 --stall-at 2000 --stall-ms 500
+
+    rt-fake-daq --link shm                                   # 10 kHz, one sample per block, /dev/shm/rotorsense
+    rt-loop --driver shm --controller fxlms
 
 The plant is the one ``rt-loop --driver sim`` would run with the same
 ``--config`` (speed, unbalances, seed, noise). ``--pace realtime`` (default)
@@ -14,7 +17,7 @@ counted), and goes on for the next rig PC when one leaves; ``--pace lockstep``
 waits for each block's commands (deterministic, whatever the machine's
 speed), offers its first block until a rig PC answers, and ends when the rig
 PC has been silent for ``--peer-gone-s`` (default 2 s). Faults are injected by
-block number. On exit (Ctrl-C, SIGTERM, ``--duration``, the rig PC gone) it
+block number (``--link shm``: one sample per block, so by sample number). On exit (Ctrl-C, SIGTERM, ``--duration``, the rig PC gone) it
 prints what it injected as JSON, the counts a ``rt-loop`` summary's ``link``
 key must show, and why it ended.
 """
@@ -33,19 +36,26 @@ from hil.config import ConfigError, RigConfig, load_config
 
 
 def parser():
-    p = argparse.ArgumentParser(prog="rt-fake-daq", description="The HIL plant behind a CAN bus or a pseudo-terminal, "
-                                                                 "speaking rotorsense's wire formats (docs/wire-formats.md).",
-                                epilog="It prints where it listens (the pty to give rt-loop --device), then runs until "
+    p = argparse.ArgumentParser(prog="rt-fake-daq", description="The HIL plant behind a CAN bus, a pseudo-terminal or "
+                                                                 "a shared-memory segment, speaking rotorsense's wire "
+                                                                 "formats (docs/wire-formats.md).",
+                                epilog="It prints where it listens (the pty to give rt-loop --device, the segment for "
+                                       "--shm-path), then runs until "
                                        "Ctrl-C, SIGTERM, --duration or the rig PC gone for --peer-gone-s, and prints what "
                                        "it injected as JSON: the counts the rt-loop summary's link key must show, "
                                        "and why it ended. Exit status: 0, 1 when the DAQ stopped on an error, 2 on "
                                        "bad input.")
-    p.add_argument("--link", choices=("can", "serial"), required=True, help="can: python-can bus; serial: a new pty")
+    p.add_argument("--link", choices=("can", "serial", "shm"), required=True,
+                   help="can: python-can bus; serial: a new pty; shm: a shared-memory segment, one sample per block")
     p.add_argument("--config", help="rig configuration TOML: the plant's [sim] section and [loop].rate_hz")
     p.add_argument("--rate", type=float, help="sample rate in Hz (default: the config's, 10000)")
     p.add_argument("--interface", help="can: python-can interface (default socketcan)")
     p.add_argument("--channel", help="can: channel (default vcan0)")
     p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default 5)")
+    p.add_argument("--shm-path", metavar="PATH", help="shm: the segment to create (default /dev/shm/rotorsense; one "
+                                                      "left by a DAQ that died is replaced)")
+    p.add_argument("--ring-ms", type=float, metavar="MS",
+                   help="shm: length of each ring (default [loop].ring_seconds, 1000 ms; at least 100)")
     p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime (default): the sample clock is the wall clock; lockstep: each block waits for "
                         "the commands answering the one before (a deterministic closed loop)")
@@ -65,7 +75,8 @@ def parser():
                        ("reorder-every", "swap every K-th block with the next"),
                        ("corrupt-every", "flip a byte of every K-th block")):
         faults.add_argument(f"--{name}", type=int, default=0, metavar="K", help=text)
-    faults.add_argument("--stall-at", type=int, default=-1, metavar="BLOCK", help="stop sending at this block ...")
+    faults.add_argument("--stall-at", type=int, default=-1, metavar="BLOCK",
+                        help="stop sending at this block (realtime: the blocks due meanwhile are never sent) ...")
     faults.add_argument("--stall-ms", type=float, default=0.0, help="... for this long")
     faults.add_argument("--bus-off-at", type=int, default=-1, metavar="BLOCK", help="can: go bus-off at this block")
     faults.add_argument("--bus-off-ms", type=float, help="can: ... for this long, then restart (default 500)")
@@ -86,7 +97,13 @@ def check_arguments(args):
     only = {"can": (("--interface", args.interface is not None), ("--channel", args.channel is not None),
                     ("--bus-off-at", args.bus_off_at >= 0), ("--bus-off-ms", args.bus_off_ms is not None)),
             "serial": (("--samples-per-block", args.samples_per_block is not None),
-                       ("--disconnect-at", args.disconnect_at >= 0))}
+                       ("--disconnect-at", args.disconnect_at >= 0)),
+            "shm": (("--shm-path", args.shm_path is not None), ("--ring-ms", args.ring_ms is not None))}
+    if args.ring_ms is not None and not (math.isfinite(args.ring_ms) and args.ring_ms >= 100):
+        raise ValueError(f"--ring-ms must be at least 100 ms (a rig PC descheduled that long loses no sample), "
+                         f"got {args.ring_ms:g}")
+    if args.command_delay is not None and args.command_delay < 1:
+        raise ValueError(f"--command-delay must be >= 1 sample, got {args.command_delay}")
     for link, flags in only.items():
         for flag, given in flags:
             if given and args.link != link:
@@ -116,6 +133,15 @@ def main(argv=None):
             interface, channel = args.interface or "socketcan", args.channel or "vcan0"
             daq = can_daq(plant, interface=interface, channel=channel, **options)
             where = f"python-can {interface} {channel}"
+        elif args.link == "shm":
+            from drivers.shm_daq import ShmDaq
+            from drivers.shm_layout import DEFAULT_PATH
+
+            ring_s = config.loop.ring_seconds if args.ring_ms is None else args.ring_ms / 1e3
+            options["command_delay"] = 1 if args.command_delay is None else args.command_delay
+            daq = ShmDaq(plant, path=args.shm_path or DEFAULT_PATH, ring_seconds=ring_s, spin_us=config.loop.spin_us,
+                         **options)
+            where = f"shared memory {daq.path}"
         else:
             daq = pty_daq(plant, samples_per_block=5 if args.samples_per_block is None else args.samples_per_block,
                           **options)
@@ -151,10 +177,12 @@ def main(argv=None):
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
-    print(json.dumps({"ended": requested[0] if requested else daq.ended, "blocks_sent": daq.blocks_sent,
-                      "resent_before_peer": daq.resent_before_peer, "unsent_line_full": daq.unsent_line_full,
-                      "command_blocks_received": daq.command_blocks_received,
-                      "saturated": daq.saturated, **daq.injected}), flush=True)
+    report = daq.report() if hasattr(daq, "report") else {
+        "blocks_sent": daq.blocks_sent, "resent_before_peer": daq.resent_before_peer,
+        "unsent_line_full": daq.unsent_line_full, "command_blocks_received": daq.command_blocks_received,
+        "saturated": daq.saturated, **daq.injected}
+    report["ended"] = requested[0] if requested else daq.ended
+    print(json.dumps({"ended": report.pop("ended"), **report}), flush=True)
     if daq.error is not None:
         print(f"rt-fake-daq: stopped: {daq.error}", file=sys.stderr)
         return 1

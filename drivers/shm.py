@@ -62,10 +62,18 @@ class ShmDriver(Driver):
 
     # -- Driver template --------------------------------------------------------------------------
     def _open(self):
-        try:
-            self.segment = sl.attach(self.path, self.layout, self.rate_hz)
-        except sl.ShmLayoutError as error:
-            raise DriverInitError(f"ShmDriver: {error}") from None
+        # a DAQ that has not made its segment yet is waited for up to the give-up time, as a DAQ that has not
+        # started streaming is; a segment of another rig, or one already read, is refused at once
+        deadline = time.monotonic() + self.give_up_s
+        while True:
+            try:
+                self.segment = sl.attach(self.path, self.layout, self.rate_hz)
+                break
+            except sl.ShmLayoutError as error:
+                if not os.path.exists(self.path) and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                    continue
+                raise DriverInitError(f"ShmDriver: {error}") from None
         self.channels = self.layout.link_channels
         self.actuators = self.layout.n_actuators
         h = self.segment.header
@@ -152,7 +160,7 @@ class ShmDriver(Driver):
                 "duplicates": int(r[sr.R_DUPLICATES]), "torn": int(r[sr.R_TORN]),
                 "overwritten": int(r[sr.R_OVERWRITTEN]), "samples_skipped": int(r[sr.R_SKIPPED]),
                 "syncs": int(r[sr.R_SYNCS]), "command_blocks_sent": int(r[sr.R_COMMANDS]),
-                "first_sample": int(r[sr.R_FIRST_SAMPLE])}
+                "first_sample": int(r[sr.R_FIRST_SAMPLE]), "next_sample": int(r[sr.R_NEXT_INDEX])}
 
     def summary(self):
         """The ``link`` key of rt-loop's summary."""

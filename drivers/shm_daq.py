@@ -235,6 +235,7 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
                 if now > spin_until:
                     sleep_until_ns(now + 20_000)
         sample += 1
+    header[sl.H_WRITER_STATE] = sl.WRITER_ENDED  # the stream has ended: a rig PC ends its run, not waits
     return sample
 
 

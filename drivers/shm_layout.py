@@ -217,6 +217,7 @@ def create(path, layout, geometry):
         raise ShmLayoutError(f"{path}: no folder {directory} (on Linux, /dev/shm is the RAM-backed one)")
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o660)
     try:
+        os.fchmod(fd, 0o660)  # whatever the umask: a rig PC of the DAQ's group may run as another user
         os.ftruncate(fd, geometry.total_bytes)
         memory = mmap.mmap(fd, geometry.total_bytes, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
     except OSError:
@@ -274,6 +275,12 @@ def attach(path, layout, rate_hz):
                 f"{expected.hex()[:16]}... (the DAQ's rate {rate:g} Hz, {int(words[H_IN_CHANNELS])} input and "
                 f"{int(words[H_OUT_CHANNELS])} command channels; this rig: {rate_hz:g} Hz, "
                 f"{len(layout.link_channels)} and {layout.n_actuators}; rt-layout prints the contract)")
+        writer = int(words[H_WRITER_PID])
+        if words[H_WRITER_STATE] == WRITER_ENDED:
+            raise ShmLayoutError(f"{path}: the DAQ that wrote this segment (pid {writer}) has ended its stream")
+        if not _pid_alive(writer):
+            raise ShmLayoutError(f"{path}: the DAQ that wrote this segment (pid {writer}) is gone; the segment is "
+                                 "stale (a new DAQ replaces it)")
         geometry = Geometry(float(words[H_RATE_HZ:H_RATE_HZ + 1].view(np.float64)[0]), int(words[H_IN_CHANNELS]),
                             int(words[H_OUT_CHANNELS]), int(words[H_IN_SLOTS]), int(words[H_OUT_SLOTS]))
         for word, value, name in ((H_HEADER_BYTES, HEADER_BYTES, "header size"),

@@ -302,6 +302,25 @@ def _shown(value, spec, unit="", missing="not finite"):
     return f"{value:{spec}}" + (f" {unit}" if unit and unit != "x" else unit)
 
 
+def _print_shm_link(link, out):
+    """The shared-memory link's lines of the summary: one sample per block, no wire (no CRC, no partial messages)."""
+    out.write(f"link {link['link']}: {link['samples_received']} samples, {link['samples_lost']} lost in {link['gaps']} "
+              f"gaps ({link['jumps']} longer than the watchdog, bridged), {link['duplicates']} duplicate or late, "
+              f"{link['torn']} torn, {link['overwritten']} overwritten, {link['command_blocks_sent']} commands written"
+              + (f"; fault: {link['fault']}" if link["fault"] else "") + "\n")
+    syncs = link["sync_log"]
+    if syncs:
+        out.write(f"joined the DAQ at its sample {syncs[0]['first_sample']} ({syncs[0]['samples_skipped']} samples the "
+                  "ring held skipped)"
+                  + (f"; {len(syncs) - 1} resyncs after silences, {sum(x['samples_skipped'] for x in syncs[1:])} "
+                     "samples skipped" if len(syncs) > 1 else "") + "\n")
+    lat = link["latency_us"]
+    if lat["p50"] is not None:
+        out.write(f"input-to-output latency (DAQ's write -> command written) p50 {lat['p50']:.1f} us, p99 "
+                  f"{lat['p99']:.1f} us, p99.9 {lat['p99_9']:.1f} us, max {lat['max']:.0f} us over {lat['blocks']} "
+                  "samples\n")
+
+
 def print_summary(summary, out):
     c, l = summary["compute_time_us"], summary["lateness_us"]
     out.write(f"ran {summary['ticks']} ticks = {summary['sim_time_s']:.2f} s loop time in {summary['wall_time_s']:.2f} s "
@@ -311,7 +330,9 @@ def print_summary(summary, out):
     if summary["pace"] == "realtime":
         out.write(f"wake lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, max {l['max']:.1f} us\n")
     link = summary.get("link")
-    if link:
+    if link and link["driver"] == "ShmDriver":
+        _print_shm_link(link, out)
+    elif link:
         lat = link["latency_us"]
         out.write(f"link {link['link']}: {link['blocks_received']} blocks, {link['samples_lost']} samples lost in "
                   f"{link['gaps']} gaps, {link['duplicates']} duplicates, {link['late']} late, {link['crc_failures']} "

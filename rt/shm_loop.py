@@ -10,10 +10,11 @@ period, less ``T_SPIN``) and spins the rest.
 Accounting, by the DAQ's sample index (the tick is the index less the first):
 
 - start: the run begins at the newest block published (the blocks the ring
-  still held are ``skipped``); after a silence the next unread block is older
-  than the watchdog (this process was stopped or descheduled): again the
-  newest, the blocks passed over ``skipped``, indices never written between
-  ``lost``, one held row marks the gap (the tick jumps);
+  still held are ``skipped``); when the next unread block is older than the
+  watchdog (this process was stopped or descheduled, no command went out: a
+  link fault, latched as a silence that long is), again the newest, the
+  blocks passed over ``skipped``, indices never written between ``lost``,
+  one held row marks the gap (the tick jumps);
 - a gap in the index (the DAQ dropped samples, a block torn or overwritten):
   up to a watchdog's worth of samples, one held row per lost sample (filters
   stay on the time axis, no command goes out for it); longer (a stalled DAQ),
@@ -127,11 +128,15 @@ def run_shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, lat
                 syncs = sr.sync_log_append(sync_log, syncs, 0, min(newest - 1, in_slots - 1), 0)
                 reader[sr.R_SYNCS] = syncs
             elif first_index >= 0 and newest >= next_k and now - sr.slot_stamp(in_i64, next_k) > watchdog:
-                # the oldest unread block is older than the watchdog: this process was away; skip to the newest
+                # the oldest unread block is older than the watchdog: this process was away (stopped, descheduled)
+                # and no command went out meanwhile, so the DAQ is in its safe state: latch the link fault, as a
+                # silence that long does, and skip to the newest block
                 resync_skipped = newest - next_k
                 reader[sr.R_SKIPPED] += resync_skipped
                 next_k = newest
                 synced_ns = now
+                if not stopping:
+                    pending_fault = safety.FAULT_LINK_TIMEOUT
             elif next_k > 0 and newest - next_k >= in_slots - 1:
                 lapped = newest - in_slots + 2  # the oldest slot still safe to read
                 reader[sr.R_OVERWRITTEN] += lapped - next_k
