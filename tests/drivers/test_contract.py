@@ -1,5 +1,9 @@
 """The driver contract, run against every registered driver: sim, can (python-can's virtual bus, the fake DAQ
-on the other end), serial (a real pseudo-terminal, the fake DAQ on its master side) and replay (a recording)."""
+on the other end), serial (a real pseudo-terminal, the fake DAQ on its master side), shm (a segment under
+/dev/shm, the fake DAQ's compiled clock writing it) and replay (a recording)."""
+
+import uuid
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -7,6 +11,7 @@ import pytest
 import drivers
 from drivers import DriverIOError, DriverUnavailableError, driver_class
 from drivers.fake_daq import can_daq, pty_daq
+from drivers.shm_daq import ShmDaq
 from hil.rig import model_rotor, plant_config, rig_layout
 from rt.session import run
 from hil.config import RigConfig, overlay
@@ -55,11 +60,17 @@ def sim_recording(tmp_path_factory):
     return path
 
 
+def make_shm(request):
+    path = Path("/dev/shm") / f"rotorsense-contract-{uuid.uuid4().hex[:12]}"
+    _with_daq(request, ShmDaq(_plant(10_000.0), path=path, pace="lockstep"))
+    return driver_class("shm")(10_000.0, _layout(), path=path, watchdog_s=2.0)
+
+
 def make_replay(request):
     return driver_class("replay")(request.getfixturevalue("sim_recording"), _layout(), pace="fast")
 
 
-FACTORIES = {"sim": make_sim, "can": make_can, "serial": make_serial, "replay": make_replay}
+FACTORIES = {"sim": make_sim, "can": make_can, "serial": make_serial, "shm": make_shm, "replay": make_replay}
 
 
 @pytest.fixture(params=sorted(FACTORIES))
@@ -101,5 +112,5 @@ def test_wrong_command_shape_is_refused(driver):
 
 
 def test_unknown_driver_is_unavailable_with_the_list():
-    with pytest.raises(DriverUnavailableError, match="unknown driver 'nope' .drivers: can, replay, serial, sim"):
+    with pytest.raises(DriverUnavailableError, match="unknown driver 'nope' .drivers: can, replay, serial, shm, sim"):
         driver_class("nope")

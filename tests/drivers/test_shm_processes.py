@@ -1,0 +1,109 @@
+"""Two processes over shared memory at 10 kHz per sample, as on a rig PC: rt-fake-daq --link shm streaming in
+real time with faults, a first rt-loop joining it, leaving, and a second one, stopped (SIGSTOP) for 0.5 s
+mid-run. What must hold: each rig PC joins at the newest sample; every sample it did not take is counted once,
+lost or skipped, by the rule the DAQ injects by; no fault without an injected stall; the DAQ ends by itself once
+no rig PC has answered for --peer-gone-s, and every command written reached it."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from drivers import shm_layout as sl
+
+DROP_EVERY, CORRUPT_EVERY = 1000, 1499  # never the same sample within these runs (lcm 1,499,000)
+
+
+def hits(every, first, last):
+    """Samples first..last (inclusive) the DAQ's rule hits: (s + 1) % every == 0."""
+    return (last + 1) // every - first // every
+
+
+def start_daq(path, tmp_path):
+    daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", "--link", "shm", "--shm-path", str(path),
+                            "--pace", "realtime", "--peer-gone-s", "6", "--drop-every", str(DROP_EVERY),
+                            "--corrupt-every", str(CORRUPT_EVERY)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    banner = daq.stdout.readline()  # after its compile (cold in CI: up to a minute)
+    assert banner.startswith(f"fake DAQ on shared memory {path}"), banner + daq.stderr.read()
+    return daq
+
+
+def rig_pc(path, tmp_path, name, *flags):
+    summary = tmp_path / f"{name}.json"
+    process = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "shm", "--shm-path", str(path),
+                                "--quiet", "--summary-json", str(summary), *flags],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    return process, summary
+
+
+def reader_state(path):
+    words = np.fromfile(path, dtype=np.int64, count=sl.HEADER_BYTES // sl.WORD)
+    return int(words[sl.H_READER_STATE])
+
+
+def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path):
+    path = Path("/dev/shm") / f"rotorsense-proc-{uuid.uuid4().hex[:12]}"
+    daq = start_daq(path, tmp_path)
+    try:
+        # the first rig PC: its watchdog raised to 1 s, so that this shared host's scheduling is not the test
+        first, first_json = rig_pc(path, tmp_path, "first", "--duration", "1.5", "--watchdog-ms", "1000",
+                                   "--controller", "fxlms")
+        assert first.wait(timeout=300) == 0, first.stderr.read()
+        second, second_json = rig_pc(path, tmp_path, "second", "--duration", "3")
+        deadline = time.monotonic() + 120
+        while reader_state(path) != sl.READER_RUNNING:  # its loop runs: stop it mid-run
+            assert time.monotonic() < deadline and second.poll() is None, second.stderr.read()
+            time.sleep(0.01)
+        time.sleep(0.5)
+        second.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        second.send_signal(signal.SIGCONT)
+        assert second.wait(timeout=120) == 1  # the stall latched a fault: rt-loop says so
+        out, err = daq.communicate(timeout=60)  # the DAQ ends by itself: no rig PC for 6 s
+    finally:
+        for process in (daq, locals().get("first"), locals().get("second")):
+            if process is not None and process.poll() is None:
+                process.kill()
+        if path.exists():
+            path.unlink()
+    assert daq.returncode == 0, err
+    report = json.loads(out.splitlines()[-1])
+    assert report["ended"] == "peer_gone"
+    one, two = (json.loads(p.read_text()) for p in (first_json, second_json))
+
+    link = one["link"]
+    first_index, last_index = link["first_sample"], link["next_sample"] - 1
+    assert link["syncs"] == 1 and link["sync_log"][0]["first_sample"] == first_index
+    assert link["samples_skipped"] > 0  # the DAQ streamed before this rig PC came: the ring's samples passed over
+    drops = hits(DROP_EVERY, first_index, last_index)
+    corrupts = hits(CORRUPT_EVERY, first_index, last_index)
+    assert link["samples_lost"] == drops + corrupts
+    # a torn newest block at the join is read (and counted) before the first sample
+    assert link["torn"] == corrupts + hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
+    assert link["samples_received"] + link["samples_lost"] == last_index - first_index + 1
+    assert one["faults"] == [] and link["fault"] is None and link["duplicates"] == 0
+
+    link = two["link"]
+    first_index, last_index = link["first_sample"], link["next_sample"] - 1
+    assert first_index > one["link"]["next_sample"]  # joined at the newest, after the DAQ streamed on alone
+    assert [f["reason"] for f in two["faults"]] == ["no input from the link within the watchdog time"]
+    assert link["syncs"] == 2
+    resync = link["sync_log"][1]
+    skipped, unwritten = resync["samples_skipped"], resync["samples_lost"]
+    assert skipped > 0.4 * 10_000  # about half a second of samples waited in the ring
+    away = (resync["first_sample"] - skipped - unwritten, resync["first_sample"] - 1)  # indices passed over
+    assert unwritten == hits(DROP_EVERY, *away)  # dropped by the DAQ meanwhile: never written, lost
+    corrupts_taken = hits(CORRUPT_EVERY, first_index, last_index) - hits(CORRUPT_EVERY, *away)
+    assert link["samples_lost"] == hits(DROP_EVERY, first_index, last_index) + corrupts_taken
+    assert link["torn"] == corrupts_taken + hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
+    assert link["samples_received"] + link["samples_lost"] + skipped == last_index - first_index + 1
+    assert link["samples_skipped"] == link["sync_log"][0]["samples_skipped"] + skipped
+
+    assert report["command_blocks_received"] == one["link"]["command_blocks_sent"] + two["link"]["command_blocks_sent"]
+    assert report["dropped"] > 0 and report["corrupted"] > 0
