@@ -25,6 +25,7 @@ key must show, and why it ended.
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -54,6 +55,9 @@ def parser():
     p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default 5)")
     p.add_argument("--shm-path", metavar="PATH", help="shm: the segment to create (default /dev/shm/rotorsense; one "
                                                       "left by a DAQ that died is replaced)")
+    p.add_argument("--cpu", type=int, metavar="N",
+                   help="shm: pin the DAQ's clock to core N with SCHED_FIFO where allowed (default: unpinned); "
+                        "rt-loop pins its loop to the last core")
     p.add_argument("--ring-ms", type=float, metavar="MS",
                    help="shm: length of each ring (default [loop].ring_seconds, 1000 ms; at least 100)")
     p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime",
@@ -98,7 +102,10 @@ def check_arguments(args):
                     ("--bus-off-at", args.bus_off_at >= 0), ("--bus-off-ms", args.bus_off_ms is not None)),
             "serial": (("--samples-per-block", args.samples_per_block is not None),
                        ("--disconnect-at", args.disconnect_at >= 0)),
-            "shm": (("--shm-path", args.shm_path is not None), ("--ring-ms", args.ring_ms is not None))}
+            "shm": (("--shm-path", args.shm_path is not None), ("--ring-ms", args.ring_ms is not None),
+                    ("--cpu", args.cpu is not None))}
+    if args.cpu is not None and args.cpu not in os.sched_getaffinity(0):
+        raise ValueError(f"--cpu {args.cpu}: this process may run on cores {sorted(os.sched_getaffinity(0))}")
     if args.ring_ms is not None and not (math.isfinite(args.ring_ms) and args.ring_ms >= 100):
         raise ValueError(f"--ring-ms must be at least 100 ms (a rig PC descheduled that long loses no sample), "
                          f"got {args.ring_ms:g}")
@@ -140,7 +147,7 @@ def main(argv=None):
             ring_s = config.loop.ring_seconds if args.ring_ms is None else args.ring_ms / 1e3
             options["command_delay"] = 1 if args.command_delay is None else args.command_delay
             daq = ShmDaq(plant, path=args.shm_path or DEFAULT_PATH, ring_seconds=ring_s, spin_us=config.loop.spin_us,
-                         **options)
+                         cpu=args.cpu, **options)
             where = f"shared memory {daq.path}"
         else:
             daq = pty_daq(plant, samples_per_block=5 if args.samples_per_block is None else args.samples_per_block,

@@ -20,7 +20,8 @@ corrupt (published torn: its end stamp never written), stall (realtime: no
 sample written for ``stall_s``, the plant's clock goes on, so those samples
 are lost; lockstep: a pause). No command for the command watchdog: every
 stack slews to the offset (the DAQ's safe state) until commands come again.
-A command arriving after the sample it was due at is counted late.
+A command arriving after the sample it was due at is counted late; a sample
+stepped without its command while a rig PC runs, missing (the last one held).
 """
 
 import threading
@@ -32,6 +33,7 @@ from numba import njit
 from drivers import shm_layout as sl
 from drivers import shm_ring as sr
 from dsp.clock import monotonic_ns, sleep_until_ns, wait_until_ns
+from dsp.realtime import acquire_realtime
 from hil.daq import FaultPlan
 from hil.plant import Plant, plant_step_arrays
 
@@ -43,11 +45,13 @@ PARAMS_SIZE = 13
 # command blocks taken, of them arriving after their sample was due, samples stepped without their command,
 # command blocks lost in the command ring (torn or overwritten), why the clock stopped (DAQ_ENDED_*), the
 # first sample a command answered (-1: none yet), the sample the DAQ went safe at first (-1: never),
-# and the samples written before the first command came (what a joining rig PC could have skipped)
+# the samples written before the first command came (what a joining rig PC could have skipped), and the
+# samples the DAQ's own clock woke for more than a period late (realtime: this host stalled the DAQ, which
+# then writes the samples due meanwhile in a burst no rig PC can answer in time)
 D_PUBLISHED, D_SAMPLES, D_DROPPED, D_DUPLICATED, D_REORDERED, D_CORRUPTED, D_STALLS, D_STALLED_SAMPLES, \
     D_WATCHDOG_TRIPS, D_COMMANDS, D_COMMANDS_LATE, D_COMMANDS_MISSING, D_COMMANDS_LOST, D_ENDED, \
-    D_FIRST_ANSWERED, D_SAFE_FROM, D_WRITTEN_BEFORE_PEER = range(17)
-COUNTERS_SIZE = 17
+    D_FIRST_ANSWERED, D_SAFE_FROM, D_WRITTEN_BEFORE_PEER, D_CLOCK_LATE = range(18)
+COUNTERS_SIZE = 18
 DAQ_RUNNING, DAQ_ENDED_SAMPLES, DAQ_ENDED_STOPPED, DAQ_ENDED_PEER_GONE = range(4)
 ENDED_NAMES = {DAQ_RUNNING: None, DAQ_ENDED_SAMPLES: "blocks", DAQ_ENDED_STOPPED: "stopped",
                DAQ_ENDED_PEER_GONE: "peer_gone"}
@@ -130,7 +134,9 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
             counters[D_ENDED] = DAQ_ENDED_SAMPLES
             break
         if not lockstep:
-            wait_until_ns(start + sample * period, params[P_SPIN_NS])
+            due_ns = start + sample * period
+            if wait_until_ns(due_ns, params[P_SPIN_NS]) - due_ns > period:
+                counters[D_CLOCK_LATE] += 1
         now = monotonic_ns()
         command_k, came = _drain(header, out_i64, out_f64, command_k, sample, delay, answers, answer_index,
                                  command_in, meta, counters)
@@ -155,8 +161,8 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
         elif due >= 0 and answer_index[due % ANSWERS] == due:
             for a in range(actuators):
                 command[a] = answers[due % ANSWERS, a]
-        elif due >= 0 and peer_seen:
-            counters[D_COMMANDS_MISSING] += 1
+        elif due >= 0 and header[sl.H_READER_STATE] == sl.READER_RUNNING:
+            counters[D_COMMANDS_MISSING] += 1  # a rig PC runs, but the command for this sample is not in
         plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
                           period_s, current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused,
                           plant_frame, modal, electric, clock, rng, stages, inputs, damping_now, command, frame)
@@ -249,7 +255,7 @@ class ShmDaq:
 
     def __init__(self, plant_config, path=sl.DEFAULT_PATH, pace="lockstep", faults=FaultPlan(), samples=None,
                  command_watchdog_s=0.1, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=1, peer_gone_s=None,
-                 ring_seconds=1.0, spin_us=60.0):
+                 ring_seconds=1.0, spin_us=60.0, cpu=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if int(command_delay) < 1:
@@ -286,6 +292,8 @@ class ShmDaq:
         self.counters[D_FIRST_ANSWERED] = self.counters[D_SAFE_FROM] = -1
         self.error = None
         self.peer_gone_s = peer_gone_s
+        self.cpu = cpu  # pin the clock's thread to this core with SCHED_FIFO (None: as the OS schedules it)
+        self.privileges = {}
         # compiled here, in the caller's thread, on a scratch segment-sized set of arrays: a compile on the
         # clock's thread would hold the GIL while the clock should already run
         self._warm()
@@ -315,6 +323,8 @@ class ShmDaq:
 
     def _run(self):
         self.started_s = time.monotonic()
+        if self.cpu is not None:
+            self.privileges = acquire_realtime(self.cpu)
         try:
             run_shm_daq(self.plant.kernel, self.plant.state, np.zeros(len(self.plant.channels)), *self.segment.rings(), self.columns, self.offset_v,
                         self.slew_step_v, self.params, self.control, self.counters)
@@ -368,4 +378,4 @@ class ShmDaq:
                 "command_blocks_received": self.command_blocks_received,
                 "commands_late": int(c[D_COMMANDS_LATE]), "commands_missing": int(c[D_COMMANDS_MISSING]),
                 "commands_lost": int(c[D_COMMANDS_LOST]), "first_sample_answered": int(c[D_FIRST_ANSWERED]),
-                **self.injected}
+                "clock_late": int(c[D_CLOCK_LATE]), "rt_privileges": self.privileges, **self.injected}

@@ -46,7 +46,8 @@ from hil.config import RigConfig
 from hil.outputs import OutputError, check_output_path
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.markdown import write_section
-from rt.runner import LoopRun, acquire_realtime, loop_cpu
+from dsp.realtime import acquire_realtime, loop_cpu
+from rt.runner import LoopRun
 
 BEGIN, END = "<!-- rt-bench:begin -->", "<!-- rt-bench:end -->"
 PARTS_BEGIN, PARTS_END = "<!-- rt-bench-parts:begin -->", "<!-- rt-bench-parts:end -->"

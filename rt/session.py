@@ -31,7 +31,8 @@ from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.recorder import Recorder
-from rt.runner import LoopRun, loop_cpu
+from dsp.realtime import loop_cpu
+from rt.runner import LoopRun
 
 RECORD_PRECISIONS = ("compact", "full")
 

@@ -12,7 +12,8 @@ from rt import loop
 from rt.build import build
 from hil.config import ConfigError, RigConfig, steps_duration_s
 from rt.diagnosis_worker import DiagnosisWorker
-from rt.runner import LoopRun, loop_cpu
+from dsp.realtime import loop_cpu
+from rt.runner import LoopRun
 from tests.rigs import eight_actuator_rig, one_actuator_rig, six_actuator_rig, two_actuator_rig, write_spec
 from tests.rt.test_loop import one_x
 
