@@ -360,8 +360,9 @@ def run_update(args, out):
         out.write(f"  {name}: {start:.6g} -> {value:.6g} ({100 * (value / start - 1):+.1f} %)\n")
     out.write(f"objective V {result.before[0]:.4g} -> {result.after[0]:.4g}, FRF deviation V_H {result.before[1]:.4g} "
               f"-> {result.after[1]:.4g} ({result.before[1] / max(result.after[1], 1e-300):.0f}x less), "
-              f"resonances V_f {result.before[2]:.3g} -> {result.after[2]:.3g}; {result.evaluations} model "
-              f"evaluations; wrote {args.out}\n")
+              f"resonances V_f {result.before[2]:.3g} -> {result.after[2]:.3g}; wrote {args.out}\n")
+    # apart: the count follows the last bits of the FRFs (another CPU, another count), the objective does not
+    out.write(f"{result.evaluations} model evaluations\n")
     return 0
 
 

@@ -10,7 +10,9 @@ electrics) and sensor, then every layout derived from them (hil.layout):
 the simulator's frame, the link frame a DAQ delivers, the ring row that is
 also a recording's row, the command; then the wire frames (CAN FD
 DAQ_BLOCK / COMMAND_BLOCK, MAVLink 2 TUNNEL) and whether each link carries
-them at the rate (the bus budget rt-loop checks before it touches a bus).
+them at the rate (the bus budget rt-loop checks before it touches a bus);
+last the shared-memory link's slots and its contract text with the SHA-256 a
+DAQ written against drivers/rotorsense_shm.h puts in the segment's header.
 
 Exit status: 0 printed (a link that cannot carry the rate is reported, not
 an error), 2 bad input (one line, nothing written).
@@ -25,6 +27,7 @@ from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, can_link_budget, formats
 from drivers.dbc import (block_format, check_against_layout, default_references, generate_dbc, load_dbc_text,
                          rig_formats)
 from drivers.mavlink_serial import serial_formats, serial_link_budget
+from drivers.shm_layout import contract_hash, contract_text, geometry_for
 from drivers.wire import WireError
 from hil.layout import RigLayout
 from hil.rig import load_rotor
@@ -85,8 +88,19 @@ def describe(config, spec, references=None, samples=None):
     daq_s, command_s = serial_formats(d.samples_per_block, d.dbc, spec) if d.dbc else \
         rig_formats(spec, d.samples_per_block, references, crc=False)
     links["serial"] = _link(daq_s, command_s, lambda: serial_link_budget(daq_s, command_s, rate, d.baud))
+    links["shm"] = _shm_link(layout, rate)
     out["links"] = links
     return out, text
+
+
+def _shm_link(layout, rate_hz):
+    """The shared-memory link: one sample per slot, no bus budget; the contract a DAQ's header must carry."""
+    g = geometry_for(layout, rate_hz)
+    return {"samples_per_block": 1, "input_channels": list(layout.link_channels),
+            "input_slot_bytes": g.in_slot_words * 8, "command_channels": list(layout.command_channels),
+            "command_slot_bytes": g.out_slot_words * 8, "default_ring_slots": g.in_slots,
+            "segment_bytes": g.total_bytes, "contract_text": contract_text(layout, rate_hz),
+            "contract_sha256": contract_hash(layout, rate_hz).hex()}
 
 
 def _link(daq, command, budget):
@@ -120,6 +134,12 @@ def print_text(info, out):
         out.write(f"{title}: {len(rows)} columns\n")
         out.write("".join(f"  {r['column']:3d}  {r['name']:<28s} {r['unit']}\n" for r in rows))
     for name, link in info["links"].items():
+        if name == "shm":
+            out.write(f"shm: 1 sample per slot, input slot {link['input_slot_bytes']} bytes, command slot "
+                      f"{link['command_slot_bytes']} bytes, rings of {link['default_ring_slots']} slots "
+                      f"({link['segment_bytes']} bytes); contract sha256 {link['contract_sha256']} of:\n")
+            out.write("".join(f"    {line}\n" for line in link["contract_text"].splitlines()))
+            continue
         if "error" in link:
             out.write(f"{name}: cannot carry this rig: {link['error']}\n")
             continue

@@ -1,11 +1,11 @@
-"""docs/drivers.md's CAN and serial examples at their documented rates against rt-fake-daq, flags only.
+"""docs/drivers.md's CAN, serial and shm examples at their documented rates against rt-fake-daq, flags only.
 
 The commands are read from docs/drivers.md itself; no config file is written. Changed from the page, and
 why: the serial device is the pty rt-fake-daq prints (the page's /dev/ttyUSB0 is a real adapter); CAN runs
 on python-can's ``virtual`` interface with both ends in this process (the page's socketcan needs a vcan
 interface and root); the DAQ runs ``--pace lockstep``, so the run does not depend on this host's scheduling
 (joining a DAQ streaming in real time is tests/drivers/test_rig_pc_lifecycle.py's), and both ends get a
-``--duration``. What must hold with the rate-derived defaults:
+``--duration``; the shm example's segment gets a name of its own (two test runs on one host). What must hold with the rate-derived defaults:
 the run ends normally, no sample is lost, no fault latches, and the self-sensed 1X at the first actuator
 agrees with the strain gauge's.
 """
@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -95,6 +96,39 @@ def test_the_can_example_at_5_khz_against_rt_fake_daq_on_the_virtual_bus(tmp_pat
     assert not daq.is_alive(), "rt-fake-daq did not end at its --duration"
     assert status == 0 and daq_status == [0]
     check_summary(tmp_path / "s.json", float(loop_words[loop_words.index("--rate") + 1]))
+
+
+def test_the_shm_example_at_10_khz_against_rt_fake_daq_in_another_process(tmp_path):
+    import uuid
+
+    daq_words = documented("rt-fake-daq --link shm")
+    loop_words = documented("rt-loop --driver shm")
+    assert "--config" not in daq_words + loop_words and loop_words[loop_words.index("--shm-path") + 1] == \
+        "/dev/shm/rotorsense"  # the default, spelled out on the page
+    path = f"/dev/shm/rotorsense-doc-{uuid.uuid4().hex[:12]}"
+    daq_argv = [("lockstep" if word == "realtime" else word) for word in daq_words[1:]] + ["--shm-path", path]
+    daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", *daq_argv], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        banner = daq.stdout.readline()  # printed once the segment exists (after a compile, on a cold cache)
+        assert banner.startswith(f"fake DAQ on shared memory {path}: 10000 Hz"), banner + daq.stderr.read()
+        argv = [path if word == "/dev/shm/rotorsense" else word for word in loop_words[1:]]
+        status = rt_loop([*argv, "--duration", str(LOOP_S), "--quiet",
+                          "--summary-json", str(tmp_path / "s.json")])
+        out, err = daq.communicate(timeout=120)  # lockstep: it ends --peer-gone-s (2 s) after rt-loop left
+    finally:
+        if daq.poll() is None:
+            daq.kill()
+    assert status == 0 and daq.returncode == 0, err
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert round(LOOP_S * 10_000) <= summary["ticks"] < round((LOOP_S + 0.01) * 10_000)
+    link = summary["link"]
+    assert summary["faults"] == [] and link["samples_lost"] == link["torn"] == link["overwritten"] == 0
+    latency = link["latency_us"]
+    assert latency["p50"] <= latency["p99"] <= latency["p99_9"] <= latency["max"]
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["ended"] == "peer_gone" and report["command_blocks_received"] == link["command_blocks_sent"]
+    assert report["commands_late"] == 0 and not Path(path).exists()  # the DAQ removed its segment
 
 
 @pytest.mark.parametrize("start", ["rt-fake-daq --link can", "rt-fake-daq --link serial", "rt-loop --driver can",

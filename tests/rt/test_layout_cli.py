@@ -39,3 +39,19 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1
+
+
+def test_the_shm_contract_and_its_sha256_for_a_c_daq(capsys):
+    """What a DAQ written in C needs for the header: rt-layout prints the contract and its SHA-256, which is
+    hashlib's of the contract text built here from the printed channels (docs/wire-formats.md's format)."""
+    import hashlib
+
+    assert main(["--rate", "10000", "--json"]) == 0
+    shm = json.loads(capsys.readouterr().out)["links"]["shm"]
+    text = (f"rotorsense shared memory v1\nrate_hz 10000\ninput {','.join(shm['input_channels'])}\n"
+            f"command {','.join(shm['command_channels'])}\n")
+    assert shm["contract_text"] == text
+    assert shm["contract_sha256"] == hashlib.sha256(text.encode()).hexdigest()
+    assert shm["input_slot_bytes"] == 8 * 24 and shm["command_slot_bytes"] == 8 * 8  # 3 + 16 + 1 words -> 24
+    assert main([]) == 0
+    assert f"contract sha256 {shm['contract_sha256']} of:" in capsys.readouterr().out
