@@ -89,7 +89,9 @@ def stall_floor(duration_ns, period_ns, spin_ns, gaps, lateness):
     return lost, longest
 
 
-def measure_stall_floor(seconds, period_ns, spin_ns):
+def measure_stall_floor(seconds, period_ns, spin_ns, cpu=None):
+    """The pacing loop with no work for ``seconds``, pinned to ``cpu`` (default the loop's core) with what
+    real-time setup it gets: gaps and lateness (us percentiles), periods lost, the privileges got."""
     gaps = np.zeros(histogram.HIST_BINS, dtype=np.int64)
     lateness = np.zeros(histogram.HIST_BINS, dtype=np.int64)
     stall_floor(1_000_000, period_ns, spin_ns, gaps, lateness)  # compile outside the measurement
@@ -98,7 +100,7 @@ def measure_stall_floor(seconds, period_ns, spin_ns):
     result = {}
 
     def target():
-        result["privileges"] = acquire_realtime()
+        result["privileges"] = acquire_realtime(cpu)
         result["lost"], result["longest"] = stall_floor(int(seconds * 1e9), period_ns, spin_ns, gaps, lateness)
 
     thread = threading.Thread(target=target)
