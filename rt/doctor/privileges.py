@@ -59,7 +59,8 @@ def sched_fifo(host, cpu):
            "in that group")
     throttle = ""
     if runtime not in (None, "-1"):
-        throttle = f"; RT throttling leaves non-RT tasks {runtime} us of each second's"
+        # RT throttling: FIFO tasks may run this much of each second (the loop sleeps part of each period)
+        throttle = f"; RT tasks throttled to {runtime} us of each second"
     if _has(caps, CAP_SYS_NICE):
         return Finding("sched_fifo", OK, f"allowed (CAP_SYS_NICE){throttle}", data=data)
     if rtprio == "unlimited" or (isinstance(rtprio, int) and rtprio >= LOOP_PRIORITY):
