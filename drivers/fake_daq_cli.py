@@ -59,7 +59,7 @@ def parser():
                    help="shm: pin the DAQ's clock to core N with SCHED_FIFO where allowed (default: unpinned); "
                         "rt-loop pins its loop to the last core")
     p.add_argument("--ring-ms", type=float, metavar="MS",
-                   help="shm: length of each ring (default [loop].ring_seconds, 1000 ms; at least 100)")
+                   help="shm: length of each ring (default [loop].ring_seconds, 4 s; at least 100)")
     p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime (default): the sample clock is the wall clock; lockstep: each block waits for "
                         "the commands answering the one before (a deterministic closed loop)")
@@ -158,7 +158,7 @@ def main(argv=None):
         return 2
     if args.duration:
         daq.blocks = int(args.duration * config.loop.rate_hz / daq.samples)
-    print(f"fake DAQ on {where}: {config.loop.rate_hz:g} Hz, {daq.samples} samples per block, pace {args.pace}",
+    print(f"fake DAQ on {where}: {config.loop.rate_hz:g} Hz, {daq.samples} sample{'s' if daq.samples != 1 else ''} per block, pace {args.pace}",
           flush=True)
     requested = []
 

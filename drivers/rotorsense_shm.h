@@ -5,8 +5,9 @@
  * rules); docs/wire-formats.md, "Shared memory", describes both. Every field is a little-endian 64-bit word.
  *
  * The DAQ process (this header's user) creates the segment: a file under /dev/shm of rs_shm_total_bytes()
- * bytes, writes the header with the rig's contract hash (rt-layout prints it: the SHA-256 of the rate and
- * the channel names, in order), sets writer_state to RS_WRITER_STREAMING, then per sample calls
+ * bytes, writes the header with the rig's contract hash (the SHA-256 of the contract text of
+ * docs/wire-formats.md: layout version, rate, input and command channel names in order; `rt-layout --json`
+ * prints it as links.shm.contract_sha256), sets writer_state to RS_WRITER_STREAMING, then per sample calls
  * rs_shm_write_sample() and takes the rig PC's commands with rs_shm_read_command(). At its end it sets
  * writer_state to RS_WRITER_ENDED and removes the file. One reader (one rig PC) at a time.
  *

@@ -64,13 +64,14 @@ class ShmDriver(Driver):
     def _open(self):
         # a DAQ that has not made its segment yet is waited for up to the give-up time, as a DAQ that has not
         # started streaming is; a segment of another rig, or one already read, is refused at once
+        sr.warm()  # before the segment: no compile between the first samples
         deadline = time.monotonic() + self.give_up_s
         while True:
             try:
                 self.segment = sl.attach(self.path, self.layout, self.rate_hz)
                 break
             except sl.ShmLayoutError as error:
-                if not os.path.exists(self.path) and time.monotonic() < deadline:
+                if isinstance(error, sl.ShmNotReadyError) and time.monotonic() < deadline:
                     time.sleep(0.01)
                     continue
                 raise DriverInitError(f"ShmDriver: {error}") from None

@@ -161,8 +161,11 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
         elif due >= 0 and answer_index[due % ANSWERS] == due:
             for a in range(actuators):
                 command[a] = answers[due % ANSWERS, a]
-        elif due >= 0 and header[sl.H_READER_STATE] == sl.READER_RUNNING:
-            counters[D_COMMANDS_MISSING] += 1  # a rig PC runs, but the command for this sample is not in
+        elif due >= 0 and header[sl.H_READER_STATE] == sl.READER_RUNNING and \
+                now - header[sl.H_READER_HEARTBEAT_NS] <= params[P_WATCHDOG_NS]:
+            # a rig PC runs (its heartbeat is fresh: one that was killed leaves its state RUNNING), but the
+            # command for this sample is not in
+            counters[D_COMMANDS_MISSING] += 1
         plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks,
                           period_s, current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused,
                           plant_frame, modal, electric, clock, rng, stages, inputs, damping_now, command, frame)
@@ -294,10 +297,14 @@ class ShmDaq:
         self.peer_gone_s = peer_gone_s
         self.cpu = cpu  # pin the clock's thread to this core with SCHED_FIFO (None: as the OS schedules it)
         self.privileges = {}
+        # a path another DAQ writes, or rings /dev/shm has no room for, are refused before the compile
+        geometry = sl.geometry_for(self.layout, self.rate_hz, ring_seconds)
+        sl.check_replaceable(path)
+        sl.check_room(path, geometry)
         # compiled here, in the caller's thread, on a scratch segment-sized set of arrays: a compile on the
         # clock's thread would hold the GIL while the clock should already run
         self._warm()
-        self.segment = sl.create(path, self.layout, sl.geometry_for(self.layout, self.rate_hz, ring_seconds))
+        self.segment = sl.create(path, self.layout, geometry)
         self.path = self.segment.path
         self.device = self.path
         self._thread = threading.Thread(target=self._run, name="fake-daq-shm", daemon=True)

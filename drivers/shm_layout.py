@@ -23,14 +23,19 @@ Python 3.11's ``multiprocessing.shared_memory`` is not used: its resource
 tracker unlinks a segment when a process that only attached to it exits.
 """
 
+import errno
 import fcntl
 import hashlib
 import mmap
 import os
+import stat
 import struct
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from dsp.ordering import release_fence
 
 LAYOUT_VERSION = 1
 MAGIC = b"RSNSSHM1"
@@ -60,6 +65,11 @@ SLOT_BEGIN, SLOT_INDEX, SLOT_STAMP_NS, SLOT_VALUES = 0, 1, 2, 3
 
 class ShmLayoutError(ValueError):
     """The segment is missing, of another layout or rig, or cannot be made."""
+
+
+class ShmNotReadyError(ShmLayoutError):
+    """No segment yet, or one its DAQ is still making (shorter than a header, or its magic not yet written):
+    a rig PC that starts first waits for it."""
 
 
 def slot_words(channels):
@@ -202,27 +212,56 @@ def _read_header(path):
     return np.frombuffer(data, dtype=np.int64)
 
 
-def create(path, layout, geometry):
-    """The DAQ's side: a new segment at ``path`` for ``layout`` (hil.layout.RigLayout) with ``geometry``,
-    state preparing. A segment left by a DAQ that died is replaced; one whose DAQ still streams is refused."""
+def check_replaceable(path):
+    """ShmLayoutError unless ``path`` is free for a new segment: nothing there, or a segment whose DAQ ended or
+    died. A live DAQ's segment and any other file are refused (never removed). Cheap: a DAQ checks it before
+    its compile, and :func:`create` again when it makes the segment."""
     path = os.fspath(path)
-    if os.path.exists(path):
-        words = _read_header(path)
-        if words is not None and words[H_MAGIC] == _magic_word() and words[H_WRITER_STATE] != WRITER_ENDED \
-                and _pid_alive(int(words[H_WRITER_PID])):
-            raise ShmLayoutError(f"{path}: another DAQ (pid {int(words[H_WRITER_PID])}) is writing this segment")
-        os.unlink(path)
+    if not os.path.lexists(path):
+        return
+    if not stat.S_ISREG(os.lstat(path).st_mode):
+        raise ShmLayoutError(f"{path}: exists and is not a regular file: choose another path")
+    words = _read_header(path)
+    if words is None or words[H_MAGIC] != _magic_word():
+        raise ShmLayoutError(f"{path}: exists and is not a rotorsense segment: remove it yourself or choose "
+                             "another path")
+    if words[H_WRITER_STATE] != WRITER_ENDED and _pid_alive(int(words[H_WRITER_PID])):
+        raise ShmLayoutError(f"{path}: another DAQ (pid {int(words[H_WRITER_PID])}) is writing this segment")
+
+
+def check_room(path, geometry):
+    """ShmLayoutError unless the folder of ``path`` exists and has room for a segment of ``geometry``
+    (checked before any page is taken: a full tmpfs starves everything on it); returns the folder."""
+    path = os.fspath(path)
     directory = os.path.dirname(path) or "."
     if not os.path.isdir(directory):
         raise ShmLayoutError(f"{path}: no folder {directory} (on Linux, /dev/shm is the RAM-backed one)")
+    free = _free_bytes(directory)
+    if geometry.total_bytes > free:
+        raise ShmLayoutError(_no_room(path, geometry, directory, free))
+    return directory
+
+
+def create(path, layout, geometry):
+    """The DAQ's side: a new segment at ``path`` for ``layout`` (hil.layout.RigLayout) with ``geometry``,
+    state preparing. A segment left by a DAQ that ended or died is replaced; one whose DAQ still streams, and
+    any file that is not a rotorsense segment, are refused (ShmLayoutError), never removed."""
+    path = os.fspath(path)
+    check_replaceable(path)
+    if os.path.lexists(path):
+        os.unlink(path)  # a segment its DAQ ended, or left when it died
+    directory = check_room(path, geometry)
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o660)
     try:
         os.fchmod(fd, 0o660)  # whatever the umask: a rig PC of the DAQ's group may run as another user
-        os.ftruncate(fd, geometry.total_bytes)
+        # allocated now, not sparse: a tmpfs that fills up later would kill either process with SIGBUS mid-run
+        os.posix_fallocate(fd, 0, geometry.total_bytes)
         memory = mmap.mmap(fd, geometry.total_bytes, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
-    except OSError:
+    except OSError as error:
         os.close(fd)
         os.unlink(path)
+        if error.errno == errno.ENOSPC:  # taken by another process since the check
+            raise ShmLayoutError(_no_room(path, geometry, directory, _free_bytes(directory))) from None
         raise
     segment = Segment(path, fd, memory, geometry, owner=True)
     h = segment.header
@@ -237,8 +276,25 @@ def create(path, layout, geometry):
     h[H_TOTAL_BYTES] = geometry.total_bytes
     h[H_WRITER_PID] = os.getpid()
     h[H_WRITER_STATE] = WRITER_PREPARING
-    h[H_MAGIC] = _magic_word()  # last: a reader that sees the magic sees a whole header
+    _store_released(h, H_MAGIC, _magic_word())  # last: a reader that sees the magic sees a whole header
     return segment
+
+
+def _free_bytes(directory):
+    found = os.statvfs(directory)
+    return found.f_bavail * found.f_frsize
+
+
+def _no_room(path, geometry, directory, free):
+    return (f"{path}: no room for a segment of {geometry.total_bytes / 2**20:.1f} MiB in {directory} "
+            f"({free / 2**20:.1f} MiB free): shorter rings, or a larger tmpfs")
+
+
+@njit(cache=True)
+def _store_released(words, index, value):
+    """``words[index] = value`` after a release fence: the stores before it are visible first (AArch64)."""
+    release_fence()
+    words[index] = value
 
 
 def _magic_word():
@@ -252,14 +308,16 @@ def attach(path, layout, rate_hz):
     try:
         fd = os.open(path, os.O_RDWR)
     except FileNotFoundError:
-        raise ShmLayoutError(f"{path}: no shared-memory segment (is the DAQ running? rt-fake-daq --link shm makes "
-                             "one)") from None
+        raise ShmNotReadyError(f"{path}: no shared-memory segment (is the DAQ running? rt-fake-daq --link shm "
+                               "makes one)") from None
     try:
         size = os.fstat(fd).st_size
         if size < HEADER_BYTES:
-            raise ShmLayoutError(f"{path}: {size} bytes, not a rotorsense segment (its header alone is "
-                                 f"{HEADER_BYTES})")
+            raise ShmNotReadyError(f"{path}: {size} bytes, not a rotorsense segment (its header alone is "
+                                   f"{HEADER_BYTES}; a DAQ still making it, or another file)")
         words = np.frombuffer(os.pread(fd, HEADER_BYTES, 0), dtype=np.int64)
+        if words[H_MAGIC] == 0:
+            raise ShmNotReadyError(f"{path}: no magic yet (a DAQ still making it, or another file)")
         if words[H_MAGIC] != _magic_word():
             raise ShmLayoutError(f"{path}: not a rotorsense segment (magic {words[:1].tobytes()!r}, expected "
                                  f"{MAGIC!r})")

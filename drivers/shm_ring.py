@@ -123,3 +123,19 @@ def sync_log_append(log, count, first_sample, skipped, lost):
 
 
 sync_log_append = njit(cache=True, nogil=True)(sync_log_append)
+
+
+def warm():
+    """Compile the slot functions for a ring's array types on scratch arrays (from numba's cache when warm):
+    a reader that compiled them at its first read of a live stream would lose the samples of the compile."""
+    import numpy as np
+
+    header = np.zeros(64, dtype=np.int64)
+    ring = np.zeros((2, 8), dtype=np.int64)
+    values, meta = np.zeros(3), np.zeros(2, dtype=np.int64)
+    write_slot(ring, ring.view(np.float64), 1, 0, 0, values, True)
+    publish(header, 1, 1)
+    published(header, 1)
+    read_slot(ring, ring.view(np.float64), 1, values, meta)
+    slot_stamp(ring, 1)
+    sync_log_append(np.zeros((SYNC_LOG_ROWS, 3), dtype=np.int64), 0, 0, 0, 0)

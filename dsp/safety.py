@@ -42,7 +42,8 @@ FAULT_NAMES = {
     FAULT_NON_FINITE_COMMAND: "non-finite controller output",
     FAULT_STALE_INPUT: "stale input (watchdog)",
     FAULT_OVERRUNS: "consecutive overruns",
-    FAULT_LINK: "link fault (see the link counters: bus-off, error-passive, disconnect, transmit queue full)",
+    FAULT_LINK: "link fault (the link's counters say which: bus-off, error-passive, disconnect, transmit queue "
+                "full, a DAQ that ended its stream)",
     FAULT_LINK_TIMEOUT: "no input from the link within the watchdog time",
 }
 

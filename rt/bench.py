@@ -61,12 +61,14 @@ def stall_floor(duration_ns, period_ns, spin_ns, gaps, lateness):
     (50 ms every second), which the loop's hybrid wait never triggers; this
     floor paces exactly like the loop. Histograms: ``gaps`` between clock
     reads while spinning, ``lateness`` of each wake. Returns (periods lost:
-    what the loop would count as overruns with zero work, longest gap ns).
+    what the loop would count as overruns with zero work, longest gap ns while
+    spinning, latest wake ns: a stall while asleep shows there, not as a gap).
     """
     start = monotonic_ns()
     deadline = start
     lost = 0
     longest = 0
+    latest = 0
     while deadline - start < duration_ns:
         deadline += period_ns
         now = monotonic_ns()
@@ -86,7 +88,9 @@ def stall_floor(duration_ns, period_ns, spin_ns, gaps, lateness):
                 longest = gap
             last = now
         lateness[histogram.histogram_bin(last - deadline)] += 1
-    return lost, longest
+        if last - deadline > latest:
+            latest = last - deadline
+    return lost, longest, latest
 
 
 def measure_stall_floor(seconds, period_ns, spin_ns, cpu=None):
@@ -101,15 +105,16 @@ def measure_stall_floor(seconds, period_ns, spin_ns, cpu=None):
 
     def target():
         result["privileges"] = acquire_realtime(cpu)
-        result["lost"], result["longest"] = stall_floor(int(seconds * 1e9), period_ns, spin_ns, gaps, lateness)
+        result["lost"], result["longest"], result["latest"] = stall_floor(int(seconds * 1e9), period_ns, spin_ns, gaps,
+                                                                          lateness)
 
     thread = threading.Thread(target=target)
     thread.start()
     thread.join()
     keys = ("p50", "p99", "p99_9", "p99_99")
     return {"gaps_us": dict(zip(keys, histogram.percentiles_us(gaps, max_us=result["longest"] / 1e3))),
-            "longest_gap_us": result["longest"] / 1e3,
-            "lateness_us": dict(zip(keys, histogram.percentiles_us(lateness))),
+            "longest_gap_us": result["longest"] / 1e3, "latest_wake_us": result["latest"] / 1e3,
+            "lateness_us": dict(zip(keys, histogram.percentiles_us(lateness, max_us=result["latest"] / 1e3))),
             "periods_lost": int(result["lost"]), "periods_lost_per_s": result["lost"] / seconds,
             "privileges": result["privileges"]}
 

@@ -76,7 +76,8 @@ def parser():
                                        "normally, 1 a latched safety fault, 2 bad input (nothing run), 3 the "
                                        "recording stopped early (the run went on), 130 interrupted before the run.")
     p.add_argument("--driver", default=None, choices=DRIVERS,
-                   help="sim: the simulated rig (default); can, serial: a DAQ over a bus; replay: a recording")
+                   help="sim: the simulated rig (default); can, serial: a DAQ over a bus; shm: a DAQ process "
+                        "through shared memory (10 kHz per sample); replay: a recording")
     p.add_argument("--config", help="rig configuration TOML (docs/loop.md)")
     p.add_argument("--duration", type=float, help="run time in seconds of loop time (default 10; replay: the "
                                                     "recording's length)")
@@ -279,6 +280,9 @@ def link_brief(link):
     """The link's loss counters for the status line."""
     if not link:
         return ""
+    if link.get("driver") == "ShmDriver" or "torn" in link:  # one sample per slot, no wire: no CRC, no reconnects
+        return (f"  link smp {link['samples_received']} lost {link['samples_lost']} dup {link['duplicates']} "
+                f"torn {link['torn']} over {link['overwritten']}")
     return (f"  link blk {link['blocks_received']} lost {link['samples_lost']} dup {link['duplicates']} "
             f"late {link['late']} crc {link['crc_failures']}" + (f" reconn {link['reconnects']}" if link['reconnects']
                                                                  else ""))

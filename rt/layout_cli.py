@@ -88,14 +88,15 @@ def describe(config, spec, references=None, samples=None):
     daq_s, command_s = serial_formats(d.samples_per_block, d.dbc, spec) if d.dbc else \
         rig_formats(spec, d.samples_per_block, references, crc=False)
     links["serial"] = _link(daq_s, command_s, lambda: serial_link_budget(daq_s, command_s, rate, d.baud))
-    links["shm"] = _shm_link(layout, rate)
+    links["shm"] = _shm_link(layout, rate, config.loop.ring_seconds)
     out["links"] = links
     return out, text
 
 
-def _shm_link(layout, rate_hz):
-    """The shared-memory link: one sample per slot, no bus budget; the contract a DAQ's header must carry."""
-    g = geometry_for(layout, rate_hz)
+def _shm_link(layout, rate_hz, ring_seconds):
+    """The shared-memory link: one sample per slot, no bus budget; the contract a DAQ's header must carry;
+    rings of ``ring_seconds`` (rt-fake-daq's default, [loop].ring_seconds)."""
+    g = geometry_for(layout, rate_hz, ring_seconds)
     return {"samples_per_block": 1, "input_channels": list(layout.link_channels),
             "input_slot_bytes": g.in_slot_words * 8, "command_channels": list(layout.command_channels),
             "command_slot_bytes": g.out_slot_words * 8, "default_ring_slots": g.in_slots,

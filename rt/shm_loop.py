@@ -97,8 +97,15 @@ def run_shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, lat
     syncs = np.int64(0)
     synced_ns = np.int64(-1)  # when the current sync chose its block: latency counts from then, not its write
     header[sl.H_READER_STATE] = sl.READER_RUNNING
+    previous_ns = monotonic_ns()
+    away = False
     while True:
         now = monotonic_ns()
+        # this process was away (stopped, descheduled) longer than the watchdog since the last pass: a slot's
+        # stamp cannot tell when the ring was lapped meanwhile (the slot holds a newer block); kept until the
+        # next read of the ring
+        away = away or now - previous_ns > watchdog
+        previous_ns = now
         header[sl.H_READER_HEARTBEAT_NS] = now
         fresh = False
         index = np.int64(0)
@@ -127,7 +134,7 @@ def run_shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, lat
                 reader[sr.R_SKIPPED] += min(newest - 1, in_slots - 1)
                 syncs = sr.sync_log_append(sync_log, syncs, 0, min(newest - 1, in_slots - 1), 0)
                 reader[sr.R_SYNCS] = syncs
-            elif first_index >= 0 and newest >= next_k and now - sr.slot_stamp(in_i64, next_k) > watchdog:
+            elif first_index >= 0 and newest >= next_k and (away or now - sr.slot_stamp(in_i64, next_k) > watchdog):
                 # the oldest unread block is older than the watchdog: this process was away (stopped, descheduled)
                 # and no command went out meanwhile, so the DAQ is in its safe state: latch the link fault, as a
                 # silence that long does, and skip to the newest block
@@ -141,6 +148,7 @@ def run_shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, lat
                 lapped = newest - in_slots + 2  # the oldest slot still safe to read
                 reader[sr.R_OVERWRITTEN] += lapped - next_k
                 next_k = lapped
+            away = False
             if next_k == 0 or newest < next_k:
                 # no block to read
                 if control[K_STOP] != 0 or (first_index >= 0 and tick + 1 >= timing[T_TICKS]):

@@ -57,20 +57,35 @@ def stall_floor(seconds, rate_hz, cpu):
     period_ns = int(round(1e9 / rate_hz))
     spin_ns = min(int(RigConfig().loop.spin_us * 1e3), period_ns // 2)
     floor = measure_stall_floor(seconds, period_ns, spin_ns, cpu)
-    lost, longest = floor["periods_lost"], floor["longest_gap_us"]
+    # a stall while spinning is a gap between clock reads; one while asleep, a late wake
+    lost, longest = floor["periods_lost"], max(floor["longest_gap_us"], floor["latest_wake_us"])
     got = floor["privileges"]
     setup = ", ".join(f"{k} {v}" for k, v in got.items())
     found = (f"{lost} periods of {period_ns / 1e3:g} us lost in {seconds:g} s ({floor['periods_lost_per_s']:.1f}/s), "
-             f"longest gap {longest:.0f} us, wake lateness p99.9 {floor['lateness_us']['p99_9']:.1f} us ({setup})")
+             f"longest stall {longest:.0f} us, wake lateness p99.9 {floor['lateness_us']['p99_9']:.1f} us ({setup})")
     if longest >= WATCHDOG_S * 1e6:
-        return Finding("stall_floor", FAIL, found + f": a stall of the links' watchdog ({WATCHDOG_S * 1e3:g} ms) "
-                       "latches a link fault", "see the WARN lines above: an RT kernel, an isolated core, "
+        return Finding("stall_floor", FAIL, found + f": a stall as long as the links' watchdog "
+                       f"({WATCHDOG_S * 1e3:g} ms) latches a link fault", "see the WARN lines above: an RT kernel, an isolated core, "
                        "SCHED_FIFO", floor)
     if lost:
         return Finding("stall_floor", WARN, found + ": each lost period is a late command at 10 kHz",
                        "an RT kernel and an isolated core (the lines above) take it toward zero; rt-bench "
                        "measures it against the loop", floor)
     return Finding("stall_floor", OK, found, data=floor)
+
+
+def running_loops(host):
+    """The pids of the rt-loop processes running on this machine (their command lines in /proc), this one
+    aside."""
+    found = []
+    for entry in host.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        line, _ = host.read(f"/proc/{entry}/cmdline")
+        words = (line or "").split("\0")
+        if any(os.path.basename(w) == "rt-loop" for w in words[:2]) or "rt.cli" in words[1:3]:
+            found.append(int(entry))
+    return found
 
 
 def run_checks(host, loop_cpu, rate_hz, stall_s=0.0):
@@ -84,11 +99,18 @@ def run_checks(host, loop_cpu, rate_hz, stall_s=0.0):
         findings.append(check(host, loop_cpu))
     findings.extend(devices.can(host, loop_cpu))
     findings.extend(devices.serial(host, loop_cpu))
-    segment = geometry_for(rig_layout(model_rotor(RigConfig())), rate_hz).total_bytes
+    config = RigConfig()  # rt-fake-daq's default rings, [loop].ring_seconds
+    segment = geometry_for(rig_layout(model_rotor(config)), rate_hz, config.loop.ring_seconds).total_bytes
     findings.append(devices.shared_memory(host, loop_cpu, segment))
     if host.is_this_machine:
         findings.append(cache.compiled_cache(host, loop_cpu))
-        if stall_s > 0:
+        busy = running_loops(host) if stall_s > 0 else []
+        if busy:  # a SCHED_FIFO spin on the loop's core would take the running loop's time
+            findings.append(Finding("stall_floor", WARN, f"not measured: rt-loop runs (pid {', '.join(map(str, busy))})"
+                                    " and the measurement would compete with it on its core",
+                                    "measure with the loop stopped (rt-doctor --stall-s 5), or on a core it does "
+                                    "not use (--cpu N)", {"running_loops": busy}))
+        elif stall_s > 0:
             findings.append(stall_floor(stall_s, rate_hz, loop_cpu))
     return findings
 
@@ -114,8 +136,12 @@ def main(argv=None):
         return 2
     loop_cpu = allowed[-1] if args.cpu is None else args.cpu
     if args.warm:
-        seconds = cache.warm(progress=lambda line: print(line, file=sys.stderr, flush=True))
-        print(f"warmed the compiled cache in {seconds:.0f} s", file=sys.stderr)
+        try:
+            seconds = cache.warm(progress=lambda line: print(line, file=sys.stderr, flush=True))
+        except Exception as error:  # noqa: BLE001 - whatever stops a compile run, one line and the checks below
+            print(f"rt-doctor: --warm failed: {type(error).__name__}: {error}", file=sys.stderr)
+        else:
+            print(f"warmed the compiled cache in {seconds:.0f} s", file=sys.stderr)
     if args.stall_s > 0 and host.is_this_machine and not args.json:
         print(f"measuring the stall floor on core {loop_cpu} for {args.stall_s:g} s ...", file=sys.stderr, flush=True)
     findings = run_checks(host, loop_cpu, args.rate, args.stall_s)
@@ -128,8 +154,11 @@ def main(argv=None):
         sys.stdout.write("\n")
     else:
         where = "this machine" if host.is_this_machine else f"the tree under {args.root}"
+        unmeasured = "" if args.stall_s > 0 and host.is_this_machine else (
+            "; stall floor not measured (--stall-s 0)" if host.is_this_machine else
+            "; compiled cache and stall floor are this machine's: not checked")
         sys.stdout.write(text(findings, f"rt-doctor: {where} for a {args.rate:g} Hz loop on core {loop_cpu} "
-                                        f"(cores {format_cpu_list(allowed)})"))
+                                        f"(cores {format_cpu_list(allowed)}){unmeasured}"))
     return 1 if status == FAIL else 0
 
 

@@ -42,26 +42,32 @@ def _release(version):
 
 
 def isolation(host, cpu):
-    """isolcpus / nohz_full / rcu_nocbs on the kernel command line, and /sys's list of isolated CPUs."""
+    """isolcpus / nohz_full / rcu_nocbs on the kernel command line (nohz_full CPUs are RCU no-callback CPUs
+    too), and /sys's list of isolated CPUs."""
     cmdline, why = host.read("/proc/cmdline")
     fix = (f"add isolcpus={cpu} nohz_full={cpu} rcu_nocbs={cpu} irqaffinity=<the other cores> to the kernel "
            "command line (GRUB_CMDLINE_LINUX in /etc/default/grub, then update-grub and reboot)")
     if cmdline is None:
         return Finding("isolation", WARN, f"cannot read /proc/cmdline ({why})", fix)
     options = dict(word.partition("=")[::2] for word in cmdline.split() if "=" in word)
-    data, missing, odd = {}, [], []
+    last_cpu = _last_cpu(host)
+    data, parsed, missing, odd = {}, {}, [], []
     for name in ("isolcpus", "nohz_full", "rcu_nocbs"):
         if name not in options:
-            missing.append(name)
             continue
         try:
-            cpus = parse_cpu_list(options[name])
+            parsed[name] = parse_cpu_list(options[name], last_cpu)
         except ValueError:
             odd.append(f"{name}={options[name]!r}")
             continue
-        data[name] = format_cpu_list(cpus)
-        if cpu not in cpus:
-            missing.append(f"{name} (lists {data[name] or 'nothing'})")
+        data[name] = format_cpu_list(parsed[name])
+    if "nohz_full" in parsed:  # the kernel makes every nohz_full CPU an RCU no-callback CPU
+        parsed["rcu_nocbs"] = parsed.get("rcu_nocbs", set()) | parsed["nohz_full"]
+    for name in ("isolcpus", "nohz_full", "rcu_nocbs"):
+        if name not in parsed:
+            missing.append(name)
+        elif cpu not in parsed[name]:
+            missing.append(f"{name} (lists {format_cpu_list(parsed[name]) or 'nothing'})")
     isolated, _ = host.read("/sys/devices/system/cpu/isolated")
     data["isolated"] = isolated
     if odd:
@@ -70,6 +76,15 @@ def isolation(host, cpu):
         return Finding("isolation", OK, f"core {cpu} isolated (isolcpus, nohz_full, rcu_nocbs)", data=data)
     return Finding("isolation", WARN, f"core {cpu} not isolated: no {', '.join(missing)} for it (other tasks, "
                    "timer ticks and RCU callbacks run on the loop's core)", fix, data)
+
+
+def _last_cpu(host):
+    """The highest CPU number the kernel knows (/sys/devices/system/cpu/possible), for ``N`` in CPU lists."""
+    possible, _ = host.read("/sys/devices/system/cpu/possible")
+    try:
+        return max(parse_cpu_list(possible)) if possible else None
+    except ValueError:
+        return None
 
 
 def governor(host, cpu):
@@ -88,46 +103,83 @@ def governor(host, cpu):
                    "jittery ticks)", fix, {"governor": value})
 
 
-# interrupts of the devices a rig PC's loop talks through, by their action names in /proc/interrupts
+# interrupts of the devices a rig PC's loop talks through, by the names drivers give them in /proc/interrupts
 SERIAL_IRQ = re.compile(r"^(ttyS\d+|ttyUSB|serial|xhci_hcd|ehci_hcd|ohci_hcd|uhci_hcd)")
+CAN_DRIVER_IRQ = re.compile(r"^(peak_pci|peak_pciefd|kvaser_pci|kvaser_pciefd|ems_pci|plx_pci|sja1000|m_can|tcan4x5x|"
+                            r"flexcan|mcp251x|mcp251xfd|c_can|ifi_canfd|ctucanfd|esd_402_pci|can\d)")
+PCI_ADDRESS = re.compile(r"[0-9a-f]{4}:[0-9a-f]{2}:[0-9a-f]{2}\.[0-9a-f]")
 
 
-def device_names(host):
-    """{interface: kind} of the network and CAN interfaces with a device (lo, ifb, veth: none), and the
-    name of their device (``virtio2``, ``0000:03:00.0``), which is what their IRQs are named after."""
-    names = {}
+def net_devices(host):
+    """{interface: (kind, device name, IRQ numbers from sysfs)} of the network and CAN interfaces that have a
+    device (lo, ifb, veth: none). The IRQs: the device's MSI vectors, or its parent's (a virtio NIC sits on
+    a PCI function), and its legacy ``irq``."""
+    found = {}
     for iface in host.listdir("/sys/class/net"):
-        device = host.link_name(f"/sys/class/net/{iface}/device")
+        base = f"/sys/class/net/{iface}/device"
+        device = host.link_name(base)
         if device is None:
             continue
         kind, _ = host.read(f"/sys/class/net/{iface}/type")
-        names[iface] = ("CAN" if kind == "280" else "NIC", device)
-    return names
+        irqs = {n for n in host.listdir(f"{base}/msi_irqs") + host.listdir(f"{base}/../msi_irqs") if n.isdigit()}
+        legacy, _ = host.read(f"{base}/irq")
+        if legacy and legacy.isdigit() and legacy != "0":
+            irqs.add(legacy)
+        found[iface] = ("CAN" if kind == "280" else "NIC", device, irqs)
+    return found
+
+
+def _named(token, iface, device):
+    """Whether an action name in /proc/interrupts is the interface's: ``enp3s0``, ``enp3s0-rx-0``,
+    ``virtio2-input.0``, ``mlx5_comp0@pci:0000:03:00.0`` (not ``eth10`` for ``eth1``)."""
+    for name in (iface, device):
+        if token == name or token.startswith((name + "-", name + ":", name + "@")):
+            return True
+    return bool(PCI_ADDRESS.fullmatch(device)) and device in token
+
+
+def watched_interrupts(table, devices):
+    """[(IRQ, what)] of the lines of /proc/interrupts (``table``) that belong to a CAN, NIC, serial or USB
+    device: by the IRQ numbers sysfs gives the interfaces, then by the action names after the counts."""
+    lines = table.splitlines()
+    cpus = len(lines[0].split()) if lines else 0
+    by_number = {irq: f"{kind} {iface}" for iface, (kind, _, irqs) in devices.items() for irq in irqs}
+    watched = []
+    for line in lines[1:]:
+        head, _, rest = line.partition(":")
+        irq = head.strip()
+        if not irq.isdigit():
+            continue
+        words = rest.split()[cpus:]  # chip, hardware IRQ and trigger, then the actions, comma-separated
+        tokens = [t for w in words for t in w.split(",") if t]
+        what = by_number.get(irq)
+        for token in tokens:
+            if what:
+                break
+            what = next((f"{kind} {iface}" for iface, (kind, device, _) in devices.items()
+                         if _named(token, iface, device)), None)
+            if what is None and CAN_DRIVER_IRQ.match(token):
+                what = f"CAN {token}"
+            elif what is None and SERIAL_IRQ.match(token):
+                what = f"serial/USB {token}"
+        if what:
+            watched.append((irq, what))
+    return watched
 
 
 def irq_affinity(host, cpu):
     """The CAN, NIC, serial and USB interrupts: which may land on the loop's core."""
     table, why = host.read("/proc/interrupts")
-    fix_for = lambda irqs: (f"move them off core {cpu}: for N in {' '.join(irqs)}; do echo <other cores> > "  # noqa: E731
-                            "/proc/irq/$N/smp_affinity_list; done (irqbalance: IRQBALANCE_BANNED_CPULIST="
-                            f"{cpu}; or irqaffinity= on the kernel command line)")
+
+    def fix_for(irqs):
+        return (f"move them off core {cpu}: for N in {' '.join(irqs)}; do echo <other cores> > "
+                "/proc/irq/$N/smp_affinity_list; done (irqbalance: IRQBALANCE_BANNED_CPULIST="
+                f"{cpu}; or irqaffinity= on the kernel command line)")
+
     if table is None:
-        return Finding("irq_affinity", WARN, f"cannot read /proc/interrupts ({why})", fix_for(["N"]))
-    devices = device_names(host)
-    watched = []  # (irq, what)
-    for line in table.splitlines()[1:]:
-        head, _, rest = line.partition(":")
-        if not head.strip().isdigit():
-            continue
-        action = rest.split()[-1] if rest.split() else ""
-        what = None
-        for iface, (kind, device) in devices.items():
-            if action.startswith(iface) or action.startswith(device + "-") or action == device:
-                what = f"{kind} {iface}"
-        if what is None and SERIAL_IRQ.match(action):
-            what = f"serial/USB {action}"
-        if what:
-            watched.append((head.strip(), what))
+        return Finding("irq_affinity", WARN, f"cannot read /proc/interrupts ({why})",
+                       f"check where the device interrupts land by hand (cat /proc/interrupts); {fix_for(['IRQ'])}")
+    watched = watched_interrupts(table, net_devices(host))
     if not watched:
         return Finding("irq_affinity", OK, "no CAN, NIC, serial or USB interrupt found in /proc/interrupts")
     on_core, unread = [], []
@@ -140,7 +192,7 @@ def irq_affinity(host, cpu):
         except ValueError:
             cpus = None
         if cpus is None:
-            unread.append(f"IRQ {irq} ({what})")
+            unread.append((irq, what))
         elif cpu in cpus:
             on_core.append((irq, what))
     data = {"watched": [{"irq": int(i), "device": w} for i, w in watched], "on_loop_core": [int(i) for i, _ in on_core]}
@@ -149,8 +201,8 @@ def irq_affinity(host, cpu):
         return Finding("irq_affinity", WARN, f"{len(on_core)} of {len(watched)} device interrupts may land on core "
                        f"{cpu}: IRQ {listed}", fix_for([irq for irq, _ in on_core]), data)
     if unread:
-        return Finding("irq_affinity", WARN, f"cannot read the affinity of {', '.join(unread)}",
-                       fix_for([u.split()[1] for u in unread]), data)
+        return Finding("irq_affinity", WARN, "cannot read the affinity of " + ", ".join(
+            f"IRQ {irq} ({what})" for irq, what in unread), fix_for([irq for irq, _ in unread]), data)
     return Finding("irq_affinity", OK, f"none of the {len(watched)} device interrupts lands on core {cpu}", data=data)
 
 

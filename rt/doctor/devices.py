@@ -6,6 +6,7 @@ for --driver serial or shm, and the lines say which driver needs what.
 
 import json
 import os
+import stat
 import struct
 
 from drivers import shm_layout as sl
@@ -146,8 +147,11 @@ def _segments(host):
     """The rotorsense segments under /dev/shm: path, writer pid, its state, whether the pid lives."""
     found = []
     for name in host.listdir("/dev/shm"):
-        try:
-            with open(host.path(f"/dev/shm/{name}"), "rb") as handle:
+        path = host.path(f"/dev/shm/{name}")
+        try:  # regular files only: opening a FIFO there would wait for a writer forever
+            if not stat.S_ISREG(os.lstat(path).st_mode):
+                continue
+            with open(path, "rb") as handle:
                 head = handle.read(sl.HEADER_BYTES)
         except OSError:
             continue

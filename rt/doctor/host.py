@@ -81,23 +81,39 @@ def _run_here(argv):
 ISOLCPUS_FLAGS = ("domain", "managed_irq", "nohz")
 
 
-def parse_cpu_list(text):
-    """The CPUs of a kernel CPU list (``0-3,5``, ``1``); flags before the list (``isolcpus=domain,2-3``) are
-    skipped. ValueError naming the text when it is not one."""
+def parse_cpu_list(text, last_cpu=None):
+    """The CPUs of a kernel CPU list (``0-3,5``, ``1``, ``all``, ``N`` the last CPU, ``0-7:2/4`` 2 of every
+    group of 4: 0, 1, 4, 5); isolcpus flags before the list (``domain,managed_irq,2-3``) are skipped.
+    ``last_cpu``: what ``N`` and ``all`` stand for (ValueError without it). ValueError naming the text when
+    it is not a CPU list."""
+    def number(word):
+        if word == "N":
+            if last_cpu is None:
+                raise ValueError
+            return last_cpu
+        return int(word)
+
     cpus = set()
-    for part in text.split(","):
-        part = part.strip()
-        if not part or part in ISOLCPUS_FLAGS:
-            continue
-        try:
-            if "-" in part:
-                span, _, stride = part.partition(":")  # 0-7:2 (every second)
-                first, last = (int(x) for x in span.split("-"))
-                cpus.update(range(first, last + 1, int(stride.split("/")[0]) if stride else 1))
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if not part or part in ISOLCPUS_FLAGS:
+                continue
+            if part == "all":
+                if last_cpu is None:
+                    raise ValueError
+                cpus.update(range(last_cpu + 1))
+            elif "-" in part:
+                span, _, groups = part.partition(":")
+                first, last = (number(x) for x in span.split("-"))
+                used, size = (int(x) for x in groups.split("/")) if groups else (1, 1)
+                if used < 1 or size < used:
+                    raise ValueError
+                cpus.update(c for c in range(first, last + 1) if (c - first) % size < used)
             else:
-                cpus.add(int(part))
-        except ValueError:
-            raise ValueError(f"not a CPU list: {text!r}") from None
+                cpus.add(number(part))
+    except ValueError:
+        raise ValueError(f"not a CPU list: {text!r}") from None
     return cpus
 
 

@@ -8,6 +8,9 @@ run rt-doctor as the user, and under the limits, the loop will run with.
 from rt.doctor.report import FAIL, OK, WARN, Finding
 
 LOOP_PRIORITY = 80  # dsp.realtime.acquire_realtime's SCHED_FIFO priority
+# mlockall(MCL_CURRENT) locks every page rt-loop maps: about 0.9 GiB (numba, scipy, the rings; the VmLck of a
+# running rt-loop); a limit below this is taken as refusing it
+LOCKED_BYTES_NEEDED = 4 * 2**30
 CAP_IPC_LOCK, CAP_SYS_NICE = 14, 23
 
 
@@ -83,11 +86,14 @@ def mlockall(host, cpu):
         return Finding("mlockall", OK, "allowed (CAP_IPC_LOCK)", data=data)
     if memlock == "unlimited":
         return Finding("mlockall", OK, "allowed (RLIMIT_MEMLOCK unlimited)", data=data)
+    if isinstance(memlock, int) and memlock >= LOCKED_BYTES_NEEDED:
+        return Finding("mlockall", OK, f"allowed (RLIMIT_MEMLOCK {memlock / 2**30:g} GiB; rt-loop locks about 0.9 GiB)",
+                       data=data)
     if memlock is None and caps is None:
         return Finding("mlockall", WARN, f"unknown: {why_caps}; {why_limit}", fix, data)
     shown = f"{memlock / 2**20:g} MiB" if isinstance(memlock, int) else "unread"
-    return Finding("mlockall", WARN, f"refused: RLIMIT_MEMLOCK {shown} and no CAP_IPC_LOCK (a page fault in the "
-                   "loop costs tens of us to ms)", fix, data)
+    return Finding("mlockall", WARN, f"refused: RLIMIT_MEMLOCK {shown} (rt-loop locks about 0.9 GiB) and no "
+                   "CAP_IPC_LOCK (a page fault in the loop costs tens of us to ms)", fix, data)
 
 
 def timer_slack(host, cpu):

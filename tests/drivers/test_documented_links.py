@@ -98,7 +98,7 @@ def test_the_can_example_at_5_khz_against_rt_fake_daq_on_the_virtual_bus(tmp_pat
     check_summary(tmp_path / "s.json", float(loop_words[loop_words.index("--rate") + 1]))
 
 
-def test_the_shm_example_at_10_khz_against_rt_fake_daq_in_another_process(tmp_path):
+def test_the_shm_example_at_10_khz_against_rt_fake_daq_in_another_process(tmp_path, capsys):
     import uuid
 
     daq_words = documented("rt-fake-daq --link shm")
@@ -113,13 +113,15 @@ def test_the_shm_example_at_10_khz_against_rt_fake_daq_in_another_process(tmp_pa
         banner = daq.stdout.readline()  # printed once the segment exists (after a compile, on a cold cache)
         assert banner.startswith(f"fake DAQ on shared memory {path}: 10000 Hz"), banner + daq.stderr.read()
         argv = [path if word == "/dev/shm/rotorsense" else word for word in loop_words[1:]]
-        status = rt_loop([*argv, "--duration", str(LOOP_S), "--quiet",
-                          "--summary-json", str(tmp_path / "s.json")])
+        # not --quiet: the status line of a shm link is printed as the page's command prints it
+        status = rt_loop([*argv, "--duration", str(LOOP_S), "--summary-json", str(tmp_path / "s.json")])
         out, err = daq.communicate(timeout=120)  # lockstep: it ends --peer-gone-s (2 s) after rt-loop left
     finally:
         if daq.poll() is None:
             daq.kill()
     assert status == 0 and daq.returncode == 0, err
+    printed = capsys.readouterr()
+    assert "  link smp " in printed.err and f"link shared memory {path}: " in printed.out
     summary = json.loads((tmp_path / "s.json").read_text())
     assert round(LOOP_S * 10_000) <= summary["ticks"] < round((LOOP_S + 0.01) * 10_000)
     link = summary["link"]

@@ -10,6 +10,7 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 import pytest
 
 from drivers import shm_layout as sl
@@ -203,3 +204,84 @@ def _dead_pid():
     child = subprocess.Popen(["true"])
     child.wait()
     return child.pid
+
+
+def test_a_file_that_is_not_a_segment_is_refused_never_removed(layout, shm_path, tmp_path):
+    shm_path.write_text("someone's notes\n")
+    with pytest.raises(sl.ShmLayoutError, match="exists and is not a rotorsense segment"):
+        sl.create(shm_path, layout, sl.geometry_for(layout, 10_000.0, 0.1))
+    assert shm_path.read_text() == "someone's notes\n"
+    shm_path.unlink()
+    folder = tmp_path / "a-folder"
+    folder.mkdir()
+    with pytest.raises(sl.ShmLayoutError, match="not a regular file"):
+        sl.create(folder, layout, sl.geometry_for(layout, 10_000.0, 0.1))
+    assert folder.is_dir()
+
+
+def test_a_segment_still_being_made_is_not_ready_and_one_without_room_is_refused(layout, shm_path):
+    shm_path.write_bytes(b"\0" * sl.HEADER_BYTES)  # a DAQ between its open and its magic
+    with pytest.raises(sl.ShmNotReadyError, match="no magic yet"):
+        sl.attach(shm_path, layout, 10_000.0)
+    shm_path.unlink()
+    free = os.statvfs("/dev/shm").f_bavail * os.statvfs("/dev/shm").f_frsize
+    rings_s = 2 * free / (10_000.0 * 8 * (sl.slot_words(16) + sl.slot_words(4)))  # twice what /dev/shm holds
+    with pytest.raises(sl.ShmLayoutError, match=r"no room for a segment of .* MiB free\): shorter rings"):
+        sl.create(shm_path, layout, sl.geometry_for(layout, 10_000.0, rings_s))
+    assert not shm_path.exists()
+
+
+@njit(nogil=True, cache=True)
+def _write_blocks(header, ring_i64, ring_f64, blocks, values):
+    for k in range(1, blocks + 1):
+        for j in range(values.shape[0]):
+            values[j] = k + j / 1000.0
+        sr.write_slot(ring_i64, ring_f64, k, k, k, values, True)
+        sr.publish(header, sl.H_IN_PUBLISHED, k)
+
+
+@njit(nogil=True, cache=True)
+def _read_blocks(header, ring_i64, ring_f64, blocks, values, meta, counts):
+    """Read the newest block over and over until the last is read: counts [whole, torn, overwritten,
+    whole blocks whose values are not block k's]."""
+    k = 0
+    while k < blocks:
+        newest = sr.published(header, sl.H_IN_PUBLISHED)
+        if newest == 0:
+            continue
+        k = newest - (newest % 3)  # now the newest, now one or two behind it: some get lapped mid-copy
+        if k < 1:
+            k = newest
+        status = sr.read_slot(ring_i64, ring_f64, k, values, meta)
+        counts[status] += 1
+        if status == sr.READ_OK:
+            for j in range(values.shape[0]):
+                if values[j] != meta[0] + j / 1000.0 or meta[0] != k:
+                    counts[3] += 1
+                    break
+        if newest == blocks:
+            k = blocks
+
+
+def test_a_reader_racing_a_writer_on_two_cores_never_takes_a_mixed_block():
+    """The sequence lock under real concurrency: a writer thread laps a ring of 4 slots a million times while
+    a reader thread copies slots the writer is rewriting; every block the reader calls whole holds exactly
+    one block's values (a mixed copy would be counted), and the race is real (blocks were overwritten)."""
+    import threading
+
+    blocks, channels = 1_000_000, 16
+    header = np.zeros(64, dtype=np.int64)
+    ring_i64 = np.zeros((4, sl.slot_words(channels)), dtype=np.int64)
+    ring_f64 = ring_i64.view(np.float64)
+    counts = np.zeros(4, dtype=np.int64)
+    reader_args = (header, ring_i64, ring_f64, blocks, np.zeros(channels), np.zeros(2, dtype=np.int64), counts)
+    _write_blocks(np.zeros(64, dtype=np.int64), np.zeros_like(ring_i64), np.zeros_like(ring_f64), 1, np.zeros(channels))
+    _read_blocks(*reader_args[:3], 0, *reader_args[4:])  # compiled before the race
+    reader = threading.Thread(target=_read_blocks, args=reader_args)
+    reader.start()
+    _write_blocks(header, ring_i64, ring_f64, blocks, np.zeros(channels))
+    reader.join(timeout=120)
+    assert not reader.is_alive()
+    whole, torn, overwritten, mixed = counts
+    assert mixed == 0 and torn == 0  # the writer finishes every block: nothing is torn, nothing mixed
+    assert whole > 1000 and overwritten > 0, counts

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from rt.doctor import cpu, devices, privileges
-from rt.doctor.cli import main, run_checks
+from rt.doctor.cli import main, run_checks, running_loops
 from rt.doctor.host import Host, format_cpu_list, parse_cpu_list
 from rt.doctor.report import FAIL, OK, WARN
 
@@ -25,10 +25,16 @@ LIMITS = """Limit                     Soft Limit           Hard Limit           
 Max locked memory         {memlock:<20} {memlock:<20} bytes
 Max realtime priority     {rtprio:<20} {rtprio:<20}
 """
+# names as drivers give them: the serial console, an NIC queue found by its sysfs MSI vector only (mlx5 names
+# its vectors after the PCI address), a PCIe CAN card named after its driver, USB sharing a line with SMBus,
+# and an interface whose name starts like another's (eth10 is not eth1)
 INTERRUPTS = """           CPU0       CPU1       CPU2       CPU3
+  16:         40          0          0          0  IO-APIC  16-fasteoi   ehci_hcd:usb1, i801_smbus
   26:          0          3          0          0  IO-APIC   4-edge      ttyS0
-  38:       1264          0          0          0  PCI-MSIX-0000:00:03.0   1-edge      enp3s0-rx-0
-  45:         12          0          0          0  PCI-MSI-0000:04:00.0   0-edge      can0
+  38:       1264          0          0          0  PCI-MSIX-0000:03:00.0   1-edge      mlx5_comp0@pci:0000:03:00.0
+  45:         12          0          0          0  PCI-MSI-0000:04:00.0   0-edge      peak_pciefd
+  47:          3          0          0          0  PCI-MSI-0000:06:00.0   0-edge      kvaser_pciefd
+  50:          7          0          0          0  PCI-MSI-0000:05:00.0   0-edge      eth10-rx-0
  LOC:    1663795    2328479    1663795    2328479   Local timer interrupts
 """
 CAN0_IP = [{"ifname": "can0", "linkinfo": {"info_kind": "can", "info_data": {
@@ -57,8 +63,9 @@ def tuned_tree(root):
     write(root, "/proc/self/timerslack_ns", "50000\n")
     write(root, "/proc/sys/kernel/sched_rt_runtime_us", "-1\n")
     write(root, "/proc/interrupts", INTERRUPTS)
-    for irq in (26, 38, 45):
+    for irq in (16, 26, 38, 45, 47, 50):
         write(root, f"/proc/irq/{irq}/effective_affinity_list", "0-2\n")
+    write(root, "/sys/devices/pci0000:00/0000:03:00.0/msi_irqs/38", "msix\n")
     for iface, kind, device, mtu in (("enp3s0", "1", "0000:03:00.0", "1500"), ("can0", "280", "0000:04:00.0", "72")):
         write(root, f"/sys/class/net/{iface}/type", kind + "\n")
         write(root, f"/sys/class/net/{iface}/operstate", "up\n")
@@ -102,7 +109,11 @@ def only(findings, check):
 def test_cpu_lists_as_the_kernel_writes_them():
     assert parse_cpu_list("0-3,5") == {0, 1, 2, 3, 5}
     assert parse_cpu_list("managed_irq,domain,2-3") == {2, 3}
-    assert parse_cpu_list("0-7:2/4") == {0, 2, 4, 6}
+    assert parse_cpu_list("0-7:2/4") == {0, 1, 4, 5}  # 2 of every group of 4 (the kernel's cpu-list syntax)
+    assert parse_cpu_list("N", last_cpu=7) == {7} and parse_cpu_list("all", last_cpu=3) == {0, 1, 2, 3}
+    assert parse_cpu_list("1-N", last_cpu=3) == {1, 2, 3}
+    with pytest.raises(ValueError, match="not a CPU list: 'N'"):
+        parse_cpu_list("N")  # the last CPU unknown
     assert format_cpu_list({0, 1, 2, 5, 7, 8}) == "0-2,5,7-8"
     with pytest.raises(ValueError, match="not a CPU list: '1-x'"):
         parse_cpu_list("1-x")
@@ -117,7 +128,11 @@ def test_a_tuned_rig_pc_reads_ok_on_every_line(tree):
                            "timer_slack", "can", "serial", "shm"}  # cache and stall floor: this machine's only
     assert checks["kernel"][0].finding == "PREEMPT_RT (6.6.58-rt45-amd64)"
     assert "bitrate 1000000, data bitrate 5000000, FD on" in checks["can"][0].finding
-    assert checks["irq_affinity"][0].finding == "none of the 3 device interrupts lands on core 3"
+    assert checks["irq_affinity"][0].finding == "none of the 5 device interrupts lands on core 3"
+    assert checks["irq_affinity"][0].data["watched"] == [  # can0 by its PCI address, not 50: eth10 is not eth1
+        {"irq": 16, "device": "serial/USB ehci_hcd:usb1"}, {"irq": 26, "device": "serial/USB ttyS0"},
+        {"irq": 38, "device": "NIC enp3s0"}, {"irq": 45, "device": "CAN can0"},
+        {"irq": 47, "device": "CAN kvaser_pciefd"}]
     assert checks["sched_fifo"][0].finding == "allowed (RLIMIT_RTPRIO 95)"
 
 
@@ -173,11 +188,18 @@ def test_no_permission_is_a_line_not_a_traceback(tree):
 
 
 def test_a_core_not_isolated_and_a_governor_that_ramps_warn_with_the_fix(tree):
-    write(tree, "/proc/cmdline", "root=/dev/sda1 isolcpus=2 nohz_full=2-3 quiet")
+    write(tree, "/proc/cmdline", "root=/dev/sda1 isolcpus=2 quiet")
     found = cpu.isolation(Host(tree), LOOP_CPU)
     assert found.status == WARN
-    assert found.finding.startswith("core 3 not isolated: no isolcpus (lists 2), rcu_nocbs for it")
+    assert found.finding.startswith("core 3 not isolated: no isolcpus (lists 2), nohz_full, rcu_nocbs for it")
+    write(tree, "/proc/cmdline", "root=/dev/sda1 isolcpus=2 nohz_full=2-3 quiet")
+    assert cpu.isolation(Host(tree), LOOP_CPU).finding.startswith("core 3 not isolated: no isolcpus (lists 2) for")
     assert "isolcpus=3 nohz_full=3 rcu_nocbs=3" in found.fix
+    write(tree, "/proc/cmdline", "isolcpus=3 nohz_full=3")  # nohz_full CPUs are RCU no-callback CPUs too
+    assert cpu.isolation(Host(tree), LOOP_CPU).status == OK
+    write(tree, "/sys/devices/system/cpu/possible", "0-3\n")
+    write(tree, "/proc/cmdline", "isolcpus=N nohz_full=N")
+    assert cpu.isolation(Host(tree), LOOP_CPU).status == OK
     write(tree, "/proc/cmdline", "isolcpus=three")
     assert cpu.isolation(Host(tree), LOOP_CPU).finding == "cannot parse isolcpus='three' on the kernel command line"
     write(tree, f"/sys/devices/system/cpu/cpu{LOOP_CPU}/cpufreq/scaling_governor", "powersave\n")
@@ -190,9 +212,12 @@ def test_device_interrupts_on_the_loop_core_are_named(tree):
     write(tree, "/proc/irq/26/effective_affinity_list", "3\n")
     found = cpu.irq_affinity(Host(tree), LOOP_CPU)
     assert found.status == WARN
-    assert found.finding == ("2 of 3 device interrupts may land on core 3: IRQ 26 (serial/USB ttyS0), "
+    assert found.finding == ("2 of 5 device interrupts may land on core 3: IRQ 26 (serial/USB ttyS0), "
                              "38 (NIC enp3s0)")
     assert "for N in 26 38;" in found.fix
+    (tree / "proc/irq/47/effective_affinity_list").unlink()  # no effective list: the requested one is read
+    write(tree, "/proc/irq/47/smp_affinity_list", "3\n")
+    assert "47 (CAN kvaser_pciefd)" in cpu.irq_affinity(Host(tree), LOOP_CPU).finding
 
 
 def test_no_rt_priority_fails_and_the_exit_status_says_so(tree, capsys):
@@ -207,6 +232,8 @@ def test_no_rt_priority_fails_and_the_exit_status_says_so(tree, capsys):
     assert privileges.sched_fifo(Host(tree), LOOP_CPU).finding == "allowed (CAP_SYS_NICE)"
     assert privileges.mlockall(Host(tree), LOOP_CPU).finding == "allowed (CAP_IPC_LOCK)"
     write(tree, "/proc/self/status", "CapEff:\t0\n")
+    write(tree, "/proc/self/limits", LIMITS.format(memlock=8 * 2**30, rtprio=0))
+    assert privileges.mlockall(Host(tree), LOOP_CPU).finding.startswith("allowed (RLIMIT_MEMLOCK 8 GiB")
     write(tree, "/proc/self/limits", "Max realtime priority     lots\n")
     assert privileges.sched_fifo(Host(tree), LOOP_CPU).status == FAIL  # unparsable limit, no capability
     write(tree, "/proc/self/limits", LIMITS.format(memlock=65536, rtprio=0))
@@ -246,6 +273,16 @@ def test_the_ftdi_latency_timer_and_a_missing_dev_shm(tree):
     assert found.status == FAIL and found.finding == "no /dev/shm: --driver shm cannot make its segment"
     (tree / "dev/shm").mkdir()
     assert devices.shared_memory(Host(tree), LOOP_CPU, 2**62).status == FAIL  # more than any disk holds
+    os.mkfifo(tree / "dev/shm/a-fifo")  # opened, it would wait for a writer forever
+    assert devices.shared_memory(Host(tree), LOOP_CPU, 2_560_512).status == OK
+
+
+def test_a_running_rt_loop_is_found_by_its_command_line(tree):
+    write(tree, "/proc/4242/cmdline", "/opt/rotorsense/.venv/bin/python\0/opt/rotorsense/.venv/bin/rt-loop\0"
+                                      "--driver\0shm\0")
+    write(tree, "/proc/4243/cmdline", "/usr/bin/python3\0-m\0rt.cli\0--duration\0005\0")
+    write(tree, "/proc/4244/cmdline", "/usr/bin/python3\0-m\0rt.doctor.cli\0")
+    assert running_loops(Host(tree)) == [4242, 4243]
 
 
 def test_json_of_a_tree_and_bad_input(tree, capsys):

@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <sys/mman.h>
+#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -43,8 +44,14 @@ int main(int argc, char **argv) {
     int64_t samples = atoll(argv[7]);
     int64_t total = rs_shm_total_bytes(in_channels, out_channels, slots, slots);
     int fd = open(path, O_RDWR | O_CREAT | O_EXCL, 0660);
-    if (fd < 0 || ftruncate(fd, total) != 0) {
+    if (fd < 0 || fchmod(fd, 0660) != 0) { /* the umask would narrow the mode */
         perror("shm_writer: create");
+        return 1;
+    }
+    int error = posix_fallocate(fd, 0, total); /* not sparse: a full tmpfs would SIGBUS both processes later */
+    if (error != 0) {
+        fprintf(stderr, "shm_writer: posix_fallocate: %s\n", strerror(error));
+        unlink(path);
         return 1;
     }
     void *base = mmap(NULL, (size_t)total, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
