@@ -9,7 +9,9 @@ each sample into a memory-mapped segment (drivers.shm_layout; the C side is
 back. There is no I/O thread: the compiled loop (rt.shm_loop.run_shm_loop)
 reads and writes the rings itself. ``read``/``write`` (the driver contract,
 for Python callers) work on the same rings: ``read`` joins at the newest
-sample, then returns every sample in order, counting what was lost.
+sample, then returns every sample in order, counting what was lost, and
+resyncs to the newest after the caller was away longer than the watchdog, as
+the compiled loop does (the loop also latches the link fault then).
 
 The driver checks at open that the segment is this rig's (layout version,
 the contract hash of rate and channels) and that no other rig PC reads it.
@@ -52,6 +54,7 @@ class ShmDriver(Driver):
         self._next_k = 0
         self._expected = -1
         self._last = None  # (index, DAQ stamp ns) of the sample read() returned last
+        self._resync_skipped = -1  # >= 0: a resync passed over this many blocks; the next sample follows it
         self._values = np.zeros(len(layout.link_channels))
         self._meta = np.zeros(2, dtype=np.int64)
 
@@ -93,9 +96,12 @@ class ShmDriver(Driver):
         return (*self.segment.rings(), self.reader, self.sync_log, self.latency)
 
     def _read(self):
-        """The next sample in the DAQ's order (lost ones skipped), joining at the newest at the first call."""
+        """The next sample in the DAQ's order (lost ones skipped), joining at the newest at the first call and
+        again when the oldest unread sample is older than the watchdog (the caller was away: counted as a
+        sync, the samples passed over skipped, those the DAQ never wrote lost)."""
         h = self.segment.header
         h[sl.H_READER_STATE] = sl.READER_RUNNING
+        h[sl.H_READER_HEARTBEAT_NS] = time.monotonic_ns()
         started = self._expected >= 0
         deadline = time.monotonic() + (self.watchdog_s if started else max(self.watchdog_s, self.give_up_s))
         while True:
@@ -105,6 +111,11 @@ class ShmDriver(Driver):
                 skipped = min(newest - 1, self.segment.geometry.in_slots - 1)
                 self.reader[sr.R_SKIPPED] += skipped
                 self.reader[sr.R_SYNCS] = sr.sync_log_append(self.sync_log, self.reader[sr.R_SYNCS], 0, skipped, 0)
+            elif started and newest >= self._next_k and \
+                    time.monotonic_ns() - sr.slot_stamp(self.segment.in_i64, self._next_k) > self.watchdog_s * 1e9:
+                self._resync_skipped = newest - self._next_k
+                self.reader[sr.R_SKIPPED] += self._resync_skipped
+                self._next_k = newest
             elif self._next_k and newest - self._next_k >= self.segment.geometry.in_slots - 1:
                 lapped = newest - self.segment.geometry.in_slots + 2
                 self.reader[sr.R_OVERWRITTEN] += lapped - self._next_k
@@ -122,9 +133,15 @@ class ShmDriver(Driver):
                 if self._expected < 0:
                     self.reader[sr.R_FIRST_SAMPLE] = index
                     self.sync_log[(self.reader[sr.R_SYNCS] - 1) % sr.SYNC_LOG_ROWS, 0] = index
+                elif self._resync_skipped >= 0:  # the first sample after a resync
+                    unwritten = max(index - self._expected - self._resync_skipped, 0)
+                    self.reader[sr.R_LOST] += unwritten
+                    self.reader[sr.R_SYNCS] = sr.sync_log_append(self.sync_log, self.reader[sr.R_SYNCS], index,
+                                                                 self._resync_skipped, unwritten)
                 elif index > self._expected:
                     self.reader[sr.R_GAPS] += 1
                     self.reader[sr.R_LOST] += index - self._expected
+                self._resync_skipped = -1
                 self._expected = index + 1
                 self.reader[sr.R_NEXT_INDEX] = self._expected
                 self.reader[sr.R_RECEIVED] += 1

@@ -138,7 +138,8 @@ def markdown(result):
                      f"{len(run['faults'])} |")
     lines.append("")
     lines.append(f"Stall floor next to it (10 s, no work): {floor['periods_lost']} periods lost "
-                 f"({floor['periods_lost_per_s']:.1f}/s), longest gap {floor['longest_gap_us']:.0f} us, clock-read "
+                 f"({floor['periods_lost_per_s']:.1f}/s), longest stall {max(floor['longest_gap_us'], floor['latest_wake_us']):.0f} us (a gap while spinning "
+                 f"or a late wake), clock-read "
                  f"gaps p99.9 {floor['gaps_us']['p99_9']:.1f} us.")
     return "\n".join(lines)
 

@@ -6,6 +6,7 @@ import os
 import shutil
 import struct
 import subprocess
+import time
 import uuid
 from pathlib import Path
 
@@ -285,3 +286,39 @@ def test_a_reader_racing_a_writer_on_two_cores_never_takes_a_mixed_block():
     whole, torn, overwritten, mixed = counts
     assert mixed == 0 and torn == 0  # the writer finishes every block: nothing is torn, nothing mixed
     assert whole > 1000 and overwritten > 0, counts
+
+
+def test_a_python_reader_away_longer_than_the_watchdog_resyncs_to_the_newest(layout, shm_path):
+    """ShmDriver.read(): blocks written with a stamp older than the watchdog while the reader was away are
+    passed over (skipped), the indices the DAQ never wrote are lost, and the sync is logged."""
+    from drivers.shm import ShmDriver
+
+    daq = sl.create(shm_path, layout, sl.geometry_for(layout, 10_000.0, 0.1))
+    daq.header[sl.H_WRITER_STATE] = sl.WRITER_STREAMING
+    values = np.zeros(len(layout.link_channels))
+    now = time.monotonic_ns()
+
+    def write(k, index, stamp_ns):
+        sr.write_slot(daq.in_i64, daq.in_f64, k, index, stamp_ns, values, True)
+        sr.publish(daq.header, sl.H_IN_PUBLISHED, k)
+
+    try:
+        with ShmDriver(10_000.0, layout, path=shm_path, watchdog_s=0.1, give_up_s=1.0) as driver:
+            for k in range(1, 6):
+                write(k, 100 + k, now)
+            driver.read()  # joins at block 5 (sample 105), 4 skipped
+            for k in range(6, 41):  # written while the reader was away: 1 s old
+                write(k, 100 + k, now - 1_000_000_000)
+            for k in range(41, 51):  # then the DAQ skipped 7 indices (a gap of its own) and wrote fresh ones
+                write(k, 107 + k, time.monotonic_ns())
+            frame = driver.read()
+            counts = driver.counts()
+            log = driver.summary()["sync_log"]
+    finally:
+        daq.close()
+    assert frame[layout.link_frame.time] * 10_000.0 == pytest.approx(157)  # the newest block's sample
+    # blocks 6-49 passed over (block 50 is read); of the 51 indices 106-156 between the samples read, those
+    # 44 blocks held 106-140 and 148-156, the DAQ never wrote 141-147
+    assert counts["syncs"] == 2 and counts["samples_skipped"] == 4 + 44
+    assert counts["samples_lost"] == 7 and counts["gaps"] == 0
+    assert log[1] == {"first_sample": 157, "samples_skipped": 44, "samples_lost": 7}
