@@ -290,7 +290,7 @@ def _no_room(path, geometry, directory, free):
             f"({free / 2**20:.1f} MiB free): shorter rings, or a larger tmpfs")
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _store_released(words, index, value):
     """``words[index] = value`` after a release fence: the stores before it are visible first (AArch64)."""
     release_fence()
