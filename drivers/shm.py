@@ -55,6 +55,7 @@ class ShmDriver(Driver):
         self._expected = -1
         self._last = None  # (index, DAQ stamp ns) of the sample read() returned last
         self._resync_skipped = -1  # >= 0: a resync passed over this many blocks; the next sample follows it
+        self._returned_ns = 0  # when read() last returned a sample (monotonic ns)
         self._values = np.zeros(len(layout.link_channels))
         self._meta = np.zeros(2, dtype=np.int64)
 
@@ -101,8 +102,12 @@ class ShmDriver(Driver):
         sync, the samples passed over skipped, those the DAQ never wrote lost)."""
         h = self.segment.header
         h[sl.H_READER_STATE] = sl.READER_RUNNING
-        h[sl.H_READER_HEARTBEAT_NS] = time.monotonic_ns()
+        called_ns = time.monotonic_ns()
+        h[sl.H_READER_HEARTBEAT_NS] = called_ns
         started = self._expected >= 0
+        # away longer than the watchdog since the last sample returned: the ring may have been lapped meanwhile,
+        # so the oldest slot's stamp cannot tell
+        away = started and called_ns - self._returned_ns > self.watchdog_s * 1e9
         deadline = time.monotonic() + (self.watchdog_s if started else max(self.watchdog_s, self.give_up_s))
         while True:
             newest = sr.published(h, sl.H_IN_PUBLISHED)
@@ -111,11 +116,12 @@ class ShmDriver(Driver):
                 skipped = min(newest - 1, self.segment.geometry.in_slots - 1)
                 self.reader[sr.R_SKIPPED] += skipped
                 self.reader[sr.R_SYNCS] = sr.sync_log_append(self.sync_log, self.reader[sr.R_SYNCS], 0, skipped, 0)
-            elif started and newest >= self._next_k and \
-                    time.monotonic_ns() - sr.slot_stamp(self.segment.in_i64, self._next_k) > self.watchdog_s * 1e9:
+            elif started and newest >= self._next_k and (away or time.monotonic_ns() - sr.slot_stamp(
+                    self.segment.in_i64, self._next_k) > self.watchdog_s * 1e9):
                 self._resync_skipped = newest - self._next_k
                 self.reader[sr.R_SKIPPED] += self._resync_skipped
                 self._next_k = newest
+                away = False
             elif self._next_k and newest - self._next_k >= self.segment.geometry.in_slots - 1:
                 lapped = newest - self.segment.geometry.in_slots + 2
                 self.reader[sr.R_OVERWRITTEN] += lapped - self._next_k
@@ -148,6 +154,7 @@ class ShmDriver(Driver):
                 self._last = (index, stamp)
                 frame = self._values.copy()
                 frame[self.layout.link_frame.time] = index / self.rate_hz
+                self._returned_ns = time.monotonic_ns()
                 return frame
             if h[sl.H_WRITER_STATE] == sl.WRITER_ENDED:
                 raise DriverIOError(f"ShmDriver: the DAQ ended its stream in {self.path}")

@@ -258,7 +258,7 @@ class ShmDaq:
 
     def __init__(self, plant_config, path=sl.DEFAULT_PATH, pace="lockstep", faults=FaultPlan(), samples=None,
                  command_watchdog_s=0.1, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=1, peer_gone_s=None,
-                 ring_seconds=1.0, spin_us=60.0, cpu=None):
+                 ring_seconds=4.0, spin_us=60.0, cpu=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if int(command_delay) < 1:
@@ -299,8 +299,8 @@ class ShmDaq:
         self.privileges = {}
         # a path another DAQ writes, or rings /dev/shm has no room for, are refused before the compile
         geometry = sl.geometry_for(self.layout, self.rate_hz, ring_seconds)
-        sl.check_replaceable(path)
-        sl.check_room(path, geometry)
+        old = sl.check_replaceable(path)
+        sl.check_room(path, geometry, old.st_size if old is not None else 0)
         # compiled here, in the caller's thread, on a scratch segment-sized set of arrays: a compile on the
         # clock's thread would hold the GIL while the clock should already run
         self._warm()
@@ -322,6 +322,7 @@ class ShmDaq:
         header = np.zeros(sl.HEADER_BYTES // sl.WORD, dtype=np.int64)
         ring_in = np.zeros((g.in_slots, g.in_slot_words), dtype=np.int64)
         ring_out = np.zeros((g.out_slots, g.out_slot_words), dtype=np.int64)
+        sl.store_released(header, 0, 0)  # the segment's magic store, compiled before a segment exists
         params = self.params.copy()
         params[P_SAMPLES] = 0
         run_shm_daq(self.plant.kernel, self.plant.make_state(), np.zeros(len(self.plant.channels)), header, ring_in, ring_in.view(np.float64), ring_out,

@@ -135,8 +135,8 @@ class Geometry:
         return self.out_offset + self.out_slots * self.out_slot_words * WORD
 
 
-def geometry_for(layout, rate_hz, ring_seconds=1.0):
-    """The geometry a DAQ of this rig makes: rings of ``ring_seconds`` (at least 100 ms)."""
+def geometry_for(layout, rate_hz, ring_seconds=4.0):
+    """The geometry a DAQ of this rig makes: rings of ``ring_seconds`` (at least 100 ms; 4 s as rt-fake-daq, [loop].ring_seconds)."""
     slots = max(int(round(ring_seconds * rate_hz)), 2)
     return Geometry(float(rate_hz), len(layout.link_channels), layout.n_actuators, slots, slots)
 
@@ -213,13 +213,16 @@ def _read_header(path):
 
 
 def check_replaceable(path):
-    """ShmLayoutError unless ``path`` is free for a new segment: nothing there, or a segment whose DAQ ended or
-    died. A live DAQ's segment and any other file are refused (never removed). Cheap: a DAQ checks it before
-    its compile, and :func:`create` again when it makes the segment."""
+    """ShmLayoutError unless ``path`` is free for a new segment: nothing there (returns None), or a segment
+    whose DAQ ended or died (returns its ``os.stat_result``: :func:`create` replaces that very file). A live
+    DAQ's segment and any other file are refused (never removed). Cheap: a DAQ checks it before its compile,
+    and :func:`create` again when it makes the segment."""
     path = os.fspath(path)
-    if not os.path.lexists(path):
-        return
-    if not stat.S_ISREG(os.lstat(path).st_mode):
+    try:
+        found = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    if not stat.S_ISREG(found.st_mode):
         raise ShmLayoutError(f"{path}: exists and is not a regular file: choose another path")
     words = _read_header(path)
     if words is None or words[H_MAGIC] != _magic_word():
@@ -227,16 +230,18 @@ def check_replaceable(path):
                              "another path")
     if words[H_WRITER_STATE] != WRITER_ENDED and _pid_alive(int(words[H_WRITER_PID])):
         raise ShmLayoutError(f"{path}: another DAQ (pid {int(words[H_WRITER_PID])}) is writing this segment")
+    return found
 
 
-def check_room(path, geometry):
-    """ShmLayoutError unless the folder of ``path`` exists and has room for a segment of ``geometry``
-    (checked before any page is taken: a full tmpfs starves everything on it); returns the folder."""
+def check_room(path, geometry, reclaimed_bytes=0):
+    """ShmLayoutError unless the folder of ``path`` exists and has room for a segment of ``geometry``, counting
+    ``reclaimed_bytes`` of a dead segment that the new one replaces (checked before any page is taken: a full
+    tmpfs starves everything on it); returns the folder."""
     path = os.fspath(path)
     directory = os.path.dirname(path) or "."
     if not os.path.isdir(directory):
         raise ShmLayoutError(f"{path}: no folder {directory} (on Linux, /dev/shm is the RAM-backed one)")
-    free = _free_bytes(directory)
+    free = _free_bytes(directory) + reclaimed_bytes
     if geometry.total_bytes > free:
         raise ShmLayoutError(_no_room(path, geometry, directory, free))
     return directory
@@ -245,13 +250,17 @@ def check_room(path, geometry):
 def create(path, layout, geometry):
     """The DAQ's side: a new segment at ``path`` for ``layout`` (hil.layout.RigLayout) with ``geometry``,
     state preparing. A segment left by a DAQ that ended or died is replaced; one whose DAQ still streams, and
-    any file that is not a rotorsense segment, are refused (ShmLayoutError), never removed."""
+    any file that is not a rotorsense segment, are refused (ShmLayoutError), never removed.
+
+    The segment is made whole under a name of this process's (``PATH.making-PID``) and then linked to
+    ``path`` (``link`` fails if a file appeared there meanwhile): a rig PC never finds a half-made segment,
+    and a DAQ killed while making one leaves only that name, which the next DAQ removes."""
     path = os.fspath(path)
-    check_replaceable(path)
-    if os.path.lexists(path):
-        os.unlink(path)  # a segment its DAQ ended, or left when it died
-    directory = check_room(path, geometry)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o660)
+    old = check_replaceable(path)
+    directory = check_room(path, geometry, old.st_size if old is not None else 0)
+    _remove_abandoned(path)
+    making = f"{path}.making-{os.getpid()}"
+    fd = os.open(making, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o660)
     try:
         os.fchmod(fd, 0o660)  # whatever the umask: a rig PC of the DAQ's group may run as another user
         # allocated now, not sparse: a tmpfs that fills up later would kill either process with SIGBUS mid-run
@@ -259,7 +268,7 @@ def create(path, layout, geometry):
         memory = mmap.mmap(fd, geometry.total_bytes, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
     except OSError as error:
         os.close(fd)
-        os.unlink(path)
+        os.unlink(making)
         if error.errno == errno.ENOSPC:  # taken by another process since the check
             raise ShmLayoutError(_no_room(path, geometry, directory, _free_bytes(directory))) from None
         raise
@@ -276,8 +285,34 @@ def create(path, layout, geometry):
     h[H_TOTAL_BYTES] = geometry.total_bytes
     h[H_WRITER_PID] = os.getpid()
     h[H_WRITER_STATE] = WRITER_PREPARING
-    _store_released(h, H_MAGIC, _magic_word())  # last: a reader that sees the magic sees a whole header
+    store_released(h, H_MAGIC, _magic_word())  # last: a reader that sees the magic sees a whole header
+    try:
+        if old is not None:
+            try:  # the dead segment checked above, and no other file that took its place since
+                if os.lstat(path).st_ino == old.st_ino:
+                    os.unlink(path)
+            except FileNotFoundError:
+                pass
+        os.link(making, path)
+    except FileExistsError:
+        segment.owner = False  # not ours to end or remove
+        segment.close()
+        raise ShmLayoutError(f"{path}: another DAQ made a segment there while this one made its own") from None
+    finally:
+        os.unlink(making)
     return segment
+
+
+def _remove_abandoned(path):
+    """Remove the ``PATH.making-PID`` files of DAQs that died while making a segment."""
+    directory = os.path.dirname(path) or "."
+    prefix = os.path.basename(path) + ".making-"
+    for name in os.listdir(directory):
+        if name.startswith(prefix) and name[len(prefix):].isdigit() and not _pid_alive(int(name[len(prefix):])):
+            try:
+                os.unlink(os.path.join(directory, name))
+            except FileNotFoundError:
+                pass
 
 
 def _free_bytes(directory):
@@ -291,7 +326,7 @@ def _no_room(path, geometry, directory, free):
 
 
 @njit(cache=True, nogil=True)
-def _store_released(words, index, value):
+def store_released(words, index, value):
     """``words[index] = value`` after a release fence: the stores before it are visible first (AArch64)."""
     release_fence()
     words[index] = value

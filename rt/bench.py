@@ -73,6 +73,8 @@ def stall_floor(duration_ns, period_ns, spin_ns, gaps, lateness):
         deadline += period_ns
         now = monotonic_ns()
         if now > deadline:
+            if now - deadline > latest:  # a stall between the last wake and this read
+                latest = now - deadline
             missed = (now - deadline) // period_ns + 1
             lost += missed
             deadline += missed * period_ns

@@ -108,8 +108,7 @@ def run_checks(host, loop_cpu, rate_hz, stall_s=0.0):
         if busy:  # a SCHED_FIFO spin on the loop's core would take the running loop's time
             findings.append(Finding("stall_floor", WARN, f"not measured: rt-loop runs (pid {', '.join(map(str, busy))})"
                                     " and the measurement would compete with it on its core",
-                                    "measure with the loop stopped (rt-doctor --stall-s 5), or on a core it does "
-                                    "not use (--cpu N)", {"running_loops": busy}))
+                                    "measure with the loop stopped (rt-doctor --stall-s 5)", {"running_loops": busy}))
         elif stall_s > 0:
             findings.append(stall_floor(stall_s, rate_hz, loop_cpu))
     return findings

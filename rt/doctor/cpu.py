@@ -121,9 +121,11 @@ def net_devices(host):
         if device is None:
             continue
         kind, _ = host.read(f"/sys/class/net/{iface}/type")
-        irqs = {n for n in host.listdir(f"{base}/msi_irqs") + host.listdir(f"{base}/../msi_irqs") if n.isdigit()}
+        irqs = {n for n in host.listdir(f"{base}/msi_irqs") if n.isdigit()}
+        if not irqs and not PCI_ADDRESS.fullmatch(device):  # a virtio device: its PCI function holds the vectors
+            irqs = {n for n in host.listdir(f"{base}/../msi_irqs") if n.isdigit()}
         legacy, _ = host.read(f"{base}/irq")
-        if legacy and legacy.isdigit() and legacy != "0":
+        if not irqs and legacy and legacy.isdigit() and legacy != "0":  # INTx only when no MSI (else unused)
             irqs.add(legacy)
         found[iface] = ("CAN" if kind == "280" else "NIC", device, irqs)
     return found

@@ -106,6 +106,8 @@ def parse_cpu_list(text, last_cpu=None):
             elif "-" in part:
                 span, _, groups = part.partition(":")
                 first, last = (number(x) for x in span.split("-"))
+                if last < first:
+                    raise ValueError
                 used, size = (int(x) for x in groups.split("/")) if groups else (1, 1)
                 if used < 1 or size < used:
                     raise ValueError

@@ -92,8 +92,10 @@ def mlockall(host, cpu):
     if memlock is None and caps is None:
         return Finding("mlockall", WARN, f"unknown: {why_caps}; {why_limit}", fix, data)
     shown = f"{memlock / 2**20:g} MiB" if isinstance(memlock, int) else "unread"
-    return Finding("mlockall", WARN, f"refused: RLIMIT_MEMLOCK {shown} (rt-loop locks about 0.9 GiB) and no "
-                   "CAP_IPC_LOCK (a page fault in the loop costs tens of us to ms)", fix, data)
+    verdict = "refused" if isinstance(memlock, int) and memlock < 2**30 else "at risk"
+    return Finding("mlockall", WARN, f"{verdict}: RLIMIT_MEMLOCK {shown} (rt-loop locks about 0.9 GiB; less than "
+                   "4 GiB leaves little headroom) and no CAP_IPC_LOCK (a page fault in the loop costs tens of us to "
+                   "ms)", fix, data)
 
 
 def timer_slack(host, cpu):

@@ -232,27 +232,38 @@ def test_a_segment_still_being_made_is_not_ready_and_one_without_room_is_refused
     assert not shm_path.exists()
 
 
+STOP_WORD = 40  # the racing test's own header word: the writer tells the reader it is done
+
+
 @njit(nogil=True, cache=True)
-def _write_blocks(header, ring_i64, ring_f64, blocks, values):
-    for k in range(1, blocks + 1):
+def _write_blocks(header, ring_i64, ring_f64, values, reads, counts, min_reads, max_blocks):
+    """Write blocks until the reader has made ``min_reads`` reads and seen a block overwritten under it (or
+    ``max_blocks``), then tell it to stop."""
+    while sr.published(reads, 1) == 0:  # the reader runs
+        pass
+    k = 0
+    while k < max_blocks:
+        k += 1
         for j in range(values.shape[0]):
             values[j] = k + j / 1000.0
         sr.write_slot(ring_i64, ring_f64, k, k, k, values, True)
         sr.publish(header, sl.H_IN_PUBLISHED, k)
+        if k % 1024 == 0 and sr.published(reads, 0) >= min_reads and counts[2] > 0:
+            break
+    sr.publish(header, STOP_WORD, 1)
+    return k
 
 
 @njit(nogil=True, cache=True)
-def _read_blocks(header, ring_i64, ring_f64, blocks, values, meta, counts):
-    """Read the newest block over and over until the last is read: counts [whole, torn, overwritten,
-    whole blocks whose values are not block k's]."""
-    k = 0
-    while k < blocks:
+def _read_blocks(header, ring_i64, ring_f64, values, meta, counts, reads):
+    """Copy the newest block, or one to three behind it, over and over: counts [whole, torn, overwritten, whole
+    blocks whose values are not block k's]; ``reads[0]`` the reads so far, ``reads[1]`` set once running."""
+    sr.publish(reads, 1, 1)
+    while sr.published(header, STOP_WORD) == 0:
         newest = sr.published(header, sl.H_IN_PUBLISHED)
-        if newest == 0:
+        if newest < 4:
             continue
-        k = newest - (newest % 3)  # now the newest, now one or two behind it: some get lapped mid-copy
-        if k < 1:
-            k = newest
+        k = newest - (newest % 4)  # 0 to 3 behind the newest: 3 behind is the slot the writer fills next
         status = sr.read_slot(ring_i64, ring_f64, k, values, meta)
         counts[status] += 1
         if status == sr.READ_OK:
@@ -260,27 +271,34 @@ def _read_blocks(header, ring_i64, ring_f64, blocks, values, meta, counts):
                 if values[j] != meta[0] + j / 1000.0 or meta[0] != k:
                     counts[3] += 1
                     break
-        if newest == blocks:
-            k = blocks
+        sr.publish(reads, 0, reads[0] + 1)
 
 
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="the race needs two cores")
 def test_a_reader_racing_a_writer_on_two_cores_never_takes_a_mixed_block():
-    """The sequence lock under real concurrency: a writer thread laps a ring of 4 slots a million times while
-    a reader thread copies slots the writer is rewriting; every block the reader calls whole holds exactly
-    one block's values (a mixed copy would be counted), and the race is real (blocks were overwritten)."""
+    """The sequence lock under real concurrency: a writer thread laps a ring of 4 slots while a reader thread
+    copies slots the writer is rewriting, until the reader has made 200 000 reads; every block the reader
+    calls whole holds exactly one block's values (a mixed copy would be counted: a reader without the begin
+    check takes tens of thousands), and the race is real (blocks were overwritten mid-copy)."""
     import threading
 
-    blocks, channels = 1_000_000, 16
+    channels = 16
     header = np.zeros(64, dtype=np.int64)
     ring_i64 = np.zeros((4, sl.slot_words(channels)), dtype=np.int64)
     ring_f64 = ring_i64.view(np.float64)
     counts = np.zeros(4, dtype=np.int64)
-    reader_args = (header, ring_i64, ring_f64, blocks, np.zeros(channels), np.zeros(2, dtype=np.int64), counts)
-    _write_blocks(np.zeros(64, dtype=np.int64), np.zeros_like(ring_i64), np.zeros_like(ring_f64), 1, np.zeros(channels))
-    _read_blocks(*reader_args[:3], 0, *reader_args[4:])  # compiled before the race
-    reader = threading.Thread(target=_read_blocks, args=reader_args)
+    reads = np.zeros(2, dtype=np.int64)
+    scratch = (np.zeros(64, dtype=np.int64), np.zeros_like(ring_i64))
+    _write_blocks(scratch[0], scratch[1], scratch[1].view(np.float64), np.zeros(channels), np.ones(2, np.int64),
+                  np.ones(4, np.int64), 0, 1)
+    stopped = np.zeros(64, dtype=np.int64)
+    stopped[STOP_WORD] = 1
+    _read_blocks(stopped, scratch[1], scratch[1].view(np.float64), np.zeros(channels), np.zeros(2, np.int64),
+                 np.zeros(4, np.int64), np.zeros(2, np.int64))  # both compiled before the race
+    reader = threading.Thread(target=_read_blocks, args=(header, ring_i64, ring_f64, np.zeros(channels),
+                                                         np.zeros(2, dtype=np.int64), counts, reads))
     reader.start()
-    _write_blocks(header, ring_i64, ring_f64, blocks, np.zeros(channels))
+    _write_blocks(header, ring_i64, ring_f64, np.zeros(channels), reads, counts, 200_000, 500_000_000)
     reader.join(timeout=120)
     assert not reader.is_alive()
     whole, torn, overwritten, mixed = counts
@@ -322,3 +340,18 @@ def test_a_python_reader_away_longer_than_the_watchdog_resyncs_to_the_newest(lay
     assert counts["syncs"] == 2 and counts["samples_skipped"] == 4 + 44
     assert counts["samples_lost"] == 7 and counts["gaps"] == 0
     assert log[1] == {"first_sample": 157, "samples_skipped": 44, "samples_lost": 7}
+
+
+def test_a_daq_killed_while_making_its_segment_leaves_nothing_in_the_way(layout, shm_path):
+    """The segment is made under PATH.making-PID and linked whole: what a DAQ killed meanwhile leaves is that
+    name only, never a half-made PATH, and the next DAQ removes it."""
+    abandoned = Path(f"{shm_path}.making-{_dead_pid()}")
+    abandoned.write_bytes(b"\0" * 100)
+    daq = sl.create(shm_path, layout, sl.geometry_for(layout, 10_000.0, 0.1))
+    try:
+        assert not abandoned.exists() and not Path(f"{shm_path}.making-{os.getpid()}").exists()
+        reader = sl.attach(shm_path, layout, 10_000.0)  # whole from the moment it is there
+        reader.close()
+    finally:
+        daq.close()
+    assert not shm_path.exists()

@@ -25,13 +25,14 @@ LIMITS = """Limit                     Soft Limit           Hard Limit           
 Max locked memory         {memlock:<20} {memlock:<20} bytes
 Max realtime priority     {rtprio:<20} {rtprio:<20}
 """
-# names as drivers give them: the serial console, an NIC queue found by its sysfs MSI vector only (mlx5 names
-# its vectors after the PCI address), a PCIe CAN card named after its driver, USB sharing a line with SMBus,
-# and an interface whose name starts like another's (eth10 is not eth1)
+# names as drivers give them: the serial console, an NIC queue found by its sysfs MSI vector only (an older
+# kernel's chip column without the PCI address, a vector name without the interface's), a CAN card's by the
+# PCI address in its chip column, a PCIe CAN card named after its driver, USB sharing a line with SMBus, and
+# a vector named after another interface (eth10-rx-0 is not eth1's)
 INTERRUPTS = """           CPU0       CPU1       CPU2       CPU3
   16:         40          0          0          0  IO-APIC  16-fasteoi   ehci_hcd:usb1, i801_smbus
   26:          0          3          0          0  IO-APIC   4-edge      ttyS0
-  38:       1264          0          0          0  PCI-MSIX-0000:03:00.0   1-edge      mlx5_comp0@pci:0000:03:00.0
+  38:       1264          0          0          0  IR-PCI-MSI-edge      mlx5_comp0
   45:         12          0          0          0  PCI-MSI-0000:04:00.0   0-edge      peak_pciefd
   47:          3          0          0          0  PCI-MSI-0000:06:00.0   0-edge      kvaser_pciefd
   50:          7          0          0          0  PCI-MSI-0000:05:00.0   0-edge      eth10-rx-0
@@ -66,7 +67,8 @@ def tuned_tree(root):
     for irq in (16, 26, 38, 45, 47, 50):
         write(root, f"/proc/irq/{irq}/effective_affinity_list", "0-2\n")
     write(root, "/sys/devices/pci0000:00/0000:03:00.0/msi_irqs/38", "msix\n")
-    for iface, kind, device, mtu in (("enp3s0", "1", "0000:03:00.0", "1500"), ("can0", "280", "0000:04:00.0", "72")):
+    for iface, kind, device, mtu in (("enp3s0", "1", "0000:03:00.0", "1500"), ("can0", "280", "0000:04:00.0", "72"),
+                                     ("eth1", "1", "0000:07:00.0", "1500")):
         write(root, f"/sys/class/net/{iface}/type", kind + "\n")
         write(root, f"/sys/class/net/{iface}/operstate", "up\n")
         write(root, f"/sys/class/net/{iface}/mtu", mtu + "\n")
