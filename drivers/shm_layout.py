@@ -191,7 +191,8 @@ class Segment:
         os.close(self._fd)
 
 
-def _pid_alive(pid):
+def pid_alive(pid):
+    """Whether a process ``pid`` (> 0) exists (one of another user counts: the kill probe is refused)."""
     if pid <= 0:
         return False
     try:
@@ -228,7 +229,7 @@ def check_replaceable(path):
     if words is None or words[H_MAGIC] != _magic_word():
         raise ShmLayoutError(f"{path}: exists and is not a rotorsense segment: remove it yourself or choose "
                              "another path")
-    if words[H_WRITER_STATE] != WRITER_ENDED and _pid_alive(int(words[H_WRITER_PID])):
+    if words[H_WRITER_STATE] != WRITER_ENDED and pid_alive(int(words[H_WRITER_PID])):
         raise ShmLayoutError(f"{path}: another DAQ (pid {int(words[H_WRITER_PID])}) is writing this segment")
     return found
 
@@ -308,7 +309,7 @@ def _remove_abandoned(path):
     directory = os.path.dirname(path) or "."
     prefix = os.path.basename(path) + ".making-"
     for name in os.listdir(directory):
-        if name.startswith(prefix) and name[len(prefix):].isdigit() and not _pid_alive(int(name[len(prefix):])):
+        if name.startswith(prefix) and name[len(prefix):].isdigit() and not pid_alive(int(name[len(prefix):])):
             try:
                 os.unlink(os.path.join(directory, name))
             except FileNotFoundError:
@@ -371,7 +372,7 @@ def attach(path, layout, rate_hz):
         writer = int(words[H_WRITER_PID])
         if words[H_WRITER_STATE] == WRITER_ENDED:
             raise ShmLayoutError(f"{path}: the DAQ that wrote this segment (pid {writer}) has ended its stream")
-        if not _pid_alive(writer):
+        if not pid_alive(writer):
             raise ShmLayoutError(f"{path}: the DAQ that wrote this segment (pid {writer}) is gone; the segment is "
                                  "stale (a new DAQ replaces it)")
         geometry = Geometry(float(words[H_RATE_HZ:H_RATE_HZ + 1].view(np.float64)[0]), int(words[H_IN_CHANNELS]),

@@ -159,20 +159,9 @@ def _segments(host):
             continue
         words = struct.unpack_from("<64q", head)
         pid, state = words[sl.H_WRITER_PID], words[sl.H_WRITER_STATE]
-        alive = _alive(pid) if host.is_this_machine else None
+        alive = sl.pid_alive(pid) if host.is_this_machine else None
         found.append({"path": f"/dev/shm/{name}", "writer_pid": pid, "writer_alive": alive,
                       "state": {sl.WRITER_PREPARING: "preparing", sl.WRITER_STREAMING: "streaming",
                                 sl.WRITER_ENDED: "ended"}.get(state, str(state))})
     return found
 
-
-def _alive(pid):
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
