@@ -174,27 +174,39 @@ def main(argv=None):
         while not requested:  # a signal's handler only notes it: the DAQ is stopped here, in the main thread
             if daq.join(0.1):
                 break
-        if requested:
-            print(f"rt-fake-daq: stopping ({requested[0]})", file=sys.stderr, flush=True)
+        stopped_by = requested[0] if requested else None  # a signal after this one changes nothing
+        if stopped_by:
+            print(f"rt-fake-daq: stopping ({stopped_by})", file=sys.stderr, flush=True)
         elif daq.ended == "peer_gone":
             print(f"rt-fake-daq: the rig PC has been silent for {peer_gone_s:g} s: it left; stopping", file=sys.stderr,
                   flush=True)
         daq.stop()
         daq.close()
+        # still under this function's handlers: a second Ctrl-C while stopping only notes itself, it cannot
+        # cut the report short
+        report = daq.report() if hasattr(daq, "report") else {
+            "blocks_sent": daq.blocks_sent, "resent_before_peer": daq.resent_before_peer,
+            "unsent_line_full": daq.unsent_line_full, "command_blocks_received": daq.command_blocks_received,
+            "saturated": daq.saturated, **daq.injected}
+        report["ended"] = stopped_by or daq.ended
+        print(json.dumps({"ended": report.pop("ended"), **report}), flush=True)
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
-    report = daq.report() if hasattr(daq, "report") else {
-        "blocks_sent": daq.blocks_sent, "resent_before_peer": daq.resent_before_peer,
-        "unsent_line_full": daq.unsent_line_full, "command_blocks_received": daq.command_blocks_received,
-        "saturated": daq.saturated, **daq.injected}
-    report["ended"] = requested[0] if requested else daq.ended
-    print(json.dumps({"ended": report.pop("ended"), **report}), flush=True)
     if daq.error is not None:
         print(f"rt-fake-daq: stopped: {daq.error}", file=sys.stderr)
         return 1
     return 0
 
 
+def command():
+    """The ``rt-fake-daq`` executable: :func:`main`, then late signals ignored while the interpreter shuts down
+    (it would put the default, a kill, back for the handlers Python set), so the exit status stays the run's."""
+    status = main()
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.SIG_IGN)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    command()

@@ -397,7 +397,13 @@ def main(argv=None, restore_signals=True):
 
 def command():
     """The ``rt-loop`` executable."""
-    sys.exit(main(restore_signals=False))
+    status = main(restore_signals=False)
+    # Everything is written. The interpreter's shutdown puts the default back for every handler Python set
+    # (SIGINT and SIGTERM would kill the process and turn its exit status into a signal's) but leaves an
+    # ignored signal ignored: a Ctrl-C or SIGTERM in the last moments changes nothing.
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.SIG_IGN)
+    sys.exit(status)
 
 
 class _SignalHandlers:

@@ -52,3 +52,30 @@ def test_bad_fake_daq_flags_are_one_line_and_exit_2(argv, message, capsys):
     assert fake_daq_main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"rt-fake-daq: {message}")
+
+
+def test_ctrl_c_pressed_again_and_again_never_loses_the_report_or_the_exit_status(tmp_path):
+    """Ctrl-C, then Ctrl-C every 10 ms until the process is gone (an impatient user): the first stops the DAQ,
+    the others change nothing, through the report and the interpreter's shutdown."""
+    import time
+
+    path = tmp_path.name  # a segment of this test's own
+    daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", "--link", "shm", "--shm-path",
+                            f"/dev/shm/rotorsense-ctrlc-{path}", "--ring-ms", "100"], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        banner = daq.stdout.readline()  # printed once its segment exists and its clock is compiled
+        assert banner.startswith("fake DAQ on shared memory"), banner + daq.stderr.read()
+        time.sleep(0.2)
+        while daq.poll() is None:
+            try:
+                daq.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                break
+            time.sleep(0.01)
+        out, err = daq.communicate(timeout=60)
+    finally:
+        if daq.poll() is None:
+            daq.kill()
+    assert daq.returncode == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["ended"] == "SIGINT" and "Traceback" not in err

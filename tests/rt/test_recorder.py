@@ -127,8 +127,14 @@ def test_sigterm_ends_a_recording_run_as_ctrl_c_does_and_a_second_signal_changes
     path, summary = tmp_path / "term.h5", tmp_path / "term.json"
     process, seen = start_recording_run(path, "--summary-json", str(summary))
     process.send_signal(signal.SIGTERM)
-    time.sleep(0.05)
-    process.send_signal(signal.SIGINT)  # impatient: a second signal while the stacks ramp down cuts nothing short
+    # impatient: more signals while the stacks ramp down, the summary is written and the interpreter shuts
+    # down cut nothing short and never turn the exit status into a kill
+    while process.poll() is None:
+        time.sleep(0.01)
+        try:
+            process.send_signal(signal.SIGINT)
+        except ProcessLookupError:
+            break
     out, err = process.communicate(timeout=60)
     assert process.returncode == 0, err[-2000:]
     assert "ran " in out and f"to {path}" in out and "SIGTERM: stopping" in err and "Traceback" not in err
