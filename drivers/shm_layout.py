@@ -23,6 +23,7 @@ Python 3.11's ``multiprocessing.shared_memory`` is not used: its resource
 tracker unlinks a segment when a process that only attached to it exits.
 """
 
+import contextlib
 import errno
 import fcntl
 import hashlib
@@ -289,11 +290,9 @@ def create(path, layout, geometry):
     store_released(h, H_MAGIC, _magic_word())  # last: a reader that sees the magic sees a whole header
     try:
         if old is not None:
-            try:  # the dead segment checked above, and no other file that took its place since
+            with contextlib.suppress(FileNotFoundError):  # the dead segment checked above, not one since
                 if os.lstat(path).st_ino == old.st_ino:
                     os.unlink(path)
-            except FileNotFoundError:
-                pass
         os.link(making, path)
     except FileExistsError:
         segment.owner = False  # not ours to end or remove
@@ -310,10 +309,8 @@ def _remove_abandoned(path):
     prefix = os.path.basename(path) + ".making-"
     for name in os.listdir(directory):
         if name.startswith(prefix) and name[len(prefix):].isdigit() and not pid_alive(int(name[len(prefix):])):
-            try:
+            with contextlib.suppress(FileNotFoundError):  # another DAQ removed it first
                 os.unlink(os.path.join(directory, name))
-            except FileNotFoundError:
-                pass
 
 
 def _free_bytes(directory):

@@ -159,6 +159,23 @@ class LoopRun:
         }
 
 
+def run_against_daq(setup, daq):
+    """Run ``setup`` (rt.build.LoopSetup of a link or shm driver) unpaced against ``daq``, a fake DAQ in this
+    process (``start``, ``stop``, ``close``, ``error``), until the loop ends; closes both and returns the
+    LoopRun. A DAQ that failed raises its error."""
+    try:
+        run = LoopRun(setup, realtime=False).start()
+        daq.start()
+        run.wait()
+    finally:
+        daq.stop()
+        setup.driver.close()
+        daq.close()
+    if daq.error is not None:
+        raise daq.error
+    return run
+
+
 def _finite(value):
     """A float for JSON, None where the rig measures nothing (a link without that reference sensor)."""
     value = float(value)

@@ -40,7 +40,7 @@ FXLMS_ACTUATORS = ("2H", "2V")
 
 
 class RunFailed(RuntimeError):
-    pass
+    """A run of rt-loop or rt-fake-daq exited with an error; the message holds its output."""
 
 
 def _python(module, *argv, **options):

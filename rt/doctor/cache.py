@@ -73,7 +73,7 @@ def warm(progress=print):
     from hil.rig import model_rotor, plant_config
     from rt import bench
     from rt.build import build
-    from rt.runner import LoopRun
+    from rt.runner import run_against_daq
     from rt.session import run
 
     started = time.monotonic()
@@ -91,15 +91,10 @@ def warm(progress=print):
                  offset_v=shm.safety.offset_v, slew_v_per_s=shm.safety.slew_v_per_s)
     try:
         setup = build(shm)
-        try:
-            loop_run = LoopRun(setup, realtime=False).start()
-            daq.start()
-            loop_run.wait()
-        finally:
-            daq.stop()
-            setup.driver.close()
-    finally:
+    except BaseException:
         daq.close()
+        raise
+    run_against_daq(setup, daq)
     progress("warming: the stall floor (rt-bench, rt-doctor) ...")
     bench.measure_stall_floor(0.01, 100_000, 60_000)
     return time.monotonic() - started

@@ -7,7 +7,7 @@ from drivers.fake_daq import can_daq, pty_daq
 from hil.rig import model_rotor, plant_config
 from rt.build import build
 from hil.config import RigConfig
-from rt.runner import LoopRun
+from rt.runner import run_against_daq
 
 CAN_RATE_HZ = 5000.0  # 12 channels and 4 commands at 10 kHz do not fit CAN FD 1/5 Mbit/s; at 5 kHz they do
 SERIAL_RATE_HZ = 2000.0  # 921600 baud carries 12 int16 channels at 2 kHz in blocks of 5 samples
@@ -50,15 +50,6 @@ def serial_config(device, **sections):
 def run_against(cfg, daq):
     """Run the loop of ``cfg`` with ``daq`` on the other end; (setup, ring rows, summary, daq)."""
     setup = build(cfg)
-    try:
-        run = LoopRun(setup, realtime=False).start()
-        daq.start()
-        run.wait()
-    finally:
-        daq.stop()
-        setup.driver.close()
-        daq.close()
-    if daq.error is not None:
-        raise daq.error
+    run = run_against_daq(setup, daq)
     rows, _ = setup.ring.reader().read()
     return setup, rows, run.summary(), daq
