@@ -54,6 +54,7 @@ import scipy.linalg
 from numba import njit
 
 from dsp._checks import finite_number, positive_number, real_array, require
+from dsp.borrow import borrowed
 from hil.noise import gaussian_pair, seed_state
 from hil.layout import RigLayout
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
@@ -793,6 +794,7 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
 @njit(cache=True, nogil=True)
 def plant_run(p, s, commands, frames):
     """``plant_step`` for every row of commands (n, actuators) into frames (n, channels)."""
+    p, s, commands, frames = borrowed((p, s, commands, frames))  # the caller's, for the whole run (dsp.borrow)
     lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
         current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused, layout = p
     modal, electric, clock, rng, stages, inputs, damping_now = s

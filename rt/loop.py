@@ -37,6 +37,7 @@ from drivers.rings import (IN_ARRIVAL, IN_FRAME, IN_INDEX, IN_LOST, L_FAULT, L_I
                            OUT_ARRIVAL,
                            OUT_COMMAND, OUT_INDEX)
 from dsp import fxlms, ppf, selfsense
+from dsp.borrow import borrowed
 from dsp.histogram import histogram_bin
 from hil.plant import plant_step_arrays
 from dsp import safety
@@ -141,9 +142,10 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     ``T_EXCITE_TICK`` on (identification runs). The ring row is written into ``row`` (the ring's
     next slot itself: no copy) in the layout ``lay.ring``, the command (V) into ``out`` (actuators,).
 
-    ``work``: the scratch arrays of :func:`make_work` (:data:`WORK_FIELDS`). Inlined into both
-    loops (``inline="always"``): called, it costs the tick its argument passing and a reference
-    count for every array it takes out of its tuples.
+    ``work``: the scratch arrays of :func:`make_work` (:data:`WORK_FIELDS`). Inlined into the
+    loops (``inline="always"``), which pass it borrowed arrays (dsp.borrow): binding its tuples
+    and taking their arrays out then costs the tick nothing (with owned arrays it cost 85
+    reference-count calls a tick, half the controller side's time).
     """
     fi, ri = lay
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
@@ -260,8 +262,21 @@ def run_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, h
     ``plant``/``plant_state``: hil.plant.PlantKernel and PlantKernelState; ``frame``: the first frame.
     """
     actuators = lay.frame.actuators
-    work = make_work(fx, slots, actuators)
-    out = np.zeros(actuators)
+    # the scratch arrays are this function's, held until _sim_loop returns: so _sim_loop may borrow them
+    return _sim_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, histograms, sums, control,
+                     slots, excitation, ring_data, ring_counter, ring_consumed, make_work(fx, slots, actuators),
+                     np.zeros(actuators))
+
+
+@njit(cache=True, nogil=True)
+def _sim_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, histograms, sums, control, slots,
+              excitation, ring_data, ring_counter, ring_consumed, work, out):
+    """:func:`run_loop` on its scratch arrays (``work``: :func:`make_work`; ``out``: the command, (actuators,))."""
+    # Every array is the caller's for the whole run: borrowed, no tick counts a reference (dsp.borrow).
+    plant, plant_state, frame, ss, pp, fx, sf, work, out = borrowed((plant, plant_state, frame, ss, pp, fx, sf, work,
+                                                                     out))
+    timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed = borrowed(
+        (timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed))
     lam, damp, gyro, b, c, residual, residual_rate, profile, radii, weights, noise_std, stacks, period_s, \
         current_offset_a, current_drift_a, current_drift_rad_s, fused_speeds, fused, plant_frame = plant
     modal, electric, clock, rng, stages, inputs, damping_now = plant_state
@@ -345,10 +360,24 @@ def run_link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp,
     from a block's arrival to its command in the output ring.
     """
     actuators = lay.frame.actuators
-    work = make_work(fx, slots, actuators)
-    out = np.zeros(actuators)
-    out_row = np.zeros(out_data.shape[1])
-    frame = np.zeros(in_data.shape[1] - IN_FRAME)
+    # the scratch arrays are this function's, held until _link_loop returns: so _link_loop may borrow them
+    return _link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx, sf, timing, counters,
+                      histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed,
+                      make_work(fx, slots, actuators), np.zeros(actuators), np.zeros(out_data.shape[1]),
+                      np.zeros(in_data.shape[1] - IN_FRAME))
+
+
+@njit(cache=True, nogil=True)
+def _link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx, sf, timing, counters, histograms,
+               sums, control, slots, excitation, ring_data, ring_counter, ring_consumed, work, out, out_row, frame):
+    """:func:`run_link_loop` on its scratch arrays (``work``: :func:`make_work`; ``out`` (actuators,), ``out_row``
+    (output ring width,), ``frame`` (input frame width,))."""
+    # Every array is the caller's for the whole run: borrowed, no tick counts a reference (dsp.borrow).
+    in_data, in_counter, out_data, out_counter, link, ss, pp, fx, sf, work, out, out_row, frame = borrowed(
+        (in_data, in_counter, out_data, out_counter, link, ss, pp, fx, sf, work, out, out_row, frame))
+    timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed = borrowed(
+        (timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed))
+    actuators = lay.frame.actuators
     capacity = in_data.shape[0]
     position = np.int64(0)
     first_index = np.int64(-1)

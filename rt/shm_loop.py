@@ -36,6 +36,7 @@ from numba import njit
 from drivers import shm_layout as sl
 from drivers import shm_ring as sr
 from dsp import safety
+from dsp.borrow import borrowed
 from dsp.clock import monotonic_ns, sleep_until_ns
 from dsp.histogram import histogram_bin
 from rt.loop import (C_DONE, C_MAX_LATE, C_MODE, C_TICKS, K_STOP, T_INJECT_CHANNEL, T_INJECT_INF, T_INJECT_TICK,
@@ -65,11 +66,28 @@ def run_shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, lat
     of dsp.histogram). The other arguments are :func:`rt.loop.run_link_loop`'s.
     """
     actuators = lay.frame.actuators
-    work = make_work(fx, slots, actuators)
-    out = np.zeros(actuators)
-    frame = np.zeros(header[sl.H_IN_CHANNELS])
-    values = np.zeros(frame.shape[0])
-    meta = np.zeros(2, dtype=np.int64)
+    channels = header[sl.H_IN_CHANNELS]
+    # the scratch arrays are this function's, held until _shm_loop returns: so _shm_loop may borrow them
+    return _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latency, lay, ss, pp, fx, sf, timing,
+                     counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed,
+                     make_work(fx, slots, actuators), np.zeros(actuators), np.zeros(channels), np.zeros(channels),
+                     np.zeros(2, dtype=np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latency, lay, ss, pp, fx, sf, timing,
+              counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed, work, out,
+              frame, values, meta):
+    """:func:`run_shm_loop` on its scratch arrays (``work``: rt.loop.make_work; ``out`` (actuators,); ``frame`` and
+    ``values`` (input channels,); ``meta`` (2,) int64)."""
+    # Every array is the caller's for the whole run: borrowed, no tick counts a reference (dsp.borrow). The
+    # segment's arrays are views of a mapping the caller keeps open until the loop returns.
+    header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latency, ss, pp, fx, sf = borrowed(
+        (header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latency, ss, pp, fx, sf))
+    timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed = borrowed(
+        (timing, counters, histograms, sums, control, slots, excitation, ring_data, ring_counter, ring_consumed))
+    work, out, frame, values, meta = borrowed((work, out, frame, values, meta))
+    actuators = lay.frame.actuators
     in_slots = in_i64.shape[0]
     period = timing[T_PERIOD]
     watchdog = timing[T_LINK_WATCHDOG_NS]

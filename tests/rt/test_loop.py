@@ -1,9 +1,11 @@
 """The compiled loop with the sim driver: determinism, faults, overrun policy, closed-loop FxLMS."""
 
+import sys
 import time
 
 import numpy as np
 import pytest
+from numba.core.runtime import _nrt_python, rtsys
 
 from dsp import safety
 from rt import loop
@@ -196,3 +198,24 @@ def test_clear_fault_clears_a_latched_fault_and_the_summary_keeps_it_marked_clea
     summary = running.summary()
     assert summary["faults"] == [cleared]  # nothing latched at the end
     assert RunResult(summary=summary, reference={}, privileges={}).exit_status == 0
+
+
+def test_the_loop_on_borrowed_arrays_leaks_nothing_and_keeps_every_reference():
+    # run_loop borrows its arrays (dsp.borrow): every owner it allocates must still be freed once,
+    # and no array passed in may lose or gain a Python reference
+    setup = build(config(loop={"duration_s": 0.05}, controller={"mode": "ppf+fxlms"}))
+    loop.run_loop(*build(config(loop={"duration_s": 0.001})).kernel_args())  # compiled outside the counts
+    args = setup.kernel_args()
+    references = [sys.getrefcount(a) for a in (setup.ring.data, setup.counters, setup.sums)]
+    _nrt_python.memsys_enable_stats()
+    try:
+        before = rtsys.get_allocation_stats()
+        ticks = loop.run_loop(*args)
+        after = rtsys.get_allocation_stats()
+    finally:
+        _nrt_python.memsys_disable_stats()
+    assert ticks >= 500 and setup.counters[loop.C_DONE] == 1
+    allocated, freed = after.alloc - before.alloc, after.free - before.free
+    assert allocated > 0 and allocated == freed
+    assert after.mi_alloc - before.mi_alloc == after.mi_free - before.mi_free
+    assert [sys.getrefcount(a) for a in (setup.ring.data, setup.counters, setup.sums)] == references

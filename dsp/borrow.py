@@ -1,0 +1,54 @@
+"""Borrowed arrays: views of a function's parameters that carry no reference count, for a run's inner loop.
+
+numba counts a reference to an array every time a function takes one:
+each array a compiled call receives (and each array a function inlined with
+``inline="always"`` binds, or takes out of a tuple) costs a call to
+``NRT_incref`` and one to ``NRT_decref``, each an atomic add on the array's
+owner. At 10 kHz that is most of the loop's glue: the controller side of a
+tick made about 130 such calls (85 of them binding :func:`rt.loop.process_sample`'s
+tuples), half of its compiled time (rt-bench --parts, BENCHMARKS.md).
+
+``borrowed(value)`` returns the same array, or the same (named) tuple with
+every array in it, with its owner pointer (the meminfo) set to null: the
+same data, shape and type, and numba's reference counting of a null owner is
+a test and a return. The rule that makes this safe: **borrow only what a
+caller owns for longer than the borrowed views are used** -- a function's
+own parameters (its caller holds them until it returns), never an array the
+function allocated itself (numba frees a local array after its last use,
+which the borrowing would be). A borrowed array must not be returned,
+stored in a longer-lived container, or resized; nothing in the loops does.
+The Python object behind a parameter (the array's ``parent``) is kept, so an
+array boxed back to Python by mistake is the caller's own array, not a
+dangling one.
+"""
+
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+
+def _without_owner(context, builder, value_type, value):
+    """``value`` (LLVM) of ``value_type`` with the meminfo of every array in it null."""
+    if isinstance(value_type, types.Array):
+        array = context.make_array(value_type)(context, builder, value=value)
+        array.meminfo = cgutils.get_null_value(array.meminfo.type)
+        return array._getvalue()
+    if isinstance(value_type, types.BaseTuple):
+        for position, member in enumerate(value_type.types):
+            stripped = _without_owner(context, builder, member, builder.extract_value(value, position))
+            value = builder.insert_value(value, stripped, position)
+        return value
+    return value  # a scalar, a record of scalars: nothing counted
+
+
+@intrinsic
+def borrowed(typingctx, value):
+    """``value`` (an array, or a tuple or namedtuple of arrays, scalars and such tuples) without owners.
+
+    Same type, same data: only the reference counting is gone. See the module docstring for when
+    this is safe (a function's own parameters, used only until it returns).
+    """
+    def codegen(context, builder, signature, args):
+        return _without_owner(context, builder, signature.args[0], args[0])
+
+    return value(value), codegen
