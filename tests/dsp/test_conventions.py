@@ -1,11 +1,13 @@
 """The kernel convention of docs/dsp.md, checked on every compiled function of every package:
 dsp/, hil/, diag/ (diag/ident/ too), drivers/ and rt/."""
 
+import ast
 import dataclasses
 import importlib
 import inspect
 import pkgutil
 import re
+import textwrap
 
 import pytest
 from numba.core.registry import CPUDispatcher
@@ -82,3 +84,38 @@ def test_the_step_kernels_were_found():
     assert {"plant_step", "plant_step_arrays", "fxlms_step", "bank_step", "safety_step", "process_sample", "_inputs",
             "_acceleration", "_damping_at", "accumulate", "take_output", "electrical_charge_of"} <= names
     assert ("dsp.selfsense", "bank_run") in {key for key, _ in STEP_KERNELS}  # the loop's per-tick chain call
+
+
+def _borrowing(kernel):
+    """(parameters, [(names borrowed, names bound to the borrowed views)], names returned) of a kernel's source."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(kernel.py_func)))
+    function = tree.body[0]
+    parameters = {a.arg for a in function.args.args}
+    borrows, returned = [], set()
+    for node in ast.walk(function):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "borrowed":
+            argument = node.args[0]
+            members = argument.elts if isinstance(argument, ast.Tuple) else [argument]
+            borrows.append([m.id if isinstance(m, ast.Name) else ast.unparse(m) for m in members])
+        if isinstance(node, ast.Return) and node.value is not None:
+            returned |= {n.id for n in ast.walk(node.value) if isinstance(n, ast.Name)}
+    return parameters, borrows, returned
+
+
+BORROWING = [(key, kernel) for key, kernel in KERNELS if "borrowed(" in inspect.getsource(kernel.py_func)]
+
+
+def test_the_loops_borrow_their_arrays():
+    names = {name for (_, name), _ in BORROWING}
+    assert {"_sim_loop", "_link_loop", "_shm_loop", "plant_run"} <= names
+
+
+@pytest.mark.parametrize("key, kernel", BORROWING, ids=[f"{m}.{n}" for (m, n), _ in BORROWING])
+def test_a_kernel_borrows_only_its_own_parameters_and_returns_none_of_them(key, kernel):
+    """dsp.borrow's rule: what a function borrows, its caller owns until it returns; a local array would be freed
+    after its last use, which the borrowing is; a borrowed array returned would outlive its owner."""
+    parameters, borrows, returned = _borrowing(kernel)
+    for members in borrows:
+        strangers = [m for m in members if m not in parameters]
+        assert not strangers, f"{key} borrows {strangers}, which are not its parameters"
+        assert not returned & set(members), f"{key} returns a borrowed array: {sorted(returned & set(members))}"
