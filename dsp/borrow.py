@@ -4,9 +4,9 @@ numba counts a reference to an array every time a function takes one:
 each array a compiled call receives (and each array a function inlined with
 ``inline="always"`` binds, or takes out of a tuple) costs a call to
 ``NRT_incref`` and one to ``NRT_decref``, each an atomic add on the array's
-owner. At 10 kHz that is most of the loop's glue: the controller side of a
+owner. At 10 kHz that was most of the loop's glue: the controller side of a
 tick made about 130 such calls (85 of them binding :func:`rt.loop.process_sample`'s
-tuples), half of its compiled time (rt-bench --parts, BENCHMARKS.md).
+tuples), half of its compiled time (BENCHMARKS.md, "Borrowed arrays").
 
 ``borrowed(value)`` returns the same array, or the same (named) tuple with
 every array in it, with its owner pointer (the meminfo) set to null: the
@@ -17,14 +17,36 @@ own parameters (its caller holds them until it returns), never an array the
 function allocated itself (numba frees a local array after its last use,
 which the borrowing would be). A borrowed array must not be returned,
 stored in a longer-lived container, or resized; nothing in the loops does.
-The Python object behind a parameter (the array's ``parent``) is kept, so an
-array boxed back to Python by mistake is the caller's own array, not a
-dangling one.
+The array's ``parent`` (the Python object a whole array passed from Python
+came from) is kept as it is: only such an array, boxed back to Python by
+mistake, would be safe (it is the caller's own); a view, or an array made in
+compiled code, would box into a numpy array without an owner.
+
+What can be borrowed: arrays, numbers, booleans, records and (named) tuples
+of them, nested. Anything else numba counts references on (a string, a list,
+a typed dict, a jitclass, an optional array) is refused when the call is
+compiled: handed back as it came, numba would count it down once more than
+up, and free it early.
 """
 
 from numba import types
 from numba.core import cgutils
+from numba.core.errors import TypingError
 from numba.extending import intrinsic
+
+_NOT_COUNTED = (types.Number, types.Boolean, types.Record)
+
+
+def _refuse_what_cannot_be_borrowed(value_type, where="the value"):
+    """Raise a TypingError naming the first member of ``value_type`` that is neither an array nor uncounted."""
+    if isinstance(value_type, (types.Array,) + _NOT_COUNTED):
+        return
+    if isinstance(value_type, types.BaseTuple):
+        for position, member in enumerate(value_type.types):
+            _refuse_what_cannot_be_borrowed(member, f"member {position} of {where}")
+        return
+    raise TypingError(f"borrowed() takes arrays, numbers, booleans, records and tuples of them; {where} is "
+                      f"{value_type}, whose references numba counts, and borrowing it would free it early")
 
 
 def _without_owner(context, builder, value_type, value):
@@ -38,16 +60,18 @@ def _without_owner(context, builder, value_type, value):
             stripped = _without_owner(context, builder, member, builder.extract_value(value, position))
             value = builder.insert_value(value, stripped, position)
         return value
-    return value  # a scalar, a record of scalars: nothing counted
+    return value  # a number, a boolean, a record: nothing counted
 
 
 @intrinsic
 def borrowed(typingctx, value):
-    """``value`` (an array, or a tuple or namedtuple of arrays, scalars and such tuples) without owners.
+    """``value`` (an array, or a tuple or namedtuple of arrays, numbers, records and such tuples) without owners.
 
     Same type, same data: only the reference counting is gone. See the module docstring for when
-    this is safe (a function's own parameters, used only until it returns).
+    this is safe (a function's own parameters, used only until it returns) and what it refuses.
     """
+    _refuse_what_cannot_be_borrowed(value)
+
     def codegen(context, builder, signature, args):
         return _without_owner(context, builder, signature.args[0], args[0])
 

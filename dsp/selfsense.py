@@ -202,8 +202,9 @@ def bank_run(charge_taps, voltage_taps, quadrature_taps, tables, scalars, partia
     [displacement_m, mechanical charge_c, filtered voltage_v, voltage amplitude_v] (columns
     ``OUT_*``); the filtered voltage shares the displacement's delay, so voltage and
     displacement phasors have one time reference. The loop calls it once a tick with one row
-    (n = 1): a plain call takes its arrays as they are, where an inlined one (numba's
-    ``inline="always"``) would pay a reference count for each array at every call.
+    (n = 1), a plain call on borrowed arrays (dsp.borrow): with owned ones a call counts a
+    reference for each of its eleven arrays each way, and an inlined one (numba's
+    ``inline="always"``) one more for each array taken out of the bank's tuple.
     """
     length = charge_taps.shape[1]
     for sample in range(voltage_v.shape[0]):

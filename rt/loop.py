@@ -1,4 +1,4 @@
-"""The compiled 10 kHz loop: one nogil function runs the whole run, Python only watches shared arrays.
+"""The compiled 10 kHz loop: one nogil call runs the whole run, Python only watches shared arrays.
 
 Per tick (docs/loop.md, "One tick"): read the frame -> self-sensing per actuator
 -> controllers (PPF bank and/or FxLMS, per the parameter slots) -> safety ->
@@ -9,7 +9,10 @@ Two loops share the per-sample work (:func:`process_sample`): :func:`run_loop`
 steps the simulated plant itself (sim driver), :func:`run_link_loop` takes
 samples from an input ring that a driver's I/O thread fills from the bus and
 puts the commands into an output ring the I/O thread sends (``PACE_LINK``:
-paced by the DAQ's sample clock, see docs/drivers.md).
+paced by the DAQ's sample clock, see docs/drivers.md). Each is two compiled
+functions: the public one allocates the run's scratch arrays and calls an
+inner one (:func:`_sim_loop`, :func:`_link_loop`) that borrows every array it
+is given (dsp.borrow: no tick counts a reference) and runs the ticks.
 
 Pacing: ``PACE_FAST`` runs as fast as it can (sim only); ``PACE_REALTIME``
 waits for absolute deadlines on CLOCK_MONOTONIC (sleep, then spin the last
@@ -144,8 +147,8 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
 
     ``work``: the scratch arrays of :func:`make_work` (:data:`WORK_FIELDS`). Inlined into the
     loops (``inline="always"``), which pass it borrowed arrays (dsp.borrow): binding its tuples
-    and taking their arrays out then costs the tick nothing (with owned arrays it cost 85
-    reference-count calls a tick, half the controller side's time).
+    and taking their arrays out then costs the tick nothing (with owned arrays that was 85 of
+    the tick's 131 reference-count calls, which together took half the controller side's time).
     """
     fi, ri = lay
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss

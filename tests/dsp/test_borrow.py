@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from llvmlite import ir
 from numba import njit, types
+from numba.core.errors import TypingError
 from numba.core.runtime import _nrt_python, rtsys
 from numba.extending import intrinsic
 
@@ -98,3 +99,15 @@ def test_borrowing_leaks_no_reference_and_frees_nothing_twice():
     assert after.alloc - before.alloc == 200
     assert after.free - before.free == 200
     assert after.mi_alloc - before.mi_alloc == after.mi_free - before.mi_free
+
+
+@njit
+def _borrow_with_a_string(values, name):
+    view = borrowed((values, name))
+    return view[0].shape[0]
+
+
+def test_what_numba_counts_other_than_arrays_is_refused_by_name():
+    # a string handed back as it came would be counted down once more than up: freed early
+    with pytest.raises(TypingError, match=r"borrowed\(\) takes arrays.*member 1 of the value is unicode_type"):
+        _borrow_with_a_string(np.zeros(2), "stack")

@@ -86,20 +86,32 @@ def test_the_step_kernels_were_found():
     assert ("dsp.selfsense", "bank_run") in {key for key, _ in STEP_KERNELS}  # the loop's per-tick chain call
 
 
+def _is_borrow(node):
+    called = getattr(node, "func", None)
+    return isinstance(node, ast.Call) and "borrowed" in (getattr(called, "id", None), getattr(called, "attr", None))
+
+
 def _borrowing(kernel):
-    """(parameters, [(names borrowed, names bound to the borrowed views)], names returned) of a kernel's source."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(kernel.py_func)))
-    function = tree.body[0]
+    """What a kernel's source borrows: (parameters, [(line, names borrowed)], names bound to borrowed views,
+    {name: lines it is assigned on}, names returned)."""
+    function = ast.parse(textwrap.dedent(inspect.getsource(kernel.py_func))).body[0]
     parameters = {a.arg for a in function.args.args}
-    borrows, returned = [], set()
+    borrows, views, assigned, returned = [], set(), {}, set()
+    # a borrow's line is its statement's first line (the names it rebinds are assigned there)
+    statement_line = {id(node.value): node.lineno for node in ast.walk(function) if isinstance(node, ast.Assign)}
     for node in ast.walk(function):
-        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "borrowed":
+        if _is_borrow(node):
             argument = node.args[0]
             members = argument.elts if isinstance(argument, ast.Tuple) else [argument]
-            borrows.append([m.id if isinstance(m, ast.Name) else ast.unparse(m) for m in members])
+            borrows.append((statement_line.get(id(node), node.lineno),
+                            [m.id if isinstance(m, ast.Name) else ast.unparse(m) for m in members]))
+        if isinstance(node, ast.Assign) and _is_borrow(node.value):
+            views |= {n.id for target in node.targets for n in ast.walk(target) if isinstance(n, ast.Name)}
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            assigned.setdefault(node.id, []).append(node.lineno)
         if isinstance(node, ast.Return) and node.value is not None:
             returned |= {n.id for n in ast.walk(node.value) if isinstance(n, ast.Name)}
-    return parameters, borrows, returned
+    return parameters, borrows, views, assigned, returned
 
 
 BORROWING = [(key, kernel) for key, kernel in KERNELS if "borrowed(" in inspect.getsource(kernel.py_func)]
@@ -114,8 +126,38 @@ def test_the_loops_borrow_their_arrays():
 def test_a_kernel_borrows_only_its_own_parameters_and_returns_none_of_them(key, kernel):
     """dsp.borrow's rule: what a function borrows, its caller owns until it returns; a local array would be freed
     after its last use, which the borrowing is; a borrowed array returned would outlive its owner."""
-    parameters, borrows, returned = _borrowing(kernel)
-    for members in borrows:
+    parameters, borrows, views, assigned, returned = _borrowing(kernel)
+    for line, members in borrows:
         strangers = [m for m in members if m not in parameters]
         assert not strangers, f"{key} borrows {strangers}, which are not its parameters"
-        assert not returned & set(members), f"{key} returns a borrowed array: {sorted(returned & set(members))}"
+        rebound = [m for m in members if any(at < line for at in assigned.get(m, []))]
+        assert not rebound, f"{key} borrows {rebound} after binding them to something else than its parameters"
+    leaving = returned & (views | {m for _, members in borrows for m in members})
+    assert not leaving, f"{key} returns a borrowed array: {sorted(leaving)}"
+
+
+def test_the_borrowing_check_finds_a_local_a_rebound_parameter_and_a_returned_view():
+    class Source:  # what the check reads of a kernel: its Python function
+        def __init__(self, function):
+            self.py_func = function
+
+    def borrows_a_local(values):
+        scratch = values.copy()
+        scratch = borrowed(scratch)
+        return values
+
+    def rebinds_then_borrows(values, other):
+        values = other
+        values, other = borrowed((values, other))
+
+    def returns_a_view(values):
+        view = borrowed(values)
+        return view
+
+    parameters, borrows, _, _, _ = _borrowing(Source(borrows_a_local))
+    assert [m for _, members in borrows for m in members if m not in parameters] == ["scratch"]
+    _, borrows, _, assigned, _ = _borrowing(Source(rebinds_then_borrows))
+    (line, members), = borrows
+    assert [m for m in members if any(at < line for at in assigned.get(m, []))] == ["values"]
+    _, _, views, _, returned = _borrowing(Source(returns_a_view))
+    assert views & returned == {"view"}

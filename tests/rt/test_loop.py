@@ -201,8 +201,9 @@ def test_clear_fault_clears_a_latched_fault_and_the_summary_keeps_it_marked_clea
 
 
 def test_the_loop_on_borrowed_arrays_leaks_nothing_and_keeps_every_reference():
-    # run_loop borrows its arrays (dsp.borrow): every owner it allocates must still be freed once,
-    # and no array passed in may lose or gain a Python reference
+    # A safety net around the borrowing (dsp.borrow; tests/dsp/test_borrow.py shows the borrowing
+    # itself): whatever run_loop allocates is still freed exactly once, and no array passed in
+    # loses or gains a Python reference (a borrowed member handed back counted would)
     setup = build(config(loop={"duration_s": 0.05}, controller={"mode": "ppf+fxlms"}))
     loop.run_loop(*build(config(loop={"duration_s": 0.001})).kernel_args())  # compiled outside the counts
     args = setup.kernel_args()
