@@ -22,11 +22,12 @@ came from) is kept as it is: only such an array, boxed back to Python by
 mistake, would be safe (it is the caller's own); a view, or an array made in
 compiled code, would box into a numpy array without an owner.
 
-What can be borrowed: arrays, numbers, booleans, records and (named) tuples
-of them, nested. Anything else numba counts references on (a string, a list,
-a typed dict, a jitclass, an optional array) is refused when the call is
-compiled: handed back as it came, numba would count it down once more than
-up, and free it early.
+What can be borrowed: arrays, and (named) tuples, nested, of arrays and of
+values numba never counts references on (numbers, booleans, records, enum
+members, None, datetimes, pointers, char sequences, optional numbers).
+Anything else (a string, a list, a typed dict, a jitclass, an optional
+array) is refused when the call is compiled: a value numba counts, handed
+back as it came, would be counted down once more than up, and freed early.
 """
 
 from numba import types
@@ -34,19 +35,25 @@ from numba.core import cgutils
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
 
-_NOT_COUNTED = (types.Number, types.Boolean, types.Record)
+_NOT_COUNTED = (types.Number, types.Boolean, types.Record, types.NoneType, types.NPDatetime, types.NPTimedelta,
+                types.CPointer, types.CharSeq)
 
 
 def _refuse_what_cannot_be_borrowed(value_type, where="the value"):
     """Raise a TypingError naming the first member of ``value_type`` that is neither an array nor uncounted."""
     if isinstance(value_type, (types.Array,) + _NOT_COUNTED):
         return
+    if isinstance(value_type, types.Optional) and isinstance(value_type.type, _NOT_COUNTED):
+        return
+    if isinstance(value_type, types.EnumMember) and isinstance(value_type.dtype, _NOT_COUNTED):
+        return  # an enum member is its value (an int member: an int; a str member would be counted)
     if isinstance(value_type, types.BaseTuple):
         for position, member in enumerate(value_type.types):
-            _refuse_what_cannot_be_borrowed(member, f"member {position} of {where}")
+            _refuse_what_cannot_be_borrowed(member, f"member {position} (from 0) of {where}")
         return
-    raise TypingError(f"borrowed() takes arrays, numbers, booleans, records and tuples of them; {where} is "
-                      f"{value_type}, whose references numba counts, and borrowing it would free it early")
+    raise TypingError(f"borrowed() takes arrays and values numba never counts references on (numbers, booleans, "
+                      f"records, enum members, None, ...), and tuples of them; {where} is {value_type}, which "
+                      f"numba counts or may count: handed back borrowed, it could be freed early")
 
 
 def _without_owner(context, builder, value_type, value):
@@ -60,7 +67,7 @@ def _without_owner(context, builder, value_type, value):
             stripped = _without_owner(context, builder, member, builder.extract_value(value, position))
             value = builder.insert_value(value, stripped, position)
         return value
-    return value  # a number, a boolean, a record: nothing counted
+    return value  # a number, a record, an enum member, ...: nothing counted
 
 
 @intrinsic

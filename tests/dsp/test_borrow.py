@@ -1,5 +1,6 @@
 """dsp.borrow: a borrowed array is the caller's data without an owner, and borrowing leaks and frees nothing."""
 
+import enum
 import sys
 from collections import namedtuple
 
@@ -109,5 +110,19 @@ def _borrow_with_a_string(values, name):
 
 def test_what_numba_counts_other_than_arrays_is_refused_by_name():
     # a string handed back as it came would be counted down once more than up: freed early
-    with pytest.raises(TypingError, match=r"borrowed\(\) takes arrays.*member 1 of the value is unicode_type"):
+    with pytest.raises(TypingError, match=r"borrowed\(\) takes arrays.*member 1 \(from 0\) of the value is unicode_type"):
         _borrow_with_a_string(np.zeros(2), "stack")
+
+
+class _Mode(enum.IntEnum):
+    RUN = 2
+
+
+@njit
+def _borrow_with_uncounted_members(values, mode, nothing):
+    view = borrowed((values, mode, nothing, 1.5, True))
+    return _owner_address(view[0]), view[1] == _Mode.RUN, view[2] is None, view[3], view[4]
+
+
+def test_values_numba_never_counts_pass_through_unchanged():
+    assert _borrow_with_uncounted_members(np.zeros(2), _Mode.RUN, None) == (0, True, True, 1.5, True)

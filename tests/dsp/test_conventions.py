@@ -114,6 +114,29 @@ def _borrowing(kernel):
     return parameters, borrows, views, assigned, returned
 
 
+def _borrowing_violations(source):
+    """What breaks dsp.borrow's rule in ``source`` (anything with a ``py_func``), one line each.
+
+    A name borrowed must be a parameter not rebound before the borrow; no name borrowed or bound to
+    a borrowed view may be returned. What this reading of the source does not follow: a parameter
+    rebound after its borrow and borrowed again in a loop, and a view derived from a borrowed one
+    (``row = view[0]``) and returned; nothing in the loops does either.
+    """
+    parameters, borrows, views, assigned, returned = _borrowing(source)
+    found = []
+    for line, members in borrows:
+        strangers = [m for m in members if m not in parameters]
+        if strangers:
+            found.append(f"borrows {strangers}, which are not its parameters")
+        rebound = [m for m in members if any(at < line for at in assigned.get(m, []))]
+        if rebound:
+            found.append(f"borrows {rebound} after binding them to something else than its parameters")
+    leaving = returned & (views | {m for _, members in borrows for m in members})
+    if leaving:
+        found.append(f"returns a borrowed array: {sorted(leaving)}")
+    return found
+
+
 BORROWING = [(key, kernel) for key, kernel in KERNELS if "borrowed(" in inspect.getsource(kernel.py_func)]
 
 
@@ -126,14 +149,7 @@ def test_the_loops_borrow_their_arrays():
 def test_a_kernel_borrows_only_its_own_parameters_and_returns_none_of_them(key, kernel):
     """dsp.borrow's rule: what a function borrows, its caller owns until it returns; a local array would be freed
     after its last use, which the borrowing is; a borrowed array returned would outlive its owner."""
-    parameters, borrows, views, assigned, returned = _borrowing(kernel)
-    for line, members in borrows:
-        strangers = [m for m in members if m not in parameters]
-        assert not strangers, f"{key} borrows {strangers}, which are not its parameters"
-        rebound = [m for m in members if any(at < line for at in assigned.get(m, []))]
-        assert not rebound, f"{key} borrows {rebound} after binding them to something else than its parameters"
-    leaving = returned & (views | {m for _, members in borrows for m in members})
-    assert not leaving, f"{key} returns a borrowed array: {sorted(leaving)}"
+    assert _borrowing_violations(kernel) == [], key
 
 
 def test_the_borrowing_check_finds_a_local_a_rebound_parameter_and_a_returned_view():
@@ -154,10 +170,9 @@ def test_the_borrowing_check_finds_a_local_a_rebound_parameter_and_a_returned_vi
         view = borrowed(values)
         return view
 
-    parameters, borrows, _, _, _ = _borrowing(Source(borrows_a_local))
-    assert [m for _, members in borrows for m in members if m not in parameters] == ["scratch"]
-    _, borrows, _, assigned, _ = _borrowing(Source(rebinds_then_borrows))
-    (line, members), = borrows
-    assert [m for m in members if any(at < line for at in assigned.get(m, []))] == ["values"]
-    _, _, views, _, returned = _borrowing(Source(returns_a_view))
-    assert views & returned == {"view"}
+    assert _borrowing_violations(Source(borrows_a_local)) == [
+        "borrows ['scratch'], which are not its parameters",
+        "borrows ['scratch'] after binding them to something else than its parameters"]
+    assert _borrowing_violations(Source(rebinds_then_borrows)) == [
+        "borrows ['values'] after binding them to something else than its parameters"]
+    assert _borrowing_violations(Source(returns_a_view)) == ["returns a borrowed array: ['view']"]
