@@ -4,9 +4,10 @@ numba counts a reference to an array every time a function takes one:
 each array a compiled call receives (and each array a function inlined with
 ``inline="always"`` binds, or takes out of a tuple) costs a call to
 ``NRT_incref`` and one to ``NRT_decref``, each an atomic add on the array's
-owner. At 10 kHz that was most of the loop's glue: the controller side of a
+owner. At 10 kHz that was the loop's glue and more: the controller side of a
 tick made about 130 such calls (85 of them binding :func:`rt.loop.process_sample`'s
-tuples), half of its compiled time (BENCHMARKS.md, "Borrowed arrays").
+tuples), 42 % of its time (rt-bench --parts side by side with the build before, BENCHMARKS.md,
+"Borrowed arrays").
 
 ``borrowed(value)`` returns the same array, or the same (named) tuple with
 every array in it, with its owner pointer (the meminfo) set to null: the

@@ -148,7 +148,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     ``work``: the scratch arrays of :func:`make_work` (:data:`WORK_FIELDS`). Inlined into the
     loops (``inline="always"``), which pass it borrowed arrays (dsp.borrow): binding its tuples
     and taking their arrays out then costs the tick nothing (with owned arrays that was 85 of
-    the tick's 131 reference-count calls, which together took half the controller side's time).
+    the tick's 131 reference-count calls, which together took 42 % of the controller side's time).
     """
     fi, ri = lay
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
