@@ -85,6 +85,12 @@ def parser():
     faults.add_argument("--bus-off-at", type=int, default=-1, metavar="BLOCK", help="can: go bus-off at this block")
     faults.add_argument("--bus-off-ms", type=float, help="can: ... for this long, then restart (default 500)")
     faults.add_argument("--disconnect-at", type=int, default=-1, metavar="BLOCK", help="serial: hang up at this block")
+    faults.add_argument("--spike-at", type=int, default=-1, metavar="BLOCK",
+                        help="the first sample of this block reads --spike-value on --spike-channel (can, serial: "
+                             "clipped to the channel's coding as a converter would; shm: as written)")
+    faults.add_argument("--spike-channel", metavar="NAME", help="... on this channel of the sample (rt-layout lists "
+                                                                 "them: the link frame)")
+    faults.add_argument("--spike-value", type=float, metavar="X", help="... this value, in the channel's unit")
     return p
 
 
@@ -111,6 +117,11 @@ def check_arguments(args):
                          f"got {args.ring_ms:g}")
     if args.command_delay is not None and args.command_delay < 1:
         raise ValueError(f"--command-delay must be >= 1 sample, got {args.command_delay}")
+    spike = (args.spike_channel is not None, args.spike_value is not None)
+    if (args.spike_at >= 0) != spike[0] or (args.spike_at >= 0) != spike[1]:
+        raise ValueError("--spike-at, --spike-channel and --spike-value go together: give all three or none")
+    if args.spike_value is not None and math.isnan(args.spike_value):
+        raise ValueError("--spike-value must be a number (NaN is what a NaN-free wire cannot carry)")
     for link, flags in only.items():
         for flag, given in flags:
             if given and args.link != link:
@@ -129,7 +140,8 @@ def main(argv=None):
                          reorder_every=args.reorder_every, corrupt_every=args.corrupt_every,
                          stall_at_block=args.stall_at, stall_s=args.stall_ms / 1e3, bus_off_at_block=args.bus_off_at,
                          bus_off_s=(500.0 if args.bus_off_ms is None else args.bus_off_ms) / 1e3,
-                         disconnect_at_block=args.disconnect_at)
+                         disconnect_at_block=args.disconnect_at, spike_at_block=args.spike_at,
+                         spike_channel=args.spike_channel or "", spike_value=args.spike_value or 0.0)
         peer_gone_s = args.peer_gone_s if args.peer_gone_s is not None else (2.0 if args.pace == "lockstep" else None)
         options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
                        command_delay=args.command_delay, peer_gone_s=peer_gone_s,

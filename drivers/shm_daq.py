@@ -16,7 +16,9 @@ and writes sample ``s`` as the fault plan says. Two clocks, as
 
 Faults by sample number (one sample per block): drop (the index skips),
 duplicate (the block written twice), reorder (swapped with the next),
-corrupt (published torn: its end stamp never written), stall (realtime: no
+corrupt (published torn: its end stamp never written), spike (one value of
+that sample replaced: shared memory carries float64, so it arrives as written,
+unclipped), stall (realtime: no
 sample written for ``stall_s``, the plant's clock goes on, so those samples
 are lost; lockstep: a pause). No command for the command watchdog: every
 stack slews to the offset (the DAQ's safe state) until commands come again.
@@ -39,8 +41,9 @@ from hil.plant import Plant, plant_step_arrays
 
 # params (int64)
 P_LOCKSTEP, P_PERIOD_NS, P_SPIN_NS, P_SAMPLES, P_DELAY, P_WATCHDOG_NS, P_PEER_GONE_NS, P_DROP_EVERY, \
-    P_DUPLICATE_EVERY, P_REORDER_EVERY, P_CORRUPT_EVERY, P_STALL_AT, P_STALL_NS = range(13)
-PARAMS_SIZE = 13
+    P_DUPLICATE_EVERY, P_REORDER_EVERY, P_CORRUPT_EVERY, P_STALL_AT, P_STALL_NS, P_SPIKE_AT, P_SPIKE_COLUMN, \
+    P_SPIKE_BITS = range(16)
+PARAMS_SIZE = 16  # P_SPIKE_BITS: the spike's float64 value, its bits
 # counters (int64): blocks published, samples stepped, injections, watchdog trips (changes to the safe state),
 # command blocks taken, of them arriving after their sample was due, samples stepped without their command,
 # command blocks lost in the command ring (torn or overwritten), why the clock stopped (DAQ_ENDED_*), the
@@ -50,8 +53,8 @@ PARAMS_SIZE = 13
 # then writes the samples due meanwhile in a burst no rig PC can answer in time)
 D_PUBLISHED, D_SAMPLES, D_DROPPED, D_DUPLICATED, D_REORDERED, D_CORRUPTED, D_STALLS, D_STALLED_SAMPLES, \
     D_WATCHDOG_TRIPS, D_COMMANDS, D_COMMANDS_LATE, D_COMMANDS_MISSING, D_COMMANDS_LOST, D_ENDED, \
-    D_FIRST_ANSWERED, D_SAFE_FROM, D_WRITTEN_BEFORE_PEER, D_CLOCK_LATE = range(18)
-COUNTERS_SIZE = 18
+    D_FIRST_ANSWERED, D_SAFE_FROM, D_WRITTEN_BEFORE_PEER, D_CLOCK_LATE, D_SPIKES = range(19)
+COUNTERS_SIZE = 19
 DAQ_RUNNING, DAQ_ENDED_SAMPLES, DAQ_ENDED_STOPPED, DAQ_ENDED_PEER_GONE = range(4)
 ENDED_NAMES = {DAQ_RUNNING: None, DAQ_ENDED_SAMPLES: "blocks", DAQ_ENDED_STOPPED: "stopped",
                DAQ_ENDED_PEER_GONE: "peer_gone"}
@@ -172,6 +175,9 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
         counters[D_SAMPLES] = sample + 1
         for j in range(columns.shape[0]):
             values[j] = frame[columns[j]]
+        if sample == params[P_SPIKE_AT]:
+            values[params[P_SPIKE_COLUMN]] = params[P_SPIKE_BITS:P_SPIKE_BITS + 1].view(np.float64)[0]
+            counters[D_SPIKES] += 1
         now = monotonic_ns()
         written = False
         if sample == params[P_STALL_AT]:
@@ -290,6 +296,13 @@ class ShmDaq:
         p[P_DROP_EVERY], p[P_DUPLICATE_EVERY] = faults.drop_every, faults.duplicate_every
         p[P_REORDER_EVERY], p[P_CORRUPT_EVERY] = faults.reorder_every, faults.corrupt_every
         p[P_STALL_AT], p[P_STALL_NS] = faults.stall_at_block, int(faults.stall_s * 1e9)
+        p[P_SPIKE_AT] = faults.spike_at_block
+        if faults.spike_at_block >= 0:
+            if faults.spike_channel not in self.layout.link_channels:
+                raise ValueError(f"spike channel {faults.spike_channel!r} is not in the sample (channels: "
+                                 f"{', '.join(self.layout.link_channels)})")
+            p[P_SPIKE_COLUMN] = self.layout.link_channels.index(faults.spike_channel)
+            p[P_SPIKE_BITS] = np.array([float(faults.spike_value)]).view(np.int64)[0]
         self.control = np.zeros(1, dtype=np.int64)
         self.counters = np.zeros(COUNTERS_SIZE, dtype=np.int64)
         self.counters[D_FIRST_ANSWERED] = self.counters[D_SAFE_FROM] = -1
@@ -376,7 +389,8 @@ class ShmDaq:
         c = self.counters
         return {"dropped": int(c[D_DROPPED]), "duplicated": int(c[D_DUPLICATED]), "reordered": int(c[D_REORDERED]),
                 "corrupted": int(c[D_CORRUPTED]), "stalls": int(c[D_STALLS]),
-                "stalled_blocks": int(c[D_STALLED_SAMPLES]), "watchdog_trips": int(c[D_WATCHDOG_TRIPS])}
+                "stalled_blocks": int(c[D_STALLED_SAMPLES]), "watchdog_trips": int(c[D_WATCHDOG_TRIPS]),
+                "spikes": int(c[D_SPIKES])}
 
     def report(self):
         """What rt-fake-daq prints at its end (JSON-ready)."""

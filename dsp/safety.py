@@ -2,10 +2,15 @@
 
 Per tick and actuator the command passes, in this order:
 
-1. **Fault check**: a non-finite input (any channel the tick used) or a
-   non-finite controller output latches a fault, with its tick index and
-   reason; from that same tick the target is the offset voltage. Only an
-   explicit reset clears the latch.
+1. **Fault check**: an input sample the rig cannot have produced (a
+   non-finite value on a channel that must be measured, or any value outside
+   the channel's plausible range: :func:`screen_sample` against the limits
+   of :func:`input_limits`) or a non-finite controller output latches a
+   fault, with its tick index, reason and (for an input) the channel and
+   value; from that same tick the target is the offset voltage. Only an
+   explicit reset clears the latch. The loop holds the channel's last
+   plausible value instead (rt.loop), so the bad sample never reaches a
+   filter, integrator or adaptive weight.
 2. **Watchdog**: no fresh input frame for ``watchdog_ticks`` ticks latches a
    stale-input fault (target: the offset). A driver's link fault (bus-off,
    disconnect, no block within its wall-clock watchdog) is latched by the
@@ -36,6 +41,7 @@ FAULT_STALE_INPUT = 3
 FAULT_OVERRUNS = 4
 FAULT_LINK = 5
 FAULT_LINK_TIMEOUT = 6
+FAULT_IMPLAUSIBLE_INPUT = 7
 FAULT_NAMES = {
     FAULT_NONE: "none",
     FAULT_NON_FINITE_INPUT: "non-finite input sample",
@@ -45,6 +51,7 @@ FAULT_NAMES = {
     FAULT_LINK: "link fault (the link's counters say which: bus-off, error-passive, disconnect, transmit queue "
                 "full, a DAQ that ended its stream)",
     FAULT_LINK_TIMEOUT: "no input from the link within the watchdog time",
+    FAULT_IMPLAUSIBLE_INPUT: "input sample outside its plausible range",
 }
 
 MODE_RUN = 0
@@ -52,9 +59,14 @@ MODE_FAULT = 1
 MODE_STOPPING = 2
 MODE_STOPPED = 3
 
-# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase] + one output per actuator
-_LATCHED, _TICK, _REASON, _STALE, _STOP = range(5)
-OUTPUTS = 5  # first output column of the state
+# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase, the input channel and
+# value that faulted (-1 and NaN: none)] + one output per actuator
+_LATCHED, _TICK, _REASON, _STALE, _STOP, _CHANNEL, _VALUE = range(7)
+OUTPUTS = 7  # first output column of the state
+
+# rows of an input-limits array (3, channels): the plausible range [low, high] of each frame channel, and whether
+# the channel must be measured (1: NaN is a fault; 0: NaN means the rig does not measure it, e.g. a reference)
+LIMIT_LOW, LIMIT_HIGH, LIMIT_REQUIRED = range(3)
 
 SafetyKernelParams = namedtuple("SafetyKernelParams", "min_v max_v offset_v window_v step_v watchdog_ticks "
                                                       "max_consecutive_overruns")
@@ -98,7 +110,43 @@ class SafetyParams:
 
 def make_state(params, actuators):
     """Fresh safety state for ``actuators`` stacks: no fault, outputs at 0 V (the stacks start unpowered)."""
-    return np.zeros(OUTPUTS + int(actuators))
+    state = np.zeros(OUTPUTS + int(actuators))
+    state[_CHANNEL] = -1.0
+    state[_VALUE] = np.nan
+    return state
+
+
+def input_limits(low, high, required):
+    """The limits array (3, channels) :func:`screen_sample` checks, from per-channel sequences.
+
+    ``low`` <= ``high`` (either may be infinite: unbounded on that side); ``required``: True where a
+    NaN is a fault. ValueError naming the channel index and the rule otherwise.
+    """
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    required = np.asarray(required, dtype=bool)
+    require(low.ndim == 1 and low.shape == high.shape == required.shape,
+            f"low, high and required must be 1-D of one length, got shapes {low.shape}, {high.shape}, "
+            f"{required.shape}")
+    for ch in range(low.shape[0]):
+        require(not (np.isnan(low[ch]) or np.isnan(high[ch])) and low[ch] <= high[ch],
+                f"channel {ch}: the plausible range needs low <= high, got [{low[ch]:g}, {high[ch]:g}]")
+    return np.vstack([low, high, required.astype(float)])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def screen_sample(limits, channel, value):
+    """0 if ``value`` is a plausible sample of ``channel``, else the ``FAULT_*`` code it earns.
+
+    NaN: a fault (:data:`FAULT_NON_FINITE_INPUT`) only where the channel is required; +-Inf always that
+    fault; a finite value outside [low, high]: :data:`FAULT_IMPLAUSIBLE_INPUT`.
+    """
+    if value != value:
+        return FAULT_NON_FINITE_INPUT if limits[LIMIT_REQUIRED, channel] != 0.0 else 0
+    if value == np.inf or value == -np.inf:
+        return FAULT_NON_FINITE_INPUT
+    if value < limits[LIMIT_LOW, channel] or value > limits[LIMIT_HIGH, channel]:
+        return FAULT_IMPLAUSIBLE_INPUT
+    return 0
 
 
 def outputs(state):
@@ -113,6 +161,8 @@ def reset_fault(state):
     state[_TICK] = 0.0
     state[_REASON] = 0.0
     state[_STALE] = 0.0
+    state[_CHANNEL] = -1.0
+    state[_VALUE] = np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -122,6 +172,21 @@ def latch(state, tick, reason):
         state[_LATCHED] = 1.0
         state[_TICK] = tick
         state[_REASON] = reason
+
+
+@njit(cache=True, nogil=True, inline="always")
+def is_latched(state):
+    """True while a fault is latched."""
+    return state[_LATCHED] != 0.0
+
+
+@njit(cache=True, nogil=True)
+def latch_input(state, tick, reason, channel, value):
+    """:func:`latch` for a bad input sample, keeping which frame ``channel`` (index) and ``value`` it was."""
+    if state[_LATCHED] == 0.0:
+        latch(state, tick, reason)
+        state[_CHANNEL] = channel
+        state[_VALUE] = value
 
 
 @njit(cache=True, nogil=True)
@@ -185,3 +250,10 @@ def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fa
 def fault_info(state):
     """(latched, tick, reason name) of a safety state."""
     return bool(state[_LATCHED]), int(state[_TICK]), FAULT_NAMES[int(state[_REASON])]
+
+
+def fault_input(state):
+    """(frame channel index, value) of the input sample that latched the fault; None for any other fault."""
+    if not state[_LATCHED] or state[_CHANNEL] < 0:
+        return None
+    return int(state[_CHANNEL]), float(state[_VALUE])

@@ -52,6 +52,11 @@ class FaultPlan:
     bus_off_at_block: int = -1  # CAN: error frame "bus_off", silence for bus_off_s, then "restarted"
     bus_off_s: float = 0.5
     disconnect_at_block: int = -1  # serial: the DAQ closes the line
+    # a spike: the first sample of that block reads spike_value on block channel spike_channel before the
+    # converter, which then clips it to its full scale as a real one would (the wire formats carry counts)
+    spike_at_block: int = -1
+    spike_channel: str = ""
+    spike_value: float = 0.0
 
     def hits(self, every, block):
         return every > 0 and (block + 1) % every == 0
@@ -110,10 +115,16 @@ class FakeDaq:
         self._low, self._high = input_format.limits()
         self.saturated = 0  # samples x channels the ADC clipped
         self._columns = [self.plant.channel(self._plant_channel(name)) for name in input_format.names]
+        self._spike_column = None
+        if faults.spike_at_block >= 0:
+            if faults.spike_channel not in input_format.names:
+                raise ValueError(f"spike channel {faults.spike_channel!r} is not in the block (channels: "
+                                 f"{', '.join(input_format.names)})")
+            self._spike_column = list(input_format.names).index(faults.spike_channel)
         self.applied = []
         self.injection_log = []  # (first sample of the block, what was done to it), in order
         self.injected = {"dropped": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "stalls": 0,
-                         "stalled_blocks": 0, "bus_offs": 0, "disconnects": 0, "watchdog_trips": 0}
+                         "stalled_blocks": 0, "bus_offs": 0, "disconnects": 0, "watchdog_trips": 0, "spikes": 0}
         self.blocks_sent = 0
         self.unsent_line_full = 0  # blocks a full line (no reader) could not take: a real-time clock never waits
         self.command_blocks_received = 0
@@ -239,11 +250,14 @@ class FakeDaq:
         frames = self.plant.run(self._commands)
         self.applied.append(self._commands.copy())
         values = frames[:, self._columns]
+        plan = self.faults
+        if block == plan.spike_at_block:
+            values[0, self._spike_column] = plan.spike_value
+            self._inject("spikes", first)
         clipped = np.clip(values, self._low, self._high)  # the ADC saturates; it never wraps
         self.saturated += int(np.count_nonzero(clipped != values))
         values = clipped
         payload = self.input_format.encode(values, block & 0xFFFF, first)
-        plan = self.faults
         if block == plan.bus_off_at_block:
             self._bus_off(first)
             return False

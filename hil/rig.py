@@ -14,7 +14,7 @@ filter's response (:func:`chain_response`). Every problem is a
 import numpy as np
 
 from dsp import fir
-from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz
+from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm
 from hil.layout import RigLayout
 from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, Unbalance, default_max_mode_hz,
                        residual_unbalance)
@@ -53,6 +53,23 @@ def _model_where(config):
 def model_rotor(config):
     """The model the loop believes: the RotorModel of ``config.model_spec``."""
     return load_rotor(config.model_spec, _model_where(config))
+
+
+def check_speed_program(config, spec=None):
+    """ConfigError when the sim's speed program leaves the rig's operating speed range (hil.spec.RigLimits within
+    the speed channel's coding): the model, the filters and a measured speed outside it are not the rig's.
+    ``spec``: the model spec (hil.spec.RotorSpec), read from the config when not given."""
+    if config.driver.name != "sim":
+        return
+    spec = spec if spec is not None else load_spec_file(config.model_spec, _model_where(config))
+    low, high = spec.limits.speed_range_rpm(spec.adc)
+    slowest, fastest = speed_range_rpm(config.sim)
+    if slowest < low or fastest > high:
+        stated = spec.limits.speed_min_rpm is not None or spec.limits.speed_max_rpm is not None
+        raise ConfigError(f"[sim]: the speed program reaches {fastest if fastest > high else slowest:g} rpm, outside "
+                          f"the rig's operating range {low:g}..{high:g} rpm ("
+                          + (f"[limits] of {spec.source or spec.name}" if stated else
+                             "the [adc] speed coding; the spec states no [limits] speed range") + ")")
 
 
 def model_layout(config):

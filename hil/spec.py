@@ -186,6 +186,36 @@ class AdcModel:
 
 
 @dataclass(frozen=True)
+class RigLimits:
+    """The rig's stated physical limits (the ``[limits]`` table): what its sensors can plausibly read.
+
+    Every field is optional (None: not stated, the ``[adc]`` coding alone bounds the channel).
+    ``speed_min_rpm``..``speed_max_rpm``: the rig's operating speed range (the simulator refuses a speed
+    program outside it, and a measured speed outside it faults the loop); ``voltage_min_v``..``voltage_max_v``:
+    what the stack amplifiers can put out; ``current_max_a``: the largest stack current, either sign;
+    ``displacement_max_m``: the largest stack elongation a reference sensor can read, either sign. The loop's
+    plausible range of each channel is these limits intersected with its ADC coding (hil.plausibility).
+    """
+
+    speed_min_rpm: float | None = None
+    speed_max_rpm: float | None = None
+    voltage_min_v: float | None = None
+    voltage_max_v: float | None = None
+    current_max_a: float | None = None
+    displacement_max_m: float | None = None
+
+    def speed_range_rpm(self, adc):
+        """(low, high) rpm the rig can run at: the stated range within what the speed channel can code."""
+        low = adc.speed_centre_rpm - 32768 * adc.speed_resolution_rpm
+        high = adc.speed_centre_rpm + 32767 * adc.speed_resolution_rpm
+        if self.speed_min_rpm is not None:
+            low = max(low, self.speed_min_rpm)
+        if self.speed_max_rpm is not None:
+            high = min(high, self.speed_max_rpm)
+        return low, high
+
+
+@dataclass(frozen=True)
 class RotorSpec:
     name: str
     elements: tuple
@@ -198,6 +228,7 @@ class RotorSpec:
     alpha_per_s: float = 0.0
     beta_s: float = 0.0
     adc: AdcModel = field(default_factory=AdcModel)
+    limits: RigLimits = field(default_factory=RigLimits)
     source: str = field(default="", compare=False)
 
     @property
@@ -542,7 +573,7 @@ def _planes(data, positions):
 
 
 KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearings", "active_bearing",
-                  "stack_electrics", "sensors", "unbalance_planes", "damping", "adc"}
+                  "stack_electrics", "sensors", "unbalance_planes", "damping", "adc", "limits"}
 
 
 def _adc(data):
@@ -554,6 +585,23 @@ def _adc(data):
               for name in AdcModel.__dataclass_fields__}
     table.finish()
     return AdcModel(**values)
+
+
+def _limits(data):
+    """The [limits] table (every field optional): ranges with min < max, maxima > 0, all finite."""
+    table = _Table(data.get("limits", {}), "limits")
+    values = {}
+    for name in RigLimits.__dataclass_fields__:
+        if table.has(name):
+            rule = "positive" if name.endswith("_max_a") or name.endswith("_max_m") else "finite"
+            values[name] = table.number(name, rule)
+    table.finish()
+    for low, high in (("speed_min_rpm", "speed_max_rpm"), ("voltage_min_v", "voltage_max_v")):
+        if low in values and high in values and not values[low] < values[high]:
+            raise SpecError(f"limits.{low} must be < limits.{high}, got {values[low]:g} >= {values[high]:g}")
+    if values.get("speed_max_rpm", 1.0) <= 0:
+        raise SpecError(f"limits.speed_max_rpm must be > 0, got {values['speed_max_rpm']:g}")
+    return RigLimits(**values)
 
 
 def parse_spec(data, source="<spec>"):
@@ -583,6 +631,7 @@ def parse_spec(data, source="<spec>"):
         alpha_per_s=alpha,
         beta_s=beta,
         adc=_adc(data),
+        limits=_limits(data),
         source=str(source),
     )
 

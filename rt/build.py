@@ -22,8 +22,10 @@ from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
 from hil.config import PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm
 from hil.layout import RigLayout
+from hil.plausibility import frame_limits
 from hil.plant import stack_charge_c
-from hil.rig import check_offsets, controller_channels, model_rotor, plant_config, plant_rotor, rig_layout
+from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
+                     rig_layout)
 from rt import loop
 from rt.rings import Ring
 from rt.shm_loop import run_shm_loop
@@ -173,14 +175,16 @@ def build(config, **kwargs):
 
 
 def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None,
-           inject_inf=None, clear_tick=-1):
+           inject_inf=None, inject_value=None, clear_tick=-1):
     """A :class:`LoopSetup` ready to run. ``pace``: 'fast', 'realtime' or 'virtual' (tests).
 
     ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick,
-    ``inject_inf`` the same with +Inf; ``clear_tick`` resets a latched fault at that tick, as
-    :meth:`rt.runner.LoopRun.clear_fault` does (fault tests).
+    ``inject_inf`` the same with +Inf, ``inject_value=(tick, channel name, value)`` that value;
+    ``clear_tick`` resets a latched fault at that tick, as :meth:`rt.runner.LoopRun.clear_fault`
+    does (fault tests).
     """
     rate = config.loop.rate_hz
+    check_speed_program(config)  # before the FE model: it needs only the spec
     rotor = model_rotor(config)
     layout = rig_layout(rotor)
     if config.driver.name == "sim":
@@ -252,11 +256,16 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         raise ConfigError(f"[excitation]: {error}") from None
     timing[loop.T_EXCITE_TICK] = excitation.start_tick
 
-    injection = inject_nan if inject_nan is not None else inject_inf
+    injections = [i for i in (inject_nan, inject_inf, inject_value) if i is not None]
+    if len(injections) > 1:
+        raise ConfigError("inject one of inject_nan, inject_inf and inject_value, not several")
+    injection = injections[0] if injections else None
     if injection is not None:
         timing[loop.T_INJECT_TICK] = int(injection[0])
-        timing[loop.T_INJECT_INF] = int(inject_inf is not None)
-    if injection is not None:
+        timing[loop.T_INJECT_KIND] = (loop.INJECT_NAN if inject_nan is not None else
+                                      loop.INJECT_INF if inject_inf is not None else loop.INJECT_VALUE)
+        if inject_value is not None:
+            timing[loop.T_INJECT_BITS] = np.array([float(inject_value[2])]).view(np.int64)[0]
         channels = driver.channels if driver is not None else layout.link_channels
         try:
             timing[loop.T_INJECT_CHANNEL] = list(channels).index(injection[1])
@@ -268,7 +277,8 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     lay = loop.LoopLayout(driver_frame_index(driver, layout), layout.ring)
     setup = LoopSetup(
         config=config, driver=driver, rotor=rotor, layout=layout, plant=plant, plant_state=plant_state, frame=frame,
-        lay=lay, ss=ss_bank, pp=pp, fx=fx, sf=loop.SafetyLayer(safety_params.kernel_params(), safety_state),
+        lay=lay, ss=ss_bank, pp=pp, fx=fx,
+        sf=loop.SafetyLayer(safety_params.kernel_params(), safety_state, frame_limits(rotor.spec, driver.channels)),
         timing=timing, counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
         histograms=np.zeros((2, histogram.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,

@@ -54,21 +54,23 @@ PACE_LINK = 3
 
 # timing (int64): mode, period_ns, spin_ns, ticks, stall_tick, stall_ns, virtual_compute_ns, settle_ticks,
 # fxlms_on_tick (FxLMS adapts from this tick on, when its slot is on: a switch-on that is part of the run),
-# inject_tick and inject_channel (test hook: that frame channel reads NaN at that tick; -1 = never),
-# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_inf (1: inject +Inf),
+# inject_tick and inject_channel (test hook: that frame channel reads a bad value at that tick; -1 = never),
+# backpressure (1: in PACE_FAST wait for the recorder instead of lapping it), inject_kind (what is injected:
+# INJECT_NAN, INJECT_INF, or INJECT_VALUE: the float64 whose bits inject_bits holds),
 # link_watchdog_ns (PACE_LINK: no input sample for this long latches a link fault),
 # link_give_up_ns (PACE_LINK: no input for this long after a link fault ends the run),
 # excite_tick (the tick the excitation signal's first row is added at),
 # clear_tick (test hook: a fault reset requested at that tick, as K_RESET_FAULT does; -1 = never)
 T_MODE, T_PERIOD, T_SPIN, T_TICKS, T_STALL_TICK, T_STALL_NS, T_VIRTUAL_NS, T_SETTLE, T_FXLMS_TICK, \
-    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_INF, T_LINK_WATCHDOG_NS, T_LINK_GIVE_UP_NS, \
-    T_EXCITE_TICK, T_CLEAR_TICK = range(17)
-TIMING_SIZE = 17
+    T_INJECT_TICK, T_INJECT_CHANNEL, T_BACKPRESSURE, T_INJECT_KIND, T_LINK_WATCHDOG_NS, T_LINK_GIVE_UP_NS, \
+    T_EXCITE_TICK, T_CLEAR_TICK, T_INJECT_BITS = range(18)
+TIMING_SIZE = 18
+INJECT_NAN, INJECT_INF, INJECT_VALUE = range(3)
 
-# counters (int64)
+# counters (int64); refused: samples with a channel the screen refused (non-finite or implausible: held instead)
 C_TICKS, C_OVERRUNS, C_CONSECUTIVE, C_MAX_CONSECUTIVE, C_MODE, C_FXLMS_STATUS, C_SETTLED, C_MAX_COMPUTE, \
-    C_MAX_LATE, C_DONE = range(10)
-COUNTERS_SIZE = 10
+    C_MAX_LATE, C_DONE, C_REFUSED = range(11)
+COUNTERS_SIZE = 11
 
 # control (int64): requests from Python
 K_STOP, K_RESET_FAULT = range(2)
@@ -107,8 +109,10 @@ PpfBank = namedtuple("PpfBank", "bank state")
 FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
 FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
 positions (int64) of its m actuators and n error sensors among the rig's actuators."""
-SafetyLayer = namedtuple("SafetyLayer", "params state")
-SafetyLayer.__doc__ = """dsp.safety.SafetyKernelParams and the safety state (5 + actuators,)."""
+SafetyLayer = namedtuple("SafetyLayer", "params state limits")
+SafetyLayer.__doc__ = """dsp.safety.SafetyKernelParams, the safety state (dsp.safety.OUTPUTS + actuators,) and the
+input limits (3, frame width) of every channel of the driver's frame (dsp.safety.input_limits; built from the
+rig description by hil.plausibility)."""
 
 
 @njit(cache=True, nogil=True)
@@ -122,7 +126,8 @@ def _read_slots(slots, snapshot):
     return slots[S_SEQ] == first
 
 
-WORK_FIELDS = "voltage current selfsensed virtual filtered ppf_out fx_error fx_out fx_live command snapshot"
+WORK_FIELDS = ("voltage current selfsensed virtual filtered ppf_out fx_error fx_out fx_live command snapshot "
+               "speed_angle")
 
 
 @njit(cache=True, nogil=True)
@@ -131,7 +136,28 @@ def make_work(fx, slots, actuators):
     return (np.zeros((1, actuators)), np.zeros((1, actuators)), np.empty((1, actuators, selfsense.OUT_SIZE)),
             np.zeros(actuators),
             np.zeros(actuators), np.zeros(actuators), np.zeros(fx.sensors.shape[0]), np.zeros(fx.actuators.shape[0]),
-            fx.scalars.copy(), np.zeros(actuators), slots.copy())
+            fx.scalars.copy(), np.zeros(actuators), slots.copy(), np.zeros(2))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _inject(timing, frame):
+    """The test hook: frame channel ``T_INJECT_CHANNEL`` reads the injected value (see the timing layout)."""
+    kind = timing[T_INJECT_KIND]
+    if kind == INJECT_VALUE:
+        frame[timing[T_INJECT_CHANNEL]] = timing[T_INJECT_BITS:T_INJECT_BITS + 1].view(np.float64)[0]
+    else:
+        frame[timing[T_INJECT_CHANNEL]] = np.inf if kind == INJECT_INF else np.nan
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _reset_chain(partial, cursors, integrators, ppf_state, fx_weights):
+    """A cleared fault starts the chain afresh: self-sensing filters and integrators, PPF and FxLMS states zero
+    (whatever the fault left there, the controllers converge again from rest)."""
+    partial[:] = 0.0
+    cursors[:] = 0
+    integrators[:] = 0.0
+    ppf_state[:] = 0.0
+    fx_weights[:] = 0.0
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -154,26 +180,39 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
     ppf_bank, ppf_state = pp
     fx_grid, fx_path_re, fx_path_im, _, fx_harmonic, fx_weights, fx_actuators, fx_sensors = fx
-    safety_params, safety_state = sf
-    w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot = work
+    safety_params, safety_state, limits = sf
+    w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, \
+        speed_angle = work
     actuators = fi.actuators
     _read_slots(slots, snapshot)
     if control[K_RESET_FAULT] != 0 or tick == timing[T_CLEAR_TICK]:
+        if safety.is_latched(safety_state):  # a fault was latched: whatever it left in the chain goes with it
+            _reset_chain(partial, cursors, integrators, ppf_state, fx_weights)
         safety.reset_fault(safety_state)
         control[K_RESET_FAULT] = 0
     offset = safety_params.offset_v
 
+    # Screen every channel against its plausible range (dsp.safety.screen_sample). A refused sample latches
+    # the fault but never enters the chain: the channel's last plausible value is held, so filters,
+    # integrators and adaptive weights only ever see what the rig can produce.
+    refused = False
+    for ch in range(frame.shape[0]):
+        code = safety.screen_sample(limits, ch, frame[ch])
+        if code != 0:
+            if not refused:
+                safety.latch_input(safety_state, tick, code, ch, frame[ch])
+            refused = True
+        elif ch == fi.speed:
+            speed_angle[0] = frame[ch]
+        elif ch == fi.angle:
+            speed_angle[1] = frame[ch]
+        elif fi.voltage <= ch < fi.voltage + actuators:
+            w_voltage[0, ch - fi.voltage] = frame[ch]
+        elif fi.current <= ch < fi.current + actuators:
+            w_current[0, ch - fi.current] = frame[ch]
+    if refused:
+        counters[C_REFUSED] += 1
     finite = True
-    for ch in range(fi.sensors):  # time, speed, angle, zero mark, voltages, currents
-        if not np.isfinite(frame[ch]):
-            finite = False
-    for a in range(actuators):
-        # A non-finite raw sample latches the fault (below) but never enters the chain: the previous
-        # sample is held, so filters and integrators stay finite and the channel works after a clear.
-        if np.isfinite(frame[fi.voltage + a]):
-            w_voltage[0, a] = frame[fi.voltage + a]
-        if np.isfinite(frame[fi.current + a]):
-            w_current[0, a] = frame[fi.current + a]
     selfsense.bank_run(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
                        w_voltage, w_current, selfsensed)  # this tick: one row
     for a in range(actuators):
@@ -195,7 +234,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         fx_live[fxlms.MU] = snapshot[S_MU]
         fx_live[fxlms.LEAKAGE] = snapshot[S_GAMMA]
         counters[C_FXLMS_STATUS] = fxlms.fxlms_step(fx_grid, fx_path_re, fx_path_im, fx_live, fx_harmonic, fx_weights,
-                                                    frame[fi.angle], frame[fi.speed] / 60.0, fx_error, fx_out)
+                                                    speed_angle[1], speed_angle[0] / 60.0, fx_error, fx_out)
         for m in range(fx_actuators.shape[0]):
             command[fx_actuators[m]] += fx_out[m]
     step = tick - timing[T_EXCITE_TICK]
@@ -295,7 +334,7 @@ def _sim_loop(plant, plant_state, frame, lay, ss, pp, fx, sf, timing, counters, 
         began = monotonic_ns() if mode != PACE_VIRTUAL else virtual_now
         # read: the frame measured after the previous plant step
         if tick == timing[T_INJECT_TICK]:
-            frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
+            _inject(timing, frame)
         if tick >= timing[T_TICKS] or control[K_STOP] != 0:
             stopping = True
         if mode == PACE_FAST and timing[T_BACKPRESSURE] != 0:
@@ -440,7 +479,7 @@ def _link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx
         tick = index - first_index
         link[L_NEXT_INDEX] = index + 1
         if tick == timing[T_INJECT_TICK]:
-            frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
+            _inject(timing, frame)
         if tick >= timing[T_TICKS] or control[K_STOP] != 0:
             stopping = True
         fault = pending_fault

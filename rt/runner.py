@@ -16,6 +16,7 @@ from dsp import histogram
 from rt import loop
 from dsp.clock import shrink_timer_slack
 from dsp.realtime import acquire_realtime
+from hil.plausibility import describe_refusal
 
 
 
@@ -79,7 +80,7 @@ class LoopRun:
         """Ask the loop to clear its latched safety fault at its next tick (the commands then ramp back from
         the offset). Returns the fault cleared as the summary lists it, or None if none was latched; the
         summary keeps it, marked ``cleared``."""
-        latched, tick, reason = safety.fault_info(self.setup.sf.state)
+        latched, tick, reason = fault_info(self.setup)
         if not latched:
             return None
         fault = {"tick": tick, "time_s": tick / self.setup.config.loop.rate_hz, "reason": reason, "cleared": True}
@@ -102,7 +103,7 @@ class LoopRun:
             "virtual_um": row[ri.virtual:ri.virtual + n] * 1e6, "true_um": row[ri.true:ri.true + n] * 1e6,
             "command_v": row[ri.command:ri.command + n],
             "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": s.counters[loop.C_MAX_COMPUTE] / 1e3,
-            "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": safety.fault_info(s.sf.state),
+            "overruns": int(s.counters[loop.C_OVERRUNS]), "fault": fault_info(s),
             "one_x": self.diagnosis.latest if self.diagnosis is not None else None,
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
             "link": self.setup.driver.counts() if self.setup.is_link else None,
@@ -120,7 +121,7 @@ class LoopRun:
             values["max"] = maximum / 1e3
             return values
 
-        latched, tick, reason = safety.fault_info(s.sf.state)
+        latched, tick, reason = fault_info(s)
         count = max(s.sums[loop.SUM_COUNT], 1.0)
         virtual, true, command = (np.sqrt(s.sums[group] / count) for group in loop.sum_groups(s.layout.n_actuators))
         actuators = {}
@@ -138,6 +139,7 @@ class LoopRun:
             "pace": {loop.PACE_FAST: "fast", loop.PACE_REALTIME: "realtime", loop.PACE_VIRTUAL: "virtual",
                      loop.PACE_LINK: "link"}[int(s.timing[loop.T_MODE])],
             "overruns": int(s.counters[loop.C_OVERRUNS]),
+            "samples_refused": int(s.counters[loop.C_REFUSED]),
             "max_consecutive_overruns": int(s.counters[loop.C_MAX_CONSECUTIVE]),
             "compute_time_us": stats(0, s.counters[loop.C_MAX_COMPUTE]),
             "lateness_us": None if s.is_link else stats(1, s.counters[loop.C_MAX_LATE]),
@@ -157,6 +159,17 @@ class LoopRun:
             "link": s.driver.summary() if s.is_link else None,
             "sim_unbalances": sim_unbalances(s.config),
         }
+
+
+def fault_info(setup):
+    """(latched, tick, reason) of a setup's safety state, the reason naming the input sample that latched it
+    (channel, value, its plausible range) where one did (dsp.safety.fault_input)."""
+    latched, tick, reason = safety.fault_info(setup.sf.state)
+    bad = safety.fault_input(setup.sf.state)
+    if bad is not None:
+        channel, value = bad
+        reason += ": " + describe_refusal(setup.rotor.spec, setup.driver.channels[channel], value)
+    return latched, tick, reason
 
 
 def run_against_daq(setup, daq):

@@ -39,9 +39,8 @@ from dsp import safety
 from dsp.borrow import borrowed
 from dsp.clock import monotonic_ns, sleep_until_ns
 from dsp.histogram import histogram_bin
-from rt.loop import (C_DONE, C_MAX_LATE, C_MODE, C_TICKS, K_STOP, T_INJECT_CHANNEL, T_INJECT_INF, T_INJECT_TICK,
-                     T_LINK_GIVE_UP_NS, T_LINK_WATCHDOG_NS, T_PERIOD, T_SPIN, T_TICKS, _record_compute, make_work,
-                     process_sample)
+from rt.loop import (C_DONE, C_MAX_LATE, C_MODE, C_TICKS, K_STOP, T_INJECT_TICK, T_LINK_GIVE_UP_NS,
+                     T_LINK_WATCHDOG_NS, T_PERIOD, T_SPIN, T_TICKS, _inject, _record_compute, make_work, process_sample)
 from rt.rings import publish
 
 
@@ -255,7 +254,7 @@ def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latenc
         began = monotonic_ns()
         tick = index - first_index
         if tick == timing[T_INJECT_TICK]:
-            frame[timing[T_INJECT_CHANNEL]] = np.inf if timing[T_INJECT_INF] != 0 else np.nan
+            _inject(timing, frame)
         if tick >= timing[T_TICKS] or control[K_STOP] != 0:
             stopping = True
         fault = pending_fault

@@ -159,20 +159,31 @@ def ten_seconds_at_8000():
     return cfg, run(cfg)[1], run(config(loop={"duration_s": 10.0, "ring_seconds": 10.5}, sim={"speed_rpm": 8000.0}))[1]
 
 
-@pytest.mark.parametrize("channel", ["current_2V_a", "angle_rad"])
-def test_after_a_nan_sample_and_a_clear_the_channel_recovers_and_fxlms_converges_again(ten_seconds_at_8000, channel):
-    """A DAQ glitch (one NaN sample: a stack current, which feeds the self-sensing chain, or the encoder angle,
-    which feeds FxLMS) while FxLMS acts: the fault latches in that tick and the commands go to the offset;
-    after the clear (0.1 s later) the self-sensed channel is finite and FxLMS cuts the 1X by 90 % again, as
-    in the run without the glitch."""
+# One bad sample of each kind that feeds the chain or the controllers: NaN, and finite values at 10x and 1e6x the
+# channel's plausible range (the IMS preset's [limits]: 0.9 A, 1050 V, 17700 rpm; the angle's one turn).
+GLITCHES = [("current_2V_a", np.nan), ("angle_rad", np.nan), ("current_2V_a", 9.0), ("current_2V_a", 0.9e6),
+            ("voltage_2V_v", 10_500.0), ("voltage_2V_v", -1.05e9), ("speed_rpm", 177_000.0), ("speed_rpm", 1.77e10),
+            ("angle_rad", 62.8), ("angle_rad", -6.28e6)]
+
+
+@pytest.mark.parametrize("channel, value", GLITCHES)
+def test_after_a_bad_sample_and_a_clear_the_channel_recovers_and_fxlms_converges_again(ten_seconds_at_8000, channel,
+                                                                                      value):
+    """A DAQ glitch (one bad sample: a stack voltage or current, which feed the self-sensing chain, the speed or
+    the encoder angle, which feed FxLMS) while FxLMS acts: the fault latches in that tick and the commands go to
+    the offset; after the clear (0.1 s later) the self-sensed channel is finite and FxLMS cuts the 1X by 90 %
+    again, as in the run without the glitch, its residual 1X within 5 % of that run's."""
     speed = 8000.0
     cfg, clean, passive = ten_seconds_at_8000
-    setup, glitched = run(cfg, inject_nan=(20_000, channel), clear_tick=21_000)
+    injection = {"inject_nan": (20_000, channel)} if np.isnan(value) else {"inject_value": (20_000, channel, value)}
+    setup, glitched = run(cfg, clear_tick=21_000, **injection)
     ri = setup.layout.ring
     virtual_2v, command = ri.virtual + 1, slice(ri.command, ri.command + 4)
     assert glitched[19_999, ri.safety_mode] == safety.MODE_RUN and glitched[20_000, ri.safety_mode] == safety.MODE_FAULT
-    recorded = ri.current + 1 if channel == "current_2V_a" else ri.angle
-    assert np.isnan(glitched[20_000, recorded])  # the recorded raw sample is the glitch itself
+    recorded = {"current_2V_a": ri.current + 1, "voltage_2V_v": ri.voltage + 1, "speed_rpm": ri.speed,
+                "angle_rad": ri.angle}[channel]
+    np.testing.assert_array_equal(glitched[20_000, recorded], value)  # the recorded raw sample is the glitch itself
+    assert setup.counters[loop.C_REFUSED] == 1
     assert np.all(np.abs(glitched[20_200:21_000, command] - 500.0) < 1e-9)  # at the offset until the clear
     assert np.all(np.isfinite(glitched[20_000:, virtual_2v]))  # the chain never took the NaN in
     assert glitched[21_000, ri.safety_mode] == safety.MODE_RUN and safety.fault_info(setup.sf.state)[0] is False
@@ -181,6 +192,8 @@ def test_after_a_nan_sample_and_a_clear_the_channel_recovers_and_fxlms_converges
         reduction = 1 - one_x(glitched[window], column, speed) / one_x(passive[window], column, speed)
         clean_reduction = 1 - one_x(clean[window], column, speed) / one_x(passive[window], column, speed)
         assert reduction >= 0.9 and abs(reduction - clean_reduction) <= 0.02, (column, reduction, clean_reduction)
+        residual, clean_residual = one_x(glitched[window], column, speed), one_x(clean[window], column, speed)
+        assert abs(residual - clean_residual) <= 0.05 * clean_residual, (column, residual, clean_residual)
     # the virtual displacement agrees with the true one as in the clean run
     agreement = one_x(glitched[window], virtual_2v, speed) / one_x(glitched[window], ri.true + 1, speed)
     clean_agreement = one_x(clean[window], virtual_2v, speed) / one_x(clean[window], ri.true + 1, speed)
@@ -194,7 +207,8 @@ def test_clear_fault_clears_a_latched_fault_and_the_summary_keeps_it_marked_clea
         time.sleep(0.01)
     cleared = running.clear_fault()
     running.wait(60)
-    assert cleared == {"tick": 2000, "time_s": 0.2, "reason": "non-finite input sample", "cleared": True}
+    assert cleared == {"tick": 2000, "time_s": 0.2, "reason": "non-finite input sample: current_2H_a = nan A",
+                       "cleared": True}
     summary = running.summary()
     assert summary["faults"] == [cleared]  # nothing latched at the end
     assert RunResult(summary=summary, reference={}, privileges={}).exit_status == 0

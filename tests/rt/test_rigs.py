@@ -56,7 +56,7 @@ def test_every_layout_follows_the_spec(rig):
                                      + tuple(f"true_stack_{a}_m" for a in actuators))
     assert tuple(setup.ring.columns[4:4 + n]) == tuple(f"virtual_{a}_m" for a in actuators)
     assert len(setup.ring.columns) == 4 + 6 * n + 2
-    assert setup.sums.shape == (1 + 3 * n,) and setup.sf.state.shape == (5 + n,)
+    assert setup.sums.shape == (1 + 3 * n,) and setup.sf.state.shape == (safety.OUTPUTS + n,)
 
 
 def test_adding_a_sensor_is_a_change_to_the_spec_only(rig, tmp_path):
@@ -148,7 +148,7 @@ def test_one_and_eight_actuators_run_with_ppf_and_fxlms(make, count, tmp_path):
     _, passive = run(config_for(path, **cfg))
     setup, active = run(config_for(path, controller={"mode": "ppf+fxlms", "fxlms_on_s": 0.5}, **cfg))
     ri = setup.layout.ring
-    assert ri.actuators == count and setup.sf.state.shape == (5 + count,)
+    assert ri.actuators == count and setup.sf.state.shape == (safety.OUTPUTS + count,)
     assert safety.fault_info(setup.sf.state)[0] is False
     window = slice(-10300, -300)
     for a in setup.fx.sensors:  # one rig: 'solo'; eight: the first plane's z and y stacks, in spec order

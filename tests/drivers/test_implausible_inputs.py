@@ -1,0 +1,118 @@
+"""One implausible sample over every link: a fault in that tick, the commands at the offset, the reason naming it.
+
+The sim's matrix of channels and sizes (10x and 1e6x each range, then FxLMS converging again after a clear)
+is tests/rt/test_loop.py's; here the same refusal over the real links, each with what its coding carries:
+a full-precision replay and shared memory carry any float64 (1000 A, 1e6 A arrive as written), CAN and serial
+carry 16-bit counts, so a DAQ's converter clips a spike to full scale, which the rig PC refuses as saturated.
+"""
+
+import h5py
+import numpy as np
+import pytest
+
+from dsp import safety
+from hil.daq import FaultPlan
+from hil.recording_file import open_recording
+from rt.build import build
+from rt.cli import main
+from rt.runner import run_against_daq
+from tests.drivers.link_helpers import can_setup, fake_daq_for, serial_config
+from tests.drivers.test_link_drivers import serial_pair
+from tests.drivers.test_replay import record
+from tests.drivers.test_shm_link import RATE_HZ, daq_for, shm_config, shm_path  # noqa: F401 - shm_path: fixture
+from tests.rt.test_loop import one_x
+
+OFFSET_V = 500.0
+# the IMS preset's [adc] current coding: 3e-5 A per count, full scale +32767 counts
+CURRENT_FULL_SCALE_A = 32767 * 3e-5
+
+
+def faulted_rows(setup, rows, fault_tick):
+    """The ring rows from the faulting tick to the stop ramp, by the DAQ's sample index."""
+    index = np.round(rows[:, 0] * setup.config.loop.rate_hz).astype(int)
+    after = rows[index >= fault_tick]
+    return after[after[:, setup.layout.ring.safety_mode] == safety.MODE_FAULT]
+
+
+def test_a_replayed_recording_with_one_current_sample_at_1000_a_faults_in_that_tick(tmp_path, capsys):
+    """The issue's case: one current_2H_a sample of 1000 A in a full-precision recording, PPF and FxLMS on."""
+    columns, ticks, _ = record(tmp_path / "sim.h5")
+    bad = ticks.copy()
+    bad[1200, columns.index("current_2H_a")] = 1000.0
+    with h5py.File(tmp_path / "sim.h5", "r") as source, h5py.File(tmp_path / "bad.h5", "w") as handle:
+        for key in ("rate_hz", "config"):
+            handle.attrs[key] = source.attrs[key]
+        handle.create_dataset("ticks", data=bad).attrs["columns"] = columns
+    status = main(["--driver", "replay", "--recording", str(tmp_path / "bad.h5"), "--replay-pace", "fast",
+                   "--controller", "ppf+fxlms", "--fxlms-on", "0.05", "--quiet", "--record",
+                   str(tmp_path / "replay.h5"), "--record-precision", "full"])
+    out = capsys.readouterr().out
+    assert status == 1
+    assert ("FAULT at tick 1200 (0.1200 s): input sample outside its plausible range: current_2H_a = 1000 A, "
+            "plausible -0.9..0.9 A ([limits])") in out
+    replayed = open_recording(tmp_path / "replay.h5")
+    rows = replayed.ticks()
+    mode, commands = rows[:, columns.index("safety_mode")], rows[:, columns.index("command_2H_v"):][:, :4]
+    assert mode[1199] == safety.MODE_RUN and mode[1200] == safety.MODE_FAULT
+    held = rows[(mode == safety.MODE_FAULT)]
+    assert np.all(np.abs(held[200:, columns.index("command_2H_v")] - OFFSET_V) < 1e-9)
+    assert np.all(np.isfinite(rows[1200:, columns.index("virtual_2H_m")]))  # the chain never took it in
+    assert commands.shape[1] == 4
+
+
+def link_run(cfg, daq, **build_options):
+    setup = build(cfg, **build_options)
+    run = run_against_daq(setup, daq)
+    rows, _ = setup.ring.reader().read()
+    return setup, rows, run.summary()
+
+
+@pytest.mark.parametrize("link", ["can-virtual", "serial-pty"])
+def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(link):
+    """A DAQ whose current input saw 1000 A: its converter clips to full scale (+32767 counts), and a saturated
+    count is no measurement: the rig PC faults at that very sample and holds the offset."""
+    block = 300 if link == "can-virtual" else 60  # well inside the 0.4 s run at either rate and block length
+    plan = FaultPlan(spike_at_block=block, spike_channel="current_2H_a", spike_value=1000.0)
+    controller = {"mode": "fxlms", "fxlms_on_s": 0.0, "fxlms_mu": 0.2}
+    if link == "can-virtual":
+        cfg = can_setup(loop={"duration_s": 0.4}, controller=controller)
+        daq = fake_daq_for(cfg, pace="lockstep", faults=plan)
+    else:
+        cfg, daq = serial_pair(plan, loop={"duration_s": 0.4}, controller=controller)
+    setup, rows, summary = link_run(cfg, daq)
+    spiked = block * daq.samples
+    assert daq.injected["spikes"] == 1 and daq.saturated >= 1
+    fault = summary["faults"][0]
+    assert fault["tick"] == spiked and not fault["cleared"]
+    assert f"current_2H_a = {CURRENT_FULL_SCALE_A:.6g} A, plausible -0.9..0.9 A ([limits])" in fault["reason"]
+    assert summary["samples_refused"] == 1
+    held = faulted_rows(setup, rows, spiked)
+    ri = setup.layout.ring
+    assert held.shape[0] > 100 and np.all(np.abs(held[100:, ri.command:ri.command + 4] - OFFSET_V) < 1e-9)
+
+
+def test_shared_memory_carries_1e6_a_as_written_and_after_a_clear_fxlms_converges_again(shm_path):  # noqa: F811
+    """Shared memory has no converter between the DAQ's float64 and the loop: 1e6 A arrives. Refused in its tick;
+    after a clear 0.1 s later the chain restarts and FxLMS's residual 1X is within 5 % of a run without it."""
+    cfg = shm_config(shm_path, 3.0, controller={"mode": "fxlms", "fxlms_on_s": 0.0})
+    clean_daq = daq_for(cfg, pace="lockstep")
+    clean_setup, clean, clean_summary = link_run(cfg, clean_daq)
+    spiked_at, cleared_at = 5000, 6000
+    plan = FaultPlan(spike_at_block=spiked_at, spike_channel="current_2H_a", spike_value=1e6)
+    setup, rows, summary = link_run(cfg, daq_for(cfg, pace="lockstep", faults=plan), clear_tick=cleared_at)
+    ri = setup.layout.ring
+    index = np.round(rows[:, 0] * RATE_HZ).astype(int)
+    assert summary["faults"] == []  # the test hook's clear (clear_tick) leaves nothing latched at the end
+    at = np.flatnonzero(index == spiked_at)[0]
+    assert rows[at - 1, ri.safety_mode] == safety.MODE_RUN
+    assert rows[at, ri.current] == 1e6 and rows[at, ri.safety_mode] == safety.MODE_FAULT
+    assert np.all(np.abs(rows[at + 200:np.flatnonzero(index == cleared_at)[0], ri.command:ri.command + 4]
+                         - OFFSET_V) < 1e-9)
+    assert clean_summary["faults"] == [] and summary["samples_refused"] == 1
+    window = slice(int(2.4 * RATE_HZ), int(2.9 * RATE_HZ))  # 1.8 s after the clear, before the stop ramp
+    clean_index = np.round(clean[:, 0] * RATE_HZ).astype(int)
+    for a in range(2):  # the FxLMS's actuators 2H and 2V, their strain gauges
+        residual = one_x(rows[(index >= window.start) & (index < window.stop)], ri.true + a, 8000.0)
+        clean_residual = one_x(clean[(clean_index >= window.start) & (clean_index < window.stop)], ri.true + a,
+                               8000.0)
+        assert abs(residual - clean_residual) <= 0.05 * clean_residual, (a, residual, clean_residual)
