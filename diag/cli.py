@@ -21,6 +21,7 @@ from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_points
 from hil.outputs import check_plot_output
 from hil.rig import model_rotor
+from dsp.pipes import quiet_on_closed_pipe
 
 
 def diagnose(case_path, reference_path, method="wls", candidates="rings", sensors="virtual", revolutions=16,
@@ -60,6 +61,7 @@ def plot(result, path):
     plt.close(fig)
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0].replace("``", ""),
                                 epilog="Exit status: 0 diagnosed, 2 bad input (one line naming the file or flag; "

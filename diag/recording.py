@@ -100,6 +100,7 @@ def _read_recording(path, columns, order="C"):
     (hil.recording_file.Recording.ticks)."""
     try:
         recording = open_recording(path)
+        recording.require_rows()
         if recording.config is None:
             raise RecordingError(f"{path}: not an rt-loop recording (no stored config)")
         config = parse_config(recording.config)

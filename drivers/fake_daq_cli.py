@@ -34,6 +34,7 @@ from drivers.fake_daq import can_daq, pty_daq
 from hil.daq import FaultPlan
 from hil.rig import model_rotor, plant_config, plant_rotor
 from hil.config import ConfigError, RigConfig, load_config
+from dsp.pipes import quiet_on_closed_pipe
 
 
 def parser():
@@ -128,6 +129,7 @@ def check_arguments(args):
                 raise ValueError(f"{flag} acts on --link {link} only; this DAQ uses --link {args.link}")
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     args = parser().parse_args(argv)
     try:

@@ -65,6 +65,7 @@ class ReplayDriver(LinkDriver):
     @staticmethod
     def _load(path, recorded):
         recording = open_recording(path)  # RecordingError (a ValueError) names what is wrong
+        recording.require_rows()
         columns, ticks, rate = recording.columns, recording.ticks(), recording.rate_hz
         recording.note_if_cut_short()
         missing = [name for name, _ in recorded if name not in columns]

@@ -27,6 +27,7 @@ from hil.rotor import RotorModel
 from hil.config import dump_toml
 from hil.spec import SpecError, parse_spec, read_spec
 from hil.spec_parameters import PARAMETERS, SpecParameterError, scale_spec_document
+from dsp.pipes import quiet_on_closed_pipe
 
 
 def _speeds(text):
@@ -228,6 +229,7 @@ def run(args, out):
             out.write(f"wrote {args.png}\n")
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     args = parser().parse_args(argv)
     try:

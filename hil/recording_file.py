@@ -604,6 +604,14 @@ class Recording:
         if not self.complete:
             print(f"note: {self.path}: {self.describe_end()}", file=sys.stderr if out is None else out)
 
+    def require_rows(self):
+        """RecordingError when the recording holds no row (its run was killed before its first flush): every
+        reader refuses it in one line instead of failing on an empty array."""
+        if self.rows == 0:
+            raise RecordingError(f"{self.path}: the recording holds no rows, nothing to read"
+                                 + ("" if self.complete else " (its run was stopped before its first flush, within "
+                                                             "its first second: killed?)"))
+
     def describe_end(self):
         """One line on how the recording ended, for the tools that read it."""
         if self.complete:

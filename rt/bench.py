@@ -48,6 +48,7 @@ from rt.diagnosis_worker import DiagnosisWorker
 from rt.markdown import write_section
 from dsp.realtime import acquire_realtime, loop_cpu
 from rt.runner import LoopRun
+from dsp.pipes import quiet_on_closed_pipe
 
 BEGIN, END = "<!-- rt-bench:begin -->", "<!-- rt-bench:end -->"
 PARTS_BEGIN, PARTS_END = "<!-- rt-bench-parts:begin -->", "<!-- rt-bench-parts:end -->"
@@ -220,6 +221,7 @@ def markdown(result, command):
     ])
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="rt-bench", description=__doc__.splitlines()[0].replace("``", ""),
                                      epilog="Exit status: 0 measured (and written), 2 bad input (one line, "

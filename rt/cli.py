@@ -31,8 +31,10 @@ from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, ExcitationSection, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
 from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
+from hil.rig import check_speed_program
 from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
 from rt.runner import sim_unbalances
+from dsp.pipes import quiet_on_closed_pipe
 
 
 _CHIRP = ExcitationSection()  # the --excite help states its defaults from the section itself
@@ -167,6 +169,7 @@ def recording_span(path):
 
     try:
         recording = open_recording(path)
+        recording.require_rows()
         mode = recording.column("safety_mode")
     except RecordingError as error:
         raise ConfigError(f"--recording: {error}") from None
@@ -206,6 +209,31 @@ def check_combination(args, config):
         raise ConfigError("--excite-actuators needs an excitation: give --excite (or [excitation].kind)")
     if args.dwell is not None and not config.sim.steps_rpm:
         raise ConfigError("--dwell is the time at each of --steps-rpm, and the run has no steps")
+
+
+def check_flag_values(args):
+    """ConfigError naming a numeric flag whose value no run can have (before the config, which would name its
+    field instead of the flag)."""
+    for flag, value in (("--rate", args.rate), ("--duration", args.duration), ("--watchdog-ms", args.watchdog_ms),
+                        ("--dwell", args.dwell)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{flag} must be a finite number > 0, got {value:g}")
+    for flag, value in (("--speed-rpm", args.speed_rpm), ("--fxlms-on", args.fxlms_on)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"{flag} must be a finite number >= 0, got {value:g}")
+
+
+def check_speed_flags(args, config):
+    """The sim's speed program inside the rig's operating range (hil.rig.check_speed_program), the refusal naming
+    the flag that set it (--speed-rpm, --ramp-rpm or --steps-rpm) where one did."""
+    try:
+        check_speed_program(config)
+    except ConfigError as error:
+        given = [flag for flag, value in (("--speed-rpm", args.speed_rpm), ("--ramp-rpm", args.ramp_rpm),
+                                          ("--steps-rpm", args.steps_rpm)) if value is not None]
+        if not given:
+            raise
+        raise ConfigError(f"{given[0]}: {str(error).removeprefix('[sim]: ')}") from None
 
 
 def check_same_files(args, config):
@@ -381,6 +409,7 @@ def print_summary(summary, out):
                   + (" (cleared during the run)" if fault.get("cleared") else "") + "\n")
 
 
+@quiet_on_closed_pipe
 def main(argv=None, restore_signals=True):
     """rt-loop: flags into a config (:func:`configure`), one :class:`rt.session.Session`, the summary printed.
 
@@ -460,8 +489,10 @@ def _say(text):
 def _run(args, handlers):
     try:
         check_outputs(args)
+        check_flag_values(args)
         config = configure(args)
         check_combination(args, config)
+        check_speed_flags(args, config)
         check_same_files(args, config)
         if args.record and (args.record_precision or "compact") == "compact":
             check_compact_duration(config)

@@ -34,6 +34,7 @@ from hil.presets import resolve_spec
 from hil.rig import controller_channels, model_rotor
 from hil.spec import read_spec
 from rt.identify_all import run_all
+from dsp.pipes import quiet_on_closed_pipe
 
 FLAG_FRACTION = 0.5  # an FRF coherent in less of its excited band than this is flagged
 
@@ -405,6 +406,7 @@ def check_outputs(args):
         check_plot_output(args.plot)
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     args = parser().parse_args(argv)
     try:

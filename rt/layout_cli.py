@@ -32,6 +32,7 @@ from drivers.wire import WireError
 from hil.layout import RigLayout
 from hil.rig import load_rotor
 from hil.config import DEFAULT_SPEC, ConfigError, RigConfig, load_config
+from dsp.pipes import quiet_on_closed_pipe
 
 
 def parser():
@@ -150,6 +151,7 @@ def print_text(info, out):
                   f"{link['budget']}\n")
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     args = parser().parse_args(argv)
     try:

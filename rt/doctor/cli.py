@@ -25,6 +25,7 @@ import sys
 from rt.doctor import cache, cpu as cpu_checks, devices, privileges
 from rt.doctor.host import Host, format_cpu_list
 from rt.doctor.report import FAIL, WARN, Finding, text, worst
+from dsp.pipes import quiet_on_closed_pipe
 
 WATCHDOG_S = 0.1  # the links' default watchdog_ms: a stall longer than it latches a link fault
 
@@ -114,6 +115,7 @@ def run_checks(host, loop_cpu, rate_hz, stall_s=0.0):
     return findings
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     args = parser().parse_args(argv)
     allowed = sorted(os.sched_getaffinity(0))

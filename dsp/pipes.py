@@ -1,0 +1,34 @@
+"""Every command's output piped into a reader that stops early (``rt-doctor --json | head``) ends quietly.
+
+Python turns the closed pipe into a BrokenPipeError traceback, at the write or again when the interpreter
+flushes stdout on its way out. :func:`quiet_on_closed_pipe` wraps a command's ``main``: on a closed stdout it
+points stdout at /dev/null (so the last flush has somewhere to go) and returns :data:`EXIT_CLOSED_PIPE`,
+the status a shell reports for a process ended by SIGPIPE. It lives here, in the lowest layer, because the
+commands of every layer use it.
+"""
+
+import functools
+import os
+import sys
+
+EXIT_CLOSED_PIPE = 141  # 128 + SIGPIPE
+
+
+def quiet_on_closed_pipe(main):
+    """``main`` (any signature) that returns :data:`EXIT_CLOSED_PIPE` instead of raising on a closed stdout."""
+
+    @functools.wraps(main)
+    def wrapped(*args, **kwargs):
+        try:
+            status = main(*args, **kwargs)
+            sys.stdout.flush()
+            return status
+        except BrokenPipeError:
+            try:
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, sys.stdout.fileno())
+            except (OSError, ValueError):  # no stdout descriptor at all: nothing left to flush into
+                pass
+            return EXIT_CLOSED_PIPE
+
+    return wrapped
