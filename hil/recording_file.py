@@ -64,6 +64,10 @@ READABLE_FORMATS = ("rotorsense-recording-1", "rotorsense-recording-2", FORMAT)
 PARTS_SUFFIX = ".parts"
 CHUNK_ROWS = 16384  # 1.6 s at 10 kHz: smaller and faster to read than 4096 rows (BENCHMARKS.md, "Recording")
 LOCK_NAME = ".lock"
+# Disk space held for the last index: a writer whose disk fills releases it and writes an index that says
+# why the recording stopped early (a full disk), instead of leaving one a reader takes for a killed run.
+RESERVE_NAME = ".reserve"
+RESERVE_BYTES = 1 << 20
 GROUP_SIZE = 64  # entries per group file of the index's hierarchy
 SMALL_PART_ROWS = 2048  # a part of at most this many rows is read whole, not a column at a time
 DEFLATE_LEVEL = 1  # zlib's level: 4 saves 10 % more, read 1.5x slower (tools/bench_recording.py --storage)
@@ -101,6 +105,36 @@ def decode_counts(counts, scales, offsets, out=None):
     return values
 
 
+DIGEST_ATTR = "index_sha256"
+
+
+def _canonical(value):
+    """Bytes of an HDF5 attribute or dataset value that do not depend on how h5py hands it back (a list of
+    str written comes back an object array; a Python int a numpy int64)."""
+    array = np.asarray(value)
+    if array.dtype.kind in "OUS":
+        items = [x.decode() if isinstance(x, bytes) else str(x) for x in array.ravel()]
+        return b"s" + repr(array.shape).encode() + "\x1f".join(items).encode()
+    return array.dtype.str.encode() + repr(array.shape).encode() + np.ascontiguousarray(array).tobytes()
+
+
+def index_digest(handle):
+    """SHA-256 (hex) of an index's contents as a reader sees them: every root attribute but the digest, /ticks'
+    attributes and shape, /gaps and /part_rows. Stored as the index's ``index_sha256``: a flipped byte anywhere
+    in them (the rig description, the config, the codings) reads as a damaged index, never as other data."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for where, attrs in (("/", handle.attrs), ("/ticks", handle["ticks"].attrs)):
+        for key in sorted(k for k in attrs.keys() if k != DIGEST_ATTR):
+            digest.update(f"{where}:{key}=".encode() + _canonical(attrs[key]) + b";")
+    digest.update(repr(handle["ticks"].shape).encode())
+    for name in ("gaps", "part_rows"):
+        if name in handle:
+            digest.update(name.encode() + _canonical(handle[name][...]))
+    return digest.hexdigest()
+
+
 class RecordingError(ValueError):
     """A recording that cannot be written or read as asked; the message names the file and the reason."""
 
@@ -112,7 +146,27 @@ def recording_exists(path):
     folder = parts_folder(path)
     if path.exists():
         return True
-    return folder.is_dir() and any(p.name != LOCK_NAME and not p.name.endswith(".tmp") for p in folder.iterdir())
+    return folder.is_dir() and any(p.name not in (LOCK_NAME, RESERVE_NAME) and not p.name.endswith(".tmp")
+                                   for p in folder.iterdir())
+
+
+def being_recorded(path):
+    """True while a writer (this process or another) holds the recording's lock: a check a command makes before
+    its preparation, so a second writer is refused at once (the writer itself refuses it again, atomically)."""
+    lock = parts_folder(path) / LOCK_NAME
+    try:
+        handle = os.open(lock, os.O_RDONLY)
+    except OSError:
+        return False  # no lock file: nobody has ever held it
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as error:
+        return error.errno in (errno.EWOULDBLOCK, errno.EAGAIN)
+    else:
+        fcntl.flock(handle, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(handle)
 
 
 def parts_folder(path):
@@ -200,17 +254,48 @@ class RecordingWriter:
             self.rows_lost = 0
             self.data_bytes = 0  # of the parts and group files written
             self.index_bytes = 0
+            self.stopped_early = ""  # why the writer failed (fail()), stored in the last index
+            self._reserve()
             self._write_index(complete=False, summary=None)  # readable from the start
         except BaseException as error:
             self.closed = True
             if not existed:  # an index this writer renamed into place before failing goes too
                 self.path.unlink(missing_ok=True)
             self._release(remove_folder=made_folder)
+            if isinstance(error, OSError) and error.errno == errno.ENOSPC:
+                raise RecordingError(f"--record {self.path}: the disk is full (no room for its index and the "
+                                     f"{RESERVE_BYTES >> 20} MiB held for its last one)") from None
             if isinstance(error, OSError):
                 raise RecordingError(f"--record {self.path}: cannot write there: {error}") from None
             raise
 
+    def _reserve(self):
+        """Allocate :data:`RESERVE_BYTES` on the disk for the last index (OSError ENOSPC when there is no room)."""
+        fd = os.open(self.parts / RESERVE_NAME, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            os.posix_fallocate(fd, 0, RESERVE_BYTES)
+        except OSError:
+            os.close(fd)
+            (self.parts / RESERVE_NAME).unlink(missing_ok=True)
+            raise
+        os.close(fd)
+
+    def fail(self, error):
+        """The recording cannot go on (``error``, an exception: a full disk, a failing one): release the disk space
+        held for it, write a last index saying why (``stopped_early``; best effort) and release the lock."""
+        if self.closed:
+            return
+        self.pending = []
+        full = isinstance(error, OSError) and error.errno == errno.ENOSPC
+        self.stopped_early = ("the disk filled (No space left on device)" if full else
+                              f"{type(error).__name__}: {error}")
+        (self.parts / RESERVE_NAME).unlink(missing_ok=True)
+        with contextlib.suppress(Exception):  # the disk may refuse even this; the last index flushed then stays
+            self._write_index(complete=False, summary=None)
+        self.abandon()
+
     def _release(self, remove_folder=False):
+        (self.parts / RESERVE_NAME).unlink(missing_ok=True)
         fcntl.flock(self._lock, fcntl.LOCK_UN)
         os.close(self._lock)
         if remove_folder:
@@ -397,6 +482,9 @@ class RecordingWriter:
             handle.attrs["saturated"] = self.saturated
             handle.attrs["complete"] = bool(complete)
             handle.attrs["summary"] = json.dumps(summary if summary is not None else {})
+            if self.stopped_early:
+                handle.attrs["stopped_early"] = self.stopped_early
+            handle.attrs[DIGEST_ATTR] = index_digest(handle)  # last: over everything above
 
         self.index_bytes = self._write_atomically(self.path, write, temporary=self.parts / "index.h5.tmp")
         self.rows_written = total  # what a reader sees now
@@ -454,11 +542,21 @@ class Recording:
         if self.format not in READABLE_FORMATS:
             raise RecordingError(f"{self.path}: written in {self.format!r}, which this rotorsense cannot read "
                                  f"(it reads {', '.join(READABLE_FORMATS)}): a newer build made it")
+        if DIGEST_ATTR in handle.attrs:  # written by every writer since the digest came (older indexes have none)
+            try:
+                intact = str(handle.attrs[DIGEST_ATTR]) == index_digest(handle)
+            except (OSError, KeyError, TypeError, ValueError):
+                intact = False
+            if not intact:
+                raise RecordingError(f"{self.path}: a damaged index: its checksum ({DIGEST_ATTR}) does not match "
+                                     "its contents, so the file changed after it was written; its parts folder may "
+                                     "be intact, but this index cannot be trusted")
         self.columns = [c.decode() if isinstance(c, bytes) else str(c) for c in ticks.attrs["columns"]]
         self.units = [u.decode() if isinstance(u, bytes) else str(u) for u in ticks.attrs.get("units", [])]
         self.rate_hz = float(handle.attrs["rate_hz"])
         self.config = json.loads(handle.attrs["config"]) if "config" in handle.attrs else None
         self.summary = json.loads(handle.attrs.get("summary", "{}"))
+        self.stopped_early = str(handle.attrs.get("stopped_early", ""))  # why its writer stopped, if it failed
         self.gaps = handle["gaps"][...].astype(np.int64).reshape(-1, 2) if "gaps" in handle else np.zeros((0, 2),
                                                                                                           np.int64)
         self.rows = int(ticks.shape[0])
@@ -608,14 +706,16 @@ class Recording:
         """RecordingError when the recording holds no row (its run was killed before its first flush): every
         reader refuses it in one line instead of failing on an empty array."""
         if self.rows == 0:
-            raise RecordingError(f"{self.path}: the recording holds no rows, nothing to read"
-                                 + ("" if self.complete else " (its run was stopped before its first flush, within "
-                                                             "its first second: killed?)"))
+            why = ("" if self.complete else f" ({self.stopped_early})" if self.stopped_early else
+                   " (its run was stopped before its first flush, within its first second: killed?)")
+            raise RecordingError(f"{self.path}: the recording holds no rows, nothing to read{why}")
 
     def describe_end(self):
         """One line on how the recording ended, for the tools that read it."""
         if self.complete:
             return f"{self.rows} rows, complete"
+        if self.stopped_early:
+            return f"{self.rows} rows; the recording stopped early ({self.stopped_early}), its run went on"
         return (f"{self.rows} rows; the run did not end cleanly (killed?): its last flush interval (<= 1 s of "
                 "wall time) and its summary are missing")
 

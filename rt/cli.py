@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -30,7 +31,8 @@ from pathlib import Path
 from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, ExcitationSection, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
-from hil.recording_file import RecordingError, open_recording, parts_folder, recording_exists
+from hil.recording_file import (RESERVE_BYTES, RecordingError, being_recorded, open_recording, parts_folder,
+                                recording_exists)
 from hil.rig import check_speed_program
 from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
 from rt.runner import sim_unbalances
@@ -263,6 +265,13 @@ def check_outputs(args):
             raise RecordingError(f"{flag} applies to --record only, and no --record was given")
     if args.record:  # checked again, with the lock taken, when the recorder opens it
         check_output_path(args.record, "--record")
+        folder = Path(args.record).resolve().parent
+        if folder.is_dir() and shutil.disk_usage(folder).free < RESERVE_BYTES:
+            raise RecordingError(f"--record {args.record}: the disk is full ({shutil.disk_usage(folder).free} "
+                                 f"bytes free, a recording holds {RESERVE_BYTES >> 20} MiB for its last index)")
+        if being_recorded(args.record):
+            raise RecordingError(f"--record {args.record}: another process is recording to it (not even --overwrite "
+                                 "replaces a recording being made)")
         if not args.overwrite and recording_exists(args.record):
             raise RecordingError(f"--record {args.record}: a recording is there already, or being recorded "
                                  "(--overwrite replaces one that no process is recording)")

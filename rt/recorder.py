@@ -115,7 +115,7 @@ class Recorder:
 
     def _give_up(self, error):
         self.error = error
-        self.writer.abandon()
+        self.writer.fail(error)  # its last index says why (a full disk), not left for a killed run
 
     def _discard(self):
         rows, _ = self.reader.read()  # rows the ring lapped are in reader.lost already

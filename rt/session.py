@@ -182,7 +182,7 @@ class Session:
             error = self.recorder.error
             writer = self.recorder.writer
             summary["recording"] = {"file": str(self.record), "rows": written, "rows_lost": lost,
-                                    "error": None if error is None else f"{type(error).__name__}: {error}",
+                                    "error": None if error is None else writer.stopped_early,
                                     "rows_not_recorded": self.recorder.rows_not_recorded,
                                     "precision": self.record_precision, "bytes": writer.bytes_on_disk,
                                     "values_saturated": int(writer.saturated.sum())}

@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from hil.recording_file import FORMAT, RecordingError, RecordingWriter, open_recording, parts_folder
+from hil.recording_file import FORMAT, RecordingError, RecordingWriter, being_recorded, open_recording, parts_folder
 
 COLUMNS = ["time_s", "speed_rpm", "value"]
 RATE_HZ = 10_000.0
@@ -218,7 +218,7 @@ def test_a_writer_that_cannot_write_its_first_index_releases_the_lock_and_its_fo
 
     with monkeypatch.context() as patched:
         patched.setattr(recording_file.os, "write", full)
-        with pytest.raises(RecordingError, match="cannot write there: .*No space left on device"):
+        with pytest.raises(RecordingError, match="the disk is full"):
             writer(tmp_path / "run.h5")
     assert list(tmp_path.iterdir()) == []  # nothing left behind, so nothing blocks the next try
     writer(tmp_path / "run.h5").finish({})
@@ -435,3 +435,86 @@ def test_a_column_asked_for_twice_comes_back_twice(tmp_path, parts, rows_each):
     back = open_recording(path).ticks(["value", "value", "time_s"])
     expected = rows(0, parts * rows_each)
     np.testing.assert_array_equal(back, expected[:, [2, 2, 0]])
+
+
+@pytest.mark.parametrize("field", ["rig_description", "config", "columns"])
+def test_an_index_with_16_bytes_flipped_is_named_damaged_never_read_as_other_data(tmp_path, field):
+    """Sixteen bytes flipped inside one of the index's attributes (the rig description, the config, the
+    column names): the reader names the index damaged instead of reading a changed spec or other columns."""
+    path = tmp_path / "run.h5"
+    description = json.dumps({"model_spec": "[rotor]\nname = 'a rig of ours, described at length'\n" + "#\n" * 40,
+                              "plant_spec": "[rotor]\nname = 'its plant'\n"})
+    config = json.dumps({"loop": {"rate_hz": RATE_HZ, "comment": "a config long enough to flip inside"}})
+    w = RecordingWriter(path, ["time_s", "speed_rpm", "value_of_the_run"], ["s", "rpm", "1"],
+                        {"config": config, "rate_hz": RATE_HZ, "rig_description": description})
+    w.append(rows(0, 100))
+    w.finish({})
+    assert open_recording(path).rig_description == json.loads(description)  # intact: reads
+    marker = {"rig_description": b"described at length", "config": b"long enough to flip",
+              "columns": b"value_of_the_run"}[field]
+    data = bytearray(path.read_bytes())
+    at = data.find(marker)
+    assert at > 0 and data.find(marker, at + 1) < 0  # the text is stored once: the flip lands in that attribute
+    data[at:at + 16] = bytes(b ^ 0xFF for b in data[at:at + 16])
+    path.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="a damaged index: its checksum"):
+        open_recording(path)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 1.5 MiB tmpfs (root only: skipped where mounting is not allowed), unmounted after the test."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    made = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1536k", "tmpfs", str(mount)], capture_output=True)
+    if made.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {made.stderr.decode().strip()}")
+    yield mount
+    subprocess.run(["umount", str(mount)], check=True)
+
+
+def test_a_disk_that_fills_is_named_in_the_last_index_not_taken_for_a_killed_run(small_disk):
+    path = small_disk / "run.h5"
+    w = writer(path)
+    rng = np.random.default_rng(1)
+    written = 0
+    with pytest.raises(OSError) as full:
+        for _ in range(100):  # random float64 does not compress: a few parts fill the disk
+            chunk = rows(written, 5000)
+            chunk[:, 2] = rng.standard_normal(5000)
+            w.append(chunk)
+            w.flush()
+            written += 5000
+    assert full.value.errno == 28 and written > 0
+    w.fail(full.value)
+    recording = open_recording(path)
+    assert recording.rows == written and not recording.complete
+    assert recording.describe_end() == (f"{written} rows; the recording stopped early (the disk filled (No space "
+                                        "left on device)), its run went on")
+    assert sorted(p.name for p in parts_folder(path).iterdir() if not p.name.startswith("part-")) == [".lock"]
+
+
+def test_a_disk_without_room_for_the_last_index_is_refused_before_anything_is_written(small_disk):
+    (small_disk / "filler").write_bytes(b"\0" * (1024 * 1024))  # leaves less than the 1 MiB held for the index
+    with pytest.raises(RecordingError, match="the disk is full"):
+        writer(small_disk / "run.h5")
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+
+
+def test_being_recorded_sees_a_writer_in_another_process(tmp_path):
+    path = tmp_path / "run.h5"
+    assert not being_recorded(path)
+    script = ("import sys; sys.path.insert(0, sys.argv[2]);"
+              "from hil.recording_file import RecordingWriter;"
+              "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
+              "print('locked', flush=True); sys.stdin.read()")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    holder = subprocess.Popen([sys.executable, "-c", script, str(path), root], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert being_recorded(path)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not being_recorded(path)

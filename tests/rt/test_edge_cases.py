@@ -94,3 +94,22 @@ def test_output_piped_into_a_reader_that_stops_early_ends_quietly(argv):
     _, err = process.communicate(timeout=300)
     assert process.returncode == 141, err.decode()
     assert b"Traceback" not in err and b"BrokenPipeError" not in err
+
+
+def test_overwrite_of_a_recording_being_made_is_refused_before_the_preparation(tmp_path, capsys):
+    path = tmp_path / "run.h5"
+    script = ("import sys; sys.path.insert(0, sys.argv[2]);"
+              "from hil.recording_file import RecordingWriter;"
+              "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
+              "print('locked', flush=True); sys.stdin.read()")
+    holder = subprocess.Popen([sys.executable, "-c", script, str(path), str(ROOT)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        assert rt_loop(["--pace", "fast", "--duration", "0.1", "--record", str(path), "--overwrite"]) == 2
+    finally:
+        holder.kill()
+        holder.wait()
+    err = capsys.readouterr().err
+    assert err == (f"rt-loop: --record {path}: another process is recording to it (not even --overwrite replaces a "
+                   "recording being made)\n")
