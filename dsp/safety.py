@@ -59,9 +59,11 @@ MODE_FAULT = 1
 MODE_STOPPING = 2
 MODE_STOPPED = 3
 
-# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase, the input channel and
-# value that faulted (-1 and NaN: none)] + one output per actuator
-_LATCHED, _TICK, _REASON, _STALE, _STOP, _CHANNEL, _VALUE = range(7)
+# state vector layout: [latched, fault tick, fault reason, ticks since fresh, stop phase, detail a, detail b] + one
+# output per actuator. The details of the fault latched (-1 and NaN: none), by reason: a bad input sample: its frame
+# channel and value; stale input: the samples held in a row and the watchdog's count; no input from the link: the
+# silence (ns) and the longest the loop's own thread went without running meanwhile (ns: a host stall)
+_LATCHED, _TICK, _REASON, _STALE, _STOP, _DETAIL_A, _DETAIL_B = range(7)
 OUTPUTS = 7  # first output column of the state
 
 # rows of an input-limits array (3, channels): the plausible range [low, high] of each frame channel, and whether
@@ -111,8 +113,8 @@ class SafetyParams:
 def make_state(params, actuators):
     """Fresh safety state for ``actuators`` stacks: no fault, outputs at 0 V (the stacks start unpowered)."""
     state = np.zeros(OUTPUTS + int(actuators))
-    state[_CHANNEL] = -1.0
-    state[_VALUE] = np.nan
+    state[_DETAIL_A] = -1.0
+    state[_DETAIL_B] = np.nan
     return state
 
 
@@ -161,8 +163,8 @@ def reset_fault(state):
     state[_TICK] = 0.0
     state[_REASON] = 0.0
     state[_STALE] = 0.0
-    state[_CHANNEL] = -1.0
-    state[_VALUE] = np.nan
+    state[_DETAIL_A] = -1.0
+    state[_DETAIL_B] = np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -181,12 +183,13 @@ def is_latched(state):
 
 
 @njit(cache=True, nogil=True)
-def latch_input(state, tick, reason, channel, value):
-    """:func:`latch` for a bad input sample, keeping which frame ``channel`` (index) and ``value`` it was."""
+def latch_detail(state, tick, reason, a, b):
+    """:func:`latch` keeping the fault's two details (see the state layout: for a bad input sample its frame
+    channel index and value; for a link silence its length and the loop's longest stall meanwhile, ns)."""
     if state[_LATCHED] == 0.0:
         latch(state, tick, reason)
-        state[_CHANNEL] = channel
-        state[_VALUE] = value
+        state[_DETAIL_A] = a
+        state[_DETAIL_B] = b
 
 
 @njit(cache=True, nogil=True)
@@ -208,7 +211,7 @@ def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fa
     else:
         state[_STALE] += 1.0
         if state[_STALE] >= params.watchdog_ticks:
-            latch(state, tick, FAULT_STALE_INPUT)
+            latch_detail(state, tick, FAULT_STALE_INPUT, state[_STALE], params.watchdog_ticks)
     if not inputs_finite:
         latch(state, tick, FAULT_NON_FINITE_INPUT)
     if overrun_fault:
@@ -252,8 +255,9 @@ def fault_info(state):
     return bool(state[_LATCHED]), int(state[_TICK]), FAULT_NAMES[int(state[_REASON])]
 
 
-def fault_input(state):
-    """(frame channel index, value) of the input sample that latched the fault; None for any other fault."""
-    if not state[_LATCHED] or state[_CHANNEL] < 0:
+def fault_detail(state):
+    """(reason code, detail a, detail b) of the latched fault (the details by reason: the state layout); None when
+    none is latched or it has no details."""
+    if not state[_LATCHED] or state[_DETAIL_A] < 0:
         return None
-    return int(state[_CHANNEL]), float(state[_VALUE])
+    return int(state[_REASON]), float(state[_DETAIL_A]), float(state[_DETAIL_B])

@@ -299,17 +299,18 @@ class ExcitationSection:
 
 
 def _check_safety(self, where):
-    try:
-        SafetyParams(**dataclasses.asdict(self))
+    try:  # watchdog_ticks 0: derived from the link (link_watchdogs), so any value >= 1 stands in for the check
+        SafetyParams(**{**dataclasses.asdict(self), "watchdog_ticks": self.watchdog_ticks or 1})
     except ValueError as error:
         raise ConfigError(f"{where}.{error}") from None
 
 
 def _safety_section():
     """[safety] has the fields and defaults of dsp.safety.SafetyParams (one source of truth), minus the
-    rate, which is the loop's."""
-    fields = [(f.name, f.type, field(default=f.default)) for f in dataclasses.fields(SafetyParams)
-              if f.name != "rate_hz"]
+    rate, which is the loop's, and with ``watchdog_ticks`` 0 by default: derived from the link
+    (:func:`link_watchdogs`)."""
+    fields = [(f.name, f.type, field(default=0 if f.name == "watchdog_ticks" else f.default))
+              for f in dataclasses.fields(SafetyParams) if f.name != "rate_hz"]
     return dataclasses.make_dataclass("SafetySection", fields, namespace={"check": _check_safety}, frozen=True)
 
 
@@ -335,7 +336,7 @@ class DriverSection:
     shm_path: str = "/dev/shm/rotorsense"  # shm: the segment the DAQ process writes (docs/drivers.md)
     recording: str = ""  # replay: the HDF5 recording
     replay_pace: str = "original"  # replay: original | fast
-    watchdog_ms: float = 100.0  # can, serial, shm, replay: no input for this long -> link fault, safe state
+    watchdog_ms: float = 0.0  # can, serial, shm, replay: no input for this long -> link fault (0: link_watchdogs)
     give_up_s: float = 2.0  # after a link fault, no input for this long ends the run
     reconnect_s: float = 5.0  # serial: how long to try reopening a lost connection
     command_delay_ticks: int = 0  # samples from a command to the plant, for the secondary path (0: one block)
@@ -348,8 +349,8 @@ class DriverSection:
               f"got {self.samples_per_block}")
         _rule(self.replay_pace in ("original", "fast"),
               f"{where}.replay_pace must be original or fast, got {self.replay_pace!r}")
-        _rule(self.watchdog_ms > 0 and self.give_up_s > 0 and self.reconnect_s >= 0,
-              f"{where}.watchdog_ms and give_up_s must be > 0, reconnect_s >= 0")
+        _rule(self.watchdog_ms >= 0 and self.give_up_s > 0 and self.reconnect_s >= 0,
+              f"{where}.watchdog_ms must be >= 0 (0: derived from the link), give_up_s > 0, reconnect_s >= 0")
         _rule(self.command_delay_ticks >= 0, f"{where}.command_delay_ticks must be >= 0")
         if self.name == "replay":
             _rule(bool(self.recording), f"{where}.recording: the replay driver needs a recording")
@@ -382,6 +383,28 @@ class RigConfig:
         updated = dataclasses.replace(getattr(self, section), **changes)
         updated.check(f"[{section}]")
         return dataclasses.replace(self, **{section: updated})
+
+
+STALE_FLOOR_SAMPLES = 10  # the stale-input watchdog never trips on fewer held samples than this
+STALE_LOST_BLOCKS = 2  # ... nor on fewer lost blocks in a row than this (it trips on the next held sample)
+LINK_WATCHDOG_FLOOR_MS = 100.0  # the link watchdog never trips on a shorter silence than this
+LINK_WATCHDOG_BLOCKS = 20  # ... nor on fewer block periods
+
+
+def link_watchdogs(config, block_samples):
+    """(stale-input samples, link watchdog ms) of a run whose link carries ``block_samples`` samples per block.
+
+    Each is the config's where it sets one (``[safety].watchdog_ticks``, ``[driver].watchdog_ms``), else the
+    rule (docs/drivers.md, "Watchdogs"): the stale-input watchdog trips on the first held sample after
+    STALE_LOST_BLOCKS whole blocks lost in a row, and never below STALE_FLOOR_SAMPLES
+    (``max(10, 2 N + 1)``: 10 for one sample a block, 11 for serial's 5); the link watchdog on a silence of
+    LINK_WATCHDOG_BLOCKS block periods, never below LINK_WATCHDOG_FLOOR_MS (``max(100 ms, 20 N / rate)``).
+    """
+    samples = max(int(block_samples), 1)
+    stale = config.safety.watchdog_ticks or max(STALE_FLOOR_SAMPLES, STALE_LOST_BLOCKS * samples + 1)
+    link_ms = config.driver.watchdog_ms or max(LINK_WATCHDOG_FLOOR_MS,
+                                               LINK_WATCHDOG_BLOCKS * samples / config.loop.rate_hz * 1e3)
+    return int(stale), float(link_ms)
 
 
 def steps_duration_s(sim):

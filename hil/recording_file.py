@@ -129,7 +129,7 @@ def index_digest(handle):
         for key in sorted(k for k in attrs.keys() if k != DIGEST_ATTR):
             digest.update(f"{where}:{key}=".encode() + _canonical(attrs[key]) + b";")
     digest.update(repr(handle["ticks"].shape).encode())
-    for name in ("gaps", "part_rows"):
+    for name in ("gaps", "part_rows", "part_names"):
         if name in handle:
             digest.update(name.encode() + _canonical(handle[name][...]))
     return digest.hexdigest()
@@ -137,6 +137,13 @@ def index_digest(handle):
 
 class RecordingError(ValueError):
     """A recording that cannot be written or read as asked; the message names the file and the reason."""
+
+
+def _generation(name):
+    """The generation a part or group file's name belongs to: ``part-000001.h5`` 0, ``part-g3-000001.h5`` 3."""
+    rest = name.split("-", 1)[1] if "-" in name else ""
+    head = rest.split("-", 1)[0]
+    return int(head[1:]) if head.startswith("g") and head[1:].isdigit() else 0
 
 
 def recording_exists(path):
@@ -241,10 +248,21 @@ class RecordingWriter:
         try:
             if existed and not overwrite:
                 raise RecordingError(f"--record {self.path}: a recording is there already (--overwrite replaces it)")
-            for old in self.parts.iterdir():  # the lock is ours: what is left of an earlier recording goes
-                if old.is_file() and (old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp")):
+            # Replacing a recording, it stays whole until this one has its first part: new files take names of
+            # a generation the old one does not use, and the old files go only once the new index is in place.
+            # Otherwise what is in the folder (the leftovers of an unfinished one: the lock is ours) goes now.
+            self.replacing = [old for old in self.parts.iterdir() if old.is_file() and (
+                old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp"))]
+            generation = 0
+            if existed:
+                generation = 1 + max((_generation(old.name) for old in self.replacing), default=0)
+            else:
+                for old in self.replacing:
                     old.unlink()
+                self.replacing = []
+            self._infix = f"g{generation}-" if generation else ""
             self.part_rows = []
+            self.part_names = []
             self.levels = [[]]  # per level, the (file name, rows) not grouped yet: parts, then group files
             self.groups_written = {}
             self.gaps = []
@@ -256,7 +274,8 @@ class RecordingWriter:
             self.index_bytes = 0
             self.stopped_early = ""  # why the writer failed (fail()), stored in the last index
             self._reserve()
-            self._write_index(complete=False, summary=None)  # readable from the start
+            if not existed:
+                self._write_index(complete=False, summary=None)  # readable from the start
         except BaseException as error:
             self.closed = True
             if not existed:  # an index this writer renamed into place before failing goes too
@@ -290,8 +309,9 @@ class RecordingWriter:
         self.stopped_early = ("the disk filled (No space left on device)" if full else
                               f"{type(error).__name__}: {error}")
         (self.parts / RESERVE_NAME).unlink(missing_ok=True)
-        with contextlib.suppress(Exception):  # the disk may refuse even this; the last index flushed then stays
-            self._write_index(complete=False, summary=None)
+        if not self.replacing:  # (still replacing: the old recording stays whole)
+            with contextlib.suppress(Exception):  # the disk may refuse even this; the last index flushed stays
+                self._write_index(complete=False, summary=None)
         self.abandon()
 
     def _release(self, remove_folder=False):
@@ -325,13 +345,19 @@ class RecordingWriter:
             raise RecordingError(f"{self.path}: the writer is closed (finished, abandoned or failed)")
         if self.pending:
             rows = np.concatenate(self.pending)
-            name = self.parts / f"part-{len(self.part_rows):06d}.h5"
+            name = self.parts / f"part-{self._infix}{len(self.part_rows):06d}.h5"
             self.data_bytes += self._write_atomically(name, lambda f: self._part(f, rows))
             self.pending = []
             self.part_rows.append(rows.shape[0])
+            self.part_names.append(name.name)
             self.levels[0].append((name.name, rows.shape[0]))
             self._group()
+        if self.replacing and not self.part_rows:
+            return  # nothing of the new recording yet: the old one stays as it is
         self._write_index(complete=False, summary=None)
+        for old in self.replacing:  # the new index is in place: the recording it replaced goes
+            old.unlink(missing_ok=True)
+        self.replacing = []
 
     def finish(self, summary=None):
         """Flush, write the final index, release the lock. ``summary`` (the run's, stored as JSON): given, the
@@ -339,7 +365,8 @@ class RecordingWriter:
         if self.closed:
             return
         self.flush()
-        self._write_index(complete=summary is not None, summary=summary)
+        if not self.replacing:  # (a run that recorded no row leaves the recording it was to replace)
+            self._write_index(complete=summary is not None, summary=summary)
         self.closed = True
         self._release()
 
@@ -355,6 +382,11 @@ class RecordingWriter:
         if self.closed:
             return
         self.closed = True
+        if self.replacing:  # the recording it was to replace is still whole: only this writer's files go
+            for name in self.part_names + [n for level in self.levels for n, _ in level if n.startswith("group-")]:
+                (self.parts / name).unlink(missing_ok=True)
+            self._release()
+            return
         for old in self.parts.iterdir():
             if old.is_file() and (old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp")):
                 old.unlink()
@@ -454,7 +486,7 @@ class RecordingWriter:
             while len(self.levels[level]) >= GROUP_SIZE:
                 members = self.levels[level][:GROUP_SIZE]
                 number = self.groups_written.get(level, 0)
-                name = f"group-{level + 1}-{number:06d}.h5"
+                name = f"group-{self._infix}{level + 1}-{number:06d}.h5"
                 self.data_bytes += self._write_atomically(self.parts / name, lambda f: self._virtual_ticks(f, members))
                 # only once the group file is in place do its members leave the level
                 self.groups_written[level] = number + 1
@@ -465,6 +497,8 @@ class RecordingWriter:
             level += 1
 
     def _write_index(self, complete, summary):
+        import h5py
+
         total = sum(self.part_rows)
         entries = [entry for level in reversed(self.levels) for entry in level]  # the oldest (grouped) first
 
@@ -475,6 +509,8 @@ class RecordingWriter:
             self._describe_coding(ticks)
             handle.create_dataset("gaps", data=np.array(self.gaps, dtype=np.int64).reshape(-1, 2))
             handle.create_dataset("part_rows", data=np.array(self.part_rows, dtype=np.int64))
+            handle.create_dataset("part_names", data=np.array(self.part_names, dtype=object),
+                                  dtype=h5py.string_dtype())
             for key, value in self.attrs.items():
                 handle.attrs[key] = value
             handle.attrs["format"] = FORMAT
@@ -581,6 +617,9 @@ class Recording:
         if self.format != "rotorsense-recording-1":
             self.complete = bool(handle.attrs["complete"])
             self.part_rows = [int(r) for r in handle["part_rows"][...]]
+            names = handle["part_names"][...] if "part_names" in handle else None  # before: numbered from 0
+            self.part_names = ([n.decode() if isinstance(n, bytes) else str(n) for n in names] if names is not None
+                               else [f"part-{k:06d}.h5" for k in range(len(self.part_rows))])
         else:
             self.complete = bool(self.summary)
             self.part_rows = None
@@ -615,8 +654,8 @@ class Recording:
         out = np.empty((self.rows, len(indices)), order=order)
         folder = parts_folder(self.path)
         start = 0
-        for number, rows in enumerate(self.part_rows):
-            part = folder / f"part-{number:06d}.h5"
+        for name, rows in zip(self.part_names, self.part_rows):
+            part = folder / name
             where = self._where(start, start + rows)
             if not part.is_file():
                 raise RecordingError(f"{self.path}: its part {part.name} ({where}) is missing from {folder}")

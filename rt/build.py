@@ -20,7 +20,8 @@ from drivers import DriverError, driver_class
 from drivers.canbus import formats
 from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
-from hil.config import PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm
+from hil.config import (PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu, link_watchdogs,
+                        selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
 from hil.layout import RigLayout
 from hil.plausibility import frame_limits
 from hil.plant import stack_charge_c
@@ -187,6 +188,10 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     check_speed_program(config)  # before the FE model: it needs only the spec
     rotor = model_rotor(config)
     layout = rig_layout(rotor)
+    block = 1 if config.driver.name == "sim" else link_block_samples(config, rotor)
+    stale_samples, link_watchdog_ms = link_watchdogs(config, block)
+    # the run's config states the watchdogs it runs with (the drivers read them from it, the summary shows them)
+    config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
     if config.driver.name == "sim":
         driver = open_driver(config, plant_rotor(config, rotor), layout)
         plant, plant_state, frame = driver.kernel()
@@ -194,7 +199,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     else:
         driver = None  # opened last: its I/O threads start only once everything else is valid
         plant = plant_state = frame = None
-        delay_ticks = config.driver.command_delay_ticks or link_block_samples(config, rotor)
+        delay_ticks = config.driver.command_delay_ticks or block
 
     chains, ss_bank = self_sensing_bank(config, rotor)
     chain = chains[0]

@@ -200,7 +200,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         code = safety.screen_sample(limits, ch, frame[ch])
         if code != 0:
             if not refused:
-                safety.latch_input(safety_state, tick, code, ch, frame[ch])
+                safety.latch_detail(safety_state, tick, code, ch, frame[ch])
             refused = True
         elif ch == fi.speed:
             speed_angle[0] = frame[ch]
@@ -427,11 +427,15 @@ def _link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx
     stopping = False
     state_mode = safety.MODE_RUN
     waiting_since = monotonic_ns()
+    last_pass = waiting_since
+    longest_pause = np.int64(0)  # since the last sample: the longest this thread went between two passes
     pending_fault = 0
     link[L_STARTED] = 1  # the rx thread syncs to the newest block from now on (drivers.link)
     while True:
         if in_counter[0] == position:
             now = monotonic_ns()
+            longest_pause = max(longest_pause, now - last_pass)  # a pass should come every ~20 us: more is a stall
+            last_pass = now
             if control[K_STOP] != 0 or (first_index >= 0 and tick + 1 >= timing[T_TICKS]):
                 stopping = True  # a stop request, or the run's samples are all in (a replay's end)
             silent = now - waiting_since
@@ -451,7 +455,9 @@ def _link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx
                 pending_fault = safety.FAULT_LINK_TIMEOUT
             if pending_fault != 0:
                 # No sample to act on: latch now, so every command from the next sample on is safe.
-                safety.latch(sf.state, tick + 1 if first_index >= 0 else 0, pending_fault)
+                safety.latch_detail(sf.state, tick + 1 if first_index >= 0 else 0, pending_fault,
+                                    silent if pending_fault == safety.FAULT_LINK_TIMEOUT else -1.0,
+                                    longest_pause)
                 counters[C_MODE] = safety.MODE_FAULT
                 if stopping or silent > timing[T_LINK_GIVE_UP_NS]:
                     break
@@ -474,6 +480,8 @@ def _link_loop(in_data, in_counter, out_data, out_counter, link, lay, ss, pp, fx
         link[L_IN_CONSUMED] = position
         began = monotonic_ns()
         waiting_since = began
+        last_pass = began
+        longest_pause = 0
         if first_index < 0:
             first_index = index
         tick = index - first_index

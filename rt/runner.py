@@ -162,14 +162,37 @@ class LoopRun:
 
 
 def fault_info(setup):
-    """(latched, tick, reason) of a setup's safety state, the reason naming the input sample that latched it
-    (channel, value, its plausible range) where one did (dsp.safety.fault_input)."""
+    """(latched, tick, reason) of a setup's safety state, the reason with the fault's details (dsp.safety.
+    fault_detail): the input sample that latched it (channel, value, its plausible range), how long the stale input
+    or the link's silence lasted against its watchdog, and whether this host stalled the loop meanwhile."""
     latched, tick, reason = safety.fault_info(setup.sf.state)
-    bad = safety.fault_input(setup.sf.state)
-    if bad is not None:
-        channel, value = bad
-        reason += ": " + describe_refusal(setup.rotor.spec, setup.driver.channels[channel], value)
+    detail = safety.fault_detail(setup.sf.state)
+    if detail is not None:
+        reason += ": " + describe_detail(setup, *detail)
     return latched, tick, reason
+
+
+# a loop thread kept from running for more than this share of the link watchdog: the host stalled it
+HOST_STALL_SHARE = 0.5
+
+
+def describe_detail(setup, code, a, b):
+    """The words for a fault's details (dsp.safety.fault_detail: ``code`` and its two values)."""
+    if code in (safety.FAULT_NON_FINITE_INPUT, safety.FAULT_IMPLAUSIBLE_INPUT):
+        return describe_refusal(setup.rotor.spec, setup.driver.channels[int(a)], b)
+    rate = setup.config.loop.rate_hz
+    if code == safety.FAULT_STALE_INPUT:
+        return (f"{a:.0f} samples in a row lost ({a / rate * 1e3:.3g} ms at {rate:g} Hz), the stale-input "
+                f"watchdog's {b:.0f} ([safety].watchdog_ticks)")
+    if code == safety.FAULT_LINK_TIMEOUT:
+        watchdog_ns = float(setup.timing[loop.T_LINK_WATCHDOG_NS])
+        text = (f"{a / 1e6:.1f} ms without a sample, the link watchdog's {watchdog_ns / 1e6:.1f} ms "
+                f"([driver].watchdog_ms) exceeded by {(a - watchdog_ns) / 1e6:.1f} ms")
+        if b > HOST_STALL_SHARE * watchdog_ns:
+            return text + (f"; this host kept the loop's own thread from running for {b / 1e6:.1f} ms meanwhile: a "
+                           "host stall, not only the link (docs/deployment.md: real-time priority, isolated cores)")
+        return text + f"; the loop's thread ran meanwhile (its longest pause {b / 1e6:.2f} ms): the link went quiet"
+    return f"{a:g}, {b:g}"
 
 
 def run_against_daq(setup, daq):

@@ -115,9 +115,12 @@ def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latenc
     synced_ns = np.int64(-1)  # when the current sync chose its block: latency counts from then, not its write
     header[sl.H_READER_STATE] = sl.READER_RUNNING
     previous_ns = monotonic_ns()
+    longest_pause = np.int64(0)  # since the last fresh sample: the longest this thread went between two passes
+    pending_silent = np.int64(0)  # the silence behind a pending FAULT_LINK_TIMEOUT of a resync
     away = False
     while True:
         now = monotonic_ns()
+        longest_pause = max(longest_pause, now - previous_ns)
         # this process was away (stopped, descheduled) longer than the watchdog since the last pass: a slot's
         # stamp cannot tell when the ring was lapped meanwhile (the slot holds a newer block); kept until the
         # next read of the ring
@@ -161,6 +164,7 @@ def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latenc
                 synced_ns = now
                 if not stopping:
                     pending_fault = safety.FAULT_LINK_TIMEOUT
+                    pending_silent = now - waiting_since
             elif next_k > 0 and newest - next_k >= in_slots - 1:
                 lapped = newest - in_slots + 2  # the oldest slot still safe to read
                 reader[sr.R_OVERWRITTEN] += lapped - next_k
@@ -188,7 +192,8 @@ def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latenc
                 if silent > watchdog and pending_fault == 0 and not stopping:
                     pending_fault = safety.FAULT_LINK_TIMEOUT
                 if pending_fault != 0:
-                    safety.latch(sf.state, tick + 1, pending_fault)
+                    safety.latch_detail(sf.state, tick + 1, pending_fault,
+                                        silent if pending_fault == safety.FAULT_LINK_TIMEOUT else -1.0, longest_pause)
                     counters[C_MODE] = safety.MODE_FAULT
                     if stopping or ended or silent > timing[T_LINK_GIVE_UP_NS]:
                         reader[sr.R_ENDED] = sr.ENDED_STOP if stopping else (
@@ -258,7 +263,11 @@ def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latenc
         if tick >= timing[T_TICKS] or control[K_STOP] != 0:
             stopping = True
         fault = pending_fault
+        if fault == safety.FAULT_LINK_TIMEOUT:  # a resync after this process was away: the silence it saw
+            safety.latch_detail(sf.state, tick, fault, pending_silent, longest_pause)
         pending_fault = 0
+        if fresh:
+            longest_pause = 0
         state_mode = process_sample(frame, tick, fresh, fault, stopping, lay, ss, pp, fx, sf, timing, counters, sums,
                                     slots, excitation, control, work, out,
                                     ring_data[ring_counter[0] % ring_data.shape[0]])

@@ -1,6 +1,7 @@
 """The can and serial drivers against the fake DAQ: exact loss accounting, safe state, closed loop, budget."""
 
 import json
+import re
 import time
 
 import numpy as np
@@ -124,7 +125,12 @@ def test_a_stall_beyond_the_watchdog_latches_a_link_fault_and_the_time_axis_stay
                         driver={"watchdog_ms": 500.0})
     setup, rows, summary, daq = run_against(cfg, daq)
     fault = summary["faults"][0]
-    assert fault["reason"] == safety.FAULT_NAMES[safety.FAULT_LINK_TIMEOUT]
+    # the DAQ stalled, not this host: the loop's thread ran meanwhile (a loaded host may stall it too, so only the
+    # watchdog's numbers are asserted: the silence latched the moment it passed 500 ms)
+    found = re.fullmatch(r"no input from the link within the watchdog time: (\d+\.\d) ms without a sample, the link "
+                         r"watchdog's 500\.0 ms \(\[driver\]\.watchdog_ms\) exceeded by (\d+\.\d) ms; .*",
+                         fault["reason"])
+    assert found and float(found.group(1)) >= 500.0, fault["reason"]
     assert fault["tick"] == 300 * daq.samples  # latched while waiting, for the next sample expected
     index = np.round(rows[:, 0] * cfg.loop.rate_hz).astype(int)
     assert np.array_equal(np.diff(index), np.ones(index.size - 1))  # lockstep: the stall lost nothing

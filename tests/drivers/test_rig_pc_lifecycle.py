@@ -137,7 +137,8 @@ def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on
     summary = json.loads(summary_path.read_text())
     link = summary["link"]
     assert rig.returncode == 1, rig_err  # the latched fault
-    assert [fault["reason"] for fault in summary["faults"]] == ["no input from the link within the watchdog time"]
+    assert len(summary["faults"]) == 1
+    assert summary["faults"][0]["reason"].startswith("no input from the link within the watchdog time: ")
     start, *resyncs = link["sync_log"]
     # the stop's resync, and any other this loaded host caused (a receive stalled past 100 ms resyncs too)
     resync = max(resyncs, key=lambda sync: sync["samples_skipped"] + sync["samples_lost"])

@@ -2,6 +2,7 @@
 process here; tests/drivers/test_shm_processes.py runs them as two): closed-loop FxLMS as in the sim, every
 injected fault counted exactly, a stalled writer, and a second rig PC on the same DAQ."""
 
+import re
 import uuid
 from pathlib import Path
 
@@ -100,7 +101,10 @@ def test_a_stalled_writer_latches_the_link_fault_and_the_gap_is_counted(shm_path
     stalled = daq.injected["stalled_blocks"]
     assert 2800 <= stalled <= 3100  # 0.3 s of samples the DAQ never wrote (give or take this host's stalls)
     assert link["samples_lost"] == stalled and link["jumps"] == 1  # longer than the watchdog: one marked row
-    assert [f["reason"] for f in summary["faults"]] == ["no input from the link within the watchdog time"]
+    assert len(summary["faults"]) == 1
+    reason = summary["faults"][0]["reason"]
+    assert re.fullmatch(r"no input from the link within the watchdog time: \d+\.\d ms without a sample, the link "
+                        r"watchdog's 100\.0 ms \(\[driver\]\.watchdog_ms\) exceeded by \d+\.\d ms; .*", reason), reason
     assert summary["faults"][0]["tick"] <= 5000 + 0.11 * RATE_HZ
 
 

@@ -92,7 +92,9 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
     link = two["link"]
     first_index, last_index = link["first_sample"], link["next_sample"] - 1
     assert first_index > one["link"]["next_sample"]  # joined at the newest, after the DAQ streamed on alone
-    assert [f["reason"] for f in two["faults"]] == ["no input from the link within the watchdog time"]
+    assert len(two["faults"]) == 1
+    reason = two["faults"][0]["reason"]  # the rig PC was stopped: the fault says this host stalled it
+    assert reason.startswith("no input from the link within the watchdog time: ") and "a host stall" in reason, reason
     assert link["syncs"] == 2
     resync = link["sync_log"][1]
     skipped, unwritten = resync["samples_skipped"], resync["samples_lost"]

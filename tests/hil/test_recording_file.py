@@ -97,7 +97,36 @@ def test_an_existing_recording_needs_overwrite_and_is_then_replaced_whole(tmp_pa
     new.append(rows(0, 10))
     new.finish()
     assert open_recording(path).rows == 10
-    assert sorted(p.name for p in parts_folder(path).iterdir()) == [".lock", "part-000000.h5"]  # none of the old
+    # none of the old; the new parts are of the next generation (their names free while the old still stood)
+    assert sorted(p.name for p in parts_folder(path).iterdir()) == [".lock", "part-g1-000000.h5"]
+    again = writer(path, overwrite=True)  # and the one after: the generation after that
+    again.append(rows(0, 7))
+    again.finish({})
+    assert sorted(p.name for p in parts_folder(path).iterdir()) == [".lock", "part-g2-000000.h5"]
+    np.testing.assert_array_equal(open_recording(path).ticks(), rows(0, 7))
+
+
+def test_overwrite_keeps_the_old_recording_whole_until_the_new_one_has_its_first_part(tmp_path):
+    """A run told to --overwrite that is killed (here: its writer abandoned, as a killed process leaves it) or
+    that never starts (discarded) before its first flush leaves the old recording as it was, readable by our
+    reader and by plain h5py; its first part replaces the old one whole."""
+    path = recorded(tmp_path / "run.h5", 2, 100, summary={"old": True})
+    old = sorted(p.name for p in parts_folder(path).iterdir())
+    for end in ("abandon", "discard", "fail"):
+        new = writer(path, overwrite=True)
+        new.append(rows(0, 10))  # queued, not flushed: no part yet
+        getattr(new, end)(*((OSError(28, "No space left on device"),) if end == "fail" else ()))
+        assert sorted(p.name for p in parts_folder(path).iterdir()) == old, end
+        kept = open_recording(path)
+        assert kept.complete and kept.summary == {"old": True} and kept.rows == 200, end
+        with h5py.File(path, "r") as handle:  # the index's virtual dataset still maps the old parts
+            np.testing.assert_array_equal(handle["ticks"][...], rows(0, 200))
+    new = writer(path, overwrite=True)
+    new.append(rows(0, 10))
+    new.flush()  # the first part: from now on the recording is the new one
+    assert open_recording(path).rows == 10 and not open_recording(path).complete
+    assert sorted(p.name for p in parts_folder(path).iterdir()) == [".lock", ".reserve", "part-g1-000000.h5"]
+    new.finish({})
 
 
 @pytest.mark.parametrize("name,message", [
