@@ -20,7 +20,8 @@ SIGKILL or a power loss included, ``run.h5`` is a closed, consistent HDF5 file
 that plain h5py and any HDF5 tool open, holding every part flushed before:
 all but the last flush interval (1 s) of ticks. ``complete`` is true only
 after a clean end (the summary stored); a recording without it was cut short,
-and :func:`open_recording` says so. Move or copy both together.
+and :func:`open_recording` says so. Move both together (``mv run.h5 run.h5.parts DEST/``);
+rename with hil.recording_move (``rt-recording mv``), since the index names its folder.
 
 A writer holds an exclusive ``flock`` on ``run.h5.parts/.lock`` for its whole
 life (the lock dies with the process; the file itself means nothing, so a

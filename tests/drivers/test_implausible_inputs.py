@@ -93,11 +93,12 @@ def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(lin
 
 def test_shared_memory_carries_1e6_a_as_written_and_after_a_clear_fxlms_converges_again(shm_path):  # noqa: F811
     """Shared memory has no converter between the DAQ's float64 and the loop: 1e6 A arrives. Refused in its tick;
-    after a clear 0.1 s later the chain restarts and FxLMS's residual 1X is within 5 % of a run without it."""
-    cfg = shm_config(shm_path, 3.0, controller={"mode": "fxlms", "fxlms_on_s": 0.0})
+    after a clear 0.1 s later the chain restarts from rest and FxLMS converges again: its residual 1X at the end
+    of the run within 5 % of the undisturbed run's."""
+    cfg = shm_config(shm_path, 6.1, controller={"mode": "fxlms", "fxlms_on_s": 0.0}, loop={"ring_seconds": 6.5})
     clean_daq = daq_for(cfg, pace="lockstep")
     clean_setup, clean, clean_summary = link_run(cfg, clean_daq)
-    spiked_at, cleared_at = 5000, 6000
+    spiked_at, cleared_at = 300, 1300
     plan = FaultPlan(spike_at_block=spiked_at, spike_channel="current_2H_a", spike_value=1e6)
     setup, rows, summary = link_run(cfg, daq_for(cfg, pace="lockstep", faults=plan), clear_tick=cleared_at)
     ri = setup.layout.ring
@@ -109,10 +110,10 @@ def test_shared_memory_carries_1e6_a_as_written_and_after_a_clear_fxlms_converge
     assert np.all(np.abs(rows[at + 200:np.flatnonzero(index == cleared_at)[0], ri.command:ri.command + 4]
                          - OFFSET_V) < 1e-9)
     assert clean_summary["faults"] == [] and summary["samples_refused"] == 1
-    window = slice(int(2.4 * RATE_HZ), int(2.9 * RATE_HZ))  # 1.8 s after the clear, before the stop ramp
+    # the last second before the stop ramp in both: FxLMS has adapted from rest for 6 s in the undisturbed run and
+    # for 5.87 s since the clear (which zeroes its weights) in the spiked one; the DAQ's seeded noise is the same
     clean_index = np.round(clean[:, 0] * RATE_HZ).astype(int)
     for a in range(2):  # the FxLMS's actuators 2H and 2V, their strain gauges
-        residual = one_x(rows[(index >= window.start) & (index < window.stop)], ri.true + a, 8000.0)
-        clean_residual = one_x(clean[(clean_index >= window.start) & (clean_index < window.stop)], ri.true + a,
-                               8000.0)
+        residual = one_x(rows[(index >= 50_000) & (index < 60_000)], ri.true + a, 8000.0)
+        clean_residual = one_x(clean[(clean_index >= 50_000) & (clean_index < 60_000)], ri.true + a, 8000.0)
         assert abs(residual - clean_residual) <= 0.05 * clean_residual, (a, residual, clean_residual)
