@@ -86,6 +86,8 @@ def main(argv=None):
     try:
         if args.plot:
             check_plot_output(args.plot)  # before the work, not after it
+        if args.revolutions < 1:
+            raise ValueError(f"--revolutions must be >= 1, got {args.revolutions}")
         print("rt-diag: reading both recordings and taking the 1X phasors (the first run compiles the "
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,

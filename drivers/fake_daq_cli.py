@@ -57,8 +57,8 @@ def parser():
     p.add_argument("--shm-path", metavar="PATH", help="shm: the segment to create (default /dev/shm/rotorsense; one "
                                                       "left by a DAQ that died is replaced)")
     p.add_argument("--cpu", type=int, metavar="N",
-                   help="shm: pin the DAQ's clock to core N with SCHED_FIFO where allowed (default: unpinned); "
-                        "rt-loop pins its loop to the last core")
+                   help="pin the DAQ's clock to core N with SCHED_FIFO where allowed (default: unpinned); "
+                        "rt-loop pins its loop to the last core, so give another")
     p.add_argument("--ring-ms", type=float, metavar="MS",
                    help="shm: length of each ring (default [loop].ring_seconds, 4 s; at least 100)")
     p.add_argument("--pace", choices=("realtime", "lockstep"), default="realtime",
@@ -109,8 +109,7 @@ def check_arguments(args):
                     ("--bus-off-at", args.bus_off_at >= 0), ("--bus-off-ms", args.bus_off_ms is not None)),
             "serial": (("--samples-per-block", args.samples_per_block is not None),
                        ("--disconnect-at", args.disconnect_at >= 0)),
-            "shm": (("--shm-path", args.shm_path is not None), ("--ring-ms", args.ring_ms is not None),
-                    ("--cpu", args.cpu is not None))}
+            "shm": (("--shm-path", args.shm_path is not None), ("--ring-ms", args.ring_ms is not None))}
     if args.cpu is not None and args.cpu not in os.sched_getaffinity(0):
         raise ValueError(f"--cpu {args.cpu}: this process may run on cores {sorted(os.sched_getaffinity(0))}")
     if args.ring_ms is not None and not (math.isfinite(args.ring_ms) and args.ring_ms >= 100):
@@ -152,7 +151,7 @@ def main(argv=None):
               file=sys.stderr, flush=True)
         if args.link == "can":
             interface, channel = args.interface or "socketcan", args.channel or "vcan0"
-            daq = can_daq(plant, interface=interface, channel=channel, **options)
+            daq = can_daq(plant, interface=interface, channel=channel, cpu=args.cpu, **options)
             where = f"python-can {interface} {channel}"
         elif args.link == "shm":
             from drivers.shm_daq import ShmDaq
@@ -165,7 +164,7 @@ def main(argv=None):
             where = f"shared memory {daq.path}"
         else:
             daq = pty_daq(plant, samples_per_block=5 if args.samples_per_block is None else args.samples_per_block,
-                          **options)
+                          cpu=args.cpu, **options)
             where = daq.device
     except (ConfigError, ValueError, OSError) as error:
         print(f"rt-fake-daq: {error}", file=sys.stderr)
@@ -201,7 +200,7 @@ def main(argv=None):
         report = daq.report() if hasattr(daq, "report") else {
             "blocks_sent": daq.blocks_sent, "resent_before_peer": daq.resent_before_peer,
             "unsent_line_full": daq.unsent_line_full, "command_blocks_received": daq.command_blocks_received,
-            "saturated": daq.saturated, **daq.injected}
+            "saturated": daq.saturated, "rt_privileges": daq.privileges, **daq.injected}
         report["ended"] = stopped_by or daq.ended
         print(json.dumps({"ended": report.pop("ended"), **report}), flush=True)
     finally:

@@ -40,7 +40,8 @@ from drivers.sequence import DUPLICATE, GAP, LATE, BlockSequence, SequenceCounte
 from drivers.wire import WireCrcError, WireError
 from drivers import rings  # the rings' row layout, shared with rt.loop.run_link_loop
 from dsp.histogram import HIST_BINS, histogram_bin, percentiles_us
-from dsp.clock import monotonic_ns, shrink_timer_slack
+from dsp.clock import monotonic_ns
+from dsp.realtime import acquire_io_realtime
 
 # The frame every link driver delivers is the link frame of hil.layout: what the DAQ measures, then the
 # reference elongation per stack (a strain gauge the block carries as NAME_m; NaN where it carries none).
@@ -127,6 +128,7 @@ class LinkDriver(Driver):
         self.in_width = rings.IN_FRAME + len(self.channels)
         self.counters = LinkCounters()
         self.fault_reason = None
+        self.io_privileges = {}  # per I/O thread, what dsp.realtime.acquire_io_realtime got
         self.latency = np.zeros(HIST_BINS, dtype=np.int64)
         self.latency_max_ns = 0
         self.wait_when_full = False  # replay: wait for the loop instead of counting an overflow
@@ -278,7 +280,7 @@ class LinkDriver(Driver):
     backlog_quiet = 0.5  # block periods without a block that end a backlog (SerialDriver: a pty's pauses)
 
     def _rx_loop(self):
-        shrink_timer_slack()
+        self.io_privileges["rx"] = acquire_io_realtime()
         while self._running.is_set():
             try:
                 items = self._receive(0.05)
@@ -486,7 +488,7 @@ class LinkDriver(Driver):
         samples = self.command_format.samples
         pending = []
         seq = 0
-        shrink_timer_slack()
+        self.io_privileges["tx"] = acquire_io_realtime()
         while self._running.is_set():
             end = int(self.out_counter[0])
             if self._out_position == end:
@@ -533,6 +535,7 @@ class LinkDriver(Driver):
             "budget_utilisation": round(self.budget().utilisation, 4) if self.input_format else None,
             **self.counts(),
             "fault": self.fault_reason,
+            "io_rt_privileges": dict(self.io_privileges),
             "sync_log": list(self.sync_log),
             "latency_us": {"p50": p50, "p99": p99, "p99_9": p999, "max": self.latency_max_ns / 1e3,
                            "blocks": int(self.latency.sum())},

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dsp.realtime import acquire_realtime
 from hil.plant import Plant, plant_run
 
 
@@ -72,7 +73,7 @@ class FakeDaq:
 
     def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
                  blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=None,
-                 on_disconnect=None, on_close=None, peer_gone_s=None):
+                 on_disconnect=None, on_close=None, peer_gone_s=None, cpu=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if input_format.samples != command_format.samples:
@@ -93,6 +94,8 @@ class FakeDaq:
         if peer_gone_s is not None and not peer_gone_s > 0:
             raise ValueError(f"peer_gone_s must be > 0 s (or None: never), got {peer_gone_s!r}")
         self.peer_gone_s = peer_gone_s
+        self.cpu = cpu  # pin the clock's thread to this core with SCHED_FIFO (None: as the OS schedules it)
+        self.privileges = {}
         self.peer_seen = False  # a command block has come: a rig PC is (or was) on the other end
         self.resent_before_peer = 0  # lockstep: block 0 offered again while no rig PC answered
         self.ended = None  # why the clock stopped: "blocks", "stopped", "peer_gone", "disconnect", "error"
@@ -173,6 +176,8 @@ class FakeDaq:
 
     # -- the sample clock -----------------------------------------------------------------------
     def _run(self):
+        if self.cpu is not None:
+            self.privileges = acquire_realtime(self.cpu)
         self.started_s = time.monotonic()
         try:
             block = 0

@@ -9,7 +9,8 @@ of a channel is the intersection of
   their operating point (stack voltages, currents) the values that code to a
   count short of full scale, so a saturated count (a CAN or serial DAQ whose
   converter clipped) is refused too; the speed channel's whole coding
-  (its bottom count is 0 rpm, a value); the angle one turn, [0, 2 pi];
+  (its bottom count is 0 rpm, a value); the angle one turn, [0, 2 pi], give
+  or take one count;
   the zero mark [0, 1];
 * the rig's **stated limits** (hil.spec.RigLimits, the spec's ``[limits]``).
 
@@ -47,8 +48,8 @@ def channel_range(spec, name):
         low, high = limits.speed_range_rpm(adc)
         stated = limits.speed_min_rpm is not None or limits.speed_max_rpm is not None
         return low, high, True, "[limits] speed range within the [adc] coding" if stated else "[adc] coding"
-    if name == "angle_rad":
-        return 0.0, 2 * math.pi, True, "one turn"
+    if name == "angle_rad":  # one count either side: a clock's rounding at the wrap is no fault
+        return -adc.angle_resolution_rad, 2 * math.pi + adc.angle_resolution_rad, True, "one turn"
     if name == "zero_mark":
         return 0.0, 1.0, True, "a flag"
     group = actuator_column(name)

@@ -1,6 +1,7 @@
 """The recording format (hil.recording_file): durable parts behind an atomically replaced index, an exclusive
 writer, damage named by its rows and time, the single-file format of earlier builds still read."""
 
+import contextlib
 import json
 import os
 import subprocess
@@ -68,22 +69,31 @@ def test_a_second_writer_is_refused_and_the_first_stays_intact(tmp_path):
     np.testing.assert_array_equal(open_recording(path).ticks(), rows(0, 200))
 
 
-def test_the_lock_dies_with_a_killed_writer(tmp_path):
-    path = tmp_path / "run.h5"
-    script = ("import sys, os, json; sys.path.insert(0, sys.argv[2]);"
+@contextlib.contextmanager
+def writer_in_another_process(path, rows_flushed=0):
+    """A RecordingWriter on ``path`` held open by another process (``rows_flushed`` one-column rows flushed) for
+    the ``with`` block, then killed, as a killed rt-loop leaves its recording."""
+    script = ("import sys; sys.path.insert(0, sys.argv[2]);"
               "from hil.recording_file import RecordingWriter;"
               "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
+              "n = int(sys.argv[3]); w.append([[1.0]] * n) if n else None; w.flush() if n else None;"
               "print('locked', flush=True); sys.stdin.read()")
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    holder = subprocess.Popen([sys.executable, "-c", script, str(path), root], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen([sys.executable, "-c", script, str(path), root, str(rows_flushed)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "locked"
-        with pytest.raises(RecordingError, match="another process"):
-            writer(path, overwrite=True)
+        yield holder
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_the_lock_dies_with_a_killed_writer(tmp_path):
+    path = tmp_path / "run.h5"
+    with writer_in_another_process(path):
+        with pytest.raises(RecordingError, match="another process"):
+            writer(path, overwrite=True)
     writer(path, overwrite=True).finish({})  # no stale lock: the kernel dropped it with the process
     assert open_recording(path).complete
 
@@ -533,17 +543,6 @@ def test_a_disk_without_room_for_the_last_index_is_refused_before_anything_is_wr
 def test_being_recorded_sees_a_writer_in_another_process(tmp_path):
     path = tmp_path / "run.h5"
     assert not being_recorded(path)
-    script = ("import sys; sys.path.insert(0, sys.argv[2]);"
-              "from hil.recording_file import RecordingWriter;"
-              "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
-              "print('locked', flush=True); sys.stdin.read()")
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    holder = subprocess.Popen([sys.executable, "-c", script, str(path), root], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
+    with writer_in_another_process(path):
         assert being_recorded(path)
-    finally:
-        holder.kill()
-        holder.wait()
     assert not being_recorded(path)

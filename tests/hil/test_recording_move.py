@@ -1,8 +1,6 @@
 """rt-recording mv: a recording renamed with its parts folder still reads in plain h5py, not as fill values."""
 
 import os
-import subprocess
-import sys
 
 import h5py
 import numpy as np
@@ -10,7 +8,7 @@ import pytest
 
 from hil.recording_cli import main as rt_recording
 from hil.recording_file import GROUP_SIZE, open_recording, parts_folder
-from tests.hil.test_recording_file import recorded, rows
+from tests.hil.test_recording_file import recorded, rows, writer_in_another_process
 
 
 def plain_rows(path):
@@ -45,20 +43,9 @@ def test_mv_refuses_an_existing_target_and_a_recording_being_made_and_moves_noth
     assert rt_recording(["mv", str(path), str(other)]) == 2
     assert capsys.readouterr().err == (f"rt-recording: {other}: a recording (or its parts folder) is there already; "
                                        "remove it or give another name\n")
-    script = ("import sys; sys.path.insert(0, sys.argv[2]);"
-              "from hil.recording_file import RecordingWriter;"
-              "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
-              "w.append([[1.0]]); w.flush(); print('locked', flush=True); sys.stdin.read()")
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     live = tmp_path / "live.h5"
-    holder = subprocess.Popen([sys.executable, "-c", script, str(live), root], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
+    with writer_in_another_process(live, rows_flushed=1):
         assert rt_recording(["mv", str(live), str(tmp_path / "moved.h5")]) == 2
-    finally:
-        holder.kill()
-        holder.wait()
     assert "another process is recording to it" in capsys.readouterr().err
     assert live.exists() and not (tmp_path / "moved.h5").exists()
     assert open_recording(path).rows == 20

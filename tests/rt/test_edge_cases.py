@@ -14,6 +14,7 @@ from hil.presets import preset_path
 from hil.spec import read_spec
 from rt.cli import main as rt_loop
 from rt.identify_cli import main as rt_identify
+from tests.hil.test_recording_file import writer_in_another_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,18 +99,13 @@ def test_output_piped_into_a_reader_that_stops_early_ends_quietly(argv):
 
 def test_overwrite_of_a_recording_being_made_is_refused_before_the_preparation(tmp_path, capsys):
     path = tmp_path / "run.h5"
-    script = ("import sys; sys.path.insert(0, sys.argv[2]);"
-              "from hil.recording_file import RecordingWriter;"
-              "w = RecordingWriter(sys.argv[1], ['a'], ['1'], {'config': '{}', 'rate_hz': 1.0});"
-              "print('locked', flush=True); sys.stdin.read()")
-    holder = subprocess.Popen([sys.executable, "-c", script, str(path), str(ROOT)], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
+    with writer_in_another_process(path):
         assert rt_loop(["--pace", "fast", "--duration", "0.1", "--record", str(path), "--overwrite"]) == 2
-    finally:
-        holder.kill()
-        holder.wait()
     err = capsys.readouterr().err
     assert err == (f"rt-loop: --record {path}: another process is recording to it (not even --overwrite replaces a "
                    "recording being made)\n")
+
+
+def test_rt_diag_names_an_out_of_range_flag_before_reading_anything(tmp_path, capsys):
+    assert rt_diag([str(tmp_path / "a.h5"), "--reference", str(tmp_path / "b.h5"), "--revolutions", "0"]) == 2
+    assert capsys.readouterr().err == "rt-diag: --revolutions must be >= 1, got 0\n"
