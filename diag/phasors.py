@@ -183,7 +183,10 @@ def warm_kernels():
     diagnosis thread will call it: a first call compiles while holding the GIL, and mid-run that stalls
     a link driver's I/O threads past the link watchdog."""
     theta = np.linspace(0.0, 4.0 * np.pi, 8)
-    for layout in (np.ascontiguousarray, np.asfortranarray):  # the loop's rows and rt-diag's columns
-        signals = layout(np.stack([np.cos(theta), np.sin(theta)], axis=1))
-        window_sums(theta, signals, np.zeros(2), np.array([0, 4, 8], dtype=np.int64), np.empty((2, 6)),
+    rows = np.stack([theta, np.cos(theta), np.sin(theta)], axis=1)
+    # the three layouts it meets: contiguous rows, rt-diag's columns, and the live diagnosis's columns taken
+    # out of ring rows (theta one column of them, the signals others: strided views, numba's layout 'A')
+    for angle, signals in ((theta, np.ascontiguousarray(rows[:, 1:])), (theta, np.asfortranarray(rows[:, 1:])),
+                           (rows[:, 0], rows[:, 1:])):
+        window_sums(angle, signals, np.zeros(2), np.array([0, 4, 8], dtype=np.int64), np.empty((2, 6)),
                     np.empty((2, 4, 2)), np.empty((2, 2), dtype=np.int64))

@@ -65,11 +65,12 @@ def check_speed_program(config, spec=None):
     low, high = spec.limits.speed_range_rpm(spec.adc)
     slowest, fastest = speed_range_rpm(config.sim)
     if slowest < low or fastest > high:
-        stated = spec.limits.speed_min_rpm is not None or spec.limits.speed_max_rpm is not None
+        limits = spec.limits
+        binding = limits.speed_max_rpm if fastest > high else limits.speed_min_rpm
+        source = (f"[limits] of {spec.source or spec.name}" if binding is not None and binding in (low, high) else
+                  f"the [adc] speed coding of {spec.source or spec.name}")
         raise ConfigError(f"[sim]: the speed program reaches {fastest if fastest > high else slowest:g} rpm, outside "
-                          f"the rig's operating range {low:g}..{high:g} rpm ("
-                          + (f"[limits] of {spec.source or spec.name}" if stated else
-                             "the [adc] speed coding; the spec states no [limits] speed range") + ")")
+                          f"the rig's operating range {low:g}..{high:g} rpm ({source})")
 
 
 def model_layout(config):

@@ -437,9 +437,9 @@ def command():
     """The ``rt-loop`` executable."""
     status = main(restore_signals=False)
     # Everything is written. The interpreter's shutdown puts the default back for every handler Python set
-    # (SIGINT and SIGTERM would kill the process and turn its exit status into a signal's) but leaves an
-    # ignored signal ignored: a Ctrl-C or SIGTERM in the last moments changes nothing.
-    for number in (signal.SIGINT, signal.SIGTERM):
+    # (SIGINT, SIGTERM and SIGUSR1 would kill the process and turn its exit status into a signal's) but leaves
+    # an ignored signal ignored: a Ctrl-C, SIGTERM or late fault clear in the last moments changes nothing.
+    for number in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
         signal.signal(number, signal.SIG_IGN)
     sys.exit(status)
 

@@ -194,12 +194,14 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
 
     # Screen every channel against its plausible range (dsp.safety.screen_sample). A refused sample latches
     # the fault but never enters the chain: the channel's last plausible value is held, so filters,
-    # integrators and adaptive weights only ever see what the rig can produce.
+    # integrators and adaptive weights only ever see what the rig can produce. While stopping it is held and
+    # counted but latches nothing: the stop ramp already ignores the controllers, and its own slew (a lost
+    # command doubles a step) can drive a stack current to the converter's full scale.
     refused = False
     for ch in range(frame.shape[0]):
         code = safety.screen_sample(limits, ch, frame[ch])
         if code != 0:
-            if not refused:
+            if not refused and not stopping:
                 safety.latch_detail(safety_state, tick, code, ch, frame[ch])
             refused = True
         elif ch == fi.speed:

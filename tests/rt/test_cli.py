@@ -41,11 +41,11 @@ def test_a_run_says_which_test_unbalance_it_carries(flags, said, capsys):
     "argv, message",
     [
         (["--driver", "can", "--interface", "nosuchbus", "--rate", "5000"], "python-can interface 'nosuchbus'"),
-        (["--duration", "-1"], "duration_s must be > 0"),
+        (["--duration", "-1"], "--duration must be a finite number > 0, got -1"),
         (["--unbalance", "ring=9,gmm=1"], "unbalance plane 'ring9' is not in the spec"),
         (["--config", "/nonexistent.toml"], "cannot read"),
-        (["--speed-rpm", "1e9"], "the fastest speed, 1e+09 rpm, turns at 1.66667e+07 Hz, not below half the loop "
-                                 "rate (5000 Hz)"),
+        (["--speed-rpm", "1e9"], "--speed-rpm: the speed program reaches 1e+09 rpm, outside the rig's operating range "
+                                 "0..17700 rpm ([limits] of "),
         # a flag with no effect in the combination is an error, not a silent no-op
         (["--device", "/dev/ttyUSB0"], "--device acts on the serial driver only; this run uses the sim driver"),
         (["--driver", "can", "--interface", "virtual", "--baud", "9600"], "--baud acts on the serial driver only"),
@@ -242,6 +242,24 @@ def test_fxlms_adapts_in_the_same_loop_time_at_the_serial_rate_as_at_10_khz():
     assert np.all(unscaled > at_10_khz + 0.2)
 
 
+@pytest.fixture
+def fast_rig(tmp_path):
+    """A config whose rig is the IMS preset stated to run up to 100000 rpm ([limits], [adc]), so that a speed
+    program can reach beyond the self-sensing band (what the band's refusal is about) within the rig's range."""
+    from hil.presets import preset_path
+
+    text = preset_path("ims_testbench").read_text()
+    assert "speed_max_rpm = 17700.0" in text
+    spec = tmp_path / "fast_rig.toml"
+    # its speed coded 0..131070 rpm, its currents +-3.3 A (at 70000 rpm the stacks draw about 1 A)
+    spec.write_text(text.replace("speed_max_rpm = 17700.0", "speed_max_rpm = 100000.0")
+                    .replace("current_max_a = 0.9 ", "current_max_a = 3.0 ")
+                    + "\n[adc]\nspeed_resolution_rpm = 2.0\nspeed_centre_rpm = 65536.0\ncurrent_resolution_a = 1e-4\n")
+    config = tmp_path / "fast.toml"
+    config.write_text(f'[sim]\nspec = "{spec}"\n')
+    return config
+
+
 @pytest.mark.parametrize("argv,message", [
     (["--speed-rpm", "70000"],
      "[selfsense]: the run's 1X reaches 1166.67 Hz (70000 rpm), above the self-sensing band's upper edge "
@@ -259,11 +277,21 @@ def test_fxlms_adapts_in_the_same_loop_time_at_the_serial_rate_as_at_10_khz():
      "holds it (its stop edge 1.1 x pass_hi_hz must lie below half the rate): run at 2090 Hz or more and set "
      "pass_hi_hz, or leave it 0 and run at 2375 Hz or more, where the band derived from the rate reaches it"),
 ])
-def test_a_controlled_run_whose_1x_leaves_the_self_sensing_band_is_refused(argv, message, capsys):
-    assert main([*argv, "--controller", "ppf", "--duration", "0.1", "--pace", "fast", "--quiet"]) == 2
+def test_a_controlled_run_whose_1x_leaves_the_self_sensing_band_is_refused(argv, message, capsys, fast_rig):
+    assert main([*argv, "--controller", "ppf", "--duration", "0.1", "--pace", "fast", "--quiet",
+                 "--config", str(fast_rig)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == f"rt-loop: {message}"
 
 
-def test_an_uncontrolled_run_above_the_band_still_runs():
-    assert main(["--speed-rpm", "70000", "--duration", "0.05", "--pace", "fast", "--quiet"]) == 0
+def test_an_uncontrolled_run_above_the_band_still_runs(fast_rig):
+    assert main(["--speed-rpm", "70000", "--duration", "0.05", "--pace", "fast", "--quiet",
+                 "--config", str(fast_rig)]) == 0
+
+
+def test_a_speed_beyond_the_rigs_stated_range_is_refused_open_loop_too(capsys):
+    """The IMS preset states 0-17700 rpm ([limits]); 70000 rpm is refused before anything is built, controller
+    or not (the self-sensing would read 0.1 um against a true 9 um there)."""
+    assert main(["--speed-rpm", "70000", "--duration", "0.05", "--pace", "fast", "--quiet"]) == 2
+    assert capsys.readouterr().err.startswith("rt-loop: --speed-rpm: the speed program reaches 70000 rpm, outside "
+                                              "the rig's operating range 0..17700 rpm ([limits] of ")

@@ -204,13 +204,14 @@ def test_a_disk_that_fills_stops_the_recording_cleanly_and_the_run_goes_on(small
                    "--record-precision", "full", "--summary-json", str(summary)])
     err = capsys.readouterr().err
     assert status == 3, err
-    assert "the recording stopped early (OSError" in err and "No space left" in err
+    assert "the recording stopped early (the disk filled (No space left on device))" in err
     written = json.loads(summary.read_text())
     recording = written["recording"]
     assert written["ticks"] >= 30_000 and recording["error"]
     assert recording["rows"] + recording["rows_not_recorded"] == written["ticks"]  # every tick accounted for
     kept = open_recording(path)  # what was flushed before stays a readable recording
     assert not kept.complete and kept.rows == recording["rows"]
+    assert "the recording stopped early (the disk filled" in kept.describe_end()  # not taken for a killed run
     assert not [p for p in (small_disk / "full.h5.parts").iterdir() if p.name.endswith(".tmp")]
 
 
