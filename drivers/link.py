@@ -279,8 +279,16 @@ class LinkDriver(Driver):
     sync_at_start = True  # a bus DAQ streams from power-on; the replay's file starts where it starts
     backlog_quiet = 0.5  # block periods without a block that end a backlog (SerialDriver: a pty's pauses)
 
+    # a bus's I/O threads run SCHED_FIFO where granted (a busy host must not hold the blocks back); the replay
+    # driver's have no bus to serve, and at --replay-pace fast its rx thread is CPU-bound
+    io_realtime = True
+
+    def _io_setup(self, thread):
+        if self.io_realtime:
+            self.io_privileges[thread] = acquire_io_realtime()
+
     def _rx_loop(self):
-        self.io_privileges["rx"] = acquire_io_realtime()
+        self._io_setup("rx")
         while self._running.is_set():
             try:
                 items = self._receive(0.05)
@@ -488,7 +496,7 @@ class LinkDriver(Driver):
         samples = self.command_format.samples
         pending = []
         seq = 0
-        self.io_privileges["tx"] = acquire_io_realtime()
+        self._io_setup("tx")
         while self._running.is_set():
             end = int(self.out_counter[0])
             if self._out_position == end:

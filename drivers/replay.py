@@ -37,6 +37,8 @@ def recorded_channels(layout):
 class ReplayDriver(LinkDriver):
     """``ReplayDriver(path, pace="original"|"fast")``; the rate is the recording's."""
 
+    io_realtime = False  # no bus to serve; at --replay-pace fast its rx thread is CPU-bound
+
     sync_at_start = False  # a file starts where it starts: every sample of it is the run's
 
     def __init__(self, path, layout, pace="original", rate_hz=None, **link_options):

@@ -14,6 +14,22 @@ import sys
 EXIT_CLOSED_PIPE = 141  # 128 + SIGPIPE
 
 
+def _stdout_closed():
+    """True when stdout is a pipe whose reader has gone (a write to it would raise EPIPE)."""
+    import select
+    import stat
+
+    try:
+        fd = sys.stdout.fileno()
+        if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+            return False
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # no stdout descriptor at all
+        return True
+
+
 def quiet_on_closed_pipe(main):
     """``main`` (any signature) that returns :data:`EXIT_CLOSED_PIPE` instead of raising on a closed stdout."""
 
@@ -24,6 +40,8 @@ def quiet_on_closed_pipe(main):
             sys.stdout.flush()
             return status
         except BrokenPipeError:
+            if not _stdout_closed():
+                raise  # another pipe or socket broke (a --summary-json FIFO, a bus): not ours to hide
             try:
                 devnull = os.open(os.devnull, os.O_WRONLY)
                 os.dup2(devnull, sys.stdout.fileno())

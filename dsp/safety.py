@@ -196,7 +196,7 @@ def latch_detail(state, tick, reason, a, b):
 def safety_step(params, state, command_v, inputs_finite, fresh, stop, overrun_fault, tick, out):
     """One tick of the safety layer for every actuator; returns a ``MODE_*`` code.
 
-    params: :class:`SafetyKernelParams`; state (5 + actuators,) from
+    params: :class:`SafetyKernelParams`; state (OUTPUTS + actuators,) from
     :func:`make_state`; command_v (actuators,) controller output in V (absolute);
     inputs_finite, fresh, stop, overrun_fault: booleans of this tick; out (actuators,) V.
     """

@@ -349,8 +349,10 @@ class DriverSection:
               f"got {self.samples_per_block}")
         _rule(self.replay_pace in ("original", "fast"),
               f"{where}.replay_pace must be original or fast, got {self.replay_pace!r}")
-        _rule(self.watchdog_ms >= 0 and self.give_up_s > 0 and self.reconnect_s >= 0,
-              f"{where}.watchdog_ms must be >= 0 (0: derived from the link), give_up_s > 0, reconnect_s >= 0")
+        _rule(math.isfinite(self.watchdog_ms) and self.watchdog_ms >= 0 and math.isfinite(self.give_up_s)
+              and self.give_up_s > 0 and self.reconnect_s >= 0,
+              f"{where}.watchdog_ms must be finite and >= 0 (0: derived from the link), give_up_s finite and > 0, "
+              "reconnect_s >= 0")
         _rule(self.command_delay_ticks >= 0, f"{where}.command_delay_ticks must be >= 0")
         if self.name == "replay":
             _rule(bool(self.recording), f"{where}.recording: the replay driver needs a recording")
@@ -404,6 +406,10 @@ def link_watchdogs(config, block_samples):
     stale = config.safety.watchdog_ticks or max(STALE_FLOOR_SAMPLES, STALE_LOST_BLOCKS * samples + 1)
     link_ms = config.driver.watchdog_ms or max(LINK_WATCHDOG_FLOOR_MS,
                                                LINK_WATCHDOG_BLOCKS * samples / config.loop.rate_hz * 1e3)
+    _rule(link_ms < config.driver.give_up_s * 1e3,
+          f"[driver].give_up_s ({config.driver.give_up_s:g} s) must exceed the link watchdog ({link_ms:g} ms"
+          + (", derived from the link" if not config.driver.watchdog_ms else "") + "): the run ends that long after "
+          "a link fault")
     return int(stale), float(link_ms)
 
 

@@ -11,7 +11,7 @@ of a channel is the intersection of
   converter clipped) is refused too; the speed channel's whole coding
   (its bottom count is 0 rpm, a value); the angle one turn, [0, 2 pi], give
   or take one count;
-  the zero mark [0, 1];
+  the zero mark [0, 1]; the speed's range, one count either side;
 * the rig's **stated limits** (hil.spec.RigLimits, the spec's ``[limits]``).
 
 Time must be finite. A reference elongation (``true_stack_*``) may be NaN (the
@@ -44,10 +44,12 @@ def channel_range(spec, name):
     adc, limits = spec.adc, spec.limits
     if name == "time_s":
         return -math.inf, math.inf, True, "finite"
-    if name == "speed_rpm":
+    if name == "speed_rpm":  # one count either side of the range: a tachometer's noise at standstill or top speed
         low, high = limits.speed_range_rpm(adc)
         stated = limits.speed_min_rpm is not None or limits.speed_max_rpm is not None
-        return low, high, True, "[limits] speed range within the [adc] coding" if stated else "[adc] coding"
+        margin = adc.speed_resolution_rpm
+        return (low - margin, high + margin, True,
+                "[limits] speed range within the [adc] coding" if stated else "[adc] coding")
     if name == "angle_rad":  # one count either side: a clock's rounding at the wrap is no fault
         return -adc.angle_resolution_rad, 2 * math.pi + adc.angle_resolution_rad, True, "one turn"
     if name == "zero_mark":

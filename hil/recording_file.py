@@ -162,10 +162,13 @@ def being_recorded(path):
     """True while a writer (this process or another) holds the recording's lock: a check a command makes before
     its preparation, so a second writer is refused at once (the writer itself refuses it again, atomically)."""
     lock = parts_folder(path) / LOCK_NAME
-    try:
-        handle = os.open(lock, os.O_RDONLY)
+    try:  # for writing where allowed: NFS emulates flock with fcntl locks, and an exclusive one needs it
+        handle = os.open(lock, os.O_RDWR)
     except OSError:
-        return False  # no lock file: nobody has ever held it
+        try:
+            handle = os.open(lock, os.O_RDONLY)
+        except OSError:
+            return False  # no lock file: nobody has ever held it
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as error:
@@ -252,6 +255,8 @@ class RecordingWriter:
             # Replacing a recording, it stays whole until this one has its first part: new files take names of
             # a generation the old one does not use, and the old files go only once the new index is in place.
             # Otherwise what is in the folder (the leftovers of an unfinished one: the lock is ours) goes now.
+            # (an old recording of no part files, format 1's single file or an index of no rows, is kept alike)
+            self.keeping_old = existed
             self.replacing = [old for old in self.parts.iterdir() if old.is_file() and (
                 old.name.startswith(("part-", "group-")) or old.name.endswith(".tmp"))]
             generation = 0
@@ -310,10 +315,17 @@ class RecordingWriter:
         self.stopped_early = ("the disk filled (No space left on device)" if full else
                               f"{type(error).__name__}: {error}")
         (self.parts / RESERVE_NAME).unlink(missing_ok=True)
-        if not self.replacing:  # (still replacing: the old recording stays whole)
+        if self.keeping_old:  # the old recording is still the one at the path: it stays whole, ours go
+            self._remove_own_files()
+        else:
             with contextlib.suppress(Exception):  # the disk may refuse even this; the last index flushed stays
                 self._write_index(complete=False, summary=None)
         self.abandon()
+
+    def _remove_own_files(self):
+        """The part and group files this writer wrote (while the recording it replaces still stands)."""
+        for name in self.part_names + [n for level in self.levels for n, _ in level if n.startswith("group-")]:
+            (self.parts / name).unlink(missing_ok=True)
 
     def _release(self, remove_folder=False):
         (self.parts / RESERVE_NAME).unlink(missing_ok=True)
@@ -353,12 +365,13 @@ class RecordingWriter:
             self.part_names.append(name.name)
             self.levels[0].append((name.name, rows.shape[0]))
             self._group()
-        if self.replacing and not self.part_rows:
+        if self.keeping_old and not self.part_rows:
             return  # nothing of the new recording yet: the old one stays as it is
         self._write_index(complete=False, summary=None)
         for old in self.replacing:  # the new index is in place: the recording it replaced goes
             old.unlink(missing_ok=True)
         self.replacing = []
+        self.keeping_old = False
 
     def finish(self, summary=None):
         """Flush, write the final index, release the lock. ``summary`` (the run's, stored as JSON): given, the
@@ -366,8 +379,14 @@ class RecordingWriter:
         if self.closed:
             return
         self.flush()
-        if not self.replacing:  # (a run that recorded no row leaves the recording it was to replace)
+        if self.keeping_old and summary is None:  # an unclean end before any row: the old recording stays
+            self._remove_own_files()
+        else:  # a clean end replaces it, rows or not
             self._write_index(complete=summary is not None, summary=summary)
+            for old in self.replacing:
+                old.unlink(missing_ok=True)
+            self.replacing = []
+            self.keeping_old = False
         self.closed = True
         self._release()
 
@@ -383,9 +402,8 @@ class RecordingWriter:
         if self.closed:
             return
         self.closed = True
-        if self.replacing:  # the recording it was to replace is still whole: only this writer's files go
-            for name in self.part_names + [n for level in self.levels for n, _ in level if n.startswith("group-")]:
-                (self.parts / name).unlink(missing_ok=True)
+        if self.keeping_old:  # the recording it was to replace is still whole: only this writer's files go
+            self._remove_own_files()
             self._release()
             return
         for old in self.parts.iterdir():

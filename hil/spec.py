@@ -206,8 +206,8 @@ class RigLimits:
 
     def speed_range_rpm(self, adc):
         """(low, high) rpm the rig can run at: the stated range within what the speed channel can code."""
-        low = adc.speed_centre_rpm - 32768 * adc.speed_resolution_rpm
-        high = adc.speed_centre_rpm + 32767 * adc.speed_resolution_rpm
+        low = adc.speed_centre_rpm - 32768 * adc.speed_resolution_rpm  # the bottom count: 0 rpm by default, a value
+        high = adc.speed_centre_rpm + 32766.5 * adc.speed_resolution_rpm  # short of the top count: full scale
         if self.speed_min_rpm is not None:
             low = max(low, self.speed_min_rpm)
         if self.speed_max_rpm is not None:

@@ -24,6 +24,7 @@ from hil.config import (PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, 
                         selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
 from hil.layout import RigLayout
 from hil.plausibility import frame_limits
+from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
 from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
                      rig_layout)
@@ -189,8 +190,12 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     rotor = model_rotor(config)
     layout = rig_layout(rotor)
     block = 1 if config.driver.name == "sim" else link_block_samples(config, rotor)
+    if config.driver.name == "replay" and not config.safety.watchdog_ticks:
+        # a replay bridges the gaps the recorded run bridged: its stale-input watchdog is the run's (a serial
+        # run's 11 lets two lost blocks through; the replay's one-sample blocks alone would give 10)
+        config = config.replace("safety", watchdog_ticks=recorded_watchdog_ticks(config.driver.recording))
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
-    # the run's config states the watchdogs it runs with (the drivers read them from it, the summary shows them)
+    # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
     if config.driver.name == "sim":
         driver = open_driver(config, plant_rotor(config, rotor), layout)
@@ -201,6 +206,12 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         plant = plant_state = frame = None
         delay_ticks = config.driver.command_delay_ticks or block
 
+    # the plausible ranges of the frame the driver will deliver, before any driver opens its I/O threads
+    try:
+        limits = frame_limits(rotor.spec, layout.frame_channels if config.driver.name == "sim" else
+                              layout.link_channels)
+    except ValueError as error:
+        raise ConfigError(f"[limits] of {rotor.spec.source or rotor.spec.name}: {error}") from None
     chains, ss_bank = self_sensing_bank(config, rotor)
     chain = chains[0]
     n = layout.n_actuators
@@ -283,7 +294,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     setup = LoopSetup(
         config=config, driver=driver, rotor=rotor, layout=layout, plant=plant, plant_state=plant_state, frame=frame,
         lay=lay, ss=ss_bank, pp=pp, fx=fx,
-        sf=loop.SafetyLayer(safety_params.kernel_params(), safety_state, frame_limits(rotor.spec, driver.channels)),
+        sf=loop.SafetyLayer(safety_params.kernel_params(), safety_state, limits),
         timing=timing, counters=np.zeros(loop.COUNTERS_SIZE, dtype=np.int64),
         histograms=np.zeros((2, histogram.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
@@ -317,6 +328,18 @@ def identified_secondary_path(ctl, actuators, sensors):
                           f"{list(identified.actuators)} and sensors {list(identified.sensors)}, the FxLMS uses "
                           f"{list(actuators)} and {list(sensors)}")
     return identified.table
+
+
+def recorded_watchdog_ticks(path):
+    """The stale-input watchdog a recording's run used (its stored config's ``[safety].watchdog_ticks``); 0 where
+    it is not stated (a recording made before the watchdogs were derived) or cannot be read (the replay driver
+    then names what is wrong)."""
+    try:
+        stored = open_recording(path).config or {}
+    except ValueError:
+        return 0
+    ticks = stored.get("safety", {}).get("watchdog_ticks", 0)
+    return int(ticks) if isinstance(ticks, int) and ticks > 0 else 0
 
 
 def link_block_samples(config, rotor):

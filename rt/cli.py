@@ -101,7 +101,8 @@ def parser():
     link.add_argument("--recording", metavar="RUN.h5", help="replay: the rt-loop recording to feed back")
     link.add_argument("--replay-pace", choices=("original", "fast"), help="replay: at the recorded rate or as fast "
                                                                           "as the loop takes it (default original)")
-    link.add_argument("--watchdog-ms", type=float, help="no input for this long: link fault, safe state (default 100)")
+    link.add_argument("--watchdog-ms", type=float, help="no input for this long: link fault, safe state (default: "
+                                                        "derived from the link, 20 block periods and at least 100)")
     p.add_argument("--pace", choices=("realtime", "fast"),
                    help="sim: realtime (wall clock) or fast (as fast as possible); a link driver is paced by the "
                         "DAQ, and realtime only asks for real-time privileges for the loop thread")

@@ -197,23 +197,28 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     # integrators and adaptive weights only ever see what the rig can produce. While stopping it is held and
     # counted but latches nothing: the stop ramp already ignores the controllers, and its own slew (a lost
     # command doubles a step) can drive a stack current to the converter's full scale.
+    # A held frame (fresh False: a lost sample) is no new measurement: only its angle, advanced by the driver,
+    # is taken (when plausible); the rest stays as the last screen left it.
     refused = False
-    for ch in range(frame.shape[0]):
-        code = safety.screen_sample(limits, ch, frame[ch])
-        if code != 0:
-            if not refused and not stopping:
-                safety.latch_detail(safety_state, tick, code, ch, frame[ch])
-            refused = True
-        elif ch == fi.speed:
-            speed_angle[0] = frame[ch]
-        elif ch == fi.angle:
-            speed_angle[1] = frame[ch]
-        elif fi.voltage <= ch < fi.voltage + actuators:
-            w_voltage[0, ch - fi.voltage] = frame[ch]
-        elif fi.current <= ch < fi.current + actuators:
-            w_current[0, ch - fi.current] = frame[ch]
-    if refused:
-        counters[C_REFUSED] += 1
+    if fresh:
+        for ch in range(frame.shape[0]):
+            code = safety.screen_sample(limits, ch, frame[ch])
+            if code != 0:
+                if not refused and not stopping:
+                    safety.latch_detail(safety_state, tick, code, ch, frame[ch])
+                refused = True
+            elif ch == fi.speed:
+                speed_angle[0] = frame[ch]
+            elif ch == fi.angle:
+                speed_angle[1] = frame[ch]
+            elif fi.voltage <= ch < fi.voltage + actuators:
+                w_voltage[0, ch - fi.voltage] = frame[ch]
+            elif fi.current <= ch < fi.current + actuators:
+                w_current[0, ch - fi.current] = frame[ch]
+        if refused:
+            counters[C_REFUSED] += 1
+    elif safety.screen_sample(limits, fi.angle, frame[fi.angle]) == 0:
+        speed_angle[1] = frame[fi.angle]
     finite = True
     selfsense.bank_run(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
                        w_voltage, w_current, selfsensed)  # this tick: one row
@@ -272,7 +277,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
             row[ri.filtered + a] = np.nan
             row[ri.voltage + a] = np.nan
             row[ri.current + a] = np.nan
-    if fresh and tick >= timing[T_SETTLE] and not stopping:
+    if fresh and not refused and tick >= timing[T_SETTLE] and not stopping:
         true_sums = SUM_VIRTUAL + actuators
         command_sums = SUM_VIRTUAL + 2 * actuators
         for a in range(actuators):

@@ -181,17 +181,18 @@ def describe_detail(setup, code, a, b):
     if code in (safety.FAULT_NON_FINITE_INPUT, safety.FAULT_IMPLAUSIBLE_INPUT):
         return describe_refusal(setup.rotor.spec, setup.driver.channels[int(a)], b)
     rate = setup.config.loop.rate_hz
-    if code == safety.FAULT_STALE_INPUT:
+    if code == safety.FAULT_STALE_INPUT:  # latched on the sample that reaches the limit
         return (f"{a:.0f} samples in a row lost ({a / rate * 1e3:.3g} ms at {rate:g} Hz), the stale-input "
-                f"watchdog's {b:.0f} ([safety].watchdog_ticks)")
+                f"watchdog's limit of {b:.0f} ([safety].watchdog_ticks) reached")
     if code == safety.FAULT_LINK_TIMEOUT:
         watchdog_ns = float(setup.timing[loop.T_LINK_WATCHDOG_NS])
         text = (f"{a / 1e6:.1f} ms without a sample, the link watchdog's {watchdog_ns / 1e6:.1f} ms "
-                f"([driver].watchdog_ms) exceeded by {(a - watchdog_ns) / 1e6:.1f} ms")
+                f"([driver].watchdog_ms) exceeded by {(a - watchdog_ns) / 1e6:.1f} ms when the loop saw it")
         if b > HOST_STALL_SHARE * watchdog_ns:
             return text + (f"; this host kept the loop's own thread from running for {b / 1e6:.1f} ms meanwhile: a "
                            "host stall, not only the link (docs/deployment.md: real-time priority, isolated cores)")
-        return text + f"; the loop's thread ran meanwhile (its longest pause {b / 1e6:.2f} ms): the link went quiet"
+        return text + (f"; the loop's own thread ran meanwhile (its longest pause {b / 1e6:.2f} ms), so nothing "
+                       "reached it: the link, the DAQ, or this host's scheduling of the link's receive thread")
     return f"{a:g}, {b:g}"
 
 

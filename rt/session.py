@@ -116,7 +116,9 @@ class Session:
                     codings = self.setup.layout.recording_codings(config.loop.rate_hz)
                 attrs = {"selfsense_taps": chain_taps(config),  # what the virtual displacement went through
                          "rig_description": json.dumps(rig_description(config))}
-                self.recorder = Recorder(record, self.setup.ring, config, config.loop.rate_hz, loop_cpu=loop_cpu(),
+                # the run's config as built: the watchdogs it derived stated (a replay of it bridges what it bridged)
+                self.recorder = Recorder(record, self.setup.ring, self.setup.config, config.loop.rate_hz,
+                                         loop_cpu=loop_cpu(),
                                          overwrite=overwrite, codings=codings, attrs=attrs)
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
         except BaseException:

@@ -272,9 +272,9 @@ def _shm_loop(header, in_i64, in_f64, out_i64, out_f64, reader, sync_log, latenc
                                     slots, excitation, control, work, out,
                                     ring_data[ring_counter[0] % ring_data.shape[0]])
         publish(ring_counter)
-        if fresh:
-            last_speed = frame[fi.speed]
-            last_angle = frame[fi.angle]
+        if fresh:  # the plausible speed and angle the tick used (a refused sample's are not advanced from)
+            last_speed = work[11][0]
+            last_angle = work[11][1]
             out_k += 1
             sr.write_slot(out_i64, out_f64, out_k, index, stamp, out, True)
             sr.publish(header, sl.H_OUT_PUBLISHED, out_k)

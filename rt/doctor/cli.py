@@ -27,7 +27,7 @@ from rt.doctor.host import Host, format_cpu_list
 from rt.doctor.report import FAIL, WARN, Finding, text, worst
 from dsp.pipes import quiet_on_closed_pipe
 
-WATCHDOG_S = 0.1  # the links' default watchdog_ms: a stall longer than it latches a link fault
+WATCHDOG_S = 0.1  # the links' shortest watchdog (hil.config.link_watchdogs): a stall longer latches a link fault
 
 
 def parser():

@@ -28,7 +28,7 @@ BUSY_S = float(os.environ.get("ROTORSENSE_BUSY_S", "20"))
 def fifo_granted():
     """True when a process of this user may take SCHED_FIFO (tried in a child, which then ends)."""
     probe = subprocess.run([sys.executable, "-c", "import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
-                                                  "os.sched_param(1))"], capture_output=True)
+                                                  "os.sched_param(80))"], capture_output=True)  # the loop's
     return probe.returncode == 0
 
 

@@ -12,6 +12,7 @@ import pytest
 
 from dsp import safety
 from hil.daq import FaultPlan
+from hil.presets import preset_path
 from hil.recording_file import open_recording
 from rt.build import build
 from rt.cli import main
@@ -56,8 +57,10 @@ def test_a_replayed_recording_with_one_current_sample_at_1000_a_faults_in_that_t
     assert mode[1199] == safety.MODE_RUN and mode[1200] == safety.MODE_FAULT
     held = rows[(mode == safety.MODE_FAULT)]
     assert np.all(np.abs(held[200:, columns.index("command_2H_v")] - OFFSET_V) < 1e-9)
-    assert np.all(np.isfinite(rows[1200:, columns.index("virtual_2H_m")]))  # the chain never took it in
-    assert commands.shape[1] == 4
+    # the chain never took it in: 1000 A for one tick would put some 7 mm of charge-scaled displacement there
+    virtual = rows[:, columns.index("virtual_2H_m")]
+    assert np.max(np.abs(virtual[1200:1400])) <= 2.0 * np.max(np.abs(virtual[1000:1200]))
+    assert np.all(np.isfinite(commands))
 
 
 def link_run(cfg, daq, **build_options):
@@ -67,15 +70,26 @@ def link_run(cfg, daq, **build_options):
     return setup, rows, run.summary()
 
 
-@pytest.mark.parametrize("link", ["can-virtual", "serial-pty"])
-def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(link):
+@pytest.fixture
+def rig_without_limits(tmp_path):
+    """The IMS preset without its [limits]: the [adc] coding alone bounds each channel."""
+    text = preset_path("ims_testbench").read_text()
+    spec = tmp_path / "no_limits.toml"
+    spec.write_text(text[:text.index("[limits]")])
+    return str(spec)
+
+
+@pytest.mark.parametrize("link, stated", [("can-virtual", True), ("serial-pty", True), ("can-virtual", False)])
+def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(link, stated, rig_without_limits):
     """A DAQ whose current input saw 1000 A: its converter clips to full scale (+32767 counts), and a saturated
-    count is no measurement: the rig PC faults at that very sample and holds the offset."""
+    count is no measurement: the rig PC faults at that very sample and holds the offset, by the preset's
+    [limits] (0.9 A) or, a rig stating none, by the coding itself (the counts short of full scale)."""
     block = 300 if link == "can-virtual" else 60  # well inside the 0.4 s run at either rate and block length
     plan = FaultPlan(spike_at_block=block, spike_channel="current_2H_a", spike_value=1000.0)
     controller = {"mode": "fxlms", "fxlms_on_s": 0.0, "fxlms_mu": 0.2}
+    sim = {} if stated else {"spec": rig_without_limits}
     if link == "can-virtual":
-        cfg = can_setup(loop={"duration_s": 0.4}, controller=controller)
+        cfg = can_setup(loop={"duration_s": 0.4}, controller=controller, sim=sim)
         daq = fake_daq_for(cfg, pace="lockstep", faults=plan)
     else:
         cfg, daq = serial_pair(plan, loop={"duration_s": 0.4}, controller=controller)
@@ -84,7 +98,9 @@ def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(lin
     assert daq.injected["spikes"] == 1 and daq.saturated >= 1
     fault = summary["faults"][0]
     assert fault["tick"] == spiked and not fault["cleared"]
-    assert f"current_2H_a = {CURRENT_FULL_SCALE_A:.6g} A, plausible -0.9..0.9 A ([limits])" in fault["reason"]
+    # the coding's range short of full scale: -32767.5 .. +32766.5 counts of 3e-5 A
+    expected = "-0.9..0.9 A ([limits])" if stated else f"{-32767.5 * 3e-5:.6g}..{32766.5 * 3e-5:.6g} A ([adc] coding)"
+    assert f"current_2H_a = {CURRENT_FULL_SCALE_A:.6g} A, plausible {expected}" in fault["reason"], fault["reason"]
     assert summary["samples_refused"] == 1
     held = faulted_rows(setup, rows, spiked)
     ri = setup.layout.ring

@@ -128,7 +128,8 @@ def test_a_stall_beyond_the_watchdog_latches_a_link_fault_and_the_time_axis_stay
     # the DAQ stalled, not this host: the loop's thread ran meanwhile (a loaded host may stall it too, so only the
     # watchdog's numbers are asserted: the silence latched the moment it passed 500 ms)
     found = re.fullmatch(r"no input from the link within the watchdog time: (\d+\.\d) ms without a sample, the link "
-                         r"watchdog's 500\.0 ms \(\[driver\]\.watchdog_ms\) exceeded by (\d+\.\d) ms; .*",
+                         r"watchdog's 500\.0 ms \(\[driver\]\.watchdog_ms\) exceeded by (\d+\.\d) ms when the loop "
+                         r"saw it; .*",
                          fault["reason"])
     assert found and float(found.group(1)) >= 500.0, fault["reason"]
     assert fault["tick"] == 300 * daq.samples  # latched while waiting, for the next sample expected

@@ -104,7 +104,8 @@ def test_a_stalled_writer_latches_the_link_fault_and_the_gap_is_counted(shm_path
     assert len(summary["faults"]) == 1
     reason = summary["faults"][0]["reason"]
     assert re.fullmatch(r"no input from the link within the watchdog time: \d+\.\d ms without a sample, the link "
-                        r"watchdog's 100\.0 ms \(\[driver\]\.watchdog_ms\) exceeded by \d+\.\d ms; .*", reason), reason
+                        r"watchdog's 100\.0 ms \(\[driver\]\.watchdog_ms\) exceeded by \d+\.\d ms when the loop saw it; .*",
+                        reason), reason
     assert summary["faults"][0]["tick"] <= 5000 + 0.11 * RATE_HZ
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from drivers.canbus import formats
 from dsp import safety
-from hil.config import RigConfig
+from hil.config import ConfigError, RigConfig
 from rt import loop
 from rt.build import build
 from rt.cli import main
@@ -23,8 +23,15 @@ from tests.drivers.test_replay import record
     (500.0, 50, (101, 2000.0)),  # a slow link: 20 block periods of 0.1 s
 ])
 def test_the_rule_two_lost_blocks_and_one_sample_and_twenty_block_periods(rate_hz, block, expected):
-    config = RigConfig().replace("loop", rate_hz=rate_hz)
+    config = RigConfig().replace("loop", rate_hz=rate_hz).replace("driver", give_up_s=5.0)
     assert link_watchdogs(config, block) == expected
+
+
+def test_a_give_up_time_within_the_link_watchdog_is_refused_naming_both():
+    config = RigConfig().replace("loop", rate_hz=500.0)  # give_up_s 2 s, the derived watchdog 2000 ms
+    with pytest.raises(ConfigError, match=r"\[driver\]\.give_up_s \(2 s\) must exceed the link watchdog \(2000 ms, "
+                                          "derived from the link\)"):
+        link_watchdogs(config, 50)
 
 
 def test_the_config_overrides_either_watchdog():
@@ -55,7 +62,7 @@ def test_the_stale_input_fault_says_how_many_samples_were_held_against_the_watch
                  "--duration", "0.3"]) == 1
     out = capsys.readouterr().out
     assert ("FAULT at tick 1009 (0.1009 s): stale input (watchdog): 10 samples in a row lost (1 ms at 10000 Hz), "
-            "the stale-input watchdog's 10 ([safety].watchdog_ticks)") in out
+            "the stale-input watchdog's limit of 10 ([safety].watchdog_ticks) reached") in out
 
 
 def test_the_kernel_keeps_the_stale_count_and_the_watchdog_as_the_fault_details():

@@ -31,7 +31,7 @@ IMS = parse_spec(PRESET)
 
 @pytest.mark.parametrize("name, low, high, required", [
     ("time_s", -math.inf, math.inf, True),
-    ("speed_rpm", 0.0, 17_700.0, True),  # the stated operating range, inside the coding's 0..32767.5 rpm
+    ("speed_rpm", -0.5, 17_700.5, True),  # the stated operating range and one 0.5 rpm count either side
     ("angle_rad", -2 * math.pi / 65536, 2 * math.pi * (1 + 1 / 65536), True),  # a turn and one count either side
     ("zero_mark", 0.0, 1.0, True),
     ("voltage_2H_v", -50.0, 1050.0, True),  # stated, inside the coding's 500 -+ 1638 V
@@ -50,7 +50,8 @@ def test_without_limits_the_coding_bounds_a_channel_short_of_full_scale():
     assert channel_range(bare, "voltage_2H_v")[:2] == (pytest.approx(500 - 32767.5 * 0.05),
                                                         pytest.approx(500 + 32766.5 * 0.05))
     assert channel_range(bare, "current_2H_a")[:2] == (pytest.approx(-32767.5 * 3e-5), pytest.approx(32766.5 * 3e-5))
-    assert channel_range(bare, "speed_rpm")[:2] == (0.0, 32767.5)  # the bottom count is 0 rpm, a value
+    # the bottom count is 0 rpm, a value; the top one full scale; one count of margin either side
+    assert channel_range(bare, "speed_rpm")[:2] == (-0.5, 16384 + 32766.5 * 0.5 + 0.5)
     assert channel_range(bare, "true_stack_2H_m")[:2] == (-math.inf, math.inf)
     low, high = channel_range(bare, "current_2H_a")[:2]
     assert not low <= 32767 * 3e-5 <= high and not low <= -32768 * 3e-5 <= high  # saturated counts: refused

@@ -186,6 +186,10 @@ def test_after_a_bad_sample_and_a_clear_the_channel_recovers_and_fxlms_converges
     assert setup.counters[loop.C_REFUSED] == 1
     assert np.all(np.abs(glitched[20_200:21_000, command] - 500.0) < 1e-9)  # at the offset until the clear
     assert np.all(np.isfinite(glitched[20_000:, virtual_2v]))  # the chain never took the NaN in
+    # nor a finite spike: 9 A for one tick would put some 64 um on the virtual displacement (9 A x 0.1 ms of charge
+    # x 1 / (n d33 k_stack) = 0.071 m/C); held instead, it stays within the uncontrolled rotor's own vibration
+    faulted = slice(20_000, 21_000)
+    assert np.max(np.abs(glitched[faulted, virtual_2v])) <= 2.0 * np.max(np.abs(passive[faulted, virtual_2v]))
     assert glitched[21_000, ri.safety_mode] == safety.MODE_RUN and safety.fault_info(setup.sf.state)[0] is False
     window = slice(-10_200, -200)  # the last second before the stop ramp: 9 s after the clear
     for column in (ri.true, ri.true + 1):  # true displacement at 2H and 2V
