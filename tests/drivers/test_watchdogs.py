@@ -30,7 +30,7 @@ def test_the_rule_two_lost_blocks_and_one_sample_and_twenty_block_periods(rate_h
 def test_a_give_up_time_within_the_link_watchdog_is_refused_naming_both():
     config = RigConfig().replace("loop", rate_hz=500.0)  # give_up_s 2 s, the derived watchdog 2000 ms
     with pytest.raises(ConfigError, match=r"\[driver\]\.give_up_s \(2 s\) must exceed the link watchdog \(2000 ms, "
-                                          "derived from the link\)"):
+                                          r"derived from the link\)"):
         link_watchdogs(config, 50)
 
 
