@@ -86,7 +86,7 @@ def frame_limits(spec, channels):
 
 
 def describe_refusal(spec, name, value):
-    """One line on a refused sample: ``current_2H_a = 1000 A, plausible -0.9..0.9 A ([limits])``."""
+    """One line on a refused sample: ``voltage_2H_v = 1100 V, plausible -50..1050 V ([limits])``."""
     low, high, _, why = channel_range(spec, name)
     unit = {"s": "s", "rpm": "rpm", "rad": "rad", "v": "V", "a": "A", "m": "m"}.get(name.rsplit("_", 1)[-1], "")
     shown = f"{value:.6g}" + (f" {unit}" if unit else "")

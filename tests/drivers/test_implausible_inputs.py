@@ -24,8 +24,6 @@ from tests.drivers.test_shm_link import RATE_HZ, daq_for, shm_config, shm_path  
 from tests.rt.test_loop import one_x
 
 OFFSET_V = 500.0
-# the IMS preset's [adc] current coding: 3e-5 A per count, full scale +32767 counts
-CURRENT_FULL_SCALE_A = 32767 * 3e-5
 
 
 def faulted_rows(setup, rows, fault_tick):
@@ -50,7 +48,7 @@ def test_a_replayed_recording_with_one_current_sample_at_1000_a_faults_in_that_t
     out = capsys.readouterr().out
     assert status == 1
     assert ("FAULT at tick 1200 (0.1200 s): input sample outside its plausible range: current_2H_a = 1000 A, "
-            "plausible -0.9..0.9 A ([limits])") in out
+            "plausible -0.983025..0.982995 A ([adc] coding)") in out
     replayed = open_recording(tmp_path / "replay.h5")
     rows = replayed.ticks()
     mode, commands = rows[:, columns.index("safety_mode")], rows[:, columns.index("command_2H_v"):][:, :4]
@@ -79,13 +77,24 @@ def rig_without_limits(tmp_path):
     return str(spec)
 
 
-@pytest.mark.parametrize("link, stated", [("can-virtual", True), ("serial-pty", True), ("can-virtual", False)])
-def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(link, stated, rig_without_limits):
-    """A DAQ whose current input saw 1000 A: its converter clips to full scale (+32767 counts), and a saturated
-    count is no measurement: the rig PC faults at that very sample and holds the offset, by the preset's
-    [limits] (0.9 A) or, a rig stating none, by the coding itself (the counts short of full scale)."""
+# a spike and what the rig PC must say of it: a current (the preset states no current limit: the coding, short of
+# full scale, refuses the clipped count) or a voltage, by the preset's [limits] or, a rig stating none, the coding
+CURRENT = ("current_2H_a", 1000.0, f"current_2H_a = {32767 * 3e-5:.6g} A, plausible {-32767.5 * 3e-5:.6g}.."
+           f"{32766.5 * 3e-5:.6g} A ([adc] coding)")
+VOLTAGE = ("voltage_2H_v", 5000.0, f"voltage_2H_v = {500 + 32767 * 0.05:.6g} V, plausible -50..1050 V ([limits])")
+VOLTAGE_BARE = ("voltage_2H_v", 5000.0, f"voltage_2H_v = {500 + 32767 * 0.05:.6g} V, plausible "
+                f"{500 - 32767.5 * 0.05:.6g}..{500 + 32766.5 * 0.05:.6g} V ([adc] coding)")
+
+
+@pytest.mark.parametrize("link, stated, spike", [("can-virtual", True, CURRENT), ("serial-pty", True, CURRENT),
+                                                 ("can-virtual", True, VOLTAGE), ("can-virtual", False, VOLTAGE_BARE)])
+def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(link, stated, spike, rig_without_limits):
+    """A DAQ whose input saw 1000 A or 5000 V: its converter clips to full scale (+32767 counts), and the rig PC
+    faults at that very sample and holds the offset: a saturated count is no measurement, and a voltage beyond
+    the amplifiers' stated range none either."""
+    channel, value, reason = spike
     block = 300 if link == "can-virtual" else 60  # well inside the 0.4 s run at either rate and block length
-    plan = FaultPlan(spike_at_block=block, spike_channel="current_2H_a", spike_value=1000.0)
+    plan = FaultPlan(spike_at_block=block, spike_channel=channel, spike_value=value)
     controller = {"mode": "fxlms", "fxlms_on_s": 0.0, "fxlms_mu": 0.2}
     sim = {} if stated else {"spec": rig_without_limits}
     if link == "can-virtual":
@@ -98,9 +107,7 @@ def test_a_spike_clipped_to_full_scale_on_a_counted_link_faults_in_that_tick(lin
     assert daq.injected["spikes"] == 1 and daq.saturated >= 1
     fault = summary["faults"][0]
     assert fault["tick"] == spiked and not fault["cleared"]
-    # the coding's range short of full scale: -32767.5 .. +32766.5 counts of 3e-5 A
-    expected = "-0.9..0.9 A ([limits])" if stated else f"{-32767.5 * 3e-5:.6g}..{32766.5 * 3e-5:.6g} A ([adc] coding)"
-    assert f"current_2H_a = {CURRENT_FULL_SCALE_A:.6g} A, plausible {expected}" in fault["reason"], fault["reason"]
+    assert reason in fault["reason"], fault["reason"]
     assert summary["samples_refused"] == 1
     held = faulted_rows(setup, rows, spiked)
     ri = setup.layout.ring

@@ -35,7 +35,7 @@ IMS = parse_spec(PRESET)
     ("angle_rad", -2 * math.pi / 65536, 2 * math.pi * (1 + 1 / 65536), True),  # a turn and one count either side
     ("zero_mark", 0.0, 1.0, True),
     ("voltage_2H_v", -50.0, 1050.0, True),  # stated, inside the coding's 500 -+ 1638 V
-    ("current_3V_a", -0.9, 0.9, True),  # stated, inside the coding's +-0.983 A
+    ("current_3V_a", -32767.5 * 3e-5, 32766.5 * 3e-5, True),  # none stated: the coding short of full scale
     ("true_stack_2V_m", -1.5e-4, 1.5e-4, False),  # a reference: NaN is "not measured"
     ("eddy_a_y", -math.inf, math.inf, False),  # a spec sensor of the sim frame: not read by the tick
 ])
@@ -63,7 +63,7 @@ def test_the_limits_array_follows_the_frame_channels_in_order():
     limits = frame_limits(IMS, layout.link_channels)
     assert limits.shape == (3, len(layout.link_channels))
     k = layout.link_channels.index("current_2V_a")
-    assert limits[:, k].tolist() == pytest.approx([-0.9, 0.9, 1.0])
+    assert limits[:, k].tolist() == pytest.approx([-32767.5 * 3e-5, 32766.5 * 3e-5, 1.0])
 
 
 @pytest.mark.parametrize("value, code", [
@@ -108,7 +108,7 @@ def test_a_bad_limits_table_is_refused_naming_the_field(limits, message):
 
 
 def test_a_refusal_reads_as_one_line_with_the_range_and_its_source():
-    assert describe_refusal(IMS, "current_2H_a", 1000.0) == ("current_2H_a = 1000 A, plausible -0.9..0.9 A "
+    assert describe_refusal(IMS, "voltage_2H_v", 1100.0) == ("voltage_2H_v = 1100 V, plausible -50..1050 V "
                                                              "([limits])")
     assert describe_refusal(IMS, "angle_rad", np.nan) == "angle_rad = nan rad"
     assert describe_refusal(spec(), "voltage_3H_v", 5000.0) == ("voltage_3H_v = 5000 V, plausible -1138.38..2138.32 "

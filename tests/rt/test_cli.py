@@ -253,7 +253,7 @@ def fast_rig(tmp_path):
     spec = tmp_path / "fast_rig.toml"
     # its speed coded 0..131070 rpm, its currents +-3.3 A (at 70000 rpm the stacks draw about 1 A)
     spec.write_text(text.replace("speed_max_rpm = 17700.0", "speed_max_rpm = 100000.0")
-                    .replace("current_max_a = 0.9 ", "current_max_a = 3.0 ")
+                    .replace("[limits]\n", "[limits]\ncurrent_max_a = 3.0\n")
                     + "\n[adc]\nspeed_resolution_rpm = 2.0\nspeed_centre_rpm = 65536.0\ncurrent_resolution_a = 1e-4\n")
     config = tmp_path / "fast.toml"
     config.write_text(f'[sim]\nspec = "{spec}"\n')

@@ -160,8 +160,9 @@ def ten_seconds_at_8000():
 
 
 # One bad sample of each kind that feeds the chain or the controllers: NaN, and finite values at 10x and 1e6x the
-# channel's plausible range (the IMS preset's [limits]: 0.9 A, 1050 V, 17700 rpm; the angle's one turn).
-GLITCHES = [("current_2V_a", np.nan), ("angle_rad", np.nan), ("current_2V_a", 9.0), ("current_2V_a", 0.9e6),
+# channel's plausible range (the IMS preset's: 0.983 A of its [adc] coding, 1050 V, 17700 rpm of its [limits]; the
+# angle's one turn).
+GLITCHES = [("current_2V_a", np.nan), ("angle_rad", np.nan), ("current_2V_a", 9.83), ("current_2V_a", 0.983e6),
             ("voltage_2V_v", 10_500.0), ("voltage_2V_v", -1.05e9), ("speed_rpm", 177_000.0), ("speed_rpm", 1.77e10),
             ("angle_rad", 62.8), ("angle_rad", -6.28e6)]
 
@@ -186,7 +187,7 @@ def test_after_a_bad_sample_and_a_clear_the_channel_recovers_and_fxlms_converges
     assert setup.counters[loop.C_REFUSED] == 1
     assert np.all(np.abs(glitched[20_200:21_000, command] - 500.0) < 1e-9)  # at the offset until the clear
     assert np.all(np.isfinite(glitched[20_000:, virtual_2v]))  # the chain never took the NaN in
-    # nor a finite spike: 9 A for one tick would put some 64 um on the virtual displacement (9 A x 0.1 ms of charge
+    # nor a finite spike: 9.83 A for one tick would put some 70 um on the virtual displacement (9 A x 0.1 ms of charge
     # x 1 / (n d33 k_stack) = 0.071 m/C); held instead, it stays within the uncontrolled rotor's own vibration
     faulted = slice(20_000, 21_000)
     assert np.max(np.abs(glitched[faulted, virtual_2v])) <= 2.0 * np.max(np.abs(passive[faulted, virtual_2v]))
