@@ -35,6 +35,7 @@ from hil.daq import FaultPlan
 from hil.rig import model_rotor, plant_config, plant_rotor
 from hil.config import ConfigError, RigConfig, load_config
 from dsp.pipes import quiet_on_closed_pipe
+from dsp.realtime import heap_frozen
 
 
 def parser():
@@ -183,10 +184,11 @@ def main(argv=None):
     else:
         previous = {}
     try:
-        daq.start()
-        while not requested:  # a signal's handler only notes it: the DAQ is stopped here, in the main thread
-            if daq.join(0.1):
-                break
+        with heap_frozen():  # its plant and bus threads never wait out a full garbage collection
+            daq.start()
+            while not requested:  # a signal's handler only notes it: the DAQ is stopped here, in the main thread
+                if daq.join(0.1):
+                    break
         stopped_by = requested[0] if requested else None  # a signal after this one changes nothing
         if stopped_by:
             print(f"rt-fake-daq: stopping ({stopped_by})", file=sys.stderr, flush=True)

@@ -5,9 +5,12 @@ Used by the loop's thread (rt.runner), rt-bench's stall floor and the fake DAQ's
 got, since a VM or an unprivileged user gets some of it or none.
 """
 
+import contextlib
 import ctypes
 import ctypes.util
+import gc
 import os
+import threading
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 PR_SET_TIMERSLACK = 29
@@ -65,3 +68,31 @@ def acquire_io_realtime(priority=IO_PRIORITY):
     libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
     got["timer_slack_ns"] = 1 if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0 else "default"
     return got
+
+
+_freezes = 0
+_freezes_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def heap_frozen():
+    """While the body runs, every object that exists at its start is out of the cyclic collector's reach.
+
+    A full collection walks every tracked object holding the GIL: about 0.2 s for the 220 000 objects a built
+    run holds (numba, scipy, the model), 1 s and more inside a long test process, while a link's receive and
+    send threads wait for the GIL and the link watchdog (100 ms) runs out. Frozen, a collection walks only
+    what the run itself allocates (microseconds). Nested or overlapping uses (a fake DAQ in the rig PC's
+    process) freeze again at each start and unfreeze when the last ends; garbage that existed at the start is
+    collected after it. Costs microseconds: nothing is collected first.
+    """
+    global _freezes
+    with _freezes_lock:
+        _freezes += 1
+        gc.freeze()
+    try:
+        yield
+    finally:
+        with _freezes_lock:
+            _freezes -= 1
+            if _freezes == 0:
+                gc.unfreeze()

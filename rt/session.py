@@ -31,7 +31,7 @@ from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
 from rt.recorder import Recorder
-from dsp.realtime import loop_cpu
+from dsp.realtime import heap_frozen, loop_cpu
 from rt.runner import LoopRun
 
 RECORD_PRECISIONS = ("compact", "full")
@@ -164,10 +164,11 @@ class Session:
             worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
                                      revolutions=config.diagnosis.revolutions, live=self.live,
                                      tracks_consumption=waits_for_diagnosis).start()
-            running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
-            self._running = running
-            self._watch(running, status, on_privileges, 1.0 / config.loop.status_hz)
-            running.wait()
+            with heap_frozen():  # no full garbage collection holds the link's I/O threads for 0.2 s or more
+                running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
+                self._running = running
+                self._watch(running, status, on_privileges, 1.0 / config.loop.status_hz)
+                running.wait()
             completed = True
         finally:
             if running is not None and running.running:  # an exception on this side: the stop ramp, then end

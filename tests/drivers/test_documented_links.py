@@ -5,7 +5,8 @@ why: the serial device is the pty rt-fake-daq prints (the page's /dev/ttyUSB0 is
 on python-can's ``virtual`` interface with both ends in this process (the page's socketcan needs a vcan
 interface and root); the DAQ runs ``--pace lockstep``, so the run does not depend on this host's scheduling
 (joining a DAQ streaming in real time is tests/drivers/test_rig_pc_lifecycle.py's), and both ends get a
-``--duration``; the shm example's segment gets a name of its own (two test runs on one host). What must hold with the rate-derived defaults:
+``--duration``; the shm example's segment gets a name of its own (two test runs on one host); the CAN run, both
+ends in this process, gets a link watchdog of 1 s. What must hold with the rate-derived defaults otherwise:
 the run ends normally, no sample is lost, no fault latches, and the self-sensed 1X at the first actuator
 agrees with the strain gauge's.
 """
@@ -90,7 +91,9 @@ def test_the_can_example_at_5_khz_against_rt_fake_daq_on_the_virtual_bus(tmp_pat
     daq_status = []
     daq = threading.Thread(target=lambda: daq_status.append(fake_daq_main(daq_argv)), daemon=True)
     daq.start()
-    status = rt_loop([*on_virtual(loop_words), "--duration", str(LOOP_S), "--quiet",
+    # both ends share this test process, its GIL and its whole heap: the derived link watchdog (100 ms) would
+    # time this host (a CI run saw the bus silent for 1.2 s), not the link; raised as for a bench on a busy PC
+    status = rt_loop([*on_virtual(loop_words), "--duration", str(LOOP_S), "--quiet", "--watchdog-ms", "1000",
                       "--summary-json", str(tmp_path / "s.json")])
     daq.join(timeout=60)
     assert not daq.is_alive(), "rt-fake-daq did not end at its --duration"

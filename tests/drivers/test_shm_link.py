@@ -125,3 +125,17 @@ def test_a_second_rig_pc_joins_the_same_daq_where_the_first_left(shm_path):
     assert second["first_sample"] >= first["next_sample"]
     assert daq.report()["command_blocks_received"] == first["command_blocks_sent"] + second["command_blocks_sent"]
     assert not np.isnan(second["latency_us"]["p50"])
+
+
+def test_a_realtime_daq_ends_by_itself_once_its_rig_pc_has_been_silent_for_peer_gone_s(shm_path):
+    cfg = shm_config(shm_path, 0.3)
+    daq = daq_for(cfg, pace="realtime", peer_gone_s=0.5).start()
+    try:
+        link = Session(cfg).run().summary["link"]
+        daq.join(timeout=30)  # it streams on alone, its stacks at the offset, then leaves
+        assert daq.ended == "peer_gone"
+    finally:
+        daq.stop()
+        daq.close()
+    assert daq.error is None and link["fault"] is None
+    assert daq.report()["command_blocks_received"] == link["command_blocks_sent"]

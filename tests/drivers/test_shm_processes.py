@@ -1,8 +1,10 @@
 """Two processes over shared memory at 10 kHz per sample, as on a rig PC: rt-fake-daq --link shm streaming in
 real time with faults, a first rt-loop joining it, leaving, and a second one, stopped (SIGSTOP) for 0.5 s
 mid-run. What must hold: each rig PC joins at the newest sample; every sample it did not take is counted once,
-lost or skipped, by the rule the DAQ injects by; no fault without an injected stall; the DAQ ends by itself once
-no rig PC has answered for --peer-gone-s, and every command written reached it."""
+lost or skipped, by the rule the DAQ injects by; no fault without an injected stall; every command written
+reached the DAQ. The DAQ is stopped by SIGTERM at the end: between the two rig PCs it waits as long as a new
+process takes to import and build (8-12 s on a busy host), which no --peer-gone-s short enough for a test
+covers; tests/drivers/test_shm_link.py has a realtime DAQ end by itself when its rig PC left."""
 
 import json
 import signal
@@ -26,7 +28,7 @@ def hits(every, first, last):
 
 def start_daq(path, tmp_path):
     daq = subprocess.Popen([sys.executable, "-m", "drivers.fake_daq_cli", "--link", "shm", "--shm-path", str(path),
-                            "--pace", "realtime", "--peer-gone-s", "6", "--drop-every", str(DROP_EVERY),
+                            "--pace", "realtime", "--drop-every", str(DROP_EVERY),
                             "--corrupt-every", str(CORRUPT_EVERY)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     banner = daq.stdout.readline()  # after its compile (cold in CI: up to a minute)
@@ -65,7 +67,8 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
         time.sleep(0.5)
         second.send_signal(signal.SIGCONT)
         assert second.wait(timeout=120) == 1  # the stall latched a fault: rt-loop says so
-        out, err = daq.communicate(timeout=60)  # the DAQ ends by itself: no rig PC for 6 s
+        daq.send_signal(signal.SIGTERM)
+        out, err = daq.communicate(timeout=60)
     finally:
         for process in (daq, locals().get("first"), locals().get("second")):
             if process is not None and process.poll() is None:
@@ -74,7 +77,7 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
             path.unlink()
     assert daq.returncode == 0, err
     report = json.loads(out.splitlines()[-1])
-    assert report["ended"] == "peer_gone"
+    assert report["ended"] == "SIGTERM"
     one, two = (json.loads(p.read_text()) for p in (first_json, second_json))
 
     link = one["link"]

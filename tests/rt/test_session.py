@@ -1,6 +1,7 @@
 """The session API: a run from Python returns what rt-loop's --summary-json writes; flags go on a config in one
 place (hil.config.overlay)."""
 
+import gc
 import json
 
 import pytest
@@ -92,3 +93,14 @@ def test_a_session_that_never_runs_releases_its_recording(tmp_path):
     session.close()
     assert list(tmp_path.iterdir()) == []  # no run, no recording left to block the path
     Session(overlay(RigConfig(), **FAST), record=tmp_path / "r.h5").close()  # and no lock held
+
+
+def test_a_session_walks_only_what_its_run_allocated_while_the_loop_runs():
+    cfg = RigConfig().replace("loop", duration_s=0.6, pace="realtime", status_hz=5.0)
+    seen = []
+    Session(cfg).run(status=lambda status: seen.append((gc.get_freeze_count(), len(gc.get_objects()))))
+    assert seen, "no status while the loop ran"
+    frozen, walked = seen[-1]
+    # out of reach of a full collection (0.2 s for them): the model, numba and scipy the build made
+    assert frozen > 100_000 and walked < frozen / 10
+    assert gc.get_freeze_count() == 0
