@@ -6,6 +6,8 @@ a full-precision replay and shared memory carry any float64 (1000 A, 1e6 A arriv
 carry 16-bit counts, so a DAQ's converter clips a spike to full scale, which the rig PC refuses as saturated.
 """
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ import pytest
 from dsp import safety
 from hil.daq import FaultPlan
 from hil.presets import preset_path
-from hil.recording_file import open_recording
+from hil.recording_file import COUNT_HIGHEST, encode_counts, open_recording
 from rt.build import build
 from rt.cli import main
 from rt.runner import run_against_daq
@@ -59,6 +61,32 @@ def test_a_replayed_recording_with_one_current_sample_at_1000_a_faults_in_that_t
     virtual = rows[:, columns.index("virtual_2H_m")]
     assert np.max(np.abs(virtual[1200:1400])) <= 2.0 * np.max(np.abs(virtual[1000:1200]))
     assert np.all(np.isfinite(commands))
+
+
+def test_a_compact_replay_faults_on_a_count_at_its_coding_s_limit(tmp_path, capsys):
+    """A compact recording stores int32 counts at the ADC's scale: 1e6 A is beyond them, so its writer stores the
+    highest finite count (and counts it saturated); the replay reads that count back as about 64 kA, which is
+    refused in its tick like any value out of range."""
+    columns, _, _ = record(tmp_path / "sim.h5", precision="compact")
+    (part,) = (tmp_path / "sim.h5.parts").glob("part-*.h5")
+    k = columns.index("current_2H_a")
+    with h5py.File(part, "r+") as handle:
+        ticks = handle["ticks"]
+        scale, offset = float(ticks.attrs["scale"][k]), float(ticks.attrs["offset"][k])
+        counts, saturated = encode_counts(np.array([[1.0e6]]), np.array([scale]), np.array([offset]))
+        assert counts[0, 0] == COUNT_HIGHEST and saturated[0] == 1  # what the writer stores for 1e6 A
+        ticks[1200, k] = counts[0, 0]
+    at_limit = offset + scale * COUNT_HIGHEST  # 0.98 A over 2**15 counts, times 2**31: about 64 kA
+    assert 6.0e4 < at_limit < 7.0e4
+    status = main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--replay-pace", "fast",
+                   "--controller", "fxlms", "--fxlms-on", "0.05", "--quiet", "--summary-json",
+                   str(tmp_path / "replay.json")])
+    out = capsys.readouterr().out
+    assert status == 1
+    assert (f"FAULT at tick 1200 (0.1200 s): input sample outside its plausible range: current_2H_a = "
+            f"{at_limit:g} A, plausible -0.983025..0.982995 A ([adc] coding)") in out, out
+    summary = json.loads((tmp_path / "replay.json").read_text())
+    assert summary["samples_refused"] == 1 and len(summary["faults"]) == 1
 
 
 def link_run(cfg, daq, **build_options):
