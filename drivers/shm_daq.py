@@ -23,7 +23,8 @@ sample written for ``stall_s``, the plant's clock goes on, so those samples
 are lost; lockstep: a pause). No command for the command watchdog: every
 stack slews to the offset (the DAQ's safe state) until commands come again.
 A command arriving after the sample it was due at is counted late; a sample
-stepped without its command while a rig PC runs, missing (the last one held).
+stepped without its command while a rig PC runs, missing (the last one held);
+the amplifier slews at the rig's limit (:func:`hil.daq.slewed_v`).
 """
 
 import threading
@@ -36,7 +37,7 @@ from drivers import shm_layout as sl
 from drivers import shm_ring as sr
 from dsp.clock import monotonic_ns, sleep_until_ns, wait_until_ns
 from dsp.realtime import acquire_realtime
-from hil.daq import FaultPlan
+from hil.daq import FaultPlan, slewed_v
 from hil.plant import Plant, plant_step_arrays
 
 # params (int64)
@@ -162,8 +163,8 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
                 step = min(max(offset_v[a] - command[a], -slew_step_v), slew_step_v)
                 command[a] += step
         elif due >= 0 and answer_index[due % ANSWERS] == due:
-            for a in range(actuators):
-                command[a] = answers[due % ANSWERS, a]
+            for a in range(actuators):  # the amplifier reaches a late command at its slew rate
+                command[a] = slewed_v(command[a], answers[due % ANSWERS, a], slew_step_v)
         elif due >= 0 and header[sl.H_READER_STATE] == sl.READER_RUNNING and \
                 now - header[sl.H_READER_HEARTBEAT_NS] <= params[P_WATCHDOG_NS]:
             # a rig PC runs (its heartbeat is fresh: one that was killed leaves its state RUNNING), but the

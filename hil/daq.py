@@ -15,7 +15,10 @@ The command answering input sample s acts at sample s + ``command_delay``
 (default one block, the least possible; the rig's ``[driver].command_delay_ticks``
 must say the same, for the FxLMS secondary path): a fixed I/O latency, as a
 synchronous DAQ has. A command that has not arrived by then is counted in
-``commands_missing`` and the last one is held. When no command arrives for
+``commands_missing`` and the last one is held. The amplifier slews at the
+rig's slew limit (``slew_v_per_s``, :func:`slewed_v`): the commands of a rig
+PC's safety layer pass unchanged, a late one after a held one is reached at
+that rate, never in one jump. When no command arrives for
 ``command_watchdog_s`` (realtime), or the commands answering a block do not
 come within it (lockstep), or the DAQ leaves the bus (bus-off), the DAQ
 takes every stack to the offset voltage (at the slew limit, as the rig PC's
@@ -30,9 +33,30 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from dsp.realtime import acquire_realtime
 from hil.plant import Plant, plant_run
+
+
+SLEW_TOLERANCE = 1e-9  # relative: a change of one slew step, to rounding, is within the slew limit
+
+
+@njit(cache=True)
+def slewed_v(previous_v, command_v, step_v):
+    """The amplifier's output (V) at the next sample: ``command_v`` where it is within one slew step ``step_v``
+    of ``previous_v`` (to rounding: every command a rig PC's safety layer slew-limited passes bit for bit),
+    else one step towards it; a non-finite command holds the output. A stack's current follows dU/dt, so a
+    command that came late after a held one, applied in one jump of two steps, would draw twice the slew
+    current (beyond the IMS converter's +-0.98 A); an amplifier reaches it at its slew rate."""
+    change = command_v - previous_v
+    if abs(change) <= step_v * (1.0 + SLEW_TOLERANCE):
+        return command_v
+    if change > 0.0:
+        return previous_v + step_v
+    if change < 0.0:
+        return previous_v - step_v
+    return previous_v
 
 
 class LineFull(OSError):
@@ -242,7 +266,8 @@ class FakeDaq:
             if self._safe:
                 last = last + np.clip(self.offset_v - last, -self.slew_step_v, self.slew_step_v)
             elif answered in self._answers:
-                last = self._answers.pop(answered)
+                command = self._answers.pop(answered)
+                last = np.array([slewed_v(last[a], command[a], self.slew_step_v) for a in range(self.actuators)])
             elif answered >= 0:
                 self.commands_missing += 1  # not received in time (or its block never reached the rig)
             commands[j] = last

@@ -104,7 +104,10 @@ def test_a_second_rig_pc_joins_a_lockstep_daq_on_the_virtual_can_bus(tmp_path):
          "--peer-gone-s", "6", "--duration", "30"])))
     daq.start()
     time.sleep(0.5)
-    argv = ["--driver", "can", "--interface", "virtual", "--channel", channel, "--rate", "5000"]
+    # both ends in this process (python-can's virtual bus), its GIL and heap shared: a link watchdog of 1 s, so
+    # that this shared host's scheduling of the DAQ's thread is not the test (the derived 100 ms faulted here
+    # beside a busy process)
+    argv = ["--driver", "can", "--interface", "virtual", "--channel", channel, "--rate", "5000", "--watchdog-ms", "1000"]
     first = check_joined_cleanly(*run_rig_pc(tmp_path, "first", *argv))
     second = check_joined_cleanly(*run_rig_pc(tmp_path, "second", *argv))
     daq.join(timeout=60)  # it ends 6 s after the second rig PC's last command

@@ -56,7 +56,7 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
         # the first rig PC: its watchdog raised to 1 s, so that this shared host's scheduling is not the test
         first, first_json = rig_pc(path, tmp_path, "first", "--duration", "1.5", "--watchdog-ms", "1000",
                                    "--controller", "fxlms")
-        assert first.wait(timeout=300) == 0, first.stderr.read()
+        assert first.wait(timeout=300) == 0, first.stderr.read() + first.stdout.read()
         second, second_json = rig_pc(path, tmp_path, "second", "--duration", "3")
         deadline = time.monotonic() + 120
         while reader_state(path) != sl.READER_RUNNING:  # its loop runs: stop it mid-run
