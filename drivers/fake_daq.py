@@ -5,7 +5,10 @@ The DAQ-side endpoints are the drivers' own (:class:`drivers.canbus.CanEndpoint`
 exactly the frames and messages the rig PC's drivers take.
 """
 
+import fcntl
 import os
+import struct
+import termios
 import tty
 
 from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, CanEndpoint, formats
@@ -44,7 +47,14 @@ def pty_daq(plant_config, samples_per_block=5, **options):
                 os.close(fds[key])
                 fds[key] = None
 
+    def unread_bytes():
+        """Bytes written to the line that the rig PC has not read yet (0 once the pty is closed)."""
+        try:
+            return struct.unpack("i", fcntl.ioctl(fds["slave"], termios.FIONREAD, b"\0\0\0\0"))[0]
+        except (OSError, TypeError):  # closed meanwhile (a disconnect, the end)
+            return 0
+
     fake = FakeDaq(plant_config, endpoint, input_format, command_format, on_disconnect=close_line,
-                   on_close=close_line, **options)
+                   on_close=close_line, unread_bytes=unread_bytes, **options)
     fake.device = os.ttyname(slave)
     return fake

@@ -92,12 +92,16 @@ class FakeDaq:
 
     ``endpoint``: the DAQ's end of a bus, any object with ``send(payload)``, ``receive(timeout_s)`` (and, for
     the fault injector, ``send_corrupted`` and, on CAN, ``send_condition(name)``: an error frame): :func:`drivers.fake_daq.can_daq` and
-    :func:`drivers.fake_daq.pty_daq` give it a python-can bus or a pseudo-terminal; ``blocks``: stop after that many blocks (None: until :meth:`stop`).
+    :func:`drivers.fake_daq.pty_daq` give it a python-can bus or a pseudo-terminal; ``blocks``: stop after that many blocks (None: until :meth:`stop`);
+    ``unread_bytes``: a callable, the bytes the line holds that the rig PC has not read (a pty's): a lockstep
+    DAQ offers its first block again only once the last offer was read, so a rig PC busy elsewhere (a cold
+    compile holds its GIL) never finds the line full of offers, one of them cut short, whose broken message
+    takes the next block (block 1) with it.
     """
 
     def __init__(self, plant_config, endpoint, input_format, command_format, pace="lockstep", faults=FaultPlan(),
                  blocks=None, command_watchdog_s=0.5, offset_v=500.0, slew_v_per_s=2.0e5, command_delay=None,
-                 on_disconnect=None, on_close=None, peer_gone_s=None, cpu=None):
+                 on_disconnect=None, on_close=None, peer_gone_s=None, cpu=None, unread_bytes=None):
         if pace not in ("lockstep", "realtime"):
             raise ValueError(f"pace must be lockstep or realtime, got {pace!r}")
         if input_format.samples != command_format.samples:
@@ -107,6 +111,7 @@ class FakeDaq:
         # DAQ's thread it would stall the rig PC's threads of the same process mid-run (no rows: no step)
         plant_run(self.plant.kernel, self.plant.state, np.empty((0, self.plant.layout.n_actuators)),
                   np.empty((0, len(self.plant.channels))))
+        slewed_v(0.0, 0.0, 1.0)  # the amplifier's too: compiled on the first answer, it held a rig PC's block 1 s
         self.rate_hz = plant_config.rate_hz
         self.endpoint = endpoint
         self.input_format = input_format
@@ -119,6 +124,7 @@ class FakeDaq:
             raise ValueError(f"peer_gone_s must be > 0 s (or None: never), got {peer_gone_s!r}")
         self.peer_gone_s = peer_gone_s
         self.cpu = cpu  # pin the clock's thread to this core with SCHED_FIFO (None: as the OS schedules it)
+        self.unread_bytes = unread_bytes
         self.privileges = {}
         self.peer_seen = False  # a command block has come: a rig PC is (or was) on the other end
         self.resent_before_peer = 0  # lockstep: block 0 offered again while no rig PC answered
@@ -231,9 +237,11 @@ class FakeDaq:
                             self._go_safe(first + self.samples, watchdog=True)
                             break
                         # no rig PC yet: the plant waits for one, and the block is offered again (a bus
-                        # joined later never saw it; a pty's reader skips the copies when it syncs)
-                        self._send(self._last_payload)
-                        self.resent_before_peer += 1
+                        # joined later never saw it; a pty's reader skips the copies when it syncs), on a pty
+                        # once the last offer was read
+                        if self.unread_bytes is None or self.unread_bytes() == 0:
+                            self._send(self._last_payload)
+                            self.resent_before_peer += 1
                 block += 1
             if self.ended is None:
                 self.ended = "stopped" if self._stop.is_set() else "blocks"

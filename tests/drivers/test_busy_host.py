@@ -106,13 +106,10 @@ def test_the_shm_example_beside_a_busy_process_loses_nothing(tmp_path, busy_proc
     try:
         daq, _ = start_daq(["--link", "shm", "--shm-path", path], tmp_path)
         try:
-            loop_words = documented("rt-loop --driver shm")
-            # without its --controller fxlms: the fake DAQ applies a command that came late at once, and the
-            # jump of several slew steps draws a stack current beyond the converter's range (-0.987 A measured
-            # here), which the rig PC rightly refuses; with the commands at the offset the link alone is tested
-            words = [path if word == "/dev/shm/rotorsense" else word for word in loop_words[1:]]
-            at = words.index("--controller")
-            summary = run_loop(words[:at] + words[at + 2:], tmp_path)
+            loop_words = documented("rt-loop --driver shm")  # its --controller fxlms too: the DAQ's amplifier
+            # slews a late command in at the rig's limit (hil.daq.slewed_v), as an amplifier does
+            assert "--controller" in loop_words
+            summary = run_loop([path if word == "/dev/shm/rotorsense" else word for word in loop_words[1:]], tmp_path)
         finally:
             report = stop_daq(daq)
     finally:

@@ -76,7 +76,7 @@ def test_two_rig_pcs_in_turn_join_a_real_time_daq_streaming_over_a_pty(tmp_path)
 def test_a_lockstep_daq_offers_its_first_block_until_answered_survives_drops_and_ends_when_the_rig_pc_left(tmp_path):
     daq, device = start_serial_daq(tmp_path, "--pace", "lockstep", "--drop-every", "10")
     try:
-        time.sleep(1.0)  # lockstep: the plant waits for a rig PC, block 0 offered every 100 ms
+        time.sleep(1.0)  # lockstep: the plant waits for a rig PC, block 0 offered once the last offer was read
         status, summary = run_rig_pc(tmp_path, "rig", "--driver", "serial", "--device", device, "--rate", "2000")
         out, err = daq.communicate(timeout=60)  # no signal: it ends 2 s after the rig PC's last command
     finally:
@@ -87,7 +87,10 @@ def test_a_lockstep_daq_offers_its_first_block_until_answered_survives_drops_and
     injected = report(out)
     assert daq.returncode == 0 and injected["ended"] == "peer_gone", err
     assert "the rig PC has been silent for 2 s: it left" in err
-    assert injected["resent_before_peer"] >= 5  # ~10 offers in the second before rt-loop started
+    # block 0 waited in the line, read by the rig PC's driver once it opened; offered again every 100 ms while
+    # the rig PC compiled and warmed its loop (a second and more), and never while its last offer was unread:
+    # the line never filled, so no offer was cut (a cut one took block 1 with it: a fault at tick 5)
+    assert injected["resent_before_peer"] >= 1 and injected["unsent_line_full"] == 0
     # at most one offer of block 0 can cross the rig PC's first answer: a duplicate, dropped and counted
     assert link["syncs"] == 1 and link["duplicates"] <= 1 and link["crc_failures"] == 0
     # blocks 9, 19, 29, ... were dropped: every gap the rig PC saw is one of them, counted exactly
