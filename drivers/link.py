@@ -190,6 +190,10 @@ class LinkDriver(Driver):
         self._frame_columns = self._column_map(self.input_format.names)
         self._sequence = BlockSequence(self.input_format.samples)
         self._running.set()
+        # the compiled clock the I/O threads stamp with, loaded here: loaded in a thread while this one types
+        # the loop's arguments (numba.typeof), numba's type registry changed under it ("dictionary changed
+        # size during iteration", seen beside a busy process)
+        monotonic_ns()
         self._threads = [threading.Thread(target=self._rx_loop, name=f"{type(self).__name__}-rx", daemon=True),
                          threading.Thread(target=self._tx_loop, name=f"{type(self).__name__}-tx", daemon=True)]
         for thread in self._threads:

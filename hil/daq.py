@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from dsp.clock import monotonic_ns
 from dsp.realtime import acquire_realtime
 from hil.plant import Plant, plant_run
 
@@ -112,6 +113,7 @@ class FakeDaq:
         plant_run(self.plant.kernel, self.plant.state, np.empty((0, self.plant.layout.n_actuators)),
                   np.empty((0, len(self.plant.channels))))
         slewed_v(0.0, 0.0, 1.0)  # the amplifier's too: compiled on the first answer, it held a rig PC's block 1 s
+        monotonic_ns()  # and the endpoints' clock: loaded in the DAQ's thread, it raced a rig PC's numba.typeof
         self.rate_hz = plant_config.rate_hz
         self.endpoint = endpoint
         self.input_format = input_format

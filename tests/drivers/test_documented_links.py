@@ -5,8 +5,10 @@ why: the serial device is the pty rt-fake-daq prints (the page's /dev/ttyUSB0 is
 on python-can's ``virtual`` interface with both ends in this process (the page's socketcan needs a vcan
 interface and root); the DAQ runs ``--pace lockstep``, so the run does not depend on this host's scheduling
 (joining a DAQ streaming in real time is tests/drivers/test_rig_pc_lifecycle.py's), and both ends get a
-``--duration``; the shm example's segment gets a name of its own (two test runs on one host); the CAN run, both
-ends in this process, gets a link watchdog of 1 s. What must hold with the rate-derived defaults otherwise:
+``--duration``; the shm example's segment gets a name of its own (two test runs on one host); the CAN and serial
+runs get a link watchdog of 1 s (lockstep paces the samples, not the wall clock a watchdog counts: beside a busy
+process an unprivileged DAQ's answer took 100 ms; the derived watchdogs under load with the real-time setup are
+tests/drivers/test_busy_host.py's). What must hold with the rate-derived defaults otherwise:
 the run ends normally, no sample is lost, no fault latches, and the self-sensed 1X at the first actuator
 agrees with the strain gauge's.
 """
@@ -65,7 +67,10 @@ def test_the_serial_example_at_2_khz_against_rt_fake_daq_in_another_process(tmp_
         device = banner.split()[3].rstrip(":")
         argv = [device if word == "/dev/ttyUSB0" else word for word in loop_words[1:]]
         assert device in argv
-        status = rt_loop([*argv, "--duration", str(LOOP_S), "--quiet", "--summary-json", str(tmp_path / "s.json")])
+        # a link watchdog of 1 s, as for the CAN run: the DAQ process runs unprivileged (test_busy_host.py gives
+        # it SCHED_FIFO), and beside a busy process its lockstep answer once took 100 ms
+        status = rt_loop([*argv, "--duration", str(LOOP_S), "--quiet", "--watchdog-ms", "1000",
+                          "--summary-json", str(tmp_path / "s.json")])
     finally:
         daq.send_signal(signal.SIGINT)
         out, err = daq.communicate(timeout=180)  # a cold cache: the DAQ compiles its plant step first

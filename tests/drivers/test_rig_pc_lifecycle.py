@@ -77,13 +77,16 @@ def test_a_lockstep_daq_offers_its_first_block_until_answered_survives_drops_and
     daq, device = start_serial_daq(tmp_path, "--pace", "lockstep", "--drop-every", "10")
     try:
         time.sleep(1.0)  # lockstep: the plant waits for a rig PC, block 0 offered once the last offer was read
-        status, summary = run_rig_pc(tmp_path, "rig", "--driver", "serial", "--device", device, "--rate", "2000")
+        # the link watchdog at 1 s: lockstep paces the samples, and an unprivileged DAQ beside a busy process
+        # once answered 100 ms late; the stale-input watchdog stays derived (11 samples: a dropped block is 5)
+        status, summary = run_rig_pc(tmp_path, "rig", "--driver", "serial", "--device", device, "--rate", "2000",
+                                     "--watchdog-ms", "1000")
         out, err = daq.communicate(timeout=60)  # no signal: it ends 2 s after the rig PC's last command
     finally:
         if daq.poll() is None:
             daq.kill()
     link = summary["link"]
-    assert status == 0 and summary["faults"] == []  # default watchdogs: a dropped block is a gap, not a fault
+    assert status == 0 and summary["faults"] == []  # the derived stale watchdog: a dropped block is a gap, not a fault
     injected = report(out)
     assert daq.returncode == 0 and injected["ended"] == "peer_gone", err
     assert "the rig PC has been silent for 2 s: it left" in err
