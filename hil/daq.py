@@ -50,14 +50,12 @@ def slewed_v(previous_v, command_v, step_v):
     else one step towards it; a non-finite command holds the output. A stack's current follows dU/dt, so a
     command that came late after a held one, applied in one jump of two steps, would draw twice the slew
     current (beyond the IMS converter's +-0.98 A); an amplifier reaches it at its slew rate."""
+    if not np.isfinite(command_v):
+        return previous_v
     change = command_v - previous_v
     if abs(change) <= step_v * (1.0 + SLEW_TOLERANCE):
         return command_v
-    if change > 0.0:
-        return previous_v + step_v
-    if change < 0.0:
-        return previous_v - step_v
-    return previous_v
+    return previous_v + step_v if change > 0.0 else previous_v - step_v
 
 
 class LineFull(OSError):

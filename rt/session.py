@@ -153,32 +153,34 @@ class Session:
         config, setup = self.config, self.setup
         worker = running = None
         completed = False
-        try:
-            if self.recorder is not None:
-                self.recorder.start()
-            # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
-            waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
-            if waits_for_diagnosis:
-                setup.timing[loop.T_BACKPRESSURE] = 1
-            warm_diagnosis(self.live)  # before the loop: no compile of the diagnosis thread's holds the GIL mid-run
-            worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
-                                     revolutions=config.diagnosis.revolutions, live=self.live,
-                                     tracks_consumption=waits_for_diagnosis).start()
-            with heap_frozen():  # no full garbage collection holds the link's I/O threads for 0.2 s or more
+        # frozen until the link's I/O threads have ended (the stop ramp of an exception's path too): no full
+        # garbage collection holds them for 0.2 s or more (dsp.realtime.heap_frozen)
+        with heap_frozen():
+            try:
+                if self.recorder is not None:
+                    self.recorder.start()
+                # Nobody records a fast run: let the loop wait for the diagnosis thread rather than lap it.
+                waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
+                if waits_for_diagnosis:
+                    setup.timing[loop.T_BACKPRESSURE] = 1
+                warm_diagnosis(self.live)  # before the loop: no compile of the diagnosis thread's holds the GIL mid-run
+                worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
+                                         revolutions=config.diagnosis.revolutions, live=self.live,
+                                         tracks_consumption=waits_for_diagnosis).start()
                 running = LoopRun(setup, realtime=config.loop.pace == "realtime", diagnosis=worker).start()
                 self._running = running
                 self._watch(running, status, on_privileges, 1.0 / config.loop.status_hz)
                 running.wait()
-            completed = True
-        finally:
-            if running is not None and running.running:  # an exception on this side: the stop ramp, then end
-                running.request_stop()
-                running.join()
-            self.setup.driver.close()  # a link driver's I/O threads end here
-            if worker is not None:
-                worker.stop()  # takes in every row the loop published: the summary's 1X and diagnosis
-            if not completed and self.recorder is not None:
-                self.recorder.stop()
+                completed = True
+            finally:
+                if running is not None and running.running:  # an exception on this side: the stop ramp, then end
+                    running.request_stop()
+                    running.join()
+                self.setup.driver.close()  # a link driver's I/O threads end here
+                if worker is not None:
+                    worker.stop()  # takes in every row the loop published: the summary's 1X and diagnosis
+                if not completed and self.recorder is not None:
+                    self.recorder.stop()
         summary = running.summary()
         if self.recorder is not None:
             written, lost = self.recorder.stop(summary)

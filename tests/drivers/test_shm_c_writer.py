@@ -109,9 +109,10 @@ def test_rt_loop_on_a_c_daq_faults_in_the_tick_of_one_current_sample_beyond_its_
     (fault,) = summary["faults"]
     assert report["spiked_at"] >= 0 and summary["link"]["samples_lost"] == 0
     assert fault["tick"] == report["spiked_at"] - summary["link"]["first_sample"]  # in the tick it arrived
+    low, high = channel_range(layout.spec, "current_2H_a")[:2]
     assert fault["reason"] == (f"input sample outside its plausible range: current_2H_a = {spike:g} A, plausible "
-                               f"-0.983025..0.982995 A ([adc] coding)")
+                               f"{low:g}..{high:g} A ([adc] coding)")
     assert summary["samples_refused"] == 1
-    # every command answering the spiked sample or a later one: at the offset (it never reached the chain)
-    assert abs(report["after_low"] - offset_v) < 1e-6 and abs(report["after_high"] - offset_v) < 1e-6, (report, loop.stdout)
-    assert abs(report["after_high"] - offset_v) < 1e-6
+    # every command answering the spiked sample or one of the 5000 after it (0.5 s, before the stop ramp takes
+    # the stacks from the offset down to 0 V): at the offset, the latched fault's target, from that very tick
+    assert report["after_low"] == offset_v and report["after_high"] == offset_v, report

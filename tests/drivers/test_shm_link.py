@@ -128,7 +128,8 @@ def test_a_second_rig_pc_joins_the_same_daq_where_the_first_left(shm_path):
 
 
 def test_a_realtime_daq_ends_by_itself_once_its_rig_pc_has_been_silent_for_peer_gone_s(shm_path):
-    cfg = shm_config(shm_path, 0.3)
+    # a link watchdog of 1 s: the DAQ's clock runs unprivileged in this process (what is tested is its end)
+    cfg = shm_config(shm_path, 0.3, driver={"watchdog_ms": 1000.0})
     daq = daq_for(cfg, pace="realtime", peer_gone_s=0.5).start()
     try:
         link = Session(cfg).run().summary["link"]

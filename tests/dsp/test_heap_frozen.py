@@ -27,10 +27,10 @@ def test_inside_only_the_newer_objects_are_walked_and_after_everything_is_again(
     assert gc.get_freeze_count() == 0
     before = tracked()
     with heap_frozen():
-        assert gc.get_freeze_count() >= before - 100
-        assert tracked() < 100
+        walked = tracked()  # what other threads of this process allocated since (a few, if any)
+        assert gc.get_freeze_count() >= before - 100 and walked < before / 100
         young = [[] for _ in range(1000)]
-        assert 1000 <= tracked() < 1100
+        assert 1000 <= tracked() - walked < 1100
     assert gc.get_freeze_count() == 0 and tracked() >= before + 1000
     del young
 
@@ -55,6 +55,7 @@ def test_overlapping_uses_unfreeze_when_the_last_ends():
 
 
 def test_a_garbage_cycle_that_existed_is_collected_after():
+    gc.collect()  # no collection due between the cycle's making and the freeze
     cycle = Node()
     gone = weakref.ref(cycle)
     del cycle

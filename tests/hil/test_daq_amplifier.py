@@ -43,7 +43,8 @@ def test_a_late_command_after_a_held_one_is_reached_one_step_a_sample():
     assert slewed_v(520.0, 540.0, STEP_V) == 540.0
     assert slewed_v(500.0, 0.0, STEP_V) == 480.0
     assert slewed_v(500.0, 500.0 + STEP_V, STEP_V) == 500.0 + STEP_V  # one step: as commanded
-    assert slewed_v(500.0, np.nan, STEP_V) == 500.0  # no command to follow: held
+    for nonsense in (np.nan, np.inf, -np.inf):  # no command to follow: held
+        assert slewed_v(500.0, nonsense, STEP_V) == 500.0
 
 
 def test_the_fake_daq_applies_a_late_ramp_at_its_slew_rate():

@@ -162,9 +162,13 @@ int main(int argc, char **argv) {
     take_commands(base, steady, stamps, -1, out_channels, command, &t);
     __atomic_store_n(&h->writer_state, RS_WRITER_ENDED, __ATOMIC_RELEASE);
     if (steady) {
-        printf("{\"written\": %lld, \"spiked_at\": %lld, \"commands\": %lld, \"after_low\": %.17g, "
-               "\"after_high\": %.17g}\n", (long long)written, (long long)t.spiked_at, (long long)t.commands,
-               t.after_low, t.after_high);
+        if (t.after_low > t.after_high) /* no command in the window: JSON has no inf */
+            printf("{\"written\": %lld, \"spiked_at\": %lld, \"commands\": %lld, \"after_low\": null, "
+                   "\"after_high\": null}\n", (long long)written, (long long)t.spiked_at, (long long)t.commands);
+        else
+            printf("{\"written\": %lld, \"spiked_at\": %lld, \"commands\": %lld, \"after_low\": %.17g, "
+                   "\"after_high\": %.17g}\n", (long long)written, (long long)t.spiked_at, (long long)t.commands,
+                   t.after_low, t.after_high);
         munmap(base, (size_t)total);
         close(fd);
         unlink(path);
