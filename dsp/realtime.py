@@ -78,7 +78,7 @@ _freezes_lock = threading.Lock()
 def heap_frozen():
     """While the body runs, every object that exists at its start is out of the cyclic collector's reach.
 
-    A full collection walks every tracked object holding the GIL: about 0.2 s for the 220 000 objects a built
+    A full collection walks every tracked object holding the GIL: about 0.15 s for the 150 000 objects a built
     run holds (numba, scipy, the model), 1 s and more inside a long test process, while a link's receive and
     send threads wait for the GIL and the link watchdog (100 ms) runs out. Frozen, a collection walks only
     what the run itself allocates (microseconds). Nested or overlapping uses (a fake DAQ in the rig PC's
