@@ -43,7 +43,7 @@ from hil.plant import Plant, plant_run
 SLEW_TOLERANCE = 1e-9  # relative: a change of one slew step, to rounding, is within the slew limit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def slewed_v(previous_v, command_v, step_v):
     """The amplifier's output (V) at the next sample: ``command_v`` where it is within one slew step ``step_v``
     of ``previous_v`` (to rounding: every command a rig PC's safety layer slew-limited passes bit for bit),

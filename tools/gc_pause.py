@@ -20,10 +20,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dsp.realtime import heap_frozen  # noqa: E402
-from hil.config import RigConfig  # noqa: E402
-from rt.session import Session  # noqa: E402
-
 
 def pauses_s(repeats):
     times = []
@@ -35,13 +31,23 @@ def pauses_s(repeats):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python tools/gc_pause.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 measured; 2 bad flags or a spec that does not build.")
     parser.add_argument("--spec", default="ims_testbench", help="[model].spec of the run (default: %(default)s)")
     parser.add_argument("--repeats", type=int, default=7, help="collections timed each way (default: %(default)s)")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
-    session = Session(RigConfig().replace("model", spec=args.spec).replace("loop", pace="fast", duration_s=0.1))
+    from dsp.realtime import heap_frozen
+    from hil.config import ConfigError, RigConfig
+    from rt.session import Session
+
+    try:
+        session = Session(RigConfig().replace("model", spec=args.spec).replace("loop", pace="fast", duration_s=0.1))
+    except ConfigError as error:
+        print(f"gc_pause.py: {error}", file=sys.stderr)
+        return 2
     try:
         rows = [("as built", len(gc.get_objects()), pauses_s(args.repeats))]
         with heap_frozen():
