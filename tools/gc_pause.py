@@ -5,8 +5,8 @@ Usage:
     python tools/gc_pause.py [--spec ims_testbench] [--repeats 7]
 
 Builds the run rt-loop would (the sim driver on the spec, its loop compiled: numba's cache), then times
-``gc.collect()`` ``--repeats`` times as the objects stand and as many times inside
-``dsp.realtime.heap_frozen()`` (what Session.run and rt-fake-daq hold while their loop runs), and prints the
+gc.collect() --repeats times as the objects stand and as many times inside
+dsp.realtime.heap_frozen() (what Session.run and rt-fake-daq hold while their loop runs), and prints the
 tracked objects each walks and the median and the largest pause. Python's link I/O threads wait for the GIL
 that long: a pause beyond the link watchdog (100 ms) is a fault. Nothing is written.
 """
