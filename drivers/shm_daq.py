@@ -251,6 +251,10 @@ def run_shm_daq(plant, plant_state, frame, header, in_i64, in_f64, out_i64, out_
                 if now > spin_until:
                     sleep_until_ns(now + 20_000)
         sample += 1
+    # every command the rig PC wrote before the end is taken (and counted): a stop that came between its last
+    # command and the next drain left that one out (one short of the rig PC's count, seen on a busy host)
+    command_k, came = _drain(header, out_i64, out_f64, command_k, sample, delay, answers, answer_index, command_in,
+                             meta, counters)
     header[sl.H_WRITER_STATE] = sl.WRITER_ENDED  # the stream has ended: a rig PC ends its run, not waits
     return sample
 
