@@ -54,9 +54,9 @@ def parser():
     p.add_argument("--modes", type=int, default=8, help="how many modes to list per speed (default 8)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--campbell", type=Path, metavar="PNG", help="draw the Campbell diagram with the run-up line")
-    p.add_argument("--max-rpm", type=float, help="top speed of the Campbell diagram (default: the spec's "
-                                                  "[limits].speed_max_rpm, 17700 for the IMS preset; 17700 "
-                                                  "where the spec states none)")
+    p.add_argument("--max-rpm", type=float, help="top speed of the Campbell diagram (default: the top of the "
+                                                  "spec's speed range, [limits].speed_max_rpm within its [adc] "
+                                                  "speed coding: 17700 for the IMS preset)")
     p.add_argument("--frf", nargs=2, metavar=("IN", "OUT"), help="compute the FRF from IN to OUT")
     p.add_argument("--freq-hz", default="5:400:0.5", help="FRF grid START:STOP:STEP in Hz (default 5:400:0.5)")
     p.add_argument("--speed-rpm", type=float, default=0.0, help="rotor speed for the FRF (default 0)")
@@ -139,9 +139,6 @@ def _pyplot():
     return plt
 
 
-DEFAULT_MAX_RPM = 17700.0  # a Campbell diagram's top speed where the spec states no [limits].speed_max_rpm
-
-
 def campbell_png(rotor, path, max_rpm, count=6):
     plt = _pyplot()
     speeds, freqs, whirls = rotor.campbell(np.linspace(0.0, max_rpm, 36), count)
@@ -200,7 +197,7 @@ def run(args, out):
     result = {"spec": rotor.spec.name, "speeds_rpm": args.speeds_rpm,
               "natural_frequencies_hz": [[round(float(f), 4) for f in row] for row in table]}
     if args.campbell:
-        max_rpm = args.max_rpm or rotor.spec.limits.speed_max_rpm or DEFAULT_MAX_RPM
+        max_rpm = args.max_rpm or rotor.spec.limits.speed_range_rpm(rotor.spec.adc)[1]
         print(f"drawing Campbell diagram up to {max_rpm:g} rpm ...", file=sys.stderr, flush=True)
         campbell_png(rotor, args.campbell, max_rpm)
         result["campbell_png"] = str(args.campbell)

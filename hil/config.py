@@ -61,6 +61,14 @@ class ModelSection:
               f"{where}.spec must be a preset name or a TOML path without surrounding spaces, got {self.spec!r}")
 
 
+def _plane_keyed(item):
+    """A [sim].unbalances entry with its plane under ``plane`` (earlier configs' ``ring`` read as it); an entry
+    that states both, or is no table, is left for :meth:`SimSection.check` to name."""
+    if isinstance(item, dict) and "ring" in item and "plane" not in item:
+        return {("plane" if key == "ring" else key): value for key, value in item.items()}
+    return item
+
+
 @dataclass(frozen=True)
 class SimSection:
     spec: str = ""  # the simulated plant's spec (preset name or TOML path); "" = the model's ([model].spec)
@@ -70,13 +78,19 @@ class SimSection:
     steps_rpm: tuple = ()  # stationary speeds visited in turn (overrides speed_rpm and ramp_rpm)
     dwell_s: float = 3.0  # time at each of steps_rpm
     transition_s: float = 1.0  # linear change between two steps
-    unbalances: tuple = ({"ring": "ring2", "gmm": 100.0, "deg": 0.0},)
+    # test unbalances {plane = NAME, gmm = G, deg = P}; None: the plant spec's [[test_unbalances]] (the build
+    # states them in the run's config); "ring" is read as "plane" (the key of earlier configs)
+    unbalances: tuple | None = None
     residual_gmm: float = 10.0
     residual_seed: int = 0  # the rotor's own residual unbalance: the same rotor whatever the noise seed
     noise: bool = True
     perturb_stiffness: float = 0.0
     perturb_damping: float = 0.0
     perturb_mass: float = 0.0
+
+    def __post_init__(self):
+        if isinstance(self.unbalances, (list, tuple)):
+            object.__setattr__(self, "unbalances", tuple(_plane_keyed(item) for item in self.unbalances))
 
     def check(self, where):
         _rule(self.speed_rpm >= 0, f"{where}.speed_rpm must be >= 0, got {self.speed_rpm:g}")
@@ -86,10 +100,17 @@ class SimSection:
         _rule(all(isinstance(v, (int, float)) and v >= 0 for v in self.steps_rpm),
               f"{where}.steps_rpm must be speeds >= 0, got {list(self.steps_rpm)!r}")
         _rule(self.dwell_s > 0 and self.transition_s > 0, f"{where}.dwell_s and transition_s must be > 0")
-        for index, item in enumerate(self.unbalances):
-            _rule(isinstance(item, dict) and set(item) <= {"ring", "gmm", "deg"} and "ring" in item and "gmm" in item,
-                  f"{where}.unbalances[{index}] must be {{ring = NAME, gmm = G, deg = P}}, got {item!r}")
-            _rule(item["gmm"] >= 0, f"{where}.unbalances[{index}].gmm must be >= 0")
+        _rule(self.unbalances is None or isinstance(self.unbalances, tuple),
+              f"{where}.unbalances must be an array of {{plane = NAME, gmm = G, deg = P}}, got {self.unbalances!r}")
+        for index, item in enumerate(self.unbalances or ()):
+            _rule(isinstance(item, dict) and set(item) <= {"plane", "gmm", "deg"} and "plane" in item and "gmm" in item
+                  and isinstance(item["plane"], str),
+                  f"{where}.unbalances[{index}] must be {{plane = NAME, gmm = G, deg = P}} (deg optional), got {item!r}")
+            for key in ("gmm", "deg"):
+                value = item.get(key, 0.0)
+                _rule(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+                      f"{where}.unbalances[{index}].{key} must be a finite number, got {value!r}")
+            _rule(item["gmm"] >= 0, f"{where}.unbalances[{index}].gmm must be >= 0, got {item['gmm']!r}")
         _rule(self.residual_gmm >= 0, f"{where}.residual_gmm must be >= 0")
 
 
@@ -99,7 +120,7 @@ class SelfSenseSection:
 
     ``amplitude_v``/``capacitance_f``/``loss_angle_rad``: an identified ellipse
     table (one row per amplitude), used for every actuator; empty = each
-    stack's nominal model (the model spec's ``electrics``) fitted at 110 Hz.
+    stack's nominal model (the model spec's ``electrics``) fitted at its ``fit_frequency_hz``.
     ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act) of each actuator's bearing.
     """
 
@@ -481,7 +502,7 @@ def _coerce(value, default, where):
     if isinstance(default, str):
         _rule(isinstance(value, str), f"{where} must be a string, got {value!r}")
         return value
-    if isinstance(default, tuple):
+    if isinstance(default, tuple) or (default is None and isinstance(value, list)):
         _rule(isinstance(value, list), f"{where} must be an array, got {value!r}")
         return tuple(value)
     return value

@@ -156,6 +156,16 @@ def speed_profile(sim):
     return SpeedProfile.constant(sim.speed_rpm)
 
 
+def sim_test_unbalances(sim, spec):
+    """The test unbalances the sim carries, as [sim].unbalances entries ({plane, gmm, deg}, floats), and
+    whether they are ``spec``'s stated default (``[[test_unbalances]]``, taken where ``sim.unbalances`` is
+    None) rather than the run's own."""
+    if sim.unbalances is None:
+        return tuple(u.as_dict() for u in spec.test_unbalances), True
+    return tuple({"plane": u["plane"], "gmm": float(u["gmm"]), "deg": float(u.get("deg", 0.0))}
+                 for u in sim.unbalances), False
+
+
 def plant_config(config, rotor):
     """The PlantConfig of the sim: ``rotor`` the plant's model (:func:`plant_rotor`), [sim]'s speeds,
     unbalances, noise, perturbation and seed."""
@@ -168,7 +178,7 @@ def plant_config(config, rotor):
                           f"below half the loop rate ({nyquist_hz:g} Hz): its 1X would alias; at "
                           f"{config.loop.rate_hz:g} Hz the speed must stay below {60.0 * nyquist_hz:g} rpm")
     try:
-        unbalances = tuple(Unbalance(u["ring"], u["gmm"], u.get("deg", 0.0)) for u in sim.unbalances)
+        unbalances = tuple(Unbalance(u["plane"], u["gmm"], u["deg"]) for u in sim_test_unbalances(sim, rotor.spec)[0])
         residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()
         return PlantConfig(
             rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,

@@ -78,7 +78,9 @@ class StackElectrics:
     ``play_weights_f``: Prandtl-Ishlinskii play operators (V, F) that make the
     charge-voltage loop hysteretic and its slope grow with amplitude;
     ``leak_conductance_s``: dielectric loss; ``amplifier_bandwidth_hz``:
-    first-order lag of the voltage amplifier.
+    first-order lag of the voltage amplifier. ``fit_frequency_hz``: where the nominal model's
+    ellipse table is fitted (a model spec's stacks: the frequency their permittivity was identified at;
+    :func:`parse_spec` fills it from the spec's speed range where it is not stated; the plant ignores it).
     """
 
     capacitance_f: float
@@ -86,9 +88,11 @@ class StackElectrics:
     play_weights_f: tuple
     leak_conductance_s: float
     amplifier_bandwidth_hz: float
+    fit_frequency_hz: float | None = None
 
     def __post_init__(self):
-        for name in ("capacitance_f", "amplifier_bandwidth_hz"):
+        for name in ("capacitance_f", "amplifier_bandwidth_hz") + (("fit_frequency_hz",)
+                                                                  if self.fit_frequency_hz is not None else ()):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise SpecError(f"{name} must be > 0, got {value!r}")
@@ -166,6 +170,23 @@ class UnbalancePlane:
 
 
 @dataclass(frozen=True)
+class StatedUnbalance:
+    """A test unbalance the spec states (``[[test_unbalances]]``): what the sim carries when a run names none.
+
+    ``plane``: an unbalance plane of the spec; ``gmm``: magnitude (g mm, >= 0); ``deg``: phase from +y in the
+    direction of rotation.
+    """
+
+    plane: str
+    gmm: float
+    deg: float = 0.0
+
+    def as_dict(self):
+        """The ``[sim].unbalances`` entry of it."""
+        return {"plane": self.plane, "gmm": self.gmm, "deg": self.deg}
+
+
+@dataclass(frozen=True)
 class AdcModel:
     """The DAQ's converters, per channel kind: the physical value of one count and the centre of the range.
 
@@ -225,6 +246,7 @@ class RotorSpec:
     active_bearings: tuple = ()
     sensors: tuple = ()
     unbalance_planes: tuple = ()
+    test_unbalances: tuple = ()
     alpha_per_s: float = 0.0
     beta_s: float = 0.0
     adc: AdcModel = field(default_factory=AdcModel)
@@ -453,13 +475,16 @@ def _bearings(data, positions):
 
 
 ELECTRICS_FIELDS = ("capacitance_f", "play_radii_v", "play_weights_f", "leak_conductance_s", "amplifier_bandwidth_hz")
+ELECTRICS_OPTIONAL = ("fit_frequency_hz",)
 
 
-def _electrics(values, path):
-    """A StackElectrics from a dict of its fields (every field present); SpecError names ``path``."""
-    unknown = sorted(set(values) - set(ELECTRICS_FIELDS))
+def _electrics(values, path, fit_frequency_hz):
+    """A StackElectrics from a dict of its fields (every required field present; ``fit_frequency_hz`` where
+    the dict states none); SpecError names ``path``."""
+    known = ELECTRICS_FIELDS + ELECTRICS_OPTIONAL
+    unknown = sorted(set(values) - set(known))
     if unknown:
-        raise SpecError(f"{path}: unknown field {unknown[0]!r} (fields: {', '.join(ELECTRICS_FIELDS)})")
+        raise SpecError(f"{path}: unknown field {unknown[0]!r} (fields: {', '.join(known)})")
     missing = [name for name in ELECTRICS_FIELDS if name not in values]
     if missing:
         raise SpecError(f"{path}.{missing[0]} is missing (give it there or in [stack_electrics], the nominal "
@@ -467,13 +492,16 @@ def _electrics(values, path):
     for key in ("play_radii_v", "play_weights_f"):
         if not isinstance(values[key], (list, tuple)):
             raise SpecError(f"{path}.{key} must be an array, got {values[key]!r}")
+    fit = values.get("fit_frequency_hz", fit_frequency_hz)
+    if isinstance(fit, bool) or not isinstance(fit, (int, float)):
+        raise SpecError(f"{path}.fit_frequency_hz must be a number, got {fit!r}")
     try:
-        return StackElectrics(**{name: values[name] for name in ELECTRICS_FIELDS})
+        return StackElectrics(**{name: values[name] for name in ELECTRICS_FIELDS}, fit_frequency_hz=float(fit))
     except SpecError as error:
         raise SpecError(f"{path}.{error}") from None
 
 
-def _actuators(bearing, nodes, default_electrics, positions):
+def _actuators(bearing, nodes, default_electrics, positions, fit_frequency_hz):
     raw = bearing._get("actuators", True)
     if not isinstance(raw, list) or not raw:
         raise SpecError(f"{bearing.path}.actuators must list at least one actuator "
@@ -492,13 +520,13 @@ def _actuators(bearing, nodes, default_electrics, positions):
         own = table._get("electrics", False) or {}
         if not isinstance(own, dict):
             raise SpecError(f"{table.path}.electrics must be a table, got {own!r}")
-        electrics = _electrics({**default_electrics, **own}, f"{table.path}.electrics")
+        electrics = _electrics({**default_electrics, **own}, f"{table.path}.electrics", fit_frequency_hz)
         table.finish()
         actuators.append(Actuator(name, node, direction, electrics))
     return tuple(actuators)
 
 
-def _active_bearings(data, positions):
+def _active_bearings(data, positions, fit_frequency_hz):
     if "active_bearing" in data:
         raise SpecError("[active_bearing] is the old form: write it as [[active_bearings]] with a name and its "
                         "[[active_bearings.actuators]] (name, node, direction), see docs/rotor-model.md")
@@ -522,7 +550,7 @@ def _active_bearings(data, positions):
         bearing = ActiveBearing(
             name=name,
             nodes=tuple(nodes),
-            actuators=_actuators(table, nodes, default_electrics, positions),
+            actuators=_actuators(table, nodes, default_electrics, positions, fit_frequency_hz),
             cage_mass_kg=table.number("cage_mass_kg", "positive"),
             cage_inertia_kgm2=inertia,
             ball_bearing_stiffness_n_per_m=table.number("ball_bearing_stiffness_n_per_m", "positive"),
@@ -572,8 +600,30 @@ def _planes(data, positions):
     return tuple(planes)
 
 
+def _test_unbalances(data, planes):
+    """The ``[[test_unbalances]]`` tables: each on a plane of the spec, gmm >= 0, deg finite (default 0)."""
+    names = [p.name for p in planes]
+    stated = []
+    for table in _tables(data, "test_unbalances"):
+        plane = table.text("plane")
+        if plane not in names:
+            raise SpecError(f"{table.path}.plane {plane!r} is not an unbalance plane of the spec "
+                            f"(planes: {', '.join(names) or 'none: add [[unbalance_planes]]'})")
+        stated.append(StatedUnbalance(plane, table.number("gmm", "non-negative"), table.number("deg", default=0.0)))
+        table.finish()
+    return tuple(stated)
+
+
 KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearings", "active_bearing",
-                  "stack_electrics", "sensors", "unbalance_planes", "damping", "adc", "limits"}
+                  "stack_electrics", "sensors", "unbalance_planes", "test_unbalances", "damping", "adc", "limits"}
+
+
+def default_fit_frequency_hz(limits, adc):
+    """Where a stack's nominal ellipse table is fitted when the spec states no ``fit_frequency_hz``: the 1X
+    (Hz) at the middle of the rig's speed range (:meth:`RigLimits.speed_range_rpm`), where its diagnosis and
+    FxLMS work."""
+    low, high = limits.speed_range_rpm(adc)
+    return 0.5 * (low + high) / 60.0
 
 
 def _adc(data):
@@ -614,7 +664,9 @@ def parse_spec(data, source="<spec>"):
     rotor.finish()
     materials = _materials(data)
     elements, positions = _shaft(data, materials)
-    active_bearings = _active_bearings(data, positions)
+    adc, limits = _adc(data), _limits(data)
+    active_bearings = _active_bearings(data, positions, default_fit_frequency_hz(limits, adc))
+    planes = _planes(data, positions)
     damping = _Table(data.get("damping", {}), "damping")
     alpha = damping.number("alpha_per_s", "non-negative", default=0.0)
     beta = damping.number("beta_s", "non-negative", default=0.0)
@@ -627,11 +679,12 @@ def parse_spec(data, source="<spec>"):
         bearings=_bearings(data, positions),
         active_bearings=active_bearings,
         sensors=_sensors(data, positions, tuple(a.name for b in active_bearings for a in b.actuators)),
-        unbalance_planes=_planes(data, positions),
+        unbalance_planes=planes,
+        test_unbalances=_test_unbalances(data, planes),
         alpha_per_s=alpha,
         beta_s=beta,
-        adc=_adc(data),
-        limits=_limits(data),
+        adc=adc,
+        limits=limits,
         source=str(source),
     )
 

@@ -27,21 +27,22 @@ from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
 from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
-                     rig_layout)
+                     rig_layout, sim_test_unbalances)
 from rt import loop
 from rt.rings import Ring
 from rt.shm_loop import run_shm_loop
 
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
-FIT_FREQ_HZ = 110.0  # the anti-resonance of 2H, where the thesis identified the permittivity
 
 
 def stated_hysteresis(electrics, model, rate_hz):
-    """Ellipse table (or linear capacitance) of a stack's *nominal* electrical model (hil.spec.StackElectrics)."""
+    """Ellipse table (or linear capacitance) of a stack's *nominal* electrical model (hil.spec.StackElectrics),
+    fitted to 0.1 s sines at its ``fit_frequency_hz`` (the IMS preset: 110 Hz, the anti-resonance of 2H where
+    the thesis identified the permittivity)."""
     t = np.arange(int(rate_hz * 0.1)) / rate_hz
     runs = []
     for amplitude in FIT_AMPLITUDES_V:
-        deviation = amplitude * np.sin(2 * np.pi * FIT_FREQ_HZ * t)
+        deviation = amplitude * np.sin(2 * np.pi * electrics.fit_frequency_hz * t)
         charge = stack_charge_c(electrics, deviation, rate_hz)
         half = t.size // 2  # skip the first half: the play operators' initial loading
         runs.append((deviation[half:], charge[half:]))
@@ -80,6 +81,7 @@ class LoopSetup:
     ring: Ring
     chain: object  # the self-sensing chain of the first actuator (the filter is every actuator's)
     excitation: object = None  # dsp.excitation.Excitation
+    unbalances_from_spec: bool = False  # sim: config.sim.unbalances are the plant spec's [[test_unbalances]]
 
     @property
     def is_link(self):
@@ -197,8 +199,13 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
+    unbalances_from_spec = False
     if config.driver.name == "sim":
-        driver = open_driver(config, plant_rotor(config, rotor), layout)
+        simulated = plant_rotor(config, rotor)
+        # the run's config states the test unbalances it carries (the spec's default where it names none)
+        unbalances, unbalances_from_spec = sim_test_unbalances(config.sim, simulated.spec)
+        config = config.replace("sim", unbalances=unbalances)
+        driver = open_driver(config, simulated, layout)
         plant, plant_state, frame = driver.kernel()
         delay_ticks = 1
     else:
@@ -299,7 +306,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         histograms=np.zeros((2, histogram.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
         ring=Ring(int(config.loop.ring_seconds * rate), len(layout.ring_columns), layout.ring_columns), chain=chain,
-        excitation=excitation,
+        excitation=excitation, unbalances_from_spec=unbalances_from_spec,
     )
     ppf_on = [a in ppf_names for a in layout.actuators] if "ppf" in ctl.mode else [False] * n
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=fxlms_mu(config), gamma=ctl.fxlms_gamma,

@@ -3,7 +3,7 @@
     rt-loop --driver sim                                   # IMS preset, 8000 rpm, 10 s, real time
     rt-loop --driver sim --pace fast --duration 30 --controller fxlms
     rt-loop --driver sim --ramp-rpm 4000:8000:18 --controller ppf --summary-json run.json
-    rt-loop --driver sim --unbalance ring=4,gmm=100,deg=90 --seed 3 --record run.h5
+    rt-loop --driver sim --unbalance plane=ring4,gmm=100,deg=90 --seed 3 --record run.h5
     rt-loop --driver can --interface socketcan --channel can0 --rate 5000 --controller fxlms
     rt-loop --driver serial --device /dev/ttyUSB0 --baud 921600 --rate 2000
     rt-loop --driver replay --recording run.h5 --replay-pace fast
@@ -35,7 +35,6 @@ from hil.recording_file import (RESERVE_BYTES, RecordingError, being_recorded, o
                                 recording_exists)
 from hil.rig import check_speed_program
 from rt.session import RECORD_PRECISIONS, Session, check_compact_duration
-from rt.runner import sim_unbalances
 from dsp.pipes import quiet_on_closed_pipe
 
 
@@ -60,17 +59,25 @@ def _speeds(text):
 
 
 def _unbalance(text):
+    """``plane=NAME,gmm=G[,deg=P]`` as a [sim].unbalances entry; ``ring=N`` (earlier releases) reads as
+    ``plane=ringN``, ``ring=NAME`` as ``plane=NAME``. The plane is checked against the spec by the build."""
     fields = {}
     for part in text.split(","):
         key, _, value = part.partition("=")
         fields[key.strip()] = value.strip()
-    if set(fields) - {"ring", "gmm", "deg"} or "ring" not in fields or "gmm" not in fields:
-        raise argparse.ArgumentTypeError(f"--unbalance must be ring=N,gmm=M[,deg=P], got {text!r}")
-    ring = fields["ring"] if fields["ring"].startswith("ring") else f"ring{fields['ring']}"
+    if "ring" in fields and "plane" not in fields:
+        ring = fields.pop("ring")
+        fields["plane"] = f"ring{ring}" if ring.isdigit() else ring
+    if set(fields) - {"plane", "gmm", "deg"} or not fields.get("plane") or "gmm" not in fields:
+        raise argparse.ArgumentTypeError(f"--unbalance must be plane=NAME,gmm=G[,deg=P] (a plane of the spec), "
+                                         f"got {text!r}")
     try:
-        return {"ring": ring, "gmm": float(fields["gmm"]), "deg": float(fields.get("deg", 0.0))}
+        values = float(fields["gmm"]), float(fields.get("deg", 0.0))
     except ValueError:
         raise argparse.ArgumentTypeError(f"--unbalance gmm and deg must be numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values) or values[0] < 0:
+        raise argparse.ArgumentTypeError(f"--unbalance gmm must be a finite number >= 0 and deg finite, got {text!r}")
+    return {"plane": fields["plane"], "gmm": values[0], "deg": values[1]}
 
 
 def parser():
@@ -114,8 +121,10 @@ def parser():
     p.add_argument("--dwell", type=float, help="seconds at each of --steps-rpm (default 3)")
     p.add_argument("--controller", choices=CONTROLLERS, help="which controllers act (default off)")
     p.add_argument("--fxlms-on", type=float, metavar="S", help="switch the FxLMS on at this loop time (s)")
-    p.add_argument("--unbalance", type=_unbalance, action="append", metavar="ring=N,gmm=M,deg=P",
-                   help="test unbalance (repeatable); replaces the config's")
+    p.add_argument("--unbalance", type=_unbalance, action="append", metavar="plane=NAME,gmm=G,deg=P",
+                   help="test unbalance on a plane of the spec (repeatable; ring=N still reads as plane=ringN); "
+                        "replaces the config's; default: the plant spec's [[test_unbalances]] (the IMS preset: "
+                        "ring2, 100 g mm)")
     p.add_argument("--seed", type=int, help="seed of every noise source of the sim")
     p.add_argument("--no-noise", action="store_true", help="sim without sensor noise and drift")
     p.add_argument("--record", metavar="FILE.h5",
@@ -299,7 +308,7 @@ def unbalance_brief(unbalances):
     if unbalances is None:
         return ""
     test = [u for u in unbalances["test"] if u["gmm"] > 0]
-    return "  unb " + (",".join(f"{u['ring']}:{u['gmm']:g}gmm@{u['deg']:g}" for u in test) or "none")
+    return "  unb " + (",".join(f"{u['plane']}:{u['gmm']:g}gmm@{u['deg']:g}" for u in test) or "none")
 
 
 def describe_unbalances(unbalances):
@@ -307,9 +316,9 @@ def describe_unbalances(unbalances):
     if unbalances is None:
         return None
     test = [u for u in unbalances["test"] if u["gmm"] > 0]
-    said = "; ".join(f"{u['ring']} {u['gmm']:g} g mm at {u['deg']:g} deg" for u in test) or "none"
-    hint = (" (the sim's default: a reference run needs --unbalance ring=2,gmm=0)"
-            if unbalances["test"] == sim_unbalances(RigConfig())["test"] else "")
+    said = "; ".join(f"{u['plane']} {u['gmm']:g} g mm at {u['deg']:g} deg" for u in test) or "none"
+    hint = (f" (the spec's default [[test_unbalances]]: a reference run needs --unbalance plane={test[0]['plane']},gmm=0)"
+            if test and unbalances.get("from_spec") else "")
     return (f"sim test unbalances: {said}{hint}; the rotor's own residual {unbalances['residual_gmm']:g} g mm "
             "([sim].residual_gmm)")
 

@@ -67,7 +67,8 @@ def describe(config, spec, references=None, samples=None):
     out["actuators"] = [{"name": a.name, "bearing": spec.bearing_of(a.name).name, "node": a.node,
                          "direction": a.direction, "offset_v": spec.bearing_of(a.name).offset_v,
                          "capacitance_f": a.electrics.capacitance_f,
-                         "amplifier_bandwidth_hz": a.electrics.amplifier_bandwidth_hz} for a in spec.actuators]
+                         "amplifier_bandwidth_hz": a.electrics.amplifier_bandwidth_hz,
+                         "fit_frequency_hz": a.electrics.fit_frequency_hz} for a in spec.actuators]
     asked = references
     references = default_references(spec) if references is None else tuple(references)
     links = {}
@@ -126,7 +127,7 @@ def print_text(info, out):
     for a in info["actuators"]:
         out.write(f"  actuator {a['name']}: {a['bearing']!r} node {a['node']} {a['direction']}, offset "
                   f"{a['offset_v']:g} V, nominal {a['capacitance_f'] * 1e6:.3g} uF, amplifier "
-                  f"{a['amplifier_bandwidth_hz']:g} Hz\n")
+                  f"{a['amplifier_bandwidth_hz']:g} Hz, ellipse fitted at {a['fit_frequency_hz']:g} Hz\n")
     for s in info["sensors"]:
         where = f"on {s['actuator']}" if "actuator" in s else f"node {s['node']} {s['direction']}"
         out.write(f"  sensor {s['name']}: {s['kind']} {where}\n")

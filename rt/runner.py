@@ -20,14 +20,16 @@ from hil.plausibility import describe_refusal
 
 
 
-def sim_unbalances(config):
-    """What unbalance the simulated rotor carries: {"test": [{ring, gmm, deg}, ...], "residual_gmm"}; None
-    when the run is not the sim (a link, a replay). The default test unbalance (ring2, 100 g mm) is said,
-    so a run meant as a reference is never recorded with it unnoticed."""
+def sim_unbalances(setup):
+    """What unbalance the simulated rotor carries: {"test": [{plane, gmm, deg}, ...], "residual_gmm",
+    "from_spec"}; None when the run is not the sim (a link, a replay). ``from_spec``: the test unbalances are
+    the plant spec's stated default (the run named none), said so a run meant as a reference is never
+    recorded with them unnoticed."""
+    config = setup.config
     if config.driver.name != "sim":
         return None
-    return {"test": [{"ring": u["ring"], "gmm": float(u["gmm"]), "deg": float(u.get("deg", 0.0))}
-                     for u in config.sim.unbalances], "residual_gmm": float(config.sim.residual_gmm)}
+    return {"test": [dict(u) for u in config.sim.unbalances], "residual_gmm": float(config.sim.residual_gmm),
+            "from_spec": bool(setup.unbalances_from_spec)}
 
 
 class LoopRun:
@@ -99,7 +101,7 @@ class LoopRun:
         n = ri.actuators
         return {
             "time_s": row[ri.time], "speed_rpm": row[ri.speed], "actuators": s.layout.actuators,
-            "sim_unbalances": sim_unbalances(s.config),
+            "sim_unbalances": sim_unbalances(s),
             "virtual_um": row[ri.virtual:ri.virtual + n] * 1e6, "true_um": row[ri.true:ri.true + n] * 1e6,
             "command_v": row[ri.command:ri.command + n],
             "compute_p50_us": p50, "compute_p99_us": p99, "compute_max_us": s.counters[loop.C_MAX_COMPUTE] / 1e3,
@@ -157,7 +159,7 @@ class LoopRun:
                                       error=self.diagnosis.error) if self.diagnosis is not None else None),
             "diagnosis": self.diagnosis.diagnosis if self.diagnosis is not None else None,
             "link": s.driver.summary() if s.is_link else None,
-            "sim_unbalances": sim_unbalances(s.config),
+            "sim_unbalances": sim_unbalances(s),
         }
 
 

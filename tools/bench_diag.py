@@ -19,8 +19,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 RUN_UP = ["--driver", "sim", "--pace", "fast", "--ramp-rpm", "3000:9000:178", "--duration", "178", "--quiet"]
-PAIR = {"case.h5": ["--unbalance", "ring=3,gmm=80,deg=40", "--seed", "4"],
-        "ref.h5": ["--unbalance", "ring=3,gmm=0", "--seed", "5"]}
+PAIR = {"case.h5": ["--unbalance", "plane=ring3,gmm=80,deg=40", "--seed", "4"],
+        "ref.h5": ["--unbalance", "plane=ring3,gmm=0", "--seed", "5"]}
 
 
 def in_tree(tree, module, *args, cwd):

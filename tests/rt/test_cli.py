@@ -9,29 +9,35 @@ from hil.config import RigConfig
 from rt.cli import main
 
 
-def test_fast_run_writes_a_summary(tmp_path, capsys):
+@pytest.mark.parametrize("given", ["ring=4,gmm=50,deg=90", "plane=ring4,gmm=50,deg=90"])
+def test_fast_run_writes_a_summary(given, tmp_path, capsys):
+    """``ring=4`` (earlier releases' form) and ``plane=ring4`` give one unbalance on the plane ring4."""
     path = tmp_path / "summary.json"
     code = main(["--driver", "sim", "--pace", "fast", "--duration", "0.3", "--quiet", "--seed", "2",
-                 "--unbalance", "ring=4,gmm=50,deg=90", "--summary-json", str(path)])
+                 "--unbalance", given, "--summary-json", str(path)])
     assert code == 0
     summary = json.loads(path.read_text())
     assert summary["ticks"] >= 3000 and summary["faults"] == []
-    assert summary["sim_unbalances"] == {"test": [{"ring": "ring4", "gmm": 50.0, "deg": 90.0}], "residual_gmm": 10.0}
+    assert summary["sim_unbalances"] == {"test": [{"plane": "ring4", "gmm": 50.0, "deg": 90.0}], "residual_gmm": 10.0,
+                                         "from_spec": False}
     out = capsys.readouterr().out
     assert "ran" in out and "sim test unbalances: ring4 50 g mm at 90 deg; the rotor's own residual 10 g mm" in out
 
 
 @pytest.mark.parametrize("flags, said", [
-    ([], "ring2 100 g mm at 0 deg (the sim's default: a reference run needs --unbalance ring=2,gmm=0)"),
-    (["--unbalance", "ring=2,gmm=0"], "none;"),
+    ([], "ring2 100 g mm at 0 deg (the spec's default [[test_unbalances]]: a reference run needs --unbalance "
+         "plane=ring2,gmm=0)"),
+    (["--unbalance", "plane=ring2,gmm=0"], "none;"),
+    # the same unbalance given explicitly is the user's: no word of a default
+    (["--unbalance", "plane=ring2,gmm=100"], "ring2 100 g mm at 0 deg;"),
 ])
 def test_a_run_says_which_test_unbalance_it_carries(flags, said, capsys):
-    """The sim's default test unbalance is never recorded into a run meant as a reference unnoticed."""
+    """The spec's default test unbalance is never recorded into a run meant as a reference unnoticed."""
     from rt.cli import unbalance_brief
 
     assert main(["--driver", "sim", "--pace", "fast", "--duration", "0.1", "--quiet", *flags]) == 0
     assert f"sim test unbalances: {said}" in capsys.readouterr().out
-    test = [{"ring": "ring2", "gmm": 100.0, "deg": 0.0}] if not flags else [{"ring": "ring2", "gmm": 0.0, "deg": 0.0}]
+    test = [{"plane": "ring2", "gmm": 100.0, "deg": 0.0}] if not flags else [{"plane": "ring2", "gmm": 0.0, "deg": 0.0}]
     assert unbalance_brief({"test": test, "residual_gmm": 10.0}) == ("  unb ring2:100gmm@0" if not flags else
                                                                      "  unb none")
     assert unbalance_brief(None) == ""  # a link or a replay: no sim unbalance to tell
@@ -43,6 +49,8 @@ def test_a_run_says_which_test_unbalance_it_carries(flags, said, capsys):
         (["--driver", "can", "--interface", "nosuchbus", "--rate", "5000"], "python-can interface 'nosuchbus'"),
         (["--duration", "-1"], "--duration must be a finite number > 0, got -1"),
         (["--unbalance", "ring=9,gmm=1"], "unbalance plane 'ring9' is not in the spec"),
+        (["--unbalance", "plane=stage6,gmm=1"], "unbalance plane 'stage6' is not in the spec (planes: ring1, ring2, "
+                                                "ring3, ring4; or node:N)"),
         (["--config", "/nonexistent.toml"], "cannot read"),
         (["--speed-rpm", "1e9"], "--speed-rpm: the speed program reaches 1e+09 rpm, outside the rig's operating range "
                                  "0..17700 rpm ([limits] of "),
@@ -62,6 +70,21 @@ def test_bad_input_exits_2_with_a_reason(argv, message, capsys):
     assert main(argv + ["--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert message in err[-1] and not any("Traceback" in line for line in err)
+
+
+@pytest.mark.parametrize("given, message", [
+    ("plane=ring2", "--unbalance must be plane=NAME,gmm=G[,deg=P] (a plane of the spec), got 'plane=ring2'"),
+    ("plane=,gmm=1", "--unbalance must be plane=NAME,gmm=G[,deg=P]"),
+    ("plane=ring2,gmm=1,phase=3", "--unbalance must be plane=NAME,gmm=G[,deg=P]"),
+    ("plane=ring2,gmm=x", "--unbalance gmm and deg must be numbers, got 'plane=ring2,gmm=x'"),
+    ("plane=ring2,gmm=-1", "--unbalance gmm must be a finite number >= 0 and deg finite"),
+    ("plane=ring2,gmm=nan", "--unbalance gmm must be a finite number >= 0 and deg finite"),
+    ("plane=ring2,gmm=1,deg=inf", "--unbalance gmm must be a finite number >= 0 and deg finite"),
+])
+def test_a_malformed_unbalance_is_refused_by_its_flag(given, message, capsys):
+    with pytest.raises(SystemExit) as caught:
+        main(["--unbalance", given, "--quiet"])
+    assert caught.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_bad_config_file_names_the_field(tmp_path, capsys):
