@@ -141,7 +141,11 @@ def _pyplot():
 
 def campbell_png(rotor, path, max_rpm, count=6):
     plt = _pyplot()
-    speeds, freqs, whirls = rotor.campbell(np.linspace(0.0, max_rpm, 36), count)
+
+    def progress(done, total):
+        if rotor.is_large and (done % 6 == 0 or done == total):
+            print(f"  {done}/{total} speeds", file=sys.stderr, flush=True)
+    speeds, freqs, whirls = rotor.campbell(np.linspace(0.0, max_rpm, 36), count, progress)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     labelled = set()
     for j in range(freqs.shape[1]):
@@ -193,7 +197,12 @@ def run(args, out):
     if args.max_rpm is not None and not (math.isfinite(args.max_rpm) and args.max_rpm > 0):
         raise SpecError(f"--max-rpm must be a finite speed > 0, got {args.max_rpm:g}")
     rotor = _load(args.spec, _factors(args.scale), args.write_spec)
-    table = [rotor.natural_frequencies_hz(speed)[: args.modes] for speed in args.speeds_rpm]
+    table = []
+    for index, speed in enumerate(args.speeds_rpm):
+        if rotor.is_large:  # seconds per speed: say what is being solved
+            print(f"solving the lowest {args.modes} modes of {rotor.n_dof} DOF at {speed:g} rpm (sparse, "
+                  f"{index + 1}/{len(args.speeds_rpm)}) ...", file=sys.stderr, flush=True)
+        table.append(rotor.natural_frequencies_hz(speed, args.modes))
     result = {"spec": rotor.spec.name, "speeds_rpm": args.speeds_rpm,
               "natural_frequencies_hz": [[round(float(f), 4) for f in row] for row in table]}
     if args.campbell:

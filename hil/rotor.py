@@ -10,19 +10,33 @@ per active bearing in spec order, its cage (y, slope_y, z, slope_z; y, z for
 a one-plane cage) and the stack mass of each of its actuators in spec order. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
 angle phi from +y in the direction of rotation acts as F_y = U Omega^2 e^{i phi},
 F_z = -i U Omega^2 e^{i phi} (thesis eq. 5.25).
+
+Large models: the matrices are assembled as triplets (:mod:`hil.assembly`) and made dense only when a
+dense analysis asks for them (after :func:`hil.memory.require_memory`); the lowest ``count`` modes of a
+model above :data:`SPARSE_FROM_DOF` come from the sparse shift-invert solver (:mod:`hil.sparse_modes`),
+its FRFs and static deflection from sparse LU solves.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
 
 from hil import elements
+from hil.assembly import assemble
+from hil.memory import dense_bytes, require_memory
+from hil.sparse_modes import eigenpairs_near
 from hil.spec import RotorSpec, SpecError, read_spec
 
 GRAVITY_M_S2 = 9.80665
 RPM_TO_RAD_S = 2.0 * np.pi / 60.0
 GMM_TO_KGM = 1e-6
+SPARSE_FROM_DOF = 1000  # above this many DOF the lowest modes and the solves are sparse (below: dense, as built)
+DENSE_EIG_ARRAYS = 10  # (2n, 2n) float64 arrays a dense eig of the first-order pencil holds at its peak (A, B,
+# complex vectors, LAPACK's copies and work space): its memory estimate
 
 
 @dataclass(frozen=True)
@@ -55,7 +69,8 @@ class RotorModel:
                 self._stack_dof[actuator.name] = dof
                 dof += 1
         self.n_dof = dof
-        self._assemble()
+        self._assembled = assemble(self)
+        self._actuation = self._assembled.actuation
 
     # -- DOF bookkeeping -----------------------------------------------------
 
@@ -74,9 +89,14 @@ class RotorModel:
         """Vector c with c @ q = cage displacement at the actuator's plane and direction."""
         self._need_actuator(actuator)
         spec_actuator = self.spec.actuator(actuator)
-        return self._cage_vector(self.spec.bearing_of(actuator), spec_actuator.node, spec_actuator.direction)
+        return self.cage_vector(self.spec.bearing_of(actuator), spec_actuator.node, spec_actuator.direction)
 
-    def _cage_vector(self, bearing, node, direction):
+    def cage_base(self, bearing_name):
+        """Index of the first cage DOF of the named active bearing."""
+        return self._cage_base[bearing_name]
+
+    def cage_vector(self, bearing, node, direction):
+        """Vector c (n_dof,) with c @ q = the cage displacement of ``bearing`` at shaft ``node``'s plane."""
         vector = np.zeros(self.n_dof)
         base = self._cage_base[bearing.name]
         if bearing.cage_dofs == 2:
@@ -95,77 +115,47 @@ class RotorModel:
             names = ", ".join(self.actuator_names) or "none: the spec has no [[active_bearings]]"
             raise ValueError(f"unknown actuator {actuator!r} (actuators: {names})")
 
-    # -- assembly --------------------------------------------------------------
+    # -- matrices ----------------------------------------------------------------
 
-    def _assemble(self):
+    @property
+    def is_large(self):
+        """True above :data:`SPARSE_FROM_DOF`: analyses that can be sparse are."""
+        return self.n_dof > SPARSE_FROM_DOF
+
+    def _dense(self, triplets):
+        require_memory(dense_bytes(self.n_dof, 4), f"the dense matrices of {self.spec.name!r} ({self.n_dof} DOF)",
+                       "only its lowest modes, FRFs and static deflection can be computed (sparse)")
+        return triplets.dense(self.n_dof)
+
+    @cached_property
+    def M(self):
+        """Mass matrix (n_dof, n_dof), kg and kg m^2."""
+        return self._dense(self._assembled.mass)
+
+    @cached_property
+    def K(self):
+        """Stiffness matrix (n_dof, n_dof), N/m and N m/rad."""
+        return self._dense(self._assembled.stiffness)
+
+    @cached_property
+    def G0(self):
+        """Gyroscopic matrix per rad/s of spin (n_dof, n_dof)."""
+        return self._dense(self._assembled.gyroscopic)
+
+    @cached_property
+    def D(self):
+        """Damping matrix alpha M + beta K + bearing damping (n_dof, n_dof), N s/m."""
+        return (self.spec.alpha_per_s * self.M + self.spec.beta_s * self.K
+                + self._dense(self._assembled.bearing_damping))
+
+    @cached_property
+    def sparse(self):
+        """(M, K, D, G0) as scipy.sparse CSR arrays: the same matrices without an n x n array."""
         n = self.n_dof
-        mass = np.zeros((n, n))
-        stiffness = np.zeros((n, n))
-        gyroscopic = np.zeros((n, n))
-        bearing_damping = np.zeros((n, n))
-        for index, element in enumerate(self.spec.elements):
-            m, k, g = elements.shaft_element(
-                element.length_m, element.outer_diameter_m, element.inner_diameter_m,
-                element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
-            )
-            block = slice(4 * index, 4 * index + 8)
-            mass[block, block] += m
-            stiffness[block, block] += k
-            gyroscopic[block, block] += g
-        for disk in self.spec.disks:
-            m, g = elements.disk(disk.mass_kg, disk.polar_inertia_kgm2, disk.transverse_inertia_kgm2)
-            block = slice(4 * disk.node, 4 * disk.node + 4)
-            mass[block, block] += m
-            gyroscopic[block, block] += g
-        for bearing in self.spec.bearings:
-            k, c = elements.bearing(bearing.kyy, bearing.kzz, bearing.kyz, bearing.kzy,
-                                    bearing.cyy, bearing.czz, bearing.cyz, bearing.czy)
-            block = slice(4 * bearing.node, 4 * bearing.node + 4)
-            stiffness[block, block] += k
-            bearing_damping[block, block] += c
-        self._actuation = np.zeros((n, len(self.actuator_names)))
-        for bearing in self.spec.active_bearings:
-            self._assemble_active_bearing(bearing, mass, stiffness)
-        self.M = mass
-        self.K = stiffness
-        self.G0 = gyroscopic
-        self.D = self.spec.alpha_per_s * mass + self.spec.beta_s * stiffness + bearing_damping
-
-    def _assemble_active_bearing(self, ab, mass, stiffness):
-        cage = self._cage_base[ab.name]
-        if ab.cage_dofs == 2:
-            mass[cage, cage] += ab.cage_mass_kg
-            mass[cage + 1, cage + 1] += ab.cage_mass_kg
-        else:
-            mass[cage, cage] += ab.cage_mass_kg
-            mass[cage + 2, cage + 2] += ab.cage_mass_kg
-            mass[cage + 1, cage + 1] += ab.cage_inertia_kgm2
-            mass[cage + 3, cage + 3] += ab.cage_inertia_kgm2
-
-        def spring(k, a, b=None):
-            v = a.copy() if b is None else a - b
-            stiffness[:, :] += k * np.outer(v, v)
-
-        acting = {(a.node, a.direction): a for a in ab.actuators}
-        columns = {name: column for column, name in enumerate(self.actuator_names)}
-        for node in ab.nodes:
-            for direction in ("y", "z"):
-                rotor = np.zeros(self.n_dof)
-                rotor[self.dof(node, direction)] = 1.0
-                cage_point = self._cage_vector(ab, node, direction)
-                spring(ab.ball_bearing_stiffness_n_per_m, rotor, cage_point)
-                spring(ab.disc_spring_stiffness_n_per_m, cage_point)
-                actuator = acting.get((node, direction))
-                if actuator is None:
-                    continue
-                stack_dof = self._stack_dof[actuator.name]
-                stack = np.zeros(self.n_dof)
-                stack[stack_dof] = 1.0
-                spring(ab.contact_stiffness_n_per_m, stack, cage_point)
-                spring(ab.stack_stiffness_n_per_m, stack)
-                mass[stack_dof, stack_dof] += ab.stack_mass_kg
-                # Free elongation n d33 U pushes the stack mass with k_act n d33 U (eq. 3.9).
-                self._actuation[stack_dof, columns[actuator.name]] = ab.stack_stiffness_n_per_m * ab.n_d33_m_per_v
+        mass, stiffness = self._assembled.mass.sparse(n), self._assembled.stiffness.sparse(n)
+        damping = (self.spec.alpha_per_s * mass + self.spec.beta_s * stiffness
+                   + self._assembled.bearing_damping.sparse(n)).tocsr()
+        return mass, stiffness, damping, self._assembled.gyroscopic.sparse(n)
 
     # -- inputs and outputs ----------------------------------------------------
 
@@ -235,11 +225,22 @@ class RotorModel:
 
     # -- analyses --------------------------------------------------------------
 
-    def dynamic_stiffness(self, speed_rpm, freq_hz=None):
-        """K_dyn = -M w^2 + i w (D + Omega G0) + K (eq. 5.22); w = Omega unless ``freq_hz`` is given."""
+    def dynamic_stiffness(self, speed_rpm, freq_hz=None, sparse=False):
+        """K_dyn = -M w^2 + i w (D + Omega G0) + K (eq. 5.22); w = Omega unless ``freq_hz`` is given.
+        ``sparse``: as a scipy.sparse CSC array (no n x n array)."""
         omega = speed_rpm * RPM_TO_RAD_S
         w = omega if freq_hz is None else 2.0 * np.pi * freq_hz
+        if sparse:
+            mass, stiffness, damping, gyroscopic = self.sparse
+            return (-mass * w * w + 1j * w * (damping + omega * gyroscopic) + stiffness).tocsc()
         return -self.M * w * w + 1j * w * (self.D + omega * self.G0) + self.K
+
+    def _solve_dynamic(self, speed_rpm, freq_hz, rhs):
+        """K_dyn^-1 rhs: dense LAPACK for a small model (as built), a sparse LU for a large one."""
+        if self.is_large:
+            return scipy.sparse.linalg.splu(self.dynamic_stiffness(speed_rpm, freq_hz, sparse=True)).solve(
+                np.asarray(rhs, dtype=complex))
+        return np.linalg.solve(self.dynamic_stiffness(speed_rpm, freq_hz), rhs)
 
     def unbalance_response(self, plane, unbalance_gmm, phase_deg, speed_rpm):
         """Steady synchronous response to one unbalance: dict sensor name -> complex amplitude (0-peak).
@@ -248,9 +249,7 @@ class RotorModel:
         """
         if speed_rpm == 0:
             return {name: 0j for name in self.sensor_names()}
-        response = np.linalg.solve(
-            self.dynamic_stiffness(speed_rpm), self.unbalance_force(plane, unbalance_gmm, phase_deg, speed_rpm)
-        )
+        response = self._solve_dynamic(speed_rpm, None, self.unbalance_force(plane, unbalance_gmm, phase_deg, speed_rpm))
         return {sensor.name: complex(self._sensor_row(sensor) @ response) for sensor in self.spec.sensors}
 
     def input_vector(self, name):
@@ -285,11 +284,11 @@ class RotorModel:
             for index, f in enumerate(freq_hz):
                 speed = 60.0 * f
                 force = self.unbalance_force(plane, 1.0, 0.0, speed)
-                out[index] = row @ np.linalg.solve(self.dynamic_stiffness(speed), force)
+                out[index] = row @ self._solve_dynamic(speed, None, force)
             return out
         vector = self.input_vector(input_name)
         for index, f in enumerate(freq_hz):
-            out[index] = row @ np.linalg.solve(self.dynamic_stiffness(speed_rpm, f), vector)
+            out[index] = row @ self._solve_dynamic(speed_rpm, f, vector)
         return out
 
     def state_space(self, speed_rpm, inputs=(), outputs=()):
@@ -300,6 +299,8 @@ class RotorModel:
         """
         omega = speed_rpm * RPM_TO_RAD_S
         n = self.n_dof
+        require_memory(dense_bytes(2 * n, 3), f"the dense state space of {self.spec.name!r} ({n} DOF)",
+                       "a reduced model of its lowest modes is the way for a model this large")
         mass_inverse_k = np.linalg.solve(self.M, self.K)
         mass_inverse_d = np.linalg.solve(self.M, self.D + omega * self.G0)
         a = np.block([[np.zeros((n, n)), np.eye(n)], [-mass_inverse_k, -mass_inverse_d]])
@@ -309,17 +310,45 @@ class RotorModel:
         c = np.hstack([np.vstack(rows), np.zeros((len(rows), n))]) if rows else np.zeros((0, 2 * n))
         return a, b, c
 
-    def modes(self, speed_rpm):
-        """Damped eigenmodes at a speed, sorted by frequency (oscillating modes only: f > 0, damping ratio < 0.99)."""
+    def modes(self, speed_rpm, count=None):
+        """Damped eigenmodes at a speed, sorted by frequency (oscillating modes only: f > 0, damping ratio < 0.99).
+
+        ``count``: the lowest that many (all when None). Above :data:`SPARSE_FROM_DOF` with a ``count``,
+        by sparse shift-invert about 0 (:func:`hil.sparse_modes.eigenpairs_near`); otherwise by LAPACK on
+        the dense pencil, refused with its memory need where that cannot fit (:func:`hil.memory.require_memory`).
+        """
         omega = speed_rpm * RPM_TO_RAD_S
+        if count is not None and self.is_large:
+            return self._sparse_modes(omega, int(count))
         n = self.n_dof
+        require_memory(dense_bytes(2 * n, DENSE_EIG_ARRAYS),
+                       f"the dense eigenproblem of {self.spec.name!r} ({n} DOF)",
+                       "ask for its lowest modes (rt-model --modes N; RotorModel.modes(speed, count)), which a "
+                       "sparse solver finds")
         a = np.block([[np.zeros((n, n)), np.eye(n)], [-self.K, -(self.D + omega * self.G0)]])
         b = np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), self.M]])
         values, vectors = scipy.linalg.eig(a, b)
+        modes = self._oscillating(values, vectors[:n])
+        return modes if count is None else modes[:count]
+
+    def _sparse_modes(self, omega, count):
+        """The lowest ``count`` oscillating modes by shift-invert about 0, asking ARPACK for more
+        eigenvalues until ``count`` oscillating ones are among them (overdamped ones are found too)."""
+        mass, stiffness, damping, gyroscopic = self.sparse
+        asked = 2 * count + 10  # a conjugate pair per mode, and room for real (overdamped) eigenvalues
+        while True:
+            values, vectors = eigenpairs_near(mass, (damping + omega * gyroscopic).tocsr(), stiffness, asked)
+            modes = self._oscillating(values, vectors)
+            if len(modes) >= count or asked >= 2 * self.n_dof - 2:
+                return modes[:count]
+            asked = min(2 * asked, 2 * self.n_dof - 2)
+
+    def _oscillating(self, values, vectors):
+        """Modes of eigenvalues (k,) and displacement parts of their vectors (n_dof, k), sorted by frequency."""
         # Oscillating modes only: stiffness-proportional damping overdamps the highest modes,
         # whose nearly real eigenvalue pairs the gyroscopic coupling tilts slightly off the axis.
         keep = np.isfinite(values) & (values.imag > 1e-6) & (np.abs(values.real) < 0.99 * np.abs(values))
-        values, vectors = values[keep], vectors[:n, keep]
+        values, vectors = values[keep], vectors[:, keep]
         order = np.argsort(values.imag)
         modes = []
         y = np.arange(self.shaft_nodes) * 4
@@ -330,19 +359,22 @@ class RotorModel:
             modes.append(Mode(float(value.imag / (2 * np.pi)), float(-value.real / abs(value)), whirl, shape))
         return modes
 
-    def natural_frequencies_hz(self, speed_rpm):
-        """Sorted damped natural frequencies (Hz) at a speed."""
-        return np.array([mode.frequency_hz for mode in self.modes(speed_rpm)])
+    def natural_frequencies_hz(self, speed_rpm, count=None):
+        """Sorted damped natural frequencies (Hz) at a speed (the lowest ``count``; all when None)."""
+        return np.array([mode.frequency_hz for mode in self.modes(speed_rpm, count)])
 
-    def campbell(self, speeds_rpm, count=6):
-        """(speeds, frequencies (S, count) Hz, whirl labels (S, count)) for the lowest ``count`` modes."""
+    def campbell(self, speeds_rpm, count=6, progress=None):
+        """(speeds, frequencies (S, count) Hz, whirl labels (S, count)) for the lowest ``count`` modes.
+        ``progress``: called with (done, total) after each speed."""
         speeds = np.asarray(speeds_rpm, dtype=float)
         freqs = np.full((speeds.size, count), np.nan)
         whirls = np.full((speeds.size, count), "", dtype=object)
         for i, speed in enumerate(speeds):
-            for j, mode in enumerate(self.modes(speed)[:count]):
+            for j, mode in enumerate(self.modes(speed, count)):
                 freqs[i, j] = mode.frequency_hz
                 whirls[i, j] = mode.whirl
+            if progress is not None:
+                progress(i + 1, speeds.size)
         return speeds, freqs, whirls
 
     def gravity_load(self, direction="z", acceleration_m_s2=GRAVITY_M_S2):
@@ -361,6 +393,8 @@ class RotorModel:
 
     def static_deflection(self, direction="z"):
         """Static deflection q (m, rad) under gravity along -direction."""
+        if self.is_large:
+            return scipy.sparse.linalg.splu(self.sparse[1].tocsc()).solve(self.gravity_load(direction))
         return np.linalg.solve(self.K, self.gravity_load(direction))
 
     def total_mass_kg(self, rotating_only=True):

@@ -17,6 +17,19 @@ def test_json_gives_frequencies_per_speed(capsys):
     assert result["natural_frequencies_hz"][0][0] == pytest.approx(109.0, rel=0.01)
 
 
+def test_a_large_model_s_lowest_modes_sparse_with_progress(capsys):
+    """The 5000-element long_shaft preset (20 004 DOF) as printed in docs/rotor-model.md: each speed said on
+    stderr as it is solved; the first bending pair near the pinned beam's 25.39 Hz (its bearings' 1e8 N/m
+    and the Timoshenko terms lower it 0.2 %: within 0.5 %), split by the gyroscopics at 10000 rpm."""
+    assert main(["long_shaft", "--modes", "4", "--speeds-rpm", "0,10000", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert ("solving the lowest 4 modes of 20004 DOF at 0 rpm (sparse, 1/2) ...\n"
+            "solving the lowest 4 modes of 20004 DOF at 10000 rpm (sparse, 2/2) ...\n") == captured.err
+    rest, spinning = json.loads(captured.out)["natural_frequencies_hz"]
+    assert rest[:2] == pytest.approx([25.39, 25.39], rel=5e-3) and rest[0] == pytest.approx(rest[1], rel=1e-6)
+    assert spinning[0] < rest[0] < spinning[1]  # backward and forward whirl
+
+
 def test_campbell_and_frf_pngs_are_written(tmp_path, capsys):
     campbell, frf = tmp_path / "campbell.png", tmp_path / "frf.png"
     code = main(["ims_testbench", "--campbell", str(campbell), "--max-rpm", "12000",

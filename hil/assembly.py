@@ -1,0 +1,141 @@
+"""Assembly of a rotor spec's matrices as triplets: dense for small models, sparse for large ones.
+
+Every element adds its entries (row, column, value) in a fixed order: the shaft elements in axial order,
+the disks, the bearings, then each active bearing (its cage, and per plane and direction its ball bearing,
+disc spring, contact and stack). :meth:`Triplets.dense` sums them entry by entry in that order, which is
+the order the dense assembly of earlier builds added them in, so a small model's matrices are the same to
+the bit; :meth:`Triplets.sparse` gives the CSR matrix of a large one without any n x n array.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+
+from hil import elements
+
+
+class Triplets:
+    """Matrix entries in the order they are added: ``rows``, ``cols`` (int), ``values`` (float)."""
+
+    def __init__(self):
+        self._rows, self._cols, self._values = [], [], []
+
+    def block(self, start, matrix):
+        """Add a square ``matrix`` at rows and columns ``start .. start + len(matrix)``."""
+        size = matrix.shape[0]
+        index = np.arange(start, start + size)
+        self._rows.append(np.repeat(index, size))
+        self._cols.append(np.tile(index, size))
+        self._values.append(np.asarray(matrix, dtype=float).ravel())
+
+    def entry(self, row, col, value):
+        self.block_at(np.array([row]), np.array([col]), np.array([float(value)]))
+
+    def block_at(self, rows, cols, values):
+        self._rows.append(np.asarray(rows, dtype=np.int64))
+        self._cols.append(np.asarray(cols, dtype=np.int64))
+        self._values.append(np.asarray(values, dtype=float))
+
+    def spring(self, stiffness, vector):
+        """A spring k v v^T along ``vector`` (n,): the entries k (v_i v_j) where v_i, v_j are non-zero."""
+        nonzero = np.flatnonzero(vector)
+        products = stiffness * np.outer(vector[nonzero], vector[nonzero])
+        self.block_at(np.repeat(nonzero, nonzero.size), np.tile(nonzero, nonzero.size), products.ravel())
+
+    def _arrays(self):
+        if not self._values:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        return np.concatenate(self._rows), np.concatenate(self._cols), np.concatenate(self._values)
+
+    def dense(self, n):
+        """(n, n) float64: the entries summed in the order they were added."""
+        out = np.zeros((n, n))
+        rows, cols, values = self._arrays()
+        np.add.at(out, (rows, cols), values)
+        return out
+
+    def sparse(self, n):
+        """(n, n) scipy.sparse CSR array of the summed entries."""
+        rows, cols, values = self._arrays()
+        matrix = scipy.sparse.csr_array((values, (rows, cols)), shape=(n, n))
+        matrix.sum_duplicates()
+        matrix.eliminate_zeros()
+        return matrix
+
+    @property
+    def count(self):
+        return sum(v.size for v in self._values)
+
+
+@dataclass
+class Assembled:
+    """The four matrices' triplets and the actuation (n, actuators), N per V."""
+
+    mass: Triplets
+    stiffness: Triplets
+    gyroscopic: Triplets
+    bearing_damping: Triplets
+    actuation: np.ndarray
+
+
+def assemble(model):
+    """Triplets of the mass, stiffness, gyroscopic and bearing-damping matrices of a
+    :class:`hil.rotor.RotorModel` (its DOF bookkeeping set up), and its actuation."""
+    spec, n = model.spec, model.n_dof
+    mass, stiffness, gyroscopic, bearing_damping = Triplets(), Triplets(), Triplets(), Triplets()
+    for index, element in enumerate(spec.elements):
+        m, k, g = elements.shaft_element(
+            element.length_m, element.outer_diameter_m, element.inner_diameter_m,
+            element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
+        )
+        mass.block(4 * index, m)
+        stiffness.block(4 * index, k)
+        gyroscopic.block(4 * index, g)
+    for disk in spec.disks:
+        m, g = elements.disk(disk.mass_kg, disk.polar_inertia_kgm2, disk.transverse_inertia_kgm2)
+        mass.block(4 * disk.node, m)
+        gyroscopic.block(4 * disk.node, g)
+    for bearing in spec.bearings:
+        k, c = elements.bearing(bearing.kyy, bearing.kzz, bearing.kyz, bearing.kzy,
+                                bearing.cyy, bearing.czz, bearing.cyz, bearing.czy)
+        stiffness.block(4 * bearing.node, k)
+        bearing_damping.block(4 * bearing.node, c)
+    actuation = np.zeros((n, len(model.actuator_names)))
+    for bearing in spec.active_bearings:
+        _active_bearing(model, bearing, mass, stiffness, actuation)
+    return Assembled(mass, stiffness, gyroscopic, bearing_damping, actuation)
+
+
+def _active_bearing(model, ab, mass, stiffness, actuation):
+    """Thesis Fig 3.10: per plane and direction ball bearing (rotor - cage) and disc spring (cage - ground);
+    where an actuator acts, contact (stack mass - cage) and stack (stack mass - ground) pushed by its free
+    elongation n d33 U (eq. 3.9)."""
+    cage = model.cage_base(ab.name)
+    if ab.cage_dofs == 2:
+        mass.entry(cage, cage, ab.cage_mass_kg)
+        mass.entry(cage + 1, cage + 1, ab.cage_mass_kg)
+    else:
+        mass.entry(cage, cage, ab.cage_mass_kg)
+        mass.entry(cage + 2, cage + 2, ab.cage_mass_kg)
+        mass.entry(cage + 1, cage + 1, ab.cage_inertia_kgm2)
+        mass.entry(cage + 3, cage + 3, ab.cage_inertia_kgm2)
+    acting = {(a.node, a.direction): a for a in ab.actuators}
+    columns = {name: column for column, name in enumerate(model.actuator_names)}
+    for node in ab.nodes:
+        for direction in ("y", "z"):
+            rotor = np.zeros(model.n_dof)
+            rotor[model.dof(node, direction)] = 1.0
+            cage_point = model.cage_vector(ab, node, direction)
+            stiffness.spring(ab.ball_bearing_stiffness_n_per_m, rotor - cage_point)
+            stiffness.spring(ab.disc_spring_stiffness_n_per_m, cage_point)
+            actuator = acting.get((node, direction))
+            if actuator is None:
+                continue
+            stack_dof = model.stack_dof(actuator.name)
+            stack = np.zeros(model.n_dof)
+            stack[stack_dof] = 1.0
+            stiffness.spring(ab.contact_stiffness_n_per_m, stack - cage_point)
+            stiffness.spring(ab.stack_stiffness_n_per_m, stack)
+            mass.entry(stack_dof, stack_dof, ab.stack_mass_kg)
+            actuation[stack_dof, columns[actuator.name]] = ab.stack_stiffness_n_per_m * ab.n_d33_m_per_v
