@@ -50,13 +50,13 @@ from collections import namedtuple
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
 from dsp._checks import finite_number, positive_number, real_array, require
 from dsp.borrow import borrowed
 from hil.noise import gaussian_pair, seed_state
 from hil.layout import RigLayout
+from hil.reduced import NoModeBelow, Perturbation, ReducedModel
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
 
 
@@ -158,19 +158,6 @@ class SensorNoise:
     @classmethod
     def none(cls):
         return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-@dataclass(frozen=True)
-class Perturbation:
-    """Relative differences of the plant from the reference model: +0.05 = 5 % more."""
-
-    stiffness: float = 0.0
-    damping: float = 0.0
-    mass: float = 0.0
-
-    def __post_init__(self):
-        for name in ("stiffness", "damping", "mass"):
-            require(finite_number(getattr(self, name), name) > -1.0, f"perturb {name} must be > -1 (a fraction)")
 
 
 @dataclass(frozen=True)
@@ -311,21 +298,14 @@ class Plant:
         spec = rotor.spec
         self.layout = RigLayout.from_spec(spec)
         actuators = spec.actuators
-        p = config.perturb
-        mass = rotor.M * (1 + p.mass)
-        stiffness = rotor.K * (1 + p.stiffness)
-        damping = rotor.D * (1 + p.damping)
-        gyroscopic = rotor.G0 * (1 + p.mass)
-        values, shapes = scipy.linalg.eigh(stiffness, mass)
-        keep = np.sqrt(np.abs(values)) / (2 * np.pi) <= config.max_mode_hz
-        if not keep.any():
-            lowest_hz = float(np.sqrt(np.abs(values)).min() / (2 * np.pi))
-            raise ValueError(f"no mode lies below max_mode_hz = {config.max_mode_hz:g} Hz: the rotor's first mode is "
-                             f"at {lowest_hz:.1f} Hz, which a rate of at least "
-                             f"{math.ceil(lowest_hz / STABLE_MODE_FRACTION):d} Hz can step (max_mode_hz <= "
-                             f"{STABLE_MODE_FRACTION:g} x rate_hz)")
-        values, shapes = values[keep], shapes[:, keep]
-        self.mode_frequencies_hz = np.sqrt(values) / (2 * np.pi)
+        try:
+            reduced = ReducedModel(rotor, config.max_mode_hz, config.perturb)
+        except NoModeBelow as error:
+            raise ValueError(f"{error}, which a rate of at least {math.ceil(error.lowest_hz / STABLE_MODE_FRACTION):d} "
+                             f"Hz can step (max_mode_hz <= {STABLE_MODE_FRACTION:g} x rate_hz)") from None
+        self.reduced, self._rotor = reduced, rotor
+        values = reduced.values
+        self.mode_frequencies_hz = reduced.mode_frequencies_hz
 
         # Inputs: every stack voltage, then two rotating force patterns A and B
         # (N per kg m of the configured unbalances): F(t) = g_A(t) A + g_B(t) B with
@@ -342,16 +322,9 @@ class Plant:
             pattern_b[z] += phasor.real
         names = self.layout.actuators
         inputs = np.column_stack([rotor.actuator_input(a) for a in names] + [pattern_a, pattern_b])
-        self._rotor, self._shapes, self._values = rotor, shapes, values
-        self._stiffness, self._damping = stiffness, damping
-        sensor_rows = [rotor.output_row(s.name) for s in spec.sensors]
-        truth_rows = [rotor.output_row(f"stack:{a}") for a in names]
-        self._outputs = np.vstack(sensor_rows + truth_rows)
+        self.modal_damping = reduced.modal_damping
         modal_stiffness = np.ascontiguousarray(values)
-        self.modal_damping = np.ascontiguousarray(shapes.T @ damping @ shapes)
-        modal_gyroscopic = np.ascontiguousarray(shapes.T @ gyroscopic @ shapes)
-        modal_output = np.ascontiguousarray(self._outputs @ shapes)
-        modal_input, residual, residual_rate = self._reduce(inputs)
+        modal_input, residual, residual_rate = reduced.reduce_inputs(inputs)
 
         noise = config.noise
         bearings = [spec.bearing_of(a.name) for a in actuators]
@@ -378,14 +351,14 @@ class Plant:
         profile = config.speed.kernel_table()
         held_speeds = held_speeds_rad_s(profile)
         damping_f = np.asfortranarray(self.modal_damping)
-        gyroscopic_f = np.asfortranarray(modal_gyroscopic)
+        gyroscopic_f = np.asfortranarray(reduced.modal_gyroscopic)
         input_f = np.asfortranarray(modal_input)
         fused = np.zeros((held_speeds.shape[0], 2 * values.shape[0] + 3 * inputs.shape[1], 2 * values.shape[0]))
         for entry, omega in enumerate(held_speeds):
             fused[entry] = fused_rk4(modal_stiffness, damping_f, gyroscopic_f, input_f, float(omega), period_s)
         self.kernel = PlantKernel(
             modal_stiffness=modal_stiffness, modal_damping=damping_f, modal_gyroscopic=gyroscopic_f, modal_input=input_f,
-            modal_output=np.asfortranarray(modal_output), residual=np.asfortranarray(residual),
+            modal_output=np.asfortranarray(reduced.modal_output), residual=np.asfortranarray(residual),
             residual_rate=np.asfortranarray(residual_rate),
             profile=profile,
             play_radii_v=np.ascontiguousarray(radii), play_weights_f=np.ascontiguousarray(weights),
@@ -396,20 +369,6 @@ class Plant:
         self.channels = list(self.layout.frame_channels)
         self.noise_std = noise_std
         self.state = self.make_state()
-
-    def _reduce(self, inputs):
-        """(modal input, static correction R0, its damping term R1) of input columns (n_dof, k).
-
-        Static correction of the truncated modes, to first order in frequency:
-        (K + i w D)^-1 ~ K^-1 - i w K^-1 D K^-1, minus what the kept modes already give.
-        """
-        shapes, values = self._shapes, self._values
-        modal = shapes.T @ inputs
-        flexible = np.linalg.solve(self._stiffness, inputs)
-        residual = self._outputs @ (flexible - shapes @ (modal / values[:, None]))
-        kept_rate = shapes @ ((self.modal_damping @ (modal / values[:, None])) / values[:, None])
-        residual_rate = self._outputs @ (np.linalg.solve(self._stiffness, self._damping @ flexible) - kept_rate)
-        return np.ascontiguousarray(modal), np.ascontiguousarray(residual), np.ascontiguousarray(residual_rate)
 
     @property
     def modes_kept(self):
@@ -459,7 +418,7 @@ class Plant:
 
         Compare with :meth:`hil.rotor.RotorModel.frf` to see what the modal truncation costs.
         """
-        modal, residual, residual_rate = self._reduce(self.input_vector(input_name)[:, None])
+        modal, residual, residual_rate = self.reduced.reduce_inputs(self.input_vector(input_name)[:, None])
         k = self.kernel
         row = self.channel(channel) - k.frame.sensors
         require(0 <= row < k.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
