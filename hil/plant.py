@@ -57,6 +57,7 @@ from dsp.borrow import borrowed
 from hil.noise import gaussian_pair, seed_state
 from hil.layout import RigLayout
 from hil.reduced import NoModeBelow, Perturbation, ReducedModel
+from hil.rk4_stability import check_rk4_stable
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
 
 
@@ -349,6 +350,9 @@ class Plant:
         noise_std = np.array([0.0] * 4 + [noise.voltage_v] * n + [noise.current_a] * n
                              + [sigma[s.kind] for s in spec.sensors] + [0.0] * n)
         profile = config.speed.kernel_table()
+        # every speed the profile passes: its breakpoints and the middle of each stretch between them
+        reached = np.concatenate([profile[1], 0.5 * (profile[1][1:] + profile[1][:-1])])
+        check_rk4_stable(reduced, reached, config.rate_hz)
         held_speeds = held_speeds_rad_s(profile)
         damping_f = np.asfortranarray(self.modal_damping)
         gyroscopic_f = np.asfortranarray(reduced.modal_gyroscopic)
