@@ -104,7 +104,44 @@ def assemble(model):
     actuation = np.zeros((n, len(model.actuator_names)))
     for bearing in spec.active_bearings:
         _active_bearing(model, bearing, mass, stiffness, actuation)
+    for body in spec.bodies:
+        _body(model, body, mass, stiffness)
+    for connection in spec.connections:
+        _connection(model, connection, stiffness, bearing_damping)
     return Assembled(mass, stiffness, gyroscopic, bearing_damping, actuation)
+
+
+def _body(model, body, mass, stiffness):
+    """A non-rotating body: its beam elements (no gyroscopics) and point masses, or one point mass."""
+    base = model.body_base(body.name)
+    if body.is_mass:
+        mass.block(base, body.mass_kg * np.eye(2))
+        return
+    for index, element in enumerate(body.elements):
+        m, k, _ = elements.shaft_element(
+            element.length_m, element.outer_diameter_m, element.inner_diameter_m,
+            element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
+        )
+        mass.block(base + 4 * index, m)
+        stiffness.block(base + 4 * index, k)
+    for point in body.masses:
+        mass.block(base + 4 * point.node, np.diag([point.mass_kg, point.transverse_inertia_kgm2,
+                                                   point.mass_kg, point.transverse_inertia_kgm2]))
+
+
+def _connection(model, connection, stiffness, damping):
+    """A spring-damper between the (y, z) of two ends, or of one end and ground: [[K, -K], [-K, K]]."""
+    k = np.array([[connection.kyy, connection.kyz], [connection.kzy, connection.kzz]])
+    c = np.array([[connection.cyy, connection.cyz], [connection.czy, connection.czz]])
+    ends = [end for end in connection.ends if end is not None]
+    dofs = np.array([[model.dof(node, d, body) for d in ("y", "z")] for body, node in ends])  # (ends, 2)
+    signs = np.array([1.0, -1.0])[: len(ends)]
+    for matrix, triplets in ((k, stiffness), (c, damping)):
+        for a in range(len(ends)):
+            for b in range(len(ends)):
+                rows = np.repeat(dofs[a], 2)
+                cols = np.tile(dofs[b], 2)
+                triplets.block_at(rows, cols, (signs[a] * signs[b] * matrix).ravel())
 
 
 def _active_bearing(model, ab, mass, stiffness, actuation):

@@ -260,7 +260,7 @@ class RigLayout:
             "actuators": list(self.actuators),
             "sensors": [{"name": x.name, "kind": x.kind,
                          **({"actuator": x.actuator} if x.kind in SENSOR_KINDS_AT_ACTUATOR
-                            else {"node": x.node, "direction": x.direction})} for x in self.sensors],
+                            else {"node": x.node, "direction": x.direction, "body": x.body})} for x in self.sensors],
             "sim_frame": table(self.frame_channels, self.frame_units()),
             "link_frame": table(self.link_channels, tuple(unit(n) for n in self.link_channels)),
             "ring_and_recording": table(self.ring_columns, self.ring_units()),

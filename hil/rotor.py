@@ -7,7 +7,8 @@ Equation of motion (thesis eqs 3.10/3.11)::
 with D = alpha M + beta K + bearing damping (eq. 3.8), Omega the spin speed in
 rad/s. DOF order: see :mod:`hil`. After the 4 DOF of each shaft node come,
 per active bearing in spec order, its cage (y, slope_y, z, slope_z; y, z for
-a one-plane cage) and the stack mass of each of its actuators in spec order. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
+a one-plane cage) and the stack mass of each of its actuators in spec order, then every other body
+in spec order (a beam body's 4 DOF per node as the shaft's, a point mass's y, z). Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
 angle phi from +y in the direction of rotation acts as F_y = U Omega^2 e^{i phi},
 F_z = -i U Omega^2 e^{i phi} (thesis eq. 5.25).
 
@@ -29,7 +30,7 @@ from hil import elements
 from hil.assembly import assemble
 from hil.memory import dense_bytes, require_memory
 from hil.sparse_modes import eigenpairs_near
-from hil.spec import RotorSpec, SpecError, read_spec
+from hil.spec import ROTOR_BODY, RotorSpec, SpecError, read_spec
 
 GRAVITY_M_S2 = 9.80665
 RPM_TO_RAD_S = 2.0 * np.pi / 60.0
@@ -68,17 +69,33 @@ class RotorModel:
             for actuator in bearing.actuators:
                 self._stack_dof[actuator.name] = dof
                 dof += 1
+        self._body_base = {}
+        for body in spec.bodies:
+            self._body_base[body.name] = dof
+            dof += body.nodes * body.dofs_per_node
         self.n_dof = dof
         self._assembled = assemble(self)
         self._actuation = self._assembled.actuation
 
     # -- DOF bookkeeping -----------------------------------------------------
 
-    def dof(self, node, direction):
-        """Index of the lateral displacement of shaft ``node`` in ``direction`` ('y' or 'z')."""
-        if not 0 <= node < self.shaft_nodes:
-            raise ValueError(f"node {node} is out of range 0..{self.shaft_nodes - 1}")
-        return 4 * node + {"y": 0, "z": 2}[direction]
+    def dof(self, node, direction, body=ROTOR_BODY):
+        """Index of the lateral displacement of ``node`` of ``body`` (the shaft by default) in ``direction``
+        ('y' or 'z')."""
+        if body == ROTOR_BODY:
+            if not 0 <= node < self.shaft_nodes:
+                raise ValueError(f"node {node} is out of range 0..{self.shaft_nodes - 1}")
+            return 4 * node + {"y": 0, "z": 2}[direction]
+        spec_body = self.spec.body(body)
+        if not 0 <= node < spec_body.nodes:
+            raise ValueError(f"node {node} is out of range 0..{spec_body.nodes - 1} of body {body!r}")
+        per_node = spec_body.dofs_per_node
+        return self._body_base[body] + per_node * node + {"y": 0, "z": per_node // 2}[direction]
+
+    def body_base(self, name):
+        """Index of the first DOF of the named body (not the rotor)."""
+        self.spec.body(name)
+        return self._body_base[name]
 
     def stack_dof(self, actuator):
         """Index of the stack-mass displacement (= stack elongation) of the named actuator."""
@@ -187,14 +204,15 @@ class RotorModel:
     def output_row(self, name):
         """Row vector r with r @ q = the named sensor's reading (m, or N for force sensors).
 
-        ``name``: a sensor of the spec, or 'node:N:y' / 'node:N:z' / 'stack:ACTUATOR' (its elongation).
+        ``name``: a sensor of the spec, or 'node:N:y' / 'node:N:z' (the shaft's), 'node:BODY:N:y|z', 'stack:ACTUATOR'
+        (its elongation).
         """
         if name.startswith("node:"):
             try:
-                _, node, direction = name.split(":")
-                index = self.dof(int(node), direction)
+                index = self._named_dof(name.split(":")[1:])
             except (ValueError, KeyError):
-                raise ValueError(f"output {name!r} must look like node:N:y or node:N:z") from None
+                raise ValueError(f"output {name!r} must look like node:N:y, node:N:z or node:BODY:N:y|z "
+                                 f"(bodies: {self._body_names()})") from None
             row = np.zeros(self.n_dof)
             row[index] = 1.0
             return row
@@ -206,12 +224,23 @@ class RotorModel:
             if sensor.name == name:
                 return self._sensor_row(sensor)
         names = ", ".join(s.name for s in self.spec.sensors) or "none defined"
-        raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, stack:ACTUATOR)")
+        raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, node:BODY:N:y, stack:ACTUATOR)")
+
+    def _named_dof(self, parts):
+        """The DOF of [N, direction] (the shaft's node N) or [BODY, N, direction]."""
+        if len(parts) == 2:
+            return self.dof(int(parts[0]), parts[1])
+        if len(parts) == 3:
+            return self.dof(int(parts[1]), parts[2], parts[0])
+        raise ValueError(parts)
+
+    def _body_names(self):
+        return ", ".join((ROTOR_BODY,) + tuple(b.name for b in self.spec.bodies))
 
     def _sensor_row(self, sensor):
         row = np.zeros(self.n_dof)
         if sensor.kind in ("displacement", "eddy_current"):
-            row[self.dof(sensor.node, sensor.direction)] = 1.0
+            row[self.dof(sensor.node, sensor.direction, sensor.body)] = 1.0
         elif sensor.kind == "strain":
             row[self.stack_dof(sensor.actuator)] = 1.0
         else:  # force transmitted through the contact from stack to cage, N
@@ -261,10 +290,10 @@ class RotorModel:
             return self.actuator_input(rest).astype(complex)
         if kind == "force":
             try:
-                node, direction = rest.split(":")
-                index = self.dof(int(node), direction)
+                index = self._named_dof(rest.split(":"))
             except (ValueError, KeyError):
-                raise ValueError(f"input {name!r} must look like force:N:y or force:N:z") from None
+                raise ValueError(f"input {name!r} must look like force:N:y, force:N:z or force:BODY:N:y|z "
+                                 f"(bodies: {self._body_names()})") from None
             vector = np.zeros(self.n_dof, dtype=complex)
             vector[index] = 1.0
             return vector
@@ -389,6 +418,19 @@ class RotorModel:
             load[[base, base + 1, base + 4, base + 5]] -= q * np.array([L / 2, L * L / 12, L / 2, -L * L / 12])
         for disk in self.spec.disks:
             load[4 * disk.node + offset] -= disk.mass_kg * acceleration_m_s2
+        for body in self.spec.bodies:
+            base = self._body_base[body.name]
+            if body.is_mass:
+                load[base + offset // 2] -= body.mass_kg * acceleration_m_s2
+                continue
+            for index, element in enumerate(body.elements):
+                area, _ = elements.section(element.outer_diameter_m, element.inner_diameter_m)
+                q = element.material.density_kg_m3 * area * acceleration_m_s2
+                L = element.length_m
+                at = base + 4 * index + offset
+                load[[at, at + 1, at + 4, at + 5]] -= q * np.array([L / 2, L * L / 12, L / 2, -L * L / 12])
+            for point in body.masses:
+                load[base + 4 * point.node + offset] -= point.mass_kg * acceleration_m_s2
         return load
 
     def static_deflection(self, direction="z"):
@@ -406,6 +448,10 @@ class RotorModel:
         total = shaft + sum(d.mass_kg for d in self.spec.disks)
         if not rotating_only:
             total += sum(ab.cage_mass_kg + len(ab.actuators) * ab.stack_mass_kg for ab in self.spec.active_bearings)
+            for body in self.spec.bodies:
+                total += body.mass_kg + sum(p.mass_kg for p in body.masses) + sum(
+                    e.material.density_kg_m3 * elements.section(e.outer_diameter_m, e.inner_diameter_m)[0] * e.length_m
+                    for e in body.elements)
         return total
 
 

@@ -161,6 +161,67 @@ class Sensor:
     node: int = -1
     direction: str = ""
     actuator: str = ""
+    body: str = "rotor"  # displacement and eddy-current sensors: the body of ``node``
+
+
+ROTOR_BODY = "rotor"  # the name of the body [[shaft]] describes: the rotating one
+
+
+@dataclass(frozen=True)
+class PointMass:
+    """A lumped mass (and transverse inertia) on a node of a non-rotating beam body: no gyroscopic term."""
+
+    node: int
+    mass_kg: float
+    transverse_inertia_kgm2: float = 0.0
+
+
+@dataclass(frozen=True)
+class Body:
+    """A non-rotating body besides the rotor (a casing, a pedestal, an intermediate mass).
+
+    A *beam* body has ``elements`` (ShaftElement, in axial order: 4 DOF per node, y, slope_y, z, slope_z,
+    as the shaft, without gyroscopics) and optional ``masses``; a *mass* body is one node of ``mass_kg``
+    with 2 DOF (y, z). ``nodes``: how many nodes it has.
+    """
+
+    name: str
+    elements: tuple = ()
+    masses: tuple = ()
+    mass_kg: float = 0.0
+
+    @property
+    def is_mass(self):
+        return not self.elements
+
+    @property
+    def nodes(self):
+        return 1 if self.is_mass else len(self.elements) + 1
+
+    @property
+    def dofs_per_node(self):
+        return 2 if self.is_mass else 4
+
+
+@dataclass(frozen=True)
+class Connection:
+    """A spring-damper between the lateral (y, z) displacements of two nodes, or of one node and ground.
+
+    ``ends``: ((body, node), (body, node) or None for ground). Stiffness N/m and damping N s/m as in
+    [[bearings]]: the force on the first end is -(K (q_a - q_b) + C (q_a' - q_b')).
+    """
+
+    name: str
+    kind: str
+    ends: tuple
+    kyy: float
+    kzz: float
+    kyz: float = 0.0
+    kzy: float = 0.0
+    cyy: float = 0.0
+    czz: float = 0.0
+    cyz: float = 0.0
+    czy: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -247,6 +308,8 @@ class RotorSpec:
     sensors: tuple = ()
     unbalance_planes: tuple = ()
     test_unbalances: tuple = ()
+    bodies: tuple = ()  # Body: the non-rotating bodies besides the rotor, in spec order
+    connections: tuple = ()  # Connection
     alpha_per_s: float = 0.0
     beta_s: float = 0.0
     adc: AdcModel = field(default_factory=AdcModel)
@@ -272,6 +335,14 @@ class RotorSpec:
             if actuator.name == name:
                 return actuator
         raise ValueError(f"unknown actuator {name!r} (actuators: {', '.join(self.actuator_names) or 'none'})")
+
+    def body(self, name):
+        """The :class:`Body` called ``name`` (ValueError naming the bodies otherwise; the rotor is no Body)."""
+        for body in self.bodies:
+            if body.name == name:
+                return body
+        names = ", ".join((ROTOR_BODY,) + tuple(b.name for b in self.bodies))
+        raise ValueError(f"unknown body {name!r} (bodies: {names})")
 
     def bearing_of(self, name):
         """The :class:`ActiveBearing` that holds actuator ``name``."""
@@ -385,6 +456,15 @@ def _shaft(data, materials):
     tables = _tables(data, "shaft")
     if not tables:
         raise SpecError("shaft is missing: define the shaft as [[shaft]] sections in axial order")
+    elements = _beam_elements(tables, materials)
+    positions = [0.0]
+    for element in elements:
+        positions.append(positions[-1] + element.length_m)
+    return tuple(elements), tuple(positions)
+
+
+def _beam_elements(tables, materials):
+    """ShaftElements of beam sections in axial order (the [[shaft]] fields), each subdivided."""
     default_material = next(iter(materials)) if len(materials) == 1 else None
     elements = []
     for table in tables:
@@ -403,10 +483,7 @@ def _shaft(data, materials):
             raise SpecError(f"{table.path}.elements must be >= 1, got {count}")
         table.finish()
         elements.extend([ShaftElement(length / count, outer, inner, materials[name])] * count)
-    positions = [0.0]
-    for element in elements:
-        positions.append(positions[-1] + element.length_m)
-    return tuple(elements), tuple(positions)
+    return elements
 
 
 def _node(table, positions):
@@ -571,15 +648,25 @@ def _active_bearings(data, positions, fit_frequency_hz):
     return tuple(bearings)
 
 
-def _sensors(data, positions, actuator_names):
+def _sensors(data, positions, actuator_names, bodies=()):
     sensors = []
+    body_nodes = {b.name: b.nodes for b in bodies}
     for table in _tables(data, "sensors"):
         name = table.channel_name("name")
         kind = table.text("kind", choices=SENSOR_KINDS_AT_NODE + SENSOR_KINDS_AT_ACTUATOR)
         if kind in SENSOR_KINDS_AT_NODE:
-            node = _node(table, positions)
+            body = table.text("body", default=ROTOR_BODY)
+            if body == ROTOR_BODY:
+                node = _node(table, positions)
+            else:
+                if body not in body_nodes:
+                    raise SpecError(f"{table.path}.body: unknown body {body!r} "
+                                    f"(bodies: {', '.join((ROTOR_BODY, *body_nodes))})")
+                node = table.integer("node")
+                if not 0 <= node < body_nodes[body]:
+                    raise SpecError(f"{table.path}.node {node} is out of range 0..{body_nodes[body] - 1} of {body!r}")
             direction = table.text("direction", choices=("y", "z"))
-            sensor = Sensor(name, kind, node=node, direction=direction)
+            sensor = Sensor(name, kind, node=node, direction=direction, body=body)
         else:
             if not actuator_names:
                 raise SpecError(f"{table.path}: a {kind} sensor needs an actuator ([[active_bearings]])")
@@ -600,6 +687,97 @@ def _planes(data, positions):
     return tuple(planes)
 
 
+def _bodies(data, materials):
+    """The [[bodies]]: each a beam ([[bodies.sections]] as [[shaft]], optional [[bodies.masses]]) or a
+    point mass (``mass_kg``), never rotating."""
+    bodies = []
+    for table in _tables(data, "bodies"):
+        name = table.channel_name("name")
+        if name == ROTOR_BODY:
+            raise SpecError(f"{table.path}.name {ROTOR_BODY!r} is the rotor's ([[shaft]]): give the body another name")
+        if table.has("rotating"):
+            rotating = table._get("rotating", True)
+            if rotating is not False:
+                raise SpecError(f"{table.path}.rotating: only the rotor ([[shaft]]) turns; a second rotating body "
+                                "(its own speed, a second spool) is not supported yet")
+        sections = table._get("sections", False)
+        has_mass = table.has("mass_kg")
+        if (sections is None) == (not has_mass):
+            raise SpecError(f"{table.path}: give either [[{table.path.split('[')[0]}.sections]] (a beam body) or "
+                            "mass_kg (a point mass), not both or neither")
+        if has_mass:
+            if table.has("masses"):
+                raise SpecError(f"{table.path}.masses: a point-mass body has no nodes to put masses on")
+            body = Body(name, mass_kg=table.number("mass_kg", "positive"))
+        else:
+            if not isinstance(sections, list) or not sections:
+                raise SpecError(f"{table.path}.sections must be one or more [[bodies.sections]] tables")
+            elements = _beam_elements([_Table(item, f"{table.path}.sections[{i}]") for i, item in enumerate(sections)],
+                                      materials)
+            masses = []
+            raw = table._get("masses", False) or []
+            if not isinstance(raw, list):
+                raise SpecError(f"{table.path}.masses must be [[bodies.masses]] tables")
+            for index, item in enumerate(raw):
+                mass = _Table(item, f"{table.path}.masses[{index}]")
+                node = mass.integer("node")
+                if not 0 <= node <= len(elements):
+                    raise SpecError(f"{mass.path}.node {node} is out of range 0..{len(elements)}")
+                masses.append(PointMass(node, mass.number("mass_kg", "positive"),
+                                        mass.number("transverse_inertia_kgm2", "non-negative", default=0.0)))
+                mass.finish()
+            body = Body(name, elements=tuple(elements), masses=tuple(masses))
+        table.finish()
+        bodies.append(body)
+    _unique(bodies, "bodies")
+    return tuple(bodies)
+
+
+def _end(table, key, shaft_nodes, bodies, ground_allowed):
+    """A connection end ``BODY:NODE`` (the rotor's nodes are ``rotor:N``) or ``ground``: (body, node) or None."""
+    text = table.text(key)
+    if text == "ground":
+        if not ground_allowed:
+            raise SpecError(f"{table.path}.{key}: ground is only an end for 'to'")
+        return None
+    body, _, node_text = text.rpartition(":")
+    try:
+        node = int(node_text)
+    except ValueError:
+        body = ""
+    if not body:
+        raise SpecError(f"{table.path}.{key} must be BODY:NODE (e.g. rotor:12, casing:0) or ground, got {text!r}")
+    counts = {ROTOR_BODY: shaft_nodes, **{b.name: b.nodes for b in bodies}}
+    if body not in counts:
+        raise SpecError(f"{table.path}.{key}: unknown body {body!r} (bodies: {', '.join(counts)})")
+    if not 0 <= node < counts[body]:
+        raise SpecError(f"{table.path}.{key}: node {node} is out of range 0..{counts[body] - 1} of {body!r}")
+    return body, node
+
+
+CONNECTION_KINDS = ("spring_damper",)
+
+
+def _connections(data, shaft_nodes, bodies):
+    """The [[connections]]: a spring-damper from a node of a body (``from``) to another's or ground (``to``)."""
+    connections = []
+    for table in _tables(data, "connections"):
+        name = table.text("name", default=table.path)
+        kind = table.text("kind", default="spring_damper", choices=CONNECTION_KINDS)
+        ends = (_end(table, "from", shaft_nodes, bodies, False), _end(table, "to", shaft_nodes, bodies, True))
+        if ends[0] == ends[1]:
+            raise SpecError(f"{table.path}: from and to are the same node")
+        values = {key: table.number(key, "non-negative") for key in ("kyy", "kzz")}
+        for key in ("kyz", "kzy", "cyz", "czy"):
+            values[key] = table.number(key, default=0.0)
+        for key in ("cyy", "czz"):
+            values[key] = table.number(key, "non-negative", default=0.0)
+        table.finish()
+        connections.append(Connection(name, kind, ends, **values))
+    _unique(connections, "connections")
+    return tuple(connections)
+
+
 def _test_unbalances(data, planes):
     """The ``[[test_unbalances]]`` tables: each on a plane of the spec, gmm >= 0, deg finite (default 0)."""
     names = [p.name for p in planes]
@@ -615,7 +793,8 @@ def _test_unbalances(data, planes):
 
 
 KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearings", "active_bearing",
-                  "stack_electrics", "sensors", "unbalance_planes", "test_unbalances", "damping", "adc", "limits"}
+                  "stack_electrics", "sensors", "unbalance_planes", "test_unbalances", "damping", "adc", "limits",
+                  "bodies", "connections"}
 
 
 def default_fit_frequency_hz(limits, adc):
@@ -667,6 +846,7 @@ def parse_spec(data, source="<spec>"):
     adc, limits = _adc(data), _limits(data)
     active_bearings = _active_bearings(data, positions, default_fit_frequency_hz(limits, adc))
     planes = _planes(data, positions)
+    bodies = _bodies(data, materials)
     damping = _Table(data.get("damping", {}), "damping")
     alpha = damping.number("alpha_per_s", "non-negative", default=0.0)
     beta = damping.number("beta_s", "non-negative", default=0.0)
@@ -678,9 +858,11 @@ def parse_spec(data, source="<spec>"):
         disks=_disks(data, positions, materials),
         bearings=_bearings(data, positions),
         active_bearings=active_bearings,
-        sensors=_sensors(data, positions, tuple(a.name for b in active_bearings for a in b.actuators)),
+        sensors=_sensors(data, positions, tuple(a.name for b in active_bearings for a in b.actuators), bodies),
         unbalance_planes=planes,
         test_unbalances=_test_unbalances(data, planes),
+        bodies=bodies,
+        connections=_connections(data, len(positions), bodies),
         alpha_per_s=alpha,
         beta_s=beta,
         adc=adc,

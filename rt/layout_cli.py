@@ -129,7 +129,8 @@ def print_text(info, out):
                   f"{a['offset_v']:g} V, nominal {a['capacitance_f'] * 1e6:.3g} uF, amplifier "
                   f"{a['amplifier_bandwidth_hz']:g} Hz, ellipse fitted at {a['fit_frequency_hz']:g} Hz\n")
     for s in info["sensors"]:
-        where = f"on {s['actuator']}" if "actuator" in s else f"node {s['node']} {s['direction']}"
+        where = (f"on {s['actuator']}" if "actuator" in s else
+                 f"{'' if s['body'] == 'rotor' else s['body'] + ' '}node {s['node']} {s['direction']}")
         out.write(f"  sensor {s['name']}: {s['kind']} {where}\n")
     for key, title in (("sim_frame", "sim frame (the plant, per tick)"), ("link_frame", "link frame (a DAQ, per "
                        "sample)"), ("ring_and_recording", "ring row = recording row"), ("command", "command")):
