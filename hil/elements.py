@@ -126,3 +126,20 @@ def bearing(kyy, kzz, kyz=0.0, kzy=0.0, cyy=0.0, czz=0.0, cyz=0.0, czy=0.0):
     stiffness[0, 0], stiffness[0, 2], stiffness[2, 0], stiffness[2, 2] = kyy, kyz, kzy, kzz
     damping[0, 0], damping[0, 2], damping[2, 0], damping[2, 2] = cyy, cyz, czy, czz
     return stiffness, damping
+
+
+SFD_FILMS = {"full": 1.0, "half": 0.5}  # the fraction of the circumference the film carries pressure over
+
+
+def sfd_damping_n_s_per_m(viscosity_pa_s, journal_radius_m, land_length_m, radial_clearance_m, film="full"):
+    """Direct damping (N s/m) of a centred, open-ended short squeeze-film damper (short-bearing theory).
+
+    With the journal centred (eccentricity 0) and the ends open (p = 0 at +-L/2), Reynolds' short-bearing
+    equation d/dz(h^3 dp/dz) = 12 mu dh/dt gives p = 6 mu e' cos(theta) (L^2/4 - z^2) / c^3 for a radial
+    velocity e'; its resultant over a full (2 pi, uncavitated) film is -pi mu R L^3 e' / c^3, so
+    C = pi mu R L^3 / c^3, isotropic, with no direct stiffness and no cross coupling at the centre. ``film``
+    ``"half"``: a pi film (the suction half cavitated), half of it. Fluid inertia is not modelled.
+    """
+    if film not in SFD_FILMS:
+        raise ValueError(f"film must be one of {', '.join(SFD_FILMS)}, got {film!r}")
+    return SFD_FILMS[film] * np.pi * viscosity_pa_s * journal_radius_m * land_length_m**3 / radial_clearance_m**3

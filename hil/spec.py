@@ -755,11 +755,47 @@ def _end(table, key, shaft_nodes, bodies, ground_allowed):
     return body, node
 
 
-CONNECTION_KINDS = ("spring_damper",)
+CONNECTION_KINDS = ("spring_damper", "sfd")
+SFD_GEOMETRY = ("viscosity_pa_s", "journal_radius_m", "land_length_m", "radial_clearance_m")
+
+
+def _spring_damper(table):
+    """The coefficients of a spring-damper connection: kyy, kzz (>= 0), the cross terms, cyy, czz (>= 0)."""
+    values = {key: table.number(key, "non-negative") for key in ("kyy", "kzz")}
+    for key in ("kyz", "kzy", "cyz", "czy"):
+        values[key] = table.number(key, default=0.0)
+    for key in ("cyy", "czz"):
+        values[key] = table.number(key, "non-negative", default=0.0)
+    return values
+
+
+def _sfd(table):
+    """A linear, centred squeeze-film damper: its retainer's ``centring_stiffness_n_per_m`` (default 0) and its
+    damping, given (``damping_n_s_per_m``) or from its geometry by short-bearing theory
+    (:func:`hil.elements.sfd_damping_n_s_per_m`: viscosity, journal radius, land length, radial clearance,
+    ``film`` full or half); isotropic, no cross coupling."""
+    from hil.elements import SFD_FILMS, sfd_damping_n_s_per_m
+
+    centring = table.number("centring_stiffness_n_per_m", "non-negative", default=0.0)
+    given = table.has("damping_n_s_per_m")
+    geometry = [key for key in SFD_GEOMETRY if table.has(key)]
+    rule = f"an sfd states damping_n_s_per_m or its geometry ({', '.join(SFD_GEOMETRY)}; film full or half)"
+    if given == bool(geometry):
+        raise SpecError(f"{table.path}: {rule}, {'not both' if given else 'neither is given'}")
+    missing = [key for key in SFD_GEOMETRY if key not in geometry]
+    if geometry and missing:
+        raise SpecError(f"{table.path}.{missing[0]} is missing ({rule})")
+    if given:
+        damping = table.number("damping_n_s_per_m", "non-negative")
+    else:
+        film = table.text("film", default="full", choices=tuple(SFD_FILMS))
+        damping = sfd_damping_n_s_per_m(*(table.number(key, "positive") for key in SFD_GEOMETRY), film=film)
+    return {"kyy": centring, "kzz": centring, "cyy": damping, "czz": damping}
 
 
 def _connections(data, shaft_nodes, bodies):
-    """The [[connections]]: a spring-damper from a node of a body (``from``) to another's or ground (``to``)."""
+    """The [[connections]]: a spring-damper or an SFD from a node of a body (``from``) to another's or ground
+    (``to``)."""
     connections = []
     for table in _tables(data, "connections"):
         name = table.text("name", default=table.path)
@@ -767,11 +803,7 @@ def _connections(data, shaft_nodes, bodies):
         ends = (_end(table, "from", shaft_nodes, bodies, False), _end(table, "to", shaft_nodes, bodies, True))
         if ends[0] == ends[1]:
             raise SpecError(f"{table.path}: from and to are the same node")
-        values = {key: table.number(key, "non-negative") for key in ("kyy", "kzz")}
-        for key in ("kyz", "kzy", "cyz", "czy"):
-            values[key] = table.number(key, default=0.0)
-        for key in ("cyy", "czz"):
-            values[key] = table.number(key, "non-negative", default=0.0)
+        values = _sfd(table) if kind == "sfd" else _spring_damper(table)
         table.finish()
         connections.append(Connection(name, kind, ends, **values))
     _unique(connections, "connections")

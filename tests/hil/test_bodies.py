@@ -151,8 +151,8 @@ def test_a_sensor_on_a_body_reads_the_full_model_s_response_through_the_plant():
      "connections[0].from must be BODY:NODE (e.g. rotor:12, casing:0) or ground, got 'm1'"),
     (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": -1.0, "kzz": 1.0}),
      "connections[0].kyy must be >= 0, got -1"),
-    (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0, "kind": "sfd"}),
-     "connections[0].kind must be one of spring_damper, got 'sfd'"),
+    (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0, "kind": "stack"}),
+     "connections[0].kind must be one of spring_damper, sfd, got 'stack'"),
     (lambda d: d.setdefault("sensors", []).append({"name": "s", "kind": "displacement", "body": "m9", "node": 0,
                                                    "direction": "y"}),
      "sensors[0].body: unknown body 'm9' (bodies: rotor, m1, m2)"),
@@ -177,3 +177,67 @@ def test_outputs_and_inputs_name_the_body():
             rotor.output_row(bad)
     with pytest.raises(ValueError, match="force:BODY:N:y|z"):
         rotor.input_vector("force:m9:0:y")
+
+
+def short_bearing_damping_numerically(viscosity, radius, length, clearance, film, points=401):
+    """The damping of a centred open-ended SFD by finite differences: d^2p/dz^2 = 12 mu h' / c^3 with p = 0 at
+    +-L/2 solved on a grid for a unit radial velocity (h' = -cos theta), the pressure cut at 0 where the film
+    is cavitated (half film), and its resultant integrated over theta and z (trapezoid)."""
+    z = np.linspace(-length / 2, length / 2, points)
+    step = z[1] - z[0]
+    inner = points - 2
+    laplacian = (np.diag(-2.0 * np.ones(inner)) + np.diag(np.ones(inner - 1), 1) + np.diag(np.ones(inner - 1), -1)) / step**2
+    unit = np.zeros(points)
+    unit[1:-1] = np.linalg.solve(laplacian, np.full(inner, -12 * viscosity / clearance**3))  # p per cos(theta)
+    theta = np.linspace(0.0, 2 * np.pi, 2001)
+    pressure = np.outer(np.cos(theta), unit)  # (theta, z), for e' = 1 toward theta = 0
+    if film == "half":
+        pressure = np.maximum(pressure, 0.0)
+    force = -np.trapezoid(np.trapezoid(pressure, z, axis=1) * np.cos(theta), theta) * radius
+    return -force
+
+
+@pytest.mark.parametrize("film", ["full", "half"])
+def test_an_sfd_s_damping_is_the_short_bearing_solution(film):
+    """A centred SFD (mu 0.01 Pa s, R 60 mm, L 20 mm, c 0.15 mm) between a pedestal and ground: its damping
+    equals the finite-difference solution of the short-bearing Reynolds equation within 1e-4, and a point mass
+    on it answers as m s^2 + C s + k_centring."""
+    geometry = {"viscosity_pa_s": 0.01, "journal_radius_m": 0.06, "land_length_m": 0.02, "radial_clearance_m": 1.5e-4}
+    rotor = RotorModel(parse_spec(two_mass_spec([
+        {"name": "damper", "kind": "sfd", "from": "m1:0", "to": "ground", "centring_stiffness_n_per_m": 5.0e5,
+         "film": film, **geometry},
+        {"name": "m2 mount", "from": "m2:0", "to": "ground", "kyy": 1.0e4, "kzz": 1.0e4}])))
+    connection = rotor.spec.connections[0]
+    expected = short_bearing_damping_numerically(0.01, 0.06, 0.02, 1.5e-4, film)
+    assert connection.cyy == connection.czz == pytest.approx(expected, rel=1e-4)
+    assert (connection.kyy, connection.kzz, connection.kyz, connection.cyz) == (5.0e5, 5.0e5, 0.0, 0.0)
+    w = 2 * np.pi * FREQ_HZ
+    np.testing.assert_allclose(rotor.frf("force:m1:0:y", "node:m1:0:y", FREQ_HZ),
+                               1 / (5.0e5 - 2.0 * w**2 + 1j * w * connection.cyy), rtol=1e-10)
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({}, "an sfd states damping_n_s_per_m or its geometry (viscosity_pa_s, journal_radius_m, land_length_m, "
+         "radial_clearance_m; film full or half), neither is given"),
+    ({"damping_n_s_per_m": 100.0, "viscosity_pa_s": 0.01}, "not both"),
+    ({"viscosity_pa_s": 0.01, "journal_radius_m": 0.06, "land_length_m": 0.02},
+     "connections[0].radial_clearance_m is missing"),
+    ({"viscosity_pa_s": 0.01, "journal_radius_m": 0.06, "land_length_m": 0.02, "radial_clearance_m": 0.0},
+     "connections[0].radial_clearance_m must be > 0"),
+    ({"damping_n_s_per_m": 100.0, "film": "full"}, "connections[0]: unknown field 'film'"),
+    ({"viscosity_pa_s": 0.01, "journal_radius_m": 0.06, "land_length_m": 0.02, "radial_clearance_m": 1e-4,
+      "film": "quarter"}, "connections[0].film must be one of full, half, got 'quarter'"),
+    ({"damping_n_s_per_m": 100.0, "kyy": 1.0}, "connections[0]: unknown field 'kyy'"),
+])
+def test_bad_sfds_are_named(fields, message):
+    document = two_mass_spec([{"kind": "sfd", "from": "m1:0", "to": "ground", **fields}])
+    with pytest.raises(SpecError) as caught:
+        parse_spec(document)
+    assert message in str(caught.value)
+
+
+def test_a_given_sfd_damping_is_taken_as_stated():
+    rotor = RotorModel(parse_spec(two_mass_spec([{"kind": "sfd", "from": "m1:0", "to": "ground",
+                                                   "damping_n_s_per_m": 2.5e3}])))
+    connection = rotor.spec.connections[0]
+    assert (connection.cyy, connection.czz, connection.kyy) == (2.5e3, 2.5e3, 0.0)
