@@ -108,7 +108,33 @@ def assemble(model):
         _body(model, body, mass, stiffness)
     for connection in spec.connections:
         _connection(model, connection, stiffness, bearing_damping)
+    for connection in spec.stack_connections:
+        _stack_connection(model, connection, mass, stiffness, actuation)
     return Assembled(mass, stiffness, gyroscopic, bearing_damping, actuation)
+
+
+def _stack_connection(model, connection, mass, stiffness, actuation):
+    """from end --contact-- stack mass --stack-- to end (or ground), along ``direction``. The free elongation
+    n d33 U pushes the stack mass with k_act n d33 U and the ``to`` end back with as much (eq. 3.9)."""
+    stack = connection.stack
+    name = connection.name
+    stack_dof = model.stack_dof(name)
+    direction = connection.direction
+    pushed = np.zeros(model.n_dof)
+    (body, node), to = connection.ends
+    pushed[model.dof(node, direction, body)] = 1.0
+    support = np.zeros(model.n_dof)
+    if to is not None:
+        support[model.dof(to[1], direction, to[0])] = 1.0
+    moving = np.zeros(model.n_dof)
+    moving[stack_dof] = 1.0
+    stiffness.spring(stack.contact_stiffness_n_per_m, moving - pushed)
+    stiffness.spring(stack.stack_stiffness_n_per_m, moving - support)
+    mass.entry(stack_dof, stack_dof, stack.stack_mass_kg)
+    column = model.actuator_names.index(name)
+    force_per_volt = stack.stack_stiffness_n_per_m * stack.n_d33_m_per_v
+    actuation[:, column] -= force_per_volt * support
+    actuation[stack_dof, column] += force_per_volt
 
 
 def _body(model, body, mass, stiffness):

@@ -116,7 +116,8 @@ class RigLayout:
         self.spec = spec  # the hil.spec.RotorSpec it came from, if any (a DBC is generated from it)
         self.actuators = tuple(actuators)
         if not self.actuators:
-            raise ValueError("the rig has no actuators: a spec needs [[active_bearings]] with actuators")
+            raise ValueError("the rig has no actuators: a spec needs [[active_bearings]] with actuators, or "
+                             "[[connections]] of kind actuator")
         self.sensors = tuple(sensors)  # hil.spec.Sensor items
         n = len(self.actuators)
         s = len(self.sensors)
@@ -218,7 +219,7 @@ class RigLayout:
         if group is not None and group[1] in self.actuators:
             kind, actuator = group
             if kind in ("voltage", "command"):
-                return adc.voltage_resolution_v, self.spec.bearing_of(actuator).offset_v
+                return adc.voltage_resolution_v, self.spec.stack_of(actuator).offset_v
             if kind == "current":
                 return adc.current_resolution_a, 0.0
         if any(x.kind == "strain" and name == f"{x.name}_m" for x in self.sensors):

@@ -178,7 +178,8 @@ class PlantConfig:
 
     def __post_init__(self):
         require(isinstance(self.rotor, RotorModel), "rotor must be a RotorModel")
-        require(bool(self.rotor.actuator_names), "the plant needs a rotor with actuators ([[active_bearings]])")
+        require(bool(self.rotor.actuator_names), "the plant needs a rotor with actuators ([[active_bearings]] or "
+                "[[connections]] of kind actuator)")
         positive_number(self.rate_hz, "rate_hz")
         positive_number(self.max_mode_hz, "max_mode_hz")
         # RK4 is stable for an undamped mode while omega h < 2.8: keep a margin below that.
@@ -328,7 +329,7 @@ class Plant:
         modal_input, residual, residual_rate = reduced.reduce_inputs(inputs)
 
         noise = config.noise
-        bearings = [spec.bearing_of(a.name) for a in actuators]
+        stacks_mechanics = [spec.stack_of(a.name) for a in actuators]
         plays = max(len(a.electrics.play_radii_v) for a in actuators)
         radii = np.ones((len(actuators), plays))  # unused plays: radius 1 V, weight 0 (they add nothing)
         weights = np.zeros((len(actuators), plays))
@@ -339,10 +340,10 @@ class Plant:
         period_s = 1.0 / config.rate_hz
         stacks = np.zeros((len(actuators), len(STACK_FIELDS)))
         stacks[:, ST_TAU] = [1.0 / (2 * np.pi * a.electrics.amplifier_bandwidth_hz) for a in actuators]
-        stacks[:, ST_OFFSET] = [b.offset_v for b in bearings]
+        stacks[:, ST_OFFSET] = [b.offset_v for b in stacks_mechanics]
         stacks[:, ST_CAPACITANCE] = [a.electrics.capacitance_f for a in actuators]
         stacks[:, ST_LEAK] = [a.electrics.leak_conductance_s for a in actuators]
-        stacks[:, ST_CHARGE_GAIN] = [b.n_d33_m_per_v * b.stack_stiffness_n_per_m for b in bearings]
+        stacks[:, ST_CHARGE_GAIN] = [b.n_d33_m_per_v * b.stack_stiffness_n_per_m for b in stacks_mechanics]
         _lag_factors(period_s, stacks)
         sigma = {"displacement": noise.displacement_m, "eddy_current": noise.displacement_m,
                  "strain": noise.strain_m, "force": noise.force_n}

@@ -59,7 +59,7 @@ def channel_range(spec, name):
         return -math.inf, math.inf, False, "unchecked"
     kind, actuator = group
     if kind == "voltage":
-        low, high = _interior(adc.voltage_resolution_v, spec.bearing_of(actuator).offset_v)
+        low, high = _interior(adc.voltage_resolution_v, spec.stack_of(actuator).offset_v)
         why = "[adc] coding"
         if limits.voltage_min_v is not None and limits.voltage_min_v > low:
             low, why = limits.voltage_min_v, "[limits]"

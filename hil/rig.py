@@ -100,7 +100,7 @@ def plant_rotor(config, model):
                           f"[model].spec {config.model_spec!r}: the plant must deliver the model's channels "
                           f"(plant: {', '.join(plant.actuator_names)}; model: {', '.join(model.actuator_names)})")
     for name in model.actuator_names:
-        ours, theirs = model.spec.bearing_of(name).offset_v, plant.spec.bearing_of(name).offset_v
+        ours, theirs = model.spec.stack_of(name).offset_v, plant.spec.stack_of(name).offset_v
         if ours != theirs:
             raise ConfigError(f"[sim].spec {config.plant_spec!r}: actuator {name!r} operates at offset_v {theirs:g} V, "
                               f"the model at {ours:g} V: the DAQ's voltage coding and the loop need one operating point")
@@ -114,11 +114,19 @@ def check_offsets(rotor, offset_v):
         if bearing.offset_v != offset_v:
             raise ConfigError(f"[safety].offset_v is {offset_v:g} V, active bearing {bearing.name!r} of the model "
                               f"operates at offset_v {bearing.offset_v:g} V: set them equal")
+    for connection in rotor.spec.stack_connections:
+        if connection.stack.offset_v != offset_v:
+            raise ConfigError(f"[safety].offset_v is {offset_v:g} V, actuator {connection.name!r} of the model "
+                              f"operates at offset_v {connection.stack.offset_v:g} V: set them equal")
 
 
 def default_fxlms_actuators(rotor):
-    """The actuators at the first plane (as listed in ``nodes``) of the first active bearing that has any:
-    FxLMS's default actuators and sensors, in spec order."""
+    """FxLMS's default actuators and sensors, in spec order: those at the first plane (as listed in ``nodes``)
+    of the first active bearing that has any; without active bearings, the stack connections pushing the
+    same node as the first one."""
+    if not rotor.spec.active_bearings:
+        first = rotor.spec.stack_connections[0].ends[0]
+        return tuple(c.name for c in rotor.spec.stack_connections if c.ends[0] == first)
     bearing = rotor.spec.active_bearings[0]
     for plane in bearing.nodes:
         here = tuple(a.name for a in bearing.actuators if a.node == plane)

@@ -73,6 +73,9 @@ class RotorModel:
         for body in spec.bodies:
             self._body_base[body.name] = dof
             dof += body.nodes * body.dofs_per_node
+        for connection in spec.stack_connections:
+            self._stack_dof[connection.name] = dof
+            dof += 1
         self.n_dof = dof
         self._assembled = assemble(self)
         self._actuation = self._assembled.actuation
@@ -103,9 +106,14 @@ class RotorModel:
         return self._stack_dof[actuator]
 
     def cage_point(self, actuator):
-        """Vector c with c @ q = cage displacement at the actuator's plane and direction."""
+        """Vector c with c @ q = the displacement, in the actuator's direction, of what its contact pushes: the
+        cage at its plane (an active bearing's actuator) or its ``from`` end (a stack connection's)."""
         self._need_actuator(actuator)
         spec_actuator = self.spec.actuator(actuator)
+        if self.spec.stack_connection_of(actuator) is not None:
+            vector = np.zeros(self.n_dof)
+            vector[self.dof(spec_actuator.node, spec_actuator.direction, spec_actuator.body)] = 1.0
+            return vector
         return self.cage_vector(self.spec.bearing_of(actuator), spec_actuator.node, spec_actuator.direction)
 
     def cage_base(self, bearing_name):
@@ -244,7 +252,7 @@ class RotorModel:
         elif sensor.kind == "strain":
             row[self.stack_dof(sensor.actuator)] = 1.0
         else:  # force transmitted through the contact from stack to cage, N
-            k = self.spec.bearing_of(sensor.actuator).contact_stiffness_n_per_m
+            k = self.spec.stack_of(sensor.actuator).contact_stiffness_n_per_m
             row[self.stack_dof(sensor.actuator)] = k
             row -= k * self.cage_point(sensor.actuator)
         return row
@@ -448,6 +456,7 @@ class RotorModel:
         total = shaft + sum(d.mass_kg for d in self.spec.disks)
         if not rotating_only:
             total += sum(ab.cage_mass_kg + len(ab.actuators) * ab.stack_mass_kg for ab in self.spec.active_bearings)
+            total += sum(c.stack.stack_mass_kg for c in self.spec.stack_connections)
             for body in self.spec.bodies:
                 total += body.mass_kg + sum(p.mass_kg for p in body.masses) + sum(
                     e.material.density_kg_m3 * elements.section(e.outer_diameter_m, e.inner_diameter_m)[0] * e.length_m

@@ -115,12 +115,26 @@ class StackElectrics:
 
 @dataclass(frozen=True)
 class Actuator:
-    """One piezo stack of an active bearing: acts on shaft ``node`` in ``direction`` ('y' or 'z')."""
+    """One piezo stack: acts on ``node`` of ``body`` (an active bearing's: a shaft node; a stack connection's:
+    its ``from`` end) in ``direction`` ('y' or 'z')."""
 
     name: str
     node: int
     direction: str
     electrics: StackElectrics
+    body: str = "rotor"
+
+
+@dataclass(frozen=True)
+class StackMechanics:
+    """A piezo stack's mechanics: its stiffness and mass, the contact stiffness to what it pushes, its free
+    elongation per volt (n d33) and the voltage it is preloaded at (the operating offset)."""
+
+    stack_stiffness_n_per_m: float
+    stack_mass_kg: float
+    contact_stiffness_n_per_m: float
+    n_d33_m_per_v: float
+    offset_v: float
 
 
 @dataclass(frozen=True)
@@ -153,6 +167,12 @@ class ActiveBearing:
         """Cage DOF count: 2 (y, z) for one plane, 4 (y, slope_y, z, slope_z) for more."""
         return 2 if len(self.nodes) == 1 else 4
 
+    @property
+    def stack(self):
+        """The :class:`StackMechanics` every actuator of this bearing shares."""
+        return StackMechanics(self.stack_stiffness_n_per_m, self.stack_mass_kg, self.contact_stiffness_n_per_m,
+                              self.n_d33_m_per_v, self.offset_v)
+
 
 @dataclass(frozen=True)
 class Sensor:
@@ -165,6 +185,26 @@ class Sensor:
 
 
 ROTOR_BODY = "rotor"  # the name of the body [[shaft]] describes: the rotating one
+
+
+@dataclass(frozen=True)
+class StackConnection:
+    """A piezo stack actuator as a connection of its own (``kind = "actuator"``), in ``direction`` (y or z):
+
+        from end --contact-- stack mass --stack, free elongation n d33 U-- to end (or ground)
+
+    ``ends``: ((body, node), (body, node) or None for ground), as :class:`Connection`'s; the stack's
+    mechanics ``stack`` and its ``actuator`` (name, electrics) are the connection's own.
+    """
+
+    ends: tuple
+    direction: str
+    stack: StackMechanics
+    actuator: Actuator
+
+    @property
+    def name(self):
+        return self.actuator.name
 
 
 @dataclass(frozen=True)
@@ -310,6 +350,7 @@ class RotorSpec:
     test_unbalances: tuple = ()
     bodies: tuple = ()  # Body: the non-rotating bodies besides the rotor, in spec order
     connections: tuple = ()  # Connection
+    stack_connections: tuple = ()  # StackConnection: actuators of their own, after the active bearings'.
     alpha_per_s: float = 0.0
     beta_s: float = 0.0
     adc: AdcModel = field(default_factory=AdcModel)
@@ -322,8 +363,21 @@ class RotorSpec:
 
     @property
     def actuators(self):
-        """Every actuator of every active bearing, in spec order (the order of every per-actuator column)."""
-        return tuple(a for bearing in self.active_bearings for a in bearing.actuators)
+        """Every actuator of every active bearing, then of every stack connection, in spec order (the order of
+        every per-actuator column)."""
+        return (tuple(a for bearing in self.active_bearings for a in bearing.actuators)
+                + tuple(c.actuator for c in self.stack_connections))
+
+    def stack_of(self, name):
+        """The :class:`StackMechanics` of actuator ``name`` (its bearing's or its connection's)."""
+        for connection in self.stack_connections:
+            if connection.name == name:
+                return connection.stack
+        return self.bearing_of(name).stack
+
+    def stack_connection_of(self, name):
+        """The :class:`StackConnection` of actuator ``name``, or None when it belongs to an active bearing."""
+        return next((c for c in self.stack_connections if c.name == name), None)
 
     @property
     def actuator_names(self):
@@ -345,7 +399,7 @@ class RotorSpec:
         raise ValueError(f"unknown body {name!r} (bodies: {names})")
 
     def bearing_of(self, name):
-        """The :class:`ActiveBearing` that holds actuator ``name``."""
+        """The :class:`ActiveBearing` that holds actuator ``name`` (None for a stack connection's)."""
         for bearing in self.active_bearings:
             if any(a.name == name for a in bearing.actuators):
                 return bearing
@@ -669,7 +723,8 @@ def _sensors(data, positions, actuator_names, bodies=()):
             sensor = Sensor(name, kind, node=node, direction=direction, body=body)
         else:
             if not actuator_names:
-                raise SpecError(f"{table.path}: a {kind} sensor needs an actuator ([[active_bearings]])")
+                raise SpecError(f"{table.path}: a {kind} sensor needs an actuator ([[active_bearings]], or a "
+                                "[[connections]] of kind actuator)")
             actuator = table.text("actuator", choices=actuator_names)
             sensor = Sensor(name, kind, actuator=actuator)
         table.finish()
@@ -755,7 +810,8 @@ def _end(table, key, shaft_nodes, bodies, ground_allowed):
     return body, node
 
 
-CONNECTION_KINDS = ("spring_damper", "sfd")
+CONNECTION_KINDS = ("spring_damper", "sfd", "actuator")
+STACK_FIELDS = ("stack_stiffness_n_per_m", "stack_mass_kg", "contact_stiffness_n_per_m", "n_d33_m_per_v")
 SFD_GEOMETRY = ("viscosity_pa_s", "journal_radius_m", "land_length_m", "radial_clearance_m")
 
 
@@ -793,21 +849,41 @@ def _sfd(table):
     return {"kyy": centring, "kzz": centring, "cyy": damping, "czz": damping}
 
 
-def _connections(data, shaft_nodes, bodies):
-    """The [[connections]]: a spring-damper or an SFD from a node of a body (``from``) to another's or ground
-    (``to``)."""
-    connections = []
+def _stack_connection(table, ends, default_electrics, fit_frequency_hz):
+    """A ``kind = "actuator"`` connection: its actuator's name (a channel name), direction, stack mechanics
+    (offset_v default 500 V) and electrics (``electrics = {...}`` over [stack_electrics])."""
+    name = table.channel_name("name")
+    direction = table.text("direction", choices=DIRECTIONS)
+    values = {key: table.number(key, "positive") for key in STACK_FIELDS}
+    offset = table.number("offset_v", "non-negative", default=500.0)
+    own = table._get("electrics", False) or {}
+    if not isinstance(own, dict):
+        raise SpecError(f"{table.path}.electrics must be a table, got {own!r}")
+    electrics = _electrics({**default_electrics, **own}, f"{table.path}.electrics", fit_frequency_hz)
+    body, node = ends[0]
+    return StackConnection(ends, direction, StackMechanics(**values, offset_v=offset),
+                           Actuator(name, node, direction, electrics, body))
+
+
+def _connections(data, shaft_nodes, bodies, fit_frequency_hz):
+    """The [[connections]]: spring-dampers and SFDs (:class:`Connection`), and piezo stacks of their own
+    (:class:`StackConnection`), each from a node of a body (``from``) to another's or ground (``to``)."""
+    connections, stacks = [], []
+    default_electrics = data.get("stack_electrics", {})
     for table in _tables(data, "connections"):
-        name = table.text("name", default=table.path)
         kind = table.text("kind", default="spring_damper", choices=CONNECTION_KINDS)
         ends = (_end(table, "from", shaft_nodes, bodies, False), _end(table, "to", shaft_nodes, bodies, True))
         if ends[0] == ends[1]:
             raise SpecError(f"{table.path}: from and to are the same node")
-        values = _sfd(table) if kind == "sfd" else _spring_damper(table)
+        if kind == "actuator":
+            stacks.append(_stack_connection(table, ends, default_electrics, fit_frequency_hz))
+        else:
+            name = table.text("name", default=table.path)
+            values = _sfd(table) if kind == "sfd" else _spring_damper(table)
+            connections.append(Connection(name, kind, ends, **values))
         table.finish()
-        connections.append(Connection(name, kind, ends, **values))
     _unique(connections, "connections")
-    return tuple(connections)
+    return tuple(connections), tuple(stacks)
 
 
 def _test_unbalances(data, planes):
@@ -879,6 +955,9 @@ def parse_spec(data, source="<spec>"):
     active_bearings = _active_bearings(data, positions, default_fit_frequency_hz(limits, adc))
     planes = _planes(data, positions)
     bodies = _bodies(data, materials)
+    connections, stacks = _connections(data, len(positions), bodies, default_fit_frequency_hz(limits, adc))
+    _unique([a for b in active_bearings for a in b.actuators] + [c.actuator for c in stacks], "actuators")
+    actuator_names = tuple(a.name for b in active_bearings for a in b.actuators) + tuple(c.name for c in stacks)
     damping = _Table(data.get("damping", {}), "damping")
     alpha = damping.number("alpha_per_s", "non-negative", default=0.0)
     beta = damping.number("beta_s", "non-negative", default=0.0)
@@ -890,11 +969,12 @@ def parse_spec(data, source="<spec>"):
         disks=_disks(data, positions, materials),
         bearings=_bearings(data, positions),
         active_bearings=active_bearings,
-        sensors=_sensors(data, positions, tuple(a.name for b in active_bearings for a in b.actuators), bodies),
+        sensors=_sensors(data, positions, actuator_names, bodies),
         unbalance_planes=planes,
         test_unbalances=_test_unbalances(data, planes),
         bodies=bodies,
-        connections=_connections(data, len(positions), bodies),
+        connections=connections,
+        stack_connections=stacks,
         alpha_per_s=alpha,
         beta_s=beta,
         adc=adc,

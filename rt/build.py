@@ -131,8 +131,8 @@ def self_sensing_bank(config, rotor):
                 if actuator.electrics not in fitted:  # one fit per distinct nominal model
                     fitted[actuator.electrics] = stated_hysteresis(actuator.electrics, ss.model, rate)
                 hyst = fitted[actuator.electrics]
-            bearing = rotor.spec.bearing_of(actuator.name)
-            gain = ss.gain_m_per_c or 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
+            stack = rotor.spec.stack_of(actuator.name)
+            gain = ss.gain_m_per_c or 1.0 / (stack.n_d33_m_per_v * stack.stack_stiffness_n_per_m)
             chains.append(selfsense.SelfSensingParams.design(hyst, gain, rate, selfsense_order(config), ss.pass_lo_hz,
                                                              selfsense_pass_hi_hz(config)))
     except ValueError as error:

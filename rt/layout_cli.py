@@ -64,8 +64,9 @@ def describe(config, spec, references=None, samples=None):
     out = layout.describe()
     out["spec"] = spec.name
     out["rate_hz"] = rate
-    out["actuators"] = [{"name": a.name, "bearing": spec.bearing_of(a.name).name, "node": a.node,
-                         "direction": a.direction, "offset_v": spec.bearing_of(a.name).offset_v,
+    out["actuators"] = [{"name": a.name, "bearing": (spec.bearing_of(a.name).name if spec.bearing_of(a.name)
+                                                     else "connection"), "node": a.node, "body": a.body,
+                         "direction": a.direction, "offset_v": spec.stack_of(a.name).offset_v,
                          "capacitance_f": a.electrics.capacitance_f,
                          "amplifier_bandwidth_hz": a.electrics.amplifier_bandwidth_hz,
                          "fit_frequency_hz": a.electrics.fit_frequency_hz} for a in spec.actuators]

@@ -44,7 +44,8 @@ def broken(path, value):
         (("materials", "steel", "poisson"), 0.7, r"materials.steel.poisson must lie in \[0, 0.5\)"),
         (("materials",), {}, "materials is missing"),
         (("sensors", 0, "direction"), "x", r"sensors\[0\].direction must be one of y, z"),
-        (("sensors", 0, "kind"), "strain", r"sensors\[0\]: a strain sensor needs an actuator \(\[\[active_bearings\]\]\)"),
+        (("sensors", 0, "kind"), "strain", r"sensors\[0\]: a strain sensor needs an actuator \(\[\[active_bearings\]\], "
+                                           r"or a \[\[connections\]\] of kind actuator\)"),
         (("unbalance_planes", 0, "position_m"), 0.52, r"position_m 0.52 is not on a shaft node \(nearest node 5"),
         (("colour",), "red", "unknown section 'colour'"),
         (("adc",), {"voltage_resolution_v": 0.0}, r"adc.voltage_resolution_v must be > 0, got 0"),
