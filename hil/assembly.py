@@ -114,18 +114,15 @@ def assemble(model):
 
 
 def _stack_connection(model, connection, mass, stiffness, actuation):
-    """from end --contact-- stack mass --stack-- to end (or ground), along ``direction``. The free elongation
-    n d33 U pushes the stack mass with k_act n d33 U and the ``to`` end back with as much (eq. 3.9)."""
+    """from end --contact-- stack mass --stack-- to end (or ground), along its line (y, z, or a line of
+    action: the ends' lateral displacements projected on it). The free elongation n d33 U pushes the stack
+    mass with k_act n d33 U and the ``to`` end back with as much (eq. 3.9)."""
     stack = connection.stack
     name = connection.name
     stack_dof = model.stack_dof(name)
-    direction = connection.direction
-    pushed = np.zeros(model.n_dof)
     (body, node), to = connection.ends
-    pushed[model.dof(node, direction, body)] = 1.0
-    support = np.zeros(model.n_dof)
-    if to is not None:
-        support[model.dof(to[1], direction, to[0])] = 1.0
+    pushed = model.line_vector(body, node, connection.line)
+    support = np.zeros(model.n_dof) if to is None else model.line_vector(to[0], to[1], connection.line)
     moving = np.zeros(model.n_dof)
     moving[stack_dof] = 1.0
     stiffness.spring(stack.contact_stiffness_n_per_m, moving - pushed)

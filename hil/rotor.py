@@ -95,6 +95,14 @@ class RotorModel:
         per_node = spec_body.dofs_per_node
         return self._body_base[body] + per_node * node + {"y": 0, "z": per_node // 2}[direction]
 
+    def line_vector(self, body, node, line):
+        """Vector v with v @ q = the displacement of ``node`` of ``body`` along ``line`` ((y, z) components)."""
+        vector = np.zeros(self.n_dof)
+        for direction, component in zip(("y", "z"), line):
+            if component:
+                vector[self.dof(node, direction, body)] = component
+        return vector
+
     def body_base(self, name):
         """Index of the first DOF of the named body (not the rotor)."""
         self.spec.body(name)
@@ -110,10 +118,9 @@ class RotorModel:
         cage at its plane (an active bearing's actuator) or its ``from`` end (a stack connection's)."""
         self._need_actuator(actuator)
         spec_actuator = self.spec.actuator(actuator)
-        if self.spec.stack_connection_of(actuator) is not None:
-            vector = np.zeros(self.n_dof)
-            vector[self.dof(spec_actuator.node, spec_actuator.direction, spec_actuator.body)] = 1.0
-            return vector
+        connection = self.spec.stack_connection_of(actuator)
+        if connection is not None:
+            return self.line_vector(spec_actuator.body, spec_actuator.node, connection.line)
         return self.cage_vector(self.spec.bearing_of(actuator), spec_actuator.node, spec_actuator.direction)
 
     def cage_base(self, bearing_name):

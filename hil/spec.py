@@ -189,7 +189,8 @@ ROTOR_BODY = "rotor"  # the name of the body [[shaft]] describes: the rotating o
 
 @dataclass(frozen=True)
 class StackConnection:
-    """A piezo stack actuator as a connection of its own (``kind = "actuator"``), in ``direction`` (y or z):
+    """A piezo stack actuator as a connection of its own (``kind = "actuator"``), in ``direction`` (y, z, or
+    ``line``: along ``angle_deg`` in the y-z plane, inclined ``inclination_deg`` out of it):
 
         from end --contact-- stack mass --stack, free elongation n d33 U-- to end (or ground)
 
@@ -201,6 +202,7 @@ class StackConnection:
     direction: str
     stack: StackMechanics
     actuator: Actuator
+    line: tuple = (1.0, 0.0)  # (y, z) of the unit the stack elongates along, times cos(its inclination)
 
     @property
     def name(self):
@@ -810,7 +812,7 @@ def _end(table, key, shaft_nodes, bodies, ground_allowed):
     return body, node
 
 
-CONNECTION_KINDS = ("spring_damper", "sfd", "actuator")
+CONNECTION_KINDS = ("spring_damper", "sfd", "strut", "actuator")
 STACK_FIELDS = ("stack_stiffness_n_per_m", "stack_mass_kg", "contact_stiffness_n_per_m", "n_d33_m_per_v")
 SFD_GEOMETRY = ("viscosity_pa_s", "journal_radius_m", "land_length_m", "radial_clearance_m")
 
@@ -823,6 +825,28 @@ def _spring_damper(table):
     for key in ("cyy", "czz"):
         values[key] = table.number(key, "non-negative", default=0.0)
     return values
+
+
+def _line(table):
+    """(y, z) of a line of action projected on the y-z plane: (cos a, sin a) cos(beta) for ``angle_deg`` a from
+    +y towards +z and ``inclination_deg`` beta out of the plane (ends at different axial positions; the model
+    has no axial DOF, so only the lateral part of the line acts), |beta| < 90."""
+    angle = math.radians(table.number("angle_deg"))
+    inclination = table.number("inclination_deg", default=0.0)
+    if not abs(inclination) < 90.0:
+        raise SpecError(f"{table.path}.inclination_deg must lie in (-90, 90), got {inclination:g}")
+    lateral = math.cos(math.radians(inclination))
+    return lateral * math.cos(angle), lateral * math.sin(angle)
+
+
+def _strut(table):
+    """A spring-damper along a line of action (``stiffness_n_per_m``, ``damping_n_s_per_m`` default 0, the line
+    of :func:`_line`): K = k l l^T and C = c l l^T in (y, z), l the line's lateral part."""
+    k = table.number("stiffness_n_per_m", "non-negative")
+    c = table.number("damping_n_s_per_m", "non-negative", default=0.0)
+    ly, lz = _line(table)
+    return {"kyy": k * ly * ly, "kzz": k * lz * lz, "kyz": k * ly * lz, "kzy": k * lz * ly,
+            "cyy": c * ly * ly, "czz": c * lz * lz, "cyz": c * ly * lz, "czy": c * lz * ly}
 
 
 def _sfd(table):
@@ -853,7 +877,8 @@ def _stack_connection(table, ends, default_electrics, fit_frequency_hz):
     """A ``kind = "actuator"`` connection: its actuator's name (a channel name), direction, stack mechanics
     (offset_v default 500 V) and electrics (``electrics = {...}`` over [stack_electrics])."""
     name = table.channel_name("name")
-    direction = table.text("direction", choices=DIRECTIONS)
+    direction = table.text("direction", choices=DIRECTIONS + ("line",))
+    line = {"y": (1.0, 0.0), "z": (0.0, 1.0)}.get(direction) or _line(table)
     values = {key: table.number(key, "positive") for key in STACK_FIELDS}
     offset = table.number("offset_v", "non-negative", default=500.0)
     own = table._get("electrics", False) or {}
@@ -862,7 +887,7 @@ def _stack_connection(table, ends, default_electrics, fit_frequency_hz):
     electrics = _electrics({**default_electrics, **own}, f"{table.path}.electrics", fit_frequency_hz)
     body, node = ends[0]
     return StackConnection(ends, direction, StackMechanics(**values, offset_v=offset),
-                           Actuator(name, node, direction, electrics, body))
+                           Actuator(name, node, direction, electrics, body), line)
 
 
 def _connections(data, shaft_nodes, bodies, fit_frequency_hz):
@@ -879,7 +904,7 @@ def _connections(data, shaft_nodes, bodies, fit_frequency_hz):
             stacks.append(_stack_connection(table, ends, default_electrics, fit_frequency_hz))
         else:
             name = table.text("name", default=table.path)
-            values = _sfd(table) if kind == "sfd" else _spring_damper(table)
+            values = {"sfd": _sfd, "strut": _strut}.get(kind, _spring_damper)(table)
             connections.append(Connection(name, kind, ends, **values))
         table.finish()
     _unique(connections, "connections")

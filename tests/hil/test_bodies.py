@@ -152,7 +152,7 @@ def test_a_sensor_on_a_body_reads_the_full_model_s_response_through_the_plant():
     (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": -1.0, "kzz": 1.0}),
      "connections[0].kyy must be >= 0, got -1"),
     (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0, "kind": "stack"}),
-     "connections[0].kind must be one of spring_damper, sfd, actuator, got 'stack'"),
+     "connections[0].kind must be one of spring_damper, sfd, strut, actuator, got 'stack'"),
     (lambda d: d.setdefault("sensors", []).append({"name": "s", "kind": "displacement", "body": "m9", "node": 0,
                                                    "direction": "y"}),
      "sensors[0].body: unknown body 'm9' (bodies: rotor, m1, m2)"),

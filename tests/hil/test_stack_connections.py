@@ -98,7 +98,7 @@ def test_a_force_sensor_on_a_stack_connection_reads_its_contact_force():
 
 @pytest.mark.parametrize("change, message", [
     ({"direction": None}, "connections[0].direction is missing"),
-    ({"direction": "x"}, "connections[0].direction must be one of y, z, got 'x'"),
+    ({"direction": "x"}, "connections[0].direction must be one of y, z, line, got 'x'"),
     ({"name": "bad name"}, "connections[0].name must be letters, digits and underscores"),
     ({"stack_mass_kg": 0.0}, "connections[0].stack_mass_kg must be > 0, got 0"),
     ({"kyy": 1.0}, "connections[0]: unknown field 'kyy'"),
@@ -169,3 +169,66 @@ def test_stack_connections_run_in_the_loop_with_their_own_self_sensing(tmp_path)
     for name in ("Py", "Pz"):
         rms = actuators[name]["displacement_rms_um"]
         assert rms["true"] > 0.1 and rms["virtual"] == pytest.approx(rms["true"], rel=0.02), name
+
+
+def test_a_strut_acts_along_its_line_of_action_only():
+    """m1 on a weak isotropic spring k0 and a strut k at 30 deg in the y-z plane, inclined 60 deg out of it
+    (its ends at different axial positions: only cos^2(60) = 1/4 of k acts laterally): the static flexibility
+    is 1 / (k0 + k / 4) along the line and 1 / k0 across it."""
+    k0, k = 1.0e4, 4.0e6
+    rotor = rotor_of([
+        {"name": "weak", "from": "m1:0", "to": "ground", "kyy": k0, "kzz": k0},
+        {"name": "link", "kind": "strut", "from": "m1:0", "to": "ground", "stiffness_n_per_m": k,
+         "angle_deg": 30.0, "inclination_deg": 60.0},
+        {"name": "m2 mount", "from": "m2:0", "to": "ground", "kyy": 1.0e4, "kzz": 1.0e4}])
+    along = np.array([np.cos(np.radians(30.0)), np.sin(np.radians(30.0))])
+    across = np.array([-along[1], along[0]])
+    expected = np.outer(along, along) / (k0 + k / 4) + np.outer(across, across) / k0
+    at_rest = np.array([[rotor.frf(f"force:m1:0:{i}", f"node:m1:0:{o}", [1e-6])[0].real for i in "yz"] for o in "yz"])
+    np.testing.assert_allclose(at_rest, expected, rtol=1e-8)
+
+
+def test_two_struts_at_plus_and_minus_45_deg_are_isotropic():
+    rotor = rotor_of([{"name": name, "kind": "strut", "from": "m1:0", "to": "ground", "stiffness_n_per_m": 2.0e6,
+                       "angle_deg": angle} for name, angle in (("a", 45.0), ("b", -45.0))]
+                     + [{"name": "m2 mount", "from": "m2:0", "to": "ground", "kyy": 1.0e4, "kzz": 1.0e4}])
+    at_rest = np.array([[rotor.frf(f"force:m1:0:{i}", f"node:m1:0:{o}", [1e-6])[0].real for i in "yz"] for o in "yz"])
+    np.testing.assert_allclose(at_rest, np.eye(2) / 2.0e6, rtol=1e-8, atol=1e-20)
+
+
+def test_a_stack_along_a_line_of_action():
+    """A stack at 30 deg, inclined 20 deg, from m1 (on springs k0 in y and z) to ground: the stack mass moves
+    along the line, the contact acts on m1's displacement along it, l . x1 with l = cos(20) (cos 30, sin 30).
+    DOFs x1y, x1z, s."""
+    k0 = 1.0e6
+    rotor = rotor_of([
+        {"name": "k1", "from": "m1:0", "to": "ground", "kyy": k0, "kzz": k0},
+        {"kind": "actuator", "name": "link", "from": "m1:0", "to": "ground", "direction": "line", "angle_deg": 30.0,
+         "inclination_deg": 20.0, **STACK},
+        {"name": "m2 mount", "from": "m2:0", "to": "ground", "kyy": 1.0e4, "kzz": 1.0e4}])
+    line = np.cos(np.radians(20.0)) * np.array([np.cos(np.radians(30.0)), np.sin(np.radians(30.0))])
+    w = 2 * np.pi * FREQ_HZ
+    dynamic = []
+    for x in w:
+        z = np.zeros((3, 3), dtype=complex)
+        z[:2, :2] = (k0 - 2.0 * x * x) * np.eye(2) + KC * np.outer(line, line)
+        z[:2, 2] = z[2, :2] = -KC * line
+        z[2, 2] = KC + KACT - MS * x * x
+        dynamic.append(z)
+    expected = solve(dynamic, np.array([0, 0, KACT * ND33]))
+    for index, direction in enumerate("yz"):
+        np.testing.assert_allclose(rotor.frf("voltage:link", f"node:m1:0:{direction}", FREQ_HZ), expected[:, index],
+                                   rtol=1e-9)
+    assert rotor.spec.actuator("link").direction == "line"
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"angle_deg": 30.0, "inclination_deg": 90.0}, "connections[0].inclination_deg must lie in (-90, 90), got 90"),
+    ({}, "connections[0].angle_deg is missing"),
+    ({"angle_deg": 10.0, "kyy": 1.0}, "connections[0]: unknown field 'kyy'"),
+])
+def test_bad_struts_are_named(fields, message):
+    spec = two_mass_spec([{"kind": "strut", "from": "m1:0", "to": "ground", "stiffness_n_per_m": 1.0, **fields}])
+    with pytest.raises(SpecError) as caught:
+        parse_spec(spec)
+    assert message in str(caught.value)
