@@ -351,8 +351,8 @@ class Plant:
         noise_std = np.array([0.0] * 4 + [noise.voltage_v] * n + [noise.current_a] * n
                              + [sigma[s.kind] for s in spec.sensors] + [0.0] * n)
         profile = config.speed.kernel_table()
-        # every speed the profile passes: its breakpoints and the middle of each stretch between them
-        reached = np.concatenate([profile[1], 0.5 * (profile[1][1:] + profile[1][:-1])])
+        # every speed the profile passes: its breakpoints and 16 steps across its range
+        reached = np.concatenate([profile[1], np.linspace(profile[1].min(), profile[1].max(), 17)])
         check_rk4_stable(reduced, reached, config.rate_hz)
         held_speeds = held_speeds_rad_s(profile)
         damping_f = np.asfortranarray(self.modal_damping)
@@ -423,18 +423,9 @@ class Plant:
 
         Compare with :meth:`hil.rotor.RotorModel.frf` to see what the modal truncation costs.
         """
-        modal, residual, residual_rate = self.reduced.reduce_inputs(self.input_vector(input_name)[:, None])
-        k = self.kernel
-        row = self.channel(channel) - k.frame.sensors
-        require(0 <= row < k.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
-        omega = speed_rpm * RPM_TO_RAD_S
-        out = []
-        for f in np.atleast_1d(freq_hz):
-            w = 2 * np.pi * f
-            dynamic = np.diag(k.modal_stiffness - w * w) + 1j * w * (k.modal_damping + omega * k.modal_gyroscopic)
-            response = np.linalg.solve(dynamic, modal[:, 0])
-            out.append(k.modal_output[row] @ response + residual[row, 0] - 1j * w * residual_rate[row, 0])
-        return np.array(out)
+        row = self.channel(channel) - self.kernel.frame.sensors
+        require(0 <= row < self.kernel.modal_output.shape[0], f"channel {channel!r} is not a mechanical output")
+        return self.reduced.frf(self.input_vector(input_name)[:, None], freq_hz, speed_rpm)[:, row, 0]
 
     def run(self, commands_v, state=None):
         """Step once per row of ``commands_v`` (n, actuators) absolute stack voltages; returns frames (n, channels)."""

@@ -21,6 +21,7 @@ import scipy.linalg
 
 from dsp._checks import finite_number, require
 from hil.memory import dense_bytes, require_memory
+from hil.rotor import RPM_TO_RAD_S
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,24 @@ class ReducedModel:
     @property
     def modes_kept(self):
         return self.values.shape[0]
+
+    def first_order_matrix(self, omega_rad_s):
+        """(2 m, 2 m) A of eta-state [eta, eta'] at spin ``omega_rad_s``: [[0, I], [-Lambda, -(D_m + Omega G_m)]]."""
+        m = self.modes_kept
+        return np.block([[np.zeros((m, m)), np.eye(m)],
+                         [-np.diag(self.values), -(self.modal_damping + omega_rad_s * self.modal_gyroscopic)]])
+
+    def frf(self, inputs, freq_hz, speed_rpm=0.0):
+        """(frequencies, outputs, inputs) complex response of every output to input columns ``inputs``
+        (n_dof, k) at ``freq_hz``: the kept modes plus the static correction and its damping term."""
+        omega = speed_rpm * RPM_TO_RAD_S
+        modal, residual, residual_rate = self.reduce_inputs(inputs)
+        out = []
+        for f in np.atleast_1d(freq_hz):
+            w = 2 * np.pi * f
+            dynamic = np.diag(self.values - w * w) + 1j * w * (self.modal_damping + omega * self.modal_gyroscopic)
+            out.append(self.modal_output @ np.linalg.solve(dynamic, modal) + residual - 1j * w * residual_rate)
+        return np.array(out)
 
     def reduce_inputs(self, inputs):
         """(modal input (m, k), static correction R0 (o, k), its damping term R1 (o, k)) of input columns

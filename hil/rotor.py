@@ -380,6 +380,13 @@ class RotorModel:
         eigenvalues until ``count`` oscillating ones are among them (overdamped ones are found too)."""
         mass, stiffness, damping, gyroscopic = self.sparse
         asked = 2 * count + 10  # a conjugate pair per mode, and room for real (overdamped) eigenvalues
+        if asked > self.n_dof // 2:
+            raise SpecError(f"the lowest {count} modes of {self.spec.name!r} ({self.n_dof} DOF) are too many for the "
+                            f"sparse solver (at most {max(self.n_dof // 4 - 5, 1)}): ask for fewer")
+        # ARPACK's Krylov basis (2 n x ncv, ncv = 2 k + 1), its complex Ritz vectors and their copies
+        require_memory(3 * (2 * asked + 1) * 2 * self.n_dof * 16,
+                       f"the sparse eigensolver's basis for {count} modes of {self.spec.name!r} ({self.n_dof} DOF)",
+                       "ask for fewer modes")
         while True:
             values, vectors = eigenpairs_near(mass, (damping + omega * gyroscopic).tocsr(), stiffness, asked)
             modes = self._oscillating(values, vectors)
@@ -451,7 +458,12 @@ class RotorModel:
     def static_deflection(self, direction="z"):
         """Static deflection q (m, rad) under gravity along -direction."""
         if self.is_large:
-            return scipy.sparse.linalg.splu(self.sparse[1].tocsc()).solve(self.gravity_load(direction))
+            try:
+                lu = scipy.sparse.linalg.splu(self.sparse[1].tocsc())
+            except RuntimeError:  # exactly singular
+                raise SpecError(f"{self.spec.name!r} has no static deflection: its stiffness is singular (is a body "
+                                "free: no bearing, no connection to ground?)") from None
+            return lu.solve(self.gravity_load(direction))
         return np.linalg.solve(self.K, self.gravity_load(direction))
 
     def total_mass_kg(self, rotating_only=True):

@@ -89,6 +89,7 @@ class StackElectrics:
     leak_conductance_s: float
     amplifier_bandwidth_hz: float
     fit_frequency_hz: float | None = None
+    fit_frequency_stated: bool = field(default=True, compare=False)  # False: the spec's speed range gave it
 
     def __post_init__(self):
         for name in ("capacitance_f", "amplifier_bandwidth_hz") + (("fit_frequency_hz",)
@@ -629,7 +630,8 @@ def _electrics(values, path, fit_frequency_hz):
     if isinstance(fit, bool) or not isinstance(fit, (int, float)):
         raise SpecError(f"{path}.fit_frequency_hz must be a number, got {fit!r}")
     try:
-        return StackElectrics(**{name: values[name] for name in ELECTRICS_FIELDS}, fit_frequency_hz=float(fit))
+        return StackElectrics(**{name: values[name] for name in ELECTRICS_FIELDS}, fit_frequency_hz=float(fit),
+                              fit_frequency_stated="fit_frequency_hz" in values)
     except SpecError as error:
         raise SpecError(f"{path}.{error}") from None
 
@@ -932,10 +934,12 @@ KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_be
 
 def default_fit_frequency_hz(limits, adc):
     """Where a stack's nominal ellipse table is fitted when the spec states no ``fit_frequency_hz``: the 1X
-    (Hz) at the middle of the rig's speed range (:meth:`RigLimits.speed_range_rpm`), where its diagnosis and
-    FxLMS work."""
+    (Hz) at the middle of the speeds the rig turns at (:meth:`RigLimits.speed_range_rpm`, by magnitude: a range
+    through 0, either way, counts from 0 to its larger end), where its diagnosis and FxLMS work."""
     low, high = limits.speed_range_rpm(adc)
-    return 0.5 * (low + high) / 60.0
+    if low < 0.0 < high:
+        low, high = 0.0, max(-low, high)
+    return 0.5 * (abs(low) + abs(high)) / 60.0
 
 
 def _adc(data):

@@ -35,14 +35,25 @@ from rt.shm_loop import run_shm_loop
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
 
 
+FIT_PERIODS = 8  # sine periods in a fit's window at least (its first half skipped): 0.1 s at 80 Hz and above
+FIT_MAX_RATE_FRACTION = 0.25  # a fit frequency's largest fraction of the loop rate (4 samples a period)
+
+
 def stated_hysteresis(electrics, model, rate_hz):
     """Ellipse table (or linear capacitance) of a stack's *nominal* electrical model (hil.spec.StackElectrics),
-    fitted to 0.1 s sines at its ``fit_frequency_hz`` (the IMS preset: 110 Hz, the anti-resonance of 2H where
-    the thesis identified the permittivity)."""
-    t = np.arange(int(rate_hz * 0.1)) / rate_hz
+    fitted to sines at its ``fit_frequency_hz`` (the IMS preset: 110 Hz, the anti-resonance of 2H where the
+    thesis identified the permittivity) over max(0.1 s, FIT_PERIODS periods). ValueError naming the field
+    when the frequency is above FIT_MAX_RATE_FRACTION of ``rate_hz``."""
+    frequency = electrics.fit_frequency_hz
+    if frequency > FIT_MAX_RATE_FRACTION * rate_hz:
+        said = "" if electrics.fit_frequency_stated else " (not stated: the 1X at the middle of the speed range)"
+        raise ValueError(f"[stack_electrics].fit_frequency_hz {frequency:g} Hz{said} is above {FIT_MAX_RATE_FRACTION:g} "
+                         f"x the loop rate ({FIT_MAX_RATE_FRACTION * rate_hz:g} Hz): the ellipse cannot be fitted "
+                         "there; state one in the stacks' band, e.g. at a stack's anti-resonance")
+    t = np.arange(int(rate_hz * max(0.1, FIT_PERIODS / frequency))) / rate_hz
     runs = []
     for amplitude in FIT_AMPLITUDES_V:
-        deviation = amplitude * np.sin(2 * np.pi * electrics.fit_frequency_hz * t)
+        deviation = amplitude * np.sin(2 * np.pi * frequency * t)
         charge = stack_charge_c(electrics, deviation, rate_hz)
         half = t.size // 2  # skip the first half: the play operators' initial loading
         runs.append((deviation[half:], charge[half:]))

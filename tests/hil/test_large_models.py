@@ -20,7 +20,7 @@ import scipy.sparse.linalg
 from hil.presets import preset_path
 from hil.rotor import RPM_TO_RAD_S, SPARSE_FROM_DOF, RotorModel
 from hil.sparse_modes import eigenpairs_near, first_order_pencil
-from hil.spec import parse_spec
+from hil.spec import SpecError, parse_spec
 
 # sha256 of M, K, D, G0 and the actuation (float64, C order, in that order) of the IMS preset as the dense
 # assembly of commit 65e4700 (the build before the triplet assembly) built them: elementwise arithmetic only,
@@ -173,3 +173,23 @@ def test_a_dense_solve_that_cannot_fit_is_refused_before_it_starts_and_the_spars
     beam = np.pi / (2 * 2.0**2) * np.sqrt(2.1e11 * 0.05**2 / 16 / 7850.0)  # the pinned beam's first mode, Hz
     first = [float(v) for v in frequencies.strip("[]").split()]
     assert first == pytest.approx([beam, beam], rel=5e-3)
+
+
+def test_a_free_rotor_s_modes_sparse_are_the_dense_ones():
+    """No bearing: rigid-body poles at 0 and -alpha make the pencil singular at the first shifts; the solver moves
+    its shift until every pair's backward error is at rounding, and finds LAPACK's modes (1e-6)."""
+    document = tomllib.loads(preset_path("long_shaft").read_text())
+    document.pop("bearings")
+    document["shaft"][0]["elements"] = 60
+    rotor = RotorModel(parse_spec(document))
+    for speed_rpm in (0.0, 5000.0):
+        sparse = [m.frequency_hz for m in rotor._sparse_modes(speed_rpm * RPM_TO_RAD_S, 6)]
+        dense = [m.frequency_hz for m in rotor.modes(speed_rpm)[:6]]
+        np.testing.assert_allclose(sparse, dense, rtol=1e-6)
+
+
+def test_too_many_sparse_modes_are_refused_in_one_line():
+    rotor = long_shaft(300)
+    with pytest.raises(SpecError, match=r"the lowest 400 modes of 'long shaft' \(1204 DOF\) are too many for the "
+                                        r"sparse solver \(at most 296\): ask for fewer"):
+        rotor.modes(0.0, 400)

@@ -9,6 +9,7 @@ import tomllib
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from hil.config import dump_toml
 from hil.plant import Plant, PlantConfig, SensorNoise, SpeedProfile
@@ -50,9 +51,15 @@ def test_a_pole_too_fast_for_the_step_is_refused_and_the_rate_it_names_steps_it(
     with pytest.raises(UnstableStep) as caught:
         Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none()))
     message = str(caught.value)
-    assert re.search(r"a pole at -1089\d\d rad/s \(real: overdamped\) at 0 rpm that one RK4 step at 10000 Hz "
-                     r"cannot take \(it grows x4\d\d a step\): a loop rate of at least \d+ Hz steps it", message)
-    rate = float(re.search(r"at least (\d+) Hz", message).group(1))
+    found = re.search(r"a pole at (-\d+) rad/s \(real: overdamped\) at 0 rpm that one RK4 step at 10000 Hz cannot "
+                      r"take \(it grows x(\d+) a step\): a loop rate of at least (\d+) Hz steps it", message)
+    pole, growth, rate = (float(v) for v in found.groups())
+    # the message's numbers against the closed-form polynomial: the growth of that pole in one step, and the
+    # rate that puts it on the real boundary. (The full model's nearest real pole is -1.39e5 rad/s: the
+    # undamped-mode reduction misplaces a heavily damped local mode by 27 %, docs/rotor-model.md.)
+    assert -1.2e5 < pole < -1.0e5
+    assert growth == pytest.approx(rk4_growth(pole / 10_000.0), rel=0.01)
+    assert rate == pytest.approx(pole / REAL_BOUNDARY, rel=2e-3)
     plant = Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none(), rate_hz=rate, max_mode_hz=2500.0))
     frames = plant.run(np.zeros((int(rate * 0.5), len(rotor.actuator_names))))
     assert np.isfinite(frames).all()
@@ -71,3 +78,28 @@ def test_rt_loop_refuses_it_in_one_line(tmp_path, capsys):
     assert main(["--config", str(config), "--pace", "fast", "--duration", "0.1", "--quiet"]) == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert "cannot take" in last and "a loop rate of at least" in last and "Traceback" not in last
+
+
+def test_a_physically_unstable_model_is_not_refused():
+    """Cross-coupled damping cyz = czy = 5e4 N s/m at the passive bearing makes the model itself unstable (a
+    pole with Re > 0 in the full model): the step follows its growth, so the plant builds, and the run grows
+    (the loop's safety layer, not the plant, is there for such a rig)."""
+    document = tomllib.loads(preset_path().read_text())
+    document["bearings"][0]["cyz"] = document["bearings"][0]["czy"] = 5.0e4
+    rotor = RotorModel(parse_spec(document))
+    n = rotor.n_dof
+    full = scipy.linalg.eigvals(np.block([[np.zeros((n, n)), np.eye(n)], [-rotor.K, -rotor.D]]),
+                                np.block([[np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), rotor.M]]))
+    assert full[np.isfinite(full)].real.max() > 0
+    plant = Plant(PlantConfig(rotor, speed=SpeedProfile.constant(0.0), noise=SensorNoise.none()))
+    frames = plant.run(np.full((2000, len(rotor.actuator_names)), 510.0))
+    true = frames[:, plant.kernel.frame.true:plant.kernel.frame.true + len(rotor.actuator_names)]
+    assert np.abs(true[-200:]).max() > 10 * np.abs(true[:200]).max()
+
+
+def test_the_excess_of_an_unstable_pole_is_against_its_own_growth():
+    from hil.rk4_stability import step_excess
+
+    z = 0.01 + 0.2j  # a slowly growing mode, well resolved: RK4 follows e^z to O(z^5)
+    assert step_excess(z) == pytest.approx(rk4_growth(z) / abs(np.exp(z)), rel=1e-15)
+    assert abs(step_excess(z) - 1.0) < 1e-5 and rk4_growth(z) > 1.0

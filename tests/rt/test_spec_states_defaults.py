@@ -180,3 +180,24 @@ def test_the_ims_preset_states_its_numbers():
     spec = read_spec(preset_path())
     assert [u.as_dict() for u in spec.test_unbalances] == [{"plane": "ring2", "gmm": 100.0, "deg": 0.0}]
     assert {a.electrics.fit_frequency_hz for a in spec.actuators} == {110.0}
+
+
+@pytest.mark.parametrize("limits, expected_hz", [
+    ({"speed_min_rpm": 0.0, "speed_max_rpm": 2000.0}, 1000.0 / 60.0),  # a slow rig: 16.7 Hz, 8 periods = 0.48 s
+    ({"speed_min_rpm": -3000.0, "speed_max_rpm": 6000.0}, 3000.0 / 60.0),  # the coding stops at 0: 0..6000 rpm
+])
+def test_a_low_default_fit_frequency_is_fitted_over_enough_periods(limits, expected_hz):
+    """Below 80 Hz the fit's window grows to 8 periods, so the loss tangent G / (2 pi f C) is still found."""
+    spec = _linear_electrics(staged_rig())
+    spec["limits"] = limits
+    electrics = parse_spec(spec).actuators[0].electrics
+    assert electrics.fit_frequency_hz == pytest.approx(expected_hz, rel=1e-12) and not electrics.fit_frequency_stated
+    np.testing.assert_allclose(loss_tangent(electrics), 2.0e-5 / (2 * np.pi * expected_hz * 1.62e-6), rtol=0.01)
+
+
+def test_a_fit_frequency_the_loop_rate_cannot_carry_is_refused_naming_the_field():
+    electrics = parse_spec(_linear_electrics(staged_rig(), fit_frequency_hz=3000.0)).actuators[0].electrics
+    with pytest.raises(ValueError) as caught:
+        stated_hysteresis(electrics, "ellipse", 10_000.0)
+    assert str(caught.value).startswith("[stack_electrics].fit_frequency_hz 3000 Hz is above 0.25 x the loop rate "
+                                        "(2500 Hz)")
