@@ -65,7 +65,9 @@ def _plane_keyed(item):
     """A [sim].unbalances entry with its plane under ``plane`` (earlier configs' ``ring`` read as it); an entry
     that states both, or is no table, is left for :meth:`SimSection.check` to name."""
     if isinstance(item, dict) and "ring" in item and "plane" not in item:
-        return {("plane" if key == "ring" else key): value for key, value in item.items()}
+        ring = item["ring"]  # ring = 2 reads as rt-loop's ring=2 does: plane ring2
+        ring = f"ring{ring}" if isinstance(ring, int) and not isinstance(ring, bool) else ring
+        return {("plane" if key == "ring" else key): (ring if key == "ring" else value) for key, value in item.items()}
     return item
 
 

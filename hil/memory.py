@@ -1,7 +1,7 @@
 """How much memory a dense solve of a model needs, how much this process may use, and a clear refusal.
 
 A dense n x n float64 matrix is 8 n^2 bytes: a 5000-element shaft (20 004 DOF) asks 3.2 GB for each of
-M, K, D and G0 and 51 GB for its dense eigenproblem, which would fail after minutes of swapping or with a
+M, K, D and G0 and 128 GB for its dense eigenproblem, which would fail after minutes of swapping or with a
 bare MemoryError. :func:`require_memory` refuses it first, naming what needs how much and the way out.
 """
 

@@ -64,6 +64,11 @@ class ReducedModel:
         self.stiffness = rotor.K * (1 + perturb.stiffness)
         self.damping = rotor.D * (1 + perturb.damping)
         gyroscopic = rotor.G0 * (1 + perturb.mass)
+        asymmetry = np.abs(self.stiffness - self.stiffness.T).max()
+        if asymmetry > 1e-12 * np.abs(self.stiffness).max():  # eigh would read the lower triangle only
+            raise ValueError(f"the modal reduction of {rotor.spec.name!r} needs a symmetric stiffness: a bearing or "
+                             "connection with kyz != kzy (circulatory cross coupling) is not supported by the plant "
+                             "yet (rt-model and the diagnosis take it)")
         values, shapes = scipy.linalg.eigh(self.stiffness, mass)
         keep = np.sqrt(np.abs(values)) / (2 * np.pi) <= max_mode_hz
         if not keep.any():

@@ -922,6 +922,8 @@ def _test_unbalances(data, planes):
         if plane not in names:
             raise SpecError(f"{table.path}.plane {plane!r} is not an unbalance plane of the spec "
                             f"(planes: {', '.join(names) or 'none: add [[unbalance_planes]]'})")
+        if any(u.plane == plane for u in stated):
+            raise SpecError(f"{table.path}.plane {plane!r} has a test unbalance already: state one per plane")
         stated.append(StatedUnbalance(plane, table.number("gmm", "non-negative"), table.number("deg", default=0.0)))
         table.finish()
     return tuple(stated)

@@ -64,6 +64,8 @@ def _unbalance(text):
     fields = {}
     for part in text.split(","):
         key, _, value = part.partition("=")
+        if key.strip() in fields:
+            raise argparse.ArgumentTypeError(f"--unbalance gives {key.strip()} twice, in {text!r}")
         fields[key.strip()] = value.strip()
     if "ring" in fields and "plane" not in fields:
         ring = fields.pop("ring")

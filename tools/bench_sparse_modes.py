@@ -12,7 +12,7 @@ memory (``ru_maxrss``) is its own, and the sparse case under an address-space li
 time is the child's, imports excluded. Against dense LAPACK: at ``--dense-elements`` the undamped,
 non-spinning shaft (sparse shift-invert against ``eigh`` of K and M), and at ``--gyroscopic-dense-elements``
 the damped shaft at every speed (against ``eig`` of the whole first-order pencil, whose cost grows with the
-cube of the size: 72 s at 200 elements here); the largest relative difference of the frequencies printed. Prints a
+cube of the size: 69 s at 200 elements on a 2-core EPYC, BENCHMARKS.md); the largest relative difference of the frequencies printed. Prints a
 Markdown table; nothing is written.
 """
 
@@ -82,7 +82,7 @@ def main(argv=None):
                         help="where sparse and dense are compared (default: %(default)s; 0: not compared)")
     parser.add_argument("--gyroscopic-dense-elements", type=int, default=200,
                         help="where the damped, spinning pencil is compared with LAPACK's dense eig at every speed "
-                             "(default: %(default)s: 72 s on a 2-core EPYC, growing with the cube; 0: not compared)")
+                             "(default: %(default)s: 69 s on a 2-core EPYC, growing with the cube; 0: not compared)")
     parser.add_argument("--modes", type=int, default=20, help="lowest modes per speed (default: %(default)s)")
     parser.add_argument("--speeds-rpm", default="0,10000", help="comma-separated speeds (default: %(default)s)")
     parser.add_argument("--limit-kb", type=int, default=6_000_000,

@@ -26,7 +26,7 @@ SPEEDS = (8000.0, 9000.0, 10000.0, 11000.0, 12000.0)
 def record(path, ring, gmm, seed):
     """One stationary run over SPEEDS with ``gmm`` at 0 deg on ring ``ring``, through rt.session.run."""
     config = overlay(RigConfig(), pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, seed=seed,
-                     unbalances=({"ring": f"ring{ring}", "gmm": float(gmm), "deg": 0.0},))
+                     unbalances=({"plane": f"ring{ring}", "gmm": float(gmm), "deg": 0.0},))
     assert run(config, record=path, overwrite=True).exit_status == 0  # the tool's own output folder
 
 

@@ -31,7 +31,7 @@ PERTURB = {"perturb_stiffness": 0.03, "perturb_damping": 0.20, "perturb_mass": -
 def record(folder, name, ring, gmm, deg, seed):
     """One stationary run over SPEEDS on the perturbed plant, through rt.session.run; its operating points."""
     config = overlay(RigConfig().replace("sim", **PERTURB), pace="fast", steps_rpm=SPEEDS, dwell_s=1.5, seed=seed,
-                     unbalances=({"ring": f"ring{ring}", "gmm": float(gmm), "deg": float(deg)},))
+                     unbalances=({"plane": f"ring{ring}", "gmm": float(gmm), "deg": float(deg)},))
     path = folder / f"{name}.h5"
     assert run(config, record=path, overwrite=True).exit_status == 0  # the tool's own output folder
     return phasor_points(path, "virtual", 16, 10.0)

@@ -8,7 +8,7 @@ SPEEDS = (8000.0, 10000.0, 12000.0)
 
 def ring(number, gmm, deg=0.0):
     """A test unbalance on ring ``number``: [sim].unbalances' item."""
-    return {"ring": f"ring{number}", "gmm": float(gmm), "deg": float(deg)}
+    return {"plane": f"ring{number}", "gmm": float(gmm), "deg": float(deg)}
 
 
 def stationary_config(unbalances, seed, **options):

@@ -98,3 +98,18 @@ def test_the_plant_steps_exactly_this_reduction(rotor):
 def test_a_limit_below_the_first_mode_is_refused_with_it(rotor):
     with pytest.raises(NoModeBelow, match=r"no mode lies below max_mode_hz = 50 Hz: the rotor's first mode is at 10\d\.\d Hz"):
         ReducedModel(rotor, 50.0)
+
+
+def test_an_asymmetric_stiffness_is_refused_rather_than_symmetrised():
+    """eigh reads one triangle: a circulatory kyz != kzy would silently lose its skew part in the plant."""
+    import tomllib
+
+    from hil.spec import parse_spec
+    from hil.rotor import RotorModel
+
+    document = tomllib.loads(preset_path().read_text())
+    document["bearings"][0]["kyz"] = 1.0e6
+    rotor = RotorModel(parse_spec(document))
+    with pytest.raises(ValueError, match="needs a symmetric stiffness: a bearing or connection with kyz != kzy"):
+        ReducedModel(rotor, 2500.0)
+    assert rotor.natural_frequencies_hz(0.0, 2).size == 2  # the full model takes it

@@ -80,6 +80,7 @@ def test_bad_input_exits_2_with_a_reason(argv, message, capsys):
     ("plane=ring2,gmm=-1", "--unbalance gmm must be a finite number >= 0 and deg finite"),
     ("plane=ring2,gmm=nan", "--unbalance gmm must be a finite number >= 0 and deg finite"),
     ("plane=ring2,gmm=1,deg=inf", "--unbalance gmm must be a finite number >= 0 and deg finite"),
+    ("plane=ring3,plane=ring2,gmm=1", "--unbalance gives plane twice, in 'plane=ring3,plane=ring2,gmm=1'"),
 ])
 def test_a_malformed_unbalance_is_refused_by_its_flag(given, message, capsys):
     with pytest.raises(SystemExit) as caught:

@@ -82,6 +82,7 @@ def test_the_stated_test_unbalance_is_what_the_plant_carries(tmp_path, capsys):
 
 @pytest.mark.parametrize("unbalances, message", [
     ([{"ring": "ring3", "gmm": 5}], None),
+    ([{"ring": 3, "gmm": 5}], None),  # as rt-loop's --unbalance ring=3
     ([{"plane": "ring3", "gmm": 5, "deg": -30}], None),
     ([{"plane": "ring3", "ring": "ring3", "gmm": 5}], "[sim].unbalances[0] must be {plane = NAME, gmm = G, deg = P}"),
     ([{"plane": "ring3"}], "[sim].unbalances[0] must be {plane = NAME, gmm = G, deg = P}"),
@@ -113,6 +114,8 @@ def test_the_default_config_names_no_unbalance():
     ([{"plane": "ring2", "gmm": -1.0}], "test_unbalances[0].gmm must be >= 0, got -1"),
     ([{"plane": "ring2"}], "test_unbalances[0].gmm is missing"),
     ([{"plane": "ring2", "gmm": 1.0, "phase": 3}], "test_unbalances[0]: unknown field 'phase'"),
+    ([{"plane": "ring2", "gmm": 1.0}, {"plane": "ring2", "gmm": 2.0}],
+     "test_unbalances[1].plane 'ring2' has a test unbalance already: state one per plane"),
 ])
 def test_bad_test_unbalances_are_named(stated, message):
     spec = ims_spec()
