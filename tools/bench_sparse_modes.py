@@ -5,15 +5,15 @@ Usage:
     python tools/bench_sparse_modes.py [--elements 5000] [--dense-elements 1000] [--gyroscopic-dense-elements 200]
                                        [--modes 20] [--speeds-rpm 0,10000] [--limit-kb 6000000]
 
-The shipped ``long_shaft`` preset (a 2 m steel shaft on two bearings) with its ``[[shaft]]`` subdivided
-into ``--elements`` beam elements: each case runs in a child process of its own, so its peak resident
-memory (``ru_maxrss``) is its own, and the sparse case under an address-space limit of ``--limit-kb``
-(``ulimit -v``). The child builds the model and solves the lowest ``--modes`` modes at each speed; the wall
-time is the child's, imports excluded. Against dense LAPACK: at ``--dense-elements`` the undamped,
-non-spinning shaft (sparse shift-invert against ``eigh`` of K and M), and at ``--gyroscopic-dense-elements``
-the damped shaft at every speed (against ``eig`` of the whole first-order pencil, whose cost grows with the
-cube of the size: 69 s at 200 elements on a 2-core EPYC, BENCHMARKS.md); the largest relative difference of the frequencies printed. Prints a
-Markdown table; nothing is written.
+The shipped long_shaft preset (a 2 m steel shaft on two bearings) with its [[shaft]] subdivided
+into --elements beam elements: each case runs in a child process of its own, so its peak resident
+memory (ru_maxrss) is its own, and the sparse case under an address-space limit of --limit-kb
+(ulimit -v). The child builds the model and solves the lowest --modes modes at each speed; the wall
+time is the child's, imports excluded. Against dense LAPACK: at --dense-elements the undamped,
+non-spinning shaft (sparse shift-invert against eigh of K and M), and at --gyroscopic-dense-elements
+the damped shaft at every speed (against eig of the whole first-order pencil, whose cost grows with the
+cube of the size: 69 s at 200 elements on a 2-core EPYC, BENCHMARKS.md); the largest relative difference of
+the frequencies printed. Prints a Markdown table; nothing is written.
 """
 
 import argparse
@@ -59,8 +59,8 @@ print(json.dumps({"seconds": time.perf_counter() - began, "dof": rotor.n_dof, "f
 
 
 def child(elements, modes, speeds, how, limit_kb=None):
-    """Run one case in a child process; returns its JSON result (``seconds``, ``dof``, ``frequencies_hz``
-    per speed, ``peak_mb``: the child's own ru_maxrss)."""
+    """Run one case in a child process; returns its JSON result (seconds, dof, frequencies_hz
+    per speed, peak_mb: the child's own ru_maxrss)."""
     def limit():
         if limit_kb:
             resource.setrlimit(resource.RLIMIT_AS, (limit_kb * 1024, limit_kb * 1024))
