@@ -68,7 +68,7 @@ class Triplets:
         return sum(v.size for v in self._values)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Assembled:
     """The four matrices' triplets and the actuation (n, actuators), N per V."""
 
