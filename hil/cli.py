@@ -57,6 +57,9 @@ def parser():
     p.add_argument("--max-rpm", type=float, help="top speed of the Campbell diagram (default: the top of the "
                                                   "spec's speed range, [limits].speed_max_rpm within its [adc] "
                                                   "speed coding: 17700 for the IMS preset)")
+    p.add_argument("--critical-speeds", action="store_true",
+                   help="also list the critical speeds (1X crossing the lowest --modes frequencies) in the spec's "
+                        "speed range ([limits], within its [adc] coding), from a Campbell grid of 61 speeds")
     p.add_argument("--frf", nargs=2, metavar=("IN", "OUT"), help="compute the FRF from IN to OUT")
     p.add_argument("--freq-hz", default="5:400:0.5", help="FRF grid START:STOP:STEP in Hz (default 5:400:0.5)")
     p.add_argument("--speed-rpm", type=float, default=0.0, help="rotor speed for the FRF (default 0)")
@@ -205,6 +208,14 @@ def run(args, out):
         table.append(rotor.natural_frequencies_hz(speed, args.modes))
     result = {"spec": rotor.spec.name, "speeds_rpm": args.speeds_rpm,
               "natural_frequencies_hz": [[round(float(f), 4) for f in row] for row in table]}
+    if args.critical_speeds:
+        low, high = rotor.spec.limits.speed_range_rpm(rotor.spec.adc)
+        low = max(low, 0.0)
+        print(f"finding the critical speeds in {low:g}..{high:g} rpm (61 speeds) ...", file=sys.stderr, flush=True)
+        found = rotor.critical_speeds(np.linspace(low, high, 61), args.modes)
+        result["speed_range_rpm"] = [low, high]
+        result["critical_speeds"] = [{"speed_rpm": round(s, 1), "frequency_hz": round(f, 3), "whirl": w}
+                                     for s, f, w in found]
     if args.campbell:
         max_rpm = args.max_rpm or rotor.spec.limits.speed_range_rpm(rotor.spec.adc)[1]
         print(f"drawing Campbell diagram up to {max_rpm:g} rpm ...", file=sys.stderr, flush=True)
@@ -232,6 +243,13 @@ def run(args, out):
     out.write("damped natural frequencies (Hz)\n")
     for speed, row in zip(args.speeds_rpm, table):
         out.write(f"{speed:8.0f} rpm: " + "  ".join(f"{f:8.2f}" for f in row) + "\n")
+    if args.critical_speeds:
+        low, high = result["speed_range_rpm"]
+        out.write(f"critical speeds in {low:g}..{high:g} rpm (1X crossing the lowest {args.modes} frequencies)\n")
+        for entry in result["critical_speeds"]:
+            out.write(f"  {entry['speed_rpm']:8.0f} rpm  {entry['frequency_hz']:8.2f} Hz  {entry['whirl']}\n")
+        if not result["critical_speeds"]:
+            out.write("  none\n")
     for key in ("campbell_png",):
         if key in result:
             out.write(f"wrote {result[key]}\n")

@@ -428,6 +428,21 @@ class RotorModel:
                 progress(i + 1, speeds.size)
         return speeds, freqs, whirls
 
+    def critical_speeds(self, speeds_rpm, count=8, progress=None):
+        """Speeds where the 1X line crosses one of the lowest ``count`` damped natural frequencies, found on the
+        grid ``speeds_rpm`` (ascending) and interpolated linearly between its points: a list of
+        (speed_rpm, frequency_hz, whirl) in speed order. ``progress``: as :meth:`campbell`'s."""
+        speeds, freqs, whirls = self.campbell(speeds_rpm, count, progress)
+        found = []
+        for j in range(count):
+            gap = freqs[:, j] - speeds / 60.0
+            for i in range(speeds.size - 1):
+                if np.isfinite(gap[i]) and np.isfinite(gap[i + 1]) and gap[i] > 0 >= gap[i + 1]:
+                    t = gap[i] / (gap[i] - gap[i + 1])
+                    speed = speeds[i] + t * (speeds[i + 1] - speeds[i])
+                    found.append((float(speed), float(speed / 60.0), whirls[i + (t >= 0.5), j]))
+        return sorted(found)
+
     def gravity_load(self, direction="z", acceleration_m_s2=GRAVITY_M_S2):
         """Consistent nodal load vector of gravity acting along -direction, N."""
         load = np.zeros(self.n_dof)

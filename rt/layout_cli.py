@@ -126,7 +126,8 @@ def print_text(info, out):
     out.write(f"rig {info['spec']!r} at {info['rate_hz']:g} Hz: {len(info['actuators'])} actuators, "
               f"{len(info['sensors'])} sensors\n")
     for a in info["actuators"]:
-        out.write(f"  actuator {a['name']}: {a['bearing']!r} node {a['node']} {a['direction']}, offset "
+        at = "" if a["body"] == "rotor" else f"{a['body']} "
+        out.write(f"  actuator {a['name']}: {a['bearing']!r} {at}node {a['node']} {a['direction']}, offset "
                   f"{a['offset_v']:g} V, nominal {a['capacitance_f'] * 1e6:.3g} uF, amplifier "
                   f"{a['amplifier_bandwidth_hz']:g} Hz, ellipse fitted at {a['fit_frequency_hz']:g} Hz\n")
     for s in info["sensors"]:
