@@ -16,7 +16,6 @@ import argparse
 import json
 import math
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ from hil.outputs import OutputError, check_plot_output
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.config import dump_toml
-from hil.spec import SpecError, parse_spec, read_spec
+from hil.spec import SpecError, parse_spec, read_document, read_spec
 from hil.spec_parameters import PARAMETERS, SpecParameterError, scale_spec_document
 from dsp.pipes import quiet_on_closed_pipe
 
@@ -98,11 +97,7 @@ def _load(name, factors=None, write_to=None):
         raise SpecError(str(error).strip('"')) from None
     if not factors and write_to is None:
         return RotorModel(read_spec(path))
-    try:
-        with open(path, "rb") as handle:
-            document = tomllib.load(handle)
-    except (OSError, tomllib.TOMLDecodeError) as error:
-        raise SpecError(f"{path}: {error}") from None
+    document = read_document(path)  # its include resolved: --write-spec writes the whole description
     try:
         document = scale_spec_document(document, factors or {})
     except SpecParameterError as error:

@@ -1014,9 +1014,19 @@ def parse_spec(data, source="<spec>"):
     )
 
 
-def read_spec(path):
-    """Read and validate a TOML spec file; SpecError names the file on any problem."""
+def read_document(path, _including=()):
+    """The TOML document of a spec file with its ``include`` resolved (SpecError naming the file on a problem).
+
+    ``include = ["NAME", ...]``: spec files (a path relative to this file's folder, or a shipped preset's name)
+    whose sections come first: an array of tables (``[[connections]]``, ``[[sensors]]``, ...) is the included
+    files' entries then this file's, in order; a table (``[limits]``, ``[materials]``, ...) may be defined in
+    one of them only. A family of rigs shares one description this way (the hp_rotor presets).
+    """
+    from hil.presets import resolve_spec
+
     path = Path(path)
+    if path.resolve() in _including:
+        raise SpecError(f"{path}: includes itself (through {' -> '.join(p.name for p in _including)})")
     try:
         text = path.read_text()
     except OSError as error:
@@ -1025,6 +1035,38 @@ def read_spec(path):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise SpecError(f"{path}: not valid TOML: {error}") from None
+    names = data.pop("include", [])
+    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+        raise SpecError(f"{path}: include must be an array of spec names or paths, got {names!r}")
+    merged, origin = {}, {}
+    for name in names:
+        candidate = path.parent / name
+        try:
+            included = candidate if candidate.exists() else resolve_spec(name)
+        except FileNotFoundError as error:
+            raise SpecError(f"{path}: include {name!r}: {str(error).strip(chr(34))}") from None
+        _merge(merged, origin, read_document(included, _including + (path.resolve(),)), included.name)
+    _merge(merged, origin, data, path.name)
+    return merged
+
+
+def _merge(merged, origin, data, name):
+    """Put ``data``'s sections into ``merged``: arrays of tables appended, a table defined twice refused."""
+    for key, value in data.items():
+        if key not in merged:
+            merged[key], origin[key] = value, name
+        elif isinstance(value, list) and isinstance(merged[key], list):
+            merged[key] = merged[key] + value
+        else:
+            raise SpecError(f"{name}: {key} is defined in {origin[key]} already (an included file's table is not "
+                            "overridden; arrays of tables add up)")
+
+
+def read_spec(path):
+    """Read and validate a TOML spec file (its ``include`` resolved, :func:`read_document`); SpecError names the
+    file on any problem."""
+    path = Path(path)
+    data = read_document(path)
     try:
         return parse_spec(data, source=path)
     except SpecError as error:

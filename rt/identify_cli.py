@@ -32,7 +32,7 @@ from hil import layout
 from hil.config import ConfigError, dump_config, dump_toml, parse_config
 from hil.presets import resolve_spec
 from hil.rig import controller_channels, model_rotor
-from hil.spec import read_spec
+from hil.spec import read_document, read_spec
 from rt.identify_all import run_all
 from dsp.pipes import quiet_on_closed_pipe
 
@@ -331,8 +331,7 @@ def run_update(args, out):
     try:
         spec_path = resolve_spec(args.spec)
         spec = read_spec(spec_path)  # validates the file, names it on error
-        with open(spec_path, "rb") as handle:
-            document = tomllib.load(handle)
+        document = read_document(spec_path)
     except (FileNotFoundError, ValueError) as error:
         raise DiagnosisInputError(f"--spec {args.spec}: {error}") from None
     bounds = dict(_param(p) for p in args.param)

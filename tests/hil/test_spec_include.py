@@ -1,0 +1,54 @@
+"""A spec's include: a family of rigs shares one description (hil.spec.read_document)."""
+
+import pytest
+
+from hil.spec import SpecError, read_document, read_spec
+
+BASE = """
+[materials.steel]
+youngs_modulus_pa = 2.1e11
+density_kg_m3 = 7850.0
+
+[[shaft]]
+length_m = 0.5
+outer_diameter_m = 0.05
+elements = 4
+
+[[bearings]]
+name = "left"
+node = 0
+kyy = 1e7
+kzz = 1e7
+"""
+
+
+def test_arrays_of_tables_add_up_in_include_order(tmp_path):
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "rig.toml").write_text('include = ["base.toml"]\n[rotor]\nname = "rig"\n'
+                                       '[[bearings]]\nname = "right"\nnode = 4\nkyy = 2e7\nkzz = 2e7\n')
+    document = read_document(tmp_path / "rig.toml")
+    assert [b["name"] for b in document["bearings"]] == ["left", "right"] and "include" not in document
+    spec = read_spec(tmp_path / "rig.toml")
+    assert spec.name == "rig" and [b.name for b in spec.bearings] == ["left", "right"]
+
+
+def test_a_preset_is_included_by_its_name(tmp_path):
+    (tmp_path / "rig.toml").write_text('include = ["hp_rotor_base"]\n[rotor]\nname = "mine"\n')
+    assert read_spec(tmp_path / "rig.toml").unbalance_planes[5].name == "stage6"
+
+
+@pytest.mark.parametrize("files, message", [
+    ({"rig.toml": 'include = ["base.toml"]\n[materials.alu]\nyoungs_modulus_pa = 7e10\ndensity_kg_m3 = 2700.0\n'},
+     "rig.toml: materials is defined in base.toml already (an included file's table is not overridden; arrays of "
+     "tables add up)"),
+    ({"rig.toml": 'include = ["a.toml"]\n', "a.toml": 'include = ["rig.toml"]\n'}, "includes itself"),
+    ({"rig.toml": 'include = ["nowhere"]\n'}, "include 'nowhere': no preset 'nowhere' (available: "),
+    ({"rig.toml": 'include = "base.toml"\n'}, "include must be an array of spec names or paths, got 'base.toml'"),
+])
+def test_bad_includes_are_named(tmp_path, files, message):
+    (tmp_path / "base.toml").write_text(BASE)
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(SpecError) as caught:
+        read_spec(tmp_path / "rig.toml")
+    assert message in str(caught.value)
