@@ -8,7 +8,8 @@ with D = alpha M + beta K + bearing damping (eq. 3.8), Omega the spin speed in
 rad/s. DOF order: see :mod:`hil`. After the 4 DOF of each shaft node come,
 per active bearing in spec order, its cage (y, slope_y, z, slope_z; y, z for
 a one-plane cage) and the stack mass of each of its actuators in spec order, then every other body
-in spec order (a beam body's 4 DOF per node as the shaft's, a point mass's y, z). Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
+in spec order (a beam body's 4 DOF per node as the shaft's, a point mass's y, z), then the stack mass of
+every stack connection in spec order. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
 angle phi from +y in the direction of rotation acts as F_y = U Omega^2 e^{i phi},
 F_z = -i U Omega^2 e^{i phi} (thesis eq. 5.25).
 
@@ -109,9 +110,22 @@ class RotorModel:
         return self._body_base[name]
 
     def stack_dof(self, actuator):
-        """Index of the stack-mass displacement (= stack elongation) of the named actuator."""
+        """Index of the stack-mass displacement of the named actuator (its elongation where the stack stands on
+        ground, as an active bearing's: :meth:`elongation_row` in general)."""
         self._need_actuator(actuator)
         return self._stack_dof[actuator]
+
+    def elongation_row(self, actuator):
+        """Row r with r @ q = the named stack's elongation (m): its stack mass's displacement less its ``to``
+        end's along the stack's line (a stack connection standing on a body), or the stack mass's alone (on
+        ground, and every active bearing's stack). What a strain gauge and the mechanical charge read."""
+        row = np.zeros(self.n_dof)
+        row[self.stack_dof(actuator)] = 1.0
+        connection = self.spec.stack_connection_of(actuator)
+        if connection is not None and connection.ends[1] is not None:
+            body, node = connection.ends[1]
+            row -= self.line_vector(body, node, connection.line)
+        return row
 
     def cage_point(self, actuator):
         """Vector c with c @ q = the displacement, in the actuator's direction, of what its contact pushes: the
@@ -144,7 +158,8 @@ class RotorModel:
 
     def _need_actuator(self, actuator):
         if actuator not in self._stack_dof:
-            names = ", ".join(self.actuator_names) or "none: the spec has no [[active_bearings]]"
+            names = ", ".join(self.actuator_names) or ("none: the spec has no [[active_bearings]] and no "
+                                                        "[[connections]] of kind actuator")
             raise ValueError(f"unknown actuator {actuator!r} (actuators: {names})")
 
     # -- matrices ----------------------------------------------------------------
@@ -232,9 +247,7 @@ class RotorModel:
             row[index] = 1.0
             return row
         if name.startswith("stack:"):
-            row = np.zeros(self.n_dof)
-            row[self.stack_dof(name.split(":", 1)[1])] = 1.0
-            return row
+            return self.elongation_row(name.split(":", 1)[1])
         for sensor in self.spec.sensors:
             if sensor.name == name:
                 return self._sensor_row(sensor)
@@ -257,7 +270,7 @@ class RotorModel:
         if sensor.kind in ("displacement", "eddy_current"):
             row[self.dof(sensor.node, sensor.direction, sensor.body)] = 1.0
         elif sensor.kind == "strain":
-            row[self.stack_dof(sensor.actuator)] = 1.0
+            row = self.elongation_row(sensor.actuator)
         else:  # force transmitted through the contact from stack to cage, N
             k = self.spec.stack_of(sensor.actuator).contact_stiffness_n_per_m
             row[self.stack_dof(sensor.actuator)] = k

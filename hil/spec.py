@@ -716,6 +716,9 @@ def _sensors(data, positions, actuator_names, bodies=()):
             body = table.text("body", default=ROTOR_BODY)
             if body == ROTOR_BODY:
                 node = _node(table, positions)
+            elif table.has("position_m"):
+                raise SpecError(f"{table.path}.position_m is for the rotor's sensors: a sensor on body {body!r} "
+                                "takes node")
             else:
                 if body not in body_nodes:
                     raise SpecError(f"{table.path}.body: unknown body {body!r} "
@@ -752,8 +755,9 @@ def _bodies(data, materials):
     bodies = []
     for table in _tables(data, "bodies"):
         name = table.channel_name("name")
-        if name == ROTOR_BODY:
-            raise SpecError(f"{table.path}.name {ROTOR_BODY!r} is the rotor's ([[shaft]]): give the body another name")
+        if name in (ROTOR_BODY, "ground"):
+            raise SpecError(f"{table.path}.name {name!r} is the {'rotor' if name == ROTOR_BODY else 'fixed frame'}'s "
+                            "(a connection end): give the body another name")
         if table.has("rotating"):
             rotating = table._get("rotating", True)
             if rotating is not False:
@@ -993,6 +997,12 @@ def parse_spec(data, source="<spec>"):
     alpha = damping.number("alpha_per_s", "non-negative", default=0.0)
     beta = damping.number("beta_s", "non-negative", default=0.0)
     damping.finish()
+    sensors = _sensors(data, positions, actuator_names, bodies)
+    connected = {end[0] for c in connections + stacks for end in c.ends if end is not None}
+    for index, body in enumerate(bodies):
+        if body.name not in connected:
+            raise SpecError(f"bodies[{index}] {body.name!r} is connected to nothing: give it [[connections]] to the "
+                            "rotor, another body or ground")
     return RotorSpec(
         name=name,
         elements=elements,
@@ -1000,7 +1010,7 @@ def parse_spec(data, source="<spec>"):
         disks=_disks(data, positions, materials),
         bearings=_bearings(data, positions),
         active_bearings=active_bearings,
-        sensors=_sensors(data, positions, actuator_names, bodies),
+        sensors=sensors,
         unbalance_planes=planes,
         test_unbalances=_test_unbalances(data, planes),
         bodies=bodies,
@@ -1045,21 +1055,28 @@ def read_document(path, _including=()):
             included = candidate if candidate.exists() else resolve_spec(name)
         except FileNotFoundError as error:
             raise SpecError(f"{path}: include {name!r}: {str(error).strip(chr(34))}") from None
-        _merge(merged, origin, read_document(included, _including + (path.resolve(),)), included.name)
-    _merge(merged, origin, data, path.name)
+        document = read_document(included, _including + (path.resolve(),))
+        _merge(merged, origin, document, document.pop(_ORIGIN))
+    _merge(merged, origin, data, {key: path.name for key in data})
+    if _including:
+        merged[_ORIGIN] = origin  # the includer's merge names the file each table came from
     return merged
 
 
-def _merge(merged, origin, data, name):
-    """Put ``data``'s sections into ``merged``: arrays of tables appended, a table defined twice refused."""
+_ORIGIN = "\0origin"  # a key no TOML table has: where read_document hands an included file's origins up
+
+
+def _merge(merged, origin, data, where):
+    """Put ``data``'s sections into ``merged`` (``where``: the file each came from): arrays of tables appended,
+    a table defined twice refused naming both files."""
     for key, value in data.items():
         if key not in merged:
-            merged[key], origin[key] = value, name
+            merged[key], origin[key] = value, where[key]
         elif isinstance(value, list) and isinstance(merged[key], list):
             merged[key] = merged[key] + value
         else:
-            raise SpecError(f"{name}: {key} is defined in {origin[key]} already (an included file's table is not "
-                            "overridden; arrays of tables add up)")
+            raise SpecError(f"{where[key]}: {key} is defined in {origin[key]} already (an included file's table is "
+                            "not overridden; arrays of tables add up)")
 
 
 def read_spec(path):

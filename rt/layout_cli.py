@@ -64,8 +64,8 @@ def describe(config, spec, references=None, samples=None):
     out = layout.describe()
     out["spec"] = spec.name
     out["rate_hz"] = rate
-    out["actuators"] = [{"name": a.name, "bearing": (spec.bearing_of(a.name).name if spec.bearing_of(a.name)
-                                                     else "connection"), "node": a.node, "body": a.body,
+    out["actuators"] = [{"name": a.name, "bearing": spec.bearing_of(a.name) and spec.bearing_of(a.name).name,
+                         "connection": _connection_of(spec, a.name), "node": a.node, "body": a.body,
                          "direction": a.direction, "offset_v": spec.stack_of(a.name).offset_v,
                          "capacitance_f": a.electrics.capacitance_f,
                          "amplifier_bandwidth_hz": a.electrics.amplifier_bandwidth_hz,
@@ -122,12 +122,25 @@ def _link(daq, command, budget):
     return entry
 
 
+def _connection_of(spec, name):
+    """A stack connection's ends and line ({from, to, line_yz}), or None for an active bearing's actuator."""
+    connection = spec.stack_connection_of(name)
+    if connection is None:
+        return None
+    (body, node), to = connection.ends
+    return {"from": f"{body}:{node}", "to": "ground" if to is None else f"{to[0]}:{to[1]}",
+            "line_yz": [round(v, 12) for v in connection.line]}
+
+
 def print_text(info, out):
     out.write(f"rig {info['spec']!r} at {info['rate_hz']:g} Hz: {len(info['actuators'])} actuators, "
               f"{len(info['sensors'])} sensors\n")
     for a in info["actuators"]:
-        at = "" if a["body"] == "rotor" else f"{a['body']} "
-        out.write(f"  actuator {a['name']}: {a['bearing']!r} {at}node {a['node']} {a['direction']}, offset "
+        where = (f"{a['bearing']!r} node {a['node']} {a['direction']}" if a["connection"] is None else
+                 f"stack from {a['connection']['from']} to {a['connection']['to']} along "
+                 + (a["direction"] if a["direction"] in ("y", "z") else
+                    "({:.3f}, {:.3f}) in y-z".format(*a["connection"]["line_yz"])))
+        out.write(f"  actuator {a['name']}: {where}, offset "
                   f"{a['offset_v']:g} V, nominal {a['capacitance_f'] * 1e6:.3g} uF, amplifier "
                   f"{a['amplifier_bandwidth_hz']:g} Hz, ellipse fitted at {a['fit_frequency_hz']:g} Hz\n")
     for s in info["sensors"]:

@@ -63,8 +63,8 @@ def main(folder):
           f"{', '.join(f'{e:+.2f} deg' for e in loss_error)}")
 
     gain = json.loads((folder / "gain.json").read_text())
-    bearing = plant.spec.bearing_of(gain['actuator'])
-    true_gain = 1.0 / (bearing.n_d33_m_per_v * bearing.stack_stiffness_n_per_m)
+    stack = plant.spec.stack_of(gain['actuator'])
+    true_gain = 1.0 / (stack.n_d33_m_per_v * stack.stack_stiffness_n_per_m)
     print(f"f1 gain: {gain['gain_m_per_c']:.7g} m/C, true {true_gain:.7g} ({100 * (gain['gain_m_per_c'] / true_gain - 1):+.4f} %)")
 
     found = load_secondary_path(folder / "secondary_path.npz")

@@ -138,21 +138,27 @@ def test_a_sensor_on_a_body_reads_the_full_model_s_response_through_the_plant():
     (lambda d: d["bodies"].append({"name": "m1", "mass_kg": 1.0}), "bodies: duplicate name 'm1'"),
     (lambda d: d["bodies"].append({"name": "bad name", "mass_kg": 1.0}), "bodies[2].name must be letters"),
     (lambda d: d["connections"].append({"from": "m1:0", "to": "m1:0", "kyy": 1.0, "kzz": 1.0}),
-     "connections[0]: from and to are the same node"),
+     "connections[2]: from and to are the same node"),
     (lambda d: d["connections"].append({"from": "ground", "to": "m1:0", "kyy": 1.0, "kzz": 1.0}),
-     "connections[0].from: ground is only an end for 'to'"),
+     "connections[2].from: ground is only an end for 'to'"),
     (lambda d: d["connections"].append({"from": "m3:0", "to": "ground", "kyy": 1.0, "kzz": 1.0}),
-     "connections[0].from: unknown body 'm3' (bodies: rotor, m1, m2)"),
+     "connections[2].from: unknown body 'm3' (bodies: rotor, m1, m2)"),
     (lambda d: d["connections"].append({"from": "m1:1", "to": "ground", "kyy": 1.0, "kzz": 1.0}),
-     "connections[0].from: node 1 is out of range 0..0 of 'm1'"),
+     "connections[2].from: node 1 is out of range 0..0 of 'm1'"),
     (lambda d: d["connections"].append({"from": "rotor:9", "to": "ground", "kyy": 1.0, "kzz": 1.0}),
-     "connections[0].from: node 9 is out of range 0..4 of 'rotor'"),
+     "connections[2].from: node 9 is out of range 0..4 of 'rotor'"),
     (lambda d: d["connections"].append({"from": "m1", "to": "ground", "kyy": 1.0, "kzz": 1.0}),
-     "connections[0].from must be BODY:NODE (e.g. rotor:12, casing:0) or ground, got 'm1'"),
+     "connections[2].from must be BODY:NODE (e.g. rotor:12, casing:0) or ground, got 'm1'"),
     (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": -1.0, "kzz": 1.0}),
-     "connections[0].kyy must be >= 0, got -1"),
+     "connections[2].kyy must be >= 0, got -1"),
     (lambda d: d["connections"].append({"from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0, "kind": "stack"}),
-     "connections[0].kind must be one of spring_damper, sfd, strut, actuator, got 'stack'"),
+     "connections[2].kind must be one of spring_damper, sfd, strut, actuator, got 'stack'"),
+    (lambda d: d["bodies"].append({"name": "ground", "mass_kg": 1.0}), "bodies[2].name 'ground' is the fixed frame's"),
+    (lambda d: d["bodies"].append({"name": "loose", "mass_kg": 1.0}),
+     "bodies[2] 'loose' is connected to nothing: give it [[connections]] to the rotor, another body or ground"),
+    (lambda d: d.setdefault("sensors", []).append({"name": "s", "kind": "displacement", "body": "m1",
+                                                   "position_m": 0.0, "direction": "y"}),
+     "sensors[0].position_m is for the rotor's sensors: a sensor on body 'm1' takes node"),
     (lambda d: d.setdefault("sensors", []).append({"name": "s", "kind": "displacement", "body": "m9", "node": 0,
                                                    "direction": "y"}),
      "sensors[0].body: unknown body 'm9' (bodies: rotor, m1, m2)"),
@@ -161,7 +167,8 @@ def test_a_sensor_on_a_body_reads_the_full_model_s_response_through_the_plant():
      "sensors[0].node 2 is out of range 0..0 of 'm1'"),
 ])
 def test_bad_bodies_and_connections_are_named(change, message):
-    document = two_mass_spec([])
+    document = two_mass_spec([{"name": "m1 mount", "from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0},
+                              {"name": "m2 mount", "from": "m2:0", "to": "ground", "kyy": 1.0, "kzz": 1.0}])
     change(document)
     with pytest.raises(SpecError) as caught:
         parse_spec(document)
@@ -169,7 +176,8 @@ def test_bad_bodies_and_connections_are_named(change, message):
 
 
 def test_outputs_and_inputs_name_the_body():
-    rotor = RotorModel(parse_spec(two_mass_spec([{"from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0}])))
+    rotor = RotorModel(parse_spec(two_mass_spec([{"from": "m1:0", "to": "ground", "kyy": 1.0, "kzz": 1.0},
+                                                  {"from": "m2:0", "to": "m1:0", "kyy": 1.0, "kzz": 1.0}])))
     assert rotor.output_row("node:m2:0:z").argmax() == rotor.dof(0, "z", "m2") == rotor.n_dof - 1
     assert rotor.output_row("node:3:y").argmax() == rotor.dof(3, "y") == 12
     for bad in ("node:m9:0:y", "node:m1:1:y", "node:m1:0:x"):
@@ -238,6 +246,7 @@ def test_bad_sfds_are_named(fields, message):
 
 def test_a_given_sfd_damping_is_taken_as_stated():
     rotor = RotorModel(parse_spec(two_mass_spec([{"kind": "sfd", "from": "m1:0", "to": "ground",
-                                                   "damping_n_s_per_m": 2.5e3}])))
+                                                   "damping_n_s_per_m": 2.5e3},
+                                                  {"from": "m2:0", "to": "ground", "kyy": 1.0, "kzz": 1.0}])))
     connection = rotor.spec.connections[0]
     assert (connection.cyy, connection.czz, connection.kyy) == (2.5e3, 2.5e3, 0.0)

@@ -61,5 +61,6 @@ def test_sensors_and_stacks_are_those_of_the_rig(rotor):
 
 
 def test_unknown_preset_lists_the_available_ones():
-    with pytest.raises(FileNotFoundError, match="available: ims_testbench"):
+    with pytest.raises(FileNotFoundError, match=r"available: hp_rotor, hp_rotor_base, hp_rotor_parallel, "
+                                                r"hp_rotor_suspension, ims_testbench, long_shaft\)"):
         preset_path("nope")

@@ -177,7 +177,8 @@ def test_a_dense_solve_that_cannot_fit_is_refused_before_it_starts_and_the_spars
 
 def test_a_free_rotor_s_modes_sparse_are_the_dense_ones():
     """No bearing: rigid-body poles at 0 and -alpha make the pencil singular at the first shifts; the solver moves
-    its shift until every pair's backward error is at rounding, and finds LAPACK's modes (1e-6)."""
+    its shift until every pair's backward error is at rounding (1e-14 here), and finds LAPACK's modes within 1e-5
+    (the dense QZ on this nearly singular pencil is good to a few 1e-6; the claim is 0.01 %)."""
     document = tomllib.loads(preset_path("long_shaft").read_text())
     document.pop("bearings")
     document["shaft"][0]["elements"] = 60
@@ -185,7 +186,7 @@ def test_a_free_rotor_s_modes_sparse_are_the_dense_ones():
     for speed_rpm in (0.0, 5000.0):
         sparse = [m.frequency_hz for m in rotor._sparse_modes(speed_rpm * RPM_TO_RAD_S, 6)]
         dense = [m.frequency_hz for m in rotor.modes(speed_rpm)[:6]]
-        np.testing.assert_allclose(sparse, dense, rtol=1e-6)
+        np.testing.assert_allclose(sparse, dense, rtol=1e-5)
 
 
 def test_too_many_sparse_modes_are_refused_in_one_line():

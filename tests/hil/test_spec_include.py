@@ -44,6 +44,9 @@ def test_a_preset_is_included_by_its_name(tmp_path):
     ({"rig.toml": 'include = ["a.toml"]\n', "a.toml": 'include = ["rig.toml"]\n'}, "includes itself"),
     ({"rig.toml": 'include = ["nowhere"]\n'}, "include 'nowhere': no preset 'nowhere' (available: "),
     ({"rig.toml": 'include = "base.toml"\n'}, "include must be an array of spec names or paths, got 'base.toml'"),
+    # a table of a nested include is named by the file that defines it
+    ({"rig.toml": 'include = ["mid.toml"]\n[materials.alu]\nyoungs_modulus_pa = 7e10\ndensity_kg_m3 = 2700.0\n',
+      "mid.toml": 'include = ["base.toml"]\n'}, "rig.toml: materials is defined in base.toml already"),
 ])
 def test_bad_includes_are_named(tmp_path, files, message):
     (tmp_path / "base.toml").write_text(BASE)

@@ -77,8 +77,10 @@ def test_a_stack_between_two_bodies_pushes_both_apart():
     assert force.sum() == 0.0 and force[rotor.stack_dof("between")] == pytest.approx(KACT * ND33, rel=1e-15)
     stiffness = np.array([[1.0e6 + KC, 0, -KC], [0, 3.0e6 + KACT, -KACT], [-KC, -KACT, KC + KACT]])
     x1, x2, xs = np.linalg.solve(stiffness, [0.0, -KACT * ND33, KACT * ND33])
-    at_rest = [rotor.frf("voltage:between", out, [1e-6])[0].real for out in ("node:m1:0:y", "node:m2:0:y")]
-    np.testing.assert_allclose(at_rest, [x1, x2], rtol=1e-8)
+    at_rest = [rotor.frf("voltage:between", out, [1e-6])[0].real
+               for out in ("node:m1:0:y", "node:m2:0:y", "stack:between")]
+    # the stack's elongation is its mass's displacement less its far end's, not the mass's alone
+    np.testing.assert_allclose(at_rest, [x1, x2, xs - x2], rtol=1e-8)
     assert x1 > 0 > x2 and 1.0e6 * x1 == pytest.approx(-3.0e6 * x2, rel=1e-9)
 
 
@@ -149,7 +151,7 @@ def pedestal_rig():
 
 def test_stack_connections_run_in_the_loop_with_their_own_self_sensing(tmp_path):
     """rt-loop on the pedestal rig at 6000 rpm: six actuators in the summary, the pedestal stacks' virtual
-    displacement (self-sensed from their own n d33 k_act and electrics) within 2 % rms of their true
+    displacement (self-sensed from their own n d33 k_act and electrics) within 0.5 % rms of their true
     elongation (the chain's start-up excluded, as the summary's rms is; 0.2 % here). Controller off: the
     IMS's PPF defaults (130 Hz, on every actuator) drive this rig unstable, which the plausibility screen
     stops within 0.1 s (a stack current beyond its coding): the controller defaults are not derived from
@@ -168,7 +170,7 @@ def test_stack_connections_run_in_the_loop_with_their_own_self_sensing(tmp_path)
     assert list(actuators) == ["2H", "2V", "3H", "3V", "Py", "Pz"]
     for name in ("Py", "Pz"):
         rms = actuators[name]["displacement_rms_um"]
-        assert rms["true"] > 0.1 and rms["virtual"] == pytest.approx(rms["true"], rel=0.02), name
+        assert rms["true"] > 0.1 and rms["virtual"] == pytest.approx(rms["true"], rel=0.005), name
 
 
 def test_a_strut_acts_along_its_line_of_action_only():

@@ -152,7 +152,9 @@ def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
     from rt.session import run
 
     source = tmp_path / "sim.h5"
-    assert run(overlay(RigConfig(), pace="fast", duration_s=6.0), record=source,
+    # 10 s: on a loaded host the recording shows its rows seconds after the loop ran them, and the clear must
+    # reach the replay before its end
+    assert run(overlay(RigConfig(), pace="fast", duration_s=10.0), record=source,
                record_precision="full").exit_status == 0
     recording = open_recording(source)
     ticks = recording.ticks()
