@@ -96,17 +96,21 @@ def test_a_rigid_rotor_on_a_flexible_casing_is_the_hand_reduced_model():
     assert rotor.total_mass_kg(rotating_only=False) == pytest.approx(mr + mc, rel=1e-12)
 
 
-def casing_on_pedestal_spec():
-    """The IMS preset with its passive bearing on a 30 kg pedestal (a point mass on mounts) instead of ground,
-    and an eddy-current probe on the pedestal."""
+def ims_on_pedestal(supports):
+    """The IMS preset with its passive bearing on a 30 kg pedestal (a point mass) held by ``supports``
+    ([[connections]] entries from pedestal:0) instead of standing on ground."""
     document = tomllib.loads(preset_path().read_text())
     bearing = document.pop("bearings")[0]
     document["bodies"] = [{"name": "pedestal", "mass_kg": 30.0}]
-    document["connections"] = [
-        {"name": "passive ball bearing", "from": f"rotor:{bearing['node']}", "to": "pedestal:0",
-         "kyy": bearing["kyy"], "kzz": bearing["kzz"]},
-        {"name": "pedestal mounts", "from": "pedestal:0", "to": "ground", "kyy": 2.0e7, "kzz": 2.0e7,
-         "cyy": 2.0e3, "czz": 2.0e3}]
+    document["connections"] = [{"name": "passive ball bearing", "from": f"rotor:{bearing['node']}",
+                                "to": "pedestal:0", "kyy": bearing["kyy"], "kzz": bearing["kzz"]}, *supports]
+    return document
+
+
+def casing_on_pedestal_spec():
+    """The pedestal on mounts to ground, and an eddy-current probe on it."""
+    document = ims_on_pedestal([{"name": "pedestal mounts", "from": "pedestal:0", "to": "ground", "kyy": 2.0e7,
+                                 "kzz": 2.0e7, "cyy": 2.0e3, "czz": 2.0e3}])
     document["sensors"].append({"name": "pedestal_y", "kind": "eddy_current", "body": "pedestal", "node": 0,
                                 "direction": "y"})
     return document

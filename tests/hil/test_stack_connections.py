@@ -13,7 +13,7 @@ import pytest
 
 from hil.rotor import RotorModel
 from hil.spec import SpecError, parse_spec
-from tests.hil.test_bodies import FREQ_HZ, two_mass_spec
+from tests.hil.test_bodies import FREQ_HZ, ims_on_pedestal, two_mass_spec
 
 ELECTRICS = {"capacitance_f": 1.62e-6, "play_radii_v": [], "play_weights_f": [], "leak_conductance_s": 0.0,
              "amplifier_bandwidth_hz": 5000.0}
@@ -132,18 +132,9 @@ def test_an_actuator_name_is_unique_across_bearings_and_connections():
 def pedestal_rig():
     """The IMS preset with its passive bearing on a 30 kg pedestal held by a y and a z stack to ground (its
     actuators 5 and 6, after the active bearing's four), with strain gauges on them."""
-    import tomllib
-
-    from hil.presets import preset_path
-
-    document = tomllib.loads(preset_path().read_text())
-    bearing = document.pop("bearings")[0]
-    document["bodies"] = [{"name": "pedestal", "mass_kg": 30.0}]
-    document["connections"] = [
-        {"name": "passive ball bearing", "from": f"rotor:{bearing['node']}", "to": "pedestal:0",
-         "kyy": bearing["kyy"], "kzz": bearing["kzz"]},
+    document = ims_on_pedestal([
         {"kind": "actuator", "name": "Py", "from": "pedestal:0", "to": "ground", "direction": "y", **STACK},
-        {"kind": "actuator", "name": "Pz", "from": "pedestal:0", "to": "ground", "direction": "z", **STACK}]
+        {"kind": "actuator", "name": "Pz", "from": "pedestal:0", "to": "ground", "direction": "z", **STACK}])
     document["sensors"] += [{"name": "strain_Py", "kind": "strain", "actuator": "Py"},
                             {"name": "strain_Pz", "kind": "strain", "actuator": "Pz"}]
     return document
