@@ -53,9 +53,14 @@ def test_two_rig_pcs_in_turn_join_a_real_time_daq_streaming_over_a_pty(tmp_path)
     daq, device = start_serial_daq(tmp_path)
     try:
         time.sleep(1.0)  # the DAQ streams into the line with nobody reading: its buffer fills, blocks go unsent
-        # the link watchdog is raised from 100 ms: what is tested is the sync and the accounting, not how
-        # promptly this shared host schedules three processes' threads (BENCHMARKS.md measures that)
-        argv = ["--driver", "serial", "--device", device, "--rate", "2000", "--watchdog-ms", "1000"]
+        # the link watchdog is raised from 100 ms, and the stale-input one from 11 samples (5.5 ms) to 1 s:
+        # what is tested is the sync and the accounting, not how promptly this shared host schedules three
+        # processes' threads (BENCHMARKS.md measures that; a full suite beside other work once held the rx
+        # thread 5.5 ms here and latched the stale-input fault)
+        lenient = tmp_path / "lenient.toml"
+        lenient.write_text("[safety]\nwatchdog_ticks = 2000\n")
+        argv = ["--driver", "serial", "--device", device, "--rate", "2000", "--watchdog-ms", "1000",
+                "--config", str(lenient)]
         first = check_joined_cleanly(*run_rig_pc(tmp_path, "first", *argv))
         time.sleep(0.5)  # between the two the DAQ goes on streaming, its stacks at the offset
         second = check_joined_cleanly(*run_rig_pc(tmp_path, "second", *argv))
