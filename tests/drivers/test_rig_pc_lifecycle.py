@@ -133,8 +133,13 @@ def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on
     exactly both), and the stall beyond the watchdog is the one fault latched."""
     daq, device = start_serial_daq(tmp_path)
     summary_path = tmp_path / "rig.json"
+    # the stale-input watchdog at 1 s (from 11 samples): the fault under test is the link watchdog's, and a
+    # receive this busy host delays by 6 ms must not latch another one before the stop
+    lenient = tmp_path / "lenient.toml"
+    lenient.write_text("[safety]\nwatchdog_ticks = 2000\n")
     rig = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "serial", "--device", device, "--rate", "2000",
-                            "--duration", "4", "--record", str(tmp_path / "rig.h5"), "--summary-json", str(summary_path)],
+                            "--duration", "4", "--record", str(tmp_path / "rig.h5"), "--summary-json", str(summary_path),
+                            "--config", str(lenient)],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         for line in rig.stderr:  # its status lines: stop it once it has taken 200 blocks (0.5 s) after its sync
