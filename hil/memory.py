@@ -26,7 +26,7 @@ def available_bytes():
             for line in handle:
                 if line.startswith("MemAvailable:"):
                     limits.append(int(line.split()[1]) * 1024)
-    except OSError:
+    except OSError:  # no /proc (not Linux): that limit is unknown, the address-space one may still apply
         pass
     soft, _ = resource.getrlimit(resource.RLIMIT_AS)
     if soft != resource.RLIM_INFINITY:

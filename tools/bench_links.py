@@ -31,8 +31,8 @@ from drivers.mavlink_serial import SerialDriver  # noqa: E402
 from drivers.fake_daq import can_daq, pty_daq  # noqa: E402
 from hil.rig import model_rotor, plant_config, plant_rotor, rig_layout  # noqa: E402
 from hil.config import RigConfig  # noqa: E402
-from tests.drivers.link_helpers import can_setup, fake_daq_for, run_against, serial_config  # noqa: E402
-from tests.rt.test_loop import one_x  # noqa: E402
+from rt.links import can_setup, fake_daq_for, run_against, serial_config  # noqa: E402
+from rt.links import one_x_amplitude as one_x  # noqa: E402
 
 
 def _plant(rate):

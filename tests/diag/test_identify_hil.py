@@ -213,7 +213,7 @@ def test_the_f1_gain_from_a_run_up_is_within_2_percent_and_linear(identified):
 
 
 def test_rt_loop_with_the_identified_config_attenuates_as_with_the_model_derived_one(identified, tmp_path, capsys):
-    from tests.rt.test_loop import one_x
+    from rt.links import one_x_amplitude as one_x
 
     assert identify(["config", "--permittivity", str(identified / "perm.json"), "--gain",
                      str(identified / "gain.json"), "--secondary-path", str(identified / "path.npz"),

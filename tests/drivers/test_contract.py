@@ -15,7 +15,7 @@ from drivers.shm_daq import ShmDaq
 from hil.rig import model_rotor, plant_config, rig_layout
 from rt.session import run
 from hil.config import RigConfig, overlay
-from tests.drivers.link_helpers import CAN_RATE_HZ, SERIAL_RATE_HZ, unique_channel
+from rt.links import CAN_RATE_HZ, SERIAL_RATE_HZ, unique_channel
 
 
 def _plant(rate_hz):

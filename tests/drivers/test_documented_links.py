@@ -27,7 +27,7 @@ import pytest
 from drivers.fake_daq_cli import main as fake_daq_main
 from rt.cli import main as rt_loop
 from tests.docs_blocks import ROOT
-from tests.drivers.link_helpers import unique_channel
+from rt.links import unique_channel
 
 DRIVERS_MD = " ".join((ROOT / "docs" / "drivers.md").read_text().split())  # inline commands wrap lines
 LOOP_S = 2.0

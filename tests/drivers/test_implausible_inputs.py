@@ -19,11 +19,11 @@ from hil.recording_file import COUNT_HIGHEST, encode_counts, open_recording
 from rt.build import build
 from rt.cli import main
 from rt.runner import run_against_daq
-from tests.drivers.link_helpers import can_setup, fake_daq_for, serial_config
+from rt.links import can_setup, fake_daq_for, serial_config
 from tests.drivers.test_link_drivers import serial_pair
 from tests.drivers.test_replay import record
 from tests.drivers.test_shm_link import RATE_HZ, daq_for, shm_config, shm_path  # noqa: F401 - shm_path: fixture
-from tests.rt.test_loop import one_x
+from rt.links import one_x_amplitude as one_x
 
 OFFSET_V = 500.0
 

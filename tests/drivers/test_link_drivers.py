@@ -18,9 +18,9 @@ from rt import loop
 from hil.rig import model_rotor, plant_config, rig_layout
 from rt.cli import main
 from hil.config import RigConfig
-from tests.drivers.link_helpers import (CAN_RATE_HZ, SERIAL_RATE_HZ, can_setup, fake_daq_for, run_against,
+from rt.links import (CAN_RATE_HZ, SERIAL_RATE_HZ, can_setup, fake_daq_for, run_against,
                                         serial_config)
-from tests.rt.test_loop import one_x
+from rt.links import one_x_amplitude as one_x
 
 OFFSET_V = 500.0
 FAULTS = FaultPlan(drop_every=7, duplicate_every=11, reorder_every=17, corrupt_every=13)

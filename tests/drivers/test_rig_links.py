@@ -6,10 +6,10 @@ import pytest
 
 from rt import loop
 from rt.build import build
-from tests.drivers.link_helpers import (CAN_RATE_HZ, SERIAL_RATE_HZ, fake_daq_for, link_config, run_against,
+from rt.links import (CAN_RATE_HZ, SERIAL_RATE_HZ, fake_daq_for, link_config, run_against,
                                         unique_channel)
 from tests.rigs import two_actuator_rig, write_spec
-from tests.rt.test_loop import one_x
+from rt.links import one_x_amplitude as one_x
 
 SPEED_RPM = 8000.0
 

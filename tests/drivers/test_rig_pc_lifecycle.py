@@ -18,7 +18,7 @@ import numpy as np
 
 from drivers.fake_daq_cli import main as fake_daq_main
 from rt.cli import main as rt_loop
-from tests.drivers.link_helpers import unique_channel
+from rt.links import unique_channel
 
 
 def start_serial_daq(tmp_path, *flags):

@@ -17,8 +17,8 @@ from hil.rig import model_rotor, plant_config
 from rt import loop
 from rt.build import build
 from rt.session import Session
-from tests.drivers.link_helpers import run_against
-from tests.rt.test_loop import one_x
+from rt.links import run_against
+from rt.links import one_x_amplitude as one_x
 
 RATE_HZ = 10_000.0
 SPEED_RPM = 8000.0

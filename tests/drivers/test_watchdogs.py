@@ -13,7 +13,7 @@ from rt.build import build
 from rt.cli import main
 from hil.config import link_watchdogs
 from hil.rig import model_rotor
-from tests.drivers.link_helpers import can_setup
+from rt.links import can_setup
 from tests.drivers.test_replay import record
 
 

@@ -241,7 +241,7 @@ def _fxlms_residuals(rate_hz, mu=0.0):
     from hil.config import overlay
     from rt import loop
     from rt.build import build
-    from tests.rt.test_loop import one_x
+    from rt.links import one_x_amplitude as one_x
 
     config = overlay(RigConfig(), pace="fast", duration_s=2.2, controller="fxlms", fxlms_on_s=0.5, rate_hz=rate_hz)
     setup = build(config.replace("controller", fxlms_mu=mu))

@@ -10,6 +10,7 @@ from numba.core.runtime import _nrt_python, rtsys
 from dsp import safety
 from rt import loop
 from rt.build import build
+from rt.links import one_x_amplitude as one_x
 from hil.config import RigConfig
 from rt.runner import LoopRun
 from rt.session import RunResult
@@ -29,14 +30,6 @@ def run(cfg, **build_kwargs):
     loop.run_loop(*setup.kernel_args())
     rows, _ = setup.ring.reader().read()  # the ring keeps the last 4 s
     return setup, rows
-
-
-def one_x(rows, column, speed_rpm):
-    t = rows[:, 0]
-    omega = 2 * np.pi * speed_rpm / 60
-    basis = np.column_stack([np.cos(omega * t), np.sin(omega * t), np.ones_like(t)])
-    coeffs, *_ = np.linalg.lstsq(basis, rows[:, column], rcond=None)
-    return abs(coeffs[0] - 1j * coeffs[1])
 
 
 def test_same_seed_gives_bit_identical_runs_and_another_seed_does_not():

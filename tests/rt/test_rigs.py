@@ -15,7 +15,7 @@ from rt.diagnosis_worker import DiagnosisWorker
 from dsp.realtime import loop_cpu
 from rt.runner import LoopRun
 from tests.rigs import eight_actuator_rig, one_actuator_rig, six_actuator_rig, two_actuator_rig, write_spec
-from tests.rt.test_loop import one_x
+from rt.links import one_x_amplitude as one_x
 
 RIGS = {"two": two_actuator_rig, "six": six_actuator_rig}
 SPEED_RPM = 8000.0

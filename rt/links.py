@@ -1,7 +1,14 @@
-"""Running the DAQ-paced loop against the fake DAQ, in one process: python-can's virtual bus or a real pty."""
+"""The documented link rigs run against the fake DAQ in one process: python-can's virtual bus or a real pty.
+
+Config builders at the link rates docs/drivers.md documents (CAN FD at 5 kHz, MAVLink serial at 2 kHz),
+the fake DAQ a config's driver talks to, one DAQ-paced run, and the 1X amplitude of a recorded column: what
+the link tests and ``tools/bench_links.py`` share.
+"""
 
 import itertools
 import os
+
+import numpy as np
 
 from drivers.fake_daq import can_daq, pty_daq
 from hil.rig import model_rotor, plant_config
@@ -15,7 +22,7 @@ _channels = itertools.count()
 
 
 def unique_channel():
-    """A virtual CAN channel no other test uses (the virtual bus is per process, shared by name)."""
+    """A virtual CAN channel no other run in this process uses (the virtual bus is per process, shared by name)."""
     return f"test-{os.getpid()}-{next(_channels)}"
 
 
@@ -53,3 +60,13 @@ def run_against(cfg, daq):
     run = run_against_daq(setup, daq)
     rows, _ = setup.ring.reader().read()
     return setup, rows, run.summary(), daq
+
+
+def one_x_amplitude(rows, column, speed_rpm):
+    """0-peak amplitude of the 1X of ``rows[:, column]`` at ``speed_rpm``: a least-squares fit of cos, sin and
+    an offset over the rows' time column (column 0, s); rows (n, columns) of a ring or a recording."""
+    t = rows[:, 0]
+    omega = 2 * np.pi * speed_rpm / 60
+    basis = np.column_stack([np.cos(omega * t), np.sin(omega * t), np.ones_like(t)])
+    coeffs, *_ = np.linalg.lstsq(basis, rows[:, column], rcond=None)
+    return abs(coeffs[0] - 1j * coeffs[1])
