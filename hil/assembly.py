@@ -84,14 +84,7 @@ def assemble(model):
     :class:`hil.rotor.RotorModel` (its DOF bookkeeping set up), and its actuation."""
     spec, n = model.spec, model.n_dof
     mass, stiffness, gyroscopic, bearing_damping = Triplets(), Triplets(), Triplets(), Triplets()
-    for index, element in enumerate(spec.elements):
-        m, k, g = elements.shaft_element(
-            element.length_m, element.outer_diameter_m, element.inner_diameter_m,
-            element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
-        )
-        mass.block(4 * index, m)
-        stiffness.block(4 * index, k)
-        gyroscopic.block(4 * index, g)
+    _beam(spec.elements, 0, mass, stiffness, gyroscopic)
     for disk in spec.disks:
         m, g = elements.disk(disk.mass_kg, disk.polar_inertia_kgm2, disk.transverse_inertia_kgm2)
         mass.block(4 * disk.node, m)
@@ -134,19 +127,26 @@ def _stack_connection(model, connection, mass, stiffness, actuation):
     actuation[stack_dof, column] += force_per_volt
 
 
+def _beam(beam_elements, base, mass, stiffness, gyroscopic=None):
+    """Beam elements in axial order from DOF ``base`` (4 per node), their gyroscopic blocks where it turns."""
+    for index, element in enumerate(beam_elements):
+        m, k, g = elements.shaft_element(
+            element.length_m, element.outer_diameter_m, element.inner_diameter_m,
+            element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
+        )
+        mass.block(base + 4 * index, m)
+        stiffness.block(base + 4 * index, k)
+        if gyroscopic is not None:
+            gyroscopic.block(base + 4 * index, g)
+
+
 def _body(model, body, mass, stiffness):
     """A non-rotating body: its beam elements (no gyroscopics) and point masses, or one point mass."""
     base = model.body_base(body.name)
     if body.is_mass:
         mass.block(base, body.mass_kg * np.eye(2))
         return
-    for index, element in enumerate(body.elements):
-        m, k, _ = elements.shaft_element(
-            element.length_m, element.outer_diameter_m, element.inner_diameter_m,
-            element.material.youngs_modulus_pa, element.material.density_kg_m3, element.material.poisson,
-        )
-        mass.block(base + 4 * index, m)
-        stiffness.block(base + 4 * index, k)
+    _beam(body.elements, base, mass, stiffness)
     for point in body.masses:
         mass.block(base + 4 * point.node, np.diag([point.mass_kg, point.transverse_inertia_kgm2,
                                                    point.mass_kg, point.transverse_inertia_kgm2]))

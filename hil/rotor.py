@@ -460,12 +460,7 @@ class RotorModel:
         """Consistent nodal load vector of gravity acting along -direction, N."""
         load = np.zeros(self.n_dof)
         offset = {"y": 0, "z": 2}[direction]
-        for index, element in enumerate(self.spec.elements):
-            area, _ = elements.section(element.outer_diameter_m, element.inner_diameter_m)
-            q = element.material.density_kg_m3 * area * acceleration_m_s2
-            L = element.length_m
-            base = 4 * index + offset
-            load[[base, base + 1, base + 4, base + 5]] -= q * np.array([L / 2, L * L / 12, L / 2, -L * L / 12])
+        _beam_weight(load, self.spec.elements, offset, acceleration_m_s2)
         for disk in self.spec.disks:
             load[4 * disk.node + offset] -= disk.mass_kg * acceleration_m_s2
         for body in self.spec.bodies:
@@ -473,12 +468,7 @@ class RotorModel:
             if body.is_mass:
                 load[base + offset // 2] -= body.mass_kg * acceleration_m_s2
                 continue
-            for index, element in enumerate(body.elements):
-                area, _ = elements.section(element.outer_diameter_m, element.inner_diameter_m)
-                q = element.material.density_kg_m3 * area * acceleration_m_s2
-                L = element.length_m
-                at = base + 4 * index + offset
-                load[[at, at + 1, at + 4, at + 5]] -= q * np.array([L / 2, L * L / 12, L / 2, -L * L / 12])
+            _beam_weight(load, body.elements, base + offset, acceleration_m_s2)
             for point in body.masses:
                 load[base + 4 * point.node + offset] -= point.mass_kg * acceleration_m_s2
         return load
@@ -496,19 +486,29 @@ class RotorModel:
 
     def total_mass_kg(self, rotating_only=True):
         """Mass of the rotor (shaft + disks), or of the whole model, kg."""
-        shaft = sum(
-            e.material.density_kg_m3 * elements.section(e.outer_diameter_m, e.inner_diameter_m)[0] * e.length_m
-            for e in self.spec.elements
-        )
-        total = shaft + sum(d.mass_kg for d in self.spec.disks)
+        total = _beam_mass_kg(self.spec.elements) + sum(d.mass_kg for d in self.spec.disks)
         if not rotating_only:
             total += sum(ab.cage_mass_kg + len(ab.actuators) * ab.stack_mass_kg for ab in self.spec.active_bearings)
             total += sum(c.stack.stack_mass_kg for c in self.spec.stack_connections)
             for body in self.spec.bodies:
-                total += body.mass_kg + sum(p.mass_kg for p in body.masses) + sum(
-                    e.material.density_kg_m3 * elements.section(e.outer_diameter_m, e.inner_diameter_m)[0] * e.length_m
-                    for e in body.elements)
+                total += body.mass_kg + sum(p.mass_kg for p in body.masses) + _beam_mass_kg(body.elements)
         return total
+
+
+def _beam_mass_kg(beam_elements):
+    return sum(e.material.density_kg_m3 * elements.section(e.outer_diameter_m, e.inner_diameter_m)[0] * e.length_m
+               for e in beam_elements)
+
+
+def _beam_weight(load, beam_elements, start, acceleration_m_s2):
+    """Subtract the consistent nodal weight of beam elements (4 DOF per node) from ``load`` from DOF ``start``
+    (the first node's displacement in the loaded direction)."""
+    for index, element in enumerate(beam_elements):
+        area, _ = elements.section(element.outer_diameter_m, element.inner_diameter_m)
+        q = element.material.density_kg_m3 * area * acceleration_m_s2
+        L = element.length_m
+        at = start + 4 * index
+        load[[at, at + 1, at + 4, at + 5]] -= q * np.array([L / 2, L * L / 12, L / 2, -L * L / 12])
 
 
 def load_spec(path):
