@@ -89,6 +89,8 @@ class SimSection:
     perturb_stiffness: float = 0.0
     perturb_damping: float = 0.0
     perturb_mass: float = 0.0
+    max_mode_hz: float = 0.0  # the plant's modes kept; 0: min(2500 Hz, 0.4 x rate_hz) (hil.plant.default_max_mode_hz)
+    truncated_modes: str = "auto"  # auto | static | coupled: the plant's reduction (hil.reduced)
 
     def __post_init__(self):
         if isinstance(self.unbalances, (list, tuple)):
@@ -114,6 +116,11 @@ class SimSection:
                       f"{where}.unbalances[{index}].{key} must be a finite number, got {value!r}")
             _rule(item["gmm"] >= 0, f"{where}.unbalances[{index}].gmm must be >= 0, got {item['gmm']!r}")
         _rule(self.residual_gmm >= 0, f"{where}.residual_gmm must be >= 0")
+        _rule(isinstance(self.max_mode_hz, (int, float)) and not isinstance(self.max_mode_hz, bool)
+              and math.isfinite(self.max_mode_hz) and self.max_mode_hz >= 0,
+              f"{where}.max_mode_hz must be >= 0 Hz (0: from the loop rate), got {self.max_mode_hz!r}")
+        _rule(self.truncated_modes in ("auto", "static", "coupled"),
+              f"{where}.truncated_modes must be auto, static or coupled, got {self.truncated_modes!r}")
 
 
 @dataclass(frozen=True)

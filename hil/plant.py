@@ -56,7 +56,7 @@ from dsp._checks import finite_number, positive_number, real_array, require
 from dsp.borrow import borrowed
 from hil.noise import gaussian_pair, seed_state
 from hil.layout import RigLayout
-from hil.reduced import NoModeBelow, Perturbation, ReducedModel
+from hil.reduced import TRUNCATED_MODES, NoModeBelow, Perturbation, ReducedModel
 from hil.rk4_stability import check_rk4_stable
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
 
@@ -175,6 +175,7 @@ class PlantConfig:
     rate_hz: float = 10_000.0
     max_mode_hz: float = 2500.0
     residual_unbalances: tuple = ()
+    truncated_modes: str = "auto"  # hil.reduced.TRUNCATED_MODES: auto | static | coupled
 
     def __post_init__(self):
         require(isinstance(self.rotor, RotorModel), "rotor must be a RotorModel")
@@ -182,6 +183,8 @@ class PlantConfig:
                 "[[connections]] of kind actuator)")
         positive_number(self.rate_hz, "rate_hz")
         positive_number(self.max_mode_hz, "max_mode_hz")
+        require(self.truncated_modes in TRUNCATED_MODES,
+                f"truncated_modes must be one of {', '.join(TRUNCATED_MODES)}, got {self.truncated_modes!r}")
         # RK4 is stable for an undamped mode while omega h < 2.8: keep a margin below that.
         require(self.max_mode_hz <= STABLE_MODE_FRACTION * self.rate_hz,
                 f"max_mode_hz must be <= {STABLE_MODE_FRACTION:g} x rate_hz = {STABLE_MODE_FRACTION * self.rate_hz:g} Hz "
@@ -233,7 +236,10 @@ PlantKernel.__doc__ = """Everything :func:`plant_step` reads, built once per run
 Modal model (m modes, r mechanical outputs, k = actuators + 2 inputs):
 ``modal_stiffness`` (m,) rad^2/s^2, ``modal_damping`` and ``modal_gyroscopic``
 (m, m), ``modal_input`` (m, k), ``modal_output`` (r, m), ``residual`` and
-``residual_rate`` (r, k) the static correction and its damping term;
+``residual_rate`` (r, k) the static correction and its damping term; with the
+truncated modes' coupling (:class:`hil.reduced.ReducedModel`, ``coupled``)
+``modal_input`` is (m, 3 k), the columns of [u, u', Omega u'], and
+``modal_output`` (r, 3 m), the columns of [eta, eta', Omega eta'];
 ``profile`` (2, p) [times s, speeds rad/s]. Per actuator: ``stacks``
 (actuators, len(STACK_FIELDS)), columns ``ST_*``: the amplifier's time
 constant and its decay at the step's start (1), over half and over a whole
@@ -301,7 +307,7 @@ class Plant:
         self.layout = RigLayout.from_spec(spec)
         actuators = spec.actuators
         try:
-            reduced = ReducedModel(rotor, config.max_mode_hz, config.perturb)
+            reduced = ReducedModel(rotor, config.max_mode_hz, config.perturb, config.truncated_modes)
         except NoModeBelow as error:
             raise ValueError(f"{error}, which a rate of at least {math.ceil(error.lowest_hz / STABLE_MODE_FRACTION):d} "
                              f"Hz can step (max_mode_hz <= {STABLE_MODE_FRACTION:g} x rate_hz)") from None
@@ -327,6 +333,10 @@ class Plant:
         self.modal_damping = reduced.modal_damping
         modal_stiffness = np.ascontiguousarray(values)
         modal_input, residual, residual_rate = reduced.reduce_inputs(inputs)
+        modal_output = reduced.modal_output
+        if reduced.coupled:  # the stage inputs become [u, u', Omega u'], the outputs read [eta, eta', Omega eta']
+            modal_input = np.hstack([modal_input, *reduced.reduce_input_rates(inputs)])
+            modal_output = np.hstack([modal_output, reduced.modal_output_rate, reduced.modal_output_rate_gyroscopic])
 
         noise = config.noise
         stacks_mechanics = [spec.stack_of(a.name) for a in actuators]
@@ -358,12 +368,12 @@ class Plant:
         damping_f = np.asfortranarray(self.modal_damping)
         gyroscopic_f = np.asfortranarray(reduced.modal_gyroscopic)
         input_f = np.asfortranarray(modal_input)
-        fused = np.zeros((held_speeds.shape[0], 2 * values.shape[0] + 3 * inputs.shape[1], 2 * values.shape[0]))
+        fused = np.zeros((held_speeds.shape[0], 2 * values.shape[0] + 3 * modal_input.shape[1], 2 * values.shape[0]))
         for entry, omega in enumerate(held_speeds):
             fused[entry] = fused_rk4(modal_stiffness, damping_f, gyroscopic_f, input_f, float(omega), period_s)
         self.kernel = PlantKernel(
             modal_stiffness=modal_stiffness, modal_damping=damping_f, modal_gyroscopic=gyroscopic_f, modal_input=input_f,
-            modal_output=np.asfortranarray(reduced.modal_output), residual=np.asfortranarray(residual),
+            modal_output=np.asfortranarray(modal_output), residual=np.asfortranarray(residual),
             residual_rate=np.asfortranarray(residual_rate),
             profile=profile,
             play_radii_v=np.ascontiguousarray(radii), play_weights_f=np.ascontiguousarray(weights),
@@ -468,6 +478,19 @@ def _inputs(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u):
         u[a] = command[a] + (voltage0[a] - command[a]) * stacks[a, lag] - stacks[a, ST_OFFSET]
     u[n] = omega * omega * cos_t + alpha * sin_t
     u[n + 1] = omega * omega * sin_t - alpha * cos_t
+
+
+@njit(cache=True, nogil=True)
+def _input_rates(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u, k):
+    """u[k:2k] = u' and u[2k:3k] = Omega u' at one instant, for the truncated modes' coupling (u[:k] as
+    :func:`_inputs` fills it): the amplifier lag's rate, and g_A', g_B' at a constant slope ``alpha``."""
+    n = stacks.shape[0]
+    for a in range(n):
+        u[k + a] = (command[a] - voltage0[a]) * stacks[a, lag] / stacks[a, ST_TAU]
+    u[k + n] = 3.0 * omega * alpha * cos_t - omega * omega * omega * sin_t
+    u[k + n + 1] = 3.0 * omega * alpha * sin_t + omega * omega * omega * cos_t
+    for j in range(k):
+        u[2 * k + j] = omega * u[k + j]
 
 
 @njit(cache=True, nogil=True)
@@ -642,6 +665,7 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     actuators = layout.actuators
     n = lam.shape[0]
     n_in = b.shape[1]
+    n_base = residual.shape[1]  # the inputs u; n_in = 3 n_base with the truncated modes' coupling
     h = period_s
     t0 = clock[0]
     theta0 = clock[1]
@@ -666,6 +690,11 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     cos1 = np.cos(theta1)
     sin1 = np.sin(theta1)
     _inputs(stacks, ST_LAG_FULL, held, voltage0, omega1, alpha, cos1, sin1, u)
+    if n_in > n_base:  # the truncated modes' coupling: the stage inputs carry u' and Omega u' too
+        _input_rates(stacks, ST_LAG_START, held, voltage0, omega0, alpha, cos0, sin0, u_start, n_base)
+        _input_rates(stacks, ST_LAG_HALF, held, voltage0, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u_half,
+                     n_base)
+        _input_rates(stacks, ST_LAG_FULL, held, voltage0, omega1, alpha, cos1, sin1, u, n_base)
 
     entry = _fused_entry(fused_speeds, omega0) if alpha == 0.0 else -1
     if entry >= 0:
@@ -704,7 +733,14 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
         value = eta[i]
         for r in range(outputs):
             frame[base + r] += c[r, i] * value
-    for k in range(n_in):
+    if c.shape[1] > n:  # the truncated modes' coupling: the outputs read eta' and Omega eta' too
+        eta_dot = modal[1]
+        for i in range(n):
+            value = eta_dot[i]
+            spun = omega1 * value
+            for r in range(outputs):
+                frame[base + r] += c[r, n + i] * value + c[r, 2 * n + i] * spun
+    for k in range(n_base):
         value = u[k]
         rate = u_dot[k]
         for r in range(outputs):

@@ -192,7 +192,8 @@ def plant_config(config, rotor):
             rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
             noise=SensorNoise() if sim.noise else SensorNoise.none(),
             perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
-            seed=sim.seed, rate_hz=config.loop.rate_hz, max_mode_hz=default_max_mode_hz(config.loop.rate_hz),
+            seed=sim.seed, rate_hz=config.loop.rate_hz,
+            max_mode_hz=sim.max_mode_hz or default_max_mode_hz(config.loop.rate_hz), truncated_modes=sim.truncated_modes,
         )
     except ValueError as error:
         raise ConfigError(f"[sim]: {error}") from None

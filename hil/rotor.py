@@ -190,10 +190,15 @@ class RotorModel:
         return self._dense(self._assembled.gyroscopic)
 
     @cached_property
+    def connection_damping(self):
+        """The bearings' and connections' damping (n_dof, n_dof), N s/m: the part of :attr:`D` that is not
+        proportional to M and K (a squeeze-film damper's, a mount's), which couples the undamped modes."""
+        return self._dense(self._assembled.bearing_damping)
+
+    @cached_property
     def D(self):
         """Damping matrix alpha M + beta K + bearing damping (n_dof, n_dof), N s/m."""
-        return (self.spec.alpha_per_s * self.M + self.spec.beta_s * self.K
-                + self._dense(self._assembled.bearing_damping))
+        return self.spec.alpha_per_s * self.M + self.spec.beta_s * self.K + self.connection_damping
 
     @cached_property
     def sparse(self):

@@ -45,11 +45,21 @@ def heavy_damper_rotor():
     return document, RotorModel(parse_spec(document))
 
 
+def test_the_coupled_reduction_refuses_a_damper_its_truncated_modes_cannot_follow():
+    """1e6 N s/m makes the truncated modes' coupled mass Mr = I - Phi' Dc R0 Dc Phi negative (hil.reduced):
+    the default reduction says so and names both ways out, rather than stepping a model it cannot trust."""
+    _, rotor = heavy_damper_rotor()
+    with pytest.raises(ValueError, match=r"too strongly for a quasi-static correction \(the coupled modal mass "
+                                         r"falls to -\d+\.?\d* of the modes' own, below 0\.5\): keep more modes .* or "
+                                         r"take truncated_modes = static"):
+        Plant(PlantConfig(rotor, noise=SensorNoise.none()))
+
+
 def test_a_pole_too_fast_for_the_step_is_refused_and_the_rate_it_names_steps_it():
     _, rotor = heavy_damper_rotor()
     speed = SpeedProfile.ramp(0.0, 8000.0, 5.0)
     with pytest.raises(UnstableStep) as caught:
-        Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none()))
+        Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none(), truncated_modes="static"))
     message = str(caught.value)
     found = re.search(r"a pole at (-\d+) rad/s \(real: overdamped\) at 0 rpm that one RK4 step at 10000 Hz cannot "
                       r"take \(it grows x(\d+) a step\): a loop rate of at least (\d+) Hz steps it", message)
@@ -60,11 +70,13 @@ def test_a_pole_too_fast_for_the_step_is_refused_and_the_rate_it_names_steps_it(
     assert -1.2e5 < pole < -1.0e5
     assert growth == pytest.approx(rk4_growth(pole / 10_000.0), rel=0.01)
     assert rate == pytest.approx(pole / REAL_BOUNDARY, rel=2e-3)
-    plant = Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none(), rate_hz=rate, max_mode_hz=2500.0))
+    plant = Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none(), rate_hz=rate, max_mode_hz=2500.0,
+                              truncated_modes="static"))
     frames = plant.run(np.zeros((int(rate * 0.5), len(rotor.actuator_names))))
     assert np.isfinite(frames).all()
     with pytest.raises(UnstableStep):
-        Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none(), rate_hz=0.97 * rate, max_mode_hz=2500.0))
+        Plant(PlantConfig(rotor, speed=speed, noise=SensorNoise.none(), rate_hz=0.97 * rate, max_mode_hz=2500.0,
+                          truncated_modes="static"))
 
 
 def test_rt_loop_refuses_it_in_one_line(tmp_path, capsys):
@@ -75,6 +87,10 @@ def test_rt_loop_refuses_it_in_one_line(tmp_path, capsys):
     spec.write_text(dump_toml(document))
     config = tmp_path / "rig.toml"
     config.write_text(f'[model]\nspec = "{spec}"\n')
+    assert main(["--config", str(config), "--pace", "fast", "--duration", "0.1", "--quiet"]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "too strongly for a quasi-static correction" in last and "Traceback" not in last
+    config.write_text(f'[model]\nspec = "{spec}"\n[sim]\ntruncated_modes = "static"\n')
     assert main(["--config", str(config), "--pace", "fast", "--duration", "0.1", "--quiet"]) == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert "cannot take" in last and "a loop rate of at least" in last and "Traceback" not in last
