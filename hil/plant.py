@@ -8,10 +8,13 @@ shapes Phi), with a static correction for the truncated ones::
     y = C Phi eta + C R0 B u(t) - C R1 B u'(t)
 
 with R0 = K^-1 - Phi Lambda^-1 Phi' the static flexibility of the truncated
-modes and R1 = K^-1 D K^-1 - (the same from the kept modes) its first-order
-damping term: without R1 the collocated stack readings, which are mostly
-quasi-static stack compliance, come out 4-13 % off near 350 Hz (the
-stiffness-proportional damping of the stiff truncated modes is i w beta).
+modes and R1 = R0 D R0 its first-order damping term: without R1 the
+collocated stack readings, which are mostly quasi-static stack compliance,
+come out 4-13 % off near 350 Hz (the stiffness-proportional damping of the
+stiff truncated modes is i w beta). Where the spec has connection damping
+(squeeze-film dampers, mounts) the reduction also couples the truncated
+modes to the kept ones through it and the gyroscopics (:mod:`hil.reduced`):
+the step then takes u' and Omega u' as inputs and the outputs read eta'.
 
 The gyroscopic term follows the speed, so a run-up is a linear
 parameter-varying system. Inputs ``u``: every stack voltage about its
@@ -269,8 +272,9 @@ PlantKernelState.__doc__ = """modal (2, modes) [eta, eta']; electric (actuators,
 speed (rad/s) ``damping_now`` was formed for (NaN: not yet), the angle the last step ended on unless it
 wrapped (NaN otherwise), its cosine and sine (the next step starts there: one sincos a tick saved)]; rng (2,) uint64; scratch the step
 overwrites, allocated once so that a tick allocates nothing: stages (6, modes) [k1, k2, k3, k4, eta and
-eta' of a stage], inputs (6, actuators + 2) [command held, voltage at the step's start, u at the
-step's start, middle and end, u' at its end],
+eta' of a stage], inputs (6, k or 3 k: the width of ``modal_input``) [command held, voltage at the step's
+start, u at the step's start, middle and end (with u' and Omega u' after it where the reduction couples),
+u' at its end],
 damping_now (modes, modes) column-major: modal damping + speed x modal gyroscopic, formed by the
 four-stage step whenever its speed changes (the fused step, at a held speed, needs none)."""
 

@@ -45,6 +45,53 @@ def test_settles_to_the_dynamic_stiffness_response_at_every_sensor(rotor, speed_
         assert abs(np.degrees(np.angle(measured / value))) <= 1.0, name
 
 
+@pytest.fixture(scope="module")
+def hp_rotor():
+    return load_spec(preset_path("hp_rotor"))
+
+
+def test_the_hp_rotor_plant_settles_to_the_full_model_at_its_stacks(hp_rotor):
+    """Variant (1), stacks in series with the front SFD, 1000 g mm at stage 8, 9500 rpm held (the fused step)
+    and the same speed within a ramp of 1e-6 rpm over 10 s (the four-stage step, with the slope's terms):
+    every sensor and both stacks' true elongation within 1 % and 1 deg of the full model's synchronous
+    response (the coupled reduction's claim; the static correction alone puts the stacks 3.4 % and 3.3 deg
+    off here), and the two steps within 1e-6 of each other (the ramp's angle runs 5e-8 rad ahead at 3 s)."""
+    unbalance = (Unbalance("stage8", 1000.0, 30.0),)
+    expected = dict(hp_rotor.unbalance_response("stage8", 1000.0, 30.0, 9500.0))
+    for actuator in hp_rotor.actuator_names:
+        expected[f"true_stack_{actuator}_m"] = 1000.0 * np.exp(1j * np.radians(30.0)) * hp_rotor.frf(
+            "unbalance:stage8", f"stack:{actuator}", [9500.0 / 60.0])[0]
+    measured = {}
+    for label, speed in (("held", SpeedProfile.constant(9500.0)), ("ramp", SpeedProfile.ramp(9500.0, 9500.000001, 10.0))):
+        plant = quiet_plant(hp_rotor, speed=speed, unbalances=unbalance)
+        assert plant.reduced.coupled  # auto: the spec has connection damping
+        frames = plant.run_constant(int(3.0 * RATE_HZ))[-10000:]
+        measured[label] = {name: phasor(frames[:, plant.channel(name)], frames[:, 0], 9500.0 / 60.0) for name in expected}
+    for name, value in expected.items():
+        held, ramp = measured["held"][name], measured["ramp"][name]
+        assert abs(held) == pytest.approx(abs(value), rel=0.01), name
+        assert abs(np.degrees(np.angle(held / value))) <= 1.0, name
+        assert abs(ramp - held) <= 1e-6 * abs(held), name
+
+
+def test_a_stack_voltage_drives_the_hp_rotor_plant_as_the_full_model(hp_rotor):
+    """A 150 Hz sine on F_y at 9000 rpm: its own stack and the other (the cross path, through the gyroscopics
+    only) respond as the full model's FRF from the sampled voltage, within 1 %, and in phase within the
+    amplifier's lag over the sample (5 kHz bandwidth: 1.7 deg at 150 Hz, 2 deg allowed)."""
+    plant = quiet_plant(hp_rotor, speed=SpeedProfile.constant(9000.0))
+    ticks = int(3.0 * RATE_HZ)
+    t = np.arange(ticks) / RATE_HZ
+    commands = np.tile(plant.offset_v, (ticks, 1))
+    commands[:, 0] += 100.0 * np.sin(2 * np.pi * 150.0 * t)
+    frames = plant.run(commands)[-10000:]
+    voltage = phasor(frames[:, plant.channel("voltage_F_y_v")] - plant.offset_v[0], frames[:, 0], 150.0)
+    for actuator in hp_rotor.actuator_names:
+        response = phasor(frames[:, plant.channel(f"true_stack_{actuator}_m")], frames[:, 0], 150.0) / voltage
+        model = hp_rotor.frf("voltage:F_y", f"stack:{actuator}", [150.0], 9000.0)[0]
+        assert abs(response) == pytest.approx(abs(model), rel=0.01), actuator
+        assert abs(np.degrees(np.angle(response / model))) <= 2.0, actuator
+
+
 def test_reduced_model_frfs_within_1_percent_up_to_400_hz(rotor):
     plant = quiet_plant(rotor)
     freq = np.arange(5.0, 401.0, 1.0)

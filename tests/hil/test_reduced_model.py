@@ -57,13 +57,16 @@ def band_responses(rotor, reduced, speed_rpm, inputs):
     return reduced.frf(inputs, freq, speed_rpm), np.array(exact)
 
 
-def test_reduced_frfs_with_static_correction_against_the_full_model(rotor, reduced):
+@pytest.mark.parametrize("truncated_modes, cross_limit", [("auto", 0.07), ("coupled", 0.01)])
+def test_reduced_frfs_with_static_correction_against_the_full_model(rotor, truncated_modes, cross_limit):
     """From a y force at ring 3 and from the 2H stack's voltage to every output, 5-400 Hz (the band
     tests/hil/test_plant.py states for the plant): the direct paths (the outputs that move at rest) within
-    1 % at rest and at 8000 rpm; the cross paths, zero at rest, within 7 % at 8000 rpm, where only the
-    gyroscopics couple y and z: the truncated modes' gyroscopic coupling is not in the static correction
-    (R1 is K^-1 D K^-1, without Omega G0), which moves the stack channels 4-6 % off near 235 Hz. The issue
-    asks 1 % there; not met by today's reduction (a speed-dependent R1 would move the IMS regression)."""
+    1 % at rest and at 8000 rpm; the cross paths, zero at rest, where only the gyroscopics couple y and z:
+    the IMS preset's default (auto: static here, its damping is proportional) leaves the truncated modes'
+    gyroscopic coupling out, which moves the stack channels 4-6 % off near 235 Hz (within 7 %); the
+    ``coupled`` reduction, an option for it, puts them within the 1 % asked (0.5 %)."""
+    reduced = ReducedModel(rotor, 2500.0, truncated_modes=truncated_modes)
+    assert reduced.coupled == (truncated_modes == "coupled")
     node = next(p.node for p in rotor.spec.unbalance_planes if p.name == "ring3")
     inputs = np.column_stack([rotor.input_vector(f"force:{node}:y").real, rotor.actuator_input("2H")])
     approx, exact = band_responses(rotor, reduced, 0.0, inputs)
@@ -76,7 +79,74 @@ def test_reduced_frfs_with_static_correction_against_the_full_model(rotor, reduc
         with np.errstate(divide="ignore", invalid="ignore"):  # 0 / 0 on the cross paths at rest, which the direct ones exclude
             error = np.abs(approx - exact) / np.maximum(np.abs(exact), 1e-3 * peak)
         assert error[:, direct].max() <= 0.01, speed_rpm
-    assert error[:, ~direct].max() <= 0.07
+    assert error[:, ~direct].max() <= cross_limit
+    if truncated_modes == "auto":
+        assert error[:, ~direct].max() > 0.02  # what the coupling is for
+
+
+def relative_path_error(approx, exact, floor=0.1):
+    """Worst |approx - exact| / |exact| over (points, outputs, inputs) where |exact| is at least ``floor`` x its
+    path's largest value (docs/rotor-model.md, "The plant's reduction"); paths zero throughout are skipped."""
+    peak = np.abs(exact).max(axis=0)
+    read = (np.abs(exact) >= floor * peak) & (peak > 0)
+    return float((np.abs(approx - exact)[read] / np.abs(exact)[read]).max())
+
+
+HP_VARIANTS = [("hp_rotor", 2500.0), ("hp_rotor_parallel", 2500.0), ("hp_rotor_suspension", 3000.0)]
+
+
+@pytest.mark.parametrize("name, max_mode_hz", HP_VARIANTS)
+def test_the_hp_variants_reduction_is_within_1_percent_of_the_full_model(name, max_mode_hz):
+    """Heavy, non-proportional squeeze-film damping: the default reduction couples the truncated modes
+    (auto), and every output's FRF from every stack's voltage (5-400 Hz, at rest and at the top speed) and the
+    synchronous response to a unbalance at stage 1, 6 and 10 (10-100 % of the top speed) lie within 1 % of
+    the dense solve of the full model wherever the response is at least 10 % of its path's largest. The
+    static correction alone misses the front stacks of variant (1) by more than 2 % (up to 64 % before R1
+    lost its cross terms)."""
+    rotor = load_spec(preset_path(name))
+    top_rpm = rotor.spec.limits.speed_max_rpm
+    voltages = np.column_stack([rotor.actuator_input(a) for a in rotor.actuator_names])
+    freq = np.arange(5.0, 401.0, 5.0)
+    for truncated_modes in ("auto", "static"):
+        reduced = ReducedModel(rotor, max_mode_hz, truncated_modes=truncated_modes)
+        assert reduced.coupled == (truncated_modes == "auto")
+        worst = 0.0
+        for speed_rpm in (0.0, top_rpm):
+            exact = np.array([reduced.outputs @ np.linalg.solve(rotor.dynamic_stiffness(speed_rpm, f), voltages)
+                              for f in freq])
+            worst = max(worst, relative_path_error(reduced.frf(voltages, freq, speed_rpm), exact))
+        approx, exact = [], []
+        for speed_rpm in np.linspace(0.1, 1.0, 10) * top_rpm:
+            forces = np.column_stack([rotor.unbalance_force(plane, 1.0, 0.0, speed_rpm)
+                                      for plane in ("stage1", "stage6", "stage10")])
+            exact.append(reduced.outputs @ np.linalg.solve(rotor.dynamic_stiffness(speed_rpm), forces))
+            parts = reduced.frf(np.hstack([forces.real, forces.imag]), [speed_rpm / 60.0], speed_rpm)[0]
+            approx.append(parts[:, :3] + 1j * parts[:, 3:])
+        worst = max(worst, relative_path_error(np.array(approx), np.array(exact)))
+        if truncated_modes == "auto":
+            assert worst <= 0.01, name
+        elif name == "hp_rotor":
+            assert worst > 0.02
+
+
+def test_the_coupled_coordinates_are_the_modes_of_the_reduced_mass():
+    """With the coupling, the kept coordinates diagonalise (Lambda, Mr): unit mass against
+    Mr = I - Phi' Dc R0 Dc Phi (formed here from the undamped modes and a dense K^-1), diagonal stiffness, and
+    they span the undamped modes' subspace."""
+    rotor = load_spec(preset_path("hp_rotor"))
+    plain = ReducedModel(rotor, 2500.0, truncated_modes="static")
+    coupled = ReducedModel(rotor, 2500.0)
+    phi, values = plain.shapes, plain.values
+    flexibility = np.linalg.inv(rotor.K) - phi @ np.diag(1.0 / values) @ phi.T
+    dc = rotor.connection_damping
+    mass = np.eye(plain.modes_kept) - phi.T @ dc @ flexibility @ dc @ phi
+    turn = np.linalg.lstsq(phi, coupled.shapes, rcond=None)[0]  # coupled = phi @ turn
+    np.testing.assert_allclose(phi @ turn, coupled.shapes, atol=1e-9 * np.abs(coupled.shapes).max())
+    np.testing.assert_allclose(turn.T @ mass @ turn, np.eye(plain.modes_kept), atol=1e-9)
+    np.testing.assert_allclose(turn.T @ np.diag(values) @ turn, np.diag(coupled.values), atol=1e-6 * values.max())
+    assert 0.95 < np.linalg.eigvalsh(mass).min() < 1.0  # a small correction here, but not none
+    with pytest.raises(ValueError, match="truncated_modes must be one of auto, static, coupled, got 'dynamic'"):
+        ReducedModel(rotor, 2500.0, truncated_modes="dynamic")
 
 
 def test_the_plant_steps_exactly_this_reduction(rotor):
@@ -93,6 +163,24 @@ def test_the_plant_steps_exactly_this_reduction(rotor):
     np.testing.assert_array_equal(kernel.modal_input, modal)
     np.testing.assert_array_equal(kernel.residual, residual)
     np.testing.assert_array_equal(kernel.residual_rate, residual_rate)
+
+
+def test_the_plant_steps_the_coupled_reduction_with_the_rates_beside():
+    """With the coupling the plant's stage inputs are [u, u', Omega u'] and its output columns [eta, eta',
+    Omega eta'] (hil.plant.PlantKernel): the reduced model's arrays side by side, nothing else."""
+    rotor = load_spec(preset_path("hp_rotor"))
+    plant = Plant(PlantConfig(rotor, speed=SpeedProfile.constant(9000.0)))
+    reduced = ReducedModel(rotor, plant.config.max_mode_hz)
+    assert reduced.coupled
+    kernel = plant.kernel
+    inputs = np.column_stack([rotor.actuator_input(a) for a in rotor.actuator_names] + [np.zeros(rotor.n_dof)] * 2)
+    modal, residual, residual_rate = reduced.reduce_inputs(inputs)
+    np.testing.assert_array_equal(kernel.modal_input, np.hstack([modal, *reduced.reduce_input_rates(inputs)]))
+    np.testing.assert_array_equal(kernel.modal_output, np.hstack(
+        [reduced.modal_output, reduced.modal_output_rate, reduced.modal_output_rate_gyroscopic]))
+    np.testing.assert_array_equal(kernel.residual, residual)
+    np.testing.assert_array_equal(kernel.residual_rate, residual_rate)
+    assert kernel.fused.shape[1] == 2 * reduced.modes_kept + 3 * 3 * inputs.shape[1]
 
 
 def test_a_limit_below_the_first_mode_is_refused_with_it(rotor):

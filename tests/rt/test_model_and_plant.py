@@ -128,3 +128,25 @@ def test_an_operating_point_that_is_not_the_safety_layers_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"actuator '2H' operates at offset_v 300 V, the model at 500 V"):
         build(RigConfig().replace("sim", spec=path).replace("model", spec="ims_testbench"))
     build(RigConfig().replace("model", spec=path).replace("safety", offset_v=300.0))  # equal: fine
+
+
+def test_the_plants_modes_and_reduction_are_run_settings():
+    """[sim] max_mode_hz (0: min(2500 Hz, 0.4 x rate)) and truncated_modes (auto | static | coupled) reach the
+    plant; a wrong value is refused naming the field and the rule."""
+    from hil.plant import Plant
+    from hil.rig import plant_config
+    from hil.rotor import load_spec
+
+    rotor = load_spec(preset_path("hp_rotor_suspension"))
+    default = plant_config(RigConfig(), rotor)
+    assert (default.max_mode_hz, default.truncated_modes) == (2500.0, "auto")
+    stated = plant_config(RigConfig().replace("sim", max_mode_hz=3000.0, truncated_modes="static"), rotor)
+    assert (stated.max_mode_hz, stated.truncated_modes) == (3000.0, "static")
+    plant = Plant(stated)
+    assert not plant.reduced.coupled and plant.mode_frequencies_hz.max() > 2500.0
+    with pytest.raises(ConfigError, match=r"\[sim\].max_mode_hz must be >= 0 Hz \(0: from the loop rate\), got -1"):
+        RigConfig().replace("sim", max_mode_hz=-1.0)
+    with pytest.raises(ConfigError, match=r"\[sim\].truncated_modes must be auto, static or coupled, got 'dynamic'"):
+        RigConfig().replace("sim", truncated_modes="dynamic")
+    with pytest.raises(ConfigError, match=r"\[sim\]: max_mode_hz must be <= 0.4 x rate_hz = 4000 Hz"):
+        plant_config(RigConfig().replace("sim", max_mode_hz=5000.0), rotor)
