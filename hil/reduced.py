@@ -15,11 +15,11 @@ first-order damping term (module docstring of :mod:`hil.plant`).
 
 **The truncated modes' coupling** (``truncated_modes="coupled"``). Proportional damping alpha M + beta K couples
 no two undamped modes; a squeeze-film damper's or a mount's damping Dc (and the gyroscopics Omega G0) does,
-and a stiff truncated mode (a damper ring on its stacks, a stack's own mass) that the kept motion drives
-through a damper is what a stack behind it reads: without the coupling the HP rotor's front stacks read an
-unbalance up to 64 % off (docs/rotor-model.md, "The plant's reduction"). With the truncated modes
-quasi-static (their inertia left out) and X = Dc + Omega G0, their displacement is
-R0 (B u - X Phi eta') - R1 B u', whose damping force acts back on the kept modes::
+and a stiff truncated mode (a stack's own mass on its contact and stack stiffness) that the kept motion
+drives through a damper is what a stack behind it reads: without the coupling the HP variants' stacks are
+up to 5 % off the full model in the band (docs/rotor-model.md, "Modal reduction": the reduction table).
+With the truncated modes quasi-static (their inertia left out) and X = Dc + Omega G0, their displacement
+is R0 (B u - X Phi eta') - R1 B u', whose damping force acts back on the kept modes::
 
     Mr eta'' + (Phi' D Phi + Omega Phi' G0 Phi) eta' + Lambda eta = Phi' B u - Phi' X R0 B u'
     y = C Phi eta - C R0 X Phi eta' + C R0 B u - C R1 B u'
@@ -28,8 +28,8 @@ with Mr = I - Phi' Dc R0 Dc Phi (the mass the coupling takes off; its gyroscopic
 Omega, is left out), re-diagonalised: the kept coordinates become the modes of (Lambda, Mr), so the plant
 steps the same form (unit mass, diagonal stiffness). ``"auto"`` (the default) couples where the model has
 connection damping, and keeps the plain static correction where its damping is proportional only (the IMS
-preset: its numbers stay those of its regression test; coupling its gyroscopics would move its cross paths
-by a few per cent at most, towards the full model).
+preset: its numbers stay those of its regression test; coupling its gyroscopics would take its gyroscopic
+cross paths from 6 % to 0.5 % off the full model, tests/hil/test_reduced_model.py).
 """
 
 from dataclasses import dataclass

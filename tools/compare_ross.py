@@ -90,7 +90,8 @@ def ross_model(case):
     support_nodes = {0: ELEMENTS + 1, ELEMENTS: ELEMENTS + 2}  # ROSS numbers extra nodes after the shaft's
     bearings = [rs.BearingElement(n=n, kxx=BEARING_N_PER_M, cxx=SUPPORTED_BEARING_NS_PER_M, n_link=link)
                 for n, link in support_nodes.items()]
-    bearings += [rs.BearingElement(n=link, kxx=SUPPORT_N_PER_M, cxx=SUPPORT_NS_PER_M) for link in support_nodes.values()]
+    bearings += [rs.BearingElement(n=link, kxx=SUPPORT_N_PER_M, cxx=SUPPORT_NS_PER_M)
+                 for link in support_nodes.values()]
     masses = [rs.PointMass(n=link, m=SUPPORT_MASS_KG) for link in support_nodes.values()]
     return rs.Rotor(shaft, [disk], bearings, point_mass_elements=masses)
 

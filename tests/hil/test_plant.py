@@ -62,11 +62,13 @@ def test_the_hp_rotor_plant_settles_to_the_full_model_at_its_stacks(hp_rotor):
         expected[f"true_stack_{actuator}_m"] = 1000.0 * np.exp(1j * np.radians(30.0)) * hp_rotor.frf(
             "unbalance:stage8", f"stack:{actuator}", [9500.0 / 60.0])[0]
     measured = {}
-    for label, speed in (("held", SpeedProfile.constant(9500.0)), ("ramp", SpeedProfile.ramp(9500.0, 9500.000001, 10.0))):
+    profiles = (("held", SpeedProfile.constant(9500.0)), ("ramp", SpeedProfile.ramp(9500.0, 9500.000001, 10.0)))
+    for label, speed in profiles:
         plant = quiet_plant(hp_rotor, speed=speed, unbalances=unbalance)
         assert plant.reduced.coupled  # auto: the spec has connection damping
         frames = plant.run_constant(int(3.0 * RATE_HZ))[-10000:]
-        measured[label] = {name: phasor(frames[:, plant.channel(name)], frames[:, 0], 9500.0 / 60.0) for name in expected}
+        measured[label] = {name: phasor(frames[:, plant.channel(name)], frames[:, 0], 9500.0 / 60.0)
+                           for name in expected}
     for name, value in expected.items():
         held, ramp = measured["held"][name], measured["ramp"][name]
         assert abs(held) == pytest.approx(abs(value), rel=0.01), name

@@ -86,7 +86,7 @@ def test_reduced_frfs_with_static_correction_against_the_full_model(rotor, trunc
 
 def relative_path_error(approx, exact, floor=0.1):
     """Worst |approx - exact| / |exact| over (points, outputs, inputs) where |exact| is at least ``floor`` x its
-    path's largest value (docs/rotor-model.md, "The plant's reduction"); paths zero throughout are skipped."""
+    path's largest value (docs/rotor-model.md, "Modal reduction"); paths zero throughout are skipped."""
     peak = np.abs(exact).max(axis=0)
     read = (np.abs(exact) >= floor * peak) & (peak > 0)
     return float((np.abs(approx - exact)[read] / np.abs(exact)[read]).max())
