@@ -2,9 +2,9 @@
 
 Usage: `python tools/bench_plant_step.py [--spec hp_rotor] [--rounds 7] [--ticks 50000]`
 
-One process builds the spec's plant twice (``truncated_modes`` ``auto``, which couples where the spec has
-connection damping, and ``static``), 9000 rpm held, 1000 g mm at the spec's first unbalance plane, noise on,
-and times ``Plant.run`` over ``--ticks`` ticks at the offset voltages, the two in alternation, per round.
+One process builds the spec's plant twice (truncated_modes auto, which couples where the spec has
+connection damping, and static), 9000 rpm held, 1000 g mm at the spec's first unbalance plane, noise on,
+and times Plant.run over --ticks ticks at the offset voltages, the two in alternation, per round.
 Prints the median per-tick cost of each and the median, min and max of the per-round ratio. Nothing is
 written.
 """

@@ -8,11 +8,11 @@ both:
     python -m venv /tmp/ross && /tmp/ross/bin/pip install ross-rotordynamics 'plotly<6' -e .
     /tmp/ross/bin/python tools/compare_ross.py
 
-Case ``grounded``: a 1 m x 50 mm steel shaft in 10 Timoshenko elements, a 20 kg disk at node 4, bearings
-of 1e7 N/m at nodes 0 and 10. Case ``supported``: the same rotor, each bearing (1e7 N/m, 500 N s/m) from
+Case grounded: a 1 m x 50 mm steel shaft in 10 Timoshenko elements, a 20 kg disk at node 4, bearings
+of 1e7 N/m at nodes 0 and 10. Case supported: the same rotor, each bearing (1e7 N/m, 500 N s/m) from
 the shaft to a 10 kg support mass, each support on 5e6 N/m and 2000 N s/m to ground: in rotorsense two
-``[[bodies]]`` of ``mass_kg`` and four ``[[connections]]``, in ROSS two ``PointMass`` elements, the shaft's
-bearings ``n_link``-ed to them and a bearing from each to ground. Prints the damped natural frequencies of
+[[bodies]] of mass_kg and four [[connections]], in ROSS two PointMass elements, the shaft's
+bearings n_link-ed to them and a bearing from each to ground. Prints the damped natural frequencies of
 both codes at 0 and 10000 rpm (and, for the damped case, the damping ratios) and exits 1 if any of the first
 six frequencies differ by more than 0.5 %. The output is recorded in docs/rotor-model.md.
 """
