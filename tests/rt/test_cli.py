@@ -165,8 +165,11 @@ def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
         handle.attrs["config"] = json.dumps(recording.config)
         handle.create_dataset("ticks", data=ticks).attrs["columns"] = recording.columns
     out, summary, lenient = tmp_path / "out.h5", tmp_path / "s.json", tmp_path / "lenient.toml"
-    # real time on a loaded test machine: overruns must not latch a second fault of their own
-    lenient.write_text("[safety]\nmax_consecutive_overruns = 1000000\n")
+    # real time on a loaded test machine: overruns, a starved replay thread (the link watchdog, 100 ms: beside
+    # three busy processes on 2 cores it latched once) and held samples (the stale-input watchdog) must not
+    # latch a second fault of their own; what is tested is the clear
+    lenient.write_text("[safety]\nmax_consecutive_overruns = 1000000\nwatchdog_ticks = 20000\n"
+                       "[driver]\nwatchdog_ms = 2000\ngive_up_s = 10\n")
     process = subprocess.Popen([sys.executable, "-m", "rt.cli", "--driver", "replay", "--recording", str(glitched),
                                 "--replay-pace", "original", "--quiet", "--record", str(out), "--summary-json",
                                 str(summary), "--config", str(lenient)], stdout=subprocess.PIPE,
