@@ -32,7 +32,7 @@ class SimDriver(Driver):
         try:
             self.plant = Plant(self.plant_config)
         except ValueError as error:
-            raise DriverInitError(f"sim: {error}") from None
+            raise DriverInitError(f"the plant: {error}") from None
         self.channels = tuple(self.plant.channels)
         self.actuators = self.plant.layout.n_actuators
         self._frame = self.plant.run(self.plant.offset_v[None, :])[0]  # the first frame, at t = one period

@@ -313,8 +313,9 @@ class Plant:
         try:
             reduced = ReducedModel(rotor, config.max_mode_hz, config.perturb, config.truncated_modes)
         except NoModeBelow as error:
-            raise ValueError(f"{error}, which a rate of at least {math.ceil(error.lowest_hz / STABLE_MODE_FRACTION):d} "
-                             f"Hz can step (max_mode_hz <= {STABLE_MODE_FRACTION:g} x rate_hz)") from None
+            raise ValueError(f"{error}: keep modes up to at least that (max_mode_hz, at most {STABLE_MODE_FRACTION:g} x "
+                             f"rate_hz: a rate of at least {math.ceil(error.lowest_hz / STABLE_MODE_FRACTION):d} Hz "
+                             "steps it)") from None
         self.reduced, self._rotor = reduced, rotor
         values = reduced.values
         self.mode_frequencies_hz = reduced.mode_frequencies_hz

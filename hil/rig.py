@@ -16,8 +16,8 @@ import numpy as np
 from dsp import fir
 from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm
 from hil.layout import RigLayout
-from hil.plant import (Perturbation, PlantConfig, SensorNoise, SpeedProfile, Unbalance, default_max_mode_hz,
-                       residual_unbalance)
+from hil.plant import (STABLE_MODE_FRACTION, Perturbation, PlantConfig, SensorNoise, SpeedProfile, Unbalance,
+                       default_max_mode_hz, residual_unbalance)
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.spec import read_spec
@@ -185,6 +185,11 @@ def plant_config(config, rotor):
         raise ConfigError(f"[sim]: the fastest speed, {fastest_rpm:g} rpm, turns at {fastest_rpm / 60.0:g} Hz, not "
                           f"below half the loop rate ({nyquist_hz:g} Hz): its 1X would alias; at "
                           f"{config.loop.rate_hz:g} Hz the speed must stay below {60.0 * nyquist_hz:g} rpm")
+    limit_hz = STABLE_MODE_FRACTION * config.loop.rate_hz
+    if sim.max_mode_hz > limit_hz:
+        raise ConfigError(f"[sim].max_mode_hz must be <= {STABLE_MODE_FRACTION:g} x [loop].rate_hz = {limit_hz:g} Hz "
+                          f"(the plant's RK4 step is unstable above), got {sim.max_mode_hz:g}: lower it or raise the "
+                          "rate")
     try:
         unbalances = tuple(Unbalance(u["plane"], u["gmm"], u["deg"]) for u in sim_test_unbalances(sim, rotor.spec)[0])
         residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()

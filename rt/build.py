@@ -382,5 +382,7 @@ def open_driver(config, rotor, layout):
     try:
         plant = plant_config(config, rotor) if name == "sim" else None
         return driver_class(name).from_config(config, layout, plant).open()
+    except ConfigError:
+        raise  # names its own section ([sim]): not the driver's to prefix
     except (DriverError, ValueError) as error:
         raise ConfigError(f"[driver] {name}: {error}") from None

@@ -1,9 +1,9 @@
 """How close the HIL plant's reduced model is to the full FE model, per rig: the FRF table of docs/rotor-model.md.
 
 Usage: `python tools/reduction_table.py [SPEC ...] [--max-mode-hz SPEC=HZ ...]`; prints one markdown row
-per spec and reduction (the plant's default, [sim] truncated_modes = "auto", and the other
-beside it). SPEC is a preset
-name or a TOML path (default: the three HP-rotor variants and the IMS preset).
+per spec and reduction (the plant's default, [sim] truncated_modes = "auto", and the other beside it).
+SPEC is a preset name or a rotor spec's TOML path (default: the three HP-rotor variants and the IMS
+preset).
 
 What is compared: :meth:`hil.reduced.ReducedModel.frf` (the model the plant steps; tests/hil/test_reduced_model.py
 holds the plant's kernel arrays to it) against dense solves of the full dynamic stiffness, at every output
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from hil.plant import default_max_mode_hz
+from hil.plant import STABLE_MODE_FRACTION, default_max_mode_hz
 from hil.presets import resolve_spec
 from hil.reduced import ReducedModel
 from hil.rotor import load_spec
@@ -30,6 +30,7 @@ DEFAULT_SPECS = ("hp_rotor", "hp_rotor_parallel", "hp_rotor_suspension", "ims_te
 BAND_HZ = np.arange(5.0, 401.0, 5.0)
 SPEED_FRACTIONS = np.linspace(0.1, 1.0, 40)
 FLOOR = 0.1  # of a path's largest value: where the relative error is read
+RATE_HZ = 10_000.0  # the loop rate the table is for (the default)
 
 
 def path_errors(reduced, full):
@@ -73,24 +74,29 @@ def main(argv=None):
     parser.add_argument("specs", nargs="*", metavar="SPEC", help=f"preset names or TOML paths (default: "
                                                                  f"{' '.join(DEFAULT_SPECS)})")
     parser.add_argument("--max-mode-hz", action="append", default=[], metavar="SPEC=HZ",
-                        help="the modes a spec's plant keeps (as [sim] max_mode_hz), default 2500 Hz (the "
-                             "default at 10 kHz); repeat per spec")
+                        help="the modes a spec's plant keeps (as [sim] max_mode_hz at 10 kHz: 0 or unset is "
+                             "2500 Hz, at most 4000 Hz); repeat per spec")
     args = parser.parse_args(argv)
     limits = {}
+    highest_hz = STABLE_MODE_FRACTION * RATE_HZ
     for item in args.max_mode_hz:
         name, _, value = item.partition("=")
         try:
             limits[name] = float(value)
         except ValueError:
             parser.error(f"--max-mode-hz wants SPEC=HZ, got {item!r}")
+        if not 0.0 <= limits[name] <= highest_hz:  # NaN fails too
+            parser.error(f"--max-mode-hz {item!r}: HZ must lie in 0..{highest_hz:g} (0: the default; above, the "
+                         f"plant's RK4 step at {RATE_HZ:g} Hz is unstable)")
     specs = args.specs or list(DEFAULT_SPECS)
     unknown = sorted(set(limits) - set(specs))
     if unknown:
         parser.error(f"--max-mode-hz names {unknown[0]!r}, which is not among the specs ({', '.join(specs)})")
     rotors = {}
-    for name in specs:  # every spec loads before the table starts
+    for name in specs:  # every spec loads, and reduces, before the table starts
         try:
             rotors[name] = load_spec(resolve_spec(name))
+            ReducedModel(rotors[name], limits.get(name) or default_max_mode_hz(RATE_HZ))
         except (OSError, ValueError) as error:
             print(f"reduction_table: {name}: {error}", file=sys.stderr)
             return 2
@@ -98,7 +104,7 @@ def main(argv=None):
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for name, rotor in rotors.items():
         top_rpm = rotor.spec.limits.speed_range_rpm(rotor.spec.adc)[1]
-        max_mode_hz = limits.get(name, default_max_mode_hz(10_000.0))
+        max_mode_hz = limits.get(name) or default_max_mode_hz(RATE_HZ)
         started = time.monotonic()
         default_coupled = ReducedModel(rotor, max_mode_hz).coupled
         for mode in ("auto", "static" if default_coupled else "coupled"):  # the default, and the other beside it

@@ -220,8 +220,18 @@ def test_a_rate_the_plant_cannot_step_names_the_lowest_that_can(capsys):
     first_mode_hz = np.sqrt(scipy.linalg.eigh(rotor.K, rotor.M, eigvals_only=True).min()) / (2 * np.pi)
     assert main(["--rate", "123", "--duration", "1", "--pace", "fast", "--quiet", "--speed-rpm", "3000"]) == 2
     err = capsys.readouterr().err
-    assert f"the rotor's first mode is at {first_mode_hz:.1f} Hz, which a rate of at least " \
-           f"{math.ceil(first_mode_hz / 0.4)} Hz can step" in err
+    assert f"the rotor's first mode is at {first_mode_hz:.1f} Hz: keep modes up to at least that (max_mode_hz, at " \
+           f"most 0.4 x rate_hz: a rate of at least {math.ceil(first_mode_hz / 0.4)} Hz steps it)" in err
+    assert "sim: sim:" not in err and "[driver] sim: the plant: " in err
+
+
+def test_a_max_mode_hz_above_what_the_rate_steps_is_refused_naming_both(capsys, tmp_path):
+    config = tmp_path / "rig.toml"
+    config.write_text("[sim]\nmax_mode_hz = 9000\n")
+    assert main(["--config", str(config), "--duration", "0.1", "--pace", "fast", "--quiet"]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == ("rt-loop: [sim].max_mode_hz must be <= 0.4 x [loop].rate_hz = 4000 Hz (the plant's RK4 step is "
+                    "unstable above), got 9000: lower it or raise the rate")
 
 
 def test_a_rate_too_low_for_the_derived_self_sensing_filter_is_refused_with_the_way_out(capsys):

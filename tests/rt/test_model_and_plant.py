@@ -148,5 +148,5 @@ def test_the_plants_modes_and_reduction_are_run_settings():
         RigConfig().replace("sim", max_mode_hz=-1.0)
     with pytest.raises(ConfigError, match=r"\[sim\].truncated_modes must be auto, static or coupled, got 'dynamic'"):
         RigConfig().replace("sim", truncated_modes="dynamic")
-    with pytest.raises(ConfigError, match=r"\[sim\]: max_mode_hz must be <= 0.4 x rate_hz = 4000 Hz"):
+    with pytest.raises(ConfigError, match=r"\[sim\].max_mode_hz must be <= 0.4 x \[loop\].rate_hz = 4000 Hz"):
         plant_config(RigConfig().replace("sim", max_mode_hz=5000.0), rotor)
