@@ -316,6 +316,12 @@ class Plant:
             raise ValueError(f"{error}: keep modes up to at least that (max_mode_hz, at most {STABLE_MODE_FRACTION:g} x "
                              f"rate_hz: a rate of at least {math.ceil(error.lowest_hz / STABLE_MODE_FRACTION):d} Hz "
                              "steps it)") from None
+        highest_hz = float(reduced.mode_frequencies_hz.max())
+        if highest_hz > STABLE_MODE_FRACTION * config.rate_hz:  # the coupled coordinates sit above their modes
+            raise ValueError(f"the coupled reduction of {spec.name!r} puts its highest kept mode at {highest_hz:.6g} Hz, "
+                             f"above {STABLE_MODE_FRACTION:g} x rate_hz = {STABLE_MODE_FRACTION * config.rate_hz:.6g} Hz "
+                             f"that the RK4 step takes: lower max_mode_hz (now {config.max_mode_hz:g} Hz) or raise "
+                             "the rate")
         self.reduced, self._rotor = reduced, rotor
         values = reduced.values
         self.mode_frequencies_hz = reduced.mode_frequencies_hz

@@ -24,9 +24,13 @@ is R0 (B u - X Phi eta') - R1 B u', whose damping force acts back on the kept mo
     Mr eta'' + (Phi' D Phi + Omega Phi' G0 Phi) eta' + Lambda eta = Phi' B u - Phi' X R0 B u'
     y = C Phi eta - C R0 X Phi eta' + C R0 B u - C R1 B u'
 
-with Mr = I - Phi' Dc R0 Dc Phi (the mass the coupling takes off; its gyroscopic part, second order in
-Omega, is left out), re-diagonalised: the kept coordinates become the modes of (Lambda, Mr), so the plant
-steps the same form (unit mass, diagonal stiffness). ``"auto"`` (the default) couples where the model has
+with Mr = I - Phi' Dc R0 Dc Phi (the mass the coupling takes off), re-diagonalised: the kept coordinates
+become the modes of (Lambda, Mr), so the plant steps the same form (unit mass, diagonal stiffness; the
+kept frequencies rise a little, 2496.77 to 2496.84 Hz at most on the HP rotor). Left out, so that Mr stays
+symmetric and independent of the speed: Mr's gyroscopic terms, Omega (Phi' Dc R0 G0 Phi + Phi' G0 R0 Dc Phi)
+(skew) and Omega^2 Phi' G0 R0 G0 Phi, the largest error left in the band at the top speed (with them the
+HP variants' 0.31 % and 0.61 % would be 0.08 % and 0.17 %); R1's gyroscopic term R0 Omega G0 R0 (smaller
+still); and X' = Omega' G0 during a ramp. ``"auto"`` (the default) couples where the model has
 connection damping, and keeps the plain static correction where its damping is proportional only (the IMS
 preset: its numbers stay those of its regression test; coupling its gyroscopics would take its gyroscopic
 cross paths from 6 % to 0.5 % off the full model, tests/hil/test_reduced_model.py).

@@ -52,10 +52,11 @@ def hp_rotor():
 
 def test_the_hp_rotor_plant_settles_to_the_full_model_at_its_stacks(hp_rotor):
     """Variant (1), stacks in series with the front SFD, 1000 g mm at stage 8, 9500 rpm held (the fused step)
-    and the same speed within a ramp of 1e-6 rpm over 10 s (the four-stage step, with the slope's terms):
-    every sensor and both stacks' true elongation within 1 % and 1 deg of the full model's synchronous
-    response (the coupled reduction's claim; the static correction alone puts the stacks 3.4 % and 3.3 deg
-    off here), and the two steps within 1e-6 of each other (the ramp's angle runs 5e-8 rad ahead at 3 s)."""
+    and the same speed within a ramp of 1e-6 rpm over 10 s (the four-stage step; its slope terms are
+    negligible here, the fast run-up below tests them): every sensor and both stacks' true elongation within
+    0.2 % and 0.2 deg of the full model's synchronous response (docs/rotor-model.md; measured 0.17 % and
+    0.03 deg; the static correction alone puts the stacks 3.4 % and 3.3 deg off here), and the two steps
+    within 1e-6 of each other (the ramp's angle runs 5e-8 rad ahead at 3 s)."""
     unbalance = (Unbalance("stage8", 1000.0, 30.0),)
     expected = dict(hp_rotor.unbalance_response("stage8", 1000.0, 30.0, 9500.0))
     for actuator in hp_rotor.actuator_names:
@@ -71,15 +72,78 @@ def test_the_hp_rotor_plant_settles_to_the_full_model_at_its_stacks(hp_rotor):
                            for name in expected}
     for name, value in expected.items():
         held, ramp = measured["held"][name], measured["ramp"][name]
-        assert abs(held) == pytest.approx(abs(value), rel=0.01), name
-        assert abs(np.degrees(np.angle(held / value))) <= 1.0, name
+        assert abs(held) == pytest.approx(abs(value), rel=0.002), name
+        assert abs(np.degrees(np.angle(held / value))) <= 0.2, name
         assert abs(ramp - held) <= 1e-6 * abs(held), name
+
+
+def crank_nicolson_full_model(rotor, plane, gmm, deg, start_rpm, end_rpm, duration_s, outputs, substeps=2):
+    """The full FE model (every DOF) driven by one unbalance through a linear ramp, by the trapezoidal rule on
+    its first-order form E x' = A(Omega(t)) x + f(t), ``substeps`` steps per 10 kHz tick: (ticks, outputs)
+    at the ends of the ticks. An independent reference for the plant: no modes, no reduction."""
+    import scipy.linalg
+
+    n = rotor.n_dof
+    pattern = rotor.unbalance_force(plane, gmm, deg, omega_rad_s=1.0)  # complex, per (rad/s)^2
+    omega0 = start_rpm * 2 * np.pi / 60
+    alpha = (end_rpm - start_rpm) * 2 * np.pi / 60 / duration_s
+
+    def force(t):  # Re(F e^(i theta) (Omega^2 - i Omega')): the rotating force with its Omega' term
+        omega, theta = omega0 + alpha * t, omega0 * t + 0.5 * alpha * t * t
+        return np.real(pattern * np.exp(1j * theta) * (omega * omega - 1j * alpha)), omega
+
+    def system(omega):
+        return np.block([[np.zeros((n, n)), np.eye(n)], [-rotor.K, -(rotor.D + omega * rotor.G0)]])
+
+    mass = scipy.linalg.block_diag(np.eye(n), rotor.M)
+    rows = np.vstack([rotor.output_row(name) for name in outputs])
+    dt = 1.0 / RATE_HZ / substeps
+    x, t = np.zeros(2 * n), 0.0
+    f0, omega = force(0.0)
+    a0 = system(omega)
+    out = []
+    for _ in range(int(round(duration_s * RATE_HZ))):
+        for _ in range(substeps):
+            f1, omega = force(t + dt)
+            a1 = system(omega)
+            rhs = (mass + 0.5 * dt * a0) @ x
+            rhs[n:] += 0.5 * dt * (f0 + f1)
+            x = np.linalg.solve(mass - 0.5 * dt * a1, rhs)
+            t, f0, a0 = t + dt, f1, a1
+        out.append(rows @ x[:n])
+    return np.array(out)
+
+
+def test_a_fast_hp_run_up_through_its_criticals_follows_the_full_model(hp_rotor):
+    """2000 -> 14500 rpm in 0.25 s (Omega' = 5236 rad/s^2, through three critical speeds), 1000 g mm at stage 6:
+    every output of the plant (the four-stage step with the slope's terms in u', g_A' = 3 Omega Omega' cos -
+    Omega^3 sin) against the full model stepped by the trapezoidal rule at 20 kHz, over the last three quarters
+    of the run (the start from rest rings down first): the coupled reduction within 0.2 % rms of each output's
+    rms (measured 0.02-0.06 %, part of it the reference's own step), the static correction alone over 0.5 %
+    at the stacks (1.1 %)."""
+    duration_s, ticks = 0.25, 2500
+    unbalance = (Unbalance("stage6", 1000.0, 40.0),)
+    errors = {}
+    for truncated_modes in ("auto", "static"):
+        plant = quiet_plant(hp_rotor, speed=SpeedProfile.ramp(2000.0, 14500.0, duration_s), unbalances=unbalance,
+                            truncated_modes=truncated_modes)
+        names = plant.reduced.output_names
+        base = plant.kernel.frame.sensors
+        frames = plant.run_constant(ticks)[:, base:base + len(names)]
+        if truncated_modes == "auto":
+            reference = crank_nicolson_full_model(hp_rotor, "stage6", 1000.0, 40.0, 2000.0, 14500.0, duration_s, names)
+        tail = slice(ticks // 4, None)
+        rms = np.sqrt(np.mean(reference[tail] ** 2, axis=0))
+        errors[truncated_modes] = np.sqrt(np.mean((frames[tail] - reference[tail]) ** 2, axis=0)) / rms
+    assert np.all(errors["auto"] <= 2e-3), dict(zip(names, errors["auto"]))
+    stacks = [i for i, name in enumerate(names) if name.startswith("stack:")]
+    assert np.all(errors["static"][stacks] > 5e-3), dict(zip(names, errors["static"]))
 
 
 def test_a_stack_voltage_drives_the_hp_rotor_plant_as_the_full_model(hp_rotor):
     """A 150 Hz sine on F_y at 9000 rpm: its own stack and the other (the cross path, through the gyroscopics
-    only) respond as the full model's FRF from the sampled voltage, within 1 %, and in phase within the
-    amplifier's lag over the sample (5 kHz bandwidth: 1.7 deg at 150 Hz, 2 deg allowed)."""
+    only) respond as the full model's FRF from the sampled voltage, within 0.2 % (measured 0.04 % and 0.09 %),
+    and in phase within the amplifier's lag (5 kHz bandwidth: 1.7 deg at 150 Hz; measured 0.8 and 1.2 deg)."""
     plant = quiet_plant(hp_rotor, speed=SpeedProfile.constant(9000.0))
     ticks = int(3.0 * RATE_HZ)
     t = np.arange(ticks) / RATE_HZ
@@ -90,8 +154,18 @@ def test_a_stack_voltage_drives_the_hp_rotor_plant_as_the_full_model(hp_rotor):
     for actuator in hp_rotor.actuator_names:
         response = phasor(frames[:, plant.channel(f"true_stack_{actuator}_m")], frames[:, 0], 150.0) / voltage
         model = hp_rotor.frf("voltage:F_y", f"stack:{actuator}", [150.0], 9000.0)[0]
-        assert abs(response) == pytest.approx(abs(model), rel=0.01), actuator
-        assert abs(np.degrees(np.angle(response / model))) <= 2.0, actuator
+        assert abs(response) == pytest.approx(abs(model), rel=0.002), actuator
+        assert abs(np.degrees(np.angle(response / model))) <= 1.7, actuator
+
+
+def test_a_coupled_mode_pushed_past_what_the_step_takes_is_refused(hp_rotor):
+    """The coupled coordinates' frequencies sit a little above their undamped modes' (Mr < I): the HP rotor's
+    2496.77 Hz mode moves to 2496.84 Hz, so a rate whose 0.4 x lies between them takes the undamped mode (the
+    config's check passes) but not the coupled one."""
+    with pytest.raises(ValueError, match=r"puts its highest kept mode at 2496\.8\d* Hz, above 0\.4 x rate_hz = "
+                                         r"2496\.8 Hz that the RK4 step takes: lower max_mode_hz"):
+        Plant(PlantConfig(hp_rotor, max_mode_hz=2496.8, rate_hz=2496.8 / 0.4))
+    assert Plant(PlantConfig(hp_rotor, max_mode_hz=2496.8, rate_hz=2496.9 / 0.4)).modes_kept == 32
 
 
 def test_reduced_model_frfs_within_1_percent_up_to_400_hz(rotor):

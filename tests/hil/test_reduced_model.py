@@ -57,14 +57,14 @@ def band_responses(rotor, reduced, speed_rpm, inputs):
     return reduced.frf(inputs, freq, speed_rpm), np.array(exact)
 
 
-@pytest.mark.parametrize("truncated_modes, cross_limit", [("auto", 0.07), ("coupled", 0.01)])
+@pytest.mark.parametrize("truncated_modes, cross_limit", [("auto", 0.07), ("coupled", 0.0055)])
 def test_reduced_frfs_with_static_correction_against_the_full_model(rotor, truncated_modes, cross_limit):
     """From a y force at ring 3 and from the 2H stack's voltage to every output, 5-400 Hz (the band
     tests/hil/test_plant.py states for the plant): the direct paths (the outputs that move at rest) within
     1 % at rest and at 8000 rpm; the cross paths, zero at rest, where only the gyroscopics couple y and z:
     the IMS preset's default (auto: static here, its damping is proportional) leaves the truncated modes'
     gyroscopic coupling out, which moves the stack channels 4-6 % off near 235 Hz (within 7 %); the
-    ``coupled`` reduction, an option for it, puts them within the 1 % asked (0.5 %)."""
+    ``coupled`` reduction, an option for it, puts them within the 1 % asked (0.51 %, 0.5 % in the docs)."""
     reduced = ReducedModel(rotor, 2500.0, truncated_modes=truncated_modes)
     assert reduced.coupled == (truncated_modes == "coupled")
     node = next(p.node for p in rotor.spec.unbalance_planes if p.name == "ring3")
