@@ -23,12 +23,24 @@ PARAMETERS = {
     "disk_mass": [("disks", "*", "mass_kg")],
     "disk_inertia": [("disks", "*", "polar_inertia_kgm2"), ("disks", "*", "transverse_inertia_kgm2")],
     "bearing_stiffness": [("bearings", "*", key) for key in ("kyy", "kzz", "kyz", "kzy")],
-    "stack_stiffness": [("active_bearings", "*", "stack_stiffness_n_per_m")],
+    # every piezo stack's: an active bearing's and an actuator connection's
+    "stack_stiffness": [("active_bearings", "*", "stack_stiffness_n_per_m"),
+                        ("connections", "*", "stack_stiffness_n_per_m")],
     "disc_spring_stiffness": [("active_bearings", "*", "disc_spring_stiffness_n_per_m")],
     "ball_bearing_stiffness": [("active_bearings", "*", "ball_bearing_stiffness_n_per_m")],
     "youngs_modulus": [("materials", "*", "youngs_modulus_pa")],
     "damping_alpha": [("damping", "alpha_per_s")],
     "damping_beta": [("damping", "beta_s")],
+    # [[connections]] (docs/rotor-model.md, "Bodies and connections"): a spring-damper's or bearing's
+    # coefficients, a strut's stiffness, an SFD's centring spring; the damping of each, an SFD's given or
+    # (through the oil's viscosity, to which short-bearing theory makes it proportional) from its geometry
+    "connection_stiffness": [("connections", "*", key) for key in
+                             ("kyy", "kzz", "kyz", "kzy", "stiffness_n_per_m", "centring_stiffness_n_per_m")],
+    "connection_damping": [("connections", "*", key) for key in
+                           ("cyy", "czz", "cyz", "czy", "damping_n_s_per_m", "viscosity_pa_s")],
+    "contact_stiffness": [("active_bearings", "*", "contact_stiffness_n_per_m"),
+                          ("connections", "*", "contact_stiffness_n_per_m")],
+    "body_mass": [("bodies", "*", "mass_kg"), ("bodies", "*", "masses", "*", "mass_kg")],
 }
 
 
