@@ -1,6 +1,6 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
-    rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates rings|nodes]
+    rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
             [--sensors virtual|true] [--closed-loop] [--two-unbalances] [--json] [--plot residual.png]
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
@@ -24,7 +24,7 @@ from hil.rig import model_rotor
 from dsp.pipes import quiet_on_closed_pipe
 
 
-def diagnose(case_path, reference_path, method="wls", candidates="rings", sensors="virtual", revolutions=16,
+def diagnose(case_path, reference_path, method="wls", candidates="planes", sensors="virtual", revolutions=16,
              max_spread_rpm=10.0, closed_loop=False, two_unbalances=False):
     """The diagnosis result dict of two recordings (see :func:`diag.pipeline.diagnose_points`)."""
     case, dropped, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
@@ -71,8 +71,9 @@ def main(argv=None):
                    help="recording of the same speeds without it, or a reference saved by rt-loop --save-reference")
     p.add_argument("--method", choices=("ls", "wls"), default="wls",
                    help="least squares, or Huber-weighted least squares by IRLS (default)")
-    p.add_argument("--candidates", choices=("rings", "nodes"), default="rings",
-                   help="the spec's unbalance planes (default) or every shaft node")
+    p.add_argument("--candidates", choices=("planes", "nodes", "rings"), default="planes",
+                   help="the spec's unbalance planes (default) or every shaft node; rings: planes, as earlier "
+                        "versions named them")
     p.add_argument("--sensors", choices=("virtual", "true"), default="virtual",
                    help="self-sensed displacement (default) or the true stack elongation")
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")

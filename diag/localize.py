@@ -74,17 +74,20 @@ class PairLocalisation:
         return _margin([e.relative_residual for e in self.estimates])
 
 
-def candidates(rotor, kind="rings"):
-    """(names, nodes): the spec's unbalance planes, or every shaft node."""
-    require(kind in ("rings", "nodes"), f"candidates must be rings or nodes, got {kind!r}")
-    if kind == "rings":
+CANDIDATE_KINDS = ("planes", "nodes")  # and "rings": earlier versions' name for "planes", still read
+
+
+def candidates(rotor, kind="planes"):
+    """(names, nodes): the spec's unbalance planes (``"planes"``; ``"rings"`` reads as it), or every shaft node."""
+    require(kind in CANDIDATE_KINDS + ("rings",), f"candidates must be planes or nodes, got {kind!r}")
+    if kind in ("planes", "rings"):
         planes = rotor.spec.unbalance_planes
         require(len(planes) >= 1, "the spec defines no unbalance planes; use candidates='nodes'")
         return tuple(p.name for p in planes), tuple(p.node for p in planes)
     return tuple(f"node:{n}" for n in range(rotor.shaft_nodes)), tuple(range(rotor.shaft_nodes))
 
 
-def localise(rotor, y, speeds_rpm, sensors, kind="rings", method="ls", influence_cache=None, tolerance=1e-4,
+def localise(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", influence_cache=None, tolerance=1e-4,
              max_iterations=50):
     """Estimate the unbalance at every candidate and rank them by relative residual.
 
@@ -109,7 +112,7 @@ def localise(rotor, y, speeds_rpm, sensors, kind="rings", method="ls", influence
     return Localisation(tuple(results), names)
 
 
-def localise_pairs(rotor, y, speeds_rpm, sensors, kind="rings", method="ls", influence_cache=None,
+def localise_pairs(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", influence_cache=None,
                    separability=SEPARABILITY, tolerance=1e-4, max_iterations=50):
     """Two simultaneous unbalances: the joint estimate at every separable pair of candidates.
 

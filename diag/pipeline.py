@@ -23,7 +23,7 @@ def stack_sensors(rotor):
     return tuple(f"stack:{a}" for a in rotor.actuator_names)
 
 
-def diagnose_points(rotor, case, reference, method="wls", candidates="rings", closed_loop=False,
+def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
                     two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
 

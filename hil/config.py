@@ -200,7 +200,7 @@ class DiagnosisSection:
     period_s: float = 0.25
     reference: str = ""
     method: str = "wls"  # ls | wls
-    candidates: str = "rings"  # rings | nodes
+    candidates: str = "planes"  # planes | nodes ("rings", earlier versions' name for planes, reads as it)
     sensors: str = "virtual"  # virtual | true
     closed_loop: str = "auto"  # auto | on | off
     two_unbalances: bool = False
@@ -210,11 +210,15 @@ class DiagnosisSection:
     min_windows: int = 3
     threshold: float = 1.0  # eq. 6.1 relative deviation that makes an event
 
+    def __post_init__(self):
+        if self.candidates == "rings":  # earlier configs' (and recordings') name for the spec's planes
+            object.__setattr__(self, "candidates", "planes")
+
     def check(self, where):
         _rule(self.revolutions >= 1, f"{where}.revolutions must be >= 1, got {self.revolutions}")
         _rule(0.01 <= self.period_s <= 10, f"{where}.period_s must lie in [0.01, 10], got {self.period_s:g}")
         _rule(self.method in ("ls", "wls"), f"{where}.method must be ls or wls, got {self.method!r}")
-        _rule(self.candidates in ("rings", "nodes"), f"{where}.candidates must be rings or nodes, got {self.candidates!r}")
+        _rule(self.candidates in ("planes", "nodes"), f"{where}.candidates must be planes or nodes, got {self.candidates!r}")
         _rule(self.sensors in ("virtual", "true"), f"{where}.sensors must be virtual or true, got {self.sensors!r}")
         _rule(self.closed_loop in ("auto", "on", "off"),
               f"{where}.closed_loop must be auto, on or off, got {self.closed_loop!r}")

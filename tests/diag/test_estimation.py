@@ -165,3 +165,20 @@ def test_pairs_refuse_what_they_cannot_estimate(rotor):
         localise_pairs(rotor, y, SPEEDS, STACKS, separability=1.5)
     with pytest.raises(ValueError, match="inseparable"):
         localise_pairs(rotor, y, SPEEDS, STACKS, separability=1e-6)
+
+
+def test_candidates_are_the_specs_planes_under_either_name(rotor):
+    """``planes`` (the name now) and ``rings`` (earlier versions', still read, in a config too) give the same
+    candidates: the spec's unbalance planes; anything else is refused naming both accepted kinds."""
+    from diag.localize import candidates
+    from hil.config import ConfigError, RigConfig
+
+    planes = tuple(p.name for p in rotor.spec.unbalance_planes)
+    assert candidates(rotor, "planes")[0] == candidates(rotor, "rings")[0] == candidates(rotor)[0] == planes
+    y = table_6_2_observations(rotor, "ring3")
+    assert localise(rotor, y, SPEEDS, STACKS, kind="rings").location == localise(rotor, y, SPEEDS, STACKS).location
+    with pytest.raises(ValueError, match="candidates must be planes or nodes, got 'discs'"):
+        candidates(rotor, "discs")
+    assert RigConfig().replace("diagnosis", candidates="rings").diagnosis.candidates == "planes"
+    with pytest.raises(ConfigError, match=r"\[diagnosis\].candidates must be planes or nodes, got 'discs'"):
+        RigConfig().replace("diagnosis", candidates="discs")
