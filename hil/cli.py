@@ -24,7 +24,7 @@ from hil.outputs import OutputError, check_plot_output
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.config import dump_toml
-from hil.spec import SpecError, parse_spec, read_document, read_spec
+from hil.spec import SpecError, entry_origin, parse_spec, read_document_origins, read_spec
 from hil.spec_parameters import PARAMETERS, SpecParameterError, scale_spec_document
 from dsp.pipes import quiet_on_closed_pipe
 
@@ -97,13 +97,16 @@ def _load(name, factors=None, write_to=None):
         raise SpecError(str(error).strip('"')) from None
     if not factors and write_to is None:
         return RotorModel(read_spec(path))
-    document = read_document(path)  # its include resolved: --write-spec writes the whole description
+    document, origins = read_document_origins(path)  # its include resolved: --write-spec writes the whole description
     try:
         document = scale_spec_document(document, factors or {})
     except SpecParameterError as error:
         raise SpecError(f"--scale {error}") from None
     scaled = ", ".join(f"{n} x{f:g}" for n, f in (factors or {}).items())
-    spec = parse_spec(document, f"{path}" + (f" ({scaled})" if scaled else ""))
+    try:
+        spec = parse_spec(document, f"{path}" + (f" ({scaled})" if scaled else ""))
+    except SpecError as error:
+        raise SpecError(f"{path}: {error}{entry_origin(str(error), origins, Path(path).name)}") from None
     if write_to is not None:
         header = f"written by rt-model from {path}" + (f", scaled: {scaled}" if scaled else "")
         try:

@@ -1024,7 +1024,7 @@ def parse_spec(data, source="<spec>"):
     )
 
 
-def read_document(path, _including=()):
+def read_document(path):
     """The TOML document of a spec file with its ``include`` resolved (SpecError naming the file on a problem).
 
     ``include = ["NAME", ...]``: spec files (a path relative to this file's folder, or a shipped preset's name)
@@ -1032,6 +1032,12 @@ def read_document(path, _including=()):
     files' entries then this file's, in order; a table (``[limits]``, ``[materials]``, ...) may be defined in
     one of them only. A family of rigs shares one description this way (the hp_rotor presets).
     """
+    return read_document_origins(path)[0]
+
+
+def read_document_origins(path, _including=()):
+    """(:func:`read_document`'s document, where each section came from: a file's name per table, (file,
+    index in that file) per entry of an array of tables), for messages that name an entry by its file."""
     from hil.presets import resolve_spec
 
     path = Path(path)
@@ -1055,36 +1061,59 @@ def read_document(path, _including=()):
             included = candidate if candidate.exists() else resolve_spec(name)
         except FileNotFoundError as error:
             raise SpecError(f"{path}: include {name!r}: {str(error).strip(chr(34))}") from None
-        document = read_document(included, _including + (path.resolve(),))
-        _merge(merged, origin, document, document.pop(_ORIGIN))
-    _merge(merged, origin, data, {key: path.name for key in data})
-    if _including:
-        merged[_ORIGIN] = origin  # the includer's merge names the file each table came from
-    return merged
+        _merge(merged, origin, *read_document_origins(included, _including + (path.resolve(),)))
+    _merge(merged, origin, data, _own_origins(data, path.name))
+    return merged, origin
 
 
-_ORIGIN = "\0origin"  # a key no TOML table has: where read_document hands an included file's origins up
+def _own_origins(data, file_name):
+    """Where each of a file's sections came from: the file's name for a table, (file, index) per array entry."""
+    return {key: [(file_name, index) for index in range(len(value))] if _is_array(value) else file_name
+            for key, value in data.items()}
+
+
+def _is_array(value):
+    return isinstance(value, list) and all(isinstance(item, dict) for item in value)
 
 
 def _merge(merged, origin, data, where):
-    """Put ``data``'s sections into ``merged`` (``where``: the file each came from): arrays of tables appended,
-    a table defined twice refused naming both files."""
+    """Put ``data``'s sections into ``merged`` (``where``: the file each came from, per entry for an array of
+    tables): arrays of tables appended, a table defined twice refused naming both files."""
     for key, value in data.items():
         if key not in merged:
             merged[key], origin[key] = value, where[key]
         elif isinstance(value, list) and isinstance(merged[key], list):
             merged[key] = merged[key] + value
+            origin[key] = list(origin[key]) + list(where[key])
         else:
-            raise SpecError(f"{where[key]}: {key} is defined in {origin[key]} already (an included file's table is "
+            first = origin[key] if isinstance(origin[key], str) else origin[key][0][0]
+            here = where[key] if isinstance(where[key], str) else where[key][0][0]
+            raise SpecError(f"{here}: {key} is defined in {first} already (an included file's table is "
                             "not overridden; arrays of tables add up)")
+
+
+_ENTRY = re.compile(r"\b([a-z_]+)\[(\d+)\]")
+
+
+def entry_origin(message, origins, file_name):
+    """`` (connections[3] is hp_rotor_base.toml's connections[1])`` for the first array entry ``message`` names,
+    unless it is ``file_name``'s own entry of that index (a file without include); "" otherwise."""
+    found = _ENTRY.search(message)
+    if not found or found.group(1) not in origins or isinstance(origins[found.group(1)], str):
+        return ""
+    entries, index = origins[found.group(1)], int(found.group(2))
+    if index >= len(entries) or entries[index] == (file_name, index):
+        return ""
+    source, own = entries[index]
+    return f" ({found.group(0)} is {source}'s {found.group(1)}[{own}])"
 
 
 def read_spec(path):
     """Read and validate a TOML spec file (its ``include`` resolved, :func:`read_document`); SpecError names the
     file on any problem."""
     path = Path(path)
-    data = read_document(path)
+    data, origins = read_document_origins(path)
     try:
         return parse_spec(data, source=path)
     except SpecError as error:
-        raise SpecError(f"{path}: {error}") from None
+        raise SpecError(f"{path}: {error}{entry_origin(str(error), origins, path.name)}") from None

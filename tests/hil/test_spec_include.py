@@ -55,3 +55,25 @@ def test_bad_includes_are_named(tmp_path, files, message):
     with pytest.raises(SpecError) as caught:
         read_spec(tmp_path / "rig.toml")
     assert message in str(caught.value)
+
+
+def test_an_error_in_an_included_entry_names_its_file_and_own_index(tmp_path):
+    """The merged arrays are the included files' entries then the file's own: an error's index is the merged
+    one (what parse_spec sees), so the message adds which file's entry that is, through a nested include too."""
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "mid.toml").write_text('include = ["base.toml"]\n[[bearings]]\nname = "mid"\nnode = 2\nkyy = -1.0\n'
+                                       'kzz = 1e7\n')
+    (tmp_path / "rig.toml").write_text('include = ["mid.toml"]\n[[bearings]]\nname = "right"\nnode = 4\nkyy = 2e7\n'
+                                       'kzz = 2e7\n')
+    with pytest.raises(SpecError, match=r"rig.toml: bearings\[1\].kyy must be >= 0, got -1 \(bearings\[1\] is "
+                                        r"mid.toml's bearings\[0\]\)"):
+        read_spec(tmp_path / "rig.toml")
+    (tmp_path / "mid.toml").write_text('include = ["base.toml"]\n')
+    (tmp_path / "rig.toml").write_text('include = ["mid.toml"]\n[[bearings]]\nname = "right"\nnode = 40\nkyy = 2e7\n'
+                                       'kzz = 2e7\n')
+    with pytest.raises(SpecError, match=r"bearings\[1\]\.node .* \(bearings\[1\] is rig.toml's bearings\[0\]\)"):
+        read_spec(tmp_path / "rig.toml")
+    (tmp_path / "plain.toml").write_text(BASE.replace("kyy = 1e7", "kyy = -1e7"))
+    with pytest.raises(SpecError) as caught:  # no include: the index is the file's own, nothing to add
+        read_spec(tmp_path / "plain.toml")
+    assert "bearings[0].kyy" in str(caught.value) and " is " not in str(caught.value).split("got")[-1]
