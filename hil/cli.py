@@ -106,7 +106,7 @@ def _load(name, factors=None, write_to=None):
     try:
         spec = parse_spec(document, f"{path}" + (f" ({scaled})" if scaled else ""))
     except SpecError as error:
-        raise SpecError(f"{path}: {error}{entry_origin(str(error), origins, Path(path).name)}") from None
+        raise SpecError(f"{path}: {error}{entry_origin(str(error), origins, path)}") from None
     if write_to is not None:
         header = f"written by rt-model from {path}" + (f", scaled: {scaled}" if scaled else "")
         try:

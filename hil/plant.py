@@ -313,9 +313,10 @@ class Plant:
         try:
             reduced = ReducedModel(rotor, config.max_mode_hz, config.perturb, config.truncated_modes)
         except NoModeBelow as error:
-            raise ValueError(f"{error}: keep modes up to at least that (max_mode_hz, at most {STABLE_MODE_FRACTION:g} x "
-                             f"rate_hz: a rate of at least {math.ceil(error.lowest_hz / STABLE_MODE_FRACTION):d} Hz "
-                             "steps it)") from None
+            above_hz = math.ceil(error.lowest_hz * 10.0) / 10.0  # printed rounded up, so that it works as given
+            raise ValueError(f"{error}, which a rate of at least {math.ceil(above_hz / STABLE_MODE_FRACTION):d} Hz "
+                             f"can step with max_mode_hz >= {above_hz:.1f} Hz (max_mode_hz <= "
+                             f"{STABLE_MODE_FRACTION:g} x rate_hz)") from None
         highest_hz = float(reduced.mode_frequencies_hz.max())
         if highest_hz > STABLE_MODE_FRACTION * config.rate_hz:  # the coupled coordinates sit above their modes
             raise ValueError(f"the coupled reduction of {spec.name!r} puts its highest kept mode at {highest_hz:.6g} Hz, "

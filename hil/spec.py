@@ -1062,50 +1062,61 @@ def read_document_origins(path, _including=()):
         except FileNotFoundError as error:
             raise SpecError(f"{path}: include {name!r}: {str(error).strip(chr(34))}") from None
         _merge(merged, origin, *read_document_origins(included, _including + (path.resolve(),)))
-    _merge(merged, origin, data, _own_origins(data, path.name))
+    _merge(merged, origin, data, _own_origins(data, path))
     return merged, origin
 
 
-def _own_origins(data, file_name):
-    """Where each of a file's sections came from: the file's name for a table, (file, index) per array entry."""
-    return {key: [(file_name, index) for index in range(len(value))] if _is_array(value) else file_name
+@dataclass(frozen=True)
+class _Origin:
+    """Where a section of a merged spec document came from: the file that defined it first (``file``, a
+    resolved path) and, for an array, the (file, index in that file) of every entry (``entries``)."""
+
+    file: Path
+    entries: tuple = None
+
+
+def _own_origins(data, path):
+    """Each of a file's sections' :class:`_Origin`: the file, and per entry of an array, (file, index)."""
+    path = path.resolve()
+    return {key: _Origin(path, tuple((path, index) for index in range(len(value))) if isinstance(value, list) else None)
             for key, value in data.items()}
 
 
-def _is_array(value):
-    return isinstance(value, list) and all(isinstance(item, dict) for item in value)
-
-
 def _merge(merged, origin, data, where):
-    """Put ``data``'s sections into ``merged`` (``where``: the file each came from, per entry for an array of
-    tables): arrays of tables appended, a table defined twice refused naming both files."""
+    """Put ``data``'s sections into ``merged`` (``where``: their :class:`_Origin`): arrays appended, a table
+    defined twice refused naming both files."""
     for key, value in data.items():
         if key not in merged:
             merged[key], origin[key] = value, where[key]
         elif isinstance(value, list) and isinstance(merged[key], list):
             merged[key] = merged[key] + value
-            origin[key] = list(origin[key]) + list(where[key])
+            origin[key] = _Origin(origin[key].file, origin[key].entries + where[key].entries)
         else:
-            first = origin[key] if isinstance(origin[key], str) else origin[key][0][0]
-            here = where[key] if isinstance(where[key], str) else where[key][0][0]
-            raise SpecError(f"{here}: {key} is defined in {first} already (an included file's table is "
-                            "not overridden; arrays of tables add up)")
+            raise SpecError(f"{where[key].file.name}: {key} is defined in {origin[key].file.name} already (an "
+                            "included file's table is not overridden; arrays of tables add up)")
 
 
 _ENTRY = re.compile(r"\b([a-z_]+)\[(\d+)\]")
 
 
-def entry_origin(message, origins, file_name):
+def entry_origin(message, origins, path):
     """`` (connections[3] is hp_rotor_base.toml's connections[1])`` for the first array entry ``message`` names,
-    unless it is ``file_name``'s own entry of that index (a file without include); "" otherwise."""
+    unless it is the spec file ``path``'s own entry of that index; "" otherwise. The file is named relative to
+    ``path``'s folder where it lies below it, else by its whole path."""
     found = _ENTRY.search(message)
-    if not found or found.group(1) not in origins or isinstance(origins[found.group(1)], str):
+    origin = origins.get(found.group(1)) if found else None
+    index = int(found.group(2)) if found else 0
+    if origin is None or origin.entries is None or index >= len(origin.entries):
         return ""
-    entries, index = origins[found.group(1)], int(found.group(2))
-    if index >= len(entries) or entries[index] == (file_name, index):
+    path = Path(path).resolve()
+    source, own = origin.entries[index]
+    if (source, own) == (path, index):
         return ""
-    source, own = entries[index]
-    return f" ({found.group(0)} is {source}'s {found.group(1)}[{own}])"
+    try:
+        shown = source.relative_to(path.parent)
+    except ValueError:
+        shown = source
+    return f" ({found.group(0)} is {shown}'s {found.group(1)}[{own}])"
 
 
 def read_spec(path):
@@ -1116,4 +1127,4 @@ def read_spec(path):
     try:
         return parse_spec(data, source=path)
     except SpecError as error:
-        raise SpecError(f"{path}: {error}{entry_origin(str(error), origins, path.name)}") from None
+        raise SpecError(f"{path}: {error}{entry_origin(str(error), origins, path)}") from None

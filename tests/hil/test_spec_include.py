@@ -77,3 +77,24 @@ def test_an_error_in_an_included_entry_names_its_file_and_own_index(tmp_path):
     with pytest.raises(SpecError) as caught:  # no include: the index is the file's own, nothing to add
         read_spec(tmp_path / "plain.toml")
     assert "bearings[0].kyy" in str(caught.value) and " is " not in str(caught.value).split("got")[-1]
+
+
+def test_odd_arrays_and_same_named_files_still_give_a_clear_error(tmp_path):
+    """A list of non-tables in an including file, an empty array against a table, and an included file named
+    as the includer (in another folder): each a SpecError naming the right file, never a traceback."""
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "rig.toml").write_text('include = ["base.toml"]\nbearings = [3]\n')
+    with pytest.raises(SpecError, match=r"bearings\[1\] must be a table, got int \(bearings\[1\] is rig.toml's "
+                                        r"bearings\[0\]\)"):
+        read_spec(tmp_path / "rig.toml")
+    (tmp_path / "empty.toml").write_text("connections = []\n")
+    (tmp_path / "rig.toml").write_text('include = ["empty.toml"]\n[connections]\nkind = "sfd"\n')
+    with pytest.raises(SpecError, match="rig.toml: connections is defined in empty.toml already"):
+        read_spec(tmp_path / "rig.toml")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "base.toml").write_text(BASE.replace("kyy = 1e7", "kyy = -5.0"))
+    (tmp_path / "top").mkdir()
+    (tmp_path / "top" / "base.toml").write_text('include = ["../sub/base.toml"]\n')
+    with pytest.raises(SpecError) as caught:
+        read_spec(tmp_path / "top" / "base.toml")
+    assert str(caught.value).endswith(f"(bearings[0] is {(tmp_path / 'sub' / 'base.toml').resolve()}'s bearings[0])")

@@ -33,7 +33,31 @@ def test_connection_damping_scales_every_connections_damping_sfds_from_their_geo
     assert "viscosity_pa_s" in front_sfd and "damping_n_s_per_m" not in front_sfd  # from its geometry
 
 
-def test_connection_stiffness_scales_the_connections_springs_and_nothing_else(document):
+COEFFICIENTS = ("kyy", "kzz", "kyz", "kzy", "cyy", "czz", "cyz", "czy")
+
+
+@pytest.mark.parametrize("preset", ["hp_rotor", "hp_rotor_suspension"])
+@pytest.mark.parametrize("name, scaled", [("connection_stiffness", ("kyy", "kzz", "kyz", "kzy")),
+                                          ("connection_damping", ("cyy", "czz", "cyz", "czy"))])
+def test_every_connections_coefficients_scale_and_nothing_else(preset, name, scaled):
+    """Each parsed connection (spring-dampers and bearings, SFDs with their centring spring and their damping
+    from the geometry, struts along their line: the suspension's four struts and four links) has exactly 1.5 x
+    its unscaled coefficients of the group and the same others; the stack connections do not move."""
+    from hil.spec import parse_spec
+
+    document = read_document(preset_path(preset))
+    plain, scaled_spec = parse_spec(document), parse_spec(scale_spec_document(document, {name: 1.5}))
+    kinds = set()
+    for before, after in zip(plain.connections, scaled_spec.connections, strict=True):
+        kinds.add(before.kind)
+        for key in COEFFICIENTS:
+            expected = 1.5 * getattr(before, key) if key in scaled else getattr(before, key)
+            assert getattr(after, key) == pytest.approx(expected, rel=1e-12, abs=0.0), (before.name, key)
+    assert scaled_spec.stack_connections == plain.stack_connections
+    assert {"spring_damper", "sfd"} <= kinds and ("strut" in kinds) == (preset == "hp_rotor_suspension")
+
+
+def test_connection_stiffness_moves_the_assembled_stiffness_where_the_connections_are(document):
     plain = RotorModel(parse_spec(document))
     stiffer = scaled_rotor(document, connection_stiffness=1.5)
     difference = stiffer.K - plain.K

@@ -186,6 +186,7 @@ def test_sigusr1_clears_a_latched_fault_of_a_running_rt_loop(tmp_path):
     assert process.returncode == 0, err
     faults = json.loads(summary.read_text())["faults"]
     assert len(faults) == 1 and faults[0]["cleared"] and faults[0]["tick"] in (5000, 5001)  # as the loop latched it
+    assert faults[0]["reason"].startswith("non-finite input sample")
     assert f"SIGUSR1: cleared the fault at tick {faults[0]['tick']} (" in err
 
 
@@ -220,8 +221,9 @@ def test_a_rate_the_plant_cannot_step_names_the_lowest_that_can(capsys):
     first_mode_hz = np.sqrt(scipy.linalg.eigh(rotor.K, rotor.M, eigvals_only=True).min()) / (2 * np.pi)
     assert main(["--rate", "123", "--duration", "1", "--pace", "fast", "--quiet", "--speed-rpm", "3000"]) == 2
     err = capsys.readouterr().err
-    assert f"the rotor's first mode is at {first_mode_hz:.1f} Hz: keep modes up to at least that (max_mode_hz, at " \
-           f"most 0.4 x rate_hz: a rate of at least {math.ceil(first_mode_hz / 0.4)} Hz steps it)" in err
+    above_hz = math.ceil(first_mode_hz * 10) / 10
+    assert f"the rotor's first mode is at {first_mode_hz:.1f} Hz, which a rate of at least " \
+           f"{math.ceil(above_hz / 0.4)} Hz can step with max_mode_hz >= {above_hz:.1f} Hz" in err
     assert "sim: sim:" not in err and "[driver] sim: the plant: " in err
 
 
