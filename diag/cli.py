@@ -71,9 +71,9 @@ def main(argv=None):
                    help="recording of the same speeds without it, or a reference saved by rt-loop --save-reference")
     p.add_argument("--method", choices=("ls", "wls"), default="wls",
                    help="least squares, or Huber-weighted least squares by IRLS (default)")
-    p.add_argument("--candidates", choices=("planes", "nodes", "rings"), default="planes",
-                   help="the spec's unbalance planes (default) or every shaft node; rings: planes, as earlier "
-                        "versions named them")
+    p.add_argument("--candidates", choices=("planes", "nodes"), default="planes",
+                   type=lambda kind: "planes" if kind == "rings" else kind,  # earlier versions' name, still read
+                   help="the spec's unbalance planes (default) or every shaft node")
     p.add_argument("--sensors", choices=("virtual", "true"), default="virtual",
                    help="self-sensed displacement (default) or the true stack elongation")
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")

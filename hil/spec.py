@@ -1091,6 +1091,9 @@ def _merge(merged, origin, data, where):
         elif isinstance(value, list) and isinstance(merged[key], list):
             merged[key] = merged[key] + value
             origin[key] = _Origin(origin[key].file, origin[key].entries + where[key].entries)
+        elif origin[key].file == where[key].file:  # a diamond: two includes that both include this file
+            raise SpecError(f"{where[key].file.name} is included twice (through two of the files it is included "
+                            "by): include it once, where the files share it")
         else:
             raise SpecError(f"{where[key].file.name}: {key} is defined in {origin[key].file.name} already (an "
                             "included file's table is not overridden; arrays of tables add up)")

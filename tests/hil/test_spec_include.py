@@ -98,3 +98,12 @@ def test_odd_arrays_and_same_named_files_still_give_a_clear_error(tmp_path):
     with pytest.raises(SpecError) as caught:
         read_spec(tmp_path / "top" / "base.toml")
     assert str(caught.value).endswith(f"(bearings[0] is {(tmp_path / 'sub' / 'base.toml').resolve()}'s bearings[0])")
+
+
+def test_a_file_included_twice_through_two_includes_is_named(tmp_path):
+    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "da.toml").write_text('include = ["base.toml"]\n')
+    (tmp_path / "db.toml").write_text('include = ["base.toml"]\n')
+    (tmp_path / "rig.toml").write_text('include = ["da.toml", "db.toml"]\n')
+    with pytest.raises(SpecError, match="base.toml is included twice .*: include it once"):
+        read_spec(tmp_path / "rig.toml")
