@@ -253,7 +253,7 @@ operators ``play_radii_v`` / ``play_weights_f`` (actuators, plays);
 current's ``current_offset_a``, ``current_drift_a`` and
 ``current_drift_rad_s``; ``fused_speeds`` (S,) rad/s, the speeds the
 profile holds (a constant speed, steps, the hold after a ramp), and ``fused``
-(S, 2 modes + 3 k, 2 modes) the step at each of them as one matrix
+(S, 2 modes + 3 k, 2 modes; 3 x 3 k where the reduction couples) the step at each of them as one matrix
 (:func:`fused_rk4`): a step that starts at one of those speeds with a zero
 slope is one matrix-vector product, a step within a ramp the four stages
 (both take the speed and slope at the step's start, so a step in which a
@@ -612,7 +612,7 @@ def _fused_entry(fused_speeds, omega):
 def _fused_step(fused, entry, modal, stage_inputs, stages):
     """[eta; eta'] <- F [eta; eta'; u_start; u_half; u_end] with F = fused[entry] (transposed), column by column.
 
-    ``stage_inputs`` (3, k): the rows u_start, u_half, u_end (C-ordered, so one vector of the last
+    ``stage_inputs`` (3, k; 3 k columns where the reduction couples): the rows u_start, u_half, u_end (C-ordered, so one vector of the last
     3 k columns' factors). Over the state as one contiguous vector of 2 modes (``modal`` (2, modes)
     is C-ordered), into the first 2 modes entries of the ``stages`` scratch, then back."""
     size = 2 * modal.shape[1]

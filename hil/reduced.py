@@ -31,7 +31,7 @@ symmetric and independent of the speed: Mr's gyroscopic terms, Omega (Phi' Dc R0
 (skew) and Omega^2 Phi' G0 R0 G0 Phi, the largest error left in the band at the top speed (with them the
 HP variants' 0.31 % and 0.61 % would be 0.08 % and 0.17 %); R1's gyroscopic term R0 Omega G0 R0 (smaller
 still); and X' = Omega' G0 during a ramp. ``"auto"`` (the default) couples where the model has
-connection damping, and keeps the plain static correction where its damping is proportional only (the IMS
+bearing or connection damping (Dc: :attr:`hil.rotor.RotorModel.connection_damping`), and keeps the plain static correction where its damping is proportional only (the IMS
 preset: its numbers stay those of its regression test; coupling its gyroscopics would take its gyroscopic
 cross paths from 6 % to 0.5 % off the full model, tests/hil/test_reduced_model.py).
 """

@@ -1035,14 +1035,23 @@ def read_document(path):
     return read_document_origins(path)[0]
 
 
-def read_document_origins(path, _including=()):
+def read_document_origins(path, _including=(), _read_by=None):
     """(:func:`read_document`'s document, where each section came from: a file's name per table, (file,
-    index in that file) per entry of an array of tables), for messages that name an entry by its file."""
+    index in that file) per entry of an array of tables), for messages that name an entry by its file.
+
+    A file the include tree reaches twice (a diamond, or one include listing it twice) is refused: its
+    arrays would count twice."""
     from hil.presets import resolve_spec
 
     path = Path(path)
     if path.resolve() in _including:
         raise SpecError(f"{path}: includes itself (through {' -> '.join(p.name for p in _including)})")
+    _read_by = {} if _read_by is None else _read_by
+    includer = _including[-1].name if _including else None
+    if path.resolve() in _read_by:
+        raise SpecError(f"{path.name} is included twice (by {_read_by[path.resolve()]} and by {includer}): include it "
+                        "once, where the files share it")
+    _read_by[path.resolve()] = includer
     try:
         text = path.read_text()
     except OSError as error:
@@ -1061,7 +1070,7 @@ def read_document_origins(path, _including=()):
             included = candidate if candidate.exists() else resolve_spec(name)
         except FileNotFoundError as error:
             raise SpecError(f"{path}: include {name!r}: {str(error).strip(chr(34))}") from None
-        _merge(merged, origin, *read_document_origins(included, _including + (path.resolve(),)))
+        _merge(merged, origin, *read_document_origins(included, _including + (path.resolve(),), _read_by))
     _merge(merged, origin, data, _own_origins(data, path))
     return merged, origin
 
@@ -1091,9 +1100,6 @@ def _merge(merged, origin, data, where):
         elif isinstance(value, list) and isinstance(merged[key], list):
             merged[key] = merged[key] + value
             origin[key] = _Origin(origin[key].file, origin[key].entries + where[key].entries)
-        elif origin[key].file == where[key].file:  # a diamond: two includes that both include this file
-            raise SpecError(f"{where[key].file.name} is included twice (through two of the files it is included "
-                            "by): include it once, where the files share it")
         else:
             raise SpecError(f"{where[key].file.name}: {key} is defined in {origin[key].file.name} already (an "
                             "included file's table is not overridden; arrays of tables add up)")

@@ -101,7 +101,7 @@ def test_the_hp_variants_reduction_is_within_1_percent_of_the_full_model(name, m
     (auto), and every output's FRF from every stack's voltage (5-400 Hz, at rest and at the top speed) and the
     synchronous response to a unbalance at stage 1, 6 and 10 (10-100 % of the top speed) lie within 1 % of
     the dense solve of the full model wherever the response is at least 10 % of its path's largest. The
-    static correction alone misses the front stacks of variant (1) by more than 2 % (up to 64 % before R1
+    static correction alone misses variant (1) by more than 2 % at its worst output (up to 64 % before R1
     lost its cross terms)."""
     rotor = load_spec(preset_path(name))
     top_rpm = rotor.spec.limits.speed_max_rpm

@@ -105,5 +105,9 @@ def test_a_file_included_twice_through_two_includes_is_named(tmp_path):
     (tmp_path / "da.toml").write_text('include = ["base.toml"]\n')
     (tmp_path / "db.toml").write_text('include = ["base.toml"]\n')
     (tmp_path / "rig.toml").write_text('include = ["da.toml", "db.toml"]\n')
-    with pytest.raises(SpecError, match="base.toml is included twice .*: include it once"):
+    with pytest.raises(SpecError, match=r"base.toml is included twice \(by da.toml and by db.toml\): include it once"):
         read_spec(tmp_path / "rig.toml")
+    (tmp_path / "arrays.toml").write_text('[[bearings]]\nname = "extra"\nnode = 2\nkyy = 1e7\nkzz = 1e7\n')
+    (tmp_path / "rig.toml").write_text('include = ["base.toml", "arrays.toml", "arrays.toml"]\n')
+    with pytest.raises(SpecError, match=r"arrays.toml is included twice \(by rig.toml and by rig.toml\)"):
+        read_spec(tmp_path / "rig.toml")  # arrays only: no table would have clashed
