@@ -13,6 +13,7 @@ from pathlib import Path
 
 from dsp.excitation import excitation_end_s
 from dsp.safety import SafetyParams
+from hil.spec import PPF_INPUTS
 
 CONTROLLERS = ("off", "ppf", "fxlms", "ppf+fxlms")
 
@@ -238,14 +239,16 @@ class ControllerSection:
     """Controllers by actuator name (names of the model spec's actuators, checked when the loop is built).
 
     ``ppf_actuators`` empty = every actuator; ``fxlms_actuators`` and ``fxlms_sensors`` empty = the
-    actuators at the first plane of the first active bearing (the IMS rig: 2H, 2V).
+    actuators at the first plane of the first active bearing (the IMS rig: 2H, 2V). ``ppf_freq_hz``,
+    ``ppf_damping``, ``ppf_gain`` 0 and ``ppf_input`` "" = the model spec's ``[ppf]`` (rt.build.ppf_tuning).
     """
 
     mode: str = "off"
     ppf_actuators: tuple = ()
-    ppf_freq_hz: float = 130.0
-    ppf_damping: float = 0.3
-    ppf_gain: float = -2.0e12  # eq. A.1 g in V rad^2/s^2 per m: -49 % at the first resonance with ~60 V
+    ppf_freq_hz: float = 0.0  # 0: the spec's [ppf].freq_hz
+    ppf_damping: float = 0.0  # 0: the spec's [ppf].damping
+    ppf_gain: float = 0.0  # eq. A.1 g in V rad^2/s^2 per m of the input; 0: the spec's [ppf].gain_v_rad2_per_s2_m
+    ppf_input: str = ""  # elongation | compression; "": the spec's [ppf].input (elongation where it states none)
     fxlms_actuators: tuple = ()
     fxlms_sensors: tuple = ()
     fxlms_mu: float = 0.0  # normalised step; 0: from the loop rate (fxlms_mu below), 0.03 at 10 kHz
@@ -260,6 +263,16 @@ class ControllerSection:
             values = getattr(self, name)
             _rule(all(isinstance(v, str) and v for v in values) and len(set(values)) == len(values),
                   f"{where}.{name} must be distinct actuator names, got {list(values)!r}")
+        for name in ("ppf_freq_hz", "ppf_damping"):
+            value = getattr(self, name)
+            _rule(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                  and value >= 0, f"{where}.{name} must be >= 0 (0: the model spec's [ppf]), got {value!r}")
+        _rule(isinstance(self.ppf_gain, (int, float)) and not isinstance(self.ppf_gain, bool)
+              and math.isfinite(self.ppf_gain),
+              f"{where}.ppf_gain must be a finite number (0: the model spec's [ppf]), got {self.ppf_gain!r}")
+        _rule(self.ppf_input in ("",) + PPF_INPUTS,
+              f"{where}.ppf_input must be {' or '.join(PPF_INPUTS)} (\"\": the model spec's [ppf]), "
+              f"got {self.ppf_input!r}")
         _rule(self.fxlms_on_s >= 0, f"{where}.fxlms_on_s must be >= 0")
         _rule(math.isfinite(self.fxlms_mu) and self.fxlms_mu >= 0,
               f"{where}.fxlms_mu must be a finite step >= 0 (0: from the loop rate), got {self.fxlms_mu:g}")

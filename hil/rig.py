@@ -20,7 +20,7 @@ from hil.plant import (STABLE_MODE_FRACTION, Perturbation, PlantConfig, SensorNo
                        default_max_mode_hz, residual_unbalance)
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
-from hil.spec import read_spec
+from hil.spec import PpfTuning, read_spec
 
 
 def load_spec_file(name, where="[model].spec"):
@@ -133,6 +133,35 @@ def default_fxlms_actuators(rotor):
         if here:
             return here
     return ()
+
+
+PPF_FIELDS = (("ppf_freq_hz", "freq_hz"), ("ppf_damping", "damping"), ("ppf_gain", "gain_v_rad2_per_s2_m"))
+
+
+def ppf_tuning(config, spec):
+    """The PPF filter the loop runs (hil.spec.PpfTuning): each [controller] field that is set (ppf_freq_hz,
+    ppf_damping, ppf_gain not 0; ppf_input not ""), the model spec's ``[ppf]`` for the rest. None when
+    neither states all three numbers and the run's mode has no PPF; ConfigError naming both places when it
+    has."""
+    ctl = config.controller
+    stated = spec.ppf
+    values = {}
+    for mine, theirs in PPF_FIELDS:
+        given = getattr(ctl, mine)
+        values[theirs] = given if given != 0 else (getattr(stated, theirs) if stated else None)
+    missing = [mine for mine, theirs in PPF_FIELDS if values[theirs] is None]
+    if missing:
+        if "ppf" not in ctl.mode:
+            return None
+        raise ConfigError(
+            f"[controller].mode {ctl.mode!r} needs a PPF tuning: the model spec {spec.name!r} states no [ppf] "
+            f"and [controller] leaves {', '.join(missing)} at 0; derive one from the model with python "
+            "tools/ppf_design.py SPEC and state it as the spec's [ppf], or set [controller].ppf_freq_hz, "
+            "ppf_damping and ppf_gain")
+    values["input"] = ctl.ppf_input or (stated.input if stated else "elongation")
+    if values["damping"] >= 10.0:
+        raise ConfigError(f"[controller].ppf_damping must be < 10, got {values['damping']:g}")
+    return PpfTuning(**values)
 
 
 def controller_channels(config, rotor):

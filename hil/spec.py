@@ -290,6 +290,25 @@ class StatedUnbalance:
         return {"plane": self.plane, "gmm": self.gmm, "deg": self.deg}
 
 
+PPF_INPUTS = ("elongation", "compression")  # what a PPF filter is fed (rt.ppf_design's docstring)
+
+
+@dataclass(frozen=True)
+class PpfTuning:
+    """The rig's PPF tuning (the ``[ppf]`` table): one filter of eq. A.1 per actuator.
+
+    ``freq_hz`` (f_f), ``damping`` (zeta_f), ``gain_v_rad2_per_s2_m`` (g, V rad^2/s^2 per m of its input);
+    ``input``: "elongation" (the self-sensed virtual displacement) or "compression" (that less the free
+    stroke n d33 U of the measured voltage: the stack's elastic deformation, -F/k). Derived from the model by
+    ``python tools/ppf_design.py SPEC`` (rt.ppf_design) or stated from a rig's own tuning.
+    """
+
+    freq_hz: float
+    damping: float
+    gain_v_rad2_per_s2_m: float
+    input: str = "elongation"
+
+
 @dataclass(frozen=True)
 class AdcModel:
     """The DAQ's converters, per channel kind: the physical value of one count and the centre of the range.
@@ -358,6 +377,7 @@ class RotorSpec:
     beta_s: float = 0.0
     adc: AdcModel = field(default_factory=AdcModel)
     limits: RigLimits = field(default_factory=RigLimits)
+    ppf: PpfTuning | None = None  # the [ppf] table; None: not stated
     source: str = field(default="", compare=False)
 
     @property
@@ -935,7 +955,7 @@ def _test_unbalances(data, planes):
 
 KNOWN_SECTIONS = {"rotor", "materials", "shaft", "disks", "bearings", "active_bearings", "active_bearing",
                   "stack_electrics", "sensors", "unbalance_planes", "test_unbalances", "damping", "adc", "limits",
-                  "bodies", "connections"}
+                  "bodies", "connections", "ppf"}
 
 
 def default_fit_frequency_hz(limits, adc):
@@ -946,6 +966,24 @@ def default_fit_frequency_hz(limits, adc):
     if low < 0.0 < high:
         low, high = 0.0, max(-low, high)
     return 0.5 * (abs(low) + abs(high)) / 60.0
+
+
+def _ppf(data):
+    """The [ppf] table (None where absent): freq_hz and damping > 0 (damping < 10), the gain finite and not 0,
+    input one of PPF_INPUTS (default elongation)."""
+    if "ppf" not in data:
+        return None
+    table = _Table(data["ppf"], "ppf")
+    freq_hz = table.number("freq_hz", "positive")
+    damping = table.number("damping", "positive")
+    if not damping < 10.0:
+        raise SpecError(f"ppf.damping must be < 10, got {damping:g}")
+    gain = table.number("gain_v_rad2_per_s2_m")
+    if gain == 0.0:
+        raise SpecError("ppf.gain_v_rad2_per_s2_m must not be 0 (leave PPF off instead)")
+    tuning = PpfTuning(freq_hz, damping, gain, table.text("input", default="elongation", choices=PPF_INPUTS))
+    table.finish()
+    return tuning
 
 
 def _adc(data):
@@ -1020,6 +1058,7 @@ def parse_spec(data, source="<spec>"):
         beta_s=beta,
         adc=adc,
         limits=limits,
+        ppf=_ppf(data),
         source=str(source),
     )
 

@@ -27,7 +27,7 @@ from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
 from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
-                     rig_layout, sim_test_unbalances)
+                     ppf_tuning, rig_layout, sim_test_unbalances)
 from rt import loop
 from rt.rings import Ring
 from rt.shm_loop import run_shm_loop
@@ -155,6 +155,25 @@ def self_sensing_bank(config, rotor):
     return chains, bank
 
 
+def ppf_bank(config, rotor, actuators):
+    """The loop's rt.loop.PpfBank: the filter of :func:`hil.rig.ppf_tuning` for every actuator, each fed its
+    elongation or, for ``compression``, that less n d33 times its band-passed voltage (``free_stroke_m_per_v``,
+    0 for elongation); a zero filter where no tuning applies (PPF off and none stated)."""
+    tuning = ppf_tuning(config, rotor.spec)
+    if tuning is None:
+        bank = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+        free_stroke = np.zeros(actuators)
+    else:
+        try:
+            bank = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, config.loop.rate_hz)
+        except ValueError as error:
+            raise ConfigError(f"PPF ([controller] and the model spec's [ppf]): {error}") from None
+        compression = tuning.input == "compression"
+        free_stroke = np.array([rotor.spec.stack_of(a).n_d33_m_per_v if compression else 0.0
+                                for a in rotor.spec.actuator_names])
+    return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke)
+
+
 def check_one_x_in_band(config):
     """ConfigError when the sim's speed program puts the 1X above the self-sensing band: the controllers act
     on the virtual displacement, which the band-pass would attenuate there. (On a link the speed is the
@@ -238,8 +257,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     if ctl.mode != "off" and config.driver.name == "sim":
         check_one_x_in_band(config)
     ppf_names, fx_actuators, fx_sensors = controller_channels(config, rotor)
-    bank = ppf.design_ppf(ctl.ppf_freq_hz, ctl.ppf_damping, ctl.ppf_gain, rate)
-    pp = loop.PpfBank(bank, ppf.make_state(bank, n))
+    pp = ppf_bank(config, rotor, n)
 
     start, stop, step = ctl.fxlms_grid_hz
     grid = np.arange(start, stop + step / 2, step)

@@ -105,7 +105,10 @@ LoopLayout = namedtuple("LoopLayout", "frame ring")
 LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex.
 
 The self-sensing bank is a dsp.selfsense.SelfSensingBank (one chain per actuator)."""
-PpfBank = namedtuple("PpfBank", "bank state")
+PpfBank = namedtuple("PpfBank", "bank state free_stroke")
+PpfBank.__doc__ = """The PPF filter (dsp.ppf sos, (filters, 6)), its state (actuators, filters, 2) and per actuator the
+free stroke (m/V, (actuators,)) taken off its input: each filter is fed the actuator's virtual displacement less
+``free_stroke`` times its band-passed voltage (n d33 for a compression input, 0 for the elongation)."""
 FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
 FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
 positions (int64) of its m actuators and n error sensors among the rig's actuators."""
@@ -178,7 +181,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     """
     fi, ri = lay
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
-    ppf_bank, ppf_state = pp
+    ppf_bank, ppf_state, ppf_free_stroke = pp
     fx_grid, fx_path_re, fx_path_im, _, fx_harmonic, fx_weights, fx_actuators, fx_sensors = fx
     safety_params, safety_state, limits = sf
     w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, \
@@ -230,8 +233,17 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
 
     for a in range(actuators):
         command[a] = offset
-    # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm).
-    ppf.bank_step(ppf_bank, ppf_state, virtual, ppf_out)
+    # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm). Its input
+    # goes through ppf_out (bank_step reads a channel before it writes it). A compression input is a small
+    # difference of two large signals, so it starts at the settle tick: before, the FIRs are still filling
+    # with the offset voltage's step, which would kick a filter of its gain to the command limits.
+    settled = tick >= timing[T_SETTLE]
+    for a in range(actuators):
+        if ppf_free_stroke[a] == 0.0:
+            ppf_out[a] = virtual[a]
+        else:
+            ppf_out[a] = virtual[a] - ppf_free_stroke[a] * filtered[a] if settled else 0.0
+    ppf.bank_step(ppf_bank, ppf_state, ppf_out, ppf_out)
     for a in range(actuators):
         if snapshot[S_PPF + a] != 0.0:
             command[a] += snapshot[S_PPF_SCALE] * ppf_out[a]

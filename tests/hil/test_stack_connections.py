@@ -143,10 +143,10 @@ def pedestal_rig():
 def test_stack_connections_run_in_the_loop_with_their_own_self_sensing(tmp_path):
     """rt-loop on the pedestal rig at 6000 rpm: six actuators in the summary, the pedestal stacks' virtual
     displacement (self-sensed from their own n d33 k_act and electrics) within 0.5 % rms of their true
-    elongation (the chain's start-up excluded, as the summary's rms is; 0.2 % here). Controller off: the
-    IMS's PPF defaults (130 Hz, on every actuator) drive this rig unstable, which the plausibility screen
-    stops within 0.1 s (a stack current beyond its coding): the controller defaults are not derived from
-    the rig yet."""
+    elongation (the chain's start-up excluded, as the summary's rms is; 0.2 % here). Controller off: this
+    rig is the IMS spec with two stacks added and states the IMS's [ppf] (130 Hz, on every actuator), which
+    drives it unstable, what the plausibility screen stops within 0.1 s (a stack current beyond its
+    coding); tools/ppf_design.py derives a rig's own."""
     from hil.config import dump_toml
     from rt.cli import main
 

@@ -1,0 +1,358 @@
+"""A PPF tuning derived from the rig's model: the first critical speed's peak, the loop closed through the
+self-sensing chain, stable with a gain margin of two and a self-sensing error of 10 % at every speed checked.
+
+What the loop runs (rt.loop): each actuator's PPF filter (eq. A.1, one per actuator, decentralised) is fed by
+its own self-sensed signal, the band-pass FIR of the chain (its amplitude and its delay of order/2 + 1 samples)
+applied to either
+
+- ``elongation``: the stack's elongation (the virtual displacement, as the thesis feeds PPF on the IMS bench), or
+- ``compression``: the elongation less the free stroke ``n d33 U`` of the measured voltage (the band-passed
+  voltage of the same chain), i.e. the stack's elastic deformation, -F/k of the force it carries.
+
+A stack that barely feels the structure (in series with a soft squeeze-film damper: its elongation per volt
+is its free stroke, 0.96-1.05 n d33 on the HP rotor) reads mostly its own command as elongation; its
+compression is what the structure does to it.
+
+How the tuning is found (:func:`design_ppf`), from the model spec alone:
+
+1. The synchronous response of the spec's test unbalance at the shaft (every node, y and z) over the rig's
+   speed range on a 1 % frequency grid: its first peak (prominence at least a third of the largest) is the
+   first critical, ``f_peak``.
+2. For every candidate of a fixed grid (both inputs; ``freq_hz`` = 0.5-2 x f_peak; damping 0.1-0.7; either
+   sign of ``g``; the loop gain ``|g| n d33 / w_f^2`` from 0.01 to 300), the closed-loop synchronous response
+   over 0.5-2 x f_peak from the full model's frequency responses, the chain's (its band-pass and delay), the
+   discrete filter's and the amplifiers' lag, with the chain's one modelled error: the leak conductance's
+   loss, which it fits at ``fit_frequency_hz`` only (:meth:`_Loop.sensing_error`). Kept are those whose
+   commands stay within VOLTAGE_BUDGET of the amplifiers' range for the test unbalance, ranked by the larger
+   of their two ratios (closed / open peak) of the shaft's displacement and of the stacks' compression.
+3. In that order, the first candidate with at least RETURN_DIFFERENCE of |det(I - L)| at its own gain and no
+   encirclement of 0 by det(I - L) (the full model's modal FRF, 0.2 % steps with every mode's frequency and
+   half-power points) at GAIN_MARGIN x its gain with the self-sensed elongation SENSING_ERROR off in gain or
+   in phase, at each checked speed (the range's ends, 0.5, 1 and 1.5 x the peak's speed), and whose sampled
+   closed loop (the full model's state space by zero-order hold, the amplifiers, the FIR's delay line, the
+   biquad; without the leak term and the phase errors, which are no state space) has every eigenvalue inside
+   the unit circle in those cases.
+
+Not modelled: the stacks' hysteresis beyond the leak (the chain's ellipse is taken as exact; in the HP sim
+its amplitude-dependent error is about 5 % of the free stroke, inside SENSING_ERROR) and the plant's modal
+reduction (the full model is used). The sim is what shows the result (rt.ppf_runup, docs/rotor-model.md).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from dsp import ppf, selfsense
+from hil.spec import PPF_INPUTS
+
+RATIOS = tuple(np.round(np.geomspace(0.5, 2.0, 13), 4))  # freq_hz / f_peak
+DAMPINGS = (0.1, 0.2, 0.3, 0.5, 0.7)
+LOOP_GAINS = tuple(np.round(np.geomspace(0.01, 300.0, 19), 6))  # |g| n d33 / w_f^2
+VOLTAGE_BUDGET = 0.2  # of the smaller distance from the offset to the [limits] voltage range
+DEFAULT_VOLTAGE_BUDGET_V = 100.0  # where the spec states no voltage limits
+GAIN_MARGIN = 2.0
+SENSING_ERROR = 0.1  # the self-sensed elongation's error (of either sign, in phase or in quadrature) a tuning
+# must stay stable with: the HP sim's chain reads 0.96 x the true elongation with a 5 % residual
+# (gain factor, complex self-sensing gain) pairs every checked speed must be stable at: both at once
+ROBUST_CASES = tuple((GAIN_MARGIN, 1.0 + SENSING_ERROR * e) for e in (0, 1, -1, 1j, -1j))
+RETURN_DIFFERENCE = 0.3  # the least |det(I - L)| at the nominal gain: how far the loop stays from instability
+PEAK_PROMINENCE = 1.0 / 3.0
+GRID_STEP = 1.01  # the frequency grids' ratio between neighbours
+STABILITY_HIGH_HZ = 2500.0  # the winding count's top: above it the band-pass and the filter leave no loop gain
+
+
+class PpfDesignError(ValueError):
+    """The model gives no tuning: no actuator, no test unbalance, no peak in the speed range, or no stable
+    candidate within the voltage budget (the message says which)."""
+
+
+@dataclass(frozen=True)
+class PpfDesign:
+    """A derived tuning and what the model predicts of it.
+
+    ``freq_hz``, ``damping``, ``gain`` (eq. A.1's g, V rad^2/s^2 per m) and ``input``: the [ppf] table's
+    fields. ``peak_hz``: the first critical's frequency (the 1X there); ``open_compression_m`` and
+    ``closed_compression_m``: the largest compression (0-peak, m; -F/k of the force a stack carries) of any
+    stack near it for the test unbalance, without and with PPF; ``open_shaft_m``, ``closed_shaft_m``: the
+    same of the shaft's largest displacement at any node;
+    ``max_command_v``: the largest command amplitude (V, 0-peak) then; ``budget_v``: what it was allowed;
+    ``speeds_checked_rpm``: where the loop was found stable in every one of ROBUST_CASES.
+    """
+
+    freq_hz: float
+    damping: float
+    gain: float
+    input: str
+    peak_hz: float
+    open_compression_m: float
+    closed_compression_m: float
+    open_shaft_m: float
+    closed_shaft_m: float
+    max_command_v: float
+    budget_v: float
+    speeds_checked_rpm: tuple
+
+    @property
+    def reductions(self):
+        """(1 - closed / open peak) of the stacks' compression and of the shaft's displacement."""
+        return (1.0 - self.closed_compression_m / self.open_compression_m,
+                1.0 - self.closed_shaft_m / self.open_shaft_m)
+
+    def toml(self):
+        """The spec's [ppf] table stating this tuning."""
+        return (f"[ppf]\nfreq_hz = {self.freq_hz:.4g}\ndamping = {self.damping:g}\n"
+                f"gain_v_rad2_per_s2_m = {self.gain:.4g}\ninput = \"{self.input}\"\n")
+
+
+def voltage_budget_v(spec, actuators):
+    """The command amplitude (V) a tuning may use for the test unbalance: VOLTAGE_BUDGET of the smallest
+    distance from an actuator's offset to the [limits] voltage range."""
+    limits = spec.limits
+    room = []
+    for name in actuators:
+        offset = spec.stack_of(name).offset_v
+        if limits.voltage_min_v is not None:
+            room.append(offset - limits.voltage_min_v)
+        if limits.voltage_max_v is not None:
+            room.append(limits.voltage_max_v - offset)
+    return VOLTAGE_BUDGET * min(room) if room else DEFAULT_VOLTAGE_BUDGET_V
+
+
+class _Loop:
+    """The pieces of one rig's PPF loop: the model, its actuators, their chain and amplifiers."""
+
+    def __init__(self, rotor, chain, rate_hz, actuators):
+        self.rotor, self.chain, self.rate_hz = rotor, chain, float(rate_hz)
+        self.actuators = tuple(actuators)
+        spec = rotor.spec
+        self.free_stroke = np.array([spec.stack_of(a).n_d33_m_per_v for a in self.actuators])
+        self.tau_s = np.array([1.0 / (2 * np.pi * spec.actuator(a).electrics.amplifier_bandwidth_hz)
+                               for a in self.actuators])
+        self.inputs = np.column_stack([rotor.input_vector(f"voltage:{a}").real for a in self.actuators])
+        # the chain's loss model is a constant angle fitted at one frequency; a stack's leak conductance G is a
+        # loss angle G / (w C): below the fit frequency the chain leaves -j G (1/w - 1/w_fit) U of charge in,
+        # which it scales to elongation (1 / (n d33 k) m/C) like any mechanical charge
+        stacks = [spec.stack_of(a) for a in self.actuators]
+        electrics = [spec.actuator(a).electrics for a in self.actuators]
+        self.leak_m_per_v_s = np.array([e.leak_conductance_s / (st.n_d33_m_per_v * st.stack_stiffness_n_per_m)
+                                        for e, st in zip(electrics, stacks)])
+        self.fit_rad_s = np.array([2 * np.pi * e.fit_frequency_hz for e in electrics])
+        self.rows = np.vstack([rotor.output_row(f"stack:{a}") for a in self.actuators])
+        self.shaft_rows = np.vstack([rotor.output_row(f"node:{node}:{d}") for node in range(spec.node_count)
+                                     for d in "yz"])
+
+    def synchronous(self, freqs_hz, unbalance):
+        """At speed = 60 f: voltage -> elongation (f, n, n), unbalance -> elongation (f, n), voltage -> the
+        shaft's displacements (f, r, n) and unbalance -> them (f, r), r = 2 x its nodes (y and z), and the
+        chain's :meth:`sensing_error` (f, n)."""
+        n = len(self.actuators)
+        rows = np.vstack([self.rows, self.shaft_rows])
+        plant = np.empty((freqs_hz.size, rows.shape[0], n), dtype=complex)
+        disturbance = np.empty((freqs_hz.size, rows.shape[0]), dtype=complex)
+        for k, f in enumerate(freqs_hz):
+            rpm = 60.0 * f
+            force = sum(self.rotor.unbalance_force(u["plane"], u["gmm"], u["deg"], rpm) for u in unbalance)
+            out = rows @ self.rotor._solve_dynamic(rpm, f, np.column_stack([self.inputs, force]))
+            plant[k], disturbance[k] = out[:, :n], out[:, n]
+        return plant[:, :n], disturbance[:, :n], plant[:, n:], disturbance[:, n:], self.sensing_error(freqs_hz)
+
+    def controller(self, bank, freqs_hz):
+        """The command per self-sensed input: the amplifier's lag, the chain and the filter, (f,)."""
+        chain = selfsense.chain_response(self.chain, freqs_hz)
+        return ppf.response(bank, freqs_hz, self.rate_hz) * chain
+
+    def sensing_error(self, freqs_hz):
+        """The self-sensed elongation's error per volt of stack voltage from the unmodelled leak, (f, n)
+        complex m/V (``freqs_hz`` > 0)."""
+        w = 2 * np.pi * np.asarray(freqs_hz)[:, None]
+        return -1j * self.leak_m_per_v_s * (1.0 / w - 1.0 / self.fit_rad_s)
+
+    def amplifier(self, freqs_hz):
+        """Stack voltage per command, (f, n)."""
+        return 1.0 / (1.0 + 2j * np.pi * np.outer(freqs_hz, self.tau_s))
+
+    def closed(self, responses, control, amplifier, compression):
+        """Closed-loop (stack compressions (f, n), shaft displacements (f, r), commands (f, n)) of
+        decentralised PPF: commands c s, with s the chain's input (the elongation, less n d33 times the stack
+        voltage for ``compression``); ``responses``: :meth:`synchronous`'s."""
+        plant, disturbance, shaft_plant, shaft_disturbance, error = responses
+        n = len(self.actuators)
+        sensed = plant - (np.diag(self.free_stroke)[None] if compression else 0.0) + error[:, None, :] * np.eye(n)
+        # stack voltage v = amp u, u = c (sensed v + d) -> (I - c sensed amp) u = c d
+        matrix = np.eye(n)[None] - control[:, None, None] * sensed * amplifier[:, None, :]
+        commands = np.linalg.solve(matrix, (control[:, None] * disturbance)[..., None])[..., 0]
+        voltages = amplifier * commands
+        compressions = disturbance + np.einsum("fij,fj->fi", plant, voltages) - self.free_stroke * voltages
+        shaft = shaft_disturbance + np.einsum("fij,fj->fi", shaft_plant, voltages)
+        return compressions, shaft, commands
+
+    def open_loop_grid(self, speed_rpm, high_hz):
+        """(frequencies (f,), voltage -> elongation (f, n, n)) at ``speed_rpm`` on a grid fine enough for a
+        winding count: 0.2 % steps from 0.2 Hz to ``high_hz`` with every damped mode's frequency and its
+        half-power points added; from the full model's modes (its state space's eigenvalues)."""
+        names = tuple(f"voltage:{a}" for a in self.actuators)
+        a, b, c = self.rotor.state_space(speed_rpm, names, tuple(f"stack:{x}" for x in self.actuators))
+        poles, vectors = np.linalg.eig(a)
+        modal_b = np.linalg.solve(vectors, b)
+        modal_c = c @ vectors
+        marks = [abs(p.imag) / (2 * np.pi) + k * abs(p.real) / (2 * np.pi) for p in poles for k in (-1, 0, 1)]
+        grid = np.concatenate([0.2 * 1.002 ** np.arange(int(np.log(high_hz / 0.2) / np.log(1.002)) + 1),
+                               [m for m in marks if 0.2 < m < high_hz]])
+        grid = np.unique(grid)
+        s = 2j * np.pi * grid
+        frf = np.einsum("ik,fk,kj->fij", modal_c, 1.0 / (s[:, None] - poles[None, :]), modal_b)
+        return grid, frf
+
+    def winding(self, grid, frf, bank, compression, sensing_gain=1.0):
+        """(encirclements of 0 by det(I - L) over -f..f, its smallest magnitude) of the loop ``bank`` closes
+        on the open-loop ``frf`` (:meth:`open_loop_grid`), the self-sensed elongation read ``sensing_gain`` x
+        the true one (complex: a phase error, its conjugate at negative frequencies): 0 encirclements is a
+        stable closed loop (the open loop is)."""
+        n = len(self.actuators)
+        control = self.controller(bank, grid)
+        sensed = (sensing_gain * frf - (np.diag(self.free_stroke)[None] if compression else 0.0)
+                  + self.sensing_error(grid)[:, None, :] * np.eye(n))
+        det = np.linalg.det(np.eye(n)[None] - control[:, None, None] * sensed * self.amplifier(grid)[:, None, :])
+        turns = np.unwrap(np.angle(det))
+        return 2.0 * (turns[-1] - turns[0]) / (2 * np.pi), float(np.abs(det).min())
+
+    def discrete_stable(self, bank, compression, speed_rpm, sensing_gain=1.0):
+        """Whether the sampled closed loop at ``speed_rpm`` has every eigenvalue inside the unit circle (the
+        self-sensed elongation ``sensing_gain`` x the true one)."""
+        names = tuple(f"voltage:{a}" for a in self.actuators)
+        a, b, c = self.rotor.state_space(speed_rpm, names, tuple(f"stack:{x}" for x in self.actuators))
+        c = sensing_gain * c
+        n, m = a.shape[0], len(self.actuators)
+        period = 1.0 / self.rate_hz
+        # plant with its amplifiers, driven by the command through a zero-order hold: [x, v]' = ...
+        lag = np.diag(1.0 / self.tau_s)
+        cont = np.zeros((n + 2 * m, n + 2 * m))
+        cont[:n, :n], cont[:n, n:n + m] = a, b
+        cont[n:n + m, n:n + m], cont[n:n + m, n + m:] = -lag, lag
+        held = scipy.linalg.expm(cont * period)
+        ad, bd = held[:n + m, :n + m], held[:n + m, n + m:]
+        sensed = np.hstack([c, -np.diag(self.free_stroke) if compression else np.zeros((m, m))])
+        taps = np.asarray(self.chain.voltage_taps)
+        length = taps.size
+        # per actuator: delay line of the sensed signal (length - 1 past values) and the biquad's two states
+        size_p = n + m
+        size = size_p + m * (length - 1) + 2 * m
+        big = np.zeros((size, size))
+        b0, b1, b2, _, a1, a2 = bank[0]
+        line = size_p
+        filt = size_p + m * (length - 1)
+        # the FIR's output s[k] = taps[0] z[k] + sum_j taps[j] z[k - j], z[k] = sensed x[k]
+        # the biquad (DF2T): y = b0 s + w1; w1' = b1 s - a1 y + w2; w2' = b2 s - a2 y; command u[k] = y[k]
+        s_row = np.zeros((m, size))
+        for i in range(m):
+            s_row[i, :size_p] = taps[0] * sensed[i]
+            for j in range(1, length):
+                s_row[i, line + i * (length - 1) + j - 1] = taps[j]
+        y_row = b0 * s_row.copy()
+        for i in range(m):
+            y_row[i, filt + 2 * i] += 1.0
+        big[:size_p] = ad @ np.eye(size_p, size) + bd @ y_row
+        for i in range(m):
+            start = line + i * (length - 1)
+            big[start, :size_p] = sensed[i]  # newest past value: z[k]
+            for j in range(1, length - 1):
+                big[start + j, start + j - 1] = 1.0
+            big[filt + 2 * i] = b1 * s_row[i] - a1 * y_row[i]
+            big[filt + 2 * i, filt + 2 * i + 1] += 1.0
+            big[filt + 2 * i + 1] = b2 * s_row[i] - a2 * y_row[i]
+        radius = np.abs(np.linalg.eigvals(big)).max()
+        return radius < 1.0
+
+
+def first_peak_hz(frequencies, amplitude):
+    """The lowest peak of ``amplitude`` over ``frequencies`` with a prominence of at least PEAK_PROMINENCE
+    of its largest value (None where there is none)."""
+    found, _ = scipy.signal.find_peaks(amplitude, prominence=PEAK_PROMINENCE * amplitude.max())
+    return float(frequencies[found[0]]) if found.size else None
+
+
+def _grid(low_hz, high_hz):
+    return low_hz * GRID_STEP ** np.arange(int(np.log(high_hz / low_hz) / np.log(GRID_STEP)) + 1)
+
+
+def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
+    """The PPF tuning of the module docstring for ``rotor`` (hil.rotor.RotorModel): ``chain`` one actuator's
+    dsp.selfsense.SelfSensingParams (every actuator's chain alike), ``actuators`` the PPF actuators' names,
+    ``unbalance`` the test unbalance ([sim].unbalances entries). ``progress(text)``: a line per stage.
+    Returns a :class:`PpfDesign`; PpfDesignError where the model gives none."""
+    say = progress or (lambda text: None)
+    if not actuators:
+        raise PpfDesignError("the rig has no actuator to tune PPF for")
+    if not unbalance or not any(u["gmm"] > 0 for u in unbalance):
+        raise PpfDesignError("the spec states no test unbalance ([[test_unbalances]]) to find its first "
+                             "critical with")
+    spec = rotor.spec
+    loop = _Loop(rotor, chain, rate_hz, actuators)
+    low_rpm, high_rpm = spec.limits.speed_range_rpm(spec.adc)
+    low_hz = max(1.0, abs(low_rpm) / 60.0) if low_rpm >= 0 else 1.0
+    high_hz = min(max(abs(low_rpm), abs(high_rpm)) / 60.0, 0.4 * rate_hz)
+    if not high_hz > 1.5 * low_hz:
+        raise PpfDesignError(f"the speed range {low_rpm:g}..{high_rpm:g} rpm is too narrow to find a peak in")
+    say(f"the test unbalance's synchronous response, {low_hz:.3g}-{high_hz:.4g} Hz")
+    freqs = _grid(low_hz, high_hz)
+    shaft_open = np.abs(loop.synchronous(freqs, unbalance)[3]).max(axis=1)
+    peak_hz = first_peak_hz(freqs, shaft_open)
+    if peak_hz is None:
+        raise PpfDesignError(f"the shaft's response to the test unbalance has no peak in {low_rpm:g}.."
+                             f"{high_rpm:g} rpm: there is no critical speed for PPF to damp")
+    near = _grid(max(low_hz, 0.5 * peak_hz), min(high_hz, 2.0 * peak_hz))
+    responses = loop.synchronous(near, unbalance)
+    open_compression = np.abs(responses[1]).max()
+    open_shaft = np.abs(responses[3]).max()
+    amplifier = loop.amplifier(near)
+    budget = voltage_budget_v(spec, actuators)
+    say(f"first peak at {peak_hz:.2f} Hz ({60 * peak_hz:.0f} rpm): "
+        f"{len(PPF_INPUTS) * len(RATIOS) * len(DAMPINGS) * 2 * len(LOOP_GAINS)} candidates")
+    candidates = []
+    for input_name in PPF_INPUTS:
+        compression = input_name == "compression"
+        for ratio in RATIOS:
+            freq_hz = float(ratio * peak_hz)
+            if freq_hz >= 0.45 * rate_hz:
+                continue
+            w2 = (2 * np.pi * freq_hz) ** 2
+            for damping in DAMPINGS:
+                shape = loop.controller(ppf.design_ppf(freq_hz, damping, 1.0, rate_hz), near)
+                for sign in (-1.0, 1.0):
+                    for loop_gain in LOOP_GAINS:
+                        gain = float(sign * loop_gain * w2 / loop.free_stroke.max())
+                        compressions, shaft, commands = loop.closed(responses, gain * shape, amplifier, compression)
+                        volts = float(np.abs(commands).max())
+                        if not (np.isfinite(volts) and volts <= budget):
+                            continue
+                        peaks = (float(np.abs(compressions).max()), float(np.abs(shaft).max()))
+                        worse = max(peaks[0] / open_compression, peaks[1] / open_shaft)
+                        candidates.append((worse, volts, freq_hz, damping, gain, input_name, peaks))
+    candidates.sort(key=lambda c: c[:2])
+    speeds = sorted({max(low_rpm, 0.0), 30.0 * peak_hz, 60.0 * peak_hz, 90.0 * peak_hz, high_rpm})
+    speeds = tuple(float(s) for s in speeds if max(low_rpm, 0.0) <= s <= high_rpm)
+    say(f"the open loop at {', '.join(f'{s:.0f}' for s in speeds)} rpm")
+    grids = [loop.open_loop_grid(rpm, min(0.45 * rate_hz, STABILITY_HIGH_HZ)) for rpm in speeds]
+    for worse, volts, freq_hz, damping, gain, input_name, peaks in candidates:
+        if worse >= 1.0:
+            break
+        compression = input_name == "compression"
+        cases = [(ppf.design_ppf(freq_hz, damping, factor * gain, rate_hz), sensing)
+                 for factor, sensing in ROBUST_CASES]
+        nominal = ppf.design_ppf(freq_hz, damping, gain, rate_hz)
+        if all(loop.winding(grid, frf, nominal, compression)[1] >= RETURN_DIFFERENCE for grid, frf in grids) and all(
+                abs(loop.winding(grid, frf, bank, compression, sensing)[0]) < 0.5
+                for bank, sensing in cases for grid, frf in grids):
+            say(f"{input_name} {freq_hz:.4g} Hz, damping {damping:g}, g {gain:.4g}: {100 * (1 - worse):.0f} % "
+                "predicted; its discrete closed loop")
+            # a phase error is no real system: its cases are the winding count's alone
+            if all(loop.discrete_stable(bank, compression, rpm, sensing.real) for bank, sensing in cases
+                   if np.imag(sensing) == 0 for rpm in speeds):
+                return PpfDesign(float(freq_hz), float(damping), float(gain), input_name, float(peak_hz),
+                                 float(open_compression), peaks[0], float(open_shaft), peaks[1], volts,
+                                 float(budget), speeds)
+    raise PpfDesignError(f"no PPF candidate lowers the first peak ({peak_hz:.2f} Hz) within {budget:.0f} V and "
+                         f"stays stable at {GAIN_MARGIN:g} x its gain and with the self-sensing "
+                         f"{100 * SENSING_ERROR:g} % off")

@@ -1,0 +1,174 @@
+"""PPF tuned from the rig, not the IMS's 130 Hz: the spec's [ppf], the config's overrides, the loop's
+compression input, and the design of rt.ppf_design against independent checks and the sim.
+
+The loop's PPF input is compared with scipy.signal.sosfilt over the ring's own virtual displacement and
+band-passed voltage; the design's winding count with the eigenvalues of the sampled closed loop; the
+design's predicted reduction of the HP rotor's first critical with a run-up in the 10 kHz sim.
+"""
+
+import copy
+import tomllib
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from dsp import ppf, safety
+from hil.config import ConfigError, RigConfig
+from hil.presets import preset_path
+from hil.rig import model_rotor, ppf_tuning, sim_test_unbalances
+from hil.spec import PpfTuning, SpecError, parse_spec, read_spec
+from rt import loop
+from rt.build import build, self_sensing_bank
+from rt.ppf_design import ROBUST_CASES, _Loop, design_ppf
+from rt.ppf_runup import measure
+from tests.rigs import write_spec
+
+
+def ims_document():
+    return tomllib.loads(preset_path().read_text())
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"freq_hz": 0.0}, r"ppf.freq_hz must be > 0, got 0"),
+    ({"damping": 12.0}, r"ppf.damping must be < 10, got 12"),
+    ({"gain_v_rad2_per_s2_m": 0.0}, r"ppf.gain_v_rad2_per_s2_m must not be 0 \(leave PPF off instead\)"),
+    ({"gain_v_rad2_per_s2_m": float("nan")}, r"ppf.gain_v_rad2_per_s2_m must be finite"),
+    ({"input": "force"}, r"ppf.input must be one of elongation, compression, got 'force'"),
+    ({"gain": 1.0}, r"ppf: unknown field 'gain'"),
+])
+def test_a_bad_ppf_table_names_its_field_and_rule(change, message):
+    document = ims_document()
+    document["ppf"] = {**document["ppf"], **change}
+    with pytest.raises(SpecError, match=message):
+        parse_spec(document)
+
+
+def test_a_missing_ppf_field_is_named():
+    document = ims_document()
+    del document["ppf"]["damping"]
+    with pytest.raises(SpecError, match=r"ppf.damping is missing"):
+        parse_spec(document)
+
+
+def test_the_presets_state_their_tuning_and_the_ims_keeps_the_thesis_one():
+    assert read_spec(preset_path("ims_testbench")).ppf == PpfTuning(130.0, 0.3, -2.0e12, "elongation")
+    for name in ("hp_rotor", "hp_rotor_parallel", "hp_rotor_suspension"):
+        assert read_spec(preset_path(name)).ppf.input == "compression", name
+    assert read_spec(preset_path("long_shaft")).ppf is None
+
+
+def test_config_fields_override_the_spec_one_by_one():
+    spec = read_spec(preset_path("ims_testbench"))
+    config = RigConfig().replace("controller", mode="ppf", ppf_gain=-1.0e12, ppf_input="compression")
+    assert ppf_tuning(config, spec) == PpfTuning(130.0, 0.3, -1.0e12, "compression")
+    assert ppf_tuning(RigConfig(), spec) == spec.ppf
+
+
+def test_a_spec_without_a_tuning_runs_without_ppf_and_refuses_it(tmp_path):
+    document = ims_document()
+    del document["ppf"]
+    path = write_spec(document, tmp_path / "untuned.toml")
+    config = RigConfig().replace("model", spec=path).replace("loop", duration_s=0.05, pace="fast")
+    setup = build(config)
+    assert np.all(setup.pp.bank == [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+    with pytest.raises(ConfigError, match=r"\[controller\].mode 'ppf' needs a PPF tuning: the model spec "
+                                          r"'IMS.*' states no \[ppf\] and \[controller\] leaves ppf_freq_hz, "
+                                          r"ppf_damping, ppf_gain at 0; derive one from the model with python "
+                                          r"tools/ppf_design.py SPEC"):
+        build(config.replace("controller", mode="ppf"))
+    stated = config.replace("controller", mode="ppf", ppf_freq_hz=130.0, ppf_damping=0.3, ppf_gain=-2.0e12)
+    assert ppf_tuning(stated, read_spec(path)) == PpfTuning(130.0, 0.3, -2.0e12, "elongation")
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("ppf_freq_hz", -1.0, r"\[controller\].ppf_freq_hz must be >= 0"),
+    ("ppf_gain", float("inf"), r"\[controller\].ppf_gain must be a finite number"),
+    ("ppf_input", "strain", r"\[controller\].ppf_input must be elongation or compression"),
+])
+def test_bad_controller_ppf_fields_are_refused(field, value, message):
+    with pytest.raises(ConfigError, match=message):
+        RigConfig().replace("controller", **{field: value}).check()
+
+
+def test_the_compression_input_is_the_virtual_displacement_less_the_free_stroke_from_the_settle_tick():
+    """The HP rotor's stated PPF (compression) at 2000 rpm: every command is the offset plus the stated filter
+    (scipy.signal.sosfilt of the same sos) run over virtual - n d33 x the band-passed voltage, both as the
+    ring recorded them, that input 0 before the settle tick (the FIRs still filling)."""
+    config = (RigConfig().replace("model", spec="hp_rotor").replace("controller", mode="ppf")
+              .replace("loop", duration_s=0.4, pace="fast").replace("sim", speed_rpm=2000.0))
+    setup = build(config)
+    loop.run_loop(*setup.kernel_args())
+    rows, lost = setup.ring.reader().read()
+    assert lost == 0
+    ri = setup.layout.ring
+    running = rows[:, ri.safety_mode] == safety.MODE_RUN  # the stop ramp's rows carry its own commands
+    tuning = read_spec(preset_path("hp_rotor")).ppf
+    sos = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, 10_000)
+    settle = int(setup.timing[loop.T_SETTLE])
+    assert 0 < settle < rows.shape[0] // 2
+    for a, name in enumerate(setup.layout.actuators):
+        fed = rows[:, ri.virtual + a] - 1.5e-7 * rows[:, ri.filtered + a]
+        fed[:settle] = 0.0
+        expected = 500.0 + scipy.signal.sosfilt(sos, fed)
+        got = rows[:, ri.command + a]
+        assert np.all(got[:settle] == 500.0), name
+        scale = np.abs(expected[running] - 500.0).max()
+        assert scale > 1.0, name  # a command that moves
+        assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
+
+
+@pytest.fixture(scope="module")
+def hp_loop():
+    rotor = model_rotor(RigConfig().replace("model", spec="hp_rotor"))
+    chains, _ = self_sensing_bank(RigConfig().replace("model", spec="hp_rotor"), rotor)
+    return _Loop(rotor, chains[0], 10_000.0, rotor.actuator_names)
+
+
+def test_the_winding_count_agrees_with_the_sampled_closed_loops_eigenvalues(hp_loop):
+    """Without the leak term (which the sampled loop does not carry), the winding count over the full
+    model's modal FRF and the eigenvalues of the sampled closed loop (plant by zero-order hold, amplifiers,
+    the FIR's delay line, the biquad) agree on stability on both sides of the boundary, for either input."""
+    loop_ = copy.copy(hp_loop)
+    loop_.leak_m_per_v_s = np.zeros_like(hp_loop.leak_m_per_v_s)
+    grid, frf = loop_.open_loop_grid(2245.0, 2500.0)
+    verdicts = []
+    for compression, gains in ((True, (4e12, 3e13, 7e13, 1.5e14)), (False, (-1e11, -1e12, -1e13, -1e14))):
+        for gain in gains:
+            bank = ppf.design_ppf(23.57, 0.7, gain, 10_000)
+            turns, _ = loop_.winding(grid, frf, bank, compression)
+            stable = loop_.discrete_stable(bank, compression, 2245.0)
+            assert (abs(turns) < 0.5) == stable, (compression, gain, turns)
+            verdicts.append(stable)
+    assert True in verdicts and False in verdicts  # both sides seen
+
+
+def test_the_design_for_hp_rotor_is_the_presets_stated_tuning():
+    """python tools/ppf_design.py hp_rotor derives what hp_rotor.toml's [ppf] states (to its 4 digits)."""
+    config = RigConfig().replace("model", spec="hp_rotor")
+    rotor = model_rotor(config)
+    chains, _ = self_sensing_bank(config, rotor)
+    design = design_ppf(rotor, chains[0], 10_000.0, rotor.actuator_names,
+                        sim_test_unbalances(config.sim, rotor.spec)[0])
+    stated = rotor.spec.ppf
+    assert (design.input, design.damping) == (stated.input, stated.damping)
+    assert design.freq_hz == pytest.approx(stated.freq_hz, rel=5e-4)
+    assert design.gain == pytest.approx(stated.gain_v_rad2_per_s2_m, rel=5e-4)
+    assert design.reductions[1] >= 0.2 and design.max_command_v <= design.budget_v
+    assert len(ROBUST_CASES) == 5 and design.speeds_checked_rpm[0] == 0.0
+
+
+def test_ppf_takes_the_hp_rotors_first_critical_down_in_the_sim():
+    """A run-up 1200 -> 3400 rpm in 18 s through the first critical (2245 rpm): the shaft's peak (any node)
+    and the stacks' compression at least 20 % lower with the stated PPF (measured 24 % and 24 %; the design
+    predicts 22 % and 24 %); the replay that reads the shaft gives the run's stack elongations to rounding."""
+    base = (RigConfig().replace("model", spec="hp_rotor")
+            .replace("loop", duration_s=18.0, pace="fast", ring_seconds=19.0)
+            .replace("sim", ramp_rpm=(1200.0, 3400.0, 18.0), seed=1))
+    passive = measure(base, 18.0)
+    active = measure(base.replace("controller", mode="ppf"), 18.0)
+    assert 2100 < passive["at_rpm"] < 2400 and passive["command_v"] == 0.0
+    assert 1 - active["shaft_um"] / passive["shaft_um"] >= 0.2
+    assert 1 - active["compression_um"] / passive["compression_um"] >= 0.2
+    assert active["command_v"] < 30.0
+    assert passive["replay_m"] <= 1e-12 and active["replay_m"] <= 1e-12  # of about 1 um: rounding only

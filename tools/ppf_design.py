@@ -1,0 +1,55 @@
+"""Derive a PPF tuning for a rig from its model and print it as the spec's [ppf] table.
+
+Usage: `python tools/ppf_design.py SPEC [--config CONFIG.toml]`; SPEC is a preset name or a rotor spec's
+TOML path. The self-sensing chain is the one the loop would build for it (a rig config's [selfsense] and
+[loop] rate where --config names one; otherwise the defaults). How the tuning is found and what it
+assumes: rt/ppf_design.py. Prints a line per stage on stderr, then what the model predicts for the
+spec's test unbalance and the [ppf] table to paste into the spec. Exits 2 with a one-line reason where the
+model gives none.
+"""
+
+import argparse
+import sys
+
+from hil.config import ConfigError, RigConfig, load_config
+from hil.rig import controller_channels, load_rotor, sim_test_unbalances
+from rt.build import self_sensing_bank
+from rt.ppf_design import GAIN_MARGIN, SENSING_ERROR, PpfDesignError, design_ppf
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python tools/ppf_design.py", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="Exit status: 0 printed; 2 bad flags, a spec or config that does not load, or a model that gives no tuning.")
+    parser.add_argument("spec", help="a preset name (hp_rotor) or a rotor spec's TOML path")
+    parser.add_argument("--config", help="a rig config whose [loop] rate and [selfsense] chain to design for")
+    args = parser.parse_args(argv)
+    try:
+        config = load_config(args.config) if args.config else RigConfig()
+        config = config.replace("model", spec=args.spec)
+        rotor = load_rotor(config.model_spec, "SPEC")
+        chains, _ = self_sensing_bank(config, rotor)
+        actuators = controller_channels(config, rotor)[0]
+        unbalance = sim_test_unbalances(config.sim, rotor.spec)[0]
+        design = design_ppf(rotor, chains[0], config.loop.rate_hz, actuators, unbalance,
+                            progress=lambda text: print(text, file=sys.stderr, flush=True))
+    except (ConfigError, PpfDesignError, OSError) as error:
+        print(f"ppf_design: {error}", file=sys.stderr)
+        return 2
+    compression, shaft = design.reductions
+    print(f"{rotor.spec.name}: first peak {design.peak_hz:.2f} Hz ({60 * design.peak_hz:.0f} rpm) for "
+          + ", ".join(f"{u['gmm']:g} g mm at {u['plane']}" for u in unbalance))
+    print(f"PPF on {', '.join(actuators)}, fed the {design.input}: the shaft's largest displacement "
+          f"{1e6 * design.open_shaft_m:.2f} -> {1e6 * design.closed_shaft_m:.2f} um ({100 * shaft:.0f} %), "
+          f"the stacks' largest compression {1e6 * design.open_compression_m:.3f} -> "
+          f"{1e6 * design.closed_compression_m:.3f} um ({100 * compression:.0f} %), commands up to "
+          f"{design.max_command_v:.1f} V (budget {design.budget_v:.0f} V); stable at {GAIN_MARGIN:g} x the gain "
+          f"with the self-sensing {100 * SENSING_ERROR:g} % off at "
+          + ", ".join(f"{s:.0f}" for s in design.speeds_checked_rpm) + " rpm")
+    print()
+    print(design.toml(), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
