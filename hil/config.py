@@ -240,7 +240,7 @@ class ControllerSection:
 
     ``ppf_actuators`` empty = every actuator; ``fxlms_actuators`` and ``fxlms_sensors`` empty = the
     actuators at the first plane of the first active bearing (the IMS rig: 2H, 2V). ``ppf_freq_hz``,
-    ``ppf_damping``, ``ppf_gain`` 0 and ``ppf_input`` "" = the model spec's ``[ppf]`` (rt.build.ppf_tuning).
+    ``ppf_damping``, ``ppf_gain`` 0 and ``ppf_input`` "" = the model spec's ``[ppf]`` (hil.rig.ppf_tuning).
     """
 
     mode: str = "off"

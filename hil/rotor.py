@@ -297,8 +297,10 @@ class RotorModel:
             return (-mass * w * w + 1j * w * (damping + omega * gyroscopic) + stiffness).tocsc()
         return -self.M * w * w + 1j * w * (self.D + omega * self.G0) + self.K
 
-    def _solve_dynamic(self, speed_rpm, freq_hz, rhs):
-        """K_dyn^-1 rhs: dense LAPACK for a small model (as built), a sparse LU for a large one."""
+    def solve_dynamic(self, speed_rpm, freq_hz, rhs):
+        """K_dyn^-1 rhs at a speed (rpm) and frequency (Hz; None: the rotation's) for ``rhs`` (n_dof,) or
+        (n_dof, k) forces (N): the displacements, complex; dense LAPACK for a small model (as built), a sparse
+        LU for a large one."""
         if self.is_large:
             return scipy.sparse.linalg.splu(self.dynamic_stiffness(speed_rpm, freq_hz, sparse=True)).solve(
                 np.asarray(rhs, dtype=complex))
@@ -311,7 +313,7 @@ class RotorModel:
         """
         if speed_rpm == 0:
             return {name: 0j for name in self.sensor_names()}
-        response = self._solve_dynamic(speed_rpm, None, self.unbalance_force(plane, unbalance_gmm, phase_deg, speed_rpm))
+        response = self.solve_dynamic(speed_rpm, None, self.unbalance_force(plane, unbalance_gmm, phase_deg, speed_rpm))
         return {sensor.name: complex(self._sensor_row(sensor) @ response) for sensor in self.spec.sensors}
 
     def input_vector(self, name):
@@ -346,11 +348,11 @@ class RotorModel:
             for index, f in enumerate(freq_hz):
                 speed = 60.0 * f
                 force = self.unbalance_force(plane, 1.0, 0.0, speed)
-                out[index] = row @ self._solve_dynamic(speed, None, force)
+                out[index] = row @ self.solve_dynamic(speed, None, force)
             return out
         vector = self.input_vector(input_name)
         for index, f in enumerate(freq_hz):
-            out[index] = row @ self._solve_dynamic(speed_rpm, f, vector)
+            out[index] = row @ self.solve_dynamic(speed_rpm, f, vector)
         return out
 
     def state_space(self, speed_rpm, inputs=(), outputs=()):

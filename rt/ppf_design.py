@@ -154,7 +154,7 @@ class _Loop:
         for k, f in enumerate(freqs_hz):
             rpm = 60.0 * f
             force = sum(self.rotor.unbalance_force(u["plane"], u["gmm"], u["deg"], rpm) for u in unbalance)
-            out = rows @ self.rotor._solve_dynamic(rpm, f, np.column_stack([self.inputs, force]))
+            out = rows @ self.rotor.solve_dynamic(rpm, f, np.column_stack([self.inputs, force]))
             plant[k], disturbance[k] = out[:, :n], out[:, n]
         return plant[:, :n], disturbance[:, :n], plant[:, n:], disturbance[:, n:], self.sensing_error(freqs_hz)
 

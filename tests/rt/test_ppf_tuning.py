@@ -172,3 +172,25 @@ def test_ppf_takes_the_hp_rotors_first_critical_down_in_the_sim():
     assert 1 - active["compression_um"] / passive["compression_um"] >= 0.2
     assert active["command_v"] < 30.0
     assert passive["replay_m"] <= 1e-12 and active["replay_m"] <= 1e-12  # of about 1 um: rounding only
+
+
+def test_the_summary_says_which_ppf_ran_and_where_it_came_from(tmp_path, capsys):
+    import json
+
+    from rt.cli import main
+
+    summary = tmp_path / "s.json"
+    config = tmp_path / "half.toml"
+    config.write_text("[controller]\nppf_gain = -1.0e12\n")
+    for extra, expected, source in (([], -2.0e12, True), (["--config", str(config)], -1.0e12, False)):
+        assert main(["--pace", "fast", "--duration", "0.1", "--controller", "ppf", "--quiet",
+                     "--summary-json", str(summary), *extra]) == 0
+        ppf_run = json.loads(summary.read_text())["ppf"]
+        assert ppf_run == {"actuators": ["2H", "2V", "3H", "3V"], "freq_hz": 130.0, "damping": 0.3,
+                           "gain_v_rad2_per_s2_m": expected, "input": "elongation", "from_spec": source}
+    out = capsys.readouterr().out
+    assert ("PPF on 2H, 2V, 3H, 3V: 130 Hz, damping 0.3, g -2e+12 V rad^2/s^2 per m of the elongation (the model "
+            "spec's [ppf])") in out
+    assert "g -1e+12 V rad^2/s^2 per m of the elongation ([controller] over the model spec's [ppf])" in out
+    assert main(["--pace", "fast", "--duration", "0.1", "--quiet", "--summary-json", str(summary)]) == 0
+    assert json.loads(summary.read_text())["ppf"] is None
