@@ -267,6 +267,7 @@ class ControllerSection:
             value = getattr(self, name)
             _rule(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
                   and value >= 0, f"{where}.{name} must be >= 0 (0: the model spec's [ppf]), got {value!r}")
+        _rule(self.ppf_damping < 10, f"{where}.ppf_damping must be < 10, got {self.ppf_damping:g}")
         _rule(isinstance(self.ppf_gain, (int, float)) and not isinstance(self.ppf_gain, bool)
               and math.isfinite(self.ppf_gain),
               f"{where}.ppf_gain must be a finite number (0: the model spec's [ppf]), got {self.ppf_gain!r}")

@@ -159,9 +159,17 @@ def ppf_tuning(config, spec):
             "tools/ppf_design.py SPEC and state it as the spec's [ppf], or set [controller].ppf_freq_hz, "
             "ppf_damping and ppf_gain")
     values["input"] = ctl.ppf_input or (stated.input if stated else "elongation")
-    if values["damping"] >= 10.0:
-        raise ConfigError(f"[controller].ppf_damping must be < 10, got {values['damping']:g}")
     return PpfTuning(**values)
+
+
+def ppf_source(config, spec):
+    """Where :func:`ppf_tuning`'s fields come from, in words: "the model spec's [ppf]", "[controller]" or
+    "[controller] over the model spec's [ppf]"."""
+    ctl = config.controller
+    given = any(getattr(ctl, mine) != 0 for mine, _ in PPF_FIELDS) or bool(ctl.ppf_input)
+    if not given:
+        return "the model spec's [ppf]"
+    return "[controller] over the model spec's [ppf]" if spec.ppf is not None else "[controller]"
 
 
 def controller_channels(config, rotor):

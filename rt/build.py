@@ -27,7 +27,7 @@ from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
 from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
-                     ppf_tuning, rig_layout, sim_test_unbalances)
+                     ppf_source, ppf_tuning, rig_layout, sim_test_unbalances)
 from rt import loop
 from rt.rings import Ring
 from rt.shm_loop import run_shm_loop
@@ -158,20 +158,20 @@ def self_sensing_bank(config, rotor):
 def ppf_bank(config, rotor, actuators):
     """The loop's rt.loop.PpfBank: the filter of :func:`hil.rig.ppf_tuning` for every actuator, each fed its
     elongation or, for ``compression``, that less n d33 times its band-passed voltage (``free_stroke_m_per_v``,
-    0 for elongation); a zero filter where no tuning applies (PPF off and none stated)."""
-    tuning = ppf_tuning(config, rotor.spec)
+    0 for elongation); a zero filter where the run's mode has no PPF (its output is never used then)."""
+    tuning = ppf_tuning(config, rotor.spec) if "ppf" in config.controller.mode else None
+    restarted = np.zeros(1, dtype=np.int64)
     if tuning is None:
         bank = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
-        free_stroke = np.zeros(actuators)
-    else:
-        try:
-            bank = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, config.loop.rate_hz)
-        except ValueError as error:
-            raise ConfigError(f"PPF ([controller] and the model spec's [ppf]): {error}") from None
-        compression = tuning.input == "compression"
-        free_stroke = np.array([rotor.spec.stack_of(a).n_d33_m_per_v if compression else 0.0
-                                for a in rotor.spec.actuator_names])
-    return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke)
+        return loop.PpfBank(bank, ppf.make_state(bank, actuators), np.zeros(actuators), restarted)
+    try:
+        bank = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, config.loop.rate_hz)
+    except ValueError as error:
+        raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}): {error}") from None
+    compression = tuning.input == "compression"
+    free_stroke = np.array([rotor.spec.stack_of(a).n_d33_m_per_v if compression else 0.0
+                            for a in rotor.spec.actuator_names])
+    return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke, restarted)
 
 
 def check_one_x_in_band(config):

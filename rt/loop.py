@@ -105,10 +105,11 @@ LoopLayout = namedtuple("LoopLayout", "frame ring")
 LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex.
 
 The self-sensing bank is a dsp.selfsense.SelfSensingBank (one chain per actuator)."""
-PpfBank = namedtuple("PpfBank", "bank state free_stroke")
-PpfBank.__doc__ = """The PPF filter (dsp.ppf sos, (filters, 6)), its state (actuators, filters, 2) and per actuator the
+PpfBank = namedtuple("PpfBank", "bank state free_stroke restarted")
+PpfBank.__doc__ = """The PPF filter (dsp.ppf sos, (filters, 6)), its state (actuators, filters, 2), per actuator the
 free stroke (m/V, (actuators,)) taken off its input: each filter is fed the actuator's virtual displacement less
-``free_stroke`` times its band-passed voltage (n d33 for a compression input, 0 for the elongation)."""
+``free_stroke`` times its band-passed voltage (n d33 for a compression input, 0 for the elongation), and
+``restarted`` (1,) int64: the tick the self-sensing chain last started from rest (0, or a cleared fault's)."""
 FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
 FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
 positions (int64) of its m actuators and n error sensors among the rig's actuators."""
@@ -181,7 +182,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     """
     fi, ri = lay
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
-    ppf_bank, ppf_state, ppf_free_stroke = pp
+    ppf_bank, ppf_state, ppf_free_stroke, ppf_restarted = pp
     fx_grid, fx_path_re, fx_path_im, _, fx_harmonic, fx_weights, fx_actuators, fx_sensors = fx
     safety_params, safety_state, limits = sf
     w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, \
@@ -191,6 +192,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     if control[K_RESET_FAULT] != 0 or tick == timing[T_CLEAR_TICK]:
         if safety.is_latched(safety_state):  # a fault was latched: whatever it left in the chain goes with it
             _reset_chain(partial, cursors, integrators, ppf_state, fx_weights)
+            ppf_restarted[0] = tick
         safety.reset_fault(safety_state)
         control[K_RESET_FAULT] = 0
     offset = safety_params.offset_v
@@ -235,9 +237,10 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         command[a] = offset
     # The bank runs even while its slots are off, so switching PPF on is bumpless (its state is warm). Its input
     # goes through ppf_out (bank_step reads a channel before it writes it). A compression input is a small
-    # difference of two large signals, so it starts at the settle tick: before, the FIRs are still filling
-    # with the offset voltage's step, which would kick a filter of its gain to the command limits.
-    settled = tick >= timing[T_SETTLE]
+    # difference of two large signals, so it starts settle ticks after the chain started from rest (the run's
+    # start or a cleared fault): before, the FIRs are still filling with the offset voltage's step, which
+    # would kick a filter of its gain to the command limits.
+    settled = tick - ppf_restarted[0] >= timing[T_SETTLE]
     for a in range(actuators):
         if ppf_free_stroke[a] == 0.0:
             ppf_out[a] = virtual[a]

@@ -56,8 +56,9 @@ GAIN_MARGIN = 2.0
 SENSING_ERROR = 0.1  # the self-sensed elongation's error (of either sign, in phase or in quadrature) a tuning
 # must stay stable with: the HP sim's chain reads 0.96 x the true elongation with a 5 % residual
 # (gain factor, complex self-sensing gain) pairs every checked speed must be stable at: both at once
-ROBUST_CASES = tuple((GAIN_MARGIN, 1.0 + SENSING_ERROR * e) for e in (0, 1, -1, 1j, -1j))
+ROBUST_CASES = ((1.0, 1.0),) + tuple((GAIN_MARGIN, 1.0 + SENSING_ERROR * e) for e in (0, 1, -1, 1j, -1j))
 RETURN_DIFFERENCE = 0.3  # the least |det(I - L)| at the nominal gain: how far the loop stays from instability
+WINDING_END_TOLERANCE = 0.1  # how far from 1 det(I - L) may end, and a count from a whole number
 PEAK_PROMINENCE = 1.0 / 3.0
 GRID_STEP = 1.01  # the frequency grids' ratio between neighbours
 STABILITY_HIGH_HZ = 2500.0  # the winding count's top: above it the band-pass and the filter leave no loop gain
@@ -123,7 +124,7 @@ def voltage_budget_v(spec, actuators):
 class _Loop:
     """The pieces of one rig's PPF loop: the model, its actuators, their chain and amplifiers."""
 
-    def __init__(self, rotor, chain, rate_hz, actuators):
+    def __init__(self, rotor, chain, rate_hz, actuators, chain_loss="nominal"):
         self.rotor, self.chain, self.rate_hz = rotor, chain, float(rate_hz)
         self.actuators = tuple(actuators)
         spec = rotor.spec
@@ -138,7 +139,9 @@ class _Loop:
         electrics = [spec.actuator(a).electrics for a in self.actuators]
         self.leak_m_per_v_s = np.array([e.leak_conductance_s / (st.n_d33_m_per_v * st.stack_stiffness_n_per_m)
                                         for e, st in zip(electrics, stacks)])
-        self.fit_rad_s = np.array([2 * np.pi * e.fit_frequency_hz for e in electrics])
+        # a linear chain models no loss at all: its error is the whole leak's
+        self.fit_rad_s = np.array([2 * np.pi * e.fit_frequency_hz if chain_loss == "nominal" else np.inf
+                                   for e in electrics])
         self.rows = np.vstack([rotor.output_row(f"stack:{a}") for a in self.actuators])
         self.shaft_rows = np.vstack([rotor.output_row(f"node:{node}:{d}") for node in range(spec.node_count)
                                      for d in "yz"])
@@ -159,7 +162,7 @@ class _Loop:
         return plant[:, :n], disturbance[:, :n], plant[:, n:], disturbance[:, n:], self.sensing_error(freqs_hz)
 
     def controller(self, bank, freqs_hz):
-        """The command per self-sensed input: the amplifier's lag, the chain and the filter, (f,)."""
+        """The command per unit of the chain's input: the chain's band-pass (and delay) and the filter, (f,)."""
         chain = selfsense.chain_response(self.chain, freqs_hz)
         return ppf.response(bank, freqs_hz, self.rate_hz) * chain
 
@@ -170,8 +173,9 @@ class _Loop:
         return -1j * self.leak_m_per_v_s * (1.0 / w - 1.0 / self.fit_rad_s)
 
     def amplifier(self, freqs_hz):
-        """Stack voltage per command, (f, n)."""
-        return 1.0 / (1.0 + 2j * np.pi * np.outer(freqs_hz, self.tau_s))
+        """Stack voltage per command, (f, n): the amplifiers' lag and the zero-order hold's half sample."""
+        hold = np.exp(-1j * np.pi * np.asarray(freqs_hz) / self.rate_hz)[:, None]
+        return hold / (1.0 + 2j * np.pi * np.outer(freqs_hz, self.tau_s))
 
     def closed(self, responses, control, amplifier, compression):
         """Closed-loop (stack compressions (f, n), shaft displacements (f, r), commands (f, n)) of
@@ -215,8 +219,15 @@ class _Loop:
         sensed = (sensing_gain * frf - (np.diag(self.free_stroke)[None] if compression else 0.0)
                   + self.sensing_error(grid)[:, None, :] * np.eye(n))
         det = np.linalg.det(np.eye(n)[None] - control[:, None, None] * sensed * self.amplifier(grid)[:, None, :])
-        turns = np.unwrap(np.angle(det))
-        return 2.0 * (turns[-1] - turns[0]) / (2 * np.pi), float(np.abs(det).min())
+        # L(0) = 0 (the band-pass's double zero at DC) and L vanishes at the top (the filter's and the
+        # band-pass's roll-off), so det(I - L) runs from 1 to 1: the phase from 0 Hz on, doubled for the
+        # negative frequencies. A count the grid cannot settle (not near a whole number, or an end away from
+        # 1) is NaN: no stable verdict.
+        turns = np.unwrap(np.concatenate([[0.0], np.angle(det)]))
+        count = 2.0 * (turns[-1] - turns[0]) / (2 * np.pi)
+        if abs(det[-1] - 1.0) > WINDING_END_TOLERANCE or abs(count - round(count)) > WINDING_END_TOLERANCE:
+            count = float("nan")
+        return count, float(np.abs(det).min())
 
     def discrete_stable(self, bank, compression, speed_rpm, sensing_gain=1.0):
         """Whether the sampled closed loop at ``speed_rpm`` has every eigenvalue inside the unit circle (the
@@ -277,19 +288,23 @@ def _grid(low_hz, high_hz):
     return low_hz * GRID_STEP ** np.arange(int(np.log(high_hz / low_hz) / np.log(GRID_STEP)) + 1)
 
 
-def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
+def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, chain_loss="nominal"):
     """The PPF tuning of the module docstring for ``rotor`` (hil.rotor.RotorModel): ``chain`` one actuator's
     dsp.selfsense.SelfSensingParams (every actuator's chain alike), ``actuators`` the PPF actuators' names,
-    ``unbalance`` the test unbalance ([sim].unbalances entries). ``progress(text)``: a line per stage.
-    Returns a :class:`PpfDesign`; PpfDesignError where the model gives none."""
+    ``unbalance`` the test unbalance ([sim].unbalances entries), ``chain_loss`` what the chain's loss model is:
+    "nominal" (the ellipse fitted to the stacks' nominal model at their fit_frequency_hz) or "none" (the linear
+    model). ``progress(text)``: a line per stage. Returns a :class:`PpfDesign`; PpfDesignError where the model
+    gives none."""
     say = progress or (lambda text: None)
     if not actuators:
         raise PpfDesignError("the rig has no actuator to tune PPF for")
     if not unbalance or not any(u["gmm"] > 0 for u in unbalance):
-        raise PpfDesignError("the spec states no test unbalance ([[test_unbalances]]) to find its first "
-                             "critical with")
+        raise PpfDesignError("no test unbalance to find the first critical with: the spec states no "
+                             "[[test_unbalances]] (or the config's [sim].unbalances are all 0 g mm)")
     spec = rotor.spec
-    loop = _Loop(rotor, chain, rate_hz, actuators)
+    if chain_loss not in ("nominal", "none"):
+        raise PpfDesignError(f"chain_loss must be nominal or none, got {chain_loss!r}")
+    loop = _Loop(rotor, chain, rate_hz, actuators, chain_loss)
     low_rpm, high_rpm = spec.limits.speed_range_rpm(spec.adc)
     low_hz = max(1.0, abs(low_rpm) / 60.0) if low_rpm >= 0 else 1.0
     high_hz = min(max(abs(low_rpm), abs(high_rpm)) / 60.0, 0.4 * rate_hz)

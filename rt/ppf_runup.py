@@ -2,12 +2,13 @@
 
 Both runs go through the same build and compiled loop as `rt-loop --driver sim` (pace fast). The ring
 carries the stacks' channels only, so the shaft's motion is read by replaying a run's commands (the ring's
-command column, a tick late as the sim applies it) through the same plant built with a displacement sensor
-at every shaft node added: the plant's mechanics do not depend on its sensors, and the replay's stack
-elongations equal the run's (:func:`measure` returns their largest difference: 1e-15 m here). From 0.1 s
-blocks (the envelope sqrt(2) x a block's standard deviation): the peak of the shaft's largest displacement
-(any node, y or z) and its speed, the peaks of the stacks' elongation and compression (elongation less n d33
-times the voltage deviation: -F/k), the largest command amplitude.
+command column: row k's command moves the plant to row k + 1's frame) through the same plant built with a
+displacement sensor at every shaft node added: the plant's mechanics do not depend on its sensors, and the
+replay's stack elongations equal the run's (:func:`measure` returns their largest difference: about 1e-15 m
+here). From 0.1 s blocks after the chain's settle tick (the envelope sqrt(2) x a block's standard
+deviation): the peak of the shaft's largest displacement (any node, y or z) and its speed, the peaks of the
+stacks' elongation and compression (elongation less n d33 times the voltage deviation: -F/k), the largest
+command amplitude.
 """
 
 import dataclasses
@@ -47,7 +48,7 @@ def shaft_replay(config, setup, rows, ticks):
     plant = Plant(plant_config(config, watched))
     ri = setup.layout.ring
     commands = rows[:, ri.command:ri.command + ri.actuators]
-    # the sim steps the plant with the command of the tick before (the DAQ's one-tick delay): the first at rest
+    # row k's command moves the plant to row k + 1: the first frame is the plant's step at its offsets
     frames = plant.run(np.vstack([plant.offset_v[None], commands[:-1]]))
     true_columns = [plant.channel(f"true_stack_{a}_m") for a in setup.layout.actuators]
     difference = np.abs(frames[:ticks, true_columns] - rows[:ticks, ri.true:ri.true + ri.actuators]).max()
@@ -70,9 +71,12 @@ def measure(config, ramp_s):
     block = int(BLOCK_S * rate)
     ticks = int(ramp_s * rate)  # the ramp's rows (not the stop ramp)
     frames, shaft_columns, difference = shaft_replay(config, setup, rows, ticks)
-    speed = rows[:ticks, ri.speed][: (ticks // block) * block].reshape(-1, block).mean(axis=1)
-    shaft = envelope(frames[:ticks, shaft_columns], block).max(axis=1)
-    stacks = rows[:ticks]
+    # from the first whole block after the chain's settle tick: its start-up (the FIRs filling) is no response
+    first = -(-int(setup.timing[loop.T_SETTLE]) // block) * block
+    span = slice(first, first + ((ticks - first) // block) * block)
+    speed = rows[span, ri.speed].reshape(-1, block).mean(axis=1)
+    shaft = envelope(frames[span][:, shaft_columns], block).max(axis=1)
+    stacks = rows[span]
     elongation = stacks[:, ri.true:ri.true + ri.actuators]
     free_stroke = np.array([setup.rotor.spec.stack_of(a).n_d33_m_per_v for a in setup.layout.actuators])
     volts = stacks[:, [setup.layout.ring_column(voltage(a)) for a in setup.layout.actuators]]

@@ -17,7 +17,7 @@ from rt import loop
 from dsp.clock import shrink_timer_slack
 from dsp.realtime import acquire_realtime
 from hil.plausibility import describe_refusal
-from hil.rig import controller_channels, ppf_tuning
+from hil.rig import controller_channels, ppf_source, ppf_tuning
 
 
 
@@ -35,17 +35,16 @@ def sim_unbalances(setup):
 
 def ppf_summary(setup):
     """The PPF the run started with: {"actuators", "freq_hz", "damping", "gain_v_rad2_per_s2_m", "input",
-    "from_spec"} (``from_spec``: every field the model spec's [ppf], none of [controller]'s); None when the
-    run's mode has no PPF."""
+    "from_spec", "source"} (``from_spec``: every field the model spec's [ppf]; ``source`` in words,
+    :func:`hil.rig.ppf_source`); None when the run's mode has no PPF."""
     config = setup.config
     if "ppf" not in config.controller.mode:
         return None
     tuning = ppf_tuning(config, setup.rotor.spec)
-    ctl = config.controller
-    given = (ctl.ppf_freq_hz, ctl.ppf_damping, ctl.ppf_gain)
+    source = ppf_source(config, setup.rotor.spec)
     return {"actuators": list(controller_channels(config, setup.rotor)[0]), "freq_hz": tuning.freq_hz,
             "damping": tuning.damping, "gain_v_rad2_per_s2_m": tuning.gain_v_rad2_per_s2_m, "input": tuning.input,
-            "from_spec": all(v == 0 for v in given) and not ctl.ppf_input}
+            "from_spec": source == "the model spec's [ppf]", "source": source}
 
 
 class LoopRun:

@@ -1,11 +1,12 @@
 """Derive a PPF tuning for a rig from its model and print it as the spec's [ppf] table.
 
 Usage: `python tools/ppf_design.py SPEC [--config CONFIG.toml]`; SPEC is a preset name or a rotor spec's
-TOML path. The self-sensing chain is the one the loop would build for it (a rig config's [selfsense] and
-[loop] rate where --config names one; otherwise the defaults). How the tuning is found and what it
-assumes: rt/ppf_design.py. Prints a line per stage on stderr, then what the model predicts for the
-spec's test unbalance and the [ppf] table to paste into the spec. Exits 2 with a one-line reason where the
-model gives none.
+TOML path. The self-sensing chain is the one the loop would build for it; a rig config named by --config
+gives its [loop] rate, its [selfsense] chain (the nominal ellipse or the linear model; an identified table
+is refused), its [controller] ppf_actuators (default every actuator) and its [sim] unbalances (default the
+spec's test unbalance). How the tuning is found and what it assumes: rt/ppf_design.py. Prints a line per
+stage on stderr (it takes 15-75 s on a 2-core machine), then what the model predicts for the test unbalance
+and the [ppf] table to paste into the spec.
 """
 
 import argparse
@@ -31,8 +32,12 @@ def main(argv=None):
         chains, _ = self_sensing_bank(config, rotor)
         actuators = controller_channels(config, rotor)[0]
         unbalance = sim_test_unbalances(config.sim, rotor.spec)[0]
+        if config.selfsense.capacitance_f:
+            raise PpfDesignError("[selfsense] states an identified ellipse table: the design models the chain's "
+                                 "error for the nominal fit or the linear model only")
         design = design_ppf(rotor, chains[0], config.loop.rate_hz, actuators, unbalance,
-                            progress=lambda text: print(text, file=sys.stderr, flush=True))
+                            progress=lambda text: print(text, file=sys.stderr, flush=True),
+                            chain_loss="none" if config.selfsense.model == "linear" else "nominal")
     except (ConfigError, PpfDesignError, OSError) as error:
         print(f"ppf_design: {error}", file=sys.stderr)
         return 2
@@ -43,8 +48,8 @@ def main(argv=None):
           f"{1e6 * design.open_shaft_m:.2f} -> {1e6 * design.closed_shaft_m:.2f} um ({100 * shaft:.0f} %), "
           f"the stacks' largest compression {1e6 * design.open_compression_m:.3f} -> "
           f"{1e6 * design.closed_compression_m:.3f} um ({100 * compression:.0f} %), commands up to "
-          f"{design.max_command_v:.1f} V (budget {design.budget_v:.0f} V); stable at {GAIN_MARGIN:g} x the gain "
-          f"with the self-sensing {100 * SENSING_ERROR:g} % off at "
+          f"{design.max_command_v:.1f} V (budget {design.budget_v:.0f} V); stable at its gain and at "
+          f"{GAIN_MARGIN:g} x it with the self-sensing {100 * SENSING_ERROR:g} % off at "
           + ", ".join(f"{s:.0f}" for s in design.speeds_checked_rpm) + " rpm")
     print()
     print(design.toml(), end="")

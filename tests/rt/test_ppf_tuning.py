@@ -79,12 +79,15 @@ def test_a_spec_without_a_tuning_runs_without_ppf_and_refuses_it(tmp_path):
         build(config.replace("controller", mode="ppf"))
     stated = config.replace("controller", mode="ppf", ppf_freq_hz=130.0, ppf_damping=0.3, ppf_gain=-2.0e12)
     assert ppf_tuning(stated, read_spec(path)) == PpfTuning(130.0, 0.3, -2.0e12, "elongation")
+    with pytest.raises(ConfigError, match=r"and \[controller\] leaves ppf_damping at 0;"):
+        ppf_tuning(stated.replace("controller", ppf_damping=0.0), read_spec(path))
 
 
 @pytest.mark.parametrize("field, value, message", [
     ("ppf_freq_hz", -1.0, r"\[controller\].ppf_freq_hz must be >= 0"),
     ("ppf_gain", float("inf"), r"\[controller\].ppf_gain must be a finite number"),
     ("ppf_input", "strain", r"\[controller\].ppf_input must be elongation or compression"),
+    ("ppf_damping", 10.0, r"\[controller\].ppf_damping must be < 10, got 10"),
 ])
 def test_bad_controller_ppf_fields_are_refused(field, value, message):
     with pytest.raises(ConfigError, match=message):
@@ -154,24 +157,24 @@ def test_the_design_for_hp_rotor_is_the_presets_stated_tuning():
     assert (design.input, design.damping) == (stated.input, stated.damping)
     assert design.freq_hz == pytest.approx(stated.freq_hz, rel=5e-4)
     assert design.gain == pytest.approx(stated.gain_v_rad2_per_s2_m, rel=5e-4)
-    assert design.reductions[1] >= 0.2 and design.max_command_v <= design.budget_v
-    assert len(ROBUST_CASES) == 5 and design.speeds_checked_rpm[0] == 0.0
+    assert design.reductions[1] >= 0.22 and design.reductions[0] >= 0.24 and design.max_command_v <= design.budget_v
+    assert ROBUST_CASES[0] == (1.0, 1.0) and len(ROBUST_CASES) == 6 and design.speeds_checked_rpm[0] == 0.0
 
 
 def test_ppf_takes_the_hp_rotors_first_critical_down_in_the_sim():
     """A run-up 1200 -> 3400 rpm in 18 s through the first critical (2245 rpm): the shaft's peak (any node)
-    and the stacks' compression at least 20 % lower with the stated PPF (measured 24 % and 24 %; the design
-    predicts 22 % and 24 %); the replay that reads the shaft gives the run's stack elongations to rounding."""
+    and the stacks' compression 24 % lower with the stated PPF (the issue asks 20 %; the design predicts
+    22 % and 24 %); the replay that reads the shaft gives the run's stack elongations to rounding."""
     base = (RigConfig().replace("model", spec="hp_rotor")
             .replace("loop", duration_s=18.0, pace="fast", ring_seconds=19.0)
             .replace("sim", ramp_rpm=(1200.0, 3400.0, 18.0), seed=1))
     passive = measure(base, 18.0)
     active = measure(base.replace("controller", mode="ppf"), 18.0)
     assert 2100 < passive["at_rpm"] < 2400 and passive["command_v"] == 0.0
-    assert 1 - active["shaft_um"] / passive["shaft_um"] >= 0.2
-    assert 1 - active["compression_um"] / passive["compression_um"] >= 0.2
-    assert active["command_v"] < 30.0
-    assert passive["replay_m"] <= 1e-12 and active["replay_m"] <= 1e-12  # of about 1 um: rounding only
+    assert 1 - active["shaft_um"] / passive["shaft_um"] >= 0.235
+    assert 1 - active["compression_um"] / passive["compression_um"] >= 0.235
+    assert 15.0 < active["command_v"] < 20.0  # 17.4 V
+    assert passive["replay_m"] <= 1e-14 and active["replay_m"] <= 1e-14  # of about 1 um: rounding only
 
 
 def test_the_summary_says_which_ppf_ran_and_where_it_came_from(tmp_path, capsys):
@@ -187,10 +190,37 @@ def test_the_summary_says_which_ppf_ran_and_where_it_came_from(tmp_path, capsys)
                      "--summary-json", str(summary), *extra]) == 0
         ppf_run = json.loads(summary.read_text())["ppf"]
         assert ppf_run == {"actuators": ["2H", "2V", "3H", "3V"], "freq_hz": 130.0, "damping": 0.3,
-                           "gain_v_rad2_per_s2_m": expected, "input": "elongation", "from_spec": source}
+                           "gain_v_rad2_per_s2_m": expected, "input": "elongation", "from_spec": source,
+                           "source": "the model spec's [ppf]" if source else
+                           "[controller] over the model spec's [ppf]"}
     out = capsys.readouterr().out
     assert ("PPF on 2H, 2V, 3H, 3V: 130 Hz, damping 0.3, g -2e+12 V rad^2/s^2 per m of the elongation (the model "
             "spec's [ppf])") in out
     assert "g -1e+12 V rad^2/s^2 per m of the elongation ([controller] over the model spec's [ppf])" in out
     assert main(["--pace", "fast", "--duration", "0.1", "--quiet", "--summary-json", str(summary)]) == 0
     assert json.loads(summary.read_text())["ppf"] is None
+
+
+def test_a_cleared_fault_restarts_the_compression_input_after_the_chain_settles():
+    """A NaN voltage sample latches a fault at tick 4000; cleared at 6000, the chain starts from rest: the
+    compression-fed PPF holds the offset for the settle ticks after the clear (as after the start), then
+    runs within twice what the undisturbed run commands (13 V there; 21 V here, PPF starting from rest on a
+    vibrating rotor; without the restart's gate the FIRs' refill kicked it to the 400 V window)."""
+    config = (RigConfig().replace("model", spec="hp_rotor").replace("controller", mode="ppf")
+              .replace("loop", duration_s=1.2, pace="fast").replace("sim", speed_rpm=2000.0))
+    rows = {}
+    for name, faults in (("clean", {}), ("cleared", {"inject_nan": (4000, "voltage_F_y_v"), "clear_tick": 6000})):
+        setup = build(config, **faults)
+        loop.run_loop(*setup.kernel_args())
+        rows[name], lost = setup.ring.reader().read()
+        assert lost == 0
+    ri = setup.layout.ring
+    settle = int(setup.timing[loop.T_SETTLE])
+    commands = {name: r[:, ri.command:ri.command + ri.actuators] - 500.0 for name, r in rows.items()}
+    cleared = rows["cleared"]
+    assert np.all(cleared[4000:6000, ri.safety_mode] != safety.MODE_RUN)
+    assert np.all(cleared[6000:11000, ri.safety_mode] == safety.MODE_RUN)
+    assert np.all(commands["cleared"][6000:6000 + settle] == 0.0)
+    clean_peak = np.abs(commands["clean"][2000:11000]).max()
+    assert 5.0 < clean_peak < 20.0
+    assert np.abs(commands["cleared"][6000 + settle:11000]).max() <= 2.0 * clean_peak
