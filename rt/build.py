@@ -158,15 +158,19 @@ def self_sensing_bank(config, rotor):
 def ppf_bank(config, rotor, actuators):
     """The loop's rt.loop.PpfBank: the filter of :func:`hil.rig.ppf_tuning` for every actuator, each fed its
     elongation or, for ``compression``, that less n d33 times its band-passed voltage (``free_stroke_m_per_v``,
-    0 for elongation); a zero filter where the run's mode has no PPF (its output is never used then)."""
-    tuning = ppf_tuning(config, rotor.spec) if "ppf" in config.controller.mode else None
+    0 for elongation). Built in every mode, since the slots can switch PPF on during a run (bumplessly: the
+    bank runs all along); a zero filter where no tuning is stated, and where the mode has no PPF and the
+    stated one cannot be built at this rate (it is refused when PPF is the run's mode)."""
+    tuning = ppf_tuning(config, rotor.spec)
     restarted = np.zeros(1, dtype=np.int64)
+    zero = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
     if tuning is None:
-        bank = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
-        return loop.PpfBank(bank, ppf.make_state(bank, actuators), np.zeros(actuators), restarted)
+        return loop.PpfBank(zero, ppf.make_state(zero, actuators), np.zeros(actuators), restarted)
     try:
         bank = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, config.loop.rate_hz)
     except ValueError as error:
+        if "ppf" not in config.controller.mode:
+            return loop.PpfBank(zero, ppf.make_state(zero, actuators), np.zeros(actuators), restarted)
         raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}): {error}") from None
     compression = tuning.input == "compression"
     free_stroke = np.array([rotor.spec.stack_of(a).n_d33_m_per_v if compression else 0.0

@@ -21,14 +21,15 @@ How the tuning is found (:func:`design_ppf`), from the model spec alone:
 2. For every candidate of a fixed grid (both inputs; ``freq_hz`` = 0.5-2 x f_peak; damping 0.1-0.7; either
    sign of ``g``; the loop gain ``|g| n d33 / w_f^2`` from 0.01 to 300), the closed-loop synchronous response
    over 0.5-2 x f_peak from the full model's frequency responses, the chain's (its band-pass and delay), the
-   discrete filter's and the amplifiers' lag, with the chain's one modelled error: the leak conductance's
+   discrete filter's, the amplifiers' lag and the hold's half sample, with the chain's one modelled error
+   (for the nominal chain: the ellipse fitted at ``fit_frequency_hz``, gain 1 / (n d33 k)): the leak conductance's
    loss, which it fits at ``fit_frequency_hz`` only (:meth:`_Loop.sensing_error`). Kept are those whose
    commands stay within VOLTAGE_BUDGET of the amplifiers' range for the test unbalance, ranked by the larger
    of their two ratios (closed / open peak) of the shaft's displacement and of the stacks' compression.
 3. In that order, the first candidate with at least RETURN_DIFFERENCE of |det(I - L)| at its own gain and no
    encirclement of 0 by det(I - L) (the full model's modal FRF, 0.2 % steps with every mode's frequency and
-   half-power points) at GAIN_MARGIN x its gain with the self-sensed elongation SENSING_ERROR off in gain or
-   in phase, at each checked speed (the range's ends, 0.5, 1 and 1.5 x the peak's speed), and whose sampled
+   half-power points; the count anchored at det(0) = 1) at its gain, and at GAIN_MARGIN x it with the
+   self-sensed elongation SENSING_ERROR off in gain or in phase (ROBUST_CASES), at each checked speed (the range's ends, 0.5, 1 and 1.5 x the peak's speed), and whose sampled
    closed loop (the full model's state space by zero-order hold, the amplifiers, the FIR's delay line, the
    biquad; without the leak term and the phase errors, which are no state space) has every eigenvalue inside
    the unit circle in those cases.
@@ -124,7 +125,7 @@ def voltage_budget_v(spec, actuators):
 class _Loop:
     """The pieces of one rig's PPF loop: the model, its actuators, their chain and amplifiers."""
 
-    def __init__(self, rotor, chain, rate_hz, actuators, chain_loss="nominal"):
+    def __init__(self, rotor, chain, rate_hz, actuators):
         self.rotor, self.chain, self.rate_hz = rotor, chain, float(rate_hz)
         self.actuators = tuple(actuators)
         spec = rotor.spec
@@ -139,9 +140,7 @@ class _Loop:
         electrics = [spec.actuator(a).electrics for a in self.actuators]
         self.leak_m_per_v_s = np.array([e.leak_conductance_s / (st.n_d33_m_per_v * st.stack_stiffness_n_per_m)
                                         for e, st in zip(electrics, stacks)])
-        # a linear chain models no loss at all: its error is the whole leak's
-        self.fit_rad_s = np.array([2 * np.pi * e.fit_frequency_hz if chain_loss == "nominal" else np.inf
-                                   for e in electrics])
+        self.fit_rad_s = np.array([2 * np.pi * e.fit_frequency_hz for e in electrics])
         self.rows = np.vstack([rotor.output_row(f"stack:{a}") for a in self.actuators])
         self.shaft_rows = np.vstack([rotor.output_row(f"node:{node}:{d}") for node in range(spec.node_count)
                                      for d in "yz"])
@@ -213,7 +212,8 @@ class _Loop:
         """(encirclements of 0 by det(I - L) over -f..f, its smallest magnitude) of the loop ``bank`` closes
         on the open-loop ``frf`` (:meth:`open_loop_grid`), the self-sensed elongation read ``sensing_gain`` x
         the true one (complex: a phase error, its conjugate at negative frequencies): 0 encirclements is a
-        stable closed loop (the open loop is)."""
+        stable closed loop (the open loop is); NaN where the grid cannot settle the count (a non-finite
+        value, an end away from 1, a count not near a whole number), which no check takes as stable."""
         n = len(self.actuators)
         control = self.controller(bank, grid)
         sensed = (sensing_gain * frf - (np.diag(self.free_stroke)[None] if compression else 0.0)
@@ -223,9 +223,12 @@ class _Loop:
         # band-pass's roll-off), so det(I - L) runs from 1 to 1: the phase from 0 Hz on, doubled for the
         # negative frequencies. A count the grid cannot settle (not near a whole number, or an end away from
         # 1) is NaN: no stable verdict.
+        if not np.all(np.isfinite(det)):
+            return float("nan"), float("nan")
         turns = np.unwrap(np.concatenate([[0.0], np.angle(det)]))
         count = 2.0 * (turns[-1] - turns[0]) / (2 * np.pi)
-        if abs(det[-1] - 1.0) > WINDING_END_TOLERANCE or abs(count - round(count)) > WINDING_END_TOLERANCE:
+        if (abs(det[0] - 1.0) > WINDING_END_TOLERANCE or abs(det[-1] - 1.0) > WINDING_END_TOLERANCE
+                or abs(count - round(count)) > WINDING_END_TOLERANCE):
             count = float("nan")
         return count, float(np.abs(det).min())
 
@@ -288,13 +291,13 @@ def _grid(low_hz, high_hz):
     return low_hz * GRID_STEP ** np.arange(int(np.log(high_hz / low_hz) / np.log(GRID_STEP)) + 1)
 
 
-def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, chain_loss="nominal"):
+def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
     """The PPF tuning of the module docstring for ``rotor`` (hil.rotor.RotorModel): ``chain`` one actuator's
-    dsp.selfsense.SelfSensingParams (every actuator's chain alike), ``actuators`` the PPF actuators' names,
-    ``unbalance`` the test unbalance ([sim].unbalances entries), ``chain_loss`` what the chain's loss model is:
-    "nominal" (the ellipse fitted to the stacks' nominal model at their fit_frequency_hz) or "none" (the linear
-    model). ``progress(text)``: a line per stage. Returns a :class:`PpfDesign`; PpfDesignError where the model
-    gives none."""
+    dsp.selfsense.SelfSensingParams, the nominal one (the ellipse fitted to the stacks' nominal model at their
+    fit_frequency_hz, the gain 1 / (n d33 k): the chain whose error is modelled; every actuator's alike),
+    ``actuators`` the PPF actuators' names, ``unbalance`` the test unbalance ([sim].unbalances entries).
+    ``progress(text)``: a line per stage. Returns a :class:`PpfDesign`; PpfDesignError where the model gives
+    none."""
     say = progress or (lambda text: None)
     if not actuators:
         raise PpfDesignError("the rig has no actuator to tune PPF for")
@@ -302,9 +305,7 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, chain
         raise PpfDesignError("no test unbalance to find the first critical with: the spec states no "
                              "[[test_unbalances]] (or the config's [sim].unbalances are all 0 g mm)")
     spec = rotor.spec
-    if chain_loss not in ("nominal", "none"):
-        raise PpfDesignError(f"chain_loss must be nominal or none, got {chain_loss!r}")
-    loop = _Loop(rotor, chain, rate_hz, actuators, chain_loss)
+    loop = _Loop(rotor, chain, rate_hz, actuators)
     low_rpm, high_rpm = spec.limits.speed_range_rpm(spec.adc)
     low_hz = max(1.0, abs(low_rpm) / 60.0) if low_rpm >= 0 else 1.0
     high_hz = min(max(abs(low_rpm), abs(high_rpm)) / 60.0, 0.4 * rate_hz)
@@ -369,5 +370,6 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, chain
                                  float(open_compression), peaks[0], float(open_shaft), peaks[1], volts,
                                  float(budget), speeds)
     raise PpfDesignError(f"no PPF candidate lowers the first peak ({peak_hz:.2f} Hz) within {budget:.0f} V and "
-                         f"stays stable at {GAIN_MARGIN:g} x its gain and with the self-sensing "
-                         f"{100 * SENSING_ERROR:g} % off")
+                         f"stays stable at its gain and at {GAIN_MARGIN:g} x it with the self-sensing "
+                         f"{100 * SENSING_ERROR:g} % off, {RETURN_DIFFERENCE:g} from instability, on a grid "
+                         "that settles its winding count")

@@ -2,11 +2,11 @@
 
 Usage: `python tools/ppf_design.py SPEC [--config CONFIG.toml]`; SPEC is a preset name or a rotor spec's
 TOML path. The self-sensing chain is the one the loop would build for it; a rig config named by --config
-gives its [loop] rate, its [selfsense] chain (the nominal ellipse or the linear model; an identified table
-is refused), its [controller] ppf_actuators (default every actuator) and its [sim] unbalances (default the
-spec's test unbalance). How the tuning is found and what it assumes: rt/ppf_design.py. Prints a line per
-stage on stderr (it takes 15-75 s on a 2-core machine), then what the model predicts for the test unbalance
-and the [ppf] table to paste into the spec.
+gives its [loop] rate and [selfsense] filter (the nominal chain only: an identified table, the linear model
+or a stated gain_m_per_c are refused), its [controller] ppf_actuators (default every actuator) and its [sim]
+unbalances (default the spec's test unbalance). How the tuning is found and what it assumes:
+rt/ppf_design.py. Prints a line per stage on stderr (it takes 15 s to a few minutes on a 2-core machine),
+then what the model predicts for the test unbalance and the [ppf] table to paste into the spec.
 """
 
 import argparse
@@ -23,7 +23,8 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="Exit status: 0 printed; 2 bad flags, a spec or config that does not load, or a model that gives no tuning.")
     parser.add_argument("spec", help="a preset name (hp_rotor) or a rotor spec's TOML path")
-    parser.add_argument("--config", help="a rig config whose [loop] rate and [selfsense] chain to design for")
+    parser.add_argument("--config", help="a rig config: its [loop] rate, [selfsense] filter, [controller] "
+                                         "ppf_actuators and [sim] unbalances")
     args = parser.parse_args(argv)
     try:
         config = load_config(args.config) if args.config else RigConfig()
@@ -32,12 +33,13 @@ def main(argv=None):
         chains, _ = self_sensing_bank(config, rotor)
         actuators = controller_channels(config, rotor)[0]
         unbalance = sim_test_unbalances(config.sim, rotor.spec)[0]
-        if config.selfsense.capacitance_f:
-            raise PpfDesignError("[selfsense] states an identified ellipse table: the design models the chain's "
-                                 "error for the nominal fit or the linear model only")
+        ss = config.selfsense
+        if ss.capacitance_f or ss.model != "ellipse" or ss.gain_m_per_c:
+            raise PpfDesignError("the config's [selfsense] states an identified table, the linear model or its "
+                                 "own gain_m_per_c: the design models the error of the nominal chain only (the "
+                                 "ellipse fitted to the stacks' nominal model, gain 1 / (n d33 k))")
         design = design_ppf(rotor, chains[0], config.loop.rate_hz, actuators, unbalance,
-                            progress=lambda text: print(text, file=sys.stderr, flush=True),
-                            chain_loss="none" if config.selfsense.model == "linear" else "nominal")
+                            progress=lambda text: print(text, file=sys.stderr, flush=True))
     except (ConfigError, PpfDesignError, OSError) as error:
         print(f"ppf_design: {error}", file=sys.stderr)
         return 2

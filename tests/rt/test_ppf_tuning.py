@@ -16,7 +16,7 @@ import scipy.signal
 from dsp import ppf, safety
 from hil.config import ConfigError, RigConfig
 from hil.presets import preset_path
-from hil.rig import model_rotor, ppf_tuning, sim_test_unbalances
+from hil.rig import model_rotor, ppf_source, ppf_tuning, sim_test_unbalances
 from hil.spec import PpfTuning, SpecError, parse_spec, read_spec
 from rt import loop
 from rt.build import build, self_sensing_bank
@@ -66,6 +66,7 @@ def test_config_fields_override_the_spec_one_by_one():
 
 
 def test_a_spec_without_a_tuning_runs_without_ppf_and_refuses_it(tmp_path):
+    """No [ppf]: a zero filter (nothing to switch on), PPF refused naming the missing fields and both ways."""
     document = ims_document()
     del document["ppf"]
     path = write_spec(document, tmp_path / "untuned.toml")
@@ -81,6 +82,23 @@ def test_a_spec_without_a_tuning_runs_without_ppf_and_refuses_it(tmp_path):
     assert ppf_tuning(stated, read_spec(path)) == PpfTuning(130.0, 0.3, -2.0e12, "elongation")
     with pytest.raises(ConfigError, match=r"and \[controller\] leaves ppf_damping at 0;"):
         ppf_tuning(stated.replace("controller", ppf_damping=0.0), read_spec(path))
+    assert ppf_source(stated, read_spec(path)) == "[controller]"
+    assert ppf_source(stated, read_spec(preset_path())) == "[controller] over the model spec's [ppf]"
+    assert ppf_source(RigConfig(), read_spec(preset_path())) == "the model spec's [ppf]"
+
+
+def test_a_run_without_ppf_builds_the_stated_filter_for_the_slots_and_never_refuses_on_it(tmp_path):
+    """The slots can switch PPF on during a run (tests/rt/test_loop.py), so a run of another mode builds the
+    stated filter; one that cannot be built at the run's rate (a spec's 6 kHz above 10 kHz's Nyquist) is a
+    zero filter there, and refused only where PPF is the run's mode."""
+    base = RigConfig().replace("loop", duration_s=0.05, pace="fast")
+    assert np.array_equal(build(base).pp.bank, ppf.design_ppf(130.0, 0.3, -2.0e12, 10_000))
+    document = ims_document()
+    document["ppf"]["freq_hz"] = 6000.0
+    fast = base.replace("model", spec=write_spec(document, tmp_path / "fast_ppf.toml"))
+    with pytest.raises(ConfigError, match=r"PPF \(the model spec's \[ppf\]\): freq_hz"):
+        build(fast.replace("controller", mode="ppf"))
+    assert np.all(build(fast).pp.bank == [[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
 
 
 @pytest.mark.parametrize("field, value, message", [
