@@ -130,7 +130,11 @@ def check_arguments(args):
 
 
 @quiet_on_closed_pipe
-def main(argv=None):
+def main(argv=None, late_signals="restore"):
+    """Run the fake DAQ; its exit status. ``late_signals``: what SIGINT and SIGTERM do once the report is
+    out: "restore" the handlers they had (a caller in the same process), or "ignore" them (the executable:
+    a Ctrl-C between the report and the interpreter's end would otherwise raise KeyboardInterrupt wherever
+    the shutdown is, a weakref callback's traceback on stderr)."""
     args = parser().parse_args(argv)
     try:
         check_arguments(args)
@@ -172,8 +176,6 @@ def main(argv=None):
         return 2
     if args.duration:
         daq.blocks = int(args.duration * config.loop.rate_hz / daq.samples)
-    print(f"fake DAQ on {where}: {config.loop.rate_hz:g} Hz, {daq.samples} sample{'s' if daq.samples != 1 else ''} per block, pace {args.pace}",
-          flush=True)
     requested = []
 
     def request_stop(number, frame):
@@ -184,6 +186,9 @@ def main(argv=None):
     else:
         previous = {}
     try:
+        # the banner says it is ready: printed once Ctrl-C is ours, so a signal right after it ends the run cleanly
+        print(f"fake DAQ on {where}: {config.loop.rate_hz:g} Hz, {daq.samples} sample{'s' if daq.samples != 1 else ''} "
+              f"per block, pace {args.pace}", flush=True)
         with heap_frozen():  # its plant and bus threads never wait out a full garbage collection
             daq.start()
             while not requested:  # a signal's handler only notes it: the DAQ is stopped here, in the main thread
@@ -207,7 +212,7 @@ def main(argv=None):
         print(json.dumps({"ended": report.pop("ended"), **report}), flush=True)
     finally:
         for number, handler in previous.items():
-            signal.signal(number, handler)
+            signal.signal(number, handler if late_signals == "restore" else signal.SIG_IGN)
     if daq.error is not None:
         print(f"rt-fake-daq: stopped: {daq.error}", file=sys.stderr)
         return 1
@@ -215,10 +220,11 @@ def main(argv=None):
 
 
 def command():
-    """The ``rt-fake-daq`` executable: :func:`main`, then late signals ignored while the interpreter shuts down
-    (it would put the default, a kill, back for the handlers Python set), so the exit status stays the run's."""
-    status = main()
-    for number in (signal.SIGINT, signal.SIGTERM):
+    """The ``rt-fake-daq`` executable: :func:`main` with late signals ignored from the report on, through the
+    interpreter's shutdown (restoring them would put Python's KeyboardInterrupt and the default kill back),
+    so neither the exit status nor stderr changes after the run has ended."""
+    status = main(late_signals="ignore")
+    for number in (signal.SIGINT, signal.SIGTERM):  # an error before the handlers were set: ignore them now
         signal.signal(number, signal.SIG_IGN)
     sys.exit(status)
 
