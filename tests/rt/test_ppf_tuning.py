@@ -161,7 +161,7 @@ def test_the_winding_count_agrees_with_the_sampled_closed_loops_eigenvalues(hp_l
             stable = loop_.discrete_stable(bank, compression, 2245.0)
             assert (abs(turns) < 0.5) == stable, (compression, gain, turns)
             verdicts.append(stable)
-    assert True in verdicts and False in verdicts  # both sides seen
+    assert set(verdicts) == {True, False}  # the gains span the boundary: both verdicts occur
 
 
 def test_the_design_for_hp_rotor_is_the_presets_stated_tuning():
