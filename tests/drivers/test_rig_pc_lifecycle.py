@@ -145,9 +145,11 @@ def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on
         for line in rig.stderr:  # its status lines: stop it once it has taken 200 blocks (0.5 s) after its sync
             if " link blk " in line and int(line.split(" link blk ")[1].split()[0]) >= 200:
                 break
+        stopped_at = time.monotonic()
         rig.send_signal(signal.SIGSTOP)
         time.sleep(0.5)
         rig.send_signal(signal.SIGCONT)
+        stopped_s = time.monotonic() - stopped_at  # a busy host stretches the 0.5 s
         rig_err = rig.stderr.read()
         rig.wait(timeout=120)
     finally:
@@ -164,7 +166,8 @@ def test_a_rig_pc_stopped_longer_than_the_watchdog_skips_what_queued_and_goes_on
     assert link["syncs"] == len(link["sync_log"]) >= 2 and start["samples_lost"] == 0
     assert link["samples_skipped"] == sum(sync["samples_skipped"] for sync in link["sync_log"])
     gap = resync["samples_skipped"] + resync["samples_lost"]
-    assert 0.3 * 2000 < gap < 1.0 * 2000  # the 0.5 s it was stopped, less what came before the sync
+    # the time it was stopped, less what came before the sync, plus up to 0.5 s to run again and resync
+    assert 0.3 * 2000 < gap < (stopped_s + 0.5) * 2000
     assert report(out)["command_blocks_received"] == link["command_blocks_sent"]
 
     from hil.recording_file import open_recording
