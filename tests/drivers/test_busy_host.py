@@ -93,7 +93,11 @@ def test_the_serial_example_beside_a_busy_process_loses_nothing(tmp_path, busy_p
     daq, banner = start_daq(daq_words[1:], tmp_path)
     try:
         device = banner.split()[3].rstrip(":")
-        summary = run_loop([device if word == "/dev/ttyUSB0" else word for word in loop_words[1:]], tmp_path)
+        # a 1 s link watchdog, as in the shm test below: a clean-clone CI on a host at high steal once saw the
+        # serial DAQ go 100 ms without a block while the loop's thread ran on (its longest pause 0.16 ms) and
+        # no sample was lost; what is tested here is the loss, the watchdog's own rule is test_watchdogs.py's
+        summary = run_loop([device if word == "/dev/ttyUSB0" else word for word in loop_words[1:]]
+                           + ["--watchdog-ms", "1000"], tmp_path)
     finally:
         report = stop_daq(daq)
     assert {thread: got["sched_fifo"] for thread, got in summary["link"]["io_rt_privileges"].items()} == \
