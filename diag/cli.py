@@ -1,15 +1,18 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
     rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
-            [--sensors virtual|true] [--closed-loop] [--two-unbalances] [--json] [--plot residual.png]
+            [--sensors virtual|true] [--closed-loop] [--two-unbalances] [--model SPEC] [--json]
+            [--plot residual.png]
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
 ...``), the reference without the test unbalance, as in the thesis. From each,
 1X phasors over whole revolutions (virtual displacement compensated for the
 self-sensing filter, or the true stack elongation), binned by speed; the
 differences case - reference at the common speeds enter the estimation at
-every candidate; the smallest relative residual is the location. Exit 0, or
-2 with a one-line reason.
+every candidate; the smallest relative residual is the location. The model
+is the rotor spec the case recording kept (what its file said when it was
+recorded, whatever the file says now), or --model's. Exit 0, or 2 with a
+one-line reason.
 """
 
 import argparse
@@ -19,21 +22,45 @@ import sys
 
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_points
+from diag.separation import location_words, separation_line
 from hil.outputs import check_plot_output
-from hil.rig import model_rotor
+from hil.config import ConfigError
+from hil.rig import model_layout, model_rotor, pin_specs, rig_layout
 from dsp.pipes import quiet_on_closed_pipe
 
 
+def diagnosis_model(config, spec=None):
+    """(RotorModel, {"spec", "sha256", "from"}) the diagnosis estimates with: the model spec the case recording
+    kept (``config``: its recorded config), or ``spec`` (a preset or a TOML path: an updated model) read now,
+    which must have the recording's actuators and sensors. DiagnosisInputError naming the rule."""
+    if spec is None:
+        kept = config.kept_spec(config.model_spec)
+        return model_rotor(config), {"spec": config.model_spec, "sha256": None if kept is None else kept.sha256,
+                                     "from": "kept in the case recording" if kept is not None else
+                                     "read from its file (the recording kept no copy of its includes)"}
+    try:
+        given = pin_specs(config.replace("model", spec=spec))
+        rotor = model_rotor(given)
+        if not rig_layout(rotor).same_channels(model_layout(config)):
+            raise DiagnosisInputError(f"--model {spec}: other actuators or sensors than the recording's model "
+                                      f"{config.model_spec!r} (--model: {', '.join(rotor.actuator_names)})")
+    except ConfigError as error:
+        raise DiagnosisInputError(f"--model: {error}") from None
+    return rotor, {"spec": spec, "sha256": given.kept_spec(spec).sha256, "from": "given by --model"}
+
+
 def diagnose(case_path, reference_path, method="wls", candidates="planes", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False):
-    """The diagnosis result dict of two recordings (see :func:`diag.pipeline.diagnose_points`)."""
+             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, model=None):
+    """The diagnosis result dict of two recordings (see :func:`diag.pipeline.diagnose_points`), with the model
+    it estimated with (:func:`diagnosis_model`: ``model`` None, the spec the case recording kept)."""
     case, dropped, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
                               max_spread_rpm=max_spread_rpm)
     reference, _ = load_reference(reference_path, settings)
-    result = diagnose_points(model_rotor(config), case, reference, method=method, candidates=candidates,
+    rotor, used = diagnosis_model(config, model)
+    result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances)
-    result.update(windows_dropped=dropped, sensors=sensors)
+    result.update(windows_dropped=dropped, sensors=sensors, model=used)
     return result
 
 
@@ -53,7 +80,7 @@ def plot(result, path):
                         ha="center", fontsize=8)
     ax.set_xlabel("axial position (m)")
     ax.set_ylabel("relative residual")
-    ax.set_title(f"location {result['location']}: {result['magnitude_gmm']:.1f} g mm at {result['phase_deg']:.1f} deg "
+    ax.set_title(f"{location_words(result)}: {result['magnitude_gmm']:.1f} g mm at {result['phase_deg']:.1f} deg "
                  f"({result['method']})")
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -81,6 +108,9 @@ def main(argv=None):
                    help="the controller ran: subtract the response to the recorded actuator voltages (eq. 5.36)")
     p.add_argument("--two-unbalances", action="store_true",
                    help="also estimate two simultaneous unbalances at every separable pair of candidates")
+    p.add_argument("--model", metavar="SPEC",
+                   help="estimate with this rotor spec (a preset or a TOML path, an updated model from rt-identify "
+                        "update) instead of the one the case recording kept; same actuators and sensors")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", help="draw the relative residual along the shaft to this PNG")
     args = p.parse_args(argv)
@@ -92,7 +122,7 @@ def main(argv=None):
         print("rt-diag: reading both recordings and taking the 1X phasors (the first run compiles the "
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,
-                          closed_loop=args.closed_loop, two_unbalances=args.two_unbalances)
+                          closed_loop=args.closed_loop, two_unbalances=args.two_unbalances, model=args.model)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2
@@ -101,10 +131,11 @@ def main(argv=None):
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"{'detected' if result['detected'] else 'no deviation above threshold'}; location {result['location']} "
-          f"(margin {result['margin']:.2f}): {result['magnitude_gmm']:.2f} g mm at {result['phase_deg']:.2f} deg, "
+    print(f"{'detected' if result['detected'] else 'no deviation above threshold'}; {location_words(result)}: "
+          f"{result['magnitude_gmm']:.2f} g mm at {result['phase_deg']:.2f} deg, "
           f"{result['method']}, {result['iterations']} iterations, "
           f"{len(result['operating_points'])} operating points, {result['windows_dropped']} windows dropped")
+    print(separation_line(result))
     pair = result.get("two_unbalances")
     if pair:
         print(f"two unbalances: {pair['location'][0]} {pair['magnitude_gmm'][0]:.2f} g mm at {pair['phase_deg'][0]:.2f} deg "
@@ -114,6 +145,9 @@ def main(argv=None):
     for c in result["candidates"]:
         print(f"  {c['name']:>8} at {c['position_m']:.3f} m: relative residual {c['relative_residual']:.4f}, "
               f"{c['magnitude_gmm']:8.2f} g mm at {c['phase_deg']:7.2f} deg")
+    used = result["model"]
+    print(f"model: {used['spec']}" + (f" (sha256 {used['sha256'][:12]})" if used["sha256"] else "")
+          + f", {used['from']}")
     return 0
 
 

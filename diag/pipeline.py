@@ -5,15 +5,18 @@ thread (live ring rows) call: pair the case's operating points with the
 reference's by speed bin, take the differences z - z0 of the displacement
 phasors (and of the voltage phasors for the closed-loop correction, eq.
 5.36), detect (eq. 6.1), localise over the candidates (LS or Huber WLS), and
-optionally estimate two simultaneous unbalances.
+optionally estimate two simultaneous unbalances. The location is reported
+as located only when the noise of the phasors could not have made another
+candidate look as good (diag.separation).
 """
 
 import numpy as np
 
 from diag.estimation import InfluenceCache, actuator_influence, closed_loop_correction
-from diag.localize import localise, localise_pairs
+from diag.localize import candidates as candidate_nodes, localise, localise_pairs
 from diag.phasors import detect, pair_points
 from diag.recording import DiagnosisInputError
+from diag.separation import FALSE_LOCATION_RATE, separation
 
 MIN_SPEED_RPM = 60.0
 
@@ -49,6 +52,10 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
     event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # displacements only
     result = localise(rotor, y, speeds, sensors, kind=candidates, method=method, influence_cache=cache)
     best = result.best
+    # each observation is a difference of two means of windows: its noise scales as 1/n_case + 1/n_ref
+    windows_factor = np.repeat([1.0 / p.windows + 1.0 / r.windows for p, r in pairs], n)
+    told = separation(cache.rows(candidate_nodes(rotor, candidates)[1], speeds, sensors), y, result.estimates,
+                      windows_factor, len(pairs))
     positions = rotor.spec.node_positions_m
     out = {
         "detected": event,
@@ -58,6 +65,10 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "magnitude_gmm": best.magnitude_gmm,
         "phase_deg": best.phase_deg,
         "margin": result.margin,
+        "located": told.located,
+        "separation": {"runner_up": result.names[told.runner_up], "z": told.runner_up_z, "threshold": told.threshold,
+                       "false_location_rate": FALSE_LOCATION_RATE, "noise_relative": told.noise_relative,
+                       "correlation": told.correlation, "degrees_of_freedom": told.freedom},
         "method": method,
         "iterations": best.iterations,
         "converged": best.converged,
@@ -67,7 +78,8 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "relative_residual": {name: e.relative_residual for name, e in zip(result.names, result.estimates)},
         "candidates": [{"name": name, "node": e.node, "position_m": positions[e.node],
                         "magnitude_gmm": e.magnitude_gmm, "phase_deg": e.phase_deg,
-                        "relative_residual": e.relative_residual} for name, e in zip(result.names, result.estimates)],
+                        "relative_residual": e.relative_residual, "separation_z": z}
+                       for name, e, z in zip(result.names, result.estimates, told.z)],
     }
     if two_unbalances:
         paired = localise_pairs(rotor, y, speeds, sensors, kind=candidates, method=method, influence_cache=cache)

@@ -12,16 +12,18 @@ the encoder's time reference. The actuators are those of the model spec
 
 import json
 import sys
+import tomllib
 
 import numpy as np
 
 from diag.phasors import OperatingPoint, operating_points, windows
-from hil import layout
+from hil import layout, spec_document
 from dsp import excitation as excitation_signals
 from hil.rig import chain_taps, model_layout, model_rotor
 from hil.config import ConfigError, parse_config
 from hil.presets import resolve_spec
 from hil.recording_file import RecordingError, open_recording
+from hil.spec import SpecError
 from dsp.safety import MODE_RUN
 
 SENSOR_KINDS = ("virtual", "true")
@@ -79,9 +81,35 @@ def load_recording(path, columns=None):
     return _read_recording(path, columns)[:3]
 
 
+def recorded_config(recording, out=None):
+    """The RigConfig a recording (hil.recording_file.Recording) was made with, keeping the specs it was made on
+    by value: those the recording kept (its ``rig_description``), so a spec file edited or removed since
+    changes nothing. A recording made before specs were kept by value holds each file's text only: that text
+    is read where it includes no other file; otherwise the file is read as it is now, with one ``note:`` line
+    (to ``out``, default stderr) when it differs from the text the recording kept."""
+    config = parse_config(recording.config)
+    kept = recording.rig_description or {}
+    documents = kept.get("specs")
+    try:
+        if documents is not None:
+            if not isinstance(documents, dict):
+                raise SpecError("rig_description.specs is not a table")
+            return config.with_specs([spec_document.from_dict(documents.get(role), f"rig_description.specs.{role}")
+                                      for role in ("model", "plant")])
+        texts = [(name, kept.get(key)) for name, key in ((config.model_spec, "model_spec"),
+                                                          (config.plant_spec, "plant_spec"))]
+        if all(text is not None and "include" not in tomllib.loads(text) for _, text in texts):
+            return config.with_specs([spec_document.from_text(name, text, f"{name} (as recorded)")
+                                      for name, text in texts])
+    except (SpecError, tomllib.TOMLDecodeError) as error:
+        raise DiagnosisInputError(f"{recording.path}: the specs it kept are unreadable: {error}") from None
+    note_if_spec_changed(recording, config, out)
+    return config
+
+
 def note_if_spec_changed(recording, config, out=None):
     """One ``note:`` line when the model spec file differs from the text the recording kept: the diagnosis
-    uses the file as it is now."""
+    uses the file as it is now (a recording of a spec with includes, made before specs were kept by value)."""
     kept = (recording.rig_description or {}).get("model_spec")
     if kept is None:
         return
@@ -91,8 +119,9 @@ def note_if_spec_changed(recording, config, out=None):
         now = None
     if now != kept:
         print(f"note: {recording.path}: the model spec {config.model_spec!r} "
-              f"{'is not found' if now is None else 'has changed'} since this recording was made "
-              "(the recording keeps its text, attribute rig_description)", file=sys.stderr if out is None else out)
+              f"{'is not found' if now is None else 'has changed'} since this recording was made, which kept "
+              "its text only (its includes not): the diagnosis reads the file as it is now",
+              file=sys.stderr if out is None else out)
 
 
 def _read_recording(path, columns, order="C"):
@@ -103,7 +132,7 @@ def _read_recording(path, columns, order="C"):
         recording.require_rows()
         if recording.config is None:
             raise RecordingError(f"{path}: not an rt-loop recording (no stored config)")
-        config = parse_config(recording.config)
+        config = recorded_config(recording)
         names = recording.columns if columns is None else list(columns(config))
         missing = [name for name in names if name not in recording.columns]
         if missing:
@@ -111,7 +140,6 @@ def _read_recording(path, columns, order="C"):
                                       f"rig than the model {config.model_spec!r}?")
         ticks = recording.ticks(None if columns is None else names, order=order)
         recording.note_if_cut_short()
-        note_if_spec_changed(recording, config)
     except RecordingError as error:
         raise DiagnosisInputError(str(error)) from None
     except ConfigError as error:
@@ -169,6 +197,7 @@ def reference_document(points, config, windows_dropped=0):
     return {
         "format": REFERENCE_FORMAT,
         "spec": config.model_spec,
+        "spec_sha256": _spec_sha256(config),
         "sensors": s.sensors,
         "window_revolutions": s.window_revolutions,
         "bin_rpm": s.bin_rpm,
@@ -181,12 +210,20 @@ def reference_document(points, config, windows_dropped=0):
     }
 
 
+def _spec_sha256(config):
+    """The SHA-256 of the model spec ``config`` keeps by value, or None where it keeps none."""
+    kept = config.kept_spec(config.model_spec)
+    return None if kept is None else kept.sha256
+
+
 def load_reference(path, config):
     """Operating points of a reference: an rt-loop recording (.h5) or a saved reference (JSON).
 
     Taken with the settings of ``config``'s [diagnosis] section; a JSON
-    reference taken with other settings, a reference of another rotor spec,
-    or one with fewer than two speeds raises :class:`DiagnosisInputError`.
+    reference taken with other settings, a reference of another rotor spec
+    (by the SHA-256 of the spec kept by value where both keep one, else by
+    its name), or one with fewer than two speeds raises
+    :class:`DiagnosisInputError`.
     Returns (points, source spec).
     """
     s = config.diagnosis
@@ -197,7 +234,7 @@ def load_reference(path, config):
         raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference ({error.strerror})") from None
     if head.startswith(b"\x89HDF"):
         points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm)
-        spec = reference_config.model_spec
+        spec, digest = reference_config.model_spec, _spec_sha256(reference_config)
     else:
         try:
             with open(path) as handle:
@@ -218,8 +255,14 @@ def load_reference(path, config):
         width = 2 * model_layout(config).n_actuators
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (two per actuator)")
-        spec = document.get("spec")
-    if spec != config.model_spec:
+        spec, digest = document.get("spec"), document.get("spec_sha256")
+    ours = _spec_sha256(config)
+    if digest is not None and ours is not None:  # both kept by value: the same rig whatever its files' names
+        if digest != ours:
+            raise DiagnosisInputError(f"{path}: recorded on rotor spec {spec!r} (sha256 {digest[:12]}), this "
+                                      f"diagnosis's case on {config.model_spec!r} (sha256 {ours[:12]}): another rig, "
+                                      "or the same edited in between")
+    elif spec != config.model_spec:
         raise DiagnosisInputError(f"{path}: recorded with rotor spec {spec!r}, this run uses {config.model_spec!r}")
     if len(points) < 2:
         raise DiagnosisInputError(f"{path}: the reference holds {len(points)} operating point(s); "

@@ -408,6 +408,11 @@ class DriverSection:
 
 @dataclass(frozen=True)
 class RigConfig:
+    """A run's configuration: its sections (what a config file holds), and ``specs``, the rotor specs it names
+    kept by value (hil.spec_document.SpecDocument, by the name a section gives; empty until
+    hil.rig.pin_specs captures them): where one is kept, everything built from this config reads it, never
+    the file."""
+
     loop: LoopSection = field(default_factory=LoopSection)
     driver: DriverSection = field(default_factory=DriverSection)
     model: ModelSection = field(default_factory=ModelSection)
@@ -417,6 +422,7 @@ class RigConfig:
     safety: SafetySection = field(default_factory=SafetySection)
     diagnosis: DiagnosisSection = field(default_factory=DiagnosisSection)
     excitation: ExcitationSection = field(default_factory=ExcitationSection)
+    specs: tuple = ()
 
     @property
     def model_spec(self):
@@ -433,6 +439,23 @@ class RigConfig:
         updated = dataclasses.replace(getattr(self, section), **changes)
         updated.check(f"[{section}]")
         return dataclasses.replace(self, **{section: updated})
+
+    def kept_spec(self, name):
+        """The SpecDocument kept for spec ``name`` (as a section names it), or None: read from its file."""
+        return next((document for document in self.specs if document.name == name), None)
+
+    def with_specs(self, documents):
+        """A copy keeping ``documents`` (SpecDocuments) too, each in place of one kept by the same name."""
+        names = {document.name for document in documents}
+        return dataclasses.replace(self, specs=tuple(d for d in self.specs if d.name not in names) + tuple(documents))
+
+
+SECTIONS = tuple(f.name for f in dataclasses.fields(RigConfig) if f.name != "specs")
+
+
+def config_sections(config):
+    """A config's sections as a JSON-ready dict (what :func:`parse_config` reads back; the kept specs not)."""
+    return {name: dataclasses.asdict(getattr(config, name)) for name in SECTIONS}
 
 
 STALE_FLOOR_SAMPLES = 10  # the stale-input watchdog never trips on fewer held samples than this
@@ -537,7 +560,7 @@ def _coerce(value, default, where):
 
 def parse_config(data):
     """A validated :class:`RigConfig` from a TOML-shaped dict."""
-    sections = {f.name: f for f in dataclasses.fields(RigConfig)}
+    sections = {f.name: f for f in dataclasses.fields(RigConfig) if f.name in SECTIONS}
     unknown = sorted(set(data) - set(sections))
     _rule(not unknown, f"unknown section [{unknown[0]}]" if unknown else "")
     built = {}

@@ -18,32 +18,53 @@ from hil.config import ConfigError, selfsense_order, selfsense_pass_hi_hz, speed
 from hil.layout import RigLayout
 from hil.plant import (STABLE_MODE_FRACTION, Perturbation, PlantConfig, SensorNoise, SpeedProfile, Unbalance,
                        default_max_mode_hz, residual_unbalance)
+from hil import spec_document
 from hil.presets import resolve_spec
 from hil.rotor import RotorModel
 from hil.spec import PpfTuning, read_spec
 
 
-def load_spec_file(name, where="[model].spec"):
-    """The validated RotorSpec of a preset name or spec path (ConfigError naming ``where``)."""
+def load_spec_file(name, where="[model].spec", config=None):
+    """The validated RotorSpec of a preset name or spec path (ConfigError naming ``where``): the one ``config``
+    keeps by value for ``name`` (:func:`pin_specs`) where it keeps one, else the file as it is now."""
+    kept = None if config is None else config.kept_spec(name)
     try:
-        return read_spec(resolve_spec(name))
+        return kept.spec() if kept is not None else read_spec(resolve_spec(name))
     except (FileNotFoundError, ValueError) as error:
         raise ConfigError(f"{where}: {error}") from None
 
 
-def load_rotor(name, where="[model].spec"):
-    """The RotorModel of a preset name or spec path (ConfigError naming ``where``)."""
-    spec = load_spec_file(name, where)
+def load_rotor(name, where="[model].spec", config=None):
+    """The RotorModel of a preset name or spec path (ConfigError naming ``where``; ``config``: see
+    :func:`load_spec_file`)."""
+    spec = load_spec_file(name, where, config)
     try:
         return RotorModel(spec)
     except ValueError as error:
         raise ConfigError(f"{where}: {error}") from None
 
 
+def pin_specs(config):
+    """``config`` keeping its model and plant specs by value (hil.spec_document), captured from their files
+    now unless it keeps them already: everything built from the result reads what the files said at this
+    moment, and a recording keeps exactly that (:func:`rig_description`). ConfigError naming the section."""
+    captured = []
+    for name, where in ((config.model_spec, _model_where(config)), (config.plant_spec, "[sim].spec")):
+        if config.kept_spec(name) is None and all(d.name != name for d in captured):
+            try:
+                captured.append(spec_document.capture(name, resolve_spec(name)))
+            except (FileNotFoundError, ValueError) as error:
+                raise ConfigError(f"{where}: {error}") from None
+    return config.with_specs(captured) if captured else config
+
+
 def rig_description(config):
-    """{"model_spec": TOML text, "plant_spec": TOML text} of a config's specs, as a recording keeps them."""
-    return {"model_spec": resolve_spec(config.model_spec).read_text(),
-            "plant_spec": resolve_spec(config.plant_spec).read_text()}
+    """What a recording keeps of a config's specs: {"model_spec", "plant_spec": each file's TOML text, "specs":
+    {"model", "plant": hil.spec_document.SpecDocument.as_dict}} (``config`` pinned first: :func:`pin_specs`)."""
+    config = pin_specs(config)
+    model, plant = config.kept_spec(config.model_spec), config.kept_spec(config.plant_spec)
+    return {"model_spec": model.text, "plant_spec": plant.text,
+            "specs": {"model": model.as_dict(), "plant": plant.as_dict()}}
 
 
 def _model_where(config):
@@ -52,7 +73,7 @@ def _model_where(config):
 
 def model_rotor(config):
     """The model the loop believes: the RotorModel of ``config.model_spec``."""
-    return load_rotor(config.model_spec, _model_where(config))
+    return load_rotor(config.model_spec, _model_where(config), config)
 
 
 def check_speed_program(config, spec=None):
@@ -61,7 +82,7 @@ def check_speed_program(config, spec=None):
     ``spec``: the model spec (hil.spec.RotorSpec), read from the config when not given."""
     if config.driver.name != "sim":
         return
-    spec = spec if spec is not None else load_spec_file(config.model_spec, _model_where(config))
+    spec = spec if spec is not None else load_spec_file(config.model_spec, _model_where(config), config)
     low, high = spec.limits.speed_range_rpm(spec.adc)
     slowest, fastest = speed_range_rpm(config.sim)
     if slowest < low or fastest > high:
@@ -75,7 +96,7 @@ def check_speed_program(config, spec=None):
 
 def model_layout(config):
     """The RigLayout of ``config.model_spec`` (no FE model is assembled: for names and columns only)."""
-    spec = load_spec_file(config.model_spec, _model_where(config))
+    spec = load_spec_file(config.model_spec, _model_where(config), config)
     try:
         return RigLayout.from_spec(spec)
     except ValueError as error:
@@ -94,7 +115,7 @@ def plant_rotor(config, model):
     """The simulated plant's RotorModel: the model itself, or [sim].spec with the model's channels."""
     if config.plant_spec == config.model_spec:
         return model
-    plant = load_rotor(config.plant_spec, "[sim].spec")
+    plant = load_rotor(config.plant_spec, "[sim].spec", config)
     if not plant.actuator_names or not RigLayout.from_spec(plant.spec).same_channels(rig_layout(model)):
         raise ConfigError(f"[sim].spec {config.plant_spec!r} has other actuators or sensors than the model "
                           f"[model].spec {config.model_spec!r}: the plant must deliver the model's channels "

@@ -27,7 +27,7 @@ from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
 from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
-                     ppf_source, ppf_tuning, rig_layout, sim_test_unbalances)
+                     pin_specs, ppf_source, ppf_tuning, rig_layout, sim_test_unbalances)
 from rt import loop
 from rt.rings import Ring
 from rt.shm_loop import run_shm_loop
@@ -221,6 +221,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     ``clear_tick`` resets a latched fault at that tick, as :meth:`rt.runner.LoopRun.clear_fault`
     does (fault tests).
     """
+    config = pin_specs(config)  # the specs as they are now, for everything built here (and what it records)
     rate = config.loop.rate_hz
     check_speed_program(config)  # before the FE model: it needs only the spec
     rotor = model_rotor(config)

@@ -28,6 +28,7 @@ import sys
 import threading
 from pathlib import Path
 
+from diag.separation import location_words
 from dsp.safety import MODE_STOPPING
 from hil.config import CONTROLLERS, DRIVERS, ConfigError, ExcitationSection, RigConfig, load_config, overlay
 from hil.outputs import check_output_path
@@ -343,7 +344,8 @@ def diagnosis_brief(diagnosis):
         return ""
     if diagnosis["status"] != "estimated":
         return f"  diag: {len(diagnosis['operating_points_seen'])} points, waiting"
-    return (f"  diag {'EVENT ' if diagnosis['detected'] else ''}{diagnosis['location']} "
+    where = diagnosis["location"] if diagnosis.get("located") is not False else f"not located ({diagnosis['location']}?)"
+    return (f"  diag {'EVENT ' if diagnosis['detected'] else ''}{where} "
             f"{diagnosis['magnitude_gmm']:.1f} g mm @ {diagnosis['phase_deg']:.1f} deg "
             f"({len(diagnosis['operating_points'])} pts)")
 
@@ -424,7 +426,7 @@ def print_summary(summary, out):
         out.write(f"diagnosis ({diagnosis['method']}{', closed loop' if diagnosis['closed_loop'] else ''}, "
                   f"{len(diagnosis['operating_points'])} operating points against {diagnosis['reference']}): "
                   f"{'event' if diagnosis['detected'] else 'no deviation above threshold'}; "
-                  f"location {diagnosis['location']} (margin {diagnosis['margin']:.2f}), "
+                  f"{location_words(diagnosis)}, "
                   f"{diagnosis['magnitude_gmm']:.2f} g mm at {diagnosis['phase_deg']:.2f} deg\n")
     elif diagnosis:
         out.write(f"diagnosis: {diagnosis['status']}; {len(diagnosis['operating_points_seen'])} operating points "

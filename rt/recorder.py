@@ -20,10 +20,10 @@ import json
 import platform
 import threading
 import time
-from dataclasses import asdict
 
 import numpy as np
 
+from hil.config import config_sections
 from hil.layout import unit
 from hil.recording_file import RecordingWriter
 
@@ -62,7 +62,7 @@ class Recorder:
         self.confinement = {}
         width = ring.data.shape[1]
         columns = ring.columns or [f"c{i}" for i in range(width)]
-        attrs = {"config": json.dumps(asdict(config)), "versions": json.dumps(versions()), "rate_hz": rate_hz,
+        attrs = {"config": json.dumps(config_sections(config)), "versions": json.dumps(versions()), "rate_hz": rate_hz,
                  "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **(attrs or {})}
         self.writer = RecordingWriter(path, columns, [unit(c) for c in columns], attrs, overwrite=overwrite,
                                       codings=codings)

@@ -26,7 +26,7 @@ import numba
 from diag import estimation, phasors
 from diag.live import LiveDiagnosis
 from hil.config import overlay
-from hil.rig import chain_taps, rig_description
+from hil.rig import chain_taps, pin_specs, rig_description
 from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
@@ -99,6 +99,7 @@ class Session:
         if record_precision not in RECORD_PRECISIONS:
             raise ValueError(f"record_precision must be one of {', '.join(RECORD_PRECISIONS)}, got "
                              f"{record_precision!r}")
+        config = pin_specs(config)  # one reading of the spec files for the build, the diagnosis and the recording
         self.config = config
         self.record = record
         self.record_precision = record_precision

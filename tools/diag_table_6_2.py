@@ -67,7 +67,7 @@ def main():
         folder = args.out or Path(scratch)
         folder.mkdir(parents=True, exist_ok=True)
         rows = table(folder)
-    print("| ring | outliers | method | located | magnitude error | phase error | margin | relative residual ring 1 / 2 / 3 / 4 |")
+    print("| ring | outliers | method | best candidate | magnitude error | phase error | margin | relative residual ring 1 / 2 / 3 / 4 |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for ring, label, method, located, magnitude, phase, margin, residuals in rows:
         print(f"| {ring} | {label} | {method} | {located} | {magnitude - 100.0:+.2f} % | {phase:+.2f} deg | "

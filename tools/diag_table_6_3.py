@@ -44,7 +44,7 @@ def main():
         rotor = model_rotor(config)
         sensors = stack_sensors(rotor)
         n = len(sensors)
-        print("| case | test unbalance (ring, g mm, deg) | rotorsense: located, g mm, deg, error % / deg | "
+        print("| case | test unbalance (ring, g mm, deg) | rotorsense: best candidate, g mm, deg, error % / deg | "
               "thesis Table 6.4: ring, g mm, deg |")
         print("| --- | --- | --- | --- |")
         for case, ring, gmm, deg in CASES:

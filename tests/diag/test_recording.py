@@ -24,12 +24,13 @@ def test_compensation_is_the_chain_filter_and_the_held_amplified_command(sensors
         assert np.all(np.abs(got[n:]) <= 1.0) and not np.allclose(got[n:], got[:n])
 
 
-def test_a_recording_keeps_its_rig_description_and_a_changed_spec_file_is_noted(tmp_path, capsys):
+def test_a_recording_keeps_its_specs_by_value_and_reads_them_whatever_the_file_says_now(tmp_path, capsys):
     import shutil
 
     from hil.config import RigConfig, overlay
     from hil.presets import preset_path
     from hil.recording_file import open_recording
+    from hil.spec import read_spec
     from rt.session import run
 
     spec = tmp_path / "rig.toml"
@@ -38,8 +39,61 @@ def test_a_recording_keeps_its_rig_description_and_a_changed_spec_file_is_noted(
     assert run(config, record=tmp_path / "r.h5").exit_status == 0
     kept = open_recording(tmp_path / "r.h5").rig_description
     assert kept["model_spec"] == kept["plant_spec"] == preset_path().read_text()
-    load_recording(tmp_path / "r.h5")
-    assert "note:" not in capsys.readouterr().err  # the file as recorded
-    spec.write_text(spec.read_text() + "\n# retuned\n")
-    load_recording(tmp_path / "r.h5")
-    assert f"the model spec {str(spec)!r} has changed since this recording was made" in capsys.readouterr().err
+    assert kept["specs"]["model"]["name"] == str(spec)
+    recorded = model_rotor(load_recording(tmp_path / "r.h5")[2]).spec
+    assert recorded == read_spec(spec)
+    spec.write_text(spec.read_text().replace("kyy = 3.733e7", "kyy = 4.5e7"))  # the bearing retuned afterwards
+    assert read_spec(spec) != recorded
+    assert model_rotor(load_recording(tmp_path / "r.h5")[2]).spec == recorded
+    spec.unlink()
+    assert model_rotor(load_recording(tmp_path / "r.h5")[2]).spec == recorded
+    assert "note:" not in capsys.readouterr().err
+
+
+def _without_kept_specs(path):
+    """Rewrite a recording's rig_description as recordings made before specs were kept by value hold it (each
+    file's text only), its index checksum recomputed."""
+    import json
+
+    import h5py
+
+    from hil.recording_file import DIGEST_ATTR, index_digest
+
+    with h5py.File(path, "r+") as handle:
+        described = json.loads(handle.attrs["rig_description"])
+        del described["specs"]
+        handle.attrs["rig_description"] = json.dumps(described)
+        handle.attrs[DIGEST_ATTR] = index_digest(handle)
+
+
+def test_an_older_recording_reads_its_kept_text_or_notes_that_the_file_is_read(tmp_path, capsys):
+    import dataclasses
+    import shutil
+
+    from hil.config import RigConfig, overlay
+    from hil.presets import preset_path
+    from hil.spec import read_spec
+    from rt.session import run
+
+    spec = tmp_path / "rig.toml"
+    shutil.copy(preset_path(), spec)
+    config = overlay(RigConfig(), pace="fast", duration_s=0.2).replace("model", spec=str(spec))
+    assert run(config, record=tmp_path / "r.h5").exit_status == 0
+    _without_kept_specs(tmp_path / "r.h5")
+    recorded = read_spec(spec)
+    spec.write_text(spec.read_text().replace("kyy = 3.733e7", "kyy = 4.5e7"))
+    # a text that includes nothing is the whole spec: read from the recording, no note
+    read_back = model_rotor(load_recording(tmp_path / "r.h5")[2]).spec
+    assert dataclasses.replace(read_back, source="") == dataclasses.replace(recorded, source="")
+    assert "note:" not in capsys.readouterr().err
+    # one that includes another file was kept incomplete: the file is read as it is now, and a note says so
+    (tmp_path / "base.toml").write_text(spec.read_text())
+    top = tmp_path / "top.toml"
+    top.write_text('include = ["base.toml"]\n')
+    config = overlay(RigConfig(), pace="fast", duration_s=0.2).replace("model", spec=str(top))
+    assert run(config, record=tmp_path / "i.h5", overwrite=True).exit_status == 0
+    _without_kept_specs(tmp_path / "i.h5")
+    top.write_text('include = ["base.toml"]\n# retuned\n')
+    load_recording(tmp_path / "i.h5")
+    assert (f"the model spec {str(top)!r} has changed since this recording was made, which kept its text only"
+            in capsys.readouterr().err)
