@@ -41,6 +41,15 @@ PARAMETERS = {
     "contact_stiffness": [("active_bearings", "*", "contact_stiffness_n_per_m"),
                           ("connections", "*", "contact_stiffness_n_per_m")],
     "body_mass": [("bodies", "*", "mass_kg"), ("bodies", "*", "masses", "*", "mass_kg")],
+    # the shaft's and every beam body's material density (and a disk given by its geometry)
+    "density": [("materials", "*", "density_kg_m3")],
+    # every mass and inertia of the spec at once, so the mass and gyroscopic matrices scale as a whole: the
+    # global mass error of thesis Table 6.3 (-2 % M), which no single group above can represent
+    "mass": [("materials", "*", "density_kg_m3"), ("disks", "*", "mass_kg"), ("disks", "*", "polar_inertia_kgm2"),
+             ("disks", "*", "transverse_inertia_kgm2"), ("active_bearings", "*", "cage_mass_kg"),
+             ("active_bearings", "*", "cage_inertia_kgm2"), ("active_bearings", "*", "stack_mass_kg"),
+             ("connections", "*", "stack_mass_kg"), ("bodies", "*", "mass_kg"),
+             ("bodies", "*", "masses", "*", "mass_kg"), ("bodies", "*", "masses", "*", "transverse_inertia_kgm2")],
 }
 
 

@@ -96,3 +96,31 @@ def test_a_spec_without_connections_is_told_so():
         assert name in PARAMETERS
         with pytest.raises(SpecParameterError, match=f"{name}: the spec has no such field .*: nothing to scale"):
             scale_spec_document(ims, {name: 1.1})
+
+
+@pytest.mark.parametrize("preset", ["ims_testbench", "hp_rotor", "hp_rotor_suspension"])
+def test_mass_scales_the_mass_and_gyroscopic_matrices_as_a_whole_and_nothing_else(preset):
+    # the reference: the unscaled spec's own matrices times the factor; a mass field the parameter missed
+    # would leave part of M (or G) unscaled and fail this
+    document = read_document(preset_path(preset))
+    plain = RotorModel(parse_spec(document))
+    lighter = scaled_rotor(document, mass=0.98)
+    np.testing.assert_allclose(lighter.M, 0.98 * plain.M, rtol=1e-12, atol=1e-12 * np.abs(plain.M).max())
+    np.testing.assert_allclose(lighter.G0, 0.98 * plain.G0, rtol=1e-12, atol=1e-12 * np.abs(plain.G0).max())
+    np.testing.assert_array_equal(lighter.K, plain.K)
+    np.testing.assert_array_equal(lighter.connection_damping, plain.connection_damping)
+
+
+def test_density_scales_the_shaft_mass_but_not_a_disk_given_by_its_mass():
+    # the reference: a beam element's consistent mass matrix carries its whole mass rho A L in the sum of its
+    # translational entries, so the shaft's y-translations of M sum to the disks' masses plus rho A L summed;
+    # scaling the density by 1.1 adds 0.1 x the latter, the disk (given by mass_kg) unchanged
+    document = read_document(preset_path("ims_testbench"))
+    plain = RotorModel(parse_spec(document))
+    denser = scaled_rotor(document, density=1.1)
+    shaft_kg = sum(e.length_m * np.pi / 4 * (e.outer_diameter_m ** 2 - e.inner_diameter_m ** 2)
+                   * e.material.density_kg_m3 for e in plain.spec.elements)
+    y = [plain.dof(node, "y") for node in range(plain.shaft_nodes)]
+    assert np.sum(plain.M[np.ix_(y, y)]) == pytest.approx(shaft_kg + sum(d.mass_kg for d in plain.spec.disks),
+                                                         rel=1e-12)
+    assert np.sum(denser.M[np.ix_(y, y)]) - np.sum(plain.M[np.ix_(y, y)]) == pytest.approx(0.1 * shaft_kg, rel=1e-9)
