@@ -25,39 +25,54 @@ from diag.recording import DiagnosisInputError, load_reference, phasor_points
 from diag.separation import location_words, separation_line
 from hil.outputs import check_plot_output
 from hil.config import ConfigError
-from hil.rig import model_layout, model_rotor, pin_specs, rig_layout
+from hil import spec_document
+from hil.presets import resolve_spec
+from hil.rig import model_layout, model_rotor, rig_layout
 from dsp.pipes import quiet_on_closed_pipe
+
+
+def given_model(spec):
+    """The SpecDocument of ``--model SPEC`` (a preset or a TOML path), read now; DiagnosisInputError naming
+    --model when it cannot be read or is no valid spec."""
+    try:
+        return spec_document.capture(spec, resolve_spec(spec))
+    except (FileNotFoundError, ValueError) as error:  # the message names the file, or the presets there are
+        raise DiagnosisInputError(f"--model: {error}") from None
 
 
 def diagnosis_model(config, spec=None):
     """(RotorModel, {"spec", "sha256", "from"}) the diagnosis estimates with: the model spec the case recording
-    kept (``config``: its recorded config), or ``spec`` (a preset or a TOML path: an updated model) read now,
-    which must have the recording's actuators and sensors. DiagnosisInputError naming the rule."""
+    kept (``config``: its recorded config), or ``spec`` (a SpecDocument from :func:`given_model`: an updated
+    model), which must have the recording's actuators and sensors. DiagnosisInputError naming the rule."""
     if spec is None:
         kept = config.kept_spec(config.model_spec)
         return model_rotor(config), {"spec": config.model_spec, "sha256": None if kept is None else kept.sha256,
                                      "from": "kept in the case recording" if kept is not None else
-                                     "read from its file (the recording kept no copy of its includes)"}
+                                     "read from its file as it is now (the recording kept no complete copy)"}
     try:
-        given = pin_specs(config.replace("model", spec=spec))
-        rotor = model_rotor(given)
-        if not rig_layout(rotor).same_channels(model_layout(config)):
-            raise DiagnosisInputError(f"--model {spec}: other actuators or sensors than the recording's model "
-                                      f"{config.model_spec!r} (--model: {', '.join(rotor.actuator_names)})")
+        rotor = model_rotor(config.replace("model", spec=spec.name).with_specs([spec]))
+        recorded = model_layout(config)
+        if not rig_layout(rotor).same_channels(recorded):
+            raise DiagnosisInputError(
+                f"--model {spec.name}: other actuators or sensors than the model the case was recorded with, "
+                f"{config.model_spec!r} (actuators: recorded {', '.join(recorded.actuators)}; --model "
+                f"{', '.join(rotor.actuator_names)})")
     except ConfigError as error:
-        raise DiagnosisInputError(f"--model: {error}") from None
-    return rotor, {"spec": spec, "sha256": given.kept_spec(spec).sha256, "from": "given by --model"}
+        raise DiagnosisInputError(f"--model {spec.name}: {str(error).split(': ', 1)[-1]}") from None
+    return rotor, {"spec": spec.name, "sha256": spec.sha256, "from": "given by --model"}
 
 
 def diagnose(case_path, reference_path, method="wls", candidates="planes", sensors="virtual", revolutions=16,
              max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, model=None):
     """The diagnosis result dict of two recordings (see :func:`diag.pipeline.diagnose_points`), with the model
-    it estimated with (:func:`diagnosis_model`: ``model`` None, the spec the case recording kept)."""
+    it estimated with (:func:`diagnosis_model`): ``model`` None, the spec the case recording kept; a spec name
+    or path, or a SpecDocument (:func:`given_model`), another one."""
+    given = given_model(model) if isinstance(model, str) else model  # before the recordings are read
     case, dropped, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
                               max_spread_rpm=max_spread_rpm)
     reference, _ = load_reference(reference_path, settings)
-    rotor, used = diagnosis_model(config, model)
+    rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances)
     result.update(windows_dropped=dropped, sensors=sensors, model=used)
@@ -90,9 +105,12 @@ def plot(result, path):
 
 @quiet_on_closed_pipe
 def main(argv=None):
-    p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0].replace("``", ""),
-                                epilog="Exit status: 0 diagnosed, 2 bad input (one line naming the file or flag; "
-                                       "nothing written).")
+    p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0].replace("``", "") + (
+        " The first line printed says 'location NAME' when the data tell the best candidate apart from every other "
+        "one by more than their noise (a 1 % false-location rate), 'not located (best NAME ...)' otherwise; the "
+        "second says by how much; the candidates follow, each with its estimate, and the model used."),
+                                epilog="Exit status: 0 diagnosed (located or not), 2 bad input (one line naming the "
+                                       "file or flag; nothing written).")
     p.add_argument("case", help="recording with the unbalance to find (rt-loop --record)")
     p.add_argument("--reference", required=True,
                    help="recording of the same speeds without it, or a reference saved by rt-loop --save-reference")
@@ -119,10 +137,11 @@ def main(argv=None):
             check_plot_output(args.plot)  # before the work, not after it
         if args.revolutions < 1:
             raise ValueError(f"--revolutions must be >= 1, got {args.revolutions}")
+        model = None if args.model is None else given_model(args.model)  # a bad one before any reading
         print("rt-diag: reading both recordings and taking the 1X phasors (the first run compiles the "
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,
-                          closed_loop=args.closed_loop, two_unbalances=args.two_unbalances, model=args.model)
+                          closed_loop=args.closed_loop, two_unbalances=args.two_unbalances, model=model)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2

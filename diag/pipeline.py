@@ -26,6 +26,12 @@ def stack_sensors(rotor):
     return tuple(f"stack:{a}" for a in rotor.actuator_names)
 
 
+def _finite(value):
+    """``value``, or None where it is not finite (JSON has no NaN or infinity): a z of None is a difference no
+    noise reaches (a noise-free fit), a threshold of None a test that could not run."""
+    return value if value is not None and np.isfinite(value) else None
+
+
 def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
                     two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
@@ -66,9 +72,10 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "phase_deg": best.phase_deg,
         "margin": result.margin,
         "located": told.located,
-        "separation": {"runner_up": result.names[told.runner_up], "z": told.runner_up_z, "threshold": told.threshold,
-                       "false_location_rate": FALSE_LOCATION_RATE, "noise_relative": told.noise_relative,
-                       "correlation": told.correlation, "degrees_of_freedom": told.freedom},
+        "separation": {"runner_up": result.names[told.runner_up], "z": _finite(told.runner_up_z),
+                       "threshold": _finite(told.threshold), "false_location_rate": FALSE_LOCATION_RATE,
+                       "noise_relative": _finite(told.noise_relative), "correlation": told.correlation,
+                       "degrees_of_freedom": told.freedom},
         "method": method,
         "iterations": best.iterations,
         "converged": best.converged,
@@ -78,7 +85,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "relative_residual": {name: e.relative_residual for name, e in zip(result.names, result.estimates)},
         "candidates": [{"name": name, "node": e.node, "position_m": positions[e.node],
                         "magnitude_gmm": e.magnitude_gmm, "phase_deg": e.phase_deg,
-                        "relative_residual": e.relative_residual, "separation_z": z}
+                        "relative_residual": e.relative_residual, "separation_z": _finite(z)}
                        for name, e, z in zip(result.names, result.estimates, told.z)],
     }
     if two_unbalances:

@@ -10,6 +10,7 @@ the encoder's time reference. The actuators are those of the model spec
 (``config.model_spec``), in its order.
 """
 
+import dataclasses
 import json
 import sys
 import tomllib
@@ -83,45 +84,49 @@ def load_recording(path, columns=None):
 
 def recorded_config(recording, out=None):
     """The RigConfig a recording (hil.recording_file.Recording) was made with, keeping the specs it was made on
-    by value: those the recording kept (its ``rig_description``), so a spec file edited or removed since
-    changes nothing. A recording made before specs were kept by value holds each file's text only: that text
-    is read where it includes no other file; otherwise the file is read as it is now, with one ``note:`` line
-    (to ``out``, default stderr) when it differs from the text the recording kept."""
+    by value: those the recording kept (its ``rig_description``), bound to the config's model and plant spec
+    by role, so a spec file edited or removed since changes nothing. A recording made before specs were kept
+    by value holds each file's text only: that text is read where it includes no other file; otherwise the
+    file is read as it is now, with one ``note:`` line (to ``out``, default stderr)."""
     config = parse_config(recording.config)
     kept = recording.rig_description or {}
     documents = kept.get("specs")
+    roles = (("model", config.model_spec, "model_spec"), ("plant", config.plant_spec, "plant_spec"))
     try:
         if documents is not None:
-            if not isinstance(documents, dict):
-                raise SpecError("rig_description.specs is not a table")
-            return config.with_specs([spec_document.from_dict(documents.get(role), f"rig_description.specs.{role}")
-                                      for role in ("model", "plant")])
-        texts = [(name, kept.get(key)) for name, key in ((config.model_spec, "model_spec"),
-                                                          (config.plant_spec, "plant_spec"))]
-        if all(text is not None and "include" not in tomllib.loads(text) for _, text in texts):
+            if not isinstance(documents, dict) or "model" not in documents:
+                raise SpecError("rig_description.specs holds no model spec")
+            return config.with_specs([dataclasses.replace(
+                spec_document.from_dict(documents[role], f"rig_description.specs.{role}"), name=name)
+                for role, name, _ in roles if role in documents])
+        texts = [(name, kept.get(key)) for _, name, key in roles if kept.get(key) is not None]
+        if texts and all("include" not in tomllib.loads(text) for _, text in texts):
             return config.with_specs([spec_document.from_text(name, text, f"{name} (as recorded)")
                                       for name, text in texts])
     except (SpecError, tomllib.TOMLDecodeError) as error:
         raise DiagnosisInputError(f"{recording.path}: the specs it kept are unreadable: {error}") from None
-    note_if_spec_changed(recording, config, out)
+    note_spec_read_from_file(recording, config, out)
     return config
 
 
-def note_if_spec_changed(recording, config, out=None):
-    """One ``note:`` line when the model spec file differs from the text the recording kept: the diagnosis
-    uses the file as it is now (a recording of a spec with includes, made before specs were kept by value)."""
+def note_spec_read_from_file(recording, config, out=None):
+    """One ``note:`` line: this recording kept no complete copy of its model spec (none at all, or the text of a
+    file whose includes it did not keep), so the diagnosis reads the spec files as they are now."""
     kept = (recording.rig_description or {}).get("model_spec")
-    if kept is None:
-        return
     try:
         now = resolve_spec(config.model_spec).read_text()
     except OSError:
         now = None
-    if now != kept:
-        print(f"note: {recording.path}: the model spec {config.model_spec!r} "
-              f"{'is not found' if now is None else 'has changed'} since this recording was made, which kept "
-              "its text only (its includes not): the diagnosis reads the file as it is now",
-              file=sys.stderr if out is None else out)
+    if kept is None:
+        state = "kept no copy of it"
+    elif now is None:
+        state = "kept its text, and the file is not found"
+    elif now != kept:
+        state = "kept its text only, and the file has changed since"
+    else:
+        state = "kept its text only, not the files it includes, which may have changed since"
+    print(f"note: {recording.path}: the model spec {config.model_spec!r}: this recording, made before specs were "
+          f"kept by value, {state}: the diagnosis reads the files as they are now", file=sys.stderr if out is None else out)
 
 
 def _read_recording(path, columns, order="C"):
@@ -255,13 +260,15 @@ def load_reference(path, config):
         width = 2 * model_layout(config).n_actuators
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (two per actuator)")
+        if any(p.windows < 1 for p in points):
+            raise DiagnosisInputError(f"{path}: every reference point needs windows >= 1 (the windows averaged)")
         spec, digest = document.get("spec"), document.get("spec_sha256")
     ours = _spec_sha256(config)
     if digest is not None and ours is not None:  # both kept by value: the same rig whatever its files' names
         if digest != ours:
-            raise DiagnosisInputError(f"{path}: recorded on rotor spec {spec!r} (sha256 {digest[:12]}), this "
-                                      f"diagnosis's case on {config.model_spec!r} (sha256 {ours[:12]}): another rig, "
-                                      "or the same edited in between")
+            raise DiagnosisInputError(f"{path}: recorded on rotor spec {spec!r} (sha256 {digest[:12]}), the case "
+                                      f"on {config.model_spec!r} (sha256 {ours[:12]}): another rig, or the same "
+                                      "edited in between")
     elif spec != config.model_spec:
         raise DiagnosisInputError(f"{path}: recorded with rotor spec {spec!r}, this run uses {config.model_spec!r}")
     if len(points) < 2:

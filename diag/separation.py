@@ -14,7 +14,9 @@ what the best candidate p leaves unexplained: sum w_i |e_p,i|^2 / c_i over
 (m_w - 1), its weights w (1 for LS; WLS's Huber weights keep an outlier out
 of it), m_w = sum w observations less the one complex unknown. Whatever the
 model does not explain (its own error, a second unbalance) counts as noise
-here: the test then locates less often, never more.
+here, which makes the test less sure; but such an error is not independent
+noise, and repeated coherently over many observations it can still make a
+wrong candidate look separated (below).
 
 **Separation.** For candidate q with weights w, residual e_q = y - a_q u_q and
 Y_q = sum w |y|^2, rho_q^2 = sum w |e_q|^2 / Y_q. To first order in a
@@ -40,9 +42,10 @@ least CORRELATED_MIN_POINTS operating points, the noise's covariance is
 estimated from the best candidate's residual instead: across the sensors of
 a point (their n x n covariance S, from the points' residuals) and along
 the speeds (the lag-1 correlation r of neighbouring points' residuals, each
-product normalised so that a few large points do not decide it; complex,
-as a systematic error's phase may turn from point to point; |r| at most
-MAX_CORRELATION; an AR(1) over the points in speed order), so that the
+product normalised so that a few large points do not decide it, and the
+normalised mean mapped back to the correlation it has for Gaussian pairs;
+complex, as a systematic error's phase may turn from point to point; |r|
+at most MAX_CORRELATION; an AR(1) over the points in speed order), so that the
 difference has variance 2 Re sum_kl |r|^|k-l| e^(i arg(r) (k-l)) sqrt(c_k
 c_l) d_k^H S d_l (d_k: the gradients' difference at point k), and the
 degrees of freedom shrink by (1 - |r|) / (1 + |r|). A covariance estimated
@@ -56,7 +59,7 @@ checks the variance and the rate by Monte Carlo.
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import stdtrit
+from scipy.special import hyp2f1, stdtrit
 
 FALSE_LOCATION_RATE = 0.01
 CORRELATED_MIN_POINTS = 6  # below, no covariance across sensors and speeds is estimated
@@ -121,14 +124,32 @@ def noise_covariance(residual, windows_factor, weights, points):
     if points < CORRELATED_MIN_POINTS:
         return np.eye(n) * power / observations, None, observations
     covariance = whitened.T @ whitened.conj() * n / observations  # trace / n: sigma_0^2
-    # the lag-1 products normalised point by point: a few large points (a resonance) do not decide it
+    # the lag-1 products normalised point by point, so that a few large points (a resonance) do not decide
+    # it; for circular Gaussian pairs of correlation rho their mean is phase_mean(|rho|) e^(i arg rho), less
+    # than rho, so its modulus is mapped back through that function
     products = whitened[1:] * np.conj(whitened[:-1])
     sizes = np.abs(whitened[1:]) * np.abs(whitened[:-1])
     used = sizes > 0
-    r = complex(np.mean(products[used] / sizes[used])) if np.any(used) else 0j
-    if abs(r) > MAX_CORRELATION:
-        r *= MAX_CORRELATION / abs(r)
-    return covariance, r, observations
+    mean = complex(np.mean(products[used] / sizes[used])) if np.any(used) else 0j
+    r = correlation_from_phase_mean(abs(mean)) * np.exp(1j * np.angle(mean))
+    return covariance, complex(r), observations
+
+
+def phase_mean(rho):
+    """E[z1 conj(z2) / |z1 z2|] of two circular complex Gaussians of correlation ``rho`` (real, 0..1):
+    (pi / 4) rho 2F1(1/2, 1/2; 2; rho^2), from 0 at 0 to 1 at 1."""
+    return np.pi / 4.0 * rho * hyp2f1(0.5, 0.5, 2.0, rho * rho)
+
+
+def correlation_from_phase_mean(mean):
+    """The correlation (0..MAX_CORRELATION) whose :func:`phase_mean` is ``mean`` (bisection; monotonic)."""
+    if mean >= phase_mean(MAX_CORRELATION):
+        return MAX_CORRELATION
+    low, high = 0.0, MAX_CORRELATION
+    for _ in range(50):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if phase_mean(middle) < mean else (low, middle)
+    return 0.5 * (low + high)
 
 
 def difference_variance(difference, windows_factor, covariance, r, points):
@@ -142,7 +163,7 @@ def difference_variance(difference, windows_factor, covariance, r, points):
     steps = np.subtract.outer(np.arange(points), np.arange(points))  # k - l
     along = np.eye(points) if r is None else abs(r) ** np.abs(steps) * np.exp(1j * np.angle(r) * steps)
     # the variance of 2 Re sum conj(d) n for circular noise: 2 sum conj(d_ki) E[n_ki conj(n_lj)] d_lj
-    quadratic = np.einsum("qki,ij,kl,qlj->q", np.conj(scaled), covariance, along, scaled)
+    quadratic = np.sum((np.conj(scaled) @ covariance) * (along @ scaled), axis=(1, 2))  # two small products
     return 2.0 * np.real(quadratic)
 
 
@@ -201,9 +222,13 @@ def separation_line(result):
     told = result["separation"]
     if result.get("located") is None:
         return "location not tested: too few observations to estimate their noise"
+    if told["runner_up"] == result["location"]:
+        return f"located: {result['location']} is the only candidate"
     note = "" if told["correlation"] is None else (
         f" (the noise estimated across sensors and speeds, r = {told['correlation']:.2f})")
     needed = f"{told['threshold']:.2f} needed for a {told['false_location_rate'] * 100:g} % false-location rate"
+    if told["z"] is None:  # no noise reaches the difference: a noise-free fit
+        return f"located: {result['location']} told apart from {told['runner_up']} beyond any noise (a noise-free fit)"
     if result["located"]:
         return (f"located: {result['location']} told apart from {told['runner_up']} by {told['z']:.2f} standard "
                 f"deviations of the noise{note}; {needed}")

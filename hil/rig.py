@@ -49,7 +49,10 @@ def pin_specs(config):
     now unless it keeps them already: everything built from the result reads what the files said at this
     moment, and a recording keeps exactly that (:func:`rig_description`). ConfigError naming the section."""
     captured = []
-    for name, where in ((config.model_spec, _model_where(config)), (config.plant_spec, "[sim].spec")):
+    specs = [(config.model_spec, _model_where(config))]
+    if config.driver.name == "sim":  # only the sim runs a plant: a rig's stale [sim].spec is never read
+        specs.append((config.plant_spec, "[sim].spec"))
+    for name, where in specs:
         if config.kept_spec(name) is None and all(d.name != name for d in captured):
             try:
                 captured.append(spec_document.capture(name, resolve_spec(name)))
@@ -59,12 +62,16 @@ def pin_specs(config):
 
 
 def rig_description(config):
-    """What a recording keeps of a config's specs: {"model_spec", "plant_spec": each file's TOML text, "specs":
-    {"model", "plant": hil.spec_document.SpecDocument.as_dict}} (``config`` pinned first: :func:`pin_specs`)."""
+    """What a recording keeps of a config's specs: {"model_spec": the model file's TOML text, "specs":
+    {"model": hil.spec_document.SpecDocument.as_dict}}, and the plant's alike ("plant_spec", "plant") where
+    the sim ran one (``config`` pinned first: :func:`pin_specs`)."""
     config = pin_specs(config)
     model, plant = config.kept_spec(config.model_spec), config.kept_spec(config.plant_spec)
-    return {"model_spec": model.text, "plant_spec": plant.text,
-            "specs": {"model": model.as_dict(), "plant": plant.as_dict()}}
+    kept = {"model_spec": model.text, "specs": {"model": model.as_dict()}}
+    if config.driver.name == "sim":
+        kept["plant_spec"] = plant.text
+        kept["specs"]["plant"] = plant.as_dict()
+    return kept
 
 
 def _model_where(config):

@@ -6,8 +6,9 @@ edit made meanwhile. A :class:`SpecDocument` holds what the file said when
 it was captured (:func:`capture`): the file's own text, for a person to read,
 and the document with its ``include`` resolved (hil.spec.read_document) as
 JSON, which is all the spec there is (a spec refers to no other file). Its
-``sha256`` is over that JSON text, so two captures of the same rig compare
-equal by hash however the files were laid out.
+``sha256`` is over that document's canonical JSON (keys sorted), so two
+captures of the same rig compare equal by hash however the files were laid
+out, commented or ordered.
 """
 
 import hashlib
@@ -24,7 +25,7 @@ FORMAT = "rotorsense-spec-document-1"
 class SpecDocument:
     """One spec as captured. ``name``: as the config names it (a preset or a path); ``source``: the file it was
     read from; ``text``: that file's own TOML text; ``document``: the include-resolved document as JSON text;
-    ``sha256``: hex SHA-256 of ``document``."""
+    ``sha256``: hex SHA-256 of ``document`` in canonical form (keys sorted)."""
 
     name: str
     source: str
@@ -46,7 +47,10 @@ class SpecDocument:
 
 
 def _digest(document_json):
-    return hashlib.sha256(document_json.encode()).hexdigest()
+    """SHA-256 of a document's canonical JSON (keys sorted): the same spec however its tables were ordered."""
+    canonical = json.dumps(json.loads(document_json), sort_keys=True, allow_nan=True, separators=(",", ":"),
+                           ensure_ascii=False)
+    return hashlib.sha256(canonical.encode()).hexdigest()
 
 
 def _document_json(data, source):

@@ -26,6 +26,12 @@ def test_a_capture_is_the_include_resolved_spec_and_its_hash_ignores_the_layout(
     b.write_text("# the same rig, commented\n" + preset_path().read_text())
     first, second = spec_document.capture("a", a), spec_document.capture("b", b)
     assert first.text != second.text and first.sha256 == second.sha256
+    reordered = preset_path().read_text().replace(
+        "youngs_modulus_pa = 2.1e11     # structural steel\n", "").replace(
+        "\npoisson = 0.3\n", "\npoisson = 0.3\nyoungs_modulus_pa = 2.1e11\n")
+    assert reordered.index("poisson = 0.3") < reordered.index("youngs_modulus_pa")  # moved after poisson
+    b.write_text(reordered)  # the same fields in another order
+    assert spec_document.capture("b", b).sha256 == first.sha256
     b.write_text(preset_path().read_text().replace(BEARING, RETUNED))
     assert spec_document.capture("b", b).sha256 != first.sha256
 
@@ -73,6 +79,10 @@ def test_a_spec_file_edited_or_removed_after_the_recording_changes_nothing(recor
     try:
         spec.write_text(original.replace(BEARING, RETUNED))
         assert diagnosed(capsys, case, "--reference", reference) == before
+        # --model naming the recorded spec's own path reads the file as it is now, not the kept copy
+        edited = diagnosed(capsys, case, "--reference", reference, "--model", spec)
+        assert edited["model"]["sha256"] == spec_document.capture("x", spec).sha256 != before["model"]["sha256"]
+        assert abs(edited["magnitude_gmm"] / before["magnitude_gmm"] - 1) > 0.01
         spec.unlink()
         assert diagnosed(capsys, case, "--reference", reference) == before
     finally:
@@ -92,7 +102,12 @@ def test_model_gives_another_spec_and_says_so(recorded, capsys, tmp_path):
     assert capsys.readouterr().out.splitlines()[-1] == \
         f"model: {retuned} (sha256 {spec_document.capture('x', retuned).sha256[:12]}), given by --model"
     assert rt_diag([str(case), "--reference", str(reference), "--model", "hp_rotor"]) == 2
-    assert "other actuators or sensors than the recording's model" in capsys.readouterr().err
+    assert "--model hp_rotor: other actuators or sensors than the model the case was recorded with" in \
+        capsys.readouterr().err
+    assert rt_diag([str(case), "--reference", str(reference), "--model", str(tmp_path / "nope.toml")]) == 2
+    refused = capsys.readouterr().err
+    assert f"rt-diag: --model: {tmp_path / 'nope.toml'}: cannot read" in refused
+    assert "reading both recordings" not in refused  # refused before the recordings are read
 
 
 def test_a_reference_is_matched_by_the_hash_of_its_kept_spec_not_its_name(recorded, capsys, tmp_path):
@@ -105,4 +120,4 @@ def test_a_reference_is_matched_by_the_hash_of_its_kept_spec_not_its_name(record
     other = tmp_path / "other.json"
     other.write_text(json.dumps({**saved, "spec_sha256": "0" * 64}))
     assert rt_diag([str(case), "--reference", str(other)]) == 2
-    assert "(sha256 000000000000), this diagnosis's case on" in capsys.readouterr().err
+    assert "(sha256 000000000000), the case on" in capsys.readouterr().err

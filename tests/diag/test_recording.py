@@ -93,7 +93,9 @@ def test_an_older_recording_reads_its_kept_text_or_notes_that_the_file_is_read(t
     config = overlay(RigConfig(), pace="fast", duration_s=0.2).replace("model", spec=str(top))
     assert run(config, record=tmp_path / "i.h5", overwrite=True).exit_status == 0
     _without_kept_specs(tmp_path / "i.h5")
+    load_recording(tmp_path / "i.h5")  # the included file may have changed: said even where the top one did not
+    assert (f"the model spec {str(top)!r}: this recording, made before specs were kept by value, kept its text "
+            "only, not the files it includes" in capsys.readouterr().err)
     top.write_text('include = ["base.toml"]\n# retuned\n')
     load_recording(tmp_path / "i.h5")
-    assert (f"the model spec {str(top)!r} has changed since this recording was made, which kept its text only"
-            in capsys.readouterr().err)
+    assert "kept its text only, and the file has changed since" in capsys.readouterr().err

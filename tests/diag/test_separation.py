@@ -12,7 +12,8 @@ import pytest
 from diag.estimation import Estimate, InfluenceCache
 from diag.localize import candidates, localise
 from diag.pipeline import stack_sensors
-from diag.separation import CORRELATED_MIN_POINTS, FALSE_LOCATION_RATE, difference_variance, fits, separation
+from diag.separation import (CORRELATED_MIN_POINTS, FALSE_LOCATION_RATE, difference_variance, fits,
+                             noise_covariance, separation)
 from hil.config import RigConfig
 from hil.rig import model_rotor
 from hil.rotor import GMM_TO_KGM
@@ -68,10 +69,11 @@ def test_the_deviation_under_noise_correlated_across_sensors_and_speeds_is_its_s
     points, sensors = len(EIGHT_SPEEDS), 4
     u = 100 * GMM_TO_KGM
     sigma = 0.01 * np.sqrt(np.mean(np.abs(rows[1] * u) ** 2))
-    # mostly common to the sensors, and an AR(1) along the speeds whose phase turns 90 deg a step
-    mixing = np.eye(sensors) * 0.1 + 0.9
-    covariance = sigma ** 2 * mixing @ mixing.T / np.mean(np.diag(mixing @ mixing.T))
-    r = 0.8j
+    # mostly common to the sensors (with a complex, Hermitian cross term), and an AR(1) along the speeds whose
+    # phase turns 34 deg a step
+    mixing = np.eye(sensors) * 0.3 + 0.7 * np.exp(0.5j * np.arange(sensors))[:, None]
+    covariance = sigma ** 2 * mixing @ mixing.conj().T / np.mean(np.real(np.diag(mixing @ mixing.conj().T)))
+    r = 0.7 * np.exp(0.6j)
     factor = np.repeat(np.random.default_rng(1).uniform(0.1, 0.4, points), sensors)
     generator = np.random.default_rng(11)
     chol = np.linalg.cholesky(covariance)
@@ -98,8 +100,31 @@ def test_the_deviation_under_noise_correlated_across_sensors_and_speeds_is_its_s
     predicted = np.sqrt(difference_variance(gradients - gradients[1], factor, covariance, r, points))[0]
     independent = np.sqrt(difference_variance(gradients - gradients[1], factor, np.diag(np.diag(covariance)),
                                               None, points))[0]
-    assert differences.std() == pytest.approx(predicted, rel=0.06)
-    assert abs(independent / predicted - 1) > 0.2  # the correlation matters here: the test could fail
+    # 4000 draws: the sample deviation within about 1.1 %; the one-draw gradient adds a little
+    assert differences.std() == pytest.approx(predicted, rel=0.04)
+    # the correlation, its phase's sign and the covariance's orientation each matter here (-9 % and +45 % for
+    # the last two): the test could fail
+    assert abs(independent / predicted - 1) > 0.12
+    for wrong in (difference_variance(gradients - gradients[1], factor, covariance, np.conj(r), points),
+                  difference_variance(gradients - gradients[1], factor, covariance.T, r, points)):
+        assert abs(np.sqrt(wrong[0]) / differences.std() - 1) > 0.06
+
+
+def test_the_correlation_along_the_speeds_is_estimated_without_the_normalisation_s_bias():
+    generator = np.random.default_rng(4)
+    points, sensors = 400, 4
+    for true in (0.5 * np.exp(0.3j), 0.8 * np.exp(-1.0j)):
+        white = generator.standard_normal((points, sensors)) + 1j * generator.standard_normal((points, sensors))
+        series = np.empty_like(white)
+        series[0] = white[0]
+        for k in range(1, points):
+            series[k] = true * series[k - 1] + np.sqrt(1 - abs(true) ** 2) * white[k]
+        scale = np.repeat(generator.uniform(0.5, 3.0, points), sensors)  # points of very different size
+        _, r, _ = noise_covariance(series.ravel() * scale, scale ** 2, np.ones(points * sensors), points)
+        # 1600 normalised products: the mean within about 0.02; the raw mean of the normalised products
+        # would read 0.39 for 0.5 and 0.70 for 0.8
+        assert abs(r) == pytest.approx(abs(true), abs=0.04)
+        assert np.angle(r / true) == pytest.approx(0.0, abs=0.08)
 
 
 def located_wrongly(ims, speeds, true, sigma_relative, draws, seed, method="ls"):
@@ -132,6 +157,31 @@ def test_a_wrong_candidate_is_located_at_most_at_the_stated_rate(ims, speeds):
     # 1500 draws at the stated 1 %: 15 expected, 27 at the binomial's 99.9 % point
     assert wrong <= 27 / 1500, (wrong, right)
     assert right < 0.9  # the case is hard: not everything is located (else the bound above tested nothing)
+
+
+def test_two_candidates_the_data_cannot_tell_apart_give_a_wrong_location_at_the_stated_rate(ims):
+    # two rows that differ by 0.1 %: which one fits better is the noise's choice, and the test must let about
+    # half of its false-location rate through as a wrong location; a looser rate must let more through (so
+    # the bound below could fail)
+    rows = rows_of(ims, THREE_SPEEDS)[[1]]
+    generator = np.random.default_rng(8)
+    twin = rows[0] * (1 + 1e-3 * (generator.standard_normal(rows.shape[1]) + 1j * generator.standard_normal(rows.shape[1])))
+    rows = np.vstack([rows, twin])
+    u = 100 * GMM_TO_KGM
+    sigma = 0.01 * np.sqrt(np.mean(np.abs(rows[0] * u) ** 2))
+    factor = np.ones(rows.shape[1])
+    draws = 4000
+    wrong = {0.01: 0, 0.05: 0}
+    for _ in range(draws):
+        y = draw(rows, 0, u, sigma, generator)
+        estimates = [Estimate(0, complex(np.vdot(a, y) / np.vdot(a, a).real), 0.0, "ls", 1, True, np.ones(y.size))
+                     for a in rows]
+        for rate in wrong:
+            told = separation(rows, y, estimates, factor, len(THREE_SPEEDS), false_location_rate=rate)
+            wrong[rate] += bool(told.located) and told.runner_up == 0  # located, at the twin
+    # at 1 %: about 0.5 % expected (20 of 4000), 1.0 % at most (the binomial's 99.9 % point is 35)
+    assert wrong[0.01] / draws <= 0.01, wrong
+    assert wrong[0.05] / draws >= 0.015, wrong  # at 5 %: about 2.5 %
 
 
 def test_a_clear_case_is_located(ims):
@@ -177,3 +227,5 @@ def test_the_words_say_located_or_not_as_the_test_found():
                                         "noise; 3.04 needed for a 1 % false-location rate")
     assert "diag EVENT ring2 97.4" in diagnosis_brief({**live, "located": True})
     assert separation_line({**result, "located": None}).startswith("location not tested")
+    alone = {**located, "separation": {**located["separation"], "runner_up": "ring2"}}
+    assert separation_line(alone) == "located: ring2 is the only candidate"
