@@ -4,9 +4,10 @@ Both the off-line ``rt-diag`` and the loop's diagnosis thread take phasors
 the same way: one displacement channel per actuator (the self-sensed
 virtual displacement, compensated for the self-sensing filter's response,
 or the true stack elongation), then one commanded voltage per actuator,
-compensated for the zero-order hold (half a sample) and that actuator's
-amplifier lag (its nominal bandwidth in the model spec), so that all share
-the encoder's time reference. The actuators are those of the model spec
+compensated for the command path (hil.rig.command_path: the zero-order
+hold and the run's command delay, and that actuator's amplifier lag, its
+nominal bandwidth in the model spec), so that all share the encoder's time
+reference. The actuators are those of the model spec
 (``config.model_spec``), in its order.
 """
 
@@ -20,7 +21,7 @@ import numpy as np
 from diag.phasors import OperatingPoint, operating_points, windows
 from hil import layout, spec_document
 from dsp import excitation as excitation_signals
-from hil.rig import chain_taps, model_layout, model_rotor
+from hil.rig import chain_taps, command_delay_ticks, command_path, model_layout, model_rotor
 from hil.config import ConfigError, parse_config
 from hil.presets import resolve_spec
 from hil.recording_file import RecordingError, open_recording
@@ -43,10 +44,13 @@ def channel_names(sensors, actuators):
 
 
 def compensation(config, sensors, rotor, taps=None):
-    """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out.
-    ``taps``: the self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
+    """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out:
+    the self-sensing filter for a virtual displacement, the command path (hil.rig.command_path, with the
+    command delay the run stated: hil.rig.command_delay_ticks) for a commanded voltage. ``taps``: the
+    self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
+    delay_ticks = command_delay_ticks(config)
     if sensors == "virtual" and taps is None:
         taps = chain_taps(config)  # designed once, not per window
     delays = np.arange(0 if taps is None else taps.size)
@@ -55,8 +59,8 @@ def compensation(config, sensors, rotor, taps=None):
         # the taps' DTFT at one frequency, sum_n h[n] exp(-j 2 pi f n / fs): what hil.rig.chain_response
         # gives (scipy's freqz, 50x slower per call; tests/diag/test_recording.py compares the two)
         displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if sensors == "virtual" else 1.0
-        held = np.exp(-1j * np.pi * freq_hz / rate) / (1.0 + 1j * freq_hz / amplifiers_hz)
-        return np.concatenate([np.full(amplifiers_hz.size, displacement, dtype=complex), held])
+        transport, lag = command_path(freq_hz, rate, delay_ticks, amplifiers_hz)
+        return np.concatenate([np.full(amplifiers_hz.size, displacement, dtype=complex), transport * lag])
 
     return response
 

@@ -276,6 +276,24 @@ def chain_taps(config):
                                       selfsense_pass_hi_hz(config)), 1)
 
 
+def command_delay_ticks(config):
+    """Samples from a command to the plant the run had: the config's ``[driver].command_delay_ticks``, which
+    every run's built config states (rt.build: 1 in the sim, one block over a link unless the rig sets it);
+    1 where it is 0 (a recording made before runs stated it: the sim's)."""
+    return config.driver.command_delay_ticks or 1
+
+
+def command_path(freq_hz, rate_hz, delay_ticks, amplifier_hz):
+    """(transport, lag) at ``freq_hz`` of a command on its way to the stack: the sampled command acts
+    ``delay_ticks`` samples after the sample it answers and is held over a sample (zero-order hold), so it
+    lags the sample's time by ``delay_ticks - 0.5`` samples, e^(-j 2 pi f (delay - 0.5) / rate); then the
+    amplifier's first-order lag 1 / (1 + j f / amplifier_hz). The one command-path model of the FxLMS
+    secondary path (diag.ident.secondary_path) and of the diagnosis's voltage phasors (diag.recording)."""
+    freq_hz = np.asarray(freq_hz, dtype=float)
+    transport = np.exp(-2j * np.pi * freq_hz * (delay_ticks - 0.5) / rate_hz)
+    return transport, 1.0 / (1.0 + 1j * freq_hz / amplifier_hz)
+
+
 def chain_response(config, freq_hz, taps=None):
     """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config
     (``taps``: :func:`chain_taps` of it, when the caller evaluates many frequencies: designing them is the cost)."""

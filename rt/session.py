@@ -127,7 +127,8 @@ class Session:
             raise
 
     def _live_diagnosis(self):
-        config, setup = self.config, self.setup
+        setup = self.setup
+        config = setup.config  # as built: the command delay it states is the one the voltage phasors went through
         if config.diagnosis.reference:
             return LiveDiagnosis.from_reference_file(config, setup.rotor, setup.ring.columns,
                                                      config.diagnosis.reference)

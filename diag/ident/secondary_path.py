@@ -27,6 +27,7 @@ from diag.recording import DiagnosisInputError, excited_actuators, load_recordin
 from dsp import selfsense
 from dsp.fxlms import SecondaryPathTable
 from hil import layout as names
+from hil.rig import command_path
 from dsp.excitation import TAPER_S, excitation_steps
 from dsp.safety import MODE_RUN
 
@@ -162,8 +163,9 @@ def model_secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, r
     """S[m, n](f) from the model: voltage of actuator m -> virtual displacement at actuator n, as the loop sees it.
 
     The FE model's FRF to the stack elongation, through the self-sensing
-    chain's filter, the transport and the first-order lag of actuator m's
-    amplifier (its nominal ``amplifier_bandwidth_hz`` in the model spec). The
+    chain's filter and the command path (hil.rig.command_path: the transport
+    and the first-order lag of actuator m's amplifier, its nominal
+    ``amplifier_bandwidth_hz`` in the model spec). The
     command acts ``delay_ticks`` samples after the sample it answers (sim:
     one, command -> plant step -> next frame; over a link: one block) and is
     held over that step (zero-order hold), so the response of the sampled
@@ -173,11 +175,10 @@ def model_secondary_path(rotor, chain, actuators, sensors, grid_hz, speed_rpm, r
     rt-identify secondary-path: a plain one-tick model lagged 5.8 deg at 320 Hz).
     """
     response = np.zeros((grid_hz.size, len(actuators), len(sensors)), dtype=complex)
-    delay = np.exp(-2j * np.pi * grid_hz * (delay_ticks - 0.5) / rate_hz)
     filt = selfsense.chain_response(chain, grid_hz)
     for m, actuator in enumerate(actuators):
-        amplifier_hz = rotor.spec.actuator(actuator).electrics.amplifier_bandwidth_hz
-        lag = 1.0 / (1.0 + 1j * grid_hz / amplifier_hz)
+        delay, lag = command_path(grid_hz, rate_hz, delay_ticks,
+                                  rotor.spec.actuator(actuator).electrics.amplifier_bandwidth_hz)
         for n, sensor in enumerate(sensors):
             frf = rotor.frf(f"voltage:{actuator}", f"stack:{sensor}", grid_hz, speed_rpm)
             response[:, m, n] = frf * filt * delay * lag

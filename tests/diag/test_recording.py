@@ -99,3 +99,37 @@ def test_an_older_recording_reads_its_kept_text_or_notes_that_the_file_is_read(t
     top.write_text('include = ["base.toml"]\n# retuned\n')
     load_recording(tmp_path / "i.h5")
     assert "kept its text only, and the file has changed since" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("delay_ticks", [0, 1, 5])
+def test_the_voltage_phasors_are_compensated_for_the_command_delay_the_run_stated(delay_ticks):
+    # closed form: a command answering sample k acts d samples later, held one sample: it lags (d - 0.5)
+    # samples, then the amplifier's first-order lag; d = 0 (a recording from before runs stated it) reads as
+    # the sim's 1
+    config = RigConfig().replace("driver", command_delay_ticks=delay_ticks)
+    rotor = model_rotor(config)
+    response = compensation(config, "true", rotor)
+    n = len(rotor.actuator_names)
+    d = delay_ticks or 1
+    for freq_hz in (33.3, 150.0):
+        expected = np.array([np.exp(-2j * np.pi * freq_hz * (d - 0.5) / 1e4)
+                             / (1 + 1j * freq_hz / a.electrics.amplifier_bandwidth_hz) for a in rotor.spec.actuators])
+        np.testing.assert_allclose(response(freq_hz)[n:], expected, rtol=1e-12, atol=0)
+
+
+def test_the_secondary_path_and_the_diagnosis_share_one_command_path():
+    from diag.ident.secondary_path import model_secondary_path
+    from dsp import selfsense
+    from rt.build import build
+
+    setup = build(RigConfig())
+    assert setup.config.driver.command_delay_ticks == 1  # the sim's, stated in the run's config
+    rotor, chain = setup.rotor, setup.chain
+    first = rotor.actuator_names[0]
+    grid = np.array([40.0, 133.3])
+    for delay_ticks in (1, 5):
+        voltages = compensation(setup.config.replace("driver", command_delay_ticks=delay_ticks), "true", rotor)
+        table = model_secondary_path(rotor, chain, (first,), (first,), grid, 8000.0, 1e4, delay_ticks)
+        plain = rotor.frf(f"voltage:{first}", f"stack:{first}", grid, 8000.0) * selfsense.chain_response(chain, grid)
+        np.testing.assert_allclose(table.response[:, 0, 0] / plain, [voltages(f)[len(rotor.actuator_names)]
+                                                                     for f in grid], rtol=1e-9)
