@@ -20,63 +20,11 @@ import json
 import sys
 
 
-from diag.pipeline import diagnose_points
-from diag.recording import DiagnosisInputError, load_reference, phasor_points
+from diag.api import diagnose, given_model
+from diag.recording import DiagnosisInputError
 from diag.separation import location_words, separation_line
 from hil.outputs import check_plot_output
-from hil.config import ConfigError
-from hil import spec_document
-from hil.presets import resolve_spec
-from hil.rig import model_layout, model_rotor, rig_layout
 from dsp.pipes import quiet_on_closed_pipe
-
-
-def given_model(spec):
-    """The SpecDocument of ``--model SPEC`` (a preset or a TOML path), read now; DiagnosisInputError naming
-    --model when it cannot be read or is no valid spec."""
-    try:
-        return spec_document.capture(spec, resolve_spec(spec))
-    except (FileNotFoundError, ValueError) as error:  # the message names the file, or the presets there are
-        raise DiagnosisInputError(f"--model: {error}") from None
-
-
-def diagnosis_model(config, spec=None):
-    """(RotorModel, {"spec", "sha256", "from"}) the diagnosis estimates with: the model spec the case recording
-    kept (``config``: its recorded config), or ``spec`` (a SpecDocument from :func:`given_model`: an updated
-    model), which must have the recording's actuators and sensors. DiagnosisInputError naming the rule."""
-    if spec is None:
-        kept = config.kept_spec(config.model_spec)
-        return model_rotor(config), {"spec": config.model_spec, "sha256": None if kept is None else kept.sha256,
-                                     "from": "kept in the case recording" if kept is not None else
-                                     "read from its file as it is now (the recording kept no complete copy)"}
-    try:
-        rotor = model_rotor(config.replace("model", spec=spec.name).with_specs([spec]))
-        recorded = model_layout(config)
-        if not rig_layout(rotor).same_channels(recorded):
-            raise DiagnosisInputError(
-                f"--model {spec.name}: other actuators or sensors than the model the case was recorded with, "
-                f"{config.model_spec!r} (actuators: recorded {', '.join(recorded.actuators)}; --model "
-                f"{', '.join(rotor.actuator_names)})")
-    except ConfigError as error:
-        raise DiagnosisInputError(f"--model {spec.name}: {str(error).split(': ', 1)[-1]}") from None
-    return rotor, {"spec": spec.name, "sha256": spec.sha256, "from": "given by --model"}
-
-
-def diagnose(case_path, reference_path, method="wls", candidates="planes", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, model=None):
-    """The diagnosis result dict of two recordings (see :func:`diag.pipeline.diagnose_points`), with the model
-    it estimated with (:func:`diagnosis_model`): ``model`` None, the spec the case recording kept; a spec name
-    or path, or a SpecDocument (:func:`given_model`), another one."""
-    given = given_model(model) if isinstance(model, str) else model  # before the recordings are read
-    case, dropped, config = phasor_points(case_path, sensors, revolutions, max_spread_rpm)
-    settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
-                              max_spread_rpm=max_spread_rpm)
-    reference, _ = load_reference(reference_path, settings)
-    rotor, used = diagnosis_model(config, given)
-    result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
-                             closed_loop=closed_loop, two_unbalances=two_unbalances)
-    result.update(windows_dropped=dropped, sensors=sensors, model=used)
-    return result
 
 
 def plot(result, path):
@@ -140,8 +88,8 @@ def main(argv=None):
         model = None if args.model is None else given_model(args.model)  # a bad one before any reading
         print("rt-diag: reading both recordings and taking the 1X phasors (the first run compiles the "
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
-        result = diagnose(args.case, args.reference, args.method, args.candidates, args.sensors, args.revolutions,
-                          closed_loop=args.closed_loop, two_unbalances=args.two_unbalances, model=model)
+        result = diagnose(args.case, args.reference, model, args.method, args.candidates, args.sensors,
+                          args.revolutions, closed_loop=args.closed_loop, two_unbalances=args.two_unbalances)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2

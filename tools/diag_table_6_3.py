@@ -80,7 +80,7 @@ def main(update=False):
         sensors = stack_sensors(rotor)
         n = len(sensors)
         if update:
-            from diag.cli import diagnose, given_model
+            from diag.api import diagnose, given_model
 
             updated = given_model(str(updated_spec(folder, sys.stderr)))  # progress on stderr, the table on stdout
             print("| case | test unbalance (ring, g mm, deg) | nominal model: location, g mm, deg, error % / deg | "

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from diag.cli import diagnose
+from diag.api import diagnose
 from diag.live import LiveDiagnosis
 from diag.recording import DiagnosisInputError, load_recording
 from hil.rig import model_rotor

@@ -121,3 +121,19 @@ def test_a_reference_is_matched_by_the_hash_of_its_kept_spec_not_its_name(record
     other.write_text(json.dumps({**saved, "spec_sha256": "0" * 64}))
     assert rt_diag([str(case), "--reference", str(other)]) == 2
     assert "(sha256 000000000000), the case on" in capsys.readouterr().err
+
+
+def test_the_function_rt_diag_shells_over_takes_recordings_or_operating_points(recorded, capsys):
+    from diag.api import diagnose
+    from diag.recording import DiagnosisInputError, phasor_points
+
+    case, reference = recorded / "case.h5", recorded / "ref.h5"
+    by_paths = diagnose(case, reference)
+    assert json.loads(json.dumps(by_paths)) == diagnosed(capsys, case, "--reference", reference)
+    points = [phasor_points(path)[0] for path in (case, reference)]
+    by_points = diagnose(*points, model=str(recorded / "rig.toml"))
+    for key in ("location", "located", "magnitude_gmm", "phase_deg", "margin", "relative_residual"):
+        assert by_points[key] == by_paths[key], key
+    assert by_points["model"]["from"] == "given"
+    with pytest.raises(DiagnosisInputError, match="operating points carry no model"):
+        diagnose(*points)

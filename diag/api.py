@@ -1,0 +1,95 @@
+"""The diagnosis as a function: ``diagnose(case, reference)`` over two recordings or two lists of operating
+points, the model it estimates with, and the result dict rt-diag prints (``rt-diag`` is a thin shell over it).
+
+    from diag.api import diagnose
+    result = diagnose("case.h5", "ref.h5")                 # the model the case recording kept
+    result = diagnose("case.h5", "ref.h5", model="updated.toml")   # another spec (rt-identify update's)
+    result["location"], result["located"], result["magnitude_gmm"], result["phase_deg"]
+
+With operating points (diag.phasors.OperatingPoint, 2 x actuators phasors each: a displacement per actuator,
+then a voltage) instead of paths, ``model`` is required: a spec name or path, a SpecDocument or a
+hil.rotor.RotorModel, and no recording stands behind the points to check them against.
+"""
+
+from pathlib import Path
+
+from diag.pipeline import diagnose_points
+from diag.recording import DiagnosisInputError, load_reference, phasor_points
+from hil import spec_document
+from hil.config import ConfigError
+from hil.presets import resolve_spec
+from hil.rig import model_layout, model_rotor, rig_layout
+from hil.rotor import RotorModel
+
+
+def given_model(spec):
+    """The SpecDocument of ``--model SPEC`` (a preset or a TOML path), read now; DiagnosisInputError naming
+    --model when it cannot be read or is no valid spec."""
+    try:
+        return spec_document.capture(spec, resolve_spec(spec))
+    except (FileNotFoundError, ValueError) as error:  # the message names the file, or the presets there are
+        raise DiagnosisInputError(f"--model: {error}") from None
+
+
+def diagnosis_model(config, spec=None):
+    """(RotorModel, {"spec", "sha256", "from"}) the diagnosis estimates with: the model spec the case recording
+    kept (``config``: its recorded config), or ``spec`` (a SpecDocument from :func:`given_model`: an updated
+    model), which must have the recording's actuators and sensors. DiagnosisInputError naming the rule."""
+    if spec is None:
+        kept = config.kept_spec(config.model_spec)
+        return model_rotor(config), {"spec": config.model_spec, "sha256": None if kept is None else kept.sha256,
+                                     "from": "kept in the case recording" if kept is not None else
+                                     "read from its file as it is now (the recording kept no complete copy)"}
+    try:
+        rotor = model_rotor(config.replace("model", spec=spec.name).with_specs([spec]))
+        recorded = model_layout(config)
+        if not rig_layout(rotor).same_channels(recorded):
+            raise DiagnosisInputError(
+                f"--model {spec.name}: other actuators or sensors than the model the case was recorded with, "
+                f"{config.model_spec!r} (actuators: recorded {', '.join(recorded.actuators)}; --model "
+                f"{', '.join(rotor.actuator_names)})")
+    except ConfigError as error:
+        raise DiagnosisInputError(f"--model {spec.name}: {str(error).split(': ', 1)[-1]}") from None
+    return rotor, {"spec": spec.name, "sha256": spec.sha256, "from": "given by --model"}
+
+
+def diagnose(case, reference, model=None, method="wls", candidates="planes", sensors="virtual", revolutions=16,
+             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False):
+    """The diagnosis result dict (see :func:`diag.pipeline.diagnose_points`) of ``case`` against
+    ``reference``: two recordings (paths; the reference may be a saved reference, JSON), or two lists of
+    operating points. ``model``: None, the spec the case recording kept; a spec name or path, or a
+    SpecDocument (:func:`given_model`), another one with the recording's channels; with operating points it is
+    required, and may be a RotorModel too. The result holds the model it estimated with (``model``:
+    ``spec``, ``sha256``, ``from``). DiagnosisInputError names what cannot be diagnosed."""
+    if not isinstance(case, (str, Path)):
+        return _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors)
+    given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
+    case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm)
+    settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
+                              max_spread_rpm=max_spread_rpm)
+    reference, _ = load_reference(reference, settings)
+    rotor, used = diagnosis_model(config, given)
+    result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
+                             closed_loop=closed_loop, two_unbalances=two_unbalances)
+    result.update(windows_dropped=dropped, sensors=sensors, model=used)
+    return result
+
+
+def _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors):
+    """:func:`diagnose` over operating points: the model given, nothing recorded to check it against."""
+    if model is None:
+        raise DiagnosisInputError("operating points carry no model: give model= (a spec, a SpecDocument or a "
+                                  "RotorModel)")
+    if isinstance(model, RotorModel):
+        rotor, used = model, {"spec": model.spec.name, "sha256": None, "from": "given as a model"}
+    else:
+        document = given_model(model) if isinstance(model, (str, Path)) else model
+        try:
+            rotor = RotorModel(document.spec())
+        except ValueError as error:
+            raise DiagnosisInputError(f"model: {error}") from None
+        used = {"spec": document.name, "sha256": document.sha256, "from": "given"}
+    result = diagnose_points(rotor, list(case), list(reference), method=method, candidates=candidates,
+                             closed_loop=closed_loop, two_unbalances=two_unbalances)
+    result.update(windows_dropped=None, sensors=sensors, model=used)
+    return result
