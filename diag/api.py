@@ -13,6 +13,9 @@ hil.rotor.RotorModel, and no recording stands behind the points to check them ag
 
 from pathlib import Path
 
+import numpy as np
+
+from diag.phasors import OperatingPoint
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, load_reference, phasor_points
 from hil import spec_document
@@ -61,8 +64,14 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     SpecDocument (:func:`given_model`), another one with the recording's channels; with operating points it is
     required, and may be a RotorModel too. The result holds the model it estimated with (``model``:
     ``spec``, ``sha256``, ``from``). DiagnosisInputError names what cannot be diagnosed."""
-    if not isinstance(case, (str, Path)):
+    paths = [isinstance(x, (str, Path)) for x in (case, reference)]
+    if not paths[0]:
+        if paths[1]:
+            raise DiagnosisInputError("case and reference must both be recordings (paths) or both operating points")
         return _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors)
+    if not (model is None or isinstance(model, (str, Path, spec_document.SpecDocument))):
+        raise DiagnosisInputError(f"model must be None, a spec name or path, or a SpecDocument for recordings, got "
+                                  f"{type(model).__name__}")
     given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
     case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
@@ -80,6 +89,9 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
     if model is None:
         raise DiagnosisInputError("operating points carry no model: give model= (a spec, a SpecDocument or a "
                                   "RotorModel)")
+    if not isinstance(model, (str, Path, spec_document.SpecDocument, RotorModel)):
+        raise DiagnosisInputError(f"model must be a spec name or path, a SpecDocument or a RotorModel, got "
+                                  f"{type(model).__name__}")
     if isinstance(model, RotorModel):
         rotor, used = model, {"spec": model.spec.name, "sha256": None, "from": "given as a model"}
     else:
@@ -89,7 +101,14 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
         except ValueError as error:
             raise DiagnosisInputError(f"model: {error}") from None
         used = {"spec": document.name, "sha256": document.sha256, "from": "given"}
-    result = diagnose_points(rotor, list(case), list(reference), method=method, candidates=candidates,
+    case, reference = list(case), list(reference)
+    width = 2 * len(rotor.actuator_names)  # a displacement and a voltage per actuator
+    wrong = [p for p in case + reference if not isinstance(p, OperatingPoint) or np.shape(p.phasors) != (width,)]
+    if wrong:
+        raise DiagnosisInputError(f"every operating point must be a diag.phasors.OperatingPoint of {width} phasors (a "
+                                  f"displacement and a voltage per actuator of the model {used['spec']!r}: "
+                                  f"{', '.join(rotor.actuator_names)})")
+    result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances)
     result.update(windows_dropped=None, sensors=sensors, model=used)
     return result

@@ -264,9 +264,12 @@ def load_reference(path, config):
         width = 2 * model_layout(config).n_actuators
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (two per actuator)")
-        if any(p.windows < 1 for p in points):
-            raise DiagnosisInputError(f"{path}: every reference point needs windows >= 1 (the windows averaged)")
+        if any(p.windows < 1 or not np.isfinite(p.speed_rpm) or p.speed_rpm <= 0 for p in points):
+            raise DiagnosisInputError(f"{path}: every reference point needs windows >= 1 (the windows averaged) and "
+                                      "a finite speed_rpm > 0")
         spec, digest = document.get("spec"), document.get("spec_sha256")
+        if digest is not None and not isinstance(digest, str):
+            raise DiagnosisInputError(f"{path}: spec_sha256 must be a hex string, got {digest!r}")
     ours = _spec_sha256(config)
     if digest is not None and ours is not None:  # both kept by value: the same rig whatever its files' names
         if digest != ours:

@@ -212,9 +212,10 @@ def separation(rows, y, estimates, windows_factor, points, false_location_rate=F
 def location_words(result):
     """``location ring2 (margin 42.33)``, or ``not located (best ring2, margin 1.02)`` where the separation
     test failed, for a diagnosis result (diag.pipeline.diagnose_points)."""
+    margin = "inf" if result["margin"] is None else f"{result['margin']:.2f}"  # None: JSON's stand-in for inf
     if result.get("located") is False:
-        return f"not located (best {result['location']}, margin {result['margin']:.2f})"
-    return f"location {result['location']} (margin {result['margin']:.2f})"
+        return f"not located (best {result['location']}, margin {margin})"
+    return f"location {result['location']} (margin {margin})"
 
 
 def separation_line(result):
@@ -226,6 +227,8 @@ def separation_line(result):
         return f"located: {result['location']} is the only candidate"
     note = "" if told["correlation"] is None else (
         f" (the noise estimated across sensors and speeds, r = {told['correlation']:.2f})")
+    if told["threshold"] is None:
+        return "location not tested: the noise estimate is not finite"
     needed = f"{told['threshold']:.2f} needed for a {told['false_location_rate'] * 100:g} % false-location rate"
     if told["z"] is None:  # no noise reaches the difference: a noise-free fit
         return f"located: {result['location']} told apart from {told['runner_up']} beyond any noise (a noise-free fit)"

@@ -279,7 +279,8 @@ def chain_taps(config):
 def command_delay_ticks(config):
     """Samples from a command to the plant the run had: the config's ``[driver].command_delay_ticks``, which
     every run's built config states (rt.build: 1 in the sim, one block over a link unless the rig sets it);
-    1 where it is 0 (a recording made before runs stated it: the sim's)."""
+    1 where it is 0, a recording made before runs stated it: right for the sim's, and for a link's the half
+    sample its diagnosis always had (its real delay, a block, was not recorded)."""
     return config.driver.command_delay_ticks or 1
 
 

@@ -137,3 +137,25 @@ def test_the_function_rt_diag_shells_over_takes_recordings_or_operating_points(r
     assert by_points["model"]["from"] == "given"
     with pytest.raises(DiagnosisInputError, match="operating points carry no model"):
         diagnose(*points)
+
+
+def test_bad_arguments_and_references_are_refused_in_one_line(recorded, capsys, tmp_path):
+    from diag.api import diagnose
+    from diag.recording import DiagnosisInputError, phasor_points
+
+    case, reference = recorded / "case.h5", recorded / "ref.h5"
+    points = [phasor_points(path)[0] for path in (case, reference)]
+    with pytest.raises(DiagnosisInputError, match="must be a diag.phasors.OperatingPoint of"):
+        diagnose(*points, model="hp_rotor")  # another rig's actuators
+    with pytest.raises(DiagnosisInputError, match="both be recordings"):
+        diagnose(points[0], reference)
+    with pytest.raises(DiagnosisInputError, match="model must be"):
+        diagnose(case, reference, model=123)
+    saved = json.loads((recorded / "ref.json").read_text())
+    for change, words in (({"points": [{**saved["points"][0], "speed_rpm": float("nan")}] + saved["points"][1:]},
+                           "a finite speed_rpm > 0"),
+                          ({"spec_sha256": 42}, "spec_sha256 must be a hex string")):
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps({**saved, **change}))
+        assert rt_diag([str(case), "--reference", str(bad)]) == 2
+        assert words in capsys.readouterr().err
