@@ -121,14 +121,17 @@ def test_the_shm_example_at_10_khz_against_rt_fake_daq_in_another_process(tmp_pa
         banner = daq.stdout.readline()  # printed once the segment exists (after a compile, on a cold cache)
         assert banner.startswith(f"fake DAQ on shared memory {path}: 10000 Hz"), banner + daq.stderr.read()
         argv = [path if word == "/dev/shm/rotorsense" else word for word in loop_words[1:]]
-        # not --quiet: the status line of a shm link is printed as the page's command prints it
-        status = rt_loop([*argv, "--duration", str(LOOP_S), "--summary-json", str(tmp_path / "s.json")])
+        # not --quiet: the status line of a shm link is printed as the page's command prints it; a 1 s link
+        # watchdog: in lockstep the loop waits on the DAQ's process, which a busy host can hold 100 ms (beside
+        # a CPU-bound process this test failed once in three runs here; what it tests is the link, not the rule)
+        status = rt_loop([*argv, "--duration", str(LOOP_S), "--summary-json", str(tmp_path / "s.json"),
+                          "--watchdog-ms", "1000"])
         out, err = daq.communicate(timeout=120)  # lockstep: it ends --peer-gone-s (2 s) after rt-loop left
     finally:
         if daq.poll() is None:
             daq.kill()
-    assert status == 0 and daq.returncode == 0, err
     printed = capsys.readouterr()
+    assert status == 0 and daq.returncode == 0, err + printed.out[-3000:] + printed.err[-2000:]
     assert "  link smp " in printed.err and f"link shared memory {path}: " in printed.out
     summary = json.loads((tmp_path / "s.json").read_text())
     assert round(LOOP_S * 10_000) <= summary["ticks"] < round((LOOP_S + 0.01) * 10_000)
