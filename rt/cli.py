@@ -380,10 +380,13 @@ def print_summary(summary, out):
     c, l = summary["compute_time_us"], summary["lateness_us"]
     out.write(f"ran {summary['ticks']} ticks = {summary['sim_time_s']:.2f} s loop time in {summary['wall_time_s']:.2f} s "
               f"({_shown(summary['realtime_factor'], '.1f', 'x')} real time, pace {summary['pace']})\n")
-    out.write(f"tick compute p50 {c['p50']:.1f} us, p99 {c['p99']:.1f} us, p99.9 {c['p99_9']:.1f} us, max {c['max']:.1f} us; "
+    # a run of no tick (a link that never delivered) has no percentiles: said, not a traceback
+    out.write(f"tick compute p50 {_shown(c['p50'], '.1f', 'us', 'none')}, p99 {_shown(c['p99'], '.1f', 'us', 'none')}, "
+              f"p99.9 {_shown(c['p99_9'], '.1f', 'us', 'none')}, max {_shown(c['max'], '.1f', 'us', 'none')}; "
               f"overruns {summary['overruns']}\n")
     if summary["pace"] == "realtime":
-        out.write(f"wake lateness p50 {l['p50']:.1f} us, p99 {l['p99']:.1f} us, max {l['max']:.1f} us\n")
+        out.write(f"wake lateness p50 {_shown(l['p50'], '.1f', 'us', 'none')}, p99 {_shown(l['p99'], '.1f', 'us', 'none')}, "
+                  f"max {_shown(l['max'], '.1f', 'us', 'none')}\n")
     link = summary.get("link")
     if link and link["driver"] == "ShmDriver":
         _print_shm_link(link, out)

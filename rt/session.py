@@ -26,7 +26,7 @@ import numba
 from diag import estimation, phasors
 from diag.live import LiveDiagnosis
 from hil.config import overlay
-from hil.rig import chain_taps, pin_specs, rig_description
+from hil.rig import chain_taps, rig_description
 from rt import loop
 from rt.build import build
 from rt.diagnosis_worker import DiagnosisWorker
@@ -99,7 +99,6 @@ class Session:
         if record_precision not in RECORD_PRECISIONS:
             raise ValueError(f"record_precision must be one of {', '.join(RECORD_PRECISIONS)}, got "
                              f"{record_precision!r}")
-        config = pin_specs(config)  # one reading of the spec files for the build, the diagnosis and the recording
         self.config = config
         self.record = record
         self.record_precision = record_precision
@@ -115,8 +114,9 @@ class Session:
                 if record_precision == "compact":
                     check_compact_duration(config)
                     codings = self.setup.layout.recording_codings(config.loop.rate_hz)
-                attrs = {"selfsense_taps": chain_taps(config),  # what the virtual displacement went through
-                         "rig_description": json.dumps(rig_description(config))}
+                # the built config: its specs as build read them (pinned once), so the recording keeps what ran
+                attrs = {"selfsense_taps": chain_taps(self.setup.config),  # what the virtual displacement went through
+                         "rig_description": json.dumps(rig_description(self.setup.config))}
                 # the run's config as built: the watchdogs it derived stated (a replay of it bridges what it bridged)
                 self.recorder = Recorder(record, self.setup.ring, self.setup.config, config.loop.rate_hz,
                                          loop_cpu=loop_cpu(),

@@ -98,13 +98,16 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
     assert len(two["faults"]) == 1
     reason = two["faults"][0]["reason"]  # the rig PC was stopped: the fault says this host stalled it
     assert reason.startswith("no input from the link within the watchdog time: ") and "a host stall" in reason, reason
-    assert link["syncs"] == 2
-    resync = link["sync_log"][1]
-    skipped, unwritten = resync["samples_skipped"], resync["samples_lost"]
-    assert skipped > 0.4 * 10_000  # about half a second of samples waited in the ring
-    away = (resync["first_sample"] - skipped - unwritten, resync["first_sample"] - 1)  # indices passed over
-    assert unwritten == hits(DROP_EVERY, *away)  # dropped by the DAQ meanwhile: never written, lost
-    corrupts_taken = hits(CORRUPT_EVERY, first_index, last_index) - hits(CORRUPT_EVERY, *away)
+    # the join and the resync after the stop; on a busy host a stall of its own can add another: every
+    # resync's samples are accounted alike
+    assert link["syncs"] >= 2
+    resyncs = link["sync_log"][1:]
+    assert max(r["samples_skipped"] for r in resyncs) > 0.4 * 10_000  # about half a second waited in the ring
+    skipped, unwritten = sum(r["samples_skipped"] for r in resyncs), sum(r["samples_lost"] for r in resyncs)
+    aways = [(r["first_sample"] - r["samples_skipped"] - r["samples_lost"], r["first_sample"] - 1)
+             for r in resyncs]  # indices passed over
+    assert unwritten == sum(hits(DROP_EVERY, *away) for away in aways)  # dropped by the DAQ meanwhile: lost
+    corrupts_taken = hits(CORRUPT_EVERY, first_index, last_index) - sum(hits(CORRUPT_EVERY, *away) for away in aways)
     assert link["samples_lost"] == hits(DROP_EVERY, first_index, last_index) + corrupts_taken
     assert link["torn"] == corrupts_taken + hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
     assert link["samples_received"] + link["samples_lost"] + skipped == last_index - first_index + 1

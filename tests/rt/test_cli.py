@@ -336,3 +336,21 @@ def test_a_speed_beyond_the_rigs_stated_range_is_refused_open_loop_too(capsys):
     assert main(["--speed-rpm", "70000", "--duration", "0.05", "--pace", "fast", "--quiet"]) == 2
     assert capsys.readouterr().err.startswith("rt-loop: --speed-rpm: the speed program reaches 70000 rpm, outside "
                                               "the rig's operating range 0..17700 rpm ([limits] of ")
+
+
+def test_the_summary_of_a_run_without_a_tick_prints_without_percentiles():
+    # a link that never delivered leaves no tick to time (beside a busy process a second rig PC once did):
+    # the summary says so instead of raising on the missing percentiles
+    import io
+
+    from hil.config import overlay
+    from rt.cli import print_summary
+    from rt.session import run
+
+    summary = run(overlay(RigConfig(), pace="fast", duration_s=0.05)).summary
+    summary = {**summary, "pace": "realtime", "compute_time_us": dict.fromkeys(summary["compute_time_us"]),
+               "lateness_us": dict.fromkeys(summary["lateness_us"])}
+    out = io.StringIO()
+    print_summary(summary, out)
+    assert "tick compute p50 none, p99 none, p99.9 none, max none;" in out.getvalue()
+    assert "wake lateness p50 none, p99 none, max none" in out.getvalue()
