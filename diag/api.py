@@ -6,8 +6,11 @@ points, the model it estimates with, and the result dict rt-diag prints (``rt-di
     result = diagnose("case.h5", "ref.h5", model="updated.toml")   # another spec (rt-identify update's)
     result["location"], result["located"], result["magnitude_gmm"], result["phase_deg"]
 
-With operating points (diag.phasors.OperatingPoint, 2 x actuators phasors each: a displacement per actuator,
-then a voltage) instead of paths, ``model`` is required: a spec name or path, a SpecDocument or a
+``sensors``: which measured channels (diag.sensor_set: ``virtual``, ``true``, spec sensor kinds or names,
+comma-separated; a mix is weighed by the noise each states).
+
+With operating points (diag.phasors.OperatingPoint: the measured channels of ``sensors``, by default a
+displacement per actuator, then a voltage per actuator) instead of paths, ``model`` is required: a spec name or path, a SpecDocument or a
 hil.rotor.RotorModel, and no recording stands behind the points to check them against.
 """
 
@@ -17,7 +20,7 @@ import numpy as np
 
 from diag.phasors import OperatingPoint
 from diag.pipeline import diagnose_points
-from diag.recording import DiagnosisInputError, load_reference, phasor_points
+from diag.recording import DiagnosisInputError, channel_names, load_reference, phasor_points
 from hil import spec_document
 from hil.config import ConfigError
 from hil.presets import resolve_spec
@@ -79,7 +82,7 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     reference, _ = load_reference(reference, settings)
     rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
-                             closed_loop=closed_loop, two_unbalances=two_unbalances)
+                             closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
     result.update(windows_dropped=dropped, sensors=sensors, model=used)
     return result
 
@@ -102,13 +105,14 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
             raise DiagnosisInputError(f"model: {error}") from None
         used = {"spec": document.name, "sha256": document.sha256, "from": "given"}
     case, reference = list(case), list(reference)
-    width = 2 * len(rotor.actuator_names)  # a displacement and a voltage per actuator
+    measured = channel_names(sensors, rotor.actuator_names, rotor.spec.sensors)[:-len(rotor.actuator_names)]
+    width = len(measured) + len(rotor.actuator_names)
     wrong = [p for p in case + reference if not isinstance(p, OperatingPoint) or np.shape(p.phasors) != (width,)]
     if wrong:
-        raise DiagnosisInputError(f"every operating point must be a diag.phasors.OperatingPoint of {width} phasors (a "
-                                  f"displacement and a voltage per actuator of the model {used['spec']!r}: "
-                                  f"{', '.join(rotor.actuator_names)})")
+        raise DiagnosisInputError(f"every operating point must be a diag.phasors.OperatingPoint of {width} phasors "
+                                  f"(sensors {sensors!r}: {', '.join(measured)}; then a voltage per actuator of the "
+                                  f"model {used['spec']!r}: {', '.join(rotor.actuator_names)})")
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
-                             closed_loop=closed_loop, two_unbalances=two_unbalances)
+                             closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
     result.update(windows_dropped=None, sensors=sensors, model=used)
     return result

@@ -1,7 +1,7 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
     rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
-            [--sensors virtual|true] [--closed-loop] [--two-unbalances] [--model SPEC] [--json]
+            [--sensors NAMES|KINDS] [--closed-loop] [--two-unbalances] [--model SPEC] [--json]
             [--plot residual.png]
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
@@ -67,8 +67,11 @@ def main(argv=None):
     p.add_argument("--candidates", choices=("planes", "nodes"), default="planes",
                    type=lambda kind: "planes" if kind == "rings" else kind,  # earlier versions' name, still read
                    help="the spec's unbalance planes (default) or every shaft node")
-    p.add_argument("--sensors", choices=("virtual", "true"), default="virtual",
-                   help="self-sensed displacement (default) or the true stack elongation")
+    p.add_argument("--sensors", default="virtual", metavar="NAMES|KINDS",
+                   help="the measured channels, comma-separated: virtual (the self-sensed stack displacements, "
+                        "default), true (the reference elongations), a sensor kind of the rig description "
+                        "(eddy_current, displacement, strain, force) or a [[sensors]] name; a mix is weighed by the "
+                        "noise each sensor states (noise_m / noise_n)")
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")
     p.add_argument("--closed-loop", action="store_true",
                    help="the controller ran: subtract the response to the recorded actuator voltages (eq. 5.36)")
@@ -112,6 +115,9 @@ def main(argv=None):
     for c in result["candidates"]:
         print(f"  {c['name']:>8} at {c['position_m']:.3f} m: relative residual {c['relative_residual']:.4f}, "
               f"{c['magnitude_gmm']:8.2f} g mm at {c['phase_deg']:7.2f} deg")
+    channels = result["channels"]
+    print(f"sensors: {result['sensors']} ({len(channels)} channel{'s' if len(channels) != 1 else ''}"
+          + (f", weighed {result['sensors_weighed']}" if len(channels) > 1 else "") + ")")
     used = result["model"]
     print(f"model: {used['spec']}" + (f" (sha256 {used['sha256'][:12]})" if used["sha256"] else "")
           + f", {used['from']}")

@@ -88,14 +88,15 @@ def candidates(rotor, kind="planes"):
 
 
 def localise(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", influence_cache=None, tolerance=1e-4,
-             max_iterations=50):
+             max_iterations=50, scale=None):
     """Estimate the unbalance at every candidate and rank them by relative residual.
 
-    ``y``: stacked phasors (speeds x sensors,), m; ``influence_cache``: an
-    :class:`InfluenceCache` of this rotor, reused across calls (the model rows
-    are the expensive part).
+    ``y``: stacked phasors (speeds x sensors,), m (or N for a force sensor); ``sensors``: the model outputs
+    (hil.rotor.RotorModel.output_row names); ``scale``: None, or (sensors,) multipliers already applied to
+    ``y`` that the model rows get too (diag.sensor_set.weights); ``influence_cache``: an
+    :class:`InfluenceCache` of this rotor, reused across calls (the model rows are the expensive part).
     """
-    names, nodes, rows, y = _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache)
+    names, nodes, rows, y = _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache, scale)
     results = []
     if method == "ls":
         power = np.sum(np.abs(rows) ** 2, axis=1)
@@ -113,7 +114,7 @@ def localise(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", influenc
 
 
 def localise_pairs(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", influence_cache=None,
-                   separability=SEPARABILITY, tolerance=1e-4, max_iterations=50):
+                   separability=SEPARABILITY, tolerance=1e-4, max_iterations=50, scale=None):
     """Two simultaneous unbalances: the joint estimate at every separable pair of candidates.
 
     WLS starts from the pair's least-squares solution (a pair has no
@@ -121,7 +122,7 @@ def localise_pairs(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", in
     outliers than the single-unbalance WLS.
     """
     require(0.0 < separability < 1.0, f"separability must lie in (0, 1), got {separability}")
-    names, nodes, rows, y = _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache)
+    names, nodes, rows, y = _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache, scale)
     require(len(nodes) >= 2, "two unbalances need at least two candidates")
     require(y.size >= 4, f"two complex unknowns need at least 4 observations, got {y.size}")
     norms = np.linalg.norm(rows, axis=1)
@@ -148,7 +149,7 @@ def localise_pairs(rotor, y, speeds_rpm, sensors, kind="planes", method="ls", in
     return PairLocalisation(tuple(results), skipped)
 
 
-def _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache):
+def _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache, scale=None):
     require(method in ("ls", "wls"), f"method must be ls or wls, got {method!r}")
     require(len(speeds_rpm) >= 2, f"diagnosis needs at least two operating points, got {len(speeds_rpm)}")
     require(min(speeds_rpm) > 0, "a standstill rotor excites no unbalance response (no persistent excitation)")
@@ -156,6 +157,9 @@ def _prepared(rotor, y, speeds_rpm, sensors, kind, method, influence_cache):
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
     require(cache.rotor is rotor, "influence_cache belongs to another rotor model")
     rows = cache.rows(nodes, speeds_rpm, sensors)
+    if scale is not None:
+        require(np.shape(scale) == (len(sensors),), f"scale must hold one multiplier per sensor ({len(sensors)})")
+        rows = rows * np.tile(np.asarray(scale, dtype=float), len(speeds_rpm))
     y = np.asarray(y, dtype=complex).ravel()
     require(y.size == rows.shape[1], f"y must hold speeds x sensors = {rows.shape[1]} phasors, got {y.size}")
     _checked(rows.ravel(), np.tile(y, len(nodes)))

@@ -15,7 +15,8 @@ import numpy as np
 from diag.estimation import InfluenceCache, actuator_influence, closed_loop_correction
 from diag.localize import candidates as candidate_nodes, localise, localise_pairs
 from diag.phasors import detect, pair_points
-from diag.recording import DiagnosisInputError
+from diag.recording import DiagnosisInputError, diagnosis_channels
+from diag.sensor_set import weighing, weights as sensor_weights
 from diag.separation import FALSE_LOCATION_RATE, separation
 
 MIN_SPEED_RPM = 60.0
@@ -33,12 +34,13 @@ def _finite(value):
 
 
 def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
-                    two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None):
+                    two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None, sensors="virtual"):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
 
-    Points hold 2 x actuators phasors: a displacement (m) per actuator, then a
-    voltage (V) per actuator, see :mod:`diag.recording`. Raises :class:`DiagnosisInputError` with what is
-    missing: fewer than two common speeds, a standstill point.
+    Points hold the measured channels of the selection ``sensors`` (diag.sensor_set; default a displacement
+    (m) per actuator), then a voltage (V) per actuator, see :mod:`diag.recording`. Channels of different
+    units or noise are weighed by their stated noise (diag.sensor_set.weights) before the estimate. Raises
+    :class:`DiagnosisInputError` with what is missing: fewer than two common speeds, a standstill point.
     """
     pairs = pair_points(case, reference, bin_rpm)
     if any(p.speed_rpm < MIN_SPEED_RPM for p, _ in pairs):
@@ -48,19 +50,28 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
             f"need at least two operating points at speeds common to case and reference, found {len(pairs)} "
             f"(case: {[round(p.speed_rpm) for p in case]} rpm, reference: {[round(p.speed_rpm) for p in reference]} rpm)")
     speeds = [p.speed_rpm for p, _ in pairs]
-    sensors = stack_sensors(rotor)
-    n = len(sensors)
+    channels = diagnosis_channels(sensors, rotor.actuator_names, rotor.spec.sensors)
+    outputs = tuple(c.output for c in channels)
+    n = len(channels)
+    width = n + len(rotor.actuator_names)
+    if any(np.shape(p.phasors) != (width,) for pair in pairs for p in pair):
+        raise DiagnosisInputError(f"every operating point must hold {width} phasors for sensors {sensors!r}: "
+                                  f"{n} measured channels, then a voltage per actuator")
     y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in pairs])
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
         voltages = np.array([p.phasors[n:] - r.phasors[n:] for p, r in pairs])
-        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, sensors))
-    event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # displacements only
-    result = localise(rotor, y, speeds, sensors, kind=candidates, method=method, influence_cache=cache)
+        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs))
+    event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # measured channels only
+    scale = sensor_weights(channels)
+    if scale is not None:  # every channel on one scale: its stated noise
+        y = y * np.tile(scale, len(pairs))
+    result = localise(rotor, y, speeds, outputs, kind=candidates, method=method, influence_cache=cache, scale=scale)
     best = result.best
     # each observation is a difference of two means of windows: its noise scales as 1/n_case + 1/n_ref
     windows_factor = np.repeat([1.0 / p.windows + 1.0 / r.windows for p, r in pairs], n)
-    told = separation(cache.rows(candidate_nodes(rotor, candidates)[1], speeds, sensors), y, result.estimates,
+    rows = cache.rows(candidate_nodes(rotor, candidates)[1], speeds, outputs)
+    told = separation(rows if scale is None else rows * np.tile(scale, len(pairs)), y, result.estimates,
                       windows_factor, len(pairs))
     positions = rotor.spec.node_positions_m
     out = {
@@ -80,6 +91,8 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "iterations": best.iterations,
         "converged": best.converged,
         "closed_loop": bool(closed_loop),
+        "channels": [c.column for c in channels],
+        "sensors_weighed": weighing(channels),
         "operating_points": [{"speed_rpm": p.speed_rpm, "windows": p.windows, "reference_windows": r.windows}
                              for p, r in pairs],
         "relative_residual": {name: e.relative_residual for name, e in zip(result.names, result.estimates)},
@@ -89,7 +102,8 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
                        for name, e, z in zip(result.names, result.estimates, told.z)],
     }
     if two_unbalances:
-        paired = localise_pairs(rotor, y, speeds, sensors, kind=candidates, method=method, influence_cache=cache)
+        paired = localise_pairs(rotor, y, speeds, outputs, kind=candidates, method=method, influence_cache=cache,
+                                scale=scale)
         top = paired.best
         out["two_unbalances"] = {
             "location": list(top.names),

@@ -18,6 +18,7 @@ import tomllib
 
 import numpy as np
 
+from diag import sensor_set
 from diag.phasors import OperatingPoint, operating_points, windows
 from hil import layout, spec_document
 from dsp import excitation as excitation_signals
@@ -28,39 +29,49 @@ from hil.recording_file import RecordingError, open_recording
 from hil.spec import SpecError
 from dsp.safety import MODE_RUN
 
-SENSOR_KINDS = ("virtual", "true")
+SENSOR_KINDS = sensor_set.STACK_KINDS  # the stacks' own channels; any spec sensor too (diag.sensor_set)
 
 
 class DiagnosisInputError(ValueError):
     """Data that cannot be diagnosed; the message says what is missing."""
 
 
-def channel_names(sensors, actuators):
-    """The 2 x actuators channels a phasor point holds: a displacement (m) per actuator, then a commanded
-    voltage (V) per actuator."""
-    if sensors not in SENSOR_KINDS:
-        raise DiagnosisInputError(f"sensors must be one of {', '.join(SENSOR_KINDS)}, got {sensors!r}")
-    return [layout.displacement(sensors, a) for a in actuators] + [layout.command(a) for a in actuators]
+def diagnosis_channels(sensors, actuators, spec_sensors=()):
+    """The measured channels (diag.sensor_set.Channel) of selection ``sensors`` on a rig of ``actuators`` and
+    ``spec_sensors`` (hil.spec.Sensor items); DiagnosisInputError naming the rule otherwise."""
+    try:
+        return sensor_set.select(sensors, actuators, spec_sensors)
+    except sensor_set.SensorSelectionError as error:
+        raise DiagnosisInputError(str(error)) from None
+
+
+def channel_names(sensors, actuators, spec_sensors=()):
+    """The channels a phasor point holds: the measured channels of selection ``sensors`` (diag.sensor_set: m,
+    or N for force sensors), then a commanded voltage (V) per actuator."""
+    return ([c.column for c in diagnosis_channels(sensors, actuators, spec_sensors)]
+            + [layout.command(a) for a in actuators])
 
 
 def compensation(config, sensors, rotor, taps=None):
-    """Callable freq_hz -> complex (2 x actuators,): the response each channel was seen through, to divide out:
-    the self-sensing filter for a virtual displacement, the command path (hil.rig.command_path, with the
-    command delay the run stated: hil.rig.command_delay_ticks) for a commanded voltage. ``taps``: the
-    self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
+    """Callable freq_hz -> complex (channels,): the response each channel of :func:`channel_names` was seen
+    through, to divide out: the self-sensing filter for a virtual displacement, nothing (1) for another
+    measured channel, the command path (hil.rig.command_path, with the command delay the run stated:
+    hil.rig.command_delay_ticks) for a commanded voltage. ``taps``: the self-sensing filter (hil.rig.chain_taps
+    of ``config``; None: designed here)."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
     delay_ticks = command_delay_ticks(config)
-    if sensors == "virtual" and taps is None:
+    filtered = np.array([c.filtered for c in diagnosis_channels(sensors, rotor.actuator_names, rotor.spec.sensors)])
+    if filtered.any() and taps is None:
         taps = chain_taps(config)  # designed once, not per window
     delays = np.arange(0 if taps is None else taps.size)
 
     def response(freq_hz):
         # the taps' DTFT at one frequency, sum_n h[n] exp(-j 2 pi f n / fs): what hil.rig.chain_response
         # gives (scipy's freqz, 50x slower per call; tests/diag/test_recording.py compares the two)
-        displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if sensors == "virtual" else 1.0
+        displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if filtered.any() else 1.0
         transport, lag = command_path(freq_hz, rate, delay_ticks, amplifiers_hz)
-        return np.concatenate([np.full(amplifiers_hz.size, displacement, dtype=complex), transport * lag])
+        return np.concatenate([np.where(filtered, displacement, 1.0 + 0j), transport * lag])
 
     return response
 
@@ -165,11 +176,15 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
     that holds one is dropped and counted, never averaged in.
     """
     rotor = model_rotor(config) if rotor is None else rotor
-    names = channel_names(sensors, rotor.actuator_names)
+    names = channel_names(sensors, rotor.actuator_names, rotor.spec.sensors)
     missing = [name for name in names if name not in columns]
     if missing:
-        raise DiagnosisInputError(f"the rows have no column {missing[0]!r}: recorded on another rig than the model "
-                                  f"{config.model_spec!r} (actuators {', '.join(rotor.actuator_names)})")
+        spec_sensor = any(name == s.name for s in rotor.spec.sensors for name in missing)
+        raise DiagnosisInputError(
+            f"the rows have no column {missing[0]!r}: " + (
+                "recorded before the ring carried the spec sensors (choose --sensors virtual or true)" if spec_sensor
+                else f"recorded on another rig than the model {config.model_spec!r} (actuators "
+                     f"{', '.join(rotor.actuator_names)})"))
     indices = [columns.index(name) for name in names]
     signals = ticks[:, indices]  # a copy (fancy indexing)
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
@@ -185,12 +200,21 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     """Operating points of a recording (see :func:`phasor_windows`): (points, windows dropped, config).
     Only the columns the phasors need are read."""
     def needed(config):
-        return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, model_layout(config).actuators)
+        rig = model_layout(config)
+        return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, rig.actuators, rig.sensors)
 
     ticks, columns, config, recording = _read_recording(path, needed, order="F")  # phasors take columns
     running = ticks[:, columns.index("safety_mode")] == MODE_RUN
     if not running.any():
         raise DiagnosisInputError(f"{path}: no tick ran normally (faulted from the start?)")
+    rig = model_layout(config)
+    measured = len(channel_names(sensors, rig.actuators, rig.sensors)) - rig.n_actuators
+    carried = np.any(np.isfinite(ticks[running][:, len(PHASOR_BASE_COLUMNS):len(PHASOR_BASE_COLUMNS) + measured]),
+                     axis=0)
+    if not carried.all():
+        raise DiagnosisInputError(f"{path}: {columns[len(PHASOR_BASE_COLUMNS) + int(np.flatnonzero(~carried)[0])]} "
+                                  "holds no value in any tick that ran: the driver's frames did not carry it (a link "
+                                  "driver carries the stacks' channels only: choose --sensors virtual or true)")
     found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
     return points, dropped, config
@@ -212,7 +236,7 @@ def reference_document(points, config, windows_dropped=0):
         "bin_rpm": s.bin_rpm,
         "max_spread_rpm": s.max_spread_rpm,
         "rate_hz": config.loop.rate_hz,
-        "channels": channel_names(s.sensors, model_layout(config).actuators),
+        "channels": channel_names(s.sensors, model_layout(config).actuators, model_layout(config).sensors),
         "windows_dropped": int(windows_dropped),
         "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
                     "phasors": [[float(z.real), float(z.imag)] for z in p.phasors]} for p in points],
@@ -261,9 +285,11 @@ def load_reference(path, config):
                                      int(p["windows"])) for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None
-        width = 2 * model_layout(config).n_actuators
+        rig = model_layout(config)
+        width = len(channel_names(s.sensors, rig.actuators, rig.sensors))
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
-            raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (two per actuator)")
+            raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (one per measured "
+                                      "channel of its sensors, then a voltage per actuator)")
         if any(p.windows < 1 or not np.isfinite(p.speed_rpm) or p.speed_rpm <= 0 for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs windows >= 1 (the windows averaged) and "
                                       "a finite speed_rpm > 0")

@@ -7,6 +7,7 @@ the schema; :func:`load_config` reads a file, :func:`parse_config` a dict.
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,7 +203,7 @@ class DiagnosisSection:
     reference: str = ""
     method: str = "wls"  # ls | wls
     candidates: str = "planes"  # planes | nodes ("rings", earlier versions' name for planes, reads as it)
-    sensors: str = "virtual"  # virtual | true
+    sensors: str = "virtual"  # diag.sensor_set: virtual, true, spec sensor kinds or names, comma-separated
     closed_loop: str = "auto"  # auto | on | off
     two_unbalances: bool = False
     window_revolutions: int = 16
@@ -220,7 +221,10 @@ class DiagnosisSection:
         _rule(0.01 <= self.period_s <= 10, f"{where}.period_s must lie in [0.01, 10], got {self.period_s:g}")
         _rule(self.method in ("ls", "wls"), f"{where}.method must be ls or wls, got {self.method!r}")
         _rule(self.candidates in ("planes", "nodes"), f"{where}.candidates must be planes or nodes, got {self.candidates!r}")
-        _rule(self.sensors in ("virtual", "true"), f"{where}.sensors must be virtual or true, got {self.sensors!r}")
+        items = self.sensors.split(",") if isinstance(self.sensors, str) else [""]
+        _rule(all(re.fullmatch(r"[A-Za-z0-9_]+", x.strip()) for x in items),
+              f"{where}.sensors must be a comma-separated list of virtual, true, sensor kinds or sensor names, got "
+              f"{self.sensors!r}")
         _rule(self.closed_loop in ("auto", "on", "off"),
               f"{where}.closed_loop must be auto, on or off, got {self.closed_loop!r}")
         _rule(self.window_revolutions >= 1, f"{where}.window_revolutions must be >= 1, got {self.window_revolutions}")

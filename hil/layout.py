@@ -13,7 +13,9 @@ columns of everything that moves a sample around:
   row: time, speed, angle, zero mark, then per actuator the virtual
   (self-sensed) displacement, the true elongation, the command, the
   filtered voltage, then the safety mode, the raw voltage and current the
-  tick read, and ``input_lost``;
+  tick read, ``input_lost``, then every spec sensor's reading as the frame
+  delivered it (NaN where the frame carries none: a link frame, a lost
+  sample);
 * the **command** the loop sends: one voltage per actuator.
 
 Kernels get the column positions as the namedtuples :class:`FrameIndex` and
@@ -44,13 +46,17 @@ the plant start here; a link frame has none, so ``sensors == true``);
 are ``[0, sensors)``: time, speed, angle, zero mark, voltages, currents."""
 
 RingIndex = namedtuple("RingIndex", "time speed angle zero_mark virtual true command filtered safety_mode voltage "
-                                    "current input_lost actuators width")
-RingIndex.__doc__ = """Column positions of a ring row (= a recording row); per-actuator groups by first column."""
+                                    "current input_lost sensors n_sensors actuators width")
+RingIndex.__doc__ = """Column positions of a ring row (= a recording row); per-actuator groups by first column;
+``sensors``: the first of the ``n_sensors`` spec-sensor columns (spec order, after ``input_lost``)."""
 
 UNITS = {"zero_mark": "1", "safety_mode": "dsp.safety.MODE_*", "input_lost": "1"}
 SUFFIX_UNITS = {"v": "V", "a": "A", "m": "m", "s": "s", "rpm": "rpm", "rad": "rad", "n": "N"}
 HEAD = ("time_s", "speed_rpm", "angle_rad", "zero_mark")
 SENSOR_UNITS = {"displacement": "m", "eddy_current": "m", "strain": "m", "force": "N"}
+SENSOR_RESOLUTIONS = {  # a spec sensor kind -> its count's value in the rig's hil.spec.AdcModel
+    "displacement": lambda adc: adc.displacement_resolution_m, "eddy_current": lambda adc: adc.displacement_resolution_m,
+    "strain": lambda adc: adc.strain_resolution_m, "force": lambda adc: adc.force_resolution_n}
 
 
 def unit(name):
@@ -134,11 +140,12 @@ class RigLayout:
                              + tuple(command(a) for a in self.actuators)
                              + tuple(f"filtered_voltage_{a}_v" for a in self.actuators)
                              + ("safety_mode",) + tuple(voltage(a) for a in self.actuators)
-                             + tuple(current(a) for a in self.actuators) + ("input_lost",))
+                             + tuple(current(a) for a in self.actuators) + ("input_lost",)
+                             + tuple(x.name for x in self.sensors))
         first = {group: 4 + k * n for k, group in enumerate(groups)}
         mode = 4 + 4 * n
         self.ring = RingIndex(0, 1, 2, 3, first["virtual"], first["true"], first["command"], first["filtered"], mode,
-                              mode + 1, mode + 1 + n, mode + 1 + 2 * n, n, mode + 2 + 2 * n)
+                              mode + 1, mode + 1 + n, mode + 1 + 2 * n, mode + 2 + 2 * n, s, n, mode + 2 + 2 * n + s)
         self.command_channels = tuple(command(a) for a in self.actuators)
 
     @classmethod
@@ -175,7 +182,8 @@ class RigLayout:
         return _position(self.frame_channels, name, "channel")
 
     def ring_units(self):
-        return tuple(unit(name) for name in self.ring_columns)
+        kinds = {x.name: SENSOR_UNITS[x.kind] for x in self.sensors}
+        return tuple(kinds.get(name) or unit(name) for name in self.ring_columns)
 
     def frame_units(self):
         kinds = {x.name: SENSOR_UNITS[x.kind] for x in self.sensors}
@@ -231,10 +239,12 @@ class RigLayout:
         """(scales, offsets), each (ring width,) float64: how a compact recording stores each ring column as
         integer counts (value = offset + scale * count). The DAQ's channels at their ADC coding (exact for a
         link driver, whose values are those counts); displacements at the strain gauges' resolution, the
-        filtered voltage at the voltage resolution about 0; time in ticks from the first row's time (offset
+        filtered voltage at the voltage resolution about 0; a spec sensor at its kind's resolution
+        (:data:`SENSOR_RESOLUTIONS`); time in ticks from the first row's time (offset
         NaN: hil.recording_file.RecordingWriter takes it from the first row); safety mode and flags as they
         are."""
         adc = self.spec.adc
+        sensor_kinds = {x.name: x.kind for x in self.sensors}
         scales, offsets = [], []
         for name in self.ring_columns:
             group = actuator_column(name)
@@ -246,6 +256,8 @@ class RigLayout:
                 coding = (adc.strain_resolution_m, 0.0)
             elif group is not None and group[0] == "filtered_voltage":
                 coding = (adc.voltage_resolution_v, 0.0)
+            elif name in sensor_kinds:
+                coding = (SENSOR_RESOLUTIONS[sensor_kinds[name]](adc), 0.0)
             else:
                 coding = self.adc_coding(name)
             scales.append(coding[0])

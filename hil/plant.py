@@ -142,7 +142,9 @@ def default_max_mode_hz(rate_hz):
 
 @dataclass(frozen=True)
 class SensorNoise:
-    """White-noise standard deviations and the current's offset and drift."""
+    """White-noise standard deviations and the current's offset and drift; a spec sensor's noise by its kind
+    (``strain_m``, ``force_n``, ``displacement_m`` for displacement and eddy-current probes) unless it states
+    its own (``noise_m`` / ``noise_n`` in [[sensors]]) and ``stated`` holds."""
 
     voltage_v: float = 0.05
     current_a: float = 2.0e-5
@@ -152,6 +154,7 @@ class SensorNoise:
     strain_m: float = 2.0e-9
     force_n: float = 0.2
     displacement_m: float = 1.0e-7
+    stated: bool = True  # a spec sensor that states its noise (hil.spec.Sensor.noise_rms) takes that instead of its kind's
 
     def __post_init__(self):
         for name in ("voltage_v", "current_a", "current_drift_a", "strain_m", "force_n", "displacement_m"):
@@ -161,7 +164,7 @@ class SensorNoise:
 
     @classmethod
     def none(cls):
-        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, stated=False)
 
 
 @dataclass(frozen=True)
@@ -371,7 +374,8 @@ class Plant:
                  "strain": noise.strain_m, "force": noise.force_n}
         n = len(actuators)
         noise_std = np.array([0.0] * 4 + [noise.voltage_v] * n + [noise.current_a] * n
-                             + [sigma[s.kind] for s in spec.sensors] + [0.0] * n)
+                             + [s.noise_rms if noise.stated and s.noise_rms is not None else sigma[s.kind]
+                                for s in spec.sensors] + [0.0] * n)
         profile = config.speed.kernel_table()
         # every speed the profile passes: its breakpoints and 16 steps across its range
         reached = np.concatenate([profile[1], np.linspace(profile[1].min(), profile[1].max(), 17)])

@@ -183,6 +183,7 @@ class Sensor:
     direction: str = ""
     actuator: str = ""
     body: str = "rotor"  # displacement and eddy-current sensors: the body of ``node``
+    noise_rms: float = None  # white noise's standard deviation in the sensor's unit (m; N for force); None: not stated
 
 
 ROTOR_BODY = "rotor"  # the name of the body [[shaft]] describes: the rotating one
@@ -327,6 +328,8 @@ class AdcModel:
     speed_resolution_rpm: float = 0.5
     speed_centre_rpm: float = 16384.0  # 0 .. 32767.5 rpm
     strain_resolution_m: float = 1e-9  # +-32.8 um
+    displacement_resolution_m: float = 1e-8  # displacement and eddy-current probes: +-328 um
+    force_resolution_n: float = 0.01  # force sensors: +-328 N
 
 
 @dataclass(frozen=True)
@@ -726,6 +729,16 @@ def _active_bearings(data, positions, fit_frequency_hz):
     return tuple(bearings)
 
 
+def _sensor_noise(table, kind):
+    """A sensor's stated noise: ``noise_n`` (N rms) for a force sensor, ``noise_m`` (m rms) for the others; None
+    where it states none. The other unit's key is refused naming the right one."""
+    key, other = ("noise_n", "noise_m") if kind == "force" else ("noise_m", "noise_n")
+    if table.has(other):
+        raise SpecError(f"{table.path}.{other}: a {kind} sensor states its noise as {key} "
+                        f"({'N' if key == 'noise_n' else 'm'} rms)")
+    return table.number(key, "non-negative") if table.has(key) else None
+
+
 def _sensors(data, positions, actuator_names, bodies=()):
     sensors = []
     body_nodes = {b.name: b.nodes for b in bodies}
@@ -747,13 +760,13 @@ def _sensors(data, positions, actuator_names, bodies=()):
                 if not 0 <= node < body_nodes[body]:
                     raise SpecError(f"{table.path}.node {node} is out of range 0..{body_nodes[body] - 1} of {body!r}")
             direction = table.text("direction", choices=("y", "z"))
-            sensor = Sensor(name, kind, node=node, direction=direction, body=body)
+            sensor = Sensor(name, kind, node=node, direction=direction, body=body, noise_rms=_sensor_noise(table, kind))
         else:
             if not actuator_names:
                 raise SpecError(f"{table.path}: a {kind} sensor needs an actuator ([[active_bearings]], or a "
                                 "[[connections]] of kind actuator)")
             actuator = table.text("actuator", choices=actuator_names)
-            sensor = Sensor(name, kind, actuator=actuator)
+            sensor = Sensor(name, kind, actuator=actuator, noise_rms=_sensor_noise(table, kind))
         table.finish()
         sensors.append(sensor)
     _unique(sensors, "sensors")

@@ -284,8 +284,14 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         row[ri.current + a] = frame[fi.current + a]
     row[ri.safety_mode] = state_mode
     row[ri.input_lost] = 0.0
+    # the spec sensors' readings as the frame delivered them; a frame without them (a link's) leaves NaN
+    carried = fi.true - fi.sensors == ri.n_sensors
+    for s in range(ri.n_sensors):
+        row[ri.sensors + s] = frame[fi.sensors + s] if carried else np.nan
     if not fresh:  # a held sample: nothing of it was measured
         row[ri.input_lost] = 1.0
+        for s in range(ri.n_sensors):
+            row[ri.sensors + s] = np.nan
         for a in range(actuators):
             row[ri.virtual + a] = np.nan
             row[ri.true + a] = np.nan

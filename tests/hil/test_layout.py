@@ -14,16 +14,21 @@ def ims():
     return RigLayout.from_spec(read_spec(preset_path()))
 
 
-def test_the_ims_ring_row_is_the_one_recordings_have_always_had(ims):
-    """The 30 columns of every IMS recording made before the layouts were derived (written out by hand)."""
+def test_the_ims_ring_row_is_the_one_recordings_have_always_had_then_its_sensors(ims):
+    """The 30 columns of every IMS recording made before the layouts were derived (written out by hand), then the
+    12 spec sensors in spec order (the ring carries them since the any-sensor diagnosis)."""
     expected = (["time_s", "speed_rpm", "angle_rad", "zero_mark"] + [f"virtual_{a}_m" for a in IMS]
                 + [f"true_{a}_m" for a in IMS] + [f"command_{a}_v" for a in IMS]
                 + [f"filtered_voltage_{a}_v" for a in IMS] + ["safety_mode"] + [f"voltage_{a}_v" for a in IMS]
-                + [f"current_{a}_a" for a in IMS] + ["input_lost"])
+                + [f"current_{a}_a" for a in IMS] + ["input_lost"]
+                + ["eddy_a_y", "eddy_a_z", "eddy_b_y", "eddy_b_z"] + [f"strain_{a}" for a in IMS]
+                + [f"force_{a}" for a in IMS])
     assert ims.ring_columns == tuple(expected)
     r = ims.ring
-    assert (r.virtual, r.true, r.command, r.filtered, r.safety_mode, r.voltage, r.current, r.input_lost, r.width) == \
-        (4, 8, 12, 16, 20, 21, 25, 29, 30)
+    assert (r.virtual, r.true, r.command, r.filtered, r.safety_mode, r.voltage, r.current, r.input_lost, r.sensors,
+            r.n_sensors, r.width) == (4, 8, 12, 16, 20, 21, 25, 29, 30, 12, 42)
+    units = ims.ring_units()
+    assert units[30:34] == ("m",) * 4 and units[34:38] == ("m",) * 4 and units[38:] == ("N",) * 4
 
 
 def test_the_ims_frames(ims):
@@ -44,7 +49,7 @@ def test_any_number_of_actuators_gives_contiguous_groups_in_name_order(n):
     for group, start in (("virtual", r.virtual), ("true", r.true), ("command", r.command), ("voltage", r.voltage)):
         suffix = "v" if group in ("command", "voltage") else "m"
         assert layout.ring_columns[start:start + n] == tuple(f"{group}_{a}_{suffix}" for a in names)
-    assert r.width == len(layout.ring_columns) == 6 * n + 6
+    assert r.width == len(layout.ring_columns) == 6 * n + 7 and layout.ring_columns[-1] == "probe"
     assert f.width == len(layout.frame_channels) == 3 * n + 5 and layout.frame_channels[f.sensors] == "probe"
     assert layout.indices(names[::-1]) == list(range(n))[::-1]
 
@@ -89,6 +94,8 @@ def test_the_ims_recording_codings_follow_its_adc_model(ims):
     for group, coding in per_actuator.items():
         expected.update({f"{group}_{a}_{'m' if group in ('virtual', 'true') else 'a' if group == 'current' else 'v'}":
                          coding for a in IMS})
+    expected.update({name: (1e-8, 0.0) for name in ("eddy_a_y", "eddy_a_z", "eddy_b_y", "eddy_b_z")})
+    expected.update({f"strain_{a}": (1e-9, 0.0) for a in IMS} | {f"force_{a}": (0.01, 0.0) for a in IMS})
     scales, offsets = ims.recording_codings(10_000.0)
     assert np.isnan(offsets[0])  # time about the first row's (the writer takes it): a DAQ clock starts anywhere
     offsets = np.where(np.isnan(offsets), -1.0, offsets)

@@ -5,7 +5,9 @@ Two fixed-seed runs, as
     rt-loop --driver sim --pace fast --duration 1 --seed 3 --controller off --record off.h5
     rt-loop --driver sim --pace fast --duration 2 --seed 3 --controller ppf+fxlms --record on.h5
 
-write them (the whole ``/ticks``: 30 columns, the run and its 26-tick stop ramp).
+write them (the whole ``/ticks``: the 30 columns every IMS recording has had, the run and its 26-tick stop
+ramp; the spec sensors' 12 columns the ring carries since after them are the plant's frame copied, checked in
+tests/rt/test_spec_sensor_columns.py, and are left out here so the digests of the builds before still hold).
 
 **Within rounding, on any machine.** ``data/ims_reference.npz`` holds every 100th row and the
 26 rows of the stop ramp of both runs as commit 990ed47 (the build before the faster-tick change,
@@ -44,6 +46,7 @@ from hil.config import RigConfig
 REFERENCE = Path(__file__).parent / "data" / "ims_reference.npz"
 RUNS = {"off": 1.0, "ppf+fxlms": 2.0}
 TOLERANCE = 1e-9  # of each column's largest magnitude (module docstring)
+BASE_COLUMNS = 30  # the ring's columns before the spec sensors' (module docstring)
 DIGESTS_TAKEN_IN = {"numpy": "2.4.6", "scipy": "1.17.1", "numba": "0.68.1", "cpu": "znver3", "numba_cpu": ("", ""),
                     "openblas": ("Haswell", "Haswell")}
 DIGESTS = {
@@ -70,7 +73,9 @@ def run(request):
     loop.run_loop(*setup.kernel_args())
     rows, lost = setup.ring.reader().read()
     assert lost == 0
-    return controller, rows, setup.layout.ring_columns
+    ri = setup.layout.ring
+    assert ri.sensors == BASE_COLUMNS and ri.width == BASE_COLUMNS + ri.n_sensors  # the spec sensors come last
+    return controller, np.ascontiguousarray(rows[:, :BASE_COLUMNS]), setup.layout.ring_columns[:BASE_COLUMNS]
 
 
 def test_a_fixed_seed_ims_run_reproduces_the_build_before_within_rounding(run):
