@@ -88,6 +88,7 @@ class SimSection:
     residual_gmm: float = 10.0
     residual_seed: int = 0  # the rotor's own residual unbalance: the same rotor whatever the noise seed
     noise: bool = True
+    sensor_noise_scale: float = 1.0  # the [[sensors]]' noise (stated or their kind's) times this; not the stacks'
     perturb_stiffness: float = 0.0
     perturb_damping: float = 0.0
     perturb_mass: float = 0.0
@@ -118,6 +119,9 @@ class SimSection:
                       f"{where}.unbalances[{index}].{key} must be a finite number, got {value!r}")
             _rule(item["gmm"] >= 0, f"{where}.unbalances[{index}].gmm must be >= 0, got {item['gmm']!r}")
         _rule(self.residual_gmm >= 0, f"{where}.residual_gmm must be >= 0")
+        _rule(isinstance(self.sensor_noise_scale, (int, float)) and not isinstance(self.sensor_noise_scale, bool)
+              and math.isfinite(self.sensor_noise_scale) and self.sensor_noise_scale >= 0,
+              f"{where}.sensor_noise_scale must be a finite number >= 0, got {self.sensor_noise_scale!r}")
         _rule(isinstance(self.max_mode_hz, (int, float)) and not isinstance(self.max_mode_hz, bool)
               and math.isfinite(self.max_mode_hz) and self.max_mode_hz >= 0,
               f"{where}.max_mode_hz must be >= 0 Hz (0: from the loop rate), got {self.max_mode_hz!r}")

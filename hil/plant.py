@@ -155,9 +155,11 @@ class SensorNoise:
     force_n: float = 0.2
     displacement_m: float = 1.0e-7
     stated: bool = True  # a spec sensor that states its noise (hil.spec.Sensor.noise_rms) takes that instead of its kind's
+    sensor_scale: float = 1.0  # every spec sensor's noise (stated or its kind's) times this; the stacks' unchanged
 
     def __post_init__(self):
-        for name in ("voltage_v", "current_a", "current_drift_a", "strain_m", "force_n", "displacement_m"):
+        for name in ("voltage_v", "current_a", "current_drift_a", "strain_m", "force_n", "displacement_m",
+                     "sensor_scale"):
             require(finite_number(getattr(self, name), name) >= 0.0, f"{name} must be >= 0")
         finite_number(self.current_offset_a, "current_offset_a")
         require(finite_number(self.current_drift_hz, "current_drift_hz") >= 0.0, "current_drift_hz must be >= 0")
@@ -374,8 +376,8 @@ class Plant:
                  "strain": noise.strain_m, "force": noise.force_n}
         n = len(actuators)
         noise_std = np.array([0.0] * 4 + [noise.voltage_v] * n + [noise.current_a] * n
-                             + [s.noise_rms if noise.stated and s.noise_rms is not None else sigma[s.kind]
-                                for s in spec.sensors] + [0.0] * n)
+                             + [noise.sensor_scale * (s.noise_rms if noise.stated and s.noise_rms is not None
+                                                      else sigma[s.kind]) for s in spec.sensors] + [0.0] * n)
         profile = config.speed.kernel_table()
         # every speed the profile passes: its breakpoints and 16 steps across its range
         reached = np.concatenate([profile[1], np.linspace(profile[1].min(), profile[1].max(), 17)])

@@ -260,7 +260,7 @@ def plant_config(config, rotor):
         residual = residual_unbalance(rotor, sim.residual_gmm, seed=sim.residual_seed) if sim.residual_gmm else ()
         return PlantConfig(
             rotor, speed=speed_profile(sim), unbalances=unbalances, residual_unbalances=residual,
-            noise=SensorNoise() if sim.noise else SensorNoise.none(),
+            noise=SensorNoise(sensor_scale=sim.sensor_noise_scale) if sim.noise else SensorNoise.none(),
             perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
             seed=sim.seed, rate_hz=config.loop.rate_hz,
             max_mode_hz=sim.max_mode_hz or default_max_mode_hz(config.loop.rate_hz), truncated_modes=sim.truncated_modes,

@@ -3,6 +3,7 @@
     rt-loop --driver sim --speed-rpm 0 --excite chirp --excite-actuators 2H --pace fast --record chirp_2H.h5
     rt-identify chirp chirp_2H.h5 --input voltage_2H_v --output true_2H_m --plot frf.png --out frf_2H.npz
     rt-identify antiresonance chirp_2H.h5 --actuator 2H --band 50:300 --out antiresonance_2H.json
+    rt-identify noise quiet.h5 --out with_noise.toml
 
 (2H: an actuator of the IMS preset; any actuator name of the recording's model spec.)
 
@@ -23,6 +24,7 @@ from diag.ident.antiresonance import DEFAULT_MIN_DEPTH_DB, find_antiresonance, l
 from hil.outputs import check_output_path, check_plot_output
 from diag.ident.frf import ESTIMATORS, FrfInputError, coherent_fraction, estimate_frf, plot_frf
 from diag.ident.gain import identify_gain, load_gain, save_gain
+from diag.ident.noise import MIN_SAMPLES as NOISE_MIN_SAMPLES, sensor_noise, with_noise
 from diag.ident.permittivity import identify_permittivity, load_permittivity, plot_loops, save_permittivity
 from diag.ident.records import excited_records
 from diag.ident.secondary_path import identify_secondary_path, load_secondary_path
@@ -150,6 +152,19 @@ def parser():
     update.add_argument("--report", metavar="UPDATE.json", help="start and updated values, objective before/after")
     update.add_argument("--plot", metavar="FRF.png", help="measured FRFs and the model before and after")
 
+    noise = steps.add_parser(
+        "noise", help="each spec sensor's white noise from a recording (what [[sensors]] noise_m / noise_n state)",
+        description="Each [[sensors]] item's white-noise standard deviation from an rt-loop recording (a quiet one: "
+                    "at standstill or a steady speed, no excitation), from the spread of its fourth differences, which "
+                    "a signal slow against the sample rate hardly reaches. With --out, the model "
+                    "spec the recording kept, each sensor's noise_m (noise_n for force) set to its estimate: the "
+                    "weights a diagnosis mixing sensors uses (rt-diag --sensors). Flagged: a sensor with fewer than "
+                    f"{NOISE_MIN_SAMPLES} usable samples.")
+    noise.add_argument("recording")
+    noise.add_argument("--sensors", default="", metavar="NAMES|KINDS",
+                       help="the spec sensors, comma-separated names or kinds (default every [[sensors]] item)")
+    noise.add_argument("--out", metavar="SPEC.toml", help="write the model spec with the estimated noise stated")
+
     every = steps.add_parser("all", help="run every excitation and every step, write the rig config",
                              epilog="Exit status: 0 every step done, 1 a step flagged its result (listed at the "
                                     "end), 2 a step failed or the input was bad (the reason in one line; the "
@@ -245,6 +260,29 @@ def run_config(args, out):
     out.write(f"wrote {args.out}: [selfsense] with {len(permittivity['amplitude_v'])} table rows and gain "
               f"{gain['gain_m_per_c']:.6g} m/C\n")
     return 0
+
+
+def run_noise(args, out):
+    estimates, config = sensor_noise(args.recording, args.sensors)
+    status = 0
+    out.write(f"white noise of {len(estimates)} sensor{'s' if len(estimates) != 1 else ''} in {args.recording}:\n")
+    for e in estimates:
+        stated = "not stated" if e.stated is None else f"stated {e.stated:.4g} {e.unit}"
+        line = f"  {e.name} ({e.kind}): {e.noise_rms:.4g} {e.unit} rms from {e.samples} samples ({stated})"
+        if e.samples < NOISE_MIN_SAMPLES:
+            line += f"; FLAGGED: fewer than {NOISE_MIN_SAMPLES} usable samples"
+            status = 1
+        out.write(line + "\n")
+    if args.out:
+        kept = config.kept_spec(config.model_spec)
+        document = json.loads(kept.document) if kept is not None else read_document(resolve_spec(config.model_spec))
+        header = (f"{config.model_spec} with each sensor's noise estimated by rt-identify noise from "
+                  f"{args.recording}.")
+        with open(args.out, "w") as handle:
+            handle.write(dump_toml(with_noise(document, estimates), header))
+        read_spec(args.out)  # what was written must be a valid spec
+        out.write(f"wrote {args.out}\n")
+    return status
 
 
 OFF_ANTIRESONANCE = 0.02  # a sine further than this (relative) from the anti-resonance is warned about
@@ -394,7 +432,8 @@ def _run_all(args, out):
 
 
 STEPS = {"chirp": run_chirp, "antiresonance": run_antiresonance, "permittivity": run_permittivity, "gain": run_gain,
-         "secondary-path": run_secondary_path, "config": run_config, "update": run_update, "all": _run_all}
+         "secondary-path": run_secondary_path, "config": run_config, "update": run_update, "noise": run_noise,
+         "all": _run_all}
 
 
 def check_outputs(args):

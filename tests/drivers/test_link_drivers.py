@@ -192,6 +192,14 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     lost = ticks[:, columns.index("input_lost")] == 1
     assert 0 <= counted - lost.sum() <= 2 and lost.sum() > 0
     assert np.allclose(np.diff(ticks[:, 0]), 1 / 5000.0)
+    # the link frames carry the stacks' channels only: the spec sensors' columns are NaN, and a diagnosis on them
+    # is refused with that reason rather than run on nothing
+    assert np.all(np.isnan(ticks[:, columns.index("eddy_a_y"):]))
+    from diag.recording import DiagnosisInputError, phasor_points
+
+    with pytest.raises(DiagnosisInputError, match=r"run.h5: force_2H holds no value in any tick that ran: the "
+                                                  r"driver's frames did not carry it"):
+        phasor_points(tmp_path / "run.h5", "force")
 
 
 def test_error_frames_decode_as_the_kernel_writes_them():

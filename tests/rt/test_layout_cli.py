@@ -13,7 +13,8 @@ def test_the_ims_preset_at_5_khz_fits_can_fd_but_not_serial(capsys):
     assert main(["--rate", "5000"]) == 0
     out = capsys.readouterr().out
     assert "rig 'IMS rotor test bench' at 5000 Hz: 4 actuators, 12 sensors" in out
-    assert "ring row = recording row: 30 columns" in out and "   20  safety_mode" in out
+    assert "ring row = recording row: 42 columns" in out and "   20  safety_mode" in out
+    assert "   41  force_3V" in out  # the spec sensors after the stacks' columns
     assert "can: 2 samples per block, input 60 bytes" in out and "command 28 bytes; fits" in out
     assert "serial: 5 samples per block, input 128 bytes" in out and "DOES NOT FIT" in out
 
@@ -24,7 +25,8 @@ def test_json_and_the_dbc_of_a_six_stack_rig(tmp_path, capsys):
     info = json.loads(capsys.readouterr().out)
     assert [a["name"] for a in info["actuators"]] == ["M_y", "M_z", "A_y", "A_z", "B_y", "B_z"]
     assert info["actuators"][0]["bearing"] == "mid-span bearing" and info["actuators"][2]["node"] == 50
-    assert len(info["ring_and_recording"]) == 6 * 6 + 6
+    assert len(info["ring_and_recording"]) == 6 * 6 + 6 + len(info["sensors"])
+    assert [c["name"] for c in info["ring_and_recording"][6 * 6 + 6:]] == [s["name"] for s in info["sensors"]]
     assert info["links"]["can"]["input_channels"][-1] == "zero_mark"  # no reference channel asked for
     daq = block_format(load_database(tmp_path / "six.dbc").get_message_by_name("DAQ_BLOCK"))
     assert daq.names == tuple(info["links"]["can"]["input_channels"])

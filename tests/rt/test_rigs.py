@@ -55,7 +55,7 @@ def test_every_layout_follows_the_spec(rig):
                                      + tuple(f"current_{a}_a" for a in actuators) + tuple(sensors)
                                      + tuple(f"true_stack_{a}_m" for a in actuators))
     assert tuple(setup.ring.columns[4:4 + n]) == tuple(f"virtual_{a}_m" for a in actuators)
-    assert len(setup.ring.columns) == 4 + 6 * n + 2
+    assert len(setup.ring.columns) == 4 + 6 * n + 2 + len(sensors) and setup.ring.columns[4 + 6 * n + 2:] == sensors
     assert setup.sums.shape == (1 + 3 * n,) and setup.sf.state.shape == (safety.OUTPUTS + n,)
 
 
