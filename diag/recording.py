@@ -156,6 +156,10 @@ def _read_recording(path, columns, order="C"):
         names = recording.columns if columns is None else list(columns(config))
         missing = [name for name in names if name not in recording.columns]
         if missing:
+            if any(missing[0] == s.name for s in model_layout(config).sensors):
+                raise DiagnosisInputError(f"{path}: the recording has no column {missing[0]!r}: recorded before the "
+                                          "ring carried the spec sensors, it holds the stacks' channels only "
+                                          "(virtual_*, true_*)")
             raise DiagnosisInputError(f"{path}: the recording has no column {missing[0]!r}: recorded on another "
                                       f"rig than the model {config.model_spec!r}?")
         ticks = recording.ticks(None if columns is None else names, order=order)
@@ -276,8 +280,13 @@ def load_reference(path, config):
             raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference (neither HDF5 nor JSON)") from None
         if not isinstance(document, dict) or document.get("format") != REFERENCE_FORMAT:
             raise DiagnosisInputError(f"{path}: not a rotorsense reference (format {REFERENCE_FORMAT!r} expected)")
-        for key, mine in (("sensors", s.sensors), ("window_revolutions", s.window_revolutions),
-                          ("bin_rpm", s.bin_rpm)):
+        rig = model_layout(config)
+        mine = channel_names(s.sensors, rig.actuators, rig.sensors)
+        theirs = document.get("channels")
+        if (theirs != mine) if theirs is not None else (document.get("sensors") != s.sensors):
+            raise DiagnosisInputError(f"{path}: taken with sensors = {document.get('sensors')!r}, this diagnosis uses "
+                                      f"{s.sensors!r}: other channels, or in another order")
+        for key, mine in (("window_revolutions", s.window_revolutions), ("bin_rpm", s.bin_rpm)):
             if document.get(key) != mine:
                 raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")
         try:
@@ -285,7 +294,6 @@ def load_reference(path, config):
                                      int(p["windows"])) for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None
-        rig = model_layout(config)
         width = len(channel_names(s.sensors, rig.actuators, rig.sensors))
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (one per measured "

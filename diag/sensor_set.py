@@ -95,10 +95,13 @@ def weights(channels):
             return None
         return 1.0 / np.array(noises, dtype=float)
     if len(units) > 1:
-        unstated = [c.column for c in channels if c.noise is None or c.noise <= 0]
+        unstated = [c.column for c in channels if c.noise is None]
+        zero = [c.column for c in channels if c.noise is not None and c.noise <= 0]
         raise SensorSelectionError(
             f"sensors: a mix of {' and '.join(units)} needs every sensor's noise stated to weigh them (noise_m / "
-            f"noise_n > 0 in [[sensors]]); not stated: {', '.join(unstated)}")
+            f"noise_n > 0 in [[sensors]]); " + "; ".join(
+                part for part in (f"not stated: {', '.join(unstated)}" if unstated else "",
+                                  f"stated 0 (no scale to weigh by): {', '.join(zero)}" if zero else "") if part))
     return None
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from diag import sensor_set
 from diag.ident.secondary_path import load_secondary_path, model_secondary_path
 from drivers import DriverError, driver_class
 from drivers.canbus import formats
@@ -201,6 +202,19 @@ def check_one_x_in_band(config):
             + remedy)
 
 
+def check_diagnosis_sensors(config, layout):
+    """ConfigError unless ``[diagnosis].sensors`` names channels of this rig that its driver's frames carry
+    (diag.sensor_set; the spec sensors come in the sim's frames only)."""
+    try:
+        channels = sensor_set.select(config.diagnosis.sensors, layout.actuators, layout.sensors)
+    except sensor_set.SensorSelectionError as error:
+        raise ConfigError(f"[diagnosis].{error}") from None
+    carried = [c.column for c in channels if not c.output.startswith("stack:")]
+    if carried and config.driver.name != "sim":
+        raise ConfigError(f"[diagnosis].sensors: {', '.join(carried)}: the {config.driver.name} driver's frames carry "
+                          "the stacks' channels only (choose virtual or true)")
+
+
 def build(config, **kwargs):
     """A :class:`LoopSetup` ready to run; see :func:`_build` for the keyword arguments.
 
@@ -226,6 +240,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     check_speed_program(config)  # before the FE model: it needs only the spec
     rotor = model_rotor(config)
     layout = rig_layout(rotor)
+    check_diagnosis_sensors(config, layout)  # the live diagnosis reads them: refused now, not after the run
     block = 1 if config.driver.name == "sim" else link_block_samples(config, rotor)
     if config.driver.name == "replay" and not config.safety.watchdog_ticks:
         # a replay bridges the gaps the recorded run bridged: its stale-input watchdog is the run's (a serial

@@ -34,7 +34,7 @@ from hil import layout
 from hil.config import ConfigError, dump_config, dump_toml, parse_config
 from hil.presets import resolve_spec
 from hil.rig import controller_channels, model_rotor
-from hil.spec import read_document, read_spec
+from hil.spec import parse_spec, read_document, read_spec
 from rt.identify_all import run_all
 from dsp.pipes import quiet_on_closed_pipe
 
@@ -278,9 +278,10 @@ def run_noise(args, out):
         document = json.loads(kept.document) if kept is not None else read_document(resolve_spec(config.model_spec))
         header = (f"{config.model_spec} with each sensor's noise estimated by rt-identify noise from "
                   f"{args.recording}.")
+        text = dump_toml(with_noise(document, estimates), header)
+        parse_spec(tomllib.loads(text))  # what is written must be a valid spec: checked before the file is opened
         with open(args.out, "w") as handle:
-            handle.write(dump_toml(with_noise(document, estimates), header))
-        read_spec(args.out)  # what was written must be a valid spec
+            handle.write(text)
         out.write(f"wrote {args.out}\n")
     return status
 

@@ -59,13 +59,14 @@ def record(tree, path):
 
 
 STOP_RAMP_TICKS = 26  # the loop's stop ramp after the run's last tick
+BASE_COLUMNS = 30  # the stacks' columns the regression reference holds (the spec sensors' come after them)
 
 
 def write_reference(recorded, path):
     """The reference tests/rt/test_ims_regression.py reads, from one tree's recordings."""
-    out = {"columns": recorded["off columns"]}
+    out = {"columns": recorded["off columns"][:BASE_COLUMNS]}
     for controller in RUNS:
-        rows = recorded[controller]
+        rows = recorded[controller][:, :BASE_COLUMNS]
         ticks = np.union1d(np.arange(0, rows.shape[0], 100), np.arange(rows.shape[0] - STOP_RAMP_TICKS, rows.shape[0]))
         name = controller.replace("+", "_")
         out[f"{name}_ticks"] = ticks
@@ -95,10 +96,16 @@ def main():
             print(f"wrote {args.write_reference}", file=sys.stderr)
         for controller in RUNS:
             old, new = baseline[controller], this[controller]
-            columns = list(this[controller + " columns"])
-            if old.shape != new.shape or list(baseline[controller + " columns"]) != columns:
-                print(f"{controller}: the recordings differ in shape or columns ({old.shape} and {new.shape})")
+            columns = [c for c in this[controller + " columns"] if c in list(baseline[controller + " columns"])]
+            if old.shape[0] != new.shape[0] or not columns:
+                print(f"{controller}: the recordings differ in rows or share no column ({old.shape} and {new.shape})")
                 continue
+            left_out = [c for c in this[controller + " columns"] if c not in columns]
+            old = old[:, [list(baseline[controller + " columns"]).index(c) for c in columns]]
+            new = new[:, [list(this[controller + " columns"]).index(c) for c in columns]]
+            if left_out:  # columns one tree records and the other does not (the spec sensors, added later)
+                print(f"{controller}: compared the {len(columns)} columns both record; only this tree records "
+                      f"{', '.join(left_out)}")
             scale = np.nanmax(np.abs(old), axis=0)
             scale[scale == 0] = 1.0
             relative = np.nanmax(np.abs(new - old), axis=0) / scale

@@ -77,6 +77,9 @@ def sensor_noise(path, sensors=""):
     for k, channel in enumerate(channels, start=1):
         values = np.where(running, ticks[:, k], np.nan)
         rms, samples = white_noise_rms(values, scales.get(channel.column, 0.0))
+        if samples == 0:
+            raise DiagnosisInputError(f"{path}: {channel.column} holds no value in any tick that ran: the driver's "
+                                      "frames did not carry it (a link driver carries the stacks' channels only)")
         sensor = by_name[channel.column]
         estimates.append(SensorNoiseEstimate(sensor.name, sensor.kind, channel.unit, rms, samples, sensor.noise_rms))
     return estimates, config

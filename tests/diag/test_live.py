@@ -22,8 +22,10 @@ def recordings(tmp_path_factory):
     return paths
 
 
-def fed_in_chunks(path, reference, lose_at=None, seed=0):
+def fed_in_chunks(path, reference, lose_at=None, seed=0, sensors=None):
     ticks, columns, config = load_recording(path)
+    if sensors is not None:
+        config = config.replace("diagnosis", sensors=sensors)
     live = LiveDiagnosis.from_reference_file(config, model_rotor(config), columns, reference)
     rng = np.random.default_rng(seed)
     start = 0
@@ -80,3 +82,15 @@ def test_a_reference_without_two_speeds_or_of_another_rotor_is_refused(recording
         LiveDiagnosis.from_reference_file(other, rotor, columns, recordings["reference"])
     with pytest.raises(DiagnosisInputError, match="not an rt-loop recording"):
         LiveDiagnosis.from_reference_file(config, rotor, columns, tmp_path / "missing.h5")
+
+
+def test_the_live_diagnosis_reads_the_sensors_its_config_names_as_rt_diag_does(recordings):
+    """[diagnosis] sensors = "strain,force": the spec sensors' ring columns, weighed by their stated noise."""
+    offline = diagnose(recordings["case"], recordings["reference"], method="wls", sensors="strain,force")
+    _, result = fed_in_chunks(recordings["case"], recordings["reference"], sensors="strain,force")
+    assert result["status"] == "estimated" and result["location"] == offline["location"] == "ring3"
+    assert result["channels"] == offline["channels"] == [f"strain_{a}" for a in ("2H", "2V", "3H", "3V")] + [
+        f"force_{a}" for a in ("2H", "2V", "3H", "3V")]
+    assert result["sensors_weighed"] == "by their stated noise"
+    assert result["magnitude_gmm"] == pytest.approx(offline["magnitude_gmm"], rel=1e-9)
+    assert result["phase_deg"] == pytest.approx(offline["phase_deg"], abs=1e-7)

@@ -149,4 +149,77 @@ def test_the_noise_weighted_mix_scatters_less_than_any_single_kind(model):
             spread[kind].append(u)
     deviation = {k: np.sqrt(np.mean(np.abs(np.array(v) - 74.0 * np.exp(-1j * np.pi / 4)) ** 2))
                  for k, v in spread.items()}
+    # closed form: least squares of y = a u + n with n_i of rms s_i, rows divided by s_i, has rms error
+    # 1 / ||a / s|| (one complex unknown); the mix's a / s stacks the kinds', so its error is the smallest
+    per_gmm = responses(model, names, 1.0, 0.0).T / noise[:, None]  # (channels, speeds): a_i / s_i per g mm
+    power = {k: np.sum(np.abs(per_gmm[[i for i, c in enumerate(mix) if c.column.startswith(k.split("_")[0])]]) ** 2)
+             for k in kinds}
+    power["mix"] = np.sum(np.abs(per_gmm) ** 2)
+    for k in deviation:  # 100 complex draws: an rms within about 7 % (1 / sqrt(2 x 100)), 20 % is three of those
+        assert deviation[k] == pytest.approx(1.0 / np.sqrt(power[k]), rel=0.2), (k, deviation)
     assert deviation["mix"] < 0.9 * min(deviation[k] for k in kinds), deviation
+    assert deviation["mix"] / min(deviation[k] for k in kinds) == pytest.approx(
+        np.sqrt(max(power[k] for k in kinds) / power["mix"]), rel=0.1)  # the ratio: common draws, tighter
+
+
+def test_a_recording_from_before_the_ring_carried_the_sensors_is_refused_saying_so(tmp_path):
+    """The same run written as builds before this one wrote it (the stacks' 30 columns only): the spec sensors
+    are named as missing for that reason, and the stacks' channels still diagnose."""
+    import h5py
+
+    from diag.recording import phasor_points
+    from hil.config import RigConfig, overlay
+    from hil.recording_file import RecordingWriter, open_recording
+    from rt.session import run
+
+    new = tmp_path / "new.h5"
+    config = overlay(RigConfig(), pace="fast", steps_rpm=(8000.0, 10000.0), dwell_s=1.0)
+    assert run(config, record=new, record_precision="full").exit_status == 0
+    recording = open_recording(new)
+    with h5py.File(new, "r") as handle:
+        attrs = {k: handle.attrs[k] for k in ("config", "rig_description", "rate_hz", "selfsense_taps")}
+    old = tmp_path / "old.h5"
+    writer = RecordingWriter(old, recording.columns[:30], recording.units[:30], attrs)
+    writer.append(recording.ticks()[:, :30])
+    writer.finish()
+    with pytest.raises(DiagnosisInputError, match=r"old.h5: the recording has no column 'strain_2H': recorded before "
+                                                  r"the ring carried the spec sensors, it holds the stacks' channels"):
+        phasor_points(old, "strain")
+    assert len(phasor_points(old, "virtual")[0]) == 2
+
+
+def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_selection(tmp_path):
+    import json
+
+    from diag.phasors import OperatingPoint
+    from diag.recording import load_reference, reference_document
+    from hil.config import RigConfig
+
+    points = [OperatingPoint(s, np.ones(12, dtype=complex), 3) for s in (8000.0, 9000.0)]
+    saved = RigConfig().replace("diagnosis", sensors="strain,force")
+    path = tmp_path / "ref.json"
+    path.write_text(json.dumps(reference_document(points, saved)))
+    found, _ = load_reference(path, RigConfig().replace("diagnosis", sensors="strain_2H, strain_2V,strain_3H,"
+                                                                         "strain_3V,force"))
+    assert [p.speed_rpm for p in found] == [8000.0, 9000.0]
+    with pytest.raises(DiagnosisInputError, match=r"taken with sensors = 'strain,force', this diagnosis uses "
+                                                  r"'force,strain': other channels, or in another order"):
+        load_reference(path, RigConfig().replace("diagnosis", sensors="force,strain"))
+
+
+@pytest.mark.parametrize("driver, sensors, message", [
+    ({}, "virtual,force", r"\[diagnosis\].sensors: a mix of N and m needs every sensor's noise stated"),
+    ({}, "torque", r"\[diagnosis\].sensors: unknown 'torque'"),
+    ({"name": "can"}, "force", r"\[diagnosis\].sensors: force_2H, force_2V, force_3H, force_3V: the can driver's "
+                               r"frames carry the stacks' channels only \(choose virtual or true\)"),
+])
+def test_the_live_diagnosis_sensors_are_refused_before_the_run(driver, sensors, message):
+    """Checked when the loop is built: a run is not made and recorded for a diagnosis that cannot read its data."""
+    from hil.config import ConfigError, RigConfig
+    from rt.build import build
+
+    config = RigConfig().replace("diagnosis", sensors=sensors)
+    if driver:
+        config = config.replace("driver", **driver)
+    with pytest.raises(ConfigError, match=message):
+        build(config)

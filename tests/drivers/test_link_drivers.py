@@ -200,6 +200,10 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     with pytest.raises(DiagnosisInputError, match=r"run.h5: force_2H holds no value in any tick that ran: the "
                                                   r"driver's frames did not carry it"):
         phasor_points(tmp_path / "run.h5", "force")
+    from diag.ident.noise import sensor_noise
+
+    with pytest.raises(DiagnosisInputError, match=r"run.h5: eddy_a_y holds no value in any tick that ran"):
+        sensor_noise(tmp_path / "run.h5")
 
 
 def test_error_frames_decode_as_the_kernel_writes_them():
