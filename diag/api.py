@@ -7,7 +7,9 @@ points, the model it estimates with, and the result dict rt-diag prints (``rt-di
     result["location"], result["located"], result["magnitude_gmm"], result["phase_deg"]
 
 ``sensors``: which measured channels (diag.sensor_set: ``virtual``, ``true``, spec sensor kinds or names,
-comma-separated; a mix is weighed by the noise each states).
+comma-separated; a mix is weighed by the noise each states). ``voltages``: the voltage phasors the closed-loop
+correction (eq. 5.36) subtracts the response to, the commands through the modelled command path (``command``)
+or the stack voltages the driver measured (``measured``).
 
 With operating points (diag.phasors.OperatingPoint: the measured channels of ``sensors``, by default a
 displacement per actuator, then a voltage per actuator) instead of paths, ``model`` is required: a spec name or path, a SpecDocument or a
@@ -60,7 +62,7 @@ def diagnosis_model(config, spec=None):
 
 
 def diagnose(case, reference, model=None, method="wls", candidates="planes", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False):
+             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="command"):
     """The diagnosis result dict (see :func:`diag.pipeline.diagnose_points`) of ``case`` against
     ``reference``: two recordings (paths; the reference may be a saved reference, JSON), or two lists of
     operating points. ``model``: None, the spec the case recording kept; a spec name or path, or a
@@ -71,23 +73,24 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     if not paths[0]:
         if paths[1]:
             raise DiagnosisInputError("case and reference must both be recordings (paths) or both operating points")
-        return _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors)
+        return _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors,
+                                voltages)
     if not (model is None or isinstance(model, (str, Path, spec_document.SpecDocument))):
         raise DiagnosisInputError(f"model must be None, a spec name or path, or a SpecDocument for recordings, got "
                                   f"{type(model).__name__}")
     given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
-    case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm)
+    case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm, voltages=voltages)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
-                              max_spread_rpm=max_spread_rpm)
+                              max_spread_rpm=max_spread_rpm, voltages=voltages)
     reference, _ = load_reference(reference, settings)
     rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
-    result.update(windows_dropped=dropped, sensors=sensors, model=used)
+    result.update(windows_dropped=dropped, sensors=sensors, voltages=voltages, model=used)
     return result
 
 
-def _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors):
+def _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors, voltages):
     """:func:`diagnose` over operating points: the model given, nothing recorded to check it against."""
     if model is None:
         raise DiagnosisInputError("operating points carry no model: give model= (a spec, a SpecDocument or a "
@@ -114,5 +117,5 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
                                   f"model {used['spec']!r}: {', '.join(rotor.actuator_names)})")
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
-    result.update(windows_dropped=None, sensors=sensors, model=used)
+    result.update(windows_dropped=None, sensors=sensors, voltages=voltages, model=used)
     return result

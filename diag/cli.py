@@ -1,7 +1,7 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
     rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
-            [--sensors NAMES|KINDS] [--closed-loop] [--two-unbalances] [--model SPEC] [--json]
+            [--sensors NAMES|KINDS] [--closed-loop [--voltages command|measured]] [--two-unbalances] [--model SPEC] [--json]
             [--plot residual.png]
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
@@ -75,6 +75,10 @@ def main(argv=None):
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")
     p.add_argument("--closed-loop", action="store_true",
                    help="the controller ran: subtract the response to the recorded actuator voltages (eq. 5.36)")
+    p.add_argument("--voltages", choices=("command", "measured"), default="command",
+                   help="the voltages --closed-loop takes: the commands the loop sent, through the modelled command "
+                        "path (hold, delay, amplifier lag; default), or the stack voltages the driver measured, "
+                        "sampled with the displacements")
     p.add_argument("--two-unbalances", action="store_true",
                    help="also estimate two simultaneous unbalances at every separable pair of candidates")
     p.add_argument("--model", metavar="SPEC",
@@ -92,7 +96,8 @@ def main(argv=None):
         print("rt-diag: reading both recordings and taking the 1X phasors (the first run compiles the "
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, model, args.method, args.candidates, args.sensors,
-                          args.revolutions, closed_loop=args.closed_loop, two_unbalances=args.two_unbalances)
+                          args.revolutions, closed_loop=args.closed_loop, two_unbalances=args.two_unbalances,
+                          voltages=args.voltages)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2

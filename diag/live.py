@@ -74,7 +74,7 @@ class LiveDiagnosis:
             return
         last = marks[whole * revolutions]
         for window in phasor_windows(self._pending[:last + 1], self.columns, self.config, self.settings.sensors,
-                                     revolutions, self.rotor):
+                                     revolutions, self.rotor, voltages=self.settings.voltages):
             self.changed |= self.bins.add(window)
         self._pending = self._pending[last:]
 

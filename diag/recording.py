@@ -45,19 +45,31 @@ def diagnosis_channels(sensors, actuators, spec_sensors=()):
         raise DiagnosisInputError(str(error)) from None
 
 
-def channel_names(sensors, actuators, spec_sensors=()):
+VOLTAGE_SOURCES = ("command", "measured")
+
+
+def voltage_column(source, actuator):
+    """The column an actuator's voltage phasor is taken from: its command (``command``: what the loop sent,
+    through the modelled command path) or the stack voltage the driver measured (``measured``: sampled with
+    the displacements, no model between)."""
+    if source not in VOLTAGE_SOURCES:
+        raise DiagnosisInputError(f"voltages must be one of {', '.join(VOLTAGE_SOURCES)}, got {source!r}")
+    return layout.command(actuator) if source == "command" else layout.voltage(actuator)
+
+
+def channel_names(sensors, actuators, spec_sensors=(), voltages="command"):
     """The channels a phasor point holds: the measured channels of selection ``sensors`` (diag.sensor_set: m,
-    or N for force sensors), then a commanded voltage (V) per actuator."""
+    or N for force sensors), then a voltage (V) per actuator, from ``voltages`` (:func:`voltage_column`)."""
     return ([c.column for c in diagnosis_channels(sensors, actuators, spec_sensors)]
-            + [layout.command(a) for a in actuators])
+            + [voltage_column(voltages, a) for a in actuators])
 
 
-def compensation(config, sensors, rotor, taps=None):
+def compensation(config, sensors, rotor, taps=None, voltages="command"):
     """Callable freq_hz -> complex (channels,): the response each channel of :func:`channel_names` was seen
     through, to divide out: the self-sensing filter for a virtual displacement, nothing (1) for another
     measured channel, the command path (hil.rig.command_path, with the command delay the run stated:
-    hil.rig.command_delay_ticks) for a commanded voltage. ``taps``: the self-sensing filter (hil.rig.chain_taps
-    of ``config``; None: designed here)."""
+    hil.rig.command_delay_ticks) for a commanded voltage, nothing for a measured one. ``taps``: the
+    self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
     delay_ticks = command_delay_ticks(config)
@@ -70,8 +82,12 @@ def compensation(config, sensors, rotor, taps=None):
         # the taps' DTFT at one frequency, sum_n h[n] exp(-j 2 pi f n / fs): what hil.rig.chain_response
         # gives (scipy's freqz, 50x slower per call; tests/diag/test_recording.py compares the two)
         displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if filtered.any() else 1.0
-        transport, lag = command_path(freq_hz, rate, delay_ticks, amplifiers_hz)
-        return np.concatenate([np.where(filtered, displacement, 1.0 + 0j), transport * lag])
+        if voltages == "measured":
+            path = np.ones(amplifiers_hz.size, dtype=complex)
+        else:
+            transport, lag = command_path(freq_hz, rate, delay_ticks, amplifiers_hz)
+            path = transport * lag
+        return np.concatenate([np.where(filtered, displacement, 1.0 + 0j), path])
 
     return response
 
@@ -171,7 +187,7 @@ def _read_recording(path, columns, order="C"):
     return ticks, list(names), config, recording
 
 
-def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, taps=None):
+def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, taps=None, voltages="command"):
     """Phasor windows of rows (recording ticks or ring rows with the same column names).
 
     ``rotor``: the model (default: the config's ``model_spec``); ``taps``: the self-sensing filter
@@ -180,7 +196,7 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
     that holds one is dropped and counted, never averaged in.
     """
     rotor = model_rotor(config) if rotor is None else rotor
-    names = channel_names(sensors, rotor.actuator_names, rotor.spec.sensors)
+    names = channel_names(sensors, rotor.actuator_names, rotor.spec.sensors, voltages)
     missing = [name for name in names if name not in columns]
     if missing:
         spec_sensor = any(name == s.name for s in rotor.spec.sensors for name in missing)
@@ -194,32 +210,34 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
     time_s, speed, angle, mark = (ticks[:, columns.index(name)] for name in
                                   ("time_s", "speed_rpm", "angle_rad", "zero_mark"))
-    return windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors, rotor, taps))
+    return windows(time_s, speed, angle, mark, signals, revolutions,
+                   compensation(config, sensors, rotor, taps, voltages))
 
 
 PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
 
 
-def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0):
+def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0, voltages="command"):
     """Operating points of a recording (see :func:`phasor_windows`): (points, windows dropped, config).
     Only the columns the phasors need are read."""
     def needed(config):
         rig = model_layout(config)
-        return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, rig.actuators, rig.sensors)
+        return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, rig.actuators, rig.sensors, voltages)
 
     ticks, columns, config, recording = _read_recording(path, needed, order="F")  # phasors take columns
     running = ticks[:, columns.index("safety_mode")] == MODE_RUN
     if not running.any():
         raise DiagnosisInputError(f"{path}: no tick ran normally (faulted from the start?)")
     rig = model_layout(config)
-    measured = len(channel_names(sensors, rig.actuators, rig.sensors)) - rig.n_actuators
+    measured = len(channel_names(sensors, rig.actuators, rig.sensors, voltages)) - rig.n_actuators
     carried = np.any(np.isfinite(ticks[running][:, len(PHASOR_BASE_COLUMNS):len(PHASOR_BASE_COLUMNS) + measured]),
                      axis=0)
     if not carried.all():
         raise DiagnosisInputError(f"{path}: {columns[len(PHASOR_BASE_COLUMNS) + int(np.flatnonzero(~carried)[0])]} "
                                   "holds no value in any tick that ran: the driver's frames did not carry it (a link "
                                   "driver carries the stacks' channels only: choose --sensors virtual or true)")
-    found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps)
+    found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps,
+                           voltages=voltages)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
     return points, dropped, config
 
@@ -240,7 +258,8 @@ def reference_document(points, config, windows_dropped=0):
         "bin_rpm": s.bin_rpm,
         "max_spread_rpm": s.max_spread_rpm,
         "rate_hz": config.loop.rate_hz,
-        "channels": channel_names(s.sensors, model_layout(config).actuators, model_layout(config).sensors),
+        "voltages": s.voltages,
+        "channels": channel_names(s.sensors, model_layout(config).actuators, model_layout(config).sensors, s.voltages),
         "windows_dropped": int(windows_dropped),
         "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
                     "phasors": [[float(z.real), float(z.imag)] for z in p.phasors]} for p in points],
@@ -270,7 +289,8 @@ def load_reference(path, config):
     except OSError as error:
         raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference ({error.strerror})") from None
     if head.startswith(b"\x89HDF"):
-        points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm)
+        points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm,
+                                                    s.voltages)
         spec, digest = reference_config.model_spec, _spec_sha256(reference_config)
     else:
         try:
@@ -281,11 +301,12 @@ def load_reference(path, config):
         if not isinstance(document, dict) or document.get("format") != REFERENCE_FORMAT:
             raise DiagnosisInputError(f"{path}: not a rotorsense reference (format {REFERENCE_FORMAT!r} expected)")
         rig = model_layout(config)
-        mine = channel_names(s.sensors, rig.actuators, rig.sensors)
+        mine = channel_names(s.sensors, rig.actuators, rig.sensors, s.voltages)
         theirs = document.get("channels")
         if (theirs != mine) if theirs is not None else (document.get("sensors") != s.sensors):
-            raise DiagnosisInputError(f"{path}: taken with sensors = {document.get('sensors')!r}, this diagnosis uses "
-                                      f"{s.sensors!r}: other channels, or in another order")
+            raise DiagnosisInputError(f"{path}: taken with sensors = {document.get('sensors')!r} and voltages = "
+                                      f"{document.get('voltages', 'command')!r}, this diagnosis uses {s.sensors!r} "
+                                      f"and {s.voltages!r}: other channels, or in another order")
         for key, mine in (("window_revolutions", s.window_revolutions), ("bin_rpm", s.bin_rpm)):
             if document.get(key) != mine:
                 raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")
@@ -294,7 +315,7 @@ def load_reference(path, config):
                                      int(p["windows"])) for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None
-        width = len(channel_names(s.sensors, rig.actuators, rig.sensors))
+        width = len(channel_names(s.sensors, rig.actuators, rig.sensors, s.voltages))
         if any(p.phasors.shape != (width,) or not np.all(np.isfinite(p.phasors)) for p in points):
             raise DiagnosisInputError(f"{path}: every reference point needs {width} finite phasors (one per measured "
                                       "channel of its sensors, then a voltage per actuator)")

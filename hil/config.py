@@ -209,6 +209,7 @@ class DiagnosisSection:
     candidates: str = "planes"  # planes | nodes ("rings", earlier versions' name for planes, reads as it)
     sensors: str = "virtual"  # diag.sensor_set: virtual, true, spec sensor kinds or names, comma-separated
     closed_loop: str = "auto"  # auto | on | off
+    voltages: str = "command"  # the voltage phasors of eq. 5.36: command (through the modelled path) | measured
     two_unbalances: bool = False
     window_revolutions: int = 16
     max_spread_rpm: float = 10.0
@@ -229,6 +230,8 @@ class DiagnosisSection:
         _rule(all(re.fullmatch(r"[A-Za-z0-9_]+", x.strip()) for x in items),
               f"{where}.sensors must be a comma-separated list of virtual, true, sensor kinds or sensor names, got "
               f"{self.sensors!r}")
+        _rule(self.voltages in ("command", "measured"),
+              f"{where}.voltages must be command or measured, got {self.voltages!r}")
         _rule(self.closed_loop in ("auto", "on", "off"),
               f"{where}.closed_loop must be auto, on or off, got {self.closed_loop!r}")
         _rule(self.window_revolutions >= 1, f"{where}.window_revolutions must be >= 1, got {self.window_revolutions}")

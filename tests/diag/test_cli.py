@@ -5,6 +5,8 @@ import json
 
 import pytest
 
+from diag.api import diagnose
+
 from diag.cli import main as diag_main
 from rt.cli import main as loop_main
 from hil.config import RigConfig, overlay
@@ -141,6 +143,14 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
         assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)
         assert abs(corrected["phase_deg"] - 120.0) <= 10.0
     assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it
+    # the error budget's finding (tools/closed_loop_budget.py): with the true elongations, the modelled command path
+    # leaves degrees of phase that the measured stack voltages do not (0.15 % / 1.01 deg worst over its grid)
+    owned = {voltages: diagnose(paths["case"], paths["reference"], method="ls", sensors="true", closed_loop=True,
+                                voltages=voltages) for voltages in ("command", "measured")}
+    assert abs(owned["command"]["phase_deg"] - 120.0) > 3.0
+    assert owned["measured"]["magnitude_gmm"] == pytest.approx(74.0, rel=0.0015)
+    assert abs(owned["measured"]["phase_deg"] - 120.0) <= 1.01 and owned["measured"]["located"]
+    assert owned["measured"]["voltages"] == "measured"
 
 
 @pytest.mark.parametrize("plot,message", [

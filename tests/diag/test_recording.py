@@ -115,6 +115,10 @@ def test_the_voltage_phasors_are_compensated_for_the_command_delay_the_run_state
         expected = np.array([np.exp(-2j * np.pi * freq_hz * (d - 0.5) / 1e4)
                              / (1 + 1j * freq_hz / a.electrics.amplifier_bandwidth_hz) for a in rotor.spec.actuators])
         np.testing.assert_allclose(response(freq_hz)[n:], expected, rtol=1e-12, atol=0)
+    # the measured stack voltages are sampled with the displacements: nothing between them to divide out
+    measured = compensation(config, "true,strain", rotor, voltages="measured")
+    np.testing.assert_array_equal(measured(150.0), np.ones(2 * n + len([s for s in rotor.spec.sensors
+                                                                         if s.kind == "strain"])))
 
 
 def test_the_secondary_path_and_the_diagnosis_share_one_command_path():

@@ -223,3 +223,14 @@ def test_the_live_diagnosis_sensors_are_refused_before_the_run(driver, sensors, 
         config = config.replace("driver", **driver)
     with pytest.raises(ConfigError, match=message):
         build(config)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("voltages", "amplifier", r"\[diagnosis\].voltages must be command or measured, got 'amplifier'"),
+    ("sensors", "virtual;true", r"\[diagnosis\].sensors must be a comma-separated list"),
+])
+def test_a_bad_diagnosis_setting_is_refused_when_the_config_is_read(field, value, message):
+    from hil.config import ConfigError, RigConfig
+
+    with pytest.raises(ConfigError, match=message):
+        RigConfig().replace("diagnosis", **{field: value})
