@@ -8,8 +8,8 @@ points, the model it estimates with, and the result dict rt-diag prints (``rt-di
 
 ``sensors``: which measured channels (diag.sensor_set: ``virtual``, ``true``, spec sensor kinds or names,
 comma-separated; a mix is weighed by the noise each states). ``voltages``: the voltage phasors the closed-loop
-correction (eq. 5.36) subtracts the response to, the commands through the modelled command path (``command``)
-or the stack voltages the driver measured (``measured``).
+correction (eq. 5.36) subtracts the response to: the stack voltages the driver measured (``measured``, the
+default) or the commands through the modelled command path (``command``).
 
 With operating points (diag.phasors.OperatingPoint: the measured channels of ``sensors``, by default a
 displacement per actuator, then a voltage per actuator) instead of paths, ``model`` is required: a spec name or path, a SpecDocument or a
@@ -62,7 +62,7 @@ def diagnosis_model(config, spec=None):
 
 
 def diagnose(case, reference, model=None, method="wls", candidates="planes", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="command"):
+             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="measured"):
     """The diagnosis result dict (see :func:`diag.pipeline.diagnose_points`) of ``case`` against
     ``reference``: two recordings (paths; the reference may be a saved reference, JSON), or two lists of
     operating points. ``model``: None, the spec the case recording kept; a spec name or path, or a

@@ -1,7 +1,7 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
     rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
-            [--sensors NAMES|KINDS] [--closed-loop [--voltages command|measured]] [--two-unbalances] [--model SPEC] [--json]
+            [--sensors NAMES|KINDS] [--closed-loop [--voltages measured|command]] [--two-unbalances] [--model SPEC] [--json]
             [--plot residual.png]
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
@@ -75,10 +75,10 @@ def main(argv=None):
     p.add_argument("--revolutions", type=int, default=16, help="whole revolutions per phasor window (default 16)")
     p.add_argument("--closed-loop", action="store_true",
                    help="the controller ran: subtract the response to the recorded actuator voltages (eq. 5.36)")
-    p.add_argument("--voltages", choices=("command", "measured"), default="command",
-                   help="the voltages --closed-loop takes: the commands the loop sent, through the modelled command "
-                        "path (hold, delay, amplifier lag; default), or the stack voltages the driver measured, "
-                        "sampled with the displacements")
+    p.add_argument("--voltages", choices=("measured", "command"), default="measured",
+                   help="the voltages --closed-loop takes: the stack voltages the driver measured, sampled with the "
+                        "displacements (default), or the commands the loop sent, through the modelled command path "
+                        "(hold, delay, amplifier lag)")
     p.add_argument("--two-unbalances", action="store_true",
                    help="also estimate two simultaneous unbalances at every separable pair of candidates")
     p.add_argument("--model", metavar="SPEC",
@@ -122,7 +122,8 @@ def main(argv=None):
               f"{c['magnitude_gmm']:8.2f} g mm at {c['phase_deg']:7.2f} deg")
     channels = result["channels"]
     print(f"sensors: {result['sensors']} ({len(channels)} channel{'s' if len(channels) != 1 else ''}"
-          + (f", weighed {result['sensors_weighed']}" if len(channels) > 1 else "") + ")")
+          + (f", weighed {result['sensors_weighed']}" if len(channels) > 1 else "") + ")"
+          + (f"; eq. 5.36 with the {result['voltages']} voltages" if result["closed_loop"] else ""))
     used = result["model"]
     print(f"model: {used['spec']}" + (f" (sha256 {used['sha256'][:12]})" if used["sha256"] else "")
           + f", {used['from']}")

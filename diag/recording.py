@@ -57,14 +57,14 @@ def voltage_column(source, actuator):
     return layout.command(actuator) if source == "command" else layout.voltage(actuator)
 
 
-def channel_names(sensors, actuators, spec_sensors=(), voltages="command"):
+def channel_names(sensors, actuators, spec_sensors=(), voltages="measured"):
     """The channels a phasor point holds: the measured channels of selection ``sensors`` (diag.sensor_set: m,
     or N for force sensors), then a voltage (V) per actuator, from ``voltages`` (:func:`voltage_column`)."""
     return ([c.column for c in diagnosis_channels(sensors, actuators, spec_sensors)]
             + [voltage_column(voltages, a) for a in actuators])
 
 
-def compensation(config, sensors, rotor, taps=None, voltages="command"):
+def compensation(config, sensors, rotor, taps=None, voltages="measured"):
     """Callable freq_hz -> complex (channels,): the response each channel of :func:`channel_names` was seen
     through, to divide out: the self-sensing filter for a virtual displacement, nothing (1) for another
     measured channel, the command path (hil.rig.command_path, with the command delay the run stated:
@@ -187,7 +187,7 @@ def _read_recording(path, columns, order="C"):
     return ticks, list(names), config, recording
 
 
-def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, taps=None, voltages="command"):
+def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, taps=None, voltages="measured"):
     """Phasor windows of rows (recording ticks or ring rows with the same column names).
 
     ``rotor``: the model (default: the config's ``model_spec``); ``taps``: the self-sensing filter
@@ -217,7 +217,7 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
 PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
 
 
-def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0, voltages="command"):
+def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0, voltages="measured"):
     """Operating points of a recording (see :func:`phasor_windows`): (points, windows dropped, config).
     Only the columns the phasors need are read."""
     def needed(config):
@@ -235,7 +235,8 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     if not carried.all():
         raise DiagnosisInputError(f"{path}: {columns[len(PHASOR_BASE_COLUMNS) + int(np.flatnonzero(~carried)[0])]} "
                                   "holds no value in any tick that ran: the driver's frames did not carry it (a link "
-                                  "driver carries the stacks' channels only: choose --sensors virtual or true)")
+                                  "driver's carry the stacks' voltages and currents, so virtual always reads, and "
+                                  "true_* only where its DAQ has a strain gauge)")
     found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps,
                            voltages=voltages)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
@@ -304,9 +305,13 @@ def load_reference(path, config):
         mine = channel_names(s.sensors, rig.actuators, rig.sensors, s.voltages)
         theirs = document.get("channels")
         if (theirs != mine) if theirs is not None else (document.get("sensors") != s.sensors):
+            theirs_voltages = document.get("voltages", "command")  # saved before they were stated: commands
+            hint = "" if theirs_voltages == s.voltages else (
+                f" (to read its {theirs_voltages} voltages: --voltages {theirs_voltages}, or [diagnosis] voltages = "
+                f"\"{theirs_voltages}\")")
             raise DiagnosisInputError(f"{path}: taken with sensors = {document.get('sensors')!r} and voltages = "
-                                      f"{document.get('voltages', 'command')!r}, this diagnosis uses {s.sensors!r} "
-                                      f"and {s.voltages!r}: other channels, or in another order")
+                                      f"{theirs_voltages!r}, this diagnosis uses {s.sensors!r} and {s.voltages!r}: "
+                                      f"other channels, or in another order{hint}")
         for key, mine in (("window_revolutions", s.window_revolutions), ("bin_rpm", s.bin_rpm)):
             if document.get(key) != mine:
                 raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")

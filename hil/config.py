@@ -209,7 +209,7 @@ class DiagnosisSection:
     candidates: str = "planes"  # planes | nodes ("rings", earlier versions' name for planes, reads as it)
     sensors: str = "virtual"  # diag.sensor_set: virtual, true, spec sensor kinds or names, comma-separated
     closed_loop: str = "auto"  # auto | on | off
-    voltages: str = "command"  # the voltage phasors of eq. 5.36: command (through the modelled path) | measured
+    voltages: str = "measured"  # the voltage phasors of eq. 5.36: measured (sampled with the displacements) | command
     two_unbalances: bool = False
     window_revolutions: int = 16
     max_spread_rpm: float = 10.0

@@ -13,7 +13,7 @@ from hil.rig import chain_response, model_rotor
 def test_compensation_is_the_chain_filter_and_the_held_amplified_command(sensors):
     config = RigConfig()
     rotor = model_rotor(config)
-    response = compensation(config, sensors, rotor)
+    response = compensation(config, sensors, rotor, voltages="command")
     n = len(rotor.actuator_names)
     for freq_hz in (33.3, 133.33, 150.0, 200.0):  # 2000 to 12000 rpm
         got = response(freq_hz)
@@ -108,7 +108,7 @@ def test_the_voltage_phasors_are_compensated_for_the_command_delay_the_run_state
     # the sim's 1
     config = RigConfig().replace("driver", command_delay_ticks=delay_ticks)
     rotor = model_rotor(config)
-    response = compensation(config, "true", rotor)
+    response = compensation(config, "true", rotor, voltages="command")
     n = len(rotor.actuator_names)
     d = delay_ticks or 1
     for freq_hz in (33.3, 150.0):
@@ -132,7 +132,8 @@ def test_the_secondary_path_and_the_diagnosis_share_one_command_path():
     first = rotor.actuator_names[0]
     grid = np.array([40.0, 133.3])
     for delay_ticks in (1, 5):
-        voltages = compensation(setup.config.replace("driver", command_delay_ticks=delay_ticks), "true", rotor)
+        voltages = compensation(setup.config.replace("driver", command_delay_ticks=delay_ticks), "true", rotor,
+                                voltages="command")
         table = model_secondary_path(rotor, chain, (first,), (first,), grid, 8000.0, 1e4, delay_ticks)
         plain = rotor.frf(f"voltage:{first}", f"stack:{first}", grid, 8000.0) * selfsense.chain_response(chain, grid)
         np.testing.assert_allclose(table.response[:, 0, 0] / plain, [voltages(f)[len(rotor.actuator_names)]
