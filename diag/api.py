@@ -81,7 +81,8 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
     case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm, voltages=voltages)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
-                              max_spread_rpm=max_spread_rpm, voltages=voltages)
+                              max_spread_rpm=max_spread_rpm, voltages=voltages,
+                              closed_loop="on" if closed_loop else "off")
     reference, _ = load_reference(reference, settings)
     rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,

@@ -67,8 +67,9 @@ def channel_names(sensors, actuators, spec_sensors=(), voltages="measured"):
 def compensation(config, sensors, rotor, taps=None, voltages="measured"):
     """Callable freq_hz -> complex (channels,): the response each channel of :func:`channel_names` was seen
     through, to divide out: the self-sensing filter for a virtual displacement, nothing (1) for another
-    measured channel, the command path (hil.rig.command_path, with the command delay the run stated:
-    hil.rig.command_delay_ticks) for a commanded voltage, nothing for a measured one. ``taps``: the
+    measured channel or a measured voltage, and for a command the inverse of the command path P
+    (hil.rig.command_path, with the command delay the run stated: hil.rig.command_delay_ticks), so that the
+    phasor becomes the voltage P c the stack received. ``taps``: the
     self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
@@ -84,9 +85,9 @@ def compensation(config, sensors, rotor, taps=None, voltages="measured"):
         displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if filtered.any() else 1.0
         if voltages == "measured":
             path = np.ones(amplifiers_hz.size, dtype=complex)
-        else:
+        else:  # the stack's voltage is the command through the path, V = P c: the command is V seen through 1 / P
             transport, lag = command_path(freq_hz, rate, delay_ticks, amplifiers_hz)
-            path = transport * lag
+            path = 1.0 / (transport * lag)
         return np.concatenate([np.where(filtered, displacement, 1.0 + 0j), path])
 
     return response
@@ -303,15 +304,25 @@ def load_reference(path, config):
             raise DiagnosisInputError(f"{path}: not a rotorsense reference (format {REFERENCE_FORMAT!r} expected)")
         rig = model_layout(config)
         mine = channel_names(s.sensors, rig.actuators, rig.sensors, s.voltages)
+        measured = len(mine) - rig.n_actuators
         theirs = document.get("channels")
-        if (theirs != mine) if theirs is not None else (document.get("sensors") != s.sensors):
-            theirs_voltages = document.get("voltages", "command")  # saved before they were stated: commands
-            hint = "" if theirs_voltages == s.voltages else (
-                f" (to read its {theirs_voltages} voltages: --voltages {theirs_voltages}, or [diagnosis] voltages = "
-                f"\"{theirs_voltages}\")")
-            raise DiagnosisInputError(f"{path}: taken with sensors = {document.get('sensors')!r} and voltages = "
-                                      f"{theirs_voltages!r}, this diagnosis uses {s.sensors!r} and {s.voltages!r}: "
-                                      f"other channels, or in another order{hint}")
+        theirs_voltages = document.get("voltages", "command")  # saved before they were stated: commands
+        if (theirs is None and document.get("sensors") != s.sensors) or (
+                theirs is not None and (len(theirs) != len(mine) or theirs[:measured] != mine[:measured])):
+            raise DiagnosisInputError(f"{path}: taken with sensors = {document.get('sensors')!r}, this diagnosis uses "
+                                      f"{s.sensors!r}: other channels, or in another order")
+        # the voltage phasors matter to the closed-loop correction only (eq. 5.36)
+        if s.closed_loop_with(config.controller.mode):
+            if "voltages" not in document:
+                raise DiagnosisInputError(
+                    f"{path}: saved before 2026-12-21, when its command phasors were compensated for the command path "
+                    "the wrong way round: unusable for the closed-loop correction; give the reference recording "
+                    "itself, or save it again (rt-loop --save-reference)")
+            if theirs_voltages != s.voltages:
+                raise DiagnosisInputError(
+                    f"{path}: taken with voltages = {theirs_voltages!r}, this diagnosis uses {s.voltages!r} (to read "
+                    f"its {theirs_voltages} voltages: --voltages {theirs_voltages}, or [diagnosis] voltages = "
+                    f"\"{theirs_voltages}\")")
         for key, mine in (("window_revolutions", s.window_revolutions), ("bin_rpm", s.bin_rpm)):
             if document.get(key) != mine:
                 raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")

@@ -6,17 +6,17 @@ The grid: 24 cases, an unbalance at each of the four rings, three magnitudes and
 defaults), two stationary speeds (8000 and 10000 rpm, 6 s each), one reference run without a test unbalance
 (FxLMS on too). Every case is diagnosed through rt-diag's function with --closed-loop (eq. 5.36) and LS:
 
-* ``virtual, command``: the self-sensed displacements, the voltage phasors from the commands through the
-  modelled command path (hold, delay, amplifier lag): what rt-diag did before 2026-12-21;
-* ``true, command``: the true stack elongations instead (the self-sensing's share);
-* ``virtual, measured`` (rt-diag's default) and ``true, measured``: the stack voltages the driver measured
-  instead of the modelled command path (the command path's share);
-* ``eddy, measured``: the eddy-current probes at the shaft, which the actuators reach only through the
+* "virtual, command": the self-sensed displacements, the voltage phasors from the commands through the
+  modelled command path (hold, delay, amplifier lag);
+* "true, command": the true stack elongations instead (the self-sensing's share);
+* "virtual, measured" (rt-diag's default) and "true, measured": the stack voltages the driver measured
+  instead of the modelled command path;
+* "eddy, measured": the eddy-current probes at the shaft, which the actuators reach only through the
   structure.
 
-``--noise off`` runs the grid without measurement noise (the noise's share). Prints a markdown table of the worst
-magnitude and phase errors over the grid per column and how many cases were located at their ring; about
-2 minutes on a 2-core VM.
+--noise off runs the grid without measurement noise (the noise's share). Prints a markdown table of the worst
+magnitude and phase errors over the grid per column and how many cases were located at their ring; about a
+minute on a 2-core VM.
 """
 
 import argparse

@@ -143,14 +143,14 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
         assert corrected["magnitude_gmm"] == pytest.approx(74.0, rel=0.10)
         assert abs(corrected["phase_deg"] - 120.0) <= 10.0
     assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it
-    # the error budget's finding (tools/closed_loop_budget.py): with the true elongations, the modelled command path
-    # leaves degrees of phase that the measured stack voltages do not (0.15 % / 1.01 deg worst over its grid)
-    owned = {voltages: diagnose(paths["case"], paths["reference"], method="ls", sensors="true", closed_loop=True,
-                                voltages=voltages) for voltages in ("command", "measured")}
-    assert abs(owned["command"]["phase_deg"] - 120.0) > 3.0
-    assert owned["measured"]["magnitude_gmm"] == pytest.approx(74.0, rel=0.0015)
-    assert abs(owned["measured"]["phase_deg"] - 120.0) <= 1.01 and owned["measured"]["located"]
-    assert owned["measured"]["voltages"] == "measured"
+    # with the true elongations both voltage sources give the unbalance within the 2 % / 1.5 deg, located
+    # (tools/closed_loop_budget.py: worst over its grid 0.17 % / 0.26 deg with the commands, 0.15 % / 1.01 deg
+    # measured); the commands through the path inverted (the build before) were 9 deg off
+    for voltages in ("command", "measured"):
+        owned = diagnose(paths["case"], paths["reference"], method="ls", sensors="true", closed_loop=True,
+                         voltages=voltages)
+        assert owned["magnitude_gmm"] == pytest.approx(74.0, rel=0.02) and owned["located"]
+        assert abs(owned["phase_deg"] - 120.0) <= 1.5 and owned["voltages"] == voltages
 
 
 @pytest.mark.parametrize("plot,message", [

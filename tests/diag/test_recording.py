@@ -20,8 +20,9 @@ def test_compensation_is_the_chain_filter_and_the_held_amplified_command(sensors
         # the chain's band-pass through scipy's freqz (hil.rig.chain_response), one value per displacement
         displacement = chain_response(config, [freq_hz])[0] if sensors == "virtual" else 1.0
         np.testing.assert_allclose(got[:n], displacement, rtol=1e-12, atol=0)
-        # the commands' half: unchanged by the speed-up, and the chain's filter is not in it
-        assert np.all(np.abs(got[n:]) <= 1.0) and not np.allclose(got[n:], got[:n])
+        # the commands' half: the inverse of the held, delayed, amplified path (the stack got P c: the command is
+        # that voltage seen through 1 / P), so it leads and is at least 1; the chain's filter is not in it
+        assert np.all(np.abs(got[n:]) >= 1.0) and np.all(np.angle(got[n:]) > 0) and not np.allclose(got[n:], got[:n])
 
 
 def test_a_recording_keeps_its_specs_by_value_and_reads_them_whatever_the_file_says_now(tmp_path, capsys):
@@ -114,7 +115,7 @@ def test_the_voltage_phasors_are_compensated_for_the_command_delay_the_run_state
     for freq_hz in (33.3, 150.0):
         expected = np.array([np.exp(-2j * np.pi * freq_hz * (d - 0.5) / 1e4)
                              / (1 + 1j * freq_hz / a.electrics.amplifier_bandwidth_hz) for a in rotor.spec.actuators])
-        np.testing.assert_allclose(response(freq_hz)[n:], expected, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(1.0 / response(freq_hz)[n:], expected, rtol=1e-12, atol=0)
     # the measured stack voltages are sampled with the displacements: nothing between them to divide out
     measured = compensation(config, "true,strain", rotor, voltages="measured")
     np.testing.assert_array_equal(measured(150.0), np.ones(2 * n + len([s for s in rotor.spec.sensors
@@ -136,5 +137,5 @@ def test_the_secondary_path_and_the_diagnosis_share_one_command_path():
                                 voltages="command")
         table = model_secondary_path(rotor, chain, (first,), (first,), grid, 8000.0, 1e4, delay_ticks)
         plain = rotor.frf(f"voltage:{first}", f"stack:{first}", grid, 8000.0) * selfsense.chain_response(chain, grid)
-        np.testing.assert_allclose(table.response[:, 0, 0] / plain, [voltages(f)[len(rotor.actuator_names)]
+        np.testing.assert_allclose(table.response[:, 0, 0] / plain, [1.0 / voltages(f)[len(rotor.actuator_names)]
                                                                      for f in grid], rtol=1e-9)

@@ -202,19 +202,25 @@ def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_se
     found, _ = load_reference(path, RigConfig().replace("diagnosis", sensors="strain_2H, strain_2V,strain_3H,"
                                                                          "strain_3V,force"))
     assert [p.speed_rpm for p in found] == [8000.0, 9000.0]
-    with pytest.raises(DiagnosisInputError, match=r"taken with sensors = 'strain,force' and voltages = 'measured', "
-                                                  r"this diagnosis uses 'force,strain' and 'measured': other "
-                                                  r"channels, or in another order$"):
+    with pytest.raises(DiagnosisInputError, match=r"taken with sensors = 'strain,force', this diagnosis uses "
+                                                  r"'force,strain': other channels, or in another order$"):
         load_reference(path, RigConfig().replace("diagnosis", sensors="force,strain"))
-    # one saved before the voltages were stated holds command phasors: the message names the flag that reads it
+    closed = saved.replace("diagnosis", closed_loop="on")
+    assert len(load_reference(path, closed)[0]) == 2
+    # its voltages are measured ones: a closed-loop diagnosis on commands is told which flag reads it
+    with pytest.raises(DiagnosisInputError, match=r"taken with voltages = 'measured', this diagnosis uses 'command' "
+                                                  r"\(to read its measured voltages: --voltages measured"):
+        load_reference(path, closed.replace("diagnosis", voltages="command"))
+    # one saved before the voltages were stated holds commands compensated the wrong way round: open loop reads
+    # it (the voltages are not used), the closed-loop correction refuses it with the way out
     document = json.loads(path.read_text())
     del document["voltages"]
     document["channels"] = document["channels"][:8] + [f"command_{a}_v" for a in IMS]
     path.write_text(json.dumps(document))
-    with pytest.raises(DiagnosisInputError, match=r"voltages = 'command', .*\(to read its command voltages: "
-                                                  r"--voltages command, or \[diagnosis\] voltages = .command.\)"):
-        load_reference(path, saved)
-    assert len(load_reference(path, saved.replace("diagnosis", voltages="command"))[0]) == 2
+    assert len(load_reference(path, saved)[0]) == 2
+    with pytest.raises(DiagnosisInputError, match=r"saved before 2026-12-21, .* the wrong way round: unusable for the "
+                                                  r"closed-loop correction; give the reference recording itself"):
+        load_reference(path, closed.replace("diagnosis", voltages="command"))
 
 
 @pytest.mark.parametrize("driver, sensors, message", [
