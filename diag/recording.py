@@ -1,14 +1,16 @@
 """Operating points from an rt-loop recording (HDF5) or from ring rows: channels, filter compensation, windows.
 
 Both the off-line ``rt-diag`` and the loop's diagnosis thread take phasors
-the same way: one displacement channel per actuator (the self-sensed
-virtual displacement, compensated for the self-sensing filter's response,
-or the true stack elongation), then one commanded voltage per actuator,
-compensated for the command path (hil.rig.command_path: the zero-order
-hold and the run's command delay, and that actuator's amplifier lag, its
-nominal bandwidth in the model spec), so that all share the encoder's time
-reference. The actuators are those of the model spec
-(``config.model_spec``), in its order.
+the same way: the measured channels of a sensor selection (diag.sensor_set:
+the self-sensed virtual displacement, compensated for the self-sensing
+filter's response, the true stack elongation, any spec sensor), then one
+voltage per actuator: the stack voltage the driver measured (the default),
+or the command turned into the voltage the stack got through the command
+path (hil.rig.command_path: the zero-order hold and the run's command
+delay, and that actuator's amplifier lag, its nominal bandwidth in the
+model spec), so that all share the encoder's time reference. The
+actuators are those of the model spec (``config.model_spec``), in its
+order.
 """
 
 import dataclasses

@@ -262,8 +262,9 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         driver = None  # opened last: its I/O threads start only once everything else is valid
         plant = plant_state = frame = None
         delay_ticks = config.driver.command_delay_ticks or block
-    # the run's config states the command's delay it ran with: a recording's diagnosis compensates its voltage
-    # phasors with the same command path (hil.rig.command_path) the FxLMS secondary path has
+    # the run's config states the command's delay it ran with: a recording's diagnosis on the commands
+    # (--voltages command) turns them into voltages with the same command path (hil.rig.command_path) the FxLMS
+    # secondary path has
     config = config.replace("driver", command_delay_ticks=delay_ticks)
 
     # the plausible ranges of the frame the driver will deliver, before any driver opens its I/O threads

@@ -128,7 +128,7 @@ class Session:
 
     def _live_diagnosis(self):
         setup = self.setup
-        config = setup.config  # as built: the command delay it states is the one the voltage phasors went through
+        config = setup.config  # as built: the command delay it states is the one commands went through
         if config.diagnosis.reference:
             return LiveDiagnosis.from_reference_file(config, setup.rotor, setup.ring.columns,
                                                      config.diagnosis.reference)
