@@ -109,7 +109,8 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
             raise DiagnosisInputError(f"model: {error}") from None
         used = {"spec": document.name, "sha256": document.sha256, "from": "given"}
     case, reference = list(case), list(reference)
-    measured = channel_names(sensors, rotor.actuator_names, rotor.spec.sensors)[:-len(rotor.actuator_names)]
+    measured = channel_names(sensors, rotor.actuator_names, rotor.spec.sensors,
+                             voltages)[:-len(rotor.actuator_names)]  # refuses a voltages that is neither
     width = len(measured) + len(rotor.actuator_names)
     wrong = [p for p in case + reference if not isinstance(p, OperatingPoint) or np.shape(p.phasors) != (width,)]
     if wrong:
