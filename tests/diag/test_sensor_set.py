@@ -250,3 +250,11 @@ def test_a_bad_diagnosis_setting_is_refused_when_the_config_is_read(field, value
 
     with pytest.raises(ConfigError, match=message):
         RigConfig().replace("diagnosis", **{field: value})
+
+
+def test_operating_points_with_an_unknown_voltage_source_are_refused(model):
+    from diag.api import diagnose
+
+    points = as_points(np.ones((len(SPEEDS), 4)))
+    with pytest.raises(DiagnosisInputError, match=r"voltages must be one of command, measured, got 'amplifier'"):
+        diagnose(points, points, model=model, voltages="amplifier")
