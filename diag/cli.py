@@ -6,8 +6,8 @@
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
 ...``), the reference without the test unbalance, as in the thesis. From each,
-1X phasors over whole revolutions (virtual displacement compensated for the
-self-sensing filter, or the true stack elongation), binned by speed; the
+1X phasors over whole revolutions of the channels --sensors names (by default
+the virtual displacement, compensated for the self-sensing filter), binned by speed; the
 differences case - reference at the common speeds enter the estimation at
 every candidate; the smallest relative residual is the location. The model
 is the rotor spec the case recording kept (what its file said when it was

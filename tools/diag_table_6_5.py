@@ -6,7 +6,8 @@ probes at the shaft, and the mix of the three physical kinds weighed by the nois
 description (diag.sensor_set). Cases 1-8 of Table 6.3 (rings 1-3; the thesis left ring 4 out), five
 stationary speeds 8000-12000 rpm, one recording per case (the ring carries every sensor) and one reference,
 each with its own noise seed; every diagnosis is rt-diag's function (WLS, the separation test included).
-Prints the two markdown tables of docs/diagnosis.md ("Which sensors"); under a minute on a 2-core VM.
+Prints a magnitude and a phase table case by case, then the worst over the cases per sensor kind (the table of
+docs/diagnosis.md, "Which sensors"); under a minute on a 2-core VM.
 --sensor-noise-scale X multiplies the spec sensors' noise (all alike, so the weights stay right) to show where
 the sensors differ: at the stated noise the model's own error is most of what is left.
 """

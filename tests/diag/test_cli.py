@@ -145,7 +145,7 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
     assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it
     # with the true elongations both voltage sources give the unbalance within the 2 % / 1.5 deg, located
     # (tools/closed_loop_budget.py: worst over its grid 0.17 % / 0.26 deg with the commands, 0.15 % / 1.01 deg
-    # measured); the commands through the path inverted (the build before) were 9 deg off
+    # measured); the commands through the path inverted (the build before) put estimates up to 9 deg off
     for voltages in ("command", "measured"):
         owned = diagnose(paths["case"], paths["reference"], method="ls", sensors="true", closed_loop=True,
                          voltages=voltages)
