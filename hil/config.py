@@ -129,13 +129,23 @@ class SimSection:
               f"{where}.truncated_modes must be auto, static or coupled, got {self.truncated_modes!r}")
 
 
+FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)  # the default fit amplitudes (V), the loop's since the start
+# A table for closed loop: FxLMS holds the stacks' 1X at 1-6 V on the IMS rig, below the default's first row, where
+# the default reads the 10 V loop's slope (-4.3 nm/V on the IMS stack); rows down to 0.5 V, closer below 30 V where
+# the slope changes fastest, leave the leak's rate mismatch (0.7 nm/V at 10000 rpm; docs/diagnosis.md).
+CLOSED_LOOP_FIT_AMPLITUDES_V = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 30.0, 60.0, 120.0, 200.0)
+
+
 @dataclass(frozen=True)
 class SelfSenseSection:
     """Filter of the chain, and its parameters: stated from the model unless given here.
 
     ``amplitude_v``/``capacitance_f``/``loss_angle_rad``: an identified ellipse
     table (one row per amplitude), used for every actuator; empty = each
-    stack's nominal model (the model spec's ``electrics``) fitted at its ``fit_frequency_hz``.
+    stack's nominal model (the model spec's ``electrics``) fitted at its ``fit_frequency_hz``
+    to sines of each of ``fit_amplitudes_v`` (V, 0-peak, strictly increasing; the table holds its
+    first row below the smallest, so a chain whose stacks run below it, as FxLMS drives them to a
+    few volts, reads the loop's slope there: :data:`CLOSED_LOOP_FIT_AMPLITUDES_V` fits down to 0.5 V).
     ``gain_m_per_c``: f1^-1; 0 = 1 / (n d33 k_act) of each actuator's bearing.
     """
 
@@ -147,6 +157,7 @@ class SelfSenseSection:
     capacitance_f: tuple = ()
     loss_angle_rad: tuple = ()
     gain_m_per_c: float = 0.0
+    fit_amplitudes_v: tuple = FIT_AMPLITUDES_V
 
     def check(self, where):
         _rule(isinstance(self.order, int) and not isinstance(self.order, bool) and self.order >= 0,
@@ -158,6 +169,15 @@ class SelfSenseSection:
               f"{where}: amplitude_v, capacitance_f and loss_angle_rad must have the same length")
         _rule(math.isfinite(self.gain_m_per_c) and self.gain_m_per_c >= 0,
               f"{where}.gain_m_per_c must be >= 0 (0: from the model), got {self.gain_m_per_c!r}")
+        amplitudes = self.fit_amplitudes_v
+        _rule(len(amplitudes) >= 1 and all(isinstance(a, (int, float)) and not isinstance(a, bool)
+                                           and math.isfinite(a) and a > 0 for a in amplitudes),
+              f"{where}.fit_amplitudes_v must be one or more finite voltages > 0, got {list(amplitudes)!r}")
+        _rule(all(b > a for a, b in zip(amplitudes, amplitudes[1:])),
+              f"{where}.fit_amplitudes_v must be strictly increasing (one fit per amplitude), got {list(amplitudes)!r}")
+        _rule(not self.amplitude_v or tuple(amplitudes) == FIT_AMPLITUDES_V,
+              f"{where}: fit_amplitudes_v fits the stacks' nominal model, and amplitude_v states an identified table "
+              "instead; give one of them")
 
 
 PASS_HI_DEFAULT_HZ = 1000.0  # the thesis's upper band edge

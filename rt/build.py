@@ -21,8 +21,8 @@ from drivers import DriverError, driver_class
 from drivers.canbus import formats
 from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
-from hil.config import (PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu, link_watchdogs,
-                        selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
+from hil.config import (FIT_AMPLITUDES_V, PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu,
+                        link_watchdogs, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
 from hil.layout import RigLayout
 from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
@@ -33,18 +33,16 @@ from rt import loop
 from rt.rings import Ring
 from rt.shm_loop import run_shm_loop
 
-FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)
-
-
 FIT_PERIODS = 8  # sine periods in a fit's window at least (its first half skipped): 0.1 s at 80 Hz and above
 FIT_MAX_RATE_FRACTION = 0.25  # a fit frequency's largest fraction of the loop rate (4 samples a period)
 
 
-def stated_hysteresis(electrics, model, rate_hz):
-    """Ellipse table (or linear capacitance) of a stack's *nominal* electrical model (hil.spec.StackElectrics),
-    fitted to sines at its ``fit_frequency_hz`` (the IMS preset: 110 Hz, the anti-resonance of 2H where the
-    thesis identified the permittivity) over max(0.1 s, FIT_PERIODS periods). ValueError naming the field
-    when the frequency is above FIT_MAX_RATE_FRACTION of ``rate_hz``."""
+def stated_hysteresis(electrics, model, rate_hz, amplitudes_v=FIT_AMPLITUDES_V):
+    """Ellipse table (or linear capacitance: the median of its capacitances) of a stack's *nominal* electrical
+    model (hil.spec.StackElectrics), one row per sine amplitude of ``amplitudes_v`` (V, 0-peak; the config's
+    ``[selfsense].fit_amplitudes_v``), fitted at its ``fit_frequency_hz`` (the IMS preset: 110 Hz, the
+    anti-resonance of 2H where the thesis identified the permittivity) over max(0.1 s, FIT_PERIODS periods).
+    ValueError naming the field when the frequency is above FIT_MAX_RATE_FRACTION of ``rate_hz``."""
     frequency = electrics.fit_frequency_hz
     if frequency > FIT_MAX_RATE_FRACTION * rate_hz:
         said = "" if electrics.fit_frequency_stated else " (not stated: the 1X at the middle of the speed range)"
@@ -53,7 +51,7 @@ def stated_hysteresis(electrics, model, rate_hz):
                          "there; state one in the stacks' band, e.g. at a stack's anti-resonance")
     t = np.arange(int(rate_hz * max(0.1, FIT_PERIODS / frequency))) / rate_hz
     runs = []
-    for amplitude in FIT_AMPLITUDES_V:
+    for amplitude in amplitudes_v:
         deviation = amplitude * np.sin(2 * np.pi * frequency * t)
         charge = stack_charge_c(electrics, deviation, rate_hz)
         half = t.size // 2  # skip the first half: the play operators' initial loading
@@ -141,7 +139,8 @@ def self_sensing_bank(config, rotor):
                                                   np.array(ss.loss_angle_rad))
             else:
                 if actuator.electrics not in fitted:  # one fit per distinct nominal model
-                    fitted[actuator.electrics] = stated_hysteresis(actuator.electrics, ss.model, rate)
+                    fitted[actuator.electrics] = stated_hysteresis(actuator.electrics, ss.model, rate,
+                                                                   ss.fit_amplitudes_v)
                 hyst = fitted[actuator.electrics]
             stack = rotor.spec.stack_of(actuator.name)
             gain = ss.gain_m_per_c or 1.0 / (stack.n_d33_m_per_v * stack.stack_stiffness_n_per_m)

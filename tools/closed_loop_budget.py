@@ -14,9 +14,15 @@ defaults), two stationary speeds (8000 and 10000 rpm, 6 s each), one reference r
 * "eddy, measured": the eddy-current probes at the shaft, which the actuators reach only through the
   structure.
 
---noise off runs the grid without measurement noise (the noise's share). Prints a markdown table of the worst
-magnitude and phase errors over the grid per column and how many cases were located at their ring; about a
-minute on a 2-core VM.
+--noise off runs the grid without measurement noise (the noise's share). --fit-amplitudes states the sine
+amplitudes the self-sensing's ellipse table is fitted at ([selfsense].fit_amplitudes_v; "closed-loop" for rows
+down to 0.5 V, where FxLMS holds the driven stacks): the self-sensing's share, and its fix. Prints a markdown
+table of the worst magnitude and phase errors over the grid per column and how many cases were located at
+their ring; about a minute on a 2-core VM.
+
+--link can runs four of the grid's cases (one per ring) over the virtual CAN bus at 5 kHz instead, the fake
+DAQ running the plant in lockstep, against a reference over the same link, and prints each case's estimate
+from the self-sensed displacements with both voltage sources; about two minutes.
 """
 
 import argparse
@@ -25,7 +31,10 @@ import tempfile
 from pathlib import Path
 
 from diag.api import diagnose
-from hil.config import RigConfig, overlay
+from diag.phasors import operating_points
+from diag.recording import phasor_windows
+from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, FIT_AMPLITUDES_V, RigConfig, overlay
+from rt.links import can_setup, fake_daq_for, run_against
 from rt.session import run
 
 SPEEDS = (8000.0, 10000.0)
@@ -37,40 +46,92 @@ COLUMNS = {"virtual, command": ("virtual", "command"), "true, command": ("true",
            "eddy, measured": ("eddy_current", "measured")}
 
 
+CAN_CASES = ((1, 57.0, -45.0, 31), (2, 74.0, 120.0, 32), (3, 103.0, 30.0, 31), (4, 57.0, -45.0, 32))
+DWELL_S = 6.0
+
+
 def cases():
     """(ring, g mm, deg, seed) of the 24 cases."""
     return [(ring, gmm, deg, seed) for ring in (1, 2, 3, 4) for gmm, deg in UNBALANCES for seed in SEEDS]
 
 
-def record(path, ring, gmm, deg, seed, noise):
-    """One closed-loop run over SPEEDS (FxLMS on) with ``gmm`` at ``deg`` on ring ``ring`` (gmm 0: the reference)."""
-    config = overlay(RigConfig().replace("sim", noise=noise), pace="fast", steps_rpm=SPEEDS, dwell_s=6.0, seed=seed,
-                     controller="fxlms", unbalances=({"plane": f"ring{ring}", "gmm": gmm, "deg": deg},))
+def record(path, ring, gmm, deg, seed, noise, amplitudes=FIT_AMPLITUDES_V):
+    """One closed-loop run over SPEEDS (FxLMS on) with ``gmm`` at ``deg`` on ring ``ring`` (gmm 0: the reference),
+    the self-sensing's table fitted at ``amplitudes`` (V)."""
+    config = overlay(RigConfig().replace("sim", noise=noise).replace("selfsense", fit_amplitudes_v=amplitudes),
+                     pace="fast", steps_rpm=SPEEDS, dwell_s=DWELL_S, seed=seed, controller="fxlms",
+                     unbalances=({"plane": f"ring{ring}", "gmm": gmm, "deg": deg},))
     assert run(config, record=path, overwrite=True).exit_status == 0  # the tool's own output folder
+
+
+def can_points(ring, gmm, deg, seed, amplitudes, voltages):
+    """{voltages: operating points} of one closed-loop run over the virtual CAN bus (the fake DAQ in lockstep)."""
+    cfg = can_setup(loop={"duration_s": len(SPEEDS) * DWELL_S + 1.0, "ring_seconds": len(SPEEDS) * DWELL_S + 2.0},
+                    controller={"mode": "fxlms"}, selfsense={"fit_amplitudes_v": tuple(amplitudes)},
+                    sim={"steps_rpm": list(SPEEDS), "dwell_s": DWELL_S, "seed": seed,
+                         "unbalances": [{"plane": f"ring{ring}", "gmm": gmm, "deg": deg}]})
+    setup, rows, summary, _ = run_against(cfg, fake_daq_for(cfg, pace="lockstep"))
+    if summary["faults"] or summary["link"]["samples_lost"]:
+        raise RuntimeError(f"the CAN run of ring {ring}, seed {seed} did not run clean: faults {summary['faults']}, "
+                           f"{summary['link']['samples_lost']} samples lost")
+    columns = list(setup.ring.columns)
+    points = {source: operating_points(phasor_windows(rows, columns, setup.config, "virtual", 16, setup.rotor,
+                                                      voltages=source), bin_rpm=100.0, max_spread_rpm=10.0)[0]
+              for source in voltages}
+    return setup.rotor, points
+
+
+def can_budget(amplitudes, progress=lambda line: None):
+    """[(ring, gmm, deg, seed, {voltages: result}), ...] of CAN_CASES over the virtual CAN bus."""
+    sources = ("measured", "command")
+    progress("reference over CAN")
+    _, reference = can_points(1, 0.0, 0.0, REFERENCE_SEED, amplitudes, sources)
+    found = []
+    for k, (ring, gmm, deg, seed) in enumerate(CAN_CASES, start=1):
+        progress(f"CAN case {k} of {len(CAN_CASES)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
+        rotor, points = can_points(ring, gmm, deg, seed, amplitudes, sources)
+        found.append((ring, gmm, deg, seed, {
+            source: diagnose(points[source], reference[source], model=rotor, method="ls", closed_loop=True)
+            for source in sources}))
+    return found
+
+
+def print_can_table(found, amplitudes, out=sys.stdout):
+    print(f"Closed loop over the virtual CAN bus at 5 kHz, self-sensed displacements, table fitted at "
+          f"{', '.join(f'{a:g}' for a in amplitudes)} V", file=out)
+    print("| case | voltages | estimate | magnitude error | phase error | location |", file=out)
+    print("| --- | --- | --- | --- | --- | --- |", file=out)
+    for ring, gmm, deg, seed, results in found:
+        for source, r in results.items():
+            where = f"{r['location']}{'' if r['located'] else ' (not located)'}"
+            print(f"| ring {ring}, {gmm:g} g mm at {deg:g} deg, seed {seed} | {source} | {r['magnitude_gmm']:.2f} g mm "
+                  f"at {r['phase_deg']:.2f} deg | {100 * (r['magnitude_gmm'] / gmm - 1.0):+.2f} % | "
+                  f"{phase_error(r['phase_deg'], deg):+.2f} deg | {where} |", file=out)
 
 
 def phase_error(found, deg):
     return (found - deg + 180.0) % 360.0 - 180.0
 
 
-def budget(folder, noise=True, progress=lambda line: None):
+def budget(folder, noise=True, progress=lambda line: None, amplitudes=FIT_AMPLITUDES_V):
     """{column: [(ring, gmm, deg, seed, result), ...]} over the grid."""
     reference = folder / "reference.h5"
-    record(reference, 1, 0.0, 0.0, REFERENCE_SEED, noise)
+    record(reference, 1, 0.0, 0.0, REFERENCE_SEED, noise, amplitudes)
     found = {label: [] for label in COLUMNS}
     grid = cases()
     for k, (ring, gmm, deg, seed) in enumerate(grid, start=1):
         progress(f"case {k} of {len(grid)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
         path = folder / f"ring{ring}_{gmm:g}_{seed}.h5"
-        record(path, ring, gmm, deg, seed, noise)
+        record(path, ring, gmm, deg, seed, noise, amplitudes)
         for label, (sensors, voltages) in COLUMNS.items():
             result = diagnose(path, reference, method="ls", sensors=sensors, closed_loop=True, voltages=voltages)
             found[label].append((ring, gmm, deg, seed, result))
     return found
 
 
-def print_table(found, noise, out=sys.stdout):
-    print(f"Closed loop, {len(cases())} cases, noise {'on' if noise else 'off'}: worst over the grid", file=out)
+def print_table(found, noise, amplitudes=FIT_AMPLITUDES_V, out=sys.stdout):
+    print(f"Closed loop, {len(cases())} cases, noise {'on' if noise else 'off'}, self-sensing table fitted at "
+          f"{', '.join(f'{a:g}' for a in amplitudes)} V: worst over the grid", file=out)
     print("| sensors, voltages | worst magnitude error | worst phase error | located at the ring |", file=out)
     print("| --- | --- | --- | --- |", file=out)
     for label, rows in found.items():
@@ -83,18 +144,45 @@ def print_table(found, noise, out=sys.stdout):
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python tools/closed_loop_budget.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="Exit status: 0 printed; non-zero when a run or a diagnosis failed.")
+                                     epilog="Exit status: 0 printed; 2 a bad argument; another non-zero status when a run or a "
+                                            "diagnosis failed.")
     parser.add_argument("--out", type=Path, help="keep the recordings in this folder (default: a temporary one)")
     parser.add_argument("--noise", choices=("on", "off"), default="on",
                         help="the sim's measurement noise (default on)")
+    parser.add_argument("--fit-amplitudes", type=fit_amplitudes, default=FIT_AMPLITUDES_V, metavar="V,V,...",
+                        help="the self-sensing table's fit amplitudes in V, strictly increasing, or closed-loop "
+                             f"({', '.join(f'{a:g}' for a in CLOSED_LOOP_FIT_AMPLITUDES_V)}); default the loop's "
+                             f"({', '.join(f'{a:g}' for a in FIT_AMPLITUDES_V)})")
+    parser.add_argument("--link", choices=("sim", "can"), default="sim",
+                        help="sim: the grid through the sim driver (default); can: four cases over the virtual "
+                             "CAN bus")
     args = parser.parse_args(argv)
     noise = args.noise == "on"
+    progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    if args.link == "can":
+        if args.out or not noise:
+            parser.error("--link can keeps no recordings and runs with noise: --out and --noise off are for the sim")
+        print_can_table(can_budget(args.fit_amplitudes, progress), args.fit_amplitudes)
+        return 0
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.out or Path(scratch)
         folder.mkdir(parents=True, exist_ok=True)
-        found = budget(folder, noise, lambda line: print(line, file=sys.stderr, flush=True))
-    print_table(found, noise)
+        found = budget(folder, noise, progress, args.fit_amplitudes)
+    print_table(found, noise, args.fit_amplitudes)
     return 0
+
+
+def fit_amplitudes(text):
+    """--fit-amplitudes: "closed-loop" or comma-separated voltages, each > 0, strictly increasing."""
+    if text == "closed-loop":
+        return CLOSED_LOOP_FIT_AMPLITUDES_V
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give closed-loop or voltages separated by commas") from None
+    if not all(v > 0 for v in values) or any(b <= a for a, b in zip(values, values[1:])):
+        raise argparse.ArgumentTypeError(f"{text!r}: the voltages must be > 0 and strictly increasing")
+    return values
 
 
 if __name__ == "__main__":
