@@ -9,7 +9,7 @@ from diag.api import diagnose
 
 from diag.cli import main as diag_main
 from rt.cli import main as loop_main
-from hil.config import RigConfig, overlay
+from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, RigConfig, overlay
 from rt.session import run
 from tests.diag._runs import SPEEDS, ring, stationary_run
 
@@ -151,6 +151,28 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
                          voltages=voltages)
         assert owned["magnitude_gmm"] == pytest.approx(74.0, rel=0.02) and owned["located"]
         assert abs(owned["phase_deg"] - 120.0) <= 1.5 and owned["voltages"] == voltages
+
+
+def test_closed_loop_self_sensed_diagnosis_within_the_issues_bounds_with_the_table_fitted_down_to_half_a_volt(
+        tmp_path, capsys):
+    """FxLMS holds the driven stacks at a few volts: with rows down to 0.5 V the self-sensed displacement gives the
+    unbalance within 2 % / 1.5 deg, located, off-line and live (tools/closed_loop_budget.py --fit-amplitudes
+    closed-loop: worst over its grid 0.15 % / 1.35 deg; the default table's 4.36 % / 2.93 deg)."""
+    paths = {name: tmp_path / f"{name}.h5" for name in ("case", "reference")}
+    runs = {}
+    for name, unbalance, seed, reference in (("reference", ring(2, 0), 42, None),
+                                             ("case", ring(2, 103, 30), 41, paths["reference"])):
+        config = overlay(RigConfig().replace("selfsense", fit_amplitudes_v=CLOSED_LOOP_FIT_AMPLITUDES_V), pace="fast",
+                         steps_rpm=(8000.0, 10000.0), dwell_s=6.0, controller="fxlms", unbalances=(unbalance,),
+                         seed=seed)
+        runs[name] = run(config, record=paths[name], reference=reference)
+        assert runs[name].exit_status == 0
+    capsys.readouterr()
+    assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
+                      "--closed-loop"]) == 0
+    for result in (json.loads(capsys.readouterr().out), runs["case"].summary["diagnosis"]):
+        assert result["location"] == "ring2" and result["located"] and result["closed_loop"]
+        assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5
 
 
 @pytest.mark.parametrize("plot,message", [

@@ -17,7 +17,7 @@ from dsp import safety
 from rt import loop
 from hil.rig import model_rotor, plant_config, rig_layout
 from rt.cli import main
-from hil.config import RigConfig
+from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, RigConfig
 from rt.links import (CAN_RATE_HZ, SERIAL_RATE_HZ, can_setup, fake_daq_for, run_against,
                                         serial_config)
 from rt.links import one_x_amplitude as one_x
@@ -245,21 +245,25 @@ def test_a_jump_of_the_sample_index_beyond_the_ring_is_a_fault_not_a_memory_blow
 
 def test_closed_loop_diagnosis_over_virtual_can_finds_the_unbalance_fxlms_cancels():
     """The documented closed-loop case (FxLMS on 2H/2V, 8000 and 10000 rpm, 74 g mm at 120 deg at ring 3) over the
-    CAN link at 5 kHz, the fake DAQ running the plant: the measured voltages' eq. 5.36 within the issue's 2 % and
-    1.5 deg, located (75.13 g mm at 118.78 deg here)."""
+    CAN link at 5 kHz, the fake DAQ running the plant, the self-sensing table fitted down to 0.5 V: eq. 5.36 with
+    either voltage source within the issue's 2 % and 1.5 deg, located."""
     from diag.api import diagnose
     from diag.phasors import operating_points
     from diag.recording import phasor_windows
 
-    points = {}
+    points = {"measured": {}, "command": {}}
     for name, gmm, seed in (("reference", 0.0, 22), ("case", 74.0, 21)):
         cfg = can_setup(loop={"duration_s": 13.0, "ring_seconds": 14.0}, controller={"mode": "fxlms"},
+                        selfsense={"fit_amplitudes_v": CLOSED_LOOP_FIT_AMPLITUDES_V},
                         sim={"steps_rpm": [8000.0, 10000.0], "dwell_s": 6.0, "seed": seed,
                              "unbalances": [{"plane": "ring3", "gmm": gmm, "deg": 120.0}]})
         setup, rows, summary, _ = run_against(cfg, fake_daq_for(cfg, pace="lockstep"))
         assert summary["faults"] == [] and summary["link"]["samples_lost"] == 0 and rows.shape[0] >= 13 * CAN_RATE_HZ
-        windows = phasor_windows(rows, list(setup.ring.columns), setup.config, "virtual", 16, setup.rotor)
-        points[name] = operating_points(windows, bin_rpm=100.0, max_spread_rpm=10.0)[0]
-    result = diagnose(points["case"], points["reference"], model=setup.rotor, method="ls", closed_loop=True)
-    assert result["location"] == "ring3" and result["located"]
-    assert result["magnitude_gmm"] == pytest.approx(74.0, rel=0.02) and abs(result["phase_deg"] - 120.0) <= 1.5
+        for source, found in points.items():
+            windows = phasor_windows(rows, list(setup.ring.columns), setup.config, "virtual", 16, setup.rotor,
+                                     voltages=source)
+            found[name] = operating_points(windows, bin_rpm=100.0, max_spread_rpm=10.0)[0]
+    for found in points.values():
+        result = diagnose(found["case"], found["reference"], model=setup.rotor, method="ls", closed_loop=True)
+        assert result["location"] == "ring3" and result["located"]
+        assert result["magnitude_gmm"] == pytest.approx(74.0, rel=0.02) and abs(result["phase_deg"] - 120.0) <= 1.5
