@@ -28,6 +28,7 @@ from numba import njit
 
 from diag.robust import HUBER_TUNING, _residual_scale, _tukey_median, _weights
 from dsp._checks import require
+from hil.rig import hold_images
 from hil.rotor import GMM_TO_KGM
 
 
@@ -89,15 +90,28 @@ def influence(rotor, node, speeds_rpm, sensors):
     return InfluenceCache(rotor).rows([int(node)], speeds_rpm, sensors)[0]
 
 
-def actuator_influence(rotor, speeds_rpm, sensors, actuators=None):
+def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=None):
     """H (speeds x sensors, actuators): sensor phasors per volt of each actuator (default: all of the rotor's,
-    in spec order) at the 1X frequency."""
+    in spec order) at the 1X frequency. ``held_at_hz``: the loop rate of a DAQ that held each command over a
+    sample and sampled at the end of the hold (hil.config.DAQ_SAMPLINGS "held"): then each sensor's response
+    sums the hold's images aliased onto the 1X (hil.rig.hold_images), per volt of the voltage's fundamental
+    as hil.rig.command_path models it; a stack's own elongation follows the held voltage within a sample and
+    reads 9 deg behind its FRF at 2 kHz, 0.14 deg at 10 kHz on the IMS rig. None: the FRF itself."""
     actuators = rotor.actuator_names if actuators is None else actuators
     rows = np.array([rotor.output_row(name) for name in sensors])
+    inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
     blocks = []
     for speed in speeds_rpm:
-        inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
-        blocks.append(rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), inputs))
+        if held_at_hz is None:
+            blocks.append(rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), inputs))
+            continue
+        amplifiers_hz = [rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators]
+        freqs, weights = hold_images(speed / 60.0, held_at_hz, amplifiers_hz)
+        block = np.zeros((rows.shape[0], len(actuators)), dtype=complex)
+        for f, weight in zip(freqs, weights):
+            response = rows @ rotor.solve_dynamic(speed, abs(f), inputs)
+            block += (response if f >= 0 else np.conj(response)) * weight[None, :]
+        blocks.append(block)
     return np.vstack(blocks)
 
 

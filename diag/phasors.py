@@ -102,12 +102,16 @@ def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, com
 
 @dataclass(frozen=True)
 class OperatingPoint:
-    """Mean phasors (channels,) of the windows in one speed bin, and how many windows were averaged."""
+    """Mean phasors (channels,) of the windows in one speed bin, and how many windows were averaged.
+    ``held_at_hz``: the loop rate where the run's DAQ held each command over a sample and sampled at the end of
+    the hold ([driver] sampling "held", diag.recording.sampled_points), for the closed-loop correction's hold
+    images (diag.estimation.actuator_influence); None: taken as ideal samples."""
 
     speed_rpm: float
     phasors: np.ndarray
     windows: int
     dropped: int = 0
+    held_at_hz: float | None = None
 
 
 class SpeedBins:

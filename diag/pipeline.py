@@ -33,6 +33,29 @@ def _finite(value):
     return value if value is not None and np.isfinite(value) else None
 
 
+def _sampled_at(points, which):
+    """The one held_at_hz of a run's points (diag.phasors.OperatingPoint); DiagnosisInputError if they differ."""
+    rates = {p.held_at_hz for p in points}
+    if len(rates) > 1:
+        raise DiagnosisInputError(f"the {which}'s operating points were sampled differently: held_at_hz "
+                                  f"{sorted(rates, key=str)}")
+    return rates.pop()
+
+
+def _without_voltage_response(rotor, pairs, speeds, outputs, y, n):
+    """Eq. 5.36 on the case-minus-reference phasors y: less each run's response to its actuators' voltages (the
+    last phasors of each point, from the n-th), each with the hold images of its own sampling."""
+    held = {which: _sampled_at([pair[k] for pair in pairs], which) for k, which in enumerate(("case", "reference"))}
+    if held["case"] == held["reference"]:  # one influence for both: the voltages' difference
+        voltages = np.array([p.phasors[n:] - r.phasors[n:] for p, r in pairs])
+        return closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs,
+                                                                      held_at_hz=held["case"]))
+    for k, (which, sign) in enumerate((("case", 1.0), ("reference", -1.0))):
+        voltages = np.array([sign * pair[k].phasors[n:] for pair in pairs])
+        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs, held_at_hz=held[which]))
+    return y
+
+
 def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
                     two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None, sensors="virtual"):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
@@ -60,8 +83,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
     y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in pairs])
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
-        voltages = np.array([p.phasors[n:] - r.phasors[n:] for p, r in pairs])
-        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs))
+        y = _without_voltage_response(rotor, pairs, speeds, outputs, y, n)
     event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # measured channels only
     scale = sensor_weights(channels)
     if scale is not None:  # every channel on one scale: its stated noise

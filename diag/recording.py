@@ -15,6 +15,7 @@ order.
 
 import dataclasses
 import json
+import math
 import sys
 import tomllib
 
@@ -24,8 +25,8 @@ from diag import sensor_set
 from diag.phasors import OperatingPoint, operating_points, windows
 from hil import layout, spec_document
 from dsp import excitation as excitation_signals
-from hil.rig import chain_taps, command_delay_ticks, command_path, model_layout, model_rotor
-from hil.config import ConfigError, parse_config
+from hil.rig import chain_taps, command_delay_ticks, command_path, measured_voltage_path, model_layout, model_rotor
+from hil.config import DAQ_SAMPLINGS, ConfigError, parse_config
 from hil.presets import resolve_spec
 from hil.recording_file import RecordingError, open_recording
 from hil.spec import SpecError
@@ -53,7 +54,7 @@ VOLTAGE_SOURCES = ("command", "measured")
 def voltage_column(source, actuator):
     """The column an actuator's voltage phasor is taken from: its command (``command``: what the loop sent,
     through the modelled command path) or the stack voltage the driver measured (``measured``: sampled with
-    the displacements, no model between)."""
+    the displacements, through the DAQ's sampling of it: :func:`compensation`)."""
     if source not in VOLTAGE_SOURCES:
         raise DiagnosisInputError(f"voltages must be one of {', '.join(VOLTAGE_SOURCES)}, got {source!r}")
     return layout.command(actuator) if source == "command" else layout.voltage(actuator)
@@ -69,13 +70,15 @@ def channel_names(sensors, actuators, spec_sensors=(), voltages="measured"):
 def compensation(config, sensors, rotor, taps=None, voltages="measured"):
     """Callable freq_hz -> complex (channels,): the response each channel of :func:`channel_names` was seen
     through, to divide out: the self-sensing filter for a virtual displacement, nothing (1) for another
-    measured channel or a measured voltage, and for a command the inverse of the command path P
-    (hil.rig.command_path, with the command delay the run stated: hil.rig.command_delay_ticks), so that the
-    phasor becomes the voltage P c the stack received. ``taps``: the
+    measured channel, for a measured voltage the DAQ's sampling of it (``[driver] sampling`` of the run:
+    "held" hil.rig.measured_voltage_path, "ideal" 1), and for a command the inverse of the command
+    path P (hil.rig.command_path, with the command delay the run stated: hil.rig.command_delay_ticks), so that
+    either phasor becomes the voltage P c that drove the stack. ``taps``: the
     self-sensing filter (hil.rig.chain_taps of ``config``; None: designed here)."""
     rate = config.loop.rate_hz
     amplifiers_hz = np.array([a.electrics.amplifier_bandwidth_hz for a in rotor.spec.actuators])
     delay_ticks = command_delay_ticks(config)
+    held = config.driver.sampling == "held"
     filtered = np.array([c.filtered for c in diagnosis_channels(sensors, rotor.actuator_names, rotor.spec.sensors)])
     if filtered.any() and taps is None:
         taps = chain_taps(config)  # designed once, not per window
@@ -86,7 +89,8 @@ def compensation(config, sensors, rotor, taps=None, voltages="measured"):
         # gives (scipy's freqz, 50x slower per call; tests/diag/test_recording.py compares the two)
         displacement = taps @ np.exp(-2j * np.pi * freq_hz / rate * delays) if filtered.any() else 1.0
         if voltages == "measured":
-            path = np.ones(amplifiers_hz.size, dtype=complex)
+            path = (measured_voltage_path(freq_hz, rate, amplifiers_hz) if held
+                    else np.ones(amplifiers_hz.size, dtype=complex))
         else:  # the stack's voltage is the command through the path, V = P c: the command is V seen through 1 / P
             transport, lag = command_path(freq_hz, rate, delay_ticks, amplifiers_hz)
             path = 1.0 / (transport * lag)
@@ -243,7 +247,20 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps,
                            voltages=voltages)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
-    return points, dropped, config
+    return sampled_points(points, config), dropped, config
+
+
+def held_at_hz(config):
+    """The loop rate of ``config`` where its DAQ holds and samples at the end of each hold ([driver] sampling
+    "held"), None where its samples are taken as ideal ("ideal")."""
+    return float(config.loop.rate_hz) if config.driver.sampling == "held" else None
+
+
+def sampled_points(points, config):
+    """``points`` (diag.phasors.OperatingPoint) marked with how the run of ``config`` sampled them
+    (:func:`held_at_hz`), which the closed-loop correction models."""
+    rate = held_at_hz(config)
+    return [dataclasses.replace(p, held_at_hz=rate) for p in points]
 
 
 REFERENCE_FORMAT = "rotorsense-reference-1"
@@ -263,6 +280,7 @@ def reference_document(points, config, windows_dropped=0):
         "max_spread_rpm": s.max_spread_rpm,
         "rate_hz": config.loop.rate_hz,
         "voltages": s.voltages,
+        "sampling": config.driver.sampling,  # how the DAQ sampled: the voltages' compensation, the hold images
         "channels": channel_names(s.sensors, model_layout(config).actuators, model_layout(config).sensors, s.voltages),
         "windows_dropped": int(windows_dropped),
         "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
@@ -320,6 +338,12 @@ def load_reference(path, config):
                     f"{path}: saved before 2026-12-21, when its command phasors were compensated for the command path "
                     "the wrong way round: unusable for the closed-loop correction; give the reference recording "
                     "itself, or save it again (rt-loop --save-reference)")
+            if theirs_voltages == "measured" == s.voltages and "sampling" not in document:
+                raise DiagnosisInputError(
+                    f"{path}: saved before the measured voltages were compensated for the DAQ's sampling "
+                    "([driver] sampling, 2026-12-21): its voltage phasors read half a sample, less the "
+                    "amplifier's lag, late: unusable for the closed-loop correction; give the reference recording "
+                    "itself, or save it again (rt-loop --save-reference)")
             if theirs_voltages != s.voltages:
                 raise DiagnosisInputError(
                     f"{path}: taken with voltages = {theirs_voltages!r}, this diagnosis uses {s.voltages!r} (to read "
@@ -328,9 +352,16 @@ def load_reference(path, config):
         for key, mine in (("window_revolutions", s.window_revolutions), ("bin_rpm", s.bin_rpm)):
             if document.get(key) != mine:
                 raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")
+        sampling = document.get("sampling", "ideal")  # saved before the DAQ's sampling was stated: ideal
+        rate = document.get("rate_hz")
+        if sampling not in DAQ_SAMPLINGS or (sampling == "held" and not (isinstance(rate, (int, float))
+                                                                         and math.isfinite(rate) and rate > 0)):
+            raise DiagnosisInputError(f"{path}: sampling must be one of {', '.join(DAQ_SAMPLINGS)} (held with a "
+                                      f"rate_hz > 0), got sampling {sampling!r}, rate_hz {rate!r}")
         try:
             points = [OperatingPoint(float(p["speed_rpm"]), np.array([complex(re, im) for re, im in p["phasors"]]),
-                                     int(p["windows"])) for p in document["points"]]
+                                     int(p["windows"]), held_at_hz=float(rate) if sampling == "held" else None)
+                      for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None
         width = len(channel_names(s.sensors, rig.actuators, rig.sensors, s.voltages))

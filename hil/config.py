@@ -399,6 +399,15 @@ SafetySection = _safety_section()
 DRIVERS = ("sim", "can", "serial", "shm", "replay")
 
 
+# How the DAQ samples, for the diagnosis (diag.recording.compensation, diag.estimation.actuator_influence): "held",
+# it holds each command over a sample (zero-order) and samples every channel at the instant the next is applied, the
+# end of the hold before it (the sim's plant, the fake DAQ, a DAQ sampling with its DAC's update), so a stack
+# voltage sample lags the fundamental that drives the stack and a channel that follows the voltage within a sample
+# (a stack's own elongation) carries the hold's images; "ideal", every sample taken as the fundamental of a
+# continuous signal (no model between: the diagnosis before 2026-12-21).
+DAQ_SAMPLINGS = ("held", "ideal")
+
+
 @dataclass(frozen=True)
 class DriverSection:
     """Which driver feeds the loop, and its link (docs/drivers.md). Fields of other drivers are ignored."""
@@ -419,6 +428,7 @@ class DriverSection:
     give_up_s: float = 2.0  # after a link fault, no input for this long ends the run
     reconnect_s: float = 5.0  # serial: how long to try reopening a lost connection
     command_delay_ticks: int = 0  # samples from a command to the plant, for the secondary path (0: one block)
+    sampling: str = "held"  # how the DAQ holds and samples, for the diagnosis (DAQ_SAMPLINGS)
 
     def check(self, where):
         _rule(self.name in DRIVERS, f"{where}.name must be one of {', '.join(DRIVERS)}, got {self.name!r}")
@@ -433,6 +443,8 @@ class DriverSection:
               f"{where}.watchdog_ms must be finite and >= 0 (0: derived from the link), give_up_s finite and > 0, "
               "reconnect_s >= 0")
         _rule(self.command_delay_ticks >= 0, f"{where}.command_delay_ticks must be >= 0")
+        _rule(self.sampling in DAQ_SAMPLINGS,
+              f"{where}.sampling must be one of {', '.join(DAQ_SAMPLINGS)}, got {self.sampling!r}")
         if self.name == "replay":
             _rule(bool(self.recording), f"{where}.recording: the replay driver needs a recording")
 

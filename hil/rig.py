@@ -295,6 +295,45 @@ def command_path(freq_hz, rate_hz, delay_ticks, amplifier_hz):
     return transport, 1.0 / (1.0 + 1j * freq_hz / amplifier_hz)
 
 
+def measured_voltage_path(freq_hz, rate_hz, amplifier_hz):
+    """Response (sample phasor / driving voltage's phasor) at ``freq_hz`` of a stack voltage sampled at the end of
+    each held command (``[driver] sampling = "held"``): the amplifier's first-order lag, time constant
+    tau = 1 / (2 pi amplifier_hz), solved over one sample T from a held command c gives u[k+1] = a u[k] + (1 - a) c[k]
+    with a = exp(-T / tau), so the samples are c through (1 - a) z^-1 / (1 - a z^-1), while the voltage whose
+    fundamental moves the structure is c through the command path of one sample's delay (:func:`command_path`).
+    Their ratio: half a sample late, less the amplifier's lag (1.36 deg at 10000 rpm, 10 kHz, a 5 kHz amplifier;
+    4.1 deg at 5 kHz)."""
+    freq_hz = np.asarray(freq_hz, dtype=float)
+    amplifier_hz = np.asarray(amplifier_hz, dtype=float)
+    a = np.exp(-2.0 * np.pi * amplifier_hz / rate_hz)
+    z_inverse = np.exp(-2j * np.pi * freq_hz / rate_hz)
+    sampled = (1.0 - a) * z_inverse / (1.0 - a * z_inverse)
+    transport, lag = command_path(freq_hz, rate_hz, 1, amplifier_hz)
+    return sampled / (transport * lag)
+
+
+HOLD_IMAGES = 20  # images each side of a frequency in hold_images: the IMS stack's sum settles within 0.01 deg at 2 kHz
+
+
+def hold_images(freq_hz, rate_hz, amplifier_hz, images=HOLD_IMAGES):
+    """(frequencies (2 images + 1,) Hz, weights (2 images + 1, actuators)) of a command held over each sample at
+    ``rate_hz`` through each actuator's first-order amplifier (``amplifier_hz`` (actuators,)), seen in samples
+    taken at the end of each hold (``[driver] sampling = "held"``): a channel with response H(f) to a stack's
+    voltage reads sum_k H(f_k) w_k per volt of the voltage's fundamental as :func:`command_path` models it
+    (the hold's phase, the amplifier's lag), at f_k = freq_hz + k rate_hz, k = -images..images, with
+    w_k = zoh(f_k) lag(f_k) / (exp(-j pi f T) lag(f)), zoh(f) = (1 - exp(-j 2 pi f T)) / (j 2 pi f T): the
+    hold's images alias back onto f (w_0 is the hold's sinc(pi f T), which command_path leaves out). A
+    negative f_k is the conjugate of |f_k| (a real system)."""
+    amplifier_hz = np.atleast_1d(np.asarray(amplifier_hz, dtype=float))
+    period = 1.0 / rate_hz
+    freqs = freq_hz + np.arange(-images, images + 1) * rate_hz
+    w = 2.0 * np.pi * freqs
+    zoh = (1.0 - np.exp(-1j * w * period)) / (1j * w * period)
+    lag = 1.0 / (1.0 + 1j * freqs[:, None] / amplifier_hz[None, :])
+    reference = np.exp(-1j * np.pi * freq_hz * period) / (1.0 + 1j * freq_hz / amplifier_hz)
+    return freqs, zoh[:, None] * lag / reference[None, :]
+
+
 def chain_response(config, freq_hz, taps=None):
     """Response of the self-sensing chain's filter (band-pass and delay) at ``freq_hz``, from a rig config
     (``taps``: :func:`chain_taps` of it, when the caller evaluates many frequencies: designing them is the cost)."""

@@ -16,13 +16,16 @@ defaults), two stationary speeds (8000 and 10000 rpm, 6 s each), one reference r
 
 --noise off runs the grid without measurement noise (the noise's share). --fit-amplitudes states the sine
 amplitudes the self-sensing's ellipse table is fitted at ([selfsense].fit_amplitudes_v; "closed-loop" for rows
-down to 0.5 V, where FxLMS holds the driven stacks): the self-sensing's share, and its fix. Prints a markdown
+down to 0.5 V, where FxLMS holds the driven stacks): the self-sensing's share, and its fix. --sampling
+ideal reads every sample as the diagnosis did before 2026-12-21, with no hold between the commands and the samples
+(the hold's share). Prints a markdown
 table of the worst magnitude and phase errors over the grid per column and how many cases were located at
 their ring; about a minute on a 2-core VM.
 
---link can runs four of the grid's cases (one per ring) over the virtual CAN bus at 5 kHz instead, the fake
-DAQ running the plant in lockstep, against a reference over the same link, and prints each case's estimate
-from the self-sensed displacements with both voltage sources; about two minutes.
+--link can (or serial) runs four of the grid's cases (one per ring) over the virtual CAN bus at 5 kHz (or a
+pseudo-terminal at 2 kHz) instead, the fake DAQ running the plant in lockstep, against a reference over the
+same link, and prints each case's estimate from the self-sensed displacements with both voltage sources;
+about two minutes.
 """
 
 import argparse
@@ -32,9 +35,9 @@ from pathlib import Path
 
 from diag.api import diagnose
 from diag.phasors import operating_points
-from diag.recording import phasor_windows
-from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, FIT_AMPLITUDES_V, RigConfig, overlay
-from rt.links import can_setup, fake_daq_for, run_against
+from diag.recording import phasor_windows, sampled_points
+from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, FIT_AMPLITUDES_V, DAQ_SAMPLINGS, RigConfig, overlay
+from rt.links import can_setup, fake_daq_for, run_against, serial_config
 from rt.session import run
 
 SPEEDS = (8000.0, 10000.0)
@@ -46,7 +49,7 @@ COLUMNS = {"virtual, command": ("virtual", "command"), "true, command": ("true",
            "eddy, measured": ("eddy_current", "measured")}
 
 
-CAN_CASES = ((1, 57.0, -45.0, 31), (2, 74.0, 120.0, 32), (3, 103.0, 30.0, 31), (4, 57.0, -45.0, 32))
+LINK_CASES = ((1, 57.0, -45.0, 31), (2, 74.0, 120.0, 32), (3, 103.0, 30.0, 31), (4, 57.0, -45.0, 32))
 DWELL_S = 6.0
 
 
@@ -55,83 +58,97 @@ def cases():
     return [(ring, gmm, deg, seed) for ring in (1, 2, 3, 4) for gmm, deg in UNBALANCES for seed in SEEDS]
 
 
-def record(path, ring, gmm, deg, seed, noise, amplitudes=FIT_AMPLITUDES_V):
+def record(path, ring, gmm, deg, seed, noise, amplitudes=FIT_AMPLITUDES_V, sampling="held"):
     """One closed-loop run over SPEEDS (FxLMS on) with ``gmm`` at ``deg`` on ring ``ring`` (gmm 0: the reference),
-    the self-sensing's table fitted at ``amplitudes`` (V)."""
-    config = overlay(RigConfig().replace("sim", noise=noise).replace("selfsense", fit_amplitudes_v=amplitudes),
-                     pace="fast", steps_rpm=SPEEDS, dwell_s=DWELL_S, seed=seed, controller="fxlms",
+    the self-sensing's table fitted at ``amplitudes`` (V); ``sampling``: the recording's [driver]
+    sampling, how the diagnosis takes its samples (the run does not use it)."""
+    config = overlay(RigConfig().replace("sim", noise=noise).replace("selfsense", fit_amplitudes_v=amplitudes)
+                     .replace("driver", sampling=sampling), pace="fast", steps_rpm=SPEEDS, dwell_s=DWELL_S,
+                     seed=seed, controller="fxlms",
                      unbalances=({"plane": f"ring{ring}", "gmm": gmm, "deg": deg},))
     assert run(config, record=path, overwrite=True).exit_status == 0  # the tool's own output folder
 
 
-def can_points(ring, gmm, deg, seed, amplitudes, voltages):
-    """{voltages: operating points} of one closed-loop run over the virtual CAN bus (the fake DAQ in lockstep)."""
-    cfg = can_setup(loop={"duration_s": len(SPEEDS) * DWELL_S + 1.0, "ring_seconds": len(SPEEDS) * DWELL_S + 2.0},
-                    controller={"mode": "fxlms"}, selfsense={"fit_amplitudes_v": tuple(amplitudes)},
+def link_points(link, ring, gmm, deg, seed, amplitudes, voltages):
+    """(model, {voltages: operating points}) of one closed-loop run over ``link`` ("can": the virtual CAN bus at
+    5 kHz; "serial": a pseudo-terminal at 2 kHz), the fake DAQ running the plant in lockstep."""
+    seconds = len(SPEEDS) * DWELL_S
+    sections = dict(loop={"duration_s": seconds + 1.0, "ring_seconds": seconds + 2.0}, controller={"mode": "fxlms"},
+                    selfsense={"fit_amplitudes_v": tuple(amplitudes)},
                     sim={"steps_rpm": list(SPEEDS), "dwell_s": DWELL_S, "seed": seed,
                          "unbalances": [{"plane": f"ring{ring}", "gmm": gmm, "deg": deg}]})
-    setup, rows, summary, _ = run_against(cfg, fake_daq_for(cfg, pace="lockstep"))
+    if link == "can":
+        cfg = can_setup(**sections)
+        daq = fake_daq_for(cfg, pace="lockstep")
+    else:  # the DAQ opens the pseudo-terminal the rig PC then names
+        daq = fake_daq_for(serial_config("", **sections), pace="lockstep")
+        cfg = serial_config(daq.device, **sections)
+    setup, rows, summary, _ = run_against(cfg, daq)
     if summary["faults"] or summary["link"]["samples_lost"]:
-        raise RuntimeError(f"the CAN run of ring {ring}, seed {seed} did not run clean: faults {summary['faults']}, "
+        raise RuntimeError(f"the {link} run of ring {ring}, seed {seed} did not run clean: faults {summary['faults']}, "
                            f"{summary['link']['samples_lost']} samples lost")
     columns = list(setup.ring.columns)
-    points = {source: operating_points(phasor_windows(rows, columns, setup.config, "virtual", 16, setup.rotor,
-                                                      voltages=source), bin_rpm=100.0, max_spread_rpm=10.0)[0]
+    points = {source: sampled_points(operating_points(phasor_windows(rows, columns, setup.config, "virtual", 16,
+                                                                     setup.rotor, voltages=source),
+                                                      bin_rpm=100.0, max_spread_rpm=10.0)[0], setup.config)
               for source in voltages}
     return setup.rotor, points
 
 
-def can_budget(amplitudes, progress=lambda line: None):
-    """[(ring, gmm, deg, seed, {voltages: result}), ...] of CAN_CASES over the virtual CAN bus."""
+def link_budget(link, amplitudes, progress=lambda line: None):
+    """[(ring, gmm, deg, seed, {voltages: result}), ...] of LINK_CASES over ``link``."""
     sources = ("measured", "command")
-    progress("reference over CAN")
-    _, reference = can_points(1, 0.0, 0.0, REFERENCE_SEED, amplitudes, sources)
+    progress(f"reference over {link}")
+    _, reference = link_points(link, 1, 0.0, 0.0, REFERENCE_SEED, amplitudes, sources)
     found = []
-    for k, (ring, gmm, deg, seed) in enumerate(CAN_CASES, start=1):
-        progress(f"CAN case {k} of {len(CAN_CASES)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
-        rotor, points = can_points(ring, gmm, deg, seed, amplitudes, sources)
+    for k, (ring, gmm, deg, seed) in enumerate(LINK_CASES, start=1):
+        progress(f"{link} case {k} of {len(LINK_CASES)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
+        rotor, points = link_points(link, ring, gmm, deg, seed, amplitudes, sources)
         found.append((ring, gmm, deg, seed, {
             source: diagnose(points[source], reference[source], model=rotor, method="ls", closed_loop=True)
             for source in sources}))
     return found
 
 
-def print_can_table(found, amplitudes, out=sys.stdout):
-    print(f"Closed loop over the virtual CAN bus at 5 kHz, self-sensed displacements, table fitted at "
+def print_link_table(link, found, amplitudes, out=sys.stdout):
+    where = {"can": "the virtual CAN bus at 5 kHz", "serial": "the serial link at 2 kHz"}[link]
+    print(f"Closed loop over {where}, self-sensed displacements, table fitted at "
           f"{', '.join(f'{a:g}' for a in amplitudes)} V", file=out)
     print("| case | voltages | estimate | magnitude error | phase error | location |", file=out)
     print("| --- | --- | --- | --- | --- | --- |", file=out)
     for ring, gmm, deg, seed, results in found:
         for source, r in results.items():
-            where = f"{r['location']}{'' if r['located'] else ' (not located)'}"
+            located = f"{r['location']}{'' if r['located'] else ' (not located)'}"
             print(f"| ring {ring}, {gmm:g} g mm at {deg:g} deg, seed {seed} | {source} | {r['magnitude_gmm']:.2f} g mm "
                   f"at {r['phase_deg']:.2f} deg | {100 * (r['magnitude_gmm'] / gmm - 1.0):+.2f} % | "
-                  f"{phase_error(r['phase_deg'], deg):+.2f} deg | {where} |", file=out)
+                  f"{phase_error(r['phase_deg'], deg):+.2f} deg | {located} |", file=out)
 
 
 def phase_error(found, deg):
     return (found - deg + 180.0) % 360.0 - 180.0
 
 
-def budget(folder, noise=True, progress=lambda line: None, amplitudes=FIT_AMPLITUDES_V):
+def budget(folder, noise=True, progress=lambda line: None, amplitudes=FIT_AMPLITUDES_V,
+           sampling="held"):
     """{column: [(ring, gmm, deg, seed, result), ...]} over the grid."""
     reference = folder / "reference.h5"
-    record(reference, 1, 0.0, 0.0, REFERENCE_SEED, noise, amplitudes)
+    record(reference, 1, 0.0, 0.0, REFERENCE_SEED, noise, amplitudes, sampling)
     found = {label: [] for label in COLUMNS}
     grid = cases()
     for k, (ring, gmm, deg, seed) in enumerate(grid, start=1):
         progress(f"case {k} of {len(grid)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
         path = folder / f"ring{ring}_{gmm:g}_{seed}.h5"
-        record(path, ring, gmm, deg, seed, noise, amplitudes)
+        record(path, ring, gmm, deg, seed, noise, amplitudes, sampling)
         for label, (sensors, voltages) in COLUMNS.items():
             result = diagnose(path, reference, method="ls", sensors=sensors, closed_loop=True, voltages=voltages)
             found[label].append((ring, gmm, deg, seed, result))
     return found
 
 
-def print_table(found, noise, amplitudes=FIT_AMPLITUDES_V, out=sys.stdout):
+def print_table(found, noise, amplitudes=FIT_AMPLITUDES_V, sampling="held", out=sys.stdout):
     print(f"Closed loop, {len(cases())} cases, noise {'on' if noise else 'off'}, self-sensing table fitted at "
-          f"{', '.join(f'{a:g}' for a in amplitudes)} V: worst over the grid", file=out)
+          f"{', '.join(f'{a:g}' for a in amplitudes)} V, DAQ sampling {sampling}: worst over "
+          "the grid", file=out)
     print("| sensors, voltages | worst magnitude error | worst phase error | located at the ring |", file=out)
     print("| --- | --- | --- | --- |", file=out)
     for label, rows in found.items():
@@ -144,8 +161,8 @@ def print_table(found, noise, amplitudes=FIT_AMPLITUDES_V, out=sys.stdout):
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python tools/closed_loop_budget.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="Exit status: 0 printed; 2 a bad argument; another non-zero status when a run or a "
-                                            "diagnosis failed.")
+                                     epilog="Exit status: 0 printed; 2 a bad argument; another non-zero status when a "
+                                            "run or a diagnosis failed.")
     parser.add_argument("--out", type=Path, help="keep the recordings in this folder (default: a temporary one)")
     parser.add_argument("--noise", choices=("on", "off"), default="on",
                         help="the sim's measurement noise (default on)")
@@ -153,22 +170,27 @@ def main(argv=None):
                         help="the self-sensing table's fit amplitudes in V, strictly increasing, or closed-loop "
                              f"({', '.join(f'{a:g}' for a in CLOSED_LOOP_FIT_AMPLITUDES_V)}); default the loop's "
                              f"({', '.join(f'{a:g}' for a in FIT_AMPLITUDES_V)})")
-    parser.add_argument("--link", choices=("sim", "can"), default="sim",
-                        help="sim: the grid through the sim driver (default); can: four cases over the virtual "
-                             "CAN bus")
+    parser.add_argument("--sampling", choices=DAQ_SAMPLINGS, default="held",
+                        help="how the diagnosis takes the DAQ's samples ([driver] sampling; default held, the "
+                             "sim's: each command held over a sample, every channel sampled at the end of the "
+                             "hold; ideal: every sample a continuous signal's, as before 2026-12-21)")
+    parser.add_argument("--link", choices=("sim", "can", "serial"), default="sim",
+                        help="sim: the grid through the sim driver (default); can, serial: four cases over the "
+                             "virtual CAN bus at 5 kHz or a pseudo-terminal at 2 kHz")
     args = parser.parse_args(argv)
     noise = args.noise == "on"
     progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
-    if args.link == "can":
-        if args.out or not noise:
-            parser.error("--link can keeps no recordings and runs with noise: --out and --noise off are for the sim")
-        print_can_table(can_budget(args.fit_amplitudes, progress), args.fit_amplitudes)
+    if args.link != "sim":
+        if args.out or not noise or args.sampling != "held":
+            parser.error(f"--link {args.link} keeps no recordings and runs with noise and the fake DAQ's voltage "
+                         "samples: --out, --noise off and --sampling are for the sim")
+        print_link_table(args.link, link_budget(args.link, args.fit_amplitudes, progress), args.fit_amplitudes)
         return 0
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.out or Path(scratch)
         folder.mkdir(parents=True, exist_ok=True)
-        found = budget(folder, noise, progress, args.fit_amplitudes)
-    print_table(found, noise, args.fit_amplitudes)
+        found = budget(folder, noise, progress, args.fit_amplitudes, args.sampling)
+    print_table(found, noise, args.fit_amplitudes, args.sampling)
     return 0
 
 

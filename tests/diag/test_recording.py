@@ -116,10 +116,55 @@ def test_the_voltage_phasors_are_compensated_for_the_command_delay_the_run_state
         expected = np.array([np.exp(-2j * np.pi * freq_hz * (d - 0.5) / 1e4)
                              / (1 + 1j * freq_hz / a.electrics.amplifier_bandwidth_hz) for a in rotor.spec.actuators])
         np.testing.assert_allclose(1.0 / response(freq_hz)[n:], expected, rtol=1e-12, atol=0)
-    # the measured stack voltages are sampled with the displacements: nothing between them to divide out
-    measured = compensation(config, "true,strain", rotor, voltages="measured")
+    # the measured stack voltages taken as the voltage that drove the stacks ("ideal"): nothing to divide out
+    measured = compensation(config.replace("driver", sampling="ideal"), "true,strain", rotor,
+                            voltages="measured")
     np.testing.assert_array_equal(measured(150.0), np.ones(2 * n + len([s for s in rotor.spec.sensors
                                                                          if s.kind == "strain"])))
+
+
+def held_amplified_sine(rate_hz, freq_hz, amplifier_hz, periods=60, substeps=400):
+    """(driving voltage's 1X phasor, end-of-hold samples' 1X phasor), both per unit command phasor, by brute force:
+    a sampled cosine command held over each sample through a first-order amplifier integrated exactly on a fine
+    grid (``substeps`` per sample), the continuous voltage's 1X taken over the fine grid, the samples' at the end
+    of each hold; after 0.1 s of settling."""
+    period_s, tau = 1.0 / rate_hz, 1.0 / (2 * np.pi * amplifier_hz)
+    settle = int(0.1 * rate_hz)
+    n = settle + int(round(periods * rate_hz / freq_hz))
+    command = np.cos(2 * np.pi * freq_hz * np.arange(n) * period_s)
+    step = 1.0 - np.exp(-period_s / substeps / tau)
+    voltage, fine, ends = 0.0, np.empty((n, substeps)), np.empty(n)
+    for k in range(n):
+        for m in range(substeps):
+            voltage += (command[k] - voltage) * step
+            fine[k, m] = voltage
+        ends[k] = voltage
+    keep = slice(settle, n)
+    fine_t = (np.arange(n)[:, None] + (np.arange(substeps)[None, :] + 0.5) / substeps) * period_s
+    turn = np.exp(-2j * np.pi * freq_hz * fine_t[keep])
+    # the fine samples' midpoint rule: voltage at the end of each substep, the substep's middle within 1/substeps
+    driving = 2 * np.mean(fine[keep] * turn)
+    ends_t = (np.arange(n) + 1) * period_s
+    sampled = 2 * np.mean(ends[keep] * np.exp(-2j * np.pi * freq_hz * ends_t[keep]))
+    return driving, sampled
+
+
+@pytest.mark.parametrize("rate_hz", [10_000.0, 5_000.0])
+def test_a_samplingd_at_the_end_of_each_hold_is_compensated_to_the_voltage_that_drove_the_stack(rate_hz):
+    """The default [driver] sampling: the measured phasor divided by hil.rig.measured_voltage_path is the
+    driving voltage's, against a brute-force hold and amplifier (1.36 deg of lag at 10000 rpm, 10 kHz)."""
+    config = RigConfig().replace("loop", rate_hz=rate_hz)
+    rotor = model_rotor(config)
+    n = len(rotor.actuator_names)
+    measured = compensation(config, "true", rotor, voltages="measured")
+    amplifier_hz = rotor.spec.actuators[0].electrics.amplifier_bandwidth_hz
+    for freq_hz in (133.33, 166.67):
+        driving, sampled = held_amplified_sine(rate_hz, freq_hz, amplifier_hz)
+        corrected = sampled / measured(freq_hz)[n]
+        assert abs(np.angle(corrected / driving, deg=True)) < 0.02
+        # the command path drops the hold's amplitude, sinc(pi f T) = 1 - (pi f T)^2 / 6 (1.8e-3 at 5 kHz)
+        assert abs(abs(corrected / driving) - 1.0) < (np.pi * freq_hz / rate_hz) ** 2 / 6 + 2e-4
+        assert abs(np.angle(sampled / driving, deg=True)) > 0.8  # what the compensation takes out
 
 
 def test_the_secondary_path_and_the_diagnosis_share_one_command_path():

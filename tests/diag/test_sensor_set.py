@@ -207,6 +207,16 @@ def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_se
         load_reference(path, RigConfig().replace("diagnosis", sensors="force,strain"))
     closed = saved.replace("diagnosis", closed_loop="on")
     assert len(load_reference(path, closed)[0]) == 2
+    # one saved before the measured voltages were compensated for the DAQ's sampling: open loop reads it, closed
+    # loop refuses it with the way out
+    document = json.loads(path.read_text())
+    assert document["sampling"] == "held"
+    unsampled = path.with_name("unsampled.json")
+    unsampled.write_text(json.dumps({k: v for k, v in document.items() if k != "sampling"}))
+    assert len(load_reference(unsampled, saved)[0]) == 2
+    with pytest.raises(DiagnosisInputError, match=r"saved before the measured voltages were compensated for the "
+                                                  r"DAQ's sampling .*give the reference recording itself"):
+        load_reference(unsampled, closed)
     # its voltages are measured ones: a closed-loop diagnosis on commands is told which flag reads it
     with pytest.raises(DiagnosisInputError, match=r"taken with voltages = 'measured', this diagnosis uses 'command' "
                                                   r"\(to read its measured voltages: --voltages measured"):
