@@ -24,7 +24,7 @@ from diag.phasors import OperatingPoint
 from diag.pipeline import diagnose_points
 from diag.recording import DiagnosisInputError, channel_names, load_reference, phasor_points
 from hil import spec_document
-from hil.config import ConfigError
+from hil.config import DAQ_SAMPLINGS, ConfigError
 from hil.presets import resolve_spec
 from hil.rig import model_layout, model_rotor, rig_layout
 from hil.rotor import RotorModel
@@ -62,13 +62,16 @@ def diagnosis_model(config, spec=None):
 
 
 def diagnose(case, reference, model=None, method="wls", candidates="planes", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="measured"):
+             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="measured", sampling=None):
     """The diagnosis result dict (see :func:`diag.pipeline.diagnose_points`) of ``case`` against
     ``reference``: two recordings (paths; the reference may be a saved reference, JSON), or two lists of
     operating points. ``model``: None, the spec the case recording kept; a spec name or path, or a
     SpecDocument (:func:`given_model`), another one with the recording's channels; with operating points it is
-    required, and may be a RotorModel too. The result holds the model it estimated with (``model``:
-    ``spec``, ``sha256``, ``from``). DiagnosisInputError names what cannot be diagnosed."""
+    required, and may be a RotorModel too. ``sampling``: how the DAQ of both recordings held and sampled
+    (hil.config.DAQ_SAMPLINGS) instead of the [driver] sampling each stored (None: theirs; a saved JSON
+    reference keeps its own; operating points carry theirs, diag.recording.sampled_points). The result holds
+    the model it estimated with (``model``: ``spec``, ``sha256``, ``from``) and the case's ``sampling``.
+    DiagnosisInputError names what cannot be diagnosed."""
     paths = [isinstance(x, (str, Path)) for x in (case, reference)]
     if not paths[0]:
         if paths[1]:
@@ -79,15 +82,19 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
         raise DiagnosisInputError(f"model must be None, a spec name or path, or a SpecDocument for recordings, got "
                                   f"{type(model).__name__}")
     given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
-    case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm, voltages=voltages)
+    if sampling is not None and sampling not in DAQ_SAMPLINGS:
+        raise DiagnosisInputError(f"sampling must be one of {', '.join(DAQ_SAMPLINGS)} or None, got {sampling!r}")
+    case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm, voltages=voltages,
+                                          sampling=sampling)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
                               max_spread_rpm=max_spread_rpm, voltages=voltages,
                               closed_loop="on" if closed_loop else "off")
-    reference, _ = load_reference(reference, settings)
+    reference, _ = load_reference(reference, settings, sampling=sampling)
     rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
-    result.update(windows_dropped=dropped, sensors=sensors, voltages=voltages, model=used)
+    result.update(windows_dropped=dropped, sensors=sensors, voltages=voltages, model=used,
+                  sampling=config.driver.sampling)
     return result
 
 

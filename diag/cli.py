@@ -1,7 +1,8 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
     rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
-            [--sensors NAMES|KINDS] [--closed-loop [--voltages measured|command]] [--two-unbalances] [--model SPEC] [--json]
+            [--sensors NAMES|KINDS] [--closed-loop [--voltages measured|command] [--sampling held|ideal]]
+            [--two-unbalances] [--model SPEC] [--json]
             [--plot residual.png]
 
 Both recordings should visit the same stationary speeds (``rt-loop --steps-rpm
@@ -22,6 +23,7 @@ import sys
 
 from diag.api import diagnose, given_model
 from diag.recording import DiagnosisInputError
+from hil.config import DAQ_SAMPLINGS
 from diag.separation import location_words, separation_line
 from hil.outputs import check_plot_output
 from dsp.pipes import quiet_on_closed_pipe
@@ -79,6 +81,11 @@ def main(argv=None):
                    help="the voltages --closed-loop takes: the stack voltages the driver measured, sampled with the "
                         "displacements (default), or the commands the loop sent, through the modelled command path "
                         "(hold, delay, amplifier lag)")
+    p.add_argument("--sampling", choices=DAQ_SAMPLINGS,
+                   help="how the DAQ of both recordings held and sampled, instead of the [driver] sampling each "
+                        "stored: held (each command held over a sample, every channel sampled at the end of the "
+                        "hold, as the sim and the fake DAQ), ideal (every sample a continuous signal's); a saved "
+                        "JSON reference keeps its own")
     p.add_argument("--two-unbalances", action="store_true",
                    help="also estimate two simultaneous unbalances at every separable pair of candidates")
     p.add_argument("--model", metavar="SPEC",
@@ -97,7 +104,7 @@ def main(argv=None):
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, model, args.method, args.candidates, args.sensors,
                           args.revolutions, closed_loop=args.closed_loop, two_unbalances=args.two_unbalances,
-                          voltages=args.voltages)
+                          voltages=args.voltages, sampling=args.sampling)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2

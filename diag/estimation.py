@@ -21,6 +21,7 @@ leaves the response to the unbalance alone.
 """
 
 from collections import OrderedDict
+from functools import lru_cache
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,23 +97,41 @@ def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=No
     sample and sampled at the end of the hold (hil.config.DAQ_SAMPLINGS "held"): then each sensor's response
     sums the hold's images aliased onto the 1X (hil.rig.hold_images), per volt of the voltage's fundamental
     as hil.rig.command_path models it; a stack's own elongation follows the held voltage within a sample and
-    reads 9 deg behind its FRF at 2 kHz, 0.14 deg at 10 kHz on the IMS rig. None: the FRF itself."""
+    reads 9 deg behind its FRF at 2 kHz, 0.14 deg at 10 kHz on the IMS rig. None: the FRF itself. The images
+    other than the 1X's own are solved once per whole rpm and kept (:func:`_hold_images_response`): 40 solves
+    a speed, which a live diagnosis would otherwise repeat at every update."""
     actuators = rotor.actuator_names if actuators is None else actuators
     rows = np.array([rotor.output_row(name) for name in sensors])
     inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
     blocks = []
     for speed in speeds_rpm:
+        plain = rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), inputs)
         if held_at_hz is None:
-            blocks.append(rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), inputs))
+            blocks.append(plain)
             continue
-        amplifiers_hz = [rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators]
-        freqs, weights = hold_images(speed / 60.0, held_at_hz, amplifiers_hz)
-        block = np.zeros((rows.shape[0], len(actuators)), dtype=complex)
-        for f, weight in zip(freqs, weights):
-            response = rows @ rotor.solve_dynamic(speed, abs(f), inputs)
-            block += (response if f >= 0 else np.conj(response)) * weight[None, :]
-        blocks.append(block)
+        amplifiers_hz = tuple(rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators)
+        _, weights = hold_images(speed / 60.0, held_at_hz, amplifiers_hz)
+        images = _hold_images_response(rotor, tuple(sensors), tuple(actuators), float(round(speed)),
+                                       float(held_at_hz), amplifiers_hz)
+        blocks.append(plain * weights[len(weights) // 2][None, :] + images)
     return np.vstack(blocks)
+
+
+@lru_cache(maxsize=256)
+def _hold_images_response(rotor, sensors, actuators, speed_rpm, held_at_hz, amplifiers_hz):
+    """(sensors, actuators): the hold images' part of :func:`actuator_influence` at ``speed_rpm`` (a whole rpm: the
+    images are kHz away, so a speed within 0.5 rpm moves them by 1e-5 of themselves), the 1X's own left out."""
+    rows = np.array([rotor.output_row(name) for name in sensors])
+    inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
+    freqs, weights = hold_images(speed_rpm / 60.0, held_at_hz, amplifiers_hz)
+    block = np.zeros((rows.shape[0], len(actuators)), dtype=complex)
+    for k, (f, weight) in enumerate(zip(freqs, weights)):
+        if k == len(freqs) // 2:
+            continue
+        response = rows @ rotor.solve_dynamic(speed_rpm, abs(f), inputs)
+        block += (response if f >= 0 else np.conj(response)) * weight[None, :]
+    block.setflags(write=False)
+    return block
 
 
 def least_squares(a, y):

@@ -224,14 +224,18 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
 PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
 
 
-def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0, voltages="measured"):
+def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, bin_rpm=100.0, voltages="measured",
+                  sampling=None):
     """Operating points of a recording (see :func:`phasor_windows`): (points, windows dropped, config).
-    Only the columns the phasors need are read."""
+    Only the columns the phasors need are read. ``sampling``: how its DAQ held and sampled
+    (hil.config.DAQ_SAMPLINGS) instead of its stored [driver] sampling, which the config returned then says."""
     def needed(config):
         rig = model_layout(config)
         return list(PHASOR_BASE_COLUMNS) + channel_names(sensors, rig.actuators, rig.sensors, voltages)
 
     ticks, columns, config, recording = _read_recording(path, needed, order="F")  # phasors take columns
+    if sampling is not None:
+        config = config.replace("driver", sampling=sampling)
     running = ticks[:, columns.index("safety_mode")] == MODE_RUN
     if not running.any():
         raise DiagnosisInputError(f"{path}: no tick ran normally (faulted from the start?)")
@@ -294,14 +298,15 @@ def _spec_sha256(config):
     return None if kept is None else kept.sha256
 
 
-def load_reference(path, config):
+def load_reference(path, config, sampling=None):
     """Operating points of a reference: an rt-loop recording (.h5) or a saved reference (JSON).
 
     Taken with the settings of ``config``'s [diagnosis] section; a JSON
     reference taken with other settings, a reference of another rotor spec
     (by the SHA-256 of the spec kept by value where both keep one, else by
     its name), or one with fewer than two speeds raises
-    :class:`DiagnosisInputError`.
+    :class:`DiagnosisInputError`. ``sampling``: a recording's DAQ sampling instead of its stored one
+    (:func:`phasor_points`; a saved reference keeps its own).
     Returns (points, source spec).
     """
     s = config.diagnosis
@@ -312,7 +317,7 @@ def load_reference(path, config):
         raise DiagnosisInputError(f"{path}: not an rt-loop recording or reference ({error.strerror})") from None
     if head.startswith(b"\x89HDF"):
         points, _, reference_config = phasor_points(path, s.sensors, s.window_revolutions, s.max_spread_rpm, s.bin_rpm,
-                                                    s.voltages)
+                                                    s.voltages, sampling)
         spec, digest = reference_config.model_spec, _spec_sha256(reference_config)
     else:
         try:

@@ -170,9 +170,17 @@ def test_closed_loop_self_sensed_diagnosis_within_the_issues_bounds_with_the_tab
     capsys.readouterr()
     assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
                       "--closed-loop"]) == 0
-    for result in (json.loads(capsys.readouterr().out), runs["case"].summary["diagnosis"]):
+    held = json.loads(capsys.readouterr().out)
+    for result in (held, runs["case"].summary["diagnosis"]):
         assert result["location"] == "ring2" and result["located"] and result["closed_loop"]
         assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5
+    # --sampling ideal reads both recordings as the diagnosis before the hold was modelled: the measured voltages'
+    # hold lag and the stacks' images left in (1.36 deg of voltage phase at 10000 rpm here)
+    assert held["sampling"] == "held"
+    assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
+                      "--closed-loop", "--sampling", "ideal"]) == 0
+    ideal = json.loads(capsys.readouterr().out)
+    assert ideal["sampling"] == "ideal" and abs(ideal["phase_deg"] - held["phase_deg"]) > 0.2
 
 
 @pytest.mark.parametrize("plot,message", [
