@@ -69,7 +69,7 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     SpecDocument (:func:`given_model`), another one with the recording's channels; with operating points it is
     required, and may be a RotorModel too. ``sampling``: how the DAQ of both recordings held and sampled
     (hil.config.DAQ_SAMPLINGS) instead of the [driver] sampling each stored (None: theirs; a saved JSON
-    reference keeps its own; operating points carry theirs, diag.recording.sampled_points). The result holds
+    reference keeps its own; operating points carry theirs, ``held_at_hz``). The result holds
     the model it estimated with (``model``: ``spec``, ``sha256``, ``from``) and the case's ``sampling``.
     DiagnosisInputError names what cannot be diagnosed."""
     paths = [isinstance(x, (str, Path)) for x in (case, reference)]

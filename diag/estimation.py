@@ -103,13 +103,19 @@ def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=No
     actuators = rotor.actuator_names if actuators is None else actuators
     rows = np.array([rotor.output_row(name) for name in sensors])
     inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
+    amplifiers_hz = tuple(rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators)
+    if held_at_hz is not None:
+        fastest_hz = max(speeds_rpm) / 60.0
+        require(isinstance(held_at_hz, (int, float)) and not isinstance(held_at_hz, bool)
+                and np.isfinite(held_at_hz) and held_at_hz > 2.0 * fastest_hz,
+                f"held_at_hz must be a loop rate above twice the fastest 1X ({2.0 * fastest_hz:g} Hz), got "
+                f"{held_at_hz!r}")
     blocks = []
     for speed in speeds_rpm:
-        plain = rows @ np.linalg.solve(rotor.dynamic_stiffness(speed), inputs)
+        plain = rows @ rotor.solve_dynamic(speed, None, inputs)
         if held_at_hz is None:
             blocks.append(plain)
             continue
-        amplifiers_hz = tuple(rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators)
         _, weights = hold_images(speed / 60.0, held_at_hz, amplifiers_hz)
         images = _hold_images_response(rotor, tuple(sensors), tuple(actuators), float(round(speed)),
                                        float(held_at_hz), amplifiers_hz)

@@ -14,7 +14,7 @@ import numpy as np
 from diag.estimation import InfluenceCache
 from diag.phasors import SpeedBins
 from diag.pipeline import diagnose_points
-from diag.recording import DiagnosisInputError, load_reference, phasor_windows, reference_document, sampled_points
+from diag.recording import DiagnosisInputError, load_reference, phasor_windows, reference_document
 
 
 class LiveDiagnosis:
@@ -84,7 +84,7 @@ class LiveDiagnosis:
             return self.result
         self.changed = False
         s = self.settings
-        case = sampled_points(self.bins.points(s.min_windows), self.config)
+        case = self.bins.points(s.min_windows)
         out = {"status": "", "reference": self.reference_path or None, "method": s.method,
                "closed_loop": self.closed_loop, "windows_dropped": self.bins.dropped,
                "windows_broken_by_ring_loss": self.windows_broken,

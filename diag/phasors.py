@@ -31,13 +31,15 @@ from dsp.synchronous import window_sums
 
 @dataclass(frozen=True)
 class PhasorWindow:
-    """One window: mean speed (rpm), its spread (max - min, rpm), revolutions, phasors (channels,), quality (0..1)."""
+    """One window: mean speed (rpm), its spread (max - min, rpm), revolutions, phasors (channels,), quality (0..1);
+    ``held_at_hz`` as in :class:`OperatingPoint` (diag.recording.phasor_windows sets it from the run's config)."""
 
     speed_rpm: float
     speed_spread_rpm: float
     revolutions: int
     phasors: np.ndarray
     quality: np.ndarray
+    held_at_hz: float | None = None
 
 
 def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, compensation=None):
@@ -104,8 +106,8 @@ def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, com
 class OperatingPoint:
     """Mean phasors (channels,) of the windows in one speed bin, and how many windows were averaged.
     ``held_at_hz``: the loop rate where the run's DAQ held each command over a sample and sampled at the end of
-    the hold ([driver] sampling "held", diag.recording.sampled_points), for the closed-loop correction's hold
-    images (diag.estimation.actuator_influence); None: taken as ideal samples."""
+    the hold ([driver] sampling "held"; its windows' own, diag.recording.phasor_windows), for the closed-loop
+    correction's hold images (diag.estimation.actuator_influence); None: taken as ideal samples."""
 
     speed_rpm: float
     phasors: np.ndarray
@@ -130,9 +132,14 @@ class SpeedBins:
         self.max_spread_rpm = max_spread_rpm
         self.dropped = 0
         self._sums = {}  # bin -> [speed sum, phasor sum, count]
+        self._held_at_hz = ()  # () until a window came: then the one held_at_hz of every window
 
     def add(self, window):
-        """Returns True when the window was kept."""
+        """Returns True when the window was kept. ValueError for a window sampled otherwise than those before."""
+        if self._held_at_hz == ():
+            self._held_at_hz = window.held_at_hz
+        require(window.held_at_hz == self._held_at_hz, f"a window held at {window.held_at_hz!r} Hz among windows "
+                f"held at {self._held_at_hz!r} Hz: one run's windows are sampled alike")
         if not np.all(np.isfinite(window.phasors)) or (
                 self.max_spread_rpm is not None and window.speed_spread_rpm > self.max_spread_rpm):
             self.dropped += 1
@@ -145,7 +152,8 @@ class SpeedBins:
 
     def points(self, min_windows=1):
         """Operating points of the bins holding at least ``min_windows`` windows, by speed."""
-        return [OperatingPoint(speed / count, phasors / count, count, 0)
+        held = None if self._held_at_hz == () else self._held_at_hz
+        return [OperatingPoint(speed / count, phasors / count, count, 0, held)
                 for _, (speed, phasors, count) in sorted(self._sums.items()) if count >= min_windows]
 
 

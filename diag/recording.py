@@ -217,8 +217,10 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
     time_s, speed, angle, mark = (ticks[:, columns.index(name)] for name in
                                   ("time_s", "speed_rpm", "angle_rad", "zero_mark"))
-    return windows(time_s, speed, angle, mark, signals, revolutions,
-                   compensation(config, sensors, rotor, taps, voltages))
+    held = held_at_hz(config)
+    return [dataclasses.replace(w, held_at_hz=held) for w in windows(time_s, speed, angle, mark, signals, revolutions,
+                                                                    compensation(config, sensors, rotor, taps,
+                                                                                 voltages))]
 
 
 PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")
@@ -251,20 +253,13 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps,
                            voltages=voltages)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)
-    return sampled_points(points, config), dropped, config
+    return points, dropped, config
 
 
 def held_at_hz(config):
     """The loop rate of ``config`` where its DAQ holds and samples at the end of each hold ([driver] sampling
     "held"), None where its samples are taken as ideal ("ideal")."""
     return float(config.loop.rate_hz) if config.driver.sampling == "held" else None
-
-
-def sampled_points(points, config):
-    """``points`` (diag.phasors.OperatingPoint) marked with how the run of ``config`` sampled them
-    (:func:`held_at_hz`), which the closed-loop correction models."""
-    rate = held_at_hz(config)
-    return [dataclasses.replace(p, held_at_hz=rate) for p in points]
 
 
 REFERENCE_FORMAT = "rotorsense-reference-1"
@@ -346,8 +341,8 @@ def load_reference(path, config, sampling=None):
             if theirs_voltages == "measured" == s.voltages and "sampling" not in document:
                 raise DiagnosisInputError(
                     f"{path}: saved before the measured voltages were compensated for the DAQ's sampling "
-                    "([driver] sampling, 2026-12-21): its voltage phasors read half a sample, less the "
-                    "amplifier's lag, late: unusable for the closed-loop correction; give the reference recording "
+                    "([driver] sampling, 2026-12-21): its voltage phasors read about half a sample late, less the "
+                    "amplifier's lag: unusable for the closed-loop correction; give the reference recording "
                     "itself, or save it again (rt-loop --save-reference)")
             if theirs_voltages != s.voltages:
                 raise DiagnosisInputError(
@@ -357,12 +352,16 @@ def load_reference(path, config, sampling=None):
         for key, mine in (("window_revolutions", s.window_revolutions), ("bin_rpm", s.bin_rpm)):
             if document.get(key) != mine:
                 raise DiagnosisInputError(f"{path}: taken with {key} = {document.get(key)!r}, this diagnosis uses {mine!r}")
-        sampling = document.get("sampling", "ideal")  # saved before the DAQ's sampling was stated: ideal
         rate = document.get("rate_hz")
-        if sampling not in DAQ_SAMPLINGS or (sampling == "held" and not (isinstance(rate, (int, float))
-                                                                         and math.isfinite(rate) and rate > 0)):
-            raise DiagnosisInputError(f"{path}: sampling must be one of {', '.join(DAQ_SAMPLINGS)} (held with a "
-                                      f"rate_hz > 0), got sampling {sampling!r}, rate_hz {rate!r}")
+        rate_ok = isinstance(rate, (int, float)) and not isinstance(rate, bool) and math.isfinite(rate) and rate > 0
+        if "sampling" in document:
+            sampling = document["sampling"]
+            if sampling not in DAQ_SAMPLINGS or (sampling == "held" and not rate_ok):
+                raise DiagnosisInputError(f"{path}: sampling must be one of {', '.join(DAQ_SAMPLINGS)} (held with a "
+                                          f"rate_hz > 0), got sampling {sampling!r}, rate_hz {rate!r}")
+        else:  # saved before it was stated, by the sim or the fake DAQ, which hold (its measured voltage phasors
+            # were not compensated for it: refused for closed loop above); without its rate, as ideal
+            sampling = "held" if rate_ok else "ideal"
         try:
             points = [OperatingPoint(float(p["speed_rpm"]), np.array([complex(re, im) for re, im in p["phasors"]]),
                                      int(p["windows"]), held_at_hz=float(rate) if sampling == "held" else None)

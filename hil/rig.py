@@ -301,8 +301,9 @@ def measured_voltage_path(freq_hz, rate_hz, amplifier_hz):
     tau = 1 / (2 pi amplifier_hz), solved over one sample T from a held command c gives u[k+1] = a u[k] + (1 - a) c[k]
     with a = exp(-T / tau), so the samples are c through (1 - a) z^-1 / (1 - a z^-1), while the voltage whose
     fundamental moves the structure is c through the command path of one sample's delay (:func:`command_path`).
-    Their ratio: half a sample late, less the amplifier's lag (1.36 deg at 10000 rpm, 10 kHz, a 5 kHz amplifier;
-    4.1 deg at 5 kHz)."""
+    Their ratio: about half a sample late less the amplifier's lag, with the lag's sampled form besides
+    (1.36 deg at 10000 rpm, 10 kHz, a 5 kHz amplifier, of which half a sample less the lag is 1.09; 4.1 deg at
+    5 kHz)."""
     freq_hz = np.asarray(freq_hz, dtype=float)
     amplifier_hz = np.asarray(amplifier_hz, dtype=float)
     a = np.exp(-2.0 * np.pi * amplifier_hz / rate_hz)
@@ -312,7 +313,7 @@ def measured_voltage_path(freq_hz, rate_hz, amplifier_hz):
     return sampled / (transport * lag)
 
 
-HOLD_IMAGES = 20  # images each side of a frequency in hold_images: the IMS stack's sum settles within 0.01 deg at 2 kHz
+HOLD_IMAGES = 20  # images each side of a frequency in hold_images: the IMS stack's sum within 0.014 deg at 2 kHz
 
 
 def hold_images(freq_hz, rate_hz, amplifier_hz, images=HOLD_IMAGES):

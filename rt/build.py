@@ -21,8 +21,8 @@ from drivers import DriverError, driver_class
 from drivers.canbus import formats
 from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
-from hil.config import (FIT_AMPLITUDES_V, PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError, fxlms_mu,
-                        link_watchdogs, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
+from hil.config import (DAQ_SAMPLINGS, FIT_AMPLITUDES_V, PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError,
+                        fxlms_mu, link_watchdogs, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
 from hil.layout import RigLayout
 from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
@@ -245,6 +245,8 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         # a replay bridges the gaps the recorded run bridged: its stale-input watchdog is the run's (a serial
         # run's 11 lets two lost blocks through; the replay's one-sample blocks alone would give 10)
         config = config.replace("safety", watchdog_ticks=recorded_watchdog_ticks(config.driver.recording))
+    if config.driver.name == "replay":  # its frames are the recorded DAQ's: sampled as that run's were
+        config = config.replace("driver", sampling=recorded_sampling(config.driver.recording))
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
@@ -399,6 +401,18 @@ def recorded_watchdog_ticks(path):
         return 0
     ticks = stored.get("safety", {}).get("watchdog_ticks", 0)
     return int(ticks) if isinstance(ticks, int) and ticks > 0 else 0
+
+
+def recorded_sampling(path):
+    """How a recording's DAQ sampled (its stored config's ``[driver].sampling``, hil.config.DAQ_SAMPLINGS);
+    "held" where it is not stated (every run before it was came from the sim or the fake DAQ, which hold) or
+    the recording cannot be read (the replay driver then names what is wrong)."""
+    try:
+        stored = open_recording(path).config or {}
+    except ValueError:
+        return "held"
+    sampling = stored.get("driver", {}).get("sampling", "held")
+    return sampling if sampling in DAQ_SAMPLINGS else "held"
 
 
 def link_block_samples(config, rotor):

@@ -29,13 +29,14 @@ about two minutes.
 """
 
 import argparse
+import math
 import sys
 import tempfile
 from pathlib import Path
 
 from diag.api import diagnose
 from diag.phasors import operating_points
-from diag.recording import phasor_windows, sampled_points
+from diag.recording import phasor_windows
 from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, FIT_AMPLITUDES_V, DAQ_SAMPLINGS, RigConfig, overlay
 from rt.links import can_setup, fake_daq_for, run_against, serial_config
 from rt.session import run
@@ -88,9 +89,8 @@ def link_points(link, ring, gmm, deg, seed, amplitudes, voltages):
         raise RuntimeError(f"the {link} run of ring {ring}, seed {seed} did not run clean: faults {summary['faults']}, "
                            f"{summary['link']['samples_lost']} samples lost")
     columns = list(setup.ring.columns)
-    points = {source: sampled_points(operating_points(phasor_windows(rows, columns, setup.config, "virtual", 16,
-                                                                     setup.rotor, voltages=source),
-                                                      bin_rpm=100.0, max_spread_rpm=10.0)[0], setup.config)
+    points = {source: operating_points(phasor_windows(rows, columns, setup.config, "virtual", 16, setup.rotor,
+                                                      voltages=source), bin_rpm=100.0, max_spread_rpm=10.0)[0]
               for source in voltages}
     return setup.rotor, points
 
@@ -202,8 +202,8 @@ def fit_amplitudes(text):
         values = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: give closed-loop or voltages separated by commas") from None
-    if not all(v > 0 for v in values) or any(b <= a for a, b in zip(values, values[1:])):
-        raise argparse.ArgumentTypeError(f"{text!r}: the voltages must be > 0 and strictly increasing")
+    if not all(math.isfinite(v) and v > 0 for v in values) or any(b <= a for a, b in zip(values, values[1:])):
+        raise argparse.ArgumentTypeError(f"{text!r}: the voltages must be finite, > 0 and strictly increasing")
     return values
 
 

@@ -144,7 +144,7 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
         assert abs(corrected["phase_deg"] - 120.0) <= 10.0
     assert abs(results[False]["magnitude_gmm"] - 74.0) > 0.2 * 74.0  # without eq. 5.36 the controller hides it
     # with the true elongations both voltage sources give the unbalance within the issue's 2 % / 1.5 deg, located
-    # (tools/closed_loop_budget.py: worst over its grid 0.17 % / 0.26 deg with the commands, 0.16 % / 0.22 deg
+    # (tools/closed_loop_budget.py: worst over its grid 0.17 % / 0.13 deg with the commands, 0.16 % / 0.09 deg
     # measured); the commands through the path inverted (the build before) put estimates up to 9 deg off
     for voltages in ("command", "measured"):
         owned = diagnose(paths["case"], paths["reference"], method="ls", sensors="true", closed_loop=True,
@@ -157,7 +157,7 @@ def test_closed_loop_self_sensed_diagnosis_within_the_issues_bounds_with_the_tab
         tmp_path, capsys):
     """FxLMS holds the driven stacks at a few volts: with rows down to 0.5 V the self-sensed displacement gives the
     unbalance within 2 % / 1.5 deg, located, off-line and live (tools/closed_loop_budget.py --fit-amplitudes
-    closed-loop: worst over its grid 0.14 % / 0.37 deg; the default table's 4.35 % / 1.75 deg)."""
+    closed-loop: worst over its grid 0.14 % / 0.30 deg; the default table's 4.35 % / 1.88 deg)."""
     paths = {name: tmp_path / f"{name}.h5" for name in ("case", "reference")}
     runs = {}
     for name, unbalance, seed, reference in (("reference", ring(2, 0), 42, None),
@@ -174,9 +174,11 @@ def test_closed_loop_self_sensed_diagnosis_within_the_issues_bounds_with_the_tab
     for result in (held, runs["case"].summary["diagnosis"]):
         assert result["location"] == "ring2" and result["located"] and result["closed_loop"]
         assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5
+    # the DAQ's hold modelled, the measured voltages and the commands agree (the grid: within 0.1 deg)
+    command = diagnose(paths["case"], paths["reference"], method="ls", closed_loop=True, voltages="command")
+    assert abs(command["phase_deg"] - held["phase_deg"]) < 0.1 and held["sampling"] == "held"
     # --sampling ideal reads both recordings as the diagnosis before the hold was modelled: the measured voltages'
     # hold lag and the stacks' images left in (1.36 deg of voltage phase at 10000 rpm here)
-    assert held["sampling"] == "held"
     assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
                       "--closed-loop", "--sampling", "ideal"]) == 0
     ideal = json.loads(capsys.readouterr().out)

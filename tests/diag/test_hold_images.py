@@ -28,7 +28,8 @@ def plant_per_volt(rotor, outer_hz, inner_hz, channels):
     """Phasors per volt of 2H's voltage fundamental (as hil.rig.command_path models it) of ``channels`` sampled at
     the end of each hold of a ``outer_hz`` command at the 1X, from the plant stepped at ``inner_hz`` (the hold
     repeated), spinning at 10000 rpm without unbalance, noise off."""
-    plant = Plant(PlantConfig(rotor, speed=SpeedProfile.constant(60.0 * FREQ_HZ), noise=SensorNoise.none(), rate_hz=inner_hz,
+    plant = Plant(PlantConfig(rotor, speed=SpeedProfile.constant(60.0 * FREQ_HZ), noise=SensorNoise.none(),
+                              rate_hz=inner_hz,
                               max_mode_hz=default_max_mode_hz(inner_hz), unbalances=(), residual_unbalances=()))
     repeat = int(inner_hz / outer_hz)
     n = int(1.2 * outer_hz)
@@ -56,4 +57,5 @@ def test_a_stacks_own_elongation_sampled_at_the_end_of_each_2_khz_hold_reads_as_
     assert abs(np.angle(plant[0] / plain[0], deg=True)) > 8.0  # what the images take out on 2H
     # within 0.1 deg (1 % of the 9 deg): the plant keeps its modes to 2.5 kHz, the model all of them
     np.testing.assert_allclose(np.angle(plant / held, deg=True), 0.0, atol=0.1)
-    np.testing.assert_allclose(np.abs(plant / held), 1.0, atol=0.015)
+    # magnitude within 2e-3: the images move 3H's by 3.4 % and the probe's by 1.9 %, 2H's by 0.09 %
+    np.testing.assert_allclose(np.abs(plant / held), 1.0, atol=2e-3)

@@ -60,3 +60,34 @@ def test_pairing_by_speed_bin():
     a = [OperatingPoint(s, np.zeros(8), 1) for s in (7990.0, 9040.0, 10000.0)]
     b = [OperatingPoint(s, np.zeros(8), 1) for s in (8020.0, 10049.0, 11000.0)]
     assert [(p.speed_rpm, r.speed_rpm) for p, r in pair_points(a, b)] == [(7990.0, 8020.0), (10000.0, 10049.0)]
+
+
+@pytest.mark.parametrize("case_hz, reference_hz", [(10_000.0, 10_000.0), (10_000.0, None), (None, 2_000.0),
+                                                   (2_000.0, 5_000.0)])
+def test_closed_loop_takes_out_each_runs_voltage_response_with_its_own_hold(rotor, case_hz, reference_hz):
+    """Case and reference each carry the response to their own voltages as their own DAQ sampled it (the hold's
+    images, diag.estimation.actuator_influence): eq. 5.36 recovers the unbalance exactly whichever their rates."""
+    from diag.estimation import actuator_influence
+
+    speeds = [8000.0, 10000.0]
+    sensors = stack_sensors(rotor)
+    rng = np.random.default_rng(7)
+    voltages = {name: rng.normal(size=(2, 4)) + 1j * rng.normal(size=(2, 4)) for name in ("case", "reference")}
+    made = {}
+    for name, held, unbalance in (("case", case_hz, points(rotor, 74.0, 120.0, speeds)),
+                                  ("reference", reference_hz, points(rotor, 0.0, 0.0, speeds))):
+        h = actuator_influence(rotor, speeds, sensors, held_at_hz=held).reshape(2, 4, 4)
+        made[name] = [OperatingPoint(p.speed_rpm, np.concatenate([p.phasors[:4] + h[k] @ voltages[name][k],
+                                                                   voltages[name][k]]), 5, held_at_hz=held)
+                      for k, p in enumerate(unbalance)]
+    result = diagnose_points(rotor, made["case"], made["reference"], method="ls", closed_loop=True)
+    assert result["location"] == "ring3"
+    assert result["magnitude_gmm"] == pytest.approx(74.0, rel=1e-6) and result["phase_deg"] == pytest.approx(120.0,
+                                                                                                       abs=1e-5)
+
+
+def test_a_runs_points_sampled_differently_are_refused(rotor):
+    case = points(rotor, 74.0, 120.0, [8000.0, 10000.0])
+    case = [OperatingPoint(p.speed_rpm, p.phasors, 5, held_at_hz=h) for p, h in zip(case, (10_000.0, None))]
+    with pytest.raises(DiagnosisInputError, match=r"the case's operating points were sampled differently"):
+        diagnose_points(rotor, case, points(rotor, 0.0, 0.0, [8000.0, 10000.0]), method="ls", closed_loop=True)

@@ -150,7 +150,7 @@ def held_amplified_sine(rate_hz, freq_hz, amplifier_hz, periods=60, substeps=400
 
 
 @pytest.mark.parametrize("rate_hz", [10_000.0, 5_000.0])
-def test_a_samplingd_at_the_end_of_each_hold_is_compensated_to_the_voltage_that_drove_the_stack(rate_hz):
+def test_a_voltage_sampled_at_the_end_of_each_hold_is_compensated_to_the_voltage_that_drove_the_stack(rate_hz):
     """The default [driver] sampling: the measured phasor divided by hil.rig.measured_voltage_path is the
     driving voltage's, against a brute-force hold and amplifier (1.36 deg of lag at 10000 rpm, 10 kHz)."""
     config = RigConfig().replace("loop", rate_hz=rate_hz)

@@ -210,10 +210,21 @@ def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_se
     # one saved before the measured voltages were compensated for the DAQ's sampling: open loop reads it, closed
     # loop refuses it with the way out
     document = json.loads(path.read_text())
-    assert document["sampling"] == "held"
+    assert document["sampling"] == "held" and document["rate_hz"] == 10_000.0
+    assert {p.held_at_hz for p in load_reference(path, saved)[0]} == {10_000.0}  # its hold, for the images
     unsampled = path.with_name("unsampled.json")
     unsampled.write_text(json.dumps({k: v for k, v in document.items() if k != "sampling"}))
-    assert len(load_reference(unsampled, saved)[0]) == 2
+    # saved before the sampling was stated, by the sim or the fake DAQ, which hold
+    assert {p.held_at_hz for p in load_reference(unsampled, saved)[0]} == {10_000.0}
+    ideal = path.with_name("ideal.json")
+    ideal.write_text(json.dumps(dict(document, sampling="ideal")))
+    assert {p.held_at_hz for p in load_reference(ideal, saved)[0]} == {None}
+    for bad in ({"sampling": "bogus"}, {"rate_hz": True}, {"rate_hz": 0.0}, {"rate_hz": None}):
+        broken = path.with_name("broken.json")
+        broken.write_text(json.dumps(dict(document, **bad)))
+        with pytest.raises(DiagnosisInputError, match=r"broken.json: sampling must be one of held, ideal \(held with a "
+                                                      r"rate_hz > 0\)"):
+            load_reference(broken, saved)
     with pytest.raises(DiagnosisInputError, match=r"saved before the measured voltages were compensated for the "
                                                   r"DAQ's sampling .*give the reference recording itself"):
         load_reference(unsampled, closed)

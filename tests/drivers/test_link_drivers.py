@@ -249,7 +249,7 @@ def test_closed_loop_diagnosis_over_virtual_can_finds_the_unbalance_fxlms_cancel
     either voltage source within the issue's 2 % and 1.5 deg, located."""
     from diag.api import diagnose
     from diag.phasors import operating_points
-    from diag.recording import phasor_windows, sampled_points
+    from diag.recording import phasor_windows
 
     points = {"measured": {}, "command": {}}
     for name, gmm, seed in (("reference", 0.0, 22), ("case", 74.0, 21)):
@@ -262,7 +262,7 @@ def test_closed_loop_diagnosis_over_virtual_can_finds_the_unbalance_fxlms_cancel
         for source, found in points.items():
             windows = phasor_windows(rows, list(setup.ring.columns), setup.config, "virtual", 16, setup.rotor,
                                      voltages=source)
-            found[name] = sampled_points(operating_points(windows, bin_rpm=100.0, max_spread_rpm=10.0)[0], setup.config)
+            found[name] = operating_points(windows, bin_rpm=100.0, max_spread_rpm=10.0)[0]
     for found in points.values():
         result = diagnose(found["case"], found["reference"], model=setup.rotor, method="ls", closed_loop=True)
         assert result["location"] == "ring3" and result["located"]

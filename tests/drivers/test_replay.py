@@ -79,3 +79,16 @@ def test_original_pace_is_never_faster_than_the_recording(tmp_path):
     assert main(["--driver", "replay", "--recording", str(tmp_path / "sim.h5"), "--quiet",
                  "--summary-json", str(tmp_path / "s.json")]) == 0
     assert time.monotonic() - began >= 0.3  # 0.3 s of samples at their rate; only slower is possible
+
+
+@pytest.mark.parametrize("sampling", ["held", "ideal"])
+def test_a_replay_is_sampled_as_the_recorded_run_was(tmp_path, sampling):
+    """Its frames are the recorded DAQ's: the replay's config, and so its recording and its diagnosis, take the
+    recorded run's [driver] sampling, not the default."""
+    from rt.build import build
+
+    path = tmp_path / "sim.h5"
+    assert run(overlay(RigConfig().replace("driver", sampling=sampling), pace="fast", duration_s=0.1),
+               record=path).exit_status == 0
+    setup = build(RigConfig().replace("driver", name="replay", recording=str(path)))
+    assert setup.config.driver.sampling == sampling
