@@ -20,8 +20,8 @@ H_act(Omega) U_act (the model's response to the measured voltage phasors)
 leaves the response to the unbalance alone.
 """
 
+import numbers
 from collections import OrderedDict
-from functools import lru_cache
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,15 +98,15 @@ def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=No
     sums the hold's images aliased onto the 1X (hil.rig.hold_images), per volt of the voltage's fundamental
     as hil.rig.command_path models it; a stack's own elongation follows the held voltage within a sample and
     reads 9 deg behind its FRF at 2 kHz, 0.14 deg at 10 kHz on the IMS rig. None: the FRF itself. The images
-    other than the 1X's own are solved once per whole rpm and kept (:func:`_hold_images_response`): 40 solves
-    a speed, which a live diagnosis would otherwise repeat at every update."""
+    other than the 1X's own are solved once per whole rpm and kept on the model (:func:`_hold_images_response`):
+    40 solves a speed, which a live diagnosis would otherwise repeat at every update."""
     actuators = rotor.actuator_names if actuators is None else actuators
     rows = np.array([rotor.output_row(name) for name in sensors])
     inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
     amplifiers_hz = tuple(rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators)
     if held_at_hz is not None:
         fastest_hz = max(speeds_rpm) / 60.0
-        require(isinstance(held_at_hz, (int, float)) and not isinstance(held_at_hz, bool)
+        require(isinstance(held_at_hz, numbers.Real) and not isinstance(held_at_hz, (bool, np.bool_))
                 and np.isfinite(held_at_hz) and held_at_hz > 2.0 * fastest_hz,
                 f"held_at_hz must be a loop rate above twice the fastest 1X ({2.0 * fastest_hz:g} Hz), got "
                 f"{held_at_hz!r}")
@@ -123,10 +123,18 @@ def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=No
     return np.vstack(blocks)
 
 
-@lru_cache(maxsize=256)
+HOLD_IMAGES_KEPT = 256  # image blocks a model keeps (speeds x sensor sets x rates); the oldest go first
+
+
 def _hold_images_response(rotor, sensors, actuators, speed_rpm, held_at_hz, amplifiers_hz):
     """(sensors, actuators): the hold images' part of :func:`actuator_influence` at ``speed_rpm`` (a whole rpm: the
-    images are kHz away, so a speed within 0.5 rpm moves them by 1e-5 of themselves), the 1X's own left out."""
+    images are kHz away, so a speed within 0.5 rpm moves them by 1e-5 of themselves), the 1X's own left out;
+    kept on ``rotor`` (a memo that dies with it, HOLD_IMAGES_KEPT at most)."""
+    kept = rotor.__dict__.setdefault("_hold_images_kept", OrderedDict())
+    key = (sensors, actuators, speed_rpm, held_at_hz, amplifiers_hz)
+    if key in kept:
+        kept.move_to_end(key)
+        return kept[key]
     rows = np.array([rotor.output_row(name) for name in sensors])
     inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
     freqs, weights = hold_images(speed_rpm / 60.0, held_at_hz, amplifiers_hz)
@@ -137,6 +145,9 @@ def _hold_images_response(rotor, sensors, actuators, speed_rpm, held_at_hz, ampl
         response = rows @ rotor.solve_dynamic(speed_rpm, abs(f), inputs)
         block += (response if f >= 0 else np.conj(response)) * weight[None, :]
     block.setflags(write=False)
+    kept[key] = block
+    while len(kept) > HOLD_IMAGES_KEPT:
+        kept.popitem(last=False)
     return block
 
 

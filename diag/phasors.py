@@ -41,6 +41,10 @@ class PhasorWindow:
     quality: np.ndarray
     held_at_hz: float | None = None
 
+    def __post_init__(self):
+        if self.held_at_hz is not None:  # one type, so a run's windows compare alike (SpeedBins)
+            object.__setattr__(self, "held_at_hz", float(self.held_at_hz))
+
 
 def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, compensation=None):
     """Split a recording into windows of ``revolutions`` whole revolutions and take each 1X phasor.
@@ -115,6 +119,13 @@ class OperatingPoint:
     dropped: int = 0
     held_at_hz: float | None = None
 
+    def __post_init__(self):
+        if self.held_at_hz is not None:
+            object.__setattr__(self, "held_at_hz", float(self.held_at_hz))
+
+
+_NO_WINDOW = object()
+
 
 class SpeedBins:
     """Running averages of phasor windows per speed bin; the live form of :func:`operating_points`.
@@ -132,11 +143,11 @@ class SpeedBins:
         self.max_spread_rpm = max_spread_rpm
         self.dropped = 0
         self._sums = {}  # bin -> [speed sum, phasor sum, count]
-        self._held_at_hz = ()  # () until a window came: then the one held_at_hz of every window
+        self._held_at_hz = _NO_WINDOW  # until a window came: then the one held_at_hz of every window
 
     def add(self, window):
         """Returns True when the window was kept. ValueError for a window sampled otherwise than those before."""
-        if self._held_at_hz == ():
+        if self._held_at_hz is _NO_WINDOW:
             self._held_at_hz = window.held_at_hz
         require(window.held_at_hz == self._held_at_hz, f"a window held at {window.held_at_hz!r} Hz among windows "
                 f"held at {self._held_at_hz!r} Hz: one run's windows are sampled alike")
@@ -152,7 +163,7 @@ class SpeedBins:
 
     def points(self, min_windows=1):
         """Operating points of the bins holding at least ``min_windows`` windows, by speed."""
-        held = None if self._held_at_hz == () else self._held_at_hz
+        held = None if self._held_at_hz is _NO_WINDOW else self._held_at_hz
         return [OperatingPoint(speed / count, phasors / count, count, 0, held)
                 for _, (speed, phasors, count) in sorted(self._sums.items()) if count >= min_windows]
 

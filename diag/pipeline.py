@@ -34,12 +34,18 @@ def _finite(value):
 
 
 def _sampled_at(points, which):
-    """The one held_at_hz of a run's points (diag.phasors.OperatingPoint); DiagnosisInputError if they differ."""
+    """The one held_at_hz of a run's points (diag.phasors.OperatingPoint); DiagnosisInputError if they differ or
+    the rate cannot have sampled their 1X (at most twice it)."""
     rates = {p.held_at_hz for p in points}
     if len(rates) > 1:
         raise DiagnosisInputError(f"the {which}'s operating points were sampled differently: held_at_hz "
                                   f"{sorted(rates, key=str)}")
-    return rates.pop()
+    rate = rates.pop()
+    fastest_hz = max(p.speed_rpm for p in points) / 60.0
+    if rate is not None and not (np.isfinite(rate) and rate > 2.0 * fastest_hz):
+        raise DiagnosisInputError(f"the {which} was sampled at {rate:g} Hz (held_at_hz), which cannot carry its "
+                                  f"1X at {fastest_hz:g} Hz (twice it at least)")
+    return rate
 
 
 def _without_voltage_response(rotor, pairs, speeds, outputs, y, n):

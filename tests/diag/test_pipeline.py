@@ -91,3 +91,22 @@ def test_a_runs_points_sampled_differently_are_refused(rotor):
     case = [OperatingPoint(p.speed_rpm, p.phasors, 5, held_at_hz=h) for p, h in zip(case, (10_000.0, None))]
     with pytest.raises(DiagnosisInputError, match=r"the case's operating points were sampled differently"):
         diagnose_points(rotor, case, points(rotor, 0.0, 0.0, [8000.0, 10000.0]), method="ls", closed_loop=True)
+
+
+def test_a_rate_that_cannot_carry_the_1x_is_refused_by_name(rotor):
+    """A saved reference may state any rate_hz: one at or below twice its 1X is refused as input, not as a crash
+    of the live diagnosis thread (which stops on anything but DiagnosisInputError)."""
+    speeds = [8000.0, 10000.0]
+    case = [OperatingPoint(p.speed_rpm, p.phasors, 5, held_at_hz=300.0) for p in points(rotor, 74.0, 120.0, speeds)]
+    with pytest.raises(DiagnosisInputError, match=r"the case was sampled at 300 Hz \(held_at_hz\), which cannot carry "
+                                                  r"its 1X at 166.667 Hz"):
+        diagnose_points(rotor, case, points(rotor, 0.0, 0.0, speeds), method="ls", closed_loop=True)
+
+
+def test_a_numpy_rate_on_the_windows_is_one_rate():
+    from diag.phasors import PhasorWindow, SpeedBins
+
+    bins = SpeedBins(100.0)
+    for rate in (np.float64(1e4), 1e4, np.int64(10_000)):
+        assert bins.add(PhasorWindow(8000.0, 1.0, 16, np.ones(2, dtype=complex), np.ones(2), held_at_hz=rate))
+    assert [p.held_at_hz for p in bins.points()] == [1e4]
