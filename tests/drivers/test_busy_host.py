@@ -40,6 +40,16 @@ pytestmark = [
 ]
 
 
+@pytest.fixture(scope="module", autouse=True)
+def warm_cache(tmp_path_factory):
+    """rt-doctor --warm first, as docs/deployment.md has a rig PC do once per install: rt-loop compiling its link
+    loop on a cold cache holds the GIL for tens of seconds while its receive thread should drain the line, so a
+    real-time DAQ's line fills and tears a block (a clean-clone CI saw 640 samples lost that way at the join)."""
+    # its exit status is the host checks' (a FAIL line on a host without some setting), not the compile's
+    subprocess.run([sys.executable, "-m", "rt.doctor.cli", "--warm"], cwd=tmp_path_factory.mktemp("warm"),
+                   capture_output=True, text=True, timeout=900, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
 @pytest.fixture
 def busy_process():
     """One CPU-bound process of ordinary priority, unpinned, for the whole test."""
