@@ -62,14 +62,17 @@ def diagnosis_model(config, spec=None):
 
 
 def diagnose(case, reference, model=None, method="wls", candidates="planes", sensors="virtual", revolutions=16,
-             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="measured", sampling=None):
+             max_spread_rpm=10.0, closed_loop=False, two_unbalances=False, voltages="measured", sampling=None,
+             stack_force=None):
     """The diagnosis result dict (see :func:`diag.pipeline.diagnose_points`) of ``case`` against
     ``reference``: two recordings (paths; the reference may be a saved reference, JSON), or two lists of
     operating points. ``model``: None, the spec the case recording kept; a spec name or path, or a
     SpecDocument (:func:`given_model`), another one with the recording's channels; with operating points it is
     required, and may be a RotorModel too. ``sampling``: how the DAQ of both recordings held and sampled
     (hil.config.DAQ_SAMPLINGS) instead of the [driver] sampling each stored (None: theirs; a saved JSON
-    reference keeps its own; operating points carry theirs, ``held_at_hz``). The result holds
+    reference keeps its own; operating points carry theirs, ``held_at_hz``). ``stack_force``: what drives the
+    stacks' force for the closed-loop correction (diag.pipeline.STACK_FORCES; None: the case recording's
+    ``[sim].stack_force``, what its plant ran; "voltage" for operating points). The result holds
     the model it estimated with (``model``: ``spec``, ``sha256``, ``from``) and the case's ``sampling``.
     DiagnosisInputError names what cannot be diagnosed."""
     paths = [isinstance(x, (str, Path)) for x in (case, reference)]
@@ -77,7 +80,7 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
         if paths[1]:
             raise DiagnosisInputError("case and reference must both be recordings (paths) or both operating points")
         return _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors,
-                                voltages)
+                                voltages, stack_force or "voltage")
     if not (model is None or isinstance(model, (str, Path, spec_document.SpecDocument))):
         raise DiagnosisInputError(f"model must be None, a spec name or path, or a SpecDocument for recordings, got "
                                   f"{type(model).__name__}")
@@ -92,13 +95,15 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     reference, _ = load_reference(reference, settings, sampling=sampling)
     rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
-                             closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
+                             closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors,
+                             stack_force=stack_force or config.sim.stack_force)
     result.update(windows_dropped=dropped, sensors=sensors, voltages=voltages, model=used,
                   sampling=config.driver.sampling)
     return result
 
 
-def _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors, voltages):
+def _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors, voltages,
+                     stack_force):
     """:func:`diagnose` over operating points: the model given, nothing recorded to check it against."""
     if model is None:
         raise DiagnosisInputError("operating points carry no model: give model= (a spec, a SpecDocument or a "
@@ -125,6 +130,7 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
                                   f"(sensors {sensors!r}: {', '.join(measured)}; then a voltage per actuator of the "
                                   f"model {used['spec']!r}: {', '.join(rotor.actuator_names)})")
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
-                             closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors)
+                             closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors,
+                             stack_force=stack_force)
     result.update(windows_dropped=None, sensors=sensors, voltages=voltages, model=used)
     return result

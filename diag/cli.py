@@ -1,7 +1,8 @@
 """``rt-diag``: unbalance magnitude, phase and location from two rt-loop recordings.
 
     rt-diag CASE.h5 --reference REF.h5 [--method ls|wls] [--candidates planes|nodes]
-            [--sensors NAMES|KINDS] [--closed-loop [--voltages measured|command] [--sampling held|ideal]]
+            [--sensors NAMES|KINDS] [--closed-loop [--voltages measured|command] [--sampling held|ideal]
+            [--stack-force voltage|charge]]
             [--two-unbalances] [--model SPEC] [--json]
             [--plot residual.png]
 
@@ -22,6 +23,7 @@ import sys
 
 
 from diag.api import diagnose, given_model
+from diag.pipeline import STACK_FORCES
 from diag.recording import DiagnosisInputError
 from hil.config import DAQ_SAMPLINGS
 from diag.separation import location_words, separation_line
@@ -86,6 +88,12 @@ def main(argv=None):
                         "stored: held (each command held over a sample, every channel sampled at the end of the "
                         "hold, as the sim and the fake DAQ), ideal (every sample a continuous signal's); a saved "
                         "JSON reference keeps its own")
+    p.add_argument("--stack-force", choices=STACK_FORCES,
+                   help="what drives the stacks' force, for --closed-loop: voltage (the force linear in the "
+                        "voltage phasor) or charge (linear in the polarisation charge: each voltage phasor through "
+                        "its stroke's describing function at its amplitude, from the model's [stack_electrics]); "
+                        "default the case recording's [sim] stack_force, what its plant ran (state charge for a "
+                        "real rig's stacks)")
     p.add_argument("--two-unbalances", action="store_true",
                    help="also estimate two simultaneous unbalances at every separable pair of candidates")
     p.add_argument("--model", metavar="SPEC",
@@ -104,7 +112,7 @@ def main(argv=None):
               "filters, about 20 s; cached afterwards) ...", file=sys.stderr, flush=True)
         result = diagnose(args.case, args.reference, model, args.method, args.candidates, args.sensors,
                           args.revolutions, closed_loop=args.closed_loop, two_unbalances=args.two_unbalances,
-                          voltages=args.voltages, sampling=args.sampling)
+                          voltages=args.voltages, sampling=args.sampling, stack_force=args.stack_force)
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2

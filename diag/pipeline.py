@@ -18,6 +18,7 @@ from diag.phasors import detect, pair_points
 from diag.recording import DiagnosisInputError, diagnosis_channels
 from diag.sensor_set import weighing, weights as sensor_weights
 from diag.separation import FALSE_LOCATION_RATE, separation
+from hil.stack_stroke import stroke_gain
 
 MIN_SPEED_RPM = 60.0
 
@@ -48,29 +49,48 @@ def _sampled_at(points, which):
     return rate
 
 
-def _without_voltage_response(rotor, pairs, speeds, outputs, y, n):
+STACK_FORCES = ("voltage", "charge")  # what drives a stack's force, as hil.plant.STACK_FORCES
+
+
+def _driving(rotor, phasors, stack_force):
+    """A point's voltage phasors (actuators,) as the voltages whose linear force the stacks exert: themselves for
+    a force that follows the voltage; for one that follows the charge, each times its stroke's describing
+    function at its own amplitude (hil.stack_stroke.stroke_gain, the model spec's [stack_electrics])."""
+    if stack_force == "voltage":
+        return phasors
+    return np.array([stroke_gain(actuator.electrics, abs(v)) * v for actuator, v in zip(rotor.spec.actuators, phasors)])
+
+
+def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force="voltage"):
     """Eq. 5.36 on the case-minus-reference phasors y: less each run's response to its actuators' voltages (the
-    last phasors of each point, from the n-th), each with the hold images of its own sampling."""
+    last phasors of each point, from the n-th), each with the hold images of its own sampling, through the
+    stacks' stroke (``stack_force``, STACK_FORCES)."""
     held = {which: _sampled_at([pair[k] for pair in pairs], which) for k, which in enumerate(("case", "reference"))}
     if held["case"] == held["reference"]:  # one influence for both: the voltages' difference
-        voltages = np.array([p.phasors[n:] - r.phasors[n:] for p, r in pairs])
+        voltages = np.array([_driving(rotor, p.phasors[n:], stack_force) - _driving(rotor, r.phasors[n:], stack_force)
+                             for p, r in pairs])
         return closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs,
                                                                       held_at_hz=held["case"]))
     for k, (which, sign) in enumerate((("case", 1.0), ("reference", -1.0))):
-        voltages = np.array([sign * pair[k].phasors[n:] for pair in pairs])
+        voltages = np.array([sign * _driving(rotor, pair[k].phasors[n:], stack_force) for pair in pairs])
         y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs, held_at_hz=held[which]))
     return y
 
 
 def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
-                    two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None, sensors="virtual"):
+                    two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None, sensors="virtual",
+                    stack_force="voltage"):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
 
     Points hold the measured channels of the selection ``sensors`` (diag.sensor_set; default a displacement
     (m) per actuator), then a voltage (V) per actuator, see :mod:`diag.recording`. Channels of different
-    units or noise are weighed by their stated noise (diag.sensor_set.weights) before the estimate. Raises
+    units or noise are weighed by their stated noise (diag.sensor_set.weights) before the estimate.
+    ``stack_force`` (STACK_FORCES): what drives the stacks' force, for the closed-loop correction ("charge":
+    each voltage through its stroke's describing function, :mod:`hil.stack_stroke`). Raises
     :class:`DiagnosisInputError` with what is missing: fewer than two common speeds, a standstill point.
     """
+    if stack_force not in STACK_FORCES:
+        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)}, got {stack_force!r}")
     pairs = pair_points(case, reference, bin_rpm)
     if any(p.speed_rpm < MIN_SPEED_RPM for p, _ in pairs):
         raise DiagnosisInputError("a standstill operating point excites no unbalance response; record at speed")
@@ -89,7 +109,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
     y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in pairs])
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
-        y = _without_voltage_response(rotor, pairs, speeds, outputs, y, n)
+        y = _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force)
     event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # measured channels only
     scale = sensor_weights(channels)
     if scale is not None:  # every channel on one scale: its stated noise
@@ -119,6 +139,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "iterations": best.iterations,
         "converged": best.converged,
         "closed_loop": bool(closed_loop),
+        "stack_force": stack_force,
         "channels": [c.column for c in channels],
         "sensors_weighed": weighing(channels),
         "operating_points": [{"speed_rpm": p.speed_rpm, "windows": p.windows, "reference_windows": r.windows}

@@ -94,6 +94,7 @@ class SimSection:
     perturb_mass: float = 0.0
     max_mode_hz: float = 0.0  # the plant's modes kept; 0: min(2500 Hz, 0.4 x rate_hz) (hil.plant.default_max_mode_hz)
     truncated_modes: str = "auto"  # auto | static | coupled: the plant's reduction (hil.reduced)
+    stack_force: str = "voltage"  # voltage | charge: what drives the plant's stack force (hil.plant.STACK_FORCES)
 
     def __post_init__(self):
         if isinstance(self.unbalances, (list, tuple)):
@@ -127,6 +128,9 @@ class SimSection:
               f"{where}.max_mode_hz must be >= 0 Hz (0: from the loop rate), got {self.max_mode_hz!r}")
         _rule(self.truncated_modes in ("auto", "static", "coupled"),
               f"{where}.truncated_modes must be auto, static or coupled, got {self.truncated_modes!r}")
+        _rule(self.stack_force in ("voltage", "charge"),
+              f"{where}.stack_force must be voltage (the force linear in the stack's voltage) or charge (linear in its "
+              f"polarisation charge, with its hysteresis), got {self.stack_force!r}")
 
 
 FIT_AMPLITUDES_V = (10.0, 30.0, 60.0, 120.0, 200.0)  # the default fit amplitudes (V), the loop's since the start

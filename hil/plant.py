@@ -132,6 +132,11 @@ class Unbalance:
         finite_number(self.phase_deg, "phase_deg")
 
 
+# What drives a stack's force (PlantConfig.stack_force): "voltage", the force linear in the voltage (the stack's
+# hysteresis in its charge only); "charge", the force linear in the stack's polarisation charge, so that it carries
+# the play operators' hysteresis as a real stack's stroke does (the leakage's charge passes without straining it).
+STACK_FORCES = ("voltage", "charge")
+
 STABLE_MODE_FRACTION = 0.4  # highest mode kept, as a fraction of the step rate (RK4 limit: 2.8 / 2 pi = 0.45)
 
 
@@ -184,6 +189,7 @@ class PlantConfig:
     max_mode_hz: float = 2500.0
     residual_unbalances: tuple = ()
     truncated_modes: str = "auto"  # hil.reduced.TRUNCATED_MODES: auto | static | coupled
+    stack_force: str = "voltage"  # STACK_FORCES: what drives the stacks' force
 
     def __post_init__(self):
         require(isinstance(self.rotor, RotorModel), "rotor must be a RotorModel")
@@ -191,6 +197,8 @@ class PlantConfig:
                 "[[connections]] of kind actuator)")
         positive_number(self.rate_hz, "rate_hz")
         positive_number(self.max_mode_hz, "max_mode_hz")
+        require(self.stack_force in STACK_FORCES,
+                f"stack_force must be one of {', '.join(STACK_FORCES)}, got {self.stack_force!r}")
         require(self.truncated_modes in TRUNCATED_MODES,
                 f"truncated_modes must be one of {', '.join(TRUNCATED_MODES)}, got {self.truncated_modes!r}")
         # RK4 is stable for an undamped mode while omega h < 2.8: keep a margin below that.
@@ -231,9 +239,9 @@ def residual_unbalance(rotor, total_gmm, seed=0, nodes=None):
 
 # Per-actuator columns of PlantKernel.stacks (one declaration, one position per name).
 STACK_FIELDS = ("lag_tau_s", "lag_start", "lag_half", "lag_full", "offset_v", "capacitance_f", "leak_conductance_s",
-                "charge_gain_c_per_m")
-ST_TAU, ST_LAG_START, ST_LAG_HALF, ST_LAG_FULL, ST_OFFSET, ST_CAPACITANCE, ST_LEAK, ST_CHARGE_GAIN = \
-    range(len(STACK_FIELDS))
+                "charge_gain_c_per_m", "force_from_charge")
+ST_TAU, ST_LAG_START, ST_LAG_HALF, ST_LAG_FULL, ST_OFFSET, ST_CAPACITANCE, ST_LEAK, ST_CHARGE_GAIN, \
+    ST_FORCE_FROM_CHARGE = range(len(STACK_FIELDS))
 
 PlantKernel = namedtuple("PlantKernel", (
     "modal_stiffness modal_damping modal_gyroscopic modal_input modal_output residual residual_rate profile "
@@ -252,7 +260,8 @@ truncated modes' coupling (:class:`hil.reduced.ReducedModel`, ``coupled``)
 (actuators, len(STACK_FIELDS)), columns ``ST_*``: the amplifier's time
 constant and its decay at the step's start (1), over half and over a whole
 step, the offset (V), the linear capacitance (F), the leakage conductance
-(S) and the charge per metre of elongation (n d33 k_act, C/m); the play
+(S), the charge per metre of elongation (n d33 k_act, C/m) and 1 where the force follows the stack's
+polarisation charge (``stack_force = "charge"``), 0 where it follows the voltage; the play
 operators ``play_radii_v`` / ``play_weights_f`` (actuators, plays);
 ``noise_std`` (frame width,) per channel; scalars ``period_s``, the
 current's ``current_offset_a``, ``current_drift_a`` and
@@ -371,6 +380,7 @@ class Plant:
         stacks[:, ST_CAPACITANCE] = [a.electrics.capacitance_f for a in actuators]
         stacks[:, ST_LEAK] = [a.electrics.leak_conductance_s for a in actuators]
         stacks[:, ST_CHARGE_GAIN] = [b.n_d33_m_per_v * b.stack_stiffness_n_per_m for b in stacks_mechanics]
+        stacks[:, ST_FORCE_FROM_CHARGE] = 1.0 if config.stack_force == "charge" else 0.0
         _lag_factors(period_s, stacks)
         sigma = {"displacement": noise.displacement_m, "eddy_current": noise.displacement_m,
                  "strain": noise.strain_m, "force": noise.force_n}
@@ -496,6 +506,52 @@ def _inputs(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u):
         u[a] = command[a] + (voltage0[a] - command[a]) * stacks[a, lag] - stacks[a, ST_OFFSET]
     u[n] = omega * omega * cos_t + alpha * sin_t
     u[n + 1] = omega * omega * sin_t - alpha * cos_t
+
+
+@njit(cache=True, nogil=True)
+def _voltage_at(stacks, lag, command, voltage0, a):
+    """Stack ``a``'s voltage deviation from its offset (V) at the instant whose lag column is ``lag``, as
+    :func:`_inputs` forms it."""
+    return command[a] + (voltage0[a] - command[a]) * stacks[a, lag] - stacks[a, ST_OFFSET]
+
+
+@njit(cache=True, nogil=True)
+def _charge_driven(stacks, radii, weights, electric, a, x, direction):
+    """(u, gain): the voltage deviation u (V) whose linear force equals stack ``a``'s at deviation ``x`` (V) when its
+    force follows its polarisation charge, q = C x + sum_j w_j p_j (the play states ``electric[a, 3:]`` at the
+    step's start, each advanced to ``x``): u = q / C; and gain = du/dx, (C + the weights of the plays that
+    ``direction`` (the sign of the voltage's rate over the step) moves) / C.
+
+    The voltage over a step is monotone (the held command through the amplifier's first-order lag), so each
+    play's state at any instant of the step is its start state clamped to [x - r, x + r]: exact at every stage."""
+    capacitance = stacks[a, ST_CAPACITANCE]
+    charge = capacitance * x
+    slope = capacitance
+    for j in range(radii.shape[1]):
+        lower = x - radii[a, j]
+        upper = x + radii[a, j]
+        state = max(lower, min(upper, electric[a, 3 + j]))
+        charge += weights[a, j] * state
+        if (direction > 0.0 and state == lower) or (direction < 0.0 and state == upper):
+            slope += weights[a, j]
+    return charge / capacitance, slope / capacitance
+
+
+@njit(cache=True, nogil=True)
+def _inputs_from_charge(stacks, radii, weights, electric, held, voltage0, u_start, u_half, u_end, n_base):
+    """Replace the voltage deviations of every charge-driven stack in the stage inputs by :func:`_charge_driven`'s
+    u, and their rates (u' and Omega u', where the reduction couples: ``u_start.shape[0] > n_base``) by gain x
+    rate."""
+    for a in range(stacks.shape[0]):
+        if stacks[a, ST_FORCE_FROM_CHARGE] == 0.0:
+            continue
+        direction = held[a] - voltage0[a]
+        for stage in (u_start, u_half, u_end):
+            value, gain = _charge_driven(stacks, radii, weights, electric, a, stage[a], direction)
+            stage[a] = value
+            if stage.shape[0] > n_base:
+                stage[n_base + a] *= gain
+                stage[2 * n_base + a] *= gain
 
 
 @njit(cache=True, nogil=True)
@@ -713,6 +769,7 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
         _input_rates(stacks, ST_LAG_HALF, held, voltage0, omega_m, alpha, np.cos(theta_m), np.sin(theta_m), u_half,
                      n_base)
         _input_rates(stacks, ST_LAG_FULL, held, voltage0, omega1, alpha, cos1, sin1, u, n_base)
+    _inputs_from_charge(stacks, radii, weights, electric, held, voltage0, u_start, u_half, u, n_base)
 
     entry = _fused_entry(fused_speeds, omega0) if alpha == 0.0 else -1
     if entry >= 0:
@@ -737,6 +794,10 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     # input rates at t1, for the damped static correction
     for a in range(actuators):
         u_dot[a] = (held[a] - voltage0[a]) * stacks[a, ST_LAG_FULL] / stacks[a, ST_TAU]
+        if stacks[a, ST_FORCE_FROM_CHARGE] != 0.0:  # u is the charge's voltage: its rate the voltage's x its gain
+            u_dot[a] *= _charge_driven(stacks, radii, weights, electric, a, _voltage_at(stacks, ST_LAG_FULL, held,
+                                                                                        voltage0, a),
+                                       held[a] - voltage0[a])[1]
     u_dot[actuators] = 3.0 * omega1 * alpha * cos1 - omega1**3 * sin1
     u_dot[actuators + 1] = 3.0 * omega1 * alpha * sin1 + omega1**3 * cos1
 
@@ -769,7 +830,8 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     drift = current_drift_a * np.sin(current_drift_rad_s * t1 + clock[2])
     for a in range(actuators):
         offset = stacks[a, ST_OFFSET]
-        voltage = u[a] + offset
+        voltage = u[a] + offset if stacks[a, ST_FORCE_FROM_CHARGE] == 0.0 else \
+            _voltage_at(stacks, ST_LAG_FULL, held, voltage0, a) + offset
         previous = electric[a, 0]
         electric[a, 0] = voltage
         electric[a, 1] += period * stacks[a, ST_LEAK] * (0.5 * (voltage + previous) - offset)

@@ -264,6 +264,7 @@ def plant_config(config, rotor):
             perturb=Perturbation(sim.perturb_stiffness, sim.perturb_damping, sim.perturb_mass),
             seed=sim.seed, rate_hz=config.loop.rate_hz,
             max_mode_hz=sim.max_mode_hz or default_max_mode_hz(config.loop.rate_hz), truncated_modes=sim.truncated_modes,
+            stack_force=sim.stack_force,
         )
     except ValueError as error:
         raise ConfigError(f"[sim]: {error}") from None

@@ -18,9 +18,12 @@ defaults), two stationary speeds (8000 and 10000 rpm, 6 s each), one reference r
 amplitudes the self-sensing's ellipse table is fitted at ([selfsense].fit_amplitudes_v; "closed-loop" for rows
 down to 0.5 V, where FxLMS holds the driven stacks): the self-sensing's share, and its fix. --sampling
 ideal reads every sample as the diagnosis did before 2026-12-21, with no hold between the commands and the samples
-(the hold's share). Prints a markdown
-table of the worst magnitude and phase errors over the grid per column and how many cases were located at
-their ring; about a minute on a 2-core VM.
+(the hold's share). --stack-force charge runs the plant with each stack's force following its polarisation
+charge ([sim] stack_force; the play operators' hysteresis in the stroke, as a real stack's) instead of its
+voltage, and adds each column diagnosed as if the force followed the voltage (rt-diag --stack-force voltage;
+the others take the recording's, as rt-diag does). --controller off runs the same grid open loop (no controller, diagnosed without eq. 5.36; the
+columns are then the sensors alone). Prints a markdown table of the worst magnitude and phase errors over the
+grid per column and how many cases were located at their ring; about a minute on a 2-core VM.
 
 --link can (or serial) runs four of the grid's cases (one per ring) over the virtual CAN bus at 5 kHz (or a
 pseudo-terminal at 2 kHz) instead, the fake DAQ running the plant in lockstep, against a reference over the
@@ -32,6 +35,7 @@ import argparse
 import math
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from diag.api import diagnose
@@ -45,9 +49,40 @@ SPEEDS = (8000.0, 10000.0)
 UNBALANCES = ((57.0, -45.0), (74.0, 120.0), (103.0, 30.0))
 SEEDS = (31, 32)
 REFERENCE_SEED = 30
-COLUMNS = {"virtual, command": ("virtual", "command"), "true, command": ("true", "command"),
-           "virtual, measured": ("virtual", "measured"), "true, measured": ("true", "measured"),
-           "eddy, measured": ("eddy_current", "measured")}
+COLUMNS = {"virtual, command": ("virtual", "command", None), "true, command": ("true", "command", None),
+           "virtual, measured": ("virtual", "measured", None), "true, measured": ("true", "measured", None),
+           "eddy, measured": ("eddy_current", "measured", None)}  # None: the stack force the recording's plant ran
+OPEN_LOOP_COLUMNS = {"virtual": ("virtual", None, None), "true": ("true", None, None),
+                     "eddy": ("eddy_current", None, None)}
+STACK_FORCES = ("voltage", "charge")  # hil.plant.STACK_FORCES, [sim] stack_force
+CONTROLLERS = ("fxlms", "off")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """What every run of a budget shares: the sim's noise, the self-sensing table's fit amplitudes (V), the
+    recording's [driver] sampling (how the diagnosis takes its samples; the run does not use it), what drives
+    the plant's stack force, and the controller ("fxlms" or "off")."""
+
+    noise: bool = True
+    amplitudes: tuple = FIT_AMPLITUDES_V
+    sampling: str = "held"
+    stack_force: str = "voltage"
+    controller: str = "fxlms"
+
+    @property
+    def closed_loop(self):
+        return self.controller != "off"
+
+    @property
+    def columns(self):
+        """{label: (sensors, voltages, the stack force the diagnosis takes)}."""
+        if not self.closed_loop:
+            return OPEN_LOOP_COLUMNS
+        if self.stack_force == "voltage":
+            return COLUMNS
+        return {**COLUMNS, **{f"{label}, force taken as the voltage's": (sensors, voltages, "voltage")
+                              for label, (sensors, voltages, _) in COLUMNS.items()}}
 
 
 LINK_CASES = ((1, 57.0, -45.0, 31), (2, 74.0, 120.0, 32), (3, 103.0, 30.0, 31), (4, 57.0, -45.0, 32))
@@ -59,24 +94,24 @@ def cases():
     return [(ring, gmm, deg, seed) for ring in (1, 2, 3, 4) for gmm, deg in UNBALANCES for seed in SEEDS]
 
 
-def record(path, ring, gmm, deg, seed, noise, amplitudes=FIT_AMPLITUDES_V, sampling="held"):
-    """One closed-loop run over SPEEDS (FxLMS on) with ``gmm`` at ``deg`` on ring ``ring`` (gmm 0: the reference),
-    the self-sensing's table fitted at ``amplitudes`` (V); ``sampling``: the recording's [driver]
-    sampling, how the diagnosis takes its samples (the run does not use it)."""
-    config = overlay(RigConfig().replace("sim", noise=noise).replace("selfsense", fit_amplitudes_v=amplitudes)
-                     .replace("driver", sampling=sampling), pace="fast", steps_rpm=SPEEDS, dwell_s=DWELL_S,
-                     seed=seed, controller="fxlms",
+def record(path, ring, gmm, deg, seed, setting):
+    """One run over SPEEDS (the ``setting``'s controller) with ``gmm`` at ``deg`` on ring ``ring`` (gmm 0: the
+    reference)."""
+    config = overlay(RigConfig().replace("sim", noise=setting.noise, stack_force=setting.stack_force)
+                     .replace("selfsense", fit_amplitudes_v=setting.amplitudes)
+                     .replace("driver", sampling=setting.sampling), pace="fast", steps_rpm=SPEEDS, dwell_s=DWELL_S,
+                     seed=seed, controller=setting.controller,
                      unbalances=({"plane": f"ring{ring}", "gmm": gmm, "deg": deg},))
     assert run(config, record=path, overwrite=True).exit_status == 0  # the tool's own output folder
 
 
-def link_points(link, ring, gmm, deg, seed, amplitudes, voltages):
+def link_points(link, ring, gmm, deg, seed, amplitudes, voltages, stack_force="voltage"):
     """(model, {voltages: operating points}) of one closed-loop run over ``link`` ("can": the virtual CAN bus at
     5 kHz; "serial": a pseudo-terminal at 2 kHz), the fake DAQ running the plant in lockstep."""
     seconds = len(SPEEDS) * DWELL_S
     sections = dict(loop={"duration_s": seconds + 1.0, "ring_seconds": seconds + 2.0}, controller={"mode": "fxlms"},
                     selfsense={"fit_amplitudes_v": tuple(amplitudes)},
-                    sim={"steps_rpm": list(SPEEDS), "dwell_s": DWELL_S, "seed": seed,
+                    sim={"steps_rpm": list(SPEEDS), "dwell_s": DWELL_S, "seed": seed, "stack_force": stack_force,
                          "unbalances": [{"plane": f"ring{ring}", "gmm": gmm, "deg": deg}]})
     if link == "can":
         cfg = can_setup(**sections)
@@ -95,25 +130,26 @@ def link_points(link, ring, gmm, deg, seed, amplitudes, voltages):
     return setup.rotor, points
 
 
-def link_budget(link, amplitudes, progress=lambda line: None):
+def link_budget(link, amplitudes, progress=lambda line: None, stack_force="voltage"):
     """[(ring, gmm, deg, seed, {voltages: result}), ...] of LINK_CASES over ``link``."""
     sources = ("measured", "command")
     progress(f"reference over {link}")
-    _, reference = link_points(link, 1, 0.0, 0.0, REFERENCE_SEED, amplitudes, sources)
+    _, reference = link_points(link, 1, 0.0, 0.0, REFERENCE_SEED, amplitudes, sources, stack_force)
     found = []
     for k, (ring, gmm, deg, seed) in enumerate(LINK_CASES, start=1):
         progress(f"{link} case {k} of {len(LINK_CASES)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
-        rotor, points = link_points(link, ring, gmm, deg, seed, amplitudes, sources)
+        rotor, points = link_points(link, ring, gmm, deg, seed, amplitudes, sources, stack_force)
         found.append((ring, gmm, deg, seed, {
-            source: diagnose(points[source], reference[source], model=rotor, method="ls", closed_loop=True)
+            source: diagnose(points[source], reference[source], model=rotor, method="ls", closed_loop=True,
+                             stack_force=stack_force)
             for source in sources}))
     return found
 
 
-def print_link_table(link, found, amplitudes, out=sys.stdout):
+def print_link_table(link, found, amplitudes, out=sys.stdout, stack_force="voltage"):
     where = {"can": "the virtual CAN bus at 5 kHz", "serial": "the serial link at 2 kHz"}[link]
     print(f"Closed loop over {where}, self-sensed displacements, table fitted at "
-          f"{', '.join(f'{a:g}' for a in amplitudes)} V", file=out)
+          f"{', '.join(f'{a:g}' for a in amplitudes)} V{force_words(stack_force)}", file=out)
     print("| case | voltages | estimate | magnitude error | phase error | location |", file=out)
     print("| --- | --- | --- | --- | --- | --- |", file=out)
     for ring, gmm, deg, seed, results in found:
@@ -128,28 +164,35 @@ def phase_error(found, deg):
     return (found - deg + 180.0) % 360.0 - 180.0
 
 
-def budget(folder, noise=True, progress=lambda line: None, amplitudes=FIT_AMPLITUDES_V,
-           sampling="held"):
+def budget(folder, setting=Setting(), progress=lambda line: None):
     """{column: [(ring, gmm, deg, seed, result), ...]} over the grid."""
     reference = folder / "reference.h5"
-    record(reference, 1, 0.0, 0.0, REFERENCE_SEED, noise, amplitudes, sampling)
-    found = {label: [] for label in COLUMNS}
+    record(reference, 1, 0.0, 0.0, REFERENCE_SEED, setting)
+    found = {label: [] for label in setting.columns}
     grid = cases()
     for k, (ring, gmm, deg, seed) in enumerate(grid, start=1):
         progress(f"case {k} of {len(grid)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
         path = folder / f"ring{ring}_{gmm:g}_{seed}.h5"
-        record(path, ring, gmm, deg, seed, noise, amplitudes, sampling)
-        for label, (sensors, voltages) in COLUMNS.items():
-            result = diagnose(path, reference, method="ls", sensors=sensors, closed_loop=True, voltages=voltages)
+        record(path, ring, gmm, deg, seed, setting)
+        for label, (sensors, voltages, stack_force) in setting.columns.items():
+            by_source = {"voltages": voltages} if setting.closed_loop else {}
+            result = diagnose(path, reference, method="ls", sensors=sensors, closed_loop=setting.closed_loop,
+                              stack_force=stack_force, **by_source)
             found[label].append((ring, gmm, deg, seed, result))
     return found
 
 
-def print_table(found, noise, amplitudes=FIT_AMPLITUDES_V, sampling="held", out=sys.stdout):
-    print(f"Closed loop, {len(cases())} cases, noise {'on' if noise else 'off'}, self-sensing table fitted at "
-          f"{', '.join(f'{a:g}' for a in amplitudes)} V, DAQ sampling {sampling}: worst over "
-          "the grid", file=out)
-    print("| sensors, voltages | worst magnitude error | worst phase error | located at the ring |", file=out)
+def force_words(stack_force):
+    return ", stack force from the charge" if stack_force == "charge" else ""
+
+
+def print_table(found, setting=Setting(), out=sys.stdout):
+    loop = "Closed loop" if setting.closed_loop else "Open loop"
+    print(f"{loop}, {len(cases())} cases, noise {'on' if setting.noise else 'off'}, self-sensing table fitted at "
+          f"{', '.join(f'{a:g}' for a in setting.amplitudes)} V, DAQ sampling {setting.sampling}"
+          f"{force_words(setting.stack_force)}: worst over the grid", file=out)
+    print(f"| {'sensors, voltages' if setting.closed_loop else 'sensors'} | worst magnitude error | worst phase error "
+          "| located at the ring |", file=out)
     print("| --- | --- | --- | --- |", file=out)
     for label, rows in found.items():
         magnitude = max(abs(r["magnitude_gmm"] / gmm - 1.0) for _, gmm, _, _, r in rows)
@@ -177,20 +220,26 @@ def main(argv=None):
     parser.add_argument("--link", choices=("sim", "can", "serial"), default="sim",
                         help="sim: the grid through the sim driver (default); can, serial: four cases over the "
                              "virtual CAN bus at 5 kHz or a pseudo-terminal at 2 kHz")
+    parser.add_argument("--stack-force", choices=STACK_FORCES, default="voltage",
+                        help="what drives the plant's stack force ([sim] stack_force; default voltage; charge: the "
+                             "stack's polarisation charge, with the play operators' hysteresis)")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="fxlms",
+                        help="fxlms (default) or off: the grid open loop, diagnosed without eq. 5.36 (the sim only)")
     args = parser.parse_args(argv)
-    noise = args.noise == "on"
+    setting = Setting(args.noise == "on", args.fit_amplitudes, args.sampling, args.stack_force, args.controller)
     progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
     if args.link != "sim":
-        if args.out or not noise or args.sampling != "held":
-            parser.error(f"--link {args.link} keeps no recordings and runs with noise and the fake DAQ's voltage "
-                         "samples: --out, --noise off and --sampling are for the sim")
-        print_link_table(args.link, link_budget(args.link, args.fit_amplitudes, progress), args.fit_amplitudes)
+        if args.out or not setting.noise or args.sampling != "held" or not setting.closed_loop:
+            parser.error(f"--link {args.link} keeps no recordings and runs closed loop with noise and the fake DAQ's "
+                         "voltage samples: --out, --noise off, --sampling and --controller off are for the sim")
+        print_link_table(args.link, link_budget(args.link, args.fit_amplitudes, progress, args.stack_force),
+                         args.fit_amplitudes, stack_force=args.stack_force)
         return 0
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.out or Path(scratch)
         folder.mkdir(parents=True, exist_ok=True)
-        found = budget(folder, noise, progress, args.fit_amplitudes, args.sampling)
-    print_table(found, noise, args.fit_amplitudes, args.sampling)
+        found = budget(folder, setting, progress)
+    print_table(found, setting)
     return 0
 
 

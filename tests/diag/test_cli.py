@@ -185,6 +185,36 @@ def test_closed_loop_self_sensed_diagnosis_within_the_issues_bounds_with_the_tab
     assert ideal["sampling"] == "ideal" and abs(ideal["phase_deg"] - held["phase_deg"]) > 0.2
 
 
+def test_closed_loop_diagnosis_of_stacks_whose_force_follows_their_charge(tmp_path, capsys):
+    """[sim] stack_force = "charge": the stroke carries the plays' hysteresis, so eq. 5.36 with the force linear in
+    the voltage phasor leaves the unbalance a few percent off (tools/closed_loop_budget.py --stack-force charge
+    --fit-amplitudes closed-loop: worst over its grid 3.14 % / 0.88 deg); through each stack's stroke describing
+    function at its voltage's amplitude (the diagnosis's default for such a recording, and the live one's) within
+    2 % / 1.5 deg, located (the grid: 0.41 % / 0.39 deg). The grid's worst linear reading is a case of 103 g mm
+    at 30 deg at ring 2, where FxLMS needs the most voltage."""
+    paths = {name: tmp_path / f"{name}.h5" for name in ("case", "reference")}
+    runs = {}
+    for name, unbalance, seed, reference in (("reference", ring(2, 0), 52, None),
+                                             ("case", ring(2, 103, 30), 51, paths["reference"])):
+        config = overlay(RigConfig().replace("selfsense", fit_amplitudes_v=CLOSED_LOOP_FIT_AMPLITUDES_V)
+                         .replace("sim", stack_force="charge"), pace="fast", steps_rpm=(8000.0, 10000.0), dwell_s=6.0,
+                         controller="fxlms", unbalances=(unbalance,), seed=seed)
+        runs[name] = run(config, record=paths[name], reference=reference)
+        assert runs[name].exit_status == 0
+    capsys.readouterr()
+    results = {}
+    for flag in ([], ["--stack-force", "voltage"]):
+        assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
+                          "--closed-loop"] + flag) == 0
+        results["voltage" if flag else "recorded"] = json.loads(capsys.readouterr().out)
+    for result in (results["recorded"], runs["case"].summary["diagnosis"]):
+        assert result["location"] == "ring2" and result["located"] and result["stack_force"] == "charge"
+        assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5
+    linear = results["voltage"]
+    assert linear["stack_force"] == "voltage" and abs(linear["magnitude_gmm"] / 103.0 - 1.0) > 0.015
+    assert abs(linear["magnitude_gmm"] / 103.0 - 1.0) > 3 * abs(results["recorded"]["magnitude_gmm"] / 103.0 - 1.0)
+
+
 @pytest.mark.parametrize("plot,message", [
     ("{tmp}/missing/r.png", "rt-diag: --plot {tmp}/missing/r.png: the folder {tmp}/missing does not exist"),
     ("{tmp}", "rt-diag: --plot {tmp}: is a folder, not a file name"),
