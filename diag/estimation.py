@@ -55,16 +55,19 @@ class Estimate:
 
 
 class InfluenceCache:
-    """Model rows per (speed, sensors) for every shaft node, least recently used dropped beyond ``size``.
+    """A model's influence rows, kept for the diagnoses that reuse them (a live diagnosis, every update).
 
-    One factorisation of K_dyn per speed serves all nodes: rows[node, sensor] = sensor phasor per
-    1 kg m of unbalance at phase 0 on that node.
+    Unbalance rows per (speed, sensors) for every shaft node, least recently used dropped beyond ``size``:
+    one factorisation of K_dyn per speed serves all nodes, rows[node, sensor] = sensor phasor per 1 kg m of
+    unbalance at phase 0 on that node. And the hold images' part of :func:`actuator_influence` per (sensors,
+    actuators, whole rpm, rate, amplifiers), HOLD_IMAGES_KEPT at most: 40 solves a speed.
     """
 
     def __init__(self, rotor, size=256):
         self.rotor = rotor
         self.size = int(size)
         self._blocks = OrderedDict()
+        self._images = OrderedDict()
 
     def block(self, speed_rpm, sensors):
         key = (float(speed_rpm), tuple(sensors))
@@ -85,22 +88,49 @@ class InfluenceCache:
         """(candidates, speeds x sensors): each candidate's model rows stacked by speed (sensors fastest)."""
         return np.hstack([self.block(s, sensors)[list(nodes)] for s in speeds_rpm])
 
+    def hold_images_part(self, sensors, actuators, speed_rpm, held_at_hz, amplifiers_hz, rows, inputs):
+        """(sensors, actuators), read-only: the hold images' part of :func:`actuator_influence` at ``speed_rpm``
+        (a whole rpm: the images are kHz away, so a speed within 0.5 rpm moves them by 1e-5 of themselves), the
+        1X's own left out; ``rows`` (sensors, dof) and ``inputs`` (dof, actuators) the model's, for a miss."""
+        key = (tuple(sensors), tuple(actuators), float(speed_rpm), float(held_at_hz), tuple(amplifiers_hz))
+        if key in self._images:
+            self._images.move_to_end(key)
+            return self._images[key]
+        freqs, weights = hold_images(speed_rpm / 60.0, held_at_hz, amplifiers_hz)
+        block = np.zeros((rows.shape[0], len(actuators)), dtype=complex)
+        for k, (f, weight) in enumerate(zip(freqs, weights)):
+            if k == len(freqs) // 2:
+                continue
+            response = rows @ self.rotor.solve_dynamic(speed_rpm, abs(f), inputs)
+            block += (response if f >= 0 else np.conj(response)) * weight[None, :]
+        block.setflags(write=False)
+        self._images[key] = block
+        while len(self._images) > HOLD_IMAGES_KEPT:
+            self._images.popitem(last=False)
+        return block
+
+
+HOLD_IMAGES_KEPT = 256  # image blocks an InfluenceCache keeps (speeds x sensor sets x rates); the oldest go first
+
 
 def influence(rotor, node, speeds_rpm, sensors):
     """a (speeds x sensors,): sensor phasors per 1 kg m of unbalance at phase 0 on ``node``, stacked by speed."""
     return InfluenceCache(rotor).rows([int(node)], speeds_rpm, sensors)[0]
 
 
-def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=None):
+def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=None, cache=None):
     """H (speeds x sensors, actuators): sensor phasors per volt of each actuator (default: all of the rotor's,
     in spec order) at the 1X frequency. ``held_at_hz``: the loop rate of a DAQ that held each command over a
     sample and sampled at the end of the hold (hil.config.DAQ_SAMPLINGS "held"): then each sensor's response
     sums the hold's images aliased onto the 1X (hil.rig.hold_images), per volt of the voltage's fundamental
     as hil.rig.command_path models it; a stack's own elongation follows the held voltage within a sample and
     reads 9 deg behind its FRF at 2 kHz, 0.14 deg at 10 kHz on the IMS rig. None: the FRF itself. The images
-    other than the 1X's own are solved once per whole rpm and kept on the model (:func:`_hold_images_response`):
-    40 solves a speed, which a live diagnosis would otherwise repeat at every update."""
+    other than the 1X's own are solved once per whole rpm and kept in ``cache`` (an :class:`InfluenceCache`
+    of ``rotor``; None: one for this call), which a live diagnosis passes so as not to repeat 40 solves a
+    speed at every update."""
     actuators = rotor.actuator_names if actuators is None else actuators
+    cache = InfluenceCache(rotor) if cache is None else cache
+    require(isinstance(cache, InfluenceCache) and cache.rotor is rotor, "cache must be an InfluenceCache of this rotor")
     rows = np.array([rotor.output_row(name) for name in sensors])
     inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
     amplifiers_hz = tuple(rotor.spec.actuator(a).electrics.amplifier_bandwidth_hz for a in actuators)
@@ -117,38 +147,9 @@ def actuator_influence(rotor, speeds_rpm, sensors, actuators=None, held_at_hz=No
             blocks.append(plain)
             continue
         _, weights = hold_images(speed / 60.0, held_at_hz, amplifiers_hz)
-        images = _hold_images_response(rotor, tuple(sensors), tuple(actuators), float(round(speed)),
-                                       float(held_at_hz), amplifiers_hz)
+        images = cache.hold_images_part(sensors, actuators, round(speed), held_at_hz, amplifiers_hz, rows, inputs)
         blocks.append(plain * weights[len(weights) // 2][None, :] + images)
     return np.vstack(blocks)
-
-
-HOLD_IMAGES_KEPT = 256  # image blocks a model keeps (speeds x sensor sets x rates); the oldest go first
-
-
-def _hold_images_response(rotor, sensors, actuators, speed_rpm, held_at_hz, amplifiers_hz):
-    """(sensors, actuators): the hold images' part of :func:`actuator_influence` at ``speed_rpm`` (a whole rpm: the
-    images are kHz away, so a speed within 0.5 rpm moves them by 1e-5 of themselves), the 1X's own left out;
-    kept on ``rotor`` (a memo that dies with it, HOLD_IMAGES_KEPT at most)."""
-    kept = rotor.__dict__.setdefault("_hold_images_kept", OrderedDict())
-    key = (sensors, actuators, speed_rpm, held_at_hz, amplifiers_hz)
-    if key in kept:
-        kept.move_to_end(key)
-        return kept[key]
-    rows = np.array([rotor.output_row(name) for name in sensors])
-    inputs = np.column_stack([rotor.actuator_input(a) for a in actuators]).astype(complex)
-    freqs, weights = hold_images(speed_rpm / 60.0, held_at_hz, amplifiers_hz)
-    block = np.zeros((rows.shape[0], len(actuators)), dtype=complex)
-    for k, (f, weight) in enumerate(zip(freqs, weights)):
-        if k == len(freqs) // 2:
-            continue
-        response = rows @ rotor.solve_dynamic(speed_rpm, abs(f), inputs)
-        block += (response if f >= 0 else np.conj(response)) * weight[None, :]
-    block.setflags(write=False)
-    kept[key] = block
-    while len(kept) > HOLD_IMAGES_KEPT:
-        kept.popitem(last=False)
-    return block
 
 
 def least_squares(a, y):

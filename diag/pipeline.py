@@ -61,19 +61,20 @@ def _driving(rotor, phasors, stack_force):
     return np.array([stroke_gain(actuator.electrics, abs(v)) * v for actuator, v in zip(rotor.spec.actuators, phasors)])
 
 
-def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force="voltage"):
+def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, cache):
     """Eq. 5.36 on the case-minus-reference phasors y: less each run's response to its actuators' voltages (the
     last phasors of each point, from the n-th), each with the hold images of its own sampling, through the
-    stacks' stroke (``stack_force``, STACK_FORCES)."""
+    stacks' stroke (``stack_force``, STACK_FORCES); ``cache`` the InfluenceCache that keeps the hold images."""
     held = {which: _sampled_at([pair[k] for pair in pairs], which) for k, which in enumerate(("case", "reference"))}
     if held["case"] == held["reference"]:  # one influence for both: the voltages' difference
         voltages = np.array([_driving(rotor, p.phasors[n:], stack_force) - _driving(rotor, r.phasors[n:], stack_force)
                              for p, r in pairs])
         return closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs,
-                                                                      held_at_hz=held["case"]))
+                                                                      held_at_hz=held["case"], cache=cache))
     for k, (which, sign) in enumerate((("case", 1.0), ("reference", -1.0))):
         voltages = np.array([sign * _driving(rotor, pair[k].phasors[n:], stack_force) for pair in pairs])
-        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs, held_at_hz=held[which]))
+        y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs, held_at_hz=held[which],
+                                                                   cache=cache))
     return y
 
 
@@ -109,7 +110,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
     y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in pairs])
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
-        y = _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force)
+        y = _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, cache)
     event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # measured channels only
     scale = sensor_weights(channels)
     if scale is not None:  # every channel on one scale: its stated noise

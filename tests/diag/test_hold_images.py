@@ -59,3 +59,23 @@ def test_a_stacks_own_elongation_sampled_at_the_end_of_each_2_khz_hold_reads_as_
     np.testing.assert_allclose(np.angle(plant / held, deg=True), 0.0, atol=0.1)
     # magnitude within 2e-3: the images move 3H's by 3.4 % and the probe's by 1.9 %, 2H's by 0.09 %
     np.testing.assert_allclose(np.abs(plant / held), 1.0, atol=2e-3)
+
+
+def test_a_cache_keeps_each_speeds_images_for_the_next_diagnosis_of_its_model():
+    """The live diagnosis passes its InfluenceCache: a second call at a speed within the same whole rpm takes the
+    images it kept (the same numbers, nothing solved again), and a cache of another model is refused."""
+    from diag.estimation import InfluenceCache
+
+    rotor = model_rotor(RigConfig())
+    outputs = ("stack:2H", "eddy_a_y")
+    cache = InfluenceCache(rotor)
+    first = actuator_influence(rotor, [10_000.0], outputs, held_at_hz=5000.0, cache=cache)
+    kept = dict(cache._images)
+    assert len(kept) == 1
+    again = actuator_influence(rotor, [10_000.2], outputs, held_at_hz=5000.0, cache=cache)
+    assert cache._images.keys() == kept.keys()  # 10000.2 rpm reads the 10000 rpm images
+    alone = actuator_influence(rotor, [10_000.0], outputs, held_at_hz=5000.0)
+    np.testing.assert_array_equal(first, alone)
+    assert np.max(np.abs(again / first - 1.0)) < 1e-4  # only the 1X's own term moved with the 0.2 rpm
+    with pytest.raises(ValueError, match="cache must be an InfluenceCache of this rotor"):
+        actuator_influence(model_rotor(RigConfig()), [10_000.0], outputs, held_at_hz=5000.0, cache=cache)
