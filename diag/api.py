@@ -98,8 +98,32 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
                              closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors,
                              stack_force=stack_force or config.sim.stack_force)
     result.update(windows_dropped=dropped, sensors=sensors, voltages=voltages, model=used,
-                  sampling=config.driver.sampling)
+                  sampling=config.driver.sampling,
+                  warnings=table_warnings(config.selfsense, case, len(result["channels"]), rotor.actuator_names,
+                                          sensors, closed_loop))
     return result
+
+
+BELOW_TABLE_FRACTION = 0.05  # a stack whose 1X is above this fraction of the table's first row is driven, not noise
+
+
+def table_warnings(selfsense, case, measured, actuators, sensors, closed_loop):
+    """[a warning] when a closed-loop diagnosis from the virtual displacements meets driven stacks whose 1X
+    sits below the self-sensing's first ellipse row (``selfsense``: the case's [selfsense]), where the table
+    holds that row and the chain reads the loop's slope at it (docs/diagnosis.md, "Who owns the closed-loop
+    error": 4.35 % over the grid with the default 10 V row); [] otherwise. ``case``: its operating points,
+    ``measured`` channels then a voltage per actuator."""
+    if not closed_loop or "virtual" not in sensors.split(",") or selfsense.model != "ellipse" or not case:
+        return []
+    first_v = min(selfsense.amplitude_v or selfsense.fit_amplitudes_v)
+    largest_v = np.max([np.abs(p.phasors[measured:]) for p in case], axis=0)  # each stack's largest 1X, V
+    below = [(name, v) for name, v in zip(actuators, largest_v) if BELOW_TABLE_FRACTION * first_v < v < first_v]
+    if not below:
+        return []
+    stacks = ", ".join(f"{name} {v:.2g} V" for name, v in below)
+    return [f"driven stacks below the self-sensing table's first row ({first_v:g} V), which it holds there: "
+            f"{stacks} of 1X; the closed-loop estimate from the virtual displacements may be a few percent off. "
+            "Fit the table below them ([selfsense] fit_amplitudes_v; docs/diagnosis.md, \"Closed loop\")"]
 
 
 def _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors, voltages,
@@ -132,5 +156,5 @@ def _diagnose_points(case, reference, model, method, candidates, closed_loop, tw
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors,
                              stack_force=stack_force)
-    result.update(windows_dropped=None, sensors=sensors, voltages=voltages, model=used)
+    result.update(windows_dropped=None, sensors=sensors, voltages=voltages, model=used, warnings=[])
     return result

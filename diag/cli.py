@@ -116,6 +116,8 @@ def main(argv=None):
     except (DiagnosisInputError, ValueError) as error:  # OutputError too
         print(f"rt-diag: {error}", file=sys.stderr)
         return 2
+    for warning in result.get("warnings", ()):
+        print(f"rt-diag: warning: {warning}", file=sys.stderr)
     if args.plot:
         plot(result, args.plot)
     if args.json:

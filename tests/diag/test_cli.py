@@ -132,11 +132,17 @@ def test_closed_loop_correction_finds_the_unbalance_while_fxlms_cancels_it(tmp_p
         runs[name] = run(config, record=paths[name], reference=reference)
         assert runs[name].exit_status == 0
     capsys.readouterr()
-    results = {}
+    results, warned = {}, {}
     for flag in ([], ["--closed-loop"]):
         assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json"]
                          + flag) == 0
-        results[bool(flag)] = json.loads(capsys.readouterr().out)
+        printed = capsys.readouterr()
+        results[bool(flag)] = json.loads(printed.out)
+        warned[bool(flag)] = [line for line in printed.err.splitlines() if line.startswith("rt-diag: warning:")]
+    # FxLMS holds 2H/2V at a few volts, below the default table's 10 V row: said, for the closed-loop reading only
+    assert warned[False] == [] and results[False]["warnings"] == []
+    assert len(warned[True]) == 1 and results[True]["warnings"] == [warned[True][0][len("rt-diag: warning: "):]]
+    assert "first row (10 V)" in warned[True][0] and ": 2H " in warned[True][0] and "3H" not in warned[True][0]
     live = runs["case"].summary["diagnosis"]
     for corrected in (results[True], live):
         assert corrected["location"] == "ring3" and corrected["closed_loop"]
@@ -170,7 +176,9 @@ def test_closed_loop_self_sensed_diagnosis_within_the_issues_bounds_with_the_tab
     capsys.readouterr()
     assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
                       "--closed-loop"]) == 0
-    held = json.loads(capsys.readouterr().out)
+    printed = capsys.readouterr()
+    held = json.loads(printed.out)
+    assert held["warnings"] == [] and "warning" not in printed.err  # the table starts below the stacks' 1X
     for result in (held, runs["case"].summary["diagnosis"]):
         assert result["location"] == "ring2" and result["located"] and result["closed_loop"]
         assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5
