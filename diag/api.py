@@ -28,6 +28,7 @@ from hil.config import DAQ_SAMPLINGS, ConfigError
 from hil.presets import resolve_spec
 from hil.rig import model_layout, model_rotor, rig_layout
 from hil.rotor import RotorModel
+from hil.stack_stroke import STACK_FORCES
 
 
 def given_model(spec):
@@ -70,9 +71,10 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     SpecDocument (:func:`given_model`), another one with the recording's channels; with operating points it is
     required, and may be a RotorModel too. ``sampling``: how the DAQ of both recordings held and sampled
     (hil.config.DAQ_SAMPLINGS) instead of the [driver] sampling each stored (None: theirs; a saved JSON
-    reference keeps its own; operating points carry theirs, ``held_at_hz``). ``stack_force``: what drives the
-    stacks' force for the closed-loop correction (diag.pipeline.STACK_FORCES; None: the case recording's
-    ``[sim].stack_force``, what its plant ran; "voltage" for operating points). The result holds
+    reference keeps its own; operating points carry theirs, ``held_at_hz``). ``stack_force``: what drove both
+    runs' stacks' force, for the closed-loop correction (hil.stack_stroke.STACK_FORCES); None: each run's own
+    (a recording's [diagnosis] stack_force, else its [sim] one: what its plant ran; a saved reference's; operating
+    points carry theirs, ``stack_force``). The result holds
     the model it estimated with (``model``: ``spec``, ``sha256``, ``from``) and the case's ``sampling``.
     DiagnosisInputError names what cannot be diagnosed."""
     paths = [isinstance(x, (str, Path)) for x in (case, reference)]
@@ -80,13 +82,15 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
         if paths[1]:
             raise DiagnosisInputError("case and reference must both be recordings (paths) or both operating points")
         return _diagnose_points(case, reference, model, method, candidates, closed_loop, two_unbalances, sensors,
-                                voltages, stack_force or "voltage")
+                                voltages, stack_force)
     if not (model is None or isinstance(model, (str, Path, spec_document.SpecDocument))):
         raise DiagnosisInputError(f"model must be None, a spec name or path, or a SpecDocument for recordings, got "
                                   f"{type(model).__name__}")
     given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
     if sampling is not None and sampling not in DAQ_SAMPLINGS:
         raise DiagnosisInputError(f"sampling must be one of {', '.join(DAQ_SAMPLINGS)} or None, got {sampling!r}")
+    if stack_force is not None and stack_force not in STACK_FORCES:
+        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)} or None, got {stack_force!r}")
     case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm, voltages=voltages,
                                           sampling=sampling)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,
@@ -96,7 +100,7 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     rotor, used = diagnosis_model(config, given)
     result = diagnose_points(rotor, case, reference, method=method, candidates=candidates,
                              closed_loop=closed_loop, two_unbalances=two_unbalances, sensors=sensors,
-                             stack_force=stack_force or config.sim.stack_force)
+                             stack_force=stack_force)
     result.update(windows_dropped=dropped, sensors=sensors, voltages=voltages, model=used,
                   sampling=config.driver.sampling,
                   warnings=table_warnings(config.selfsense, case, len(result["channels"]), rotor.actuator_names,

@@ -23,9 +23,9 @@ import sys
 
 
 from diag.api import diagnose, given_model
-from diag.pipeline import STACK_FORCES
 from diag.recording import DiagnosisInputError
 from hil.config import DAQ_SAMPLINGS
+from hil.stack_stroke import STACK_FORCES
 from diag.separation import location_words, separation_line
 from hil.outputs import check_plot_output
 from dsp.pipes import quiet_on_closed_pipe
@@ -89,11 +89,12 @@ def main(argv=None):
                         "hold, as the sim and the fake DAQ), ideal (every sample a continuous signal's); a saved "
                         "JSON reference keeps its own")
     p.add_argument("--stack-force", choices=STACK_FORCES,
-                   help="what drives the stacks' force, for --closed-loop: voltage (the force linear in the "
+                   help="what drove both runs' stacks' force, for --closed-loop: voltage (the force linear in the "
                         "voltage phasor) or charge (linear in the polarisation charge: each voltage phasor through "
                         "its stroke's describing function at its amplitude, from the model's [stack_electrics]); "
-                        "default the case recording's [sim] stack_force, what its plant ran (state charge for a "
-                        "real rig's stacks)")
+                        "default each recording's own: its [diagnosis] stack_force, else its [sim] stack_force, what "
+                        "its plant ran (a real rig's stacks: state [diagnosis] stack_force = \"charge\" when "
+                        "recording, or give charge here)")
     p.add_argument("--two-unbalances", action="store_true",
                    help="also estimate two simultaneous unbalances at every separable pair of candidates")
     p.add_argument("--model", metavar="SPEC",
@@ -140,7 +141,8 @@ def main(argv=None):
     channels = result["channels"]
     print(f"sensors: {result['sensors']} ({len(channels)} channel{'s' if len(channels) != 1 else ''}"
           + (f", weighed {result['sensors_weighed']}" if len(channels) > 1 else "") + ")"
-          + (f"; eq. 5.36 with the {result['voltages']} voltages" if result["closed_loop"] else ""))
+          + (f"; eq. 5.36 with the {result['voltages']} voltages" if result["closed_loop"] else "")
+          + (" through the charge-driven stroke" if result["closed_loop"] and result["stack_force"] == "charge" else ""))
     used = result["model"]
     print(f"model: {used['spec']}" + (f" (sha256 {used['sha256'][:12]})" if used["sha256"] else "")
           + f", {used['from']}")

@@ -96,8 +96,7 @@ class LiveDiagnosis:
                 out.update(diagnose_points(self.rotor, case, self.reference, method=s.method,
                                            candidates=s.candidates, closed_loop=self.closed_loop,
                                            two_unbalances=s.two_unbalances, threshold=s.threshold,
-                                           bin_rpm=s.bin_rpm, influence_cache=self._cache, sensors=s.sensors,
-                                           stack_force=self.config.sim.stack_force))
+                                           bin_rpm=s.bin_rpm, influence_cache=self._cache, sensors=s.sensors))
                 out["status"] = "estimated"
             except DiagnosisInputError as error:
                 out["status"] = f"waiting: {error}"

@@ -32,7 +32,8 @@ from dsp.synchronous import window_sums
 @dataclass(frozen=True)
 class PhasorWindow:
     """One window: mean speed (rpm), its spread (max - min, rpm), revolutions, phasors (channels,), quality (0..1);
-    ``held_at_hz`` as in :class:`OperatingPoint` (diag.recording.phasor_windows sets it from the run's config)."""
+    ``held_at_hz`` and ``stack_force`` as in :class:`OperatingPoint` (diag.recording.phasor_windows sets them
+    from the run's config)."""
 
     speed_rpm: float
     speed_spread_rpm: float
@@ -40,6 +41,7 @@ class PhasorWindow:
     phasors: np.ndarray
     quality: np.ndarray
     held_at_hz: float | None = None
+    stack_force: str = "voltage"
 
     def __post_init__(self):
         if self.held_at_hz is not None:  # one type, so a run's windows compare alike (SpeedBins)
@@ -111,13 +113,16 @@ class OperatingPoint:
     """Mean phasors (channels,) of the windows in one speed bin, and how many windows were averaged.
     ``held_at_hz``: the loop rate where the run's DAQ held each command over a sample and sampled at the end of
     the hold ([driver] sampling "held"; its windows' own, diag.recording.phasor_windows), for the closed-loop
-    correction's hold images (diag.estimation.actuator_influence); None: taken as ideal samples."""
+    correction's hold images (diag.estimation.actuator_influence); None: taken as ideal samples.
+    ``stack_force``: what drove the run's stacks' force (hil.stack_stroke.STACK_FORCES), how the closed-loop
+    correction takes its voltage phasors (diag.pipeline)."""
 
     speed_rpm: float
     phasors: np.ndarray
     windows: int
     dropped: int = 0
     held_at_hz: float | None = None
+    stack_force: str = "voltage"
 
     def __post_init__(self):
         if self.held_at_hz is not None:
@@ -144,13 +149,17 @@ class SpeedBins:
         self.dropped = 0
         self._sums = {}  # bin -> [speed sum, phasor sum, count]
         self._held_at_hz = _NO_WINDOW  # until a window came: then the one held_at_hz of every window
+        self._stack_force = _NO_WINDOW  # and the one stack_force
 
     def add(self, window):
-        """Returns True when the window was kept. ValueError for a window sampled otherwise than those before."""
+        """Returns True when the window was kept. ValueError for a window sampled otherwise than those before, or
+        of stacks driven otherwise."""
         if self._held_at_hz is _NO_WINDOW:
-            self._held_at_hz = window.held_at_hz
+            self._held_at_hz, self._stack_force = window.held_at_hz, window.stack_force
         require(window.held_at_hz == self._held_at_hz, f"a window held at {window.held_at_hz!r} Hz among windows "
                 f"held at {self._held_at_hz!r} Hz: one run's windows are sampled alike")
+        require(window.stack_force == self._stack_force, f"a window of a {window.stack_force}-driven stack force among "
+                f"windows of a {self._stack_force}-driven one: one run's stacks are driven alike")
         if not np.all(np.isfinite(window.phasors)) or (
                 self.max_spread_rpm is not None and window.speed_spread_rpm > self.max_spread_rpm):
             self.dropped += 1
@@ -164,7 +173,8 @@ class SpeedBins:
     def points(self, min_windows=1):
         """Operating points of the bins holding at least ``min_windows`` windows, by speed."""
         held = None if self._held_at_hz is _NO_WINDOW else self._held_at_hz
-        return [OperatingPoint(speed / count, phasors / count, count, 0, held)
+        force = "voltage" if self._stack_force is _NO_WINDOW else self._stack_force
+        return [OperatingPoint(speed / count, phasors / count, count, 0, held, force)
                 for _, (speed, phasors, count) in sorted(self._sums.items()) if count >= min_windows]
 
 

@@ -18,7 +18,7 @@ from diag.phasors import detect, pair_points
 from diag.recording import DiagnosisInputError, diagnosis_channels
 from diag.sensor_set import weighing, weights as sensor_weights
 from diag.separation import FALSE_LOCATION_RATE, separation
-from hil.stack_stroke import stroke_gain
+from hil.stack_stroke import STACK_FORCES, stroke_gain
 
 MIN_SPEED_RPM = 60.0
 
@@ -49,9 +49,6 @@ def _sampled_at(points, which):
     return rate
 
 
-STACK_FORCES = ("voltage", "charge")  # what drives a stack's force, as hil.plant.STACK_FORCES
-
-
 def _driving(rotor, phasors, stack_force):
     """A point's voltage phasors (actuators,) as the voltages whose linear force the stacks exert: themselves for
     a force that follows the voltage; for one that follows the charge, each times its stroke's describing
@@ -61,18 +58,33 @@ def _driving(rotor, phasors, stack_force):
     return np.array([stroke_gain(actuator.electrics, abs(v)) * v for actuator, v in zip(rotor.spec.actuators, phasors)])
 
 
+def _driven_by(points, which, given):
+    """The one stack_force of a run's points (diag.phasors.OperatingPoint), or ``given`` where not None (both runs
+    read so); DiagnosisInputError if they differ."""
+    if given is not None:
+        return given
+    forces = {p.stack_force for p in points}
+    if len(forces) > 1:
+        raise DiagnosisInputError(f"the {which}'s operating points come from stacks driven differently: stack_force "
+                                  f"{sorted(forces)}")
+    return forces.pop()
+
+
 def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, cache):
     """Eq. 5.36 on the case-minus-reference phasors y: less each run's response to its actuators' voltages (the
-    last phasors of each point, from the n-th), each with the hold images of its own sampling, through the
-    stacks' stroke (``stack_force``, STACK_FORCES); ``cache`` the InfluenceCache that keeps the hold images."""
-    held = {which: _sampled_at([pair[k] for pair in pairs], which) for k, which in enumerate(("case", "reference"))}
+    last phasors of each point, from the n-th), each with the hold images of its own sampling, through its own
+    stacks' stroke (its points' ``stack_force``, or ``stack_force`` for both where not None); ``cache`` the
+    InfluenceCache that keeps the hold images."""
+    runs = ("case", "reference")
+    held = {which: _sampled_at([pair[k] for pair in pairs], which) for k, which in enumerate(runs)}
+    force = {which: _driven_by([pair[k] for pair in pairs], which, stack_force) for k, which in enumerate(runs)}
     if held["case"] == held["reference"]:  # one influence for both: the voltages' difference
-        voltages = np.array([_driving(rotor, p.phasors[n:], stack_force) - _driving(rotor, r.phasors[n:], stack_force)
-                             for p, r in pairs])
+        voltages = np.array([_driving(rotor, p.phasors[n:], force["case"])
+                             - _driving(rotor, r.phasors[n:], force["reference"]) for p, r in pairs])
         return closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs,
                                                                       held_at_hz=held["case"], cache=cache))
     for k, (which, sign) in enumerate((("case", 1.0), ("reference", -1.0))):
-        voltages = np.array([sign * _driving(rotor, pair[k].phasors[n:], stack_force) for pair in pairs])
+        voltages = np.array([sign * _driving(rotor, pair[k].phasors[n:], force[which]) for pair in pairs])
         y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs, held_at_hz=held[which],
                                                                    cache=cache))
     return y
@@ -80,18 +92,20 @@ def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, 
 
 def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
                     two_unbalances=False, threshold=1.0, bin_rpm=100.0, influence_cache=None, sensors="virtual",
-                    stack_force="voltage"):
+                    stack_force=None):
     """The diagnosis result (a JSON-ready dict) of case against reference operating points.
 
     Points hold the measured channels of the selection ``sensors`` (diag.sensor_set; default a displacement
     (m) per actuator), then a voltage (V) per actuator, see :mod:`diag.recording`. Channels of different
     units or noise are weighed by their stated noise (diag.sensor_set.weights) before the estimate.
-    ``stack_force`` (STACK_FORCES): what drives the stacks' force, for the closed-loop correction ("charge":
-    each voltage through its stroke's describing function, :mod:`hil.stack_stroke`). Raises
+    ``stack_force`` (STACK_FORCES): what drove the stacks' force, for the closed-loop correction ("charge":
+    each voltage through its stroke's describing function, :mod:`hil.stack_stroke`), for both runs; None: each
+    run's own, its points' ``stack_force``. Raises
     :class:`DiagnosisInputError` with what is missing: fewer than two common speeds, a standstill point.
     """
-    if stack_force not in STACK_FORCES:
-        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)}, got {stack_force!r}")
+    if stack_force is not None and stack_force not in STACK_FORCES:
+        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)} or None, got "
+                                  f"{stack_force!r}")
     pairs = pair_points(case, reference, bin_rpm)
     if any(p.speed_rpm < MIN_SPEED_RPM for p, _ in pairs):
         raise DiagnosisInputError("a standstill operating point excites no unbalance response; record at speed")
@@ -140,7 +154,8 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "iterations": best.iterations,
         "converged": best.converged,
         "closed_loop": bool(closed_loop),
-        "stack_force": stack_force,
+        # what the correction took the case's stacks' force to follow (None: no correction)
+        "stack_force": _driven_by(case, "case", stack_force) if closed_loop else None,
         "channels": [c.column for c in channels],
         "sensors_weighed": weighing(channels),
         "operating_points": [{"speed_rpm": p.speed_rpm, "windows": p.windows, "reference_windows": r.windows}

@@ -30,6 +30,7 @@ from hil.config import DAQ_SAMPLINGS, ConfigError, parse_config
 from hil.presets import resolve_spec
 from hil.recording_file import RecordingError, open_recording
 from hil.spec import SpecError
+from hil.stack_stroke import STACK_FORCES
 from dsp.safety import MODE_RUN
 
 SENSOR_KINDS = sensor_set.STACK_KINDS  # the stacks' own channels; any spec sensor too (diag.sensor_set)
@@ -217,8 +218,8 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
     time_s, speed, angle, mark = (ticks[:, columns.index(name)] for name in
                                   ("time_s", "speed_rpm", "angle_rad", "zero_mark"))
-    held = held_at_hz(config)
-    return [dataclasses.replace(w, held_at_hz=held) for w in windows(time_s, speed, angle, mark, signals, revolutions,
+    held, force = held_at_hz(config), diagnosis_stack_force(config)
+    return [dataclasses.replace(w, held_at_hz=held, stack_force=force) for w in windows(time_s, speed, angle, mark, signals, revolutions,
                                                                     compensation(config, sensors, rotor, taps,
                                                                                  voltages))]
 
@@ -256,6 +257,12 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     return points, dropped, config
 
 
+def diagnosis_stack_force(config):
+    """What drove a run's stacks' force (hil.stack_stroke.STACK_FORCES), as its diagnosis takes it: ``[diagnosis]
+    stack_force`` where stated (a real rig's stacks: "charge"), else what its plant ran, ``[sim] stack_force``."""
+    return config.diagnosis.stack_force or config.sim.stack_force
+
+
 def held_at_hz(config):
     """The loop rate of ``config`` where its DAQ holds and samples at the end of each hold ([driver] sampling
     "held"), None where its samples are taken as ideal ("ideal")."""
@@ -280,6 +287,7 @@ def reference_document(points, config, windows_dropped=0):
         "rate_hz": config.loop.rate_hz,
         "voltages": s.voltages,
         "sampling": config.driver.sampling,  # how the DAQ sampled: the voltages' compensation, the hold images
+        "stack_force": diagnosis_stack_force(config),  # how the closed-loop correction takes its voltages
         "channels": channel_names(s.sensors, model_layout(config).actuators, model_layout(config).sensors, s.voltages),
         "windows_dropped": int(windows_dropped),
         "points": [{"speed_rpm": p.speed_rpm, "windows": p.windows,
@@ -362,9 +370,13 @@ def load_reference(path, config, sampling=None):
         else:  # saved before it was stated, by the sim or the fake DAQ, which hold (its measured voltage phasors
             # were not compensated for it: refused for closed loop above); without its rate, as ideal
             sampling = "held" if rate_ok else "ideal"
+        force = document.get("stack_force", "voltage")  # saved before it was stated: every run's was the voltage's
+        if force not in STACK_FORCES:
+            raise DiagnosisInputError(f"{path}: stack_force must be one of {', '.join(STACK_FORCES)}, got {force!r}")
         try:
             points = [OperatingPoint(float(p["speed_rpm"]), np.array([complex(re, im) for re, im in p["phasors"]]),
-                                     int(p["windows"]), held_at_hz=float(rate) if sampling == "held" else None)
+                                     int(p["windows"]), held_at_hz=float(rate) if sampling == "held" else None,
+                                     stack_force=force)
                       for p in document["points"]]
         except (KeyError, TypeError, ValueError):
             raise DiagnosisInputError(f"{path}: malformed reference points") from None

@@ -15,6 +15,7 @@ from pathlib import Path
 from dsp.excitation import excitation_end_s
 from dsp.safety import SafetyParams
 from hil.spec import PPF_INPUTS
+from hil.stack_stroke import STACK_FORCES
 
 CONTROLLERS = ("off", "ppf", "fxlms", "ppf+fxlms")
 
@@ -94,7 +95,7 @@ class SimSection:
     perturb_mass: float = 0.0
     max_mode_hz: float = 0.0  # the plant's modes kept; 0: min(2500 Hz, 0.4 x rate_hz) (hil.plant.default_max_mode_hz)
     truncated_modes: str = "auto"  # auto | static | coupled: the plant's reduction (hil.reduced)
-    stack_force: str = "voltage"  # voltage | charge: what drives the plant's stack force (hil.plant.STACK_FORCES)
+    stack_force: str = "voltage"  # voltage | charge: what drives the plant's stack force (STACK_FORCES)
 
     def __post_init__(self):
         if isinstance(self.unbalances, (list, tuple)):
@@ -128,7 +129,7 @@ class SimSection:
               f"{where}.max_mode_hz must be >= 0 Hz (0: from the loop rate), got {self.max_mode_hz!r}")
         _rule(self.truncated_modes in ("auto", "static", "coupled"),
               f"{where}.truncated_modes must be auto, static or coupled, got {self.truncated_modes!r}")
-        _rule(self.stack_force in ("voltage", "charge"),
+        _rule(self.stack_force in STACK_FORCES,
               f"{where}.stack_force must be voltage (the force linear in the stack's voltage) or charge (linear in its "
               f"polarisation charge, with its hysteresis), got {self.stack_force!r}")
 
@@ -234,6 +235,7 @@ class DiagnosisSection:
     sensors: str = "virtual"  # diag.sensor_set: virtual, true, spec sensor kinds or names, comma-separated
     closed_loop: str = "auto"  # auto | on | off
     voltages: str = "measured"  # the voltage phasors of eq. 5.36: measured (sampled with the displacements) | command
+    stack_force: str = ""  # what drives the stacks' force, for eq. 5.36 (STACK_FORCES); "": [sim] stack_force's
     two_unbalances: bool = False
     window_revolutions: int = 16
     max_spread_rpm: float = 10.0
@@ -258,6 +260,8 @@ class DiagnosisSection:
               f"{where}.voltages must be command or measured, got {self.voltages!r}")
         _rule(self.closed_loop in ("auto", "on", "off"),
               f"{where}.closed_loop must be auto, on or off, got {self.closed_loop!r}")
+        _rule(self.stack_force in ("",) + STACK_FORCES,
+              f"{where}.stack_force must be voltage, charge or \"\" (the [sim] stack_force), got {self.stack_force!r}")
         _rule(self.window_revolutions >= 1, f"{where}.window_revolutions must be >= 1, got {self.window_revolutions}")
         _rule(self.max_spread_rpm > 0, f"{where}.max_spread_rpm must be > 0, got {self.max_spread_rpm:g}")
         _rule(self.bin_rpm > 0, f"{where}.bin_rpm must be > 0, got {self.bin_rpm:g}")

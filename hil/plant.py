@@ -62,6 +62,7 @@ from hil.layout import RigLayout
 from hil.reduced import TRUNCATED_MODES, NoModeBelow, Perturbation, ReducedModel
 from hil.rk4_stability import check_rk4_stable
 from hil.rotor import GMM_TO_KGM, RPM_TO_RAD_S, RotorModel
+from hil.stack_stroke import STACK_FORCES  # what drives a stack's force; "charge": the leakage's charge strains nothing
 
 
 @dataclass(frozen=True)
@@ -131,11 +132,6 @@ class Unbalance:
         require(finite_number(self.unbalance_gmm, "unbalance_gmm") >= 0.0, "unbalance_gmm must be >= 0")
         finite_number(self.phase_deg, "phase_deg")
 
-
-# What drives a stack's force (PlantConfig.stack_force): "voltage", the force linear in the voltage (the stack's
-# hysteresis in its charge only); "charge", the force linear in the stack's polarisation charge, so that it carries
-# the play operators' hysteresis as a real stack's stroke does (the leakage's charge passes without straining it).
-STACK_FORCES = ("voltage", "charge")
 
 STABLE_MODE_FRACTION = 0.4  # highest mode kept, as a fraction of the step rate (RK4 limit: 2.8 / 2 pi = 0.45)
 
@@ -503,7 +499,7 @@ def _inputs(stacks, lag, command, voltage0, omega, alpha, cos_t, sin_t, u):
     and ``voltage0`` hold one entry per actuator (of ``stacks``) at their start."""
     n = stacks.shape[0]
     for a in range(n):
-        u[a] = command[a] + (voltage0[a] - command[a]) * stacks[a, lag] - stacks[a, ST_OFFSET]
+        u[a] = _voltage_at(stacks, lag, command, voltage0, a)
     u[n] = omega * omega * cos_t + alpha * sin_t
     u[n + 1] = omega * omega * sin_t - alpha * cos_t
 
@@ -532,7 +528,8 @@ def _charge_driven(stacks, radii, weights, electric, a, x, direction):
         upper = x + radii[a, j]
         state = max(lower, min(upper, electric[a, 3 + j]))
         charge += weights[a, j] * state
-        if (direction > 0.0 and state == lower) or (direction < 0.0 and state == upper):
+        touch = 1e-12 * (abs(x) + radii[a, j])  # a play the last step left at its bound, x rounded a little below
+        if (direction > 0.0 and state - lower <= touch) or (direction < 0.0 and upper - state <= touch):
             slope += weights[a, j]
     return charge / capacitance, slope / capacitance
 
@@ -830,8 +827,7 @@ def plant_step_arrays(lam, damp, gyro, b, c, residual, residual_rate, profile, r
     drift = current_drift_a * np.sin(current_drift_rad_s * t1 + clock[2])
     for a in range(actuators):
         offset = stacks[a, ST_OFFSET]
-        voltage = u[a] + offset if stacks[a, ST_FORCE_FROM_CHARGE] == 0.0 else \
-            _voltage_at(stacks, ST_LAG_FULL, held, voltage0, a) + offset
+        voltage = _voltage_at(stacks, ST_LAG_FULL, held, voltage0, a) + offset  # u[a]'s, unless charge-driven
         previous = electric[a, 0]
         electric[a, 0] = voltage
         electric[a, 1] += period * stacks[a, ST_LEAK] * (0.5 * (voltage + previous) - offset)

@@ -13,6 +13,11 @@ The diagnosis's eq. 5.36 takes the force of a stack's voltage phasor V as the li
 
 import numpy as np
 
+# What drives a stack's force: "voltage", the force linear in the voltage (the hysteresis in the charge only);
+# "charge", the force linear in the stack's polarisation charge, so that the stroke carries the play operators'
+# hysteresis as a real stack's does. The plant's [sim] stack_force, the diagnosis's [diagnosis] stack_force.
+STACK_FORCES = ("voltage", "charge")
+
 
 def play_describing_function(radius_v, amplitude_v):
     """N(r / A): first harmonic of a play operator's output over its sine input's, complex, broadcast over both

@@ -27,6 +27,7 @@ from hil.layout import RigLayout
 from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
+from hil.stack_stroke import STACK_FORCES
 from hil.rig import (check_offsets, check_speed_program, controller_channels, model_rotor, plant_config, plant_rotor,
                      pin_specs, ppf_source, ppf_tuning, rig_layout, sim_test_unbalances)
 from rt import loop
@@ -247,6 +248,8 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         config = config.replace("safety", watchdog_ticks=recorded_watchdog_ticks(config.driver.recording))
     if config.driver.name == "replay":  # its frames are the recorded DAQ's: sampled as that run's were
         config = config.replace("driver", sampling=recorded_sampling(config.driver.recording))
+        # and driven as that run's stacks were: its diagnosis reads their voltages as that run's did
+        config = config.replace("diagnosis", stack_force=recorded_stack_force(config.driver.recording))
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
@@ -413,6 +416,18 @@ def recorded_sampling(path):
         return "held"
     sampling = stored.get("driver", {}).get("sampling", "held")
     return sampling if sampling in DAQ_SAMPLINGS else "held"
+
+
+def recorded_stack_force(path):
+    """What drove a recording's stacks' force as its diagnosis takes it (its stored config's ``[diagnosis]
+    stack_force``, else its ``[sim]`` one: diag.recording.diagnosis_stack_force); "voltage" where neither is stated
+    (every run before was voltage-driven) or the recording cannot be read (the replay driver then names why)."""
+    try:
+        stored = open_recording(path).config or {}
+    except ValueError:
+        return "voltage"
+    force = stored.get("diagnosis", {}).get("stack_force") or stored.get("sim", {}).get("stack_force", "voltage")
+    return force if force in STACK_FORCES else "voltage"
 
 
 def link_block_samples(config, rotor):

@@ -23,7 +23,8 @@ charge ([sim] stack_force; the play operators' hysteresis in the stroke, as a re
 voltage, and adds each column diagnosed as if the force followed the voltage (rt-diag --stack-force voltage;
 the others take the recording's, as rt-diag does). --controller off runs the same grid open loop (no controller, diagnosed without eq. 5.36; the
 columns are then the sensors alone). Prints a markdown table of the worst magnitude and phase errors over the
-grid per column and how many cases were located at their ring; about a minute on a 2-core VM.
+grid per column and how many cases were located at their ring; one to two and a half minutes on a 2-core VM
+(--stack-force charge diagnoses every case twice).
 
 --link can (or serial) runs four of the grid's cases (one per ring) over the virtual CAN bus at 5 kHz (or a
 pseudo-terminal at 2 kHz) instead, the fake DAQ running the plant in lockstep, against a reference over the
@@ -43,6 +44,7 @@ from diag.phasors import operating_points
 from diag.recording import phasor_windows
 from hil.config import CLOSED_LOOP_FIT_AMPLITUDES_V, FIT_AMPLITUDES_V, DAQ_SAMPLINGS, RigConfig, overlay
 from rt.links import can_setup, fake_daq_for, run_against, serial_config
+from hil.stack_stroke import STACK_FORCES
 from rt.session import run
 
 SPEEDS = (8000.0, 10000.0)
@@ -51,10 +53,9 @@ SEEDS = (31, 32)
 REFERENCE_SEED = 30
 COLUMNS = {"virtual, command": ("virtual", "command", None), "true, command": ("true", "command", None),
            "virtual, measured": ("virtual", "measured", None), "true, measured": ("true", "measured", None),
-           "eddy, measured": ("eddy_current", "measured", None)}  # None: the stack force the recording's plant ran
+           "eddy, measured": ("eddy_current", "measured", None)}  # None: each recording's own stack force
 OPEN_LOOP_COLUMNS = {"virtual": ("virtual", None, None), "true": ("true", None, None),
                      "eddy": ("eddy_current", None, None)}
-STACK_FORCES = ("voltage", "charge")  # hil.plant.STACK_FORCES, [sim] stack_force
 CONTROLLERS = ("fxlms", "off")
 
 
@@ -140,8 +141,7 @@ def link_budget(link, amplitudes, progress=lambda line: None, stack_force="volta
         progress(f"{link} case {k} of {len(LINK_CASES)}: {gmm:g} g mm at {deg:g} deg on ring {ring}, seed {seed}")
         rotor, points = link_points(link, ring, gmm, deg, seed, amplitudes, sources, stack_force)
         found.append((ring, gmm, deg, seed, {
-            source: diagnose(points[source], reference[source], model=rotor, method="ls", closed_loop=True,
-                             stack_force=stack_force)
+            source: diagnose(points[source], reference[source], model=rotor, method="ls", closed_loop=True)
             for source in sources}))
     return found
 
@@ -229,15 +229,21 @@ def main(argv=None):
     setting = Setting(args.noise == "on", args.fit_amplitudes, args.sampling, args.stack_force, args.controller)
     progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
     if args.link != "sim":
-        if args.out or not setting.noise or args.sampling != "held" or not setting.closed_loop:
+        given = [flag for flag, stated in (("--out", args.out), ("--noise off", not setting.noise),
+                                           ("--sampling", args.sampling != "held"),
+                                           ("--controller off", not setting.closed_loop)) if stated]
+        if given:
             parser.error(f"--link {args.link} keeps no recordings and runs closed loop with noise and the fake DAQ's "
-                         "voltage samples: --out, --noise off, --sampling and --controller off are for the sim")
+                         f"voltage samples: {', '.join(given)} {'is' if len(given) == 1 else 'are'} for the sim")
         print_link_table(args.link, link_budget(args.link, args.fit_amplitudes, progress, args.stack_force),
                          args.fit_amplitudes, stack_force=args.stack_force)
         return 0
+    if args.out is not None and (args.out.exists() and not args.out.is_dir() or not args.out.parent.is_dir()):
+        parser.error(f"--out {args.out}: " + ("is a file, not a folder" if args.out.exists()
+                                              else f"its parent folder {args.out.parent} does not exist"))
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.out or Path(scratch)
-        folder.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(exist_ok=True)
         found = budget(folder, setting, progress)
     print_table(found, setting)
     return 0

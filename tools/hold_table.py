@@ -30,6 +30,8 @@ def rates(text):
         raise argparse.ArgumentTypeError(f"{text!r}: give loop rates in Hz separated by commas") from None
     if not all(math.isfinite(v) and v > 0 for v in values):
         raise argparse.ArgumentTypeError(f"{text!r}: every rate must be finite and > 0")
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"{text!r}: each rate once")
     return values
 
 
@@ -39,7 +41,7 @@ def table(spec, speed_rpm, rates_hz, outputs=None):
     actuator = rotor.actuator_names[0]
     if outputs is None:
         outputs = tuple(s.name for s in rotor.spec.sensors if s.kind == "eddy_current")[:1]
-    outputs = (f"stack:{actuator}",) + tuple(outputs)
+    outputs = tuple(dict.fromkeys((f"stack:{actuator}",) + tuple(outputs)))  # each once, the stack's first
     amplifier_hz = rotor.spec.actuator(actuator).electrics.amplifier_bandwidth_hz
     plain = actuator_influence(rotor, [speed_rpm], outputs, actuators=(actuator,))[:, 0]
     rows = []
@@ -57,7 +59,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog="python tools/hold_table.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="Exit status: 0 printed; 2 a bad argument or a rate that cannot carry "
-                                            "the 1X (one line).")
+                                            "the 1X (the usage, then the reason).")
     parser.add_argument("--spec", default="ims_testbench", help="a preset name or a TOML path (default ims_testbench)")
     parser.add_argument("--speed-rpm", type=float, default=10_000.0, help="the speed (default 10000 rpm)")
     parser.add_argument("--rates", type=rates, default=RATES_HZ, metavar="HZ,HZ,...",
@@ -72,7 +74,7 @@ def main(argv=None):
     except ValueError as error:
         parser.error(str(error))
     print(f"{args.spec} at {args.speed_rpm:g} rpm, actuator {actuator}: phase in deg, sampled at the end of each "
-          "hold against the FRF")
+          "hold; the voltage against the one driving the stack, the images' sum against the FRF")
     print("| loop rate | measured voltage | " + " | ".join(f"{o}, images" for o in outputs) + " |")
     print("| --- | --- | " + " | ".join("---" for _ in outputs) + " |")
     for rate_hz, voltage, images in rows:

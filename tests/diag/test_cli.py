@@ -218,9 +218,11 @@ def test_closed_loop_diagnosis_of_stacks_whose_force_follows_their_charge(tmp_pa
     for result in (results["recorded"], runs["case"].summary["diagnosis"]):
         assert result["location"] == "ring2" and result["located"] and result["stack_force"] == "charge"
         assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5
-    linear = results["voltage"]
+    linear, through = results["voltage"], results["recorded"]
     assert linear["stack_force"] == "voltage" and abs(linear["magnitude_gmm"] / 103.0 - 1.0) > 0.015
-    assert abs(linear["magnitude_gmm"] / 103.0 - 1.0) > 3 * abs(results["recorded"]["magnitude_gmm"] / 103.0 - 1.0)
+    assert abs(linear["magnitude_gmm"] / 103.0 - 1.0) > 3 * abs(through["magnitude_gmm"] / 103.0 - 1.0)
+    # the stroke lags its voltage (the describing function's imaginary part): its phase is the closer one too
+    assert abs(linear["phase_deg"] - 30.0) > abs(through["phase_deg"] - 30.0) + 0.2
 
 
 @pytest.mark.parametrize("plot,message", [

@@ -73,7 +73,8 @@ def test_a_cache_keeps_each_speeds_images_for_the_next_diagnosis_of_its_model():
     kept = dict(cache._images)
     assert len(kept) == 1
     again = actuator_influence(rotor, [10_000.2], outputs, held_at_hz=5000.0, cache=cache)
-    assert cache._images.keys() == kept.keys()  # 10000.2 rpm reads the 10000 rpm images
+    assert cache._images.keys() == kept.keys()  # 10000.2 rpm reads the 10000 rpm images: the same block, kept
+    assert all(cache._images[key] is block for key, block in kept.items())
     alone = actuator_influence(rotor, [10_000.0], outputs, held_at_hz=5000.0)
     np.testing.assert_array_equal(first, alone)
     assert np.max(np.abs(again / first - 1.0)) < 1e-4  # only the 1X's own term moved with the 0.2 rpm

@@ -110,3 +110,52 @@ def test_a_numpy_rate_on_the_windows_is_one_rate():
     for rate in (np.float64(1e4), 1e4, np.int64(10_000)):
         assert bins.add(PhasorWindow(8000.0, 1.0, 16, np.ones(2, dtype=complex), np.ones(2), held_at_hz=rate))
     assert [p.held_at_hz for p in bins.points()] == [1e4]
+
+
+@pytest.mark.parametrize("case_force, reference_force", [("charge", "voltage"), ("voltage", "charge"),
+                                                         ("charge", "charge")])
+def test_closed_loop_takes_each_runs_voltages_through_its_own_stacks_stroke(rotor, case_force, reference_force):
+    """A charge-driven run's stacks exert the linear force of D(|V|) V (hil.stack_stroke); eq. 5.36 through each run's
+    own stroke recovers the unbalance exactly, whichever drove each run; taking both as the voltage's does not.
+    The voltages of 4-30 V move the IMS stacks' plays (from 5 V) by up to 10 % of the stroke."""
+    from diag.estimation import actuator_influence
+    from hil.stack_stroke import stroke_gain
+
+    speeds = [8000.0, 10000.0]
+    sensors = stack_sensors(rotor)
+    rng = np.random.default_rng(11)
+    h = actuator_influence(rotor, speeds, sensors, held_at_hz=10_000.0).reshape(2, 4, 4)
+    electrics = [a.electrics for a in rotor.spec.actuators]
+    made = {}
+    for name, force, unbalance in (("case", case_force, points(rotor, 74.0, 120.0, speeds)),
+                                   ("reference", reference_force, points(rotor, 0.0, 0.0, speeds))):
+        voltages = rng.uniform(4.0, 30.0, size=(2, 4)) * np.exp(1j * rng.uniform(-np.pi, np.pi, size=(2, 4)))
+        driving = voltages if force == "voltage" else np.array(
+            [[complex(stroke_gain(e, abs(v))) * v for e, v in zip(electrics, row)] for row in voltages])
+        made[name] = [OperatingPoint(p.speed_rpm, np.concatenate([p.phasors[:4] + h[k] @ driving[k], voltages[k]]), 5,
+                                     held_at_hz=10_000.0, stack_force=force) for k, p in enumerate(unbalance)]
+    result = diagnose_points(rotor, made["case"], made["reference"], method="ls", closed_loop=True)
+    assert result["location"] == "ring3" and result["stack_force"] == case_force
+    assert result["magnitude_gmm"] == pytest.approx(74.0, rel=1e-6) and result["phase_deg"] == pytest.approx(120.0,
+                                                                                                       abs=1e-5)
+    linear = diagnose_points(rotor, made["case"], made["reference"], method="ls", closed_loop=True,
+                             stack_force="voltage")
+    assert linear["stack_force"] == "voltage"
+    assert abs(linear["magnitude_gmm"] / 74.0 - 1.0) > 1e-3 or abs(linear["phase_deg"] - 120.0) > 0.05
+    assert diagnose_points(rotor, made["case"], made["reference"], method="ls")["stack_force"] is None  # open loop
+
+
+def test_a_runs_points_of_stacks_driven_differently_are_refused(rotor):
+    from diag.phasors import PhasorWindow, SpeedBins
+
+    case = [OperatingPoint(p.speed_rpm, p.phasors, 5, stack_force=f)
+            for p, f in zip(points(rotor, 74.0, 120.0, [8000.0, 10000.0]), ("charge", "voltage"))]
+    with pytest.raises(DiagnosisInputError, match=r"the case's operating points come from stacks driven differently"):
+        diagnose_points(rotor, case, points(rotor, 0.0, 0.0, [8000.0, 10000.0]), method="ls", closed_loop=True)
+    with pytest.raises(DiagnosisInputError, match=r"stack_force must be one of voltage, charge or None, got 'Charge'"):
+        diagnose_points(rotor, case, case, stack_force="Charge")
+    bins = SpeedBins(100.0)
+    assert bins.add(PhasorWindow(8000.0, 1.0, 16, np.ones(2, dtype=complex), np.ones(2), stack_force="charge"))
+    with pytest.raises(ValueError, match="a window of a voltage-driven stack force among windows of a charge-driven"):
+        bins.add(PhasorWindow(8000.0, 1.0, 16, np.ones(2, dtype=complex), np.ones(2)))
+    assert [p.stack_force for p in bins.points()] == ["charge"]

@@ -193,7 +193,7 @@ def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_se
 
     from diag.phasors import OperatingPoint
     from diag.recording import load_reference, reference_document
-    from hil.config import RigConfig
+    from hil.config import ConfigError, RigConfig
 
     points = [OperatingPoint(s, np.ones(12, dtype=complex), 3) for s in (8000.0, 9000.0)]
     saved = RigConfig().replace("diagnosis", sensors="strain,force")
@@ -219,6 +219,21 @@ def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_se
     ideal = path.with_name("ideal.json")
     ideal.write_text(json.dumps(dict(document, sampling="ideal")))
     assert {p.held_at_hz for p in load_reference(ideal, saved)[0]} == {None}
+    # what drove its stacks' force, kept (a real rig's [diagnosis] stack_force = "charge"); saved before: voltage
+    assert document["stack_force"] == "voltage"
+    charged = path.with_name("charged.json")
+    charged.write_text(json.dumps(reference_document(points, saved.replace("diagnosis", stack_force="charge"))))
+    assert {p.stack_force for p in load_reference(charged, saved)[0]} == {"charge"}
+    unstated = path.with_name("unstated.json")
+    unstated.write_text(json.dumps({k: v for k, v in document.items() if k != "stack_force"}))
+    assert {p.stack_force for p in load_reference(unstated, saved)[0]} == {"voltage"}
+    unstated.write_text(json.dumps(dict(document, stack_force="current")))
+    with pytest.raises(DiagnosisInputError, match=r"unstated.json: stack_force must be one of voltage, charge, got "
+                                                  r"'current'"):
+        load_reference(unstated, saved)
+    with pytest.raises(ConfigError, match=r"\[diagnosis\].stack_force must be voltage, charge or \"\" \(the \[sim\] "
+                                          r"stack_force\), got 'Charge'"):
+        saved.replace("diagnosis", stack_force="Charge")
     for bad in ({"sampling": "bogus"}, {"rate_hz": True}, {"rate_hz": 0.0}, {"rate_hz": None}):
         broken = path.with_name("broken.json")
         broken.write_text(json.dumps(dict(document, **bad)))

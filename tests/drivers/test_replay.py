@@ -81,14 +81,17 @@ def test_original_pace_is_never_faster_than_the_recording(tmp_path):
     assert time.monotonic() - began >= 0.3  # 0.3 s of samples at their rate; only slower is possible
 
 
-@pytest.mark.parametrize("sampling", ["held", "ideal"])
-def test_a_replay_is_sampled_as_the_recorded_run_was(tmp_path, sampling):
+@pytest.mark.parametrize("sampling, stack_force", [("held", "charge"), ("ideal", "voltage")])
+def test_a_replay_is_sampled_as_the_recorded_run_was(tmp_path, sampling, stack_force):
     """Its frames are the recorded DAQ's: the replay's config, and so its recording and its diagnosis, take the
-    recorded run's [driver] sampling, not the default."""
+    recorded run's [driver] sampling and what drove its stacks' force, not the defaults."""
+    from diag.recording import diagnosis_stack_force
     from rt.build import build
 
     path = tmp_path / "sim.h5"
-    assert run(overlay(RigConfig().replace("driver", sampling=sampling), pace="fast", duration_s=0.1),
-               record=path).exit_status == 0
-    setup = build(RigConfig().replace("driver", name="replay", recording=str(path)))
+    assert run(overlay(RigConfig().replace("driver", sampling=sampling).replace("sim", stack_force=stack_force),
+                       pace="fast", duration_s=0.1), record=path).exit_status == 0
+    setup = build(RigConfig().replace("driver", name="replay", recording=str(path))
+                  .replace("diagnosis", stack_force="charge" if stack_force == "voltage" else "voltage"))
     assert setup.config.driver.sampling == sampling
+    assert diagnosis_stack_force(setup.config) == stack_force
