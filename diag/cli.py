@@ -56,6 +56,16 @@ def plot(result, path):
 
 
 @quiet_on_closed_pipe
+def stroke_words(result):
+    """Where eq. 5.36 took voltages through the charge-driven stroke: of both runs, of the case's, of the
+    reference's; "" where neither (or open loop)."""
+    charged = [which for which, key in (("case", "stack_force"), ("reference", "reference_stack_force"))
+               if result.get(key) == "charge"]
+    if not charged:
+        return ""
+    return " through the charge-driven stroke" + ("" if len(charged) == 2 else f" of the {charged[0]}'s stacks")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0].replace("``", "") + (
         " The first line printed says 'location NAME' when the data tell the best candidate apart from every other "
@@ -142,7 +152,7 @@ def main(argv=None):
     print(f"sensors: {result['sensors']} ({len(channels)} channel{'s' if len(channels) != 1 else ''}"
           + (f", weighed {result['sensors_weighed']}" if len(channels) > 1 else "") + ")"
           + (f"; eq. 5.36 with the {result['voltages']} voltages" if result["closed_loop"] else "")
-          + (" through the charge-driven stroke" if result["closed_loop"] and result["stack_force"] == "charge" else ""))
+          + stroke_words(result))
     used = result["model"]
     print(f"model: {used['spec']}" + (f" (sha256 {used['sha256'][:12]})" if used["sha256"] else "")
           + f", {used['from']}")

@@ -27,6 +27,7 @@ import numpy as np
 
 from dsp._checks import require
 from dsp.synchronous import window_sums
+from hil.stack_stroke import STACK_FORCES
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class PhasorWindow:
     def __post_init__(self):
         if self.held_at_hz is not None:  # one type, so a run's windows compare alike (SpeedBins)
             object.__setattr__(self, "held_at_hz", float(self.held_at_hz))
+        _check_stack_force(self.stack_force)
 
 
 def windows(time_s, speed_rpm, angle_rad, zero_mark, signals, revolutions=8, compensation=None):
@@ -127,6 +129,11 @@ class OperatingPoint:
     def __post_init__(self):
         if self.held_at_hz is not None:
             object.__setattr__(self, "held_at_hz", float(self.held_at_hz))
+        _check_stack_force(self.stack_force)
+
+
+def _check_stack_force(stack_force):
+    require(stack_force in STACK_FORCES, f"stack_force must be one of {', '.join(STACK_FORCES)}, got {stack_force!r}")
 
 
 _NO_WINDOW = object()

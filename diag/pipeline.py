@@ -154,8 +154,9 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "iterations": best.iterations,
         "converged": best.converged,
         "closed_loop": bool(closed_loop),
-        # what the correction took the case's stacks' force to follow (None: no correction)
+        # what the correction took each run's stacks' force to follow (None: no correction)
         "stack_force": _driven_by(case, "case", stack_force) if closed_loop else None,
+        "reference_stack_force": _driven_by(reference, "reference", stack_force) if closed_loop else None,
         "channels": [c.column for c in channels],
         "sensors_weighed": weighing(channels),
         "operating_points": [{"speed_rpm": p.speed_rpm, "windows": p.windows, "reference_windows": r.windows}

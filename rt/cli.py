@@ -426,8 +426,9 @@ def print_summary(summary, out):
                               f"{_shown(one_x['true'][n]['amplitude_um'], '.3f')} um" for n in one_x["virtual"]) + "\n")
     diagnosis = summary.get("diagnosis")
     if diagnosis and diagnosis.get("status") == "estimated":
-        loop = (", closed loop" + (", charge-driven stroke" if diagnosis.get("stack_force") == "charge" else "")
-                if diagnosis["closed_loop"] else "")
+        loop = (", closed loop" + (", charge-driven stroke" if "charge" in (diagnosis.get("stack_force"),
+                                                                          diagnosis.get("reference_stack_force"))
+                                   else "") if diagnosis["closed_loop"] else "")
         out.write(f"diagnosis ({diagnosis['method']}{loop}, "
                   f"{len(diagnosis['operating_points'])} operating points against {diagnosis['reference']}): "
                   f"{'event' if diagnosis['detected'] else 'no deviation above threshold'}; "

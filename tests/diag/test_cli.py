@@ -215,6 +215,9 @@ def test_closed_loop_diagnosis_of_stacks_whose_force_follows_their_charge(tmp_pa
         assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls", "--json",
                           "--closed-loop"] + flag) == 0
         results["voltage" if flag else "recorded"] = json.loads(capsys.readouterr().out)
+    assert diag_main([str(paths["case"]), "--reference", str(paths["reference"]), "--method", "ls",
+                      "--closed-loop"]) == 0
+    assert "eq. 5.36 with the measured voltages through the charge-driven stroke\n" in capsys.readouterr().out
     for result in (results["recorded"], runs["case"].summary["diagnosis"]):
         assert result["location"] == "ring2" and result["located"] and result["stack_force"] == "charge"
         assert result["magnitude_gmm"] == pytest.approx(103.0, rel=0.02) and abs(result["phase_deg"] - 30.0) <= 1.5

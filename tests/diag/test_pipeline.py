@@ -136,6 +136,7 @@ def test_closed_loop_takes_each_runs_voltages_through_its_own_stacks_stroke(roto
                                      held_at_hz=10_000.0, stack_force=force) for k, p in enumerate(unbalance)]
     result = diagnose_points(rotor, made["case"], made["reference"], method="ls", closed_loop=True)
     assert result["location"] == "ring3" and result["stack_force"] == case_force
+    assert result["reference_stack_force"] == reference_force
     assert result["magnitude_gmm"] == pytest.approx(74.0, rel=1e-6) and result["phase_deg"] == pytest.approx(120.0,
                                                                                                        abs=1e-5)
     linear = diagnose_points(rotor, made["case"], made["reference"], method="ls", closed_loop=True,
@@ -154,6 +155,11 @@ def test_a_runs_points_of_stacks_driven_differently_are_refused(rotor):
         diagnose_points(rotor, case, points(rotor, 0.0, 0.0, [8000.0, 10000.0]), method="ls", closed_loop=True)
     with pytest.raises(DiagnosisInputError, match=r"stack_force must be one of voltage, charge or None, got 'Charge'"):
         diagnose_points(rotor, case, case, stack_force="Charge")
+    for bogus in ("Charge", None, "current"):  # a point's own value, checked where it is made
+        with pytest.raises(ValueError, match=r"stack_force must be one of voltage, charge, got "):
+            OperatingPoint(8000.0, np.ones(8, dtype=complex), 5, stack_force=bogus)
+        with pytest.raises(ValueError, match=r"stack_force must be one of voltage, charge, got "):
+            PhasorWindow(8000.0, 1.0, 16, np.ones(2, dtype=complex), np.ones(2), stack_force=bogus)
     bins = SpeedBins(100.0)
     assert bins.add(PhasorWindow(8000.0, 1.0, 16, np.ones(2, dtype=complex), np.ones(2), stack_force="charge"))
     with pytest.raises(ValueError, match="a window of a voltage-driven stack force among windows of a charge-driven"):
