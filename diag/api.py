@@ -21,14 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from diag.phasors import OperatingPoint
-from diag.pipeline import diagnose_points
+from diag.pipeline import check_stack_force, diagnose_points
 from diag.recording import DiagnosisInputError, channel_names, load_reference, phasor_points
 from hil import spec_document
 from hil.config import DAQ_SAMPLINGS, ConfigError
 from hil.presets import resolve_spec
 from hil.rig import model_layout, model_rotor, rig_layout
 from hil.rotor import RotorModel
-from hil.stack_stroke import STACK_FORCES
 
 
 def given_model(spec):
@@ -89,8 +88,7 @@ def diagnose(case, reference, model=None, method="wls", candidates="planes", sen
     given = given_model(model) if isinstance(model, (str, Path)) else model  # before the recordings are read
     if sampling is not None and sampling not in DAQ_SAMPLINGS:
         raise DiagnosisInputError(f"sampling must be one of {', '.join(DAQ_SAMPLINGS)} or None, got {sampling!r}")
-    if stack_force is not None and stack_force not in STACK_FORCES:
-        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)} or None, got {stack_force!r}")
+    check_stack_force(stack_force)
     case, dropped, config = phasor_points(case, sensors, revolutions, max_spread_rpm, voltages=voltages,
                                           sampling=sampling)
     settings = config.replace("diagnosis", sensors=sensors, window_revolutions=revolutions,

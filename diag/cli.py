@@ -55,7 +55,6 @@ def plot(result, path):
     plt.close(fig)
 
 
-@quiet_on_closed_pipe
 def stroke_words(result):
     """Where eq. 5.36 took voltages through the charge-driven stroke: of both runs, of the case's, of the
     reference's; "" where neither (or open loop)."""
@@ -66,6 +65,7 @@ def stroke_words(result):
     return " through the charge-driven stroke" + ("" if len(charged) == 2 else f" of the {charged[0]}'s stacks")
 
 
+@quiet_on_closed_pipe
 def main(argv=None):
     p = argparse.ArgumentParser(prog="rt-diag", description=__doc__.splitlines()[0].replace("``", "") + (
         " The first line printed says 'location NAME' when the data tell the best candidate apart from every other "

@@ -49,6 +49,13 @@ def _sampled_at(points, which):
     return rate
 
 
+def check_stack_force(stack_force):
+    """DiagnosisInputError unless ``stack_force`` is None (each run's own) or one of STACK_FORCES."""
+    if stack_force is not None and stack_force not in STACK_FORCES:
+        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)} or None, got "
+                                  f"{stack_force!r}")
+
+
 def _driving(rotor, phasors, stack_force):
     """A point's voltage phasors (actuators,) as the voltages whose linear force the stacks exert: themselves for
     a force that follows the voltage; for one that follows the charge, each times its stroke's describing
@@ -74,7 +81,7 @@ def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, 
     """Eq. 5.36 on the case-minus-reference phasors y: less each run's response to its actuators' voltages (the
     last phasors of each point, from the n-th), each with the hold images of its own sampling, through its own
     stacks' stroke (its points' ``stack_force``, or ``stack_force`` for both where not None); ``cache`` the
-    InfluenceCache that keeps the hold images."""
+    InfluenceCache that keeps the hold images. Returns (y, {"case": stack_force, "reference": stack_force})."""
     runs = ("case", "reference")
     held = {which: _sampled_at([pair[k] for pair in pairs], which) for k, which in enumerate(runs)}
     force = {which: _driven_by([pair[k] for pair in pairs], which, stack_force) for k, which in enumerate(runs)}
@@ -82,12 +89,12 @@ def _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, 
         voltages = np.array([_driving(rotor, p.phasors[n:], force["case"])
                              - _driving(rotor, r.phasors[n:], force["reference"]) for p, r in pairs])
         return closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs,
-                                                                      held_at_hz=held["case"], cache=cache))
+                                                                      held_at_hz=held["case"], cache=cache)), force
     for k, (which, sign) in enumerate((("case", 1.0), ("reference", -1.0))):
         voltages = np.array([sign * _driving(rotor, pair[k].phasors[n:], force[which]) for pair in pairs])
         y = closed_loop_correction(y, voltages, actuator_influence(rotor, speeds, outputs, held_at_hz=held[which],
                                                                    cache=cache))
-    return y
+    return y, force
 
 
 def diagnose_points(rotor, case, reference, method="wls", candidates="planes", closed_loop=False,
@@ -103,9 +110,7 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
     run's own, its points' ``stack_force``. Raises
     :class:`DiagnosisInputError` with what is missing: fewer than two common speeds, a standstill point.
     """
-    if stack_force is not None and stack_force not in STACK_FORCES:
-        raise DiagnosisInputError(f"stack_force must be one of {', '.join(STACK_FORCES)} or None, got "
-                                  f"{stack_force!r}")
+    check_stack_force(stack_force)
     pairs = pair_points(case, reference, bin_rpm)
     if any(p.speed_rpm < MIN_SPEED_RPM for p, _ in pairs):
         raise DiagnosisInputError("a standstill operating point excites no unbalance response; record at speed")
@@ -123,8 +128,9 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
                                   f"{n} measured channels, then a voltage per actuator")
     y = np.concatenate([p.phasors[:n] - r.phasors[:n] for p, r in pairs])
     cache = influence_cache if influence_cache is not None else InfluenceCache(rotor)
+    force = {"case": None, "reference": None}  # what the correction took each run's stacks to follow (None: none)
     if closed_loop:  # eq. 5.36: take out the response to the actuators' own voltages
-        y = _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, cache)
+        y, force = _without_voltage_response(rotor, pairs, speeds, outputs, y, n, stack_force, cache)
     event, crossed, _ = detect(case, reference, threshold, bin_rpm, channels=slice(0, n))  # measured channels only
     scale = sensor_weights(channels)
     if scale is not None:  # every channel on one scale: its stated noise
@@ -154,9 +160,8 @@ def diagnose_points(rotor, case, reference, method="wls", candidates="planes", c
         "iterations": best.iterations,
         "converged": best.converged,
         "closed_loop": bool(closed_loop),
-        # what the correction took each run's stacks' force to follow (None: no correction)
-        "stack_force": _driven_by(case, "case", stack_force) if closed_loop else None,
-        "reference_stack_force": _driven_by(reference, "reference", stack_force) if closed_loop else None,
+        "stack_force": force["case"],
+        "reference_stack_force": force["reference"],
         "channels": [c.column for c in channels],
         "sensors_weighed": weighing(channels),
         "operating_points": [{"speed_rpm": p.speed_rpm, "windows": p.windows, "reference_windows": r.windows}

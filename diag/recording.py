@@ -218,10 +218,10 @@ def phasor_windows(ticks, columns, config, sensors, revolutions, rotor=None, tap
     signals[ticks[:, columns.index("safety_mode")] != MODE_RUN] = np.nan
     time_s, speed, angle, mark = (ticks[:, columns.index(name)] for name in
                                   ("time_s", "speed_rpm", "angle_rad", "zero_mark"))
-    held, force = held_at_hz(config), diagnosis_stack_force(config)
-    return [dataclasses.replace(w, held_at_hz=held, stack_force=force) for w in windows(time_s, speed, angle, mark, signals, revolutions,
-                                                                    compensation(config, sensors, rotor, taps,
-                                                                                 voltages))]
+    taken = windows(time_s, speed, angle, mark, signals, revolutions, compensation(config, sensors, rotor, taps,
+                                                                                 voltages))
+    held, force = held_at_hz(config), diagnosis_stack_force(config)  # how the run sampled, and drove its stacks
+    return [dataclasses.replace(w, held_at_hz=held, stack_force=force) for w in taken]
 
 
 PHASOR_BASE_COLUMNS = ("time_s", "speed_rpm", "angle_rad", "zero_mark", "safety_mode")

@@ -394,38 +394,35 @@ def identified_secondary_path(ctl, actuators, sensors):
     return identified.table
 
 
+def _stored_config(path):
+    """The config dict a recording stored, {} where it stored none or cannot be read (the replay driver then
+    names what is wrong)."""
+    try:
+        return open_recording(path).config or {}
+    except ValueError:
+        return {}
+
+
 def recorded_watchdog_ticks(path):
     """The stale-input watchdog a recording's run used (its stored config's ``[safety].watchdog_ticks``); 0 where
-    it is not stated (a recording made before the watchdogs were derived) or cannot be read (the replay driver
-    then names what is wrong)."""
-    try:
-        stored = open_recording(path).config or {}
-    except ValueError:
-        return 0
-    ticks = stored.get("safety", {}).get("watchdog_ticks", 0)
+    it is not stated (a recording made before the watchdogs were derived) or cannot be read."""
+    ticks = _stored_config(path).get("safety", {}).get("watchdog_ticks", 0)
     return int(ticks) if isinstance(ticks, int) and ticks > 0 else 0
 
 
 def recorded_sampling(path):
     """How a recording's DAQ sampled (its stored config's ``[driver].sampling``, hil.config.DAQ_SAMPLINGS);
     "held" where it is not stated (every run before it was came from the sim or the fake DAQ, which hold) or
-    the recording cannot be read (the replay driver then names what is wrong)."""
-    try:
-        stored = open_recording(path).config or {}
-    except ValueError:
-        return "held"
-    sampling = stored.get("driver", {}).get("sampling", "held")
+    the recording cannot be read."""
+    sampling = _stored_config(path).get("driver", {}).get("sampling", "held")
     return sampling if sampling in DAQ_SAMPLINGS else "held"
 
 
 def recorded_stack_force(path):
     """What drove a recording's stacks' force as its diagnosis takes it (its stored config's ``[diagnosis]
-    stack_force``, else its ``[sim]`` one: diag.recording.diagnosis_stack_force); "voltage" where neither is stated
-    (every run before was voltage-driven) or the recording cannot be read (the replay driver then names why)."""
-    try:
-        stored = open_recording(path).config or {}
-    except ValueError:
-        return "voltage"
+    stack_force``, else its ``[sim]`` one, as diag.recording.diagnosis_stack_force reads a config); "voltage"
+    where neither is stated (every run before was voltage-driven) or the recording cannot be read."""
+    stored = _stored_config(path)
     force = stored.get("diagnosis", {}).get("stack_force") or stored.get("sim", {}).get("stack_force", "voltage")
     return force if force in STACK_FORCES else "voltage"
 

@@ -123,7 +123,8 @@ def test_a_stroke_that_moves_the_plays_carries_their_describing_function(sine_ru
     expected = 1.0 + sum(w / electrics.capacitance_f * play_describing_function(r, amplitude_v)
                          for r, w in zip(electrics.play_radii_v, electrics.play_weights_f))
     ratio = phasor(runs["charge"][:, frame.true], 40.0) / phasor(runs["voltage"][:, frame.true], 40.0)
-    assert abs(expected - 1.0) > 0.09  # a stroke 10 % larger, 1.7 deg late: the plays' share is not small
+    # docs/rotor-model.md: "a 30 V sine at 40 Hz strokes 9.7 % more, 1.7 deg later" (the closed form here)
+    assert round(100 * (abs(expected) - 1.0), 1) == 9.7 and round(np.degrees(np.angle(expected)), 1) == -1.7
     # the plays sampled 250 times a period against the continuous describing function (3.5e-6 on the IMS stack;
     # 4.6e-5 with the rates' gain left at 1)
     assert abs(ratio / expected - 1.0) < 2e-5, (ratio, expected)
