@@ -91,6 +91,12 @@ class Driver(ABC):
         self.close()
         return False
 
+    def filled_channels(self):
+        """The frame channels this driver's frames fill, known before it opens (the others come as NaN):
+        None = every channel (the sim and a shared-memory DAQ write whole frames). ValueError or OSError
+        where what decides it cannot be read (a bad DBC file): :meth:`open` reports the same."""
+        return None
+
     def _require_open(self, action):
         if not self._is_open:
             raise DriverIOError(f"{type(self).__name__}: cannot {action}: the driver is closed")

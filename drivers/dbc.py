@@ -80,8 +80,9 @@ def block_format(message):
 
 def channel_codings(spec, references=()):
     """(input codings, command codings) of a rig (hil.spec.RotorSpec): every actuator's voltage and current,
-    the encoder angle, speed and zero mark, then ``references`` (names of strain sensors of the spec) as
-    ``NAME_m``; the commands one voltage per actuator."""
+    the encoder angle, speed and zero mark, then ``references`` (names of spec sensors, each carried by its
+    wire name :meth:`hil.layout.RigLayout.wire_name`, ``NAME_m`` or ``NAME_n`` for a force; a strain gauge
+    is also its stack's reference elongation); the commands one voltage per actuator."""
     layout = names.RigLayout.from_spec(spec)
 
     def coding(name):
@@ -89,12 +90,14 @@ def channel_codings(spec, references=()):
 
     inputs = [coding(names.voltage(a)) for a in layout.actuators] + [coding(names.current(a)) for a in layout.actuators]
     inputs += [coding("angle_rad"), coding("speed_rpm"), coding("zero_mark")]
-    strain = {x.name: x for x in spec.sensors if x.kind == "strain"}
+    sensors = {x.name: x for x in spec.sensors}
     for name in references:
-        if name not in strain:
-            raise WireFormatError(f"reference {name!r} is not a strain sensor of the spec "
-                                  f"(strain sensors: {', '.join(strain) or 'none'})")
-        inputs.append(coding(f"{name}_m"))
+        if name not in sensors:
+            raise WireFormatError(f"reference {name!r} is not a sensor of the spec "
+                                  f"(sensors: {', '.join(sensors) or 'none'})")
+        inputs.append(coding(layout.wire_name(sensors[name])))
+    if len(set(references)) != len(references):
+        raise WireFormatError(f"references name a sensor twice: {', '.join(references)}")
     commands = [coding(names.command(a)) for a in layout.actuators]
     return tuple(inputs), tuple(commands)
 
@@ -130,7 +133,7 @@ def generate_dbc(spec, samples=None, references=None, version=None):
     fit = min(most_samples(inputs), most_samples(commands))
     if fit < 1:
         raise WireFormatError(f"one sample of {len(inputs)} channels does not fit a {CAN_FD_BYTES}-byte CAN FD "
-                              f"frame: carry fewer reference channels, or use another link")
+                              f"frame: carry fewer reference sensors, or use another link")
     samples = fit if samples is None else int(samples)
     if not 1 <= samples <= fit:
         raise WireFormatError(f"{samples} samples per block do not fit a CAN FD frame: at most {fit} of "
@@ -175,12 +178,19 @@ def load_dbc_text(text):
 
 def check_against_layout(input_format, command_format, layout):
     """WireFormatError unless the blocks carry a rig's channels: every input channel has a place in the link
-    frame (hil.layout.RigLayout.block_target), the voltage and current of every actuator, the angle,
+    frame (hil.layout.RigLayout.block_target), no two fill one frame channel, the voltage and current of every actuator, the angle,
     speed and zero mark are there, and the command block is one voltage per actuator in the rig's order."""
+    filled = {}
     for name in input_format.names:
-        if layout.block_target(name) is None:
+        targets = layout.block_target(name)
+        if not targets:
             raise WireFormatError(f"DAQ_BLOCK channel {name!r} is not a channel of the rig (actuators "
-                                  f"{', '.join(layout.actuators)}; strain sensors as NAME_m)")
+                                  f"{', '.join(layout.actuators)}; spec sensors as NAME_m, a force sensor as "
+                                  "NAME_n)")
+        for target in targets:
+            if target in filled:
+                raise WireFormatError(f"DAQ_BLOCK channels {filled[target]!r} and {name!r} both fill {target!r}")
+            filled[target] = name
     needed = [names.voltage(a) for a in layout.actuators] + [names.current(a) for a in layout.actuators] + \
         ["angle_rad", "speed_rpm", "zero_mark"]
     missing = [name for name in needed if name not in input_format.names]

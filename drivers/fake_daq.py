@@ -29,11 +29,12 @@ def can_daq(plant_config, interface="virtual", channel="rig", dbc=None, **option
     return FakeDaq(plant_config, endpoint, input_format, command_format, on_close=bus.shutdown, **options)
 
 
-def pty_daq(plant_config, samples_per_block=5, **options):
-    """A FakeDaq on the master side of a new pseudo-terminal; ``fake.device`` is the slave's path."""
+def pty_daq(plant_config, samples_per_block=5, dbc="", **options):
+    """A FakeDaq on the master side of a new pseudo-terminal; ``fake.device`` is the slave's path. Its blocks
+    carry the channels of the DBC ``dbc`` ("": generated from the plant's spec, as the serial driver's)."""
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line discipline: bytes pass as they are
-    input_format, command_format = serial_formats(samples_per_block, spec=plant_config.rotor.spec)
+    input_format, command_format = serial_formats(samples_per_block, dbc, spec=plant_config.rotor.spec)
     # the DAQ never waits for a full line: a block nobody reads is not sent (counted), so its clock (real
     # time) or its offers to a rig PC not yet there (lockstep) go on, and it ends when told to
     port = FdPort(master, drop_when_full=True)

@@ -55,6 +55,10 @@ def parser():
     p.add_argument("--interface", help="can: python-can interface (default socketcan)")
     p.add_argument("--channel", help="can: channel (default vcan0)")
     p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default 5)")
+    p.add_argument("--dbc", metavar="FILE", help="can, serial: the DBC of the blocks to send (default the config's "
+                                                 "[driver].dbc, else the one generated from the model spec; "
+                                                 "rt-layout --references NAMES --dbc FILE writes one with other "
+                                                 "sensors): the rig PC's rt-loop must take the same")
     p.add_argument("--shm-path", metavar="PATH", help="shm: the segment to create (default /dev/shm/rotorsense; one "
                                                       "left by a DAQ that died is replaced)")
     p.add_argument("--cpu", type=int, metavar="N",
@@ -152,11 +156,12 @@ def main(argv=None, late_signals="restore"):
         options = dict(pace=args.pace, faults=plan, command_watchdog_s=args.watchdog_ms / 1e3,
                        command_delay=args.command_delay, peer_gone_s=peer_gone_s,
                        offset_v=config.safety.offset_v, slew_v_per_s=config.safety.slew_v_per_s)
+        dbc = config.driver.dbc if args.dbc is None else args.dbc
         print("rt-fake-daq: preparing the plant (numba compiles its step on first use, cached afterwards) ...",
               file=sys.stderr, flush=True)
         if args.link == "can":
             interface, channel = args.interface or "socketcan", args.channel or "vcan0"
-            daq = can_daq(plant, interface=interface, channel=channel, cpu=args.cpu, **options)
+            daq = can_daq(plant, interface=interface, channel=channel, dbc=dbc or None, cpu=args.cpu, **options)
             where = f"python-can {interface} {channel}"
         elif args.link == "shm":
             from drivers.shm_daq import ShmDaq
@@ -169,7 +174,7 @@ def main(argv=None, late_signals="restore"):
             where = f"shared memory {daq.path}"
         else:
             daq = pty_daq(plant, samples_per_block=5 if args.samples_per_block is None else args.samples_per_block,
-                          cpu=args.cpu, **options)
+                          dbc=dbc, cpu=args.cpu, **options)
             where = daq.device
     except (ConfigError, ValueError, OSError) as error:
         print(f"rt-fake-daq: {error}", file=sys.stderr)

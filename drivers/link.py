@@ -158,6 +158,13 @@ class LinkDriver(Driver):
         return {"watchdog_s": d.watchdog_ms / 1e3, "give_up_s": d.give_up_s, "reconnect_s": d.reconnect_s,
                 "ring_seconds": config.loop.ring_seconds, "layout": layout}
 
+    def filled_channels(self):
+        """The link-frame channels the DAQ's blocks fill (their block targets) and time_s (from the index)."""
+        if self.input_format is None:
+            self._prepare()
+        filled = [target for name in self.input_format.names for target in self.layout.block_target(name)]
+        return ("time_s",) + tuple(filled)
+
     # -- the rings the compiled loop shares --------------------------------------------------------
     def _make_rings(self):
         self.in_data = np.zeros((self.ring_rows, self.in_width))
@@ -187,7 +194,7 @@ class LinkDriver(Driver):
         except BudgetError as error:
             raise DriverInitError(f"{type(self).__name__}: the link cannot carry this configuration: {error}") from None
         self._connect()
-        self._frame_columns = self._column_map(self.input_format.names)
+        self._block_columns, self._frame_columns = self._column_map(self.input_format.names)
         self._sequence = BlockSequence(self.input_format.samples)
         self._running.set()
         # the compiled clock the I/O threads stamp with, loaded here: loaded in a thread while this one types
@@ -270,15 +277,20 @@ class LinkDriver(Driver):
 
     # -- rx ---------------------------------------------------------------------------------------
     def _column_map(self, names):
+        """(block columns, in-ring columns): block channel ``names[k]`` fills every link-frame channel its
+        hil.layout.RigLayout.block_target names (a strain gauge: its sensor column and its stack's reference)."""
         frame = {name: i for i, name in enumerate(self.channels)}
-        columns = []
-        for name in names:
-            target = self.layout.block_target(name)
-            if target not in frame:
+        sources, columns = [], []
+        for k, name in enumerate(names):
+            targets = self.layout.block_target(name)
+            if not targets:
                 raise DriverInitError(f"{type(self).__name__}: block channel {name!r} has no place in the frame "
-                                      f"(frame channels: {', '.join(self.channels)})")
-            columns.append(rings.IN_FRAME + frame[target])
-        return np.array(columns)
+                                      f"(frame channels: {', '.join(self.channels)}; spec sensors as NAME_m, a "
+                                      "force sensor as NAME_n)")
+            for target in targets:
+                sources.append(k)
+                columns.append(rings.IN_FRAME + frame[target])
+        return np.array(sources, dtype=np.int64), np.array(columns, dtype=np.int64)
 
     sync_at_start = True  # a bus DAQ streams from power-on; the replay's file starts where it starts
     backlog_quiet = 0.5  # block periods without a block that end a backlog (SerialDriver: a pty's pauses)
@@ -467,7 +479,7 @@ class LinkDriver(Driver):
         rows[:, rings.IN_ARRIVAL] = arrival_ns
         rows[:, rings.IN_LOST] = 0.0
         rows[:lost, rings.IN_LOST] = 1.0
-        rows[lost:, self._frame_columns] = values
+        rows[lost:, self._frame_columns] = values[:, self._block_columns]
         frame = self.layout.link_frame
         rows[:, rings.IN_FRAME + frame.time] = indices / self.rate_hz
         if lost and self._last_angle is not None:

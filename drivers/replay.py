@@ -3,7 +3,8 @@
     rt-loop --driver replay --recording run.h5 --replay-pace fast --controller off
 
 The recording's raw inputs (voltage and current per stack, speed, angle,
-zero mark, and the reference displacement) go through the same self-sensing,
+zero mark, the reference displacement, and every spec sensor the
+recording has a column of) go through the same self-sensing,
 controllers and safety as on the rig, paced at the recording's rate
 (``original``) or as fast as the loop takes them (``fast``). Stretches the
 recorder lost (``/gaps``) and samples the link lost (``input_lost``) come
@@ -26,12 +27,16 @@ from dsp.clock import monotonic_ns
 BLOCK_SAMPLES = 10
 
 
-def recorded_channels(layout):
-    """(recording column, link-frame channel) pairs a replay feeds back, for a rig's layout."""
+def recorded_channels(layout, columns=None):
+    """(recording column, link-frame channel) pairs a replay feeds back, for a rig's layout: the stacks'
+    channels, then the spec sensors (those among the recording's ``columns``, every one when None; a
+    recording made before the ring carried them has none, and they stay NaN)."""
     per_actuator = [(names.voltage(a), names.voltage(a)) for a in layout.actuators]
     per_actuator += [(names.current(a), names.current(a)) for a in layout.actuators]
     per_actuator += [(names.displacement("true", a), names.true_stack(a)) for a in layout.actuators]
-    return (("speed_rpm", "speed_rpm"), ("angle_rad", "angle_rad"), ("zero_mark", "zero_mark")) + tuple(per_actuator)
+    sensors = tuple((x.name, x.name) for x in layout.sensors if columns is None or x.name in columns)
+    return (("speed_rpm", "speed_rpm"), ("angle_rad", "angle_rad"), ("zero_mark", "zero_mark")) + \
+        tuple(per_actuator) + sensors
 
 
 class ReplayDriver(LinkDriver):
@@ -46,8 +51,7 @@ class ReplayDriver(LinkDriver):
             raise ValueError(f"replay pace must be original or fast, got {pace!r}")
         self.path = str(path)
         self.pace = pace
-        self.recorded = recorded_channels(layout)
-        self._rows, self._ticks, recorded_rate = self._load(self.path, self.recorded)
+        self.recorded, self._rows, self._ticks, recorded_rate = self._load(self.path, layout)
         if rate_hz is not None and abs(rate_hz - recorded_rate) > 1e-9 * recorded_rate:
             raise ValueError(f"{self.path}: recorded at {recorded_rate:g} Hz, the loop runs at {rate_hz:g} Hz: "
                              "set [loop].rate_hz to the recording's rate")
@@ -65,10 +69,12 @@ class ReplayDriver(LinkDriver):
         return cls(d.recording, options.pop("layout"), pace=d.replay_pace, rate_hz=config.loop.rate_hz, **options)
 
     @staticmethod
-    def _load(path, recorded):
+    def _load(path, layout):
+        """(recorded_channels pairs, values (samples, pairs), sample indices (samples,), rate Hz) of a file."""
         recording = open_recording(path)  # RecordingError (a ValueError) names what is wrong
         recording.require_rows()
         columns, ticks, rate = recording.columns, recording.ticks(), recording.rate_hz
+        recorded = recorded_channels(layout, columns)
         recording.note_if_cut_short()
         missing = [name for name, _ in recorded if name not in columns]
         if missing:
@@ -79,7 +85,7 @@ class ReplayDriver(LinkDriver):
             keep = ticks[:, columns.index("input_lost")] == 0
         index = np.round(ticks[keep, columns.index("time_s")] * rate).astype(np.int64)
         values = ticks[keep][:, [columns.index(name) for name, _ in recorded]]
-        return values, index, rate
+        return recorded, values, index, rate
 
     def _prepare(self):
         codings = tuple(ChannelCoding(frame, 1.0, 0.0) for _, frame in self.recorded)

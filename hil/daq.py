@@ -175,11 +175,12 @@ class FakeDaq:
     # -- control --------------------------------------------------------------------------------
     def _plant_channel(self, name):
         """The plant channel a block channel samples (ValueError naming the block channel if none)."""
-        target = self.plant.layout.block_target(name)
-        if target is None:
+        targets = self.plant.layout.block_target(name)
+        if not targets:
             raise ValueError(f"block channel {name!r} is not a channel of the plant "
-                             f"({', '.join(self.plant.layout.link_channels)} or a strain sensor's NAME_m)")
-        return target
+                             f"({', '.join(self.plant.layout.link_channels)}, or a spec sensor's NAME_m, a force "
+                             "sensor's NAME_n)")
+        return targets[0]  # a strain gauge: the stack's elongation, as the plant gives it
 
     def start(self):
         self._thread.start()

@@ -6,16 +6,17 @@ columns of everything that moves a sample around:
 * the **sim frame** the plant writes each tick: time, speed, angle, zero
   mark, the voltage and current of every actuator, every spec sensor
   (noisy), then the noise-free stack elongation of every actuator;
-* the **link frame** a bus driver delivers: the same without the spec
-  sensors (a DAQ block carries the reference elongations it has, NaN for
-  the others);
+* the **link frame** a bus driver delivers: the same channels (a DAQ
+  block fills those it carries, :meth:`RigLayout.block_target`, and leaves
+  NaN in the others: a strain gauge's reading is also its stack's
+  reference elongation);
 * the **ring row** the loop writes per tick, which is also a recording's
   row: time, speed, angle, zero mark, then per actuator the virtual
   (self-sensed) displacement, the true elongation, the command, the
   filtered voltage, then the safety mode, the raw voltage and current the
   tick read, ``input_lost``, then every spec sensor's reading as the frame
-  delivered it (NaN where the frame carries none: a link frame, a lost
-  sample);
+  delivered it (NaN where the frame carries none: a channel the DAQ does
+  not send, a lost sample);
 * the **command** the loop sends: one voltage per actuator.
 
 Kernels get the column positions as the namedtuples :class:`FrameIndex` and
@@ -41,7 +42,7 @@ FrameIndex.__doc__ = """Column positions of a frame: first column of each per-ac
 
 ``voltage``, ``current``, ``true``: first column of the group of ``actuators``
 columns; ``sensors``: first spec-sensor column (the mechanical outputs of
-the plant start here; a link frame has none, so ``sensors == true``);
+the plant start here; a frame without spec sensors has ``sensors == true``);
 ``width``: the frame's length. The channels a tick checks for finiteness
 are ``[0, sensors)``: time, speed, angle, zero mark, voltages, currents."""
 
@@ -54,6 +55,7 @@ UNITS = {"zero_mark": "1", "safety_mode": "dsp.safety.MODE_*", "input_lost": "1"
 SUFFIX_UNITS = {"v": "V", "a": "A", "m": "m", "s": "s", "rpm": "rpm", "rad": "rad", "n": "N"}
 HEAD = ("time_s", "speed_rpm", "angle_rad", "zero_mark")
 SENSOR_UNITS = {"displacement": "m", "eddy_current": "m", "strain": "m", "force": "N"}
+WIRE_SUFFIXES = {"displacement": "m", "eddy_current": "m", "strain": "m", "force": "n"}  # a sensor's DAQ name ends so
 SENSOR_RESOLUTIONS = {  # a spec sensor kind -> its count's value in the rig's hil.spec.AdcModel
     "displacement": lambda adc: adc.displacement_resolution_m, "eddy_current": lambda adc: adc.displacement_resolution_m,
     "strain": lambda adc: adc.strain_resolution_m, "force": lambda adc: adc.force_resolution_n}
@@ -131,9 +133,9 @@ class RigLayout:
                                + tuple(current(a) for a in self.actuators)
                                + tuple(x.name for x in self.sensors) + tuple(true_stack(a) for a in self.actuators))
         self.frame = FrameIndex(0, 1, 2, 3, 4, 4 + n, 4 + 2 * n, 4 + 2 * n + s, n, 4 + 3 * n + s)
-        self.link_channels = (HEAD + tuple(voltage(a) for a in self.actuators)
-                              + tuple(current(a) for a in self.actuators) + tuple(true_stack(a) for a in self.actuators))
-        self.link_frame = FrameIndex(0, 1, 2, 3, 4, 4 + n, 4 + 2 * n, 4 + 2 * n, n, 4 + 3 * n)
+        # a DAQ delivers the sim frame's channels: those its blocks carry, NaN in the others (block_target)
+        self.link_channels = self.frame_channels
+        self.link_frame = self.frame
         groups = ("virtual", "true", "command", "filtered")
         self.ring_columns = (HEAD + tuple(displacement("virtual", a) for a in self.actuators)
                              + tuple(displacement("true", a) for a in self.actuators)
@@ -190,14 +192,25 @@ class RigLayout:
         return tuple(kinds.get(name) or unit(name) for name in self.frame_channels)
 
     def block_target(self, name):
-        """Link-frame channel a DAQ block channel fills: itself, or for ``{strain sensor}_m`` the elongation
-        of that sensor's actuator (None if it has no place in the frame)."""
+        """The link-frame channels a DAQ block channel fills, as a tuple (empty: it has no place in the frame).
+
+        A frame channel fills itself. A spec sensor's wire name is its name with its unit's suffix
+        (:meth:`wire_name`: ``eddy_a_y_m``, ``force_2H_n``); a strain sensor's reading is also its
+        actuator's reference elongation, so ``strain_2H_m`` fills ``true_stack_2H_m`` (first: what a fake
+        DAQ samples) and ``strain_2H``."""
         if name in self.link_channels:
-            return name
+            return (name,)
         for sensor in self.sensors:
-            if sensor.kind == "strain" and name == f"{sensor.name}_m":
-                return true_stack(sensor.actuator)
-        return None
+            if name == self.wire_name(sensor):
+                if sensor.kind == "strain":
+                    return true_stack(sensor.actuator), sensor.name
+                return (sensor.name,)
+        return ()
+
+    @staticmethod
+    def wire_name(sensor):
+        """A spec sensor's DAQ channel name: its name and its unit's suffix (``_m``, or ``_n`` for a force)."""
+        return f"{sensor.name}_{WIRE_SUFFIXES[sensor.kind]}"
 
     def strain_sensor_of(self, actuator):
         """The spec's strain sensor on ``actuator`` (its elongation as measured), or None."""
@@ -215,7 +228,8 @@ class RigLayout:
     def adc_coding(self, name):
         """(scale, offset) of DAQ channel ``name`` in the rig description's ADC model (hil.spec.AdcModel):
         value = offset + scale * count. Channels: every actuator's voltage, current and command, angle_rad,
-        speed_rpm, zero_mark, and ``NAME_m`` of a strain sensor; ValueError for any other name."""
+        speed_rpm, zero_mark, and a spec sensor's wire name (:meth:`wire_name`) at its kind's resolution
+        (:data:`SENSOR_RESOLUTIONS`); ValueError for any other name."""
         if self.spec is None:
             raise ValueError("this layout was built without a rig description: no ADC model to code with")
         adc = self.spec.adc
@@ -230,10 +244,11 @@ class RigLayout:
                 return adc.voltage_resolution_v, self.spec.stack_of(actuator).offset_v
             if kind == "current":
                 return adc.current_resolution_a, 0.0
-        if any(x.kind == "strain" and name == f"{x.name}_m" for x in self.sensors):
-            return adc.strain_resolution_m, 0.0
+        for sensor in self.sensors:
+            if name == self.wire_name(sensor):
+                return SENSOR_RESOLUTIONS[sensor.kind](adc), 0.0
         raise ValueError(f"{name!r} is no DAQ channel of the rig (voltages, currents, commands, angle_rad, "
-                         "speed_rpm, zero_mark, a strain sensor's NAME_m)")
+                         "speed_rpm, zero_mark, a spec sensor's NAME_m, or NAME_n of a force sensor)")
 
     def recording_codings(self, rate_hz):
         """(scales, offsets), each (ring width,) float64: how a compact recording stores each ring column as
@@ -275,7 +290,7 @@ class RigLayout:
                          **({"actuator": x.actuator} if x.kind in SENSOR_KINDS_AT_ACTUATOR
                             else {"node": x.node, "direction": x.direction, "body": x.body})} for x in self.sensors],
             "sim_frame": table(self.frame_channels, self.frame_units()),
-            "link_frame": table(self.link_channels, tuple(unit(n) for n in self.link_channels)),
+            "link_frame": table(self.link_channels, self.frame_units()),
             "ring_and_recording": table(self.ring_columns, self.ring_units()),
             "command": table(self.command_channels, tuple(unit(n) for n in self.command_channels)),
         }

@@ -202,17 +202,27 @@ def check_one_x_in_band(config):
             + remedy)
 
 
-def check_diagnosis_sensors(config, layout):
-    """ConfigError unless ``[diagnosis].sensors`` names channels of this rig that its driver's frames carry
-    (diag.sensor_set; the spec sensors come in the sim's frames only)."""
+def check_diagnosis_sensors(config, rotor, layout):
+    """ConfigError unless ``[diagnosis].sensors`` names channels of this rig (diag.sensor_set) that the
+    driver's frames carry: the spec sensors a link DAQ's blocks fill (the driver made, not opened, and asked
+    :meth:`drivers.base.Driver.filled_channels`; the sim's and a shared-memory DAQ's frames carry every one)."""
     try:
         channels = sensor_set.select(config.diagnosis.sensors, layout.actuators, layout.sensors)
     except sensor_set.SensorSelectionError as error:
         raise ConfigError(f"[diagnosis].{error}") from None
-    carried = [c.column for c in channels if not c.output.startswith("stack:")]
-    if carried and config.driver.name != "sim":
-        raise ConfigError(f"[diagnosis].sensors: {', '.join(carried)}: the {config.driver.name} driver's frames carry "
-                          "the stacks' channels only (choose virtual or true)")
+    spec_sensors = [c.column for c in channels if not c.output.startswith("stack:")]
+    if not spec_sensors or config.driver.name == "sim":
+        return
+    try:
+        filled = make_driver(config, rotor, layout).filled_channels()
+    except (OSError, ValueError):
+        return  # what decides it cannot be read (a bad DBC file): opening the driver reports it, naming [driver]
+    missing = [name for name in spec_sensors if filled is not None and name not in filled]
+    if missing:
+        raise ConfigError(f"[diagnosis].sensors: {', '.join(missing)}: the {config.driver.name} driver's blocks do "
+                          f"not carry {'it' if len(missing) == 1 else 'them'} (a DAQ block carries a spec sensor "
+                          "as NAME_m, a force sensor as NAME_n: rt-layout --references NAMES --dbc FILE writes such "
+                          "a DBC for [driver].dbc)")
 
 
 def build(config, **kwargs):
@@ -240,7 +250,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     check_speed_program(config)  # before the FE model: it needs only the spec
     rotor = model_rotor(config)
     layout = rig_layout(rotor)
-    check_diagnosis_sensors(config, layout)  # the live diagnosis reads them: refused now, not after the run
+    check_diagnosis_sensors(config, rotor, layout)  # the live diagnosis reads them: refused now, not after the run
     block = 1 if config.driver.name == "sim" else link_block_samples(config, rotor)
     if config.driver.name == "replay" and not config.safety.watchdog_ticks:
         # a replay bridges the gaps the recorded run bridged: its stale-input watchdog is the run's (a serial
@@ -440,16 +450,24 @@ def link_block_samples(config, rotor):
     return 1  # shm: one sample per block  # replay: open loop, no plant behind it
 
 
-def open_driver(config, rotor, layout):
-    """The configured driver from its registry entry, opened (ConfigError naming [driver] when it cannot be).
-
-    ``rotor``: the sim's plant model (its PlantConfig comes from hil.rig); ``layout``: the model's RigLayout.
-    """
+def make_driver(config, rotor, layout):
+    """The configured driver from its registry entry, not opened (ConfigError naming [driver] when it cannot be
+    made). ``rotor``: the sim's plant model (its PlantConfig comes from hil.rig); ``layout``: the model's
+    RigLayout."""
     name = config.driver.name
     try:
         plant = plant_config(config, rotor) if name == "sim" else None
-        return driver_class(name).from_config(config, layout, plant).open()
+        return driver_class(name).from_config(config, layout, plant)
     except ConfigError:
         raise  # names its own section ([sim]): not the driver's to prefix
     except (DriverError, ValueError) as error:
         raise ConfigError(f"[driver] {name}: {error}") from None
+
+
+def open_driver(config, rotor, layout):
+    """The configured driver (:func:`make_driver`) opened; ConfigError naming [driver] when it cannot be."""
+    driver = make_driver(config, rotor, layout)
+    try:
+        return driver.open()
+    except (DriverError, ValueError) as error:
+        raise ConfigError(f"[driver] {config.driver.name}: {error}") from None

@@ -36,11 +36,12 @@ def link_config(driver_fields, rate_hz, **sections):
 
 
 def fake_daq_for(cfg, **options):
-    """The fake DAQ the config's driver talks to, with the plant the sim driver would run."""
+    """The fake DAQ the config's driver talks to, with the plant the sim driver would run, sending the blocks
+    of the config's ``[driver].dbc``."""
     plant = plant_config(cfg.replace("driver", name="sim"), model_rotor(cfg))
     if cfg.driver.name == "can":
-        return can_daq(plant, interface="virtual", channel=cfg.driver.channel, **options)
-    return pty_daq(plant, samples_per_block=cfg.driver.samples_per_block, **options)
+        return can_daq(plant, interface="virtual", channel=cfg.driver.channel, dbc=cfg.driver.dbc or None, **options)
+    return pty_daq(plant, samples_per_block=cfg.driver.samples_per_block, dbc=cfg.driver.dbc, **options)
 
 
 def can_setup(**sections):

@@ -103,10 +103,7 @@ def _controller_side(setup, frames):
     in_data = np.zeros((ticks, IN_FRAME + link.width))
     in_data[:, IN_INDEX] = np.arange(ticks)
     in_data[:, IN_ARRIVAL] = time.monotonic_ns()
-    for sim_at, link_at, width in ((fi.time, link.time, 1), (fi.speed, link.speed, 1), (fi.angle, link.angle, 1),
-                                   (fi.zero_mark, link.zero_mark, 1), (fi.voltage, link.voltage, n),
-                                   (fi.current, link.current, n), (fi.true, link.true, n)):
-        in_data[:, IN_FRAME + link_at:IN_FRAME + link_at + width] = frames[:, sim_at:sim_at + width]
+    in_data[:, IN_FRAME:] = frames  # a link frame has the sim frame's channels (hil.layout)
     timing = setup.timing.copy()
     timing[loop.T_MODE] = loop.PACE_LINK
     timing[loop.T_LINK_WATCHDOG_NS] = 1_000

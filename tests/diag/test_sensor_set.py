@@ -263,7 +263,7 @@ def test_a_saved_reference_is_matched_by_its_channels_not_the_spelling_of_its_se
     ({}, "virtual,force", r"\[diagnosis\].sensors: a mix of N and m needs every sensor's noise stated"),
     ({}, "torque", r"\[diagnosis\].sensors: unknown 'torque'"),
     ({"name": "can"}, "force", r"\[diagnosis\].sensors: force_2H, force_2V, force_3H, force_3V: the can driver's "
-                               r"frames carry the stacks' channels only \(choose virtual or true\)"),
+                               r"blocks do not carry them"),
 ])
 def test_the_live_diagnosis_sensors_are_refused_before_the_run(driver, sensors, message):
     """Checked when the loop is built: a run is not made and recorded for a diagnosis that cannot read its data."""

@@ -192,9 +192,14 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     lost = ticks[:, columns.index("input_lost")] == 1
     assert 0 <= counted - lost.sum() <= 2 and lost.sum() > 0
     assert np.allclose(np.diff(ticks[:, 0]), 1 / 5000.0)
-    # the link frames carry the stacks' channels only: the spec sensors' columns are NaN, and a diagnosis on them
-    # is refused with that reason rather than run on nothing
-    assert np.all(np.isnan(ticks[:, columns.index("eddy_a_y"):]))
+    # the default DAQ block carries 2H's strain gauge and no other spec sensor: the gauge's reading is its own
+    # column and 2H's reference; the others are NaN, and a diagnosis on them is refused with that reason rather
+    # than run on nothing
+    ran = ~lost
+    gauge = ticks[ran, columns.index("strain_2H")]
+    assert np.all(np.isfinite(gauge)) and np.array_equal(gauge, ticks[ran, columns.index("true_2H_m")])
+    others = [columns.index(x) for x in columns[columns.index("eddy_a_y"):] if x != "strain_2H"]
+    assert len(others) == 11 and np.all(np.isnan(ticks[:, others]))
     from diag.recording import DiagnosisInputError, phasor_points
 
     with pytest.raises(DiagnosisInputError, match=r"run.h5: force_2H holds no value in any tick that ran: the "

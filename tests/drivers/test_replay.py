@@ -29,7 +29,8 @@ def test_replaying_a_sim_recording_reproduces_its_virtual_displacement_and_comma
                  "--record-precision", "full", "--summary-json", str(tmp_path / "replay.json")]) == 0
     replayed = open_recording(tmp_path / "replay.h5").ticks()
     running = int(0.3 * RATE_HZ)  # before the original's stop ramp
-    for name in ("virtual_2H_m", "virtual_3V_m", "filtered_voltage_2V_v", "command_2H_v", "command_2V_v"):
+    for name in ("virtual_2H_m", "virtual_3V_m", "filtered_voltage_2V_v", "command_2H_v", "command_2V_v",
+                 "eddy_a_y", "eddy_b_z", "strain_3V", "force_2H"):  # the spec sensors come back as recorded
         k = columns.index(name)
         assert np.array_equal(replayed[:running, k], original[:running, k]), name
     assert np.max(np.abs(original[:running, columns.index("command_2H_v")] - 500.0)) > 0.01  # the FxLMS acted
@@ -50,6 +51,21 @@ def test_a_recorded_gap_comes_back_as_lost_samples_on_the_same_time_axis(tmp_pat
     lost = replayed[:, columns.index("input_lost")] == 1
     assert lost.sum() == 8 and np.flatnonzero(lost)[0] == 1000
     assert np.allclose(np.diff(replayed[:2500, 0]), 1 / RATE_HZ)
+
+
+def test_a_recording_without_spec_sensor_columns_replays_with_them_nan(tmp_path):
+    columns, ticks, _ = record(tmp_path / "sim.h5")
+    stacks = columns.index("input_lost") + 1  # what a recording held before the ring carried the spec sensors
+    with h5py.File(tmp_path / "sim.h5", "r") as source, h5py.File(tmp_path / "old.h5", "w") as handle:
+        for key in ("rate_hz", "config"):
+            handle.attrs[key] = source.attrs[key]
+        handle.create_dataset("ticks", data=ticks[:, :stacks]).attrs["columns"] = columns[:stacks]
+    assert main(["--driver", "replay", "--recording", str(tmp_path / "old.h5"), "--replay-pace", "fast",
+                 "--quiet", "--record", str(tmp_path / "replay.h5"), "--record-precision", "full"]) == 0
+    replayed = open_recording(tmp_path / "replay.h5").ticks()
+    assert np.all(np.isnan(replayed[:, stacks:])) and replayed.shape[1] == len(columns)
+    k = columns.index("virtual_2H_m")
+    assert np.array_equal(replayed[:2500, k], ticks[:2500, k])
 
 
 def test_a_recording_without_raw_inputs_is_refused_with_the_reason(tmp_path, capsys):

@@ -27,7 +27,8 @@ IMS_CONTRACT_10K = (
     "rotorsense shared memory v1\n"
     "rate_hz 10000\n"
     "input time_s,speed_rpm,angle_rad,zero_mark,voltage_2H_v,voltage_2V_v,voltage_3H_v,voltage_3V_v,"
-    "current_2H_a,current_2V_a,current_3H_a,current_3V_a,true_stack_2H_m,true_stack_2V_m,true_stack_3H_m,"
+    "current_2H_a,current_2V_a,current_3H_a,current_3V_a,eddy_a_y,eddy_a_z,eddy_b_y,eddy_b_z,strain_2H,strain_2V,"
+    "strain_3H,strain_3V,force_2H,force_2V,force_3H,force_3V,true_stack_2H_m,true_stack_2V_m,true_stack_3H_m,"
     "true_stack_3V_m\n"
     "command command_2H_v,command_2V_v,command_3H_v,command_3V_v\n")
 

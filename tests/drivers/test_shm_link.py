@@ -13,6 +13,7 @@ from drivers.shm_daq import ShmDaq
 from dsp import safety
 from hil.config import RigConfig
 from hil.daq import FaultPlan
+from hil.plant import Plant
 from hil.rig import model_rotor, plant_config
 from rt import loop
 from rt.build import build
@@ -140,3 +141,22 @@ def test_a_realtime_daq_ends_by_itself_once_its_rig_pc_has_been_silent_for_peer_
         daq.close()
     assert daq.error is None and link["fault"] is None
     assert daq.report()["command_blocks_received"] == link["command_blocks_sent"]
+
+
+def test_every_spec_sensor_arrives_as_the_daqs_plant_read_it(shm_path):
+    cfg = shm_config(shm_path, 0.3)  # controller off: every command is the offset, so the plant can be rerun
+    setup, rows, summary, daq = run_against(cfg, daq_for(cfg, pace="lockstep"))
+    assert summary["link"]["samples_lost"] == 0 and summary["faults"] == []
+    layout, ri = setup.layout, setup.layout.ring
+    commands = rows[:, ri.command:ri.command + ri.actuators]
+    rows = rows[:np.flatnonzero(np.any(commands != cfg.safety.offset_v, axis=1))[0]]  # up to the stop ramp
+    index = np.round(rows[:, 0] * RATE_HZ).astype(np.int64)
+    again = Plant(daq.plant.config)  # the DAQ's plant from its seed: its frames are what the DAQ wrote
+    frames = again.run(np.full((index[-1] + 1, layout.n_actuators), cfg.safety.offset_v))
+    assert rows.shape[0] >= int(0.3 * RATE_HZ) and len(layout.sensors) == 12
+    for sensor in layout.sensors:  # doubles in the slots: to the bit
+        assert np.array_equal(rows[:, layout.ring_column(sensor.name)], frames[index, again.channel(sensor.name)]), \
+            sensor.name
+    for actuator in layout.actuators:
+        assert np.array_equal(rows[:, layout.ring_column(f"true_{actuator}_m")],
+                              frames[index, again.channel(f"true_stack_{actuator}_m")])

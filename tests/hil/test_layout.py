@@ -34,8 +34,10 @@ def test_the_ims_ring_row_is_the_one_recordings_have_always_had_then_its_sensors
 def test_the_ims_frames(ims):
     f, link = ims.frame, ims.link_frame
     assert (f.voltage, f.current, f.sensors, f.true, f.width) == (4, 8, 12, 24, 28)  # 12 spec sensors
-    assert (link.voltage, link.current, link.sensors, link.true, link.width) == (4, 8, 12, 12, 16)
+    # a DAQ delivers the same channels: those its blocks carry, NaN in the others
+    assert (link.voltage, link.current, link.sensors, link.true, link.width) == (4, 8, 12, 24, 28)
     assert ims.frame_channels[f.sensors:f.true] == tuple(s.name for s in read_spec(preset_path()).sensors)
+    assert ims.link_channels == ims.frame_channels
     assert ims.link_channels[link.true:] == tuple(f"true_stack_{a}_m" for a in IMS)
     assert ims.command_channels == tuple(f"command_{a}_v" for a in IMS)
 
@@ -62,10 +64,23 @@ def test_bad_names_are_refused_with_the_rigs_actuators():
         RigLayout(())
 
 
-def test_a_strain_gauge_block_channel_fills_its_actuators_elongation(ims):
-    assert ims.block_target("strain_2H_m") == "true_stack_2H_m"
-    assert ims.block_target("voltage_3V_v") == "voltage_3V_v"
-    assert ims.block_target("strain_2H") is None and ims.block_target("force_2H_n") is None
+def test_a_strain_gauge_block_channel_fills_its_actuators_elongation_and_its_own_column(ims):
+    assert ims.block_target("strain_2H_m") == ("true_stack_2H_m", "strain_2H")
+    assert ims.block_target("voltage_3V_v") == ("voltage_3V_v",)
+
+
+def test_a_spec_sensor_goes_on_the_wire_by_its_name_and_unit(ims):
+    assert ims.block_target("eddy_a_y_m") == ("eddy_a_y",)
+    assert ims.block_target("force_2H_n") == ("force_2H",)
+    assert ims.block_target("eddy_a_y") == ("eddy_a_y",)  # a frame channel fills itself (the replay's)
+    for unknown in ("force_2H_m", "eddy_a_y_n", "strain_9H_m", "eddy_a_y_m_m"):
+        assert ims.block_target(unknown) == ()
+    adc = read_spec(preset_path()).adc
+    assert ims.adc_coding("eddy_a_y_m") == (adc.displacement_resolution_m, 0.0)
+    assert ims.adc_coding("force_3V_n") == (adc.force_resolution_n, 0.0)
+    assert ims.adc_coding("strain_3V_m") == (adc.strain_resolution_m, 0.0)
+    with pytest.raises(ValueError, match="NAME_n of a force sensor"):
+        ims.adc_coding("force_3V_m")
 
 
 def test_units_come_from_the_names():
