@@ -249,8 +249,8 @@ def phasor_points(path, sensors="virtual", revolutions=16, max_spread_rpm=10.0, 
     if not carried.all():
         raise DiagnosisInputError(f"{path}: {columns[len(PHASOR_BASE_COLUMNS) + int(np.flatnonzero(~carried)[0])]} "
                                   "holds no value in any tick that ran: the driver's frames did not carry it (a link "
-                                  "driver's carry the stacks' voltages and currents, so virtual always reads, and "
-                                  "true_* only where its DAQ has a strain gauge)")
+                                  "driver's carry the stacks' voltages and currents, so virtual always reads; true_* "
+                                  "and the spec sensors only those its DAQ sends, docs/wire-formats.md)")
     found = phasor_windows(ticks, columns, config, sensors, revolutions, taps=recording.selfsense_taps,
                            voltages=voltages)
     points, dropped = operating_points(found, bin_rpm=bin_rpm, max_spread_rpm=max_spread_rpm)

@@ -93,8 +93,9 @@ class Driver(ABC):
 
     def filled_channels(self):
         """The frame channels this driver's frames fill, known before it opens (the others come as NaN):
-        None = every channel (the sim and a shared-memory DAQ write whole frames). ValueError or OSError
-        where what decides it cannot be read (a bad DBC file): :meth:`open` reports the same."""
+        None = every channel (the sim; a shared-memory DAQ writes whole frames, NaN where it measures
+        nothing). ValueError or OSError where what decides it cannot be read (a bad DBC file): :meth:`open`
+        reports the same."""
         return None
 
     def _require_open(self, action):

@@ -20,6 +20,7 @@ from drivers.budget import can_budget
 from drivers.can_errors import decode_error_frame, error_frame_bytes
 from drivers.dbc import block_format, generate_dbc, load_database, load_dbc_text
 from drivers.link import LinkDriver, LinkEvent, Received
+from drivers.wire import WireFormatError
 from dsp.clock import monotonic_ns
 
 INPUT_FRAME = "DAQ_BLOCK"
@@ -80,14 +81,23 @@ class CanEndpoint:
 def formats(dbc_path=None, spec=None):
     """(input BlockFormat, command BlockFormat, database) of a DBC file, or (``dbc_path`` empty) of the DBC
     generated from the rig description ``spec`` (a hil.spec.RotorSpec)."""
+    from cantools.database import UnsupportedDatabaseFormatError
+
     if dbc_path:
-        database = load_database(dbc_path)
+        try:
+            database = load_database(dbc_path)
+        except UnsupportedDatabaseFormatError as error:
+            raise WireFormatError(f"{dbc_path}: not a DBC file cantools reads ({str(error).splitlines()[0]})") from None
     elif spec is not None:
         database = load_dbc_text(generate_dbc(spec))
     else:
         raise ValueError("formats: give a DBC file or the rig's spec to generate one from")
-    return (block_format(database.get_message_by_name(INPUT_FRAME)),
-            block_format(database.get_message_by_name(COMMAND_FRAME)), database)
+    try:
+        daq, command = database.get_message_by_name(INPUT_FRAME), database.get_message_by_name(COMMAND_FRAME)
+    except KeyError as error:
+        raise WireFormatError(f"{dbc_path or 'the generated DBC'}: no frame {error.args[0]!r} (a rig's DBC has "
+                              f"{INPUT_FRAME} and {COMMAND_FRAME}; rt-layout --dbc FILE writes one)") from None
+    return block_format(daq), block_format(command), database
 
 
 def can_link_budget(input_format, command_format, rate_hz, bitrate=1_000_000, data_bitrate=5_000_000, fd=True):

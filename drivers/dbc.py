@@ -176,13 +176,15 @@ def load_dbc_text(text):
     return cantools.database.load_string(text, "dbc")
 
 
-def check_against_layout(input_format, command_format, layout):
+def check_against_layout(input_format, command_format, layout, wire=True):
     """WireFormatError unless the blocks carry a rig's channels: every input channel has a place in the link
-    frame (hil.layout.RigLayout.block_target), no two fill one frame channel, the voltage and current of every actuator, the angle,
-    speed and zero mark are there, and the command block is one voltage per actuator in the rig's order."""
+    frame (hil.layout.RigLayout.block_target), no two fill one frame channel, the voltage and current of every
+    actuator, the angle, speed and zero mark are there, and the command block is one voltage per actuator in the
+    rig's order.
+    ``wire``: the channels go by their wire names (a DBC's; False: by their frame names, a replay's)."""
     filled = {}
     for name in input_format.names:
-        targets = layout.block_target(name)
+        targets = layout.block_target(name, wire=wire)
         if not targets:
             raise WireFormatError(f"DAQ_BLOCK channel {name!r} is not a channel of the rig (actuators "
                                   f"{', '.join(layout.actuators)}; spec sensors as NAME_m, a force sensor as "

@@ -13,7 +13,7 @@ import tty
 
 from drivers.canbus import COMMAND_FRAME, INPUT_FRAME, CanEndpoint, formats
 from drivers.mavlink_serial import (PAYLOAD_TYPE_COMMANDS, PAYLOAD_TYPE_SAMPLES, FdPort, MavlinkEndpoint,
-                                    serial_formats)
+                                    serial_formats, serial_link_budget)
 from hil.daq import FakeDaq
 
 
@@ -32,9 +32,10 @@ def can_daq(plant_config, interface="virtual", channel="rig", dbc=None, **option
 def pty_daq(plant_config, samples_per_block=5, dbc="", **options):
     """A FakeDaq on the master side of a new pseudo-terminal; ``fake.device`` is the slave's path. Its blocks
     carry the channels of the DBC ``dbc`` ("": generated from the plant's spec, as the serial driver's)."""
+    input_format, command_format = serial_formats(samples_per_block, dbc, spec=plant_config.rotor.spec)
+    serial_link_budget(input_format, command_format, 1.0, 921_600)  # a block TUNNEL cannot hold: refused here
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line discipline: bytes pass as they are
-    input_format, command_format = serial_formats(samples_per_block, dbc, spec=plant_config.rotor.spec)
     # the DAQ never waits for a full line: a block nobody reads is not sent (counted), so its clock (real
     # time) or its offers to a rig PC not yet there (lockstep) go on, and it ends when told to
     port = FdPort(master, drop_when_full=True)

@@ -54,7 +54,8 @@ def parser():
     p.add_argument("--rate", type=float, help="sample rate in Hz (default: the config's, 10000)")
     p.add_argument("--interface", help="can: python-can interface (default socketcan)")
     p.add_argument("--channel", help="can: channel (default vcan0)")
-    p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default 5)")
+    p.add_argument("--samples-per-block", type=int, help="serial: samples per TUNNEL message (default the config's "
+                                                           "[driver].samples_per_block, 5)")
     p.add_argument("--dbc", metavar="FILE", help="can, serial: the DBC of the blocks to send (default the config's "
                                                  "[driver].dbc, else the one generated from the model spec; "
                                                  "rt-layout --references NAMES --dbc FILE writes one with other "
@@ -115,6 +116,9 @@ def check_arguments(args):
             "serial": (("--samples-per-block", args.samples_per_block is not None),
                        ("--disconnect-at", args.disconnect_at >= 0)),
             "shm": (("--shm-path", args.shm_path is not None), ("--ring-ms", args.ring_ms is not None))}
+    if args.dbc is not None and args.link == "shm":
+        raise ValueError("--dbc acts on --link can and serial only (a shared-memory DAQ writes every channel of the "
+                         "rig's link frame); this DAQ uses --link shm")
     if args.cpu is not None and args.cpu not in os.sched_getaffinity(0):
         raise ValueError(f"--cpu {args.cpu}: this process may run on cores {sorted(os.sched_getaffinity(0))}")
     if args.ring_ms is not None and not (math.isfinite(args.ring_ms) and args.ring_ms >= 100):
@@ -173,8 +177,8 @@ def main(argv=None, late_signals="restore"):
                          cpu=args.cpu, **options)
             where = f"shared memory {daq.path}"
         else:
-            daq = pty_daq(plant, samples_per_block=5 if args.samples_per_block is None else args.samples_per_block,
-                          dbc=dbc, cpu=args.cpu, **options)
+            samples = config.driver.samples_per_block if args.samples_per_block is None else args.samples_per_block
+            daq = pty_daq(plant, samples_per_block=samples, dbc=dbc, cpu=args.cpu, **options)
             where = daq.device
     except (ConfigError, ValueError, OSError) as error:
         print(f"rt-fake-daq: {error}", file=sys.stderr)

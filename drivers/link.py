@@ -43,8 +43,9 @@ from dsp.histogram import HIST_BINS, histogram_bin, percentiles_us
 from dsp.clock import monotonic_ns
 from dsp.realtime import acquire_io_realtime
 
-# The frame every link driver delivers is the link frame of hil.layout: what the DAQ measures, then the
-# reference elongation per stack (a strain gauge the block carries as NAME_m; NaN where it carries none).
+# The frame every link driver delivers is the link frame of hil.layout (the sim frame's channels): those the
+# DAQ's block carries (a spec sensor as NAME_m, a force sensor NAME_n; a strain gauge also fills its stack's
+# reference elongation), NaN in the others.
 
 
 @dataclass
@@ -162,8 +163,28 @@ class LinkDriver(Driver):
         """The link-frame channels the DAQ's blocks fill (their block targets) and time_s (from the index)."""
         if self.input_format is None:
             self._prepare()
-        filled = [target for name in self.input_format.names for target in self.layout.block_target(name)]
+        filled = [target for name in self.input_format.names
+                  for target in self.layout.block_target(name, wire=self.wire)]
         return ("time_s",) + tuple(filled)
+
+    def _full_scale_marks(self):
+        """[(block column, in-ring column, lowest value, highest value)] of every spec sensor column a block
+        fills from a count: a full-scale count is a clipped reading, not a value (:meth:`_take` makes it NaN).
+        The stacks' channels are not marked (the loop's plausibility screen refuses theirs), nor a strain
+        gauge's reference elongation (it clips at a stop ramp's 0 V end, see hil.plausibility)."""
+        if not self.wire:
+            return []
+        sensors = {x.name for x in self.layout.sensors}
+        bits = 8 * self.input_format.count_bytes
+        low_count, high_count = -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
+        marks = []
+        for k, column in zip(self._block_columns, self._frame_columns):
+            if self.channels[column - rings.IN_FRAME] in sensors:
+                coding = self.input_format.channels[k]
+                ends = sorted((coding.offset + coding.scale * float(low_count),
+                               coding.offset + coding.scale * float(high_count)))
+                marks.append((int(k), int(column), ends[0], ends[1]))
+        return marks
 
     # -- the rings the compiled loop shares --------------------------------------------------------
     def _make_rings(self):
@@ -186,7 +207,7 @@ class LinkDriver(Driver):
         if self.input_format is None or self.command_format is None:
             raise DriverInitError(f"{type(self).__name__}: _prepare must set input_format and command_format")
         try:
-            check_against_layout(self.input_format, self.command_format, self.layout)
+            check_against_layout(self.input_format, self.command_format, self.layout, wire=self.wire)
         except WireError as error:
             raise DriverInitError(f"{type(self).__name__}: the link's blocks do not fit the rig: {error}") from None
         try:  # before touching the bus: a configuration the link cannot carry is refused up front
@@ -195,6 +216,7 @@ class LinkDriver(Driver):
             raise DriverInitError(f"{type(self).__name__}: the link cannot carry this configuration: {error}") from None
         self._connect()
         self._block_columns, self._frame_columns = self._column_map(self.input_format.names)
+        self._clip_marks = self._full_scale_marks()
         self._sequence = BlockSequence(self.input_format.samples)
         self._running.set()
         # the compiled clock the I/O threads stamp with, loaded here: loaded in a thread while this one types
@@ -282,7 +304,7 @@ class LinkDriver(Driver):
         frame = {name: i for i, name in enumerate(self.channels)}
         sources, columns = [], []
         for k, name in enumerate(names):
-            targets = self.layout.block_target(name)
+            targets = self.layout.block_target(name, wire=self.wire)
             if not targets:
                 raise DriverInitError(f"{type(self).__name__}: block channel {name!r} has no place in the frame "
                                       f"(frame channels: {', '.join(self.channels)}; spec sensors as NAME_m, a "
@@ -292,6 +314,7 @@ class LinkDriver(Driver):
                 columns.append(rings.IN_FRAME + frame[target])
         return np.array(sources, dtype=np.int64), np.array(columns, dtype=np.int64)
 
+    wire = True  # block channels go by their wire names (hil.layout.RigLayout.block_target); the replay's do not
     sync_at_start = True  # a bus DAQ streams from power-on; the replay's file starts where it starts
     backlog_quiet = 0.5  # block periods without a block that end a backlog (SerialDriver: a pty's pauses)
 
@@ -480,6 +503,12 @@ class LinkDriver(Driver):
         rows[:, rings.IN_LOST] = 0.0
         rows[:lost, rings.IN_LOST] = 1.0
         rows[lost:, self._frame_columns] = values[:, self._block_columns]
+        for k, column, low, high in self._clip_marks:
+            clipped = (values[:, k] <= low) | (values[:, k] >= high)
+            if clipped.any():
+                rows[lost:, column][clipped] = np.nan
+                self.counters.events["sensor_full_scale"] = (self.counters.events.get("sensor_full_scale", 0)
+                                                             + int(clipped.sum()))
         frame = self.layout.link_frame
         rows[:, rings.IN_FRAME + frame.time] = indices / self.rate_hz
         if lost and self._last_angle is not None:

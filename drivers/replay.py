@@ -39,10 +39,33 @@ def recorded_channels(layout, columns=None):
         tuple(per_actuator) + sensors
 
 
+def filled_in(recorded, values):
+    """time_s and the link-frame channels of ``recorded`` pairs whose ``values`` (samples, pairs) column holds
+    a finite value somewhere (a link run's recording has NaN columns for the sensors its DAQ did not send)."""
+    held = np.any(np.isfinite(values), axis=0) if values.shape[0] else np.zeros(len(recorded), dtype=bool)
+    return ("time_s",) + tuple(frame for (_, frame), any_value in zip(recorded, held) if any_value)
+
+
+def recorded_filled_channels(path, layout):
+    """:func:`filled_in` of the recording at ``path``, read without loading it whole (its spec sensors'
+    columns only: the stacks' channels every recording the replay takes has)."""
+    recording = open_recording(path)
+    columns = recording.columns
+    recorded = recorded_channels(layout, columns)
+    stacks = [pair for pair in recorded if pair[0] not in {x.name for x in layout.sensors}]
+    sensors = [pair for pair in recorded if pair not in stacks]
+    if not sensors:
+        return ("time_s",) + tuple(frame for _, frame in stacks)
+    values = recording.ticks(columns=[name for name, _ in sensors])
+    return ("time_s",) + tuple(frame for _, frame in stacks) + filled_in(sensors, values)[1:]
+
+
 class ReplayDriver(LinkDriver):
     """``ReplayDriver(path, pace="original"|"fast")``; the rate is the recording's."""
 
     io_realtime = False  # no bus to serve; at --replay-pace fast its rx thread is CPU-bound
+
+    wire = False  # its channels are the recording's columns, by their frame names, as recorded
 
     sync_at_start = False  # a file starts where it starts: every sample of it is the run's
 
@@ -86,6 +109,10 @@ class ReplayDriver(LinkDriver):
         index = np.round(ticks[keep, columns.index("time_s")] * rate).astype(np.int64)
         values = ticks[keep][:, [columns.index(name) for name, _ in recorded]]
         return recorded, values, index, rate
+
+    def filled_channels(self):
+        """The link-frame channels the recording holds a value of (in a row the link did not lose)."""
+        return filled_in(self.recorded, self._rows)
 
     def _prepare(self):
         codings = tuple(ChannelCoding(frame, 1.0, 0.0) for _, frame in self.recorded)

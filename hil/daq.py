@@ -177,9 +177,10 @@ class FakeDaq:
         """The plant channel a block channel samples (ValueError naming the block channel if none)."""
         targets = self.plant.layout.block_target(name)
         if not targets:
-            raise ValueError(f"block channel {name!r} is not a channel of the plant "
-                             f"({', '.join(self.plant.layout.link_channels)}, or a spec sensor's NAME_m, a force "
-                             "sensor's NAME_n)")
+            layout = self.plant.layout
+            wires = [layout.wire_name(x) for x in layout.sensors]
+            stacks = [c for c in layout.link_channels if c not in {x.name for x in layout.sensors}]
+            raise ValueError(f"block channel {name!r} is not a channel of the plant ({', '.join(stacks + wires)})")
         return targets[0]  # a strain gauge: the stack's elongation, as the plant gives it
 
     def start(self):

@@ -127,6 +127,7 @@ class RigLayout:
             raise ValueError("the rig has no actuators: a spec needs [[active_bearings]] with actuators, or "
                              "[[connections]] of kind actuator")
         self.sensors = tuple(sensors)  # hil.spec.Sensor items
+        self._sensor_names = frozenset(x.name for x in self.sensors)
         n = len(self.actuators)
         s = len(self.sensors)
         self.frame_channels = (HEAD + tuple(voltage(a) for a in self.actuators)
@@ -191,20 +192,20 @@ class RigLayout:
         kinds = {x.name: SENSOR_UNITS[x.kind] for x in self.sensors}
         return tuple(kinds.get(name) or unit(name) for name in self.frame_channels)
 
-    def block_target(self, name):
+    def block_target(self, name, wire=True):
         """The link-frame channels a DAQ block channel fills, as a tuple (empty: it has no place in the frame).
 
-        A frame channel fills itself. A spec sensor's wire name is its name with its unit's suffix
-        (:meth:`wire_name`: ``eddy_a_y_m``, ``force_2H_n``); a strain sensor's reading is also its
-        actuator's reference elongation, so ``strain_2H_m`` fills ``true_stack_2H_m`` (first: what a fake
-        DAQ samples) and ``strain_2H``."""
-        if name in self.link_channels:
+        On a wire (a DBC's DAQ_BLOCK, ``wire``) a spec sensor goes by its name with its unit's suffix
+        (:meth:`wire_name`: ``eddy_a_y_m``, ``force_2H_n``), every other channel by its frame name; a strain
+        gauge's reading is also its actuator's reference elongation, so ``strain_2H_m`` fills
+        ``true_stack_2H_m`` (first: what a fake DAQ samples) and ``strain_2H``. Not on a wire (a replay's
+        recorded columns) every channel goes by its frame name and fills itself only."""
+        by_wire = {self.wire_name(x): x for x in self.sensors}
+        if name in by_wire and wire:
+            sensor = by_wire[name]
+            return (true_stack(sensor.actuator), sensor.name) if sensor.kind == "strain" else (sensor.name,)
+        if name in self.link_channels and not (wire and name in self._sensor_names):
             return (name,)
-        for sensor in self.sensors:
-            if name == self.wire_name(sensor):
-                if sensor.kind == "strain":
-                    return true_stack(sensor.actuator), sensor.name
-                return (sensor.name,)
         return ()
 
     @staticmethod

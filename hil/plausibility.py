@@ -17,8 +17,10 @@ of a channel is the intersection of
 Time must be finite. A reference elongation (``true_stack_*``) may be NaN (the
 rig has no such sensor) and is bounded by ``displacement_max_m`` only: the
 controllers never read it, and the strain coding (+-32.8 um at 1 nm) clips a
-stack's normal 0 V end of a stop ramp. The sim frame's spec sensors are not
-read by the tick and carry no range yet.
+stack's normal 0 V end of a stop ramp. The spec sensors are not read by the
+tick and carry no range: a link DAQ's full-scale count of one is made NaN by
+the driver (drivers.link, counted as ``sensor_full_scale``), a clipped
+reading the diagnosis then drops.
 """
 
 import math
@@ -55,7 +57,7 @@ def channel_range(spec, name):
     if name == "zero_mark":
         return 0.0, 1.0, True, "a flag"
     group = actuator_column(name)
-    if group is None:  # a spec sensor of the sim frame: not read by the tick
+    if group is None:  # a spec sensor: not read by the tick
         return -math.inf, math.inf, False, "unchecked"
     kind, actuator = group
     if kind == "voltage":

@@ -202,27 +202,46 @@ def check_one_x_in_band(config):
             + remedy)
 
 
-def check_diagnosis_sensors(config, rotor, layout):
-    """ConfigError unless ``[diagnosis].sensors`` names channels of this rig (diag.sensor_set) that the
-    driver's frames carry: the spec sensors a link DAQ's blocks fill (the driver made, not opened, and asked
-    :meth:`drivers.base.Driver.filled_channels`; the sim's and a shared-memory DAQ's frames carry every one)."""
+def check_diagnosis_sensors(config, layout):
+    """The channels (diag.sensor_set) ``[diagnosis].sensors`` names; ConfigError unless they are this rig's."""
     try:
-        channels = sensor_set.select(config.diagnosis.sensors, layout.actuators, layout.sensors)
+        return sensor_set.select(config.diagnosis.sensors, layout.actuators, layout.sensors)
     except sensor_set.SensorSelectionError as error:
         raise ConfigError(f"[diagnosis].{error}") from None
-    spec_sensors = [c.column for c in channels if not c.output.startswith("stack:")]
-    if not spec_sensors or config.driver.name == "sim":
+
+
+def check_driver_carries(config, rotor, layout, channels):
+    """ConfigError unless the driver's frames fill the spec sensors among ``channels`` (the live diagnosis's):
+    a CAN or serial DAQ those its blocks carry (the driver made, not opened: its
+    :meth:`drivers.base.Driver.filled_channels`), a replay those its recording holds values of; the sim and
+    a shared-memory DAQ write whole frames. ``config``: with its watchdogs derived (a link driver needs them)."""
+    wanted = [c.column for c in channels if not c.output.startswith("stack:")]
+    name = config.driver.name
+    if not wanted or name in ("sim", "shm"):
         return
-    try:
-        filled = make_driver(config, rotor, layout).filled_channels()
-    except (OSError, ValueError):
-        return  # what decides it cannot be read (a bad DBC file): opening the driver reports it, naming [driver]
-    missing = [name for name in spec_sensors if filled is not None and name not in filled]
+    if name == "replay":
+        from drivers.replay import recorded_filled_channels
+
+        try:
+            filled = recorded_filled_channels(config.driver.recording, layout)
+        except (OSError, ValueError):
+            return  # an unreadable recording: opening the driver reports it, naming [driver]
+        why = f"the recording {config.driver.recording} holds no value of"
+    else:
+        driver = make_driver(config, rotor, layout)
+        try:
+            filled = driver.filled_channels()
+        except (OSError, ValueError):
+            return  # a bad DBC file: opening the driver reports it, naming [driver]
+        why = f"the {name} driver's blocks do not carry"
+    if filled is None:
+        return
+    missing = [column for column in wanted if column not in filled]
     if missing:
-        raise ConfigError(f"[diagnosis].sensors: {', '.join(missing)}: the {config.driver.name} driver's blocks do "
-                          f"not carry {'it' if len(missing) == 1 else 'them'} (a DAQ block carries a spec sensor "
-                          "as NAME_m, a force sensor as NAME_n: rt-layout --references NAMES --dbc FILE writes such "
-                          "a DBC for [driver].dbc)")
+        hint = ("" if name == "replay" else " (a DAQ block carries a spec sensor as NAME_m, a force sensor as NAME_n: "
+                "rt-layout --references NAMES --dbc FILE writes such a DBC for [driver].dbc)")
+        raise ConfigError(f"[diagnosis].sensors: {', '.join(missing)}: {why} "
+                          f"{'it' if len(missing) == 1 else 'them'}{hint}")
 
 
 def build(config, **kwargs):
@@ -250,7 +269,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     check_speed_program(config)  # before the FE model: it needs only the spec
     rotor = model_rotor(config)
     layout = rig_layout(rotor)
-    check_diagnosis_sensors(config, rotor, layout)  # the live diagnosis reads them: refused now, not after the run
+    live_channels = check_diagnosis_sensors(config, layout)  # the live diagnosis reads them: refused now, not after
     block = 1 if config.driver.name == "sim" else link_block_samples(config, rotor)
     if config.driver.name == "replay" and not config.safety.watchdog_ticks:
         # a replay bridges the gaps the recorded run bridged: its stale-input watchdog is the run's (a serial
@@ -263,6 +282,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
+    check_driver_carries(config, rotor, layout, live_channels)
     unbalances_from_spec = False
     if config.driver.name == "sim":
         simulated = plant_rotor(config, rotor)

@@ -46,8 +46,9 @@ def parser():
                                     "(bitrate, data_bitrate, baud, samples_per_block, dbc) to use")
     p.add_argument("--rate", type=float, metavar="HZ", help="sample rate for the budgets (default the config's, 10000)")
     p.add_argument("--references", metavar="NAME,NAME",
-                   help="spec sensors the DAQ block carries, as NAME_m (a force sensor NAME_n) (default: the first "
-                        "actuator's strain gauge, if any; '' for none)")
+                   help="spec sensor names the DAQ block carries, e.g. eddy_a_y,force_2H (on the wire as NAME_m, a "
+                        "force sensor NAME_n), instead of the default: the first actuator's strain gauge, if any; "
+                        "'' for none")
     p.add_argument("--samples", type=int, help="CAN: samples per block (default: as many as fit 64 bytes)")
     p.add_argument("--dbc", metavar="OUT.dbc", help="write the generated DBC to this file")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")

@@ -284,7 +284,8 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         row[ri.current + a] = frame[fi.current + a]
     row[ri.safety_mode] = state_mode
     row[ri.input_lost] = 0.0
-    # the spec sensors' readings as the frame delivered them; a frame without them (a link's) leaves NaN
+    # the spec sensors' readings as the frame delivered them (NaN where a link's DAQ sends none); a frame
+    # without sensor columns leaves NaN
     carried = fi.true - fi.sensors == ri.n_sensors
     for s in range(ri.n_sensors):
         row[ri.sensors + s] = frame[fi.sensors + s] if carried else np.nan

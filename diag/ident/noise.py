@@ -79,7 +79,8 @@ def sensor_noise(path, sensors=""):
         rms, samples = white_noise_rms(values, scales.get(channel.column, 0.0))
         if samples == 0:
             raise DiagnosisInputError(f"{path}: {channel.column} holds no value in any tick that ran: the driver's "
-                                      "frames did not carry it (a link driver carries the stacks' channels only)")
+                                      "frames did not carry it (a CAN or serial DAQ sends the spec sensors its DBC "
+                                      "names: docs/wire-formats.md)")
         sensor = by_name[channel.column]
         estimates.append(SensorNoiseEstimate(sensor.name, sensor.kind, channel.unit, rms, samples, sensor.noise_rms))
     return estimates, config

@@ -127,3 +127,44 @@ def test_a_rig_too_large_for_one_can_fd_frame_is_refused_with_the_reason():
                                         "actuators": [{"name": f"x{k}", "node": 8 + k, "direction": "y"}]})
     with pytest.raises(WireFormatError, match="one sample of 40 channels does not fit a 64-byte CAN FD frame"):
         generate_dbc(parse_spec(spec))
+
+
+def test_spec_sensors_go_on_the_wire_by_their_wire_names_and_each_frame_channel_is_filled_once():
+    from drivers.dbc import channel_codings, check_against_layout
+    from drivers.wire import BlockFormat, ChannelCoding
+    from hil.config import RigConfig
+    from hil.layout import RigLayout
+    from hil.rig import model_rotor
+
+    spec = model_rotor(RigConfig()).spec
+    layout = RigLayout.from_spec(spec)
+    inputs, commands = channel_codings(spec, ("eddy_b_z", "force_3H", "strain_2V"))
+    assert [c.name for c in inputs[-3:]] == ["eddy_b_z_m", "force_3H_n", "strain_2V_m"]
+    assert [(c.scale, c.offset) for c in inputs[-3:]] == [(1e-8, 0.0), (0.01, 0.0), (1e-9, 0.0)]  # docs/loop.md's [adc]
+    check_against_layout(BlockFormat(inputs, 1), BlockFormat(commands, 1), layout)
+    with pytest.raises(WireFormatError, match=r"reference 'eddy_b_z_m' is not a sensor of the spec"):
+        channel_codings(spec, ("eddy_b_z_m",))
+    with pytest.raises(WireFormatError, match=r"references name a sensor twice"):
+        channel_codings(spec, ("force_3H", "force_3H"))
+    base, _ = channel_codings(spec, ())
+    # a gauge and its stack's reference both sent: two block channels for one frame channel
+    both = base + (ChannelCoding("strain_2V_m", 1e-9, 0.0), ChannelCoding("true_stack_2V_m", 1e-9, 0.0))
+    with pytest.raises(WireFormatError, match=r"DAQ_BLOCK channels 'strain_2V_m' and 'true_stack_2V_m' both fill "
+                                              r"'true_stack_2V_m'"):
+        check_against_layout(BlockFormat(both, 1), BlockFormat(commands, 1), layout)
+    # on a wire a spec sensor goes by its wire name only: a bare name is refused, not read another way
+    bare = base + (ChannelCoding("eddy_b_z", 1e-8, 0.0),)
+    with pytest.raises(WireFormatError, match=r"DAQ_BLOCK channel 'eddy_b_z' is not a channel of the rig"):
+        check_against_layout(BlockFormat(bare, 1), BlockFormat(commands, 1), layout)
+
+
+def test_a_dbc_file_cantools_cannot_read_or_without_the_rigs_frames_is_one_wire_error(tmp_path):
+    from drivers.canbus import formats
+
+    (tmp_path / "bad.dbc").write_text("garbage\n")
+    with pytest.raises(WireFormatError, match=r"bad.dbc: not a DBC file cantools reads"):
+        formats(str(tmp_path / "bad.dbc"))
+    text = IMS_DBC.read_text().replace("DAQ_BLOCK", "OTHER_BLOCK")
+    (tmp_path / "other.dbc").write_text(text)
+    with pytest.raises(WireFormatError, match=r"other.dbc: no frame 'DAQ_BLOCK'"):
+        formats(str(tmp_path / "other.dbc"))

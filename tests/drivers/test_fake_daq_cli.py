@@ -47,6 +47,7 @@ def test_rt_loop_over_a_pty_against_rt_fake_daq_in_another_process(tmp_path):
     (["--link", "can", "--disconnect-at", "3"], "--disconnect-at acts on --link serial only"),
     (["--link", "serial", "--bus-off-ms", "100"], "--bus-off-ms acts on --link can only"),
     (["--link", "serial", "--samples-per-block", "0"], "--samples-per-block must lie in 1..255, got 0"),
+    (["--link", "shm", "--dbc", "rig.dbc"], "--dbc acts on --link can and serial only"),
 ])
 def test_bad_fake_daq_flags_are_one_line_and_exit_2(argv, message, capsys):
     assert fake_daq_main(argv) == 2

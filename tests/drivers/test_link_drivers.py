@@ -196,8 +196,10 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     # column and 2H's reference; the others are NaN, and a diagnosis on them is refused with that reason rather
     # than run on nothing
     ran = ~lost
-    gauge = ticks[ran, columns.index("strain_2H")]
-    assert np.all(np.isfinite(gauge)) and np.array_equal(gauge, ticks[ran, columns.index("true_2H_m")])
+    gauge, reference = ticks[ran, columns.index("strain_2H")], ticks[ran, columns.index("true_2H_m")]
+    read = np.isfinite(gauge)  # NaN at a full-scale count (the stop ramp's 0 V end), where the reference clips
+    assert read[:read.size // 2].all() and np.array_equal(gauge[read], reference[read])
+    assert np.all(np.abs(reference[~read]) >= 32767e-9)
     others = [columns.index(x) for x in columns[columns.index("eddy_a_y"):] if x != "strain_2H"]
     assert len(others) == 11 and np.all(np.isnan(ticks[:, others]))
     from diag.recording import DiagnosisInputError, phasor_points
@@ -209,6 +211,16 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
 
     with pytest.raises(DiagnosisInputError, match=r"run.h5: eddy_a_y holds no value in any tick that ran"):
         sensor_noise(tmp_path / "run.h5")
+    # a replay of it with a live diagnosis on those sensors is refused before it runs; on the gauge it builds
+    from hil.config import ConfigError
+    from rt.build import build
+
+    replay = RigConfig().replace("driver", name="replay", recording=str(tmp_path / "run.h5")) \
+        .replace("loop", rate_hz=5000.0, pace="fast")
+    with pytest.raises(ConfigError, match=r"\[diagnosis\].sensors: force_2H, force_2V, force_3H, force_3V: the "
+                                          r"recording .*run.h5 holds no value of them$"):
+        build(replay.replace("diagnosis", sensors="force"))
+    build(replay.replace("diagnosis", sensors="strain_2H")).driver.close()
 
 
 def test_error_frames_decode_as_the_kernel_writes_them():

@@ -67,8 +67,44 @@ def test_the_sensors_a_dbc_names_arrive_as_the_plant_read_them(pair, eddy_dbc):
     assert np.all(np.isnan(rows[:, ring.true:ring.true + ring.actuators]))  # no strain gauge: no reference
 
 
+def test_a_force_sensors_full_scale_count_is_nan_and_a_gauge_fills_its_column_and_its_stacks_reference(tmp_path):
+    """2 samples of 13 channels per CAN FD block at 5 kHz: a strain gauge other than the default and a force
+    sensor, whose int16 at 0.01 N holds +-327.67 N, less than the start transient's force at 8000 rpm."""
+    dbc = tmp_path / "force.dbc"
+    dbc.write_text(generate_dbc(model_rotor(RigConfig()).spec, references=("strain_3V", "force_2H")))
+    cfg, daq = can_pair(str(dbc))
+    setup, rows, summary, daq = run_against(cfg, daq)
+    layout = setup.layout
+    again = Plant(daq.plant.config)
+    frames = again.run(daq.applied_commands)
+    index = np.round(rows[:, 0] * cfg.loop.rate_hz).astype(np.int64)
+    force = frames[index, again.channel("force_2H")]
+    resolution = SENSOR_RESOLUTIONS["force"](layout.spec.adc)
+    clipped = (np.round(force / resolution) <= -32768) | (np.round(force / resolution) >= 32767)
+    got = rows[:, layout.ring_column("force_2H")]
+    assert 0 < clipped.sum() < 0.1 * rows.shape[0]  # the transient clips, the steady run does not
+    assert np.array_equal(np.isnan(got), clipped)  # a clipped reading is no reading
+    assert np.max(np.abs(got[~clipped] - np.round(force[~clipped] / resolution) * resolution)) <= 1e-6 * resolution
+    # the fake DAQ's gauge reads its stack's noise-free elongation, clipped at +-32.8 um (the stop ramp's 0 V
+    # end): its stack's reference keeps the clipped value (hil.plausibility), the gauge's own column is NaN there
+    counts = np.round(frames[:, again.channel("true_stack_3V_m")] / 1e-9)
+    gauge = np.clip(counts, -32768, 32767)[index] * 1e-9
+    gauge_clipped = (counts[index] <= -32768) | (counts[index] >= 32767)
+    assert 0 < gauge_clipped.sum() and not gauge_clipped[:rows.shape[0] // 2].any()
+    assert np.max(np.abs(rows[:, layout.ring_column("true_3V_m")] - gauge)) <= 1e-6 * 1e-9
+    own = rows[:, layout.ring_column("strain_3V")]
+    assert np.array_equal(np.isnan(own), gauge_clipped)
+    assert np.max(np.abs(own[~gauge_clipped] - gauge[~gauge_clipped])) <= 1e-6 * 1e-9
+    # counted as the blocks arrive, the last ones after the loop's last row included
+    force_counts = np.round(frames[:, again.channel("force_2H")] / resolution)
+    every = ((force_counts <= -32768) | (force_counts >= 32767)).sum() + ((counts <= -32768) | (counts >= 32767)).sum()
+    assert clipped.sum() + gauge_clipped.sum() <= summary["link"]["events"]["sensor_full_scale"] <= every
+    assert np.all(np.isnan(rows[:, layout.ring_column("true_2H_m")]))  # the default gauge is not sent
+
+
 def test_a_live_diagnosis_on_sensors_the_link_does_not_carry_is_refused_before_the_run(eddy_dbc):
-    cfg = can_setup(diagnosis={"sensors": "eddy_current"})  # the default DBC carries none of them
+    # the link's watchdog left to the build to derive, as a user's config does
+    cfg = can_setup(diagnosis={"sensors": "eddy_current"}, driver={"watchdog_ms": 0.0})  # the default DBC: none
     with pytest.raises(ConfigError, match=r"\[diagnosis\].sensors: eddy_a_y, eddy_a_z, eddy_b_y, eddy_b_z: the can "
                                           r"driver's blocks do not carry them .*rt-layout --references NAMES"):
         build(cfg)

@@ -72,7 +72,9 @@ def test_a_strain_gauge_block_channel_fills_its_actuators_elongation_and_its_own
 def test_a_spec_sensor_goes_on_the_wire_by_its_name_and_unit(ims):
     assert ims.block_target("eddy_a_y_m") == ("eddy_a_y",)
     assert ims.block_target("force_2H_n") == ("force_2H",)
-    assert ims.block_target("eddy_a_y") == ("eddy_a_y",)  # a frame channel fills itself (the replay's)
+    assert ims.block_target("eddy_a_y") == ()  # on a wire a sensor goes by its wire name only
+    assert ims.block_target("eddy_a_y", wire=False) == ("eddy_a_y",)  # a replay's column fills itself
+    assert ims.block_target("strain_2H", wire=False) == ("strain_2H",)  # and only itself
     for unknown in ("force_2H_m", "eddy_a_y_n", "strain_9H_m", "eddy_a_y_m_m"):
         assert ims.block_target(unknown) == ()
     adc = read_spec(preset_path()).adc
