@@ -1,7 +1,8 @@
 """PPF through a rig's first critical speed, measured in the 10 kHz sim: a run-up passive and with PPF.
 
 Both runs go through the same build and compiled loop as `rt-loop --driver sim` (pace fast). The ring
-carries the stacks' channels only, so the shaft's motion is read by replaying a run's commands (the ring's
+carries the stacks' channels and the spec's own sensors, not every shaft node, so the shaft's motion is read by
+replaying a run's commands (the ring's
 command column: row k's command moves the plant to row k + 1's frame) through the same plant built with a
 displacement sensor at every shaft node added: the plant's mechanics do not depend on its sensors, and the
 replay's stack elongations equal the run's (:func:`measure` returns their largest difference: about 1e-15 m

@@ -34,7 +34,7 @@ def test_json_and_the_dbc_of_a_six_stack_rig(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["no_such_rig"], "no preset 'no_such_rig'"),
-    (["--references", "strain_9X"], "reference 'strain_9X' is not a strain sensor of the spec"),
+    (["--references", "strain_9X"], "reference 'strain_9X' is not a sensor of the spec"),
     (["--samples", "3"], "3 samples per block do not fit a CAN FD frame: at most 2"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys):
@@ -54,6 +54,7 @@ def test_the_shm_contract_and_its_sha256_for_a_c_daq(capsys):
             f"command {','.join(shm['command_channels'])}\n")
     assert shm["contract_text"] == text
     assert shm["contract_sha256"] == hashlib.sha256(text.encode()).hexdigest()
-    assert shm["input_slot_bytes"] == 8 * 24 and shm["command_slot_bytes"] == 8 * 8  # 3 + 16 + 1 words -> 24
+    # 3 + 28 + 1 words (the link frame's 28 channels, the spec sensors among them): 32; 3 + 4 + 1 -> 8
+    assert shm["input_slot_bytes"] == 8 * 32 and shm["command_slot_bytes"] == 8 * 8
     assert main([]) == 0
     assert f"contract sha256 {shm['contract_sha256']} of:" in capsys.readouterr().out
