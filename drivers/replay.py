@@ -47,17 +47,16 @@ def filled_in(recorded, values):
 
 
 def recorded_filled_channels(path, layout):
-    """:func:`filled_in` of the recording at ``path``, read without loading it whole (its spec sensors'
-    columns only: the stacks' channels every recording the replay takes has)."""
+    """:func:`filled_in` of the recording at ``path``, read without loading it whole: the columns a DAQ may
+    not have sent (the stacks' references, the spec sensors) are read; the stacks' voltages, currents and
+    the encoder's channels, which every recording a replay takes holds, are not."""
     recording = open_recording(path)
-    columns = recording.columns
-    recorded = recorded_channels(layout, columns)
-    stacks = [pair for pair in recorded if pair[0] not in {x.name for x in layout.sensors}]
-    sensors = [pair for pair in recorded if pair not in stacks]
-    if not sensors:
-        return ("time_s",) + tuple(frame for _, frame in stacks)
-    values = recording.ticks(columns=[name for name, _ in sensors])
-    return ("time_s",) + tuple(frame for _, frame in stacks) + filled_in(sensors, values)[1:]
+    recorded = recorded_channels(layout, recording.columns)
+    optional = {names.true_stack(a) for a in layout.actuators} | {x.name for x in layout.sensors}
+    always = [pair for pair in recorded if pair[1] not in optional]
+    maybe = [pair for pair in recorded if pair[1] in optional and pair[0] in recording.columns]
+    values = recording.ticks(columns=[name for name, _ in maybe]) if maybe else np.zeros((0, 0))
+    return ("time_s",) + tuple(frame for _, frame in always) + (filled_in(maybe, values)[1:] if maybe else ())
 
 
 class ReplayDriver(LinkDriver):

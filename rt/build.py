@@ -23,7 +23,7 @@ from dsp import fxlms, histogram, hysteresis, ppf, safety, selfsense
 from dsp.excitation import build_excitation, check_against_safety
 from hil.config import (DAQ_SAMPLINGS, FIT_AMPLITUDES_V, PASS_HI_DEFAULT_HZ, PASS_HI_RATE_FRACTION, ConfigError,
                         fxlms_mu, link_watchdogs, selfsense_order, selfsense_pass_hi_hz, speed_range_rpm)
-from hil.layout import RigLayout
+from hil.layout import RigLayout, displacement, true_stack
 from hil.plausibility import frame_limits
 from hil.recording_file import open_recording
 from hil.plant import stack_charge_c
@@ -215,7 +215,9 @@ def check_driver_carries(config, rotor, layout, channels):
     a CAN or serial DAQ those its blocks carry (the driver made, not opened: its
     :meth:`drivers.base.Driver.filled_channels`), a replay those its recording holds values of; the sim and
     a shared-memory DAQ write whole frames. ``config``: with its watchdogs derived (a link driver needs them)."""
-    wanted = [c.column for c in channels if not c.output.startswith("stack:")]
+    # a spec sensor's ring column is its frame channel; a stack's reference true_NAME_m is true_stack_NAME_m
+    references = {displacement("true", a): true_stack(a) for a in layout.actuators}
+    wanted = [c.column for c in channels if not c.output.startswith("stack:") or c.column in references]
     name = config.driver.name
     if not wanted or name in ("sim", "shm"):
         return
@@ -236,7 +238,7 @@ def check_driver_carries(config, rotor, layout, channels):
         why = f"the {name} driver's blocks do not carry"
     if filled is None:
         return
-    missing = [column for column in wanted if column not in filled]
+    missing = [column for column in wanted if references.get(column, column) not in filled]
     if missing:
         hint = ("" if name == "replay" else " (a DAQ block carries a spec sensor as NAME_m, a force sensor as NAME_n: "
                 "rt-layout --references NAMES --dbc FILE writes such a DBC for [driver].dbc)")

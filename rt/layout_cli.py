@@ -164,7 +164,8 @@ def print_text(info, out):
             out.write(f"{name}: cannot carry this rig: {link['error']}\n")
             continue
         verdict = "fits" if link["fits"] else "DOES NOT FIT"
-        out.write(f"{name}: {link['samples_per_block']} samples per block, input {link['input_bytes']} bytes "
+        plural = "s" if link["samples_per_block"] != 1 else ""
+        out.write(f"{name}: {link['samples_per_block']} sample{plural} per block, input {link['input_bytes']} bytes "
                   f"({', '.join(link['input_channels'])}), command {link['command_bytes']} bytes; {verdict}: "
                   f"{link['budget']}\n")
 

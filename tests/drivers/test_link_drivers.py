@@ -220,6 +220,9 @@ def test_rt_loop_over_virtual_can_writes_the_link_counters_to_the_summary_and_ga
     with pytest.raises(ConfigError, match=r"\[diagnosis\].sensors: force_2H, force_2V, force_3H, force_3V: the "
                                           r"recording .*run.h5 holds no value of them$"):
         build(replay.replace("diagnosis", sensors="force"))
+    with pytest.raises(ConfigError, match=r"sensors: true_2V_m, true_3H_m, true_3V_m: the recording .* holds no "
+                                          r"value of them$"):  # its DAQ had 2H's gauge only
+        build(replay.replace("diagnosis", sensors="true"))
     build(replay.replace("diagnosis", sensors="strain_2H")).driver.close()
 
 

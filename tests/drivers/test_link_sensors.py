@@ -111,6 +111,11 @@ def test_a_live_diagnosis_on_sensors_the_link_does_not_carry_is_refused_before_t
     half = can_setup(diagnosis={"sensors": "eddy_current"}, driver={"dbc": eddy_dbc})
     with pytest.raises(ConfigError, match=r"sensors: eddy_b_y, eddy_b_z: the can driver's blocks do not carry them"):
         build(half)
+    # the stacks' references too: a block without strain gauges has none
+    no_gauge = can_setup(diagnosis={"sensors": "true"}, driver={"dbc": eddy_dbc, "watchdog_ms": 0.0})
+    with pytest.raises(ConfigError, match=r"sensors: true_2H_m, true_2V_m, true_3H_m, true_3V_m: the can driver's "
+                                          r"blocks do not carry them"):
+        build(no_gauge)
     serial = serial_config("/dev/null", diagnosis={"sensors": "force_2H"})
     with pytest.raises(ConfigError, match=r"sensors: force_2H: the serial driver's blocks do not carry it"):
         build(serial)
