@@ -47,11 +47,14 @@ def filled_in(recorded, values):
 
 
 def recorded_filled_channels(path, layout):
-    """:func:`filled_in` of the recording at ``path``, read without loading it whole: the columns a DAQ may
-    not have sent (the stacks' references, the spec sensors) are read; the stacks' voltages, currents and
-    the encoder's channels, which every recording a replay takes holds, are not."""
+    """:func:`filled_in` of the recording at ``path`` (None when it lacks a column the replay needs): only the
+    columns a DAQ may not have sent (the stacks' references, the spec sensors) are read; the stacks' voltages,
+    currents and the encoder's channels, which every recording a replay takes holds, are not."""
     recording = open_recording(path)
+    recording.require_rows()  # RecordingError (a ValueError) naming a file without rows
     recorded = recorded_channels(layout, recording.columns)
+    if any(name not in recording.columns for name, _ in recorded):
+        return None  # not a recording the replay takes: opening the driver says which column it lacks
     optional = {names.true_stack(a) for a in layout.actuators} | {x.name for x in layout.sensors}
     always = [pair for pair in recorded if pair[1] not in optional]
     maybe = [pair for pair in recorded if pair[1] in optional and pair[0] in recording.columns]

@@ -240,8 +240,18 @@ def check_driver_carries(config, rotor, layout, channels):
         return
     missing = [column for column in wanted if references.get(column, column) not in filled]
     if missing:
-        hint = ("" if name == "replay" else " (a DAQ block carries a spec sensor as NAME_m, a force sensor as NAME_n: "
-                "rt-layout --references NAMES --dbc FILE writes such a DBC for [driver].dbc)")
+        hint = ""
+        if name != "replay":
+            gauges = []  # a stack's reference comes with its strain gauge, if the spec has one
+            for column in missing:
+                if column in references:
+                    actuator = column[len("true_"):-len("_m")]
+                    gauge = layout.strain_sensor_of(actuator)
+                    gauges.append(f"{column} is {gauge.name}'s" if gauge else
+                                  f"the spec has no strain gauge on {actuator}")
+            hint = (" (a DAQ block carries a spec sensor as NAME_m, a force sensor as NAME_n"
+                    + (f"; {', '.join(gauges)}" if gauges else "")
+                    + ": rt-layout --references NAMES --dbc FILE writes such a DBC for [driver].dbc)")
         raise ConfigError(f"[diagnosis].sensors: {', '.join(missing)}: {why} "
                           f"{'it' if len(missing) == 1 else 'them'}{hint}")
 
