@@ -46,7 +46,7 @@ def parser():
                                     "(bitrate, data_bitrate, baud, samples_per_block, dbc) to use")
     p.add_argument("--rate", type=float, metavar="HZ", help="sample rate for the budgets (default the config's, 10000)")
     p.add_argument("--references", metavar="NAME,NAME",
-                   help="spec sensor names the DAQ block carries, e.g. eddy_a_y,force_2H (on the wire as NAME_m, a "
+                   help="spec sensor names the DAQ block carries, e.g. eddy_a_y,eddy_a_z (on the wire as NAME_m, a "
                         "force sensor NAME_n), instead of the default: the first actuator's strain gauge, if any; "
                         "'' for none")
     p.add_argument("--samples", type=int, help="CAN: samples per block (default: as many as fit 64 bytes)")
