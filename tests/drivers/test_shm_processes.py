@@ -87,8 +87,9 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
     drops = hits(DROP_EVERY, first_index, last_index)
     corrupts = hits(CORRUPT_EVERY, first_index, last_index)
     assert link["samples_lost"] == drops + corrupts
-    # a torn newest block at the join is read (and counted) before the first sample
-    assert link["torn"] == corrupts + hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
+    # the block before the first sample, if torn, was either the newest at the join (read and counted torn) or
+    # passed over with the ring (the DAQ published the next one first): the counters cannot tell which
+    assert corrupts <= link["torn"] <= corrupts + hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
     assert link["samples_received"] + link["samples_lost"] == last_index - first_index + 1
     assert one["faults"] == [] and link["fault"] is None and link["duplicates"] == 0
 
@@ -106,10 +107,16 @@ def test_two_rig_pcs_in_turn_on_a_streaming_daq_every_sample_accounted(tmp_path)
     skipped, unwritten = sum(r["samples_skipped"] for r in resyncs), sum(r["samples_lost"] for r in resyncs)
     aways = [(r["first_sample"] - r["samples_skipped"] - r["samples_lost"], r["first_sample"] - 1)
              for r in resyncs]  # indices passed over
-    assert unwritten == sum(hits(DROP_EVERY, *away) for away in aways)  # dropped by the DAQ meanwhile: lost
+    # a torn block just before a boundary (the join, a resync's first sample) may have been read there: at the
+    # join it counts torn only, at a resync torn and, its index not written to the loop, lost
+    torn_at_join = hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
+    torn_at_resyncs = sum(hits(CORRUPT_EVERY, r["first_sample"] - 1, r["first_sample"] - 1) for r in resyncs)
+    dropped_away = sum(hits(DROP_EVERY, *away) for away in aways)
+    assert dropped_away <= unwritten <= dropped_away + torn_at_resyncs  # dropped by the DAQ meanwhile: lost
     corrupts_taken = hits(CORRUPT_EVERY, first_index, last_index) - sum(hits(CORRUPT_EVERY, *away) for away in aways)
-    assert link["samples_lost"] == hits(DROP_EVERY, first_index, last_index) + corrupts_taken
-    assert link["torn"] == corrupts_taken + hits(CORRUPT_EVERY, first_index - 1, first_index - 1)
+    lost_expected = hits(DROP_EVERY, first_index, last_index) + corrupts_taken
+    assert lost_expected <= link["samples_lost"] <= lost_expected + torn_at_resyncs
+    assert corrupts_taken <= link["torn"] <= corrupts_taken + torn_at_join + torn_at_resyncs
     assert link["samples_received"] + link["samples_lost"] + skipped == last_index - first_index + 1
     assert link["samples_skipped"] == link["sync_log"][0]["samples_skipped"] + skipped
 
