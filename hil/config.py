@@ -287,7 +287,7 @@ class ControllerSection:
     ppf_freq_hz: float = 0.0  # 0: the spec's [ppf].freq_hz
     ppf_damping: float = 0.0  # 0: the spec's [ppf].damping
     ppf_gain: float = 0.0  # eq. A.1 g in V rad^2/s^2 per m of the input; 0: the spec's [ppf].gain_v_rad2_per_s2_m
-    ppf_input: str = ""  # elongation | compression; "": the spec's [ppf].input (elongation where it states none)
+    ppf_input: str = ""  # elongation | compression | gauge_elongation | gauge_compression; "": the spec's [ppf].input (elongation where it states none)
     fxlms_actuators: tuple = ()
     fxlms_sensors: tuple = ()
     fxlms_mu: float = 0.0  # normalised step; 0: from the loop rate (fxlms_mu below), 0.03 at 10 kHz
@@ -311,7 +311,7 @@ class ControllerSection:
               and math.isfinite(self.ppf_gain),
               f"{where}.ppf_gain must be a finite number (0: the model spec's [ppf]), got {self.ppf_gain!r}")
         _rule(self.ppf_input in ("",) + PPF_INPUTS,
-              f"{where}.ppf_input must be {' or '.join(PPF_INPUTS)} (\"\": the model spec's [ppf]), "
+              f"{where}.ppf_input must be {', '.join(PPF_INPUTS[:-1])} or {PPF_INPUTS[-1]} (\"\": the model spec's [ppf]), "
               f"got {self.ppf_input!r}")
         _rule(self.fxlms_on_s >= 0, f"{where}.fxlms_on_s must be >= 0")
         _rule(math.isfinite(self.fxlms_mu) and self.fxlms_mu >= 0,

@@ -291,7 +291,8 @@ class StatedUnbalance:
         return {"plane": self.plane, "gmm": self.gmm, "deg": self.deg}
 
 
-PPF_INPUTS = ("elongation", "compression")  # what a PPF filter is fed (rt.ppf_design's docstring)
+# what a PPF filter is fed (rt.ppf_design's docstring): through the self-sensing chain, or from the stack's strain gauge
+PPF_INPUTS = ("elongation", "compression", "gauge_elongation", "gauge_compression")
 
 
 @dataclass(frozen=True)
@@ -300,7 +301,9 @@ class PpfTuning:
 
     ``freq_hz`` (f_f), ``damping`` (zeta_f), ``gain_v_rad2_per_s2_m`` (g, V rad^2/s^2 per m of its input);
     ``input``: "elongation" (the self-sensed virtual displacement) or "compression" (that less the free
-    stroke n d33 U of the measured voltage: the stack's elastic deformation, -F/k). Derived from the model by
+    stroke n d33 U of the measured voltage: the stack's elastic deformation, -F/k); "gauge_elongation" and
+    "gauge_compression" the same read by the stack's strain gauge instead (no chain delay; through a 1 Hz
+    high-pass, dsp.ppf.GAUGE_HIGHPASS_HZ; a strain gauge on every PPF actuator needed). Derived from the model by
     ``python tools/ppf_design.py SPEC`` (rt.ppf_design) or stated from a rig's own tuning.
     """
 

@@ -116,11 +116,17 @@ class LoopSetup:
 
     def set_slots(self, **values):
         """Sequence-locked update of parameter slots: ppf_on=(one bool per actuator), fxlms_on, mu, gamma,
-        ppf_scale."""
+        ppf_scale. ValueError for PPF switched on for an actuator its gauge-fed bank feeds nothing."""
         names = {"fxlms_on": loop.S_FXLMS, "mu": loop.S_MU, "gamma": loop.S_GAMMA, "ppf_scale": loop.S_PPF_SCALE}
         self.slots[loop.S_SEQ] += 1
         for key, value in values.items():
             if key == "ppf_on":
+                blind = [a for a, on, g in zip(self.layout.actuators, value, self.pp.gauge)
+                         if on and g == loop.GAUGE_ZERO]
+                if blind:
+                    self.slots[loop.S_SEQ] += 1  # the sequence stays even: the slots as they were
+                    raise ValueError(f"ppf_on: {', '.join(blind)}: PPF is fed a strain gauge and "
+                                     f"{'it has' if len(blind) == 1 else 'they have'} none")
                 self.slots[loop.S_PPF:loop.S_PPF + self.layout.n_actuators] = [float(bool(v)) for v in value]
             else:
                 self.slots[names[key]] = float(value)
@@ -159,24 +165,71 @@ def self_sensing_bank(config, rotor):
 def ppf_bank(config, rotor, actuators):
     """The loop's rt.loop.PpfBank: the filter of :func:`hil.rig.ppf_tuning` for every actuator, each fed its
     elongation or, for ``compression``, that less n d33 times its band-passed voltage (``free_stroke_m_per_v``,
-    0 for elongation). Built in every mode, since the slots can switch PPF on during a run (bumplessly: the
-    bank runs all along); a zero filter where no tuning is stated, and where the mode has no PPF and the
-    stated one cannot be built at this rate (it is refused when PPF is the run's mode)."""
+    0 for elongation); for the ``gauge_*`` inputs its strain gauge's frame column (every PPF actuator needs
+    one: ConfigError naming those without; another actuator without one is fed nothing). Built in every mode,
+    since the slots can switch PPF on during a run (bumplessly: the bank runs all along); a zero filter where
+    no tuning is stated, and where the mode has no PPF and the stated one cannot be built at this rate (it is
+    refused when PPF is the run's mode)."""
     tuning = ppf_tuning(config, rotor.spec)
     restarted = np.zeros(1, dtype=np.int64)
     zero = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
+
+    def made(bank, free_stroke, gauge):
+        gauge_state = np.full((actuators, 3), np.nan)
+        gauge_state[:, loop.G_LAST_OUT] = 0.0
+        highpass = np.array(ppf.design_highpass(ppf.GAUGE_HIGHPASS_HZ, config.loop.rate_hz))
+        return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke, restarted, gauge, highpass,
+                            gauge_state)
+
+    no_gauge = np.full(actuators, loop.GAUGE_NONE, dtype=np.int64)
     if tuning is None:
-        return loop.PpfBank(zero, ppf.make_state(zero, actuators), np.zeros(actuators), restarted)
+        return made(zero, np.zeros(actuators), no_gauge)
     try:
         bank = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, config.loop.rate_hz)
     except ValueError as error:
         if "ppf" not in config.controller.mode:
-            return loop.PpfBank(zero, ppf.make_state(zero, actuators), np.zeros(actuators), restarted)
+            return made(zero, np.zeros(actuators), no_gauge)
         raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}): {error}") from None
-    compression = tuning.input == "compression"
-    free_stroke = np.array([rotor.spec.stack_of(a).n_d33_m_per_v if compression else 0.0
-                            for a in rotor.spec.actuator_names])
-    return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke, restarted)
+    spec = rotor.spec
+    compression = tuning.input.endswith("compression")
+    free_stroke = np.array([spec.stack_of(a).n_d33_m_per_v if compression else 0.0 for a in spec.actuator_names])
+    if not tuning.input.startswith("gauge_"):
+        return made(bank, free_stroke, no_gauge)
+    return made(bank, free_stroke, ppf_gauge_columns(config, rotor, tuning))
+
+
+def ppf_gauges_read(config, rotor):
+    """The strain gauges (names) a run's PPF reads: those of its PPF actuators where the mode runs PPF fed by a
+    gauge input, none otherwise (a tuning that cannot be stated is left to :func:`ppf_bank` to refuse)."""
+    if "ppf" not in config.controller.mode:
+        return ()
+    try:
+        tuning = ppf_tuning(config, rotor.spec)
+    except ConfigError:
+        return ()
+    if tuning is None or not tuning.input.startswith("gauge_"):
+        return ()
+    layout = rig_layout(rotor)
+    return tuple(layout.strain_sensor_of(a).name for a in controller_channels(config, rotor)[0]
+                 if layout.strain_sensor_of(a) is not None)
+
+
+def ppf_gauge_columns(config, rotor, tuning):
+    """(actuators,) int64 of rt.loop.PpfBank.gauge: each actuator's strain gauge's column in the rig's frame,
+    GAUGE_ZERO for one without a gauge that PPF does not drive; ConfigError naming the PPF actuators without one
+    and how to declare it."""
+    spec = rotor.spec
+    layout = rig_layout(rotor)
+    gauges = {a: layout.strain_sensor_of(a).name for a in spec.actuator_names if layout.strain_sensor_of(a)}
+    missing = [a for a in controller_channels(config, rotor)[0] if a not in gauges]
+    if missing:
+        raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from each actuator's "
+                          f"strain gauge: {', '.join(missing)} {'has' if len(missing) == 1 else 'have'} none in "
+                          f"{spec.source or spec.name} (declare [[sensors]] kind = \"strain\", actuator = NAME, or "
+                          "feed PPF through the self-sensing chain: input elongation or compression)")
+    channels = layout.frame_channels
+    return np.array([channels.index(gauges[a]) if a in gauges else loop.GAUGE_ZERO for a in spec.actuator_names],
+                    dtype=np.int64)
 
 
 def check_one_x_in_band(config):
@@ -210,16 +263,18 @@ def check_diagnosis_sensors(config, layout):
         raise ConfigError(f"[diagnosis].{error}") from None
 
 
-def check_driver_carries(config, rotor, layout, channels):
-    """ConfigError unless the driver's frames fill the spec sensors among ``channels`` (the live diagnosis's):
-    a CAN or serial DAQ those its blocks carry (the driver made, not opened: its
-    :meth:`drivers.base.Driver.filled_channels`), a replay those its recording holds values of; the sim and
-    a shared-memory DAQ write whole frames. ``config``: with its watchdogs derived (a link driver needs them)."""
+def check_driver_carries(config, rotor, layout, channels, ppf_gauges=()):
+    """ConfigError unless the driver's frames fill the spec sensors among ``channels`` (the live diagnosis's)
+    and the strain gauges ``ppf_gauges`` (names) a gauge-fed PPF reads: a CAN or serial DAQ those its blocks
+    carry (the driver made, not opened: its :meth:`drivers.base.Driver.filled_channels`), a replay those its
+    recording holds values of; the sim and a shared-memory DAQ write whole frames. ``config``: with its
+    watchdogs derived (a link driver needs them)."""
     # a spec sensor's ring column is its frame channel; a stack's reference true_NAME_m is true_stack_NAME_m
     references = {displacement("true", a): true_stack(a) for a in layout.actuators}
     wanted = [c.column for c in channels if not c.output.startswith("stack:") or c.column in references]
+    groups = (("[diagnosis].sensors", wanted), ("PPF's strain gauges", list(ppf_gauges)))
     name = config.driver.name
-    if not wanted or name in ("sim", "shm"):
+    if not (wanted or ppf_gauges) or name in ("sim", "shm"):
         return
     if name == "replay":
         from drivers.replay import recorded_filled_channels
@@ -238,22 +293,29 @@ def check_driver_carries(config, rotor, layout, channels):
         why = f"the {name} driver's blocks do not carry"
     if filled is None:
         return
-    missing = [column for column in wanted if references.get(column, column) not in filled]
-    if missing:
-        hint = ""
-        if name != "replay":
-            gauges = []  # a stack's reference comes with its strain gauge, if the spec has one
-            for column in missing:
-                if column in references:
-                    actuator = column[len("true_"):-len("_m")]
-                    gauge = layout.strain_sensor_of(actuator)
-                    gauges.append(f"{column} is {gauge.name}'s" if gauge else
-                                  f"the spec has no strain gauge on {actuator}")
-            hint = (" (a DAQ block carries a spec sensor as NAME_m, a force sensor as NAME_n"
-                    + (f"; {', '.join(gauges)}" if gauges else "")
-                    + ": rt-layout --references NAMES --dbc FILE writes such a DBC for [driver].dbc)")
-        raise ConfigError(f"[diagnosis].sensors: {', '.join(missing)}: {why} "
-                          f"{'it' if len(missing) == 1 else 'them'}{hint}")
+    for what, columns in groups:
+        _refuse_missing(what, [column for column in columns if references.get(column, column) not in filled],
+                        name, why, references, layout)
+
+
+def _refuse_missing(what, missing, name, why, references, layout):
+    """check_driver_carries's ConfigError for the columns of ``what`` its driver does not fill."""
+    if not missing:
+        return
+    hint = ""
+    if name != "replay":
+        gauges = []  # a stack's reference comes with its strain gauge, if the spec has one
+        for column in missing:
+            if column in references:
+                actuator = column[len("true_"):-len("_m")]
+                gauge = layout.strain_sensor_of(actuator)
+                gauges.append(f"{column} is {gauge.name}'s" if gauge else
+                              f"the spec has no strain gauge on {actuator}")
+        hint = (" (a DAQ block carries a spec sensor as NAME_m, a force sensor as NAME_n"
+                + (f"; {', '.join(gauges)}" if gauges else "")
+                + ": rt-layout --references NAMES --dbc FILE writes such a DBC for [driver].dbc)")
+    raise ConfigError(f"{what}: {', '.join(missing)}: {why} "
+                      f"{'it' if len(missing) == 1 else 'them'}{hint}")
 
 
 def build(config, **kwargs):
@@ -294,7 +356,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
-    check_driver_carries(config, rotor, layout, live_channels)
+    check_driver_carries(config, rotor, layout, live_channels, ppf_gauges_read(config, rotor))
     unbalances_from_spec = False
     if config.driver.name == "sim":
         simulated = plant_rotor(config, rotor)

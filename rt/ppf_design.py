@@ -1,5 +1,6 @@
 """A PPF tuning derived from the rig's model: the first critical speed's peak, the loop closed through the
-self-sensing chain, stable with a gain margin of two and a self-sensing error of 10 % at every speed checked.
+self-sensing chain (or the stacks' strain gauges), stable with a gain margin of two and a sensing error of 10 %
+at every speed checked.
 
 What the loop runs (rt.loop): each actuator's PPF filter (eq. A.1, one per actuator, decentralised) is fed by
 its own self-sensed signal, the band-pass FIR of the chain (its amplitude and its delay of order/2 + 1 samples)
@@ -34,6 +35,13 @@ How the tuning is found (:func:`design_ppf`), from the model spec alone:
    biquad; without the leak term and the phase errors, which are no state space) has every eigenvalue inside
    the unit circle in those cases.
 
+``sensing="gauge"`` designs for PPF fed by each stack's strain gauge instead (the inputs ``gauge_elongation``
+and ``gauge_compression``: the gauge's reading, less n d33 times the measured voltage's deviation from the
+offset for the second, through dsp.ppf's first-order high-pass at GAUGE_HIGHPASS_HZ): no chain delay and no
+leak error, so the loop is modelled with the gauge as the stack's true elongation, the high-pass in the
+chain's place (its zero at DC is what the winding count needs), the same grid, budget and robustness (the
+gauge's 10 % off in gain or phase). It needs a strain gauge on every PPF actuator.
+
 Not modelled: the stacks' hysteresis beyond the leak (the chain's ellipse is taken as exact; in the HP sim
 its amplitude-dependent error is about 5 % of the free stroke, inside SENSING_ERROR) and the plant's modal
 reduction (the full model is used). The sim is what shows the result (rt.ppf_runup, docs/rotor-model.md).
@@ -46,7 +54,6 @@ import scipy.linalg
 import scipy.signal
 
 from dsp import ppf, selfsense
-from hil.spec import PPF_INPUTS
 
 RATIOS = tuple(np.round(np.geomspace(0.5, 2.0, 13), 4))  # freq_hz / f_peak
 DAMPINGS = (0.1, 0.2, 0.3, 0.5, 0.7)
@@ -63,6 +70,8 @@ WINDING_END_TOLERANCE = 0.1  # how far from 1 det(I - L) may end, and a count fr
 PEAK_PROMINENCE = 1.0 / 3.0
 GRID_STEP = 1.01  # the frequency grids' ratio between neighbours
 STABILITY_HIGH_HZ = 2500.0  # the winding count's top: above it the band-pass and the filter leave no loop gain
+SENSINGS = ("chain", "gauge")  # what PPF is fed through (see the module docstring)
+SENSING_INPUTS = {"chain": ("elongation", "compression"), "gauge": ("gauge_elongation", "gauge_compression")}
 
 
 class PpfDesignError(ValueError):
@@ -80,7 +89,8 @@ class PpfDesign:
     stack near it for the test unbalance, without and with PPF; ``open_shaft_m``, ``closed_shaft_m``: the
     same of the shaft's largest displacement at any node;
     ``max_command_v``: the largest command amplitude (V, 0-peak) then; ``budget_v``: what it was allowed;
-    ``speeds_checked_rpm``: where the loop was found stable in every one of ROBUST_CASES.
+    ``speeds_checked_rpm``: where the loop was found stable in every one of ROBUST_CASES; ``sensing``: what
+    PPF is fed through (SENSINGS).
     """
 
     freq_hz: float
@@ -95,6 +105,7 @@ class PpfDesign:
     max_command_v: float
     budget_v: float
     speeds_checked_rpm: tuple
+    sensing: str = "chain"
 
     @property
     def reductions(self):
@@ -125,8 +136,10 @@ def voltage_budget_v(spec, actuators):
 class _Loop:
     """The pieces of one rig's PPF loop: the model, its actuators, their chain and amplifiers."""
 
-    def __init__(self, rotor, chain, rate_hz, actuators):
-        self.rotor, self.chain, self.rate_hz = rotor, chain, float(rate_hz)
+    def __init__(self, rotor, chain, rate_hz, actuators, sensing="chain"):
+        if sensing not in SENSINGS:
+            raise PpfDesignError(f"sensing must be {' or '.join(SENSINGS)}, got {sensing!r}")
+        self.rotor, self.chain, self.rate_hz, self.sensing = rotor, chain, float(rate_hz), sensing
         self.actuators = tuple(actuators)
         spec = rotor.spec
         self.free_stroke = np.array([spec.stack_of(a).n_d33_m_per_v for a in self.actuators])
@@ -161,14 +174,30 @@ class _Loop:
         return plant[:, :n], disturbance[:, :n], plant[:, n:], disturbance[:, n:], self.sensing_error(freqs_hz)
 
     def controller(self, bank, freqs_hz):
-        """The command per unit of the chain's input: the chain's band-pass (and delay) and the filter, (f,)."""
-        chain = selfsense.chain_response(self.chain, freqs_hz)
-        return ppf.response(bank, freqs_hz, self.rate_hz) * chain
+        """The command per unit of the sensed signal: the chain's band-pass (and delay), or a gauge's
+        high-pass, and the filter, (f,)."""
+        if self.sensing == "chain":
+            pre = selfsense.chain_response(self.chain, freqs_hz)
+        else:
+            (b0, b1), (_, a1) = self.prefilter_ba()
+            z1 = np.exp(-2j * np.pi * np.asarray(freqs_hz, dtype=np.float64) / self.rate_hz)
+            pre = (b0 + b1 * z1) / (1.0 + a1 * z1)
+        return ppf.response(bank, freqs_hz, self.rate_hz) * pre
+
+    def prefilter_ba(self):
+        """The discrete filter between the sensed signal and PPF, as (b, a) in powers of z^-1: the chain's
+        band-pass FIR (its voltage taps, which the charge path's match), or a gauge's high-pass."""
+        if self.sensing == "chain":
+            return np.asarray(self.chain.voltage_taps, dtype=np.float64), np.array([1.0])
+        b0, a1 = ppf.design_highpass(ppf.GAUGE_HIGHPASS_HZ, self.rate_hz)
+        return np.array([b0, -b0]), np.array([1.0, a1])
 
     def sensing_error(self, freqs_hz):
         """The self-sensed elongation's error per volt of stack voltage from the unmodelled leak, (f, n)
-        complex m/V (``freqs_hz`` > 0)."""
+        complex m/V (``freqs_hz`` > 0); zero for a gauge."""
         w = 2 * np.pi * np.asarray(freqs_hz)[:, None]
+        if self.sensing == "gauge":
+            return np.zeros((w.shape[0], len(self.actuators)), dtype=complex)
         return -1j * self.leak_m_per_v_s * (1.0 / w - 1.0 / self.fit_rad_s)
 
     def amplifier(self, freqs_hz):
@@ -191,9 +220,16 @@ class _Loop:
         shaft = shaft_disturbance + np.einsum("fij,fj->fi", shaft_plant, voltages)
         return compressions, shaft, commands
 
+    @property
+    def grid_low_hz(self):
+        """Where the winding count's grid starts: 0.2 Hz, where the chain's band-pass leaves no loop gain; for
+        a gauge 1e-4 Hz, where its 1 Hz high-pass leaves 1e-4 of the static loop gain (the grid's
+        largest, 300, then 0.03: det(I - L) starts within WINDING_END_TOLERANCE of 1)."""
+        return 0.2 if self.sensing == "chain" else 1e-4 * ppf.GAUGE_HIGHPASS_HZ
+
     def open_loop_grid(self, speed_rpm, high_hz):
         """(frequencies (f,), voltage -> elongation (f, n, n)) at ``speed_rpm`` on a grid fine enough for a
-        winding count: 0.2 % steps from 0.2 Hz to ``high_hz`` with every damped mode's frequency and its
+        winding count: 0.2 % steps from :attr:`grid_low_hz` to ``high_hz`` with every damped mode's frequency and its
         half-power points added; from the full model's modes (its state space's eigenvalues)."""
         names = tuple(f"voltage:{a}" for a in self.actuators)
         a, b, c = self.rotor.state_space(speed_rpm, names, tuple(f"stack:{x}" for x in self.actuators))
@@ -201,8 +237,9 @@ class _Loop:
         modal_b = np.linalg.solve(vectors, b)
         modal_c = c @ vectors
         marks = [abs(p.imag) / (2 * np.pi) + k * abs(p.real) / (2 * np.pi) for p in poles for k in (-1, 0, 1)]
-        grid = np.concatenate([0.2 * 1.002 ** np.arange(int(np.log(high_hz / 0.2) / np.log(1.002)) + 1),
-                               [m for m in marks if 0.2 < m < high_hz]])
+        low = self.grid_low_hz
+        grid = np.concatenate([low * 1.002 ** np.arange(int(np.log(high_hz / low) / np.log(1.002)) + 1),
+                               [m for m in marks if low < m < high_hz]])
         grid = np.unique(grid)
         s = 2j * np.pi * grid
         frf = np.einsum("ik,fk,kj->fij", modal_c, 1.0 / (s[:, None] - poles[None, :]), modal_b)
@@ -248,36 +285,46 @@ class _Loop:
         held = scipy.linalg.expm(cont * period)
         ad, bd = held[:n + m, :n + m], held[:n + m, n + m:]
         sensed = np.hstack([c, -np.diag(self.free_stroke) if compression else np.zeros((m, m))])
-        taps = np.asarray(self.chain.voltage_taps)
-        length = taps.size
-        # per actuator: delay line of the sensed signal (length - 1 past values) and the biquad's two states
+        pre_a, pre_b, pre_c, pre_d = self._prefilter_state_space()
+        q = pre_a.shape[0]
+        # per actuator: the prefilter's q states (the FIR's delay line of past sensed values, or the high-pass's
+        # one) and the biquad's two states
         size_p = n + m
-        size = size_p + m * (length - 1) + 2 * m
+        size = size_p + m * q + 2 * m
         big = np.zeros((size, size))
         b0, b1, b2, _, a1, a2 = bank[0]
         line = size_p
-        filt = size_p + m * (length - 1)
-        # the FIR's output s[k] = taps[0] z[k] + sum_j taps[j] z[k - j], z[k] = sensed x[k]
+        filt = size_p + m * q
+        # the prefilter's output s[k] = D z[k] + C w[k], z[k] = sensed x[k]; w[k+1] = A w[k] + B z[k]
         # the biquad (DF2T): y = b0 s + w1; w1' = b1 s - a1 y + w2; w2' = b2 s - a2 y; command u[k] = y[k]
         s_row = np.zeros((m, size))
         for i in range(m):
-            s_row[i, :size_p] = taps[0] * sensed[i]
-            for j in range(1, length):
-                s_row[i, line + i * (length - 1) + j - 1] = taps[j]
+            s_row[i, :size_p] = pre_d * sensed[i]
+            s_row[i, line + i * q:line + (i + 1) * q] = pre_c
         y_row = b0 * s_row.copy()
         for i in range(m):
             y_row[i, filt + 2 * i] += 1.0
         big[:size_p] = ad @ np.eye(size_p, size) + bd @ y_row
         for i in range(m):
-            start = line + i * (length - 1)
-            big[start, :size_p] = sensed[i]  # newest past value: z[k]
-            for j in range(1, length - 1):
-                big[start + j, start + j - 1] = 1.0
+            block = slice(line + i * q, line + (i + 1) * q)
+            big[block, :size_p] = np.outer(pre_b, sensed[i])
+            big[block, block] = pre_a
             big[filt + 2 * i] = b1 * s_row[i] - a1 * y_row[i]
             big[filt + 2 * i, filt + 2 * i + 1] += 1.0
             big[filt + 2 * i + 1] = b2 * s_row[i] - a2 * y_row[i]
         radius = np.abs(np.linalg.eigvals(big)).max()
         return radius < 1.0
+
+
+    def _prefilter_state_space(self):
+        """(A (q, q), B (q,), C (q,), D) of :meth:`prefilter_ba` for one actuator: the FIR as its delay line of
+        the q = taps - 1 past inputs, the high-pass as its one state."""
+        b, a = self.prefilter_ba()
+        if a.size == 1:
+            q = b.size - 1
+            return np.eye(q, k=-1), np.eye(q)[0] if q else np.zeros(0), b[1:].copy(), float(b[0])
+        # y = b0 x + w; w' = b1 x - a1 y = (b1 - a1 b0) x - a1 w
+        return np.array([[-a[1]]]), np.array([b[1] - a[1] * b[0]]), np.array([1.0]), float(b[0])
 
 
 def first_peak_hz(frequencies, amplitude):
@@ -291,12 +338,13 @@ def _grid(low_hz, high_hz):
     return low_hz * GRID_STEP ** np.arange(int(np.log(high_hz / low_hz) / np.log(GRID_STEP)) + 1)
 
 
-def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
+def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensing="chain"):
     """The PPF tuning of the module docstring for ``rotor`` (hil.rotor.RotorModel): ``chain`` one actuator's
     dsp.selfsense.SelfSensingParams, the nominal one (the ellipse fitted to the stacks' nominal model at their
     fit_frequency_hz, the gain 1 / (n d33 k): the chain whose error is modelled; every actuator's alike),
     ``actuators`` the PPF actuators' names, ``unbalance`` the test unbalance ([sim].unbalances entries).
-    ``progress(text)``: a line per stage. Returns a :class:`PpfDesign`; PpfDesignError where the model gives
+    ``progress(text)``: a line per stage; ``sensing``: one of SENSINGS (its inputs: SENSING_INPUTS; "gauge"
+    needs a strain gauge on every PPF actuator). Returns a :class:`PpfDesign`; PpfDesignError where the model gives
     none."""
     say = progress or (lambda text: None)
     if not actuators:
@@ -305,7 +353,12 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
         raise PpfDesignError("no test unbalance to find the first critical with: the spec states no "
                              "[[test_unbalances]] (or the config's [sim].unbalances are all 0 g mm)")
     spec = rotor.spec
-    loop = _Loop(rotor, chain, rate_hz, actuators)
+    loop = _Loop(rotor, chain, rate_hz, actuators, sensing)
+    gauged = {s.actuator for s in spec.sensors if s.kind == "strain"}
+    if sensing == "gauge" and not set(actuators) <= gauged:
+        raise PpfDesignError(f"sensing gauge: {', '.join(a for a in actuators if a not in gauged)} "
+                             f"{'has' if len(set(actuators) - gauged) == 1 else 'have'} no strain gauge in the spec "
+                             "(declare [[sensors]] kind = \"strain\", actuator = NAME)")
     low_rpm, high_rpm = spec.limits.speed_range_rpm(spec.adc)
     low_hz = max(1.0, abs(low_rpm) / 60.0) if low_rpm >= 0 else 1.0
     high_hz = min(max(abs(low_rpm), abs(high_rpm)) / 60.0, 0.4 * rate_hz)
@@ -325,10 +378,10 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
     amplifier = loop.amplifier(near)
     budget = voltage_budget_v(spec, actuators)
     say(f"first peak at {peak_hz:.2f} Hz ({60 * peak_hz:.0f} rpm): "
-        f"{len(PPF_INPUTS) * len(RATIOS) * len(DAMPINGS) * 2 * len(LOOP_GAINS)} candidates")
+        f"{len(SENSING_INPUTS[sensing]) * len(RATIOS) * len(DAMPINGS) * 2 * len(LOOP_GAINS)} candidates")
     candidates = []
-    for input_name in PPF_INPUTS:
-        compression = input_name == "compression"
+    for input_name in SENSING_INPUTS[sensing]:
+        compression = input_name.endswith("compression")
         for ratio in RATIOS:
             freq_hz = float(ratio * peak_hz)
             if freq_hz >= 0.45 * rate_hz:
@@ -354,7 +407,7 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
     for worse, volts, freq_hz, damping, gain, input_name, peaks in candidates:
         if worse >= 1.0:
             break
-        compression = input_name == "compression"
+        compression = input_name.endswith("compression")
         cases = [(ppf.design_ppf(freq_hz, damping, factor * gain, rate_hz), sensing)
                  for factor, sensing in ROBUST_CASES]
         nominal = ppf.design_ppf(freq_hz, damping, gain, rate_hz)
@@ -368,7 +421,7 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None):
                    if np.imag(sensing) == 0 for rpm in speeds):
                 return PpfDesign(float(freq_hz), float(damping), float(gain), input_name, float(peak_hz),
                                  float(open_compression), peaks[0], float(open_shaft), peaks[1], volts,
-                                 float(budget), speeds)
+                                 float(budget), speeds, sensing)
     raise PpfDesignError(f"no PPF candidate lowers the first peak ({peak_hz:.2f} Hz) within {budget:.0f} V and "
                          f"stays stable at its gain and at {GAIN_MARGIN:g} x it with the self-sensing "
                          f"{100 * SENSING_ERROR:g} % off, {RETURN_DIFFERENCE:g} from instability, on a grid "

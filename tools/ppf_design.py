@@ -7,6 +7,8 @@ or a stated gain_m_per_c are refused), its [controller] ppf_actuators (default e
 unbalances (default the spec's test unbalance). How the tuning is found and what it assumes:
 rt/ppf_design.py. Prints a line per stage on stderr (it takes 15 s to a few minutes on a 2-core machine),
 then what the model predicts for the test unbalance and the [ppf] table to paste into the spec.
+`--sensing gauge` designs for PPF fed by each stack's strain gauge (inputs gauge_elongation, gauge_compression:
+no chain delay, a 1 Hz high-pass; the spec needs a strain gauge on every PPF actuator) instead of the chain.
 """
 
 import argparse
@@ -15,7 +17,7 @@ import sys
 from hil.config import ConfigError, RigConfig, load_config
 from hil.rig import controller_channels, load_rotor, sim_test_unbalances
 from rt.build import self_sensing_bank
-from rt.ppf_design import GAIN_MARGIN, SENSING_ERROR, PpfDesignError, design_ppf
+from rt.ppf_design import GAIN_MARGIN, SENSING_ERROR, SENSINGS, PpfDesignError, design_ppf
 
 
 def main(argv=None):
@@ -25,6 +27,9 @@ def main(argv=None):
     parser.add_argument("spec", help="a preset name (hp_rotor) or a rotor spec's TOML path")
     parser.add_argument("--config", help="a rig config: its [loop] rate, [selfsense] filter, [controller] "
                                          "ppf_actuators and [sim] unbalances")
+    parser.add_argument("--sensing", choices=SENSINGS, default="chain",
+                        help="what PPF is fed through: chain (default), the self-sensing chain; gauge, each "
+                             "stack's strain gauge (the spec must declare one on every PPF actuator)")
     args = parser.parse_args(argv)
     try:
         config = load_config(args.config) if args.config else RigConfig()
@@ -34,24 +39,25 @@ def main(argv=None):
         actuators = controller_channels(config, rotor)[0]
         unbalance = sim_test_unbalances(config.sim, rotor.spec)[0]
         ss = config.selfsense
-        if ss.capacitance_f or ss.model != "ellipse" or ss.gain_m_per_c:
+        if args.sensing == "chain" and (ss.capacitance_f or ss.model != "ellipse" or ss.gain_m_per_c):
             raise PpfDesignError("the config's [selfsense] states an identified table, the linear model or its "
                                  "own gain_m_per_c: the design models the error of the nominal chain only (the "
                                  "ellipse fitted to the stacks' nominal model, gain 1 / (n d33 k))")
         design = design_ppf(rotor, chains[0], config.loop.rate_hz, actuators, unbalance,
-                            progress=lambda text: print(text, file=sys.stderr, flush=True))
+                            progress=lambda text: print(text, file=sys.stderr, flush=True), sensing=args.sensing)
     except (ConfigError, PpfDesignError, OSError) as error:
         print(f"ppf_design: {error}", file=sys.stderr)
         return 2
     compression, shaft = design.reductions
     print(f"{rotor.spec.name}: first peak {design.peak_hz:.2f} Hz ({60 * design.peak_hz:.0f} rpm) for "
           + ", ".join(f"{u['gmm']:g} g mm at {u['plane']}" for u in unbalance))
+    sensed = "the self-sensing" if args.sensing == "chain" else "the gauges"
     print(f"PPF on {', '.join(actuators)}, fed the {design.input}: the shaft's largest displacement "
           f"{1e6 * design.open_shaft_m:.2f} -> {1e6 * design.closed_shaft_m:.2f} um ({100 * shaft:.0f} %), "
           f"the stacks' largest compression {1e6 * design.open_compression_m:.3f} -> "
           f"{1e6 * design.closed_compression_m:.3f} um ({100 * compression:.0f} %), commands up to "
           f"{design.max_command_v:.1f} V (budget {design.budget_v:.0f} V); stable at its gain and at "
-          f"{GAIN_MARGIN:g} x it with the self-sensing {100 * SENSING_ERROR:g} % off at "
+          f"{GAIN_MARGIN:g} x it with {sensed} {100 * SENSING_ERROR:g} % off at "
           + ", ".join(f"{s:.0f}" for s in design.speeds_checked_rpm) + " rpm")
     print()
     print(design.toml(), end="")

@@ -20,7 +20,7 @@ from hil.rig import model_rotor, ppf_source, ppf_tuning, sim_test_unbalances
 from hil.spec import PpfTuning, SpecError, parse_spec, read_spec
 from rt import loop
 from rt.build import build, self_sensing_bank
-from rt.ppf_design import ROBUST_CASES, _Loop, design_ppf
+from rt.ppf_design import ROBUST_CASES, PpfDesignError, _Loop, design_ppf
 from rt.ppf_runup import measure
 from tests.rigs import write_spec
 
@@ -34,7 +34,7 @@ def ims_document():
     ({"damping": 12.0}, r"ppf.damping must be < 10, got 12"),
     ({"gain_v_rad2_per_s2_m": 0.0}, r"ppf.gain_v_rad2_per_s2_m must not be 0 \(leave PPF off instead\)"),
     ({"gain_v_rad2_per_s2_m": float("nan")}, r"ppf.gain_v_rad2_per_s2_m must be finite"),
-    ({"input": "force"}, r"ppf.input must be one of elongation, compression, got 'force'"),
+    ({"input": "force"}, r"ppf.input must be one of elongation, compression, gauge_elongation, gauge_compression, got 'force'"),
     ({"gain": 1.0}, r"ppf: unknown field 'gain'"),
 ])
 def test_a_bad_ppf_table_names_its_field_and_rule(change, message):
@@ -53,8 +53,9 @@ def test_a_missing_ppf_field_is_named():
 
 def test_the_presets_state_their_tuning_and_the_ims_keeps_the_thesis_one():
     assert read_spec(preset_path("ims_testbench")).ppf == PpfTuning(130.0, 0.3, -2.0e12, "elongation")
-    for name in ("hp_rotor", "hp_rotor_parallel", "hp_rotor_suspension"):
-        assert read_spec(preset_path(name)).ppf.input == "compression", name
+    for name, fed in (("hp_rotor", "compression"), ("hp_rotor_parallel", "gauge_compression"),
+                      ("hp_rotor_suspension", "compression")):
+        assert read_spec(preset_path(name)).ppf.input == fed, name
     assert read_spec(preset_path("long_shaft")).ppf is None
 
 
@@ -104,7 +105,8 @@ def test_a_run_without_ppf_builds_the_stated_filter_for_the_slots_and_never_refu
 @pytest.mark.parametrize("field, value, message", [
     ("ppf_freq_hz", -1.0, r"\[controller\].ppf_freq_hz must be >= 0"),
     ("ppf_gain", float("inf"), r"\[controller\].ppf_gain must be a finite number"),
-    ("ppf_input", "strain", r"\[controller\].ppf_input must be elongation or compression"),
+    ("ppf_input", "strain",
+     r"\[controller\].ppf_input must be elongation, compression, gauge_elongation or gauge_compression "),
     ("ppf_damping", 10.0, r"\[controller\].ppf_damping must be < 10, got 10"),
 ])
 def test_bad_controller_ppf_fields_are_refused(field, value, message):
@@ -139,6 +141,54 @@ def test_the_compression_input_is_the_virtual_displacement_less_the_free_stroke_
         assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
 
 
+def test_the_gauge_input_is_the_gauge_less_the_free_stroke_of_the_measured_voltage_high_passed():
+    """hp_rotor_parallel's stated PPF (gauge_compression) at 3000 rpm: every command is the offset plus the
+    stated filter run (scipy.signal.sosfilt) over scipy's bilinear 1 Hz high-pass (lfilter, started at the
+    first reading: no step) of the strain gauge less n d33 x the raw voltage's deviation from 500 V, all as
+    the ring recorded them, from the first tick on (no settling: no FIR)."""
+    config = (RigConfig().replace("model", spec="hp_rotor_parallel").replace("controller", mode="ppf")
+              .replace("loop", duration_s=0.4, pace="fast").replace("sim", speed_rpm=3000.0))
+    setup = build(config)
+    loop.run_loop(*setup.kernel_args())
+    rows, lost = setup.ring.reader().read()
+    assert lost == 0
+    ri = setup.layout.ring
+    running = rows[:, ri.safety_mode] == safety.MODE_RUN
+    tuning = read_spec(preset_path("hp_rotor_parallel")).ppf
+    sos = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, 10_000)
+    b, a = scipy.signal.bilinear([1.0, 0.0], [1.0, 2 * np.pi * 1.0], fs=10_000.0)
+    columns = setup.layout.ring_columns
+    for k, name in enumerate(setup.layout.actuators):
+        gauge = rows[:, columns.index(f"strain_{name}")]
+        fed = gauge - 1.5e-7 * (rows[:, ri.voltage + k] - 500.0)
+        passed = scipy.signal.lfilter(b, a, fed - fed[0])  # from the first reading: its level enters as no step
+        expected = 500.0 + scipy.signal.sosfilt(sos, passed)
+        got = rows[:, ri.command + k]
+        scale = np.abs(expected[running] - 500.0).max()
+        assert scale > 1.0, name  # a command that moves
+        assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
+
+
+def test_a_gauge_input_needs_a_strain_gauge_on_every_ppf_actuator(tmp_path):
+    document = tomllib.loads(preset_path("hp_rotor_parallel").read_text())
+    document["include"] = [str(preset_path("hp_rotor_base"))]
+    document["sensors"] = [x for x in document["sensors"] if x.get("actuator") != "P_z"]
+    config = (RigConfig().replace("model", spec=write_spec(document, tmp_path / "no_gauge_on_pz.toml"))
+              .replace("controller", mode="ppf"))
+    with pytest.raises(ConfigError, match=r"PPF \(the model spec's \[ppf\]\) is fed gauge_compression, from each "
+                                          r"actuator's strain gauge: P_z has none in .*declare \[\[sensors\]\] kind "
+                                          r"= \"strain\", actuator = NAME"):
+        build(config)
+    # PPF on the other stack alone runs, and the one without a gauge cannot be switched on
+    setup = build(config.replace("controller", ppf_actuators=("P_y",)))
+    with pytest.raises(ValueError, match=r"ppf_on: P_z: PPF is fed a strain gauge and it has none"):
+        setup.set_slots(ppf_on=(True, True))
+    assert setup.slots[loop.S_SEQ] % 2 == 0 and list(setup.slots[loop.S_PPF:]) == [1.0, 0.0]
+    with pytest.raises(PpfDesignError, match=r"sensing gauge: P_z has no strain gauge in the spec"):
+        design_ppf(setup.rotor, setup.chain, 10_000.0, ("P_y", "P_z"), [{"plane": "stage6", "gmm": 1000.0,
+                                                                           "deg": 0.0}], sensing="gauge")
+
+
 @pytest.fixture(scope="module")
 def hp_loop():
     rotor = model_rotor(RigConfig().replace("model", spec="hp_rotor"))
@@ -162,6 +212,54 @@ def test_the_winding_count_agrees_with_the_sampled_closed_loops_eigenvalues(hp_l
             assert (abs(turns) < 0.5) == stable, (compression, gain, turns)
             verdicts.append(stable)
     assert set(verdicts) == {True, False}  # the gains span the boundary: both verdicts occur
+
+
+def test_a_gauge_fed_loops_winding_count_agrees_with_its_sampled_closed_loop(hp_loop):
+    """A gauge-fed loop (no chain, the 1 Hz high-pass; its grid from 1e-4 Hz so that det(I - L) starts at 1):
+    the winding count and the sampled closed loop's eigenvalues agree on both sides of the boundary."""
+    gauged = copy.copy(hp_loop)
+    gauged.sensing = "gauge"
+    grid, frf = gauged.open_loop_grid(2245.0, 2500.0)
+    verdicts = []
+    for compression, gain in ((False, -1e11), (False, -1e12), (False, 1e12), (False, -1e13), (True, 4e12)):
+        bank = ppf.design_ppf(23.57, 0.7, gain, 10_000)
+        turns, _ = gauged.winding(grid, frf, bank, compression)
+        stable = gauged.discrete_stable(bank, compression, 2245.0)
+        assert np.isfinite(turns) and (abs(turns) < 0.5) == stable, (compression, gain, turns)
+        verdicts.append(stable)
+    assert set(verdicts) == {True, False}
+
+
+def test_a_gauges_high_pass_is_scipys_bilinear_one_in_response_and_in_state_space(hp_loop):
+    """A gauge's prefilter (rt.ppf_design, sensing "gauge"): s / (s + 2 pi 1 Hz) by the bilinear transform,
+    the same as scipy.signal.bilinear's; its frequency response (the winding count's) and its one-state form
+    (the sampled closed loop's) both equal scipy's filter of it."""
+    gauged = copy.copy(hp_loop)
+    gauged.sensing = "gauge"
+    b, a = gauged.prefilter_ba()
+    ref_b, ref_a = scipy.signal.bilinear([1.0, 0.0], [1.0, 2 * np.pi * 1.0], fs=10_000.0)
+    assert np.allclose(b, ref_b, rtol=1e-13, atol=0) and np.allclose(a, ref_a, rtol=1e-13, atol=0)
+    freqs = np.array([0.5, 1.0, 37.4, 400.0])
+    unit = ppf.design_ppf(50.0, 0.3, 1.0, 10_000)
+    got = gauged.controller(unit, freqs) / ppf.response(unit, freqs, 10_000.0)
+    _, want = scipy.signal.freqz(ref_b, ref_a, worN=freqs, fs=10_000.0)
+    assert np.allclose(got, want, rtol=1e-12, atol=0)
+    assert abs(got[1]) == pytest.approx(2 ** -0.5, rel=1e-6)  # its corner: -3 dB at 1 Hz (no warp to speak of)
+    A, B, C, D = gauged._prefilter_state_space()
+    x = np.random.default_rng(3).normal(size=200)
+    w, y = np.zeros(1), np.empty(200)
+    for k, value in enumerate(x):
+        y[k] = D * value + C @ w
+        w = A @ w + B * value
+    assert np.allclose(y, scipy.signal.lfilter(ref_b, ref_a, x), rtol=0, atol=1e-13)
+    fir = hp_loop._prefilter_state_space()  # the chain's: the FIR's delay line, its taps as C and D
+    assert np.allclose(scipy.signal.lfilter(np.r_[fir[3], fir[2]], [1.0], x),
+                       scipy.signal.lfilter(hp_loop.chain.voltage_taps, [1.0], x), rtol=0, atol=1e-15)
+
+
+def test_a_design_names_a_sensing_it_does_not_know():
+    with pytest.raises(PpfDesignError, match=r"sensing must be chain or gauge, got 'ideal'"):
+        _Loop(None, None, 10_000.0, (), "ideal")
 
 
 def test_the_design_for_hp_rotor_is_the_presets_stated_tuning():
