@@ -216,13 +216,13 @@ def ppf_gauges_read(config, rotor):
 
 def ppf_gauge_columns(config, rotor, tuning):
     """(actuators,) int64 of rt.loop.PpfBank.gauge: each actuator's strain gauge's column in the rig's frame,
-    GAUGE_ZERO for one without a gauge that PPF does not drive; ConfigError naming the PPF actuators without one
-    and how to declare it."""
+    GAUGE_ZERO for one without a gauge; ConfigError naming the PPF actuators without one and how to declare it
+    where the run's mode has PPF (without, the slots refuse switching it on there)."""
     spec = rotor.spec
     layout = rig_layout(rotor)
     gauges = {a: layout.strain_sensor_of(a).name for a in spec.actuator_names if layout.strain_sensor_of(a)}
     missing = [a for a in controller_channels(config, rotor)[0] if a not in gauges]
-    if missing:
+    if missing and "ppf" in config.controller.mode:
         raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from each actuator's "
                           f"strain gauge: {', '.join(missing)} {'has' if len(missing) == 1 else 'have'} none in "
                           f"{spec.source or spec.name} (declare [[sensors]] kind = \"strain\", actuator = NAME, or "

@@ -179,7 +179,9 @@ def test_a_gauge_input_needs_a_strain_gauge_on_every_ppf_actuator(tmp_path):
                                           r"actuator's strain gauge: P_z has none in .*declare \[\[sensors\]\] kind "
                                           r"= \"strain\", actuator = NAME"):
         build(config)
-    # PPF on the other stack alone runs, and the one without a gauge cannot be switched on
+    # a run without PPF builds (its slots refuse PPF there), and so does PPF on the other stack alone, and the
+    # one without a gauge cannot be switched on
+    assert list(build(config.replace("controller", mode="fxlms")).pp.gauge)[1] == loop.GAUGE_ZERO
     setup = build(config.replace("controller", ppf_actuators=("P_y",)))
     with pytest.raises(ValueError, match=r"ppf_on: P_z: PPF is fed a strain gauge and it has none"):
         setup.set_slots(ppf_on=(True, True))
