@@ -76,7 +76,7 @@ def design_ppf(freq_hz, damping, gain, rate_hz=10_000):
 GAUGE_HIGHPASS_HZ = 1.0  # the corner of the high-pass a strain gauge's input passes before PPF
 
 
-def design_highpass(corner_hz, rate_hz=10_000):
+def design_dc_block(corner_hz, rate_hz=10_000):
     """A first-order high-pass s / (s + w_c) by the bilinear transform (unwarped), as ``(b0, a1)`` of
     ``y[k] = b0 (x[k] - x[k-1]) - a1 y[k-1]``: a strain gauge's static offset (and a preload's) kept off a PPF
     filter, whose DC gain would turn it into a standing command."""

@@ -17,10 +17,11 @@ of a channel is the intersection of
 Time must be finite. A reference elongation (``true_stack_*``) may be NaN (the
 rig has no such sensor) and is bounded by ``displacement_max_m`` only: the
 controllers never read it, and the strain coding (+-32.8 um at 1 nm) clips a
-stack's normal 0 V end of a stop ramp. The spec sensors are not read by the
-tick and carry no range: a link DAQ's full-scale count of one is made NaN by
-the driver (drivers.link, counted as ``sensor_full_scale``), a clipped
-reading the diagnosis then drops.
+stack's normal 0 V end of a stop ramp. A spec sensor the tick does not read
+carries no range: a link DAQ's full-scale count of one is made NaN by the
+driver (drivers.link, counted as ``sensor_full_scale``), a clipped reading the
+diagnosis then drops. One it reads (``read``: a gauge-fed PPF's strain gauges)
+is required (NaN a fault) and bounded by ``displacement_max_m`` where stated.
 """
 
 import math
@@ -38,8 +39,9 @@ def _interior(resolution, centre):
     return centre + (FULL_SCALE_LOW + 0.5) * resolution, centre + (FULL_SCALE_HIGH - 0.5) * resolution
 
 
-def channel_range(spec, name):
-    """(low, high, required, why) of frame channel ``name`` of rig description ``spec`` (hil.spec.RotorSpec).
+def channel_range(spec, name, read=()):
+    """(low, high, required, why) of frame channel ``name`` of rig description ``spec`` (hil.spec.RotorSpec);
+    ``read``: the spec sensors (names) the tick reads.
 
     ``required``: NaN is a fault; ``why``: where the range comes from, for a fault message.
     """
@@ -57,6 +59,10 @@ def channel_range(spec, name):
     if name == "zero_mark":
         return 0.0, 1.0, True, "a flag"
     group = actuator_column(name)
+    if group is None and name in read:  # a spec sensor the tick reads (a gauge-fed PPF's strain gauge)
+        if limits.displacement_max_m is None:
+            return -math.inf, math.inf, True, "finite: PPF reads it"
+        return -limits.displacement_max_m, limits.displacement_max_m, True, "[limits]: PPF reads it"
     if group is None:  # a spec sensor: not read by the tick
         return -math.inf, math.inf, False, "unchecked"
     kind, actuator = group
@@ -81,15 +87,17 @@ def channel_range(spec, name):
     raise ValueError(f"{name!r} is no frame channel")
 
 
-def frame_limits(spec, channels):
-    """The limits array (3, len(channels)) of dsp.safety.input_limits for frame ``channels`` (names, in order)."""
-    ranges = [channel_range(spec, name) for name in channels]
+def frame_limits(spec, channels, read=()):
+    """The limits array (3, len(channels)) of dsp.safety.input_limits for frame ``channels`` (names, in order);
+    ``read``: the spec sensors the tick reads (:func:`channel_range`)."""
+    ranges = [channel_range(spec, name, read) for name in channels]
     return safety.input_limits([r[0] for r in ranges], [r[1] for r in ranges], [r[2] for r in ranges])
 
 
-def describe_refusal(spec, name, value):
-    """One line on a refused sample: ``voltage_2H_v = 1100 V, plausible -50..1050 V ([limits])``."""
-    low, high, _, why = channel_range(spec, name)
+def describe_refusal(spec, name, value, read=()):
+    """One line on a refused sample: ``voltage_2H_v = 1100 V, plausible -50..1050 V ([limits])``; ``read`` as
+    :func:`frame_limits`'s."""
+    low, high, _, why = channel_range(spec, name, read)
     unit = {"s": "s", "rpm": "rpm", "rad": "rad", "v": "V", "a": "A", "m": "m"}.get(name.rsplit("_", 1)[-1], "")
     shown = f"{value:.6g}" + (f" {unit}" if unit else "")
     if not np.isfinite(value):

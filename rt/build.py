@@ -93,6 +93,7 @@ class LoopSetup:
     chain: object  # the self-sensing chain of the first actuator (the filter is every actuator's)
     excitation: object = None  # dsp.excitation.Excitation
     unbalances_from_spec: bool = False  # sim: config.sim.unbalances are the plant spec's [[test_unbalances]]
+    sensors_read: tuple = ()  # the spec sensors the tick reads (a gauge-fed PPF's strain gauges): screened
 
     @property
     def is_link(self):
@@ -116,18 +117,20 @@ class LoopSetup:
 
     def set_slots(self, **values):
         """Sequence-locked update of parameter slots: ppf_on=(one bool per actuator), fxlms_on, mu, gamma,
-        ppf_scale. ValueError for PPF switched on for an actuator its gauge-fed bank feeds nothing."""
+        ppf_scale. ValueError (and the slots as they were) for PPF switched on for an actuator its gauge-fed
+        bank feeds nothing."""
         names = {"fxlms_on": loop.S_FXLMS, "mu": loop.S_MU, "gamma": loop.S_GAMMA, "ppf_scale": loop.S_PPF_SCALE}
+        if "ppf_on" in values:
+            values["ppf_on"] = [bool(v) for v in values["ppf_on"]]
+            blind = [a for a, on, g in zip(self.layout.actuators, values["ppf_on"], self.pp.gauge)
+                     if on and g == loop.GAUGE_ZERO]
+            if blind:
+                raise ValueError(f"ppf_on: {', '.join(blind)}: PPF is fed a strain gauge and "
+                                 f"{'it has' if len(blind) == 1 else 'they have'} none")
         self.slots[loop.S_SEQ] += 1
         for key, value in values.items():
             if key == "ppf_on":
-                blind = [a for a, on, g in zip(self.layout.actuators, value, self.pp.gauge)
-                         if on and g == loop.GAUGE_ZERO]
-                if blind:
-                    self.slots[loop.S_SEQ] += 1  # the sequence stays even: the slots as they were
-                    raise ValueError(f"ppf_on: {', '.join(blind)}: PPF is fed a strain gauge and "
-                                     f"{'it has' if len(blind) == 1 else 'they have'} none")
-                self.slots[loop.S_PPF:loop.S_PPF + self.layout.n_actuators] = [float(bool(v)) for v in value]
+                self.slots[loop.S_PPF:loop.S_PPF + self.layout.n_actuators] = [float(v) for v in value]
             else:
                 self.slots[names[key]] = float(value)
         self.slots[loop.S_SEQ] += 1
@@ -177,7 +180,7 @@ def ppf_bank(config, rotor, actuators):
     def made(bank, free_stroke, gauge):
         gauge_state = np.full((actuators, 3), np.nan)
         gauge_state[:, loop.G_LAST_OUT] = 0.0
-        highpass = np.array(ppf.design_highpass(ppf.GAUGE_HIGHPASS_HZ, config.loop.rate_hz))
+        highpass = np.array(ppf.design_dc_block(ppf.GAUGE_HIGHPASS_HZ, config.loop.rate_hz))
         return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke, restarted, gauge, highpass,
                             gauge_state)
 
@@ -272,7 +275,7 @@ def check_driver_carries(config, rotor, layout, channels, ppf_gauges=()):
     # a spec sensor's ring column is its frame channel; a stack's reference true_NAME_m is true_stack_NAME_m
     references = {displacement("true", a): true_stack(a) for a in layout.actuators}
     wanted = [c.column for c in channels if not c.output.startswith("stack:") or c.column in references]
-    groups = (("[diagnosis].sensors", wanted), ("PPF's strain gauges", list(ppf_gauges)))
+    groups = (("[diagnosis].sensors", wanted, None), ("PPF's strain gauges", list(ppf_gauges), ppf_gauge_hint))
     name = config.driver.name
     if not (wanted or ppf_gauges) or name in ("sim", "shm"):
         return
@@ -293,15 +296,29 @@ def check_driver_carries(config, rotor, layout, channels, ppf_gauges=()):
         why = f"the {name} driver's blocks do not carry"
     if filled is None:
         return
-    for what, columns in groups:
+    for what, columns, hint in groups:
         _refuse_missing(what, [column for column in columns if references.get(column, column) not in filled],
-                        name, why, references, layout)
+                        name, why, references, layout, hint and hint(config, rotor, ppf_gauges, name))
 
 
-def _refuse_missing(what, missing, name, why, references, layout):
-    """check_driver_carries's ConfigError for the columns of ``what`` its driver does not fill."""
+def ppf_gauge_hint(config, rotor, gauges, driver):
+    """The way out of a link that does not carry a gauge-fed PPF's gauges, in words."""
+    tuning = ppf_tuning(config, rotor.spec)
+    carry = ("a replay needs a recording made with them" if driver == "replay" else
+             f"a DAQ block carries them by their wire names: rt-layout --references {','.join(gauges)} --dbc FILE "
+             "writes such a DBC for [driver].dbc")
+    chain = tuning.input[len("gauge_"):]
+    return (f" (PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from the stacks' strain gauges: "
+            f"{carry}; or feed it through the self-sensing chain: [controller].ppf_input = \"{chain}\")")
+
+
+def _refuse_missing(what, missing, name, why, references, layout, hint=None):
+    """check_driver_carries's ConfigError for the columns of ``what`` its driver does not fill; ``hint``: the way
+    out in words (the diagnosis's by default)."""
     if not missing:
         return
+    if hint is not None:
+        raise ConfigError(f"{what}: {', '.join(missing)}: {why} {'it' if len(missing) == 1 else 'them'}{hint}")
     hint = ""
     if name != "replay":
         gauges = []  # a stack's reference comes with its strain gauge, if the spec has one
@@ -356,7 +373,8 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
-    check_driver_carries(config, rotor, layout, live_channels, ppf_gauges_read(config, rotor))
+    sensors_read = ppf_gauges_read(config, rotor)
+    check_driver_carries(config, rotor, layout, live_channels, sensors_read)
     unbalances_from_spec = False
     if config.driver.name == "sim":
         simulated = plant_rotor(config, rotor)
@@ -378,7 +396,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     # the plausible ranges of the frame the driver will deliver, before any driver opens its I/O threads
     try:
         limits = frame_limits(rotor.spec, layout.frame_channels if config.driver.name == "sim" else
-                              layout.link_channels)
+                              layout.link_channels, read=sensors_read)
     except ValueError as error:
         raise ConfigError(f"[limits] of {rotor.spec.source or rotor.spec.name}: {error}") from None
     chains, ss_bank = self_sensing_bank(config, rotor)
@@ -467,7 +485,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
         histograms=np.zeros((2, histogram.HIST_BINS), dtype=np.int64), sums=np.zeros(loop.sums_size(n)),
         control=np.zeros(loop.CONTROL_SIZE, dtype=np.int64), slots=slots,
         ring=Ring(int(config.loop.ring_seconds * rate), len(layout.ring_columns), layout.ring_columns), chain=chain,
-        excitation=excitation, unbalances_from_spec=unbalances_from_spec,
+        excitation=excitation, unbalances_from_spec=unbalances_from_spec, sensors_read=sensors_read,
     )
     ppf_on = [a in ppf_names for a in layout.actuators] if "ppf" in ctl.mode else [False] * n
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=fxlms_mu(config), gamma=ctl.fxlms_gamma,

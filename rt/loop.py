@@ -114,9 +114,10 @@ free stroke (m/V, (actuators,)) taken off its input: each filter is fed the actu
 A gauge input instead: ``gauge`` (actuators,) int64, per actuator the frame column of its strain gauge (m)
 (GAUGE_NONE: the self-sensed input above; GAUGE_ZERO: fed nothing, an actuator without a gauge on a gauge-fed
 rig), the filter fed that gauge's reading less ``free_stroke`` times the measured voltage's deviation from the
-offset, through the first-order high-pass ``highpass`` (2,) = (b0, a1) of dsp.ppf.design_highpass;
-``gauge_state`` (actuators, 3): the gauge's last plausible reading (NaN before the first), the high-pass's last
-input (NaN: start afresh at the next reading) and output."""
+offset, through the first-order high-pass ``highpass`` (2,) = (b0, a1) of dsp.ppf.design_dc_block;
+``gauge_state`` (actuators, 3): the gauge's last finite and plausible reading (NaN before the first, and again
+after a cleared fault), the high-pass's last input (NaN: start afresh at the next reading) and output. The
+build makes a gauge PPF reads a required channel (hil.plausibility, ``read``)."""
 GAUGE_NONE, GAUGE_ZERO = -1, -2
 G_READING, G_LAST_IN, G_LAST_OUT = range(3)
 FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
@@ -202,6 +203,8 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         if safety.is_latched(safety_state):  # a fault was latched: whatever it left in the chain goes with it
             _reset_chain(partial, cursors, integrators, ppf_state, fx_weights)
             ppf_restarted[0] = tick
+            gauge_state[:, G_READING] = np.nan  # a gauge input starts afresh at the next plausible reading
+            gauge_state[:, G_LAST_IN] = np.nan
         safety.reset_fault(safety_state)
         control[K_RESET_FAULT] = 0
     offset = safety_params.offset_v
@@ -234,9 +237,11 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     elif safety.screen_sample(limits, fi.angle, frame[fi.angle]) == 0:
         speed_angle[1] = frame[fi.angle]
     if fresh:
-        for a in range(actuators):  # a PPF gauge's reading, taken where plausible (else its last one is held)
-            if ppf_gauge[a] >= 0 and safety.screen_sample(limits, ppf_gauge[a], frame[ppf_gauge[a]]) == 0:
-                gauge_state[a, G_READING] = frame[ppf_gauge[a]]
+        for a in range(actuators):  # a PPF gauge's reading, taken where finite and plausible (else held)
+            if ppf_gauge[a] >= 0:
+                reading = frame[ppf_gauge[a]]
+                if np.isfinite(reading) and safety.screen_sample(limits, ppf_gauge[a], reading) == 0:
+                    gauge_state[a, G_READING] = reading
     finite = True
     selfsense.bank_run(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
                        w_voltage, w_current, selfsensed)  # this tick: one row
@@ -254,13 +259,12 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     # start or a cleared fault): before, the FIRs are still filling with the offset voltage's step, which
     # would kick a filter of its gain to the command limits.
     # A gauge input needs no settling (no FIR): its high-pass starts from the first plausible reading after the
-    # chain's restart (NaN before it: the filter is fed 0), so a gauge's static offset enters as no step.
+    # run's start or a cleared fault (NaN before it: the filter is fed 0), so a gauge's static offset enters as
+    # no step. (The gauge is a required channel: a NaN or implausible sample latches a fault and is not taken.)
     settled = tick - ppf_restarted[0] >= timing[T_SETTLE]
     for a in range(actuators):
         if ppf_gauge[a] >= 0:
             fed = gauge_state[a, G_READING] - ppf_free_stroke[a] * (w_voltage[0, a] - offset)
-            if tick == ppf_restarted[0]:
-                gauge_state[a, G_LAST_IN] = np.nan
             if not np.isfinite(fed):
                 ppf_out[a] = 0.0
                 continue

@@ -189,7 +189,7 @@ class _Loop:
         band-pass FIR (its voltage taps, which the charge path's match), or a gauge's high-pass."""
         if self.sensing == "chain":
             return np.asarray(self.chain.voltage_taps, dtype=np.float64), np.array([1.0])
-        b0, a1 = ppf.design_highpass(ppf.GAUGE_HIGHPASS_HZ, self.rate_hz)
+        b0, a1 = ppf.design_dc_block(ppf.GAUGE_HIGHPASS_HZ, self.rate_hz)
         return np.array([b0, -b0]), np.array([1.0, a1])
 
     def sensing_error(self, freqs_hz):
@@ -224,7 +224,8 @@ class _Loop:
     def grid_low_hz(self):
         """Where the winding count's grid starts: 0.2 Hz, where the chain's band-pass leaves no loop gain; for
         a gauge 1e-4 Hz, where its 1 Hz high-pass leaves 1e-4 of the static loop gain (the grid's
-        largest, 300, then 0.03: det(I - L) starts within WINDING_END_TOLERANCE of 1)."""
+        largest, 300, at twice its gain and 10 % off, then 0.066: det(I - L) starts within WINDING_END_TOLERANCE
+        of 1)."""
         return 0.2 if self.sensing == "chain" else 1e-4 * ppf.GAUGE_HIGHPASS_HZ
 
     def open_loop_grid(self, speed_rpm, high_hz):
@@ -256,8 +257,8 @@ class _Loop:
         sensed = (sensing_gain * frf - (np.diag(self.free_stroke)[None] if compression else 0.0)
                   + self.sensing_error(grid)[:, None, :] * np.eye(n))
         det = np.linalg.det(np.eye(n)[None] - control[:, None, None] * sensed * self.amplifier(grid)[:, None, :])
-        # L(0) = 0 (the band-pass's double zero at DC) and L vanishes at the top (the filter's and the
-        # band-pass's roll-off), so det(I - L) runs from 1 to 1: the phase from 0 Hz on, doubled for the
+        # L(0) = 0 (the band-pass's double zero at DC, a gauge's high-pass's single one) and L vanishes at the
+        # top (the filter's and the band-pass's roll-off), so det(I - L) runs from 1 to 1: the phase from 0 Hz on, doubled for the
         # negative frequencies. A count the grid cannot settle (not near a whole number, or an end away from
         # 1) is NaN: no stable verdict.
         if not np.all(np.isfinite(det)):
@@ -423,6 +424,6 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensi
                                  float(open_compression), peaks[0], float(open_shaft), peaks[1], volts,
                                  float(budget), speeds, sensing)
     raise PpfDesignError(f"no PPF candidate lowers the first peak ({peak_hz:.2f} Hz) within {budget:.0f} V and "
-                         f"stays stable at its gain and at {GAIN_MARGIN:g} x it with the self-sensing "
-                         f"{100 * SENSING_ERROR:g} % off, {RETURN_DIFFERENCE:g} from instability, on a grid "
+                         f"stays stable at its gain and at {GAIN_MARGIN:g} x it with "
+                         f"{'the self-sensing' if sensing == 'chain' else 'the gauges'} {100 * SENSING_ERROR:g} % off, {RETURN_DIFFERENCE:g} from instability, on a grid "
                          "that settles its winding count")

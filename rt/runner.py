@@ -197,7 +197,7 @@ HOST_STALL_SHARE = 0.5
 def describe_detail(setup, code, a, b):
     """The words for a fault's details (dsp.safety.fault_detail: ``code`` and its two values)."""
     if code in (safety.FAULT_NON_FINITE_INPUT, safety.FAULT_IMPLAUSIBLE_INPUT):
-        return describe_refusal(setup.rotor.spec, setup.driver.channels[int(a)], b)
+        return describe_refusal(setup.rotor.spec, setup.driver.channels[int(a)], b, setup.sensors_read)
     rate = setup.config.loop.rate_hz
     if code == safety.FAULT_STALE_INPUT:  # latched on the sample that reaches the limit
         return (f"{a:.0f} samples in a row lost ({a / rate * 1e3:.3g} ms at {rate:g} Hz), the stale-input "

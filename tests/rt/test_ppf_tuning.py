@@ -19,7 +19,8 @@ from hil.presets import preset_path
 from hil.rig import model_rotor, ppf_source, ppf_tuning, sim_test_unbalances
 from hil.spec import PpfTuning, SpecError, parse_spec, read_spec
 from rt import loop
-from rt.build import build, self_sensing_bank
+from rt.build import build, ppf_gauges_read, self_sensing_bank
+from rt.links import can_setup
 from rt.ppf_design import ROBUST_CASES, PpfDesignError, _Loop, design_ppf
 from rt.ppf_runup import measure
 from tests.rigs import write_spec
@@ -169,6 +170,64 @@ def test_the_gauge_input_is_the_gauge_less_the_free_stroke_of_the_measured_volta
         assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
 
 
+def test_a_bad_gauge_sample_latches_a_fault_and_never_reaches_ppf_and_a_clear_restarts_it():
+    """hp_rotor_parallel's gauge-fed PPF at 3000 rpm: a NaN strain_P_y sample at tick 3000 latches a fault naming
+    the gauge (a required channel once PPF reads it); cleared at 5000, the gauge input starts afresh: from
+    there every command is the offset plus the filter over scipy's high-pass of the gauge input started at
+    the clear tick, as at the run's start."""
+    config = (RigConfig().replace("model", spec="hp_rotor_parallel").replace("controller", mode="ppf")
+              .replace("loop", duration_s=0.8, pace="fast").replace("sim", speed_rpm=3000.0))
+    setup = build(config, inject_nan=(3000, "strain_P_y"), clear_tick=5000)
+    assert setup.sensors_read == ("strain_P_y", "strain_P_z")
+    loop.run_loop(*setup.kernel_args())
+    rows, lost = setup.ring.reader().read()
+    assert lost == 0
+    ri = setup.layout.ring
+    assert np.all(rows[3000:5000, ri.safety_mode] != safety.MODE_RUN)
+    assert np.all(rows[5000:7500, ri.safety_mode] == safety.MODE_RUN)
+    assert np.all(np.isfinite(setup.pp.state)) and np.all(np.isfinite(rows[:, ri.command:ri.command + 2]))
+    tuning = read_spec(preset_path("hp_rotor_parallel")).ppf
+    sos = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, 10_000)
+    b, a = scipy.signal.bilinear([1.0, 0.0], [1.0, 2 * np.pi * 1.0], fs=10_000.0)
+    for k, name in enumerate(setup.layout.actuators):
+        fed = (rows[5000:7500, setup.layout.ring_columns.index(f"strain_{name}")]
+               - 1.5e-7 * (rows[5000:7500, ri.voltage + k] - 500.0))
+        expected = scipy.signal.sosfilt(sos, scipy.signal.lfilter(b, a, fed - fed[0]))
+        got = rows[5000:7500, ri.command + k] - 500.0
+        assert np.abs(expected).max() > 1.0, name
+        assert np.abs(got - expected).max() <= 1e-9 * np.abs(expected).max(), name
+
+
+def test_the_gauge_design_for_hp_rotor_parallel_is_the_presets_stated_tuning():
+    """python tools/ppf_design.py hp_rotor_parallel --sensing gauge derives what hp_rotor_parallel.toml's
+    [ppf] states (to its 4 digits), 27 % at the shaft within the budget."""
+    config = RigConfig().replace("model", spec="hp_rotor_parallel")
+    rotor = model_rotor(config)
+    chains, _ = self_sensing_bank(config, rotor)
+    design = design_ppf(rotor, chains[0], 10_000.0, rotor.actuator_names,
+                        sim_test_unbalances(config.sim, rotor.spec)[0], sensing="gauge")
+    stated = rotor.spec.ppf
+    assert (design.input, design.damping, design.sensing) == (stated.input, stated.damping, "gauge")
+    assert design.freq_hz == pytest.approx(stated.freq_hz, rel=5e-4)
+    assert design.gain == pytest.approx(stated.gain_v_rad2_per_s2_m, rel=5e-4)
+    assert design.reductions[1] >= 0.265 and design.max_command_v <= design.budget_v
+
+
+def test_a_link_that_does_not_carry_the_ppf_gauges_is_refused_before_the_run():
+    cfg = can_setup(model={"spec": "hp_rotor_parallel"}, controller={"mode": "ppf"}, driver={"watchdog_ms": 0.0})
+    # the default DBC carries one reference, the first stack's gauge
+    with pytest.raises(ConfigError, match=r"PPF's strain gauges: strain_P_z: the can driver's blocks do "
+                                          r"not carry it \(PPF \(the model spec's \[ppf\]\) is fed "
+                                          r"gauge_compression, from the stacks' strain gauges: a DAQ block carries "
+                                          r"them by their wire names: rt-layout --references strain_P_y,strain_P_z "
+                                          r"--dbc FILE .*\[controller\].ppf_input = \"compression\"\)"):
+        build(cfg)
+    rotor = model_rotor(cfg)  # through the chain, or without PPF, the tick reads no gauge
+    assert ppf_gauges_read(cfg.replace("controller", ppf_input="compression"), rotor) == ()
+    assert ppf_gauges_read(cfg.replace("controller", mode="fxlms"), rotor) == ()
+    assert ppf_gauges_read(cfg.replace("controller", ppf_actuators=("P_z",)), rotor) == ("strain_P_z",)
+
+
 def test_a_gauge_input_needs_a_strain_gauge_on_every_ppf_actuator(tmp_path):
     document = tomllib.loads(preset_path("hp_rotor_parallel").read_text())
     document["include"] = [str(preset_path("hp_rotor_base"))]
@@ -254,9 +313,12 @@ def test_a_gauges_high_pass_is_scipys_bilinear_one_in_response_and_in_state_spac
         y[k] = D * value + C @ w
         w = A @ w + B * value
     assert np.allclose(y, scipy.signal.lfilter(ref_b, ref_a, x), rtol=0, atol=1e-13)
-    fir = hp_loop._prefilter_state_space()  # the chain's: the FIR's delay line, its taps as C and D
-    assert np.allclose(scipy.signal.lfilter(np.r_[fir[3], fir[2]], [1.0], x),
-                       scipy.signal.lfilter(hp_loop.chain.voltage_taps, [1.0], x), rtol=0, atol=1e-15)
+    A, B, C, D = hp_loop._prefilter_state_space()  # the chain's: the FIR's delay line
+    w, y = np.zeros(A.shape[0]), np.empty(200)
+    for k, value in enumerate(x):
+        y[k] = D * value + C @ w
+        w = A @ w + B * value
+    assert np.allclose(y, scipy.signal.lfilter(hp_loop.chain.voltage_taps, [1.0], x), rtol=0, atol=1e-14)
 
 
 def test_a_design_names_a_sensing_it_does_not_know():
