@@ -73,7 +73,7 @@ def design_ppf(freq_hz, damping, gain, rate_hz=10_000):
     return PpfSpec(freq_hz, damping, gain, rate_hz).design()
 
 
-GAUGE_HIGHPASS_HZ = 1.0  # the corner of the high-pass a strain gauge's input passes before PPF
+SENSOR_HIGHPASS_HZ = 1.0  # the corner of the high-pass a strain gauge's input passes before PPF
 
 
 def design_dc_block(corner_hz, rate_hz=10_000):

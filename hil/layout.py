@@ -289,7 +289,9 @@ class RigLayout:
             "actuators": list(self.actuators),
             "sensors": [{"name": x.name, "kind": x.kind,
                          **({"actuator": x.actuator} if x.kind in SENSOR_KINDS_AT_ACTUATOR
-                            else {"node": x.node, "direction": x.direction, "body": x.body})} for x in self.sensors],
+                            else {"node": x.node, "direction": x.direction, "body": x.body,
+                                  **({"line_yz": list(x.line)} if x.line is not None else {})})}
+                        for x in self.sensors],
             "sim_frame": table(self.frame_channels, self.frame_units()),
             "link_frame": table(self.link_channels, self.frame_units()),
             "ring_and_recording": table(self.ring_columns, self.ring_units()),

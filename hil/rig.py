@@ -187,6 +187,13 @@ def ppf_tuning(config, spec):
             "tools/ppf_design.py SPEC and state it as the spec's [ppf], or set [controller].ppf_freq_hz, "
             "ppf_damping and ppf_gain")
     values["input"] = ctl.ppf_input or (stated.input if stated else "elongation")
+    values["sensors"] = stated.sensors if stated else ()
+    if values["input"] == "sensor" and not values["sensors"]:
+        if "ppf" not in ctl.mode:
+            return None
+        raise ConfigError(f"[controller].ppf_input \"sensor\" feeds each actuator the sensor the model spec's "
+                          f"[ppf].sensors names, and {spec.name!r} names none: state them there "
+                          "(sensors = {ACTUATOR = \"SENSOR\", ...})")
     return PpfTuning(**values)
 
 

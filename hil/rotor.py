@@ -272,7 +272,9 @@ class RotorModel:
 
     def _sensor_row(self, sensor):
         row = np.zeros(self.n_dof)
-        if sensor.kind in ("displacement", "eddy_current"):
+        if sensor.kind in ("displacement", "eddy_current") and sensor.line is not None:
+            row = self.line_vector(sensor.body, sensor.node, sensor.line)
+        elif sensor.kind in ("displacement", "eddy_current"):
             row[self.dof(sensor.node, sensor.direction, sensor.body)] = 1.0
         elif sensor.kind == "strain":
             row = self.elongation_row(sensor.actuator)

@@ -184,6 +184,7 @@ class Sensor:
     actuator: str = ""
     body: str = "rotor"  # displacement and eddy-current sensors: the body of ``node``
     noise_rms: float = None  # white noise's standard deviation in the sensor's unit (m; N for force); None: not stated
+    line: tuple = None  # direction "line": the (y, z) unit it reads along (cos, sin of its angle_deg from +y)
 
 
 ROTOR_BODY = "rotor"  # the name of the body [[shaft]] describes: the rotating one
@@ -291,8 +292,9 @@ class StatedUnbalance:
         return {"plane": self.plane, "gmm": self.gmm, "deg": self.deg}
 
 
-# what a PPF filter is fed (rt.ppf_design's docstring): through the self-sensing chain, or from the stack's strain gauge
-PPF_INPUTS = ("elongation", "compression", "gauge_elongation", "gauge_compression")
+# what a PPF filter is fed (rt.ppf_design's docstring): through the self-sensing chain, from the stack's strain
+# gauge, or from a spec sensor per actuator ([ppf].sensors)
+PPF_INPUTS = ("elongation", "compression", "gauge_elongation", "gauge_compression", "sensor")
 
 
 @dataclass(frozen=True)
@@ -303,7 +305,9 @@ class PpfTuning:
     ``input``: "elongation" (the self-sensed virtual displacement) or "compression" (that less the free
     stroke n d33 U of the measured voltage: the stack's elastic deformation, -F/k); "gauge_elongation" and
     "gauge_compression" the same read by the stack's strain gauge instead (no chain delay; through a 1 Hz
-    high-pass, dsp.ppf.GAUGE_HIGHPASS_HZ; a strain gauge on every PPF actuator needed). Derived from the model by
+    high-pass, dsp.ppf.SENSOR_HIGHPASS_HZ; a strain gauge on every PPF actuator needed); "sensor": the spec
+    sensor ``sensors`` names for each actuator ((actuator, sensor) pairs, every PPF actuator one), through the
+    same high-pass (a displacement probe by the stack's line: PPF need not be collocated). Derived from the model by
     ``python tools/ppf_design.py SPEC`` (rt.ppf_design) or stated from a rig's own tuning.
     """
 
@@ -311,6 +315,11 @@ class PpfTuning:
     damping: float
     gain_v_rad2_per_s2_m: float
     input: str = "elongation"
+    sensors: tuple = ()  # input "sensor": ((actuator, sensor name), ...) in the spec's actuator order
+
+    def sensor_of(self, actuator):
+        """The spec sensor a "sensor" input feeds ``actuator``'s filter (None: none named)."""
+        return dict(self.sensors).get(actuator)
 
 
 @dataclass(frozen=True)
@@ -762,8 +771,16 @@ def _sensors(data, positions, actuator_names, bodies=()):
                 node = table.integer("node")
                 if not 0 <= node < body_nodes[body]:
                     raise SpecError(f"{table.path}.node {node} is out of range 0..{body_nodes[body] - 1} of {body!r}")
-            direction = table.text("direction", choices=("y", "z"))
-            sensor = Sensor(name, kind, node=node, direction=direction, body=body, noise_rms=_sensor_noise(table, kind))
+            direction = table.text("direction", choices=("y", "z", "line"))
+            line = None
+            if direction == "line":  # a probe at an angle (the 45 deg X-Y pair of a machine's bearing)
+                angle = math.radians(table.number("angle_deg"))
+                line = (math.cos(angle), math.sin(angle))
+            elif table.has("angle_deg"):
+                raise SpecError(f"{table.path}.angle_deg is for direction = \"line\" (this sensor reads along "
+                                f"{direction})")
+            sensor = Sensor(name, kind, node=node, direction=direction, body=body, noise_rms=_sensor_noise(table, kind),
+                            line=line)
         else:
             if not actuator_names:
                 raise SpecError(f"{table.path}: a {kind} sensor needs an actuator ([[active_bearings]], or a "
@@ -984,9 +1001,10 @@ def default_fit_frequency_hz(limits, adc):
     return 0.5 * (abs(low) + abs(high)) / 60.0
 
 
-def _ppf(data):
+def _ppf(data, actuator_names=(), sensors=()):
     """The [ppf] table (None where absent): freq_hz and damping > 0 (damping < 10), the gain finite and not 0,
-    input one of PPF_INPUTS (default elongation)."""
+    input one of PPF_INPUTS (default elongation); ``sensors`` (an input "sensor"'s, and only its) a table
+    actuator = "sensor name" of the spec's ``actuator_names`` and ``sensors``."""
     if "ppf" not in data:
         return None
     table = _Table(data["ppf"], "ppf")
@@ -997,7 +1015,24 @@ def _ppf(data):
     gain = table.number("gain_v_rad2_per_s2_m")
     if gain == 0.0:
         raise SpecError("ppf.gain_v_rad2_per_s2_m must not be 0 (leave PPF off instead)")
-    tuning = PpfTuning(freq_hz, damping, gain, table.text("input", default="elongation", choices=PPF_INPUTS))
+    fed = table.text("input", default="elongation", choices=PPF_INPUTS)
+    mapping = table._get("sensors", False)
+    if (mapping is not None) != (fed == "sensor"):
+        raise SpecError("ppf.sensors (actuator = \"sensor name\", ...) is what an input = \"sensor\" reads, and only "
+                        "it: give both or neither")
+    pairs = ()
+    if mapping is not None:
+        if not isinstance(mapping, dict) or not mapping:
+            raise SpecError(f"ppf.sensors must be a table of actuator = \"sensor name\", got {mapping!r}")
+        names = {x.name for x in sensors}
+        for actuator, sensor in mapping.items():
+            if actuator not in actuator_names:
+                raise SpecError(f"ppf.sensors.{actuator}: no such actuator (actuators: {', '.join(actuator_names)})")
+            if sensor not in names:
+                raise SpecError(f"ppf.sensors.{actuator}: no sensor {sensor!r} in [[sensors]] "
+                                f"({', '.join(sorted(names)) or 'none'})")
+        pairs = tuple((a, mapping[a]) for a in actuator_names if a in mapping)
+    tuning = PpfTuning(freq_hz, damping, gain, fed, pairs)
     table.finish()
     return tuning
 
@@ -1074,7 +1109,7 @@ def parse_spec(data, source="<spec>"):
         beta_s=beta,
         adc=adc,
         limits=limits,
-        ppf=_ppf(data),
+        ppf=_ppf(data, actuator_names, sensors),
         source=str(source),
     )
 

@@ -93,7 +93,7 @@ class LoopSetup:
     chain: object  # the self-sensing chain of the first actuator (the filter is every actuator's)
     excitation: object = None  # dsp.excitation.Excitation
     unbalances_from_spec: bool = False  # sim: config.sim.unbalances are the plant spec's [[test_unbalances]]
-    sensors_read: tuple = ()  # the spec sensors the tick reads (a gauge-fed PPF's strain gauges): screened
+    sensors_read: tuple = ()  # the spec sensors the tick reads (a sensor-fed PPF's): screened, required
 
     @property
     def is_link(self):
@@ -117,15 +117,15 @@ class LoopSetup:
 
     def set_slots(self, **values):
         """Sequence-locked update of parameter slots: ppf_on=(one bool per actuator), fxlms_on, mu, gamma,
-        ppf_scale. ValueError (and the slots as they were) for PPF switched on for an actuator its gauge-fed
+        ppf_scale. ValueError (and the slots as they were) for PPF switched on for an actuator its sensor-fed
         bank feeds nothing."""
         names = {"fxlms_on": loop.S_FXLMS, "mu": loop.S_MU, "gamma": loop.S_GAMMA, "ppf_scale": loop.S_PPF_SCALE}
         if "ppf_on" in values:
             values["ppf_on"] = [bool(v) for v in values["ppf_on"]]
-            blind = [a for a, on, g in zip(self.layout.actuators, values["ppf_on"], self.pp.gauge)
-                     if on and g == loop.GAUGE_ZERO]
+            blind = [a for a, on, g in zip(self.layout.actuators, values["ppf_on"], self.pp.sensor)
+                     if on and g == loop.FED_NOTHING]
             if blind:
-                raise ValueError(f"ppf_on: {', '.join(blind)}: PPF is fed a strain gauge and "
+                raise ValueError(f"ppf_on: {', '.join(blind)}: PPF is fed a sensor per actuator and "
                                  f"{'it has' if len(blind) == 1 else 'they have'} none")
         self.slots[loop.S_SEQ] += 1
         for key, value in values.items():
@@ -165,74 +165,82 @@ def self_sensing_bank(config, rotor):
     return chains, bank
 
 
+SENSOR_INPUTS = ("gauge_elongation", "gauge_compression", "sensor")  # PPF inputs read from a frame column
+
+
 def ppf_bank(config, rotor, actuators):
     """The loop's rt.loop.PpfBank: the filter of :func:`hil.rig.ppf_tuning` for every actuator, each fed its
     elongation or, for ``compression``, that less n d33 times its band-passed voltage (``free_stroke_m_per_v``,
-    0 for elongation); for the ``gauge_*`` inputs its strain gauge's frame column (every PPF actuator needs
-    one: ConfigError naming those without; another actuator without one is fed nothing). Built in every mode,
-    since the slots can switch PPF on during a run (bumplessly: the bank runs all along); a zero filter where
-    no tuning is stated, and where the mode has no PPF and the stated one cannot be built at this rate (it is
-    refused when PPF is the run's mode)."""
+    0 for elongation); for the sensor inputs (SENSOR_INPUTS) the frame column of :func:`ppf_sensors` (every
+    PPF actuator needs one: ConfigError naming those without; another actuator without one is fed nothing).
+    Built in every mode, since the slots can switch PPF on during a run (bumplessly: the bank runs all along);
+    a zero filter where no tuning is stated, and where the mode has no PPF and the stated one cannot be built
+    at this rate (it is refused when PPF is the run's mode)."""
     tuning = ppf_tuning(config, rotor.spec)
     restarted = np.zeros(1, dtype=np.int64)
     zero = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0]])
 
-    def made(bank, free_stroke, gauge):
-        gauge_state = np.full((actuators, 3), np.nan)
-        gauge_state[:, loop.G_LAST_OUT] = 0.0
-        highpass = np.array(ppf.design_dc_block(ppf.GAUGE_HIGHPASS_HZ, config.loop.rate_hz))
-        return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke, restarted, gauge, highpass,
-                            gauge_state)
+    def made(bank, free_stroke, sensor):
+        sensor_state = np.full((actuators, 3), np.nan)
+        sensor_state[:, loop.PS_LAST_OUT] = 0.0
+        highpass = np.array(ppf.design_dc_block(ppf.SENSOR_HIGHPASS_HZ, config.loop.rate_hz))
+        return loop.PpfBank(bank, ppf.make_state(bank, actuators), free_stroke, restarted, sensor, highpass,
+                            sensor_state)
 
-    no_gauge = np.full(actuators, loop.GAUGE_NONE, dtype=np.int64)
+    self_sensed = np.full(actuators, loop.SELF_SENSED, dtype=np.int64)
     if tuning is None:
-        return made(zero, np.zeros(actuators), no_gauge)
+        return made(zero, np.zeros(actuators), self_sensed)
     try:
         bank = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, config.loop.rate_hz)
     except ValueError as error:
         if "ppf" not in config.controller.mode:
-            return made(zero, np.zeros(actuators), no_gauge)
+            return made(zero, np.zeros(actuators), self_sensed)
         raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}): {error}") from None
     spec = rotor.spec
     compression = tuning.input.endswith("compression")
     free_stroke = np.array([spec.stack_of(a).n_d33_m_per_v if compression else 0.0 for a in spec.actuator_names])
-    if not tuning.input.startswith("gauge_"):
-        return made(bank, free_stroke, no_gauge)
-    return made(bank, free_stroke, ppf_gauge_columns(config, rotor, tuning))
+    if tuning.input not in SENSOR_INPUTS:
+        return made(bank, free_stroke, self_sensed)
+    fed = ppf_sensors(rotor, tuning)
+    missing = [a for a in controller_channels(config, rotor)[0] if a not in fed]
+    if missing and "ppf" in config.controller.mode:
+        if tuning.input == "sensor":
+            way = "name one for each in the model spec's [ppf].sensors (ACTUATOR = \"SENSOR\")"
+        else:
+            way = "declare [[sensors]] kind = \"strain\", actuator = NAME"
+        raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, a sensor per actuator: "
+                          f"{', '.join(missing)} {'has' if len(missing) == 1 else 'have'} none in "
+                          f"{spec.source or spec.name} ({way}, or feed PPF through the self-sensing chain: input "
+                          "elongation or compression)")
+    channels = rig_layout(rotor).frame_channels
+    return made(bank, free_stroke, np.array([channels.index(fed[a]) if a in fed else loop.FED_NOTHING
+                                             for a in spec.actuator_names], dtype=np.int64))
 
 
-def ppf_gauges_read(config, rotor):
-    """The strain gauges (names) a run's PPF reads: those of its PPF actuators where the mode runs PPF fed by a
-    gauge input, none otherwise (a tuning that cannot be stated is left to :func:`ppf_bank` to refuse)."""
+def ppf_sensors(rotor, tuning):
+    """{actuator: the spec sensor its PPF filter reads} of a sensor input (SENSOR_INPUTS): each stack's strain
+    gauge for gauge_*, [ppf].sensors for "sensor"; {} for a self-sensed input."""
+    if tuning.input == "sensor":
+        return dict(tuning.sensors)
+    if tuning.input not in SENSOR_INPUTS:
+        return {}
+    layout = rig_layout(rotor)
+    return {a: layout.strain_sensor_of(a).name for a in rotor.spec.actuator_names if layout.strain_sensor_of(a)}
+
+
+def ppf_sensors_read(config, rotor):
+    """The spec sensors (names) a run's PPF reads: those of its PPF actuators where the mode runs PPF on a
+    sensor input, none otherwise (a tuning that cannot be stated is left to :func:`ppf_bank` to refuse)."""
     if "ppf" not in config.controller.mode:
         return ()
     try:
         tuning = ppf_tuning(config, rotor.spec)
     except ConfigError:
         return ()
-    if tuning is None or not tuning.input.startswith("gauge_"):
+    if tuning is None:
         return ()
-    layout = rig_layout(rotor)
-    return tuple(layout.strain_sensor_of(a).name for a in controller_channels(config, rotor)[0]
-                 if layout.strain_sensor_of(a) is not None)
-
-
-def ppf_gauge_columns(config, rotor, tuning):
-    """(actuators,) int64 of rt.loop.PpfBank.gauge: each actuator's strain gauge's column in the rig's frame,
-    GAUGE_ZERO for one without a gauge; ConfigError naming the PPF actuators without one and how to declare it
-    where the run's mode has PPF (without, the slots refuse switching it on there)."""
-    spec = rotor.spec
-    layout = rig_layout(rotor)
-    gauges = {a: layout.strain_sensor_of(a).name for a in spec.actuator_names if layout.strain_sensor_of(a)}
-    missing = [a for a in controller_channels(config, rotor)[0] if a not in gauges]
-    if missing and "ppf" in config.controller.mode:
-        raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from each actuator's "
-                          f"strain gauge: {', '.join(missing)} {'has' if len(missing) == 1 else 'have'} none in "
-                          f"{spec.source or spec.name} (declare [[sensors]] kind = \"strain\", actuator = NAME, or "
-                          "feed PPF through the self-sensing chain: input elongation or compression)")
-    channels = layout.frame_channels
-    return np.array([channels.index(gauges[a]) if a in gauges else loop.GAUGE_ZERO for a in spec.actuator_names],
-                    dtype=np.int64)
+    fed = ppf_sensors(rotor, tuning)
+    return tuple(dict.fromkeys(fed[a] for a in controller_channels(config, rotor)[0] if a in fed))
 
 
 def check_one_x_in_band(config):
@@ -266,18 +274,18 @@ def check_diagnosis_sensors(config, layout):
         raise ConfigError(f"[diagnosis].{error}") from None
 
 
-def check_driver_carries(config, rotor, layout, channels, ppf_gauges=()):
+def check_driver_carries(config, rotor, layout, channels, ppf_read=()):
     """ConfigError unless the driver's frames fill the spec sensors among ``channels`` (the live diagnosis's)
-    and the strain gauges ``ppf_gauges`` (names) a gauge-fed PPF reads: a CAN or serial DAQ those its blocks
+    and the sensors ``ppf_read`` (names) a sensor-fed PPF reads: a CAN or serial DAQ those its blocks
     carry (the driver made, not opened: its :meth:`drivers.base.Driver.filled_channels`), a replay those its
     recording holds values of; the sim and a shared-memory DAQ write whole frames. ``config``: with its
     watchdogs derived (a link driver needs them)."""
     # a spec sensor's ring column is its frame channel; a stack's reference true_NAME_m is true_stack_NAME_m
     references = {displacement("true", a): true_stack(a) for a in layout.actuators}
     wanted = [c.column for c in channels if not c.output.startswith("stack:") or c.column in references]
-    groups = (("[diagnosis].sensors", wanted, None), ("PPF's strain gauges", list(ppf_gauges), ppf_gauge_hint))
+    groups = (("[diagnosis].sensors", wanted, None), ("PPF's sensors", list(ppf_read), ppf_sensor_hint))
     name = config.driver.name
-    if not (wanted or ppf_gauges) or name in ("sim", "shm"):
+    if not (wanted or ppf_read) or name in ("sim", "shm"):
         return
     if name == "replay":
         from drivers.replay import recorded_filled_channels
@@ -298,17 +306,18 @@ def check_driver_carries(config, rotor, layout, channels, ppf_gauges=()):
         return
     for what, columns, hint in groups:
         _refuse_missing(what, [column for column in columns if references.get(column, column) not in filled],
-                        name, why, references, layout, hint and hint(config, rotor, ppf_gauges, name))
+                        name, why, references, layout, hint and hint(config, rotor, ppf_read, name))
 
 
-def ppf_gauge_hint(config, rotor, gauges, driver):
-    """The way out of a link that does not carry a gauge-fed PPF's gauges, in words."""
+def ppf_sensor_hint(config, rotor, sensors, driver):
+    """The way out of a link that does not carry a sensor-fed PPF's sensors, in words."""
     tuning = ppf_tuning(config, rotor.spec)
     carry = ("a replay needs a recording made with them" if driver == "replay" else
-             f"a DAQ block carries them by their wire names: rt-layout --references {','.join(gauges)} --dbc FILE "
+             f"a DAQ block carries them by their wire names: rt-layout --references {','.join(sensors)} --dbc FILE "
              "writes such a DBC for [driver].dbc")
-    chain = tuning.input[len("gauge_"):]
-    return (f" (PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from the stacks' strain gauges: "
+    chain = "compression" if tuning.input == "gauge_compression" else "elongation"
+    source = "the stacks' strain gauges" if tuning.input.startswith("gauge_") else "[ppf].sensors"
+    return (f" (PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from {source}: "
             f"{carry}; or feed it through the self-sensing chain: [controller].ppf_input = \"{chain}\")")
 
 
@@ -373,7 +382,7 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     stale_samples, link_watchdog_ms = link_watchdogs(config, block)
     # the run's config states the watchdogs it runs with (the drivers read them from it, a recording stores it)
     config = config.replace("safety", watchdog_ticks=stale_samples).replace("driver", watchdog_ms=link_watchdog_ms)
-    sensors_read = ppf_gauges_read(config, rotor)
+    sensors_read = ppf_sensors_read(config, rotor)
     check_driver_carries(config, rotor, layout, live_channels, sensors_read)
     unbalances_from_spec = False
     if config.driver.name == "sim":

@@ -105,21 +105,22 @@ LoopLayout = namedtuple("LoopLayout", "frame ring")
 LoopLayout.__doc__ = """``frame``: the hil.layout.FrameIndex of the frames the driver delivers; ``ring``: RingIndex.
 
 The self-sensing bank is a dsp.selfsense.SelfSensingBank (one chain per actuator)."""
-PpfBank = namedtuple("PpfBank", "bank state free_stroke restarted gauge highpass gauge_state")
+PpfBank = namedtuple("PpfBank", "bank state free_stroke restarted sensor highpass sensor_state")
 PpfBank.__doc__ = """The PPF filter (dsp.ppf sos, (filters, 6)), its state (actuators, filters, 2), per actuator the
 free stroke (m/V, (actuators,)) taken off its input: each filter is fed the actuator's virtual displacement less
 ``free_stroke`` times its band-passed voltage (n d33 for a compression input, 0 for the elongation), and
 ``restarted`` (1,) int64: the tick the self-sensing chain last started from rest (0, or a cleared fault's).
 
-A gauge input instead: ``gauge`` (actuators,) int64, per actuator the frame column of its strain gauge (m)
-(GAUGE_NONE: the self-sensed input above; GAUGE_ZERO: fed nothing, an actuator without a gauge on a gauge-fed
-rig), the filter fed that gauge's reading less ``free_stroke`` times the measured voltage's deviation from the
-offset, through the first-order high-pass ``highpass`` (2,) = (b0, a1) of dsp.ppf.design_dc_block;
-``gauge_state`` (actuators, 3): the gauge's last finite and plausible reading (NaN before the first, and again
-after a cleared fault), the high-pass's last input (NaN: start afresh at the next reading) and output. The
-build makes a gauge PPF reads a required channel (hil.plausibility, ``read``)."""
-GAUGE_NONE, GAUGE_ZERO = -1, -2
-G_READING, G_LAST_IN, G_LAST_OUT = range(3)
+A sensor input instead (a stack's strain gauge, gauge_*, or the spec sensor [ppf].sensors names for it):
+``sensor`` (actuators,) int64, per actuator the frame column it reads (SELF_SENSED: the self-sensed input
+above; FED_NOTHING: an actuator without one on a sensor-fed rig), the filter fed that reading less
+``free_stroke`` times the measured voltage's deviation from the offset (a gauge's compression; 0 otherwise),
+through the first-order high-pass ``highpass`` (2,) = (b0, a1) of dsp.ppf.design_dc_block; ``sensor_state``
+(actuators, 3): the last finite and plausible reading (NaN before the first, and again after a cleared fault),
+the high-pass's last input (NaN: start afresh at the next reading) and output. The build makes a sensor PPF
+reads a required channel (hil.plausibility, ``read``)."""
+SELF_SENSED, FED_NOTHING = -1, -2
+PS_READING, PS_LAST_IN, PS_LAST_OUT = range(3)
 FxlmsSetup = namedtuple("FxlmsSetup", "grid path_re path_im scalars harmonic weights actuators sensors")
 FxlmsSetup.__doc__ = """The FxLMS kernel's table (dsp.fxlms.kernel_table), scalars, harmonic, weights (m, 2), and the
 positions (int64) of its m actuators and n error sensors among the rig's actuators."""
@@ -192,7 +193,7 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     """
     fi, ri = lay
     charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators = ss
-    ppf_bank, ppf_state, ppf_free_stroke, ppf_restarted, ppf_gauge, ppf_highpass, gauge_state = pp
+    ppf_bank, ppf_state, ppf_free_stroke, ppf_restarted, ppf_sensor, ppf_highpass, sensor_state = pp
     fx_grid, fx_path_re, fx_path_im, _, fx_harmonic, fx_weights, fx_actuators, fx_sensors = fx
     safety_params, safety_state, limits = sf
     w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, \
@@ -203,8 +204,8 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
         if safety.is_latched(safety_state):  # a fault was latched: whatever it left in the chain goes with it
             _reset_chain(partial, cursors, integrators, ppf_state, fx_weights)
             ppf_restarted[0] = tick
-            gauge_state[:, G_READING] = np.nan  # a gauge input starts afresh at the next plausible reading
-            gauge_state[:, G_LAST_IN] = np.nan
+            sensor_state[:, PS_READING] = np.nan  # a sensor input starts afresh at the next plausible reading
+            sensor_state[:, PS_LAST_IN] = np.nan
         safety.reset_fault(safety_state)
         control[K_RESET_FAULT] = 0
     offset = safety_params.offset_v
@@ -237,11 +238,11 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     elif safety.screen_sample(limits, fi.angle, frame[fi.angle]) == 0:
         speed_angle[1] = frame[fi.angle]
     if fresh:
-        for a in range(actuators):  # a PPF gauge's reading, taken where finite and plausible (else held)
-            if ppf_gauge[a] >= 0:
-                reading = frame[ppf_gauge[a]]
-                if np.isfinite(reading) and safety.screen_sample(limits, ppf_gauge[a], reading) == 0:
-                    gauge_state[a, G_READING] = reading
+        for a in range(actuators):  # a PPF sensor's reading, taken where finite and plausible (else held)
+            if ppf_sensor[a] >= 0:
+                reading = frame[ppf_sensor[a]]
+                if np.isfinite(reading) and safety.screen_sample(limits, ppf_sensor[a], reading) == 0:
+                    sensor_state[a, PS_READING] = reading
     finite = True
     selfsense.bank_run(charge_taps, voltage_taps, quadrature_taps, tables, ss_scalars, partial, cursors, integrators,
                        w_voltage, w_current, selfsensed)  # this tick: one row
@@ -258,24 +259,24 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     # difference of two large signals, so it starts settle ticks after the chain started from rest (the run's
     # start or a cleared fault): before, the FIRs are still filling with the offset voltage's step, which
     # would kick a filter of its gain to the command limits.
-    # A gauge input needs no settling (no FIR): its high-pass starts from the first plausible reading after the
-    # run's start or a cleared fault (NaN before it: the filter is fed 0), so a gauge's static offset enters as
-    # no step. (The gauge is a required channel: a NaN or implausible sample latches a fault and is not taken.)
+    # A sensor input needs no settling (no FIR): its high-pass starts from the first plausible reading after the
+    # run's start or a cleared fault (NaN before it: the filter is fed 0), so a sensor's static offset enters as
+    # no step. (The sensor is a required channel: a NaN or implausible sample latches a fault and is not taken.)
     settled = tick - ppf_restarted[0] >= timing[T_SETTLE]
     for a in range(actuators):
-        if ppf_gauge[a] >= 0:
-            fed = gauge_state[a, G_READING] - ppf_free_stroke[a] * (w_voltage[0, a] - offset)
+        if ppf_sensor[a] >= 0:
+            fed = sensor_state[a, PS_READING] - ppf_free_stroke[a] * (w_voltage[0, a] - offset)
             if not np.isfinite(fed):
                 ppf_out[a] = 0.0
                 continue
-            if not np.isfinite(gauge_state[a, G_LAST_IN]):
-                gauge_state[a, G_LAST_IN] = fed
-                gauge_state[a, G_LAST_OUT] = 0.0
-            passed = ppf_highpass[0] * (fed - gauge_state[a, G_LAST_IN]) - ppf_highpass[1] * gauge_state[a, G_LAST_OUT]
-            gauge_state[a, G_LAST_IN] = fed
-            gauge_state[a, G_LAST_OUT] = passed
+            if not np.isfinite(sensor_state[a, PS_LAST_IN]):
+                sensor_state[a, PS_LAST_IN] = fed
+                sensor_state[a, PS_LAST_OUT] = 0.0
+            passed = ppf_highpass[0] * (fed - sensor_state[a, PS_LAST_IN]) - ppf_highpass[1] * sensor_state[a, PS_LAST_OUT]
+            sensor_state[a, PS_LAST_IN] = fed
+            sensor_state[a, PS_LAST_OUT] = passed
             ppf_out[a] = passed
-        elif ppf_gauge[a] == GAUGE_ZERO:
+        elif ppf_sensor[a] == FED_NOTHING:
             ppf_out[a] = 0.0
         elif ppf_free_stroke[a] == 0.0:
             ppf_out[a] = virtual[a]

@@ -37,10 +37,14 @@ How the tuning is found (:func:`design_ppf`), from the model spec alone:
 
 ``sensing="gauge"`` designs for PPF fed by each stack's strain gauge instead (the inputs ``gauge_elongation``
 and ``gauge_compression``: the gauge's reading, less n d33 times the measured voltage's deviation from the
-offset for the second, through dsp.ppf's first-order high-pass at GAUGE_HIGHPASS_HZ): no chain delay and no
+offset for the second, through dsp.ppf's first-order high-pass at SENSOR_HIGHPASS_HZ): no chain delay and no
 leak error, so the loop is modelled with the gauge as the stack's true elongation, the high-pass in the
 chain's place (its zero at DC is what the winding count needs), the same grid, budget and robustness (the
-gauge's 10 % off in gain or phase). It needs a strain gauge on every PPF actuator.
+gauge's 10 % off in gain or phase). It needs a strain gauge on every PPF actuator. ``sensing="sensor"``
+feeds each actuator's filter a spec sensor of its own instead (``sensors``, the input ``sensor``: a
+displacement probe on the bearing housing along the stack's line, say), through the same high-pass, the
+sensor's model row as the sensed signal; the shaft's peak alone ranks its candidates (a stack driven from a
+sensor elsewhere carries the control force: its compression grows where the shaft's falls).
 
 Not modelled: the stacks' hysteresis beyond the leak (the chain's ellipse is taken as exact; in the HP sim
 its amplitude-dependent error is about 5 % of the free stroke, inside SENSING_ERROR) and the plant's modal
@@ -70,8 +74,9 @@ WINDING_END_TOLERANCE = 0.1  # how far from 1 det(I - L) may end, and a count fr
 PEAK_PROMINENCE = 1.0 / 3.0
 GRID_STEP = 1.01  # the frequency grids' ratio between neighbours
 STABILITY_HIGH_HZ = 2500.0  # the winding count's top: above it the band-pass and the filter leave no loop gain
-SENSINGS = ("chain", "gauge")  # what PPF is fed through (see the module docstring)
-SENSING_INPUTS = {"chain": ("elongation", "compression"), "gauge": ("gauge_elongation", "gauge_compression")}
+SENSINGS = ("chain", "gauge", "sensor")  # what PPF is fed through (see the module docstring)
+SENSING_INPUTS = {"chain": ("elongation", "compression"), "gauge": ("gauge_elongation", "gauge_compression"),
+                  "sensor": ("sensor",)}
 
 
 class PpfDesignError(ValueError):
@@ -106,6 +111,7 @@ class PpfDesign:
     budget_v: float
     speeds_checked_rpm: tuple
     sensing: str = "chain"
+    sensors: tuple = ()  # sensing "sensor": ((actuator, sensor name), ...)
 
     @property
     def reductions(self):
@@ -116,7 +122,8 @@ class PpfDesign:
     def toml(self):
         """The spec's [ppf] table stating this tuning."""
         return (f"[ppf]\nfreq_hz = {self.freq_hz:.4g}\ndamping = {self.damping:g}\n"
-                f"gain_v_rad2_per_s2_m = {self.gain:.4g}\ninput = \"{self.input}\"\n")
+                f"gain_v_rad2_per_s2_m = {self.gain:.4g}\ninput = \"{self.input}\"\n"
+                + ("sensors = {" + ", ".join(f'{a} = "{x}"' for a, x in self.sensors) + "}\n" if self.sensors else ""))
 
 
 def voltage_budget_v(spec, actuators):
@@ -136,9 +143,9 @@ def voltage_budget_v(spec, actuators):
 class _Loop:
     """The pieces of one rig's PPF loop: the model, its actuators, their chain and amplifiers."""
 
-    def __init__(self, rotor, chain, rate_hz, actuators, sensing="chain"):
+    def __init__(self, rotor, chain, rate_hz, actuators, sensing="chain", sensors=None):
         if sensing not in SENSINGS:
-            raise PpfDesignError(f"sensing must be {' or '.join(SENSINGS)}, got {sensing!r}")
+            raise PpfDesignError(f"sensing must be {', '.join(SENSINGS[:-1])} or {SENSINGS[-1]}, got {sensing!r}")
         self.rotor, self.chain, self.rate_hz, self.sensing = rotor, chain, float(rate_hz), sensing
         self.actuators = tuple(actuators)
         spec = rotor.spec
@@ -155,15 +162,21 @@ class _Loop:
                                         for e, st in zip(electrics, stacks)])
         self.fit_rad_s = np.array([2 * np.pi * e.fit_frequency_hz for e in electrics])
         self.rows = np.vstack([rotor.output_row(f"stack:{a}") for a in self.actuators])
+        # what each filter is fed: the stack's elongation (chain, gauge) or a sensor of its own
+        self.outputs = (tuple(sensors[a] for a in self.actuators) if sensing == "sensor" else
+                        tuple(f"stack:{a}" for a in self.actuators))
+        self.sensed_rows = (np.vstack([rotor.output_row(name) for name in self.outputs]) if sensing == "sensor"
+                            else None)
         self.shaft_rows = np.vstack([rotor.output_row(f"node:{node}:{d}") for node in range(spec.node_count)
                                      for d in "yz"])
 
     def synchronous(self, freqs_hz, unbalance):
         """At speed = 60 f: voltage -> elongation (f, n, n), unbalance -> elongation (f, n), voltage -> the
-        shaft's displacements (f, r, n) and unbalance -> them (f, r), r = 2 x its nodes (y and z), and the
-        chain's :meth:`sensing_error` (f, n)."""
+        shaft's displacements (f, r, n) and unbalance -> them (f, r), r = 2 x its nodes (y and z), the
+        chain's :meth:`sensing_error` (f, n), and voltage -> the sensed signals (f, n, n) and unbalance -> them
+        (f, n) (the elongation's arrays themselves unless a sensor is fed)."""
         n = len(self.actuators)
-        rows = np.vstack([self.rows, self.shaft_rows])
+        rows = np.vstack([self.rows, self.shaft_rows] + ([] if self.sensed_rows is None else [self.sensed_rows]))
         plant = np.empty((freqs_hz.size, rows.shape[0], n), dtype=complex)
         disturbance = np.empty((freqs_hz.size, rows.shape[0]), dtype=complex)
         for k, f in enumerate(freqs_hz):
@@ -171,7 +184,12 @@ class _Loop:
             force = sum(self.rotor.unbalance_force(u["plane"], u["gmm"], u["deg"], rpm) for u in unbalance)
             out = rows @ self.rotor.solve_dynamic(rpm, f, np.column_stack([self.inputs, force]))
             plant[k], disturbance[k] = out[:, :n], out[:, n]
-        return plant[:, :n], disturbance[:, :n], plant[:, n:], disturbance[:, n:], self.sensing_error(freqs_hz)
+        error = self.sensing_error(freqs_hz)
+        if self.sensed_rows is None:
+            return plant[:, :n], disturbance[:, :n], plant[:, n:], disturbance[:, n:], error, plant[:, :n], \
+                disturbance[:, :n]
+        return (plant[:, :n], disturbance[:, :n], plant[:, n:-n], disturbance[:, n:-n], error, plant[:, -n:],
+                disturbance[:, -n:])
 
     def controller(self, bank, freqs_hz):
         """The command per unit of the sensed signal: the chain's band-pass (and delay), or a gauge's
@@ -189,14 +207,14 @@ class _Loop:
         band-pass FIR (its voltage taps, which the charge path's match), or a gauge's high-pass."""
         if self.sensing == "chain":
             return np.asarray(self.chain.voltage_taps, dtype=np.float64), np.array([1.0])
-        b0, a1 = ppf.design_dc_block(ppf.GAUGE_HIGHPASS_HZ, self.rate_hz)
+        b0, a1 = ppf.design_dc_block(ppf.SENSOR_HIGHPASS_HZ, self.rate_hz)
         return np.array([b0, -b0]), np.array([1.0, a1])
 
     def sensing_error(self, freqs_hz):
         """The self-sensed elongation's error per volt of stack voltage from the unmodelled leak, (f, n)
         complex m/V (``freqs_hz`` > 0); zero for a gauge."""
         w = 2 * np.pi * np.asarray(freqs_hz)[:, None]
-        if self.sensing == "gauge":
+        if self.sensing != "chain":
             return np.zeros((w.shape[0], len(self.actuators)), dtype=complex)
         return -1j * self.leak_m_per_v_s * (1.0 / w - 1.0 / self.fit_rad_s)
 
@@ -209,12 +227,13 @@ class _Loop:
         """Closed-loop (stack compressions (f, n), shaft displacements (f, r), commands (f, n)) of
         decentralised PPF: commands c s, with s the chain's input (the elongation, less n d33 times the stack
         voltage for ``compression``); ``responses``: :meth:`synchronous`'s."""
-        plant, disturbance, shaft_plant, shaft_disturbance, error = responses
+        plant, disturbance, shaft_plant, shaft_disturbance, error, sensed_plant, sensed_disturbance = responses
         n = len(self.actuators)
-        sensed = plant - (np.diag(self.free_stroke)[None] if compression else 0.0) + error[:, None, :] * np.eye(n)
+        sensed = (sensed_plant - (np.diag(self.free_stroke)[None] if compression else 0.0)
+                  + error[:, None, :] * np.eye(n))
         # stack voltage v = amp u, u = c (sensed v + d) -> (I - c sensed amp) u = c d
         matrix = np.eye(n)[None] - control[:, None, None] * sensed * amplifier[:, None, :]
-        commands = np.linalg.solve(matrix, (control[:, None] * disturbance)[..., None])[..., 0]
+        commands = np.linalg.solve(matrix, (control[:, None] * sensed_disturbance)[..., None])[..., 0]
         voltages = amplifier * commands
         compressions = disturbance + np.einsum("fij,fj->fi", plant, voltages) - self.free_stroke * voltages
         shaft = shaft_disturbance + np.einsum("fij,fj->fi", shaft_plant, voltages)
@@ -226,14 +245,14 @@ class _Loop:
         a gauge 1e-4 Hz, where its 1 Hz high-pass leaves 1e-4 of the static loop gain (the grid's
         largest, 300, at twice its gain and 10 % off, then 0.066: det(I - L) starts within WINDING_END_TOLERANCE
         of 1)."""
-        return 0.2 if self.sensing == "chain" else 1e-4 * ppf.GAUGE_HIGHPASS_HZ
+        return 0.2 if self.sensing == "chain" else 1e-4 * ppf.SENSOR_HIGHPASS_HZ
 
     def open_loop_grid(self, speed_rpm, high_hz):
         """(frequencies (f,), voltage -> elongation (f, n, n)) at ``speed_rpm`` on a grid fine enough for a
         winding count: 0.2 % steps from :attr:`grid_low_hz` to ``high_hz`` with every damped mode's frequency and its
         half-power points added; from the full model's modes (its state space's eigenvalues)."""
         names = tuple(f"voltage:{a}" for a in self.actuators)
-        a, b, c = self.rotor.state_space(speed_rpm, names, tuple(f"stack:{x}" for x in self.actuators))
+        a, b, c = self.rotor.state_space(speed_rpm, names, self.outputs)
         poles, vectors = np.linalg.eig(a)
         modal_b = np.linalg.solve(vectors, b)
         modal_c = c @ vectors
@@ -274,7 +293,7 @@ class _Loop:
         """Whether the sampled closed loop at ``speed_rpm`` has every eigenvalue inside the unit circle (the
         self-sensed elongation ``sensing_gain`` x the true one)."""
         names = tuple(f"voltage:{a}" for a in self.actuators)
-        a, b, c = self.rotor.state_space(speed_rpm, names, tuple(f"stack:{x}" for x in self.actuators))
+        a, b, c = self.rotor.state_space(speed_rpm, names, self.outputs)
         c = sensing_gain * c
         n, m = a.shape[0], len(self.actuators)
         period = 1.0 / self.rate_hz
@@ -339,13 +358,14 @@ def _grid(low_hz, high_hz):
     return low_hz * GRID_STEP ** np.arange(int(np.log(high_hz / low_hz) / np.log(GRID_STEP)) + 1)
 
 
-def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensing="chain"):
+def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensing="chain", sensors=None):
     """The PPF tuning of the module docstring for ``rotor`` (hil.rotor.RotorModel): ``chain`` one actuator's
     dsp.selfsense.SelfSensingParams, the nominal one (the ellipse fitted to the stacks' nominal model at their
     fit_frequency_hz, the gain 1 / (n d33 k): the chain whose error is modelled; every actuator's alike),
     ``actuators`` the PPF actuators' names, ``unbalance`` the test unbalance ([sim].unbalances entries).
     ``progress(text)``: a line per stage; ``sensing``: one of SENSINGS (its inputs: SENSING_INPUTS; "gauge"
-    needs a strain gauge on every PPF actuator). Returns a :class:`PpfDesign`; PpfDesignError where the model gives
+    needs a strain gauge on every PPF actuator, "sensor" ``sensors``, {actuator: spec sensor name}, naming one
+    for each). Returns a :class:`PpfDesign`; PpfDesignError where the model gives
     none."""
     say = progress or (lambda text: None)
     if not actuators:
@@ -354,7 +374,16 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensi
         raise PpfDesignError("no test unbalance to find the first critical with: the spec states no "
                              "[[test_unbalances]] (or the config's [sim].unbalances are all 0 g mm)")
     spec = rotor.spec
-    loop = _Loop(rotor, chain, rate_hz, actuators, sensing)
+    if sensing == "sensor":
+        unnamed = [a for a in actuators if a not in (sensors or {})]
+        if unnamed:
+            raise PpfDesignError(f"sensing sensor: no sensor named for {', '.join(unnamed)} (ACTUATOR=SENSOR each)")
+        known = {x.name for x in spec.sensors}
+        unknown = sorted({sensors[a] for a in actuators} - known)
+        if unknown:
+            raise PpfDesignError(f"sensing sensor: {', '.join(unknown)}: no such sensor in the spec "
+                                 f"({', '.join(sorted(known)) or 'none'})")
+    loop = _Loop(rotor, chain, rate_hz, actuators, sensing, sensors)
     gauged = {s.actuator for s in spec.sensors if s.kind == "strain"}
     if sensing == "gauge" and not set(actuators) <= gauged:
         raise PpfDesignError(f"sensing gauge: {', '.join(a for a in actuators if a not in gauged)} "
@@ -398,7 +427,8 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensi
                         if not (np.isfinite(volts) and volts <= budget):
                             continue
                         peaks = (float(np.abs(compressions).max()), float(np.abs(shaft).max()))
-                        worse = max(peaks[0] / open_compression, peaks[1] / open_shaft)
+                        worse = (peaks[1] / open_shaft if sensing == "sensor" else
+                                 max(peaks[0] / open_compression, peaks[1] / open_shaft))
                         candidates.append((worse, volts, freq_hz, damping, gain, input_name, peaks))
     candidates.sort(key=lambda c: c[:2])
     speeds = sorted({max(low_rpm, 0.0), 30.0 * peak_hz, 60.0 * peak_hz, 90.0 * peak_hz, high_rpm})
@@ -422,8 +452,10 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensi
                    if np.imag(sensing) == 0 for rpm in speeds):
                 return PpfDesign(float(freq_hz), float(damping), float(gain), input_name, float(peak_hz),
                                  float(open_compression), peaks[0], float(open_shaft), peaks[1], volts,
-                                 float(budget), speeds, sensing)
+                                 float(budget), speeds, sensing,
+                                 tuple((a, sensors[a]) for a in actuators) if sensing == "sensor" else ())
     raise PpfDesignError(f"no PPF candidate lowers the first peak ({peak_hz:.2f} Hz) within {budget:.0f} V and "
                          f"stays stable at its gain and at {GAIN_MARGIN:g} x it with "
-                         f"{'the self-sensing' if sensing == 'chain' else 'the gauges'} {100 * SENSING_ERROR:g} % off, {RETURN_DIFFERENCE:g} from instability, on a grid "
+                         f"{ {'chain': 'the self-sensing', 'gauge': 'the gauges'}.get(sensing, 'the sensors')} "
+                         f"{100 * SENSING_ERROR:g} % off, {RETURN_DIFFERENCE:g} from instability, on a grid "
                          "that settles its winding count")

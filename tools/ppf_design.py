@@ -8,7 +8,9 @@ unbalances (default the spec's test unbalance). How the tuning is found and what
 rt/ppf_design.py. Prints a line per stage on stderr (it takes 15 s to a few minutes on a 2-core machine),
 then what the model predicts for the test unbalance and the [ppf] table to paste into the spec.
 `--sensing gauge` designs for PPF fed by each stack's strain gauge (inputs gauge_elongation, gauge_compression:
-no chain delay, a 1 Hz high-pass; the spec needs a strain gauge on every PPF actuator) instead of the chain.
+no chain delay, a 1 Hz high-pass; the spec needs a strain gauge on every PPF actuator) instead of the chain;
+`--sensing sensor` for PPF fed a spec sensor per actuator (input sensor, the same high-pass): `--sensors
+ACTUATOR=SENSOR,...`, by default the spec's [ppf].sensors.
 """
 
 import argparse
@@ -20,6 +22,17 @@ from rt.build import self_sensing_bank
 from rt.ppf_design import GAIN_MARGIN, SENSING_ERROR, SENSINGS, PpfDesignError, design_ppf
 
 
+def sensor_mapping(text):
+    """{actuator: sensor} of --sensors "A=S,B=T"; PpfDesignError naming a malformed item."""
+    mapping = {}
+    for item in text.split(","):
+        actuator, equals, sensor = item.strip().partition("=")
+        if not (equals and actuator.strip() and sensor.strip()):
+            raise PpfDesignError(f"--sensors: {item.strip()!r} is not ACTUATOR=SENSOR")
+        mapping[actuator.strip()] = sensor.strip()
+    return mapping
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python tools/ppf_design.py", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -29,7 +42,11 @@ def main(argv=None):
                                          "ppf_actuators and [sim] unbalances")
     parser.add_argument("--sensing", choices=SENSINGS, default="chain",
                         help="what PPF is fed through: chain (default), the self-sensing chain; gauge, each "
-                             "stack's strain gauge (the spec must declare one on every PPF actuator)")
+                             "stack's strain gauge (the spec must declare one on every PPF actuator); sensor, a "
+                             "spec sensor per actuator (--sensors)")
+    parser.add_argument("--sensors", metavar="ACTUATOR=SENSOR,...",
+                        help="with --sensing sensor: the spec sensor each PPF actuator's filter reads (default: "
+                             "the spec's [ppf].sensors)")
     args = parser.parse_args(argv)
     try:
         config = load_config(args.config) if args.config else RigConfig()
@@ -43,19 +60,31 @@ def main(argv=None):
             raise PpfDesignError("the config's [selfsense] states an identified table, the linear model or its "
                                  "own gain_m_per_c: the design models the error of the nominal chain only (the "
                                  "ellipse fitted to the stacks' nominal model, gain 1 / (n d33 k))")
+        if args.sensors and args.sensing != "sensor":
+            raise PpfDesignError("--sensors names what --sensing sensor reads: give --sensing sensor too")
+        sensors = None
+        if args.sensing == "sensor":
+            sensors = sensor_mapping(args.sensors) if args.sensors else dict(rotor.spec.ppf.sensors if rotor.spec.ppf
+                                                                            else ())
         design = design_ppf(rotor, chains[0], config.loop.rate_hz, actuators, unbalance,
-                            progress=lambda text: print(text, file=sys.stderr, flush=True), sensing=args.sensing)
+                            progress=lambda text: print(text, file=sys.stderr, flush=True), sensing=args.sensing,
+                            sensors=sensors)
     except (ConfigError, PpfDesignError, OSError) as error:
         print(f"ppf_design: {error}", file=sys.stderr)
         return 2
     compression, shaft = design.reductions
     print(f"{rotor.spec.name}: first peak {design.peak_hz:.2f} Hz ({60 * design.peak_hz:.0f} rpm) for "
           + ", ".join(f"{u['gmm']:g} g mm at {u['plane']}" for u in unbalance))
-    sensed = "the self-sensing" if args.sensing == "chain" else "the gauges"
-    print(f"PPF on {', '.join(actuators)}, fed the {design.input}: the shaft's largest displacement "
+    sensed = {"chain": "the self-sensing", "gauge": "the gauges"}.get(args.sensing, "the sensors")
+    fed = (f"the {design.input}" if not design.sensors else
+           "its sensor (" + ", ".join(f"{a}: {x}" for a, x in design.sensors) + ")")
+    print(f"PPF on {', '.join(actuators)}, fed {fed}: the shaft's largest displacement "
           f"{1e6 * design.open_shaft_m:.2f} -> {1e6 * design.closed_shaft_m:.2f} um ({100 * shaft:.0f} %), "
           f"the stacks' largest compression {1e6 * design.open_compression_m:.3f} -> "
-          f"{1e6 * design.closed_compression_m:.3f} um ({100 * compression:.0f} %), commands up to "
+          f"{1e6 * design.closed_compression_m:.3f} um ("
+          + (f"{100 * compression:.0f} %" if compression >= 0 else
+             f"{design.closed_compression_m / design.open_compression_m:.1f} x: it carries the control force")
+          + "), commands up to "
           f"{design.max_command_v:.1f} V (budget {design.budget_v:.0f} V); stable at its gain and at "
           f"{GAIN_MARGIN:g} x it with {sensed} {100 * SENSING_ERROR:g} % off at "
           + ", ".join(f"{s:.0f}" for s in design.speeds_checked_rpm) + " rpm")

@@ -59,8 +59,10 @@ def main(argv=None):
         print(f"  {'passive' if mode == 'off' else 'PPF':7s}  shaft {r['shaft_um']:7.2f} um at {r['at_rpm']:5.0f} rpm, "
               f"stacks' elongation {r['elongation_um']:.3f} um, compression {r['compression_um']:.3f} um, "
               f"commands {r['command_v']:5.1f} V ({replay(r['replay_m'])})")
-    print(f"  PPF lowers the shaft's peak by {100 * (1 - on['shaft_um'] / off['shaft_um']):.0f} % and the stacks' "
-          f"compression by {100 * (1 - on['compression_um'] / off['compression_um']):.0f} %")
+    ratio = on["compression_um"] / off["compression_um"]
+    stacks = (f"lowers the stacks' compression by {100 * (1 - ratio):.0f} %" if ratio <= 1 else
+              f"raises the stacks' compression {ratio:.1f} x (they carry the control force)")
+    print(f"  PPF lowers the shaft's peak by {100 * (1 - on['shaft_um'] / off['shaft_um']):.0f} % and {stacks}")
     return 0
 
 

@@ -19,7 +19,7 @@ from hil.presets import preset_path
 from hil.rig import model_rotor, ppf_source, ppf_tuning, sim_test_unbalances
 from hil.spec import PpfTuning, SpecError, parse_spec, read_spec
 from rt import loop
-from rt.build import build, ppf_gauges_read, self_sensing_bank
+from rt.build import build, ppf_sensors_read, self_sensing_bank
 from rt.links import can_setup
 from rt.ppf_design import ROBUST_CASES, PpfDesignError, _Loop, design_ppf
 from rt.ppf_runup import measure
@@ -35,8 +35,16 @@ def ims_document():
     ({"damping": 12.0}, r"ppf.damping must be < 10, got 12"),
     ({"gain_v_rad2_per_s2_m": 0.0}, r"ppf.gain_v_rad2_per_s2_m must not be 0 \(leave PPF off instead\)"),
     ({"gain_v_rad2_per_s2_m": float("nan")}, r"ppf.gain_v_rad2_per_s2_m must be finite"),
-    ({"input": "force"}, r"ppf.input must be one of elongation, compression, gauge_elongation, gauge_compression, got 'force'"),
+    ({"input": "force"},
+     r"ppf.input must be one of elongation, compression, gauge_elongation, gauge_compression, sensor, got 'force'"),
     ({"gain": 1.0}, r"ppf: unknown field 'gain'"),
+    ({"input": "sensor"}, r"ppf.sensors \(actuator = \"sensor name\", ...\) is what an input = \"sensor\" reads, "
+                          r"and only it: give both or neither"),
+    ({"sensors": {"2H": "eddy_a_y"}}, r"ppf.sensors .* give both or neither"),
+    ({"input": "sensor", "sensors": {}}, r"ppf.sensors must be a table of actuator = \"sensor name\", got \{\}"),
+    ({"input": "sensor", "sensors": {"4H": "eddy_a_y"}}, r"ppf.sensors.4H: no such actuator \(actuators: 2H, 2V, "),
+    ({"input": "sensor", "sensors": {"2H": "eddy_x"}}, r"ppf.sensors.2H: no sensor 'eddy_x' in \[\[sensors\]\] "
+                                                        r"\(eddy_a_y, "),
 ])
 def test_a_bad_ppf_table_names_its_field_and_rule(change, message):
     document = ims_document()
@@ -55,8 +63,15 @@ def test_a_missing_ppf_field_is_named():
 def test_the_presets_state_their_tuning_and_the_ims_keeps_the_thesis_one():
     assert read_spec(preset_path("ims_testbench")).ppf == PpfTuning(130.0, 0.3, -2.0e12, "elongation")
     for name, fed in (("hp_rotor", "compression"), ("hp_rotor_parallel", "gauge_compression"),
-                      ("hp_rotor_suspension", "compression")):
+                      ("hp_rotor_suspension", "sensor")):
         assert read_spec(preset_path(name)).ppf.input == fed, name
+    stated = read_spec(preset_path("hp_rotor_suspension")).ppf
+    assert stated.sensors == (("S45", "front_housing_45"), ("S135", "front_housing_135"),
+                              ("L60", "rear_housing_60"), ("L120", "rear_housing_120"))
+    assert stated.sensor_of("L60") == "rear_housing_60" and stated.sensor_of("nobody") is None
+    document = ims_document()
+    document["ppf"] = {**document["ppf"], "input": "sensor", "sensors": {"3V": "eddy_b_z", "2H": "eddy_a_y"}}
+    assert parse_spec(document).ppf.sensors == (("2H", "eddy_a_y"), ("3V", "eddy_b_z"))  # in actuator order
     assert read_spec(preset_path("long_shaft")).ppf is None
 
 
@@ -107,7 +122,7 @@ def test_a_run_without_ppf_builds_the_stated_filter_for_the_slots_and_never_refu
     ("ppf_freq_hz", -1.0, r"\[controller\].ppf_freq_hz must be >= 0"),
     ("ppf_gain", float("inf"), r"\[controller\].ppf_gain must be a finite number"),
     ("ppf_input", "strain",
-     r"\[controller\].ppf_input must be elongation, compression, gauge_elongation or gauge_compression "),
+     r"\[controller\].ppf_input must be elongation, compression, gauge_elongation, gauge_compression or sensor "),
     ("ppf_damping", 10.0, r"\[controller\].ppf_damping must be < 10, got 10"),
 ])
 def test_bad_controller_ppf_fields_are_refused(field, value, message):
@@ -170,6 +185,70 @@ def test_the_gauge_input_is_the_gauge_less_the_free_stroke_of_the_measured_volta
         assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
 
 
+def test_a_sensor_input_feeds_each_stack_the_sensor_its_spec_names_high_passed():
+    """hp_rotor_suspension's stated PPF (input sensor) at 2000 rpm: every stack's command is the offset plus the
+    stated filter (scipy.signal.sosfilt) over scipy's bilinear 1 Hz high-pass (lfilter, from the first reading)
+    of the housing probe [ppf].sensors names for it, as the ring recorded it (no free stroke taken off)."""
+    config = (RigConfig().replace("model", spec="hp_rotor_suspension").replace("controller", mode="ppf")
+              .replace("loop", duration_s=0.4, pace="fast").replace("sim", speed_rpm=2000.0))
+    setup = build(config)
+    assert setup.sensors_read == ("front_housing_45", "front_housing_135", "rear_housing_60", "rear_housing_120")
+    loop.run_loop(*setup.kernel_args())
+    rows, lost = setup.ring.reader().read()
+    assert lost == 0
+    ri = setup.layout.ring
+    running = rows[:, ri.safety_mode] == safety.MODE_RUN
+    tuning = read_spec(preset_path("hp_rotor_suspension")).ppf
+    sos = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, 10_000)
+    b, a = scipy.signal.bilinear([1.0, 0.0], [1.0, 2 * np.pi * 1.0], fs=10_000.0)
+    for k, (name, sensor) in enumerate(zip(setup.layout.actuators, ("front_housing_45", "front_housing_135",
+                                                                    "rear_housing_60", "rear_housing_120"))):
+        fed = rows[:, setup.layout.ring_columns.index(sensor)]
+        expected = 500.0 + scipy.signal.sosfilt(sos, scipy.signal.lfilter(b, a, fed - fed[0]))
+        got = rows[:, ri.command + k]
+        scale = np.abs(expected[running] - 500.0).max()
+        assert scale > 0.5, name  # a command that moves
+        assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
+
+
+def test_a_probe_along_a_line_reads_the_cosine_and_sine_of_its_angle():
+    """A [[sensors]] item with direction = "line", angle_deg = a reads cos(a) y + sin(a) z of its node (the
+    model's row by its DOF indices); angle_deg with direction y is refused."""
+    rotor = model_rotor(RigConfig().replace("model", spec="hp_rotor_suspension"))
+    row = rotor.output_row("rear_housing_120")
+    y, z = rotor.dof(0, "y", "rear_housing"), rotor.dof(0, "z", "rear_housing")
+    expected = np.zeros(rotor.n_dof)
+    expected[y], expected[z] = np.cos(np.radians(120.0)), np.sin(np.radians(120.0))
+    assert np.array_equal(row, expected)
+    document = ims_document()
+    document["sensors"][0] = {**document["sensors"][0], "angle_deg": 30.0}
+    with pytest.raises(SpecError, match=r"sensors\[0\].angle_deg is for direction = \"line\" \(this sensor reads "
+                                        r"along y\)"):
+        parse_spec(document)
+
+
+def test_the_sensor_design_for_hp_rotor_suspension_is_the_presets_stated_tuning():
+    """python tools/ppf_design.py hp_rotor_suspension --sensing sensor (the spec's mapping) derives what the
+    preset's [ppf] states (to its 4 digits): more than half the shaft's peak off within the budget."""
+    config = RigConfig().replace("model", spec="hp_rotor_suspension")
+    rotor = model_rotor(config)
+    chains, _ = self_sensing_bank(config, rotor)
+    stated = rotor.spec.ppf
+    design = design_ppf(rotor, chains[0], 10_000.0, rotor.actuator_names,
+                        sim_test_unbalances(config.sim, rotor.spec)[0], sensing="sensor", sensors=dict(stated.sensors))
+    assert (design.input, design.damping, design.sensors) == (stated.input, stated.damping, stated.sensors)
+    assert design.freq_hz == pytest.approx(stated.freq_hz, rel=5e-4)
+    assert design.gain == pytest.approx(stated.gain_v_rad2_per_s2_m, rel=5e-4)
+    assert design.reductions[1] >= 0.55 and design.max_command_v <= design.budget_v
+    assert "sensors = {S45 = \"front_housing_45\", S135" in design.toml()
+    test = sim_test_unbalances(config.sim, rotor.spec)[0]
+    with pytest.raises(PpfDesignError, match=r"sensing sensor: no sensor named for L60, L120"):
+        design_ppf(rotor, chains[0], 10_000.0, rotor.actuator_names, test, sensing="sensor",
+                   sensors={"S45": "front_housing_45", "S135": "front_housing_135"})
+    with pytest.raises(PpfDesignError, match=r"sensing sensor: nowhere: no such sensor in the spec"):
+        design_ppf(rotor, chains[0], 10_000.0, ("S45",), test, sensing="sensor", sensors={"S45": "nowhere"})
+
+
 def test_a_bad_gauge_sample_latches_a_fault_and_never_reaches_ppf_and_a_clear_restarts_it():
     """hp_rotor_parallel's gauge-fed PPF at 3000 rpm: a NaN strain_P_y sample at tick 3000 latches a fault naming
     the gauge (a required channel once PPF reads it); cleared at 5000, the gauge input starts afresh: from
@@ -216,16 +295,16 @@ def test_the_gauge_design_for_hp_rotor_parallel_is_the_presets_stated_tuning():
 def test_a_link_that_does_not_carry_the_ppf_gauges_is_refused_before_the_run():
     cfg = can_setup(model={"spec": "hp_rotor_parallel"}, controller={"mode": "ppf"}, driver={"watchdog_ms": 0.0})
     # the default DBC carries one reference, the first stack's gauge
-    with pytest.raises(ConfigError, match=r"PPF's strain gauges: strain_P_z: the can driver's blocks do "
+    with pytest.raises(ConfigError, match=r"PPF's sensors: strain_P_z: the can driver's blocks do "
                                           r"not carry it \(PPF \(the model spec's \[ppf\]\) is fed "
                                           r"gauge_compression, from the stacks' strain gauges: a DAQ block carries "
                                           r"them by their wire names: rt-layout --references strain_P_y,strain_P_z "
                                           r"--dbc FILE .*\[controller\].ppf_input = \"compression\"\)"):
         build(cfg)
     rotor = model_rotor(cfg)  # through the chain, or without PPF, the tick reads no gauge
-    assert ppf_gauges_read(cfg.replace("controller", ppf_input="compression"), rotor) == ()
-    assert ppf_gauges_read(cfg.replace("controller", mode="fxlms"), rotor) == ()
-    assert ppf_gauges_read(cfg.replace("controller", ppf_actuators=("P_z",)), rotor) == ("strain_P_z",)
+    assert ppf_sensors_read(cfg.replace("controller", ppf_input="compression"), rotor) == ()
+    assert ppf_sensors_read(cfg.replace("controller", mode="fxlms"), rotor) == ()
+    assert ppf_sensors_read(cfg.replace("controller", ppf_actuators=("P_z",)), rotor) == ("strain_P_z",)
 
 
 def test_a_gauge_input_needs_a_strain_gauge_on_every_ppf_actuator(tmp_path):
@@ -234,15 +313,15 @@ def test_a_gauge_input_needs_a_strain_gauge_on_every_ppf_actuator(tmp_path):
     document["sensors"] = [x for x in document["sensors"] if x.get("actuator") != "P_z"]
     config = (RigConfig().replace("model", spec=write_spec(document, tmp_path / "no_gauge_on_pz.toml"))
               .replace("controller", mode="ppf"))
-    with pytest.raises(ConfigError, match=r"PPF \(the model spec's \[ppf\]\) is fed gauge_compression, from each "
-                                          r"actuator's strain gauge: P_z has none in .*declare \[\[sensors\]\] kind "
+    with pytest.raises(ConfigError, match=r"PPF \(the model spec's \[ppf\]\) is fed gauge_compression, a sensor "
+                                          r"per actuator: P_z has none in .*declare \[\[sensors\]\] kind "
                                           r"= \"strain\", actuator = NAME"):
         build(config)
     # a run without PPF builds (its slots refuse PPF there), and so does PPF on the other stack alone, and the
     # one without a gauge cannot be switched on
-    assert list(build(config.replace("controller", mode="fxlms")).pp.gauge)[1] == loop.GAUGE_ZERO
+    assert list(build(config.replace("controller", mode="fxlms")).pp.sensor)[1] == loop.FED_NOTHING
     setup = build(config.replace("controller", ppf_actuators=("P_y",)))
-    with pytest.raises(ValueError, match=r"ppf_on: P_z: PPF is fed a strain gauge and it has none"):
+    with pytest.raises(ValueError, match=r"ppf_on: P_z: PPF is fed a sensor per actuator and it has none"):
         setup.set_slots(ppf_on=(True, True))
     assert setup.slots[loop.S_SEQ] % 2 == 0 and list(setup.slots[loop.S_PPF:]) == [1.0, 0.0]
     with pytest.raises(PpfDesignError, match=r"sensing gauge: P_z has no strain gauge in the spec"):
@@ -322,7 +401,7 @@ def test_a_gauges_high_pass_is_scipys_bilinear_one_in_response_and_in_state_spac
 
 
 def test_a_design_names_a_sensing_it_does_not_know():
-    with pytest.raises(PpfDesignError, match=r"sensing must be chain or gauge, got 'ideal'"):
+    with pytest.raises(PpfDesignError, match=r"sensing must be chain, gauge or sensor, got 'ideal'"):
         _Loop(None, None, 10_000.0, (), "ideal")
 
 
