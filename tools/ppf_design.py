@@ -83,7 +83,7 @@ def main(argv=None):
           f"the stacks' largest compression {1e6 * design.open_compression_m:.3f} -> "
           f"{1e6 * design.closed_compression_m:.3f} um ("
           + (f"{100 * compression:.0f} %" if compression >= 0 else
-             f"{design.closed_compression_m / design.open_compression_m:.1f} x: it carries the control force")
+             f"{design.closed_compression_m / design.open_compression_m:.1f} x: the stacks carry the control force")
           + "), commands up to "
           f"{design.max_command_v:.1f} V (budget {design.budget_v:.0f} V); stable at its gain and at "
           f"{GAIN_MARGIN:g} x it with {sensed} {100 * SENSING_ERROR:g} % off at "
