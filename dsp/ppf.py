@@ -73,13 +73,13 @@ def design_ppf(freq_hz, damping, gain, rate_hz=10_000):
     return PpfSpec(freq_hz, damping, gain, rate_hz).design()
 
 
-SENSOR_HIGHPASS_HZ = 1.0  # the corner of the high-pass a strain gauge's input passes before PPF
+SENSOR_HIGHPASS_HZ = 1.0  # the corner of the high-pass a sensor-fed PPF input passes (a gauge's, a probe's)
 
 
 def design_dc_block(corner_hz, rate_hz=10_000):
     """A first-order high-pass s / (s + w_c) by the bilinear transform (unwarped), as ``(b0, a1)`` of
-    ``y[k] = b0 (x[k] - x[k-1]) - a1 y[k-1]``: a strain gauge's static offset (and a preload's) kept off a PPF
-    filter, whose DC gain would turn it into a standing command."""
+    ``y[k] = b0 (x[k] - x[k-1]) - a1 y[k-1]``: a sensor's static offset (a gauge's preload, a probe's gap) kept
+    off a PPF filter, whose DC gain would turn it into a standing command."""
     rate_hz = positive_number(rate_hz, "rate_hz")
     frequency_below_nyquist(corner_hz, "corner_hz", rate_hz)
     c, w = 2.0 * rate_hz, 2.0 * np.pi * float(corner_hz)

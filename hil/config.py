@@ -287,7 +287,7 @@ class ControllerSection:
     ppf_freq_hz: float = 0.0  # 0: the spec's [ppf].freq_hz
     ppf_damping: float = 0.0  # 0: the spec's [ppf].damping
     ppf_gain: float = 0.0  # eq. A.1 g in V rad^2/s^2 per m of the input; 0: the spec's [ppf].gain_v_rad2_per_s2_m
-    ppf_input: str = ""  # elongation | compression | gauge_elongation | gauge_compression; "": the spec's [ppf].input (elongation where it states none)
+    ppf_input: str = ""  # elongation | compression | gauge_elongation | gauge_compression | sensor; "": the spec's [ppf].input (elongation where it states none)
     fxlms_actuators: tuple = ()
     fxlms_sensors: tuple = ()
     fxlms_mu: float = 0.0  # normalised step; 0: from the loop rate (fxlms_mu below), 0.03 at 10 kHz

@@ -20,8 +20,10 @@ controllers never read it, and the strain coding (+-32.8 um at 1 nm) clips a
 stack's normal 0 V end of a stop ramp. A spec sensor the tick does not read
 carries no range: a link DAQ's full-scale count of one is made NaN by the
 driver (drivers.link, counted as ``sensor_full_scale``), a clipped reading the
-diagnosis then drops. One it reads (``read``: a gauge-fed PPF's strain gauges)
-is required (NaN a fault) and bounded by ``displacement_max_m`` where stated.
+diagnosis then drops. One it reads (``read``: a sensor-fed PPF's sensors) is
+required (NaN a fault); a length (strain gauge, displacement or eddy-current
+probe) is bounded by ``displacement_max_m`` where stated, a force is only
+required finite.
 """
 
 import math
@@ -59,8 +61,9 @@ def channel_range(spec, name, read=()):
     if name == "zero_mark":
         return 0.0, 1.0, True, "a flag"
     group = actuator_column(name)
-    if group is None and name in read:  # a spec sensor the tick reads (a gauge-fed PPF's strain gauge)
-        if limits.displacement_max_m is None:
+    if group is None and name in read:  # a spec sensor the tick reads (a sensor-fed PPF's)
+        force = any(x.name == name and x.kind == "force" for x in spec.sensors)
+        if force or limits.displacement_max_m is None:
             return -math.inf, math.inf, True, "finite: PPF reads it"
         return -limits.displacement_max_m, limits.displacement_max_m, True, "[limits]: PPF reads it"
     if group is None:  # a spec sensor: not read by the tick

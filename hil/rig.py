@@ -187,7 +187,7 @@ def ppf_tuning(config, spec):
             "tools/ppf_design.py SPEC and state it as the spec's [ppf], or set [controller].ppf_freq_hz, "
             "ppf_damping and ppf_gain")
     values["input"] = ctl.ppf_input or (stated.input if stated else "elongation")
-    values["sensors"] = stated.sensors if stated else ()
+    values["sensors"] = stated.sensors if stated and values["input"] == "sensor" else ()
     if values["input"] == "sensor" and not values["sensors"]:
         if "ppf" not in ctl.mode:
             return None

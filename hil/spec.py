@@ -307,7 +307,8 @@ class PpfTuning:
     "gauge_compression" the same read by the stack's strain gauge instead (no chain delay; through a 1 Hz
     high-pass, dsp.ppf.SENSOR_HIGHPASS_HZ; a strain gauge on every PPF actuator needed); "sensor": the spec
     sensor ``sensors`` names for each actuator ((actuator, sensor) pairs, every PPF actuator one), through the
-    same high-pass (a displacement probe by the stack's line: PPF need not be collocated). Derived from the model by
+    same high-pass (a displacement probe by the stack's line: PPF need not be collocated; a spec may state them
+    with another input, for a [controller] override). Derived from the model by
     ``python tools/ppf_design.py SPEC`` (rt.ppf_design) or stated from a rig's own tuning.
     """
 
@@ -316,10 +317,6 @@ class PpfTuning:
     gain_v_rad2_per_s2_m: float
     input: str = "elongation"
     sensors: tuple = ()  # input "sensor": ((actuator, sensor name), ...) in the spec's actuator order
-
-    def sensor_of(self, actuator):
-        """The spec sensor a "sensor" input feeds ``actuator``'s filter (None: none named)."""
-        return dict(self.sensors).get(actuator)
 
 
 @dataclass(frozen=True)
@@ -1017,17 +1014,19 @@ def _ppf(data, actuator_names=(), sensors=()):
         raise SpecError("ppf.gain_v_rad2_per_s2_m must not be 0 (leave PPF off instead)")
     fed = table.text("input", default="elongation", choices=PPF_INPUTS)
     mapping = table._get("sensors", False)
-    if (mapping is not None) != (fed == "sensor"):
-        raise SpecError("ppf.sensors (actuator = \"sensor name\", ...) is what an input = \"sensor\" reads, and only "
-                        "it: give both or neither")
+    if fed == "sensor" and mapping is None:
+        raise SpecError("ppf.input = \"sensor\" reads the sensors ppf.sensors names (actuator = \"sensor name\", "
+                        "...): it is missing")
     pairs = ()
-    if mapping is not None:
+    if mapping is not None:  # with another input, kept for a [controller] ppf_input = "sensor" override
         if not isinstance(mapping, dict) or not mapping:
             raise SpecError(f"ppf.sensors must be a table of actuator = \"sensor name\", got {mapping!r}")
         names = {x.name for x in sensors}
         for actuator, sensor in mapping.items():
             if actuator not in actuator_names:
                 raise SpecError(f"ppf.sensors.{actuator}: no such actuator (actuators: {', '.join(actuator_names)})")
+            if not isinstance(sensor, str):
+                raise SpecError(f"ppf.sensors.{actuator} must be a sensor's name, got {sensor!r}")
             if sensor not in names:
                 raise SpecError(f"ppf.sensors.{actuator}: no sensor {sensor!r} in [[sensors]] "
                                 f"({', '.join(sorted(names)) or 'none'})")

@@ -210,8 +210,8 @@ def ppf_bank(config, rotor, actuators):
             way = "declare [[sensors]] kind = \"strain\", actuator = NAME"
         raise ConfigError(f"PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, a sensor per actuator: "
                           f"{', '.join(missing)} {'has' if len(missing) == 1 else 'have'} none in "
-                          f"{spec.source or spec.name} ({way}, or feed PPF through the self-sensing chain: input "
-                          "elongation or compression)")
+                          f"{spec.source or spec.name} ({way}, or feed PPF through the self-sensing chain with a "
+                          "tuning derived for it: python tools/ppf_design.py SPEC prints one)")
     channels = rig_layout(rotor).frame_channels
     return made(bank, free_stroke, np.array([channels.index(fed[a]) if a in fed else loop.FED_NOTHING
                                              for a in spec.actuator_names], dtype=np.int64))
@@ -315,10 +315,11 @@ def ppf_sensor_hint(config, rotor, sensors, driver):
     carry = ("a replay needs a recording made with them" if driver == "replay" else
              f"a DAQ block carries them by their wire names: rt-layout --references {','.join(sensors)} --dbc FILE "
              "writes such a DBC for [driver].dbc")
-    chain = "compression" if tuning.input == "gauge_compression" else "elongation"
     source = "the stacks' strain gauges" if tuning.input.startswith("gauge_") else "[ppf].sensors"
     return (f" (PPF ({ppf_source(config, rotor.spec)}) is fed {tuning.input}, from {source}: "
-            f"{carry}; or feed it through the self-sensing chain: [controller].ppf_input = \"{chain}\")")
+            f"{carry}; or feed it through the self-sensing chain with a tuning derived for it: python "
+            "tools/ppf_design.py SPEC prints one, [controller] ppf_input, ppf_freq_hz, ppf_damping and ppf_gain "
+            "state it)")
 
 
 def _refuse_missing(what, missing, name, why, references, layout, hint=None):

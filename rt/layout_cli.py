@@ -146,7 +146,8 @@ def print_text(info, out):
                   f"{a['amplifier_bandwidth_hz']:g} Hz, ellipse fitted at {a['fit_frequency_hz']:g} Hz\n")
     for s in info["sensors"]:
         where = (f"on {s['actuator']}" if "actuator" in s else
-                 f"{'' if s['body'] == 'rotor' else s['body'] + ' '}node {s['node']} {s['direction']}")
+                 f"{'' if s['body'] == 'rotor' else s['body'] + ' '}node {s['node']} "
+                 + (s["direction"] if "line_yz" not in s else "along ({:.3f}, {:.3f}) in y-z".format(*s["line_yz"])))
         out.write(f"  sensor {s['name']}: {s['kind']} {where}\n")
     for key, title in (("sim_frame", "sim frame (the plant, per tick)"), ("link_frame", "link frame (a DAQ, per "
                        "sample)"), ("ring_and_recording", "ring row = recording row"), ("command", "command")):

@@ -146,6 +146,8 @@ class _Loop:
     def __init__(self, rotor, chain, rate_hz, actuators, sensing="chain", sensors=None):
         if sensing not in SENSINGS:
             raise PpfDesignError(f"sensing must be {', '.join(SENSINGS[:-1])} or {SENSINGS[-1]}, got {sensing!r}")
+        if sensing == "sensor" and not sensors:
+            raise PpfDesignError("sensing sensor needs sensors, {actuator: spec sensor name}")
         self.rotor, self.chain, self.rate_hz, self.sensing = rotor, chain, float(rate_hz), sensing
         self.actuators = tuple(actuators)
         spec = rotor.spec

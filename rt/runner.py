@@ -35,8 +35,8 @@ def sim_unbalances(setup):
 
 def ppf_summary(setup):
     """The PPF the run started with: {"actuators", "freq_hz", "damping", "gain_v_rad2_per_s2_m", "input",
-    "from_spec", "source"} (``from_spec``: every field the model spec's [ppf]; ``source`` in words,
-    :func:`hil.rig.ppf_source`); None when the run's mode has no PPF."""
+    "from_spec", "source"} and, for a sensor input, "sensors" {actuator: sensor} (``from_spec``: every field the
+    model spec's [ppf]; ``source`` in words, :func:`hil.rig.ppf_source`); None when the run's mode has no PPF."""
     config = setup.config
     if "ppf" not in config.controller.mode:
         return None
@@ -44,7 +44,8 @@ def ppf_summary(setup):
     source = ppf_source(config, setup.rotor.spec)
     return {"actuators": list(controller_channels(config, setup.rotor)[0]), "freq_hz": tuning.freq_hz,
             "damping": tuning.damping, "gain_v_rad2_per_s2_m": tuning.gain_v_rad2_per_s2_m, "input": tuning.input,
-            "from_spec": source == "the model spec's [ppf]", "source": source}
+            "from_spec": source == "the model spec's [ppf]", "source": source,
+            **({"sensors": dict(tuning.sensors)} if tuning.input == "sensor" else {})}
 
 
 class LoopRun:

@@ -60,7 +60,7 @@ def main(argv=None):
               f"stacks' elongation {r['elongation_um']:.3f} um, compression {r['compression_um']:.3f} um, "
               f"commands {r['command_v']:5.1f} V ({replay(r['replay_m'])})")
     ratio = on["compression_um"] / off["compression_um"]
-    stacks = (f"lowers the stacks' compression by {100 * (1 - ratio):.0f} %" if ratio <= 1 else
+    stacks = (f"the stacks' compression by {100 * (1 - ratio):.0f} %" if ratio <= 1 else
               f"raises the stacks' compression {ratio:.1f} x (they carry the control force)")
     print(f"  PPF lowers the shaft's peak by {100 * (1 - on['shaft_um'] / off['shaft_um']):.0f} % and {stacks}")
     return 0

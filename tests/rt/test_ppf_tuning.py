@@ -38,9 +38,9 @@ def ims_document():
     ({"input": "force"},
      r"ppf.input must be one of elongation, compression, gauge_elongation, gauge_compression, sensor, got 'force'"),
     ({"gain": 1.0}, r"ppf: unknown field 'gain'"),
-    ({"input": "sensor"}, r"ppf.sensors \(actuator = \"sensor name\", ...\) is what an input = \"sensor\" reads, "
-                          r"and only it: give both or neither"),
-    ({"sensors": {"2H": "eddy_a_y"}}, r"ppf.sensors .* give both or neither"),
+    ({"input": "sensor"}, r"ppf.input = \"sensor\" reads the sensors ppf.sensors names \(actuator = \"sensor "
+                          r"name\", ...\): it is missing"),
+    ({"input": "sensor", "sensors": {"2H": ["eddy_a_y"]}}, r"ppf.sensors.2H must be a sensor's name, got \["),
     ({"input": "sensor", "sensors": {}}, r"ppf.sensors must be a table of actuator = \"sensor name\", got \{\}"),
     ({"input": "sensor", "sensors": {"4H": "eddy_a_y"}}, r"ppf.sensors.4H: no such actuator \(actuators: 2H, 2V, "),
     ({"input": "sensor", "sensors": {"2H": "eddy_x"}}, r"ppf.sensors.2H: no sensor 'eddy_x' in \[\[sensors\]\] "
@@ -68,8 +68,9 @@ def test_the_presets_state_their_tuning_and_the_ims_keeps_the_thesis_one():
     stated = read_spec(preset_path("hp_rotor_suspension")).ppf
     assert stated.sensors == (("S45", "front_housing_45"), ("S135", "front_housing_135"),
                               ("L60", "rear_housing_60"), ("L120", "rear_housing_120"))
-    assert stated.sensor_of("L60") == "rear_housing_60" and stated.sensor_of("nobody") is None
-    document = ims_document()
+    document = ims_document()  # a mapping beside another input stands for an override; the input's own order
+    document["ppf"] = {**document["ppf"], "sensors": {"2H": "eddy_a_y"}}
+    assert parse_spec(document).ppf.sensors == (("2H", "eddy_a_y"),)
     document["ppf"] = {**document["ppf"], "input": "sensor", "sensors": {"3V": "eddy_b_z", "2H": "eddy_a_y"}}
     assert parse_spec(document).ppf.sensors == (("2H", "eddy_a_y"), ("3V", "eddy_b_z"))  # in actuator order
     assert read_spec(preset_path("long_shaft")).ppf is None
@@ -211,6 +212,23 @@ def test_a_sensor_input_feeds_each_stack_the_sensor_its_spec_names_high_passed()
         assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
 
 
+def test_a_sensor_ppf_reads_is_required_and_a_config_asking_for_one_the_spec_does_not_name_is_refused():
+    config = (RigConfig().replace("model", spec="hp_rotor_suspension").replace("controller", mode="ppf")
+              .replace("loop", duration_s=0.3, pace="fast").replace("sim", speed_rpm=2000.0))
+    setup = build(config, inject_nan=(1000, "rear_housing_60"))
+    loop.run_loop(*setup.kernel_args())
+    rows, _ = setup.ring.reader().read()
+    ri = setup.layout.ring
+    assert np.all(rows[:1000, ri.safety_mode] == safety.MODE_RUN) and np.all(rows[1000:, ri.safety_mode] != safety.MODE_RUN)
+    assert np.all(np.isfinite(setup.pp.state)) and np.all(np.isfinite(setup.pp.sensor_state[:, 0]))
+    # the IMS spec names no sensors: PPF fed by one is refused where it runs, left out where it does not
+    asked = RigConfig().replace("controller", mode="ppf", ppf_input="sensor")
+    with pytest.raises(ConfigError, match=r"\[controller\].ppf_input \"sensor\" feeds each actuator the sensor the "
+                                          r"model spec's \[ppf\].sensors names, and .* names none"):
+        ppf_tuning(asked, read_spec(preset_path("ims_testbench")))
+    assert ppf_tuning(asked.replace("controller", mode="fxlms"), read_spec(preset_path("ims_testbench"))) is None
+
+
 def test_a_probe_along_a_line_reads_the_cosine_and_sine_of_its_angle():
     """A [[sensors]] item with direction = "line", angle_deg = a reads cos(a) y + sin(a) z of its node (the
     model's row by its DOF indices); angle_deg with direction y is refused."""
@@ -224,6 +242,10 @@ def test_a_probe_along_a_line_reads_the_cosine_and_sine_of_its_angle():
     document["sensors"][0] = {**document["sensors"][0], "angle_deg": 30.0}
     with pytest.raises(SpecError, match=r"sensors\[0\].angle_deg is for direction = \"line\" \(this sensor reads "
                                         r"along y\)"):
+        parse_spec(document)
+    document["sensors"][0] = {**document["sensors"][0], "direction": "line"}
+    del document["sensors"][0]["angle_deg"]
+    with pytest.raises(SpecError, match=r"sensors\[0\].angle_deg is missing"):
         parse_spec(document)
 
 
@@ -299,8 +321,18 @@ def test_a_link_that_does_not_carry_the_ppf_gauges_is_refused_before_the_run():
                                           r"not carry it \(PPF \(the model spec's \[ppf\]\) is fed "
                                           r"gauge_compression, from the stacks' strain gauges: a DAQ block carries "
                                           r"them by their wire names: rt-layout --references strain_P_y,strain_P_z "
-                                          r"--dbc FILE .*\[controller\].ppf_input = \"compression\"\)"):
+                                          r"--dbc FILE writes such a DBC for \[driver\].dbc; or feed it through "
+                                          r"the self-sensing chain with a tuning derived for it: python "
+                                          r"tools/ppf_design.py SPEC prints one"):
         build(cfg)
+    probes = can_setup(model={"spec": "hp_rotor_suspension"}, controller={"mode": "ppf"},
+                       driver={"watchdog_ms": 0.0}, sim={"max_mode_hz": 3000.0})
+    with pytest.raises(ConfigError, match=r"PPF's sensors: front_housing_45, front_housing_135, rear_housing_60, "
+                                          r"rear_housing_120: the can driver's blocks do not carry them \(PPF \(the "
+                                          r"model spec's \[ppf\]\) is fed sensor, from \[ppf\].sensors"):
+        build(probes)
+    suspension = model_rotor(probes)
+    assert ppf_sensors_read(probes.replace("controller", ppf_input="compression"), suspension) == ()
     rotor = model_rotor(cfg)  # through the chain, or without PPF, the tick reads no gauge
     assert ppf_sensors_read(cfg.replace("controller", ppf_input="compression"), rotor) == ()
     assert ppf_sensors_read(cfg.replace("controller", mode="fxlms"), rotor) == ()
@@ -403,6 +435,8 @@ def test_a_gauges_high_pass_is_scipys_bilinear_one_in_response_and_in_state_spac
 def test_a_design_names_a_sensing_it_does_not_know():
     with pytest.raises(PpfDesignError, match=r"sensing must be chain, gauge or sensor, got 'ideal'"):
         _Loop(None, None, 10_000.0, (), "ideal")
+    with pytest.raises(PpfDesignError, match=r"sensing sensor needs sensors"):
+        _Loop(None, None, 10_000.0, (), "sensor")
 
 
 def test_the_design_for_hp_rotor_is_the_presets_stated_tuning():
