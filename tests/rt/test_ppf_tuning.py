@@ -158,58 +158,54 @@ def test_the_compression_input_is_the_virtual_displacement_less_the_free_stroke_
         assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
 
 
-def test_the_gauge_input_is_the_gauge_less_the_free_stroke_of_the_measured_voltage_high_passed():
-    """hp_rotor_parallel's stated PPF (gauge_compression) at 3000 rpm: every command is the offset plus the
-    stated filter run (scipy.signal.sosfilt) over scipy's bilinear 1 Hz high-pass (lfilter, started at the
-    first reading: no step) of the strain gauge less n d33 x the raw voltage's deviation from 500 V, all as
-    the ring recorded them, from the first tick on (no settling: no FIR)."""
-    config = (RigConfig().replace("model", spec="hp_rotor_parallel").replace("controller", mode="ppf")
-              .replace("loop", duration_s=0.4, pace="fast").replace("sim", speed_rpm=3000.0))
+def run_stated_ppf(spec, speed_rpm):
+    """(setup, ring rows) of 0.4 s of ``spec``'s stated PPF at ``speed_rpm`` in the sim, nothing lost."""
+    config = (RigConfig().replace("model", spec=spec).replace("controller", mode="ppf")
+              .replace("loop", duration_s=0.4, pace="fast").replace("sim", speed_rpm=speed_rpm))
     setup = build(config)
     loop.run_loop(*setup.kernel_args())
     rows, lost = setup.ring.reader().read()
     assert lost == 0
+    return setup, rows
+
+
+def assert_commands_are_the_filter_over_the_high_passed(setup, rows, fed, least_v):
+    """Every running row's command of each actuator is 500 V + scipy's sosfilt of the spec's stated [ppf] over
+    scipy's bilinear 1 Hz high-pass (lfilter, from the first reading: its level enters as no step) of
+    ``fed[k]`` (the signal the ring recorded), to 1e-9 of a swing of at least ``least_v``."""
     ri = setup.layout.ring
     running = rows[:, ri.safety_mode] == safety.MODE_RUN
-    tuning = read_spec(preset_path("hp_rotor_parallel")).ppf
+    tuning = setup.rotor.spec.ppf
     sos = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, 10_000)
     b, a = scipy.signal.bilinear([1.0, 0.0], [1.0, 2 * np.pi * 1.0], fs=10_000.0)
-    columns = setup.layout.ring_columns
     for k, name in enumerate(setup.layout.actuators):
-        gauge = rows[:, columns.index(f"strain_{name}")]
-        fed = gauge - 1.5e-7 * (rows[:, ri.voltage + k] - 500.0)
-        passed = scipy.signal.lfilter(b, a, fed - fed[0])  # from the first reading: its level enters as no step
-        expected = 500.0 + scipy.signal.sosfilt(sos, passed)
+        expected = 500.0 + scipy.signal.sosfilt(sos, scipy.signal.lfilter(b, a, fed[k] - fed[k][0]))
         got = rows[:, ri.command + k]
         scale = np.abs(expected[running] - 500.0).max()
-        assert scale > 1.0, name  # a command that moves
+        assert scale > least_v, name  # a command that moves
         assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
+
+
+def test_the_gauge_input_is_the_gauge_less_the_free_stroke_of_the_measured_voltage_high_passed():
+    """hp_rotor_parallel's stated PPF (gauge_compression) at 3000 rpm: every command is the offset plus the
+    stated filter over the high-pass of the strain gauge less n d33 x the raw voltage's deviation from 500 V,
+    all as the ring recorded them, from the first tick on (no settling: no FIR)."""
+    setup, rows = run_stated_ppf("hp_rotor_parallel", 3000.0)
+    columns, ri = setup.layout.ring_columns, setup.layout.ring
+    fed = [rows[:, columns.index(f"strain_{name}")] - 1.5e-7 * (rows[:, ri.voltage + k] - 500.0)
+           for k, name in enumerate(setup.layout.actuators)]
+    assert_commands_are_the_filter_over_the_high_passed(setup, rows, fed, 1.0)
 
 
 def test_a_sensor_input_feeds_each_stack_the_sensor_its_spec_names_high_passed():
     """hp_rotor_suspension's stated PPF (input sensor) at 2000 rpm: every stack's command is the offset plus the
-    stated filter (scipy.signal.sosfilt) over scipy's bilinear 1 Hz high-pass (lfilter, from the first reading)
-    of the housing probe [ppf].sensors names for it, as the ring recorded it (no free stroke taken off)."""
-    config = (RigConfig().replace("model", spec="hp_rotor_suspension").replace("controller", mode="ppf")
-              .replace("loop", duration_s=0.4, pace="fast").replace("sim", speed_rpm=2000.0))
-    setup = build(config)
-    assert setup.sensors_read == ("front_housing_45", "front_housing_135", "rear_housing_60", "rear_housing_120")
-    loop.run_loop(*setup.kernel_args())
-    rows, lost = setup.ring.reader().read()
-    assert lost == 0
-    ri = setup.layout.ring
-    running = rows[:, ri.safety_mode] == safety.MODE_RUN
-    tuning = read_spec(preset_path("hp_rotor_suspension")).ppf
-    sos = ppf.design_ppf(tuning.freq_hz, tuning.damping, tuning.gain_v_rad2_per_s2_m, 10_000)
-    b, a = scipy.signal.bilinear([1.0, 0.0], [1.0, 2 * np.pi * 1.0], fs=10_000.0)
-    for k, (name, sensor) in enumerate(zip(setup.layout.actuators, ("front_housing_45", "front_housing_135",
-                                                                    "rear_housing_60", "rear_housing_120"))):
-        fed = rows[:, setup.layout.ring_columns.index(sensor)]
-        expected = 500.0 + scipy.signal.sosfilt(sos, scipy.signal.lfilter(b, a, fed - fed[0]))
-        got = rows[:, ri.command + k]
-        scale = np.abs(expected[running] - 500.0).max()
-        assert scale > 0.5, name  # a command that moves
-        assert np.abs(got[running] - expected[running]).max() <= 1e-9 * scale, name
+    stated filter over the high-pass of the housing probe [ppf].sensors names for it, as the ring recorded it
+    (no free stroke taken off)."""
+    setup, rows = run_stated_ppf("hp_rotor_suspension", 2000.0)
+    probes = ("front_housing_45", "front_housing_135", "rear_housing_60", "rear_housing_120")
+    assert setup.sensors_read == probes
+    fed = [rows[:, setup.layout.ring_columns.index(probe)] for probe in probes]
+    assert_commands_are_the_filter_over_the_high_passed(setup, rows, fed, 0.5)
 
 
 def test_a_sensor_ppf_reads_is_required_and_a_config_asking_for_one_the_spec_does_not_name_is_refused():
