@@ -410,8 +410,10 @@ def print_summary(summary, out):
         out.write(unbalances + "\n")
     ppf = summary.get("ppf")
     if ppf:
+        fed = (f"the {ppf['input']}" if "sensors" not in ppf else
+               "each one's sensor (" + ", ".join(f"{a}: {x}" for a, x in ppf["sensors"].items()) + ")")
         out.write(f"PPF on {', '.join(ppf['actuators'])}: {ppf['freq_hz']:g} Hz, damping {ppf['damping']:g}, "
-                  f"g {ppf['gain_v_rad2_per_s2_m']:.4g} V rad^2/s^2 per m of the {ppf['input']} ({ppf['source']})\n")
+                  f"g {ppf['gain_v_rad2_per_s2_m']:.4g} V rad^2/s^2 per m of {fed} ({ppf['source']})\n")
     privileges = ", ".join(f"{k} {v}" for k, v in summary["rt_privileges"].items())
     out.write(f"real-time setup: {privileges or 'none requested (pace fast)'}\n")
     for name, values in summary["actuators"].items():

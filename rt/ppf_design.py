@@ -377,11 +377,16 @@ def design_ppf(rotor, chain, rate_hz, actuators, unbalance, progress=None, sensi
                              "[[test_unbalances]] (or the config's [sim].unbalances are all 0 g mm)")
     spec = rotor.spec
     if sensing == "sensor":
-        unnamed = [a for a in actuators if a not in (sensors or {})]
+        sensors = sensors or {}
+        strangers = [a for a in sensors if a not in spec.actuator_names]
+        if strangers:
+            raise PpfDesignError(f"sensing sensor: {', '.join(strangers)}: no such actuator (actuators: "
+                                 f"{', '.join(spec.actuator_names)})")
+        unnamed = [a for a in actuators if a not in sensors]
         if unnamed:
             raise PpfDesignError(f"sensing sensor: no sensor named for {', '.join(unnamed)} (ACTUATOR=SENSOR each)")
         known = {x.name for x in spec.sensors}
-        unknown = sorted({sensors[a] for a in actuators} - known)
+        unknown = [f"{a}'s {sensors[a]}" for a in actuators if sensors[a] not in known]
         if unknown:
             raise PpfDesignError(f"sensing sensor: {', '.join(unknown)}: no such sensor in the spec "
                                  f"({', '.join(sorted(known)) or 'none'})")

@@ -1,6 +1,7 @@
 """Derive a PPF tuning for a rig from its model and print it as the spec's [ppf] table.
 
-Usage: `python tools/ppf_design.py SPEC [--config CONFIG.toml]`; SPEC is a preset name or a rotor spec's
+Usage: `python tools/ppf_design.py SPEC [--config CONFIG.toml] [--sensing chain|gauge|sensor] [--sensors
+A=S,...]`; SPEC is a preset name or a rotor spec's
 TOML path. The self-sensing chain is the one the loop would build for it; a rig config named by --config
 gives its [loop] rate and [selfsense] filter (the nominal chain only: an identified table, the linear model
 or a stated gain_m_per_c are refused), its [controller] ppf_actuators (default every actuator) and its [sim]
@@ -9,8 +10,8 @@ rt/ppf_design.py. Prints a line per stage on stderr (it takes 15 s to a few minu
 then what the model predicts for the test unbalance and the [ppf] table to paste into the spec.
 `--sensing gauge` designs for PPF fed by each stack's strain gauge (inputs gauge_elongation, gauge_compression:
 no chain delay, a 1 Hz high-pass; the spec needs a strain gauge on every PPF actuator) instead of the chain;
-`--sensing sensor` for PPF fed a spec sensor per actuator (input sensor, the same high-pass): `--sensors
-ACTUATOR=SENSOR,...`, by default the spec's [ppf].sensors.
+`--sensing sensor` for PPF fed a spec sensor per actuator (input sensor, the same high-pass): the spec's
+[ppf].sensors, each named in `--sensors ACTUATOR=SENSOR,...` replaced.
 """
 
 import argparse
@@ -45,8 +46,8 @@ def main(argv=None):
                              "stack's strain gauge (the spec must declare one on every PPF actuator); sensor, a "
                              "spec sensor per actuator (--sensors)")
     parser.add_argument("--sensors", metavar="ACTUATOR=SENSOR,...",
-                        help="with --sensing sensor: the spec sensor each PPF actuator's filter reads (default: "
-                             "the spec's [ppf].sensors)")
+                        help="with --sensing sensor: the spec sensor each named PPF actuator's filter reads, "
+                             "over the spec's [ppf].sensors (the others keep theirs)")
     args = parser.parse_args(argv)
     try:
         config = load_config(args.config) if args.config else RigConfig()
@@ -63,9 +64,9 @@ def main(argv=None):
         if args.sensors and args.sensing != "sensor":
             raise PpfDesignError("--sensors names what --sensing sensor reads: give --sensing sensor too")
         sensors = None
-        if args.sensing == "sensor":
-            sensors = sensor_mapping(args.sensors) if args.sensors else dict(rotor.spec.ppf.sensors if rotor.spec.ppf
-                                                                            else ())
+        if args.sensing == "sensor":  # --sensors over the spec's mapping, actuator by actuator
+            sensors = {**dict(rotor.spec.ppf.sensors if rotor.spec.ppf else ()),
+                       **(sensor_mapping(args.sensors) if args.sensors else {})}
         design = design_ppf(rotor, chains[0], config.loop.rate_hz, actuators, unbalance,
                             progress=lambda text: print(text, file=sys.stderr, flush=True), sensing=args.sensing,
                             sensors=sensors)
@@ -77,7 +78,7 @@ def main(argv=None):
           + ", ".join(f"{u['gmm']:g} g mm at {u['plane']}" for u in unbalance))
     sensed = {"chain": "the self-sensing", "gauge": "the gauges"}.get(args.sensing, "the sensors")
     fed = (f"the {design.input}" if not design.sensors else
-           "its sensor (" + ", ".join(f"{a}: {x}" for a, x in design.sensors) + ")")
+           "each one's sensor (" + ", ".join(f"{a}: {x}" for a, x in design.sensors) + ")")
     print(f"PPF on {', '.join(actuators)}, fed {fed}: the shaft's largest displacement "
           f"{1e6 * design.open_shaft_m:.2f} -> {1e6 * design.closed_shaft_m:.2f} um ({100 * shaft:.0f} %), "
           f"the stacks' largest compression {1e6 * design.open_compression_m:.3f} -> "

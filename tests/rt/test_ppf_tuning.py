@@ -263,8 +263,11 @@ def test_the_sensor_design_for_hp_rotor_suspension_is_the_presets_stated_tuning(
     with pytest.raises(PpfDesignError, match=r"sensing sensor: no sensor named for L60, L120"):
         design_ppf(rotor, chains[0], 10_000.0, rotor.actuator_names, test, sensing="sensor",
                    sensors={"S45": "front_housing_45", "S135": "front_housing_135"})
-    with pytest.raises(PpfDesignError, match=r"sensing sensor: nowhere: no such sensor in the spec"):
+    with pytest.raises(PpfDesignError, match=r"sensing sensor: S45's nowhere: no such sensor in the spec"):
         design_ppf(rotor, chains[0], 10_000.0, ("S45",), test, sensing="sensor", sensors={"S45": "nowhere"})
+    with pytest.raises(PpfDesignError, match=r"sensing sensor: X9: no such actuator \(actuators: S45, S135, L60, "):
+        design_ppf(rotor, chains[0], 10_000.0, ("S45",), test, sensing="sensor",
+                   sensors={"X9": "front_housing_45", "S45": "front_housing_45"})
 
 
 def test_a_bad_gauge_sample_latches_a_fault_and_never_reaches_ppf_and_a_clear_restarts_it():
