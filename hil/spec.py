@@ -1000,8 +1000,9 @@ def default_fit_frequency_hz(limits, adc):
 
 def _ppf(data, actuator_names=(), sensors=()):
     """The [ppf] table (None where absent): freq_hz and damping > 0 (damping < 10), the gain finite and not 0,
-    input one of PPF_INPUTS (default elongation); ``sensors`` (an input "sensor"'s, and only its) a table
-    actuator = "sensor name" of the spec's ``actuator_names`` and ``sensors``."""
+    input one of PPF_INPUTS (default elongation); ``sensors`` a table actuator = "sensor name" of the spec's
+    ``actuator_names`` and ``sensors``: what an input "sensor" reads (required with it; beside another input,
+    kept for a [controller] ppf_input = "sensor" override)."""
     if "ppf" not in data:
         return None
     table = _Table(data["ppf"], "ppf")

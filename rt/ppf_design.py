@@ -1,6 +1,6 @@
 """A PPF tuning derived from the rig's model: the first critical speed's peak, the loop closed through the
-self-sensing chain (or the stacks' strain gauges), stable with a gain margin of two and a sensing error of 10 %
-at every speed checked.
+self-sensing chain (or the stacks' strain gauges, or a sensor per stack), stable with a gain margin of two and a
+sensing error of 10 % at every speed checked.
 
 What the loop runs (rt.loop): each actuator's PPF filter (eq. A.1, one per actuator, decentralised) is fed by
 its own self-sensed signal, the band-pass FIR of the chain (its amplitude and its delay of order/2 + 1 samples)
