@@ -104,7 +104,10 @@ def test_the_lowest_bending_modes_of_a_slender_shaft_are_the_beams():
     fraction (n pi r / L)^2 (1 + E / (kappa G)) / 2 to first order (r = d / 4 the radius of gyration,
     E / (kappa G) = 2 (1 + nu) / kappa with the solid circle's kappa = 6 (1 + nu) / (7 + 6 nu)): 0.08, 0.30
     and 0.68 % for n = 1..3. Within 0.05 % of the corrected closed form (its second-order terms are about
-    0.005 %), each mode a degenerate (y, z) pair at rest."""
+    0.005 %), each mode a degenerate (y, z) pair at rest: exact in exact arithmetic, found by the shift-invert
+    solve of a pencil whose stiffness spans 1e12 N/m bearings to 1 mm elements to about 1e-9 of each frequency
+    (1.05e-9 measured on a znver4 host), hence 1e-7; a y-z asymmetry in the assembly would split a pair by
+    order one."""
     rotor = long_shaft(2000, damped=False, bearing_n_per_m=1e12)
     d, length, e, rho = 0.05, 2.0, 2.1e11, 7850.0
     beam = np.sqrt(e * np.pi * d**4 / 64 / (rho * np.pi * d**2 / 4))
@@ -114,7 +117,7 @@ def test_the_lowest_bending_modes_of_a_slender_shaft_are_the_beams():
                 for n in (1, 2, 3)]
     found = rotor.natural_frequencies_hz(0.0, 6)
     np.testing.assert_allclose(found[0::2], expected, rtol=5e-4)
-    np.testing.assert_allclose(found[0::2], found[1::2], rtol=1e-9)
+    np.testing.assert_allclose(found[0::2], found[1::2], rtol=1e-7)
 
 
 def test_a_large_model_s_static_deflection_is_the_beam_s():
