@@ -1,10 +1,11 @@
 """Assembly of a rotor spec's matrices as triplets: dense for small models, sparse for large ones.
 
 Every element adds its entries (row, column, value) in a fixed order: the shaft elements in axial order,
-the disks, the bearings, then each active bearing (its cage, and per plane and direction its ball bearing,
-disc spring, contact and stack). :meth:`Triplets.dense` sums them entry by entry in that order, which is
-the order the dense assembly of earlier builds added them in, so a small model's matrices are the same to
-the bit; :meth:`Triplets.sparse` gives the CSR matrix of a large one without any n x n array.
+the disks, the bearings, then each active bearing's parts (:mod:`hil.active_bearing`: its cage, and per
+plane its ball bearing, disc spring and stacks), the bodies, the connections and the stack connections.
+:meth:`Triplets.dense` sums them entry by entry in that order, which is the order the dense assembly of
+earlier builds added them in, so a small model's matrices are the same to the bit; :meth:`Triplets.sparse`
+gives the CSR matrix of a large one without any n x n array.
 """
 
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ import numpy as np
 import scipy.sparse
 
 from hil import elements
+from hil.spec import StackConnection
 
 
 class Triplets:
@@ -39,9 +41,13 @@ class Triplets:
 
     def spring(self, stiffness, vector):
         """A spring k v v^T along ``vector`` (n,): the entries k (v_i v_j) where v_i, v_j are non-zero."""
-        nonzero = np.flatnonzero(vector)
-        products = stiffness * np.outer(vector[nonzero], vector[nonzero])
-        self.block_at(np.repeat(nonzero, nonzero.size), np.tile(nonzero, nonzero.size), products.ravel())
+        self.coupling(stiffness, vector, vector)
+
+    def coupling(self, coefficient, row_vector, col_vector):
+        """c a b^T: the entries c (a_i b_j) where a_i, b_j are non-zero (a cross-coupled spring's term)."""
+        rows, cols = np.flatnonzero(row_vector), np.flatnonzero(col_vector)
+        products = coefficient * np.outer(row_vector[rows], col_vector[cols])
+        self.block_at(np.repeat(rows, cols.size), np.tile(cols, rows.size), products.ravel())
 
     def _arrays(self):
         if not self._values:
@@ -95,8 +101,13 @@ def assemble(model):
         stiffness.block(4 * bearing.node, k)
         bearing_damping.block(4 * bearing.node, c)
     actuation = np.zeros((n, len(model.actuator_names)))
-    for bearing in spec.active_bearings:
-        _active_bearing(model, bearing, mass, stiffness, actuation)
+    for bearing in model.active_bearing_parts:
+        _body(model, bearing.cage, mass, stiffness)
+        for part in bearing.parts:
+            if isinstance(part, StackConnection):
+                _stack_connection(model, part, mass, stiffness, actuation)
+            else:
+                _connection(model, part, stiffness, bearing_damping)
     for body in spec.bodies:
         _body(model, body, mass, stiffness)
     for connection in spec.connections:
@@ -141,10 +152,15 @@ def _beam(beam_elements, base, mass, stiffness, gyroscopic=None):
 
 
 def _body(model, body, mass, stiffness):
-    """A non-rotating body: its beam elements (no gyroscopics) and point masses, or one point mass."""
+    """A non-rotating body: its beam elements (no gyroscopics) and point masses, one point mass, or a rigid
+    body's mass and transverse inertia about its centre."""
     base = model.body_base(body.name)
     if body.is_mass:
         mass.block(base, body.mass_kg * np.eye(2))
+        return
+    if body.is_rigid:
+        inertia = body.transverse_inertia_kgm2
+        mass.block(base, np.diag([body.mass_kg, inertia, body.mass_kg, inertia]))
         return
     _beam(body.elements, base, mass, stiffness)
     for point in body.masses:
@@ -153,49 +169,17 @@ def _body(model, body, mass, stiffness):
 
 
 def _connection(model, connection, stiffness, damping):
-    """A spring-damper between the (y, z) of two ends, or of one end and ground: [[K, -K], [-K, K]]."""
-    k = np.array([[connection.kyy, connection.kyz], [connection.kzy, connection.kzz]])
-    c = np.array([[connection.cyy, connection.cyz], [connection.czy, connection.czz]])
-    ends = [end for end in connection.ends if end is not None]
-    dofs = np.array([[model.dof(node, d, body) for d in ("y", "z")] for body, node in ends])  # (ends, 2)
-    signs = np.array([1.0, -1.0])[: len(ends)]
-    for matrix, triplets in ((k, stiffness), (c, damping)):
-        for a in range(len(ends)):
-            for b in range(len(ends)):
-                rows = np.repeat(dofs[a], 2)
-                cols = np.tile(dofs[b], 2)
-                triplets.block_at(rows, cols, (signs[a] * signs[b] * matrix).ravel())
-
-
-def _active_bearing(model, ab, mass, stiffness, actuation):
-    """Thesis Fig 3.10: per plane and direction ball bearing (rotor - cage) and disc spring (cage - ground);
-    where an actuator acts, contact (stack mass - cage) and stack (stack mass - ground) pushed by its free
-    elongation n d33 U (eq. 3.9)."""
-    cage = model.cage_base(ab.name)
-    if ab.cage_dofs == 2:
-        mass.entry(cage, cage, ab.cage_mass_kg)
-        mass.entry(cage + 1, cage + 1, ab.cage_mass_kg)
-    else:
-        mass.entry(cage, cage, ab.cage_mass_kg)
-        mass.entry(cage + 2, cage + 2, ab.cage_mass_kg)
-        mass.entry(cage + 1, cage + 1, ab.cage_inertia_kgm2)
-        mass.entry(cage + 3, cage + 3, ab.cage_inertia_kgm2)
-    acting = {(a.node, a.direction): a for a in ab.actuators}
-    columns = {name: column for column, name in enumerate(model.actuator_names)}
-    for node in ab.nodes:
-        for direction in ("y", "z"):
-            rotor = np.zeros(model.n_dof)
-            rotor[model.dof(node, direction)] = 1.0
-            cage_point = model.cage_vector(ab, node, direction)
-            stiffness.spring(ab.ball_bearing_stiffness_n_per_m, rotor - cage_point)
-            stiffness.spring(ab.disc_spring_stiffness_n_per_m, cage_point)
-            actuator = acting.get((node, direction))
-            if actuator is None:
-                continue
-            stack_dof = model.stack_dof(actuator.name)
-            stack = np.zeros(model.n_dof)
-            stack[stack_dof] = 1.0
-            stiffness.spring(ab.contact_stiffness_n_per_m, stack - cage_point)
-            stiffness.spring(ab.stack_stiffness_n_per_m, stack)
-            mass.entry(stack_dof, stack_dof, ab.stack_mass_kg)
-            actuation[stack_dof, columns[actuator.name]] = ab.stack_stiffness_n_per_m * ab.n_d33_m_per_v
+    """A spring-damper between the (y, z) of two ends, or of one end and ground: with d_y, d_z the rows of
+    the ends' relative displacement (:meth:`hil.rotor.RotorModel.point_vector`, a rigid body's point
+    included), K = sum_ij k_ij d_i d_j^T, and C likewise (zero coefficients add nothing)."""
+    (body, node), to = connection.ends
+    relative = {}
+    for direction in ("y", "z"):
+        relative[direction] = model.point_vector(node, direction, body)
+        if to is not None:
+            relative[direction] = relative[direction] - model.point_vector(to[1], direction, to[0])
+    for coefficients, triplets in (((connection.kyy, connection.kyz, connection.kzy, connection.kzz), stiffness),
+                                   ((connection.cyy, connection.cyz, connection.czy, connection.czz), damping)):
+        for (row, col), value in zip((("y", "y"), ("y", "z"), ("z", "y"), ("z", "z")), coefficients):
+            if value:
+                triplets.coupling(value, relative[row], relative[col])

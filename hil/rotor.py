@@ -7,9 +7,10 @@ Equation of motion (thesis eqs 3.10/3.11)::
 with D = alpha M + beta K + bearing damping (eq. 3.8), Omega the spin speed in
 rad/s. DOF order: see :mod:`hil`. After the 4 DOF of each shaft node come,
 per active bearing in spec order, its cage (y, slope_y, z, slope_z; y, z for
-a one-plane cage) and the stack mass of each of its actuators in spec order, then every other body
-in spec order (a beam body's 4 DOF per node as the shaft's, a point mass's y, z), then the stack mass of
-every stack connection in spec order. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
+a one-plane cage) and the stack mass of each of its actuators in spec order (the bearing is built from a
+rigid cage body and connections: :mod:`hil.active_bearing`), then every other body
+in spec order (a beam body's 4 DOF per node as the shaft's, a point mass's y, z, a rigid body's y,
+slope_y, z, slope_z), then the stack mass of every stack connection in spec order. Phasors follow x(t) = Re(X e^{i w t}); an unbalance of U kg m at
 angle phi from +y in the direction of rotation acts as F_y = U Omega^2 e^{i phi},
 F_z = -i U Omega^2 e^{i phi} (thesis eq. 5.25).
 
@@ -28,6 +29,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from hil import elements
+from hil.active_bearing import compose
 from hil.assembly import assemble
 from hil.memory import dense_bytes, require_memory
 from hil.sparse_modes import eigenpairs_near
@@ -61,53 +63,98 @@ class RotorModel:
         self.shaft_nodes = spec.node_count
         self.shaft_dofs = 4 * self.shaft_nodes
         self.actuator_names = spec.actuator_names
-        self._cage_base = {}
+        # every active bearing as its parts (a cage body, connections, stack connections): hil.active_bearing
+        self.active_bearing_parts = tuple(compose(bearing, spec.node_positions_m) for bearing in spec.active_bearings)
+        self._bodies = {}  # name -> Body: the active bearings' cages, then the spec's bodies
+        self._body_base = {}
+        self._stacks = {}  # actuator name -> its StackConnection (an active bearing's, or the spec's own)
         self._stack_dof = {}
         dof = self.shaft_dofs
-        for bearing in spec.active_bearings:
-            self._cage_base[bearing.name] = dof
-            dof += bearing.cage_dofs
+        for bearing, parts in zip(spec.active_bearings, self.active_bearing_parts):
+            dof = self._allot_body(parts.cage, dof)
+            stacks = {stack.name: stack for stack in parts.stacks}
             for actuator in bearing.actuators:
-                self._stack_dof[actuator.name] = dof
-                dof += 1
-        self._body_base = {}
+                dof = self._allot_stack(stacks[actuator.name], dof)
         for body in spec.bodies:
-            self._body_base[body.name] = dof
-            dof += body.nodes * body.dofs_per_node
+            dof = self._allot_body(body, dof)
         for connection in spec.stack_connections:
-            self._stack_dof[connection.name] = dof
-            dof += 1
+            dof = self._allot_stack(connection, dof)
         self.n_dof = dof
         self._assembled = assemble(self)
         self._actuation = self._assembled.actuation
 
     # -- DOF bookkeeping -----------------------------------------------------
 
+    def _allot_body(self, body, dof):
+        self._bodies[body.name] = body
+        self._body_base[body.name] = dof
+        return dof + body.dofs
+
+    def _allot_stack(self, connection, dof):
+        self._stacks[connection.name] = connection
+        self._stack_dof[connection.name] = dof
+        return dof + 1
+
+    def _body(self, name):
+        if name not in self._bodies:
+            raise KeyError(f"unknown body {name!r} (bodies: {self._body_names()})")
+        return self._bodies[name]
+
     def dof(self, node, direction, body=ROTOR_BODY):
         """Index of the lateral displacement of ``node`` of ``body`` (the shaft by default) in ``direction``
-        ('y' or 'z')."""
+        ('y' or 'z'); a rigid body's points have none of their own (:meth:`point_vector`)."""
         if body == ROTOR_BODY:
             if not 0 <= node < self.shaft_nodes:
                 raise ValueError(f"node {node} is out of range 0..{self.shaft_nodes - 1}")
             return 4 * node + {"y": 0, "z": 2}[direction]
-        spec_body = self.spec.body(body)
+        spec_body = self._body(body)
         if not 0 <= node < spec_body.nodes:
             raise ValueError(f"node {node} is out of range 0..{spec_body.nodes - 1} of body {body!r}")
         per_node = spec_body.dofs_per_node
         return self._body_base[body] + per_node * node + {"y": 0, "z": per_node // 2}[direction]
+
+    def point_vector(self, node, direction, body=ROTOR_BODY):
+        """Vector v (n_dof,) with v @ q = the displacement of ``node`` of ``body`` in ``direction`` ('y' or 'z'):
+        one DOF, or a rigid body's translation plus its slope times the point's distance from its centre (m)."""
+        spec_body = None if body == ROTOR_BODY else self._body(body)
+        vector = np.zeros(self.n_dof)
+        if spec_body is None or not spec_body.is_rigid:
+            vector[self.dof(node, direction, body)] = 1.0
+            return vector
+        if not 0 <= node < spec_body.nodes:
+            raise ValueError(f"node {node} is out of range 0..{spec_body.nodes - 1} of body {body!r}")
+        base = self._body_base[body] + (2 if direction == "z" else 0)
+        vector[base] = 1.0
+        vector[base + 1] = spec_body.points_m[node] - spec_body.centre_m
+        return vector
 
     def line_vector(self, body, node, line):
         """Vector v with v @ q = the displacement of ``node`` of ``body`` along ``line`` ((y, z) components)."""
         vector = np.zeros(self.n_dof)
         for direction, component in zip(("y", "z"), line):
             if component:
-                vector[self.dof(node, direction, body)] = component
+                vector += component * self.point_vector(node, direction, body)
         return vector
 
     def body_base(self, name):
-        """Index of the first DOF of the named body (not the rotor)."""
-        self.spec.body(name)
+        """Index of the first DOF of the named body (not the rotor; an active bearing's cage is
+        ``BEARING.cage``)."""
+        self._body(name)
         return self._body_base[name]
+
+    def body_of(self, name):
+        """The :class:`hil.spec.Body` of a name: the spec's, or an active bearing's cage (``BEARING.cage``)."""
+        return self._body(name)
+
+    @property
+    def bodies(self):
+        """Every non-rotating body the model holds: the active bearings' cages, then the spec's bodies."""
+        return tuple(self._bodies.values())
+
+    def stack_connection(self, actuator):
+        """The :class:`hil.spec.StackConnection` of the named actuator (an active bearing's composed one)."""
+        self._need_actuator(actuator)
+        return self._stacks[actuator]
 
     def stack_dof(self, actuator):
         """Index of the stack-mass displacement of the named actuator (its elongation where the stack stands on
@@ -121,40 +168,28 @@ class RotorModel:
         ground, and every active bearing's stack). What a strain gauge and the mechanical charge read."""
         row = np.zeros(self.n_dof)
         row[self.stack_dof(actuator)] = 1.0
-        connection = self.spec.stack_connection_of(actuator)
-        if connection is not None and connection.ends[1] is not None:
+        connection = self.stack_connection(actuator)
+        if connection.ends[1] is not None:
             body, node = connection.ends[1]
             row -= self.line_vector(body, node, connection.line)
         return row
 
     def cage_point(self, actuator):
-        """Vector c with c @ q = the displacement, in the actuator's direction, of what its contact pushes: the
-        cage at its plane (an active bearing's actuator) or its ``from`` end (a stack connection's)."""
-        self._need_actuator(actuator)
-        spec_actuator = self.spec.actuator(actuator)
-        connection = self.spec.stack_connection_of(actuator)
-        if connection is not None:
-            return self.line_vector(spec_actuator.body, spec_actuator.node, connection.line)
-        return self.cage_vector(self.spec.bearing_of(actuator), spec_actuator.node, spec_actuator.direction)
+        """Vector c with c @ q = the displacement, along the actuator's line, of what its contact pushes: its
+        stack connection's ``from`` end (an active bearing's: the cage at the actuator's plane)."""
+        connection = self.stack_connection(actuator)
+        body, node = connection.ends[0]
+        return self.line_vector(body, node, connection.line)
 
     def cage_base(self, bearing_name):
         """Index of the first cage DOF of the named active bearing."""
-        return self._cage_base[bearing_name]
+        return self.body_base(self.active_bearing_parts[self._bearing_index(bearing_name)].cage.name)
 
-    def cage_vector(self, bearing, node, direction):
-        """Vector c (n_dof,) with c @ q = the cage displacement of ``bearing`` at shaft ``node``'s plane."""
-        vector = np.zeros(self.n_dof)
-        base = self._cage_base[bearing.name]
-        if bearing.cage_dofs == 2:
-            vector[base + (1 if direction == "z" else 0)] = 1.0
-            return vector
-        positions = self.spec.node_positions_m
-        planes = [positions[n] for n in bearing.nodes]
-        centre = 0.5 * (min(planes) + max(planes))  # the middle of the outer planes, in whatever order listed
-        base += 2 if direction == "z" else 0
-        vector[base] = 1.0
-        vector[base + 1] = positions[node] - centre
-        return vector
+    def _bearing_index(self, bearing_name):
+        names = [bearing.name for bearing in self.spec.active_bearings]
+        if bearing_name not in names:
+            raise ValueError(f"unknown active bearing {bearing_name!r} (active bearings: {', '.join(names) or 'none'})")
+        return names.index(bearing_name)
 
     def _need_actuator(self, actuator):
         if actuator not in self._stack_dof:
@@ -244,13 +279,10 @@ class RotorModel:
         """
         if name.startswith("node:"):
             try:
-                index = self._named_dof(name.split(":")[1:])
+                return self._named_point(name.split(":")[1:])
             except (ValueError, KeyError):
                 raise ValueError(f"output {name!r} must look like node:N:y, node:N:z or node:BODY:N:y|z "
                                  f"(bodies: {self._body_names()})") from None
-            row = np.zeros(self.n_dof)
-            row[index] = 1.0
-            return row
         if name.startswith("stack:"):
             return self.elongation_row(name.split(":", 1)[1])
         for sensor in self.spec.sensors:
@@ -259,23 +291,23 @@ class RotorModel:
         names = ", ".join(s.name for s in self.spec.sensors) or "none defined"
         raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, node:BODY:N:y, stack:ACTUATOR)")
 
-    def _named_dof(self, parts):
-        """The DOF of [N, direction] (the shaft's node N) or [BODY, N, direction]."""
+    def _named_point(self, parts):
+        """The :meth:`point_vector` of [N, direction] (the shaft's node N) or [BODY, N, direction]."""
         if len(parts) == 2:
-            return self.dof(int(parts[0]), parts[1])
+            return self.point_vector(int(parts[0]), parts[1])
         if len(parts) == 3:
-            return self.dof(int(parts[1]), parts[2], parts[0])
+            return self.point_vector(int(parts[1]), parts[2], parts[0])
         raise ValueError(parts)
 
     def _body_names(self):
-        return ", ".join((ROTOR_BODY,) + tuple(b.name for b in self.spec.bodies))
+        return ", ".join((ROTOR_BODY,) + tuple(self._bodies))
 
     def _sensor_row(self, sensor):
         row = np.zeros(self.n_dof)
         if sensor.kind in ("displacement", "eddy_current") and sensor.line is not None:
             row = self.line_vector(sensor.body, sensor.node, sensor.line)
         elif sensor.kind in ("displacement", "eddy_current"):
-            row[self.dof(sensor.node, sensor.direction, sensor.body)] = 1.0
+            row = self.point_vector(sensor.node, sensor.direction, sensor.body)
         elif sensor.kind == "strain":
             row = self.elongation_row(sensor.actuator)
         else:  # force transmitted through the contact from stack to cage, N
@@ -327,13 +359,10 @@ class RotorModel:
             return self.actuator_input(rest).astype(complex)
         if kind == "force":
             try:
-                index = self._named_dof(rest.split(":"))
+                return self._named_point(rest.split(":")).astype(complex)
             except (ValueError, KeyError):
                 raise ValueError(f"input {name!r} must look like force:N:y, force:N:z or force:BODY:N:y|z "
                                  f"(bodies: {self._body_names()})") from None
-            vector = np.zeros(self.n_dof, dtype=complex)
-            vector[index] = 1.0
-            return vector
         raise ValueError(f"input {name!r} must be voltage:ACTUATOR, force:N:y|z or unbalance:PLANE")
 
     def frf(self, input_name, output_name, freq_hz, speed_rpm=0.0):
@@ -476,6 +505,9 @@ class RotorModel:
             base = self._body_base[body.name]
             if body.is_mass:
                 load[base + offset // 2] -= body.mass_kg * acceleration_m_s2
+                continue
+            if body.is_rigid:  # its weight at its centre
+                load[base + offset] -= body.mass_kg * acceleration_m_s2
                 continue
             _beam_weight(load, body.elements, base + offset, acceleration_m_s2)
             for point in body.masses:

@@ -223,29 +223,53 @@ class PointMass:
 
 @dataclass(frozen=True)
 class Body:
-    """A non-rotating body besides the rotor (a casing, a pedestal, an intermediate mass).
+    """A non-rotating body besides the rotor (a casing, a pedestal, an intermediate mass, a bearing cage).
 
     A *beam* body has ``elements`` (ShaftElement, in axial order: 4 DOF per node, y, slope_y, z, slope_z,
     as the shaft, without gyroscopics) and optional ``masses``; a *mass* body is one node of ``mass_kg``
-    with 2 DOF (y, z). ``nodes``: how many nodes it has.
+    with 2 DOF (y, z); a *rigid* body is ``mass_kg`` and ``transverse_inertia_kgm2`` (about its centre, the
+    middle of its outer points) with two or more ``points_m`` (axial positions, m), its nodes: 4 DOF (y,
+    slope_y, z, slope_z of its centre), node i displaced y + (points_m[i] - centre) slope_y and likewise in z
+    (an active bearing's cage, thesis Fig 3.10). ``nodes``: how many nodes (points) it has.
     """
 
     name: str
     elements: tuple = ()
     masses: tuple = ()
     mass_kg: float = 0.0
+    points_m: tuple = ()
+    transverse_inertia_kgm2: float = 0.0
 
     @property
     def is_mass(self):
-        return not self.elements
+        return not self.elements and not self.points_m
+
+    @property
+    def is_rigid(self):
+        return bool(self.points_m)
 
     @property
     def nodes(self):
+        if self.is_rigid:
+            return len(self.points_m)
         return 1 if self.is_mass else len(self.elements) + 1
 
     @property
     def dofs_per_node(self):
+        """DOF per node of a mass or beam body (a rigid body's nodes are points of its 4 DOF: :attr:`dofs`)."""
+        if self.is_rigid:
+            raise ValueError(f"rigid body {self.name!r} has no DOF per node: its points share its 4 DOF")
         return 2 if self.is_mass else 4
+
+    @property
+    def dofs(self):
+        """How many DOF the body has."""
+        return 4 if self.is_rigid else self.nodes * self.dofs_per_node
+
+    @property
+    def centre_m(self):
+        """A rigid body's centre: the middle of its outer points (m)."""
+        return 0.5 * (min(self.points_m) + max(self.points_m))
 
 
 @dataclass(frozen=True)
@@ -817,10 +841,15 @@ def _bodies(data, materials):
         has_mass = table.has("mass_kg")
         if (sections is None) == (not has_mass):
             raise SpecError(f"{table.path}: give either [[{table.path.split('[')[0]}.sections]] (a beam body) or "
-                            "mass_kg (a point mass), not both or neither")
-        if has_mass:
+                            "mass_kg (a point mass, or with points_m a rigid body), not both or neither")
+        if has_mass and table.has("points_m"):
+            body = _rigid_body(table, name)
+        elif has_mass:
             if table.has("masses"):
                 raise SpecError(f"{table.path}.masses: a point-mass body has no nodes to put masses on")
+            if table.has("transverse_inertia_kgm2"):
+                raise SpecError(f"{table.path}.transverse_inertia_kgm2 is for a rigid body: give it points_m (two "
+                                "or more axial positions) or leave the inertia out (a point mass only translates)")
             body = Body(name, mass_kg=table.number("mass_kg", "positive"))
         else:
             if not isinstance(sections, list) or not sections:
@@ -844,6 +873,22 @@ def _bodies(data, materials):
         bodies.append(body)
     _unique(bodies, "bodies")
     return tuple(bodies)
+
+
+def _rigid_body(table, name):
+    """A rigid body: ``mass_kg``, ``transverse_inertia_kgm2`` (> 0) and ``points_m``, two or more different
+    axial positions (m), finite; its points are its nodes 0.. in the order listed."""
+    points = table._get("points_m", True)
+    if not (isinstance(points, list) and len(points) >= 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in points)):
+        raise SpecError(f"{table.path}.points_m must be two or more finite axial positions (m), got {points!r} (a body "
+                        "at one point is a point mass: mass_kg alone)")
+    if len(set(points)) != len(points):
+        raise SpecError(f"{table.path}.points_m must be different positions, got {points!r}")
+    if table.has("masses"):
+        raise SpecError(f"{table.path}.masses: a rigid body's mass is mass_kg and transverse_inertia_kgm2")
+    return Body(name, mass_kg=table.number("mass_kg", "positive"), points_m=tuple(float(x) for x in points),
+                transverse_inertia_kgm2=table.number("transverse_inertia_kgm2", "positive"))
 
 
 def _end(table, key, shaft_nodes, bodies, ground_allowed):

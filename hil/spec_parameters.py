@@ -48,7 +48,7 @@ PARAMETERS = {
     "mass": [("materials", "*", "density_kg_m3"), ("disks", "*", "mass_kg"), ("disks", "*", "polar_inertia_kgm2"),
              ("disks", "*", "transverse_inertia_kgm2"), ("active_bearings", "*", "cage_mass_kg"),
              ("active_bearings", "*", "cage_inertia_kgm2"), ("active_bearings", "*", "stack_mass_kg"),
-             ("connections", "*", "stack_mass_kg"), ("bodies", "*", "mass_kg"),
+             ("connections", "*", "stack_mass_kg"), ("bodies", "*", "mass_kg"), ("bodies", "*", "transverse_inertia_kgm2"),
              ("bodies", "*", "masses", "*", "mass_kg"), ("bodies", "*", "masses", "*", "transverse_inertia_kgm2")],
 }
 

@@ -137,7 +137,8 @@ def test_a_sensor_on_a_body_reads_the_full_model_s_response_through_the_plant():
      "bodies[2].rotating: only the rotor ([[shaft]]) turns"),
     (lambda d: d["bodies"].append({"name": "both", "mass_kg": 1.0, "sections": [{"length_m": 1.0,
                                                                                    "outer_diameter_m": 0.1}]}),
-     "bodies[2]: give either [[bodies.sections]] (a beam body) or mass_kg (a point mass), not both or neither"),
+     "bodies[2]: give either [[bodies.sections]] (a beam body) or mass_kg (a point mass, or with points_m a "
+     "rigid body), not both or neither"),
     (lambda d: d["bodies"].append({"name": "neither"}), "bodies[2]: give either"),
     (lambda d: d["bodies"].append({"name": "m1", "mass_kg": 1.0}), "bodies: duplicate name 'm1'"),
     (lambda d: d["bodies"].append({"name": "bad name", "mass_kg": 1.0}), "bodies[2].name must be letters"),
