@@ -195,6 +195,14 @@ class LinkDriver(Driver):
         self.link = np.zeros(rings.LINK_SIZE, dtype=np.int64)
         self._out_position = 0
 
+    @staticmethod
+    def kernel_ring_prototypes():
+        """Empty arrays of :meth:`kernel_rings`' types (numba's signature of them), without opening: the loop
+        can be compiled before the I/O threads start (rt.build), so a cold compile does not let a streaming
+        source fill the input ring before the first tick."""
+        return (np.zeros((0, 1)), np.zeros(1, dtype=np.int64), np.zeros((0, 1)), np.zeros(1, dtype=np.int64),
+                np.zeros(rings.LINK_SIZE, dtype=np.int64))
+
     def kernel_rings(self):
         """(in_data, in_counter, out_data, out_counter, link) for :func:`rt.loop.run_link_loop`."""
         self._require_open("hand its rings to the loop")

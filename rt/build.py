@@ -12,6 +12,7 @@ import math
 import dataclasses
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -107,13 +108,21 @@ class LoopSetup:
             return loop.run_loop
         return run_shm_loop if getattr(self.driver, "compiled_loop", None) == "shm" else loop.run_link_loop
 
-    def kernel_args(self):
+    def kernel_args(self, rings=None):
+        """The compiled loop's arguments; ``rings``: a link driver's rings in place of its own (prototypes)."""
         common = (self.lay, self.ss, self.pp, self.fx, self.sf, self.timing, self.counters, self.histograms, self.sums,
                   self.control, self.slots, self.excitation.signal, self.ring.data, self.ring.counter,
                   self.ring.consumed)
         if self.is_link:
-            return (*self.driver.kernel_rings(), *common)
+            return (*(rings if rings is not None else self.driver.kernel_rings()), *common)
         return (self.plant, self.plant_state, self.frame, *common)
+
+    def compile_kernel(self):
+        """Compile the loop for these arguments (numba's cache loads it when warm; a minute or two cold). A link
+        driver not yet opened is compiled for its rings' prototypes."""
+        opened = not self.is_link or self.driver.is_open
+        args = self.kernel_args() if opened else self.kernel_args(self.driver.kernel_ring_prototypes())
+        self.kernel.compile(tuple(numba.typeof(a) for a in args))
 
     def set_slots(self, **values):
         """Sequence-locked update of parameter slots: ppf_on=(one bool per actuator), fxlms_on, mu, gamma,
@@ -483,8 +492,12 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
             timing[loop.T_INJECT_CHANNEL] = list(channels).index(injection[1])
         except ValueError:
             raise ConfigError(f"cannot inject into {injection[1]!r}: channels are {', '.join(channels)}") from None
-    if driver is None:
-        driver = open_driver(config, rotor, layout)
+    opens_here = driver is None
+    if opens_here:  # opened after the loop is compiled, below
+        driver = make_driver(config, rotor, layout)
+        if getattr(driver, "compiled_loop", None) == "shm":  # learns its channels on open, and warms its own loop
+            _open(driver, config)
+            opens_here = False
     slots = np.zeros(loop.slots_size(n))
     lay = loop.LoopLayout(driver_frame_index(driver, layout), layout.ring)
     setup = LoopSetup(
@@ -500,6 +513,9 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     ppf_on = [a in ppf_names for a in layout.actuators] if "ppf" in ctl.mode else [False] * n
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=fxlms_mu(config), gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
+    if opens_here:  # a cold compile before the I/O threads start: no sample streams past the input ring before
+        setup.compile_kernel()  # the first tick
+        _open(driver, config)
     return setup
 
 
@@ -588,7 +604,10 @@ def make_driver(config, rotor, layout):
 
 def open_driver(config, rotor, layout):
     """The configured driver (:func:`make_driver`) opened; ConfigError naming [driver] when it cannot be."""
-    driver = make_driver(config, rotor, layout)
+    return _open(make_driver(config, rotor, layout), config)
+
+
+def _open(driver, config):
     try:
         return driver.open()
     except (DriverError, ValueError) as error:

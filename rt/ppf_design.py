@@ -214,7 +214,7 @@ class _Loop:
 
     def sensing_error(self, freqs_hz):
         """The self-sensed elongation's error per volt of stack voltage from the unmodelled leak, (f, n)
-        complex m/V (``freqs_hz`` > 0); zero for a gauge."""
+        complex m/V (``freqs_hz`` > 0); zero for a gauge or a sensor (neither reads through the chain)."""
         w = 2 * np.pi * np.asarray(freqs_hz)[:, None]
         if self.sensing != "chain":
             return np.zeros((w.shape[0], len(self.actuators)), dtype=complex)

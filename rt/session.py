@@ -21,7 +21,6 @@ import json
 import time
 from dataclasses import dataclass
 
-import numba
 
 from diag import estimation, phasors
 from diag.live import LiveDiagnosis
@@ -107,7 +106,7 @@ class Session:
         self.recorder = None
         self.setup = build(config)
         try:
-            self.setup.kernel.compile(tuple(numba.typeof(a) for a in self.setup.kernel_args()))
+            self.setup.compile_kernel()  # a link driver's: already, before it opened (rt.build)
             self.live = self._live_diagnosis()
             if record:
                 codings = None
