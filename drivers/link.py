@@ -187,21 +187,23 @@ class LinkDriver(Driver):
         return marks
 
     # -- the rings the compiled loop shares --------------------------------------------------------
+    @staticmethod
+    def _ring_arrays(rows, in_width, out_width):
+        """(in_data, in_counter, out_data, out_counter, link) zeroed."""
+        return (np.zeros((rows, in_width)), np.zeros(1, dtype=np.int64), np.zeros((rows, out_width)),
+                np.zeros(1, dtype=np.int64), np.zeros(rings.LINK_SIZE, dtype=np.int64))
+
     def _make_rings(self):
-        self.in_data = np.zeros((self.ring_rows, self.in_width))
-        self.in_counter = np.zeros(1, dtype=np.int64)
-        self.out_data = np.zeros((self.ring_rows, rings.out_width(self.actuators)))
-        self.out_counter = np.zeros(1, dtype=np.int64)
-        self.link = np.zeros(rings.LINK_SIZE, dtype=np.int64)
+        (self.in_data, self.in_counter, self.out_data, self.out_counter,
+         self.link) = self._ring_arrays(self.ring_rows, self.in_width, rings.out_width(self.actuators))
         self._out_position = 0
 
-    @staticmethod
-    def kernel_ring_prototypes():
+    @classmethod
+    def kernel_ring_prototypes(cls):
         """Empty arrays of :meth:`kernel_rings`' types (numba's signature of them), without opening: the loop
         can be compiled before the I/O threads start (rt.build), so a cold compile does not let a streaming
         source fill the input ring before the first tick."""
-        return (np.zeros((0, 1)), np.zeros(1, dtype=np.int64), np.zeros((0, 1)), np.zeros(1, dtype=np.int64),
-                np.zeros(rings.LINK_SIZE, dtype=np.int64))
+        return cls._ring_arrays(0, 1, 1)
 
     def kernel_rings(self):
         """(in_data, in_counter, out_data, out_counter, link) for :func:`rt.loop.run_link_loop`."""
@@ -209,8 +211,9 @@ class LinkDriver(Driver):
         return self.in_data, self.in_counter, self.out_data, self.out_counter, self.link
 
     # -- Driver template --------------------------------------------------------------------------
-    def _open(self):
-        self._make_rings()
+    def check_configuration(self):
+        """What :meth:`open` refuses before touching the bus (DriverInitError): the link's blocks against the rig
+        and its budget. rt.build calls it before the loop compiles, so a refusal comes at once."""
         self._prepare()
         if self.input_format is None or self.command_format is None:
             raise DriverInitError(f"{type(self).__name__}: _prepare must set input_format and command_format")
@@ -222,6 +225,10 @@ class LinkDriver(Driver):
             check(self.budget())
         except BudgetError as error:
             raise DriverInitError(f"{type(self).__name__}: the link cannot carry this configuration: {error}") from None
+
+    def _open(self):
+        self._make_rings()
+        self.check_configuration()
         self._connect()
         self._block_columns, self._frame_columns = self._column_map(self.input_format.names)
         self._clip_marks = self._full_scale_marks()

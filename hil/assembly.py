@@ -3,8 +3,9 @@
 Every element adds its entries (row, column, value) in a fixed order: the shaft elements in axial order,
 the disks, the bearings, then each active bearing's parts (:mod:`hil.active_bearing`: its cage, and per
 plane its ball bearing, disc spring and stacks), the bodies, the connections and the stack connections.
-:meth:`Triplets.dense` sums them entry by entry in that order, which is the order the dense assembly of
-earlier builds added them in, so a small model's matrices are the same to the bit; :meth:`Triplets.sparse`
+:meth:`Triplets.dense` sums them entry by entry in that order. Each entry receives its terms in the order
+the dense assembly of earlier builds added them (an active bearing's y and z terms, once interleaved per
+direction, touch different entries), so a small model's matrices are the same to the bit; :meth:`Triplets.sparse`
 gives the CSR matrix of a large one without any n x n array.
 """
 

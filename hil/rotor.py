@@ -97,7 +97,7 @@ class RotorModel:
 
     def _body(self, name):
         if name not in self._bodies:
-            raise KeyError(f"unknown body {name!r} (bodies: {self._body_names()})")
+            raise ValueError(f"unknown body {name!r} (bodies: {self._body_names()})")
         return self._bodies[name]
 
     def dof(self, node, direction, body=ROTOR_BODY):

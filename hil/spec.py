@@ -824,8 +824,9 @@ def _planes(data, positions):
 
 
 def _bodies(data, materials):
-    """The [[bodies]]: each a beam ([[bodies.sections]] as [[shaft]], optional [[bodies.masses]]) or a
-    point mass (``mass_kg``), never rotating."""
+    """The [[bodies]]: each a beam ([[bodies.sections]] as [[shaft]], optional [[bodies.masses]]), a point
+    mass (``mass_kg``) or a rigid body (``mass_kg``, ``transverse_inertia_kgm2``, ``points_m``), never
+    rotating."""
     bodies = []
     for table in _tables(data, "bodies"):
         name = table.channel_name("name")

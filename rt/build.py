@@ -117,6 +117,11 @@ class LoopSetup:
             return (*(rings if rings is not None else self.driver.kernel_rings()), *common)
         return (self.plant, self.plant_state, self.frame, *common)
 
+    def open_driver(self):
+        """Open the driver where :func:`build` left it closed (``open_link=False``); ConfigError naming [driver]."""
+        if not self.driver.is_open:
+            _open(self.driver, self.config)
+
     def compile_kernel(self):
         """Compile the loop for these arguments (numba's cache loads it when warm; a minute or two cold). A link
         driver not yet opened is compiled for its rings' prototypes."""
@@ -366,8 +371,12 @@ def build(config, **kwargs):
 
 
 def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_000, inject_nan=None,
-           inject_inf=None, inject_value=None, clear_tick=-1):
+           inject_inf=None, inject_value=None, clear_tick=-1, open_link=True):
     """A :class:`LoopSetup` ready to run. ``pace``: 'fast', 'realtime' or 'virtual' (tests).
+
+    A link driver (CAN, serial, replay) is checked, the loop compiled, then the driver opened (its I/O
+    threads start streaming); ``open_link=False`` leaves it closed for :meth:`LoopSetup.open_driver`, so a
+    caller can prepare more (rt.session: the diagnosis kernels, the recording) before samples flow.
 
     ``inject_nan=(tick, channel name)`` makes that frame channel read NaN at that tick,
     ``inject_inf`` the same with +Inf, ``inject_value=(tick, channel name, value)`` that value;
@@ -514,8 +523,10 @@ def _build(config, pace=None, stall_tick=-1, stall_ns=0, virtual_compute_ns=5_00
     setup.set_slots(ppf_on=ppf_on, fxlms_on="fxlms" in ctl.mode, mu=fxlms_mu(config), gamma=ctl.fxlms_gamma,
                     ppf_scale=1.0)
     if opens_here:  # a cold compile before the I/O threads start: no sample streams past the input ring before
-        setup.compile_kernel()  # the first tick
-        _open(driver, config)
+        _check(driver, config)  # the first tick; what the link refuses, refused before the compile
+        setup.compile_kernel()
+        if open_link:
+            _open(driver, config)
     return setup
 
 
@@ -612,3 +623,13 @@ def _open(driver, config):
         return driver.open()
     except (DriverError, ValueError) as error:
         raise ConfigError(f"[driver] {config.driver.name}: {error}") from None
+
+
+def _check(driver, config):
+    """A link driver's :meth:`drivers.link.LinkDriver.check_configuration` as a ConfigError naming [driver]."""
+    try:
+        driver.check_configuration()
+    except (DriverError, ValueError) as error:
+        raise ConfigError(f"[driver] {config.driver.name}: {error}") from None
+    except Exception as error:  # noqa: BLE001 - as Driver.open words what a device raises
+        raise ConfigError(f"[driver] {config.driver.name}: {type(driver).__name__}: cannot open: {error}") from None

@@ -21,7 +21,6 @@ import json
 import time
 from dataclasses import dataclass
 
-
 from diag import estimation, phasors
 from diag.live import LiveDiagnosis
 from hil.config import overlay
@@ -104,9 +103,9 @@ class Session:
         self._ran = False
         self._running = None
         self.recorder = None
-        self.setup = build(config)
+        self.setup = build(config, open_link=False)  # a link driver opens last, below: no sample streams before
         try:
-            self.setup.compile_kernel()  # a link driver's: already, before it opened (rt.build)
+            self.setup.compile_kernel()  # a link driver's: compiled already (rt.build)
             self.live = self._live_diagnosis()
             if record:
                 codings = None
@@ -121,6 +120,8 @@ class Session:
                                          loop_cpu=loop_cpu(),
                                          overwrite=overwrite, codings=codings, attrs=attrs)
                 self.setup.timing[loop.T_BACKPRESSURE] = 1
+            warm_diagnosis(self.live)  # before the loop: no compile of the diagnosis thread's holds the GIL mid-run
+            self.setup.open_driver()  # last: a streaming link fills its input ring from here on
         except BaseException:
             self.close()
             raise
@@ -164,7 +165,6 @@ class Session:
                 waits_for_diagnosis = self.recorder is None and config.loop.pace == "fast"
                 if waits_for_diagnosis:
                     setup.timing[loop.T_BACKPRESSURE] = 1
-                warm_diagnosis(self.live)  # before the loop: no compile of the diagnosis thread's holds the GIL mid-run
                 worker = DiagnosisWorker(setup.ring, setup.layout.ring, loop_cpu(), period_s=config.diagnosis.period_s,
                                          revolutions=config.diagnosis.revolutions, live=self.live,
                                          tracks_consumption=waits_for_diagnosis).start()

@@ -4,6 +4,7 @@ import json
 import re
 import time
 
+import numba
 import numpy as np
 import pytest
 
@@ -287,3 +288,20 @@ def test_closed_loop_diagnosis_over_virtual_can_finds_the_unbalance_fxlms_cancel
         result = diagnose(found["case"], found["reference"], model=setup.rotor, method="ls", closed_loop=True)
         assert result["location"] == "ring3" and result["located"]
         assert result["magnitude_gmm"] == pytest.approx(74.0, rel=0.02) and abs(result["phase_deg"] - 120.0) <= 1.5
+
+
+def test_a_link_driver_opens_only_after_the_loop_is_compiled_for_its_rings():
+    """A cold compile must not run while a DAQ streams into the input ring: build(open_link=False) leaves the
+    CAN driver closed with the loop already compiled for exactly its rings' numba types (its prototypes: no
+    second compile on open); open_driver opens it."""
+    from rt.build import build
+
+    setup = build(can_setup(), open_link=False)
+    try:
+        assert not setup.driver.is_open
+        compiled = list(setup.kernel.signatures)
+        setup.open_driver()
+        assert setup.driver.is_open
+        assert tuple(numba.typeof(a) for a in setup.kernel_args()) in compiled
+    finally:
+        setup.driver.close()

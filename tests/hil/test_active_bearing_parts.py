@@ -146,3 +146,18 @@ def test_the_mass_parameter_scales_a_rigid_body_s_inertia_as_the_shorthand_s():
     plain = RotorModel(parse_spec(document))
     lighter = RotorModel(parse_spec(scaled_spec_document(copy.deepcopy(document), {"mass": 0.98})))
     np.testing.assert_allclose(lighter.M, 0.98 * plain.M, rtol=1e-12, atol=1e-12 * np.abs(plain.M).max())
+
+
+def test_a_rigid_body_s_weight_acts_at_its_centre():
+    """Springs k at x = 0.1 and 0.4 m, the centre 0.25 m between them: each carries m g / 2, both points sink
+    m g / (2 k); springs at 0.1 and 0.5 m with the weight of a body whose points are 0.1, 0.3 and 0.5 m: the
+    same (the centre is the middle of the outer points)."""
+    k, m = 2.0e5, 3.0
+    for points in ([0.1, 0.4], [0.1, 0.3, 0.5]):
+        document = rigid_on_springs(points, k, m)
+        document["connections"] = [c for c in document["connections"] if c["from"] != "housing:1" or len(points) == 2]
+        rotor = RotorModel(parse_spec(document))
+        deflection = rotor.static_deflection("z")
+        for point in range(len(points)):
+            assert rotor.output_row(f"node:housing:{point}:z") @ deflection == pytest.approx(
+                -m * 9.80665 / (2 * k), rel=1e-9)
