@@ -131,18 +131,25 @@ rig description by hil.plausibility)."""
 
 
 @njit(cache=True, nogil=True)
-def _read_slots(slots, snapshot):
-    """Copy the slots if a consistent (even, unchanged) sequence was seen; returns True if copied."""
+def _read_slots(slots, staging, snapshot):
+    """Take the slots into ``snapshot`` if a consistent (even, unchanged) sequence was seen across the copy
+    into ``staging``; returns True if taken. A read torn by a writer (LoopSetup.set_slots from another thread)
+    leaves ``snapshot`` as it was, the last consistent set: the change takes effect on a later tick, never
+    half of it (one actuator's PPF switched, another's not)."""
     first = slots[S_SEQ]
     if int(first) % 2 == 1:
         return False
     for k in range(1, slots.shape[0]):
-        snapshot[k] = slots[k]
-    return slots[S_SEQ] == first
+        staging[k] = slots[k]
+    if slots[S_SEQ] != first:
+        return False
+    for k in range(1, slots.shape[0]):
+        snapshot[k] = staging[k]
+    return True
 
 
 WORK_FIELDS = ("voltage current selfsensed virtual filtered ppf_out fx_error fx_out fx_live command snapshot "
-               "speed_angle")
+               "speed_angle staging")
 
 
 @njit(cache=True, nogil=True)
@@ -151,7 +158,7 @@ def make_work(fx, slots, actuators):
     return (np.zeros((1, actuators)), np.zeros((1, actuators)), np.empty((1, actuators, selfsense.OUT_SIZE)),
             np.zeros(actuators),
             np.zeros(actuators), np.zeros(actuators), np.zeros(fx.sensors.shape[0]), np.zeros(fx.actuators.shape[0]),
-            fx.scalars.copy(), np.zeros(actuators), slots.copy(), np.zeros(2))
+            fx.scalars.copy(), np.zeros(actuators), slots.copy(), np.zeros(2), slots.copy())
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -197,9 +204,9 @@ def process_sample(frame, tick, fresh, link_fault, stopping, lay, ss, pp, fx, sf
     fx_grid, fx_path_re, fx_path_im, _, fx_harmonic, fx_weights, fx_actuators, fx_sensors = fx
     safety_params, safety_state, limits = sf
     w_voltage, w_current, selfsensed, virtual, filtered, ppf_out, fx_error, fx_out, fx_live, command, snapshot, \
-        speed_angle = work
+        speed_angle, staging = work
     actuators = fi.actuators
-    _read_slots(slots, snapshot)
+    _read_slots(slots, staging, snapshot)
     if control[K_RESET_FAULT] != 0 or tick == timing[T_CLEAR_TICK]:
         if safety.is_latched(safety_state):  # a fault was latched: whatever it left in the chain goes with it
             _reset_chain(partial, cursors, integrators, ppf_state, fx_weights)

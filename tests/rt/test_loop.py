@@ -97,13 +97,44 @@ def test_runner_summary_has_the_documented_keys():
 
 def test_slots_are_not_read_while_a_write_is_in_progress():
     slots = np.zeros(loop.slots_size(4))
-    snapshot = slots.copy()
+    snapshot, staging = slots.copy(), slots.copy()
     slots[loop.S_SEQ] = 3  # odd: a writer is mid-update
     slots[loop.S_MU] = 9.0
-    assert loop._read_slots(slots, snapshot) is False
+    assert loop._read_slots(slots, staging, snapshot) is False
     assert snapshot[loop.S_MU] == 0.0  # nothing copied from a half-written set
     slots[loop.S_SEQ] = 4
-    assert loop._read_slots(slots, snapshot) and snapshot[loop.S_MU] == 9.0
+    assert loop._read_slots(slots, staging, snapshot) and snapshot[loop.S_MU] == 9.0
+
+
+class _WrittenDuringTheCopy(np.ndarray):
+    """Slots a writer changes while the reader copies them: reading element ``at`` begins a new write (the
+    sequence goes odd, then even again, and the PPF switches move), as LoopSetup.set_slots from another
+    thread can between two of the kernel's reads."""
+
+    at = 0
+
+    def __getitem__(self, key):
+        value = super().__getitem__(key)
+        if key == self.at:
+            base = self.view(np.ndarray)
+            base[loop.S_SEQ] += 2
+            base[loop.S_PPF:loop.S_PPF + 4] = 1.0
+        return value
+
+
+def test_a_read_torn_by_a_writer_keeps_the_last_consistent_slots():
+    """The kernel's logic run as Python (py_func) on slots written to mid-copy: the snapshot keeps the set it
+    had, all four PPF switches off, rather than a half of the new one; the next clean read takes it whole."""
+    plain = np.zeros(loop.slots_size(4))
+    plain[loop.S_SEQ] = 2
+    slots = plain.view(_WrittenDuringTheCopy)
+    slots.at = loop.S_PPF + 2  # after two of the four switches were copied
+    snapshot, staging = plain.copy(), plain.copy()
+    assert loop._read_slots.py_func(slots, staging, snapshot) is False
+    np.testing.assert_array_equal(snapshot[loop.S_PPF:loop.S_PPF + 4], 0.0)
+    slots.at = -1
+    assert loop._read_slots.py_func(slots, staging, snapshot) is True
+    np.testing.assert_array_equal(snapshot[loop.S_PPF:loop.S_PPF + 4], 1.0)
 
 
 def test_ppf_on_the_run_up_cuts_the_first_resonance_peak_by_a_third():
