@@ -43,9 +43,10 @@ def parser():
     p = argparse.ArgumentParser(
         prog="rt-model",
         description="Natural frequencies, Campbell diagram and FRFs of a rotor spec (TOML file or shipped preset name).",
-        epilog="Inputs for --frf: voltage:ACTUATOR (an actuator name of the spec), force:NODE:y|z, unbalance:PLANE "
-        "(run-up response per g mm). Outputs: a sensor name of the spec, node:NODE:y|z, stack:ACTUATOR (its "
-        "elongation). Exit status: 0 done, 2 bad input (one line).",
+        epilog="Exit status: 0 done, 2 bad input (one line). Inputs for --frf: voltage:ACTUATOR (an actuator name of "
+        "the spec), force:NODE:y|z (the shaft's), force:BODY:NODE:y|z (another body's), unbalance:PLANE (run-up "
+        "response per g mm). Outputs: a sensor name of the spec, node:NODE:y|z, node:BODY:NODE:y|z, stack:ACTUATOR "
+        "(its elongation).",
     )
     p.add_argument("spec", help="rotor spec file (.toml) or preset name, e.g. ims_testbench")
     p.add_argument("--speeds-rpm", type=_speeds, default=[0.0, 5000.0, 10000.0],

@@ -116,6 +116,8 @@ class RotorModel:
     def point_vector(self, node, direction, body=ROTOR_BODY):
         """Vector v (n_dof,) with v @ q = the displacement of ``node`` of ``body`` in ``direction`` ('y' or 'z'):
         one DOF, or a rigid body's translation plus its slope times the point's distance from its centre (m)."""
+        if direction not in ("y", "z"):
+            raise ValueError(f"direction must be y or z, got {direction!r}")
         spec_body = None if body == ROTOR_BODY else self._body(body)
         vector = np.zeros(self.n_dof)
         if spec_body is None or not spec_body.is_rigid:
@@ -278,11 +280,7 @@ class RotorModel:
         (its elongation).
         """
         if name.startswith("node:"):
-            try:
-                return self._named_point(name.split(":")[1:])
-            except (ValueError, KeyError):
-                raise ValueError(f"output {name!r} must look like node:N:y, node:N:z or node:BODY:N:y|z "
-                                 f"(bodies: {self._body_names()})") from None
+            return self._named_point(name, "output", "node")
         if name.startswith("stack:"):
             return self.elongation_row(name.split(":", 1)[1])
         for sensor in self.spec.sensors:
@@ -291,13 +289,17 @@ class RotorModel:
         names = ", ".join(s.name for s in self.spec.sensors) or "none defined"
         raise ValueError(f"unknown output {name!r} (sensors: {names}; or node:N:y, node:BODY:N:y, stack:ACTUATOR)")
 
-    def _named_point(self, parts):
-        """The :meth:`point_vector` of [N, direction] (the shaft's node N) or [BODY, N, direction]."""
-        if len(parts) == 2:
-            return self.point_vector(int(parts[0]), parts[1])
-        if len(parts) == 3:
-            return self.point_vector(int(parts[1]), parts[2], parts[0])
-        raise ValueError(parts)
+    def _named_point(self, name, role, kind):
+        """The :meth:`point_vector` of ``KIND:N:y|z`` (the shaft's node N) or ``KIND:BODY:N:y|z``; ValueError
+        naming the form, or (a well-formed name) what is wrong with it: the body, the node's range."""
+        parts = name.split(":")[1:]
+        if not (len(parts) in (2, 3) and parts[-1] in ("y", "z") and parts[-2].lstrip("-").isdigit()):
+            raise ValueError(f"{role} {name!r} must look like {kind}:N:y, {kind}:N:z or {kind}:BODY:N:y|z "
+                             f"(bodies: {self._body_names()})")
+        try:
+            return self.point_vector(int(parts[-2]), parts[-1], *parts[:-2])
+        except ValueError as error:
+            raise ValueError(f"{role} {name!r}: {error}") from None
 
     def _body_names(self):
         return ", ".join((ROTOR_BODY,) + tuple(self._bodies))
@@ -358,11 +360,7 @@ class RotorModel:
                 raise ValueError(f"input {name!r}: actuator must be one of {', '.join(self.actuator_names)}")
             return self.actuator_input(rest).astype(complex)
         if kind == "force":
-            try:
-                return self._named_point(rest.split(":")).astype(complex)
-            except (ValueError, KeyError):
-                raise ValueError(f"input {name!r} must look like force:N:y, force:N:z or force:BODY:N:y|z "
-                                 f"(bodies: {self._body_names()})") from None
+            return self._named_point(name, "input", "force").astype(complex)
         raise ValueError(f"input {name!r} must be voltage:ACTUATOR, force:N:y|z or unbalance:PLANE")
 
     def frf(self, input_name, output_name, freq_hz, speed_rpm=0.0):

@@ -788,7 +788,7 @@ def _sensors(data, positions, actuator_names, bodies=()):
             else:
                 if body not in body_nodes:
                     raise SpecError(f"{table.path}.body: unknown body {body!r} "
-                                    f"(bodies: {', '.join((ROTOR_BODY, *body_nodes))})")
+                                    f"(bodies: {', '.join((ROTOR_BODY, *body_nodes))}){_cage_hint(body)}")
                 node = table.integer("node")
                 if not 0 <= node < body_nodes[body]:
                     raise SpecError(f"{table.path}.node {node} is out of range 0..{body_nodes[body] - 1} of {body!r}")
@@ -876,6 +876,14 @@ def _bodies(data, materials):
     return tuple(bodies)
 
 
+def _cage_hint(body):
+    """What to do when a spec names an active bearing's cage, which the model builds (hil.active_bearing)."""
+    if not body.endswith(".cage"):
+        return ""
+    return ("; an active bearing's cage exists only in the model built from [[active_bearings]]: to put a sensor "
+            "or a connection on it, write the bearing out as a rigid body and connections (docs/rotor-model.md)")
+
+
 def _rigid_body(table, name):
     """A rigid body: ``mass_kg``, ``transverse_inertia_kgm2`` (> 0) and ``points_m``, two or more different
     axial positions (m), finite; its points are its nodes 0.. in the order listed."""
@@ -888,6 +896,9 @@ def _rigid_body(table, name):
         raise SpecError(f"{table.path}.points_m must be different positions, got {points!r}")
     if table.has("masses"):
         raise SpecError(f"{table.path}.masses: a rigid body's mass is mass_kg and transverse_inertia_kgm2")
+    if not table.has("transverse_inertia_kgm2"):
+        raise SpecError(f"{table.path}.transverse_inertia_kgm2 is missing: a rigid body (points_m) tilts, give its "
+                        "transverse inertia about its centre (kg m^2, > 0)")
     return Body(name, mass_kg=table.number("mass_kg", "positive"), points_m=tuple(float(x) for x in points),
                 transverse_inertia_kgm2=table.number("transverse_inertia_kgm2", "positive"))
 
@@ -908,7 +919,7 @@ def _end(table, key, shaft_nodes, bodies, ground_allowed):
         raise SpecError(f"{table.path}.{key} must be BODY:NODE (e.g. rotor:12, casing:0) or ground, got {text!r}")
     counts = {ROTOR_BODY: shaft_nodes, **{b.name: b.nodes for b in bodies}}
     if body not in counts:
-        raise SpecError(f"{table.path}.{key}: unknown body {body!r} (bodies: {', '.join(counts)})")
+        raise SpecError(f"{table.path}.{key}: unknown body {body!r} (bodies: {', '.join(counts)}){_cage_hint(body)}")
     if not 0 <= node < counts[body]:
         raise SpecError(f"{table.path}.{key}: node {node} is out of range 0..{counts[body] - 1} of {body!r}")
     return body, node

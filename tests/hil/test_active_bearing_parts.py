@@ -118,7 +118,8 @@ def test_a_force_at_a_rigid_body_s_point_moves_it_as_statics_says():
     (lambda b: b.update(points_m=[0.2, 0.2]), "bodies[0].points_m must be different positions, got [0.2, 0.2]"),
     (lambda b: b.update(points_m=[0.2, float("nan")]), "bodies[0].points_m must be two or more finite"),
     (lambda b: b.update(points_m="0.2"), "bodies[0].points_m must be two or more finite"),
-    (lambda b: b.pop("transverse_inertia_kgm2"), "bodies[0].transverse_inertia_kgm2"),
+    (lambda b: b.pop("transverse_inertia_kgm2"), "bodies[0].transverse_inertia_kgm2 is missing: a rigid body "
+                                                  "(points_m) tilts, give its transverse inertia about its centre"),
     (lambda b: b.update(transverse_inertia_kgm2=0.0), "bodies[0].transverse_inertia_kgm2 must be > 0"),
     (lambda b: b.update(masses=[{"node": 0, "mass_kg": 1.0}]),
      "bodies[0].masses: a rigid body's mass is mass_kg and transverse_inertia_kgm2"),
@@ -161,3 +162,21 @@ def test_a_rigid_body_s_weight_acts_at_its_centre():
         for point in range(len(points)):
             assert rotor.output_row(f"node:housing:{point}:z") @ deflection == pytest.approx(
                 -m * 9.80665 / (2 * k), rel=1e-9)
+
+
+def test_a_spec_naming_an_active_bearing_s_cage_is_told_to_write_the_bearing_out():
+    document = tomllib.loads(preset_path().read_text())
+    document["sensors"].append({"name": "cage_y", "kind": "displacement", "body": "double bearing.cage", "node": 0,
+                                "direction": "y"})
+    with pytest.raises(SpecError, match=r"unknown body 'double bearing.cage' \(bodies: rotor\); an active bearing's "
+                                        r"cage exists only in the model .* write the bearing out as a rigid body"):
+        parse_spec(document)
+
+
+def test_a_rigid_body_s_point_refuses_a_direction_other_than_y_or_z():
+    rotor = RotorModel(parse_spec(rigid_on_springs([0.1, 0.5])))
+    for bad in ("x", "Z", "q"):
+        with pytest.raises(ValueError, match=f"direction must be y or z, got '{bad}'"):
+            rotor.point_vector(1, bad, "housing")
+        with pytest.raises(ValueError, match="must look like node:N:y"):
+            rotor.output_row(f"node:housing:1:{bad}")

@@ -185,11 +185,19 @@ def test_outputs_and_inputs_name_the_body():
                                                   {"from": "m2:0", "to": "m1:0", "kyy": 1.0, "kzz": 1.0}])))
     assert rotor.output_row("node:m2:0:z").argmax() == rotor.dof(0, "z", "m2") == rotor.n_dof - 1
     assert rotor.output_row("node:3:y").argmax() == rotor.dof(3, "y") == 12
-    for bad in ("node:m9:0:y", "node:m1:1:y", "node:m1:0:x"):
-        with pytest.raises(ValueError, match="must look like node:N:y, node:N:z or node:BODY:N:y|z"):
+    for bad, message in (("node:m1:0:x", "output 'node:m1:0:x' must look like node:N:y, node:N:z or "
+                                          "node:BODY:N:y|z (bodies: rotor, m1, m2)"),
+                         ("node:m1:y", "must look like node:N:y"), ("node:m1:0:Z", "must look like node:N:y"),
+                         ("node:m9:0:y", "output 'node:m9:0:y': unknown body 'm9' (bodies: rotor, m1, m2)"),
+                         ("node:m1:1:y", "output 'node:m1:1:y': node 1 is out of range 0..0 of body 'm1'"),
+                         ("node:99:y", "output 'node:99:y': node 99 is out of range 0..4")):
+        with pytest.raises(ValueError) as caught:
             rotor.output_row(bad)
-    with pytest.raises(ValueError, match="force:BODY:N:y|z"):
+        assert message in str(caught.value)
+    with pytest.raises(ValueError, match="input 'force:m9:0:y': unknown body 'm9'"):
         rotor.input_vector("force:m9:0:y")
+    with pytest.raises(ValueError, match="must look like force:N:y, force:N:z or force:BODY:N:y"):
+        rotor.input_vector("force:m1:0:x")
 
 
 def short_bearing_damping_numerically(viscosity, radius, length, clearance, film, points=401):
