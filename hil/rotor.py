@@ -144,15 +144,6 @@ class RotorModel:
         self._body(name)
         return self._body_base[name]
 
-    def body_of(self, name):
-        """The :class:`hil.spec.Body` of a name: the spec's, or an active bearing's cage (``BEARING.cage``)."""
-        return self._body(name)
-
-    @property
-    def bodies(self):
-        """Every non-rotating body the model holds: the active bearings' cages, then the spec's bodies."""
-        return tuple(self._bodies.values())
-
     def stack_connection(self, actuator):
         """The :class:`hil.spec.StackConnection` of the named actuator (an active bearing's composed one)."""
         self._need_actuator(actuator)

@@ -164,11 +164,6 @@ class ActiveBearing:
     offset_v: float
 
     @property
-    def cage_dofs(self):
-        """Cage DOF count: 2 (y, z) for one plane, 4 (y, slope_y, z, slope_z) for more."""
-        return 2 if len(self.nodes) == 1 else 4
-
-    @property
     def stack(self):
         """The :class:`StackMechanics` every actuator of this bearing shares."""
         return StackMechanics(self.stack_stiffness_n_per_m, self.stack_mass_kg, self.contact_stiffness_n_per_m,

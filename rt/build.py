@@ -619,17 +619,17 @@ def open_driver(config, rotor, layout):
 
 
 def _open(driver, config):
-    try:
-        return driver.open()
-    except (DriverError, ValueError) as error:
-        raise ConfigError(f"[driver] {config.driver.name}: {error}") from None
+    return _naming_driver(driver.open, config)
 
 
 def _check(driver, config):
-    """A link driver's :meth:`drivers.link.LinkDriver.check_configuration` as a ConfigError naming [driver]."""
+    """A link driver's :meth:`drivers.link.LinkDriver.check_configuration`."""
+    _naming_driver(driver.check_configuration, config)
+
+
+def _naming_driver(step, config):
+    """``step()``, a driver's DriverError or ValueError as a ConfigError naming [driver]."""
     try:
-        driver.check_configuration()
+        return step()
     except (DriverError, ValueError) as error:
         raise ConfigError(f"[driver] {config.driver.name}: {error}") from None
-    except Exception as error:  # noqa: BLE001 - as Driver.open words what a device raises
-        raise ConfigError(f"[driver] {config.driver.name}: {type(driver).__name__}: cannot open: {error}") from None

@@ -26,9 +26,9 @@ deadline stays on the original grid. ``max_consecutive_overruns`` overrunning
 ticks in a row latch a safety fault.
 
 Parameter slots (float64, sequence-locked): Python writes ``slots[1:]`` between
-two increments of ``slots[0]``; the loop copies them only when it sees the
-same even sequence number before and after copying, so it never acts on a
-half-written set.
+two increments of ``slots[0]``; the loop copies them only when it sees a new
+even sequence number, the same before and after copying (through a staging
+copy), so it never acts on a half-written set.
 """
 
 from collections import namedtuple
@@ -132,12 +132,13 @@ rig description by hil.plausibility)."""
 
 @njit(cache=True, nogil=True)
 def _read_slots(slots, staging, snapshot):
-    """Take the slots into ``snapshot`` if a consistent (even, unchanged) sequence was seen across the copy
-    into ``staging``; returns True if taken. A read torn by a writer (LoopSetup.set_slots from another thread)
-    leaves ``snapshot`` as it was, the last consistent set: the change takes effect on a later tick, never
-    half of it (one actuator's PPF switched, another's not)."""
+    """Take the slots into ``snapshot`` when their sequence moved on from the one ``snapshot`` holds, is even
+    and held across the copy into ``staging``; returns True if taken. A tick with no new write compares one
+    number; a read torn by a writer (LoopSetup.set_slots from another thread) leaves ``snapshot`` as it was,
+    the last consistent set: the change takes effect on a later tick, never half of it (one actuator's PPF
+    switched, another's not)."""
     first = slots[S_SEQ]
-    if int(first) % 2 == 1:
+    if first == snapshot[S_SEQ] or int(first) % 2 == 1:
         return False
     for k in range(1, slots.shape[0]):
         staging[k] = slots[k]
@@ -145,6 +146,7 @@ def _read_slots(slots, staging, snapshot):
         return False
     for k in range(1, slots.shape[0]):
         snapshot[k] = staging[k]
+    snapshot[S_SEQ] = first
     return True
 
 

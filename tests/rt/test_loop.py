@@ -98,12 +98,15 @@ def test_runner_summary_has_the_documented_keys():
 def test_slots_are_not_read_while_a_write_is_in_progress():
     slots = np.zeros(loop.slots_size(4))
     snapshot, staging = slots.copy(), slots.copy()
+    assert loop._read_slots(slots, staging, snapshot) is False  # nothing written since: nothing to take
     slots[loop.S_SEQ] = 3  # odd: a writer is mid-update
     slots[loop.S_MU] = 9.0
     assert loop._read_slots(slots, staging, snapshot) is False
     assert snapshot[loop.S_MU] == 0.0  # nothing copied from a half-written set
     slots[loop.S_SEQ] = 4
     assert loop._read_slots(slots, staging, snapshot) and snapshot[loop.S_MU] == 9.0
+    slots[loop.S_MU] = 5.0  # changed without a sequence step (no writer does): not taken, nothing new was said
+    assert loop._read_slots(slots, staging, snapshot) is False and snapshot[loop.S_MU] == 9.0
 
 
 class _WrittenDuringTheCopy(np.ndarray):
@@ -129,7 +132,7 @@ def test_a_read_torn_by_a_writer_keeps_the_last_consistent_slots():
     plain[loop.S_SEQ] = 2
     slots = plain.view(_WrittenDuringTheCopy)
     slots.at = loop.S_PPF + 2  # after two of the four switches were copied
-    snapshot, staging = plain.copy(), plain.copy()
+    snapshot, staging = np.zeros_like(plain), plain.copy()  # the last set taken: sequence 0
     assert loop._read_slots.py_func(slots, staging, snapshot) is False
     np.testing.assert_array_equal(snapshot[loop.S_PPF:loop.S_PPF + 4], 0.0)
     slots.at = -1
